@@ -1,0 +1,1 @@
+"""sim: jamming simulator of frictionless spherocylinders (imports only xraypack.rodtable)."""

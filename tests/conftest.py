@@ -1,0 +1,21 @@
+"""Shared fixtures and named data files for the tests."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SAMPLE_VOLUMES = ROOT / "sample_volumes"
+#: Real CT volumes from public repositories (no ground truth), see ../shared/data/README.md.
+SHARED_DATA = ROOT.parent / "shared" / "data" / "real"
+PCL_FIBRES = SHARED_DATA / "pcl-fibre-scaffold-128.tif"
+NERVE_TUBES = SHARED_DATA / "nerve-tubes-128.tif"
+
+
+@pytest.fixture
+def rng():
+    import numpy as np
+
+    return np.random.default_rng(12345)

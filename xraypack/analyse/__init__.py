@@ -1,0 +1,1 @@
+"""The analyser: profiles, boundary layers and model fits of any rod table."""

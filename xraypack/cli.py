@@ -1,0 +1,95 @@
+"""The ``xraypack`` command line.
+
+One entry point with a sub-command per pipeline stage (``CONTRACT.md``
+section 3). Each sub-command lives in ``xraypack/commands/<name>.py`` with
+``HELP``, ``add_arguments(parser)`` and ``run(args) -> int``; only the module
+of the command being run is imported, so ``xraypack --help`` is instant.
+
+Bad input raises :class:`xraypack.errors.InputError`; it is printed here as one
+line on stderr and the exit status is 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from . import __version__
+from .errors import InputError
+
+#: name -> (module, one-line help, issue that brings it)
+COMMANDS = {
+    "segment": ("xraypack.commands.segment", "reconstruct every rod of a CT volume; write the rod table", 5),
+    "profiles": ("xraypack.commands.profiles", "phi(z), phi(r), S(z), S(r) and boundary layers of a rod table", 2),
+    "fit": ("xraypack.commands.fit", "fit the boundary-layer model phi(R, H) to packing fractions", 2),
+    "synth": ("xraypack.commands.synth", "render a rod table into a CT-like volume (the inverse of segment)", 4),
+    "simulate": ("xraypack.commands.simulate", "jam N spherocylinders in a cylinder or a periodic box", 3),
+    "roundtrip": ("xraypack.commands.roundtrip", "match two rod tables one to one; print recall, precision, errors", 5),
+    "render": ("xraypack.commands.render", "draw the rods of a rod table in 3D, off screen, to PNG", 6),
+    "demo": ("xraypack.commands.demo", "the main job on the bundled sample volume, end to end, with report.html", 6),
+    "sweep": ("xraypack.commands.sweep", "many packings as Dask tasks; DIR/summary.csv", 7),
+}
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line and exit status 2."""
+
+    def error(self, message):  # noqa: D401 - argparse API
+        sys.stderr.write(f"{self.prog}: error: {' '.join(message.split())} (see --help)\n")
+        raise SystemExit(2)
+
+
+def _top_parser() -> argparse.ArgumentParser:
+    epilog = "commands:\n" + "\n".join(f"  {name:<10} {info[1]}" for name, info in COMMANDS.items())
+    epilog += "\n\n'xraypack COMMAND --help' explains each command."
+    p = OneLineParser(
+        prog="xraypack",
+        description="X-ray tomography of granular rod packings, and a jamming simulator.",
+        epilog=epilog,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--version", action="version", version=f"xraypack {__version__}")
+    p.add_argument("command", nargs="?", help="one of: " + ", ".join(COMMANDS))
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the command line; returns the exit status."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    top = _top_parser()
+    if not argv or argv[0] in ("-h", "--help"):
+        top.print_help()
+        return 0
+    if argv[0] == "--version":
+        top.parse_args(argv)
+    name, rest = argv[0], argv[1:]
+    if name not in COMMANDS:
+        top.error(f"unknown command {name!r}; choose one of {', '.join(COMMANDS)}")
+    module_name, help_text, issue = COMMANDS[name]
+    try:
+        module = importlib.import_module(module_name)
+    except ModuleNotFoundError as err:
+        if err.name != module_name:
+            raise
+        sys.stderr.write(f"xraypack {name}: not available yet in this version (issue #{issue})\n")
+        return 2
+    parser = OneLineParser(
+        prog=f"xraypack {name}",
+        description=getattr(module, "DESCRIPTION", help_text),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    module.add_arguments(parser)
+    args = parser.parse_args(rest)
+    try:
+        return int(module.run(args) or 0)
+    except InputError as err:
+        sys.stderr.write(f"xraypack {name}: error: {err}\n")
+        return 2
+    except KeyboardInterrupt:
+        sys.stderr.write(f"xraypack {name}: interrupted\n")
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

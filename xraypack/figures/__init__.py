@@ -1,0 +1,1 @@
+"""Matplotlib figures of profiles, fits and segmentation checks."""

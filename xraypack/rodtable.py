@@ -1,0 +1,429 @@
+"""The rod table: the one format written by the scan pipeline and the simulator.
+
+A rod table is a CSV file with ``# key: value`` metadata lines first
+(``CONTRACT.md`` section 1). This module is the only place that parses or
+writes it. :class:`RodTable` holds the rods as arrays and the container and
+metadata as fields.
+
+Examples
+--------
+>>> import numpy as np
+>>> t = RodTable(centers=[[0, 0, 5.0]], axes=[[0, 0, 1.0]], lengths=[8.0],
+...              diameters=[1.0], shape="cylinder", container_radius=3.0,
+...              container_height=10.0, source="synthetic")
+>>> round(float(t.volumes()[0]), 6)
+6.283185
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+from .outputs import atomic_file
+
+__all__ = ["RodTable", "read_rod_table", "canonical_axes", "SHAPES", "SOURCES"]
+
+HEADER = "# xraypack rod table v1"
+SHAPES = ("cylinder", "spherocylinder")
+SOURCES = ("scan", "simulation", "synthetic")
+COLUMNS = ("id", "x", "y", "z", "ux", "uy", "uz", "length", "diameter")
+REQUIRED_KEYS = ("shape", "units", "container_radius", "container_height", "source")
+#: Metadata keys with a numeric value, parsed to float on read.
+FLOAT_KEYS = ("container_radius", "container_height", "top_cut", "alpha", "phi")
+
+
+def canonical_axes(axes) -> np.ndarray:
+    """Normalise rod axes and fix their sign.
+
+    The sign is chosen so that ``uz >= 0``; for ``uz == 0``, ``ux > 0``; for
+    ``uz == ux == 0``, ``uy > 0`` (``CONTRACT.md`` section 1).
+
+    Parameters
+    ----------
+    axes : (N, 3) array_like
+        Axis vectors of any non-zero length.
+
+    Returns
+    -------
+    (N, 3) ndarray of float64
+        Unit vectors with the canonical sign.
+    """
+    u = np.array(axes, dtype=np.float64, copy=True).reshape(-1, 3)
+    norm = np.linalg.norm(u, axis=1)
+    if np.any(~np.isfinite(norm)) or np.any(norm == 0):
+        bad = int(np.flatnonzero(~np.isfinite(norm) | (norm == 0))[0])
+        raise InputError(f"axes: row {bad} has a zero-length or non-finite axis")
+    # Leave axes that are already unit (to rounding) untouched, so that a
+    # write/read round trip is exact to the last bit.
+    renorm = np.abs(norm - 1.0) > 4 * np.finfo(np.float64).eps
+    u[renorm] /= norm[renorm, None]
+    flip = (u[:, 2] < 0) | ((u[:, 2] == 0) & (u[:, 0] < 0)) | (
+        (u[:, 2] == 0) & (u[:, 0] == 0) & (u[:, 1] < 0)
+    )
+    u[flip] *= -1.0
+    # -0.0 would print as "-0.0": make the zero components positive.
+    u += 0.0
+    return u
+
+
+@dataclass
+class RodTable:
+    """Rods of one packing and the container they are in.
+
+    Parameters
+    ----------
+    centers : (N, 3) array_like
+        Rod centres (x, y, z) in `units`, container frame: origin on the axis
+        at the inner floor, z up.
+    axes : (N, 3) array_like
+        Rod axis directions; normalised and sign-canonicalised on creation.
+    lengths : (N,) array_like
+        End-to-end lengths (a spherocylinder's caps included).
+    diameters : (N,) array_like
+        Rod diameters ``2a``.
+    shape : {'cylinder', 'spherocylinder'}
+    container_radius, container_height : float
+        Inner radius and the height that packing fractions refer to.
+    source : {'scan', 'simulation', 'synthetic'}
+    units : str, optional
+        Length unit of every position and size (default ``'mm'``).
+    ids : (N,) array_like of int, optional
+        Rod ids; ``0 .. N-1`` by default.
+    meta : dict, optional
+        Further metadata (``voxel_size``, ``top_cut``, ``seed``, ``alpha``,
+        ``phi``, ...). Values are kept as given and written with ``str``
+        (floats with ``repr``).
+    columns : dict of str to (N,) array, optional
+        Further per-rod columns (quality flags, labels), written after the
+        contract's columns.
+    """
+
+    centers: np.ndarray
+    axes: np.ndarray
+    lengths: np.ndarray
+    diameters: np.ndarray
+    shape: str
+    container_radius: float
+    container_height: float
+    source: str
+    units: str = "mm"
+    ids: np.ndarray | None = None
+    meta: dict = field(default_factory=dict)
+    columns: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        self.centers = np.asarray(self.centers, dtype=np.float64).reshape(-1, 3)
+        n = len(self.centers)
+        self.axes = np.asarray(self.axes, dtype=np.float64).reshape(-1, 3)
+        self.lengths = np.asarray(self.lengths, dtype=np.float64).reshape(-1)
+        self.diameters = np.asarray(self.diameters, dtype=np.float64).reshape(-1)
+        if self.ids is None:
+            self.ids = np.arange(n, dtype=np.int64)
+        self.ids = np.asarray(self.ids, dtype=np.int64).reshape(-1)
+        for name in ("axes", "lengths", "diameters", "ids"):
+            if len(getattr(self, name)) != n:
+                raise InputError(
+                    f"rod table: {name} has {len(getattr(self, name))} rows, centers has {n}"
+                )
+        self.columns = {k: np.asarray(v).reshape(-1) for k, v in self.columns.items()}
+        for k, v in self.columns.items():
+            if len(v) != n:
+                raise InputError(f"rod table: column {k!r} has {len(v)} rows, centers has {n}")
+        self.container_radius = float(self.container_radius)
+        self.container_height = float(self.container_height)
+        self.meta = dict(self.meta)
+        self.validate()
+        self.axes = canonical_axes(self.axes) if n else np.zeros((0, 3))
+
+    # ------------------------------------------------------------------ checks
+    def validate(self, where: str = "rod table") -> None:
+        """Raise :class:`InputError` naming the first problem found."""
+        if self.shape not in SHAPES:
+            raise InputError(f"{where}: unknown shape {self.shape!r} (expected one of {', '.join(SHAPES)})")
+        if self.source not in SOURCES:
+            raise InputError(f"{where}: unknown source {self.source!r} (expected one of {', '.join(SOURCES)})")
+        for name in ("container_radius", "container_height"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise InputError(f"{where}: {name} must be a positive number, got {v!r}")
+        arrays = {
+            "x": self.centers[:, 0], "y": self.centers[:, 1], "z": self.centers[:, 2],
+            "ux": self.axes[:, 0], "uy": self.axes[:, 1], "uz": self.axes[:, 2],
+            "length": self.lengths, "diameter": self.diameters,
+        }
+        for name, arr in arrays.items():
+            bad = np.flatnonzero(~np.isfinite(arr))
+            if bad.size:
+                raise InputError(f"{where}: row {int(bad[0])}: {name} is {arr[bad[0]]!r}, not a finite number")
+        norm = np.linalg.norm(self.axes, axis=1)
+        bad = np.flatnonzero(norm == 0)
+        if bad.size:
+            raise InputError(f"{where}: row {int(bad[0])}: the axis (ux, uy, uz) has zero length")
+        bad = np.flatnonzero(self.diameters <= 0)
+        if bad.size:
+            raise InputError(f"{where}: row {int(bad[0])}: diameter {self.diameters[bad[0]]!r} is not positive")
+        bad = np.flatnonzero(self.lengths <= 0)
+        if bad.size:
+            raise InputError(f"{where}: row {int(bad[0])}: length {self.lengths[bad[0]]!r} is not positive")
+        if self.shape == "spherocylinder":
+            bad = np.flatnonzero(self.lengths < self.diameters)
+            if bad.size:
+                raise InputError(
+                    f"{where}: row {int(bad[0])}: spherocylinder length {self.lengths[bad[0]]!r} "
+                    f"is shorter than its diameter {self.diameters[bad[0]]!r}"
+                )
+
+    # -------------------------------------------------------------- properties
+    @property
+    def n(self) -> int:
+        """Number of rods."""
+        return len(self.centers)
+
+    def __len__(self) -> int:
+        return self.n
+
+    @property
+    def median_length(self) -> float:
+        """The median rod length ``L`` that profiles are scaled by."""
+        if self.n == 0:
+            raise InputError("rod table: has no rods, so no rod length L")
+        return float(np.median(self.lengths))
+
+    @property
+    def aspect_ratios(self) -> np.ndarray:
+        """``length / diameter`` of every rod (the paper's alpha)."""
+        return self.lengths / self.diameters
+
+    def volumes(self) -> np.ndarray:
+        """Volume of every rod, by its shape (spherocylinder caps included)."""
+        a = 0.5 * self.diameters
+        if self.shape == "cylinder":
+            return np.pi * a**2 * self.lengths
+        core = self.lengths - 2 * a
+        return np.pi * a**2 * core + 4.0 / 3.0 * np.pi * a**3
+
+    def segment_half_lengths(self) -> np.ndarray:
+        """Half length of the axis segment: ``L/2`` for cylinders, ``L/2 - a`` for spherocylinders."""
+        if self.shape == "cylinder":
+            return 0.5 * self.lengths
+        return 0.5 * (self.lengths - self.diameters)
+
+    def endpoints(self) -> tuple[np.ndarray, np.ndarray]:
+        """The two ends of each rod's axis segment (see :meth:`segment_half_lengths`)."""
+        h = self.segment_half_lengths()[:, None]
+        return self.centers - h * self.axes, self.centers + h * self.axes
+
+    @property
+    def container_volume(self) -> float:
+        """``pi R^2 H``."""
+        return math.pi * self.container_radius**2 * self.container_height
+
+    def packing_fraction(self) -> float:
+        """Global phi: total rod volume over the container volume."""
+        return float(self.volumes().sum() / self.container_volume)
+
+    # ---------------------------------------------------------------- editing
+    def subset(self, mask) -> "RodTable":
+        """A new table with the rods selected by a boolean mask or index array."""
+        idx = np.arange(self.n)[mask]
+        return replace(
+            self,
+            centers=self.centers[idx], axes=self.axes[idx], lengths=self.lengths[idx],
+            diameters=self.diameters[idx], ids=self.ids[idx],
+            columns={k: v[idx] for k, v in self.columns.items()}, meta=dict(self.meta),
+        )
+
+    def with_meta(self, **kwargs) -> "RodTable":
+        """A copy with metadata keys added or replaced."""
+        meta = dict(self.meta)
+        meta.update(kwargs)
+        return replace(self, meta=meta)
+
+    # --------------------------------------------------------------------- io
+    def write(self, path: str | os.PathLike) -> Path:
+        """Write the table atomically (no partial file on failure).
+
+        Floats are written with ``repr`` so that reading them back is exact.
+        """
+        path = Path(path)
+        lines = [HEADER]
+        head = {
+            "shape": self.shape,
+            "units": self.units,
+            "container_radius": self.container_radius,
+            "container_height": self.container_height,
+            "source": self.source,
+        }
+        for key, val in list(head.items()) + [(k, v) for k, v in self.meta.items() if k not in head]:
+            text = _format_meta(val)
+            if "\n" in text or "\r" in text:
+                raise InputError(f"rod table metadata {key!r}: value must be on one line")
+            lines.append(f"# {key}: {text}")
+        extra = list(self.columns)
+        lines.append(",".join(COLUMNS + tuple(extra)))
+        cols = [self.ids, self.centers[:, 0], self.centers[:, 1], self.centers[:, 2],
+                self.axes[:, 0], self.axes[:, 1], self.axes[:, 2], self.lengths, self.diameters]
+        cols += [self.columns[k] for k in extra]
+        formatted = [_format_column(c) for c in cols]
+        lines.extend(",".join(row) for row in zip(*formatted))
+        with atomic_file(path, what="rod table") as tmp:
+            tmp.write_text("\n".join(lines) + "\n")
+        return path
+
+    @classmethod
+    def read(cls, path: str | os.PathLike) -> "RodTable":
+        """Read and validate a rod table; see :func:`read_rod_table`."""
+        return read_rod_table(path)
+
+
+def _format_meta(val) -> str:
+    if isinstance(val, (float, np.floating)):
+        return repr(float(val))
+    if isinstance(val, (list, tuple, np.ndarray)):
+        return ",".join(_format_meta(v) for v in val)
+    return str(val)
+
+
+def _format_column(col: np.ndarray) -> list[str]:
+    col = np.asarray(col)
+    if col.dtype.kind in "iub":
+        return [str(int(v)) for v in col]
+    if col.dtype.kind == "f":
+        return [repr(float(v)) for v in col]
+    return [str(v) for v in col]
+
+
+def read_rod_table(path: str | os.PathLike) -> RodTable:
+    """Read a rod table file.
+
+    Parameters
+    ----------
+    path : path-like
+        CSV file in the format of ``CONTRACT.md`` section 1.
+
+    Returns
+    -------
+    RodTable
+
+    Raises
+    ------
+    InputError
+        One-line message naming the file, the row and the problem: missing file,
+        missing key or column, a value that is not a number, a NaN, a zero-length
+        axis, a non-positive length or diameter, an unknown shape.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise InputError(f"rod table {path}: no such file")
+    if path.is_dir():
+        raise InputError(f"rod table {path}: is a folder, not a file")
+    try:
+        text = path.read_text()
+    except UnicodeDecodeError:
+        raise InputError(f"rod table {path}: not a text file") from None
+    meta: dict[str, str] = {}
+    header = None
+    rows: list[tuple[int, list[str]]] = []
+    for lineno, line in enumerate(text.splitlines(), start=1):
+        stripped = line.strip()
+        if not stripped:
+            continue
+        if stripped.startswith("#"):
+            body = stripped[1:].strip()
+            if ":" in body and header is None:
+                key, _, val = body.partition(":")
+                meta[key.strip()] = val.strip()
+            continue
+        if header is None:
+            header = [h.strip() for h in stripped.split(",")]
+            continue
+        rows.append((lineno, [v.strip() for v in stripped.split(",")]))
+    where = f"rod table {path}"
+    for key in REQUIRED_KEYS:
+        if key not in meta:
+            raise InputError(f"{where}: missing metadata line '# {key}: ...'")
+    if header is None:
+        raise InputError(f"{where}: no column header line (expected {','.join(COLUMNS)})")
+    missing = [c for c in COLUMNS if c not in header]
+    if missing:
+        raise InputError(f"{where}: missing column {missing[0]!r}")
+    index = {name: i for i, name in enumerate(header)}
+    n = len(rows)
+    data = {c: np.empty(n) for c in COLUMNS if c != "id"}
+    ids = np.empty(n, dtype=np.int64)
+    extra_names = [h for h in header if h not in COLUMNS]
+    extra_raw: dict[str, list[str]] = {h: [] for h in extra_names}
+    for r, (lineno, vals) in enumerate(rows):
+        if len(vals) != len(header):
+            raise InputError(f"{where}: line {lineno}: {len(vals)} values for {len(header)} columns")
+        for c in COLUMNS:
+            s = vals[index[c]]
+            if c == "id":
+                try:
+                    ids[r] = int(s)
+                except ValueError:
+                    raise InputError(f"{where}: line {lineno}: id {s!r} is not an integer") from None
+                continue
+            try:
+                v = float(s)
+            except ValueError:
+                raise InputError(f"{where}: line {lineno}: {c} {s!r} is not a number") from None
+            if not math.isfinite(v):
+                raise InputError(f"{where}: line {lineno}: {c} is {s}, not a finite number")
+            data[c][r] = v
+        for h in extra_names:
+            extra_raw[h].append(vals[index[h]])
+    # Row-specific checks here, so that the message names the file line.
+    for r, (lineno, _) in enumerate(rows):
+        if data["ux"][r] == 0 and data["uy"][r] == 0 and data["uz"][r] == 0:
+            raise InputError(f"{where}: line {lineno}: the axis (ux, uy, uz) has zero length")
+        if not data["length"][r] > 0:
+            raise InputError(f"{where}: line {lineno}: length {data['length'][r]!r} is not positive")
+        if not data["diameter"][r] > 0:
+            raise InputError(f"{where}: line {lineno}: diameter {data['diameter'][r]!r} is not positive")
+    fields = {}
+    for key in ("container_radius", "container_height"):
+        try:
+            fields[key] = float(meta[key])
+        except ValueError:
+            raise InputError(f"{where}: {key} {meta[key]!r} is not a number") from None
+    if meta["shape"] not in SHAPES:
+        raise InputError(f"{where}: unknown shape {meta['shape']!r} (expected one of {', '.join(SHAPES)})")
+    other = {k: _parse_meta(k, v) for k, v in meta.items()
+             if k not in REQUIRED_KEYS and not k.startswith("xraypack rod table")}
+    columns = {h: _parse_column(vals) for h, vals in extra_raw.items()}
+    try:
+        return RodTable(
+            centers=np.column_stack([data["x"], data["y"], data["z"]]) if n else np.zeros((0, 3)),
+            axes=np.column_stack([data["ux"], data["uy"], data["uz"]]) if n else np.zeros((0, 3)),
+            lengths=data["length"], diameters=data["diameter"], ids=ids,
+            shape=meta["shape"], units=meta["units"], source=meta["source"],
+            container_radius=fields["container_radius"], container_height=fields["container_height"],
+            meta=other, columns=columns,
+        )
+    except InputError as err:
+        raise InputError(f"{where}: {str(err).removeprefix('rod table: ')}") from None
+
+
+def _parse_meta(key: str, val: str):
+    if key in FLOAT_KEYS:
+        try:
+            return float(val)
+        except ValueError:
+            return val
+    return val
+
+
+def _parse_column(vals: list[str]) -> np.ndarray:
+    for conv, dtype in ((int, np.int64), (float, np.float64)):
+        try:
+            return np.array([conv(v) for v in vals], dtype=dtype)
+        except ValueError:
+            continue
+    return np.array(vals, dtype=object)

@@ -1,0 +1,1 @@
+"""The scan pipeline: volume -> rod table, one module per stage."""
