@@ -35,7 +35,7 @@ SOURCES = ("scan", "simulation", "synthetic")
 COLUMNS = ("id", "x", "y", "z", "ux", "uy", "uz", "length", "diameter")
 REQUIRED_KEYS = ("shape", "units", "container_radius", "container_height", "source")
 #: Metadata keys with a numeric value, parsed to float on read.
-FLOAT_KEYS = ("container_radius", "container_height", "top_cut", "alpha", "phi")
+FLOAT_KEYS = ("container_radius", "container_height", "top_cut", "alpha", "phi", "box_size")
 
 
 def canonical_axes(axes) -> np.ndarray:
@@ -220,8 +220,20 @@ class RodTable:
         return self.centers - h * self.axes, self.centers + h * self.axes
 
     @property
+    def is_periodic(self) -> bool:
+        """True for a periodic cubic box (metadata ``geometry: periodic_box``)."""
+        return str(self.meta.get("geometry", "cylinder")) == "periodic_box"
+
+    @property
     def container_volume(self) -> float:
-        """``pi R^2 H``."""
+        """``pi R^2 H`` for a cylinder; ``box_size**3`` for a periodic box.
+
+        A periodic box has metadata ``geometry: periodic_box`` and ``box_size``;
+        its ``container_radius`` is ``box_size / 2`` and its
+        ``container_height`` is ``box_size`` by convention.
+        """
+        if self.is_periodic:
+            return float(self.meta["box_size"]) ** 3
         return math.pi * self.container_radius**2 * self.container_height
 
     def packing_fraction(self) -> float:
