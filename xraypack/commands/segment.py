@@ -1,0 +1,118 @@
+"""``xraypack segment``: CT volume -> rod table."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+HELP = "reconstruct every rod of a CT volume; write the rod table"
+DESCRIPTION = """Reconstruct every rod of a CT volume (multi-page TIFF or a folder of slices)
+and write the rod table (source: scan) in the container frame: origin on the
+container axis at the inner floor, z up, mm. Rod dimensions and the container
+radius are hints; without them they are estimated from the data and the
+estimate is reported."""
+
+
+def _center(text):
+    from ..errors import InputError
+
+    try:
+        x, y = (float(v) for v in text.split(","))
+    except ValueError:
+        raise InputError(f"--container-center: {text!r} is not X,Y in mm") from None
+    return x, y
+
+
+def add_arguments(p):
+    p.add_argument("volume", help="multi-page TIFF or folder of single-slice TIFFs")
+    p.add_argument("-o", "--output", required=True, help="rod table to write (CSV)")
+    p.add_argument("--voxel-size", help="MM or Z,Y,X in mm (wins over the TIFF metadata)")
+    p.add_argument("--rod-diameter", type=float, help="rod diameter hint, mm")
+    p.add_argument("--rod-length", type=float, help="rod length hint, mm")
+    p.add_argument("--top-cut", type=float, help="remove every rod reaching above this height (mm above the floor)")
+    p.add_argument("--container-radius", type=float, help="inner container radius, mm")
+    p.add_argument("--container-center",
+                   help="container axis X,Y in mm from the volume corner (default: found from the wall, or the middle)")
+    p.add_argument("--flip-z", action="store_true", help="slice 0 is the top of the container")
+    p.add_argument("--shape", choices=("cylinder", "spherocylinder"), default="cylinder",
+                   help="rod model: flat ends (default) or hemispherical caps")
+    p.add_argument("--threshold", choices=("midpoint", "otsu", "hysteresis"), default="midpoint",
+                   help="binarisation (default: half way between the two Otsu classes' grey-value peaks)")
+    p.add_argument("--denoise", default="auto",
+                   help="'auto' (only when the measured noise needs it), 'off', or a Gaussian sigma in voxels")
+    p.add_argument("--labels", help="also write the label volume (TIFF)")
+    p.add_argument("--report", help="also write what was estimated and decided (JSON)")
+    p.add_argument("-v", "--verbose", action="store_true", help="time and result of every stage on stderr")
+
+
+def _denoise(text):
+    from ..errors import InputError
+
+    t = str(text).strip().lower()
+    if t == "auto":
+        return "auto"
+    if t in ("off", "no", "none", "0", "false"):
+        return False
+    try:
+        s = float(t)
+    except ValueError:
+        raise InputError(f"--denoise: {text!r} is not 'auto', 'off' or a sigma in voxels") from None
+    if not s > 0:
+        raise InputError(f"--denoise: sigma must be positive, got {text!r}")
+    return s
+
+
+def run(args) -> int:
+    from ..errors import InputError
+    from ..outputs import _check_parent
+    from ..segment import segment_volume
+    from ..volume import parse_voxel_size, read_volume
+    from pathlib import Path
+
+    out = Path(args.output)
+    _check_parent(out, "rod table")
+    if out.is_dir():
+        raise InputError(f"rod table {out}: is a folder, expected a file name")
+    vs = parse_voxel_size(args.voxel_size) if args.voxel_size else None
+    center = _center(args.container_center) if args.container_center else None
+    denoise = _denoise(args.denoise)
+    vol = read_volume(args.volume, voxel_size=vs, flip_z=args.flip_z)
+    if args.verbose:
+        sys.stderr.write(f"segment: volume {vol.path}: {vol.shape} {vol.data.dtype}, voxel {vol.voxel_size} mm "
+                         f"({vol.voxel_size_source})\n")
+    res = segment_volume(
+        vol, rod_diameter=args.rod_diameter, rod_length=args.rod_length, top_cut=args.top_cut,
+        container_radius=args.container_radius, container_center=center, shape=args.shape,
+        threshold=args.threshold, denoise=denoise, verbose=args.verbose,
+    )
+    table = res.table.with_meta(volume=str(vol.path), voxel_size_from=vol.voxel_size_source,
+                                flip_z=bool(args.flip_z))
+    if args.labels:
+        from ..volume import write_volume
+        import numpy as np
+
+        lab = res.labels
+        dtype = np.uint16 if lab.max() < 65536 else np.float32
+        write_volume(args.labels, lab.astype(dtype), voxel_size=vol.voxel_size, compress=True)
+    if args.report:
+        from ..outputs import atomic_file
+
+        with atomic_file(args.report, what="report") as tmp:
+            tmp.write_text(json.dumps(res.report, indent=2, default=str))
+    table.write(out)
+    r = res.report
+    print(f"{table.n} rods written to {out}")
+    print(f"rod diameter {r.get('rod_diameter_found', float('nan')):.4g} mm, length "
+          f"{r.get('rod_length_found', float('nan')):.4g} mm (median of the rods found; hints: "
+          f"{r['rod_radius_from']}, {r['rod_length_from']})")
+    c = r["container"]
+    print(f"container radius {table.container_radius:.4g} mm ({c['radius_from']}), floor from {c['floor_from']}"
+          + (f", wall fit residual {c['wall_fit_residual']:.3g} mm" if c["wall_found"] else ""))
+    print(f"binarise: {r['binarise']['decision']}")
+    if "top_cut_removed" in r:
+        print(f"top cut at {args.top_cut:g} mm removed {r['top_cut_removed']} rods")
+    q = r["quality_counts"]
+    print("flags: " + ", ".join(f"{k} {v}" for k, v in q.items()))
+    if args.verbose:
+        sys.stderr.write("segment: total      " + f"{sum(res.timings.values()):7.2f} s\n")
+    return 0

@@ -1,0 +1,222 @@
+"""Binarise a CT volume: rods (bright) against air, inside the container.
+
+The threshold is Otsu's on the container interior (or hysteresis around it).
+Noise is measured first (:func:`measure_noise`); the volume is smoothed with a
+small Gaussian only when the measured contrast-to-noise ratio would otherwise
+misclassify more than :data:`MAX_FLIP` of the voxels, and the report says so.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage, special
+
+from ..errors import InputError
+
+__all__ = ["NoiseEstimate", "measure_noise", "binarise", "BinariseReport", "sample_voxels", "midpoint_threshold"]
+
+#: Largest acceptable fraction of voxels put on the wrong side of the threshold by noise.
+MAX_FLIP = 1e-4
+#: Contrast-to-noise ratio aimed at when denoising.
+TARGET_CNR = 14.0
+#: Voxels used to estimate thresholds and noise (a regular subsample).
+SAMPLE = 4_000_000
+
+
+def sample_voxels(data, mask=None, n: int = SAMPLE):
+    """A regular subsample of ``data`` (inside ``mask``) as float64, for statistics."""
+    step = max(1, int(round((data.size / n) ** (1 / 3))))
+    sub = np.asarray(data[::step, ::step, ::step], dtype=np.float64)
+    if mask is not None:
+        sub = sub[np.asarray(mask[::step, ::step, ::step], dtype=bool)]
+    return sub.reshape(-1)
+
+
+@dataclass
+class NoiseEstimate:
+    """Measured noise and contrast.
+
+    Attributes
+    ----------
+    sigma : float
+        Noise standard deviation (grey values).
+    contrast : float
+        Difference of the mean grey values of the two Otsu classes.
+    cnr : float
+        ``contrast / sigma`` (inf for a noise-free volume).
+    threshold : float
+        Otsu threshold of the sample.
+    """
+
+    sigma: float
+    contrast: float
+    cnr: float
+    threshold: float
+
+    @property
+    def flip_fraction(self) -> float:
+        """Fraction of voxels that noise moves across a mid-way threshold."""
+        if not math.isfinite(self.cnr):
+            return 0.0
+        return float(0.5 * special.erfc(self.cnr / 2 / math.sqrt(2)))
+
+
+def _otsu(values):
+    from skimage.filters import threshold_otsu
+
+    return float(threshold_otsu(values))
+
+
+def _class_peak(values, bins: int = 128) -> float:
+    """Grey value of the histogram peak of one class (smoothed over 2 bins)."""
+    hist, edges = np.histogram(values, bins=bins)
+    hist = ndimage.gaussian_filter1d(hist.astype(np.float64), 2.0)
+    k = int(np.argmax(hist))
+    return float(0.5 * (edges[k] + edges[k + 1]))
+
+
+def midpoint_threshold(values, otsu: float | None = None) -> float:
+    """Half way between the grey-value peaks of the two Otsu classes.
+
+    On a blurred edge the material surface is where the grey value is half way
+    between air and material; Otsu's threshold itself moves towards the
+    smaller class (measured: rod diameters +2.7 % at 18 % material, blur 1.5
+    voxels), the class peaks do not.
+    """
+    t = _otsu(values) if otsu is None else otsu
+    lo, hi = values[values <= t], values[values > t]
+    if lo.size == 0 or hi.size == 0:
+        return t
+    return 0.5 * (_class_peak(lo) + _class_peak(hi))
+
+
+def measure_noise(data, mask=None, *, where: str = "volume") -> NoiseEstimate:
+    """Noise, contrast and Otsu threshold of a volume.
+
+    The noise is the robust (MAD) spread of the difference between each voxel
+    and the mean of its 6 face neighbours, scaled to one voxel's noise
+    (``sqrt(1 + 1/6)``) and taken on the voxels of each Otsu class away from
+    edges, so that smooth grey-value ramps (blur) do not count as noise.
+
+    Raises
+    ------
+    InputError
+        If the volume (inside the mask) has a single grey value.
+    """
+    values = sample_voxels(data, mask)
+    if values.size == 0:
+        raise InputError(f"{where}: no voxels inside the container")
+    lo, hi = float(values.min()), float(values.max())
+    if not hi > lo:
+        raise InputError(f"{where}: has no contrast (every voxel is {lo:g})")
+    thr = _otsu(values)
+    c0, c1 = values[values <= thr].mean(), values[values > thr].mean()
+    contrast = float(c1 - c0)
+    # Noise from a few central slabs (cheap) of 3 slices each.
+    nz = data.shape[0]
+    picks = sorted({max(1, min(nz - 2, int(f * nz))) for f in (0.25, 0.5, 0.75)}) if nz >= 3 else []
+    resid = []
+    for k in picks:
+        blk = np.asarray(data[k - 1:k + 2], dtype=np.float64)
+        c = blk[1, 1:-1, 1:-1]
+        nb = (blk[0, 1:-1, 1:-1] + blk[2, 1:-1, 1:-1] + blk[1, :-2, 1:-1] + blk[1, 2:, 1:-1]
+              + blk[1, 1:-1, :-2] + blk[1, 1:-1, 2:]) / 6.0
+        r = c - nb
+        # away from edges: the neighbourhood is on one side of the threshold
+        keep = np.abs(nb - thr) > 0.35 * contrast
+        if mask is not None:
+            keep &= np.asarray(mask[k, 1:-1, 1:-1], dtype=bool)
+        resid.append(r[keep])
+    r = np.concatenate(resid) if resid else np.zeros(0)
+    if r.size < 100:
+        sigma = 0.0
+    else:
+        sigma = float(1.4826 * np.median(np.abs(r - np.median(r))) / math.sqrt(1 + 1 / 6))
+    cnr = contrast / sigma if sigma > 0 else math.inf
+    return NoiseEstimate(sigma=sigma, contrast=contrast, cnr=cnr, threshold=thr)
+
+
+@dataclass
+class BinariseReport:
+    threshold: float
+    method: str
+    noise_sigma: float
+    contrast: float
+    cnr: float
+    denoise_sigma: float
+    decision: str
+
+    def as_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+def binarise(data, mask=None, *, method: str = "midpoint", denoise="auto", where: str = "volume"):
+    """Rod material as a boolean volume.
+
+    Parameters
+    ----------
+    data : (nz, ny, nx) ndarray
+        Grey values (rods bright).
+    mask : (nz, ny, nx) bool ndarray, optional
+        Container interior; outside is background.
+    method : {'midpoint', 'otsu', 'hysteresis'}
+        ``'midpoint'`` (default): half way between the grey-value peaks of the
+        two Otsu classes (:func:`midpoint_threshold`); ``'otsu'``: Otsu's
+        threshold itself; ``'hysteresis'``: between the thresholds a quarter
+        of the contrast below and above the midpoint (a voxel above the low one
+        counts when it is connected to one above the high one).
+    denoise : 'auto', bool or float
+        ``'auto'``: Gaussian smoothing only when the measured noise would flip
+        more than :data:`MAX_FLIP` of the voxels; ``False``: never; a float: that
+        smoothing sigma in voxels.
+
+    Returns
+    -------
+    binary : bool ndarray
+    report : BinariseReport
+    """
+    if method not in ("midpoint", "otsu", "hysteresis"):
+        raise InputError(f"threshold: {method!r} is not 'midpoint', 'otsu' or 'hysteresis'")
+    noise = measure_noise(data, mask, where=where)
+    sigma = 0.0
+    if denoise == "auto":
+        if noise.flip_fraction > MAX_FLIP:
+            # 3-D Gaussian of sigma s divides white noise by (4 pi)^(3/4) s^(3/2).
+            s = (TARGET_CNR / noise.cnr / (4 * math.pi) ** 0.75) ** (2 / 3)
+            sigma = float(min(max(s, 0.7), 3.0))
+            decision = (f"denoised: measured CNR {noise.cnr:.1f} would misclassify "
+                        f"{noise.flip_fraction:.1e} of voxels; Gaussian sigma {sigma:.2f} voxel")
+        else:
+            decision = f"not denoised: measured CNR {noise.cnr:.1f} is enough"
+    elif denoise is False or denoise is None or denoise == 0:
+        decision = "not denoised (option)"
+    else:
+        sigma = float(denoise)
+        decision = f"denoised (option): Gaussian sigma {sigma:.2f} voxel"
+    if sigma > 0:
+        work = ndimage.gaussian_filter(np.asarray(data, dtype=np.float32), sigma)
+        values = sample_voxels(work, mask)
+        thr = _otsu(values)
+    else:
+        work = data
+        values = sample_voxels(work, mask)
+        thr = noise.threshold
+    if method != "otsu":
+        thr = midpoint_threshold(values, thr)
+    if method != "hysteresis":
+        binary = np.asarray(work > thr)
+    else:
+        from skimage.filters import apply_hysteresis_threshold
+
+        q = 0.25 * noise.contrast
+        binary = apply_hysteresis_threshold(np.asarray(work), thr - q, thr + q)
+    if mask is not None:
+        binary &= mask
+    if not binary.any():
+        raise InputError(f"{where}: no voxel is above the threshold {thr:g} inside the container")
+    rep = BinariseReport(threshold=thr, method=method, noise_sigma=noise.sigma,
+                         contrast=noise.contrast, cnr=noise.cnr, denoise_sigma=sigma, decision=decision)
+    return binary, rep

@@ -1,0 +1,297 @@
+"""Per-label geometry: centroid, principal axis, length, diameter, quality.
+
+Everything is computed for all labels at once from sums accumulated with
+:func:`numpy.bincount` over z-slabs of the label volume (no Python loop over
+labels). Coordinates are voxel centres in mm, image order ``(z, y, x)``:
+voxel ``k`` spans ``[k, k+1] * dz`` so its centre is at ``(k + 0.5) * dz``.
+
+The rod model: a solid cylinder of radius ``a`` and length ``L`` has axial
+variance ``L**2 / 12`` and mean squared distance from its axis ``a**2 / 2``;
+a spherocylinder's caps change the axial variance (:func:`length_from_variance`).
+Diameters are measured on the middle half of each rod, where both shapes have
+the full circular cross-section.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["LabelMoments", "label_sums", "moments_from_sums", "label_moments", "RodGeometry", "rod_geometry", "length_from_variance",
+           "touches_edge"]
+
+#: Slab thickness (slices) for accumulating sums; bounds the temporary memory.
+SLAB = 32
+
+
+@dataclass
+class LabelMoments:
+    """Zeroth, first and second moments of labels ``1..n``.
+
+    Attributes
+    ----------
+    count : (n,) float
+        Voxels per label.
+    centroid : (n, 3) float
+        Mean voxel-centre position ``(z, y, x)`` in mm.
+    cov : (n, 3, 3) float
+        Covariance of the voxel-centre positions, mm^2.
+    """
+
+    count: np.ndarray
+    centroid: np.ndarray
+    cov: np.ndarray
+
+    def principal(self):
+        """Eigenvalues (descending) and the principal axis (unit, ``(z, y, x)``) of each label."""
+        w, v = np.linalg.eigh(self.cov)
+        return w[:, ::-1], v[:, :, 2]
+
+
+def _slab_coords(k0, k1, shape, spacing):
+    dz, dy, dx = spacing
+    z = (np.arange(k0, k1) + 0.5) * dz
+    y = (np.arange(shape[1]) + 0.5) * dy
+    x = (np.arange(shape[2]) + 0.5) * dx
+    return z, y, x
+
+
+def _iter_labelled(labels, spacing, keep=None):
+    """Yield ``(lab, z, y, x)`` of the labelled voxels, slab by slab (flat float64 arrays)."""
+    nz, ny, nx = labels.shape
+    for k0 in range(0, nz, SLAB):
+        k1 = min(k0 + SLAB, nz)
+        slab = labels[k0:k1]
+        flat = np.flatnonzero(slab)
+        if flat.size == 0:
+            continue
+        lab = slab.reshape(-1)[flat]
+        kk, rem = np.divmod(flat, ny * nx)
+        jj, ii = np.divmod(rem, nx)
+        z, y, x = _slab_coords(k0, k1, labels.shape, spacing)
+        yield lab, z[kk], y[jj], x[ii]
+
+
+def label_sums(labels, n=None, *, spacing=(1.0, 1.0, 1.0), mask_fn=None) -> np.ndarray:
+    """Raw moment sums of labels ``1..n``: shape ``(n, 10)``.
+
+    Columns: count, sum z, y, x, sum zz, yy, xx, zy, zx, yx (voxel centres, mm).
+    Sums are additive, so the moments of a union of labels are the sums of
+    their rows (:func:`moments_from_sums`).
+
+    Parameters
+    ----------
+    labels : (nz, ny, nx) int ndarray
+        0 is background; labels ``1..n``.
+    n : int, optional
+        Highest label (default ``labels.max()``).
+    spacing : (dz, dy, dx)
+        Voxel size in mm.
+    mask_fn : callable, optional
+        ``mask_fn(lab, z, y, x) -> bool array``: which labelled voxels to count.
+    """
+    if n is None:
+        n = int(labels.max()) if labels.size else 0
+    m = n + 1
+    sums = np.zeros((10, m))
+    for lab, z, y, x in _iter_labelled(labels, spacing):
+        if mask_fn is not None:
+            keep = mask_fn(lab, z, y, x)
+            lab, z, y, x = lab[keep], z[keep], y[keep], x[keep]
+        for i, w in enumerate((None, z, y, x, z * z, y * y, x * x, z * y, z * x, y * x)):
+            sums[i] += np.bincount(lab, weights=w, minlength=m)[:m]
+    return sums[:, 1:].T.copy()
+
+
+def moments_from_sums(sums) -> LabelMoments:
+    """:class:`LabelMoments` from rows of :func:`label_sums`."""
+    sums = np.atleast_2d(sums)
+    cnt = sums[:, 0]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = sums[:, 1:4] / cnt[:, None]
+        ezz, eyy, exx, ezy, ezx, eyx = (sums[:, 4:] / cnt[:, None]).T
+    mz, my, mx = mean.T
+    n = len(cnt)
+    cov = np.empty((n, 3, 3))
+    cov[:, 0, 0] = ezz - mz * mz
+    cov[:, 1, 1] = eyy - my * my
+    cov[:, 2, 2] = exx - mx * mx
+    cov[:, 0, 1] = cov[:, 1, 0] = ezy - mz * my
+    cov[:, 0, 2] = cov[:, 2, 0] = ezx - mz * mx
+    cov[:, 1, 2] = cov[:, 2, 1] = eyx - my * mx
+    cov[cnt == 0] = 0.0
+    return LabelMoments(count=cnt, centroid=mean, cov=cov)
+
+
+def label_moments(labels, n=None, *, spacing=(1.0, 1.0, 1.0), mask_fn=None) -> LabelMoments:
+    """Moments of every label of a label volume at once.
+
+    Parameters are those of :func:`label_sums`. Labels with no voxel get
+    count 0 and a NaN centroid.
+    """
+    return moments_from_sums(label_sums(labels, n, spacing=spacing, mask_fn=mask_fn))
+
+
+def length_from_variance(var_axial, radius, shape: str = "cylinder"):
+    """End-to-end length of a solid rod from its axial variance.
+
+    Parameters
+    ----------
+    var_axial : array_like
+        Variance of the position along the axis, mm^2.
+    radius : array_like
+        Rod radius ``a``.
+    shape : {'cylinder', 'spherocylinder'}
+        Cylinder: ``L = sqrt(12 var)``. Spherocylinder (core ``l``, caps of
+        radius ``a``): the exact moment ratio, inverted by Newton iteration.
+
+    Returns
+    -------
+    ndarray
+    """
+    var = np.asarray(var_axial, dtype=np.float64)
+    a = np.broadcast_to(np.asarray(radius, dtype=np.float64), var.shape)
+    if shape == "cylinder":
+        return np.sqrt(12.0 * np.maximum(var, 0.0))
+    # Spherocylinder: V = pi a^2 l + 4/3 pi a^3;
+    # M2 = pi a^2 l^3/12 + 2 pi (l^2 a^3/6 + l a^4/4 + 2 a^5/15).
+    def f(l):
+        vol = a * a * l + 4.0 / 3.0 * a**3
+        m2 = a * a * l**3 / 12.0 + 2.0 * (l * l * a**3 / 6.0 + l * a**4 / 4.0 + 2.0 * a**5 / 15.0)
+        return m2 / vol - var
+
+    l = np.maximum(np.sqrt(12.0 * np.maximum(var, 0.0)) - 2.0 * a, 0.0)
+    for _ in range(40):
+        h = 1e-6 * np.maximum(l, a)
+        d = (f(l + h) - f(l - h)) / (2 * h)
+        step = f(l) / np.where(d > 0, d, 1.0)
+        l = np.maximum(l - step, 0.0)
+        if np.all(np.abs(step) < 1e-10 * np.maximum(a, 1e-12)):
+            break
+    return l + 2.0 * a
+
+
+def touches_edge(labels, n) -> np.ndarray:
+    """Boolean per label ``1..n``: has a voxel on one of the six faces of the volume."""
+    faces = [labels[0], labels[-1], labels[:, 0], labels[:, -1], labels[:, :, 0], labels[:, :, -1]]
+    hit = np.zeros(n + 1, dtype=bool)
+    for f in faces:
+        hit[np.unique(f)] = True
+    return hit[1:]
+
+
+@dataclass
+class RodGeometry:
+    """Rod parameters of labels ``1..n`` (image order ``(z, y, x)``, mm).
+
+    Attributes
+    ----------
+    center, axis : (n, 3)
+        Centroid and unit principal axis.
+    length, diameter : (n,)
+        From the moments of the rod model (see the module docstring).
+    n_voxels : (n,)
+        Voxels of each label.
+    fill : (n,)
+        Label volume over ``pi a^2 L`` (1 for a whole cylinder).
+    residual : (n,)
+        RMS distance of the label's voxels from the rod surface model, over ``a``:
+        ``|sqrt(2 <r^2>) - a| / a`` on the whole label (0 for a perfect rod).
+    edge : (n,) bool
+        Touches a face of the volume (the rod may be cut).
+    """
+
+    center: np.ndarray
+    axis: np.ndarray
+    length: np.ndarray
+    diameter: np.ndarray
+    n_voxels: np.ndarray
+    fill: np.ndarray
+    residual: np.ndarray
+    edge: np.ndarray
+
+
+def rod_geometry(labels, n=None, *, spacing=(1.0, 1.0, 1.0), radius_hint=None,
+                 shape: str = "cylinder") -> RodGeometry:
+    """Centre, axis, length and diameter of every label, as rods.
+
+    A first pass gives each label's centroid and principal axis; a second pass
+    keeps only voxels within ``1.3 a`` of that axis (voxels flooded in from a
+    touching neighbour are dropped) and recomputes the moments, from which the
+    length follows (:func:`length_from_variance`); a third pass measures the
+    mean squared distance from the axis on the middle half of each rod, giving
+    the diameter.
+
+    Parameters
+    ----------
+    labels : (nz, ny, nx) int ndarray
+    n : int, optional
+        Highest label.
+    spacing : (dz, dy, dx) mm
+    radius_hint : float, optional
+        Expected rod radius in mm, for the trimming; default: from the first pass.
+    shape : {'cylinder', 'spherocylinder'}
+
+    Returns
+    -------
+    RodGeometry
+    """
+    if n is None:
+        n = int(labels.max()) if labels.size else 0
+    m1 = label_moments(labels, n, spacing=spacing)
+    w, axis = m1.principal()
+    perp = np.maximum(w[:, 1] + w[:, 2], 0.0)
+    a_est = np.sqrt(2.0 * perp)
+    if radius_hint is None:
+        good = m1.count > 0
+        a_trim = np.full(n, np.median(a_est[good]) if good.any() else 1.0)
+    else:
+        a_trim = np.full(n, float(radius_hint))
+    c1 = m1.centroid
+
+    def project(lab, z, y, x, c, u):
+        i = lab - 1
+        dz, dy, dx = z - c[i, 0], y - c[i, 1], x - c[i, 2]
+        s = dz * u[i, 0] + dy * u[i, 1] + dx * u[i, 2]
+        r2 = dz * dz + dy * dy + dx * dx - s * s
+        return i, s, r2
+
+    def near_axis(lab, z, y, x):
+        i, s, r2 = project(lab, z, y, x, c1, axis)
+        return r2 <= (1.3 * a_trim[i]) ** 2
+
+    m2 = label_moments(labels, n, spacing=spacing, mask_fn=near_axis)
+    bad = m2.count < 0.5 * m1.count
+    m2.count[bad], m2.centroid[bad], m2.cov[bad] = m1.count[bad], m1.centroid[bad], m1.cov[bad]
+    w2, axis2 = m2.principal()
+    c2 = m2.centroid
+    half = 0.5 * np.sqrt(12.0 * np.maximum(w2[:, 0], 0.0))
+
+    # Third pass: <r^2> on the middle half (|s| < L/4) and <r^2> on the whole label.
+    m = n + 1
+    acc = np.zeros((4, m))
+    for lab, z, y, x in _iter_labelled(labels, spacing):
+        i, s, r2 = project(lab, z, y, x, c2, axis2)
+        mid = (np.abs(s) < 0.5 * half[i]) & (r2 <= (1.3 * a_trim[i]) ** 2)
+        acc[0] += np.bincount(lab[mid], minlength=m)[:m]
+        acc[1] += np.bincount(lab[mid], weights=r2[mid], minlength=m)[:m]
+        acc[2] += np.bincount(lab, minlength=m)[:m]
+        acc[3] += np.bincount(lab, weights=r2, minlength=m)[:m]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r2_mid = acc[1, 1:] / acc[0, 1:]
+        r2_all = acc[3, 1:] / acc[2, 1:]
+    r2_mid = np.where(acc[0, 1:] > 0, r2_mid, perp)
+    a = np.sqrt(2.0 * np.maximum(r2_mid, 0.0))
+    length = length_from_variance(w2[:, 0], a, shape)
+    voxel_volume = float(np.prod(spacing))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        model_volume = np.pi * a * a * length
+        if shape == "spherocylinder":
+            model_volume = np.pi * a * a * (length - 2 * a) + 4.0 / 3.0 * np.pi * a**3
+        fill = m1.count * voxel_volume / model_volume
+        residual = np.abs(np.sqrt(2.0 * np.maximum(r2_all, 0.0)) - a) / a
+    return RodGeometry(
+        center=c2, axis=axis2, length=length, diameter=2.0 * a, n_voxels=m1.count,
+        fill=fill, residual=residual, edge=touches_edge(labels, n),
+    )

@@ -1,0 +1,77 @@
+"""Rod cores as watershed markers, and estimates of the rod radius and length.
+
+Inside a rod of radius ``a`` the distance to the background is ``a - r`` at
+distance ``r`` from the axis, whatever touches the rod: the background reaches
+into the wedge around every contact line or point, so the *core*
+``distance > c a`` of a rod (a thin rod of radius ``(1 - c) a`` and length
+``L - 2 c a``, for flat and round ends alike) stays separate from the cores of
+its neighbours. Only where blur fills the wedge does the distance at the
+contact rise to about ``a / 2``; ``c = 0.6`` keeps such necks out, and
+:mod:`.repair` raises ``c`` locally where two cores still join.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import ndimage
+
+from ..errors import InputError
+
+__all__ = ["CORE_LEVEL", "core_markers", "estimate_radius", "estimate_length"]
+
+#: Core threshold as a fraction of the rod radius.
+CORE_LEVEL = 0.6
+_FACES = ndimage.generate_binary_structure(3, 1)
+
+
+def core_markers(distance, radius: float, *, level: float = CORE_LEVEL):
+    """Label the cores ``distance > level * radius`` (face connectivity).
+
+    Returns
+    -------
+    labels : (nz, ny, nx) int32 ndarray
+    n : int
+    """
+    labels = np.zeros(distance.shape, dtype=np.int32)
+    n = ndimage.label(distance > level * radius, structure=_FACES, output=labels)
+    return labels, int(n)
+
+
+def estimate_radius(distance, *, crop: int = 160) -> float:
+    """Rod radius (mm) from the distance map: the most common value on its ridges.
+
+    Ridge voxels are local maxima of the distance in their 3 x 3 x 3
+    neighbourhood; along each rod's axis their value is the radius. Measured on
+    a central crop of at most ``crop`` voxels a side.
+    """
+    sl = tuple(slice(max(0, (s - crop) // 2), max(0, (s - crop) // 2) + min(s, crop)) for s in distance.shape)
+    d = np.asarray(distance[sl], dtype=np.float32)
+    if not (d > 0).any():
+        d = np.asarray(distance, dtype=np.float32)
+    ridge = (d > 0) & (d >= ndimage.maximum_filter(d, size=3))
+    vals = d[ridge]
+    if vals.size == 0:
+        raise InputError("volume: no rod material found to estimate the rod diameter from")
+    hi = float(np.percentile(vals, 99.5))
+    # The median ridge value over the upper half of the ridge values is robust to
+    # end caps (low values) and necks (few high values).
+    upper = vals[vals >= 0.5 * hi]
+    hist, edges = np.histogram(upper, bins=64)
+    k = int(np.argmax(hist))
+    return float(0.5 * (edges[k] + edges[k + 1]))
+
+
+def estimate_length(core_length, core_width, radius: float, level: float = CORE_LEVEL,
+                    voxel: float = 0.0) -> float:
+    """Rod length (mm) from core extents: median over cores as thin as a single rod's.
+
+    A single rod's core has length ``L - 2 c a`` and mean squared radius
+    ``((1 - c) a)^2 / 2``; cores much wider are joined rods and are left out.
+    """
+    rc = (1 - level) * radius + voxel
+    single = (core_width <= 1.5 * rc) & (core_length > 2 * rc)
+    if not single.any():
+        single = core_length > 0
+    if not single.any():
+        raise InputError("volume: no rod cores found to estimate the rod length from")
+    return float(np.median(core_length[single]) + 2 * level * radius)

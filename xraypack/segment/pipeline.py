@@ -1,0 +1,304 @@
+"""The scan pipeline: CT volume -> rod table (the paper's section 3.2).
+
+Stages (each its own module): container -> binarise -> distance -> markers ->
+repair -> flood -> geometry -> top cut. :func:`segment_volume` chains them and
+records the time of each stage and what it estimated or decided.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import InputError
+from ..rodtable import RodTable
+from ..volume import Volume, check_voxel_size
+from .binarise import binarise, measure_noise
+from .container import find_container
+from .distance import distance_map
+from .flood import flood
+from .geometry import rod_geometry
+from .markers import CORE_LEVEL, core_markers, estimate_length, estimate_radius
+from .repair import RodModel, _shape_stats, repair_markers
+from .geometry import label_sums
+from .topcut import apply_top_cut
+
+__all__ = ["SegmentResult", "segment_volume", "QUALITY_FLAGS"]
+
+#: Bits of the per-rod ``quality`` column (0 = a whole rod fitting the model).
+QUALITY_FLAGS = {"edge": 1, "short": 2, "long": 4, "diameter": 8, "fill": 16}
+
+
+@dataclass
+class SegmentResult:
+    """What :func:`segment_volume` found.
+
+    Attributes
+    ----------
+    table : RodTable
+        The rods (source ``'scan'``), container frame, mm.
+    labels : (nz, ny, nx) int32 ndarray
+        Label ``i + 1`` marks the voxels of rod ``i`` of the table *before* the
+        top cut (``table.columns['label']`` gives each rod's label).
+    timings : dict
+        Seconds per stage.
+    report : dict
+        What was measured, estimated and decided.
+    """
+
+    table: RodTable
+    labels: np.ndarray
+    timings: dict = field(default_factory=dict)
+    report: dict = field(default_factory=dict)
+
+
+class _Clock:
+    def __init__(self, verbose, progress):
+        self.t = time.perf_counter()
+        self.timings = {}
+        self.verbose = verbose
+        self.progress = progress
+
+    def lap(self, stage, note=""):
+        now = time.perf_counter()
+        dt = now - self.t
+        self.timings[stage] = self.timings.get(stage, 0.0) + dt
+        self.t = now
+        if self.verbose:
+            sys.stderr.write(f"segment: {stage:<10} {dt:7.2f} s  {note}\n")
+            sys.stderr.flush()
+        if self.progress is not None:
+            self.progress(stage, dt)
+
+
+def _positive(value, name):
+    if value is None:
+        return None
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{name}: {value!r} is not a number") from None
+    if not (math.isfinite(v) and v > 0):
+        raise InputError(f"{name}: must be a positive length in mm, got {value!r}")
+    return v
+
+
+def segment_volume(volume, *, rod_diameter=None, rod_length=None, top_cut=None,
+                   container_radius=None, container_center=None, voxel_size=None,
+                   shape: str = "cylinder", threshold: str = "midpoint", denoise="auto",
+                   verbose: bool = False, progress=None) -> SegmentResult:
+    """Reconstruct every rod of a CT volume.
+
+    Parameters
+    ----------
+    volume : Volume or (nz, ny, nx) ndarray
+        Grey values, rods brighter than air; slice 0 at the bottom.
+    rod_diameter, rod_length : float, optional
+        Hints in mm; estimated from the data when not given.
+    top_cut : float, optional
+        Height (mm above the inner floor): every rod reaching above it is
+        removed and ``container_height`` becomes the cut.
+    container_radius : float, optional
+        Inner radius in mm; else found from the wall, or from the extent of the
+        rod material when no wall is visible.
+    container_center : (x, y), optional
+        Axis position in mm from the volume's corner; else found from the wall,
+        or the middle of the volume.
+    voxel_size : float or (dz, dy, dx), optional
+        Needed when `volume` is a bare array.
+    shape : {'cylinder', 'spherocylinder'}
+        Rod model (flat ends as in the experiment, or the simulator's caps).
+    threshold : {'midpoint', 'otsu', 'hysteresis'}
+        See :func:`.binarise.binarise`.
+    denoise : 'auto', bool or float
+        See :func:`.binarise.binarise`.
+    verbose : bool
+        Print the time and result of every stage on stderr.
+    progress : callable, optional
+        ``progress(stage, seconds)`` after every stage.
+
+    Returns
+    -------
+    SegmentResult
+
+    Raises
+    ------
+    InputError
+        Bad input: not 3-D, NaNs, no contrast, a bad voxel size, a top cut above
+        the volume, rod hints larger than the container.
+    """
+    clock = _Clock(verbose, progress)
+    if isinstance(volume, Volume):
+        data, vs = volume.data, check_voxel_size(voxel_size if voxel_size is not None else volume.voxel_size)
+        where = f"volume {volume.path}" if volume.path is not None else "volume"
+    else:
+        if voxel_size is None:
+            raise InputError("voxel_size: needed when the volume is a bare array")
+        data, vs = volume, check_voxel_size(voxel_size)
+        where = "volume"
+    data = np.asarray(data) if not isinstance(data, np.ndarray) else data
+    if data.ndim != 3:
+        raise InputError(f"{where}: is {data.ndim}-D with shape {data.shape}; expected a 3-D stack (z, y, x)")
+    if data.dtype.kind == "f" and not np.isfinite(data).all():
+        raise InputError(f"{where}: contains NaN or infinite values")
+    if shape not in ("cylinder", "spherocylinder"):
+        raise InputError(f"shape: {shape!r} is not 'cylinder' or 'spherocylinder'")
+    d_hint = _positive(rod_diameter, "rod_diameter")
+    l_hint = _positive(rod_length, "rod_length")
+    cut = _positive(top_cut, "top_cut")
+    r_hint = _positive(container_radius, "container_radius")
+    extent = tuple(n * d for n, d in zip(data.shape, vs))
+    if cut is not None and cut > extent[0]:
+        raise InputError(f"top_cut: {cut:g} mm is above the top of the volume ({extent[0]:g} mm)")
+    if d_hint is not None and l_hint is not None and l_hint < d_hint and shape == "spherocylinder":
+        raise InputError(f"rod_length: {l_hint:g} mm is shorter than rod_diameter {d_hint:g} mm")
+    center_yx = None
+    if container_center is not None:
+        cc = np.asarray(container_center, dtype=np.float64).reshape(-1)
+        if cc.size != 2 or not np.isfinite(cc).all():
+            raise InputError(f"container_center: expected two numbers (x, y) in mm, got {container_center!r}")
+        center_yx = (float(cc[1]), float(cc[0]))
+    report: dict = {"shape": list(data.shape), "voxel_size": list(vs), "rod_shape": shape}
+
+    # --- container
+    noise0 = measure_noise(data, where=where)
+    cont = find_container(data, vs, noise0.threshold, radius=r_hint, center=center_yx)
+    known_radius = math.isfinite(cont.radius)
+    mask = cont.mask(data.shape, vs) if (cont.wall_found or cont.floor_found or r_hint is not None) else None
+    if mask is not None and not known_radius:
+        mask = (np.arange(data.shape[0]) + 0.5)[:, None, None] * vs[0] > cont.floor
+        mask = np.broadcast_to(mask, data.shape)
+    height = extent[0] - cont.floor
+    if cut is not None and cut > height:
+        raise InputError(f"top_cut: {cut:g} mm is above the top of the volume ({height:g} mm above the floor)")
+    clock.lap("container", f"wall {'found' if cont.wall_found else 'not seen'}, "
+              f"floor {'found' if cont.floor_found else 'not seen'}")
+    if known_radius:
+        _check_hints(d_hint, l_hint, cont.radius, height)
+
+    # --- binarise
+    binary, brep = binarise(data, None if mask is None else np.asarray(mask), method=threshold,
+                            denoise=denoise, where=where)
+    report["binarise"] = brep.as_dict()
+    clock.lap("binarise", brep.decision)
+
+    # --- distance transform
+    dist = distance_map(binary, vs)
+    clock.lap("distance")
+
+    # --- markers
+    if d_hint is not None:
+        a, a_from = 0.5 * d_hint, "option"
+    else:
+        a, a_from = estimate_radius(dist), "estimated from the distance map"
+    vmax = max(vs)
+    markers, n_cores = core_markers(dist, a)
+    if l_hint is not None:
+        L, L_from = l_hint, "option"
+    else:
+        sums = label_sums(markers, n_cores, spacing=vs)
+        _, clen, cwid, _ = _shape_stats(sums)
+        L, L_from = estimate_length(clen, cwid, a, CORE_LEVEL, voxel=0.5 * vmax), "estimated from the rod cores"
+    model = RodModel(radius=a, length=L, voxel=vmax)
+    clock.lap("markers", f"{n_cores} cores, a = {a:.4g} mm ({a_from}), L = {L:.4g} mm ({L_from})")
+
+    # --- rod-model repair
+    markers, n_markers, rrep = repair_markers(markers, n_cores, dist, model, spacing=vs)
+    report["repair"] = rrep.as_dict()
+    clock.lap("repair", f"{rrep.debris} debris, {rrep.split} split into {rrep.pieces}, "
+              f"{rrep.merged} merged -> {n_markers} markers")
+
+    # --- flood
+    labels = flood(markers, binary, dist)
+    del markers
+    clock.lap("flood")
+
+    # --- geometry
+    geo = rod_geometry(labels, n_markers, spacing=vs, radius_hint=a, shape=shape)
+    clock.lap("geometry")
+    del dist
+
+    # container radius from the rod material when neither given nor seen
+    if not known_radius:
+        proj = binary.any(axis=0)
+        jj, ii = np.nonzero(proj)
+        r = np.hypot((jj + 0.5) * vs[1] - cont.center[0], (ii + 0.5) * vs[2] - cont.center[1])
+        cont.radius = float(r.max() + 0.5 * max(vs[1], vs[2])) if r.size else 0.5 * min(extent[1:])
+        cont.source["radius"] = "extent of the rod material (no wall seen)"
+        _check_hints(d_hint, l_hint, cont.radius, height)
+    del binary
+
+    table = _to_table(geo, cont, vs, shape, height, report)
+    report["container"] = cont.as_dict()
+    report["rod_radius_used"] = a
+    report["rod_radius_from"] = a_from
+    report["rod_length_used"] = L
+    report["rod_length_from"] = L_from
+    if table.n:
+        report["rod_length_found"] = float(np.median(table.lengths))
+        report["rod_diameter_found"] = float(np.median(table.diameters))
+    report["rods"] = table.n
+    if cut is not None:
+        table = apply_top_cut(table, cut)
+        report["top_cut_removed"] = table.meta["top_cut_removed"]
+    table.meta.update({
+        "voxel_size": vs[0] if len(set(vs)) == 1 else list(vs),
+        "rod_diameter_hint": d_hint if d_hint is not None else "none",
+        "rod_length_hint": l_hint if l_hint is not None else "none",
+        "rod_diameter_estimate": report.get("rod_diameter_found", float("nan")),
+        "rod_length_estimate": report.get("rod_length_found", float("nan")),
+        "threshold": brep.threshold, "threshold_method": threshold,
+        "denoise": brep.decision,
+        "container_radius_from": cont.source.get("radius"),
+        "container_center_from": cont.source.get("center"),
+        "floor_from": cont.source.get("floor"),
+        "wall_fit_residual": cont.residual,
+    })
+    clock.lap("table", f"{table.n} rods")
+    report["timings"] = dict(clock.timings)
+    return SegmentResult(table=table, labels=labels, timings=dict(clock.timings), report=report)
+
+
+def _check_hints(d_hint, l_hint, radius, height):
+    if d_hint is not None and d_hint >= 2 * radius:
+        raise InputError(f"rod_diameter: {d_hint:g} mm does not fit in the container (diameter {2 * radius:g} mm)")
+    diag = math.hypot(2 * radius, height)
+    if l_hint is not None and l_hint > diag:
+        raise InputError(f"rod_length: {l_hint:g} mm does not fit in the container "
+                         f"(radius {radius:g} mm, height {height:g} mm)")
+
+
+def _to_table(geo, cont, vs, shape, height, report) -> RodTable:
+    """Rod geometry (image order, volume corner) -> rod table (container frame, x y z)."""
+    ok = np.isfinite(geo.length) & np.isfinite(geo.diameter) & (geo.n_voxels > 0)
+    ok &= np.isfinite(geo.center).all(axis=1) & (geo.length > 0) & (geo.diameter > 0)
+    if shape == "spherocylinder":
+        ok &= geo.length >= geo.diameter
+    vv = float(np.prod(vs))
+    idx = np.flatnonzero(ok)
+    c = geo.center[idx]
+    centers = np.column_stack([c[:, 2] - cont.center[1], c[:, 1] - cont.center[0], c[:, 0] - cont.floor])
+    ax = geo.axis[idx][:, ::-1]
+    L, D = geo.length[idx], geo.diameter[idx]
+    # Quality flags against the median rod of the scan.
+    Lm = float(np.median(L)) if idx.size else 0.0
+    Dm = float(np.median(D)) if idx.size else 0.0
+    q = np.zeros(idx.size, dtype=np.int64)
+    q |= np.where(geo.edge[idx], QUALITY_FLAGS["edge"], 0)
+    q |= np.where(L < 0.8 * Lm, QUALITY_FLAGS["short"], 0)
+    q |= np.where(L > 1.2 * Lm, QUALITY_FLAGS["long"], 0)
+    q |= np.where(np.abs(D - Dm) > 0.15 * Dm, QUALITY_FLAGS["diameter"], 0)
+    q |= np.where(np.abs(geo.fill[idx] - 1.0) > 0.25, QUALITY_FLAGS["fill"], 0)
+    report["dropped_degenerate"] = int((~ok).sum())
+    report["quality_counts"] = {k: int(((q & v) > 0).sum()) for k, v in QUALITY_FLAGS.items()}
+    return RodTable(
+        centers=centers, axes=ax, lengths=L, diameters=D, shape=shape,
+        container_radius=cont.radius, container_height=height, source="scan",
+        columns={"label": (idx + 1).astype(np.int64), "n_voxels": geo.n_voxels[idx].astype(np.int64),
+                 "volume_ratio": geo.fill[idx], "fit_residual": geo.residual[idx],
+                 "edge": geo.edge[idx].astype(np.int64), "quality": q},
+    )

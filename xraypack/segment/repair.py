@@ -1,0 +1,276 @@
+"""Make the markers follow the rod model before the watershed.
+
+Plain peak finding on the distance map seeds several markers per rod. Here
+each marker is a rod core (:mod:`.markers`), checked against the core of one
+rod of radius ``a`` and length ``L`` (radius ``(1 - c) a``, length
+``L - 2 c a``):
+
+1. **discard debris**: cores far smaller than a rod's;
+2. **split** cores too wide or too long: raise the core level ``c`` inside the
+   core until it falls apart into rod-sized pieces (rods side by side, crossing
+   or touching end to side are joined only through a neck where the distance
+   is below ``a``); a line-like core still longer than a rod (rods end to end,
+   flat faces flush) is cut along its axis into ``round(length / L)`` pieces;
+3. **merge** collinear, adjacent fragments whose union is no longer than one
+   rod's core, joined through rod material;
+
+and the repaired markers are re-flooded (:func:`.flood.flood`).
+Only the few cores that fail the check are looked at one by one (in their
+bounding box); the checks themselves are vectorised over all cores.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import ndimage
+from scipy.spatial import cKDTree
+
+from .geometry import label_sums, moments_from_sums
+from .markers import CORE_LEVEL, _FACES
+
+__all__ = ["RodModel", "repair_markers"]
+
+#: Core levels tried, in turn, when splitting a joined core.
+SPLIT_LEVELS = (0.68, 0.76, 0.84, 0.92)
+
+
+@dataclass
+class RodModel:
+    """The rod a marker should be the core of (mm).
+
+    Attributes
+    ----------
+    radius, length : float
+        Rod radius ``a`` and end-to-end length ``L``.
+    voxel : float
+        Largest voxel edge (discretisation allowance).
+    """
+
+    radius: float
+    length: float
+    voxel: float
+
+    def core_radius(self, level):
+        return (1 - level) * self.radius
+
+    def core_length(self, level):
+        return max(self.length - 2 * level * self.radius, self.radius)
+
+    def max_width(self, level):
+        """Largest ``sqrt(2 <r^2>)`` of a single rod's core at ``level``."""
+        return 1.45 * self.core_radius(level) + 0.8 * self.voxel
+
+    def core_voxels(self, level, voxel_volume):
+        rc = max(self.core_radius(level), 0.5 * self.voxel)
+        return np.pi * rc * rc * self.core_length(level) / voxel_volume
+
+
+def _shape_stats(sums):
+    """Core length ``sqrt(12 l1)`` and width ``sqrt(2 (l2 + l3))`` and axis per row."""
+    mom = moments_from_sums(sums)
+    w, v = np.linalg.eigh(mom.cov)
+    length = np.sqrt(12.0 * np.maximum(w[:, 2], 0.0))
+    width = np.sqrt(2.0 * np.maximum(w[:, 0] + w[:, 1], 0.0))
+    return mom, length, width, v[:, :, 2]
+
+
+def _crop_sums(mask, origin, spacing):
+    """Moment sums (one row) of a boolean crop placed at voxel ``origin``."""
+    kk, jj, ii = np.nonzero(mask)
+    z = (kk + origin[0] + 0.5) * spacing[0]
+    y = (jj + origin[1] + 0.5) * spacing[1]
+    x = (ii + origin[2] + 0.5) * spacing[2]
+    return np.array([kk.size, z.sum(), y.sum(), x.sum(), (z * z).sum(), (y * y).sum(), (x * x).sum(),
+                     (z * y).sum(), (z * x).sum(), (y * x).sum()]), (z, y, x)
+
+
+def _split(comp, dist, origin, level, model, spacing, vv):
+    """Pieces (boolean crops) of one core that fit the rod model."""
+    sums, (z, y, x) = _crop_sums(comp, origin, spacing)
+    if sums[0] == 0:
+        return []
+    _, length, width, axis = _shape_stats(sums[None])
+    length, width, axis = float(length[0]), float(width[0]), axis[0]
+    if width <= model.max_width(level) and length <= 1.3 * model.core_length(level):
+        return [comp]
+    for lv in SPLIT_LEVELS:
+        if lv <= level:
+            continue
+        sub = comp & (dist > lv * model.radius)
+        lab, k = ndimage.label(sub, structure=_FACES)
+        if k < 2:
+            continue
+        sizes = np.bincount(lab.ravel())[1:]
+        big = np.flatnonzero(sizes >= max(0.1 * model.core_voxels(lv, vv), 3))
+        if big.size >= 2:
+            out = []
+            for b in big:
+                out.extend(_split(lab == b + 1, dist, origin, lv, model, spacing, vv))
+            return out
+    # Still one piece: rods end to end (or a bent joint): cut along the axis.
+    k = int(round((length + 2 * level * model.radius) / model.length))
+    if k >= 2 and width <= 1.5 * model.max_width(level):
+        c = np.array([z.mean(), y.mean(), x.mean()])
+        s = (np.column_stack([z, y, x]) - c) @ axis
+        edges = np.linspace(s.min(), s.max() + 1e-9, k + 1)
+        part = np.clip(np.searchsorted(edges, s, side="right") - 1, 0, k - 1)
+        idx = np.nonzero(comp)
+        out = []
+        for p in range(k):
+            piece = np.zeros_like(comp)
+            sel = part == p
+            piece[idx[0][sel], idx[1][sel], idx[2][sel]] = True
+            out.append(piece)
+        return out
+    return [comp]
+
+
+class _UnionFind:
+    def __init__(self, n):
+        self.parent = np.arange(n)
+
+    def find(self, i):
+        root = i
+        while self.parent[root] != root:
+            root = self.parent[root]
+        while self.parent[i] != root:
+            self.parent[i], i = root, self.parent[i]
+        return root
+
+
+@dataclass
+class RepairReport:
+    cores: int = 0
+    debris: int = 0
+    split: int = 0
+    pieces: int = 0
+    merged: int = 0
+    markers: int = 0
+    notes: list = field(default_factory=list)
+
+    def as_dict(self):
+        return {k: v for k, v in self.__dict__.items() if k != "notes"}
+
+
+def repair_markers(markers, n, distance, model: RodModel, *, spacing, level: float = CORE_LEVEL):
+    """Debris out, joined cores split, collinear fragments merged.
+
+    Parameters
+    ----------
+    markers : (nz, ny, nx) int32 ndarray
+        Core labels ``1..n`` (modified in place and returned).
+    n : int
+    distance : (nz, ny, nx) float ndarray
+        Distance to the background, mm.
+    model : RodModel
+    spacing : (dz, dy, dx) mm
+    level : float
+        Core level the markers were made at.
+
+    Returns
+    -------
+    markers : int32 ndarray, labels ``1..m``
+    m : int
+    report : RepairReport
+    """
+    rep = RepairReport(cores=n)
+    vv = float(np.prod(spacing))
+    sums = label_sums(markers, n, spacing=spacing)
+    _, length, width, _ = _shape_stats(sums)
+    count = sums[:, 0]
+    debris = count < 0.08 * model.core_voxels(level, vv)
+    rep.debris = int(debris.sum())
+    joined = ~debris & ((width > model.max_width(level)) | (length > 1.3 * model.core_length(level)))
+    lut = np.arange(n + 1, dtype=np.int32)
+    lut[1:][debris] = 0
+    next_label = n + 1
+    if joined.any():
+        objects = ndimage.find_objects(markers, max_label=n)
+        for i in np.flatnonzero(joined):
+            sl = objects[i]
+            if sl is None:
+                continue
+            # one voxel of margin so that the crop's distance is the full one
+            sl = tuple(slice(max(s.start - 1, 0), s.stop + 1) for s in sl)
+            crop = markers[sl]
+            comp = crop == i + 1
+            origin = tuple(s.start for s in sl)
+            pieces = _split(comp, np.asarray(distance[sl]), origin, level, model, spacing, vv)
+            if len(pieces) <= 1:
+                continue
+            rep.split += 1
+            rep.pieces += len(pieces)
+            crop[comp] = 0
+            for piece in pieces:
+                crop[piece] = next_label
+                next_label += 1
+        if next_label > n + 1:
+            lut = np.concatenate([lut, np.arange(n + 1, next_label, dtype=np.int32)])
+            sums = label_sums(markers, next_label - 1, spacing=spacing)
+    markers = lut[markers]
+    total = next_label - 1
+    sums[np.flatnonzero(debris)] = 0
+    merged_lut = _merge_fragments(markers, total, sums, distance, model, spacing, level, rep)
+    markers = merged_lut[markers]
+    rep.markers = int(merged_lut.max())
+    return markers, rep.markers, rep
+
+
+def _merge_fragments(markers, total, sums, distance, model, spacing, level, rep):
+    """Lookup table old label -> new consecutive label, after merging fragments."""
+    sums = np.array(sums[:total], dtype=np.float64)
+    alive = sums[:, 0] > 0
+    lut = np.zeros(total + 1, dtype=np.int32)
+    if not alive.any():
+        return lut
+    mom, length, width, axis = _shape_stats(np.where(alive[:, None], sums, 1.0))
+    lc = model.core_length(level)
+    short = alive & (length < 0.8 * lc)
+    uf = _UnionFind(total)
+    if short.any() and alive.sum() > 1:
+        ids = np.flatnonzero(alive)
+        tree = cKDTree(mom.centroid[ids])
+        pairs = tree.query_pairs(r=0.75 * model.length, output_type="ndarray")
+        pairs = ids[pairs] if len(pairs) else np.zeros((0, 2), dtype=int)
+        pairs = pairs[short[pairs[:, 0]] | short[pairs[:, 1]]]
+        cand = []
+        for i, j in pairs:
+            s = sums[i] + sums[j]
+            _, ln, wd, _ = _shape_stats(s[None])
+            if ln[0] <= 1.15 * lc and wd[0] <= model.max_width(level):
+                cand.append((wd[0], i, j))
+        cand.sort()
+        group = {i: sums[i].copy() for i in ids}
+        for _, i, j in cand:
+            ri, rj = uf.find(i), uf.find(j)
+            if ri == rj:
+                continue
+            s = group[ri] + group[rj]
+            _, ln, wd, _ = _shape_stats(s[None])
+            if ln[0] > 1.15 * lc or wd[0] > model.max_width(level):
+                continue
+            if not _joined_through_material(mom.centroid[i], mom.centroid[j], distance, spacing, model):
+                continue
+            uf.parent[rj] = ri
+            group[ri] = s
+            rep.merged += 1
+    roots = np.array([uf.find(i) for i in range(total)])
+    keep_roots = np.unique(roots[alive])
+    new_id = np.zeros(total, dtype=np.int32)
+    new_id[keep_roots] = np.arange(1, keep_roots.size + 1, dtype=np.int32)
+    lut[1:] = np.where(alive, new_id[roots], 0)
+    return lut
+
+
+def _joined_through_material(c0, c1, distance, spacing, model):
+    """True if the straight line between two centroids stays deep inside rod material."""
+    sp = np.asarray(spacing)
+    n = int(np.ceil(np.linalg.norm((c1 - c0) / sp))) + 2
+    t = np.linspace(0.0, 1.0, n)
+    pts = c0[None] + t[:, None] * (c1 - c0)[None]
+    idx = np.floor(pts / sp).astype(int)
+    idx = np.clip(idx, 0, np.array(distance.shape) - 1)
+    d = distance[idx[:, 0], idx[:, 1], idx[:, 2]]
+    return bool(d.min() > 0.4 * model.radius)
