@@ -125,8 +125,18 @@ def _ring_fit(frac, spacing_yx):
         if keep.sum() < 30:
             break
         cy, cx, r, rms = fit_circle(py[keep], px[keep])
+    # A wall: a closed thin ring around an interior that is not itself solid.
+    pix = 0.5 * (dy + dx)
+    on_circle = np.abs(np.hypot(py - cy, px - cx) - r) < 2.0 * pix
+    if rms > 1.5 * pix or on_circle.mean() < 0.7 or r < 0.25 * min(ny * dy, nx * dx):
+        return None
+    yy = (np.arange(ny) + 0.5)[:, None] * dy - cy
+    xx = (np.arange(nx) + 0.5)[None, :] * dx - cx
+    inside = (yy**2 + xx**2) < (0.85 * r) ** 2
+    if not inside.any() or ring[inside].mean() > 0.2:
+        return None
     # The edge points are ring pixel centres: the edge is half a pixel further in.
-    return cy, cx, r - 0.5 * 0.5 * (dy + dx), rms
+    return cy, cx, r - 0.5 * pix, rms
 
 
 def find_container(data, spacing, threshold, *, radius=None, center=None, n_slabs: int = 8) -> Container:

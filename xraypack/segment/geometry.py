@@ -216,12 +216,12 @@ def rod_geometry(labels, n=None, *, spacing=(1.0, 1.0, 1.0), radius_hint=None,
                  shape: str = "cylinder") -> RodGeometry:
     """Centre, axis, length and diameter of every label, as rods.
 
-    A first pass gives each label's centroid and principal axis; a second pass
-    keeps only voxels within ``1.3 a`` of that axis (voxels flooded in from a
-    touching neighbour are dropped) and recomputes the moments, from which the
-    length follows (:func:`length_from_variance`); a third pass measures the
-    mean squared distance from the axis on the middle half of each rod, giving
-    the diameter.
+    A first pass gives each label's centroid and principal axis; two more keep
+    only voxels within ``1.3 a`` and then ``0.9 a`` of the axis found so far
+    (voxels flooded in from a touching neighbour lie near the rod's surface)
+    and give the centre and axis; a last pass measures, about that axis, the
+    axial variance (length, :func:`length_from_variance`) and the mean squared
+    distance from the axis on the middle half of the rod (diameter).
 
     Parameters
     ----------
@@ -257,33 +257,48 @@ def rod_geometry(labels, n=None, *, spacing=(1.0, 1.0, 1.0), radius_hint=None,
         r2 = dz * dz + dy * dy + dx * dx - s * s
         return i, s, r2
 
-    def near_axis(lab, z, y, x):
-        i, s, r2 = project(lab, z, y, x, c1, axis)
-        return r2 <= (1.3 * a_trim[i]) ** 2
+    def trimmed(c, u, factor, fallback):
+        def keep(lab, z, y, x):
+            i, s, r2 = project(lab, z, y, x, c, u)
+            return r2 <= (factor * a_trim[i]) ** 2
 
-    m2 = label_moments(labels, n, spacing=spacing, mask_fn=near_axis)
-    bad = m2.count < 0.5 * m1.count
-    m2.count[bad], m2.centroid[bad], m2.cov[bad] = m1.count[bad], m1.centroid[bad], m1.cov[bad]
-    w2, axis2 = m2.principal()
-    c2 = m2.centroid
-    half = 0.5 * np.sqrt(12.0 * np.maximum(w2[:, 0], 0.0))
+        m = label_moments(labels, n, spacing=spacing, mask_fn=keep)
+        bad = m.count < 0.3 * fallback.count
+        m.count[bad], m.centroid[bad], m.cov[bad] = fallback.count[bad], fallback.centroid[bad], fallback.cov[bad]
+        return m
 
-    # Third pass: <r^2> on the middle half (|s| < L/4) and <r^2> on the whole label.
+    # Drop voxels flooded in from touching neighbours: first loosely (1.3 a),
+    # then to the inside of the rod (0.9 a), which no contact reaches.
+    m2 = trimmed(c1, axis, 1.3, m1)
+    _, axis2 = m2.principal()
+    m3 = trimmed(m2.centroid, axis2, 0.9, m2)
+    _, axis3 = m3.principal()
+    c3 = m3.centroid
+
+    # Last pass, about the final axis: axial variance (r < 1.3 a) for the
+    # length, <r^2> on the middle half for the diameter, <r^2> of all voxels.
+    half = 0.5 * np.sqrt(12.0 * np.maximum(m3.principal()[0][:, 0], 0.0))
     m = n + 1
-    acc = np.zeros((4, m))
+    acc = np.zeros((7, m))
     for lab, z, y, x in _iter_labelled(labels, spacing):
-        i, s, r2 = project(lab, z, y, x, c2, axis2)
-        mid = (np.abs(s) < 0.5 * half[i]) & (r2 <= (1.3 * a_trim[i]) ** 2)
+        i, s, r2 = project(lab, z, y, x, c3, axis3)
+        near = r2 <= (1.3 * a_trim[i]) ** 2
+        mid = (np.abs(s) < 0.5 * half[i]) & near
         acc[0] += np.bincount(lab[mid], minlength=m)[:m]
         acc[1] += np.bincount(lab[mid], weights=r2[mid], minlength=m)[:m]
         acc[2] += np.bincount(lab, minlength=m)[:m]
         acc[3] += np.bincount(lab, weights=r2, minlength=m)[:m]
+        acc[4] += np.bincount(lab[near], minlength=m)[:m]
+        acc[5] += np.bincount(lab[near], weights=s[near], minlength=m)[:m]
+        acc[6] += np.bincount(lab[near], weights=s[near] ** 2, minlength=m)[:m]
     with np.errstate(invalid="ignore", divide="ignore"):
         r2_mid = acc[1, 1:] / acc[0, 1:]
         r2_all = acc[3, 1:] / acc[2, 1:]
+        var_s = acc[6, 1:] / acc[4, 1:] - (acc[5, 1:] / acc[4, 1:]) ** 2
     r2_mid = np.where(acc[0, 1:] > 0, r2_mid, perp)
+    var_s = np.where(acc[4, 1:] > 0, var_s, w[:, 0])
     a = np.sqrt(2.0 * np.maximum(r2_mid, 0.0))
-    length = length_from_variance(w2[:, 0], a, shape)
+    length = length_from_variance(var_s, a, shape)
     voxel_volume = float(np.prod(spacing))
     with np.errstate(invalid="ignore", divide="ignore"):
         model_volume = np.pi * a * a * length
@@ -292,6 +307,6 @@ def rod_geometry(labels, n=None, *, spacing=(1.0, 1.0, 1.0), radius_hint=None,
         fill = m1.count * voxel_volume / model_volume
         residual = np.abs(np.sqrt(2.0 * np.maximum(r2_all, 0.0)) - a) / a
     return RodGeometry(
-        center=c2, axis=axis2, length=length, diameter=2.0 * a, n_voxels=m1.count,
+        center=c3, axis=axis3, length=length, diameter=2.0 * a, n_voxels=m1.count,
         fill=fill, residual=residual, edge=touches_edge(labels, n),
     )

@@ -33,7 +33,7 @@ from .markers import CORE_LEVEL, _FACES
 __all__ = ["RodModel", "repair_markers"]
 
 #: Core levels tried, in turn, when splitting a joined core.
-SPLIT_LEVELS = (0.68, 0.76, 0.84, 0.92)
+SPLIT_LEVELS = (0.68, 0.76, 0.84)
 
 
 @dataclass
@@ -102,8 +102,10 @@ def _split(comp, dist, origin, level, model, spacing, vv):
         lab, k = ndimage.label(sub, structure=_FACES)
         if k < 2:
             continue
-        sizes = np.bincount(lab.ravel())[1:]
-        big = np.flatnonzero(sizes >= max(0.1 * model.core_voxels(lv, vv), 3))
+        # Pieces long enough to be a rod's core at this level; crumbs are left
+        # to the flood.
+        _, plen, _, _ = _shape_stats(label_sums(lab, k, spacing=spacing))
+        big = np.flatnonzero(plen >= 0.4 * model.core_length(lv))
         if big.size >= 2:
             out = []
             for b in big:
