@@ -1,0 +1,223 @@
+"""Rod table -> partial-volume fraction of rod material in every voxel.
+
+:func:`render_volume` is the core of the renderer; :mod:`xraypack.synth.ct`
+adds what a scanner adds. The grid and its mapping to the container frame are
+defined in :mod:`xraypack.synth.grid`.
+
+The cost is proportional to the number of rods times the voxels near each rod:
+the volume is worked through in slabs of z-planes, every plane visits only the
+rods that reach it, and within a plane only the rod's bounding rectangle at that
+height (the planes run in parallel, so no two threads write the same voxel).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InputError
+from ..rodtable import RodTable
+from ..volume import Volume, check_voxel_size
+from . import _kernels
+from .grid import Grid, default_grid, rod_bounds
+
+__all__ = ["render_volume", "RodArrays", "render_slab", "label_dtype"]
+
+#: z-planes rendered at a time (bounds the labels' work arrays).
+SLAB = 64
+
+
+@dataclass
+class RodArrays:
+    """The rods of a table as the kernel's float64 arrays (periodic images included)."""
+
+    centers: np.ndarray
+    axes: np.ndarray
+    half: np.ndarray
+    radius: np.ndarray
+    capsule: bool
+    z_lo: np.ndarray
+    z_hi: np.ndarray
+    index: np.ndarray  # row of the table each entry is an image of
+
+    @classmethod
+    def from_table(cls, table: RodTable) -> "RodArrays":
+        lo, hi = rod_bounds(table)
+        centers = table.centers.copy()
+        index = np.arange(table.n)
+        if table.is_periodic:
+            centers, index, lo, hi = _periodic_images(table, lo, hi)
+        return cls(
+            centers=np.ascontiguousarray(centers, dtype=np.float64),
+            axes=np.ascontiguousarray(table.axes[index], dtype=np.float64),
+            half=np.ascontiguousarray(table.segment_half_lengths()[index], dtype=np.float64),
+            radius=np.ascontiguousarray(0.5 * table.diameters[index], dtype=np.float64),
+            capsule=table.shape == "spherocylinder",
+            z_lo=lo[:, 2].copy(), z_hi=hi[:, 2].copy(), index=index,
+        )
+
+    @property
+    def n(self) -> int:
+        return len(self.centers)
+
+
+def _periodic_images(table: RodTable, lo, hi):
+    """Every periodic image of every rod that reaches into the box [-S/2, S/2]^2 x [0, S]."""
+    size = float(table.meta["box_size"])
+    box_lo = np.array([-0.5 * size, -0.5 * size, 0.0])
+    box_hi = box_lo + size
+    shifts = np.array([[i, j, k] for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)], float) * size
+    keep_c, keep_i, keep_lo, keep_hi = [], [], [], []
+    for s in shifts:
+        inside = np.all((lo + s < box_hi) & (hi + s > box_lo), axis=1)
+        idx = np.flatnonzero(inside)
+        keep_c.append(table.centers[idx] + s)
+        keep_i.append(idx)
+        keep_lo.append(lo[idx] + s)
+        keep_hi.append(hi[idx] + s)
+    return (np.concatenate(keep_c), np.concatenate(keep_i), np.concatenate(keep_lo),
+            np.concatenate(keep_hi))
+
+
+def label_dtype(n_rods: int):
+    """uint16 for up to 65535 rods, else uint32 (label 0 is background)."""
+    return np.uint16 if n_rods < 65535 else np.uint32
+
+
+def _check_inside(table: RodTable, grid: Grid) -> None:
+    """InputError if some rod reaches outside the grid."""
+    if table.is_periodic:
+        return
+    lo, hi = rod_bounds(table)
+    g_lo, g_hi = grid.lower, grid.upper
+    tol = 1e-9 * float(np.max(np.abs(np.concatenate([g_lo, g_hi]))) + 1.0)
+    out = np.any(lo < g_lo - tol, axis=1) | np.any(hi > g_hi + tol, axis=1)
+    if np.any(out):
+        r = int(np.flatnonzero(out)[0])
+        raise InputError(
+            f"rod table: {int(out.sum())} rod(s) reach outside the volume (first: id {int(table.ids[r])}, "
+            f"extent x,y,z {np.round(lo[r], 4).tolist()} to {np.round(hi[r], 4).tolist()} mm; "
+            f"volume {np.round(g_lo, 4).tolist()} to {np.round(g_hi, 4).tolist()} mm)"
+        )
+
+
+def _plane_lists(rods: RodArrays, grid: Grid, k0: int, k1: int):
+    """CSR lists of the rods whose voxels may lie in each plane k0 <= k < k1."""
+    dz = grid.voxel_size[0]
+    z0 = grid.origin[0]
+    half_diag = 0.5 * float(np.sqrt(np.sum(np.square(grid.voxel_size))))
+    kmin = np.ceil((rods.z_lo - half_diag - z0) / dz - 0.5).astype(np.int64)
+    kmax = np.floor((rods.z_hi + half_diag - z0) / dz - 0.5).astype(np.int64)
+    kmin = np.maximum(kmin, k0)
+    kmax = np.minimum(kmax, k1 - 1)
+    valid = np.flatnonzero(kmax >= kmin)
+    counts = kmax[valid] - kmin[valid] + 1
+    rod_of = np.repeat(valid, counts)
+    starts = np.repeat(np.cumsum(counts) - counts, counts)
+    plane_of = np.repeat(kmin[valid], counts) + (np.arange(rod_of.size) - starts) - k0
+    order = np.argsort(plane_of, kind="stable")
+    ptr = np.zeros(k1 - k0 + 1, dtype=np.int64)
+    np.cumsum(np.bincount(plane_of, minlength=k1 - k0), out=ptr[1:])
+    return ptr, np.ascontiguousarray(rod_of[order], dtype=np.int64)
+
+
+def render_slab(rods: RodArrays, grid: Grid, k0: int, k1: int, out: np.ndarray, *,
+                labels: np.ndarray | None = None, supersample: int = 4) -> None:
+    """Render planes ``k0 <= k < k1`` into `out` (float32, shape ``(k1 - k0, ny, nx)``).
+
+    Adds each rod's fraction and clips the sum at 1 (overlapping rods do not
+    make denser material). With `labels` (same shape, integer), sets the label
+    ``table row + 1`` of the deepest rod containing each voxel centre.
+    """
+    ptr, plane_rods = _plane_lists(rods, grid, k0, k1)
+    want = labels is not None
+    if want:
+        lab = np.zeros(out.shape, dtype=np.int32)
+        depth = np.zeros(out.shape, dtype=np.float32)
+    else:
+        lab = np.zeros((1, 1, 1), dtype=np.int32)
+        depth = np.zeros((1, 1, 1), dtype=np.float32)
+    _kernels.render_planes(
+        out, lab, depth, k0, np.asarray(grid.origin, dtype=np.float64),
+        np.asarray(grid.voxel_size, dtype=np.float64), rods.centers, rods.axes, rods.half,
+        rods.radius, rods.capsule, ptr, plane_rods, int(supersample), want,
+    )
+    np.minimum(out, 1.0, out=out)
+    if want:
+        # kernel labels are image rows + 1; map periodic images to their table row
+        rows = np.concatenate([[0], rods.index + 1])
+        labels[...] = rows[lab]
+
+
+def resolve_grid(table: RodTable, voxel_size, shape=None, origin=None, *, margin=None,
+                 wall: float = 0.0, floor: float | None = None) -> Grid:
+    """The grid asked for: `shape` and `origin` if given, else :func:`default_grid`'s."""
+    vs = check_voxel_size(voxel_size, name="voxel_size")
+    if shape is None and origin is None:
+        return default_grid(table, vs, margin=margin, wall=wall, floor=floor)
+    if shape is None:
+        raise InputError("shape: must be given with origin (nz, ny, nx)")
+    shape = tuple(int(n) for n in shape)
+    if origin is None:
+        # axis at the x-y centre, floor at the bottom of slice 0
+        origin = (0.0, -0.5 * shape[1] * vs[1], -0.5 * shape[2] * vs[2])
+    return Grid(shape, vs, origin)
+
+
+def render_volume(table: RodTable, *, voxel_size, shape=None, origin=None, margin=None,
+                  labels: bool = False, supersample: int = 4):
+    """Partial-volume fraction of rod material in every voxel.
+
+    Parameters
+    ----------
+    table : RodTable
+        Rods in the container frame, flat-ended cylinders or spherocylinders
+        (``table.shape``); a periodic box (``meta['geometry'] ==
+        'periodic_box'``) is rendered with its periodic images.
+    voxel_size : float or (dz, dy, dx)
+        mm (anisotropic allowed).
+    shape : (nz, ny, nx), optional
+        Default: the container plus `margin` (:func:`~xraypack.synth.grid.default_grid`).
+    origin : (z0, y0, x0), optional
+        mm, the outer corner of voxel (0, 0, 0); voxel ``(k, j, i)`` has its
+        centre at ``z = z0 + (k + 0.5) dz``, ``y = y0 + (j + 0.5) dy``,
+        ``x = x0 + (i + 0.5) dx``. Default with `shape`: the container axis at
+        the x-y centre and ``z0 = 0``.
+    margin : float, optional
+        mm of air around the container for the default shape (two voxels).
+    labels : bool, optional
+        Also return the ground-truth label volume.
+    supersample : int, optional
+        Sub-voxels per edge in voxels cut by a rod surface (default 4).
+
+    Returns
+    -------
+    volume : Volume
+        float32 ``(nz, ny, nx)`` fraction in [0, 1] (overlaps clipped at 1).
+        Its grid is ``resolve_grid(table, voxel_size, shape, origin)``.
+    labels : ndarray, only if `labels`
+        uint16 (uint32 beyond 65534 rods): voxel whose centre is inside rod
+        ``i`` (table row) is ``i + 1``; 0 elsewhere; the deepest rod wins
+        where rods overlap.
+
+    Raises
+    ------
+    InputError
+        No rods, a bad voxel size or shape, or a rod reaching outside the volume.
+    """
+    if table.n == 0:
+        raise InputError("rod table: has no rods to render")
+    if int(supersample) < 1:
+        raise InputError(f"supersample: must be a positive integer, got {supersample!r}")
+    grid = resolve_grid(table, voxel_size, shape, origin, margin=margin)
+    _check_inside(table, grid)
+    rods = RodArrays.from_table(table)
+    out = np.zeros(grid.shape, dtype=np.float32)
+    lab = np.zeros(grid.shape, dtype=label_dtype(table.n)) if labels else None
+    for k0 in range(0, grid.shape[0], SLAB):
+        k1 = min(k0 + SLAB, grid.shape[0])
+        render_slab(rods, grid, k0, k1, out[k0:k1],
+                    labels=None if lab is None else lab[k0:k1], supersample=supersample)
+    vol = Volume(data=out, voxel_size=grid.voxel_size, path=None, voxel_size_source="option")
+    return (vol, lab) if labels else vol
