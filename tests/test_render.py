@@ -1,0 +1,352 @@
+"""3D rendering: the glyph mesh (exact geometry) and rendered PNGs of known scenes.
+
+Off-screen OpenGL is probed in a subprocess first (a missing libEGL or Mesa DRI
+driver can kill the process); without it ``test_offscreen_rendering_works``
+fails with the reason and the other rendering tests are skipped.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import ROOT
+from xraypack import render
+from xraypack.errors import InputError
+from xraypack.rodtable import RodTable
+
+pytestmark = pytest.mark.render
+
+
+@pytest.fixture(scope="session")
+def gl():
+    ok, message = render.probe_rendering()
+    if not ok:
+        pytest.skip(f"off-screen rendering unavailable: {message}")
+    return message
+
+
+def test_offscreen_rendering_works():
+    ok, message = render.probe_rendering()
+    assert ok, message
+
+
+def _table(centers, axes, *, lengths=12.0, diameters=2.0, shape="cylinder", radius=10.0,
+           height=40.0, **kw):
+    n = len(centers)
+    return RodTable(centers=centers, axes=axes, lengths=np.broadcast_to(lengths, n),
+                    diameters=np.broadcast_to(diameters, n), shape=shape, container_radius=radius,
+                    container_height=height, source="synthetic", **kw)
+
+
+def _random_table(rng, n, shape):
+    lengths = rng.uniform(3, 9, n)
+    diam = rng.uniform(0.5, 1.5, n) if shape == "cylinder" else rng.uniform(0.5, 1.0, n) * np.minimum(lengths, 1.5)
+    return _table(rng.uniform(-5, 5, (n, 3)) + [0, 0, 20], rng.normal(size=(n, 3)), lengths=lengths,
+                  diameters=diam, shape=shape)
+
+
+# ------------------------------------------------------------ glyph mesh
+@pytest.mark.parametrize("shape, res, per_rod", [
+    ("cylinder", 16, 16 + 2),            # side quads + two flat caps
+    ("cylinder", 5, 5 + 2),
+    ("spherocylinder", 16, 16 * (1 + 2 * 3 + 2)),  # side + 4 rings - 1 of quads + a triangle fan, per cap
+    ("spherocylinder", 8, 8 * (1 + 2 * 1 + 2)),
+])
+def test_glyph_mesh_cell_count(rng, shape, res, per_rod):
+    table = _random_table(rng, 37, shape)
+    mesh = render.rods_mesh(table, resolution=res)
+    assert mesh.n_cells == 37 * per_rod
+    assert np.array_equal(np.bincount(mesh.cell_data["rod"]), np.full(37, per_rod))
+
+
+def test_cylinder_glyph_geometry_is_exact(rng):
+    """Every point is on the rim of an end disc: radius a from the axis, at +-L/2."""
+    table = _random_table(rng, 50, "cylinder")
+    mesh = render.rods_mesh(table, resolution=12)
+    pts = np.asarray(mesh.points, dtype=float).reshape(50, -1, 3)
+    d = pts - table.centers[:, None]
+    along = np.einsum("npk,nk->np", d, table.axes)
+    radial = np.linalg.norm(d - along[..., None] * table.axes[:, None], axis=2)
+    half = table.lengths[:, None] / 2
+    a = table.diameters[:, None] / 2
+    np.testing.assert_allclose(np.abs(along), np.broadcast_to(half, along.shape), atol=2e-5 * 40)
+    np.testing.assert_allclose(radial, np.broadcast_to(a, radial.shape), rtol=1e-5, atol=1e-5)
+
+
+def test_cylinder_mesh_volume_is_the_inscribed_prism():
+    # A closed n-gon prism of circumradius a and length L has volume (n/2) a^2 sin(2 pi / n) L.
+    table = _table([[0, 0, 20.0], [3, -2, 5.0]], [[1, 2, 3], [0, 0, 1]], lengths=[12.0, 7.0],
+                   diameters=[2.0, 3.0])
+    for n in (6, 32):
+        mesh = render.rods_mesh(table, resolution=n).triangulate()
+        expected = sum(n / 2 * (d / 2) ** 2 * np.sin(2 * np.pi / n) * L for d, L in ((2.0, 12.0), (3.0, 7.0)))
+        assert mesh.volume == pytest.approx(expected, rel=1e-5)
+
+
+def test_capsule_points_lie_at_radius_a_from_the_segment(rng):
+    table = _random_table(rng, 40, "spherocylinder")
+    mesh = render.rods_mesh(table, resolution=16)
+    pts = np.asarray(mesh.points, dtype=float).reshape(40, -1, 3)
+    h = table.segment_half_lengths()
+    d = pts - table.centers[:, None]
+    s = np.clip(np.einsum("npk,nk->np", d, table.axes), -h[:, None], h[:, None])
+    dist = np.linalg.norm(d - s[..., None] * table.axes[:, None], axis=2)
+    np.testing.assert_allclose(dist, np.broadcast_to(table.diameters[:, None] / 2, dist.shape),
+                               rtol=1e-5, atol=1e-5)
+    # the tips reach exactly L/2 along the axis (the caps are included in the length)
+    along = np.einsum("npk,nk->np", d, table.axes)
+    np.testing.assert_allclose(along.max(axis=1), table.lengths / 2, rtol=1e-5)
+    np.testing.assert_allclose(along.min(axis=1), -table.lengths / 2, rtol=1e-5)
+
+
+def test_capsule_mesh_volume_converges_to_spherocylinder_volume():
+    table = _table([[0, 0, 20.0]], [[0.3, 0.1, 1]], lengths=[10.0], diameters=[2.0], shape="spherocylinder")
+    mesh = render.rods_mesh(table, resolution=64).triangulate()
+    assert mesh.volume == pytest.approx(table.volumes()[0], rel=5e-3)
+    assert mesh.volume < table.volumes()[0]  # inscribed
+
+
+def test_outward_normals(rng):
+    """Point normals point away from the axis segment (outward)."""
+    for shape in ("cylinder", "spherocylinder"):
+        table = _random_table(rng, 10, shape)
+        mesh = render.rods_mesh(table, resolution=12)
+        pts = np.asarray(mesh.points, dtype=float).reshape(10, -1, 3)
+        nrm = np.asarray(mesh.point_data["Normals"], dtype=float).reshape(10, -1, 3)
+        out = pts - table.centers[:, None]
+        np.testing.assert_allclose(np.linalg.norm(nrm, axis=2), 1.0, rtol=1e-5)
+        assert np.all(np.einsum("npk,npk->np", nrm, out) > 0)
+        # cell winding agrees with the normals (VTK's own cell normals)
+        cn = mesh.compute_normals(cell_normals=True, point_normals=False, auto_orient_normals=False,
+                                  consistent_normals=False, split_vertices=False)
+        centres = np.asarray(cn.cell_centers().points, dtype=float)
+        rod = cn.cell_data["rod"]
+        outward = np.einsum("ck,ck->c", cn.cell_data["Normals"], centres - table.centers[rod])
+        assert np.all(outward > 0)
+
+
+def test_colors_per_rod():
+    table = _table([[0, 0, 5.0], [1, 1, 30.0]], [[1, 0, 0], [0, 0.6, 0.8]])
+    uz = render.rods_mesh(table, color_by="uz").point_data["color"]
+    p = len(uz) // 2
+    np.testing.assert_allclose(uz[:p], 0.0)
+    np.testing.assert_allclose(uz[p:], 0.8)
+    rgb = render.rods_mesh(table, color_by="direction").point_data["color"]
+    assert rgb.shape == (2 * p, 3) and rgb.dtype == np.uint8
+    assert tuple(rgb[0]) == (255, 0, 0) and tuple(rgb[-1]) == (0, 153, 204)
+    z = render.rods_mesh(table, color_by="height").point_data["color"]
+    np.testing.assert_allclose(z[[0, -1]], [5.0, 30.0])
+    lab = render.rods_mesh(table, color_by="label").point_data["color"]
+    assert tuple(lab[0]) != tuple(lab[-1])
+
+
+def test_bad_options_raise_input_error(rng):
+    table = _random_table(rng, 3, "cylinder")
+    with pytest.raises(InputError, match="color_by"):
+        render.rods_mesh(table, color_by="bogus")
+    with pytest.raises(InputError, match="resolution"):
+        render.rods_mesh(table, resolution=2)
+    with pytest.raises(InputError, match="camera"):
+        render.plot_rods(table, camera="fisheye")
+    with pytest.raises(InputError, match="window_size"):
+        render.plot_rods(table, window_size=(0, 10))
+
+
+def test_empty_table_mesh():
+    table = _table(np.zeros((0, 3)), np.zeros((0, 3)))
+    mesh = render.rods_mesh(table)
+    assert mesh.n_points == 0 and mesh.n_cells == 0
+
+
+# -------------------------------------------------------- rendered scenes
+def _project(plotter, points):
+    """Pixel (row, col) of world points, from the camera's position, focus, up and view angle."""
+    cam = plotter.camera
+    w, h = plotter.window_size
+    pos, focal = np.array(cam.position), np.array(cam.focal_point)
+    fwd = (focal - pos) / np.linalg.norm(focal - pos)
+    right = np.cross(fwd, cam.up)
+    right /= np.linalg.norm(right)
+    up = np.cross(right, fwd)
+    d = np.asarray(points, dtype=float) - pos
+    depth = d @ fwd
+    t = np.tan(np.radians(cam.view_angle) / 2)
+    ndc_x = (d @ right) / (depth * t * (w / h))
+    ndc_y = (d @ up) / (depth * t)
+    return (1 - ndc_y) / 2 * h, (ndc_x + 1) / 2 * w
+
+
+# Three rods along x (red), y (green) and z (blue) when coloured by direction.
+THREE = dict(centers=[[0.0, 6.0, 30.0], [-6.0, -2.0, 20.0], [6.0, -4.0, 20.0]],
+             axes=[[1, 0, 0], [0, 1, 0], [0, 0, 1]])
+CHANNEL = {0: "red", 1: "green", 2: "blue"}
+
+
+def _dominant(img, row, col, channel, r=2):
+    patch = img[int(row) - r:int(row) + r + 1, int(col) - r:int(col) + r + 1].astype(float)
+    other = np.delete(patch, channel, axis=2).max(axis=2)
+    return float(np.mean((patch[..., channel] > 1.5 * other + 20)))
+
+
+@pytest.mark.parametrize("camera", ["side", "top", "oblique"])
+def test_three_rods_appear_where_the_camera_puts_them(gl, camera):
+    table = _table(**THREE)
+    plotter = render.plot_rods(table, color_by="direction", camera=camera, container=False,
+                               window_size=(400, 300))
+    img = plotter.screenshot(None, return_img=True)
+    assert img.shape == (300, 400, 3)
+    # not blank: the corners are background, and there is enough of each colour
+    assert np.all(img[:3, :3] == 255) and np.all(img[-3:, -3:] == 255)
+    for k in range(3):
+        row, col = _project(plotter, table.centers[k] + np.outer([-0.3, 0, 0.3], table.axes[k]) * 12)
+        for rr, cc in zip(row, col):
+            assert 5 < rr < 295 and 5 < cc < 395
+            frac = _dominant(img, rr, cc, k)
+            assert frac > 0.8, f"{camera}: rod along {'xyz'[k]} not {CHANNEL[k]} at pixel ({rr:.0f}, {cc:.0f})"
+    # and nothing of a rod's colour far from where its rod is projected
+    rows, cols = np.mgrid[0:300, 0:400]
+    for k in range(3):
+        seg = table.centers[k] + np.outer(np.linspace(-0.5, 0.5, 41), table.axes[k]) * 12
+        pr, pc = _project(plotter, seg)
+        near = np.min(np.hypot(rows[..., None] - pr, cols[..., None] - pc), axis=2)
+        other = np.delete(img.astype(float), k, axis=2).max(axis=2)
+        hit = img[..., k] > 1.5 * other + 20
+        assert hit.sum() > 30
+        assert near[hit].max() < 30, f"{camera}: {CHANNEL[k]} pixels {near[hit].max():.0f} px from the rod"
+    plotter.close()
+
+
+def _centroid(img, k):
+    other = np.delete(img.astype(float), k, axis=2).max(axis=2)
+    rows, cols = np.nonzero(img[..., k] > 1.5 * other + 20)
+    return rows.mean(), cols.mean()
+
+
+def test_camera_presets_look_the_documented_way(gl):
+    """side: along +y with z up (x to the right); top: down -z with y up (x to the right)."""
+    table = _table(**THREE)
+    side = render.plot_rods(table, color_by="direction", camera="side", container=False, window_size=(400, 300))
+    img = side.screenshot(None, return_img=True)
+    (rx, cx), (ry, cy), (rz, cz) = (_centroid(img, k) for k in range(3))
+    assert rx < min(ry, rz) - 40  # the x rod (z = 30) above the others (z = 20)
+    assert cy < 200 < cz  # the y rod (x = -6) left of the middle, the z rod (x = +6) right
+    assert abs(ry - rz) < 5  # both centred at z = 20
+    top = render.plot_rods(table, color_by="direction", camera="top", container=False, window_size=(400, 300))
+    img = top.screenshot(None, return_img=True)
+    (rx, cx), (ry, cy), (rz, cz) = (_centroid(img, k) for k in range(3))
+    assert rx < 150 < rz  # x rod at y = +6 in the upper half, z rod at y = -4 in the lower
+    assert cy < 200 < cz and abs(cx - 200) < 5  # y rod at x = -6 left, z rod at x = +6 right, x rod centred
+    side.close()
+    top.close()
+
+
+def test_cutaway_hides_rods_with_negative_y(gl):
+    # rod 0 at y = +6 (kept), rods 1 and 2 at y < 0 (hidden)
+    table = _table(**THREE)
+    plotter = render.plot_rods(table, color_by="direction", camera="side", cutaway=True,
+                               window_size=(400, 300))
+    img = plotter.screenshot(None, return_img=True)
+    for k in range(3):
+        other = np.delete(img.astype(float), k, axis=2).max(axis=2)
+        n_hit = int(np.sum(img[..., k] > 1.5 * other + 20))
+        assert (n_hit > 100) if k == 0 else (n_hit == 0), (k, n_hit)
+    plotter.close()
+
+
+def test_container_is_drawn_translucent(gl):
+    table = _table(**THREE)
+    with_c = render.plot_rods(table, color_by="direction", camera="side", window_size=(400, 300))
+    img = with_c.screenshot(None, return_img=True).astype(float)
+    without = render.plot_rods(table, color_by="direction", camera="side", container=False,
+                               window_size=(400, 300))
+    img0 = without.screenshot(None, return_img=True).astype(float)
+    # the tube spans x in [-10, 10] at mid height: tinted, not white, outside the rods
+    row, col = _project(with_c, [[-9.0, 0.0, 38.0]])
+    patch = img[int(row[0]) - 2:int(row[0]) + 3, int(col[0]) - 2:int(col[0]) + 3]
+    assert np.all(patch < 253) and np.all(img0[int(row[0]), int(col[0])] == 255)
+    # the rods still show through its front wall (translucent)
+    r, c = _project(with_c, [THREE["centers"][2]])
+    assert _dominant(img.astype(np.uint8), r[0], c[0], 2) > 0.8
+    with_c.close()
+    without.close()
+
+
+def test_render_png_writes_the_file(gl, tmp_path):
+    from PIL import Image
+
+    table = _table(**THREE, shape="spherocylinder")
+    out = render.render_png(table, tmp_path / "rods.png", window_size=(320, 240), color_by="height")
+    with Image.open(out) as im:
+        assert im.size == (320, 240)
+        arr = np.asarray(im.convert("RGB"))
+    assert (arr < 250).any(axis=2).mean() > 0.01
+    with pytest.raises(InputError, match="png"):
+        render.render_png(table, tmp_path / "rods.jpg")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["rods.png"]
+
+
+def test_cli_render(gl, tmp_path):
+    from PIL import Image
+
+    rods = tmp_path / "rods.csv"
+    _table(**THREE).write(rods)
+    out = tmp_path / "img.png"
+    proc = subprocess.run([sys.executable, "-m", "xraypack", "render", str(rods), "-o", str(out),
+                           "--size", "300,200", "--camera", "top", "--cutaway", "--color-by", "direction"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    with Image.open(out) as im:
+        assert im.size == (300, 200)
+    bad = subprocess.run([sys.executable, "-m", "xraypack", "render", str(rods), "-o", str(tmp_path / "b.png"),
+                          "--size", "300"], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "--size" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "b.png").exists()
+
+
+# ----------------------------------------------------------- label surfaces
+def _two_blobs():
+    labels = np.zeros((20, 24, 30), dtype=np.int32)
+    zz, yy, xx = np.mgrid[:20, :24, :30]
+    labels[(zz - 10) ** 2 + (yy - 12) ** 2 + (xx - 8) ** 2 < 25] = 3
+    labels[(np.abs(zz - 10) < 4) & (np.abs(yy - 12) < 3) & (np.abs(xx - 21) < 6)] = 7
+    return labels
+
+
+def test_labels_mesh_sits_where_the_voxels_are():
+    labels = _two_blobs()
+    vs, origin = (0.5, 0.25, 0.2), (10.0, -3.0, -3.0)
+    surf = render.labels_mesh(labels, vs, origin_mm=origin, smoothing=False)
+    assert set(np.unique(surf.cell_data["label"])) == {3, 7}
+    # box label 7: voxels z 7..13, y 10..14, x 16..26; without smoothing the staircase
+    # surface runs through the midpoints between voxel centres, i.e. the voxel faces.
+    box = surf.extract_cells(np.flatnonzero(surf.cell_data["label"] == 7))
+    xmin, xmax, ymin, ymax, zmin, zmax = box.bounds
+    k0, k1, j0, j1, i0, i1 = 7, 14, 10, 15, 16, 27  # voxel index ranges (upper exclusive)
+    expected = (origin[2] + i0 * vs[2], origin[2] + i1 * vs[2], origin[1] + j0 * vs[1],
+                origin[1] + j1 * vs[1], origin[0] + k0 * vs[0], origin[0] + k1 * vs[0])
+    np.testing.assert_allclose((xmin, xmax, ymin, ymax, zmin, zmax), expected, atol=1e-6)
+
+
+def test_labels_mesh_region_and_errors():
+    labels = _two_blobs()
+    surf = render.labels_mesh(labels, 1.0, region_mm=((0, 20), (0, 24), (15, 30)))
+    assert set(np.unique(surf.cell_data["label"])) == {7}
+    with pytest.raises(InputError, match="labels"):
+        render.labels_mesh(labels[0], 1.0)
+    with pytest.raises(InputError, match="region_mm"):
+        render.labels_mesh(labels, 1.0, region_mm=((100, 200), (0, 1), (0, 1)))
+    with pytest.raises(InputError, match="voxel"):
+        render.labels_mesh(labels, -1.0)
+
+
+def test_render_labels_png(gl, tmp_path):
+    from PIL import Image
+
+    out = render.render_labels_png(_two_blobs(), 0.5, tmp_path / "labels.png", window_size=(200, 160))
+    with Image.open(out) as im:
+        arr = np.asarray(im.convert("RGB"))
+    assert arr.shape == (160, 200, 3) and (arr < 250).any(axis=2).mean() > 0.05

@@ -1,0 +1,64 @@
+"""``xraypack render``: draw the rods of a rod table in 3D."""
+
+from __future__ import annotations
+
+import sys
+
+from ..errors import InputError
+
+HELP = "draw the rods of a rod table in 3D, off screen, to PNG"
+DESCRIPTION = """Draw every rod of a rod table in 3D (cylinders, or capsules for
+spherocylinders, of their true size) inside a translucent container, off screen
+to a PNG file, or in an interactive window with --show.
+
+Colourings: uz (|u_z|, 0 horizontal .. 1 vertical), direction (|u_x|,|u_y|,|u_z|
+as RGB), height (z of the centre), label (one colour per rod id), none, or the
+name of any extra per-rod column of the table.
+
+Exit status 3 if off-screen rendering does not work on this machine (on
+Debian/Ubuntu install libegl1 and libgl1-mesa-dri)."""
+
+
+def _size(text: str) -> tuple[int, int]:
+    parts = text.lower().replace("x", ",").split(",")
+    try:
+        w, h = (int(p) for p in parts)
+    except ValueError:
+        raise InputError(f"--size: expected W,H in pixels (e.g. 800,800), got {text!r}") from None
+    return w, h
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("rods", help="rod table (CSV)")
+    parser.add_argument("-o", "--output", help="PNG file to write (required unless --show)")
+    parser.add_argument("--color-by", default="uz",
+                        help="uz, direction, height, label, none, or a column name (default: uz)")
+    parser.add_argument("--camera", default="oblique", choices=("oblique", "top", "side"),
+                        help="camera preset (default: oblique)")
+    parser.add_argument("--cutaway", action="store_true", help="hide rods with y < 0 to see inside")
+    parser.add_argument("--no-container", action="store_true", help="do not draw the container")
+    parser.add_argument("--size", default="800,800", help="image size W,H in pixels (default: 800,800)")
+    parser.add_argument("--resolution", type=int, default=16, help="points around each rod (default: 16)")
+    parser.add_argument("--show", action="store_true", help="open an interactive window (needs a display)")
+
+
+def run(args) -> int:
+    from .. import render
+    from ..rodtable import read_rod_table
+
+    if not args.output and not args.show:
+        raise InputError("-o/--output: give a PNG file name to write (or --show for a window)")
+    size = _size(args.size)
+    table = read_rod_table(args.rods)
+    opts = dict(color_by=args.color_by, camera=args.camera, cutaway=args.cutaway,
+                container=not args.no_container, window_size=size, resolution=args.resolution)
+    try:
+        if args.output:
+            path = render.render_png(table, args.output, **opts)
+            print(path)
+        if args.show:
+            render.plot_rods(table, off_screen=False, **opts).show()
+    except render.RenderingUnavailable as err:
+        sys.stderr.write(f"xraypack render: error: {err}\n")
+        return 3
+    return 0
