@@ -131,16 +131,16 @@ def test_outward_normals(rng):
 
 def test_colors_per_rod():
     table = _table([[0, 0, 5.0], [1, 1, 30.0]], [[1, 0, 0], [0, 0.6, 0.8]])
-    uz = render.rods_mesh(table, color_by="uz").point_data["color"]
+    uz = render.rods_mesh(table, color_by="uz").cell_data["color"]
     p = len(uz) // 2
     np.testing.assert_allclose(uz[:p], 0.0)
     np.testing.assert_allclose(uz[p:], 0.8)
-    rgb = render.rods_mesh(table, color_by="direction").point_data["color"]
+    rgb = render.rods_mesh(table, color_by="direction").cell_data["color"]
     assert rgb.shape == (2 * p, 3) and rgb.dtype == np.uint8
     assert tuple(rgb[0]) == (255, 0, 0) and tuple(rgb[-1]) == (0, 153, 204)
-    z = render.rods_mesh(table, color_by="height").point_data["color"]
+    z = render.rods_mesh(table, color_by="height").cell_data["color"]
     np.testing.assert_allclose(z[[0, -1]], [5.0, 30.0])
-    lab = render.rods_mesh(table, color_by="label").point_data["color"]
+    lab = render.rods_mesh(table, color_by="label").cell_data["color"]
     assert tuple(lab[0]) != tuple(lab[-1])
 
 

@@ -39,7 +39,7 @@ from .outputs import atomic_file
 __all__ = [
     "rods_mesh", "plot_rods", "render_png", "labels_mesh", "plot_labels", "render_labels_png",
     "probe_rendering", "require_rendering", "RenderingUnavailable", "CAMERAS", "COLOR_BY",
-    "glyph_template",
+    "glyph_template", "auto_resolution", "set_camera",
 ]
 
 #: Camera presets: direction from the focal point to the camera, and the view-up vector.
@@ -249,27 +249,32 @@ def _perpendicular_frames(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return e1, np.cross(u, e1)
 
 
-def rods_mesh(table, *, resolution: int = 16, color_by: str = "uz") -> "pv.PolyData":
+def auto_resolution(n_rods: int) -> int:
+    """Points around each rod by default: 16 up to 10000 rods, 8 beyond (a rod is a few pixels wide then)."""
+    return 16 if n_rods <= 10000 else 8
+
+
+def rods_mesh(table, *, resolution: int | None = None, color_by: str = "uz") -> "pv.PolyData":
     """All rods of a table as one surface mesh.
 
     Parameters
     ----------
     table : RodTable
     resolution : int, optional
-        Points around each rod's circumference.
+        Points around each rod's circumference (default :func:`auto_resolution`).
     color_by : str, optional
-        What the point data ``'color'`` holds (see the module docstring):
-        a scalar per point, or RGB bytes (shape (P, 3)) for ``'direction'``
-        and ``'label'``.
+        What the cell data ``'color'`` holds (see the module docstring): a
+        scalar per cell, or RGB bytes (shape (C, 3)) for ``'direction'`` and
+        ``'label'``.
 
     Returns
     -------
     pyvista.PolyData
         ``N * P`` points and ``N * C`` cells for a glyph of ``P`` points and
-        ``C`` cells; point data ``'Normals'`` and ``'color'``, cell data
-        ``'rod'`` (the row of the table each cell belongs to).
+        ``C`` cells, in float32; point data ``'Normals'``, cell data
+        ``'color'`` and ``'rod'`` (the row of the table each cell belongs to).
     """
-    tpl = glyph_template(table.shape, resolution)
+    tpl = glyph_template(table.shape, auto_resolution(table.n) if resolution is None else resolution)
     n, p = table.n, len(tpl["points"])
     u = table.axes
     if n == 0:
@@ -277,19 +282,30 @@ def rods_mesh(table, *, resolution: int = 16, color_by: str = "uz") -> "pv.PolyD
     a = 0.5 * table.diameters
     h = table.segment_half_lengths()
     e1, e2 = _perpendicular_frames(u)
-    basis = np.stack([e1, e2, u], axis=1)  # (N, 3 local, 3 world)
-    local = tpl["points"][None] * a[:, None, None]  # (N, P, 3)
-    pts = np.einsum("npk,nkw->npw", local, basis)
-    pts += table.centers[:, None, :] + tpl["sign"][None, :, None] * (h[:, None, None] * u[:, None, :])
-    nrm = np.einsum("pk,nkw->npw", tpl["normals"], basis)
+    basis = np.stack([e1, e2, u], axis=1).astype(np.float32)  # (N, 3 local, 3 world)
+    f32 = np.float32
+    # p = c + a (t1 e1 + t2 e2 + t3 u) + s h u for template point (t1, t2, t3) of end sign s;
+    # broadcast multiply-adds over (N, P, 3) in float32 (the GPU's precision).
+    t = tpl["points"].astype(f32)
+    sh = tpl["sign"].astype(f32)[None, :, None] * h.astype(f32)[:, None, None]  # (N, P, 1)
+    ae = [(a.astype(f32)[:, None] * basis[:, k])[:, None, :] for k in range(3)]  # a e_k, (N, 1, 3)
+    pts = t[None, :, 0, None] * ae[0]
+    pts += t[None, :, 1, None] * ae[1]
+    pts += (t[None, :, 2, None] * ae[2])
+    pts += sh * basis[:, None, 2, :]
+    pts += table.centers.astype(f32)[:, None, :]
+    tn = tpl["normals"].astype(f32)
+    nrm = tn[None, :, 0, None] * basis[:, None, 0]
+    nrm += tn[None, :, 1, None] * basis[:, None, 1]
+    nrm += tn[None, :, 2, None] * basis[:, None, 2]
     faces1 = tpl["faces"]
     mask = _index_mask(faces1)
-    faces = np.tile(faces1, n) + np.tile(mask, n) * np.repeat(np.arange(n, dtype=np.int64) * p, len(faces1))
-    mesh = pv.PolyData(pts.reshape(-1, 3).astype(np.float32), faces=faces)
-    mesh.point_data["Normals"] = nrm.reshape(-1, 3).astype(np.float32)
+    faces = (faces1[None, :] + mask[None, :] * (np.arange(n, dtype=np.int64) * p)[:, None]).ravel()
+    mesh = pv.PolyData(pts.reshape(-1, 3), faces=faces)
+    mesh.point_data["Normals"] = nrm.reshape(-1, 3)
     mesh.point_data.active_normals_name = "Normals"
     mesh.cell_data["rod"] = np.repeat(np.arange(n), tpl["n_cells"])
-    mesh.point_data["color"] = np.repeat(_rod_colors(table, color_by), p, axis=0)
+    mesh.cell_data["color"] = np.repeat(_rod_colors(table, color_by), tpl["n_cells"], axis=0)
     mesh.field_data["cells_per_rod"] = [tpl["n_cells"]]
     return mesh
 
@@ -394,7 +410,7 @@ def set_camera(plotter: "pv.Plotter", bounds, camera: str = "oblique") -> None:
 
 def plot_rods(table, *, color_by: str = "uz", camera: str = "oblique", cutaway: bool = False,
               container: bool = True, window_size=(800, 800), off_screen: bool = True,
-              resolution: int = 16, scalar_bar: bool = True) -> "pv.Plotter":
+              resolution: int | None = None, scalar_bar: bool = True) -> "pv.Plotter":
     """A plotter with the rods of a table (one mesh) and the container.
 
     Parameters
@@ -415,7 +431,7 @@ def plot_rods(table, *, color_by: str = "uz", camera: str = "oblique", cutaway: 
     off_screen : bool, optional
         False opens an interactive window on ``plotter.show()`` (needs a display).
     resolution : int, optional
-        Points around each rod.
+        Points around each rod (default: 16 up to 10000 rods, 8 beyond).
     scalar_bar : bool, optional
         Show the colour bar for scalar colourings.
 
@@ -441,7 +457,7 @@ def plot_rods(table, *, color_by: str = "uz", camera: str = "oblique", cutaway: 
             elif color_by == "height":
                 clim, cmap, title = (0.0, table.container_height), "plasma", f"z ({table.units})"
             else:
-                col = mesh.point_data["color"]
+                col = mesh.cell_data["color"]
                 clim, cmap, title = (float(col.min()), float(col.max()) or 1.0), "viridis", color_by
             plotter.add_mesh(mesh, scalars="color", cmap=cmap, clim=clim, **kw)
             if scalar_bar:

@@ -38,7 +38,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--cutaway", action="store_true", help="hide rods with y < 0 to see inside")
     parser.add_argument("--no-container", action="store_true", help="do not draw the container")
     parser.add_argument("--size", default="800,800", help="image size W,H in pixels (default: 800,800)")
-    parser.add_argument("--resolution", type=int, default=16, help="points around each rod (default: 16)")
+    parser.add_argument("--resolution", type=int, default=None,
+                        help="points around each rod (default: 16 up to 10000 rods, 8 beyond)")
     parser.add_argument("--show", action="store_true", help="open an interactive window (needs a display)")
 
 
