@@ -148,7 +148,26 @@ def _check_array(data: np.ndarray, where: str) -> None:
         raise InputError(f"{where}: has no voxels (shape {data.shape})")
 
 
-def read_volume(path, *, voxel_size=None, flip_z: bool = False, mmap: bool = True) -> Volume:
+def _resolve_crop(crop, shape, where):
+    """Crop as three (start, stop) pairs within `shape`; None keeps everything."""
+    if crop is None:
+        return [(0, n) for n in shape]
+    crop = tuple(crop) + (slice(None),) * (3 - len(tuple(crop)))
+    if len(crop) != 3:
+        raise InputError(f"crop: expected at most three slices (z, y, x), got {len(crop)}")
+    out = []
+    for axis, (sl, n) in enumerate(zip(crop, shape)):
+        if not isinstance(sl, slice) or sl.step not in (None, 1):
+            raise InputError(f"crop: axis {axis} must be a slice with step 1, got {sl!r}")
+        start, stop, _ = sl.indices(n)
+        if stop <= start:
+            raise InputError(f"{where}: crop {sl.start}:{sl.stop} on axis {'zyx'[axis]} is empty "
+                             f"(the volume has {n} voxels there)")
+        out.append((start, stop))
+    return out
+
+
+def read_volume(path, *, voxel_size=None, flip_z: bool = False, mmap: bool = True, crop=None) -> Volume:
     """Read a CT volume.
 
     Parameters
@@ -160,7 +179,12 @@ def read_volume(path, *, voxel_size=None, flip_z: bool = False, mmap: bool = Tru
     flip_z : bool, optional
         Reverse the slice order (when slice 0 is the top).
     mmap : bool, optional
-        Memory-map the file where it allows (uncompressed, contiguous).
+        Memory-map the file where it allows (uncompressed, contiguous): nothing
+        is read until used, so a stack larger than memory can be cropped.
+    crop : tuple of up to 3 slices (z, y, x), optional
+        Part of the volume to read (indices after `flip_z`). A memory-mapped
+        file is cropped without reading; otherwise only the slices (pages or
+        files) inside the crop are read.
 
     Returns
     -------
@@ -169,8 +193,8 @@ def read_volume(path, *, voxel_size=None, flip_z: bool = False, mmap: bool = Tru
     Raises
     ------
     InputError
-        Missing file, no pages, not 3-D, RGB, an unsupported dtype, or no voxel
-        size in the metadata nor given.
+        Missing file, no pages, not 3-D, RGB, an unsupported dtype, an empty
+        crop, NaNs, or no voxel size in the metadata nor given.
     """
     import tifffile
 
@@ -179,6 +203,12 @@ def read_volume(path, *, voxel_size=None, flip_z: bool = False, mmap: bool = Tru
     if not path.exists():
         raise InputError(f"{where}: no such file or folder")
     meta_vs = None
+
+    def z_range(nz):
+        z_only = (tuple(crop)[0],) if crop is not None else None
+        z0, z1 = _resolve_crop(z_only, (nz, 1, 1), where)[0]
+        return (nz - z1, nz - z0) if flip_z else (z0, z1)
+
     if path.is_dir():
         files = sorted(
             (p for p in path.iterdir() if p.suffix.lower() in (".tif", ".tiff")), key=_natural_key
@@ -188,7 +218,11 @@ def read_volume(path, *, voxel_size=None, flip_z: bool = False, mmap: bool = Tru
         try:
             with tifffile.TiffFile(files[0]) as tif:
                 meta_vs = _metadata_voxel_size(tif)
-            data = tifffile.imread([str(f) for f in files])
+                first_shape = tif.series[0].shape
+            z0, z1 = z_range(len(files))
+            data = tifffile.imread([str(f) for f in files[z0:z1]])
+            if z1 - z0 == 1 and data.ndim == len(first_shape):
+                data = data[None]
         except (tifffile.TiffFileError, ValueError, OSError) as err:
             raise InputError(f"{where}: cannot read the slices ({err})") from None
     else:
@@ -205,7 +239,14 @@ def read_volume(path, *, voxel_size=None, flip_z: bool = False, mmap: bool = Tru
                     except (ValueError, OSError):
                         data = None
                 if data is None:
-                    data = series.asarray()
+                    shp = series.shape
+                    if crop is not None and len(shp) == 3 and len(series.pages) == shp[0]:
+                        z0, z1 = z_range(shp[0])
+                        data = tif.asarray(key=range(z0, z1), series=0).reshape((z1 - z0,) + shp[1:])
+                        crop = (slice(None),) + tuple(crop)[1:]
+                        flip_crop_done = True
+                    else:
+                        data = series.asarray()
         except InputError:
             raise
         except (tifffile.TiffFileError, ValueError, OSError, IndexError) as err:
@@ -213,6 +254,13 @@ def read_volume(path, *, voxel_size=None, flip_z: bool = False, mmap: bool = Tru
     if data.ndim == 4 and data.shape[1] in (3, 4) and data.shape[-1] not in (3, 4):
         raise InputError(f"{where}: has several channels {data.shape}; expected a grey-value stack")
     _check_array(data, where)
+    if flip_z:
+        data = data[::-1]
+    if crop is not None:
+        if path.is_dir() or "flip_crop_done" in locals():
+            crop = (slice(None),) + tuple(crop)[1:]
+        (z0, z1), (y0, y1), (x0, x1) = _resolve_crop(crop, data.shape, where)
+        data = data[z0:z1, y0:y1, x0:x1]
     if data.dtype.kind == "f" and not np.all(np.isfinite(data)):
         raise InputError(f"{where}: float volume contains NaN or infinite values")
     if voxel_size is not None:
@@ -221,8 +269,6 @@ def read_volume(path, *, voxel_size=None, flip_z: bool = False, mmap: bool = Tru
         vs, source = check_voxel_size(meta_vs, name=f"{where} metadata voxel size"), "metadata"
     else:
         raise InputError(f"{where}: no voxel size in the TIFF metadata; give --voxel-size MM")
-    if flip_z:
-        data = data[::-1]
     return Volume(data=data, voxel_size=vs, path=path, voxel_size_source=source)
 
 

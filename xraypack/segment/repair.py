@@ -87,14 +87,19 @@ def _crop_sums(mask, origin, spacing):
 
 
 def _split(comp, dist, origin, level, model, spacing, vv):
-    """Pieces (boolean crops) of one core that fit the rod model."""
+    """Pieces of one core that fit the rod model.
+
+    ``comp`` is a boolean crop (one voxel of margin) of the core, ``dist`` the
+    distance map on the same crop, ``origin`` the crop's corner (voxels).
+    Returns a list of index tuples ``(kk, jj, ii)`` into the crop.
+    """
     sums, (z, y, x) = _crop_sums(comp, origin, spacing)
     if sums[0] == 0:
         return []
     _, length, width, axis = _shape_stats(sums[None])
     length, width, axis = float(length[0]), float(width[0]), axis[0]
     if width <= model.max_width(level) and length <= 1.3 * model.core_length(level):
-        return [comp]
+        return [np.nonzero(comp)]
     for lv in SPLIT_LEVELS:
         if lv <= level:
             continue
@@ -108,25 +113,24 @@ def _split(comp, dist, origin, level, model, spacing, vv):
         big = np.flatnonzero(plen >= 0.4 * model.core_length(lv))
         if big.size >= 2:
             out = []
+            objects = ndimage.find_objects(lab)
             for b in big:
-                out.extend(_split(lab == b + 1, dist, origin, lv, model, spacing, vv))
+                sl = tuple(slice(max(q.start - 1, 0), q.stop + 1) for q in objects[b])
+                off = [q.start for q in sl]
+                sub_origin = tuple(o + q for o, q in zip(origin, off))
+                for idx in _split(lab[sl] == b + 1, dist[sl], sub_origin, lv, model, spacing, vv):
+                    out.append(tuple(i + q for i, q in zip(idx, off)))
             return out
     # Still one piece: rods end to end (or a bent joint): cut along the axis.
+    idx = np.nonzero(comp)
     k = int(round((length + 2 * level * model.radius) / model.length))
     if k >= 2 and width <= 1.5 * model.max_width(level):
         c = np.array([z.mean(), y.mean(), x.mean()])
         s = (np.column_stack([z, y, x]) - c) @ axis
         edges = np.linspace(s.min(), s.max() + 1e-9, k + 1)
         part = np.clip(np.searchsorted(edges, s, side="right") - 1, 0, k - 1)
-        idx = np.nonzero(comp)
-        out = []
-        for p in range(k):
-            piece = np.zeros_like(comp)
-            sel = part == p
-            piece[idx[0][sel], idx[1][sel], idx[2][sel]] = True
-            out.append(piece)
-        return out
-    return [comp]
+        return [tuple(i[part == p] for i in idx) for p in range(k)]
+    return [idx]
 
 
 class _UnionFind:
