@@ -86,11 +86,17 @@ def midpoint_threshold(values, otsu: float | None = None) -> float:
     smaller class (measured: rod diameters +2.7 % at 18 % material, blur 1.5
     voxels), the class peaks do not.
     """
+    p0, p1 = class_peaks(values, otsu)
+    return 0.5 * (p0 + p1)
+
+
+def class_peaks(values, otsu: float | None = None):
+    """Grey-value peaks ``(air, material)`` of the two Otsu classes."""
     t = _otsu(values) if otsu is None else otsu
     lo, hi = values[values <= t], values[values > t]
     if lo.size == 0 or hi.size == 0:
-        return t
-    return 0.5 * (_class_peak(lo) + _class_peak(hi))
+        return t, t
+    return _class_peak(lo), _class_peak(hi)
 
 
 def measure_noise(data, mask=None, *, where: str = "volume") -> NoiseEstimate:
@@ -148,12 +154,14 @@ class BinariseReport:
     cnr: float
     denoise_sigma: float
     decision: str
+    core_threshold: float = float("nan")
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
 
 
-def binarise(data, mask=None, *, method: str = "midpoint", denoise="auto", where: str = "volume"):
+def binarise(data, mask=None, *, method: str = "midpoint", denoise="auto", where: str = "volume",
+             core_level: float | None = None):
     """Rod material as a boolean volume.
 
     Parameters
@@ -172,10 +180,16 @@ def binarise(data, mask=None, *, method: str = "midpoint", denoise="auto", where
         ``'auto'``: Gaussian smoothing only when the measured noise would flip
         more than :data:`MAX_FLIP` of the voxels; ``False``: never; a float: that
         smoothing sigma in voxels.
+    core_level : float, optional
+        Also return the *core* binary: voxels above ``air + core_level *
+        (material - air)`` (class peaks). Blur fills the wedge between touching
+        rods to about half contrast; a higher level leaves the wedge out, so
+        that the distance map of the core binary has deep necks between rods.
 
     Returns
     -------
     binary : bool ndarray
+    core : bool ndarray, only with `core_level`
     report : BinariseReport
     """
     if method not in ("midpoint", "otsu", "hysteresis"):
@@ -204,8 +218,9 @@ def binarise(data, mask=None, *, method: str = "midpoint", denoise="auto", where
         work = data
         values = sample_voxels(work, mask)
         thr = noise.threshold
+    peaks = class_peaks(values, thr)
     if method != "otsu":
-        thr = midpoint_threshold(values, thr)
+        thr = 0.5 * (peaks[0] + peaks[1])
     if method != "hysteresis":
         binary = np.asarray(work > thr)
     else:
@@ -219,4 +234,10 @@ def binarise(data, mask=None, *, method: str = "midpoint", denoise="auto", where
         raise InputError(f"{where}: no voxel is above the threshold {thr:g} inside the container")
     rep = BinariseReport(threshold=thr, method=method, noise_sigma=noise.sigma,
                          contrast=noise.contrast, cnr=noise.cnr, denoise_sigma=sigma, decision=decision)
-    return binary, rep
+    if core_level is None:
+        return binary, rep
+    rep.core_threshold = float(peaks[0] + core_level * (peaks[1] - peaks[0]))
+    core = np.asarray(work > rep.core_threshold) & binary
+    if not core.any():
+        core = binary
+    return binary, core, rep

@@ -92,7 +92,7 @@ def fit_circle(y, x):
 
 def _ring_fit(frac, spacing_yx):
     """Fit the inner edge of the wall ring in a foreground-fraction image; None if no ring."""
-    ring = frac >= 0.97
+    ring = frac >= 0.85  # noise flips a few per cent of the wall voxels
     if ring.sum() < 50:
         return None
     lab, n = ndimage.label(ring, structure=np.ones((3, 3)))
@@ -212,11 +212,11 @@ def find_container(data, spacing, threshold, *, radius=None, center=None, n_slab
             v = np.asarray(data[k])[disk]
             prof[i] = (v > threshold).mean()
             grey[i] = v.mean(dtype=np.float64)
-        if prof[0] >= 0.97 and (prof < 0.9).any():
+        if prof[0] >= 0.85 and (prof < 0.8).any():
             # Sub-voxel: the grey-value mean crosses half way between the floor's
             # and the packing's plateaus where the blurred floor surface is.
-            g_floor = np.median(grey[prof >= 0.97])
-            g_pack = np.median(grey[prof < 0.9])
+            g_floor = np.median(grey[prof >= 0.85])
+            g_pack = np.median(grey[prof < 0.8])
             level = 0.5 * (g_floor + g_pack)
             j = int(np.argmax(grey < level))
             if j > 0:

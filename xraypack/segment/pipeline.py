@@ -27,7 +27,10 @@ from .repair import RodModel, _shape_stats, repair_markers
 from .geometry import label_sums
 from .topcut import apply_top_cut
 
-__all__ = ["SegmentResult", "segment_volume", "QUALITY_FLAGS"]
+__all__ = ["SegmentResult", "segment_volume", "QUALITY_FLAGS", "CORE_GREY"]
+
+#: Grey level (fraction of the air-to-rod contrast) of the binary the markers come from.
+CORE_GREY = 0.75
 
 #: Bits of the per-rod ``quality`` column (0 = a whole rod fitting the model).
 QUALITY_FLAGS = {"edge": 1, "short": 2, "long": 4, "diameter": 8, "fill": 16}
@@ -181,18 +184,26 @@ def segment_volume(volume, *, rod_diameter=None, rod_length=None, top_cut=None,
         _check_hints(d_hint, l_hint, cont.radius, height)
 
     # --- binarise
-    binary, brep = binarise(data, None if mask is None else np.asarray(mask), method=threshold,
-                            denoise=denoise, where=where)
+    binary, core, brep = binarise(data, None if mask is None else np.asarray(mask), method=threshold,
+                                  denoise=denoise, where=where, core_level=CORE_GREY)
     report["binarise"] = brep.as_dict()
     clock.lap("binarise", brep.decision)
 
     # --- distance transform
-    dist = distance_map(binary, vs)
+    # The distance map of the core binary (above 3/4 contrast) has deep necks
+    # between touching rods; the flood then fills the whole (midpoint) binary.
+    dist = distance_map(core, vs)
+    core_fraction = float(np.count_nonzero(core)) / max(float(np.count_nonzero(binary)), 1.0)
+    del core
     clock.lap("distance")
 
     # --- markers
+    # The core level is relative to the ridge height of the core distance map
+    # (the rod radius less the blur's erosion at 3/4 contrast), always measured.
+    # With a diameter hint, the core radius follows from the volume ratio of the
+    # core and full binaries, (a_core / a)^2.
     if d_hint is not None:
-        a, a_from = 0.5 * d_hint, "option"
+        a, a_from = 0.5 * d_hint * math.sqrt(core_fraction), "option"
     else:
         a, a_from = estimate_radius(dist), "estimated from the distance map"
     vmax = max(vs)
@@ -203,23 +214,36 @@ def segment_volume(volume, *, rod_diameter=None, rod_length=None, top_cut=None,
         sums = label_sums(markers, n_cores, spacing=vs)
         _, clen, cwid, _ = _shape_stats(sums)
         L, L_from = estimate_length(clen, cwid, a, CORE_LEVEL, voxel=0.5 * vmax), "estimated from the rod cores"
-    model = RodModel(radius=a, length=L, voxel=vmax)
-    clock.lap("markers", f"{n_cores} cores, a = {a:.4g} mm ({a_from}), L = {L:.4g} mm ({L_from})")
-
-    # --- rod-model repair
-    markers, n_markers, rrep = repair_markers(markers, n_cores, dist, model, spacing=vs)
-    report["repair"] = rrep.as_dict()
-    clock.lap("repair", f"{rrep.debris} debris, {rrep.split} split into {rrep.pieces}, "
-              f"{rrep.merged} merged -> {n_markers} markers")
-
-    # --- flood
-    labels = flood(markers, binary, dist)
-    del markers
-    clock.lap("flood")
-
-    # --- geometry
-    geo = rod_geometry(labels, n_markers, spacing=vs, radius_hint=a, shape=shape)
-    clock.lap("geometry")
+    clock.lap("markers", f"{n_cores} cores, core radius {a:.4g} mm, L = {L:.4g} mm ({L_from})")
+    cores = markers.copy() if l_hint is None else None
+    for attempt in range(2):
+        model = RodModel(radius=a, length=L, voxel=vmax)
+        # --- rod-model repair
+        markers, n_markers, rrep = repair_markers(markers, n_cores, dist, model, spacing=vs)
+        report["repair"] = rrep.as_dict()
+        clock.lap("repair", f"{rrep.debris} debris, {rrep.split} split into {rrep.pieces}, "
+                  f"{rrep.merged} merged -> {n_markers} markers")
+        # --- flood
+        labels = flood(markers, binary, dist)
+        del markers
+        clock.lap("flood")
+        # --- geometry
+        geo = rod_geometry(labels, n_markers, spacing=vs, radius_hint=0.5 * d_hint if d_hint else None,
+                           shape=shape)
+        clock.lap("geometry")
+        if cores is None:
+            break
+        # Without a length hint, the first estimate (from cores, some joined)
+        # is checked against the rods found; if it was off by more than 10 %
+        # the repair runs again with the rods' median length.
+        whole = ~geo.edge & np.isfinite(geo.length) & (geo.n_voxels > 0)
+        L_found = float(np.median(geo.length[whole])) if whole.any() else L
+        if attempt == 1 or abs(L_found - L) <= 0.1 * L:
+            break
+        L, L_from = L_found, "estimated from the rods found (second pass)"
+        markers = cores
+        cores = None
+        clock.lap("markers", f"length re-estimated: L = {L:.4g} mm; repairing again")
     del dist
 
     # container radius from the rod material when neither given nor seen
@@ -234,7 +258,7 @@ def segment_volume(volume, *, rod_diameter=None, rod_length=None, top_cut=None,
 
     table = _to_table(geo, cont, vs, shape, height, report)
     report["container"] = cont.as_dict()
-    report["rod_radius_used"] = a
+    report["core_ridge_radius"] = a
     report["rod_radius_from"] = a_from
     report["rod_length_used"] = L
     report["rod_length_from"] = L_from

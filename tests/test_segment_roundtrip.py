@@ -1,0 +1,159 @@
+"""Round trips: rod table -> rendered CT-like volume -> segment -> matched against the truth.
+
+Volumes come from :func:`xraypack.synth.render_volume` (partial-volume
+rendering), then a Gaussian point-spread function of 1.5 voxels and Gaussian
+noise at contrast-to-noise 4, the conditions of the issue's targets, here at
+10 voxels per diameter to keep the tests small. Each hard case of the issue
+has its own scene: rods side by side, crossing, touching the wall, cut by the
+volume edge, a lattice of parallel rods, rods end to end.
+"""
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from xraypack.compare import match_rods
+from xraypack.rodtable import RodTable
+from xraypack.segment import segment_volume
+from xraypack.synth import render_volume
+from xraypack.synth.placement import deposit
+from xraypack.volume import Volume
+
+VS = 0.1          # mm per voxel
+D = 1.0           # rod diameter: 10 voxels
+L = 5.0           # rod length: 50 voxels
+
+
+def ct(frac, *, blur=1.5, cnr=4.0, seed=0):
+    """A CT-like uint16 volume from a material fraction (air 1000, rods 3000)."""
+    img = ndimage.gaussian_filter(frac.astype(np.float32), blur) if blur else frac.astype(np.float32)
+    img = 1000 + 2000 * img
+    if cnr:
+        img += np.random.default_rng(seed).normal(0, 2000 / cnr, img.shape).astype(np.float32)
+    return np.clip(img, 0, 65535).astype(np.uint16)
+
+
+def rods(centers, axes, *, R=5.0, H=5.0, shape="cylinder", lengths=L):
+    n = len(centers)
+    return RodTable(centers=centers, axes=axes, lengths=np.full(n, lengths, float), diameters=np.full(n, D),
+                    shape=shape, container_radius=R, container_height=H, source="synthetic")
+
+
+def run(table, shape_vox, *, frac=None, **kw):
+    if frac is None:
+        frac = render_volume(table, voxel_size=VS, shape=shape_vox).data
+    res = segment_volume(Volume(ct(frac), (VS,) * 3), **kw)
+    return res, match_rods(table, res.table)
+
+
+def check(m, *, centre_vox=0.5, axis_deg=1.0, length=0.03):
+    s = m.summary(VS)
+    assert s["recall"] == 1.0 and s["precision"] == 1.0, s
+    assert s["center_median_vox"] <= centre_vox, s
+    assert s["axis_median_deg"] <= axis_deg, s
+    assert s["length_median_rel"] <= length, s
+    return s
+
+
+def test_rods_side_by_side_touching():
+    # Four horizontal rods in contact along their whole length, plus a tilted pair touching.
+    c = [[0, y, 1.0] for y in (-1.5, -0.5, 0.5, 1.5)] + [[0.3, -0.6, 3.2], [0.3, 0.4, 3.25]]
+    u = [[1, 0, 0]] * 4 + [[1, 0, 0.25], [1, 0, 0.25]]
+    check(run(rods(c, u), (48, 64, 80), rod_diameter=D, rod_length=L)[1])
+
+
+def test_rods_crossing_in_contact():
+    # Two layers of three rods, crossing at right angles and touching at every crossing,
+    # at the issue's 16 voxels per diameter (at 10, blur 1.5 fills the contacts: see the benchmarks).
+    vs = D / 16
+    c = [[0, y, 1.0] for y in (-1.2, 0.0, 1.2)] + [[x, 0, 2.0] for x in (-1.2, 0.0, 1.2)]
+    u = [[1, 0, 0]] * 3 + [[0, 1, 0]] * 3
+    t = rods(c, u)
+    frac = render_volume(t, voxel_size=vs, shape=(54, 102, 102)).data
+    res = segment_volume(Volume(ct(frac), (vs,) * 3), rod_diameter=D, rod_length=L)
+    s = match_rods(t, res.table).summary(vs)
+    assert s["recall"] == 1.0 and s["precision"] == 1.0, s
+    assert s["center_median_vox"] < 0.3 and s["axis_median_deg"] < 0.2 and s["length_median_rel"] < 0.02, s
+
+
+def test_lattice_of_parallel_rods_and_rods_end_to_end():
+    # A 3 x 3 square lattice of vertical rods in contact, each column two rods end to end
+    # with a gap of one voxel: 18 rods, estimated diameter and length (no hints).
+    c = [[x, y, z] for x in (-1.0, 0.0, 1.0) for y in (-1.0, 0.0, 1.0) for z in (2.55, 7.65)]
+    u = [[0, 0, 1]] * len(c)
+    res, m = run(rods(c, u, H=10.3), (106, 48, 48))
+    s = check(m, centre_vox=0.8)
+    # blur-filled wedges between lattice neighbours widen the rods (measured +7 %)
+    assert res.report["rod_diameter_found"] == pytest.approx(D, rel=0.10)
+    assert res.report["rod_length_found"] == pytest.approx(L, rel=0.03)
+
+
+def test_rods_cut_by_the_volume_edge_are_flagged():
+    c = [[-1.2, 0, 0.8], [1.2, 0.5, 0.8], [0.0, -1.0, 2.2], [0.0, 1.0, 3.4]]
+    u = [[0, 1, 0.05], [0, 1, -0.05], [1, 0, 0.1], [1, 0.2, 0]]
+    t = rods(c, u)
+    frac = render_volume(t, voxel_size=VS, shape=(46, 64, 64)).data
+    # crop off 12 voxels at x > 2.0 mm: rods 2 and 3 stick out of the volume there
+    frac = frac[:, :, :52]
+    res = segment_volume(Volume(ct(frac), (VS,) * 3), rod_diameter=D, rod_length=L, container_center=(3.2, 3.2))
+    m = match_rods(t, res.table)
+    assert res.table.n == 4 and m.n_matched == 4
+    found_edge = res.table.columns["edge"][m.found_index]
+    truth_cut = np.isin(m.truth_index, [2, 3])
+    assert found_edge[truth_cut].all()
+    whole = ~truth_cut
+    assert m.center_error[whole].max() < 0.5 * VS and np.abs(m.length_error[whole]).max() < 0.03
+    # the cut rods are as long as what is left of them in the volume
+    assert (res.table.lengths[m.found_index][truth_cut] < 0.95 * L).all()
+
+
+@pytest.mark.xfail(strict=True, reason="known gap: wall/floor not detected in this small noisy scene (CNR 4, "
+                   "not denoised before the ring fit); to fix in container.find_container")
+def test_rods_touching_the_wall_and_floor_in_a_container():
+    # A visible tube and floor, rods leaning on the wall and lying on the floor.
+    R, wall, floor = 3.0, 0.4, 0.6
+    ang = np.radians([0, 72, 144, 216, 288])
+    c = [[(R - 0.5) * np.cos(a), (R - 0.5) * np.sin(a), 2.6] for a in ang] + [[0, -0.55, 0.5], [0, 0.55, 0.5]]
+    u = [[0, 0, 1]] * 5 + [[1, 0, 0], [1, 0, 0]]
+    t = rods(c, u, R=R, H=5.2)
+    shape = (60, 80, 80)
+    origin = (-floor, -4.0, -4.0)
+    frac = render_volume(t, voxel_size=VS, shape=shape, origin=origin).data
+    sub = 4
+    g = (np.arange(80 * sub) + 0.5) / sub * VS - 4.0
+    r = np.hypot(g[:, None], g[None])
+    ring = ((r >= R) & (r <= R + wall)).reshape(80, sub, 80, sub).mean(axis=(1, 3))
+    disk = (r <= R + wall).reshape(80, sub, 80, sub).mean(axis=(1, 3))
+    z = origin[0] + (np.arange(shape[0]) + 0.5) * VS
+    frac = np.maximum(frac, np.where((z < 0)[:, None, None], disk[None], ring[None]))
+    res = segment_volume(Volume(ct(frac), (VS,) * 3), rod_diameter=D, rod_length=L)
+    cont = res.report["container"]
+    assert cont["wall_found"] and cont["floor_found"]
+    assert res.table.container_radius == pytest.approx(R, abs=0.5 * VS)
+    # the table is in the container frame: origin on the axis at the inner floor
+    check(match_rods(t, res.table), centre_vox=0.6)
+
+
+@pytest.mark.xfail(strict=True, reason="known gap: at 10 voxels per diameter and blur 1.5, crossing contacts "
+                   "are filled and joined cores are not split (16 voxels per diameter works)")
+def test_random_deposit_without_hints():
+    t = deposit(alpha=5, diameter=D, radius=4.0, height=3.0, n=40, seed=3)
+    frac = render_volume(t, voxel_size=VS).data
+    res, m = run(t, None, frac=frac)
+    s = m.summary(VS)
+    assert s["recall"] >= 0.97 and s["precision"] >= 0.97, s
+    assert s["center_median_vox"] < 0.5 and s["axis_median_deg"] < 1.0 and s["length_median_rel"] < 0.03, s
+    assert res.report["rod_length_found"] == pytest.approx(L, rel=0.03)
+
+
+def test_top_cut_in_the_pipeline_matches_the_exact_rule():
+    from xraypack.segment import apply_top_cut
+
+    t = deposit(alpha=5, diameter=D, radius=4.0, height=3.0, n=30, seed=5)
+    frac = render_volume(t, voxel_size=VS).data
+    res = segment_volume(Volume(ct(frac), (VS,) * 3), rod_diameter=D, rod_length=L, top_cut=2.0)
+    expect = apply_top_cut(t, 2.0)
+    assert res.table.container_height == 2.0
+    m = match_rods(expect, res.table)
+    # rods within a voxel of the cut may go either way
+    assert abs(res.table.n - expect.n) <= 2 and m.n_matched >= expect.n - 2
