@@ -63,6 +63,10 @@ def _denoise(text):
 
 
 def run(args) -> int:
+    import logging
+
+    # tifffile logs its own warning for unreadable files; ours is the one-line error.
+    logging.getLogger("tifffile").setLevel(logging.ERROR)
     from ..errors import InputError
     from ..outputs import _check_parent
     from ..segment import segment_volume
