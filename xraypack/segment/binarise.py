@@ -155,6 +155,7 @@ class BinariseReport:
     denoise_sigma: float
     decision: str
     core_threshold: float = float("nan")
+    peaks: tuple = (float("nan"), float("nan"))
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
@@ -233,7 +234,8 @@ def binarise(data, mask=None, *, method: str = "midpoint", denoise="auto", where
     if not binary.any():
         raise InputError(f"{where}: no voxel is above the threshold {thr:g} inside the container")
     rep = BinariseReport(threshold=thr, method=method, noise_sigma=noise.sigma,
-                         contrast=noise.contrast, cnr=noise.cnr, denoise_sigma=sigma, decision=decision)
+                         contrast=noise.contrast, cnr=noise.cnr, denoise_sigma=sigma, decision=decision,
+                         peaks=(float(peaks[0]), float(peaks[1])))
     if core_level is None:
         return binary, rep
     rep.core_threshold = float(peaks[0] + core_level * (peaks[1] - peaks[0]))

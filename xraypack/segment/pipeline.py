@@ -215,11 +215,23 @@ def segment_volume(volume, *, rod_diameter=None, rod_length=None, top_cut=None,
         _, clen, cwid, _ = _shape_stats(sums)
         L, L_from = estimate_length(clen, cwid, a, CORE_LEVEL, voxel=0.5 * vmax), "estimated from the rod cores"
     clock.lap("markers", f"{n_cores} cores, core radius {a:.4g} mm, L = {L:.4g} mm ({L_from})")
+    grey_crop = _grey_crops(data, brep, mask)
+    if l_hint is None:
+        # Without a length hint the first guess (from cores, some of them
+        # joined) can be far off: split joined cores on the radius alone, and
+        # take the length from the pieces.
+        rough = RodModel(radius=a, length=L, voxel=vmax, length_known=False)
+        pieces, n_pieces, _ = repair_markers(markers.copy(), n_cores, dist, rough, spacing=vs, grey=grey_crop)
+        _, plen, pwid, _ = _shape_stats(label_sums(pieces, n_pieces, spacing=vs))
+        del pieces
+        L = estimate_length(plen, pwid, a, CORE_LEVEL, voxel=0.5 * vmax)
+        L_from = "estimated from the rod cores"
+        clock.lap("markers", f"L = {L:.4g} mm from {n_pieces} split cores")
     cores = markers.copy() if l_hint is None else None
     for attempt in range(2):
         model = RodModel(radius=a, length=L, voxel=vmax)
         # --- rod-model repair
-        markers, n_markers, rrep = repair_markers(markers, n_cores, dist, model, spacing=vs)
+        markers, n_markers, rrep = repair_markers(markers, n_cores, dist, model, spacing=vs, grey=grey_crop)
         report["repair"] = rrep.as_dict()
         clock.lap("repair", f"{rrep.debris} debris, {rrep.split} split into {rrep.pieces}, "
                   f"{rrep.merged} merged -> {n_markers} markers")
@@ -233,16 +245,14 @@ def segment_volume(volume, *, rod_diameter=None, rod_length=None, top_cut=None,
         clock.lap("geometry")
         if cores is None:
             break
-        # Without a length hint, the first estimate (from cores, some joined)
-        # is checked against the rods found; if it was off by more than 10 %
-        # the repair runs again with the rods' median length.
+        # The length estimate is checked against the rods found; if it was
+        # off by more than 10 %, the repair runs again with their median length.
         whole = ~geo.edge & np.isfinite(geo.length) & (geo.n_voxels > 0)
         L_found = float(np.median(geo.length[whole])) if whole.any() else L
-        if attempt == 1 or abs(L_found - L) <= 0.1 * L:
+        if abs(L_found - L) <= 0.1 * L:
             break
         L, L_from = L_found, "estimated from the rods found (second pass)"
-        markers = cores
-        cores = None
+        markers, cores = cores, None
         clock.lap("markers", f"length re-estimated: L = {L:.4g} mm; repairing again")
     del dist
 
@@ -285,6 +295,34 @@ def segment_volume(volume, *, rod_diameter=None, rod_length=None, top_cut=None,
     clock.lap("table", f"{table.n} rods")
     report["timings"] = dict(clock.timings)
     return SegmentResult(table=table, labels=labels, timings=dict(clock.timings), report=report)
+
+
+def _grey_crops(data, brep, mask):
+    """``crop(slices)``: grey values of a crop smoothed (GREY_SMOOTH), air 0 and rod 1.
+
+    The rod level is the 99th percentile of the smoothed crop: at a few voxels
+    per diameter the blurred rods never reach a plateau that the histogram
+    peak would show.
+    """
+    from scipy import ndimage
+
+    from .repair import GREY_SMOOTH
+
+    air = brep.peaks[0]
+    pad = int(math.ceil(3 * GREY_SMOOTH))
+
+    def crop(sl):
+        big = tuple(slice(max(q.start - pad, 0), min(q.stop + pad, n)) for q, n in zip(sl, data.shape))
+        g = ndimage.gaussian_filter(np.asarray(data[big], dtype=np.float32), GREY_SMOOTH)
+        inner = tuple(slice(q.start - b.start, q.stop - b.start) for q, b in zip(sl, big))
+        g = g[inner]
+        rod = float(np.percentile(g, 99))
+        g = (g - np.float32(air)) * np.float32(1.0 / (rod - air) if rod > air else 1.0)
+        if mask is not None:
+            g = np.where(np.asarray(mask[sl]), g, 0.0)
+        return g
+
+    return crop
 
 
 def _check_hints(d_hint, l_hint, radius, height):

@@ -34,6 +34,10 @@ __all__ = ["RodModel", "repair_markers"]
 
 #: Core levels tried, in turn, when splitting a joined core.
 SPLIT_LEVELS = (0.68, 0.76, 0.84)
+#: Grey levels (fraction of the air-to-rod contrast) tried next.
+GREY_LEVELS = (0.8, 0.85, 0.9, 0.94)
+#: Smoothing (voxels) of the grey values used for splitting.
+GREY_SMOOTH = 1.2
 
 
 @dataclass
@@ -46,11 +50,21 @@ class RodModel:
         Rod radius ``a`` and end-to-end length ``L``.
     voxel : float
         Largest voxel edge (discretisation allowance).
+    length_known : bool
+        False while `length` is only a first guess: pieces need only be a few
+        radii long, and long cores are not cut along their axis.
     """
 
     radius: float
     length: float
     voxel: float
+    length_known: bool = True
+
+    def min_piece(self, level):
+        """Shortest core piece kept when a joined core is split."""
+        if self.length_known:
+            return 0.4 * self.core_length(level)
+        return 4.0 * self.radius
 
     def core_radius(self, level):
         return (1 - level) * self.radius
@@ -86,45 +100,68 @@ def _crop_sums(mask, origin, spacing):
                      (z * y).sum(), (z * x).sum(), (y * x).sum()]), (z, y, x)
 
 
-def _split(comp, dist, origin, level, model, spacing, vv):
+def _pieces(lab, k, spacing, min_length):
+    """Labels of the pieces at least `min_length` long (core length ``sqrt(12 l1)``)."""
+    _, plen, _, _ = _shape_stats(label_sums(lab, k, spacing=spacing))
+    return np.flatnonzero(plen >= min_length)
+
+
+def _recurse(lab, big, dist, grey, origin, lv, model, spacing, vv, grey_level):
+    out = []
+    objects = ndimage.find_objects(lab)
+    for b in big:
+        sl = tuple(slice(max(q.start - 1, 0), q.stop + 1) for q in objects[b])
+        off = [q.start for q in sl]
+        sub_origin = tuple(o + q for o, q in zip(origin, off))
+        g = None if grey is None else grey[sl]
+        for idx in _split(lab[sl] == b + 1, dist[sl], g, sub_origin, lv, model, spacing, vv, grey_level):
+            out.append(tuple(i + q for i, q in zip(idx, off)))
+    return out
+
+
+def _split(comp, dist, grey, origin, level, model, spacing, vv, grey_level=0.0):
     """Pieces of one core that fit the rod model.
 
     ``comp`` is a boolean crop (one voxel of margin) of the core, ``dist`` the
-    distance map on the same crop, ``origin`` the crop's corner (voxels).
-    Returns a list of index tuples ``(kk, jj, ii)`` into the crop.
+    distance map and ``grey`` the smoothed grey values (0 air, 1 rod; or None)
+    on the same crop, ``origin`` the crop's corner (voxels). Grey levels are
+    tried first (the blurred wedge between touching rods stays darker than
+    their axes, even where blur has filled it above the binarisation
+    threshold), then distance levels. Returns index tuples into the crop.
     """
     sums, (z, y, x) = _crop_sums(comp, origin, spacing)
     if sums[0] == 0:
         return []
     _, length, width, axis = _shape_stats(sums[None])
     length, width, axis = float(length[0]), float(width[0]), axis[0]
-    if width <= model.max_width(level) and length <= 1.3 * model.core_length(level):
+    too_long = model.length_known and length > 1.3 * model.core_length(level)
+    if width <= model.max_width(level) and not too_long:
         return [np.nonzero(comp)]
-    for lv in SPLIT_LEVELS:
-        if lv <= level:
-            continue
-        sub = comp & (dist > lv * model.radius)
-        lab, k = ndimage.label(sub, structure=_FACES)
-        if k < 2:
-            continue
-        # Pieces long enough to be a rod's core at this level; crumbs are left
-        # to the flood.
-        _, plen, _, _ = _shape_stats(label_sums(lab, k, spacing=spacing))
-        big = np.flatnonzero(plen >= 0.4 * model.core_length(lv))
-        if big.size >= 2:
-            out = []
-            objects = ndimage.find_objects(lab)
-            for b in big:
-                sl = tuple(slice(max(q.start - 1, 0), q.stop + 1) for q in objects[b])
-                off = [q.start for q in sl]
-                sub_origin = tuple(o + q for o, q in zip(origin, off))
-                for idx in _split(lab[sl] == b + 1, dist[sl], sub_origin, lv, model, spacing, vv):
-                    out.append(tuple(i + q for i, q in zip(idx, off)))
-            return out
+    if grey is not None:
+        for gl in GREY_LEVELS:
+            if gl <= grey_level:
+                continue
+            lab, k = ndimage.label(comp & (grey > gl), structure=_FACES)
+            if k < 2:
+                continue
+            big = _pieces(lab, k, spacing, model.min_piece(level))
+            if big.size >= 2:
+                return _recurse(lab, big, dist, grey, origin, level, model, spacing, vv, gl)
+    if True:
+        for lv in SPLIT_LEVELS:
+            if lv <= level:
+                continue
+            lab, k = ndimage.label(comp & (dist > lv * model.radius), structure=_FACES)
+            if k < 2:
+                continue
+            # Pieces long enough to be a rod's core at this level; crumbs are left to the flood.
+            big = _pieces(lab, k, spacing, model.min_piece(lv))
+            if big.size >= 2:
+                return _recurse(lab, big, dist, grey, origin, lv, model, spacing, vv, grey_level)
     # Still one piece: rods end to end (or a bent joint): cut along the axis.
     idx = np.nonzero(comp)
     k = int(round((length + 2 * level * model.radius) / model.length))
-    if k >= 2 and width <= 1.5 * model.max_width(level):
+    if model.length_known and k >= 2 and width <= 1.5 * model.max_width(level):
         c = np.array([z.mean(), y.mean(), x.mean()])
         s = (np.column_stack([z, y, x]) - c) @ axis
         edges = np.linspace(s.min(), s.max() + 1e-9, k + 1)
@@ -160,7 +197,8 @@ class RepairReport:
         return {k: v for k, v in self.__dict__.items() if k != "notes"}
 
 
-def repair_markers(markers, n, distance, model: RodModel, *, spacing, level: float = CORE_LEVEL):
+def repair_markers(markers, n, distance, model: RodModel, *, spacing, level: float = CORE_LEVEL,
+                   grey=None):
     """Debris out, joined cores split, collinear fragments merged.
 
     Parameters
@@ -174,6 +212,9 @@ def repair_markers(markers, n, distance, model: RodModel, *, spacing, level: flo
     spacing : (dz, dy, dx) mm
     level : float
         Core level the markers were made at.
+    grey : callable, optional
+        ``grey(slices) -> float32 crop``: grey values smoothed and scaled to
+        0 (air) .. 1 (rod) on a crop, for splitting where distance levels fail.
 
     Returns
     -------
@@ -188,7 +229,8 @@ def repair_markers(markers, n, distance, model: RodModel, *, spacing, level: flo
     count = sums[:, 0]
     debris = count < 0.08 * model.core_voxels(level, vv)
     rep.debris = int(debris.sum())
-    joined = ~debris & ((width > model.max_width(level)) | (length > 1.3 * model.core_length(level)))
+    too_long = (length > 1.3 * model.core_length(level)) if model.length_known else np.zeros(n, bool)
+    joined = ~debris & ((width > model.max_width(level)) | too_long)
     lut = np.arange(n + 1, dtype=np.int32)
     lut[1:][debris] = 0
     next_label = n + 1
@@ -203,7 +245,8 @@ def repair_markers(markers, n, distance, model: RodModel, *, spacing, level: flo
             crop = markers[sl]
             comp = crop == i + 1
             origin = tuple(s.start for s in sl)
-            pieces = _split(comp, np.asarray(distance[sl]), origin, level, model, spacing, vv)
+            g = None if grey is None else grey(sl)
+            pieces = _split(comp, np.asarray(distance[sl]), g, origin, level, model, spacing, vv)
             if len(pieces) <= 1:
                 continue
             rep.split += 1
@@ -233,7 +276,7 @@ def _merge_fragments(markers, total, sums, distance, model, spacing, level, rep)
         return lut
     mom, length, width, axis = _shape_stats(np.where(alive[:, None], sums, 1.0))
     lc = model.core_length(level)
-    short = alive & (length < 0.8 * lc)
+    short = alive & (length < 0.8 * lc) & model.length_known
     uf = _UnionFind(total)
     if short.any() and alive.sum() > 1:
         ids = np.flatnonzero(alive)
