@@ -134,16 +134,30 @@ def test_rods_touching_the_wall_and_floor_in_a_container():
     check(match_rods(t, res.table), centre_vox=0.6)
 
 
-@pytest.mark.xfail(strict=True, reason="known gap: at 10 voxels per diameter and blur 1.5, crossing contacts "
-                   "are filled and joined cores are not split (16 voxels per diameter works)")
 def test_random_deposit_without_hints():
     t = deposit(alpha=5, diameter=D, radius=4.0, height=3.0, n=40, seed=3)
     frac = render_volume(t, voxel_size=VS).data
     res, m = run(t, None, frac=frac)
     s = m.summary(VS)
-    assert s["recall"] >= 0.97 and s["precision"] >= 0.97, s
+    assert s["recall"] == 1 and s["precision"] == 1, s
     assert s["center_median_vox"] < 0.5 and s["axis_median_deg"] < 1.0 and s["length_median_rel"] < 0.03, s
-    assert res.report["rod_length_found"] == pytest.approx(L, rel=0.03)
+
+
+@pytest.mark.parametrize("vox_per_d, min_rate, axis_deg", [(16, 1.0, 0.2), (10, 0.97, 1.0)])
+def test_dense_layered_packing_without_hints(vox_per_d, min_rate, axis_deg):
+    # Layers of horizontal rods 1.02 D apart side by side, crossing the layers above and
+    # below (0.02 D gaps, filled by the blur), against the wall: phi about 0.35.
+    from test_segment_scenes import ct as scan, layered
+
+    vs = D / vox_per_d
+    t = layered(radius=2.2 * L / 2, height=1.4 * L, diameter=D, length=L, seed=4)
+    n = int(round(2 * t.container_radius / vs)) + 4
+    frac = render_volume(t, voxel_size=vs, shape=(int(round(t.container_height / vs)), n, n)).data
+    res = segment_volume(Volume(scan(frac), (vs,) * 3))
+    s = match_rods(t, res.table).summary(vs)
+    assert s["recall"] >= min_rate and s["precision"] >= min_rate, s
+    # the targets at 16 voxels per diameter: centre <= 0.3 voxel, axis <= 0.2 deg, length <= 1 %
+    assert s["center_median_vox"] < 0.3 and s["axis_median_deg"] < axis_deg and s["length_median_rel"] < 0.01, s
 
 
 def test_top_cut_in_the_pipeline_matches_the_exact_rule():

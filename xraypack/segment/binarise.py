@@ -220,6 +220,12 @@ def binarise(data, mask=None, *, method: str = "midpoint", denoise="auto", where
         values = sample_voxels(work, mask)
         thr = noise.threshold
     peaks = class_peaks(values, thr)
+    # Small or few rods never reach their plateau after blur, and the peak of
+    # the material class sits below it: the plateau is then taken as the 99th
+    # percentile less the (smoothed) noise's 99th percentile.
+    noise_left = noise.sigma / ((4 * math.pi) ** 0.75 * sigma**1.5) if sigma > 0 else noise.sigma
+    top = float(np.percentile(values[values > thr], 99)) - 2.33 * noise_left if (values > thr).any() else peaks[1]
+    peaks = (peaks[0], max(peaks[1], top))
     if method != "otsu":
         thr = 0.5 * (peaks[0] + peaks[1])
     if method != "hysteresis":

@@ -213,7 +213,7 @@ class RodGeometry:
 
 
 def rod_geometry(labels, n=None, *, spacing=(1.0, 1.0, 1.0), radius_hint=None,
-                 shape: str = "cylinder") -> RodGeometry:
+                 shape: str = "cylinder", init=None) -> RodGeometry:
     """Centre, axis, length and diameter of every label, as rods.
 
     A first pass gives each label's centroid and principal axis; two more keep
@@ -232,6 +232,10 @@ def rod_geometry(labels, n=None, *, spacing=(1.0, 1.0, 1.0), radius_hint=None,
     radius_hint : float, optional
         Expected rod radius in mm, for the trimming; default: from the first pass.
     shape : {'cylinder', 'spherocylinder'}
+    init : LabelMoments, optional
+        Moments of the markers the labels were flooded from (rod cores): their
+        centroid and axis replace the first two passes, so that voxels flooded
+        in from a neighbour never bias the starting axis.
 
     Returns
     -------
@@ -239,7 +243,12 @@ def rod_geometry(labels, n=None, *, spacing=(1.0, 1.0, 1.0), radius_hint=None,
     """
     if n is None:
         n = int(labels.max()) if labels.size else 0
-    m1 = label_moments(labels, n, spacing=spacing)
+    if init is not None and radius_hint is not None:
+        m1 = init
+        count = np.bincount(labels.reshape(-1), minlength=n + 1)[1:n + 1].astype(np.float64)
+    else:
+        m1 = label_moments(labels, n, spacing=spacing)
+        count = m1.count
     w, axis = m1.principal()
     perp = np.maximum(w[:, 1] + w[:, 2], 0.0)
     a_est = np.sqrt(2.0 * perp)
@@ -269,14 +278,18 @@ def rod_geometry(labels, n=None, *, spacing=(1.0, 1.0, 1.0), radius_hint=None,
 
     # Drop voxels flooded in from touching neighbours: first loosely (1.3 a),
     # then to the inside of the rod (0.9 a), which no contact reaches.
-    m2 = trimmed(c1, axis, 1.3, m1)
-    _, axis2 = m2.principal()
-    m3 = trimmed(m2.centroid, axis2, 0.9, m2)
+    if init is not None and radius_hint is not None:
+        m3 = trimmed(c1, axis, 0.9, m1)
+    else:
+        m2 = trimmed(c1, axis, 1.3, m1)
+        _, axis2 = m2.principal()
+        m3 = trimmed(m2.centroid, axis2, 0.9, m2)
     _, axis3 = m3.principal()
     c3 = m3.centroid
 
-    # Last pass, about the final axis: axial variance (r < 1.3 a) for the
-    # length, <r^2> on the middle half for the diameter, <r^2> of all voxels.
+    # Last pass, about the final axis: axial variance (r < a / 2 for flat
+    # ends, r < 1.3 a for round ones) for the length, <r^2> on the middle half
+    # for the diameter, <r^2> of all voxels.
     half = 0.5 * np.sqrt(12.0 * np.maximum(m3.principal()[0][:, 0], 0.0))
     m = n + 1
     acc = np.zeros((7, m))
@@ -284,6 +297,10 @@ def rod_geometry(labels, n=None, *, spacing=(1.0, 1.0, 1.0), radius_hint=None,
         i, s, r2 = project(lab, z, y, x, c3, axis3)
         near = r2 <= (1.3 * a_trim[i]) ** 2
         mid = (np.abs(s) < 0.5 * half[i]) & near
+        if shape == "cylinder":
+            # Blur rounds the rims of flat ends, not their centres: the axial
+            # spread is measured inside half the radius.
+            near = r2 <= (0.5 * a_trim[i]) ** 2
         acc[0] += np.bincount(lab[mid], minlength=m)[:m]
         acc[1] += np.bincount(lab[mid], weights=r2[mid], minlength=m)[:m]
         acc[2] += np.bincount(lab, minlength=m)[:m]
@@ -304,9 +321,9 @@ def rod_geometry(labels, n=None, *, spacing=(1.0, 1.0, 1.0), radius_hint=None,
         model_volume = np.pi * a * a * length
         if shape == "spherocylinder":
             model_volume = np.pi * a * a * (length - 2 * a) + 4.0 / 3.0 * np.pi * a**3
-        fill = m1.count * voxel_volume / model_volume
+        fill = count * voxel_volume / model_volume
         residual = np.abs(np.sqrt(2.0 * np.maximum(r2_all, 0.0)) - a) / a
     return RodGeometry(
-        center=c3, axis=axis3, length=length, diameter=2.0 * a, n_voxels=m1.count,
+        center=c3, axis=axis3, length=length, diameter=2.0 * a, n_voxels=count,
         fill=fill, residual=residual, edge=touches_edge(labels, n),
     )

@@ -24,7 +24,7 @@ from .flood import flood
 from .geometry import rod_geometry
 from .markers import CORE_LEVEL, core_markers, estimate_length, estimate_radius
 from .repair import RodModel, _shape_stats, repair_markers
-from .geometry import label_sums
+from .geometry import label_sums, moments_from_sums
 from .topcut import apply_top_cut
 
 __all__ = ["SegmentResult", "segment_volume", "QUALITY_FLAGS", "CORE_GREY"]
@@ -236,12 +236,13 @@ def segment_volume(volume, *, rod_diameter=None, rod_length=None, top_cut=None,
         clock.lap("repair", f"{rrep.debris} debris, {rrep.split} split into {rrep.pieces}, "
                   f"{rrep.merged} merged -> {n_markers} markers")
         # --- flood
+        seeds = moments_from_sums(label_sums(markers, n_markers, spacing=vs))
         labels = flood(markers, binary, dist)
         del markers
         clock.lap("flood")
-        # --- geometry
-        geo = rod_geometry(labels, n_markers, spacing=vs, radius_hint=0.5 * d_hint if d_hint else None,
-                           shape=shape)
+        # --- geometry (starting from the markers' axes)
+        a_full = 0.5 * d_hint if d_hint else a / math.sqrt(max(core_fraction, 1e-6))
+        geo = rod_geometry(labels, n_markers, spacing=vs, radius_hint=a_full, shape=shape, init=seeds)
         clock.lap("geometry")
         if cores is None:
             break

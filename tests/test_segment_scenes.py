@@ -1,4 +1,6 @@
-"""Test scenes for the segmentation benchmarks: rod tables and CT-like volumes.
+"""Scenes for the segmentation tests and benchmarks: rod tables and CT-like volumes.
+
+No tests here; ``tests/test_segment_roundtrip.py`` and ``benchmarks/bench_segment.py`` import it.
 
 ``layered`` builds a dense, hard scene by hand (until the simulator's jammed
 packings land): layers of horizontal rods, one rod diameter apart, each layer
