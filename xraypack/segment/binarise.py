@@ -78,25 +78,32 @@ def _class_peak(values, bins: int = 128) -> float:
     return float(0.5 * (edges[k] + edges[k + 1]))
 
 
-def midpoint_threshold(values, otsu: float | None = None) -> float:
-    """Half way between the grey-value peaks of the two Otsu classes.
+def midpoint_threshold(values, otsu: float | None = None, noise: float = 0.0) -> float:
+    """Half way between the air and material levels of :func:`class_peaks`.
 
     On a blurred edge the material surface is where the grey value is half way
     between air and material; Otsu's threshold itself moves towards the
     smaller class (measured: rod diameters +2.7 % at 18 % material, blur 1.5
-    voxels), the class peaks do not.
+    voxels), the levels do not.
     """
-    p0, p1 = class_peaks(values, otsu)
+    p0, p1 = class_peaks(values, otsu, noise)
     return 0.5 * (p0 + p1)
 
 
-def class_peaks(values, otsu: float | None = None):
-    """Grey-value peaks ``(air, material)`` of the two Otsu classes."""
+def class_peaks(values, otsu: float | None = None, noise: float = 0.0):
+    """Grey levels ``(air, material)`` of the two Otsu classes.
+
+    Air: the histogram peak of the lower class. Material: the larger of the
+    upper class's peak and its 99th percentile less ``2.33 noise`` (the
+    plateau, when small or blurred rods never fill a voxel with material, or
+    when the tail of the air class swamps the material's peak).
+    """
     t = _otsu(values) if otsu is None else otsu
     lo, hi = values[values <= t], values[values > t]
     if lo.size == 0 or hi.size == 0:
         return t, t
-    return _class_peak(lo), _class_peak(hi)
+    top = float(np.percentile(hi, 99)) - 2.33 * noise
+    return _class_peak(lo), max(_class_peak(hi), top)
 
 
 def measure_noise(data, mask=None, *, where: str = "volume") -> NoiseEstimate:
@@ -219,13 +226,9 @@ def binarise(data, mask=None, *, method: str = "midpoint", denoise="auto", where
         work = data
         values = sample_voxels(work, mask)
         thr = noise.threshold
-    peaks = class_peaks(values, thr)
-    # Small or few rods never reach their plateau after blur, and the peak of
-    # the material class sits below it: the plateau is then taken as the 99th
-    # percentile less the (smoothed) noise's 99th percentile.
+    # noise left after smoothing (white noise through a Gaussian of sigma voxels)
     noise_left = noise.sigma / ((4 * math.pi) ** 0.75 * sigma**1.5) if sigma > 0 else noise.sigma
-    top = float(np.percentile(values[values > thr], 99)) - 2.33 * noise_left if (values > thr).any() else peaks[1]
-    peaks = (peaks[0], max(peaks[1], top))
+    peaks = class_peaks(values, thr, noise_left)
     if method != "otsu":
         thr = 0.5 * (peaks[0] + peaks[1])
     if method != "hysteresis":

@@ -92,7 +92,10 @@ def fit_circle(y, x):
 
 def _ring_fit(frac, spacing_yx):
     """Fit the inner edge of the wall ring in a foreground-fraction image; None if no ring."""
-    ring = frac >= 0.85  # noise flips a few per cent of the wall voxels
+    raw = frac
+    # Noise flips a few per cent of the wall voxels: smooth one pixel before thresholding.
+    frac = ndimage.gaussian_filter(frac, 1.0)
+    ring = frac >= 0.75
     if ring.sum() < 50:
         return None
     lab, n = ndimage.label(ring, structure=np.ones((3, 3)))
@@ -111,32 +114,63 @@ def _ring_fit(frac, spacing_yx):
     ang = np.arctan2(y - cy, x - cx)
     rad = np.hypot(y - cy, x - cx)
     sector = ((ang + np.pi) / (2 * np.pi) * 180).astype(int) % 180
-    order = np.lexsort((rad, sector))
+    # The outer edge of the wall (the outermost ring pixel of each of 180
+    # sectors): rods leaning on the wall hide its inner edge, never the outer.
+    order = np.lexsort((-rad, sector))
     first = np.ones(order.size, dtype=bool)
     first[1:] = sector[order][1:] != sector[order][:-1]
     pick = order[first]
-    if pick.size < 60:  # the ring must close around the axis
+    if pick.size < 120:  # the ring must close around the axis
         return None
     py, px = y[pick], x[pick]
     cy, cx, r, rms = fit_circle(py, px)
-    for _ in range(2):
+    for _ in range(3):
         res = np.abs(np.hypot(py - cy, px - cx) - r)
-        keep = res < max(2.0 * max(dy, dx), 2.5 * rms)
+        keep = res < max(2.0 * max(dy, dx), 3.0 * 1.4826 * float(np.median(res)))
         if keep.sum() < 30:
             break
         cy, cx, r, rms = fit_circle(py[keep], px[keep])
-    # A wall: a closed thin ring around an interior that is not itself solid.
     pix = 0.5 * (dy + dx)
     on_circle = np.abs(np.hypot(py - cy, px - cx) - r) < 2.0 * pix
     if rms > 1.5 * pix or on_circle.mean() < 0.7 or r < 0.25 * min(ny * dy, nx * dx):
         return None
+    # Inner radius: where the radial profile of the unsmoothed fraction (median
+    # over 36 sectors, so that rods against the wall do not count) crosses half
+    # way from the packing's level to the wall's, going outwards.
     yy = (np.arange(ny) + 0.5)[:, None] * dy - cy
     xx = (np.arange(nx) + 0.5)[None, :] * dx - cx
-    inside = (yy**2 + xx**2) < (0.85 * r) ** 2
+    rr = np.hypot(yy, xx)
+    sec = ((np.arctan2(yy, xx) + np.pi) / (2 * np.pi) * 36).astype(int) % 36
+    step = 0.5 * pix
+    sel = (rr > 0.5 * r) & (rr < r)
+    rb = ((rr[sel] - 0.5 * r) / step).astype(int)
+    nb = int(rb.max()) + 1
+    sums = np.zeros((nb, 36))
+    cnts = np.zeros((nb, 36))
+    np.add.at(sums, (rb, sec[sel]), raw[sel])
+    np.add.at(cnts, (rb, sec[sel]), 1)
+    with np.errstate(invalid="ignore"):
+        prof = np.nanmedian(np.where(cnts > 0, sums / np.maximum(cnts, 1), np.nan), axis=1)
+    centres = 0.5 * r + (np.arange(nb) + 0.5) * step
+    ok = np.isfinite(prof)
+    prof, centres = prof[ok], centres[ok]
+    top = float(np.max(prof)) if prof.size else 0.0
+    k_top = int(np.argmax(prof)) if prof.size else 0
+    inner = float(np.median(prof[: max(k_top // 2, 1)])) if prof.size else 0.0
+    if top - inner < 0.3:
+        return None
+    level = 0.5 * (inner + top)
+    # last crossing below the wall's plateau
+    below = np.flatnonzero(prof[:k_top + 1] <= level)
+    if below.size == 0:
+        return None
+    k = int(below[-1]) + 1
+    f0, f1 = prof[k - 1], prof[k]
+    r_in = float(centres[k - 1] + (level - f0) / (f1 - f0) * step) if f1 != f0 else float(centres[k])
+    inside = rr < 0.85 * r_in
     if not inside.any() or ring[inside].mean() > 0.2:
         return None
-    # The edge points are ring pixel centres: the edge is half a pixel further in.
-    return cy, cx, r - 0.5 * pix, rms
+    return cy, cx, r_in, rms
 
 
 def find_container(data, spacing, threshold, *, radius=None, center=None, n_slabs: int = 8) -> Container:
@@ -207,20 +241,23 @@ def find_container(data, spacing, threshold, *, radius=None, center=None, n_slab
         step = max(1, nz // 400)
         ks = np.arange(0, nz, step)
         prof = np.empty(ks.size)
-        grey = np.empty(ks.size)
+        low = np.empty(ks.size)
         for i, k in enumerate(ks):
             v = np.asarray(data[k])[disk]
             prof[i] = (v > threshold).mean()
-            grey[i] = v.mean(dtype=np.float64)
+            low[i] = np.percentile(v, 10)
         if prof[0] >= 0.85 and (prof < 0.8).any():
-            # Sub-voxel: the grey-value mean crosses half way between the floor's
-            # and the packing's plateaus where the blurred floor surface is.
-            g_floor = np.median(grey[prof >= 0.85])
-            g_pack = np.median(grey[prof < 0.8])
+            # Sub-voxel: the 10th percentile of each slice is material on the
+            # floor and air anywhere in the packing (rods lying on the floor
+            # leave gaps): it crosses half way between the two levels where the
+            # blurred floor surface is.
+            n_floor = int(np.argmax(prof < 0.85))  # slices in and near the floor
+            g_floor = np.median(low[:max(1, n_floor // 2)])  # deep in it, away from its blurred surface
+            g_pack = np.median(low[prof < 0.8])
             level = 0.5 * (g_floor + g_pack)
-            j = int(np.argmax(grey < level))
+            j = int(np.argmax(low < level))
             if j > 0:
-                g0, g1 = grey[j - 1], grey[j]
+                g0, g1 = low[j - 1], low[j]
                 t = (g0 - level) / (g0 - g1) if g0 != g1 else 0.5
                 c.floor = float((ks[j - 1] + 0.5 + t * (ks[j] - ks[j - 1])) * dz)
                 c.floor_found = True

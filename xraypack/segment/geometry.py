@@ -279,7 +279,9 @@ def rod_geometry(labels, n=None, *, spacing=(1.0, 1.0, 1.0), radius_hint=None,
     # Drop voxels flooded in from touching neighbours: first loosely (1.3 a),
     # then to the inside of the rod (0.9 a), which no contact reaches.
     if init is not None and radius_hint is not None:
+        # twice: a core pulled towards a blur-filled contact converges in two steps
         m3 = trimmed(c1, axis, 0.9, m1)
+        m3 = trimmed(m3.centroid, m3.principal()[1], 0.9, m3)
     else:
         m2 = trimmed(c1, axis, 1.3, m1)
         _, axis2 = m2.principal()

@@ -17,7 +17,7 @@ import numpy as np
 from ..errors import InputError
 from ..rodtable import RodTable
 from ..volume import Volume, check_voxel_size
-from .binarise import binarise, measure_noise
+from .binarise import binarise, measure_noise, midpoint_threshold, sample_voxels
 from .container import find_container
 from .distance import distance_map
 from .flood import flood
@@ -169,7 +169,9 @@ def segment_volume(volume, *, rod_diameter=None, rod_length=None, top_cut=None,
 
     # --- container
     noise0 = measure_noise(data, where=where)
-    cont = find_container(data, vs, noise0.threshold, radius=r_hint, center=center_yx)
+    # The wall's surface is where the grey value is half way from air to material.
+    thr0 = midpoint_threshold(sample_voxels(data), noise0.threshold, noise0.sigma)
+    cont = find_container(data, vs, thr0, radius=r_hint, center=center_yx)
     known_radius = math.isfinite(cont.radius)
     mask = cont.mask(data.shape, vs) if (cont.wall_found or cont.floor_found or r_hint is not None) else None
     if mask is not None and not known_radius:
