@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 __all__ = ["LabelMoments", "label_sums", "moments_from_sums", "label_moments", "RodGeometry", "rod_geometry", "length_from_variance",
@@ -73,6 +74,102 @@ def _iter_labelled(labels, spacing, keep=None):
         yield lab, z[kk], y[jj], x[ii]
 
 
+@numba.njit(parallel=True, cache=True)
+def _sums_kernel(labels, n, dz, dy, dx, cen, ax, r2max, trim, chunks):
+    """Moment sums per label (rows 0..n), voxels within sqrt(r2max) of the label's axis if `trim`."""
+    nz, ny, nx = labels.shape
+    chunks = max(1, min(nz, chunks))
+    part = np.zeros((chunks, n + 1, 10))
+    for c in numba.prange(chunks):
+        for k in range(c * nz // chunks, (c + 1) * nz // chunks):
+            z = (k + 0.5) * dz
+            for j in range(ny):
+                y = (j + 0.5) * dy
+                for i in range(nx):
+                    lab = labels[k, j, i]
+                    if lab <= 0 or lab > n:
+                        continue
+                    x = (i + 0.5) * dx
+                    if trim:
+                        q = lab - 1
+                        pz = z - cen[q, 0]
+                        py = y - cen[q, 1]
+                        px = x - cen[q, 2]
+                        sp = pz * ax[q, 0] + py * ax[q, 1] + px * ax[q, 2]
+                        if pz * pz + py * py + px * px - sp * sp > r2max[q]:
+                            continue
+                    o = part[c, lab]
+                    o[0] += 1.0
+                    o[1] += z
+                    o[2] += y
+                    o[3] += x
+                    o[4] += z * z
+                    o[5] += y * y
+                    o[6] += x * x
+                    o[7] += z * y
+                    o[8] += z * x
+                    o[9] += y * x
+    out = np.zeros((n + 1, 10))
+    for c in range(chunks):
+        out += part[c]
+    return out
+
+
+@numba.njit(parallel=True, cache=True)
+def _profile_kernel(labels, n, dz, dy, dx, cen, ax, r2near, r2core, half_mid, chunks):
+    """Per label: [n_mid, sum r2 mid, n_all, sum r2 all, n_core, sum s core, sum s^2 core]."""
+    nz, ny, nx = labels.shape
+    chunks = max(1, min(nz, chunks))
+    part = np.zeros((chunks, n + 1, 7))
+    for c in numba.prange(chunks):
+        for k in range(c * nz // chunks, (c + 1) * nz // chunks):
+            z = (k + 0.5) * dz
+            for j in range(ny):
+                y = (j + 0.5) * dy
+                for i in range(nx):
+                    lab = labels[k, j, i]
+                    if lab <= 0 or lab > n:
+                        continue
+                    x = (i + 0.5) * dx
+                    q = lab - 1
+                    pz = z - cen[q, 0]
+                    py = y - cen[q, 1]
+                    px = x - cen[q, 2]
+                    sp = pz * ax[q, 0] + py * ax[q, 1] + px * ax[q, 2]
+                    r2 = pz * pz + py * py + px * px - sp * sp
+                    o = part[c, lab]
+                    o[2] += 1.0
+                    o[3] += r2
+                    if r2 <= r2near[q] and abs(sp) < half_mid[q]:
+                        o[0] += 1.0
+                        o[1] += r2
+                    if r2 <= r2core[q]:
+                        o[4] += 1.0
+                        o[5] += sp
+                        o[6] += sp * sp
+    out = np.zeros((n + 1, 7))
+    for c in range(chunks):
+        out += part[c]
+    return out
+
+
+def _chunks() -> int:
+    return 4 * numba.get_num_threads()
+
+
+def _sums(labels, n, spacing, cen=None, ax=None, r2max=None):
+    lab = np.ascontiguousarray(labels)
+    if lab.dtype.kind not in "iu":
+        lab = lab.astype(np.int32)
+    trim = cen is not None
+    if not trim:
+        cen = ax = np.zeros((1, 3))
+        r2max = np.zeros(1)
+    return _sums_kernel(lab, int(n), float(spacing[0]), float(spacing[1]), float(spacing[2]),
+                        np.ascontiguousarray(cen, dtype=np.float64), np.ascontiguousarray(ax, dtype=np.float64),
+                        np.ascontiguousarray(r2max, dtype=np.float64), trim, _chunks())[1:]
+
+
 def label_sums(labels, n=None, *, spacing=(1.0, 1.0, 1.0), mask_fn=None) -> np.ndarray:
     """Raw moment sums of labels ``1..n``: shape ``(n, 10)``.
 
@@ -93,6 +190,8 @@ def label_sums(labels, n=None, *, spacing=(1.0, 1.0, 1.0), mask_fn=None) -> np.n
     """
     if n is None:
         n = int(labels.max()) if labels.size else 0
+    if mask_fn is None:
+        return _sums(labels, n, spacing)
     m = n + 1
     sums = np.zeros((10, m))
     for lab, z, y, x in _iter_labelled(labels, spacing):
@@ -267,11 +366,8 @@ def rod_geometry(labels, n=None, *, spacing=(1.0, 1.0, 1.0), radius_hint=None,
         return i, s, r2
 
     def trimmed(c, u, factor, fallback):
-        def keep(lab, z, y, x):
-            i, s, r2 = project(lab, z, y, x, c, u)
-            return r2 <= (factor * a_trim[i]) ** 2
-
-        m = label_moments(labels, n, spacing=spacing, mask_fn=keep)
+        c = np.where(np.isfinite(c), c, 0.0)
+        m = moments_from_sums(_sums(labels, n, spacing, c, u, (factor * a_trim) ** 2))
         bad = m.count < 0.3 * fallback.count
         m.count[bad], m.centroid[bad], m.cov[bad] = fallback.count[bad], fallback.centroid[bad], fallback.cov[bad]
         return m
@@ -293,23 +389,12 @@ def rod_geometry(labels, n=None, *, spacing=(1.0, 1.0, 1.0), radius_hint=None,
     # ends, r < 1.3 a for round ones) for the length, <r^2> on the middle half
     # for the diameter, <r^2> of all voxels.
     half = 0.5 * np.sqrt(12.0 * np.maximum(m3.principal()[0][:, 0], 0.0))
-    m = n + 1
-    acc = np.zeros((7, m))
-    for lab, z, y, x in _iter_labelled(labels, spacing):
-        i, s, r2 = project(lab, z, y, x, c3, axis3)
-        near = r2 <= (1.3 * a_trim[i]) ** 2
-        mid = (np.abs(s) < 0.5 * half[i]) & near
-        if shape == "cylinder":
-            # Blur rounds the rims of flat ends, not their centres: the axial
-            # spread is measured inside half the radius.
-            near = r2 <= (0.5 * a_trim[i]) ** 2
-        acc[0] += np.bincount(lab[mid], minlength=m)[:m]
-        acc[1] += np.bincount(lab[mid], weights=r2[mid], minlength=m)[:m]
-        acc[2] += np.bincount(lab, minlength=m)[:m]
-        acc[3] += np.bincount(lab, weights=r2, minlength=m)[:m]
-        acc[4] += np.bincount(lab[near], minlength=m)[:m]
-        acc[5] += np.bincount(lab[near], weights=s[near], minlength=m)[:m]
-        acc[6] += np.bincount(lab[near], weights=s[near] ** 2, minlength=m)[:m]
+    # (r < a / 2 for flat ends: blur rounds the rims of flat ends, not their centres)
+    core = 0.5 if shape == "cylinder" else 1.3
+    c3f = np.where(np.isfinite(c3), c3, 0.0)
+    acc = _profile_kernel(np.ascontiguousarray(labels), int(n), float(spacing[0]), float(spacing[1]),
+                          float(spacing[2]), c3f, np.ascontiguousarray(axis3), (1.3 * a_trim) ** 2,
+                          (core * a_trim) ** 2, 0.5 * half, _chunks()).T
     with np.errstate(invalid="ignore", divide="ignore"):
         r2_mid = acc[1, 1:] / acc[0, 1:]
         r2_all = acc[3, 1:] / acc[2, 1:]

@@ -218,7 +218,11 @@ def segment_volume(volume, *, rod_diameter=None, rod_length=None, top_cut=None,
         L, L_from = estimate_length(clen, cwid, a, CORE_LEVEL, voxel=0.5 * vmax), "estimated from the rod cores"
     clock.lap("markers", f"{n_cores} cores, core radius {a:.4g} mm, L = {L:.4g} mm ({L_from})")
     grey_crop = _grey_crops(data, brep, mask)
-    if l_hint is None:
+    joined_share = 0.0
+    if l_hint is None and n_cores:
+        rough = RodModel(radius=a, length=L, voxel=vmax, length_known=False)
+        joined_share = float(np.mean(cwid > rough.max_width(CORE_LEVEL)))
+    if l_hint is None and joined_share > 0.05:
         # Without a length hint the first guess (from cores, some of them
         # joined) can be far off: split joined cores on the radius alone, and
         # take the length from the pieces.
