@@ -51,8 +51,8 @@ def run_case(name, table, vs, *, blur=1.5, cnr=4.0, shape=None, seed=0):
     from xraypack.synth import render_volume
 
     if shape is None:
-        n = int(round(2 * table.container_radius / vs)) + 4
-        shape = (int(round(table.container_height / vs)), n, n)
+        n = int(np.ceil(2 * table.container_radius / vs)) + 4
+        shape = (int(np.ceil(table.container_height / vs - 1e-9)), n, n)
     t0 = time.perf_counter()
     frac = render_volume(table, voxel_size=vs, shape=shape).data
     vol = ct(frac, blur=blur, cnr=cnr, seed=seed)

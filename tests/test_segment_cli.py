@@ -99,13 +99,21 @@ def test_real_fibre_scan_orientation(tmp_path):
     assert r.returncode == 0, r.stderr
     t = read_rod_table(out)
     assert t.n > 20
-    # Dominant orientation of the rods found: principal axis of the length-weighted order tensor.
-    Q = np.einsum("n,ni,nj->ij", t.lengths, t.axes, t.axes) / t.lengths.sum()
-    w, v = np.linalg.eigh(Q)
-    found = v[:, -1]
+    # The dominant orientation the command reports ...
+    line = next(ln for ln in r.stdout.splitlines() if ln.startswith("dominant rod axis"))
+    found = np.array([float(v) for v in line.split("=")[1].split(")")[0].strip(" (").split(",")])
+    # ... against the one seen in the grey values, independently (structure tensor).
     truth = _structure_tensor_direction(tifffile.imread(PCL_FIBRES))
     angle = np.degrees(np.arccos(min(abs(float(found @ truth)), 1.0)))
     assert angle < 15, (found, truth, angle)
+
+
+def test_crop_option_reads_part_of_the_volume(tmp_path):
+    _rod_volume(tmp_path / "v.tif")  # rods at z = 1.0 and 2.5 mm, 0.1 mm voxels
+    r = cli("segment", tmp_path / "v.tif", "-o", tmp_path / "rods.csv", "--crop", "0:18,:,:")
+    assert r.returncode == 0, r.stderr
+    t = read_rod_table(tmp_path / "rods.csv")
+    assert t.n == 1 and abs(t.centers[0, 2] - 1.0) < 0.05 and t.container_height == 1.8
 
 
 def test_real_tube_scan_finishes(tmp_path):

@@ -23,6 +23,23 @@ def _center(text):
     return x, y
 
 
+def _crop(text):
+    from ..errors import InputError
+
+    parts = text.split(",")
+    if len(parts) > 3:
+        raise InputError(f"--crop: {text!r} has more than three ranges (Z,Y,X)")
+    out = []
+    for part in parts:
+        lo, sep, hi = part.partition(":")
+        try:
+            out.append(slice(int(lo) if lo.strip() else None, int(hi) if hi.strip() else None)
+                       if sep else slice(int(lo), int(lo) + 1))
+        except ValueError:
+            raise InputError(f"--crop: {part!r} is not START:STOP") from None
+    return tuple(out)
+
+
 def add_arguments(p):
     p.add_argument("volume", help="multi-page TIFF or folder of single-slice TIFFs")
     p.add_argument("-o", "--output", required=True, help="rod table to write (CSV)")
@@ -34,6 +51,8 @@ def add_arguments(p):
     p.add_argument("--container-center",
                    help="container axis X,Y in mm from the volume corner (default: found from the wall, or the middle)")
     p.add_argument("--flip-z", action="store_true", help="slice 0 is the top of the container")
+    p.add_argument("--crop", help="Z0:Z1,Y0:Y1,X0:X1 voxel ranges to read (e.g. ':,100:500,100:500'); "
+                   "a memory-mapped stack is cropped before it is read")
     p.add_argument("--shape", choices=("cylinder", "spherocylinder"), default="cylinder",
                    help="rod model: flat ends (default) or hemispherical caps")
     p.add_argument("--threshold", choices=("midpoint", "otsu", "hysteresis"), default="midpoint",
@@ -80,7 +99,8 @@ def run(args) -> int:
     vs = parse_voxel_size(args.voxel_size) if args.voxel_size else None
     center = _center(args.container_center) if args.container_center else None
     denoise = _denoise(args.denoise)
-    vol = read_volume(args.volume, voxel_size=vs, flip_z=args.flip_z)
+    crop = _crop(args.crop) if args.crop else None
+    vol = read_volume(args.volume, voxel_size=vs, flip_z=args.flip_z, crop=crop)
     if args.verbose:
         sys.stderr.write(f"segment: volume {vol.path}: {vol.shape} {vol.data.dtype}, voxel {vol.voxel_size} mm "
                          f"({vol.voxel_size_source})\n")
@@ -115,6 +135,10 @@ def run(args) -> int:
     print(f"binarise: {r['binarise']['decision']}")
     if "top_cut_removed" in r:
         print(f"top cut at {args.top_cut:g} mm removed {r['top_cut_removed']} rods")
+    if "dominant_axis" in r:
+        ux, uy, uz = r["dominant_axis"]
+        print(f"dominant rod axis (x, y, z) = ({ux:.3f}, {uy:.3f}, {uz:.3f}), order {r['dominant_order']:.3f}; "
+              f"S (vertical) = {r['S_vertical']:.3f}")
     q = r["quality_counts"]
     print("flags: " + ", ".join(f"{k} {v}" for k, v in q.items()))
     if args.verbose:

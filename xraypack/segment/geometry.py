@@ -157,7 +157,28 @@ def _chunks() -> int:
     return 4 * numba.get_num_threads()
 
 
+#: Below this many voxels, NumPy's bincount beats the threaded kernel's start-up.
+SMALL = 2_000_000
+
+
+def _sums_numpy(labels, n, spacing, cen=None, ax=None, r2max=None):
+    m = n + 1
+    sums = np.zeros((10, m))
+    for lab, z, y, x in _iter_labelled(labels, spacing):
+        if cen is not None:
+            i = lab - 1
+            dz, dy, dx = z - cen[i, 0], y - cen[i, 1], x - cen[i, 2]
+            sp = dz * ax[i, 0] + dy * ax[i, 1] + dx * ax[i, 2]
+            keep = dz * dz + dy * dy + dx * dx - sp * sp <= r2max[i]
+            lab, z, y, x = lab[keep], z[keep], y[keep], x[keep]
+        for i, w in enumerate((None, z, y, x, z * z, y * y, x * x, z * y, z * x, y * x)):
+            sums[i] += np.bincount(lab, weights=w, minlength=m)[:m]
+    return sums[:, 1:].T.copy()
+
+
 def _sums(labels, n, spacing, cen=None, ax=None, r2max=None):
+    if labels.size < SMALL:
+        return _sums_numpy(labels, n, spacing, cen, ax, r2max)
     lab = np.ascontiguousarray(labels)
     if lab.dtype.kind not in "iu":
         lab = lab.astype(np.int32)
@@ -170,7 +191,7 @@ def _sums(labels, n, spacing, cen=None, ax=None, r2max=None):
                         np.ascontiguousarray(r2max, dtype=np.float64), trim, _chunks())[1:]
 
 
-def label_sums(labels, n=None, *, spacing=(1.0, 1.0, 1.0), mask_fn=None) -> np.ndarray:
+def label_sums(labels, n=None, *, spacing=(1.0, 1.0, 1.0)) -> np.ndarray:
     """Raw moment sums of labels ``1..n``: shape ``(n, 10)``.
 
     Columns: count, sum z, y, x, sum zz, yy, xx, zy, zx, yx (voxel centres, mm).
@@ -185,22 +206,10 @@ def label_sums(labels, n=None, *, spacing=(1.0, 1.0, 1.0), mask_fn=None) -> np.n
         Highest label (default ``labels.max()``).
     spacing : (dz, dy, dx)
         Voxel size in mm.
-    mask_fn : callable, optional
-        ``mask_fn(lab, z, y, x) -> bool array``: which labelled voxels to count.
     """
     if n is None:
         n = int(labels.max()) if labels.size else 0
-    if mask_fn is None:
-        return _sums(labels, n, spacing)
-    m = n + 1
-    sums = np.zeros((10, m))
-    for lab, z, y, x in _iter_labelled(labels, spacing):
-        if mask_fn is not None:
-            keep = mask_fn(lab, z, y, x)
-            lab, z, y, x = lab[keep], z[keep], y[keep], x[keep]
-        for i, w in enumerate((None, z, y, x, z * z, y * y, x * x, z * y, z * x, y * x)):
-            sums[i] += np.bincount(lab, weights=w, minlength=m)[:m]
-    return sums[:, 1:].T.copy()
+    return _sums(labels, n, spacing)
 
 
 def moments_from_sums(sums) -> LabelMoments:
@@ -223,13 +232,13 @@ def moments_from_sums(sums) -> LabelMoments:
     return LabelMoments(count=cnt, centroid=mean, cov=cov)
 
 
-def label_moments(labels, n=None, *, spacing=(1.0, 1.0, 1.0), mask_fn=None) -> LabelMoments:
+def label_moments(labels, n=None, *, spacing=(1.0, 1.0, 1.0)) -> LabelMoments:
     """Moments of every label of a label volume at once.
 
     Parameters are those of :func:`label_sums`. Labels with no voxel get
     count 0 and a NaN centroid.
     """
-    return moments_from_sums(label_sums(labels, n, spacing=spacing, mask_fn=mask_fn))
+    return moments_from_sums(label_sums(labels, n, spacing=spacing))
 
 
 def length_from_variance(var_axial, radius, shape: str = "cylinder"):

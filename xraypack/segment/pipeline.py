@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError
-from ..rodtable import RodTable
+from ..rodtable import RodTable, canonical_axes
 from ..volume import Volume, check_voxel_size
 from .binarise import binarise, measure_noise, midpoint_threshold, sample_voxels
 from .container import find_container
@@ -283,6 +283,13 @@ def segment_volume(volume, *, rod_diameter=None, rod_length=None, top_cut=None,
         report["rod_length_found"] = float(np.median(table.lengths))
         report["rod_diameter_found"] = float(np.median(table.diameters))
     report["rods"] = table.n
+    if table.n:
+        # Dominant orientation: principal axis of the length-weighted order tensor.
+        q = np.einsum("n,ni,nj->ij", table.lengths, table.axes, table.axes) / table.lengths.sum()
+        w, v = np.linalg.eigh(q)
+        report["dominant_axis"] = [float(c) for c in canonical_axes(v[:, -1])[0]]
+        report["dominant_order"] = float(1.5 * w[-1] - 0.5)
+        report["S_vertical"] = float(np.mean(1.5 * table.axes[:, 2] ** 2 - 0.5))
     if cut is not None:
         table = apply_top_cut(table, cut)
         report["top_cut_removed"] = table.meta["top_cut_removed"]

@@ -27,6 +27,7 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
+from .flood import flood
 from .geometry import label_sums, moments_from_sums
 from .markers import CORE_LEVEL, _FACES
 
@@ -251,10 +252,15 @@ def repair_markers(markers, n, distance, model: RodModel, *, spacing, level: flo
                 continue
             rep.split += 1
             rep.pieces += len(pieces)
+            # The pieces (cores at a higher level) are regrown over the whole
+            # original core, so that each marker spans its rod's full length.
+            seeds = np.zeros(comp.shape, dtype=np.int32)
+            for p, piece in enumerate(pieces):
+                seeds[piece] = p + 1
+            grown = flood(seeds, comp, np.asarray(distance[sl]))
             crop[comp] = 0
-            for piece in pieces:
-                crop[piece] = next_label
-                next_label += 1
+            crop[grown > 0] = grown[grown > 0] + (next_label - 1)
+            next_label += len(pieces)
         if next_label > n + 1:
             lut = np.concatenate([lut, np.arange(n + 1, next_label, dtype=np.int32)])
             sums = label_sums(markers, next_label - 1, spacing=spacing)
