@@ -23,7 +23,7 @@ from .distance import distance_map
 from .flood import flood
 from .geometry import rod_geometry
 from .markers import CORE_LEVEL, core_markers, estimate_length, estimate_radius
-from .repair import RodModel, _shape_stats, repair_markers
+from .repair import RodModel, _shape_stats, absorb_fragments, repair_markers
 from .geometry import label_sums, moments_from_sums
 from .topcut import apply_top_cut
 
@@ -242,14 +242,24 @@ def segment_volume(volume, *, rod_diameter=None, rod_length=None, top_cut=None,
         clock.lap("repair", f"{rrep.debris} debris, {rrep.split} split into {rrep.pieces}, "
                   f"{rrep.merged} merged -> {n_markers} markers")
         # --- flood
-        seeds = moments_from_sums(label_sums(markers, n_markers, spacing=vs))
+        seed_sums = label_sums(markers, n_markers, spacing=vs)
+        seeds = moments_from_sums(seed_sums)
         labels = flood(markers, binary, dist)
         del markers
         clock.lap("flood")
         # --- geometry (starting from the markers' axes)
         a_full = 0.5 * d_hint if d_hint else a / math.sqrt(max(core_fraction, 1e-6))
         geo = rod_geometry(labels, n_markers, spacing=vs, radius_hint=a_full, shape=shape, init=seeds)
-        clock.lap("geometry")
+        labels, n_merged, absorbed, mapping = absorb_fragments(labels, geo, model, spacing=vs)
+        if absorbed:
+            # moment sums are additive: the merged rods' markers are the sums of theirs
+            merged_sums = np.zeros((n_merged, seed_sums.shape[1]))
+            np.add.at(merged_sums, mapping[1:] - 1, seed_sums)
+            seeds = moments_from_sums(merged_sums)
+            n_markers = n_merged
+            geo = rod_geometry(labels, n_markers, spacing=vs, radius_hint=a_full, shape=shape, init=seeds)
+        report["fragments_absorbed"] = absorbed
+        clock.lap("geometry", f"{absorbed} fragments absorbed" if absorbed else "")
         if cores is None:
             break
         # The length estimate is checked against the rods found; if it was

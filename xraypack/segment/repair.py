@@ -329,3 +329,60 @@ def _joined_through_material(c0, c1, distance, spacing, model):
     idx = np.clip(idx, 0, np.array(distance.shape) - 1)
     d = distance[idx[:, 0], idx[:, 1], idx[:, 2]]
     return bool(d.min() > 0.4 * model.radius)
+
+
+def absorb_fragments(labels, geo, model: RodModel, *, spacing):
+    """Merge each flooded label much shorter than a rod into the touching rod it continues.
+
+    A fragment (length below half a rod) joins the
+    neighbour it touches whose axis line passes within one radius of the
+    fragment's centre and whose length with the fragment stays within 1.15 L.
+    ``geo`` is the :class:`~.geometry.RodGeometry` of `labels` (image order, mm).
+
+    Returns
+    -------
+    labels : int32 ndarray (relabelled ``1..m``), m : int, merged : int
+    mapping : int32 ndarray, old label -> new label (0 -> 0)
+    """
+    n = len(geo.length)
+    identity = np.arange(n + 1, dtype=np.int32)
+    short = np.flatnonzero((geo.length < 0.5 * model.length) & (geo.n_voxels > 0))
+    if short.size == 0:
+        return labels, n, 0, identity
+    objects = ndimage.find_objects(labels, max_label=n)
+    target = np.arange(n + 1, dtype=np.int32)
+    merged = 0
+    sp = np.asarray(spacing)
+    for i in short:
+        sl = objects[i]
+        if sl is None:
+            continue
+        sl = tuple(slice(max(q.start - 1, 0), q.stop + 1) for q in sl)
+        crop = labels[sl]
+        me = crop == i + 1
+        shell = ndimage.binary_dilation(me, structure=_FACES) & ~me
+        cand = np.unique(crop[shell])
+        cand = cand[(cand > 0) & (cand != i + 1)] - 1
+        best, best_d = -1, np.inf
+        for j in cand:
+            if j in short:
+                continue
+            d = geo.center[i] - geo.center[j]
+            s = float(d @ geo.axis[j])
+            perp = float(np.linalg.norm(d - s * geo.axis[j]))
+            reach = abs(s) + 0.5 * geo.length[i] + 0.5 * geo.length[j]
+            if perp < model.radius and reach <= 1.15 * model.length and perp < best_d:
+                best, best_d = j, perp
+        if best >= 0:
+            target[i + 1] = best + 1
+            merged += 1
+    if not merged:
+        return labels, n, 0, identity
+    # follow chains, then renumber consecutively
+    for _ in range(3):
+        target = target[target]
+    keep = np.unique(target[1:])
+    new = np.zeros(n + 1, dtype=np.int32)
+    new[keep] = np.arange(1, keep.size + 1, dtype=np.int32)
+    mapping = new[target]
+    return mapping[labels], int(keep.size), merged, mapping
