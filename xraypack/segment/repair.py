@@ -82,6 +82,11 @@ class RodModel:
         return np.pi * rc * rc * self.core_length(level) / voxel_volume
 
 
+def _grow(sl):
+    """A bounding box one voxel larger on every side (clipped below at 0; slicing clips above)."""
+    return tuple(slice(max(q.start - 1, 0), q.stop + 1) for q in sl)
+
+
 def _shape_stats(sums):
     """Core length ``sqrt(12 l1)`` and width ``sqrt(2 (l2 + l3))`` and axis per row."""
     mom = moments_from_sums(sums)
@@ -111,7 +116,7 @@ def _recurse(lab, big, dist, grey, origin, lv, model, spacing, vv, grey_level):
     out = []
     objects = ndimage.find_objects(lab)
     for b in big:
-        sl = tuple(slice(max(q.start - 1, 0), q.stop + 1) for q in objects[b])
+        sl = _grow(objects[b])
         off = [q.start for q in sl]
         sub_origin = tuple(o + q for o, q in zip(origin, off))
         g = None if grey is None else grey[sl]
@@ -242,7 +247,7 @@ def repair_markers(markers, n, distance, model: RodModel, *, spacing, level: flo
             if sl is None:
                 continue
             # one voxel of margin so that the crop's distance is the full one
-            sl = tuple(slice(max(s.start - 1, 0), s.stop + 1) for s in sl)
+            sl = _grow(sl)
             crop = markers[sl]
             comp = crop == i + 1
             origin = tuple(s.start for s in sl)
@@ -357,7 +362,7 @@ def absorb_fragments(labels, geo, model: RodModel, *, spacing):
         sl = objects[i]
         if sl is None:
             continue
-        sl = tuple(slice(max(q.start - 1, 0), q.stop + 1) for q in sl)
+        sl = _grow(sl)
         crop = labels[sl]
         me = crop == i + 1
         shell = ndimage.binary_dilation(me, structure=_FACES) & ~me
