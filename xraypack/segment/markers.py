@@ -62,11 +62,13 @@ def estimate_radius(distance, *, crop: int = 160) -> float:
 
 
 def estimate_length(core_length, core_width, radius: float, level: float = CORE_LEVEL,
-                    voxel: float = 0.0) -> float:
-    """Rod length (mm) from core extents: median over cores as thin as a single rod's.
+                    voxel: float = 0.0, quantile: float = 50.0) -> float:
+    """Rod length (mm) from core extents: a quantile over cores as thin as a single rod's.
 
     A single rod's core has length ``L - 2 c a`` and mean squared radius
     ``((1 - c) a)^2 / 2``; cores much wider are joined rods and are left out.
+    With pieces of split cores, some are parts of rods (a rod broken where
+    noise dims its axis): a high `quantile` then finds the whole rods.
     """
     rc = (1 - level) * radius + voxel
     single = (core_width <= 1.5 * rc) & (core_length > 2 * rc)
@@ -74,4 +76,4 @@ def estimate_length(core_length, core_width, radius: float, level: float = CORE_
         single = core_length > 0
     if not single.any():
         raise InputError("volume: no rod cores found to estimate the rod length from")
-    return float(np.median(core_length[single]) + 2 * level * radius)
+    return float(np.percentile(core_length[single], quantile) + 2 * level * radius)

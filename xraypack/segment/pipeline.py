@@ -230,7 +230,7 @@ def segment_volume(volume, *, rod_diameter=None, rod_length=None, top_cut=None,
         pieces, n_pieces, _ = repair_markers(markers.copy(), n_cores, dist, rough, spacing=vs, grey=grey_crop)
         _, plen, pwid, _ = _shape_stats(label_sums(pieces, n_pieces, spacing=vs))
         del pieces
-        L = estimate_length(plen, pwid, a, CORE_LEVEL, voxel=0.5 * vmax)
+        L = estimate_length(plen, pwid, a, CORE_LEVEL, voxel=0.5 * vmax, quantile=85.0)
         L_from = "estimated from the rod cores"
         clock.lap("markers", f"L = {L:.4g} mm from {n_pieces} split cores")
     cores = markers.copy() if l_hint is None else None
@@ -263,10 +263,10 @@ def segment_volume(volume, *, rod_diameter=None, rod_length=None, top_cut=None,
         if cores is None:
             break
         # The length estimate is checked against the rods found; if it was
-        # off by more than 10 %, the repair runs again with their median length.
+        # off by more than 3 %, the repair runs again with their median length.
         whole = ~geo.edge & np.isfinite(geo.length) & (geo.n_voxels > 0)
         L_found = float(np.median(geo.length[whole])) if whole.any() else L
-        if abs(L_found - L) <= 0.1 * L:
+        if abs(L_found - L) <= 0.03 * L:
             break
         L, L_from = L_found, "estimated from the rods found (second pass)"
         markers, cores = cores, None
