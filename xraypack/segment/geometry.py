@@ -353,7 +353,7 @@ def rod_geometry(labels, n=None, *, spacing=(1.0, 1.0, 1.0), radius_hint=None,
         n = int(labels.max()) if labels.size else 0
     if init is not None and radius_hint is not None:
         m1 = init
-        count = np.bincount(labels.reshape(-1), minlength=n + 1)[1:n + 1].astype(np.float64)
+        count = None  # from the last pass
     else:
         m1 = label_moments(labels, n, spacing=spacing)
         count = m1.count
@@ -408,6 +408,8 @@ def rod_geometry(labels, n=None, *, spacing=(1.0, 1.0, 1.0), radius_hint=None,
         r2_mid = acc[1, 1:] / acc[0, 1:]
         r2_all = acc[3, 1:] / acc[2, 1:]
         var_s = acc[6, 1:] / acc[4, 1:] - (acc[5, 1:] / acc[4, 1:]) ** 2
+    if count is None:
+        count = acc[2, 1:].copy()
     r2_mid = np.where(acc[0, 1:] > 0, r2_mid, perp)
     var_s = np.where(acc[4, 1:] > 0, var_s, w[:, 0])
     a = np.sqrt(2.0 * np.maximum(r2_mid, 0.0))

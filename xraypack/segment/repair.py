@@ -269,16 +269,16 @@ def repair_markers(markers, n, distance, model: RodModel, *, spacing, level: flo
         if next_label > n + 1:
             lut = np.concatenate([lut, np.arange(n + 1, next_label, dtype=np.int32)])
             sums = label_sums(markers, next_label - 1, spacing=spacing)
-    markers = lut[markers]
     total = next_label - 1
     sums[np.flatnonzero(debris)] = 0
-    merged_lut = _merge_fragments(markers, total, sums, distance, model, spacing, level, rep)
-    markers = merged_lut[markers]
+    merged_lut = _merge_fragments(total, sums, distance, model, spacing, level, rep)
+    # one pass over the volume for both lookups (debris out, merges)
+    markers = merged_lut[lut][markers]
     rep.markers = int(merged_lut.max())
     return markers, rep.markers, rep
 
 
-def _merge_fragments(markers, total, sums, distance, model, spacing, level, rep):
+def _merge_fragments(total, sums, distance, model, spacing, level, rep):
     """Lookup table old label -> new consecutive label, after merging fragments."""
     sums = np.array(sums[:total], dtype=np.float64)
     alive = sums[:, 0] > 0
