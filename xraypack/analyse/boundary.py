@@ -1,0 +1,166 @@
+"""Boundary layers: phi_inf, delta_L, delta_phi/phi_inf, C, and the stretched-exponential fit.
+
+Definitions (documented choices; the paper estimates its layers by eye):
+
+- ``phi_inf``: phi of the bulk region ``{d_min >= m}``, the container without
+  a shell of thickness ``m`` at every wall (``m = bulk_margin``, default L/2,
+  where the paper's profiles have recovered; reduced to ``min(m, R/2, H/4)``
+  in small containers). Its standard error is the scatter of phi over slabs
+  of height L in the bulk, over the square root of their number (``None``
+  with fewer than two slabs).
+- the stretched exponential: ``phi/phi_inf = 1 - A exp(-(d/lam)**beta)``,
+  fitted (least squares, bin centres) for ``d < fit_range`` (default 1.5 L);
+  ``A`` is the deficit at the wall (negative for a dense layer).
+- ``delta_L``: where the fitted deficit has fallen to 5 % of ``A``,
+  ``lam * ln(20)**(1/beta)``, capped at half the profile's range; when the fit
+  fails, the fixed ``default_delta_L`` (L/2) with ``delta_L_from = 'default'``.
+- ``delta_phi/phi_inf``: the mean phi of the layer region (the part within
+  ``delta_L`` of that wall, with the profile's region restriction) over
+  ``phi_inf``, minus 1; ``C = (delta_L/L) (delta_phi/phi_inf)``.
+- ``C_excess``: the integrated excess ``(1/L) sum_k (phi_k/phi_inf - 1) dd_k``
+  over the bins with ``d < fit_range``; it does not depend on ``delta_L`` and
+  is what eq. (fitting) measures, to first order.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import OptimizeWarning, curve_fit
+
+from ..rodtable import RodTable
+from .geometry import RodSlicer
+from .profiles import Profile, default_r_max, default_z_range
+
+__all__ = ["StretchedExp", "Layer", "bulk_phi", "fit_stretched_exp", "boundary_layer", "stretched_exp"]
+
+
+def stretched_exp(d, A, lam, beta):
+    """``1 - A exp(-(d/lam)**beta)``."""
+    return 1.0 - A * np.exp(-((np.asarray(d) / lam) ** beta))
+
+
+@dataclass(frozen=True)
+class StretchedExp:
+    """Fit of ``phi/phi_inf = 1 - A exp(-(d/lam)**beta)`` with standard errors."""
+
+    A: float
+    lam: float
+    beta: float
+    A_err: float
+    lam_err: float
+    beta_err: float
+    n_points: int
+
+    def __call__(self, d):
+        return stretched_exp(d, self.A, self.lam, self.beta)
+
+    def length(self, fraction: float = 0.05) -> float:
+        """Distance at which the deficit has fallen to `fraction` of ``A``."""
+        return self.lam * math.log(1.0 / fraction) ** (1.0 / self.beta)
+
+
+@dataclass(frozen=True)
+class Layer:
+    """One boundary layer (side, bottom, top or nearest wall)."""
+
+    name: str
+    profile: Profile  # phi/phi_inf against distance d
+    delta_L: float
+    delta_L_from: str  # 'fit' or 'default'
+    delta_phi_rel: float
+    C: float
+    C_excess: float
+    fit: StretchedExp | None = None
+    fit_message: str = ""
+    extra: dict = field(default_factory=dict)
+
+    def summary(self, L: float) -> dict:
+        """Scalars of the layer (lengths also over L)."""
+        out = {
+            "delta_L": self.delta_L, "delta_L_over_L": self.delta_L / L, "delta_L_from": self.delta_L_from,
+            "delta_phi_over_phi_inf": self.delta_phi_rel, "C": self.C, "C_excess": self.C_excess,
+        }
+        if self.fit is not None:
+            f = self.fit
+            out.update({"fit_A": f.A, "fit_A_err": f.A_err, "fit_lambda": f.lam, "fit_lambda_err": f.lam_err,
+                        "fit_beta": f.beta, "fit_beta_err": f.beta_err})
+        else:
+            out["fit_message"] = self.fit_message
+        return out
+
+
+def bulk_phi(table: RodTable, slicer: RodSlicer, margin: float) -> tuple[float, float | None, float]:
+    """phi of ``{d_min >= margin}``, its standard error and the margin used."""
+    R, H, L = table.container_radius, table.container_height, table.median_length
+    m = min(margin, 0.5 * R, 0.25 * H)
+    rho, z0, z1 = R - m, m, H - m
+    phi = float(slicer.total([rho], [z0], [z1])[0] / (math.pi * rho**2 * (z1 - z0)))
+    k = int((z1 - z0) // L)
+    err = None
+    if k >= 2:
+        e = z0 + L * np.arange(k + 1)
+        slabs = slicer.total(np.full(k, rho), e[:-1], e[1:]) / (math.pi * rho**2 * L)
+        err = float(np.std(slabs, ddof=1) / math.sqrt(k))
+    return phi, err, m
+
+
+def fit_stretched_exp(d, y, *, L: float) -> tuple[StretchedExp | None, str]:
+    """Least-squares fit of :func:`stretched_exp`; ``(None, reason)`` if it fails."""
+    d, y = np.asarray(d, float), np.asarray(y, float)
+    ok = np.isfinite(y)
+    d, y = d[ok], y[ok]
+    if len(d) < 4:
+        return None, f"only {len(d)} bins to fit 3 parameters"
+    p0 = (float(np.clip(1.0 - y[0], -5, 5)), 0.2 * L, 1.0)
+    bounds = ([-10.0, 1e-3 * L, 0.2], [10.0, 5.0 * L, 10.0])
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", OptimizeWarning)
+            p, cov = curve_fit(stretched_exp, d, y, p0=p0, bounds=bounds, maxfev=20000)
+    except (RuntimeError, ValueError) as err:
+        return None, f"fit did not converge ({err})"
+    err = np.sqrt(np.diag(cov)) if np.all(np.isfinite(cov)) else np.full(3, np.inf)
+    if not np.all(np.isfinite(err)):
+        return None, "fit parameters are not determined by the data (infinite errors)"
+    return StretchedExp(*map(float, p), *map(float, err), n_points=len(d)), ""
+
+
+def boundary_layer(table: RodTable, profile: Profile, phi_inf: float, slicer: RodSlicer, *,
+                   fit_range: float | None = None, default_delta_L: float | None = None,
+                   r_max: float | None = None, z_range=None) -> Layer:
+    """Boundary-layer values of one phi-against-wall-distance profile (see module notes)."""
+    L = table.median_length
+    R, H = table.container_radius, table.container_height
+    layer = profile.name.removeprefix("phi_")
+    fit_range = 1.5 * L if fit_range is None else fit_range
+    default_delta_L = 0.5 * L if default_delta_L is None else default_delta_L
+    rel = Profile(f"phi_rel_{layer}", "d", profile.edges, profile.value / phi_inf, volume=profile.volume)
+    d = rel.centers
+    sel = d < fit_range
+    fit, msg = fit_stretched_exp(d[sel], rel.value[sel], L=L)
+    cap = 0.5 * profile.edges[-1]
+    if fit is not None and abs(fit.A) > 0 and fit.length() > 0:
+        dL, source = min(fit.length(), cap), "fit"
+    else:
+        dL, source = min(default_delta_L, cap), "default"
+    # Mean phi of the layer region, from rod volumes (exact shapes).
+    if layer in ("bottom", "top"):
+        rm = default_r_max(table) if r_max is None else r_max
+        z0, z1 = (0.0, dL) if layer == "bottom" else (H - dL, H)
+        v = slicer.total([rm], [z0], [z1])[0]
+        vol = math.pi * rm**2 * dL
+    elif layer == "side":
+        z0, z1 = default_z_range(table) if z_range is None else z_range
+        v = np.diff(slicer.total([R - dL, R], [z0, z0], [z1, z1]))[0]
+        vol = math.pi * (R**2 - (R - dL) ** 2) * (z1 - z0)
+    else:  # nearest
+        v = slicer.total([R], [0.0], [H])[0] - slicer.total([R - dL], [dL], [H - dL])[0]
+        vol = math.pi * (R**2 * H - (R - dL) ** 2 * (H - 2 * dL))
+    dphi = float(v / vol / phi_inf - 1.0)
+    widths = np.diff(profile.edges)
+    excess = float(np.sum((rel.value[sel] - 1.0) * widths[sel]) / L)
+    return Layer(layer, rel, float(dL), source, dphi, float(dL / L * dphi), excess, fit, msg)
