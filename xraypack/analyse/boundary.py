@@ -10,7 +10,8 @@ Definitions (documented choices; the paper estimates its layers by eye):
   with fewer than two slabs).
 - the stretched exponential: ``phi/phi_inf = 1 - A exp(-(d/lam)**beta)``,
   fitted (least squares, bin centres) for ``d < fit_range`` (default 1.5 L);
-  ``A`` is the deficit at the wall (negative for a dense layer).
+  ``A`` is the deficit at the wall (negative for a dense layer), bounded to
+  ``[-2, 1]``, ``lam`` to ``[0.02 L, 5 L]`` and ``beta`` to ``[0.5, 5]``.
 - ``delta_L``: where the fitted deficit has fallen to 5 % of ``A``,
   ``lam * ln(20)**(1/beta)``, capped at half the profile's range; when the fit
   fails, the fixed ``default_delta_L`` (L/2) with ``delta_L_from = 'default'``.
@@ -115,8 +116,10 @@ def fit_stretched_exp(d, y, *, L: float) -> tuple[StretchedExp | None, str]:
     d, y = d[ok], y[ok]
     if len(d) < 4:
         return None, f"only {len(d)} bins to fit 3 parameters"
-    p0 = (float(np.clip(1.0 - y[0], -5, 5)), 0.2 * L, 1.0)
-    bounds = ([-10.0, 1e-3 * L, 0.2], [10.0, 5.0 * L, 10.0])
+    p0 = (float(np.clip(1.0 - y[0], -1.9, 0.99)), 0.2 * L, 1.0)
+    # phi >= 0 at the wall (A <= 1); a layer at most three times as dense as the
+    # bulk (A >= -2); decay lengths the bins can resolve.
+    bounds = ([-2.0, 0.02 * L, 0.5], [1.0, 5.0 * L, 5.0])
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", OptimizeWarning)

@@ -79,7 +79,7 @@ def plot_analysis(a, folder) -> list[Path]:
             dd = np.linspace(0, p.edges[-1], 200)
             ax.plot(dd / L, layer.fit(dd), "-", color=_COLORS[name], lw=1)
     ax.axhline(1, color="0.5", ls="--", lw=1)
-    ax.set(xlabel="distance to the wall d / L", ylabel=r"$\phi / \phi_\infty$",
+    ax.set(xlabel="distance to the wall d / L", ylabel=r"$\phi / \phi_\infty$", ylim=(0, 1.6),
            xlim=(0, min(2.0, max(l.profile.edges[-1] for l in a.layers.values()) / L)))
     ax.legend(fontsize=8)
     out.append(folder / "phi_wall.png")

@@ -1,0 +1,310 @@
+"""The boundary-layer model phi(R, H) fitted to packing fractions of many containers.
+
+Two fits of the paper (Freeman et al. 2019):
+
+- eq. (fitting), by the paper's two steps: at each container height H, a
+  weighted straight line ``phi = a_H + b_H L/R``; then the intercepts against
+  ``L/H``, ``a_H = p0 + p1 L/H``, weighted by their standard errors. With
+  ``phi = phi_inf [1 + 2 C_R L/R + (C_T + C_B) L/H]``: ``phi_inf = p0``,
+  ``C_T + C_B = p1 / p0`` and ``C_R = b / (2 p0)``, where ``b`` is the
+  inverse-variance weighted mean of the slopes ``b_H`` (the model's slope does
+  not depend on H).
+- eq. (fittingold), one line against ``x = L/R + L/H``:
+  ``phi = p0 + p1 x``, ``phi_inf_iso = p0``, ``C_iso = p1 / (2 p0)``.
+
+Weights are ``1/phi_std**2`` when the input gives ``phi_std`` (errors are
+then absolute); without it every point weighs the same and the noise is
+estimated from the residuals of each line (so each line needs one point more
+than it has parameters). Standard errors of the two-step parameters are
+propagated to first order through both steps from the noise of every input
+point (all estimates are linear in phi before the final ratios).
+
+A file with a single H cannot give the two-step fit: :func:`fit_phi` raises
+:class:`InputError` unless ``model='iso'`` asks for the single-variable fit
+alone.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from ..outputs import atomic_dir
+
+__all__ = ["PhiData", "LineFit", "ModelFit", "read_phi_csv", "fit_phi", "fit_phi_file", "write_fits",
+           "PARAMETERS", "MODELS"]
+
+PARAMETERS = ("phi_inf", "C_R", "C_T_plus_C_B", "phi_inf_iso", "C_iso")
+MODELS = ("both", "two-step", "iso")
+_ALIASES = {"R": ("R", "radius"), "H": ("H", "height"), "L": ("L",), "phi": ("phi",),
+            "phi_std": ("phi_std",), "alpha": ("alpha",)}
+
+
+@dataclass(frozen=True)
+class PhiData:
+    """Packing fractions measured in several containers (one aspect ratio)."""
+
+    L: np.ndarray
+    R: np.ndarray
+    H: np.ndarray
+    phi: np.ndarray
+    phi_std: np.ndarray | None = None
+    alpha: float | None = None
+    source: str = "PHI.csv"
+
+    @property
+    def n(self) -> int:
+        return len(self.phi)
+
+
+@dataclass(frozen=True)
+class LineFit:
+    """A weighted straight line ``y = intercept + slope x``."""
+
+    intercept: float
+    slope: float
+    cov: np.ndarray  # 2x2 covariance of (intercept, slope)
+    x: np.ndarray
+    y: np.ndarray
+    yerr: np.ndarray | None
+    label: str = ""
+    key: float | None = None  # H for the first step, mean L/H of the group
+
+    @property
+    def intercept_err(self) -> float:
+        return float(math.sqrt(self.cov[0, 0]))
+
+    @property
+    def slope_err(self) -> float:
+        return float(math.sqrt(self.cov[1, 1]))
+
+
+@dataclass
+class ModelFit:
+    """Results for one aspect ratio: parameters with standard errors and the lines."""
+
+    data: PhiData
+    params: dict[str, tuple[float, float]] = field(default_factory=dict)
+    lines: list[LineFit] = field(default_factory=list)  # phi vs L/R, one per H
+    step2: LineFit | None = None  # intercepts vs L/H
+    iso: LineFit | None = None  # phi vs L/R + L/H
+    chi2_red_step2: float | None = None
+
+
+# ----------------------------------------------------------------- reading
+def read_phi_csv(path: str | os.PathLike) -> list[PhiData]:
+    """Read ``PHI.csv``: columns ``L,R,H,phi`` (or ``radius``, ``height``), optional ``phi_std``, ``alpha``.
+
+    Returns one :class:`PhiData` per distinct ``alpha`` (one in all without
+    that column). Unknown columns (a sweep summary's ``seed``, ``path``...)
+    are ignored.
+    """
+    path = Path(path)
+    where = f"fit input {path}"
+    if not path.is_file():
+        raise InputError(f"{where}: no such file")
+    try:
+        lines = [ln for ln in path.read_text().splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+    except UnicodeDecodeError:
+        raise InputError(f"{where}: not a text file") from None
+    if not lines:
+        raise InputError(f"{where}: empty file")
+    rows = list(csv.reader(lines))
+    header = [h.strip() for h in rows[0]]
+    cols = {}
+    for key, names in _ALIASES.items():
+        found = [n for n in names if n in header]
+        if found:
+            cols[key] = header.index(found[0])
+        elif key not in ("phi_std", "alpha"):
+            raise InputError(f"{where}: missing column {key!r} (have {', '.join(header)})")
+    if len(rows) < 2:
+        raise InputError(f"{where}: no data rows")
+    data = {k: np.empty(len(rows) - 1) for k in cols}
+    for r, row in enumerate(rows[1:]):
+        if len(row) != len(header):
+            raise InputError(f"{where}: row {r + 1}: {len(row)} values for {len(header)} columns")
+        for k, j in cols.items():
+            try:
+                v = float(row[j])
+            except ValueError:
+                raise InputError(f"{where}: row {r + 1}: {header[j]} {row[j]!r} is not a number") from None
+            if not math.isfinite(v):
+                raise InputError(f"{where}: row {r + 1}: {header[j]} is {row[j]}, not a finite number")
+            if k in ("L", "R", "H", "phi_std") and v <= 0:
+                raise InputError(f"{where}: row {r + 1}: {header[j]} {v!r} must be positive")
+            data[k][r] = v
+    out = []
+    alphas = np.unique(data["alpha"]) if "alpha" in data else [None]
+    for al in alphas:
+        m = np.ones(len(rows) - 1, bool) if al is None else data["alpha"] == al
+        out.append(PhiData(L=data["L"][m], R=data["R"][m], H=data["H"][m], phi=data["phi"][m],
+                           phi_std=data["phi_std"][m] if "phi_std" in data else None,
+                           alpha=None if al is None else float(al), source=str(path)))
+    return out
+
+
+# ----------------------------------------------------------------- fitting
+def _wls(x, y, sigma, where: str):
+    """Straight-line weighted least squares.
+
+    Returns ``(beta, cov, A)`` with ``beta = A @ y`` (A is 2 x n) and the
+    covariance: absolute from `sigma`, or scaled by the residual variance.
+    """
+    n = len(y)
+    need = 2 if sigma is not None else 3
+    if n < need:
+        more = "" if sigma is not None else " (without phi_std the noise is estimated from the residuals)"
+        raise InputError(f"{where}: {n} point(s) for a 2-parameter line; need at least {need}{more}")
+    if np.ptp(x) == 0:
+        raise InputError(f"{where}: all {n} points have the same abscissa {x[0]:.6g}; the slope is undetermined")
+    X = np.column_stack([np.ones(n), x])
+    w = np.ones(n) if sigma is None else 1.0 / sigma**2
+    XtW = X.T * w
+    M = np.linalg.inv(XtW @ X)
+    A = M @ XtW
+    beta = A @ y
+    if sigma is None:
+        res = y - X @ beta
+        s2 = float(res @ res) / (n - 2)
+        cov = s2 * M
+    else:
+        cov = M
+    return beta, cov, A
+
+
+def _groups(H):
+    """Indices of rows sharing one container height (to 9 significant digits)."""
+    key = np.array([float(f"{h:.9g}") for h in H])
+    return [np.flatnonzero(key == k) for k in np.unique(key)], np.unique(key)
+
+
+def fit_phi(data: PhiData, *, model: str = "both") -> ModelFit:
+    """Fit eq. (fitting) in two steps and/or eq. (fittingold); see the module notes.
+
+    Parameters
+    ----------
+    data : PhiData
+    model : {'both', 'two-step', 'iso'}
+
+    Returns
+    -------
+    ModelFit
+    """
+    if model not in MODELS:
+        raise InputError(f"model must be one of {', '.join(MODELS)}; got {model!r}")
+    tag = data.source + (f" (alpha = {data.alpha:g})" if data.alpha is not None else "")
+    out = ModelFit(data)
+    L, R, H, phi, sd = data.L, data.R, data.H, data.phi, data.phi_std
+    if model in ("both", "two-step"):
+        groups, heights = _groups(H)
+        if len(groups) < 2:
+            raise InputError(
+                f"{tag}: the two-step fit needs packings at two or more container heights, "
+                f"got only H = {heights[0]:g} (use --model iso for the single-variable fit alone)")
+        n = data.n
+        var_phi = None if sd is None else sd**2
+        J1 = np.zeros((2 * len(groups), n))
+        var_rows = np.zeros(n)
+        for g, idx in enumerate(groups):
+            x = L[idx] / R[idx]
+            beta, cov, A = _wls(x, phi[idx], None if sd is None else sd[idx],
+                                f"{tag}: H = {heights[g]:g}")
+            J1[2 * g, idx], J1[2 * g + 1, idx] = A[0], A[1]
+            if sd is None:  # the residual variance of the line stands for each point's
+                var_rows[idx] = cov[0, 0] / (A[0] @ A[0])
+            out.lines.append(LineFit(float(beta[0]), float(beta[1]), cov, x, phi[idx],
+                                     None if sd is None else sd[idx], f"H = {heights[g]:g}",
+                                     float(heights[g])))
+        var = var_phi if var_phi is not None else var_rows
+        a = np.array([ln.intercept for ln in out.lines])
+        a_err = np.array([ln.intercept_err for ln in out.lines])
+        b = np.array([ln.slope for ln in out.lines])
+        b_var = np.array([ln.cov[1, 1] for ln in out.lines])
+        xh = np.array([np.mean(L[idx] / H[idx]) for idx in groups])
+        _, cov2, A2 = _wls(xh, a, a_err, f"{tag}: intercepts against L/H")
+        p = A2 @ a
+        wb = (1.0 / b_var) / np.sum(1.0 / b_var)
+        bbar = float(wb @ b)
+        J = np.vstack([A2 @ J1[0::2], wb @ J1[1::2]])  # (p0, p1, bbar) as linear maps of phi
+        C = (J * var) @ J.T
+        p0, p1 = float(p[0]), float(p[1])
+        grads = {
+            "phi_inf": np.array([1.0, 0.0, 0.0]),
+            "C_R": np.array([-bbar / (2 * p0**2), 0.0, 1.0 / (2 * p0)]),
+            "C_T_plus_C_B": np.array([-p1 / p0**2, 1.0 / p0, 0.0]),
+        }
+        vals = {"phi_inf": p0, "C_R": bbar / (2 * p0), "C_T_plus_C_B": p1 / p0}
+        for k, g in grads.items():
+            out.params[k] = (vals[k], float(math.sqrt(max(g @ C @ g, 0.0))))
+        out.step2 = LineFit(p0, p1, cov2, xh, a, a_err, "intercepts")
+        res = (a - (p0 + p1 * xh)) / a_err
+        out.chi2_red_step2 = float(res @ res / (len(a) - 2)) if len(a) > 2 else None
+    if model in ("both", "iso"):
+        x = L / R + L / H
+        beta, cov, _ = _wls(x, phi, sd, f"{tag}: phi against L/R + L/H")
+        p0, p1 = float(beta[0]), float(beta[1])
+        g_c = np.array([-p1 / (2 * p0**2), 1.0 / (2 * p0)])
+        out.params["phi_inf_iso"] = (p0, float(math.sqrt(cov[0, 0])))
+        out.params["C_iso"] = (p1 / (2 * p0), float(math.sqrt(max(g_c @ cov @ g_c, 0.0))))
+        out.iso = LineFit(p0, p1, cov, x, phi, sd, "iso")
+    return out
+
+
+def fit_phi_file(path: str | os.PathLike, *, model: str = "both") -> list[ModelFit]:
+    """Read ``PHI.csv`` and fit every aspect ratio in it."""
+    return [fit_phi(d, model=model) for d in read_phi_csv(path)]
+
+
+# ----------------------------------------------------------------- output
+def fit_rows(fits: list[ModelFit]) -> tuple[list[str], list[list]]:
+    """Header and rows of ``fit.csv``."""
+    has_alpha = any(f.data.alpha is not None for f in fits)
+    head = (["alpha"] if has_alpha else []) + ["parameter", "value", "stderr"]
+    rows = []
+    for f in fits:
+        for name in PARAMETERS:
+            if name in f.params:
+                v, e = f.params[name]
+                rows.append(([f.data.alpha] if has_alpha else []) + [name, v, e])
+    return head, rows
+
+
+def format_table(fits: list[ModelFit]) -> str:
+    """A plain-text table of the parameters, for the terminal."""
+    head, rows = fit_rows(fits)
+    lines = ["  ".join(f"{h:>14}" for h in head)]
+    for r in rows:
+        lines.append("  ".join(f"{v:>14.6g}" if isinstance(v, float) else f"{str(v):>14}" for v in r))
+    for f in fits:
+        if f.chi2_red_step2 is not None:
+            tag = "" if f.data.alpha is None else f" (alpha = {f.data.alpha:g})"
+            lines.append(f"reduced chi^2 of the intercepts against L/H{tag}: {f.chi2_red_step2:.3g}")
+    return "\n".join(lines)
+
+
+def write_fits(fits: list[ModelFit], folder: str | os.PathLike, *, plots: bool = True) -> Path:
+    """Write ``fit.csv``, ``fit_lines.csv`` and the plots, all or nothing."""
+    folder = Path(folder)
+    head, rows = fit_rows(fits)
+    with atomic_dir(folder, what="fit output folder") as tmp:
+        text = [",".join(head)] + [",".join(f"{v:.9g}" if isinstance(v, float) else str(v) for v in r) for r in rows]
+        (tmp / "fit.csv").write_text("\n".join(text) + "\n")
+        lines = ["alpha,H,L_over_H,intercept,intercept_stderr,slope,slope_stderr,n"]
+        for f in fits:
+            for ln, xh in zip(f.lines, f.step2.x if f.step2 is not None else []):
+                al = "" if f.data.alpha is None else f"{f.data.alpha:.9g}"
+                lines.append(f"{al},{ln.key:.9g},{xh:.9g},{ln.intercept:.9g},{ln.intercept_err:.9g},"
+                             f"{ln.slope:.9g},{ln.slope_err:.9g},{len(ln.x)}")
+        (tmp / "fit_lines.csv").write_text("\n".join(lines) + "\n")
+        if plots:
+            from ..figures.fits import plot_fits
+
+            plot_fits(fits, tmp)
+    return folder

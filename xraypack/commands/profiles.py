@@ -1,0 +1,88 @@
+"""``xraypack profiles``: phi(z), phi(r), S(z), S(r) and the boundary layers of a rod table."""
+
+from __future__ import annotations
+
+import sys
+
+HELP = "phi(z), phi(r), S(z), S(r) and boundary layers of a rod table"
+DESCRIPTION = """\
+Local packing fraction and orientational order of a rod packing, from its rod
+table (written by 'xraypack segment' or 'xraypack simulate').
+
+phi is the volume of rod material (exact cylinder or spherocylinder shape of
+every rod, not just its centre) in each bin's region over the region's volume:
+  phi(z): slabs of height BIN from the floor, restricted to r < R - 0.3 L;
+  phi(r): annuli of width BIN from the axis, restricted to L/2 < z < H - L/2.
+S = <(3 cos^2 theta - 1)/2> over the rods whose centre is in the bin, theta the
+angle to the vertical: 1 all vertical, 0 isotropic, -1/2 all horizontal.
+L is the median rod length; lengths are in the table's units (mm).
+
+Also written: phi/phi_inf against the distance to each wall (side, bottom, top,
+nearest) with a stretched-exponential fit, the boundary-layer values delta_L,
+delta_phi/phi_inf and C = (delta_L/L)(delta_phi/phi_inf) per layer
+(boundary_layers.csv), S against the nearest wall's normal, summary.json, and
+PNG plots. phi_inf is phi of the container minus a shell of L/2 at every wall.
+A periodic-box table has no walls: only the global phi and S are reported.
+
+Files: DIR/phi_z.csv (z,phi,...), phi_r.csv (r,phi,...), S_z.csv (z,S,n,...),
+S_r.csv (r,S,n,...), S_wall.csv, phi_wall_*.csv, boundary_layers.csv,
+summary.json, *.png. All are written, or none.
+
+example:
+  xraypack profiles rods.csv -o profiles/ --bin 2.5
+"""
+
+
+def _pair(text: str) -> tuple[float, float]:
+    import argparse
+
+    try:
+        a, b = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected two numbers 'Z0,Z1', got {text!r}") from None
+    return a, b
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("rods", metavar="RODS.csv", help="rod table (CONTRACT section 1)")
+    parser.add_argument("-o", "--output", metavar="DIR", required=True, help="output folder (created if needed)")
+    parser.add_argument("--bin", type=float, metavar="MM", help="bin width in the table's units (default L/10)")
+    parser.add_argument("--r-max", type=float, metavar="MM",
+                        help="phi(z) and top/bottom layers use only r < R_MAX (default R - 0.3 L)")
+    parser.add_argument("--z-range", type=_pair, metavar="Z0,Z1",
+                        help="phi(r) and the side layer use only Z0 < z < Z1 (default L/2,H-L/2)")
+    parser.add_argument("--bulk-margin", type=float, metavar="MM",
+                        help="phi_inf is phi farther than this from every wall (default L/2)")
+    parser.add_argument("--accuracy", type=int, metavar="N", default=None,
+                        help="quadrature planes across each rod (default 12; more is slower and more exact)")
+    parser.add_argument("--no-plots", action="store_true", help="write the CSV and JSON files only")
+
+
+def run(args) -> int:
+    from ..analyse import analyse
+    from ..analyse.geometry import DEFAULT_N_ETA
+    from ..rodtable import read_rod_table
+
+    table = read_rod_table(args.rods)
+    print(f"xraypack profiles: {table.n} rods ({table.shape}) from {args.rods}", file=sys.stderr)
+    a = analyse(table, bin=args.bin, r_max=args.r_max, z_range=args.z_range, bulk_margin=args.bulk_margin,
+                n_eta=args.accuracy or DEFAULT_N_ETA)
+    a.write(args.output, plots=not args.no_plots)
+    s = a.summary()
+    u = table.units
+    print(f"rods            {s['n_rods']}")
+    print(f"L (median)      {s['L']:.6g} {u}   bin {s['bin']:.6g} {u}")
+    print(f"phi (global)    {s['phi']:.6g}")
+    print(f"S (global)      {s['S']:.6g}")
+    if not a.has_walls:
+        print("periodic box: no walls, so no profiles or boundary layers")
+        return 0
+    err = "" if s["phi_inf_err"] is None else f" +- {s['phi_inf_err']:.2g}"
+    print(f"phi_inf         {s['phi_inf']:.6g}{err}   (farther than {s['bulk_margin']:.4g} {u} from every wall)")
+    print(f"{'layer':<8} {'delta_L/L':>10} {'dphi/phi_inf':>13} {'C':>10} {'C_excess':>10}  delta_L from")
+    for name in ("side", "bottom", "top", "nearest"):
+        p = f"{name}_"
+        print(f"{name:<8} {s[p + 'delta_L_over_L']:>10.4g} {s[p + 'delta_phi_over_phi_inf']:>13.4g} "
+              f"{s[p + 'C']:>10.4g} {s[p + 'C_excess']:>10.4g}  {s[p + 'delta_L_from']}")
+    print(f"written to {args.output}", file=sys.stderr)
+    return 0
