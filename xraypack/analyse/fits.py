@@ -13,9 +13,10 @@ Two fits of the paper (Freeman et al. 2019):
   ``phi = p0 + p1 x``, ``phi_inf_iso = p0``, ``C_iso = p1 / (2 p0)``.
 
 Weights are ``1/phi_std**2`` when the input gives ``phi_std`` (errors are
-then absolute); without it every point weighs the same and the noise is
-estimated from the residuals of each line (so each line needs one point more
-than it has parameters). Standard errors of the two-step parameters are
+then absolute); without it every point weighs the same and has the same
+noise, estimated from the pooled residuals of the lines of the first step
+(or of the single line of the iso fit), so there must be more points than
+line parameters. Standard errors of the two-step parameters are
 propagated to first order through both steps from the noise of every input
 point (all estimates are linear in phi before the final ratios).
 
@@ -151,16 +152,18 @@ def read_phi_csv(path: str | os.PathLike) -> list[PhiData]:
 
 
 # ----------------------------------------------------------------- fitting
-def _wls(x, y, sigma, where: str):
+def _wls(x, y, sigma, where: str, *, pooled: bool = False):
     """Straight-line weighted least squares.
 
-    Returns ``(beta, cov, A)`` with ``beta = A @ y`` (A is 2 x n) and the
-    covariance: absolute from `sigma`, or scaled by the residual variance.
+    Returns ``(beta, cov, A, rss)`` with ``beta = A @ y`` (A is 2 x n). The
+    covariance is absolute from `sigma`; without it, it is scaled by the
+    residual variance, unless `pooled` (the caller pools the residuals of
+    several lines and scales it).
     """
     n = len(y)
-    need = 2 if sigma is not None else 3
+    need = 2 if (sigma is not None or pooled) else 3
     if n < need:
-        more = "" if sigma is not None else " (without phi_std the noise is estimated from the residuals)"
+        more = "" if need == 2 else " (without phi_std the noise is estimated from the residuals)"
         raise InputError(f"{where}: {n} point(s) for a 2-parameter line; need at least {need}{more}")
     if np.ptp(x) == 0:
         raise InputError(f"{where}: all {n} points have the same abscissa {x[0]:.6g}; the slope is undetermined")
@@ -170,13 +173,10 @@ def _wls(x, y, sigma, where: str):
     M = np.linalg.inv(XtW @ X)
     A = M @ XtW
     beta = A @ y
-    if sigma is None:
-        res = y - X @ beta
-        s2 = float(res @ res) / (n - 2)
-        cov = s2 * M
-    else:
-        cov = M
-    return beta, cov, A
+    res = y - X @ beta
+    rss = float(res @ res)
+    cov = M if (sigma is not None or pooled) else rss / (n - 2) * M
+    return beta, cov, A, rss
 
 
 def _groups(H):
@@ -209,26 +209,32 @@ def fit_phi(data: PhiData, *, model: str = "both") -> ModelFit:
                 f"{tag}: the two-step fit needs packings at two or more container heights, "
                 f"got only H = {heights[0]:g} (use --model iso for the single-variable fit alone)")
         n = data.n
-        var_phi = None if sd is None else sd**2
+        if sd is None and n <= 2 * len(groups):
+            raise InputError(f"{tag}: {n} points for {len(groups)} lines of 2 parameters; without phi_std "
+                             f"the noise is estimated from the residuals, so at least {2 * len(groups) + 1} are needed")
         J1 = np.zeros((2 * len(groups), n))
-        var_rows = np.zeros(n)
+        fits1, rss = [], 0.0
         for g, idx in enumerate(groups):
             x = L[idx] / R[idx]
-            beta, cov, A = _wls(x, phi[idx], None if sd is None else sd[idx],
-                                f"{tag}: H = {heights[g]:g}")
+            beta, cov, A, r = _wls(x, phi[idx], None if sd is None else sd[idx],
+                                   f"{tag}: H = {heights[g]:g}", pooled=True)
             J1[2 * g, idx], J1[2 * g + 1, idx] = A[0], A[1]
-            if sd is None:  # the residual variance of the line stands for each point's
-                var_rows[idx] = cov[0, 0] / (A[0] @ A[0])
-            out.lines.append(LineFit(float(beta[0]), float(beta[1]), cov, x, phi[idx],
+            fits1.append((beta, cov, x, idx))
+            rss += r
+        # Without phi_std: one noise level for all points, from the pooled residuals.
+        s2 = rss / (n - 2 * len(groups)) if sd is None else 1.0
+        var_phi = sd**2 if sd is not None else np.full(n, s2)
+        for g, (beta, cov, x, idx) in enumerate(fits1):
+            out.lines.append(LineFit(float(beta[0]), float(beta[1]), cov * s2, x, phi[idx],
                                      None if sd is None else sd[idx], f"H = {heights[g]:g}",
                                      float(heights[g])))
-        var = var_phi if var_phi is not None else var_rows
+        var = var_phi
         a = np.array([ln.intercept for ln in out.lines])
         a_err = np.array([ln.intercept_err for ln in out.lines])
         b = np.array([ln.slope for ln in out.lines])
         b_var = np.array([ln.cov[1, 1] for ln in out.lines])
         xh = np.array([np.mean(L[idx] / H[idx]) for idx in groups])
-        _, cov2, A2 = _wls(xh, a, a_err, f"{tag}: intercepts against L/H")
+        _, cov2, A2, _ = _wls(xh, a, a_err, f"{tag}: intercepts against L/H")
         p = A2 @ a
         wb = (1.0 / b_var) / np.sum(1.0 / b_var)
         bbar = float(wb @ b)
@@ -248,7 +254,7 @@ def fit_phi(data: PhiData, *, model: str = "both") -> ModelFit:
         out.chi2_red_step2 = float(res @ res / (len(a) - 2)) if len(a) > 2 else None
     if model in ("both", "iso"):
         x = L / R + L / H
-        beta, cov, _ = _wls(x, phi, sd, f"{tag}: phi against L/R + L/H")
+        beta, cov, _, _ = _wls(x, phi, sd, f"{tag}: phi against L/R + L/H")
         p0, p1 = float(beta[0]), float(beta[1])
         g_c = np.array([-p1 / (2 * p0**2), 1.0 / (2 * p0)])
         out.params["phi_inf_iso"] = (p0, float(math.sqrt(cov[0, 0])))

@@ -43,7 +43,9 @@ def add_arguments(parser) -> None:
 
 def run(args) -> int:
     from ..analyse.fits import fit_phi_file, format_table, write_fits
+    from .profiles import check_output_folder
 
+    check_output_folder(args.output, "output folder")
     fits = fit_phi_file(args.table, model=args.model)
     write_fits(fits, args.output, plots=not args.no_plots)
     print(format_table(fits))

@@ -58,13 +58,33 @@ def add_arguments(parser) -> None:
     parser.add_argument("--no-plots", action="store_true", help="write the CSV and JSON files only")
 
 
+def check_output_folder(path, what: str) -> None:
+    """Fail early, before any computation, if `path` cannot become an output folder."""
+    import os
+    from pathlib import Path
+
+    from ..errors import InputError
+
+    path = Path(path)
+    if path.exists():
+        if not path.is_dir():
+            raise InputError(f"{what} {path}: exists and is not a folder")
+        target = path
+    else:
+        target = path.parent if str(path.parent) else Path(".")
+        if not target.is_dir():
+            raise InputError(f"{what} {path}: {target} is not an existing folder")
+    if not os.access(target, os.W_OK):
+        raise InputError(f"{what} {path}: folder {target} is not writable")
+
+
 def run(args) -> int:
     from ..analyse import analyse
     from ..analyse.geometry import DEFAULT_N_ETA
     from ..rodtable import read_rod_table
 
+    check_output_folder(args.output, "output folder")
     table = read_rod_table(args.rods)
-    print(f"xraypack profiles: {table.n} rods ({table.shape}) from {args.rods}", file=sys.stderr)
     a = analyse(table, bin=args.bin, r_max=args.r_max, z_range=args.z_range, bulk_margin=args.bulk_margin,
                 n_eta=args.accuracy or DEFAULT_N_ETA)
     a.write(args.output, plots=not args.no_plots)
@@ -84,5 +104,6 @@ def run(args) -> int:
         p = f"{name}_"
         print(f"{name:<8} {s[p + 'delta_L_over_L']:>10.4g} {s[p + 'delta_phi_over_phi_inf']:>13.4g} "
               f"{s[p + 'C']:>10.4g} {s[p + 'C_excess']:>10.4g}  {s[p + 'delta_L_from']}")
-    print(f"written to {args.output}", file=sys.stderr)
+    print(f"xraypack profiles: {table.n} rods ({table.shape}) from {args.rods}; written to {args.output}",
+          file=sys.stderr)
     return 0
