@@ -69,8 +69,8 @@ def _lowest_point(cz, uz, h, a, flat):
 
 
 @njit(cache=True)
-def _gap(c, u, z, h_body, h_caps, a, flat, ends_p, ends_q, n):
-    """Free distance of the rod at height z to the floor and to rods 0..n-1 (negative: overlap)."""
+def _gap(c, u, z, h_body, h_caps, a, flat, ends_p, ends_q, n, skip=-1):
+    """Free distance of the rod at height z to the floor and to rods 0..n-1 but `skip` (negative: overlap)."""
     gap = _lowest_point(z, u[2], h_body, a, flat)
     p = np.empty(3)
     q = np.empty(3)
@@ -80,6 +80,8 @@ def _gap(c, u, z, h_body, h_caps, a, flat, ends_p, ends_q, n):
     p[2] = z - h_caps * u[2]
     q[2] = z + h_caps * u[2]
     for j in range(n):
+        if j == skip:
+            continue
         # rods that are apart laterally never meet in a vertical fall
         if (min(p[0], q[0]) - max(ends_p[j, 0], ends_q[j, 0]) > 2 * a or
                 min(ends_p[j, 0], ends_q[j, 0]) - max(p[0], q[0]) > 2 * a or
@@ -93,7 +95,52 @@ def _gap(c, u, z, h_body, h_caps, a, flat, ends_p, ends_q, n):
 
 
 @njit(cache=True)
-def _deposit(n_max, radius, height, a, h_body, h_caps, flat, trials, tilt, max_fail, seed):
+def _wall_gap(c, u, h_caps, a, radius):
+    """Free distance of a rod's capsule to the wall r = radius (negative: through it)."""
+    rp = math.hypot(c[0] - h_caps * u[0], c[1] - h_caps * u[1])
+    rq = math.hypot(c[0] + h_caps * u[0], c[1] + h_caps * u[1])
+    return radius - a - max(rp, rq)
+
+
+@njit(cache=True)
+def _settle(i, centres, axes, ends_p, ends_q, n, moves, step, radius, height, a, h_body, h_caps, flat, rot=1.0):
+    """Random downhill moves of rod i (translation and tilt) that keep every gap >= 0."""
+    c = centres[i].copy()
+    u = axes[i].copy()
+    for _m in range(moves):
+        un = u.copy()
+        for k in range(3):
+            un[k] += rot * step / max(h_caps, a) * (2.0 * np.random.random() - 1.0)
+        un /= math.sqrt(un @ un)
+        if un[2] < 0.0:
+            un *= -1.0
+        if np.random.random() < 0.5:
+            # pivot about the lower end (a leaning rod falls flatter)
+            cn = c - h_caps * u + h_caps * un
+        else:
+            cn = c.copy()
+        cn[0] += step * (2.0 * np.random.random() - 1.0)
+        cn[1] += step * (2.0 * np.random.random() - 1.0)
+        cn[2] -= step * np.random.random()
+        if cn[2] > c[2]:
+            continue
+        if _wall_gap(cn, un, h_caps, a, radius) < 0.0:
+            continue
+        if cn[2] + h_body * un[2] + (a * math.sqrt(max(0.0, 1.0 - un[2] ** 2)) if flat else a) > height:
+            continue
+        if _gap(cn, un, cn[2], h_body, h_caps, a, flat, ends_p, ends_q, n, i) < 0.0:
+            continue
+        c = cn
+        u = un
+        ends_p[i] = c - h_caps * u
+        ends_q[i] = c + h_caps * u
+    centres[i] = c
+    axes[i] = u
+
+
+@njit(cache=True)
+def _deposit(n_max, radius, height, a, h_body, h_caps, flat, trials, tilt, max_fail, seed, moves,
+             sweep_every=25, sweep_moves=20):
     """Numba core of :func:`deposit`; returns (centres, axes) of the rods placed."""
     np.random.seed(seed)
     centres = np.zeros((n_max, 3))
@@ -113,13 +160,18 @@ def _deposit(n_max, radius, height, a, h_body, h_caps, flat, trials, tilt, max_f
             sin_t = math.sqrt(max(0.0, 1.0 - cos_t * cos_t))
             u = np.array([sin_t * math.cos(phi), sin_t * math.sin(phi), cos_t])
             # lateral position such that both capsule ends fit inside the wall
-            half_xy = h_caps * sin_t
-            rmax = radius - a - half_xy
-            if rmax < 0.0:
+            c = np.zeros(3)
+            fits = False
+            for _pos in range(50):
+                rr = (radius - a) * math.sqrt(np.random.random())
+                ang = 2.0 * math.pi * np.random.random()
+                c[0] = rr * math.cos(ang)
+                c[1] = rr * math.sin(ang)
+                if _wall_gap(c, u, h_caps, a, radius) >= 0.0:
+                    fits = True
+                    break
+            if not fits:
                 continue
-            rr = rmax * math.sqrt(np.random.random())
-            ang = 2.0 * math.pi * np.random.random()
-            c = np.array([rr * math.cos(ang), rr * math.sin(ang), 0.0])
             # start above everything that could be under it
             z = height + 2.0 * (h_caps + a)
             for j in range(n):
@@ -164,12 +216,21 @@ def _deposit(n_max, radius, height, a, h_body, h_caps, flat, trials, tilt, max_f
         ends_p[n] = best_c - h_caps * best_u
         ends_q[n] = best_c + h_caps * best_u
         n += 1
+        if moves > 0:
+            _settle(n - 1, centres, axes, ends_p, ends_q, n, moves, 0.5 * a, radius, height, a,
+                    h_body, h_caps, flat)
+            if n % sweep_every == 0:
+                # let the whole pile settle a little, bottom up
+                order = np.argsort(centres[:n, 2])
+                for i in order:
+                    _settle(i, centres, axes, ends_p, ends_q, n, sweep_moves, 0.5 * a, radius,
+                            height, a, h_body, h_caps, flat)
     return centres[:n].copy(), axes[:n].copy()
 
 
 def deposit(*, alpha: float, diameter: float, radius: float, height: float, n: int | None = None,
             shape: str = "cylinder", trials: int = 8, tilt: float = 1.0, seed: int = 0,
-            max_fail: int = 50) -> RodTable:
+            max_fail: int = 50, settle: int = 200) -> RodTable:
     """Drop rods one by one into a cylinder until `n` are in or no more fit.
 
     Parameters
@@ -179,10 +240,11 @@ def deposit(*, alpha: float, diameter: float, radius: float, height: float, n: i
     diameter : float
         Rod diameter ``D`` (the table's length unit, mm).
     radius, height : float
-        Container inner radius and height; no rod reaches above `height`.
+        Container inner radius and height. Rods are dropped into a container
+        taller by one rod length until `max_fail` rods in a row find no place;
+        then every rod reaching above `height` is removed (the paper's top cut).
     n : int, optional
-        Number of rods wanted (default: fill until `max_fail` rods in a row
-        find no place).
+        At most this many rods, the lowest (default: all that fit).
     shape : {'cylinder', 'spherocylinder'}
     trials : int
         Random drops per rod; the one that lands lowest is kept (more trials:
@@ -190,6 +252,9 @@ def deposit(*, alpha: float, diameter: float, radius: float, height: float, n: i
     tilt : float
         Trial orientations have ``cos(theta) = U**tilt`` (U uniform): 1 is
         isotropic, larger is more horizontal.
+    settle : int
+        Random downhill moves (small shifts and tilts that keep every rod
+        apart) of each rod after it lands: lets it slide off the rods it hit.
     seed : int
 
     Returns
@@ -212,11 +277,19 @@ def deposit(*, alpha: float, diameter: float, radius: float, height: float, n: i
     h_caps = 0.5 * length if flat else h_body
     if 2 * a > 2 * radius or (length if flat else 2 * a) > height + 2 * radius:
         raise InputError(f"rods of length {length} and diameter {diameter} do not fit the container")
-    n_max = int(n) if n is not None else int(3 * math.pi * radius**2 * height / (math.pi * a * a * length)) + 1
-    centres, axes = _deposit(n_max, float(radius), float(height), a, h_body, h_caps, flat,
-                             int(trials), float(tilt), int(max_fail), int(seed))
-    if len(centres) == 0:
-        raise InputError("deposit: no rod fits in the container")
+    # Fill a taller container and cut it at `height` like the paper's top cut:
+    # rods reaching above it are removed, so the top is not an artificial wall.
+    fill = height + length
+    n_max = int(3 * radius**2 * fill / (a * a * length)) + 1
+    centres, axes = _deposit(n_max, float(radius), float(fill), a, h_body, h_caps, flat,
+                             int(trials), float(tilt), int(max_fail), int(seed), int(settle))
+    top = centres[:, 2] + h_body * np.abs(axes[:, 2]) + (
+        a * np.sqrt(np.clip(1 - axes[:, 2] ** 2, 0, 1)) if flat else a)
+    keep = np.flatnonzero(top <= height)
+    if n is not None:
+        keep = keep[np.argsort(top[keep], kind="stable")[: int(n)]]
+        keep.sort()
+    centres, axes = centres[keep], axes[keep]
     table = RodTable(centers=centres, axes=axes, lengths=np.full(len(centres), length),
                      diameters=np.full(len(centres), float(diameter)), shape=shape,
                      container_radius=radius, container_height=height, source="synthetic",

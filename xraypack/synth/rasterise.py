@@ -22,7 +22,7 @@ from ..volume import Volume, check_voxel_size
 from . import _kernels
 from .grid import Grid, default_grid, rod_bounds
 
-__all__ = ["render_volume", "RodArrays", "render_slab", "label_dtype"]
+__all__ = ["render_volume", "resolve_grid", "check_rods", "RodArrays", "render_slab", "label_dtype"]
 
 #: z-planes rendered at a time (bounds the labels' work arrays).
 SLAB = 64
@@ -80,14 +80,41 @@ def _periodic_images(table: RodTable, lo, hi):
             np.concatenate(keep_hi))
 
 
+def check_supersample(supersample) -> int:
+    """The sub-voxel count per edge, validated (1 to 16)."""
+    if not (isinstance(supersample, (int, np.integer)) and 1 <= supersample <= 16):
+        raise InputError(f"supersample: must be an integer from 1 to 16, got {supersample!r}")
+    return int(supersample)
+
+
 def label_dtype(n_rods: int):
     """uint16 for up to 65535 rods, else uint32 (label 0 is background)."""
     return np.uint16 if n_rods < 65535 else np.uint32
 
 
-def _check_inside(table: RodTable, grid: Grid) -> None:
-    """InputError if some rod reaches outside the grid."""
+def check_rods(table: RodTable, grid: Grid | None = None) -> None:
+    """InputError unless the table has rods in the container frame (and, with `grid`, inside it).
+
+    Without `grid`: the table must have rods, and every rod centre must lie in
+    the container (``r <= R``, ``0 <= z``; a periodic box is not checked),
+    which catches tables in another frame (a corner origin, voxel units).
+    With `grid`: every rod must lie inside the volume.
+    """
+    if table.n == 0:
+        raise InputError("rod table: has no rods to render")
     if table.is_periodic:
+        return
+    if grid is None:
+        r = np.hypot(table.centers[:, 0], table.centers[:, 1])
+        tol = 1e-9 * max(table.container_radius, table.container_height)
+        bad = (r > table.container_radius + tol) | (table.centers[:, 2] < -tol)
+        if np.any(bad):
+            i = int(np.flatnonzero(bad)[0])
+            raise InputError(
+                f"rod table: {int(bad.sum())} rod centre(s) outside the container (first: id "
+                f"{int(table.ids[i])} at r = {r[i]:.4g}, z = {table.centers[i, 2]:.4g} {table.units}; "
+                f"R = {table.container_radius:.4g}); the frame has its origin on the container axis at the floor"
+            )
         return
     lo, hi = rod_bounds(table)
     g_lo, g_hi = grid.lower, grid.upper
@@ -206,12 +233,10 @@ def render_volume(table: RodTable, *, voxel_size, shape=None, origin=None, margi
     InputError
         No rods, a bad voxel size or shape, or a rod reaching outside the volume.
     """
-    if table.n == 0:
-        raise InputError("rod table: has no rods to render")
-    if int(supersample) < 1:
-        raise InputError(f"supersample: must be a positive integer, got {supersample!r}")
+    check_supersample(supersample)
+    check_rods(table)
     grid = resolve_grid(table, voxel_size, shape, origin, margin=margin)
-    _check_inside(table, grid)
+    check_rods(table, grid)
     rods = RodArrays.from_table(table)
     out = np.zeros(grid.shape, dtype=np.float32)
     lab = np.zeros(grid.shape, dtype=label_dtype(table.n)) if labels else None

@@ -1,0 +1,113 @@
+"""``xraypack synth``: render a rod table into a CT-like volume (the inverse of segment)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+HELP = "render a rod table into a CT-like volume (the inverse of segment)"
+DESCRIPTION = """\
+Render a rod table into a CT-like volume: the partial-volume fraction of rod
+material in every voxel, then whatever a scanner adds, each only when asked:
+the container wall and floor (--wall), a Gaussian PSF (--blur), noise (--noise
+or --cnr), ring artefacts (--rings), beam-hardening cupping (--cupping), an
+intensity drift along z (--drift) and an air level (--air). Grey 1.0 is the rod
+material; it is written as 30000 in uint16, 150 in uint8 and 1.0 in float32.
+The voxel size is written into the TIFF, so `xraypack segment` reads it back.
+
+The volume's x-y centre is the container axis and, without a floor, the bottom
+face of slice 0 is the container floor z = 0 (voxel (k, j, i) has its centre at
+z = z0 + (k + 0.5) dz, y = -ny dy / 2 + (j + 0.5) dy, x = -nx dx / 2 + (i + 0.5) dx;
+z0 = 0 without a floor, else -(floor + margin) rounded to whole voxels).
+"""
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("rods", metavar="RODS.csv", help="rod table")
+    parser.add_argument("-o", "--output", metavar="VOLUME.tif", required=True, help="volume to write")
+    parser.add_argument("--voxel-size", metavar="MM", required=True,
+                        help="voxel size in mm, MM or Z,Y,X (anisotropic)")
+    parser.add_argument("--blur", metavar="VOX", type=float, default=0.0,
+                        help="Gaussian PSF standard deviation, in smallest voxel edges (default 0)")
+    noise = parser.add_mutually_exclusive_group()
+    noise.add_argument("--noise", metavar="SIGMA", type=float, default=0.0,
+                       help="noise standard deviation in grey units, rod material = 1 (default 0)")
+    noise.add_argument("--cnr", metavar="X", type=float, default=None,
+                       help="contrast-to-noise ratio (rod - air) / sigma, instead of --noise")
+    parser.add_argument("--noise-model", choices=("gaussian", "poisson"), default="gaussian")
+    parser.add_argument("--wall", metavar="MM", type=float, default=0.0,
+                        help="container wall thickness; also the floor's unless --floor (default: none)")
+    parser.add_argument("--floor", metavar="MM", type=float, default=None, help="floor thickness")
+    parser.add_argument("--wall-level", metavar="G", type=float, default=None,
+                        help="grey value of the container (default: that of the rods, acrylic)")
+    parser.add_argument("--air", metavar="G", type=float, default=0.0, help="grey value of air (default 0)")
+    parser.add_argument("--rings", metavar="A", type=float, default=0.0,
+                        help="largest ring-artefact amplitude, grey units (default 0)")
+    parser.add_argument("--cupping", metavar="C", type=float, default=0.0,
+                        help="fractional brightening of material at the wall (default 0)")
+    parser.add_argument("--drift", metavar="D", type=float, default=0.0,
+                        help="fractional intensity change from bottom to top (default 0)")
+    parser.add_argument("--dtype", choices=("uint16", "uint8", "float32"), default="uint16")
+    parser.add_argument("--margin", metavar="MM", type=float, default=None,
+                        help="air around the container (default two voxels)")
+    parser.add_argument("--shape", metavar="NZ,NY,NX", default=None,
+                        help="volume size in voxels (default: the container and margin)")
+    parser.add_argument("--seed", metavar="N", type=int, default=None, help="seed of noise and rings")
+    parser.add_argument("--labels", metavar="LABELS.tif", default=None,
+                        help="also write the ground-truth labels (uint16; rod row i -> i + 1)")
+    parser.add_argument("--compress", action="store_true", help="zlib-compress the TIFFs")
+
+
+def _parse_shape(text):
+    from ..errors import InputError
+
+    try:
+        vals = [int(v) for v in str(text).split(",")]
+    except ValueError:
+        raise InputError(f"--shape: {text!r} is not NZ,NY,NX") from None
+    if len(vals) != 3 or min(vals) < 1:
+        raise InputError(f"--shape: {text!r} is not three positive integers NZ,NY,NX")
+    return tuple(vals)
+
+
+def run(args) -> int:
+    import numpy as np
+
+    from ..errors import InputError
+    from ..rodtable import read_rod_table
+    from ..synth import render_ct
+    from ..volume import parse_voxel_size, write_volume
+
+    for what, path in (("-o", args.output), ("--labels", args.labels)):
+        if path is not None and not Path(path).resolve().parent.is_dir():
+            raise InputError(f"{what} {path}: folder {Path(path).parent} does not exist")
+    if args.labels and Path(args.labels).resolve() == Path(args.output).resolve():
+        raise InputError(f"--labels {args.labels}: is the same file as -o")
+    table = read_rod_table(args.rods)
+    voxel_size = parse_voxel_size(args.voxel_size)
+    shape = _parse_shape(args.shape) if args.shape else None
+    if args.labels and table.n >= 65535:
+        raise InputError(f"--labels: {table.n} rods do not fit a uint16 label volume (at most 65534)")
+    print(f"xraypack synth: rendering {table.n} rods ...", file=sys.stderr)
+    result = render_ct(
+        table, voxel_size=voxel_size, shape=shape, margin=args.margin, wall=args.wall, floor=args.floor,
+        wall_level=args.wall_level, air=args.air, blur=args.blur, noise=args.noise, cnr=args.cnr,
+        noise_model=args.noise_model, rings=args.rings, cupping=args.cupping, drift=args.drift,
+        dtype=args.dtype, seed=args.seed, labels=bool(args.labels),
+    )
+    vol, labels = result if args.labels else (result, None)
+    if labels is not None:
+        write_volume(args.labels, labels.astype(np.uint16, copy=False), voxel_size=vol.voxel_size,
+                     compress=args.compress)
+    try:
+        write_volume(args.output, vol.data, voxel_size=vol.voxel_size, compress=args.compress)
+    except BaseException:
+        if labels is not None:  # all or nothing
+            Path(args.labels).unlink(missing_ok=True)
+        raise
+    nz, ny, nx = vol.shape
+    print(f"{args.output}: {nz} x {ny} x {nx} voxels (z, y, x) {vol.data.dtype}, "
+          f"voxel size {','.join(f'{v:g}' for v in vol.voxel_size)} mm, {table.n} rods")
+    if labels is not None:
+        print(f"{args.labels}: labels 1..{table.n}")
+    return 0

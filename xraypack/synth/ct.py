@@ -1,0 +1,268 @@
+"""What a CT scanner adds: container wall and floor, blur, noise, rings, cupping, drift.
+
+:func:`render_ct` turns a rod table into a grey-value volume the way a scan of
+the paper's experiment looks. Every effect is off unless asked for. Grey values
+are computed in "material units" (rod material at `rod_level`, default 1) and
+scaled by `full_scale` to the output dtype:
+
+1. ``g = air + (rod_level - air) f_rod + (wall_level - air) f_wall`` with the
+   partial-volume fractions ``f`` of rod and container material (the wall and
+   floor are exact partial volumes too: an annulus/disk in x-y times a slab in z);
+2. beam-hardening cupping: the material term ``g - air`` times
+   ``1 + cupping (r / R_out)^2`` (brighter towards the wall, ``R_out`` the
+   outer wall radius);
+3. the point-spread function: a Gaussian of standard deviation `blur` (in units
+   of the smallest voxel edge, so isotropic in mm for anisotropic voxels;
+   ``scipy.ndimage.gaussian_filter``, mode ``reflect``, which keeps the total);
+4. ring artefacts: `n_rings` rings around the container axis (the rotation
+   axis), each of random radius, sign and amplitude up to `rings`, 0.7 voxel
+   wide, the same in every slice;
+5. a slow multiplicative drift along z, from ``1 - drift/2`` at the bottom of the
+   volume to ``1 + drift/2`` at the top;
+6. noise: Gaussian of standard deviation `noise` (or ``|rod_level - air| / cnr``),
+   or Poisson with that standard deviation at the rod level (variance
+   proportional to the grey value);
+7. ``round(g * full_scale)`` clipped to the dtype's range (float32: no rounding).
+
+The volume is produced in slabs of z-planes (with a halo of the blur's kernel
+radius), so the peak memory is the output array plus a few slabs; each plane's
+noise has its own generator seeded from ``(seed, plane)``, so the result does
+not depend on the slab size.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import ndimage
+
+from ..errors import InputError
+from ..rodtable import RodTable
+from ..volume import Volume
+from . import _kernels
+from .grid import Grid
+from .rasterise import RodArrays, check_rods, check_supersample, label_dtype, render_slab, resolve_grid
+
+__all__ = ["render_ct", "DTYPES", "FULL_SCALE"]
+
+DTYPES = {"uint16": np.uint16, "uint8": np.uint8, "float32": np.float32}
+#: Output value of grey 1.0 (the rod material) by dtype: room above for noise and cupping.
+FULL_SCALE = {"uint16": 30000.0, "uint8": 150.0, "float32": 1.0}
+#: Planes per slab.
+SLAB = 48
+#: scipy's default kernel radius in standard deviations.
+TRUNCATE = 4.0
+
+
+def _nonneg(name, value):
+    v = float(value)
+    if not (math.isfinite(v) and v >= 0):
+        raise InputError(f"{name}: must be a number >= 0, got {value!r}")
+    return v
+
+
+def _finite(name, value):
+    v = float(value)
+    if not math.isfinite(v):
+        raise InputError(f"{name}: must be a finite number, got {value!r}")
+    return v
+
+
+def _plane_overlap(grid: Grid, lo: float, hi: float) -> np.ndarray:
+    """Fraction of each z-plane's thickness inside lo <= z <= hi."""
+    dz = grid.voxel_size[0]
+    zlo = grid.origin[0] + np.arange(grid.shape[0]) * dz
+    return np.clip((np.minimum(zlo + dz, hi) - np.maximum(zlo, lo)) / dz, 0.0, 1.0)
+
+
+def _seed_entropy(seed):
+    if seed is None:
+        return np.random.SeedSequence().entropy
+    try:
+        s = int(seed)
+    except (TypeError, ValueError):
+        raise InputError(f"seed: must be a non-negative integer, got {seed!r}") from None
+    if s < 0 or s != seed:
+        raise InputError(f"seed: must be a non-negative integer, got {seed!r}")
+    return s
+
+
+def _ring_image(grid: Grid, n_rings: int, amplitude: float, r_out: float, entropy) -> np.ndarray:
+    """(ny, nx) additive rings around the axis, radius uniform in (0, r_out)."""
+    rng = np.random.default_rng([entropy, 1])
+    y = grid.centres(1)[:, None]
+    x = grid.centres(2)[None, :]
+    r = np.hypot(x, y)
+    width = 0.7 * min(grid.voxel_size[1:])
+    img = np.zeros((grid.shape[1], grid.shape[2]))
+    for rad, amp, sign in zip(rng.uniform(0.0, r_out, n_rings), rng.uniform(0.3, 1.0, n_rings),
+                              rng.choice([-1.0, 1.0], n_rings)):
+        img += sign * amp * amplitude * np.exp(-0.5 * ((r - rad) / width) ** 2)
+    return img
+
+
+def render_ct(table: RodTable, *, voxel_size, shape=None, origin=None, margin=None,
+              wall: float = 0.0, floor: float | None = None, wall_level: float | None = None,
+              rod_level: float = 1.0, air: float = 0.0, blur: float = 0.0, noise: float = 0.0,
+              cnr: float | None = None, noise_model: str = "gaussian", rings: float = 0.0,
+              n_rings: int = 12, cupping: float = 0.0, drift: float = 0.0, dtype: str = "uint16",
+              full_scale: float | None = None, seed: int | None = None, labels: bool = False,
+              supersample: int = 4):
+    """A CT-like grey-value volume of a rod table.
+
+    Parameters
+    ----------
+    table : RodTable
+    voxel_size : float or (dz, dy, dx)
+        mm.
+    shape, origin, margin
+        The grid, as in :func:`~xraypack.synth.render_volume`; the default
+        holds the container, its wall and floor, and every rod.
+    wall, floor : float, optional
+        Thickness (mm) of the container's wall (outside ``r = R``, up to the top
+        of the volume) and floor (below ``z = 0``, out to ``R + wall``). No wall
+        or floor by default; `floor` defaults to `wall`.
+    wall_level, rod_level, air : float, optional
+        Grey values of the container material (default: `rod_level`, acrylic
+        like the rods), the rod material (1) and air (0).
+    blur : float, optional
+        PSF standard deviation in units of the smallest voxel edge.
+    noise : float, optional
+        Noise standard deviation in grey units (rod material = `rod_level`).
+    cnr : float, optional
+        Contrast-to-noise ratio ``|rod_level - air| / sigma``; sets the noise
+        instead of `noise`.
+    noise_model : {'gaussian', 'poisson'}
+    rings : float, optional
+        Largest ring-artefact amplitude (grey units); `n_rings` rings.
+    cupping : float, optional
+        Fractional brightening of material at the outer wall radius.
+    drift : float, optional
+        Total fractional intensity change from bottom to top of the volume.
+    dtype : {'uint16', 'uint8', 'float32'}
+    full_scale : float, optional
+        Output value of grey 1.0 (default :data:`FULL_SCALE` of the dtype).
+    seed : int, optional
+        Seed of the noise and the rings (default: fresh entropy).
+    labels : bool, optional
+        Also return the ground-truth label volume (see :func:`render_volume`).
+    supersample : int, optional
+        Sub-voxels per edge at surfaces.
+
+    Returns
+    -------
+    volume : Volume
+        With ``voxel_size``; write it with :func:`xraypack.volume.write_volume`.
+    labels : ndarray, only if `labels`
+
+    Raises
+    ------
+    InputError
+        No rods, rods outside the volume or the container, a bad voxel size,
+        a negative or non-finite option, an unknown dtype or noise model.
+    """
+    if dtype not in DTYPES:
+        raise InputError(f"dtype: {dtype!r} is not one of {', '.join(DTYPES)}")
+    if noise_model not in ("gaussian", "poisson"):
+        raise InputError(f"noise_model: {noise_model!r} is not 'gaussian' or 'poisson'")
+    wall = _nonneg("wall", wall)
+    floor = wall if floor is None else _nonneg("floor", floor)
+    blur = _nonneg("blur", blur)
+    rings = _nonneg("rings", rings)
+    cupping = _nonneg("cupping", cupping)
+    drift = _finite("drift", drift)
+    rod_level = _finite("rod_level", rod_level)
+    air = _finite("air", air)
+    wall_level = rod_level if wall_level is None else _finite("wall_level", wall_level)
+    n_rings = int(n_rings)
+    if cnr is not None:
+        cnr = _nonneg("cnr", cnr)
+        if cnr == 0 or rod_level == air:
+            raise InputError(f"cnr: needs a positive value and rod_level != air, got cnr={cnr!r}")
+        sigma = abs(rod_level - air) / cnr
+    else:
+        sigma = _nonneg("noise", noise)
+    if noise_model == "poisson" and sigma > 0 and rod_level <= 0:
+        raise InputError("noise_model: poisson noise needs rod_level > 0")
+    scale = FULL_SCALE[dtype] if full_scale is None else _nonneg("full_scale", full_scale)
+    if scale == 0:
+        raise InputError("full_scale: must be positive")
+    entropy = _seed_entropy(seed)
+    supersample = check_supersample(supersample)
+
+    check_rods(table)
+    grid = resolve_grid(table, voxel_size, shape, origin, margin=margin, wall=wall, floor=floor)
+    check_rods(table, grid)
+    rods = RodArrays.from_table(table)
+    nz, ny, nx = grid.shape
+    dz, dy, dx = grid.voxel_size
+
+    # per-plane and per-pixel factors (small arrays)
+    y = grid.centres(1)[:, None]
+    x = grid.centres(2)[None, :]
+    r_out = table.container_radius + wall
+    if wall > 0 or floor > 0:
+        disk_out = _kernels.disk_image(ny, nx, grid.origin[1], grid.origin[2], dy, dx, r_out, supersample)
+        disk_in = _kernels.disk_image(ny, nx, grid.origin[1], grid.origin[2], dy, dx,
+                                      table.container_radius, supersample)
+        z_top = grid.origin[0] + nz * dz
+        wall_z = _plane_overlap(grid, 0.0, z_top) if wall > 0 else np.zeros(nz)
+        floor_z = _plane_overlap(grid, -floor, 0.0) if floor > 0 else np.zeros(nz)
+        annulus = (disk_out - disk_in).astype(np.float32)
+        disk_out = disk_out.astype(np.float32)
+    cup = (1.0 + cupping * (np.hypot(x, y) / r_out) ** 2).astype(np.float32) if cupping > 0 else None
+    ring_img = _ring_image(grid, n_rings, rings, r_out, entropy).astype(np.float32) if rings > 0 else None
+    zc = grid.centres(0)
+    drift_z = 1.0 + drift * ((zc - grid.origin[0]) / (nz * dz) - 0.5)
+    sig_vox = [blur * min(grid.voxel_size) / d for d in grid.voxel_size]
+    halo = int(TRUNCATE * sig_vox[0] + 0.5) if blur > 0 else 0
+
+    out = np.empty(grid.shape, dtype=DTYPES[dtype])
+    lab = np.zeros(grid.shape, dtype=label_dtype(table.n)) if labels else None
+    info = np.iinfo(out.dtype) if out.dtype.kind == "u" else None
+    for k0 in range(0, nz, SLAB):
+        k1 = min(k0 + SLAB, nz)
+        e0, e1 = max(0, k0 - halo), min(nz, k1 + halo)
+        frac = np.zeros((e1 - e0, ny, nx), dtype=np.float32)
+        lab_slab = np.zeros(frac.shape, dtype=lab.dtype) if labels else None
+        render_slab(rods, grid, e0, e1, frac, labels=lab_slab, supersample=supersample)
+        if labels:
+            lab[k0:k1] = lab_slab[k0 - e0:k1 - e0]
+            del lab_slab
+        if wall > 0 or floor > 0:
+            f_wall = wall_z[e0:e1, None, None] * annulus + floor_z[e0:e1, None, None] * disk_out
+            # where a rod pokes into the wall there is still only one material
+            np.minimum(f_wall, 1.0 - frac, out=f_wall)
+            np.maximum(f_wall, 0.0, out=f_wall)
+        g = frac
+        g *= rod_level - air
+        if wall > 0 or floor > 0:
+            g += (wall_level - air) * f_wall
+            del f_wall
+        if cup is not None:
+            g *= cup
+        g += air
+        if blur > 0:
+            g = ndimage.gaussian_filter(g, sig_vox, mode="reflect", truncate=TRUNCATE)
+        g = g[k0 - e0:k1 - e0]
+        if ring_img is not None:
+            g += ring_img
+        g *= drift_z[k0:k1, None, None].astype(np.float32)
+        for kk in range(k1 - k0):
+            plane = g[kk]
+            if sigma > 0:
+                rng = np.random.default_rng([entropy, 0, k0 + kk])
+                if noise_model == "gaussian":
+                    plane += rng.normal(0.0, sigma, plane.shape).astype(np.float32)
+                else:
+                    counts_per_grey = rod_level / sigma**2
+                    plane[...] = rng.poisson(np.maximum(plane, 0.0) * counts_per_grey) / counts_per_grey
+            plane *= scale
+            if info is not None:
+                np.rint(plane, out=plane)
+                np.clip(plane, info.min, info.max, out=plane)
+            out[k0 + kk] = plane
+        del g, frac
+    vol = Volume(data=out, voxel_size=grid.voxel_size, path=None, voxel_size_source="option")
+    return (vol, lab) if labels else vol
