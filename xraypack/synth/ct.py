@@ -108,7 +108,7 @@ def render_ct(table: RodTable, *, voxel_size, shape=None, origin=None, margin=No
               cnr: float | None = None, noise_model: str = "gaussian", rings: float = 0.0,
               n_rings: int = 12, cupping: float = 0.0, drift: float = 0.0, dtype: str = "uint16",
               full_scale: float | None = None, seed: int | None = None, labels: bool = False,
-              supersample: int = 4):
+              supersample: int | None = None):
     """A CT-like grey-value volume of a rod table.
 
     Parameters
@@ -148,7 +148,8 @@ def render_ct(table: RodTable, *, voxel_size, shape=None, origin=None, margin=No
     labels : bool, optional
         Also return the ground-truth label volume (see :func:`render_volume`).
     supersample : int, optional
-        Sub-voxels per edge at surfaces.
+        Sub-voxels per edge at rod surfaces; default automatic
+        (:func:`~xraypack.synth.rasterise.check_supersample`).
 
     Returns
     -------
@@ -189,9 +190,9 @@ def render_ct(table: RodTable, *, voxel_size, shape=None, origin=None, margin=No
     if scale == 0:
         raise InputError("full_scale: must be positive")
     entropy = _seed_entropy(seed)
-    supersample = check_supersample(supersample)
 
     check_rods(table)
+    supersample = check_supersample(supersample, table, voxel_size)
     grid = resolve_grid(table, voxel_size, shape, origin, margin=margin, wall=wall, floor=floor)
     check_rods(table, grid)
     rods = RodArrays.from_table(table)
@@ -207,8 +208,8 @@ def render_ct(table: RodTable, *, voxel_size, shape=None, origin=None, margin=No
         disk_in = _kernels.disk_image(ny, nx, grid.origin[1], grid.origin[2], dy, dx,
                                       table.container_radius, supersample)
         z_top = grid.origin[0] + nz * dz
-        wall_z = _plane_overlap(grid, 0.0, z_top) if wall > 0 else np.zeros(nz)
-        floor_z = _plane_overlap(grid, -floor, 0.0) if floor > 0 else np.zeros(nz)
+        wall_z = (_plane_overlap(grid, 0.0, z_top) if wall > 0 else np.zeros(nz)).astype(np.float32)
+        floor_z = (_plane_overlap(grid, -floor, 0.0) if floor > 0 else np.zeros(nz)).astype(np.float32)
         annulus = (disk_out - disk_in).astype(np.float32)
         disk_out = disk_out.astype(np.float32)
     cup = (1.0 + cupping * (np.hypot(x, y) / r_out) ** 2).astype(np.float32) if cupping > 0 else None
@@ -221,48 +222,64 @@ def render_ct(table: RodTable, *, voxel_size, shape=None, origin=None, margin=No
     out = np.empty(grid.shape, dtype=DTYPES[dtype])
     lab = np.zeros(grid.shape, dtype=label_dtype(table.n)) if labels else None
     info = np.iinfo(out.dtype) if out.dtype.kind == "u" else None
-    for k0 in range(0, nz, SLAB):
-        k1 = min(k0 + SLAB, nz)
+    has_wall = wall > 0 or floor > 0
+    slab = min(SLAB, max(8, nz // 4))
+    # Rolling buffer of pre-blur grey planes [b0, b1): each plane is rendered once,
+    # also when it serves as the halo of two slabs.
+    b0 = b1 = 0
+    buf = np.zeros((0, ny, nx), dtype=np.float32)
+    lab_buf = np.zeros((0, ny, nx), dtype=lab.dtype) if labels else None
+    for k0 in range(0, nz, slab):
+        k1 = min(k0 + slab, nz)
         e0, e1 = max(0, k0 - halo), min(nz, k1 + halo)
-        frac = np.zeros((e1 - e0, ny, nx), dtype=np.float32)
-        lab_slab = np.zeros(frac.shape, dtype=lab.dtype) if labels else None
-        render_slab(rods, grid, e0, e1, frac, labels=lab_slab, supersample=supersample)
+        keep = slice(e0 - b0, b1 - b0)  # planes already rendered, e0 >= b0 always
+        new = np.zeros((e1 - e0, ny, nx), dtype=np.float32)
+        new[: b1 - e0] = buf[keep]
+        new_lab = None
         if labels:
-            lab[k0:k1] = lab_slab[k0 - e0:k1 - e0]
-            del lab_slab
-        if wall > 0 or floor > 0:
-            f_wall = wall_z[e0:e1, None, None] * annulus + floor_z[e0:e1, None, None] * disk_out
-            # where a rod pokes into the wall there is still only one material
-            np.minimum(f_wall, 1.0 - frac, out=f_wall)
-            np.maximum(f_wall, 0.0, out=f_wall)
-        g = frac
-        g *= rod_level - air
-        if wall > 0 or floor > 0:
-            g += (wall_level - air) * f_wall
-            del f_wall
-        if cup is not None:
-            g *= cup
-        g += air
-        if blur > 0:
-            g = ndimage.gaussian_filter(g, sig_vox, mode="reflect", truncate=TRUNCATE)
-        g = g[k0 - e0:k1 - e0]
-        if ring_img is not None:
-            g += ring_img
-        g *= drift_z[k0:k1, None, None].astype(np.float32)
-        for kk in range(k1 - k0):
-            plane = g[kk]
+            new_lab = np.zeros(new.shape, dtype=lab.dtype)
+            new_lab[: b1 - e0] = lab_buf[keep]
+        buf, lab_buf, b0, b1, r0 = new, new_lab, e0, e1, max(b1, e0)
+        del new, new_lab
+        # render the planes not yet seen, and turn their fractions into grey
+        part = buf[r0 - b0:]
+        render_slab(rods, grid, r0, e1, part, labels=None if lab_buf is None else lab_buf[r0 - b0:],
+                    supersample=supersample)
+        for kk in range(r0, e1):
+            plane = buf[kk - b0]
+            if has_wall:
+                f_wall = wall_z[kk] * annulus + floor_z[kk] * disk_out
+                # where a rod pokes into the wall there is still only one material
+                np.minimum(f_wall, 1.0 - plane, out=f_wall)
+                np.maximum(f_wall, 0.0, out=f_wall)
+            plane *= rod_level - air
+            if has_wall:
+                f_wall *= wall_level - air
+                plane += f_wall
+            if cup is not None:
+                plane *= cup
+            plane += air
+        if labels:
+            lab[k0:k1] = lab_buf[k0 - b0:k1 - b0]
+        g = ndimage.gaussian_filter(buf, sig_vox, mode="reflect", truncate=TRUNCATE) if blur > 0 else buf
+        for kk in range(k0, k1):
+            plane = g[kk - b0].copy() if g is buf else g[kk - b0]
+            if ring_img is not None:
+                plane += ring_img
+            plane *= np.float32(drift_z[kk])
             if sigma > 0:
-                rng = np.random.default_rng([entropy, 0, k0 + kk])
+                rng = np.random.default_rng([entropy, 0, kk])
                 if noise_model == "gaussian":
-                    plane += rng.normal(0.0, sigma, plane.shape).astype(np.float32)
+                    plane += rng.standard_normal(plane.shape, dtype=np.float32) * np.float32(sigma)
                 else:
                     counts_per_grey = rod_level / sigma**2
                     plane[...] = rng.poisson(np.maximum(plane, 0.0) * counts_per_grey) / counts_per_grey
-            plane *= scale
+            if scale != 1.0:
+                plane *= np.float32(scale)
             if info is not None:
                 np.rint(plane, out=plane)
                 np.clip(plane, info.min, info.max, out=plane)
-            out[k0 + kk] = plane
-        del g, frac
+            out[kk] = plane
+        del g
     vol = Volume(data=out, voxel_size=grid.voxel_size, path=None, voxel_size_source="option")
     return (vol, lab) if labels else vol

@@ -80,8 +80,23 @@ def _periodic_images(table: RodTable, lo, hi):
             np.concatenate(keep_hi))
 
 
-def check_supersample(supersample) -> int:
-    """The sub-voxel count per edge, validated (1 to 16)."""
+#: Automatic sub-voxel count: (voxels per diameter) x (sub-voxels per edge) >= this.
+SUB_PER_DIAMETER = 24
+
+
+def check_supersample(supersample, table: RodTable | None = None, voxel_size=None) -> int:
+    """The sub-voxel count per edge, validated (1 to 16); None -> automatic.
+
+    Automatic: ``ceil(24 / (voxels per diameter))`` for the thinnest rod and the
+    largest voxel edge (4 at 6 voxels per diameter, 2 at 16): the rendered
+    volume is then right to about 1e-3 and every voxel's fraction to about 1%
+    of its volume (``benchmarks/results/synth.md``).
+    """
+    if supersample is None:
+        if table is None or table.n == 0:
+            return 4
+        vpd = float(table.diameters.min()) / max(check_voxel_size(voxel_size))
+        return int(min(8, max(1, np.ceil(SUB_PER_DIAMETER / vpd - 1e-9))))
     if not (isinstance(supersample, (int, np.integer)) and 1 <= supersample <= 16):
         raise InputError(f"supersample: must be an integer from 1 to 16, got {supersample!r}")
     return int(supersample)
@@ -193,7 +208,7 @@ def resolve_grid(table: RodTable, voxel_size, shape=None, origin=None, *, margin
 
 
 def render_volume(table: RodTable, *, voxel_size, shape=None, origin=None, margin=None,
-                  labels: bool = False, supersample: int = 4):
+                  labels: bool = False, supersample: int | None = None):
     """Partial-volume fraction of rod material in every voxel.
 
     Parameters
@@ -216,7 +231,8 @@ def render_volume(table: RodTable, *, voxel_size, shape=None, origin=None, margi
     labels : bool, optional
         Also return the ground-truth label volume.
     supersample : int, optional
-        Sub-voxels per edge in voxels cut by a rod surface (default 4).
+        Sub-voxels per edge in voxels cut by a rod surface; default automatic,
+        from the voxels per diameter (:func:`check_supersample`).
 
     Returns
     -------
@@ -233,8 +249,8 @@ def render_volume(table: RodTable, *, voxel_size, shape=None, origin=None, margi
     InputError
         No rods, a bad voxel size or shape, or a rod reaching outside the volume.
     """
-    check_supersample(supersample)
     check_rods(table)
+    supersample = check_supersample(supersample, table, voxel_size)
     grid = resolve_grid(table, voxel_size, shape, origin, margin=margin)
     check_rods(table, grid)
     rods = RodArrays.from_table(table)

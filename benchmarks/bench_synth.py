@@ -1,0 +1,151 @@
+"""Renderer benchmark: accuracy, run time and peak memory.
+
+Run from the repository root (``nice -n 10 python benchmarks/bench_synth.py``;
+``--quick`` skips the paper-size volume). Prints markdown tables and saves
+``benchmarks/out/synth_scaling.png``.
+
+Tables:
+1. accuracy of a single rod's rendered volume against pi a^2 L (and the
+   spherocylinder's) over 40 random orientations, by voxels per diameter and
+   sub-voxels per edge;
+2. run time and peak memory of ``render_ct`` against volume size at a fixed
+   rod count, up to the paper's large container at 0.2 mm (about 630 x 630 x
+   370 voxels) with a wall, blur and noise;
+3. run time against the rod count at a fixed volume.
+
+Peak memory is the largest traced Python allocation (tracemalloc: numpy arrays
+included) during the call, next to the size of the output array.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from xraypack.rodtable import RodTable  # noqa: E402
+from xraypack.synth import render_ct, render_volume  # noqa: E402
+
+OUT = ROOT / "benchmarks" / "out"
+
+#: The paper's rods and large container (mm).
+D, ALPHA, R_LARGE, H = 3.2, 8.0, 63.0, 74.0
+
+
+def random_rods(n, radius=R_LARGE, height=H, seed=0):
+    """n rods of the paper's size, uniformly inside the container (overlaps allowed: timing only)."""
+    rng = np.random.default_rng(seed)
+    length, a = ALPHA * D, D / 2
+    u = rng.normal(size=(n, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    u[u[:, 2] < 0] *= -1
+    half = 0.5 * length
+    reach_xy = half * np.hypot(u[:, 0], u[:, 1]) + a
+    reach_z = half * u[:, 2] + a
+    r = (radius - reach_xy) * np.sqrt(rng.random(n))
+    ang = rng.uniform(0, 2 * np.pi, n)
+    z = reach_z + (height - 2 * reach_z) * rng.random(n)
+    c = np.column_stack([r * np.cos(ang), r * np.sin(ang), z])
+    return RodTable(centers=c, axes=u, lengths=np.full(n, length), diameters=np.full(n, D),
+                    shape="cylinder", container_radius=radius, container_height=height, source="synthetic")
+
+
+def measure(fn):
+    tracemalloc.start()
+    t0 = time.perf_counter()
+    res = fn()
+    dt = time.perf_counter() - t0
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    return res, dt, peak
+
+
+def accuracy_table():
+    rng = np.random.default_rng(1)
+    axes = rng.normal(size=(40, 3))
+    print("\n### Single-rod volume error (40 random orientations)\n")
+    print("| shape | voxels per diameter | sub-voxels per edge | mean error | max abs error |")
+    print("| --- | --- | --- | --- | --- |")
+    for shape in ("cylinder", "spherocylinder"):
+        for vpd in (3, 4, 6, 8, 12):
+            for m in (1, 2, 4):
+                errs = []
+                for u in axes:
+                    t = RodTable(centers=[rng.uniform(-0.5, 0.5, 3) + [0, 0, 6]], axes=[u], lengths=[8.0],
+                                 diameters=[1.0], shape=shape, container_radius=5, container_height=12,
+                                 source="synthetic")
+                    vs = 1.0 / vpd
+                    got = render_volume(t, voxel_size=vs, supersample=m).data.sum(dtype=np.float64) * vs**3
+                    errs.append(got / t.volumes()[0] - 1)
+                errs = np.array(errs)
+                print(f"| {shape} | {vpd} | {m} | {errs.mean():+.2e} | {np.abs(errs).max():.2e} |")
+
+
+def size_table(quick):
+    table = random_rods(2000)
+    print(f"\n### render_ct against volume size ({table.n} rods, alpha 8, D = 3.2 mm, large container "
+          "2R = 126 mm, H = 74 mm; wall 3 mm, blur 1 voxel, CNR 5, uint16)\n")
+    print("| voxel (mm) | shape (z, y, x) | voxels | time (s) | peak traced memory (MB) | output (MB) | peak / output |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
+    rows = []
+    for vs in ((0.8, 0.4) if quick else (0.8, 0.4, 0.2)):
+        vol, dt, peak = measure(lambda: render_ct(table, voxel_size=vs, wall=3.0, blur=1.0, cnr=5.0,
+                                                  air=0.15, seed=1))
+        out_mb = vol.data.nbytes / 1e6
+        print(f"| {vs} | {vol.shape} | {vol.data.size / 1e6:.1f} M | {dt:.1f} | {peak / 1e6:.0f} | "
+              f"{out_mb:.0f} | {peak / 1e6 / out_mb:.2f} |")
+        rows.append((vol.data.size, dt))
+        del vol
+    return rows
+
+
+def rods_table():
+    print("\n### render_ct against rod count (voxel 0.4 mm, the same container and options)\n")
+    print("| rods | time (s) | time per rod (ms) |")
+    print("| --- | --- | --- |")
+    rows = []
+    for n in (250, 500, 1000, 2000):
+        table = random_rods(n, seed=n)
+        _, dt, _ = measure(lambda: render_ct(table, voxel_size=0.4, wall=3.0, blur=1.0, cnr=5.0, seed=1))
+        print(f"| {n} | {dt:.2f} | {1000 * dt / n:.2f} |")
+        rows.append((n, dt))
+    return rows
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="skip the 0.2 mm volume")
+    args = ap.parse_args()
+    # compile once outside the timings
+    render_ct(random_rods(5), voxel_size=2.0, blur=1.0, noise=0.1, wall=3.0, seed=0)
+    accuracy_table()
+    sizes = size_table(args.quick)
+    rods = rods_table()
+    OUT.mkdir(parents=True, exist_ok=True)
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 2, figsize=(9, 3.5))
+    ax[0].loglog([s for s, _ in sizes], [t for _, t in sizes], "o-")
+    ax[0].set_xlabel("voxels")
+    ax[0].set_ylabel("render_ct time (s)")
+    ax[1].plot([n for n, _ in rods], [t for _, t in rods], "o-")
+    ax[1].set_xlabel("rods")
+    ax[1].set_ylabel("time at 0.4 mm (s)")
+    fig.tight_layout()
+    fig.savefig(OUT / "synth_scaling.png", dpi=100)
+    print(f"\nplot: {OUT / 'synth_scaling.png'}; {math.nan if not sizes else ''}")
+
+
+if __name__ == "__main__":
+    main()
