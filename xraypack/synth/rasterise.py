@@ -22,7 +22,7 @@ from ..volume import Volume, check_voxel_size
 from . import _kernels
 from .grid import Grid, default_grid, rod_bounds
 
-__all__ = ["render_volume", "RodArrays", "render_slab", "label_dtype"]
+__all__ = ["render_volume", "resolve_grid", "check_rods", "RodArrays", "render_slab", "label_dtype"]
 
 #: z-planes rendered at a time (bounds the labels' work arrays).
 SLAB = 64
@@ -80,14 +80,56 @@ def _periodic_images(table: RodTable, lo, hi):
             np.concatenate(keep_hi))
 
 
+#: Automatic sub-voxel count: (voxels per diameter) x (sub-voxels per edge) >= this.
+SUB_PER_DIAMETER = 24
+
+
+def check_supersample(supersample, table: RodTable | None = None, voxel_size=None) -> int:
+    """The sub-voxel count per edge, validated (1 to 16); None -> automatic.
+
+    Automatic: ``ceil(24 / (voxels per diameter))`` for the thinnest rod and the
+    largest voxel edge (4 at 6 voxels per diameter, 2 at 16): the rendered
+    volume is then right to about 1e-3 and every voxel's fraction to about 1%
+    of its volume (``benchmarks/results/synth.md``).
+    """
+    if supersample is None:
+        if table is None or table.n == 0:
+            return 4
+        vpd = float(table.diameters.min()) / max(check_voxel_size(voxel_size))
+        return int(min(8, max(1, np.ceil(SUB_PER_DIAMETER / vpd - 1e-9))))
+    if not (isinstance(supersample, (int, np.integer)) and 1 <= supersample <= 16):
+        raise InputError(f"supersample: must be an integer from 1 to 16, got {supersample!r}")
+    return int(supersample)
+
+
 def label_dtype(n_rods: int):
     """uint16 for up to 65535 rods, else uint32 (label 0 is background)."""
     return np.uint16 if n_rods < 65535 else np.uint32
 
 
-def _check_inside(table: RodTable, grid: Grid) -> None:
-    """InputError if some rod reaches outside the grid."""
+def check_rods(table: RodTable, grid: Grid | None = None) -> None:
+    """InputError unless the table has rods in the container frame (and, with `grid`, inside it).
+
+    Without `grid`: the table must have rods, and every rod centre must lie in
+    the container (``r <= R``, ``0 <= z``; a periodic box is not checked),
+    which catches tables in another frame (a corner origin, voxel units).
+    With `grid`: every rod must lie inside the volume.
+    """
+    if table.n == 0:
+        raise InputError("rod table: has no rods to render")
     if table.is_periodic:
+        return
+    if grid is None:
+        r = np.hypot(table.centers[:, 0], table.centers[:, 1])
+        tol = 1e-9 * max(table.container_radius, table.container_height)
+        bad = (r > table.container_radius + tol) | (table.centers[:, 2] < -tol)
+        if np.any(bad):
+            i = int(np.flatnonzero(bad)[0])
+            raise InputError(
+                f"rod table: {int(bad.sum())} rod centre(s) outside the container (first: id "
+                f"{int(table.ids[i])} at r = {r[i]:.4g}, z = {table.centers[i, 2]:.4g} {table.units}; "
+                f"R = {table.container_radius:.4g}); the frame has its origin on the container axis at the floor"
+            )
         return
     lo, hi = rod_bounds(table)
     g_lo, g_hi = grid.lower, grid.upper
@@ -166,7 +208,7 @@ def resolve_grid(table: RodTable, voxel_size, shape=None, origin=None, *, margin
 
 
 def render_volume(table: RodTable, *, voxel_size, shape=None, origin=None, margin=None,
-                  labels: bool = False, supersample: int = 4):
+                  labels: bool = False, supersample: int | None = None):
     """Partial-volume fraction of rod material in every voxel.
 
     Parameters
@@ -189,7 +231,8 @@ def render_volume(table: RodTable, *, voxel_size, shape=None, origin=None, margi
     labels : bool, optional
         Also return the ground-truth label volume.
     supersample : int, optional
-        Sub-voxels per edge in voxels cut by a rod surface (default 4).
+        Sub-voxels per edge in voxels cut by a rod surface; default automatic,
+        from the voxels per diameter (:func:`check_supersample`).
 
     Returns
     -------
@@ -206,12 +249,10 @@ def render_volume(table: RodTable, *, voxel_size, shape=None, origin=None, margi
     InputError
         No rods, a bad voxel size or shape, or a rod reaching outside the volume.
     """
-    if table.n == 0:
-        raise InputError("rod table: has no rods to render")
-    if int(supersample) < 1:
-        raise InputError(f"supersample: must be a positive integer, got {supersample!r}")
+    check_rods(table)
+    supersample = check_supersample(supersample, table, voxel_size)
     grid = resolve_grid(table, voxel_size, shape, origin, margin=margin)
-    _check_inside(table, grid)
+    check_rods(table, grid)
     rods = RodArrays.from_table(table)
     out = np.zeros(grid.shape, dtype=np.float32)
     lab = np.zeros(grid.shape, dtype=label_dtype(table.n)) if labels else None
