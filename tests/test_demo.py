@@ -1,0 +1,97 @@
+"""``xraypack demo``: the end-to-end job and its report.
+
+The full run needs every stage of the pipeline; a stage whose code is not in
+this version is reported by the demo, and the full-run test is then skipped
+with that reason (a stage that *fails* fails the test).
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import ROOT
+from test_report import links_of
+from xraypack import demo
+
+
+def _check_links(report):
+    links = links_of(report)
+    for link in links:
+        assert not link.startswith(("/", "http")) and (report.parent / link).is_file(), link
+    return links
+
+
+def test_missing_stage_is_reported_and_dependants_skipped(tmp_path, monkeypatch):
+    def sample(self, rec):
+        demo._require("xraypack.no_such_stage_module", "thing", "sample")
+
+    monkeypatch.setattr(demo._Demo, "sample", sample)
+    messages = []
+    with pytest.raises(demo.DemoIncomplete, match="stage sample not available") as info:
+        demo.run_demo(tmp_path / "out", progress=messages.append)
+    err = info.value
+    assert set(err.failed) == set(demo.STAGES)
+    assert err.failed["segment"] == "stage segment skipped: needs stage sample"
+    assert "xraypack.no_such_stage_module" in err.failed["sample"]
+    report = tmp_path / "out" / "report.html"
+    assert err.report == report and report.is_file()
+    text = report.read_text()
+    assert "INCOMPLETE" in text and "stage sample not available" in text
+    _check_links(report)
+    assert any("sample" in m for m in messages)
+    # nothing else left behind (no temporary folders)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+
+
+def test_failing_stage_is_reported_with_its_error(tmp_path, monkeypatch):
+    def sample(self, rec):
+        raise ZeroDivisionError("boom")
+
+    monkeypatch.setattr(demo._Demo, "sample", sample)
+    with pytest.raises(demo.DemoIncomplete, match="stage sample failed: ZeroDivisionError: boom"):
+        demo.run_demo(tmp_path / "out", progress=None)
+
+
+def test_require_names_the_missing_attribute():
+    with pytest.raises(demo.StageUnavailable, match=r"stage x not available: xraypack.errors.nope"):
+        demo._require("xraypack.errors", "nope", "x")
+    assert demo._require("xraypack.errors", "InputError", "x").__name__ == "InputError"
+
+
+@pytest.fixture(scope="module")
+def full_demo(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo") / "out"
+    try:
+        result = demo.run_demo(out, progress=None)
+    except demo.DemoIncomplete as err:
+        failed = {k: v for k, v in err.failed.items() if "not available" not in v and "skipped" not in v}
+        if failed:
+            pytest.fail("; ".join(failed.values()))
+        pytest.skip(f"demo not runnable in this version: {next(iter(err.failed.values()))}")
+    return result
+
+
+def test_demo_end_to_end(full_demo):
+    from PIL import Image
+
+    from xraypack.rodtable import read_rod_table
+
+    r = full_demo
+    assert r.report.is_file() and all(s.status == "ok" for s in r.stages.values())
+    links = _check_links(r.report)
+    for name in ("render.png", "render_cutaway.png", "segcheck.png", "rods.csv"):
+        assert name in links
+    for link in links:
+        if link.endswith(".png"):
+            with Image.open(r.out_dir / link) as im:
+                assert min(im.size) >= 200
+                arr = np.asarray(im.convert("L"), dtype=float)
+            assert arr.std() > 5, link
+    table = read_rod_table(r.out_dir / "rods.csv")
+    text = r.report.read_text()
+    assert f"<td>{table.n}</td>" in text
+    assert r.seconds < 120

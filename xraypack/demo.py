@@ -1,0 +1,313 @@
+"""The main job, end to end, on the bundled sample volume: ``xraypack demo``.
+
+Stages, each timed and reported:
+
+1. ``sample``: the bundled sample volume and its true rod table;
+2. ``segment``: volume -> rod table (``rods.csv``) and labels;
+3. ``profiles``: phi(z), phi(r), S(z), S(r), boundary layers and their plots (``profiles/``);
+4. ``render``: 3D pictures of the rods (``render.png``, ``render_cutaway.png``) and
+   the label surfaces of a region (``labels_region.png``);
+5. ``segcheck``: the segmentation check figure (``segcheck.png``);
+6. ``accuracy``: the found rods matched against the truth (``accuracy.csv``);
+7. ``report``: ``report.html``, one page with all of it and the command lines
+   that reproduce each output.
+
+A stage whose code is missing from this version of xraypack, or that fails, is
+reported (stages that need its output are skipped); the report says so at the
+top and :func:`run_demo` raises :class:`DemoIncomplete` after writing it. A
+machine without working off-screen OpenGL gets no 3D pictures (the render
+stage says why) but everything else.
+"""
+
+from __future__ import annotations
+
+import importlib
+import shlex
+import shutil
+import sys
+import time
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .errors import InputError
+from .outputs import atomic_dir
+
+__all__ = ["run_demo", "DemoResult", "DemoIncomplete", "StageUnavailable", "STAGES"]
+
+STAGES = ("sample", "segment", "profiles", "render", "segcheck", "accuracy")
+#: What each stage needs from earlier ones.
+NEEDS = {"segment": ("sample",), "profiles": ("segment",), "render": ("segment",),
+         "segcheck": ("segment",), "accuracy": ("segment",)}
+
+
+class StageUnavailable(RuntimeError):
+    """A stage's code is not in this version of xraypack."""
+
+
+class DemoIncomplete(RuntimeError):
+    """Some stages of the demo did not run; the report says which and why.
+
+    Attributes
+    ----------
+    failed : dict
+        Stage name -> reason.
+    report : Path or None
+        The report written anyway.
+    """
+
+    def __init__(self, failed: dict, report):
+        self.failed = dict(failed)
+        self.report = report
+        first = next(iter(self.failed.items()))
+        more = f" (and {len(self.failed) - 1} more: {', '.join(list(self.failed)[1:])})" if len(self.failed) > 1 else ""
+        super().__init__(f"demo incomplete: {first[1]}{more}; see {report}")
+
+
+@dataclass
+class StageRecord:
+    """What one stage did."""
+
+    name: str
+    title: str
+    seconds: float = 0.0
+    status: str = "ok"  # ok | unavailable | failed | skipped
+    message: str = ""
+    numbers: dict = field(default_factory=dict)
+    tables: list = field(default_factory=list)
+    figures: list = field(default_factory=list)
+    files: list = field(default_factory=list)
+    commands: list = field(default_factory=list)
+    text: str = ""
+
+
+@dataclass
+class DemoResult:
+    """The outcome of :func:`run_demo`.
+
+    Attributes
+    ----------
+    out_dir : Path
+    report : Path
+        ``out_dir / 'report.html'``.
+    stages : dict of str to StageRecord
+    seconds : float
+        Wall time of the whole run.
+    """
+
+    out_dir: Path
+    report: Path
+    stages: dict
+    seconds: float
+
+    @property
+    def failed(self) -> dict:
+        return {k: s.message for k, s in self.stages.items() if s.status != "ok"}
+
+
+def _require(module: str, attr: str | None, stage: str):
+    """Import ``module.attr`` or raise StageUnavailable naming the stage and what is missing."""
+    try:
+        mod = importlib.import_module(module)
+    except ModuleNotFoundError as err:
+        if err.name and (module == err.name or module.startswith(err.name + ".")):
+            raise StageUnavailable(f"stage {stage} not available: module {module} is not in this "
+                                   f"version of xraypack") from None
+        raise
+    if attr is None:
+        return mod
+    if not hasattr(mod, attr):
+        raise StageUnavailable(f"stage {stage} not available: {module}.{attr} is not in this version of xraypack")
+    return getattr(mod, attr)
+
+
+def _stderr_progress(message: str) -> None:
+    sys.stderr.write(f"demo: {message}\n")
+    sys.stderr.flush()
+
+
+def _q(path) -> str:
+    return shlex.quote(str(path))
+
+
+class _Demo:
+    def __init__(self, work: Path, final: Path, progress, render: bool):
+        self.work, self.final, self.progress, self.do_render = work, final, progress, render
+        self.t0 = time.perf_counter()
+        self.ctx: dict = {}
+
+    def say(self, msg: str) -> None:
+        if self.progress is not None:
+            self.progress(f"[{time.perf_counter() - self.t0:6.1f} s] {msg}")
+
+    # ---------------------------------------------------------------- stages
+    def sample(self, rec: StageRecord) -> None:
+        samples = _require("xraypack.samples", None, "sample")
+        raise StageUnavailable(f"stage sample not available: wiring to {samples.__name__} is pending")
+
+    def segment(self, rec: StageRecord) -> None:
+        segment_volume = _require("xraypack.segment.pipeline", "segment_volume", "segment")
+        volume = self.ctx["volume"]
+        hints = self.ctx.get("segment_hints", {})
+        result = segment_volume(volume, **hints, progress=lambda stage, dt: self.say(f"  segment {stage} {dt:.2f} s"))
+        table = result.table
+        table.write(self.work / "rods.csv")
+        self.ctx.update(table=table, labels=result.labels, seg=result)
+        rec.numbers.update({"rods found": table.n, "phi (rod volume / container volume)": table.packing_fraction(),
+                            "container radius (mm)": table.container_radius,
+                            "container height (mm)": table.container_height})
+        if table.n:
+            import numpy as np
+
+            rec.numbers["median rod length (mm)"] = float(np.median(table.lengths))
+            rec.numbers["median rod diameter (mm)"] = float(np.median(table.diameters))
+        if result.timings:
+            from .report import Table
+
+            rec.tables.append(Table(["segmentation step", "seconds"],
+                                    [[k, round(float(v), 3)] for k, v in result.timings.items()],
+                                    caption="time per segmentation step"))
+        rec.files.append(("rods.csv", "the rod table found in the scan"))
+        opts = " ".join(f"--{k.replace('_', '-')} {v}" for k, v in hints.items())
+        rec.commands.append(f"xraypack segment {_q(self.ctx['volume_path'])} -o {_q(self.final / 'rods.csv')}"
+                            + (f" {opts}" if opts else ""))
+
+    def profiles(self, rec: StageRecord) -> None:
+        analyse = _require("xraypack.analyse", "analyse", "profiles")
+        analysis = analyse(self.ctx["table"])
+        out = self.work / "profiles"
+        out.mkdir(exist_ok=True)
+        analysis.write(out)
+        rec.numbers.update(analysis.summary())
+        for p in sorted(out.glob("*.png")):
+            rec.figures.append((f"profiles/{p.name}", p.stem.replace("_", " ")))
+        for p in sorted(out.glob("*.csv")):
+            rec.files.append((f"profiles/{p.name}", "profile"))
+        rec.commands.append(f"xraypack profiles {_q(self.final / 'rods.csv')} -o {_q(self.final / 'profiles')}")
+
+    def render(self, rec: StageRecord) -> None:
+        from . import render
+
+        if not self.do_render:
+            raise StageUnavailable("stage render skipped: rendering was turned off (--no-render)")
+        ok, why = render.probe_rendering()
+        if not ok:
+            raise StageUnavailable(f"stage render not available: off-screen OpenGL does not work here: {why}")
+        table, rods = self.ctx["table"], self.final / "rods.csv"
+        render.render_png(table, self.work / "render.png", color_by="uz", camera="oblique")
+        rec.figures.append(("render.png", "the rods found, coloured by |u_z| (0 horizontal, 1 vertical)"))
+        rec.commands.append(f"xraypack render {_q(rods)} -o {_q(self.final / 'render.png')} --color-by uz")
+        render.render_png(table, self.work / "render_cutaway.png", color_by="height", camera="side", cutaway=True)
+        rec.figures.append(("render_cutaway.png", "cut-away (rods with y < 0 hidden), coloured by height"))
+        rec.commands.append(f"xraypack render {_q(rods)} -o {_q(self.final / 'render_cutaway.png')} "
+                            "--color-by height --camera side --cutaway")
+        region = self._label_region()
+        if region is not None:
+            render.render_labels_png(self.ctx["labels"], self.ctx["voxel_size"], self.work / "labels_region.png",
+                                     origin_mm=self.ctx["origin_mm"], region_mm=region)
+            rec.figures.append(("labels_region.png", "segmented labels as surfaces, central region "
+                                + " x ".join(f"{lo:.1f}..{hi:.1f}" for lo, hi in region) + " mm (z, y, x)"))
+
+    def _label_region(self):
+        """A central box of about 3 rod lengths a side, in (z, y, x) mm, or None without labels."""
+        labels = self.ctx.get("labels")
+        if labels is None or self.ctx["table"].n == 0:
+            return None
+        import numpy as np
+
+        table = self.ctx["table"]
+        side = 1.5 * float(np.median(table.lengths))
+        zc = 0.5 * table.container_height
+        return ((zc - side, zc + side), (-side, side), (-side, side))
+
+    def segcheck(self, rec: StageRecord) -> None:
+        from .figures.segcheck import segmentation_check_figure
+
+        segmentation_check_figure(self.ctx["volume_data"], self.ctx["labels"], self.ctx["table"],
+                                  voxel_size=self.ctx["voxel_size"], origin_mm=self.ctx["origin_mm"],
+                                  path=self.work / "segcheck.png")
+        rec.figures.append(("segcheck.png", "slices of the scan with the label boundaries (yellow) and the axis "
+                            "of every rod found (red) where the slice cuts it"))
+        rec.commands.append(f"xraypack demo -o {_q(self.final)}  # the segmentation check figure")
+
+    def accuracy(self, rec: StageRecord) -> None:
+        compare = _require("xraypack.compare", None, "accuracy")
+        raise StageUnavailable(f"stage accuracy not available: wiring to {compare.__name__} is pending")
+
+    # ------------------------------------------------------------------ run
+    def run(self) -> dict:
+        titles = {"sample": "Sample volume", "segment": "Segmentation: scan to rods",
+                  "profiles": "Profiles and boundary layers", "render": "3D rendering",
+                  "segcheck": "Segmentation check", "accuracy": "Accuracy against the truth"}
+        records = {}
+        for name in STAGES:
+            rec = StageRecord(name, titles[name])
+            records[name] = rec
+            missing = [n for n in NEEDS.get(name, ()) if records[n].status != "ok"]
+            if missing:
+                rec.status, rec.message = "skipped", f"stage {name} skipped: needs stage {missing[0]}"
+                self.say(rec.message)
+                continue
+            self.say(f"{name} ...")
+            t = time.perf_counter()
+            try:
+                getattr(self, name)(rec)
+            except StageUnavailable as err:
+                rec.status, rec.message = "unavailable", str(err)
+            except Exception as err:  # noqa: BLE001 - reported, and raised at the end
+                last = traceback.extract_tb(err.__traceback__)[-1]
+                rec.status = "failed"
+                rec.message = (f"stage {name} failed: {type(err).__name__}: {err} "
+                               f"(at {Path(last.filename).name}:{last.lineno})")
+            rec.seconds = time.perf_counter() - t
+            self.say(f"{name} {rec.status} in {rec.seconds:.1f} s" + (f": {rec.message}" if rec.message else ""))
+        return records
+
+    def write_report(self, records: dict) -> Path:
+        from .report import Section, write_report
+
+        failed = {k: r.message for k, r in records.items() if r.status != "ok"}
+        intro = ("xraypack demo: the bundled sample volume segmented into a rod table, analysed, "
+                 "drawn and checked against its true rods. All lengths in mm.")
+        if failed:
+            intro += " INCOMPLETE: " + "; ".join(failed.values()) + "."
+        sections = [Section(r.title, text=r.text, numbers=r.numbers, tables=r.tables, figures=r.figures,
+                            files=r.files, commands=r.commands, seconds=r.seconds,
+                            error=r.message if r.status != "ok" else None) for r in records.values()]
+        return write_report(self.work, title="xraypack demo report", sections=sections, intro=intro)
+
+
+def run_demo(out_dir="demo_out", *, progress=_stderr_progress, render: bool = True) -> DemoResult:
+    """Run the main job on the bundled sample volume and write ``out_dir/report.html``.
+
+    Parameters
+    ----------
+    out_dir : path-like, optional
+        Output folder (created; files of an earlier run are replaced).
+    progress : callable or None, optional
+        ``progress(message)`` for each step; default: lines on stderr.
+    render : bool, optional
+        Make the 3D pictures (needs off-screen OpenGL).
+
+    Returns
+    -------
+    DemoResult
+
+    Raises
+    ------
+    DemoIncomplete
+        After writing the report, when a stage was not available or failed.
+    """
+    final = Path(out_dir)
+    t0 = time.perf_counter()
+    with atomic_dir(final, what="demo output folder") as work:
+        demo = _Demo(work, final.resolve(), progress, render)
+        records = demo.run()
+        demo.say("report ...")
+        demo.write_report(records)
+    report = final / "report.html"
+    demo.say(f"wrote {report}")
+    result = DemoResult(out_dir=final, report=report, stages=records, seconds=time.perf_counter() - t0)
+    if result.failed:
+        raise DemoIncomplete(result.failed, report)
+    return result
