@@ -27,11 +27,11 @@ import shutil
 import sys
 import time
 import traceback
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
-from .errors import InputError
 from .outputs import atomic_dir
+from .report import Section, Table, write_report
 
 __all__ = ["run_demo", "DemoResult", "DemoIncomplete", "StageUnavailable", "STAGES"]
 
@@ -65,20 +65,12 @@ class DemoIncomplete(RuntimeError):
 
 
 @dataclass
-class StageRecord:
-    """What one stage did."""
+class StageRecord(Section):
+    """What one stage did: its report section, plus its name and status."""
 
-    name: str
-    title: str
-    seconds: float = 0.0
+    name: str = ""
     status: str = "ok"  # ok | unavailable | failed | skipped
     message: str = ""
-    numbers: dict = field(default_factory=dict)
-    tables: list = field(default_factory=list)
-    figures: list = field(default_factory=list)
-    files: list = field(default_factory=list)
-    commands: list = field(default_factory=list)
-    text: str = ""
 
 
 @dataclass
@@ -162,8 +154,6 @@ class _Demo:
             rec.numbers["median rod length (mm)"] = float(np.median(table.lengths))
             rec.numbers["median rod diameter (mm)"] = float(np.median(table.diameters))
         if result.timings:
-            from .report import Table
-
             rec.tables.append(Table(["segmentation step", "seconds"],
                                     [[k, round(float(v), 3)] for k, v in result.timings.items()],
                                     caption="time per segmentation step"))
@@ -241,11 +231,12 @@ class _Demo:
                   "segcheck": "Segmentation check", "accuracy": "Accuracy against the truth"}
         records = {}
         for name in STAGES:
-            rec = StageRecord(name, titles[name])
+            rec = StageRecord(titles[name], name=name)
             records[name] = rec
             missing = [n for n in NEEDS.get(name, ()) if records[n].status != "ok"]
             if missing:
                 rec.status, rec.message = "skipped", f"stage {name} skipped: needs stage {missing[0]}"
+                rec.error = rec.message
                 self.say(rec.message)
                 continue
             self.say(f"{name} ...")
@@ -260,21 +251,17 @@ class _Demo:
                 rec.message = (f"stage {name} failed: {type(err).__name__}: {err} "
                                f"(at {Path(last.filename).name}:{last.lineno})")
             rec.seconds = time.perf_counter() - t
+            rec.error = rec.message or None
             self.say(f"{name} {rec.status} in {rec.seconds:.1f} s" + (f": {rec.message}" if rec.message else ""))
         return records
 
     def write_report(self, records: dict) -> Path:
-        from .report import Section, write_report
-
         failed = {k: r.message for k, r in records.items() if r.status != "ok"}
         intro = ("xraypack demo: the bundled sample volume segmented into a rod table, analysed, "
                  "drawn and checked against its true rods. All lengths in mm.")
         if failed:
             intro += " INCOMPLETE: " + "; ".join(failed.values()) + "."
-        sections = [Section(r.title, text=r.text, numbers=r.numbers, tables=r.tables, figures=r.figures,
-                            files=r.files, commands=r.commands, seconds=r.seconds,
-                            error=r.message if r.status != "ok" else None) for r in records.values()]
-        return write_report(self.work, title="xraypack demo report", sections=sections, intro=intro)
+        return write_report(self.work, title="xraypack demo report", sections=list(records.values()), intro=intro)
 
 
 def run_demo(out_dir="demo_out", *, progress=_stderr_progress, render: bool = True) -> DemoResult:
