@@ -350,3 +350,18 @@ def test_render_labels_png(gl, tmp_path):
     with Image.open(out) as im:
         arr = np.asarray(im.convert("RGB"))
     assert arr.shape == (160, 200, 3) and (arr < 250).any(axis=2).mean() > 0.05
+
+
+def test_periodic_box_is_drawn_as_its_box(gl):
+    # a periodic box [-S/2, S/2]^2 x [0, S] (the simulator's frame), S = 20
+    table = _table([[0.0, 0.0, 10.0]], [[0, 0, 1]], lengths=6.0, diameters=1.0, shape="spherocylinder",
+                   radius=10.0, height=20.0, meta={"geometry": "periodic_box", "box_size": 20.0})
+    plotter = render.plot_rods(table, camera="top", color_by="direction", window_size=(300, 300))
+    img = plotter.screenshot(None, return_img=True)
+    # looking down: the box top face covers |x|, |y| < 10; outside it the background
+    (r_in,), (c_in,) = _project(plotter, [[-8.0, 8.0, 20.0]])
+    (r_out,), (c_out,) = _project(plotter, [[-12.0, 12.0, 20.0]])
+    assert np.all(img[int(r_in), int(c_in)] < 253) and np.all(img[int(r_out), int(c_out)] == 255)
+    r, c = _project(plotter, [[0.0, 0.0, 13.0]])
+    assert _dominant(img, r[0], c[0], 2) > 0.8  # the vertical rod seen end on, through the box top
+    plotter.close()

@@ -367,9 +367,7 @@ def _new_plotter(off_screen: bool, window_size) -> "pv.Plotter":
 
 def _container_mesh(table, cutaway: bool, cut_y: float) -> "pv.PolyData":
     if table.is_periodic:
-        s = float(table.meta["box_size"])
-        lo = np.asarray(table.meta.get("box_origin", (0.0, 0.0, 0.0)), dtype=float).reshape(3)
-        box = pv.Box(bounds=(lo[0], lo[0] + s, lo[1], lo[1] + s, lo[2], lo[2] + s))
+        box = pv.Box(bounds=_scene_bounds(table))
         return box.clip("-y", origin=(0, cut_y, 0)) if cutaway else box
     r, height = table.container_radius, table.container_height
     tube = pv.Cylinder(center=(0, 0, height / 2), direction=(0, 0, 1), radius=r, height=height,
@@ -380,10 +378,9 @@ def _container_mesh(table, cutaway: bool, cut_y: float) -> "pv.PolyData":
 
 
 def _scene_bounds(table) -> tuple[float, ...]:
-    if table.is_periodic:
+    if table.is_periodic:  # the box [-S/2, S/2]^2 x [0, S]
         s = float(table.meta["box_size"])
-        lo = np.asarray(table.meta.get("box_origin", (0.0, 0.0, 0.0)), dtype=float).reshape(3)
-        return (lo[0], lo[0] + s, lo[1], lo[1] + s, lo[2], lo[2] + s)
+        return (-s / 2, s / 2, -s / 2, s / 2, 0.0, s)
     r, height = table.container_radius, table.container_height
     return (-r, r, -r, r, 0.0, height)
 
@@ -422,8 +419,8 @@ def plot_rods(table, *, color_by: str = "uz", camera: str = "oblique", cutaway: 
     camera : {'oblique', 'top', 'side'}, optional
         Camera preset; ``'side'`` looks along +y, ``'top'`` down along -z.
     cutaway : bool, optional
-        Hide rods whose centre has ``y < 0`` (a periodic box: ``y`` below the
-        box middle) and the near half of the container, to see inside.
+        Hide rods whose centre has ``y < 0`` and the near half of the
+        container, to see inside.
     container : bool, optional
         Draw the container as a translucent tube (a periodic box as a box).
     window_size : (int, int), optional
@@ -440,7 +437,7 @@ def plot_rods(table, *, color_by: str = "uz", camera: str = "oblique", cutaway: 
     pyvista.Plotter
     """
     bounds = _scene_bounds(table)
-    cut_y = 0.5 * (bounds[2] + bounds[3])  # the container axis (a box: its middle)
+    cut_y = 0.5 * (bounds[2] + bounds[3])  # the container axis, y = 0
     if cutaway:
         table = table.subset(table.centers[:, 1] >= cut_y)
     plotter = _new_plotter(off_screen, window_size)
