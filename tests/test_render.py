@@ -365,3 +365,38 @@ def test_periodic_box_is_drawn_as_its_box(gl):
     r, c = _project(plotter, [[0.0, 0.0, 13.0]])
     assert _dominant(img, r[0], c[0], 2) > 0.8  # the vertical rod seen end on, through the box top
     plotter.close()
+
+
+# No EGL vendor library: what a machine without libegl1 / Mesa looks like to VTK (it segfaults).
+BROKEN_GL = {"__EGL_VENDOR_LIBRARY_DIRS": "/nonexistent", "LIBGL_DRIVERS_PATH": "/nonexistent"}
+
+
+def test_probe_reports_a_crashing_render_without_crashing():
+    ok, message = render.probe_rendering(env=BROKEN_GL)
+    assert not ok
+    assert "libegl1" in message and "libgl1-mesa-dri" in message and "\n" not in message
+    assert render.probe_rendering()[0] == render.probe_rendering(refresh=True)[0]  # cache unaffected
+
+
+def test_cli_render_without_gl_exits_3_with_one_line(tmp_path):
+    rods = tmp_path / "rods.csv"
+    _table(**THREE).write(rods)
+    out = tmp_path / "img.png"
+    import os
+
+    proc = subprocess.run([sys.executable, "-m", "xraypack", "render", str(rods), "-o", str(out)], cwd=ROOT,
+                          capture_output=True, text=True, timeout=120, env={**os.environ, **BROKEN_GL})
+    assert proc.returncode == 3, proc.stderr
+    assert proc.stderr.count("\n") == 1 and "libegl1" in proc.stderr
+    assert not out.exists()
+
+
+def test_show_without_display_is_an_input_error(tmp_path):
+    import os
+
+    rods = tmp_path / "rods.csv"
+    _table(**THREE).write(rods)
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    proc = subprocess.run([sys.executable, "-m", "xraypack", "render", str(rods), "--show"], cwd=ROOT,
+                          capture_output=True, text=True, timeout=120, env=env)
+    assert proc.returncode == 2 and "display" in proc.stderr and proc.stderr.count("\n") == 1

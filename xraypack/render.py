@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -89,7 +90,7 @@ print("ok", w.GetClassName())
 _probe_cache: tuple[bool, str] | None = None
 
 
-def probe_rendering(*, timeout: float = 60.0, refresh: bool = False) -> tuple[bool, str]:
+def probe_rendering(*, timeout: float = 60.0, refresh: bool = False, env: dict | None = None) -> tuple[bool, str]:
     """Try a tiny off-screen render in a subprocess.
 
     A missing OpenGL/EGL library can make VTK kill the process (segmentation
@@ -101,6 +102,8 @@ def probe_rendering(*, timeout: float = 60.0, refresh: bool = False) -> tuple[bo
         Seconds to wait for the child.
     refresh : bool, optional
         Probe again instead of returning the cached answer of this process.
+    env : dict, optional
+        Extra environment variables for the child (the answer is then not cached).
 
     Returns
     -------
@@ -109,11 +112,11 @@ def probe_rendering(*, timeout: float = 60.0, refresh: bool = False) -> tuple[bo
         The render window class on success, else why it failed and what to install.
     """
     global _probe_cache
-    if _probe_cache is not None and not refresh:
+    if _probe_cache is not None and not refresh and env is None:
         return _probe_cache
     try:
         proc = subprocess.run([sys.executable, "-c", _PROBE], capture_output=True, text=True,
-                              timeout=timeout)
+                              timeout=timeout, env=None if env is None else {**os.environ, **env})
     except subprocess.TimeoutExpired:
         result = (False, f"a 16x16 off-screen render did not finish in {timeout:g} s; {_INSTALL_HINT}")
     else:
@@ -122,9 +125,13 @@ def probe_rendering(*, timeout: float = 60.0, refresh: bool = False) -> tuple[bo
         else:
             how = (f"was killed by signal {-proc.returncode}" if proc.returncode < 0
                    else f"failed with exit status {proc.returncode}")
-            tail = " ".join(proc.stderr.strip().splitlines()[-2:])[-300:]
-            result = (False, f"a 16x16 off-screen VTK render {how} ({tail}); {_INSTALL_HINT}")
-    _probe_cache = result
+            lines = [re.sub(r"\x1b\[[0-9;]*m", "", ln).strip() for ln in proc.stderr.splitlines()]
+            lines = [ln.split("| ", 1)[-1] for ln in lines if ln]
+            # After a crash the last words are VTK's guesses (OSMesa...); after an exception, its message.
+            tail = f" ({lines[-1][:200]})" if lines and proc.returncode > 0 else ""
+            result = (False, f"a 16x16 off-screen VTK render {how}{tail}; {_INSTALL_HINT}")
+    if env is None:
+        _probe_cache = result
     return result
 
 
