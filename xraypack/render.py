@@ -223,16 +223,8 @@ def glyph_template(shape: str, resolution: int) -> dict:
     else:
         raise InputError(f"shape: unknown rod shape {shape!r} (expected cylinder or spherocylinder)")
     faces = np.concatenate(faces).astype(np.int64)
-    n_cells = _count_cells(faces)
+    n_cells = int(np.count_nonzero(~_index_mask(faces)))
     return {"points": points, "sign": sign, "normals": normals, "faces": faces, "n_cells": n_cells}
-
-
-def _count_cells(faces: np.ndarray) -> int:
-    count, i = 0, 0
-    while i < len(faces):
-        i += int(faces[i]) + 1
-        count += 1
-    return count
 
 
 def _index_mask(faces: np.ndarray) -> np.ndarray:
