@@ -95,3 +95,25 @@ def test_demo_end_to_end(full_demo):
     text = r.report.read_text()
     assert f"<td>{table.n}</td>" in text
     assert r.seconds < 120
+    acc = dict(line.split(",") for line in (r.out_dir / "accuracy.csv").read_text().splitlines()[1:])
+    truth = read_rod_table(r.out_dir / "truth.csv")
+    assert int(acc["n_truth"]) == truth.n and int(acc["n_found"]) == table.n
+    assert float(acc["recall"]) >= 0.9, "the demo's segmentation misses more than 10% of the true rods"
+
+
+@pytest.mark.slow
+def test_demo_without_opengl_skips_only_the_pictures(tmp_path):
+    import os
+
+    from test_render import BROKEN_GL
+
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-m", "xraypack", "demo", "-o", str(out)], cwd=ROOT,
+                          capture_output=True, text=True, timeout=300, env={**os.environ, **BROKEN_GL})
+    if "not available" in proc.stderr and "stage render" not in proc.stderr.splitlines()[-1]:
+        pytest.skip(f"demo not runnable in this version: {proc.stderr.splitlines()[-1]}")
+    assert proc.returncode == 1
+    last = proc.stderr.strip().splitlines()[-1]
+    assert "stage render not available" in last and "libegl1" in last
+    links = _check_links(out / "report.html")
+    assert "segcheck.png" in links and "profiles/phi_z.png" in links and "render.png" not in links

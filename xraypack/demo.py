@@ -41,6 +41,16 @@ NEEDS = {"segment": ("sample",), "profiles": ("segment",), "render": ("segment",
          "segcheck": ("segment",), "accuracy": ("segment",)}
 
 
+#: Captions of the analyser's plots, in the order the report shows them.
+CAPTIONS = {
+    "phi_z": "phi(z) near the axis, with the bottom and top boundary layers shaded",
+    "phi_r": "phi(r) away from floor and top, with the side layer shaded",
+    "phi_wall": "phi / phi_inf against the distance to each wall, with the stretched-exponential fits",
+    "S_z": "nematic order S(z)", "S_r": "nematic order S(r)",
+    "S_wall": "order against the nearest wall's normal, by distance to it",
+}
+
+
 class StageUnavailable(RuntimeError):
     """A stage's code is not in this version of xraypack."""
 
@@ -134,8 +144,22 @@ class _Demo:
 
     # ---------------------------------------------------------------- stages
     def sample(self, rec: StageRecord) -> None:
-        samples = _require("xraypack.samples", None, "sample")
-        raise StageUnavailable(f"stage sample not available: wiring to {samples.__name__} is pending")
+        sample = _require("xraypack.samples", "DEMO", "sample")
+        from .rodtable import read_rod_table
+        from .volume import read_volume
+
+        volume = read_volume(sample.volume)
+        truth = read_rod_table(sample.rods)
+        shutil.copyfile(sample.rods, self.work / "truth.csv")
+        self.ctx.update(volume=volume, volume_path=sample.volume, truth=truth, volume_data=volume.data,
+                        voxel_size=volume.voxel_size)
+        rec.text = f"{sample.name}: {sample.description}."
+        rec.numbers.update({"volume (z, y, x) voxels": " x ".join(str(n) for n in volume.shape),
+                            "voxel size (dz, dy, dx) mm": ", ".join(f"{v:g}" for v in volume.voxel_size),
+                            "true rods": truth.n, "true phi": truth.packing_fraction(),
+                            "container radius (mm)": truth.container_radius,
+                            "container height (mm)": truth.container_height})
+        rec.files.append(("truth.csv", "the true rod table of the sample (a copy)"))
 
     def segment(self, rec: StageRecord) -> None:
         segment_volume = _require("xraypack.segment.pipeline", "segment_volume", "segment")
@@ -144,7 +168,10 @@ class _Demo:
         result = segment_volume(volume, **hints, progress=lambda stage, dt: self.say(f"  segment {stage} {dt:.2f} s"))
         table = result.table
         table.write(self.work / "rods.csv")
-        self.ctx.update(table=table, labels=result.labels, seg=result)
+        cont = result.report.get("container", {})
+        # Table frame = volume corner frame shifted by the container axis and floor the segmentation found.
+        origin = (-float(cont.get("floor", 0.0)), -float(cont.get("center_y", 0.0)), -float(cont.get("center_x", 0.0)))
+        self.ctx.update(table=table, labels=result.labels, seg=result, origin_mm=origin)
         rec.numbers.update({"rods found": table.n, "phi (rod volume / container volume)": table.packing_fraction(),
                             "container radius (mm)": table.container_radius,
                             "container height (mm)": table.container_height})
@@ -165,14 +192,28 @@ class _Demo:
     def profiles(self, rec: StageRecord) -> None:
         analyse = _require("xraypack.analyse", "analyse", "profiles")
         analysis = analyse(self.ctx["table"])
+        analysis.write(self.work / "profiles")
+        summary = analysis.summary()
+        self.ctx["summary"] = summary
+        units = summary.get("units", "mm")
+        rec.numbers.update({"rods": summary["n_rods"], "L, median rod length (%s)" % units: summary["L"],
+                            "bin (%s)" % units: summary["bin"], "phi, global": summary["phi"],
+                            "S, nematic order": summary["S"]})
+        if summary.get("phi_inf") is not None:
+            err = summary.get("phi_inf_err")
+            rec.numbers["phi_inf, bulk"] = summary["phi_inf"] if err is None else (summary["phi_inf"], err)
+        layers = [k[: -len("_delta_L_over_L")] for k in summary if k.endswith("_delta_L_over_L")]
+        if layers:
+            cols = ("delta_L_over_L", "delta_phi_over_phi_inf", "C", "fit_lambda", "fit_beta")
+            rows = [[name] + [summary.get(f"{name}_{c}", float("nan")) for c in cols] for name in layers]
+            rec.tables.append(Table(["layer", "deltaL / L", "delta phi / phi_inf", "C = (deltaL/L)(delta phi/phi_inf)",
+                                     "fit lambda", "fit beta"], rows, caption="boundary layers"))
         out = self.work / "profiles"
-        out.mkdir(exist_ok=True)
-        analysis.write(out)
-        rec.numbers.update(analysis.summary())
-        for p in sorted(out.glob("*.png")):
-            rec.figures.append((f"profiles/{p.name}", p.stem.replace("_", " ")))
-        for p in sorted(out.glob("*.csv")):
-            rec.files.append((f"profiles/{p.name}", "profile"))
+        order = {k: i for i, k in enumerate(CAPTIONS)}
+        for p in sorted(out.glob("*.png"), key=lambda p: (order.get(p.stem, len(order)), p.stem)):
+            rec.figures.append((f"profiles/{p.name}", CAPTIONS.get(p.stem, p.stem.replace("_", " "))))
+        for p in sorted(out.glob("*.csv")) + sorted(out.glob("*.json")):
+            rec.files.append((f"profiles/{p.name}", "profile data" if p.suffix == ".csv" else "all summary numbers"))
         rec.commands.append(f"xraypack profiles {_q(self.final / 'rods.csv')} -o {_q(self.final / 'profiles')}")
 
     def render(self, rec: StageRecord) -> None:
@@ -199,14 +240,14 @@ class _Demo:
                                 + " x ".join(f"{lo:.1f}..{hi:.1f}" for lo, hi in region) + " mm (z, y, x)"))
 
     def _label_region(self):
-        """A central box of about 3 rod lengths a side, in (z, y, x) mm, or None without labels."""
+        """A central box one rod length a side, in (z, y, x) mm, or None without labels."""
         labels = self.ctx.get("labels")
         if labels is None or self.ctx["table"].n == 0:
             return None
         import numpy as np
 
         table = self.ctx["table"]
-        side = 1.5 * float(np.median(table.lengths))
+        side = 0.5 * float(np.median(table.lengths))
         zc = 0.5 * table.container_height
         return ((zc - side, zc + side), (-side, side), (-side, side))
 
@@ -221,8 +262,27 @@ class _Demo:
         rec.commands.append(f"xraypack demo -o {_q(self.final)}  # the segmentation check figure")
 
     def accuracy(self, rec: StageRecord) -> None:
-        compare = _require("xraypack.compare", None, "accuracy")
-        raise StageUnavailable(f"stage accuracy not available: wiring to {compare.__name__} is pending")
+        match_rods = _require("xraypack.compare", "match_rods", "accuracy")
+        truth, found = self.ctx["truth"], self.ctx["table"]
+        match = match_rods(truth, found)
+        vs = self.ctx["voxel_size"]
+        summary = match.summary(voxel_size=float(min(vs)))
+        names = {"n_truth": "true rods", "n_found": "rods found", "n_matched": "matched one to one",
+                 "recall": "recall (matched / true)", "precision": "precision (matched / found)",
+                 "gate": "match gate, centre distance (mm)",
+                 "center_median": "centre error, median (mm)", "center_p95": "centre error, 95th percentile (mm)",
+                 "center_median_vox": "centre error, median (voxels)",
+                 "center_p95_vox": "centre error, 95th percentile (voxels)",
+                 "axis_median_deg": "axis error, median (degrees)", "axis_p95_deg": "axis error, 95th percentile (degrees)",
+                 "length_median_rel": "length error, median |found/true - 1|", "length_bias_rel": "length bias, median (found/true - 1)",
+                 "diameter_median_rel": "diameter error, median |found/true - 1|",
+                 "diameter_bias_rel": "diameter bias, median (found/true - 1)"}
+        rec.tables.append(Table(["quantity", "value"], [[names.get(k, k), v] for k, v in summary.items()],
+                                caption="found rods against the sample's true rods"))
+        lines = ["quantity,value"] + [f"{k},{v!r}" for k, v in summary.items()]
+        (self.work / "accuracy.csv").write_text("\n".join(lines) + "\n")
+        rec.files.append(("accuracy.csv", "the accuracy numbers"))
+        rec.commands.append(f"xraypack roundtrip {_q(self.final / 'truth.csv')} {_q(self.final / 'rods.csv')}")
 
     # ------------------------------------------------------------------ run
     def run(self) -> dict:
