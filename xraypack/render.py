@@ -457,9 +457,9 @@ def plot_rods(table, *, color_by: str = "uz", camera: str = "oblique", cutaway: 
                 clim, cmap, title = (float(col.min()), float(col.max()) or 1.0), "viridis", color_by
             plotter.add_mesh(mesh, scalars="color", cmap=cmap, clim=clim, **kw)
             if scalar_bar:
-                plotter.add_scalar_bar(title=title, color="black", vertical=False, position_x=0.3,
-                                       position_y=0.02, height=0.07, width=0.4, n_labels=5,
-                                       fmt="%.3g")
+                plotter.add_scalar_bar(title=title + "\n", color="black", vertical=True, position_x=0.86,
+                                       position_y=0.3, height=0.4, width=0.08, n_labels=5, fmt="%.3g",
+                                       title_font_size=16, label_font_size=14)
     if container:
         plotter.add_mesh(_container_mesh(table, cutaway, cut_y), color="#7fa7d9", opacity=0.15,
                          show_edges=False, lighting=True)
