@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -89,7 +90,7 @@ print("ok", w.GetClassName())
 _probe_cache: tuple[bool, str] | None = None
 
 
-def probe_rendering(*, timeout: float = 60.0, refresh: bool = False) -> tuple[bool, str]:
+def probe_rendering(*, timeout: float = 60.0, refresh: bool = False, env: dict | None = None) -> tuple[bool, str]:
     """Try a tiny off-screen render in a subprocess.
 
     A missing OpenGL/EGL library can make VTK kill the process (segmentation
@@ -101,6 +102,8 @@ def probe_rendering(*, timeout: float = 60.0, refresh: bool = False) -> tuple[bo
         Seconds to wait for the child.
     refresh : bool, optional
         Probe again instead of returning the cached answer of this process.
+    env : dict, optional
+        Extra environment variables for the child (the answer is then not cached).
 
     Returns
     -------
@@ -109,11 +112,11 @@ def probe_rendering(*, timeout: float = 60.0, refresh: bool = False) -> tuple[bo
         The render window class on success, else why it failed and what to install.
     """
     global _probe_cache
-    if _probe_cache is not None and not refresh:
+    if _probe_cache is not None and not refresh and env is None:
         return _probe_cache
     try:
         proc = subprocess.run([sys.executable, "-c", _PROBE], capture_output=True, text=True,
-                              timeout=timeout)
+                              timeout=timeout, env=None if env is None else {**os.environ, **env})
     except subprocess.TimeoutExpired:
         result = (False, f"a 16x16 off-screen render did not finish in {timeout:g} s; {_INSTALL_HINT}")
     else:
@@ -122,9 +125,13 @@ def probe_rendering(*, timeout: float = 60.0, refresh: bool = False) -> tuple[bo
         else:
             how = (f"was killed by signal {-proc.returncode}" if proc.returncode < 0
                    else f"failed with exit status {proc.returncode}")
-            tail = " ".join(proc.stderr.strip().splitlines()[-2:])[-300:]
-            result = (False, f"a 16x16 off-screen VTK render {how} ({tail}); {_INSTALL_HINT}")
-    _probe_cache = result
+            lines = [re.sub(r"\x1b\[[0-9;]*m", "", ln).strip() for ln in proc.stderr.splitlines()]
+            lines = [ln.split("| ", 1)[-1] for ln in lines if ln]
+            # After a crash the last words are VTK's guesses (OSMesa...); after an exception, its message.
+            tail = f" ({lines[-1][:200]})" if lines and proc.returncode > 0 else ""
+            result = (False, f"a 16x16 off-screen VTK render {how}{tail}; {_INSTALL_HINT}")
+    if env is None:
+        _probe_cache = result
     return result
 
 
@@ -216,16 +223,8 @@ def glyph_template(shape: str, resolution: int) -> dict:
     else:
         raise InputError(f"shape: unknown rod shape {shape!r} (expected cylinder or spherocylinder)")
     faces = np.concatenate(faces).astype(np.int64)
-    n_cells = _count_cells(faces)
+    n_cells = int(np.count_nonzero(~_index_mask(faces)))
     return {"points": points, "sign": sign, "normals": normals, "faces": faces, "n_cells": n_cells}
-
-
-def _count_cells(faces: np.ndarray) -> int:
-    count, i = 0, 0
-    while i < len(faces):
-        i += int(faces[i]) + 1
-        count += 1
-    return count
 
 
 def _index_mask(faces: np.ndarray) -> np.ndarray:
@@ -367,9 +366,7 @@ def _new_plotter(off_screen: bool, window_size) -> "pv.Plotter":
 
 def _container_mesh(table, cutaway: bool, cut_y: float) -> "pv.PolyData":
     if table.is_periodic:
-        s = float(table.meta["box_size"])
-        lo = np.asarray(table.meta.get("box_origin", (0.0, 0.0, 0.0)), dtype=float).reshape(3)
-        box = pv.Box(bounds=(lo[0], lo[0] + s, lo[1], lo[1] + s, lo[2], lo[2] + s))
+        box = pv.Box(bounds=_scene_bounds(table))
         return box.clip("-y", origin=(0, cut_y, 0)) if cutaway else box
     r, height = table.container_radius, table.container_height
     tube = pv.Cylinder(center=(0, 0, height / 2), direction=(0, 0, 1), radius=r, height=height,
@@ -380,10 +377,9 @@ def _container_mesh(table, cutaway: bool, cut_y: float) -> "pv.PolyData":
 
 
 def _scene_bounds(table) -> tuple[float, ...]:
-    if table.is_periodic:
+    if table.is_periodic:  # the box [-S/2, S/2]^2 x [0, S]
         s = float(table.meta["box_size"])
-        lo = np.asarray(table.meta.get("box_origin", (0.0, 0.0, 0.0)), dtype=float).reshape(3)
-        return (lo[0], lo[0] + s, lo[1], lo[1] + s, lo[2], lo[2] + s)
+        return (-s / 2, s / 2, -s / 2, s / 2, 0.0, s)
     r, height = table.container_radius, table.container_height
     return (-r, r, -r, r, 0.0, height)
 
@@ -422,8 +418,8 @@ def plot_rods(table, *, color_by: str = "uz", camera: str = "oblique", cutaway: 
     camera : {'oblique', 'top', 'side'}, optional
         Camera preset; ``'side'`` looks along +y, ``'top'`` down along -z.
     cutaway : bool, optional
-        Hide rods whose centre has ``y < 0`` (a periodic box: ``y`` below the
-        box middle) and the near half of the container, to see inside.
+        Hide rods whose centre has ``y < 0`` and the near half of the
+        container, to see inside.
     container : bool, optional
         Draw the container as a translucent tube (a periodic box as a box).
     window_size : (int, int), optional
@@ -440,7 +436,7 @@ def plot_rods(table, *, color_by: str = "uz", camera: str = "oblique", cutaway: 
     pyvista.Plotter
     """
     bounds = _scene_bounds(table)
-    cut_y = 0.5 * (bounds[2] + bounds[3])  # the container axis (a box: its middle)
+    cut_y = 0.5 * (bounds[2] + bounds[3])  # the container axis, y = 0
     if cutaway:
         table = table.subset(table.centers[:, 1] >= cut_y)
     plotter = _new_plotter(off_screen, window_size)
@@ -461,9 +457,9 @@ def plot_rods(table, *, color_by: str = "uz", camera: str = "oblique", cutaway: 
                 clim, cmap, title = (float(col.min()), float(col.max()) or 1.0), "viridis", color_by
             plotter.add_mesh(mesh, scalars="color", cmap=cmap, clim=clim, **kw)
             if scalar_bar:
-                plotter.add_scalar_bar(title=title, color="black", vertical=False, position_x=0.3,
-                                       position_y=0.02, height=0.07, width=0.4, n_labels=5,
-                                       fmt="%.3g")
+                plotter.add_scalar_bar(title=title + "\n", color="black", vertical=True, position_x=0.86,
+                                       position_y=0.3, height=0.4, width=0.08, n_labels=5, fmt="%.3g",
+                                       title_font_size=16, label_font_size=14)
     if container:
         plotter.add_mesh(_container_mesh(table, cutaway, cut_y), color="#7fa7d9", opacity=0.15,
                          show_edges=False, lighting=True)
