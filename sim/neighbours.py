@@ -1,0 +1,197 @@
+"""Verlet neighbour list of rod pairs, filtered by axis-segment distance.
+
+Candidates come from a cell list of side at least ``L + skin`` (``L`` the
+end-to-end length), built in O(N); only pairs whose axis segments are closer
+than ``sigma + skin`` are kept, so the force loop visits the few rods that can
+touch, not the hundreds whose centres lie within a rod length. The list stays
+valid while every axis point has moved less than half the skin: a point of a
+segment moves at most as far as its farther endpoint (tip), so the test is on
+the tips, and growth of the rods uses up skin too (:meth:`NeighbourList.valid`).
+
+In a periodic cube each kept pair carries its image shift, and every image
+within reach is listed, so a box only needs to exceed ``L + skin``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .geometry import _segseg
+
+__all__ = ["NeighbourList", "build_pairs"]
+
+
+@njit(cache=True)
+def build_pairs(x, u, h, cut, periodic, lo, ext, out_i, out_j, out_shift):
+    """Fill the arrays with pairs (i < j, image) whose segments are closer than `cut`.
+
+    Parameters
+    ----------
+    x, u : (N, 3) ndarray
+        Centres (in ``[lo, lo + ext)`` for a periodic box) and unit axes.
+    h : float
+        Axis half length.
+    cut : float
+        Segment distance below which a pair is kept.
+    periodic : bool
+        Periodic cube of side ``ext[0]`` (else open cells clamped to the domain).
+    lo, ext : (3,) ndarray
+        Domain corner and extent.
+    out_i, out_j, out_shift : ndarray
+        Output buffers of capacity M.
+
+    Returns
+    -------
+    int
+        Number of pairs found (may exceed M: then only M were stored).
+    """
+    n = x.shape[0]
+    rc = 2.0 * h + cut  # centre distance beyond which segments cannot be within cut
+    nc = np.empty(3, dtype=np.int64)
+    side = np.empty(3)
+    for c in range(3):
+        nc[c] = max(1, int(ext[c] / rc))
+        side[c] = ext[c] / nc[c]
+    ncell = nc[0] * nc[1] * nc[2]
+    head = -np.ones(ncell, dtype=np.int64)
+    nxt = -np.ones(n, dtype=np.int64)
+    ci = np.empty((n, 3), dtype=np.int64)
+    for i in range(n):
+        for c in range(3):
+            k = int(math.floor((x[i, c] - lo[c]) / side[c]))
+            if k < 0:
+                k = 0
+            elif k >= nc[c]:
+                k = nc[c] - 1
+            ci[i, c] = k
+        cell = (ci[i, 0] * nc[1] + ci[i, 1]) * nc[2] + ci[i, 2]
+        nxt[i] = head[cell]
+        head[cell] = i
+    cap = out_i.shape[0]
+    m = 0
+    rc2 = rc * rc
+    cut2 = cut * cut
+    for i in range(n):
+        for dx in range(-1, 2):
+            for dy in range(-1, 2):
+                for dz in range(-1, 2):
+                    cc = (ci[i, 0] + dx, ci[i, 1] + dy, ci[i, 2] + dz)
+                    sh = np.zeros(3)
+                    ok = True
+                    idx = np.empty(3, dtype=np.int64)
+                    for c in range(3):
+                        k = cc[c]
+                        if periodic:
+                            if k < 0:
+                                k += nc[c]
+                                sh[c] = -ext[c]
+                            elif k >= nc[c]:
+                                k -= nc[c]
+                                sh[c] = ext[c]
+                        elif k < 0 or k >= nc[c]:
+                            ok = False
+                        idx[c] = k
+                    if not ok:
+                        continue
+                    # With fewer than 3 cells per side the same cell is reached
+                    # through several offsets, each with its own image shift.
+                    j = head[(idx[0] * nc[1] + idx[1]) * nc[2] + idx[2]]
+                    while j >= 0:
+                        if j > i:
+                            rx = x[j, 0] + sh[0] - x[i, 0]
+                            ry = x[j, 1] + sh[1] - x[i, 1]
+                            rz = x[j, 2] + sh[2] - x[i, 2]
+                            if rx * rx + ry * ry + rz * rz < rc2:
+                                d2, _, _ = _segseg(rx, ry, rz, u[i, 0], u[i, 1], u[i, 2], h,
+                                                   u[j, 0], u[j, 1], u[j, 2], h)
+                                if d2 < cut2:
+                                    if m < cap:
+                                        out_i[m] = i
+                                        out_j[m] = j
+                                        out_shift[m, 0] = sh[0]
+                                        out_shift[m, 1] = sh[1]
+                                        out_shift[m, 2] = sh[2]
+                                    m += 1
+                        j = nxt[j]
+    return m
+
+
+@njit(cache=True)
+def max_tip_displacement(x, u, h, x0, u0, h0):
+    """Largest distance any rod endpoint has moved from its reference position."""
+    n = x.shape[0]
+    worst = 0.0
+    for i in range(n):
+        for sgn in (-1.0, 1.0):
+            dx = x[i, 0] + sgn * h * u[i, 0] - x0[i, 0] - sgn * h0 * u0[i, 0]
+            dy = x[i, 1] + sgn * h * u[i, 1] - x0[i, 1] - sgn * h0 * u0[i, 1]
+            dz = x[i, 2] + sgn * h * u[i, 2] - x0[i, 2] - sgn * h0 * u0[i, 2]
+            d = dx * dx + dy * dy + dz * dz
+            if d > worst:
+                worst = d
+    return math.sqrt(worst)
+
+
+class NeighbourList:
+    """Pairs within ``sigma + skin``, rebuilt only when the tips have moved too far.
+
+    Parameters
+    ----------
+    periodic : bool
+        Periodic cube (positions wrapped into the box at each rebuild).
+    lo, ext : (3,) array_like
+        Domain corner and extent (the cylinder's bounding box, or the cube).
+    skin : float
+        Extra distance, as a fraction of the diameter.
+    """
+
+    def __init__(self, periodic, lo, ext, skin=0.3):
+        self.periodic = bool(periodic)
+        self.lo = np.asarray(lo, dtype=np.float64)
+        self.ext = np.asarray(ext, dtype=np.float64)
+        self.skin_fraction = float(skin)
+        self.pi = np.zeros(0, dtype=np.int64)
+        self.pj = np.zeros(0, dtype=np.int64)
+        self.shift = np.zeros((0, 3))
+        self.npairs = 0
+        self.builds = 0
+        self._ref = None
+
+    def valid(self, x, u, h, sigma) -> bool:
+        """Whether the list still holds every pair closer than `sigma`."""
+        if self._ref is None:
+            return False
+        x0, u0, h0, sigma0, skin = self._ref
+        if x.shape != x0.shape:
+            return False
+        growth = max(sigma - sigma0, 0.0)  # tip motion from a change of h is in disp
+        disp = max_tip_displacement(x, u, h, x0, u0, h0)
+        return 2.0 * disp + growth < skin
+
+    def update(self, x, u, h, sigma) -> bool:
+        """Rebuild if needed (wrapping `x` in place for a periodic box); True if rebuilt."""
+        if self.valid(x, u, h, sigma):
+            return False
+        if self.periodic:
+            x -= self.lo
+            np.mod(x, self.ext, out=x)
+            x += self.lo
+        skin = self.skin_fraction * sigma
+        cut = sigma + skin
+        n = len(x)
+        cap = max(len(self.pi), 8 * n + 16)
+        while True:
+            pi = np.empty(cap, dtype=np.int64)
+            pj = np.empty(cap, dtype=np.int64)
+            sh = np.empty((cap, 3))
+            m = build_pairs(x, u, float(h), float(cut), self.periodic, self.lo, self.ext, pi, pj, sh)
+            if m <= cap:
+                break
+            cap = int(m * 1.3) + 16
+        self.pi, self.pj, self.shift, self.npairs = pi, pj, sh, m
+        self._ref = (x.copy(), u.copy(), float(h), float(sigma), skin)
+        self.builds += 1
+        return True

@@ -1,0 +1,404 @@
+"""The jamming protocol: growth, bisection, over-compression and the fit.
+
+1. N rods of zero size at uniform random positions (``r = R sqrt(U)`` in a
+   cylinder) with axes uniform on the sphere are grown at fixed aspect ratio
+   to ``phi_start`` and relaxed; then grown in steps of ``growth`` (relative)
+   with a relaxation after each, until a state cannot be relaxed below
+   ``E/N = e_jam`` (O'Hern et al. 2003: 1e-16).
+2. Bisection between the last unjammed and the first jammed state, each trial
+   relaxed from the unjammed one, until the bracket is narrower than
+   ``phi_tol`` (relative).
+3. From the jammed state, a series of over-compressed states at
+   ``phi_J (1 + eps)`` is relaxed fully and ``E/N = A (phi - phi_J)^delta``
+   fitted to give ``phi_J`` and ``delta`` (2 for harmonic contacts).
+
+The state returned is the jammed end of the bracket: overlaps of order
+``sqrt(e_jam)`` of the diameter.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from xraypack.errors import InputError
+from xraypack.rodtable import RodTable
+
+from .energy import pair_distances
+from .minimise import MinResult, Tolerances, minimise
+from .scene import Scene
+
+__all__ = ["jam", "JamResult", "Options", "phi_estimate"]
+_DEBUG = bool(os.environ.get("SIM_DEBUG"))
+
+# Rough phi_J(alpha) for spherocylinders (literature.md), used only to check
+# up front that the rods will fit and to pick a start size.
+_EST_ALPHA = np.array([1.0, 1.45, 2.0, 4.0, 8.0, 16.0])
+_EST_PHI = np.array([0.64, 0.70, 0.68, 0.60, 0.50, 0.33])
+
+
+def phi_estimate(alpha: float) -> float:
+    """A rough jamming fraction for aspect ratio `alpha` (about 10 % accurate)."""
+    if alpha >= 16.0:
+        return 5.0 / (alpha - 1.0)
+    return float(np.interp(math.log(alpha), np.log(_EST_ALPHA), _EST_PHI))
+
+
+@dataclass
+class Options:
+    """Tolerances and protocol settings of :func:`jam` (all keyword arguments).
+
+    Attributes
+    ----------
+    e_jam : float
+        Energy per rod above which a relaxed state is jammed.
+    phi_tol : float
+        Relative width of the final jammed/unjammed bracket.
+    growth : float
+        Relative growth of phi per step before the first jammed state.
+    phi_start : float or None
+        Packing fraction of the first relaxed state (default 0.6 of the estimate).
+    compress : tuple of float
+        Relative over-compressions ``eps`` of the fitted series.
+    e_rel, f_rel, f_abs, max_iter :
+        Stopping rules of each minimisation (:class:`sim.minimise.Tolerances`).
+    skin : float
+        Neighbour-list skin as a fraction of the diameter.
+    """
+
+    e_jam: float = 1e-16
+    phi_tol: float = 1e-6
+    growth: float = 0.03
+    phi_start: float | None = None
+    compress: tuple = (1e-5, 3e-5, 1e-4, 3e-4, 1e-3, 3e-3)
+    e_rel: float = 1e-10
+    f_rel: float = 1e-5
+    f_abs: float = 1e-15
+    max_iter: int = 20000
+    skin: float = 0.3
+
+    @classmethod
+    def from_kwargs(cls, kw: dict) -> "Options":
+        names = {f.name for f in fields(cls)}
+        for k in kw:
+            if k not in names:
+                raise InputError(f"jam: unknown option {k!r} (expected one of {', '.join(sorted(names))})")
+        opt = cls(**kw)
+        for name in ("e_jam", "phi_tol", "growth", "e_rel", "f_rel", "skin"):
+            v = getattr(opt, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise InputError(f"jam: {name} must be a positive number, got {v!r}")
+        if not (isinstance(opt.max_iter, (int, np.integer)) and opt.max_iter >= 1):
+            raise InputError(f"jam: max_iter must be a positive integer, got {opt.max_iter!r}")
+        if opt.phi_start is not None and not (math.isfinite(opt.phi_start) and opt.phi_start > 0):
+            raise InputError(f"jam: phi_start must be a positive number, got {opt.phi_start!r}")
+        comp = tuple(float(c) for c in opt.compress)
+        if len(comp) < 3 or any(not (math.isfinite(c) and 0 < c < 1) for c in comp):
+            raise InputError("jam: compress needs at least 3 relative over-compressions in (0, 1)")
+        opt.compress = tuple(sorted(comp))
+        return opt
+
+    def tolerances(self, e_stop: float) -> Tolerances:
+        return Tolerances(e_stop=e_stop, e_rel=self.e_rel, f_rel=self.f_rel,
+                          f_abs=self.f_abs, max_iter=int(self.max_iter))
+
+
+@dataclass
+class JamResult:
+    """Outcome of :func:`jam`.
+
+    Attributes
+    ----------
+    table : xraypack.rodtable.RodTable
+        The jammed packing (``shape='spherocylinder'``, ``source='simulation'``).
+    phi_j : float
+        Jamming fraction from the fit of the over-compressed series.
+    delta : float
+        Fitted exponent of ``E/N = A (phi - phi_J)^delta``.
+    seconds : float
+        Wall time.
+    stages : dict
+        Seconds per stage: 'growth', 'bisection', 'compression', 'fit'.
+    series : (K, 2) ndarray
+        The over-compressed ``(phi, E/N)`` points.
+    """
+
+    table: RodTable
+    phi_j: float
+    delta: float
+    seconds: float
+    stages: dict = field(default_factory=dict)
+    series: np.ndarray | None = None
+    phi_j_bisection: float = float("nan")
+
+
+def _check_number(name, v, *, positive=True):
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        raise InputError(f"jam: {name} must be a number, got {v!r}") from None
+    if not math.isfinite(f) or (positive and f <= 0):
+        raise InputError(f"jam: {name} must be a positive finite number, got {v!r}")
+    return f
+
+
+def _validate(alpha, n, radius, height, box, minimiser, allow_spanning, opt):
+    alpha = _check_number("alpha", alpha)
+    if alpha < 1.0:
+        raise InputError(f"jam: alpha must be at least 1 (spheres), got {alpha!r}")
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise InputError(f"jam: n must be a positive integer, got {n!r}")
+    if minimiser not in ("cg", "fire"):
+        raise InputError(f"jam: minimiser must be 'cg' or 'fire', got {minimiser!r}")
+    if box is not None:
+        if radius is not None or height is not None:
+            raise InputError("jam: give either radius and height (cylinder) or box (periodic cube), not both")
+        box = _check_number("box", box)
+        if n < 2:
+            raise InputError("jam: a single rod in a periodic box never jams; use n >= 2")
+    else:
+        if radius is None or height is None:
+            raise InputError("jam: a cylinder needs both radius and height (or give box for a periodic cube)")
+        radius = _check_number("radius", radius)
+        height = _check_number("height", height)
+    scene = Scene(n, alpha, radius=radius, height=height, box=box, skin=opt.skin)
+    phi_est = phi_estimate(alpha)
+    length_est = 2.0 * alpha * scene.rod_radius_for(phi_est)
+    if box is not None:
+        if length_est * (1.0 + opt.skin / alpha) >= box:
+            n_min = int(math.ceil(n * (length_est * 1.2 / box) ** 3))
+            raise InputError(
+                f"jam: rods of alpha {alpha:g} would jam at length ~{length_est:.3g}, not shorter than "
+                f"the box {box:g}; use n >= {n_min} (or alpha smaller)")
+    elif not allow_spanning and length_est >= min(2.0 * radius, height):
+        raise InputError(
+            f"jam: {n} rods of alpha {alpha:g} would be ~{length_est:.3g} long at phi ~{phi_est:.2f}, "
+            f"not shorter than min(2R, H) = {min(2 * radius, height):.4g}: they cannot fit; "
+            f"use more rods or a larger container")
+    return scene, phi_est
+
+
+def _initial_state(scene: Scene, rng: np.random.Generator):
+    n = scene.n
+    if scene.periodic:
+        s = scene.box
+        x = rng.uniform(0.0, s, size=(n, 3))
+        x[:, :2] -= 0.5 * s
+    else:
+        r = scene.radius * np.sqrt(rng.uniform(size=n))
+        th = rng.uniform(0.0, 2.0 * math.pi, size=n)
+        x = np.column_stack([r * np.cos(th), r * np.sin(th), rng.uniform(0.0, scene.height, size=n)])
+    u = rng.normal(size=(n, 3))
+    u /= np.linalg.norm(u, axis=1)[:, None]
+    return x, u
+
+
+@dataclass
+class _State:
+    phi: float
+    x: np.ndarray
+    u: np.ndarray
+    e_per_n: float
+
+
+def fit_power_law(phi, e_per_n, phi_guess):
+    """Fit ``E/N = A (phi - phi_J)^delta`` in log space; returns (phi_J, delta, A)."""
+    phi = np.asarray(phi, dtype=float)
+    e = np.asarray(e_per_n, dtype=float)
+    ok = e > 0
+    phi, e = phi[ok], e[ok]
+    if len(phi) < 3:
+        return float("nan"), float("nan"), float("nan")
+    pmin = phi.min()
+    span = phi.max() - pmin
+
+    def resid(p):
+        return np.log(e) - p[0] - p[1] * np.log(phi - p[2])
+
+    guess = min(phi_guess, pmin - 1e-3 * span)
+    lo_bound = pmin - 10.0 * span
+    p0 = [math.log(e[-1]) - 2.0 * math.log(phi[-1] - guess), 2.0, guess]
+    sol = least_squares(resid, p0, bounds=([-np.inf, 0.5, lo_bound], [np.inf, 6.0, pmin - 1e-9 * span]),
+                        x_scale=[1.0, 1.0, span], xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    return float(sol.x[2]), float(sol.x[1]), float(math.exp(sol.x[0]))
+
+
+def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="cg",
+        progress=None, units="arbitrary", allow_spanning=False, **tolerances) -> JamResult:
+    """Jam N frictionless spherocylinders and return the packing.
+
+    Parameters
+    ----------
+    alpha : float
+        Aspect ratio ``(l + 2a) / 2a`` (1 for spheres).
+    n : int
+        Number of rods.
+    radius, height : float, optional
+        Cylinder radius and height (container frame: axis at x = y = 0, floor at z = 0).
+    box : float, optional
+        Side of a periodic cube, instead of a cylinder.
+    seed : int, optional
+        Seed of the random start; a run is deterministic for a given seed.
+    minimiser : {'cg', 'fire'}, optional
+    progress : callable, optional
+        Called as ``progress(stage, phi, e_per_n)`` after each relaxation.
+    units : str, optional
+        Length unit written to the table (default 'arbitrary').
+    allow_spanning : bool, optional
+        Skip the check that the rods are shorter than ``min(2R, H)``.
+    **tolerances
+        Fields of :class:`Options` (``e_jam``, ``phi_tol``, ``growth``, ...).
+
+    Returns
+    -------
+    JamResult
+
+    Raises
+    ------
+    InputError
+        Impossible options, or rods that cannot fit the container.
+    """
+    t_start = time.perf_counter()
+    opt = Options.from_kwargs(tolerances)
+    scene, phi_est = _validate(alpha, n, radius, height, box, minimiser, allow_spanning, opt)
+    rng = np.random.default_rng(seed)
+    x, u = _initial_state(scene, rng)
+    stages = {"growth": 0.0, "bisection": 0.0, "compression": 0.0, "fit": 0.0}
+    counts = {"iterations": 0, "minimisations": 0}
+    classify = opt.tolerances(e_stop=opt.e_jam)
+    full = opt.tolerances(e_stop=0.0)
+
+    def check_box():
+        if scene.periodic and scene.length + opt.skin * scene.sigma >= scene.box:
+            raise InputError(
+                f"jam: the rods grew to length {scene.length:.4g}, not shorter than the box "
+                f"{scene.box:g}; use more rods")
+
+    def relax(state_x, state_u, phi, tol, stage) -> MinResult:
+        scene.set_phi(phi)
+        check_box()
+        res = minimise(scene, state_x, state_u, tol, method=minimiser)
+        counts["iterations"] += res.iterations
+        counts["minimisations"] += 1
+        if not math.isfinite(res.energy):
+            raise RuntimeError("sim: energy became non-finite")  # never silent
+        if progress is not None:
+            progress(stage, phi, res.e_per_n)
+        if _DEBUG:
+            print(f"    [{stage}] phi={phi:.8f} E/N={res.e_per_n:.3e} {res.status} it={res.iterations} ev={res.evaluations}", file=sys.stderr)
+        return res
+
+    # -- 1. growth
+    t0 = time.perf_counter()
+    phi = opt.phi_start if opt.phi_start is not None else 0.6 * phi_est
+    res = relax(x, u, phi, classify, "growth")
+    lo = hi = None
+    if res.e_per_n < opt.e_jam:
+        lo = _State(phi, res.x, res.u, res.e_per_n)
+        while hi is None:
+            phi = lo.phi * (1.0 + opt.growth)
+            res = relax(lo.x, lo.u, phi, classify, "growth")
+            st = _State(phi, res.x, res.u, res.e_per_n)
+            if res.e_per_n < opt.e_jam:
+                lo = st
+            else:
+                hi = st
+    else:  # over-compressed at the start: shrink until unjammed
+        hi = _State(phi, res.x, res.u, res.e_per_n)
+        while lo is None:
+            phi = hi.phi / (1.0 + opt.growth)
+            res = relax(hi.x, hi.u, phi, classify, "growth")
+            st = _State(phi, res.x, res.u, res.e_per_n)
+            if res.e_per_n < opt.e_jam:
+                lo = st
+            else:
+                hi = st
+    stages["growth"] = time.perf_counter() - t0
+
+    # -- 2. bisection
+    t0 = time.perf_counter()
+    while hi.phi - lo.phi > opt.phi_tol * lo.phi:
+        phi = 0.5 * (lo.phi + hi.phi)
+        res = relax(lo.x, lo.u, phi, classify, "bisection")
+        st = _State(phi, res.x, res.u, res.e_per_n)
+        if res.e_per_n < opt.e_jam:
+            lo = st
+        else:
+            hi = st
+    phi_bis = 0.5 * (lo.phi + hi.phi)
+    stages["bisection"] = time.perf_counter() - t0
+
+    # -- 3. over-compressed series, each relaxed to convergence
+    t0 = time.perf_counter()
+    series = []
+    cx, cu = hi.x, hi.u
+    for eps in opt.compress:
+        phi = phi_bis * (1.0 + eps)
+        res = relax(cx, cu, phi, full, "compression")
+        series.append((phi, res.e_per_n))
+        cx, cu = res.x, res.u
+    series = np.array(series)
+    stages["compression"] = time.perf_counter() - t0
+
+    # -- 4. fit and output
+    t0 = time.perf_counter()
+    phi_j, delta, amp = fit_power_law(series[:, 0], series[:, 1], phi_bis)
+    table = _table(scene, hi, opt, units)
+    stages["fit"] = time.perf_counter() - t0
+    seconds = time.perf_counter() - t_start
+    z_pairs, z_all = _contact_numbers(scene, hi)
+    meta = dict(table.meta)
+    meta.update(
+        alpha=float(scene.alpha), n=int(scene.n), seed=seed, minimiser=minimiser,
+        phi=table.packing_fraction(), phi_j=phi_j, phi_j_bisection=phi_bis, delta=delta,
+        energy_amplitude=amp, e_per_n=hi.e_per_n, L=scene.length,
+        contact_number=z_all, contact_number_pairs=z_pairs,
+        iterations=counts["iterations"], minimisations=counts["minimisations"],
+        force_evaluations=scene.evaluations, neighbour_builds=scene.neighbours.builds,
+        seconds=round(seconds, 3),
+        seconds_growth=round(stages["growth"], 3), seconds_bisection=round(stages["bisection"], 3),
+        seconds_compression=round(stages["compression"], 3),
+    )
+    if scene.periodic:
+        meta.update(L_over_box=scene.length / scene.box)
+    else:
+        meta.update(L_over_R=scene.length / scene.radius, L_over_H=scene.length / scene.height)
+    table = table.with_meta(**meta)
+    return JamResult(table=table, phi_j=phi_j, delta=delta, seconds=seconds, stages=stages,
+                     series=series, phi_j_bisection=phi_bis)
+
+
+def _table(scene: Scene, st: _State, opt: Options, units: str) -> RodTable:
+    scene.set_phi(st.phi)
+    x = st.x.copy()
+    meta = {}
+    if scene.periodic:
+        s = scene.box
+        x[:, :2] = np.mod(x[:, :2] + 0.5 * s, s) - 0.5 * s
+        x[:, 2] = np.mod(x[:, 2], s)
+        meta = {"geometry": "periodic_box", "box_size": s}
+    else:
+        meta = {"geometry": "cylinder"}
+    n = scene.n
+    return RodTable(
+        centers=x, axes=st.u, lengths=np.full(n, scene.length), diameters=np.full(n, scene.sigma),
+        shape="spherocylinder", container_radius=scene.radius, container_height=scene.height,
+        source="simulation", units=units, meta=meta,
+    )
+
+
+def _contact_numbers(scene: Scene, st: _State):
+    """Mean pair contacts per rod, and mean contacts including walls."""
+    scene.set_phi(st.phi)
+    contacts = scene.contacts(st.x, st.u)
+    nl = scene.neighbours
+    h = 0.0 if scene.sphere_kernel else scene.h
+    d = pair_distances(st.x, st.u, h, nl.pi, nl.pj, nl.shift, nl.npairs)
+    z_pairs = 2.0 * float(np.count_nonzero(d < scene.sigma)) / scene.n
+    return z_pairs, float(contacts.sum()) / scene.n

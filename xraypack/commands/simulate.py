@@ -1,0 +1,95 @@
+"""``xraypack simulate``: jam N spherocylinders in a cylinder or a periodic cube."""
+
+from __future__ import annotations
+
+import sys
+
+from ..errors import InputError
+
+HELP = "jam N spherocylinders in a cylinder or a periodic box"
+DESCRIPTION = """\
+Jam N frictionless spherocylinders of aspect ratio ALPHA = (l + 2a) / 2a in a
+cylinder of radius R and height H (side wall, floor and lid), or in a periodic
+cube of side SIZE, and write the rod table (source: simulation, shape:
+spherocylinder, phi in its metadata). Rods grow from zero size at fixed ALPHA;
+phi_J is bracketed by bisection (jammed: E/N > 1e-16 after relaxation) and
+refined by fitting E/N = A (phi - phi_J)^delta to over-compressed states.
+Lengths are in arbitrary units unless --units is given. Progress (stage,
+phi, E/N) goes to stderr; the summary (L, L/R, L/H, phi_J, delta, contact
+number, run time) to stdout.
+
+example: xraypack simulate --alpha 9 --n 256 --radius 3 --height 9 -o rods.csv
+"""
+
+
+def add_arguments(parser):
+    parser.add_argument("--alpha", type=float, required=True, help="aspect ratio (l + 2a) / 2a, 1 for spheres")
+    parser.add_argument("--n", type=int, required=True, help="number of rods")
+    parser.add_argument("--radius", type=float, help="cylinder radius R")
+    parser.add_argument("--height", type=float, help="cylinder height H")
+    parser.add_argument("--periodic", action="store_true", help="a periodic cube instead of a cylinder")
+    parser.add_argument("--box", type=float, help="side of the periodic cube (with --periodic)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the random start (default 0)")
+    parser.add_argument("--minimiser", choices=("cg", "fire"), default="cg",
+                        help="energy minimiser (default cg)")
+    parser.add_argument("--phi-tol", type=float, default=None,
+                        help="relative width of the jamming bracket (default 1e-6)")
+    parser.add_argument("--units", default="arbitrary", help="length unit written to the table")
+    parser.add_argument("--allow-spanning", action="store_true",
+                        help="allow rods as long as the container (skip the fit check)")
+    parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    parser.add_argument("-o", "--output", required=True, help="rod table to write (CSV)")
+
+
+def _check_args(args):
+    if args.periodic:
+        if args.box is None:
+            raise InputError("--periodic needs --box SIZE")
+        if args.radius is not None or args.height is not None:
+            raise InputError("--periodic: give --box only, not --radius or --height")
+        return {"box": args.box}
+    if args.box is not None:
+        raise InputError("--box needs --periodic (or give --radius and --height for a cylinder)")
+    if args.radius is None or args.height is None:
+        raise InputError("give --radius and --height for a cylinder, or --periodic --box SIZE")
+    return {"radius": args.radius, "height": args.height}
+
+
+def run(args) -> int:
+    import sim  # imported here so that `xraypack --help` stays instant
+
+    geometry = _check_args(args)
+    if not args.output.lower().endswith(".csv"):
+        raise InputError(f"-o {args.output}: the rod table must be a .csv file")
+
+    def progress(stage, phi, e_per_n):
+        sys.stderr.write(f"  {stage:<12} phi = {phi:.8f}   E/N = {e_per_n:.3e}\n")
+
+    options = {}
+    if args.phi_tol is not None:
+        options["phi_tol"] = args.phi_tol
+    result = sim.jam(
+        args.alpha, args.n, seed=args.seed, minimiser=args.minimiser,
+        progress=None if args.quiet else progress, units=args.units,
+        allow_spanning=args.allow_spanning, **geometry, **options,
+    )
+    result.table.write(args.output)
+    m = result.table.meta
+    lines = [
+        f"rods          {args.n}   alpha {args.alpha:g}   seed {args.seed}",
+        f"L             {m['L']:.6g} {args.units}",
+    ]
+    if "L_over_R" in m:
+        lines.append(f"L/R, L/H      {m['L_over_R']:.6g}, {m['L_over_H']:.6g}")
+    else:
+        lines.append(f"L/box         {m['L_over_box']:.6g}")
+    lines += [
+        f"phi_J         {result.phi_j:.6f}   (bisection {result.phi_j_bisection:.6f}; table phi {m['phi']:.6f})",
+        f"delta         {result.delta:.3f}",
+        f"contacts      {m['contact_number']:.3f} per rod ({m['contact_number_pairs']:.3f} between rods)",
+        f"run time      {result.seconds:.1f} s  ("
+        + ", ".join(f"{k} {v:.1f} s" for k, v in result.stages.items()) + ")",
+        f"wrote         {args.output}",
+    ]
+    print("\n".join(lines))
+    return 0
