@@ -47,6 +47,17 @@ def _fallback_normal(ux, uy, uz, vx, vy, vz, sign):
     return nx * f, ny * f, nz * f
 
 
+@njit(cache=True, inline="always")
+def _add_pair(g, i, j, fx, fy, fz):
+    """g[j] += f, g[i] -= f."""
+    g[i, 0] -= fx
+    g[i, 1] -= fy
+    g[i, 2] -= fz
+    g[j, 0] += fx
+    g[j, 1] += fy
+    g[j, 2] += fz
+
+
 @njit(cache=True)
 def _wall_terms(ex, ey, ez, a, R, H, out):
     """Energy of one endpoint against side wall, floor and lid; out[:] = dE/d(endpoint)."""
@@ -143,12 +154,7 @@ def rod_energy(x, u, h, sigma, pi, pj, shift, npairs, walls, R, H, gx, gq, conta
             nx, ny, nz = _fallback_normal(u[i, 0], u[i, 1], u[i, 2],
                                           u[j, 0], u[j, 1], u[j, 2], 1.0 if i < j else -1.0)
         g = -ov / sigma  # dE/dd; dd/dx_j = n, dd/dx_i = -n, dd/du_i = -s n, dd/du_j = t n
-        gx[i, 0] -= g * nx
-        gx[i, 1] -= g * ny
-        gx[i, 2] -= g * nz
-        gx[j, 0] += g * nx
-        gx[j, 1] += g * ny
-        gx[j, 2] += g * nz
+        _add_pair(gx, i, j, g * nx, g * ny, g * nz)
         gu[i, 0] -= g * s * nx
         gu[i, 1] -= g * s * ny
         gu[i, 2] -= g * s * nz
@@ -216,12 +222,7 @@ def sphere_energy(x, sigma, pi, pj, shift, npairs, walls, R, H, gx, contacts):
         else:
             nx, ny, nz = _fallback_normal(0.0, 0.0, 1.0, 0.0, 0.0, 1.0, 1.0 if i < j else -1.0)
         g = -ov / sigma
-        gx[i, 0] -= g * nx
-        gx[i, 1] -= g * ny
-        gx[i, 2] -= g * nz
-        gx[j, 0] += g * nx
-        gx[j, 1] += g * ny
-        gx[j, 2] += g * nz
+        _add_pair(gx, i, j, g * nx, g * ny, g * nz)
     if walls:
         buf = np.empty(3)
         for i in range(n):

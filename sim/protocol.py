@@ -294,43 +294,30 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="cg",
             print(f"    [{stage}] phi={phi:.8f} E/N={res.e_per_n:.3e} {res.status} it={res.iterations} ev={res.evaluations}", file=sys.stderr)
         return res
 
+    def bracket(res, lo, hi):
+        """Put the relaxed state on the unjammed (lo) or jammed (hi) side."""
+        st = _State(scene.phi, res.x, res.u, res.e_per_n)
+        return (st, hi) if st.e_per_n < opt.e_jam else (lo, st)
+
     # -- 1. growth
     t0 = time.perf_counter()
     phi = opt.phi_start if opt.phi_start is not None else 0.6 * phi_est
     res = relax(x, u, phi, classify, "growth")
-    lo = hi = None
-    if res.e_per_n < opt.e_jam:
-        lo = _State(phi, res.x, res.u, res.e_per_n)
-        while hi is None:
-            phi = lo.phi * (1.0 + opt.growth)
-            res = relax(lo.x, lo.u, phi, classify, "growth")
-            st = _State(phi, res.x, res.u, res.e_per_n)
-            if res.e_per_n < opt.e_jam:
-                lo = st
-            else:
-                hi = st
-    else:  # over-compressed at the start: shrink until unjammed
-        hi = _State(phi, res.x, res.u, res.e_per_n)
-        while lo is None:
-            phi = hi.phi / (1.0 + opt.growth)
-            res = relax(hi.x, hi.u, phi, classify, "growth")
-            st = _State(phi, res.x, res.u, res.e_per_n)
-            if res.e_per_n < opt.e_jam:
-                lo = st
-            else:
-                hi = st
+    st = _State(phi, res.x, res.u, res.e_per_n)
+    # Grow until jammed, or (over-compressed at the start) shrink until not.
+    lo, hi = (st, None) if st.e_per_n < opt.e_jam else (None, st)
+    factor = 1.0 + opt.growth if hi is None else 1.0 / (1.0 + opt.growth)
+    while lo is None or hi is None:
+        st = lo if hi is None else hi
+        phi = st.phi * factor
+        lo, hi = bracket(relax(st.x, st.u, phi, classify, "growth"), lo, hi)
     stages["growth"] = time.perf_counter() - t0
 
     # -- 2. bisection
     t0 = time.perf_counter()
     while hi.phi - lo.phi > opt.phi_tol * lo.phi:
         phi = 0.5 * (lo.phi + hi.phi)
-        res = relax(lo.x, lo.u, phi, classify, "bisection")
-        st = _State(phi, res.x, res.u, res.e_per_n)
-        if res.e_per_n < opt.e_jam:
-            lo = st
-        else:
-            hi = st
+        lo, hi = bracket(relax(lo.x, lo.u, phi, classify, "bisection"), lo, hi)
     phi_bis = 0.5 * (lo.phi + hi.phi)
     stages["bisection"] = time.perf_counter() - t0
 
