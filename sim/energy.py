@@ -132,7 +132,10 @@ def rod_energy(x, u, h, sigma, pi, pj, shift, npairs, walls, R, H, gx, gq, conta
         rx = x[j, 0] + shift[k, 0] - x[i, 0]
         ry = x[j, 1] + shift[k, 1] - x[i, 1]
         rz = x[j, 2] + shift[k, 2] - x[i, 2]
-        if abs(rx) > 2 * h + sigma or abs(ry) > 2 * h + sigma or abs(rz) > 2 * h + sigma:
+        # bounding boxes of the two segments, widened by sigma
+        if (abs(rx) >= h * (abs(u[i, 0]) + abs(u[j, 0])) + sigma
+                or abs(ry) >= h * (abs(u[i, 1]) + abs(u[j, 1])) + sigma
+                or abs(rz) >= h * (abs(u[i, 2]) + abs(u[j, 2])) + sigma):
             continue
         d2, s, t = _segseg(rx, ry, rz, u[i, 0], u[i, 1], u[i, 2], h,
                            u[j, 0], u[j, 1], u[j, 2], h)
@@ -163,8 +166,11 @@ def rod_energy(x, u, h, sigma, pi, pj, shift, npairs, walls, R, H, gx, gq, conta
         gu[j, 2] += g * t * nz
     if walls:
         buf = np.empty(3)
+        # a zero-length segment (a sphere) has one endpoint, not two
+        ends = 2 if h > 0.0 else 1
         for i in range(n):
-            for sgn in (-1.0, 1.0):
+            for k in range(ends):
+                sgn = 1.0 - 2.0 * k
                 ex = x[i, 0] + sgn * h * u[i, 0]
                 ey = x[i, 1] + sgn * h * u[i, 1]
                 ez = x[i, 2] + sgn * h * u[i, 2]

@@ -24,6 +24,18 @@ from .geometry import _segseg
 __all__ = ["NeighbourList", "build_pairs"]
 
 
+@njit(cache=True, inline="always")
+def _wrap(k, nc, ext, periodic):
+    """Cell index along one side, the image shift it implies, and whether it exists."""
+    if periodic:
+        if k < 0:
+            return k + nc, -ext, True
+        if k >= nc:
+            return k - nc, ext, True
+        return k, 0.0, True
+    return k, 0.0, 0 <= k < nc
+
+
 @njit(cache=True)
 def build_pairs(x, u, h, cut, periodic, lo, ext, out_i, out_j, out_shift):
     """Fill the arrays with pairs (i < j, image) whose segments are closer than `cut`.
@@ -76,44 +88,39 @@ def build_pairs(x, u, h, cut, periodic, lo, ext, out_i, out_j, out_shift):
     cut2 = cut * cut
     for i in range(n):
         for dx in range(-1, 2):
+            kx, sx, okx = _wrap(ci[i, 0] + dx, nc[0], ext[0], periodic)
+            if not okx:
+                continue
             for dy in range(-1, 2):
+                ky, sy, oky = _wrap(ci[i, 1] + dy, nc[1], ext[1], periodic)
+                if not oky:
+                    continue
                 for dz in range(-1, 2):
-                    cc = (ci[i, 0] + dx, ci[i, 1] + dy, ci[i, 2] + dz)
-                    sh = np.zeros(3)
-                    ok = True
-                    idx = np.empty(3, dtype=np.int64)
-                    for c in range(3):
-                        k = cc[c]
-                        if periodic:
-                            if k < 0:
-                                k += nc[c]
-                                sh[c] = -ext[c]
-                            elif k >= nc[c]:
-                                k -= nc[c]
-                                sh[c] = ext[c]
-                        elif k < 0 or k >= nc[c]:
-                            ok = False
-                        idx[c] = k
-                    if not ok:
+                    kz, sz, okz = _wrap(ci[i, 2] + dz, nc[2], ext[2], periodic)
+                    if not okz:
                         continue
                     # With fewer than 3 cells per side the same cell is reached
                     # through several offsets, each with its own image shift.
-                    j = head[(idx[0] * nc[1] + idx[1]) * nc[2] + idx[2]]
+                    j = head[(kx * nc[1] + ky) * nc[2] + kz]
                     while j >= 0:
                         if j > i:
-                            rx = x[j, 0] + sh[0] - x[i, 0]
-                            ry = x[j, 1] + sh[1] - x[i, 1]
-                            rz = x[j, 2] + sh[2] - x[i, 2]
-                            if rx * rx + ry * ry + rz * rz < rc2:
+                            rx = x[j, 0] + sx - x[i, 0]
+                            ry = x[j, 1] + sy - x[i, 1]
+                            rz = x[j, 2] + sz - x[i, 2]
+                            # bounding boxes of the two segments, widened by cut
+                            if (abs(rx) < h * (abs(u[i, 0]) + abs(u[j, 0])) + cut
+                                    and abs(ry) < h * (abs(u[i, 1]) + abs(u[j, 1])) + cut
+                                    and abs(rz) < h * (abs(u[i, 2]) + abs(u[j, 2])) + cut
+                                    and rx * rx + ry * ry + rz * rz < rc2):
                                 d2, _, _ = _segseg(rx, ry, rz, u[i, 0], u[i, 1], u[i, 2], h,
                                                    u[j, 0], u[j, 1], u[j, 2], h)
                                 if d2 < cut2:
                                     if m < cap:
                                         out_i[m] = i
                                         out_j[m] = j
-                                        out_shift[m, 0] = sh[0]
-                                        out_shift[m, 1] = sh[1]
-                                        out_shift[m, 2] = sh[2]
+                                        out_shift[m, 0] = sx
+                                        out_shift[m, 1] = sy
+                                        out_shift[m, 2] = sz
                                     m += 1
                         j = nxt[j]
     return m
