@@ -34,6 +34,7 @@ class Tolerances:
     e_rel: float = 1e-10
     f_rel: float = 1e-5
     f_abs: float = 1e-15
+    e_limit: float = 1e-6
     max_iter: int = 20000
 
 
@@ -46,7 +47,7 @@ class MinResult:
     energy: float
     iterations: int
     evaluations: int
-    status: str  # 'zero' (E/N < e_stop), 'converged', 'stalled', 'max_iter'
+    status: str  # 'zero' (E/N < e_stop), 'converged', 'stalled', 'jammed', 'max_iter'
 
     @property
     def e_per_n(self) -> float:
@@ -73,13 +74,33 @@ def _forces_small(scene, e, gx, gq, tol):
     return fmax < ftol
 
 
-def _stalled(history, tol, noise, window=50):
-    """No progress beyond rounding over a window of iterations (a minimum on
-    a kink, where the gradient need not vanish)."""
-    if len(history) <= window:
-        return False
-    old = min(history[-window - 1: -window + 10])
-    return old - history[-1] <= max(window * tol.e_rel * history[-1], 10.0 * noise)
+def _stalled(history, tol, noise, n, window=50):
+    """Stop on the energy history alone; returns a status or None.
+
+    - 'stalled': no progress beyond rounding over a window of iterations (a
+      minimum on a kink, where the gradient need not vanish);
+    - 'converged': the decrease is geometric and the Aitken extrapolation of
+      what is left is below ``e_limit`` of the energy (slow soft modes);
+    - 'jammed' (only when ``e_stop > 0``): even that extrapolated limit stays
+      ten times above ``e_stop`` per rod.
+    """
+    if len(history) <= 2 * window:
+        return None
+    e = history[-1]
+    d1 = history[-2 * window - 1] - history[-window - 1]
+    d2 = history[-window - 1] - e
+    if d2 <= max(window * tol.e_rel * e, 10.0 * noise):
+        return "stalled"
+    if d1 > d2 > 0:
+        rest = d2 * d2 / (d1 - d2)
+        if rest <= tol.e_limit * e:
+            return "converged"
+        # Jammed only after a long creep that cannot reach e_stop: an
+        # unjammed state may creep for a while and then lose its last overlaps.
+        if (tol.e_stop > 0 and len(history) >= 10 * window and d2 < 1e-3 * e
+                and e - rest > 10.0 * tol.e_stop * n):
+            return "jammed"
+    return None
 
 
 class _Line:
@@ -273,8 +294,9 @@ def cg(scene, x, u, tol: Tolerances | None = None, *, max_step=None, callback=No
             status = "converged"
             break
         history.append(e)
-        if _stalled(history, tol, noise):
-            status = "stalled"
+        stop = _stalled(history, tol, noise, n)
+        if stop:
+            status = stop
             break
     return MinResult(x, u, e, it, scene.evaluations - ev0, status)
 
@@ -356,8 +378,9 @@ def fire(scene, x, u, tol: Tolerances | None = None, *, dt0=None, dt_max=None, c
             break
         e_old = e
         history.append(e)
-        if _stalled(history, tol, _noise(scene, x, gx, gq) + 1e-14 * e):
-            status = "stalled"
+        stop = _stalled(history, tol, _noise(scene, x, gx, gq) + 1e-14 * e, n)
+        if stop:
+            status = stop
             break
     return MinResult(x, u, e, it, scene.evaluations - ev0, status)
 

@@ -70,18 +70,22 @@ class Options:
         Stopping rules of each minimisation (:class:`sim.minimise.Tolerances`).
     skin : float
         Neighbour-list skin as a fraction of the diameter.
+    kernel : {'auto', 'segment'}
+        'segment' runs spheres (alpha = 1) through the spherocylinder kernel
+        instead of the sphere kernel, to check one against the other.
     """
 
     e_jam: float = 1e-16
-    phi_tol: float = 1e-6
+    phi_tol: float = 1e-5
     growth: float = 0.03
     phi_start: float | None = None
-    compress: tuple = (1e-5, 3e-5, 1e-4, 3e-4, 1e-3, 3e-3)
+    compress: tuple = (2e-5, 6e-5, 2e-4, 6e-4, 2e-3, 6e-3)
     e_rel: float = 1e-10
     f_rel: float = 1e-5
     f_abs: float = 1e-15
     max_iter: int = 20000
     skin: float = 0.3
+    kernel: str = "auto"
 
     @classmethod
     def from_kwargs(cls, kw: dict) -> "Options":
@@ -102,6 +106,8 @@ class Options:
         if len(comp) < 3 or any(not (math.isfinite(c) and 0 < c < 1) for c in comp):
             raise InputError("jam: compress needs at least 3 relative over-compressions in (0, 1)")
         opt.compress = tuple(sorted(comp))
+        if opt.kernel not in ("auto", "segment"):
+            raise InputError(f"jam: kernel must be 'auto' or 'segment', got {opt.kernel!r}")
         return opt
 
     def tolerances(self, e_stop: float) -> Tolerances:
@@ -167,7 +173,8 @@ def _validate(alpha, n, radius, height, box, minimiser, allow_spanning, opt):
             raise InputError("jam: a cylinder needs both radius and height (or give box for a periodic cube)")
         radius = _check_number("radius", radius)
         height = _check_number("height", height)
-    scene = Scene(n, alpha, radius=radius, height=height, box=box, skin=opt.skin)
+    scene = Scene(n, alpha, radius=radius, height=height, box=box, skin=opt.skin,
+                  sphere_kernel=False if opt.kernel == "segment" else None)
     phi_est = phi_estimate(alpha)
     length_est = 2.0 * alpha * scene.rod_radius_for(phi_est)
     if box is not None:
@@ -318,6 +325,25 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="cg",
     while hi.phi - lo.phi > opt.phi_tol * lo.phi:
         phi = 0.5 * (lo.phi + hi.phi)
         lo, hi = bracket(relax(lo.x, lo.u, phi, classify, "bisection"), lo, hi)
+    if hi.e_per_n > max(100.0 * opt.e_jam, 10.0 * (opt.phi_tol * hi.phi) ** 2):
+        # The last step fell into a packing that is well jammed already (a
+        # jump in E/N across the bracket): bisect again from the jammed side,
+        # each trial relaxing that packing, down to its own jamming point.
+        lo_phi, step = None, opt.phi_tol
+        while lo_phi is None:
+            res = relax(hi.x, hi.u, hi.phi * (1.0 - step), classify, "settle")
+            if res.e_per_n < opt.e_jam:
+                lo_phi = scene.phi
+            else:
+                hi = _State(scene.phi, res.x, res.u, res.e_per_n)
+                step *= 4.0
+        while hi.phi - lo_phi > opt.phi_tol * lo_phi:
+            res = relax(hi.x, hi.u, 0.5 * (lo_phi + hi.phi), classify, "settle")
+            if res.e_per_n < opt.e_jam:
+                lo_phi = scene.phi
+            else:
+                hi = _State(scene.phi, res.x, res.u, res.e_per_n)
+        lo = _State(lo_phi, hi.x, hi.u, 0.0)
     phi_bis = 0.5 * (lo.phi + hi.phi)
     stages["bisection"] = time.perf_counter() - t0
 
@@ -336,15 +362,16 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="cg",
     # -- 4. fit and output
     t0 = time.perf_counter()
     phi_j, delta, amp = fit_power_law(series[:, 0], series[:, 1], phi_bis)
-    table = _table(scene, hi, opt, units)
+    out = hi
+    table = _table(scene, out, opt, units)
     stages["fit"] = time.perf_counter() - t0
     seconds = time.perf_counter() - t_start
-    z_pairs, z_all = _contact_numbers(scene, hi)
+    z_pairs, z_all = _contact_numbers(scene, out)
     meta = dict(table.meta)
     meta.update(
         alpha=float(scene.alpha), n=int(scene.n), seed=seed, minimiser=minimiser,
         phi=table.packing_fraction(), phi_j=phi_j, phi_j_bisection=phi_bis, delta=delta,
-        energy_amplitude=amp, e_per_n=hi.e_per_n, L=scene.length,
+        energy_amplitude=amp, e_per_n=out.e_per_n, L=scene.length,
         contact_number=z_all, contact_number_pairs=z_pairs,
         iterations=counts["iterations"], minimisations=counts["minimisations"],
         force_evaluations=scene.evaluations, neighbour_builds=scene.neighbours.builds,

@@ -33,7 +33,7 @@ def add_arguments(parser):
     parser.add_argument("--minimiser", choices=("cg", "fire"), default="cg",
                         help="energy minimiser (default cg)")
     parser.add_argument("--phi-tol", type=float, default=None,
-                        help="relative width of the jamming bracket (default 1e-6)")
+                        help="relative width of the jamming bracket (default 1e-5)")
     parser.add_argument("--units", default="arbitrary", help="length unit written to the table")
     parser.add_argument("--allow-spanning", action="store_true",
                         help="allow rods as long as the container (skip the fit check)")

@@ -1,0 +1,183 @@
+"""The jamming protocol: exact small cases, valid packings, stiff cases, bad input."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+
+import sim
+from sim.geometry import segment_distance
+from xraypack.errors import InputError
+from xraypack.rodtable import RodTable
+
+# The packing returned is the jammed end of a bracket of relative width
+# phi_tol = 1e-5: a growth of the rods by ~phi_tol / 3, which moves a tip by up
+# to phi_tol L / 6. Overlaps are checked against phi_tol L.
+OVERLAP_TOL = 1e-5
+
+
+def _max_overlap(table: RodTable) -> float:
+    """Largest pair overlap over the rod length, all pairs, independent of the simulator's lists."""
+    c, u, h = table.centers, table.axes, table.segment_half_lengths()
+    sigma = table.diameters[0]
+    box = float(table.meta["box_size"]) if table.is_periodic else None
+    worst = 0.0
+    for i in range(table.n):
+        for j in range(i + 1, table.n):
+            r = c[j] - c[i]
+            if box is not None:
+                r = r - box * np.round(r / box)
+            d, _, _ = segment_distance(np.zeros(3), u[i], h[i], r, u[j], h[j])
+            worst = max(worst, (sigma - d) / table.lengths[0])
+    return worst
+
+
+def _max_wall_overlap(table: RodTable) -> float:
+    """Largest penetration of a rod into side wall, floor or lid, over the rod length."""
+    a = 0.5 * table.diameters[0]
+    ends = np.concatenate(table.endpoints())
+    rho = np.hypot(ends[:, 0], ends[:, 1])
+    gap = np.minimum.reduce([table.container_radius - rho, ends[:, 2], table.container_height - ends[:, 2]])
+    return float(np.max(a - gap) / table.lengths[0])
+
+
+def test_two_spheres_in_a_cylinder_jam_on_the_diagonal():
+    # contact along the diagonal: (2(R - a))^2 + (H - 2a)^2 = (2a)^2
+    radius, height = 1.0, 1.5
+    a_exact = (14 - math.sqrt(96)) / 8
+    phi_exact = 2 * 4 / 3 * math.pi * a_exact**3 / (math.pi * radius**2 * height)
+    for minimiser in ("cg", "fire"):
+        res = sim.jam(1.0, 2, radius=radius, height=height, minimiser=minimiser)
+        assert res.phi_j == pytest.approx(phi_exact, rel=1e-6)
+        assert res.phi_j_bisection == pytest.approx(phi_exact, rel=2e-5)
+        assert res.table.diameters[0] / 2 == pytest.approx(a_exact, rel=1e-5)
+        assert res.delta == pytest.approx(2.0, abs=0.05)
+
+
+def test_one_rod_jams_along_the_container_diagonal():
+    alpha, radius, height = 4.0, 1.0, 3.0
+    a_exact = brentq(lambda a: (2 * (alpha - 1) * a) ** 2 - (2 * (radius - a)) ** 2 - (height - 2 * a) ** 2,
+                     1e-6, 0.5)
+    h_exact = (alpha - 1) * a_exact
+    phi_exact = math.pi * a_exact**2 * (2 * h_exact + 4 / 3 * a_exact) / (math.pi * radius**2 * height)
+    res = sim.jam(alpha, 1, radius=radius, height=height, allow_spanning=True)
+    assert res.phi_j == pytest.approx(phi_exact, rel=1e-6)
+    t = res.table
+    assert t.lengths[0] == pytest.approx(2 * alpha * a_exact, rel=1e-5)
+    assert abs(t.axes[0, 2]) == pytest.approx((height - 2 * a_exact) / (2 * h_exact), rel=1e-5)
+    assert _max_wall_overlap(t) < OVERLAP_TOL
+    # without the explicit permission a single rod longer than the container is refused
+    with pytest.raises(InputError, match="cannot fit"):
+        sim.jam(alpha, 1, radius=radius, height=height)
+
+
+def test_cg_and_fire_agree_on_a_small_system():
+    # eight spheres in a short cylinder have one jammed packing
+    kw = dict(radius=1.0, height=2.0, seed=0)
+    cg = sim.jam(1.0, 8, minimiser="cg", **kw)
+    fire = sim.jam(1.0, 8, minimiser="fire", **kw)
+    other_seed = sim.jam(1.0, 8, minimiser="cg", radius=1.0, height=2.0, seed=1)
+    assert cg.phi_j == pytest.approx(fire.phi_j, rel=1e-8)
+    assert cg.phi_j == pytest.approx(other_seed.phi_j, rel=1e-8)
+
+
+def test_spheres_match_the_segment_code_path():
+    kw = dict(radius=1.0, height=2.0, seed=3)
+    spheres = sim.jam(1.0, 8, **kw)
+    segments = sim.jam(1.0, 8, kernel="segment", **kw)
+    assert spheres.phi_j == pytest.approx(segments.phi_j, rel=1e-8)
+    assert spheres.table.meta["contact_number"] == segments.table.meta["contact_number"]
+
+
+@pytest.mark.parametrize("alpha, n, geom", [
+    (1.0, 24, dict(box=4.0)),
+    (2.0, 12, dict(radius=1.2, height=2.0)),
+    (4.0, 24, dict(box=6.0)),
+])
+def test_jammed_packing_is_valid(alpha, n, geom):
+    res = sim.jam(alpha, n, seed=2, **geom)
+    t = res.table
+    assert t.shape == "spherocylinder" and t.source == "simulation" and t.units == "arbitrary"
+    assert t.n == n
+    np.testing.assert_allclose(t.lengths / t.diameters, alpha, rtol=1e-12)
+    # phi in the metadata is the table's own packing fraction, and close to phi_J
+    assert t.meta["phi"] == t.packing_fraction()
+    assert t.meta["phi"] == pytest.approx(res.phi_j, rel=1e-4)
+    assert 0.2 < res.phi_j < 0.75
+    assert _max_overlap(t) < OVERLAP_TOL
+    if t.is_periodic:
+        assert t.meta["geometry"] == "periodic_box" and t.meta["box_size"] == geom["box"]
+        assert np.all((t.centers[:, :2] >= -geom["box"] / 2) & (t.centers[:, :2] < geom["box"] / 2))
+        assert np.all((t.centers[:, 2] >= 0) & (t.centers[:, 2] < geom["box"]))
+    else:
+        assert _max_wall_overlap(t) < OVERLAP_TOL
+        assert t.meta["L_over_R"] == pytest.approx(t.lengths[0] / geom["radius"])
+    # jammed: the over-compressed energies grow like (phi - phi_J)^2
+    assert res.delta == pytest.approx(2.0, abs=0.35)
+    assert np.all(np.diff(res.series[:, 1]) > 0)
+    assert set(res.stages) == {"growth", "bisection", "compression", "fit"}
+    assert res.seconds >= sum(res.stages.values()) * 0.99
+
+
+def test_written_table_round_trips(tmp_path):
+    res = sim.jam(1.5, 6, radius=1.0, height=1.5, seed=4)
+    path = res.table.write(tmp_path / "rods.csv")
+    back = RodTable.read(path)
+    np.testing.assert_array_equal(back.centers, res.table.centers)
+    assert back.meta["phi"] == back.packing_fraction()
+    assert back.meta["alpha"] == 1.5 and back.meta["seed"] == "4"
+
+
+def test_deterministic_for_a_seed():
+    a = sim.jam(2.0, 6, radius=1.0, height=1.5, seed=7)
+    b = sim.jam(2.0, 6, radius=1.0, height=1.5, seed=7)
+    np.testing.assert_array_equal(a.table.centers, b.table.centers)
+    assert a.phi_j == b.phi_j
+
+
+def test_over_compressed_start_is_decompressed_to_the_same_bracket():
+    kw = dict(radius=1.0, height=2.0, seed=0)
+    normal = sim.jam(1.0, 8, **kw)
+    squeezed = sim.jam(1.0, 8, phi_start=0.6, **kw)  # far above phi_J = 0.42
+    assert squeezed.phi_j == pytest.approx(normal.phi_j, rel=1e-6)
+
+
+def test_rods_nearly_spanning_the_container():
+    # L ~ 2R: each rod lies across the tube
+    res = sim.jam(4.0, 6, radius=1.0, height=3.0, seed=1, allow_spanning=True)
+    t = res.table
+    assert 0.8 < t.lengths[0] / (2 * t.container_radius) < 1.3
+    assert _max_overlap(t) < OVERLAP_TOL
+    assert _max_wall_overlap(t) < OVERLAP_TOL
+
+
+def test_alpha_64_rods():
+    res = sim.jam(64.0, 3, radius=1.0, height=1.0, seed=0, allow_spanning=True)
+    t = res.table
+    assert t.lengths[0] / t.diameters[0] == pytest.approx(64.0)
+    assert _max_overlap(t) < OVERLAP_TOL
+    assert _max_wall_overlap(t) < OVERLAP_TOL
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(alpha=0.5, n=4, box=5.0), "alpha"),
+    (dict(alpha=float("nan"), n=4, box=5.0), "alpha"),
+    (dict(alpha=2.0, n=0, box=5.0), "n must"),
+    (dict(alpha=2.0, n=2.5, box=5.0), "n must"),
+    (dict(alpha=2.0, n=4, radius=1.0), "both radius and height"),
+    (dict(alpha=2.0, n=4, radius=1.0, height=2.0, box=3.0), "not both"),
+    (dict(alpha=2.0, n=4, radius=-1.0, height=2.0), "radius"),
+    (dict(alpha=2.0, n=1, box=5.0), "single rod"),
+    (dict(alpha=2.0, n=4, box=5.0, minimiser="bfgs"), "minimiser"),
+    (dict(alpha=2.0, n=4, box=5.0, tolerance=1), "unknown option"),
+    (dict(alpha=2.0, n=4, box=5.0, phi_tol=-1.0), "phi_tol"),
+    (dict(alpha=8.0, n=10, radius=1.0, height=1.0), "cannot fit"),
+    (dict(alpha=32.0, n=20, box=5.0), "box"),
+])
+def test_bad_input(kwargs, match):
+    alpha, n = kwargs.pop("alpha"), kwargs.pop("n")
+    with pytest.raises(InputError, match=match):
+        sim.jam(alpha, n, **kwargs)
