@@ -145,6 +145,10 @@ class _Demo:
     # ---------------------------------------------------------------- stages
     def sample(self, rec: StageRecord) -> None:
         sample = _require("xraypack.samples", "DEMO", "sample")
+        missing = [p for p in (sample.volume, sample.rods) if not Path(p).is_file()]
+        if missing:
+            raise StageUnavailable(f"stage sample not available: the bundled sample file {missing[0]} is not "
+                                   "in this installation (make it with python sample_volumes/make_samples.py)")
         from .rodtable import read_rod_table
         from .volume import read_volume
 
