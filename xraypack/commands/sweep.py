@@ -1,0 +1,45 @@
+"""``xraypack sweep``: many packings as Dask tasks."""
+
+from __future__ import annotations
+
+import sys
+
+HELP = "many packings as Dask tasks; DIR/summary.csv"
+DESCRIPTION = """\
+Run every packing of a sweep spec as a task on Dask: a local cluster on this
+machine (--workers, loopback only) or an existing cluster (--scheduler ADDRESS).
+
+SPEC.toml lists alpha, radius, height and seeds (lists) and n (an integer or a
+list); every combination is one packing, e.g.
+
+    alpha = [4, 8]
+    radius = [3.0, 4.5]
+    height = [9.0]
+    n = 200
+    seeds = [0, 1]
+
+Each packing writes DIR/packings/<name>.csv when it finishes; rerunning the
+sweep skips packings whose table is already there, so an interrupted sweep
+resumes where it stopped. DIR/summary.csv has one row per packing
+(alpha,n,radius,height,seed,phi,L,L_over_R,L_over_H,seconds,path) and is what
+'xraypack fit' reads; the fits of the summary go to DIR/fit/. Failed packings
+are listed in DIR/failures.csv without losing the others (exit status 1).
+"""
+
+
+def add_arguments(p):
+    p.add_argument("spec", metavar="SPEC.toml", help="the sweep spec")
+    p.add_argument("-o", "--output", metavar="DIR", required=True, help="output folder")
+    p.add_argument("--workers", type=int, default=2, help="local Dask workers (default 2)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="address of an existing Dask scheduler")
+    p.add_argument("--no-fit", action="store_true", help="do not fit the summary at the end")
+
+
+def run(args) -> int:
+    from ..sweep import run_sweep
+
+    result = run_sweep(args.spec, args.output, workers=args.workers, scheduler=args.scheduler,
+                       fit=not args.no_fit, progress=lambda s: print(s, file=sys.stderr, flush=True))
+    print(f"{len(result.rows)} packings in {result.summary_path} ({result.skipped} were already done, "
+          f"{len(result.failures)} failed) in {result.seconds:.1f} s")
+    return 1 if result.failures else 0
