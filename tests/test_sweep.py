@@ -1,0 +1,125 @@
+"""Sweeps: spec expansion, resumable Dask runs, and agreement with single runs."""
+
+from __future__ import annotations
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from xraypack.errors import InputError
+from xraypack.sweep import SUMMARY_COLUMNS, read_spec
+
+ROOT = Path(__file__).resolve().parents[1]
+
+SPEC = """
+alpha = [{alphas}]
+radius = [{radii}]
+height = [{heights}]
+n = {n}
+seeds = [{seeds}]
+"""
+
+
+def write_spec(path, alphas="2, 4", radii="3.0", heights="6.0", n=12, seeds="0, 1"):
+    path.write_text(SPEC.format(alphas=alphas, radii=radii, heights=heights, n=n, seeds=seeds))
+    return path
+
+
+def test_spec_expands_every_combination(tmp_path):
+    spec = write_spec(tmp_path / "s.toml", alphas="1, 2, 4", radii="3, 4", heights="6", n="[10, 20]",
+                      seeds="0, 1")
+    packings = read_spec(spec)
+    assert len(packings) == 3 * 2 * 1 * 2 * 2
+    assert len({p.name for p in packings}) == len(packings)
+    assert {p.alpha for p in packings} == {1.0, 2.0, 4.0} and {p.n for p in packings} == {10, 20}
+
+
+@pytest.mark.parametrize(
+    "text,expect",
+    [
+        ("alpha = [2]\nradius=[3]\nheight=[6]\nn=10\n", "seeds"),
+        ("alpha = [0.5]\nradius=[3]\nheight=[6]\nn=10\nseeds=[0]\n", "alpha must be >= 1"),
+        ("alpha = [2]\nradius=[-3]\nheight=[6]\nn=10\nseeds=[0]\n", "radius"),
+        ("alpha = [2]\nradius=[3]\nheight=[6]\nn=10\nseeds=[0]\ncolour='red'\n", "unknown key 'colour'"),
+        ("alpha = [2\n", "not valid TOML"),
+        ("alpha = ['x']\nradius=[3]\nheight=[6]\nn=10\nseeds=[0]\n", "not a number"),
+        ("alpha = [2]\nradius=[3]\nheight=[6]\nn=10.5\nseeds=[0]\n", "whole number"),
+    ],
+)
+def test_bad_spec_names_file_and_problem(tmp_path, text, expect):
+    spec = tmp_path / "bad.toml"
+    spec.write_text(text)
+    with pytest.raises(InputError) as err:
+        read_spec(spec)
+    assert "bad.toml" in str(err.value) and expect in str(err.value)
+
+
+def test_cli_bad_spec_exit_2_no_output(tmp_path):
+    spec = tmp_path / "bad.toml"
+    spec.write_text("alpha = [2]\n")
+    out = subprocess.run([sys.executable, "-m", "xraypack", "sweep", str(spec), "-o", str(tmp_path / "out")],
+                         capture_output=True, text=True, cwd=ROOT)
+    assert out.returncode == 2, out.stderr
+    assert len(out.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()
+
+
+def read_summary(path):
+    with open(path) as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_sweep_matches_single_runs_and_resumes(tmp_path):
+    pytest.importorskip("distributed")
+    import sim
+    from xraypack.sweep import run_sweep
+
+    spec = write_spec(tmp_path / "s.toml")
+    out = tmp_path / "sweep"
+    result = run_sweep(spec, out, workers=2, fit=False)
+    assert not result.failures and len(result.rows) == 4
+    rows = read_summary(out / "summary.csv")
+    assert tuple(rows[0].keys()) == SUMMARY_COLUMNS
+    # Same phi_J as running each packing alone with the same seed.
+    for row in rows[:2]:
+        alone = sim.jam(float(row["alpha"]), int(row["n"]), radius=float(row["radius"]),
+                        height=float(row["height"]), seed=int(row["seed"]))
+        assert float(row["phi"]) == pytest.approx(alone.phi_j, rel=1e-9)
+    # Rerun: nothing is recomputed and finished tables are untouched.
+    stamps = {p: p.stat().st_mtime_ns for p in (out / "packings").glob("*.csv")}
+    again = run_sweep(spec, out, workers=2, fit=False)
+    assert again.skipped == 4 and not again.failures
+    assert {p: p.stat().st_mtime_ns for p in (out / "packings").glob("*.csv")} == stamps
+    assert read_summary(out / "summary.csv") == rows
+
+
+@pytest.mark.slow
+def test_killed_sweep_loses_no_finished_packing(tmp_path):
+    pytest.importorskip("distributed")
+    spec = write_spec(tmp_path / "s.toml", alphas="2, 4, 8", radii="3.0, 4.0", heights="8.0", n=16)
+    out = tmp_path / "sweep"
+    cmd = [sys.executable, "-m", "xraypack", "sweep", str(spec), "-o", str(out), "--workers", "2", "--no-fit"]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            start_new_session=True)
+    deadline = time.time() + 300
+    while time.time() < deadline and len(list((out / "packings").glob("*.csv"))) < 2:
+        time.sleep(0.2)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    finished = {p.name: p.read_bytes() for p in (out / "packings").glob("*.csv")}
+    assert 2 <= len(finished) < 12
+    from xraypack.rodtable import read_rod_table
+
+    for path in (out / "packings").glob("*.csv"):  # whatever looks complete is complete
+        assert read_rod_table(path).n == 16
+    done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert len(read_summary(out / "summary.csv")) == 12
+    for name, data in finished.items():
+        assert (out / "packings" / name).read_bytes() == data
