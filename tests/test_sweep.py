@@ -90,7 +90,8 @@ def test_sweep_matches_single_runs_and_resumes(tmp_path):
     for row in rows[:2]:
         alone = sim.jam(float(row["alpha"]), int(row["n"]), radius=float(row["radius"]),
                         height=float(row["height"]), seed=int(row["seed"]))
-        assert float(row["phi"]) == pytest.approx(alone.phi_j, rel=1e-9)
+        assert float(row["phi"]) == pytest.approx(alone.table.packing_fraction(), rel=1e-12)
+        assert float(row["phi_j"]) == pytest.approx(alone.phi_j, rel=1e-12)
     # Rerun: nothing is recomputed and finished tables are untouched.
     stamps = {p: p.stat().st_mtime_ns for p in (out / "packings").glob("*.csv")}
     again = run_sweep(spec, out, workers=2, fit=False)

@@ -29,7 +29,7 @@ from .rodtable import read_rod_table
 __all__ = ["Packing", "read_spec", "run_packing", "run_sweep", "SweepResult", "SUMMARY_COLUMNS"]
 
 SUMMARY_COLUMNS = ("alpha", "n", "radius", "height", "seed", "phi", "L", "L_over_R", "L_over_H",
-                   "seconds", "path")
+                   "seconds", "path", "phi_j", "delta")
 SPEC_KEYS = {"alpha", "n", "radius", "height", "seeds", "minimiser"}
 
 
@@ -121,6 +121,8 @@ def _summary_row(p: Packing, path: Path, out_dir: Path) -> dict:
         "L": L, "L_over_R": L / p.radius, "L_over_H": L / p.height,
         "seconds": float(meta.get("seconds", "nan")),
         "path": str(path.relative_to(out_dir)),
+        "phi_j": float(meta.get("phi_j", "nan")),
+        "delta": float(meta.get("delta", "nan")),
     }
 
 
