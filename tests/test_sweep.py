@@ -80,22 +80,30 @@ def test_sweep_matches_single_runs_and_resumes(tmp_path):
     import sim
     from xraypack.sweep import run_sweep
 
-    spec = write_spec(tmp_path / "s.toml")
+    # alpha = 40 rods cannot fit in these containers: those tasks fail, the rest must not.
+    spec = write_spec(tmp_path / "s.toml", alphas="1, 3, 40", radii="3.0, 3.5, 4.0", heights="10.0",
+                      seeds="0")
     out = tmp_path / "sweep"
-    result = run_sweep(spec, out, workers=2, fit=False)
-    assert not result.failures and len(result.rows) == 4
+    result = run_sweep(spec, out, workers=2, fit=True)
+    assert len(result.rows) == 6 and len(result.rows) == len(list((out / "packings").glob("*.csv")))
+    assert sorted(result.failures) == sorted(f"alpha40_n12_R{r}_H10_seed0" for r in ("3", "3.5", "4"))
+    assert all("cannot fit" in msg for msg in result.failures.values())
+    assert len(read_summary(out / "failures.csv")) == 3
     rows = read_summary(out / "summary.csv")
+    # The summary is what 'xraypack fit' reads: the sweep fitted it at the end.
+    fit_rows = read_summary(out / "fit" / "fit.csv")
+    assert {"phi_inf_iso", "C_iso"} <= {r["parameter"] for r in fit_rows}
     assert tuple(rows[0].keys()) == SUMMARY_COLUMNS
     # Same phi_J as running each packing alone with the same seed.
-    for row in rows[:2]:
+    for row in rows[::3]:
         alone = sim.jam(float(row["alpha"]), int(row["n"]), radius=float(row["radius"]),
                         height=float(row["height"]), seed=int(row["seed"]))
         assert float(row["phi"]) == pytest.approx(alone.table.packing_fraction(), rel=1e-12)
         assert float(row["phi_j"]) == pytest.approx(alone.phi_j, rel=1e-12)
     # Rerun: nothing is recomputed and finished tables are untouched.
     stamps = {p: p.stat().st_mtime_ns for p in (out / "packings").glob("*.csv")}
-    again = run_sweep(spec, out, workers=2, fit=False)
-    assert again.skipped == 4 and not again.failures
+    again = run_sweep(spec, out, workers=1, fit=False)
+    assert again.skipped == 6 and len(again.failures) == 3
     assert {p: p.stat().st_mtime_ns for p in (out / "packings").glob("*.csv")} == stamps
     assert read_summary(out / "summary.csv") == rows
 
@@ -103,7 +111,7 @@ def test_sweep_matches_single_runs_and_resumes(tmp_path):
 @pytest.mark.slow
 def test_killed_sweep_loses_no_finished_packing(tmp_path):
     pytest.importorskip("distributed")
-    spec = write_spec(tmp_path / "s.toml", alphas="2, 4, 8", radii="3.0, 4.0", heights="8.0", n=16)
+    spec = write_spec(tmp_path / "s.toml", alphas="2, 4, 8", radii="3.0, 4.0", heights="10.0", n=16)
     out = tmp_path / "sweep"
     cmd = [sys.executable, "-m", "xraypack", "sweep", str(spec), "-o", str(out), "--workers", "2", "--no-fit"]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,

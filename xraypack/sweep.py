@@ -168,8 +168,10 @@ def _client(workers: int, scheduler: str | None):
     if workers < 1:
         raise InputError(f"--workers must be >= 1, got {workers}")
     # Loopback only; one thread per worker: each packing is single-threaded-heavy Numba.
+    import logging
+
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                           host="127.0.0.1", dashboard_address=None)
+                           host="127.0.0.1", dashboard_address=None, silence_logs=logging.WARNING)
     return Client(cluster), cluster
 
 
@@ -224,7 +226,7 @@ def run_sweep(spec_path, out_dir, *, workers: int = 2, scheduler: str | None = N
         client, cluster = _client(workers, scheduler)
         try:
             futures = {client.submit(run_packing, p, str(out_dir), key=f"xraypack-{p.name}",
-                                     pure=False, retries=1): p for p in todo}
+                                     pure=False): p for p in todo}
             for k, fut in enumerate(as_completed(futures), start=1):
                 p = futures[fut]
                 try:
@@ -261,9 +263,14 @@ def _fit_summary(summary: Path, fit_dir: Path, say) -> Path | None:
     except ImportError:
         say("sweep: the fits module is not available; skipping the fit")
         return None
-    try:
-        fits.fit_file(summary, fit_dir)
-    except InputError as err:
+    err = None
+    for model in ("both", "iso"):  # the two-step fit needs several heights; iso does not
+        try:
+            fits.write_fits(fits.fit_phi_file(summary, model=model), fit_dir)
+            break
+        except InputError as e:
+            err = e
+    else:
         say(f"sweep: no fit ({err})")
         return None
     say(f"sweep: fit written to {fit_dir}")
