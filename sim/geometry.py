@@ -56,19 +56,9 @@ def _segseg(rx, ry, rz, u1x, u1y, u1z, h1, u2x, u2y, u2z, h2):
     vx = flip * u2x
     vy = flip * u2y
     vz = flip * u2z
-    # Four endpoint projections (the edges of the (s, t) rectangle).
-    best, tb = _point_segment(u1x * h1, u1y * h1, u1z * h1, rx, ry, rz, vx, vy, vz, h2)
-    sb = h1
-    d2, t = _point_segment(-u1x * h1, -u1y * h1, -u1z * h1, rx, ry, rz, vx, vy, vz, h2)
-    if d2 < best:
-        best, sb, tb = d2, -h1, t
-    d2, s = _point_segment(rx + vx * h2, ry + vy * h2, rz + vz * h2, 0.0, 0.0, 0.0, u1x, u1y, u1z, h1)
-    if d2 < best:
-        best, sb, tb = d2, s, h2
-    d2, s = _point_segment(rx - vx * h2, ry - vy * h2, rz - vz * h2, 0.0, 0.0, 0.0, u1x, u1y, u1z, h1)
-    if d2 < best:
-        best, sb, tb = d2, s, -h2
-    # Interior stationary point, with n = u1 x (v - u1) = u1 x v computed accurately.
+    # Interior stationary point first, with n = u1 x (v - u1) = u1 x v computed
+    # accurately: if it lies inside, it is the minimum (the squared distance is
+    # convex in (s, t)) and the edges need not be looked at.
     wx = vx - u1x
     wy = vy - u1y
     wz = vz - u1z
@@ -91,10 +81,20 @@ def _segseg(rx, ry, rz, u1x, u1y, u1z, h1, u2x, u2y, u2z, h2):
                 ex = rx + t * vx - s * u1x
                 ey = ry + t * vy - s * u1y
                 ez = rz + t * vz - s * u1z
-                d2 = ex * ex + ey * ey + ez * ez
-                if d2 < best:
-                    best, sb, tb = d2, s, t
-    else:
+                return ex * ex + ey * ey + ez * ez, s, flip * t
+    # Four endpoint projections (the edges of the (s, t) rectangle).
+    best, tb = _point_segment(u1x * h1, u1y * h1, u1z * h1, rx, ry, rz, vx, vy, vz, h2)
+    sb = h1
+    d2, t = _point_segment(-u1x * h1, -u1y * h1, -u1z * h1, rx, ry, rz, vx, vy, vz, h2)
+    if d2 < best:
+        best, sb, tb = d2, -h1, t
+    d2, s = _point_segment(rx + vx * h2, ry + vy * h2, rz + vz * h2, 0.0, 0.0, 0.0, u1x, u1y, u1z, h1)
+    if d2 < best:
+        best, sb, tb = d2, s, h2
+    d2, s = _point_segment(rx - vx * h2, ry - vy * h2, rz - vz * h2, 0.0, 0.0, 0.0, u1x, u1y, u1z, h1)
+    if d2 < best:
+        best, sb, tb = d2, s, -h2
+    if nn == 0.0:
         # Exactly parallel: every point of the overlap is closest; take its
         # middle so that two parallel rods push without a spurious torque.
         s0 = rx * u1x + ry * u1y + rz * u1z

@@ -36,6 +36,7 @@ class Tolerances:
     f_abs: float = 1e-15
     e_limit: float = 1e-6
     max_iter: int = 20000
+    jam_test: bool = True
 
 
 @dataclass
@@ -97,8 +98,8 @@ def _stalled(history, tol, noise, n, window=50):
             return "converged"
         # Jammed only after a long creep that cannot reach e_stop: an
         # unjammed state may creep for a while and then lose its last overlaps.
-        if (tol.e_stop > 0 and len(history) >= 10 * window and d2 < 1e-3 * e
-                and e - rest > 10.0 * tol.e_stop * n):
+        if (tol.jam_test and tol.e_stop > 0 and len(history) >= 40 * window and d2 < 1e-3 * e
+                and e - rest > 1e3 * tol.e_stop * n):
             return "jammed"
     return None
 

@@ -110,9 +110,9 @@ class Options:
             raise InputError(f"jam: kernel must be 'auto' or 'segment', got {opt.kernel!r}")
         return opt
 
-    def tolerances(self, e_stop: float) -> Tolerances:
+    def tolerances(self, e_stop: float, jam_test: bool = True) -> Tolerances:
         return Tolerances(e_stop=e_stop, e_rel=self.e_rel, f_rel=self.f_rel,
-                          f_abs=self.f_abs, max_iter=int(self.max_iter))
+                          f_abs=self.f_abs, max_iter=int(self.max_iter), jam_test=jam_test)
 
 
 @dataclass
@@ -279,7 +279,8 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="cg",
     stages = {"growth": 0.0, "bisection": 0.0, "compression": 0.0, "fit": 0.0}
     counts = {"iterations": 0, "minimisations": 0}
     classify = opt.tolerances(e_stop=opt.e_jam)
-    full = opt.tolerances(e_stop=0.0)
+    # over-compressed states: to convergence, but stop one that is unjamming
+    full = opt.tolerances(e_stop=1e-3 * opt.e_jam, jam_test=False)
 
     def check_box():
         if scene.periodic and scene.length + opt.skin * scene.sigma >= scene.box:
@@ -320,44 +321,49 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="cg",
         lo, hi = bracket(relax(st.x, st.u, phi, classify, "growth"), lo, hi)
     stages["growth"] = time.perf_counter() - t0
 
-    # -- 2. bisection
-    t0 = time.perf_counter()
-    while hi.phi - lo.phi > opt.phi_tol * lo.phi:
-        phi = 0.5 * (lo.phi + hi.phi)
-        lo, hi = bracket(relax(lo.x, lo.u, phi, classify, "bisection"), lo, hi)
-    if hi.e_per_n > max(100.0 * opt.e_jam, 10.0 * (opt.phi_tol * hi.phi) ** 2):
-        # The last step fell into a packing that is well jammed already (a
-        # jump in E/N across the bracket): bisect again from the jammed side,
-        # each trial relaxing that packing, down to its own jamming point.
-        lo_phi, step = None, opt.phi_tol
-        while lo_phi is None:
-            res = relax(hi.x, hi.u, hi.phi * (1.0 - step), classify, "settle")
-            if res.e_per_n < opt.e_jam:
-                lo_phi = scene.phi
-            else:
-                hi = _State(scene.phi, res.x, res.u, res.e_per_n)
+    series = np.zeros((0, 2))
+    for _attempt in range(4):
+        # -- 2. bisection
+        t0 = time.perf_counter()
+        while hi.phi - lo.phi > opt.phi_tol * lo.phi:
+            phi = 0.5 * (lo.phi + hi.phi)
+            lo, hi = bracket(relax(lo.x, lo.u, phi, classify, "bisection"), lo, hi)
+        if hi.e_per_n > max(100.0 * opt.e_jam, 10.0 * (opt.phi_tol * hi.phi) ** 2):
+            # The last step fell into a packing that is well jammed already (a
+            # jump in E/N across the bracket): bisect again from the jammed
+            # side, each trial relaxing that packing, to its own jamming point.
+            low, step = None, opt.phi_tol
+            while low is None:
+                low, hi = bracket(relax(hi.x, hi.u, hi.phi * (1.0 - step), classify, "settle"), None, hi)
                 step *= 4.0
-        while hi.phi - lo_phi > opt.phi_tol * lo_phi:
-            res = relax(hi.x, hi.u, 0.5 * (lo_phi + hi.phi), classify, "settle")
-            if res.e_per_n < opt.e_jam:
-                lo_phi = scene.phi
-            else:
-                hi = _State(scene.phi, res.x, res.u, res.e_per_n)
-        lo = _State(lo_phi, hi.x, hi.u, 0.0)
-    phi_bis = 0.5 * (lo.phi + hi.phi)
-    stages["bisection"] = time.perf_counter() - t0
+            while hi.phi - low.phi > opt.phi_tol * low.phi:
+                low, hi = bracket(relax(hi.x, hi.u, 0.5 * (low.phi + hi.phi), classify, "settle"), low, hi)
+            lo = low
+        phi_bis = 0.5 * (lo.phi + hi.phi)
+        stages["bisection"] += time.perf_counter() - t0
 
-    # -- 3. over-compressed series, each relaxed to convergence
-    t0 = time.perf_counter()
-    series = []
-    cx, cu = hi.x, hi.u
-    for eps in opt.compress:
-        phi = phi_bis * (1.0 + eps)
-        res = relax(cx, cu, phi, full, "compression")
-        series.append((phi, res.e_per_n))
-        cx, cu = res.x, res.u
-    series = np.array(series)
-    stages["compression"] = time.perf_counter() - t0
+        # -- 3. over-compressed series, each relaxed to convergence
+        t0 = time.perf_counter()
+        points = []
+        cx, cu = hi.x, hi.u
+        for eps in opt.compress:
+            res = relax(cx, cu, phi_bis * (1.0 + eps), full, "compression")
+            points.append((scene.phi, res.e_per_n))
+            cx, cu = res.x, res.u
+            if res.e_per_n < opt.e_jam:
+                break
+        series = np.array(points)
+        stages["compression"] += time.perf_counter() - t0
+        if res.e_per_n >= opt.e_jam:
+            break
+        # A compressed state came unjammed: the jammed end of the bracket was
+        # a slowly relaxing unjammed state. Grow on from there and bracket again.
+        t0 = time.perf_counter()
+        lo, hi, step = _State(scene.phi, res.x, res.u, res.e_per_n), None, 4.0 * opt.phi_tol
+        while hi is None:
+            lo, hi = bracket(relax(lo.x, lo.u, lo.phi * (1.0 + step), classify, "growth"), lo, hi)
+            step *= 2.0
+        stages["growth"] += time.perf_counter() - t0
 
     # -- 4. fit and output
     t0 = time.perf_counter()

@@ -1,0 +1,47 @@
+"""Shared helpers of the simulator benchmarks (tables, output folder, literature)."""
+
+from __future__ import annotations
+
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+OUT = ROOT / "benchmarks" / "out"
+OUT.mkdir(parents=True, exist_ok=True)
+
+#: Bulk phi_J of spherocylinders, /work/shared/data/literature.md and the issue's targets.
+LITERATURE = {
+    1.0: "0.639 +- 0.001 (O'Hern 2003, recalled); target 0.639 +- 0.006",
+    1.25: "",
+    1.5: "max 0.695 near alpha 1.4 (Williams & Philipse 2003, recalled); 0.721 at alpha 1.45 (Imaz Gonzalez 2023)",
+    2.0: "",
+    4.0: "",
+    8.0: "target 0.50 +- 0.04",
+    16.0: "phi (alpha - 1) ~ 4.9-5.4 (random contact equation)",
+    32.0: "phi (alpha - 1) ~ 4.9-5.4; target in [4.3, 5.5]",
+}
+
+
+def machine() -> str:
+    return (f"{platform.node()}: {os.cpu_count()} cores (shared), Python {platform.python_version()}, "
+            f"{time.strftime('%Y-%m-%d %H:%M')}")
+
+
+def table(rows, header) -> str:
+    """A Markdown table of `rows` (lists) under `header`."""
+    def fmt(v):
+        if isinstance(v, float):
+            return f"{v:.6g}"
+        return str(v)
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(fmt(v) for v in r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def box_for(n: int, alpha: float) -> float:
+    """A box side for n rods (the rods grow to fill it; any size works)."""
+    return 10.0

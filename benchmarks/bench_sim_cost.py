@@ -1,0 +1,142 @@
+"""Error against run time: tolerances, growth steps, N, CG against FIRE, and the
+time per force evaluation against N.
+
+    nice -n 10 python benchmarks/bench_sim_cost.py [--part all|tol|growth|n|minimiser|force]
+
+phi_J errors are against the tightest run of the same scene and seed
+(phi_tol = 1e-7), so they measure the protocol's convergence, not the spread
+between packings. Writes benchmarks/out/cost_*.csv and cost_force.png.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from bench_sim_common import OUT, machine, table
+
+import sim
+from sim.minimise import Tolerances, cg
+from sim.protocol import _initial_state
+from sim.scene import Scene
+
+SCENE = dict(alpha=4.0, n=48, radius=1.6, height=3.2)  # a small container packing
+
+
+def run(**kw):
+    args = dict(SCENE)
+    args.update(kw)
+    alpha, n = args.pop("alpha"), args.pop("n")
+    t = time.perf_counter()
+    r = sim.jam(alpha, n, **args)
+    return r, time.perf_counter() - t
+
+
+def part_tol(seed=0):
+    ref, t_ref = run(seed=seed, phi_tol=1e-7)
+    rows = [[1e-7, ref.phi_j, 0.0, t_ref, ref.table.meta["force_evaluations"]]]
+    for tol in (1e-3, 1e-4, 1e-5, 1e-6):
+        r, t = run(seed=seed, phi_tol=tol)
+        rows.append([tol, r.phi_j, abs(r.phi_j - ref.phi_j), t, r.table.meta["force_evaluations"]])
+    print(table(rows, ["phi_tol", "phi_J", "|error|", "seconds", "force evaluations"]))
+    return rows
+
+
+def part_growth(seed=0):
+    rows = []
+    for g in (0.01, 0.03, 0.1, 0.3):
+        r, t = run(seed=seed, growth=g)
+        rows.append([g, r.phi_j, r.phi_j_bisection, r.delta, t])
+    print(table(rows, ["growth step", "phi_J", "phi_J bisection", "delta", "seconds"]))
+    return rows
+
+
+def part_n():
+    rows = []
+    for n, radius, height in ((24, 1.25, 2.5), (48, 1.6, 3.2), (96, 2.0, 4.0), (192, 2.5, 5.0)):
+        phis, ts = [], []
+        for seed in range(2):
+            r, t = run(n=n, radius=radius, height=height, seed=seed)
+            phis.append(r.phi_j)
+            ts.append(t)
+        rows.append([n, float(np.mean(phis)), float(np.std(phis)), float(np.mean(ts)),
+                     float(np.mean(ts)) / n])
+    print(table(rows, ["N", "phi_J (mean of 2 seeds)", "spread", "seconds", "seconds per rod"]))
+    return rows
+
+
+def part_minimiser():
+    rows = []
+    for scene in (dict(alpha=1.0, n=8, radius=1.0, height=2.0), dict(alpha=1.0, n=64, box=10.0),
+                  dict(alpha=4.0, n=48, radius=1.6, height=3.2)):
+        for m in ("cg", "fire"):
+            r, t = run(**scene, seed=0, minimiser=m)
+            rows.append([str(scene), m, r.phi_j, r.delta, t, r.table.meta["force_evaluations"]])
+    print(table(rows, ["scene", "minimiser", "phi_J", "delta", "seconds", "force evaluations"]))
+    return rows
+
+
+def part_force():
+    rows = []
+    for alpha in (1.0, 9.0, 32.0):
+        for n in (64, 256, 1024, 4096, 16384):
+            # a periodic box at phi ~ 0.6 phi_J; skipped where the rods would not fit
+            sc = Scene(n, alpha, box=1.0)
+            phi = 0.6 * sim.phi_estimate(alpha)
+            if 2 * alpha * sc.rod_radius_for(phi) > 0.5:
+                continue
+            x, u = _initial_state(sc, np.random.default_rng(0))
+            sc.set_phi(phi)
+            res = cg(sc, x, u, Tolerances(e_stop=1e-16, max_iter=300))
+            x, u = res.x, res.u
+            sc.energy(x, u)
+            k = max(5, 20000 // n)
+            t = time.perf_counter()
+            for _ in range(k):
+                sc.energy(x, u)
+            dt = (time.perf_counter() - t) / k
+            t = time.perf_counter()
+            sc.neighbours._ref = None
+            sc.neighbours.update(x, u, sc.h, sc.sigma)
+            tb = time.perf_counter() - t
+            rows.append([alpha, n, sc.neighbours.npairs / n, dt * 1e3, dt / n * 1e6, tb * 1e3])
+    print(table(rows, ["alpha", "N", "listed pairs per rod", "ms per force evaluation", "us per rod",
+                       "ms per neighbour rebuild"]))
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        fig, ax = plt.subplots(figsize=(5, 3.5))
+        for alpha in (1.0, 9.0, 32.0):
+            rr = [r for r in rows if r[0] == alpha]
+            ax.plot([r[1] for r in rr], [r[4] for r in rr], "o-", label=f"alpha {alpha:g}")
+        ax.set_xscale("log")
+        ax.set_xlabel("N")
+        ax.set_ylabel("us per rod per force evaluation")
+        ax.legend()
+        fig.tight_layout()
+        fig.savefig(OUT / "cost_force.png", dpi=120)
+    except Exception as err:
+        print("no plot:", err)
+    return rows
+
+
+def main():
+    p = argparse.ArgumentParser()
+    p.add_argument("--part", default="all", choices=("all", "tol", "growth", "n", "minimiser", "force"))
+    args = p.parse_args()
+    print(machine())
+    parts = {"force": part_force, "tol": part_tol, "growth": part_growth, "minimiser": part_minimiser,
+             "n": part_n}
+    for name, fn in parts.items():
+        if args.part in ("all", name):
+            print(f"\n## {name}")
+            rows = fn()
+            np.savetxt(OUT / f"cost_{name}.csv", np.array([[str(v) for v in r] for r in rows]), fmt="%s",
+                       delimiter=";")
+
+
+if __name__ == "__main__":
+    main()
