@@ -48,8 +48,8 @@ def random_rods(n, R, H, shape, rng):
 
 
 def floor_rods(n, R, rng):
-    # horizontal rods on the floor, wholly inside r < R - L/2
-    r = (R - L / 2 - A) * np.sqrt(rng.uniform(0, 1, n))
+    # horizontal rods on the floor, wholly inside r < R - 0.3 L
+    r = (R - 0.3 * L - L / 2 - A) * np.sqrt(rng.uniform(0, 1, n))
     t = rng.uniform(0, 2 * np.pi, n)
     psi = rng.uniform(0, np.pi, n)
     c = np.column_stack([r * np.cos(t), r * np.sin(t), np.full(n, A)])
@@ -147,6 +147,19 @@ def reference_annuli(t: RodTable, edges):
     return np.diff(cum)
 
 
+def cached(key, compute):
+    """The reference values, computed once and kept in benchmarks/out (they are slow)."""
+    path = OUT / f"analyse_reference_{key}.npy"
+    if path.exists():
+        return np.load(path)
+    t0 = time.perf_counter()
+    ref = compute()
+    print(f"reference {key}: {time.perf_counter() - t0:.1f} s", flush=True)
+    OUT.mkdir(exist_ok=True)
+    np.save(path, ref)
+    return ref
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="fewer rods (a smoke run)")
@@ -172,17 +185,13 @@ def main():
         n = 80 if args.quick else 900  # phi ~ 0.5 in a container of 2L x 1.5L
         t = random_rods(n, Rz, Hz, shape, rng)
         e = np.append(np.arange(0, Hz, b), Hz)
-        t0 = time.perf_counter()
-        ref = reference_slabs(t, e)
-        print(f"reference slabs {shape}: {time.perf_counter() - t0:.1f} s", flush=True)
+        ref = cached(f"slabs-{shape}-{n}", lambda: reference_slabs(t, e))
         cases[("slabs", shape)] = (t, ("z", e, np.inf), ref / (math.pi * Rz**2 * np.diff(e)))
         Rr, Hr = 1.2 * L, 0.6 * L
         n = 30 if args.quick else 250
         t = random_rods(n, Rr, Hr, shape, rng)
         e = np.append(np.arange(0, Rr, b), Rr)
-        t0 = time.perf_counter()
-        ref = reference_annuli(t, e)
-        print(f"reference annuli {shape}: {time.perf_counter() - t0:.1f} s", flush=True)
+        ref = cached(f"annuli-{shape}-{n}", lambda: reference_annuli(t, e))
         vol = math.pi * np.diff(e**2) * Hr
         cases[("annuli", shape)] = (t, ("r", e, None), ref / vol)
     rows = []

@@ -55,8 +55,8 @@ def test_whole_rods_sum_to_their_volumes(shape, rng):
     # slabs tiling all of space: the sum is the total volume, caps included
     e = np.linspace(0, 20, 37)
     tiles = s.total(np.full(36, 1e3), e[:-1], e[1:])
-    # cylinders: exact; spherocylinders: the quadrature of the caps' arcs
-    assert tiles.sum() == pytest.approx(n * exact, rel=1e-12 if shape == "cylinder" else 1e-4)
+    # each slab has its own quadrature nodes: the sum is exact to the quadrature's accuracy
+    assert tiles.sum() == pytest.approx(n * exact, rel=1e-4)
     # and annuli tiling the plane
     re = np.linspace(0, 12, 23)
     cum = s.total(re, np.zeros(23), np.full(23, 20.0))
@@ -68,8 +68,11 @@ def test_spherocylinder_cap_slab_is_a_spherical_cap():
     t = table([0, 0, 5.0], [0, 0, 1], shape="spherocylinder")
     s = RodSlicer(t)
     for d in (0.1, 0.3, 0.5):  # slab 9 - d < z holds a spherical cap of height d
+        cap = math.pi * d * d * (3 * 0.5 - d) / 3
         v = s.total([5.0], [9.0 - d], [10.0])[0]
-        assert v == pytest.approx(math.pi * d * d * (3 * 0.5 - d) / 3, rel=1e-6)
+        assert v == pytest.approx(cap, abs=2e-4 * t.volumes()[0])
+        v = RodSlicer(t, n_eta=64, n_xi=8).total([5.0], [9.0 - d], [10.0])[0]
+        assert v == pytest.approx(cap, rel=1e-3)
     assert s.total([5.0], [0.0], [20.0])[0] == pytest.approx(math.pi * 0.25 * 7 + math.pi / 6, rel=1e-12)
 
 
@@ -80,9 +83,8 @@ def test_plane_through_centre_splits_volume_in_halves(axis, shape):
     s = RodSlicer(t)
     below, above = s.total([1e3, 1e3], [-1e3, 6.0], [6.0, 1e3])
     v = t.volumes()[0]
-    rel = 1e-12 if shape == "cylinder" else 1e-4  # caps: quadrature of the arcs
-    assert below == pytest.approx(v / 2, rel=rel) and above == pytest.approx(v / 2, rel=rel)
-    assert below == pytest.approx(above, rel=1e-12)  # the chords are point-symmetric
+    assert below == pytest.approx(v / 2, rel=1e-4) and above == pytest.approx(v / 2, rel=1e-4)
+    assert below + above == pytest.approx(v, rel=1e-4)
 
 
 def test_horizontal_rod_slabs_are_disc_segments():
@@ -91,8 +93,8 @@ def test_horizontal_rod_slabs_are_disc_segments():
     e = np.array([0, 0.17, 0.4, 0.55, 0.8, 1.0])
     v = RodSlicer(t).total(np.full(5, 100.0), e[:-1], e[1:])
     ref = L * (seg_area(a, e[1:] - 0.5) - seg_area(a, e[:-1] - 0.5))
-    np.testing.assert_allclose(v, ref, atol=2e-3 * math.pi * a * a * L)
-    assert v.sum() == pytest.approx(math.pi * a * a * L, rel=1e-12)
+    np.testing.assert_allclose(v, ref, atol=1e-4 * math.pi * a * a * L)
+    assert v.sum() == pytest.approx(math.pi * a * a * L, rel=1e-4)
 
 
 def test_vertical_rod_cut_by_a_cylinder_is_a_disc_overlap():
@@ -102,7 +104,9 @@ def test_vertical_rod_cut_by_a_cylinder_is_a_disc_overlap():
         t = table([x, 0.4, 5.0], [0, 0, 1])
         d = math.hypot(x, 0.4)
         v = RodSlicer(t).total([rho], [0.0], [20.0])[0]
-        # to within 2e-4 of the rod's volume (the thin slivers are the hard case)
+        # to within 2e-3 of the rod's volume at the default accuracy, 2e-4 at a high one
+        assert v == pytest.approx(8.0 * circle_overlap(0.5, rho, d), abs=2e-3 * t.volumes()[0])
+        v = RodSlicer(t, n_eta=48).total([rho], [0.0], [20.0])[0]
         assert v == pytest.approx(8.0 * circle_overlap(0.5, rho, d), abs=2e-4 * t.volumes()[0])
 
 

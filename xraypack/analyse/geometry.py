@@ -29,6 +29,9 @@ for spherocylinders, the circular arcs of the caps.
 
 from __future__ import annotations
 
+import math
+
+import numba
 import numpy as np
 
 from ..errors import InputError
@@ -74,6 +77,7 @@ class RodSlicer:
             if not float(v).is_integer() or v < 1:
                 raise InputError(f"{name} must be a positive integer, got {v!r}")
         self.n_eta, self.n_xi = int(n_eta), int(n_xi)
+        self.n_eta_split = max(3, -(-self.n_eta // 2))  # nodes per piece where eta is split
         self.sphero = table.shape == "spherocylinder"
         u = table.axes
         self.a = 0.5 * table.diameters
@@ -105,6 +109,9 @@ class RodSlicer:
             # caps' arcs, so Gauss converges fast on every panel.
             t, wt = np.sin(0.5 * np.pi * t), wt * 0.5 * np.pi * np.cos(0.5 * np.pi * t)
         self._xi_t, self._xi_w = t, wt
+        # Gauss-Legendre mapped by sin(pi t / 2), for pieces with square-root ends.
+        t, wt = np.polynomial.legendre.leggauss(self.n_eta_split)
+        self._sp_t, self._sp_w = np.sin(0.5 * np.pi * t), wt * 0.5 * np.pi * np.cos(0.5 * np.pi * t)
 
     @property
     def n(self) -> int:
@@ -147,11 +154,55 @@ class RodSlicer:
     def pair_volumes(self, rods, rho, z0, z1) -> np.ndarray:
         """Volume of rod ``rods[m]`` inside ``{r < rho[m], z0[m] < z < z1[m]}``."""
         rods = np.asarray(rods, dtype=np.int64)
+        rho = np.asarray(rho, dtype=np.float64)
         out = np.empty(len(rods))
-        for start in range(0, len(rods), _CHUNK):
-            sl = slice(start, start + _CHUNK)
-            out[sl] = self._pairs(rods[sl], rho[sl], z0[sl], z1[sl])
+        # Where the integrand over eta has a kink or a square-root point inside
+        # the rod, the planes are placed piecewise between those points.
+        z0, z1 = np.asarray(z0, dtype=np.float64), np.asarray(z1, dtype=np.float64)
+        breaks = np.sort(self._eta_breaks(rods, rho, z0, z1), axis=1)  # nan last
+        count = np.sum(np.isfinite(breaks), axis=1)
+        for k in np.unique(count):
+            group = np.flatnonzero(count == k)
+            for start in range(0, len(group), _CHUNK):
+                g = group[start:start + _CHUNK]
+                i = rods[g]
+                if k:
+                    eta, weta = self._eta_pieces(i, breaks[g, :k])
+                else:
+                    a = self.a[i][:, None]
+                    eta, weta = a * self._eta_x, a * self._eta_w
+                out[g] = self._pairs(i, rho[g], z0[g], z1[g], eta, weta)
         return out
+
+    def _eta_breaks(self, i, rho, z0, z1):
+        """Offsets eta inside the rod where the section's area changes abruptly (nan: none).
+
+        The cylinder ``r = rho`` is tangent to the plane at ``eta = +-rho - p``;
+        a limit ``z = z0`` passes through a corner of the section (cylinder) or
+        the top of a cap (spherocylinder) where ``w(eta)`` takes the values below.
+        """
+        a, p, h, s, c, zc = (v[i] for v in (self.a, self.p, self.h, self.s, self.c, self.zc))
+        cols = [-rho - p, rho - p]
+        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+            for z in (z0, z1):
+                for sign in (-1.0, 1.0):
+                    d = np.abs(z - zc - sign * h * c)
+                    wstar = d if self.sphero else d / s
+                    e = np.sqrt(a * a - wstar * wstar)
+                    cols += [e, -e]
+            b = np.column_stack(cols)
+        inside = np.abs(b) < a[:, None]
+        return np.where(inside, b, np.nan)
+
+    def _eta_pieces(self, i, breaks):
+        """Planes on the pieces of ``[-a, a]`` between `breaks` (sin-mapped Gauss-Legendre)."""
+        a = self.a[i][:, None]
+        bp = np.concatenate([-a, breaks, a], axis=1)  # sorted breaks inside (-a, a)
+        half = 0.5 * np.diff(bp, axis=1)
+        mid = bp[:, :-1] + half
+        eta = (mid[..., None] + half[..., None] * self._sp_t).reshape(len(i), -1)
+        weta = (half[..., None] * self._sp_w).reshape(len(i), -1)
+        return eta, weta
 
     # ------------------------------------------------------------ internals
     def _classify(self, rho, z0, z1):
@@ -166,15 +217,14 @@ class RodSlicer:
         regs, rods = np.nonzero(~inside & ~outside)
         return inside, rods, regs
 
-    def _pairs(self, i, rho, z0, z1) -> np.ndarray:
+    def _pairs(self, i, rho, z0, z1, eta, weta) -> np.ndarray:
         a, h, s, c = (v[i][:, None] for v in (self.a, self.h, self.s, self.c))
         zc, rc = self.zc[i][:, None], self.rc[i][:, None]
         # Finite limits that do not cut the rod stand in for infinite ones.
         z0r = np.maximum(z0[:, None], -self.zext[i][:, None] - a + zc) - zc
         z1r = np.minimum(z1[:, None], self.zext[i][:, None] + a + zc) - zc
         rho = np.minimum(rho[:, None], rc + self.rext[i][:, None] + a)
-        w = a * self._eta_sin  # (m, n_eta) half-width of the section in each plane
-        eta = a * self._eta_x
+        w = np.sqrt(np.maximum(a * a - eta * eta, 0.0))  # (m, K) half-width of the section in each plane
         hs, wc = h * s, w * c
         reach = hs + (w if self.sphero else wc)
         # Radial restriction r < rho: an interval of xi in each plane.
@@ -197,32 +247,35 @@ class RodSlicer:
         bp = np.concatenate([lo_lim[..., None], bp, hi_lim[..., None]], axis=-1)
         half = 0.5 * (bp[..., 1:] - bp[..., :-1])  # (m, n_eta, n_panels)
         xi = (bp[..., :-1] + half)[..., None] + half[..., None] * self._xi_t
-        weight = ((a * self._eta_w)[..., None] * half)[..., None] * self._xi_w
+        weight = (weta[..., None] * half)[..., None] * self._xi_w
         e = (slice(None), None, None)
-        lo, hi = _chord(xi, s[e], c[e], h[e], w[..., None, None], self.sphero)
-        ln = np.clip(np.minimum(hi, z1r[e]) - np.maximum(lo, z0r[e]), 0.0, None)
+        ln = _chord_overlap(xi, s[e], c[e], h[e], w[..., None, None], z0r[e], z1r[e], self.sphero)
         return (weight * ln).sum(axis=(1, 2, 3))
 
 
-def _chord(xi, s, c, h, w, sphero: bool):
-    """z interval, relative to the rod centre, of the vertical chord at `xi`.
+@numba.vectorize(["float64(float64, float64, float64, float64, float64, float64, float64, boolean)"],
+                 cache=True)
+def _chord_overlap(xi, s, c, h, w, z0, z1, sphero):  # pragma: no cover - compiled
+    """Length inside ``z0 < z < z1`` of the vertical chord at `xi` through one section.
 
     The section is centred at the origin of the (xi, z) plane with its axis
-    along (s, c), half-length `h` and half-width `w`; a stadium adds half-discs
-    of radius `w` at both ends.
+    along (s, c), half-length `h` and half-width `w` (a rectangle); a stadium
+    (`sphero`) adds half-discs of radius `w` at both ends. `z0`, `z1` are
+    relative to the centre.
     """
-    cs, ss = np.maximum(c, _TINY), np.maximum(s, _TINY)
-    lo = np.maximum((-h - xi * s) / cs, (xi * c - w) / ss)
-    hi = np.minimum((h - xi * s) / cs, (xi * c + w) / ss)
+    cs = max(c, _TINY)
+    ss = max(s, _TINY)
+    lo = max((-h - xi * s) / cs, (xi * c - w) / ss)
+    hi = min((h - xi * s) / cs, (xi * c + w) / ss)
     if sphero:
-        empty = hi <= lo
         for sign in (-1.0, 1.0):
             d = xi - sign * h * s
             disc = w * w - d * d
-            hit = disc > 0
-            r = np.sqrt(np.maximum(disc, 0.0))
-            zm = sign * h * c
-            lo = np.where(hit, np.where(empty, zm - r, np.minimum(lo, zm - r)), lo)
-            hi = np.where(hit, np.where(empty, zm + r, np.maximum(hi, zm + r)), hi)
-            empty = empty & ~hit
-    return lo, np.maximum(hi, lo)
+            if disc > 0:
+                r = math.sqrt(disc)
+                zm = sign * h * c
+                if hi <= lo:
+                    lo, hi = zm - r, zm + r
+                else:
+                    lo, hi = min(lo, zm - r), max(hi, zm + r)
+    return max(min(hi, z1) - max(lo, z0), 0.0)
