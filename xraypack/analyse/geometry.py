@@ -218,43 +218,17 @@ class RodSlicer:
         return inside, rods, regs
 
     def _pairs(self, i, rho, z0, z1, eta, weta) -> np.ndarray:
-        a, h, s, c = (v[i][:, None] for v in (self.a, self.h, self.s, self.c))
-        zc, rc = self.zc[i][:, None], self.rc[i][:, None]
+        a, zc = self.a[i], self.zc[i]
         # Finite limits that do not cut the rod stand in for infinite ones.
-        z0r = np.maximum(z0[:, None], -self.zext[i][:, None] - a + zc) - zc
-        z1r = np.minimum(z1[:, None], self.zext[i][:, None] + a + zc) - zc
-        rho = np.minimum(rho[:, None], rc + self.rext[i][:, None] + a)
-        w = np.sqrt(np.maximum(a * a - eta * eta, 0.0))  # (m, K) half-width of the section in each plane
-        hs, wc = h * s, w * c
-        reach = hs + (w if self.sphero else wc)
-        # Radial restriction r < rho: an interval of xi in each plane.
-        pe = self.p[i][:, None] + eta
-        root = np.sqrt(np.maximum(rho * rho - pe * pe, 0.0))
-        q = self.q[i][:, None]
-        lo_lim = np.maximum(-reach, -q - root)
-        hi_lim = np.maximum(np.minimum(reach, -q + root), lo_lim)
-        bps = [np.broadcast_to(b, w.shape) for b in (-hs - wc, -hs + wc, hs - wc, hs + wc)]
-        cs, ss = np.maximum(c, _TINY), np.maximum(s, _TINY)
-        for zz in (z0r, z1r):
-            bps += [(-h - zz * c) / ss, (h - zz * c) / ss, (zz * s + w) / cs, (zz * s - w) / cs]
-            if self.sphero:
-                for sign in (-1.0, 1.0):
-                    d = zz - sign * h * c
-                    r = np.sqrt(np.maximum(w * w - d * d, 0.0))
-                    bps += [sign * hs - r, sign * hs + r]
-        bp = np.stack(np.broadcast_arrays(*bps), axis=-1)
-        bp = np.sort(np.clip(bp, lo_lim[..., None], hi_lim[..., None]), axis=-1)
-        bp = np.concatenate([lo_lim[..., None], bp, hi_lim[..., None]], axis=-1)
-        half = 0.5 * (bp[..., 1:] - bp[..., :-1])  # (m, n_eta, n_panels)
-        xi = (bp[..., :-1] + half)[..., None] + half[..., None] * self._xi_t
-        weight = (weta[..., None] * half)[..., None] * self._xi_w
-        e = (slice(None), None, None)
-        ln = _chord_overlap(xi, s[e], c[e], h[e], w[..., None, None], z0r[e], z1r[e], self.sphero)
-        return (weight * ln).sum(axis=(1, 2, 3))
+        z0r = np.maximum(z0, -self.zext[i] - a + zc) - zc
+        z1r = np.minimum(z1, self.zext[i] + a + zc) - zc
+        rho = np.minimum(rho, self.rc[i] + self.rext[i] + a)
+        return _pairs_kernel(a, self.h[i], self.s[i], self.c[i], self.p[i], self.q[i], z0r, z1r, rho,
+                             np.ascontiguousarray(eta), np.ascontiguousarray(weta), self._xi_t, self._xi_w,
+                             self.sphero)
 
 
-@numba.vectorize(["float64(float64, float64, float64, float64, float64, float64, float64, boolean)"],
-                 cache=True)
+@numba.njit(cache=True)
 def _chord_overlap(xi, s, c, h, w, z0, z1, sphero):  # pragma: no cover - compiled
     """Length inside ``z0 < z < z1`` of the vertical chord at `xi` through one section.
 
@@ -268,7 +242,8 @@ def _chord_overlap(xi, s, c, h, w, z0, z1, sphero):  # pragma: no cover - compil
     lo = max((-h - xi * s) / cs, (xi * c - w) / ss)
     hi = min((h - xi * s) / cs, (xi * c + w) / ss)
     if sphero:
-        for sign in (-1.0, 1.0):
+        for side in range(2):
+            sign = 2.0 * side - 1.0
             d = xi - sign * h * s
             disc = w * w - d * d
             if disc > 0:
@@ -279,3 +254,76 @@ def _chord_overlap(xi, s, c, h, w, z0, z1, sphero):  # pragma: no cover - compil
                 else:
                     lo, hi = min(lo, zm - r), max(hi, zm + r)
     return max(min(hi, z1) - max(lo, z0), 0.0)
+
+
+@numba.njit(cache=True)
+def _pairs_kernel(a, h, s, c, p, q, z0, z1, rho, eta, weta, xt, xw, sphero):  # pragma: no cover - compiled
+    """Rod volume of each (rod, region) pair: planes `eta`, panels in xi between breakpoints.
+
+    In each plane the xi range is the section's extent clipped to the radial
+    interval; it is split at the section's corners and wherever a chord end
+    crosses ``z0`` or ``z1``, and each panel gets the Gauss nodes `xt`, `xw`.
+    """
+    m, k_eta = eta.shape
+    out = np.zeros(m)
+    for j in range(m):
+        hs = h[j] * s[j]
+        cs = max(c[j], _TINY)
+        ss = max(s[j], _TINY)
+        acc = 0.0
+        bp = np.empty(24)
+        for k in range(k_eta):
+            we = weta[j, k]
+            if we == 0.0:
+                continue
+            e = eta[j, k]
+            w = math.sqrt(max(a[j] * a[j] - e * e, 0.0))
+            wc = w * c[j]
+            reach = hs + (w if sphero else wc)
+            pe = p[j] + e
+            root = math.sqrt(max(rho[j] * rho[j] - pe * pe, 0.0))
+            lo_lim = max(-reach, -q[j] - root)
+            hi_lim = min(reach, -q[j] + root)
+            if hi_lim <= lo_lim:
+                continue
+            bp[0] = lo_lim
+            bp[1] = hi_lim
+            bp[2] = -hs - wc
+            bp[3] = -hs + wc
+            bp[4] = hs - wc
+            bp[5] = hs + wc
+            n = 6
+            for side in range(2):
+                zz = z0[j] if side == 0 else z1[j]
+                bp[n] = (-h[j] - zz * c[j]) / ss
+                bp[n + 1] = (h[j] - zz * c[j]) / ss
+                bp[n + 2] = (zz * s[j] + w) / cs
+                bp[n + 3] = (zz * s[j] - w) / cs
+                n += 4
+                if sphero:
+                    for side2 in range(2):
+                        sign = 2.0 * side2 - 1.0
+                        d = zz - sign * h[j] * c[j]
+                        disc = w * w - d * d
+                        if disc > 0:
+                            r = math.sqrt(disc)
+                            bp[n] = sign * hs - r
+                            bp[n + 1] = sign * hs + r
+                            n += 2
+            for t in range(n):  # clip, and insertion-sort (n <= 22)
+                v = min(max(bp[t], lo_lim), hi_lim)
+                u = t
+                while u > 0 and bp[u - 1] > v:
+                    bp[u] = bp[u - 1]
+                    u -= 1
+                bp[u] = v
+            for t in range(n - 1):
+                half = 0.5 * (bp[t + 1] - bp[t])
+                if half <= 0.0:
+                    continue
+                mid = bp[t] + half
+                for u in range(len(xt)):
+                    x = mid + half * xt[u]
+                    acc += we * half * xw[u] * _chord_overlap(x, s[j], c[j], h[j], w, z0[j], z1[j], sphero)
+        out[j] = acc
+    return out
