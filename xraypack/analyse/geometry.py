@@ -18,13 +18,21 @@ their intersection is integrated over ``xi`` with vertical chords on panels
 split at every corner of the section and every crossing of a chord end with
 ``z0`` or ``z1``, so that on each panel the integrand is smooth (linear for a
 cylinder: its ``xi`` integral is then exact; for a spherocylinder the nodes
-are mapped by ``sin(pi t / 2)`` to absorb the square-root ends of the arcs). The ``eta`` integral uses
-Gauss-Chebyshev nodes of the second kind, exact for a whole cylinder.
+are mapped by ``sin(pi t / 2)`` to absorb the square-root ends of the arcs).
+The ``eta`` integral uses Gauss-Chebyshev nodes of the second kind (exact for a
+whole cylinder), or, where the integrand has a kink or a square-root point
+inside the rod (the cylinder ``r = rho`` tangent to a plane; a limit ``z0`` or
+``z1`` through a corner of the section or the top of a cap), sin-mapped
+Gauss-Legendre nodes on the pieces between those points.
 
-Accuracy knobs: ``n_eta`` (planes) and ``n_xi`` (Gauss-Legendre nodes per
-panel). The error, measured in ``benchmarks/bench_analyse_accuracy.py``, comes
-from the ``eta`` integral of sections whose shape changes with ``eta`` and,
-for spherocylinders, the circular arcs of the caps.
+Accuracy knobs: ``n_eta`` (planes; ``ceil(n_eta/2)`` per piece when split)
+and ``n_xi`` (Gauss-Legendre nodes per panel). The remaining error comes from
+kinks not located exactly (the cylinder ``r = rho`` crossing the edge of a
+section) and the caps' arcs; ``benchmarks/bench_analyse_accuracy.py``
+measures it against independent references (``benchmarks/results/analyse.md``).
+The integration over (rod, region) pairs runs in one Numba kernel; only pairs
+where the region boundary cuts the rod are integrated, the others count as
+whole or nothing.
 """
 
 from __future__ import annotations
