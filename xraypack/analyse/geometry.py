@@ -48,7 +48,7 @@ from ..rodtable import RodTable
 __all__ = ["RodSlicer", "DEFAULT_N_ETA", "DEFAULT_N_XI"]
 
 #: Default accuracy knobs (see ``benchmarks/results/analyse.md``).
-DEFAULT_N_ETA = 12
+DEFAULT_N_ETA = 16
 #: Gauss nodes per panel: one is exact for a cylinder's straight sections.
 DEFAULT_N_XI = {"cylinder": 1, "spherocylinder": 4}
 #: (rod, region) pairs per chunk, to bound the memory of the chord arrays.

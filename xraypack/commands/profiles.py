@@ -54,7 +54,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--bulk-margin", type=float, metavar="MM",
                         help="phi_inf is phi farther than this from every wall (default L/2)")
     parser.add_argument("--accuracy", type=int, metavar="N", default=None,
-                        help="quadrature planes across each rod (default 12; more is slower and more exact)")
+                        help="quadrature planes across each rod (default 16; more is slower and more exact)")
     parser.add_argument("--no-plots", action="store_true", help="write the CSV and JSON files only")
 
 
