@@ -198,14 +198,21 @@ def main():
     for (name, shape), (t, (kind, e, rho), ref) in cases.items():
         for ne in etas:
             s = RodSlicer(t, n_eta=ne)
-            t0 = time.perf_counter()
-            if kind == "z":
-                v = s.total(np.full(len(e) - 1, rho), e[:-1], e[1:])
-                phi = v / (math.pi * (t.container_radius if not np.isfinite(rho) else rho) ** 2 * np.diff(e))
-            else:
+
+            def profile():
+                if kind == "z":
+                    v = s.total(np.full(len(e) - 1, rho), e[:-1], e[1:])
+                    return v / (math.pi * (t.container_radius if not np.isfinite(rho) else rho) ** 2 * np.diff(e))
                 cum = s.total(e, np.full(len(e), -np.inf), np.full(len(e), np.inf))
-                phi = np.diff(cum) / (math.pi * np.diff(e**2) * t.container_height)
-            dt = time.perf_counter() - t0
+                return np.diff(cum) / (math.pi * np.diff(e**2) * t.container_height)
+
+            phi = profile()  # warm up (loads the compiled kernel)
+            times = []
+            for _ in range(5):
+                t0 = time.perf_counter()
+                profile()
+                times.append(time.perf_counter() - t0)
+            dt = min(times)
             err = float(np.max(np.abs(phi - ref)))
             rows.append((name, shape, t.n, float(np.max(ref)), ne, s.n_xi, dt, dt / t.n * 1e6, err))
     print("\n| case | shape | rods | max phi | n_eta | n_xi | seconds | us per rod | max abs error of phi |")
