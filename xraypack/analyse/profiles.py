@@ -21,7 +21,7 @@ from .geometry import RodSlicer
 
 __all__ = [
     "Profile", "bin_edges", "nematic", "phi_z", "phi_r", "S_z", "S_r", "S_wall", "phi_wall",
-    "default_bin", "default_r_max", "default_z_range", "LAYERS",
+    "default_bin", "default_r_max", "default_z_range", "wall_distances", "LAYERS",
 ]
 
 #: Wall distances: to the side wall (R - r), the floor (z), the top (H - z), the nearest.

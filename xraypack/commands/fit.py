@@ -20,9 +20,9 @@ comes from the mean slope. Also the single-variable fit
 PHI.csv has columns L,R,H,phi (a sweep's summary.csv with radius,height works
 too), optionally phi_std (the points' standard deviations, used as weights
 1/phi_std^2) and alpha (one fit per aspect ratio). Without phi_std every point
-weighs the same and the noise is estimated from the scatter about each line.
-The two-step fit needs at least two heights; --model iso fits eq. fittingold
-alone.
+weighs the same and the noise is estimated from the scatter about the lines.
+Standard errors are propagated from every point through both steps. The
+two-step fit needs at least two heights; --model iso fits eq. fittingold alone.
 
 Files: DIR/fit.csv (alpha,parameter,value,stderr with parameters phi_inf,
 C_R, C_T_plus_C_B, phi_inf_iso, C_iso), DIR/fit_lines.csv (per-H lines) and
