@@ -110,17 +110,22 @@ def test_vertical_rod_cut_by_a_cylinder_is_a_disc_overlap():
         assert v == pytest.approx(8.0 * circle_overlap(0.5, rho, d), abs=2e-4 * t.volumes()[0])
 
 
-def test_tilted_rod_against_monte_carlo(rng):
+@pytest.mark.parametrize("shape", ["cylinder", "spherocylinder"])
+def test_tilted_rod_against_monte_carlo(shape, rng):
     # an oblique rod crossing both the radial limit and the slab: compare with 4e5 random points
-    c, u, a, h = np.array([2.5, 1.0, 4.0]), np.array([0.5, -0.3, 0.8]), 0.5, 4.0
+    c, u, a = np.array([2.5, 1.0, 4.0]), np.array([0.5, -0.3, 0.8]), 0.5
     u = u / np.linalg.norm(u)
-    t = table(c, u)
+    t = table(c, u, shape=shape)
+    h = t.segment_half_lengths()[0]
     v = RodSlicer(t).total([3.0], [3.5], [5.0])[0]
     m = 400_000
     p = c + rng.uniform(-1, 1, (m, 3)) * [4.6, 4.6, 4.6]
     d = p - c
     al = d @ u
-    inside = (np.abs(al) <= h) & (np.linalg.norm(d - al[:, None] * u, axis=1) <= a)
+    if shape == "cylinder":
+        inside = (np.abs(al) <= h) & (np.linalg.norm(d - al[:, None] * u, axis=1) <= a)
+    else:  # points within a of the axis segment
+        inside = np.linalg.norm(d - np.clip(al, -h, h)[:, None] * u, axis=1) <= a
     reg = inside & (np.hypot(p[:, 0], p[:, 1]) < 3.0) & (p[:, 2] > 3.5) & (p[:, 2] < 5.0)
     box = 9.2**3
     mc = reg.mean() * box

@@ -9,7 +9,7 @@ import pytest
 
 from xraypack.analyse import analyse
 from xraypack.analyse.boundary import fit_stretched_exp, stretched_exp
-from xraypack.analyse.profiles import S_wall, S_z, bin_edges, phi_r, phi_z
+from xraypack.analyse.profiles import S_wall, S_z, bin_edges, phi_r, phi_wall, phi_z
 from xraypack.errors import InputError
 from xraypack.rodtable import RodTable
 
@@ -156,3 +156,14 @@ def test_write_is_all_or_nothing(rng, tmp_path, monkeypatch):
     with pytest.raises(RuntimeError):
         a.write(tmp_path / "out")
     assert not (tmp_path / "out").exists() and list(tmp_path.iterdir()) == []
+
+
+def test_top_layer_is_the_mirror_of_the_bottom(rng):
+    # mirror a packing in z: its top-layer profile is the original's bottom-layer profile
+    n = 400
+    c = np.column_stack([rng.uniform(-12, 12, n), rng.uniform(-12, 12, n), rng.uniform(0.5, 23.5, n)])
+    u = rng.normal(size=(n, 3))
+    t = rods(c, u)
+    m = rods(c * [1, 1, -1] + [0, 0, H], u * [1, 1, -1])
+    np.testing.assert_allclose(phi_wall(m, "top").value, phi_wall(t, "bottom").value, atol=1e-6)
+    np.testing.assert_allclose(phi_wall(m, "bottom").value, phi_wall(t, "top").value, atol=1e-6)
