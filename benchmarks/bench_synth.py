@@ -20,7 +20,6 @@ included) during the call, next to the size of the output array.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import time
 import tracemalloc
@@ -33,6 +32,7 @@ sys.path.insert(0, str(ROOT))
 
 from xraypack.rodtable import RodTable  # noqa: E402
 from xraypack.synth import render_ct, render_volume  # noqa: E402
+from xraypack.synth.rasterise import check_supersample  # noqa: E402
 
 OUT = ROOT / "benchmarks" / "out"
 
@@ -59,13 +59,14 @@ def random_rods(n, radius=R_LARGE, height=H, seed=0):
 
 
 def measure(fn):
+    """(result, wall seconds, CPU seconds of all threads, peak traced bytes)."""
     tracemalloc.start()
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     res = fn()
-    dt = time.perf_counter() - t0
+    dt, cpu = time.perf_counter() - t0, time.process_time() - c0
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
-    return res, dt, peak
+    return res, dt, cpu, peak
 
 
 def accuracy_table():
@@ -89,19 +90,59 @@ def accuracy_table():
                 print(f"| {shape} | {vpd} | {m} | {errs.mean():+.2e} | {np.abs(errs).max():.2e} |")
 
 
+def voxel_accuracy():
+    """Per-voxel fraction against brute-force point sampling (40^3 points) in surface voxels."""
+    from xraypack.synth import default_grid
+
+    rng = np.random.default_rng(2)
+    print("\n### Per-voxel fraction error in voxels cut by the surface (300 voxels, 6 voxels per "
+          "diameter, reference 40^3 points per voxel, itself good to about 1e-3)\n")
+    print("| shape | sub-voxels per edge | max abs error | rms error |")
+    print("| --- | --- | --- | --- |")
+    n = 40
+    off = (np.arange(n) + 0.5) / n - 0.5
+    grid_off = np.stack(np.meshgrid(off, off, off, indexing="ij"), -1).reshape(-1, 3)[:, ::-1]
+    u = np.array([0.3, 0.5, 0.8]) / np.linalg.norm([0.3, 0.5, 0.8])
+    c = np.array([0.05, 0.1, 5.0])
+    for shape in ("cylinder", "spherocylinder"):
+        t = RodTable(centers=[c], axes=[u], lengths=[4.0], diameters=[1.0], shape=shape, container_radius=3,
+                     container_height=10, source="synthetic")
+        h = t.segment_half_lengths()[0]
+        vs = 1 / 6
+        g = default_grid(t, vs)
+        for m in (1, 2, 4):
+            vol = render_volume(t, voxel_size=vs, supersample=m).data
+            idx = np.argwhere((vol > 0) & (vol < 1))
+            sel = idx[rng.choice(len(idx), 300, replace=False)]
+            errs = []
+            for k, j, i in sel:
+                pts = g.to_mm([k, j, i]) + grid_off * vs - c
+                tt = pts @ u
+                if shape == "cylinder":
+                    r = np.linalg.norm(pts - tt[:, None] * u, axis=1)
+                    inside = (r < 0.5) & (np.abs(tt) < h)
+                else:
+                    tc = np.clip(tt, -h, h)
+                    inside = np.linalg.norm(pts - tc[:, None] * u, axis=1) < 0.5
+                errs.append(vol[k, j, i] - inside.mean())
+            errs = np.array(errs)
+            print(f"| {shape} | {m} | {np.abs(errs).max():.4f} | {np.sqrt(np.mean(errs**2)):.4f} |")
+
+
 def size_table(quick):
     table = random_rods(2000)
     print(f"\n### render_ct against volume size ({table.n} rods, alpha 8, D = 3.2 mm, large container "
           "2R = 126 mm, H = 74 mm; wall 3 mm, blur 1 voxel, CNR 5, uint16)\n")
-    print("| voxel (mm) | shape (z, y, x) | voxels | time (s) | peak traced memory (MB) | output (MB) | peak / output |")
-    print("| --- | --- | --- | --- | --- | --- | --- |")
+    print("| voxel (mm) | shape (z, y, x) | voxels | sub-voxels | wall time (s) | CPU time (s) | peak traced memory (MB) | output (MB) | peak / output |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     rows = []
     for vs in ((0.8, 0.4) if quick else (0.8, 0.4, 0.2)):
-        vol, dt, peak = measure(lambda: render_ct(table, voxel_size=vs, wall=3.0, blur=1.0, cnr=5.0,
-                                                  air=0.15, seed=1))
+        vol, dt, cpu, peak = measure(lambda: render_ct(table, voxel_size=vs, wall=3.0, blur=1.0, cnr=5.0,
+                                                       air=0.15, seed=1))
         out_mb = vol.data.nbytes / 1e6
-        print(f"| {vs} | {vol.shape} | {vol.data.size / 1e6:.1f} M | {dt:.1f} | {peak / 1e6:.0f} | "
-              f"{out_mb:.0f} | {peak / 1e6 / out_mb:.2f} |")
+        m = check_supersample(None, table, vs)
+        print(f"| {vs} | {vol.shape} | {vol.data.size / 1e6:.1f} M | {m} | {dt:.1f} | {cpu:.1f} | "
+              f"{peak / 1e6:.0f} | {out_mb:.0f} | {peak / 1e6 / out_mb:.2f} |")
         rows.append((vol.data.size, dt))
         del vol
     return rows
@@ -109,13 +150,13 @@ def size_table(quick):
 
 def rods_table():
     print("\n### render_ct against rod count (voxel 0.4 mm, the same container and options)\n")
-    print("| rods | time (s) | time per rod (ms) |")
-    print("| --- | --- | --- |")
+    print("| rods | wall time (s) | CPU time (s) | CPU time per rod (ms) |")
+    print("| --- | --- | --- | --- |")
     rows = []
     for n in (250, 500, 1000, 2000):
         table = random_rods(n, seed=n)
-        _, dt, _ = measure(lambda: render_ct(table, voxel_size=0.4, wall=3.0, blur=1.0, cnr=5.0, seed=1))
-        print(f"| {n} | {dt:.2f} | {1000 * dt / n:.2f} |")
+        _, dt, cpu, _ = measure(lambda: render_ct(table, voxel_size=0.4, wall=3.0, blur=1.0, cnr=5.0, seed=1))
+        print(f"| {n} | {dt:.2f} | {cpu:.2f} | {1000 * cpu / n:.2f} |")
         rows.append((n, dt))
     return rows
 
@@ -127,6 +168,7 @@ def main():
     # compile once outside the timings
     render_ct(random_rods(5), voxel_size=2.0, blur=1.0, noise=0.1, wall=3.0, seed=0)
     accuracy_table()
+    voxel_accuracy()
     sizes = size_table(args.quick)
     rods = rods_table()
     OUT.mkdir(parents=True, exist_ok=True)
@@ -144,7 +186,7 @@ def main():
     ax[1].set_ylabel("time at 0.4 mm (s)")
     fig.tight_layout()
     fig.savefig(OUT / "synth_scaling.png", dpi=100)
-    print(f"\nplot: {OUT / 'synth_scaling.png'}; {math.nan if not sizes else ''}")
+    print(f"\nplot: {OUT / 'synth_scaling.png'}")
 
 
 if __name__ == "__main__":

@@ -4,6 +4,7 @@ Run from the repository root::
 
     python sample_volumes/make_samples.py            # all samples
     python sample_volumes/make_samples.py --only alpha4 --placement deposit
+    python sample_volumes/make_samples.py --placement table   # re-render, same rods
 
 Each sample is a rod table (``NAME.csv``, the truth), the CT-like volume
 rendered from it (``NAME.tif``) and the ground-truth labels (``NAME_labels.tif``),
@@ -38,7 +39,7 @@ DATA = ROOT / "xraypack" / "data"
 SPECS = {
     "alpha8_narrow": dict(
         what="alpha = 8 acrylic rods (D = 3.2 mm, L = 25.6 mm) in the paper's narrow container "
-             "(R = 22.5 mm, H = 74 mm, 2R = 1.76 L, H = 2.9 L), acrylic wall and floor 3 mm, "
+             "(R = 22.5 mm, H = 74 mm before scaling to D), acrylic wall and floor 3 mm, "
              "realistic scan: blur, CNR 5, rings, cupping, drift, air above zero; 8 voxels per diameter",
         alpha=8, diameter=3.2, radius=22.5, height=74.0, shape="cylinder", phi_guess=0.44, seed=8,
         render=dict(voxel_size=0.4, wall=3.0, blur=0.8, cnr=5.0, air=0.12, rings=0.04, cupping=0.15,
@@ -53,7 +54,7 @@ SPECS = {
     "alpha16_long": dict(
         what="long alpha = 16 rods (D = 1.6 mm, L = 25.6 mm) in a narrow container R = 15.4 mm = 0.6 L, "
              "H = 30.7 mm = 1.2 L, acrylic wall 1.5 mm, blur, CNR 6; 8 voxels per diameter",
-        alpha=16, diameter=1.6, radius=15.4, height=30.7, shape="cylinder", phi_guess=0.3, seed=16,
+        alpha=16, diameter=1.6, radius=15.4, height=30.7, shape="cylinder", phi_guess=0.25, seed=16,
         render=dict(voxel_size=0.2, wall=1.5, blur=0.8, cnr=6.0, air=0.1, cupping=0.1, dtype="uint8"),
     ),
     "spheres": dict(
@@ -74,33 +75,61 @@ def jammed(spec) -> RodTable | None:
         return None
     if not hasattr(sim, "jam"):
         return None
+    flat = spec["shape"] == "cylinder"
+    # The simulator's rods are spherocylinders. For flat-ended cylinders of aspect
+    # ratio alpha, jam spherocylinders of alpha + 1 and keep their core: the
+    # cylinder of length L - D lies inside the spherocylinder, so the rods still
+    # never overlap (they touch side to side; their flat ends keep a gap of up to
+    # a from whatever the cap touched).
+    alpha_jam = spec["alpha"] + 1 if flat else spec["alpha"]
     a = spec["diameter"] / 2
-    length = spec["alpha"] * spec["diameter"]
+    length = alpha_jam * spec["diameter"]
     v_rod = math.pi * a * a * (length - 2 * a) + 4 / 3 * math.pi * a**3
     # rods grow until they jam: choose n so that they jam near the spec's size
     n = int(spec["phi_guess"] * math.pi * spec["radius"] ** 2 * spec["height"] / v_rod)
-    result = sim.jam(spec["alpha"], n, radius=spec["radius"], height=spec["height"], seed=spec["seed"])
+    result = sim.jam(alpha_jam, n, radius=spec["radius"], height=spec["height"], seed=spec["seed"])
     t = result.table
     s = spec["diameter"] / float(np.median(t.diameters))
-    # The simulator's rods are spherocylinders; the experiment's are flat-ended
-    # cylinders of the same length and diameter (an end's rim then reaches up to
-    # 0.41 a beyond the spherocylinder's cap, so end contacts may overlap a little).
-    return RodTable(centers=t.centers * s, axes=t.axes, lengths=t.lengths * s, diameters=t.diameters * s,
+    lengths = (t.lengths - t.diameters) * s if flat else t.lengths * s
+    meta = {k: v for k, v in t.meta.items() if k not in ("phi", "alpha")}
+    return RodTable(centers=t.centers * s, axes=t.axes, lengths=lengths, diameters=t.diameters * s,
                     shape=spec["shape"], container_radius=t.container_radius * s,
                     container_height=t.container_height * s, source=t.source, units="mm",
-                    meta={**t.meta, "placement": "sim.jam", "scaled_by": s,
-                          "jammed_shape": t.shape})
+                    meta={**meta, "alpha": float(spec["alpha"]), "placement": "sim.jam", "scaled_by": s,
+                          "jammed_shape": f"{t.shape} alpha {alpha_jam:g}, phi_J {t.packing_fraction():.4f}"})
+
+
+#: Metadata keys of the sample tables; any other (the simulator's run record,
+#: in its own units before scaling) is kept with a ``jam_`` prefix.
+KEEP = {"geometry", "seed", "alpha", "placement", "scaled_by", "jammed_shape", "phi", "voxel_size",
+        "volume_origin", "volume_shape", "render", "made_by"}
+
+
+def tidy_meta(table: RodTable) -> RodTable:
+    meta = {(k if k in KEEP or k.startswith("jam_") else f"jam_{k}"): v for k, v in table.meta.items()}
+    return RodTable(centers=table.centers, axes=table.axes, lengths=table.lengths,
+                    diameters=table.diameters, shape=table.shape, container_radius=table.container_radius,
+                    container_height=table.container_height, source=table.source, units=table.units,
+                    ids=table.ids, meta=meta, columns=table.columns)
 
 
 def make(name: str, placement: str = "auto") -> dict:
     spec = SPECS[name]
     t0 = time.perf_counter()
-    table = jammed(spec) if placement in ("auto", "jam") else None
+    table = None
+    if placement == "table":
+        # re-render the bundled truth table (new rendering options, same rods)
+        from xraypack.rodtable import read_rod_table
+
+        table = read_rod_table(DATA / f"{name}.csv")
+    elif placement in ("auto", "jam"):
+        table = jammed(spec)
     if table is None:
         if placement == "jam":
             raise SystemExit("make_samples: --placement jam but sim.jam is not importable")
         table = deposit(alpha=spec["alpha"], diameter=spec["diameter"], radius=spec["radius"],
                         height=spec["height"], shape=spec["shape"], seed=spec["seed"])
+    table = tidy_meta(table)
     render = dict(spec["render"])
     seed = spec["seed"]
     vol, labels = render_ct(table, seed=seed, labels=True, **render)
@@ -128,8 +157,9 @@ def make(name: str, placement: str = "auto") -> dict:
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", choices=sorted(SPECS), action="append", help="make only these samples")
-    ap.add_argument("--placement", choices=("auto", "jam", "deposit"), default="auto",
-                    help="auto: sim.jam when importable, else deposition")
+    ap.add_argument("--placement", choices=("auto", "jam", "deposit", "table"), default="auto",
+                    help="auto: sim.jam when importable, else deposition; table: re-render the "
+                         "bundled truth tables (same rods)")
     args = ap.parse_args()
     total = sum(make(name, args.placement)["mb"] for name in (args.only or SPECS))
     print(f"total {total:.2f} MB in {DATA}")

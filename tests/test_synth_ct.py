@@ -198,6 +198,15 @@ def test_bad_options(few_rods):
             render_ct(few_rods, **args)
 
 
+def test_periodic_box_has_no_wall():
+    t = RodTable(centers=[[0.0, 0.0, 1.0]], axes=[[1, 0, 0]], lengths=[1.0], diameters=[0.3],
+                 shape="spherocylinder", container_radius=1.0, container_height=2.0, source="simulation",
+                 meta={"geometry": "periodic_box", "box_size": 2.0})
+    assert render_ct(t, voxel_size=0.1).shape == (20, 20, 20)
+    with pytest.raises(InputError, match="periodic"):
+        render_ct(t, voxel_size=0.1, wall=0.5)
+
+
 def test_rods_outside_the_container_frame(few_rods):
     shifted = RodTable(centers=few_rods.centers + [5.0, 5.0, 0.0], axes=few_rods.axes,
                        lengths=few_rods.lengths, diameters=few_rods.diameters, shape="cylinder",

@@ -159,6 +159,12 @@ def test_default_grid_conventions():
     gw = default_grid(t, 0.25, wall=1.0)
     assert gw.origin[0] <= -1.0 and gw.upper[0] >= 4.0
     assert (gw.origin[0] / 0.25) == pytest.approx(round(gw.origin[0] / 0.25))
+    # a rod through the floor: less than half a voxel is cut, more extends the grid
+    low = one_rod([0.0, 0.0, 4.0 - 0.3 * 0.25], [0, 0, 1], radius=3.0, height=10.0)
+    assert default_grid(low, 0.25).origin[0] == 0.0
+    render_volume(low, voxel_size=0.25)
+    lower = one_rod([0.0, 0.0, 4.0 - 0.7 * 0.25], [0, 0, 1], radius=3.0, height=10.0)
+    assert default_grid(lower, 0.25).origin[0] == -0.25
 
 
 # ------------------------------------------------------------- packings

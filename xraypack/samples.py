@@ -57,11 +57,11 @@ def _sample(name: str, description: str) -> Sample:
 SAMPLES = {
     s.name: s
     for s in (
-        _sample("alpha8_narrow", "alpha = 8 rods in the paper's narrow container (2R = 1.76 L, H = 2.9 L), "
+        _sample("alpha8_narrow", "alpha = 8 rods in the paper's narrow container (2R = 1.8 L, H = 3.0 L), "
                                  "wall and floor, realistic noise (CNR 5), rings, cupping, drift"),
         _sample("alpha4", "alpha = 4 rods, R = 1.5 L, H = 2.9 L, no wall, mild noise (CNR 8)"),
         _sample("alpha16_long", "long alpha = 16 rods at 8 voxels per diameter in a narrow container "
-                                "(R = 0.6 L, H = 1.2 L), wall, CNR 6"),
+                                "(2R = 1.3 L, H = 1.3 L), wall, CNR 6"),
         _sample("spheres", "glass spheres (alpha = 1) in an acrylic container, R = 4 D, H = 8 D, CNR 6"),
     )
 }

@@ -186,7 +186,9 @@ def voxel_coverage(px, py, pz, ex, ey, ez, cx, cy, cz, ux, uy, uz, h, a, capsule
     if s <= -half_diag:
         return 1.0, s
     if m <= 1:
-        return box_halfspace_fraction(s, gx, gy, gz, ex, ey, ez), s
+        if capsule:
+            return box_halfspace_fraction(s, gx, gy, gz, ex, ey, ez), s
+        return _cylinder_subvoxel(px, py, pz, ex, ey, ez, half_diag, cx, cy, cz, ux, uy, uz, h, a), s
     sx = ex / m
     sy = ey / m
     sz = ez / m

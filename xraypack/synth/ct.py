@@ -192,6 +192,8 @@ def render_ct(table: RodTable, *, voxel_size, shape=None, origin=None, margin=No
     entropy = _seed_entropy(seed)
 
     check_rods(table)
+    if table.is_periodic and (wall > 0 or floor > 0):
+        raise InputError("wall: a periodic box has no container wall or floor")
     supersample = check_supersample(supersample, table, voxel_size)
     grid = resolve_grid(table, voxel_size, shape, origin, margin=margin, wall=wall, floor=floor)
     check_rods(table, grid)

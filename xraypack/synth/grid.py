@@ -122,7 +122,7 @@ def default_grid(table: RodTable, voxel_size, *, margin=None, wall: float = 0.0,
     Grid
         The container axis at the centre of the x-y plane; ``z = 0`` (the
         inner floor) on a voxel face: the bottom of slice 0 when there is no
-        floor and no rod reaches below it. A periodic box gets exactly the box
+        floor and no rod reaches more than half a voxel below it. A periodic box gets exactly the box
         ``[-S/2, S/2]^2 x [0, S]``, rounded up to whole voxels.
     """
     vs = check_voxel_size(voxel_size)
@@ -149,7 +149,9 @@ def default_grid(table: RodTable, voxel_size, *, margin=None, wall: float = 0.0,
     if floor > 0:
         below = max(floor, -bottom) + margin_z
     else:
-        below = max(0.0, -bottom)
+        # a rod reaching less than half a voxel below the floor (a simulation's
+        # soft contact) keeps z = 0 at the bottom of slice 0; its sliver is cut
+        below = -bottom if -bottom > 0.5 * dz else 0.0
     z0 = -math.ceil(below / dz - 1e-9) * dz
     z_top = max(table.container_height, top) + margin_z
     nz = math.ceil((z_top - z0) / dz - 1e-9)

@@ -87,16 +87,17 @@ SUB_PER_DIAMETER = 24
 def check_supersample(supersample, table: RodTable | None = None, voxel_size=None) -> int:
     """The sub-voxel count per edge, validated (1 to 16); None -> automatic.
 
-    Automatic: ``ceil(24 / (voxels per diameter))`` for the thinnest rod and the
-    largest voxel edge (4 at 6 voxels per diameter, 2 at 16): the rendered
-    volume is then right to about 1e-3 and every voxel's fraction to about 1%
-    of its volume (``benchmarks/results/synth.md``).
+    Automatic: ``ceil(24 / (voxels per diameter))``, at most 4, for the thinnest
+    rod and the largest voxel edge (4 at 6 voxels per diameter, 2 at 16): the
+    rendered volume is then right to about 1e-3 (1.3e-3 at 4 voxels per
+    diameter) and every voxel's fraction to about 1% of its volume
+    (``benchmarks/results/synth.md``).
     """
     if supersample is None:
         if table is None or table.n == 0:
             return 4
         vpd = float(table.diameters.min()) / max(check_voxel_size(voxel_size))
-        return int(min(8, max(1, np.ceil(SUB_PER_DIAMETER / vpd - 1e-9))))
+        return int(min(4, max(1, np.ceil(SUB_PER_DIAMETER / vpd - 1e-9))))
     if not (isinstance(supersample, (int, np.integer)) and 1 <= supersample <= 16):
         raise InputError(f"supersample: must be an integer from 1 to 16, got {supersample!r}")
     return int(supersample)
@@ -113,7 +114,7 @@ def check_rods(table: RodTable, grid: Grid | None = None) -> None:
     Without `grid`: the table must have rods, and every rod centre must lie in
     the container (``r <= R``, ``0 <= z``; a periodic box is not checked),
     which catches tables in another frame (a corner origin, voxel units).
-    With `grid`: every rod must lie inside the volume.
+    With `grid`: every rod must lie inside the volume (to half a voxel).
     """
     if table.n == 0:
         raise InputError("rod table: has no rods to render")
@@ -133,7 +134,8 @@ def check_rods(table: RodTable, grid: Grid | None = None) -> None:
         return
     lo, hi = rod_bounds(table)
     g_lo, g_hi = grid.lower, grid.upper
-    tol = 1e-9 * float(np.max(np.abs(np.concatenate([g_lo, g_hi]))) + 1.0)
+    # up to half a voxel outside is tolerated (and cut off)
+    tol = 0.5 * np.asarray(grid.voxel_size[::-1])
     out = np.any(lo < g_lo - tol, axis=1) | np.any(hi > g_hi + tol, axis=1)
     if np.any(out):
         r = int(np.flatnonzero(out)[0])
