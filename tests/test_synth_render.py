@@ -264,6 +264,20 @@ def test_labels_are_rod_containing_voxel_centre(rng):
     assert vol.data[lab > 0].min() > 0.2  # a centre just inside a rim corner: about 1/4
 
 
+def test_units_are_converted_to_mm():
+    mm = one_rod([0.1, 0.2, 5.0], [0.3, 0.5, 0.8], length=8.0, diameter=1.0)
+    um = RodTable(centers=mm.centers * 1000, axes=mm.axes, lengths=mm.lengths * 1000,
+                  diameters=mm.diameters * 1000, shape="cylinder", container_radius=5000.0,
+                  container_height=10000.0, source="synthetic", units="um")
+    a = render_volume(mm, voxel_size=0.25).data
+    assert np.array_equal(render_volume(um, voxel_size=0.25).data, a)
+    arbitrary = RodTable(centers=mm.centers, axes=mm.axes, lengths=mm.lengths, diameters=mm.diameters,
+                         shape="cylinder", container_radius=5.0, container_height=10.0, source="simulation",
+                         units="arbitrary")
+    with pytest.warns(UserWarning, match="taken as mm"):
+        assert np.array_equal(render_volume(arbitrary, voxel_size=0.25).data, a)
+
+
 # ------------------------------------------------------------- bad input
 def test_bad_input():
     t = one_rod([0.0, 0.0, 5.0], [0, 0, 1])

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+import warnings
 from pathlib import Path
 
 HELP = "render a rod table into a CT-like volume (the inverse of segment)"
@@ -70,12 +71,22 @@ def _parse_shape(text):
     return tuple(vals)
 
 
+def _render(table, voxel_size, shape, args):
+    from ..synth import render_ct
+
+    return render_ct(
+        table, voxel_size=voxel_size, shape=shape, margin=args.margin, wall=args.wall, floor=args.floor,
+        wall_level=args.wall_level, air=args.air, blur=args.blur, noise=args.noise, cnr=args.cnr,
+        noise_model=args.noise_model, rings=args.rings, cupping=args.cupping, drift=args.drift,
+        dtype=args.dtype, seed=args.seed, labels=bool(args.labels),
+    )
+
+
 def run(args) -> int:
     import numpy as np
 
     from ..errors import InputError
     from ..rodtable import read_rod_table
-    from ..synth import render_ct
     from ..volume import parse_voxel_size, write_volume
 
     for what, path in (("-o", args.output), ("--labels", args.labels)):
@@ -89,12 +100,11 @@ def run(args) -> int:
     if args.labels and table.n >= 65535:
         raise InputError(f"--labels: {table.n} rods do not fit a uint16 label volume (at most 65534)")
     print(f"xraypack synth: rendering {table.n} rods ...", file=sys.stderr)
-    result = render_ct(
-        table, voxel_size=voxel_size, shape=shape, margin=args.margin, wall=args.wall, floor=args.floor,
-        wall_level=args.wall_level, air=args.air, blur=args.blur, noise=args.noise, cnr=args.cnr,
-        noise_model=args.noise_model, rings=args.rings, cupping=args.cupping, drift=args.drift,
-        dtype=args.dtype, seed=args.seed, labels=bool(args.labels),
-    )
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        result = _render(table, voxel_size, shape, args)
+    for w in caught:
+        print(f"xraypack synth: note: {w.message}", file=sys.stderr)
     vol, labels = result if args.labels else (result, None)
     if labels is not None:
         write_volume(args.labels, labels.astype(np.uint16, copy=False), voxel_size=vol.voxel_size,

@@ -42,7 +42,8 @@ from ..rodtable import RodTable
 from ..volume import Volume
 from . import _kernels
 from .grid import Grid
-from .rasterise import RodArrays, check_rods, check_supersample, label_dtype, render_slab, resolve_grid
+from .rasterise import (RodArrays, check_rods, check_supersample, label_dtype, render_slab, resolve_grid,
+                        table_in_mm)
 
 __all__ = ["render_ct", "DTYPES", "FULL_SCALE"]
 
@@ -192,6 +193,7 @@ def render_ct(table: RodTable, *, voxel_size, shape=None, origin=None, margin=No
     entropy = _seed_entropy(seed)
 
     check_rods(table)
+    table = table_in_mm(table)
     if table.is_periodic and (wall > 0 or floor > 0):
         raise InputError("wall: a periodic box has no container wall or floor")
     supersample = check_supersample(supersample, table, voxel_size)

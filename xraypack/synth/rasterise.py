@@ -12,13 +12,14 @@ height (the planes run in parallel, so no two threads write the same voxel).
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..errors import InputError
 from ..rodtable import RodTable
-from ..volume import Volume, check_voxel_size
+from ..volume import UNIT_TO_MM, Volume, check_voxel_size
 from . import _kernels
 from .grid import Grid, default_grid, rod_bounds
 
@@ -106,6 +107,30 @@ def check_supersample(supersample, table: RodTable | None = None, voxel_size=Non
 def label_dtype(n_rods: int):
     """uint16 for up to 65535 rods, else uint32 (label 0 is background)."""
     return np.uint16 if n_rods < 65535 else np.uint32
+
+
+def table_in_mm(table: RodTable) -> RodTable:
+    """The table with lengths in mm: known length units are converted, others taken as mm.
+
+    A table in another unit (``um``, ``cm``, ...; :data:`xraypack.volume.UNIT_TO_MM`)
+    is scaled; a table whose unit is not a length (the simulator's default
+    ``arbitrary``) is rendered as if in mm, with a warning.
+    """
+    unit = str(table.units).strip().lower()
+    if unit == "mm":
+        return table
+    scale = UNIT_TO_MM.get(unit)
+    if scale is None:
+        warnings.warn(f"rod table: units {table.units!r} are not a length; taken as mm", stacklevel=3)
+        return table
+    meta = dict(table.meta)
+    if "box_size" in meta:
+        meta["box_size"] = float(meta["box_size"]) * scale
+    return RodTable(centers=table.centers * scale, axes=table.axes, lengths=table.lengths * scale,
+                    diameters=table.diameters * scale, shape=table.shape,
+                    container_radius=table.container_radius * scale,
+                    container_height=table.container_height * scale, source=table.source, units="mm",
+                    ids=table.ids, meta=meta, columns=table.columns)
 
 
 def check_rods(table: RodTable, grid: Grid | None = None) -> None:
@@ -218,7 +243,8 @@ def render_volume(table: RodTable, *, voxel_size, shape=None, origin=None, margi
     table : RodTable
         Rods in the container frame, flat-ended cylinders or spherocylinders
         (``table.shape``); a periodic box (``meta['geometry'] ==
-        'periodic_box'``) is rendered with its periodic images.
+        'periodic_box'``) is rendered with its periodic images. Lengths in
+        another unit than mm are converted (:func:`table_in_mm`).
     voxel_size : float or (dz, dy, dx)
         mm (anisotropic allowed).
     shape : (nz, ny, nx), optional
@@ -252,6 +278,7 @@ def render_volume(table: RodTable, *, voxel_size, shape=None, origin=None, margi
         No rods, a bad voxel size or shape, or a rod reaching outside the volume.
     """
     check_rods(table)
+    table = table_in_mm(table)
     supersample = check_supersample(supersample, table, voxel_size)
     grid = resolve_grid(table, voxel_size, shape, origin, margin=margin)
     check_rods(table, grid)
