@@ -12,13 +12,14 @@ height (the planes run in parallel, so no two threads write the same voxel).
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..errors import InputError
 from ..rodtable import RodTable
-from ..volume import Volume, check_voxel_size
+from ..volume import UNIT_TO_MM, Volume, check_voxel_size
 from . import _kernels
 from .grid import Grid, default_grid, rod_bounds
 
@@ -87,16 +88,17 @@ SUB_PER_DIAMETER = 24
 def check_supersample(supersample, table: RodTable | None = None, voxel_size=None) -> int:
     """The sub-voxel count per edge, validated (1 to 16); None -> automatic.
 
-    Automatic: ``ceil(24 / (voxels per diameter))`` for the thinnest rod and the
-    largest voxel edge (4 at 6 voxels per diameter, 2 at 16): the rendered
-    volume is then right to about 1e-3 and every voxel's fraction to about 1%
-    of its volume (``benchmarks/results/synth.md``).
+    Automatic: ``ceil(24 / (voxels per diameter))``, at most 4, for the thinnest
+    rod and the largest voxel edge (4 at 6 voxels per diameter, 2 at 16): the
+    rendered volume is then right to about 1e-3 (1.3e-3 at 4 voxels per
+    diameter) and every voxel's fraction to about 1% of its volume
+    (``benchmarks/results/synth.md``).
     """
     if supersample is None:
         if table is None or table.n == 0:
             return 4
         vpd = float(table.diameters.min()) / max(check_voxel_size(voxel_size))
-        return int(min(8, max(1, np.ceil(SUB_PER_DIAMETER / vpd - 1e-9))))
+        return int(min(4, max(1, np.ceil(SUB_PER_DIAMETER / vpd - 1e-9))))
     if not (isinstance(supersample, (int, np.integer)) and 1 <= supersample <= 16):
         raise InputError(f"supersample: must be an integer from 1 to 16, got {supersample!r}")
     return int(supersample)
@@ -107,13 +109,37 @@ def label_dtype(n_rods: int):
     return np.uint16 if n_rods < 65535 else np.uint32
 
 
+def table_in_mm(table: RodTable) -> RodTable:
+    """The table with lengths in mm: known length units are converted, others taken as mm.
+
+    A table in another unit (``um``, ``cm``, ...; :data:`xraypack.volume.UNIT_TO_MM`)
+    is scaled; a table whose unit is not a length (the simulator's default
+    ``arbitrary``) is rendered as if in mm, with a warning.
+    """
+    unit = str(table.units).strip().lower()
+    if unit == "mm":
+        return table
+    scale = UNIT_TO_MM.get(unit)
+    if scale is None:
+        warnings.warn(f"rod table: units {table.units!r} are not a length; taken as mm", stacklevel=3)
+        return table
+    meta = dict(table.meta)
+    if "box_size" in meta:
+        meta["box_size"] = float(meta["box_size"]) * scale
+    return RodTable(centers=table.centers * scale, axes=table.axes, lengths=table.lengths * scale,
+                    diameters=table.diameters * scale, shape=table.shape,
+                    container_radius=table.container_radius * scale,
+                    container_height=table.container_height * scale, source=table.source, units="mm",
+                    ids=table.ids, meta=meta, columns=table.columns)
+
+
 def check_rods(table: RodTable, grid: Grid | None = None) -> None:
     """InputError unless the table has rods in the container frame (and, with `grid`, inside it).
 
     Without `grid`: the table must have rods, and every rod centre must lie in
     the container (``r <= R``, ``0 <= z``; a periodic box is not checked),
     which catches tables in another frame (a corner origin, voxel units).
-    With `grid`: every rod must lie inside the volume.
+    With `grid`: every rod must lie inside the volume (to half a voxel).
     """
     if table.n == 0:
         raise InputError("rod table: has no rods to render")
@@ -133,7 +159,8 @@ def check_rods(table: RodTable, grid: Grid | None = None) -> None:
         return
     lo, hi = rod_bounds(table)
     g_lo, g_hi = grid.lower, grid.upper
-    tol = 1e-9 * float(np.max(np.abs(np.concatenate([g_lo, g_hi]))) + 1.0)
+    # up to half a voxel outside is tolerated (and cut off)
+    tol = 0.5 * np.asarray(grid.voxel_size[::-1])
     out = np.any(lo < g_lo - tol, axis=1) | np.any(hi > g_hi + tol, axis=1)
     if np.any(out):
         r = int(np.flatnonzero(out)[0])
@@ -216,7 +243,8 @@ def render_volume(table: RodTable, *, voxel_size, shape=None, origin=None, margi
     table : RodTable
         Rods in the container frame, flat-ended cylinders or spherocylinders
         (``table.shape``); a periodic box (``meta['geometry'] ==
-        'periodic_box'``) is rendered with its periodic images.
+        'periodic_box'``) is rendered with its periodic images. Lengths in
+        another unit than mm are converted (:func:`table_in_mm`).
     voxel_size : float or (dz, dy, dx)
         mm (anisotropic allowed).
     shape : (nz, ny, nx), optional
@@ -250,6 +278,7 @@ def render_volume(table: RodTable, *, voxel_size, shape=None, origin=None, margi
         No rods, a bad voxel size or shape, or a rod reaching outside the volume.
     """
     check_rods(table)
+    table = table_in_mm(table)
     supersample = check_supersample(supersample, table, voxel_size)
     grid = resolve_grid(table, voxel_size, shape, origin, margin=margin)
     check_rods(table, grid)
