@@ -120,3 +120,18 @@ def test_demo_without_opengl_skips_only_the_pictures(tmp_path):
     assert "stage render not available" in last and "libegl1" in last
     links = _check_links(out / "report.html")
     assert "segcheck.png" in links and "profiles/phi_z.png" in links and "render.png" not in links
+
+
+def test_demo_frame_puts_each_rod_centre_in_its_label(full_demo):
+    """The voxel -> mm mapping the demo hands to the figures matches the segmentation's rod table."""
+    d = full_demo.data
+    table, labels = d["table"], d["labels"]
+    (z0, y0, x0), (dz, dy, dx) = d["origin_mm"], d["voxel_size"]
+    # voxel (k, j, i) has its centre at (z0 + (k + 0.5) dz, ...): the voxel holding point p
+    k = np.floor((table.centers[:, 2] - z0) / dz).astype(int)
+    j = np.floor((table.centers[:, 1] - y0) / dy).astype(int)
+    i = np.floor((table.centers[:, 0] - x0) / dx).astype(int)
+    inside = (k >= 0) & (k < labels.shape[0]) & (j >= 0) & (j < labels.shape[1]) & (i >= 0) & (i < labels.shape[2])
+    assert inside.all()
+    hit = labels[k, j, i] == table.columns["label"]
+    assert hit.mean() > 0.9, hit.mean()

@@ -64,11 +64,14 @@ class DemoIncomplete(RuntimeError):
         Stage name -> reason.
     report : Path or None
         The report written anyway.
+    result : DemoResult or None
+        What did run.
     """
 
-    def __init__(self, failed: dict, report):
+    def __init__(self, failed: dict, report, result=None):
         self.failed = dict(failed)
         self.report = report
+        self.result = result
         first = next(iter(self.failed.items()))
         more = f" (and {len(self.failed) - 1} more: {', '.join(list(self.failed)[1:])})" if len(self.failed) > 1 else ""
         super().__init__(f"demo incomplete: {first[1]}{more}; see {report}")
@@ -95,12 +98,18 @@ class DemoResult:
     stages : dict of str to StageRecord
     seconds : float
         Wall time of the whole run.
+    data : dict
+        What the stages made, in memory: ``volume``, ``truth``, ``table`` (the
+        rods found), ``labels``, ``voxel_size``, ``origin_mm`` (the corner of
+        voxel (0, 0, 0) in the table's frame, ``(z0, y0, x0)``), ``summary``
+        (the analyser's numbers), ``match``.
     """
 
     out_dir: Path
     report: Path
     stages: dict
     seconds: float
+    data: dict
 
     @property
     def failed(self) -> dict:
@@ -258,6 +267,7 @@ class _Demo:
     def segcheck(self, rec: StageRecord) -> None:
         from .figures.segcheck import segmentation_check_figure
 
+        rec.numbers["corner of voxel (0, 0, 0), (z0, y0, x0) mm"] = ", ".join(f"{v:.4g}" for v in self.ctx["origin_mm"])
         segmentation_check_figure(self.ctx["volume_data"], self.ctx["labels"], self.ctx["table"],
                                   voxel_size=self.ctx["voxel_size"], origin_mm=self.ctx["origin_mm"],
                                   path=self.work / "segcheck.png")
@@ -269,6 +279,7 @@ class _Demo:
         match_rods = _require("xraypack.compare", "match_rods", "accuracy")
         truth, found = self.ctx["truth"], self.ctx["table"]
         match = match_rods(truth, found)
+        self.ctx["match"] = match
         vs = self.ctx["voxel_size"]
         summary = match.summary(voxel_size=float(min(vs)))
         names = {"n_truth": "true rods", "n_found": "rods found", "n_matched": "matched one to one",
@@ -358,7 +369,8 @@ def run_demo(out_dir="demo_out", *, progress=_stderr_progress, render: bool = Tr
         demo.write_report(records)
     report = final / "report.html"
     demo.say(f"wrote {report}")
-    result = DemoResult(out_dir=final, report=report, stages=records, seconds=time.perf_counter() - t0)
+    result = DemoResult(out_dir=final, report=report, stages=records, seconds=time.perf_counter() - t0,
+                        data=demo.ctx)
     if result.failed:
-        raise DemoIncomplete(result.failed, report)
+        raise DemoIncomplete(result.failed, report, result)
     return result
