@@ -336,7 +336,7 @@ def _rod_colors(table, color_by: str) -> np.ndarray:
         if col.dtype.kind not in "iufb":
             raise InputError(f"color_by: column {color_by!r} is not numeric")
         return col.astype(np.float64)
-    choices = ", ".join(COLOR_BY + tuple(table.columns))
+    choices = ", ".join(COLOR_BY + tuple(c for c in table.columns if c not in COLOR_BY))
     raise InputError(f"color_by: unknown colouring {color_by!r} (choose one of {choices})")
 
 
