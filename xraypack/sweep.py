@@ -171,7 +171,8 @@ def _client(workers: int, scheduler: str | None):
     import logging
 
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                           host="127.0.0.1", dashboard_address=None, silence_logs=logging.WARNING)
+                           host="127.0.0.1", dashboard_address="127.0.0.1:0",
+                           silence_logs=logging.WARNING)
     return Client(cluster), cluster
 
 
