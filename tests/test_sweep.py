@@ -132,3 +132,43 @@ def test_killed_sweep_loses_no_finished_packing(tmp_path):
     assert len(read_summary(out / "summary.csv")) == 12
     for name, data in finished.items():
         assert (out / "packings" / name).read_bytes() == data
+
+
+def test_scan_sweep_equals_segmenting_each_scan(tmp_path):
+    pytest.importorskip("distributed")
+    import shutil
+
+    from xraypack.rodtable import read_rod_table
+    from xraypack.samples import SAMPLE_ALPHA4
+    from xraypack.segment import segment_volume
+    from xraypack.volume import read_volume
+
+    scans = tmp_path / "scans_in"
+    scans.mkdir()
+    for name in ("a.tif", "b.tif"):
+        shutil.copy(SAMPLE_ALPHA4, scans / name)
+    spec = tmp_path / "scans.toml"
+    spec.write_text('scans = ["scans_in/*.tif"]\n[segment]\ntop_cut = 30.0\n')
+    from xraypack.sweep import SCAN_SUMMARY_COLUMNS, run_sweep
+
+    result = run_sweep(spec, tmp_path / "out", workers=1)
+    assert not result.failures and len(result.rows) == 2
+    rows = read_summary(tmp_path / "out" / "summary.csv")
+    assert tuple(rows[0]) == SCAN_SUMMARY_COLUMNS
+    direct = segment_volume(read_volume(scans / "a.tif"), top_cut=30.0).table
+    for name in ("a", "b"):
+        found = read_rod_table(tmp_path / "out" / "scans" / f"{name}.csv")
+        assert found.n == direct.n and found.container_height == 30.0
+        assert found.centers == pytest.approx(direct.centers, abs=1e-12)
+
+
+def test_scan_spec_errors(tmp_path):
+    from xraypack.sweep import read_scan_spec
+
+    spec = tmp_path / "s.toml"
+    spec.write_text('scans = ["nothing/*.tif"]\n')
+    with pytest.raises(InputError, match="matches no file"):
+        read_scan_spec(spec)
+    spec.write_text('scans = ["*.toml"]\n[segment]\ncolour = 1\n')
+    with pytest.raises(InputError, match="unknown segment option 'colour'"):
+        read_scan_spec(spec)

@@ -1,4 +1,4 @@
-"""Sweeps of many packings as Dask tasks.
+"""Sweeps of many packings, or of many scans, as Dask tasks.
 
 A sweep spec (TOML, ``CONTRACT.md`` section 3) lists aspect ratios, container
 sizes, particle numbers and seeds; every combination is one packing, one task.
@@ -26,11 +26,18 @@ from .errors import InputError
 from .outputs import atomic_file
 from .rodtable import read_rod_table
 
-__all__ = ["Packing", "read_spec", "run_packing", "run_sweep", "SweepResult", "SUMMARY_COLUMNS"]
+__all__ = ["Packing", "Scan", "read_spec", "read_scan_spec", "run_packing", "run_scan", "run_sweep",
+           "SweepResult", "SUMMARY_COLUMNS", "SCAN_SUMMARY_COLUMNS"]
 
 SUMMARY_COLUMNS = ("alpha", "n", "radius", "height", "seed", "phi", "L", "L_over_R", "L_over_H",
                    "seconds", "path", "phi_j", "delta")
 SPEC_KEYS = {"alpha", "n", "radius", "height", "seeds", "minimiser"}
+SCAN_KEYS = {"scans", "segment"}
+#: Options of a scan sweep's [segment] table, passed to segment_volume (flip_z to read_volume).
+SEGMENT_OPTIONS = {"voxel_size", "rod_diameter", "rod_length", "top_cut", "container_radius",
+                   "container_center", "shape", "threshold", "denoise", "flip_z"}
+SCAN_SUMMARY_COLUMNS = ("scan", "n_rods", "phi", "container_radius", "container_height",
+                        "rod_length", "rod_diameter", "seconds", "path")
 
 
 @dataclass(frozen=True)
@@ -67,6 +74,21 @@ def _as_list(spec: dict, key: str, where: str, kind) -> list:
     return out
 
 
+def _load_toml(path: Path, where: str) -> dict:
+    if not path.is_file():
+        raise InputError(f"{where}: no such file")
+    try:
+        return tomllib.loads(path.read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
+        raise InputError(f"{where}: not valid TOML ({err})") from None
+
+
+def is_scan_spec(path) -> bool:
+    """True when the spec lists scans to segment rather than packings to jam."""
+    path = Path(path)
+    return "scans" in _load_toml(path, f"sweep spec {path}")
+
+
 def read_spec(path) -> list[Packing]:
     """Read a sweep spec and expand it into packings.
 
@@ -83,12 +105,7 @@ def read_spec(path) -> list[Packing]:
     """
     path = Path(path)
     where = f"sweep spec {path}"
-    if not path.is_file():
-        raise InputError(f"{where}: no such file")
-    try:
-        spec = tomllib.loads(path.read_text())
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
-        raise InputError(f"{where}: not valid TOML ({err})") from None
+    spec = _load_toml(path, where)
     unknown = sorted(set(spec) - SPEC_KEYS)
     if unknown:
         raise InputError(f"{where}: unknown key {unknown[0]!r} (known: {', '.join(sorted(SPEC_KEYS))})")
@@ -109,6 +126,82 @@ def read_spec(path) -> list[Packing]:
         raise InputError(f"{where}: n must be >= 1, got {min(ns)}")
     return [Packing(a, n, r, h, s, minimiser)
             for a, n, r, h, s in itertools.product(alphas, ns, radii, heights, seeds)]
+
+
+@dataclass(frozen=True)
+class Scan:
+    """One scan of a scan sweep: a volume and the options of ``xraypack segment``."""
+
+    volume: str
+    options: tuple = ()
+
+    @property
+    def name(self) -> str:
+        p = Path(self.volume)
+        return p.stem if p.is_file() else p.name
+
+
+def read_scan_spec(path) -> list[Scan]:
+    """Read a scan sweep spec: ``scans`` (paths or globs, relative to the spec) and ``[segment]``."""
+    import glob
+
+    path = Path(path)
+    where = f"sweep spec {path}"
+    spec = _load_toml(path, where)
+    unknown = sorted(set(spec) - SCAN_KEYS)
+    if unknown:
+        raise InputError(f"{where}: unknown key {unknown[0]!r} in a scan sweep (known: scans, segment)")
+    pats = spec["scans"] if isinstance(spec["scans"], list) else [spec["scans"]]
+    options = spec.get("segment", {})
+    if not isinstance(options, dict):
+        raise InputError(f"{where}: 'segment' must be a table of segment options")
+    bad = sorted(set(options) - SEGMENT_OPTIONS)
+    if bad:
+        raise InputError(f"{where}: unknown segment option {bad[0]!r} (known: {', '.join(sorted(SEGMENT_OPTIONS))})")
+    found: list[str] = []
+    for pat in pats:
+        if not isinstance(pat, str):
+            raise InputError(f"{where}: scans entry {pat!r} is not a path")
+        full = pat if Path(pat).is_absolute() else str(path.parent / pat)
+        hits = sorted(glob.glob(full))
+        if not hits:
+            raise InputError(f"{where}: scans entry {pat!r} matches no file or folder")
+        found.extend(hits)
+    scans = [Scan(f, tuple(sorted(options.items()))) for f in dict.fromkeys(found)]
+    names = [s.name for s in scans]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise InputError(f"{where}: two scans share the name {dup[0]!r}; their tables would collide")
+    return scans
+
+
+def run_scan(scan: Scan, out_dir) -> dict:
+    """Segment one scan unless its rod table is already on disk; return its summary row."""
+    import time as _time
+
+    from .segment import segment_volume
+    from .volume import read_volume
+
+    out_dir = Path(out_dir)
+    path = out_dir / "scans" / f"{scan.name}.csv"
+    if not path.exists():
+        t0 = _time.perf_counter()
+        opts = dict(scan.options)
+        vol = read_volume(scan.volume, voxel_size=opts.pop("voxel_size", None),
+                          flip_z=bool(opts.pop("flip_z", False)))
+        if "container_center" in opts:
+            opts["container_center"] = tuple(opts["container_center"])
+        res = segment_volume(vol, **opts)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        res.table.with_meta(volume=str(scan.volume), seconds=round(_time.perf_counter() - t0, 3)).write(path)
+    t = read_rod_table(path)
+    return {
+        "scan": str(scan.volume), "n_rods": t.n, "phi": t.packing_fraction(),
+        "container_radius": t.container_radius, "container_height": t.container_height,
+        "rod_length": float(t.median_length) if t.n else float("nan"),
+        "rod_diameter": float(sorted(t.diameters)[t.n // 2]) if t.n else float("nan"),
+        "seconds": float(t.meta.get("seconds", "nan")), "path": str(path.relative_to(out_dir)),
+    }
 
 
 def _summary_row(p: Packing, path: Path, out_dir: Path) -> dict:
@@ -176,83 +269,93 @@ def _client(workers: int, scheduler: str | None):
     return Client(cluster), cluster
 
 
-def write_summary(rows: list[dict], path: Path) -> Path:
-    """Write ``summary.csv`` (one row per packing, ``SUMMARY_COLUMNS``) atomically."""
-    rows = sorted(rows, key=lambda r: (r["alpha"], r["n"], r["radius"], r["height"], r["seed"]))
+def write_summary(rows: list[dict], path: Path, columns=SUMMARY_COLUMNS) -> Path:
+    """Write ``summary.csv`` (one row per task, `columns`) atomically, in a fixed order."""
+    rows = sorted(rows, key=lambda r: tuple(str(r[c]) if isinstance(r[c], str) else r[c]
+                                            for c in columns[:5]))
     with atomic_file(path, what="sweep summary") as tmp:
         with open(tmp, "w", newline="") as fh:
             w = csv.writer(fh)
-            w.writerow(SUMMARY_COLUMNS)
+            w.writerow(columns)
             for r in rows:
-                w.writerow([repr(r[c]) if isinstance(r[c], float) else r[c] for c in SUMMARY_COLUMNS])
+                w.writerow([repr(r[c]) if isinstance(r[c], float) else r[c] for c in columns])
     return path
 
 
 def run_sweep(spec_path, out_dir, *, workers: int = 2, scheduler: str | None = None,
               fit: bool = True, progress: Callable[[str], None] | None = None) -> SweepResult:
-    """Run every packing of a sweep spec on Dask and write ``out_dir/summary.csv``.
+    """Run every task of a sweep spec on Dask and write ``out_dir/summary.csv``.
+
+    A spec with ``alpha``, ``radius``, ``height``, ``n`` and ``seeds`` jams
+    every combination (:func:`read_spec`); a spec with ``scans`` segments every
+    scan (:func:`read_scan_spec`).
 
     Parameters
     ----------
     spec_path : path-like
-        The TOML sweep spec (:func:`read_spec`).
+        The TOML sweep spec.
     out_dir : path-like
-        Gets ``packings/*.csv`` (one rod table per packing), ``summary.csv``,
-        ``failures.csv`` when a task failed, and ``fit/`` (the boundary-layer
-        fits of the summary) when the sweep has enough container sizes.
+        Gets one rod table per task (``packings/*.csv`` or ``scans/*.csv``),
+        ``summary.csv``, ``failures.csv`` when a task failed, and for packings
+        ``fit/`` (the boundary-layer fits of the summary) where the sweep has
+        enough container sizes.
     workers : int
         Local cluster size (ignored with `scheduler`).
     scheduler : str, optional
         Address of an existing Dask scheduler, e.g. ``tcp://10.0.0.5:8786``.
     fit : bool
-        Fit the summary at the end.
+        Fit the summary of packings at the end.
     progress : callable, optional
         Called with one line of progress text at a time.
     """
     t0 = time.perf_counter()
     say = progress or (lambda s: None)
-    packings = read_spec(spec_path)
+    scans = is_scan_spec(spec_path)
+    if scans:
+        tasks, folder, func, columns, what = read_scan_spec(spec_path), "scans", run_scan, SCAN_SUMMARY_COLUMNS, "scans"
+    else:
+        tasks, folder, func, columns, what = read_spec(spec_path), "packings", run_packing, SUMMARY_COLUMNS, "packings"
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError(f"output folder {out_dir}: exists and is not a folder")
     out_dir.mkdir(parents=True, exist_ok=True)
-    done = [p for p in packings if (out_dir / "packings" / f"{p.name}.csv").exists()]
-    todo = [p for p in packings if p not in done]
-    rows = [_summary_row(p, out_dir / "packings" / f"{p.name}.csv", out_dir) for p in done]
+    done = [t for t in tasks if (out_dir / folder / f"{t.name}.csv").exists()]
+    todo = [t for t in tasks if t not in done]
+    rows = [func(t, out_dir) for t in done]  # reads the finished tables only
     failures: dict[str, str] = {}
-    say(f"sweep: {len(packings)} packings, {len(done)} already complete, {len(todo)} to run")
+    say(f"sweep: {len(tasks)} {what}, {len(done)} already complete, {len(todo)} to run")
     if todo:
         from distributed import as_completed
 
         client, cluster = _client(workers, scheduler)
         try:
-            futures = {client.submit(run_packing, p, str(out_dir), key=f"xraypack-{p.name}",
-                                     pure=False): p for p in todo}
+            futures = {client.submit(func, t, str(out_dir), key=f"xraypack-{t.name}", pure=False): t
+                       for t in todo}
             for k, fut in enumerate(as_completed(futures), start=1):
-                p = futures[fut]
+                t = futures[fut]
                 try:
                     rows.append(fut.result())
                     status = "done"
-                except Exception as err:  # a failed packing must not lose the others
-                    failures[p.name] = "".join(traceback.format_exception_only(type(err), err)).strip()
-                    status = f"FAILED ({failures[p.name].splitlines()[-1]})"
-                say(f"sweep: [{k}/{len(todo)}] {p.name}: {status}")
+                except Exception as err:  # a failed task must not lose the others
+                    failures[t.name] = "".join(traceback.format_exception_only(type(err), err)).strip()
+                    status = f"FAILED ({failures[t.name].splitlines()[-1]})"
+                say(f"sweep: [{k}/{len(todo)}] {t.name}: {status}")
         finally:
             client.close()
             if cluster is not None:
                 cluster.close()
-    summary = write_summary(rows, out_dir / "summary.csv")
+    summary = write_summary(rows, out_dir / "summary.csv", columns)
     if failures:
         with atomic_file(out_dir / "failures.csv", what="sweep failures") as tmp:
             with open(tmp, "w", newline="") as fh:
                 w = csv.writer(fh)
-                w.writerow(("packing", "error"))
+                w.writerow(("task", "error"))
                 w.writerows(sorted(failures.items()))
     elif (out_dir / "failures.csv").exists():
         (out_dir / "failures.csv").unlink()
     result = SweepResult(rows=rows, failures=failures, skipped=len(done),
                          seconds=time.perf_counter() - t0, summary_path=summary)
-    if fit and rows:
+    if fit and rows and not scans:
         result.fit_dir = _fit_summary(summary, out_dir / "fit", say)
     return result
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-HELP = "many packings as Dask tasks; DIR/summary.csv"
+HELP = "many packings (or scans) as Dask tasks; DIR/summary.csv"
 DESCRIPTION = """\
 Run every packing of a sweep spec as a task on Dask: a local cluster on this
 machine (--workers, loopback only) or an existing cluster (--scheduler ADDRESS).
@@ -24,6 +24,17 @@ resumes where it stopped. DIR/summary.csv has one row per packing
 (alpha,n,radius,height,seed,phi,L,L_over_R,L_over_H,seconds,path) and is what
 'xraypack fit' reads; the fits of the summary go to DIR/fit/. Failed packings
 are listed in DIR/failures.csv without losing the others (exit status 1).
+
+A spec with 'scans' instead segments many CT stacks, one task each (paths or
+globs relative to the spec; options of 'xraypack segment' in a [segment] table):
+
+    scans = ["scans/*.tif"]
+    [segment]
+    voxel_size = 0.2
+    top_cut = 60.0
+
+Tables go to DIR/scans/<name>.csv; DIR/summary.csv has scan,n_rods,phi,
+container_radius,container_height,rod_length,rod_diameter,seconds,path.
 """
 
 
