@@ -7,7 +7,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-SAMPLE_VOLUMES = ROOT / "sample_volumes"
+#: The bundled sample volumes and true rod tables (package data; named in xraypack.samples).
+SAMPLE_VOLUMES = ROOT / "xraypack" / "data"
 #: Real CT volumes from public repositories (no ground truth), see ../shared/data/README.md.
 SHARED_DATA = ROOT.parent / "shared" / "data" / "real"
 PCL_FIBRES = SHARED_DATA / "pcl-fibre-scaffold-128.tif"

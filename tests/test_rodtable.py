@@ -123,3 +123,15 @@ def test_cli_unknown_command_exit_2():
     out = subprocess.run([sys.executable, "-m", "xraypack", "nonsense"], capture_output=True, text=True)
     assert out.returncode == 2
     assert len(out.stderr.strip().splitlines()) == 1 and "nonsense" in out.stderr
+
+
+def test_written_files_get_the_normal_mode(tmp_path, rng):
+    import os
+    import stat
+
+    mask = os.umask(0o022)
+    try:
+        path = make_table(rng, n=3).write(tmp_path / "rods.csv")
+    finally:
+        os.umask(mask)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o644

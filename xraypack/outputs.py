@@ -17,6 +17,13 @@ from typing import Iterator
 from .errors import InputError
 
 
+def _umask_mode() -> int:
+    """The mode a plain ``open(path, 'w')`` would give a new file (0666 less the umask)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
 def _check_parent(path: Path, what: str) -> None:
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.exists():
@@ -47,6 +54,8 @@ def atomic_file(path: str | os.PathLike, *, what: str = "output") -> Iterator[Pa
     tmp = Path(tmp)
     try:
         yield tmp
+        # mkstemp makes the file private (0600); give it the mode a normal write would.
+        os.chmod(tmp, _umask_mode())
         os.replace(tmp, path)
     finally:
         if tmp.exists():
@@ -69,7 +78,10 @@ def atomic_dir(path: str | os.PathLike, *, what: str = "output folder") -> Itera
     try:
         yield tmp
         path.mkdir(parents=True, exist_ok=True)
+        mode = _umask_mode()
         for item in sorted(tmp.iterdir()):
+            if item.is_file():
+                os.chmod(item, mode)
             dest = path / item.name
             if dest.is_dir() and not item.is_dir():
                 shutil.rmtree(dest)
