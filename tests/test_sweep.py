@@ -111,7 +111,8 @@ def test_sweep_matches_single_runs_and_resumes(tmp_path):
 @pytest.mark.slow
 def test_killed_sweep_loses_no_finished_packing(tmp_path):
     pytest.importorskip("distributed")
-    spec = write_spec(tmp_path / "s.toml", alphas="2, 4, 8", radii="3.0, 4.0", heights="10.0", n=16)
+    # The sweep: 3 alpha x 2 sizes x 2 seeds.
+    spec = write_spec(tmp_path / "s.toml", alphas="1.5, 3, 6", radii="4.0, 5.0", heights="12.0", n=60)
     out = tmp_path / "sweep"
     cmd = [sys.executable, "-m", "xraypack", "sweep", str(spec), "-o", str(out), "--workers", "2", "--no-fit"]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
@@ -126,12 +127,19 @@ def test_killed_sweep_loses_no_finished_packing(tmp_path):
     from xraypack.rodtable import read_rod_table
 
     for path in (out / "packings").glob("*.csv"):  # whatever looks complete is complete
-        assert read_rod_table(path).n == 16
+        assert read_rod_table(path).n == 60
     done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     assert len(read_summary(out / "summary.csv")) == 12
     for name, data in finished.items():
         assert (out / "packings" / name).read_bytes() == data
+    # Every packing of the sweep is the packing a lone run with the same seed gives.
+    import sim
+
+    for row in read_summary(out / "summary.csv")[::5]:
+        alone = sim.jam(float(row["alpha"]), int(row["n"]), radius=float(row["radius"]),
+                        height=float(row["height"]), seed=int(row["seed"]))
+        assert float(row["phi_j"]) == pytest.approx(alone.phi_j, rel=1e-12)
 
 
 def test_scan_sweep_equals_segmenting_each_scan(tmp_path):
