@@ -50,7 +50,7 @@ __all__ = ["RodSlicer", "DEFAULT_N_ETA", "DEFAULT_N_XI"]
 #: Default accuracy knobs (see ``benchmarks/results/analyse.md``).
 DEFAULT_N_ETA = 16
 #: Gauss nodes per panel: one is exact for a cylinder's straight sections.
-DEFAULT_N_XI = {"cylinder": 1, "spherocylinder": 4}
+DEFAULT_N_XI = {"cylinder": 1, "spherocylinder": 6}
 #: (rod, region) pairs per chunk, to bound the memory of the chord arrays.
 _CHUNK = 1024
 _TINY = 1e-300
@@ -64,9 +64,10 @@ class RodSlicer:
     table : RodTable
         The rods; their shape (cylinder or spherocylinder) is used.
     n_eta, n_xi : int, optional
-        Accuracy knobs: planes across each rod, and Gauss nodes per panel of a
-        section (default 1 for cylinders, 4 for spherocylinders). The defaults keep phi in a bin of L/10 within 1e-3 of the
-        exact value.
+        Accuracy knobs: planes across each rod (default 16), and Gauss nodes
+        per panel of a section (default 1 for cylinders, 6 for
+        spherocylinders). The defaults keep phi in a bin of L/10 within 1e-3
+        of the exact value (``benchmarks/results/analyse.md``).
 
     Examples
     --------
