@@ -56,11 +56,21 @@ def test_whole_rods_sum_to_their_volumes(shape, rng):
     e = np.linspace(0, 20, 37)
     tiles = s.total(np.full(36, 1e3), e[:-1], e[1:])
     # each slab has its own quadrature nodes: the sum is exact to the quadrature's accuracy
-    assert tiles.sum() == pytest.approx(n * exact, rel=1e-4)
+    assert tiles.sum() == pytest.approx(n * exact, rel=1e-5)
     # and annuli tiling the plane
     re = np.linspace(0, 12, 23)
     cum = s.total(re, np.zeros(23), np.full(23, 20.0))
     assert cum[-1] == pytest.approx(n * exact, rel=1e-12)
+
+
+def test_sphere_slabs_are_spherical_caps():
+    # a spherocylinder with L = D is a sphere: any axis, slabs cut exact caps
+    for axis in ([0, 0, 1], [1, 0, 0], [0.3, 0.4, 0.8]):
+        t = table([0.2, 0.1, 5.0], axis, length=1.0, shape="spherocylinder")
+        s = RodSlicer(t)
+        for d in (0.1, 0.3, 0.5, 0.8):
+            cap = math.pi * d * d * (1.5 - d) / 3
+            assert s.total([50.0], [5.5 - d], [10.0])[0] == pytest.approx(cap, abs=5e-5 * math.pi / 6)
 
 
 def test_spherocylinder_cap_slab_is_a_spherical_cap():
@@ -70,7 +80,7 @@ def test_spherocylinder_cap_slab_is_a_spherical_cap():
     for d in (0.1, 0.3, 0.5):  # slab 9 - d < z holds a spherical cap of height d
         cap = math.pi * d * d * (3 * 0.5 - d) / 3
         v = s.total([5.0], [9.0 - d], [10.0])[0]
-        assert v == pytest.approx(cap, abs=2e-4 * t.volumes()[0])
+        assert v == pytest.approx(cap, abs=2e-5 * t.volumes()[0])
         v = RodSlicer(t, n_eta=64, n_xi=8).total([5.0], [9.0 - d], [10.0])[0]
         assert v == pytest.approx(cap, rel=1e-3)
     assert s.total([5.0], [0.0], [20.0])[0] == pytest.approx(math.pi * 0.25 * 7 + math.pi / 6, rel=1e-12)
@@ -83,7 +93,7 @@ def test_plane_through_centre_splits_volume_in_halves(axis, shape):
     s = RodSlicer(t)
     below, above = s.total([1e3, 1e3], [-1e3, 6.0], [6.0, 1e3])
     v = t.volumes()[0]
-    assert below == pytest.approx(v / 2, rel=1e-4) and above == pytest.approx(v / 2, rel=1e-4)
+    assert below == pytest.approx(v / 2, rel=2e-5) and above == pytest.approx(v / 2, rel=2e-5)
     assert below + above == pytest.approx(v, rel=1e-4)
 
 
