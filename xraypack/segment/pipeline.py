@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError
-from ..rodtable import RodTable
+from ..rodtable import RodTable, canonical_axes
 from ..volume import Volume, check_voxel_size
 from .binarise import binarise, measure_noise, midpoint_threshold, sample_voxels
 from .container import find_container
@@ -23,7 +23,7 @@ from .distance import distance_map
 from .flood import flood
 from .geometry import rod_geometry
 from .markers import CORE_LEVEL, core_markers, estimate_length, estimate_radius
-from .repair import RodModel, _shape_stats, repair_markers
+from .repair import RodModel, _shape_stats, absorb_fragments, repair_markers
 from .geometry import label_sums, moments_from_sums
 from .topcut import apply_top_cut
 
@@ -218,7 +218,11 @@ def segment_volume(volume, *, rod_diameter=None, rod_length=None, top_cut=None,
         L, L_from = estimate_length(clen, cwid, a, CORE_LEVEL, voxel=0.5 * vmax), "estimated from the rod cores"
     clock.lap("markers", f"{n_cores} cores, core radius {a:.4g} mm, L = {L:.4g} mm ({L_from})")
     grey_crop = _grey_crops(data, brep, mask)
-    if l_hint is None:
+    joined_share = 0.0
+    if l_hint is None and n_cores:
+        rough = RodModel(radius=a, length=L, voxel=vmax, length_known=False)
+        joined_share = float(np.mean(cwid > rough.max_width(CORE_LEVEL)))
+    if l_hint is None and joined_share > 0.05:
         # Without a length hint the first guess (from cores, some of them
         # joined) can be far off: split joined cores on the radius alone, and
         # take the length from the pieces.
@@ -238,14 +242,24 @@ def segment_volume(volume, *, rod_diameter=None, rod_length=None, top_cut=None,
         clock.lap("repair", f"{rrep.debris} debris, {rrep.split} split into {rrep.pieces}, "
                   f"{rrep.merged} merged -> {n_markers} markers")
         # --- flood
-        seeds = moments_from_sums(label_sums(markers, n_markers, spacing=vs))
+        seed_sums = label_sums(markers, n_markers, spacing=vs)
+        seeds = moments_from_sums(seed_sums)
         labels = flood(markers, binary, dist)
         del markers
         clock.lap("flood")
         # --- geometry (starting from the markers' axes)
         a_full = 0.5 * d_hint if d_hint else a / math.sqrt(max(core_fraction, 1e-6))
         geo = rod_geometry(labels, n_markers, spacing=vs, radius_hint=a_full, shape=shape, init=seeds)
-        clock.lap("geometry")
+        labels, n_merged, absorbed, mapping = absorb_fragments(labels, geo, model, spacing=vs)
+        if absorbed:
+            # moment sums are additive: the merged rods' markers are the sums of theirs
+            merged_sums = np.zeros((n_merged, seed_sums.shape[1]))
+            np.add.at(merged_sums, mapping[1:] - 1, seed_sums)
+            seeds = moments_from_sums(merged_sums)
+            n_markers = n_merged
+            geo = rod_geometry(labels, n_markers, spacing=vs, radius_hint=a_full, shape=shape, init=seeds)
+        report["fragments_absorbed"] = absorbed
+        clock.lap("geometry", f"{absorbed} fragments absorbed" if absorbed else "")
         if cores is None:
             break
         # The length estimate is checked against the rods found; if it was
@@ -279,6 +293,13 @@ def segment_volume(volume, *, rod_diameter=None, rod_length=None, top_cut=None,
         report["rod_length_found"] = float(np.median(table.lengths))
         report["rod_diameter_found"] = float(np.median(table.diameters))
     report["rods"] = table.n
+    if table.n:
+        # Dominant orientation: principal axis of the length-weighted order tensor.
+        q = np.einsum("n,ni,nj->ij", table.lengths, table.axes, table.axes) / table.lengths.sum()
+        w, v = np.linalg.eigh(q)
+        report["dominant_axis"] = [float(c) for c in canonical_axes(v[:, -1])[0]]
+        report["dominant_order"] = float(1.5 * w[-1] - 0.5)
+        report["S_vertical"] = float(np.mean(1.5 * table.axes[:, 2] ** 2 - 0.5))
     if cut is not None:
         table = apply_top_cut(table, cut)
         report["top_cut_removed"] = table.meta["top_cut_removed"]

@@ -27,6 +27,7 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
+from .flood import flood
 from .geometry import label_sums, moments_from_sums
 from .markers import CORE_LEVEL, _FACES
 
@@ -81,6 +82,11 @@ class RodModel:
         return np.pi * rc * rc * self.core_length(level) / voxel_volume
 
 
+def _grow(sl):
+    """A bounding box one voxel larger on every side (clipped below at 0; slicing clips above)."""
+    return tuple(slice(max(q.start - 1, 0), q.stop + 1) for q in sl)
+
+
 def _shape_stats(sums):
     """Core length ``sqrt(12 l1)`` and width ``sqrt(2 (l2 + l3))`` and axis per row."""
     mom = moments_from_sums(sums)
@@ -110,7 +116,7 @@ def _recurse(lab, big, dist, grey, origin, lv, model, spacing, vv, grey_level):
     out = []
     objects = ndimage.find_objects(lab)
     for b in big:
-        sl = tuple(slice(max(q.start - 1, 0), q.stop + 1) for q in objects[b])
+        sl = _grow(objects[b])
         off = [q.start for q in sl]
         sub_origin = tuple(o + q for o, q in zip(origin, off))
         g = None if grey is None else grey[sl]
@@ -241,7 +247,7 @@ def repair_markers(markers, n, distance, model: RodModel, *, spacing, level: flo
             if sl is None:
                 continue
             # one voxel of margin so that the crop's distance is the full one
-            sl = tuple(slice(max(s.start - 1, 0), s.stop + 1) for s in sl)
+            sl = _grow(sl)
             crop = markers[sl]
             comp = crop == i + 1
             origin = tuple(s.start for s in sl)
@@ -251,10 +257,15 @@ def repair_markers(markers, n, distance, model: RodModel, *, spacing, level: flo
                 continue
             rep.split += 1
             rep.pieces += len(pieces)
+            # The pieces (cores at a higher level) are regrown over the whole
+            # original core, so that each marker spans its rod's full length.
+            seeds = np.zeros(comp.shape, dtype=np.int32)
+            for p, piece in enumerate(pieces):
+                seeds[piece] = p + 1
+            grown = flood(seeds, comp, np.asarray(distance[sl]))
             crop[comp] = 0
-            for piece in pieces:
-                crop[piece] = next_label
-                next_label += 1
+            crop[grown > 0] = grown[grown > 0] + (next_label - 1)
+            next_label += len(pieces)
         if next_label > n + 1:
             lut = np.concatenate([lut, np.arange(n + 1, next_label, dtype=np.int32)])
             sums = label_sums(markers, next_label - 1, spacing=spacing)
@@ -323,3 +334,60 @@ def _joined_through_material(c0, c1, distance, spacing, model):
     idx = np.clip(idx, 0, np.array(distance.shape) - 1)
     d = distance[idx[:, 0], idx[:, 1], idx[:, 2]]
     return bool(d.min() > 0.4 * model.radius)
+
+
+def absorb_fragments(labels, geo, model: RodModel, *, spacing):
+    """Merge each flooded label much shorter than a rod into the touching rod it continues.
+
+    A fragment (length below half a rod) joins the
+    neighbour it touches whose axis line passes within one radius of the
+    fragment's centre and whose length with the fragment stays within 1.15 L.
+    ``geo`` is the :class:`~.geometry.RodGeometry` of `labels` (image order, mm).
+
+    Returns
+    -------
+    labels : int32 ndarray (relabelled ``1..m``), m : int, merged : int
+    mapping : int32 ndarray, old label -> new label (0 -> 0)
+    """
+    n = len(geo.length)
+    identity = np.arange(n + 1, dtype=np.int32)
+    short = np.flatnonzero((geo.length < 0.5 * model.length) & (geo.n_voxels > 0))
+    if short.size == 0:
+        return labels, n, 0, identity
+    objects = ndimage.find_objects(labels, max_label=n)
+    target = np.arange(n + 1, dtype=np.int32)
+    merged = 0
+    sp = np.asarray(spacing)
+    for i in short:
+        sl = objects[i]
+        if sl is None:
+            continue
+        sl = _grow(sl)
+        crop = labels[sl]
+        me = crop == i + 1
+        shell = ndimage.binary_dilation(me, structure=_FACES) & ~me
+        cand = np.unique(crop[shell])
+        cand = cand[(cand > 0) & (cand != i + 1)] - 1
+        best, best_d = -1, np.inf
+        for j in cand:
+            if j in short:
+                continue
+            d = geo.center[i] - geo.center[j]
+            s = float(d @ geo.axis[j])
+            perp = float(np.linalg.norm(d - s * geo.axis[j]))
+            reach = abs(s) + 0.5 * geo.length[i] + 0.5 * geo.length[j]
+            if perp < model.radius and reach <= 1.15 * model.length and perp < best_d:
+                best, best_d = j, perp
+        if best >= 0:
+            target[i + 1] = best + 1
+            merged += 1
+    if not merged:
+        return labels, n, 0, identity
+    # follow chains, then renumber consecutively
+    for _ in range(3):
+        target = target[target]
+    keep = np.unique(target[1:])
+    new = np.zeros(n + 1, dtype=np.int32)
+    new[keep] = np.arange(1, keep.size + 1, dtype=np.int32)
+    mapping = new[target]
+    return mapping[labels], int(keep.size), merged, mapping
