@@ -146,10 +146,15 @@ def boundary_layer(table: RodTable, profile: Profile, phi_inf: float, slicer: Ro
     sel = d < fit_range
     fit, msg = fit_stretched_exp(d[sel], rel.value[sel], L=L)
     cap = 0.5 * profile.edges[-1]
-    if fit is not None and abs(fit.A) > 0 and fit.length() > 0:
+    # The fitted length means something only where the fit resolves a layer:
+    # an amplitude A at least twice its standard error. Otherwise (no layer, or
+    # too few rods) the default thickness is used and the source says so.
+    if fit is not None and abs(fit.A) > 2.0 * fit.A_err and fit.length() > 0:
         dL, source = min(fit.length(), cap), "fit"
     else:
         dL, source = min(default_delta_L, cap), "default"
+        if fit is not None and not msg:
+            msg = f"no layer resolved: A = {fit.A:.3g} +- {fit.A_err:.2g}"
     # Mean phi of the layer region, from rod volumes (exact shapes).
     if layer in ("bottom", "top"):
         rm = default_r_max(table) if r_max is None else r_max
