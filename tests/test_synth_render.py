@@ -159,6 +159,12 @@ def test_default_grid_conventions():
     gw = default_grid(t, 0.25, wall=1.0)
     assert gw.origin[0] <= -1.0 and gw.upper[0] >= 4.0
     assert (gw.origin[0] / 0.25) == pytest.approx(round(gw.origin[0] / 0.25))
+    # a rod through the floor: less than half a voxel is cut, more extends the grid
+    low = one_rod([0.0, 0.0, 4.0 - 0.3 * 0.25], [0, 0, 1], radius=3.0, height=10.0)
+    assert default_grid(low, 0.25).origin[0] == 0.0
+    render_volume(low, voxel_size=0.25)
+    lower = one_rod([0.0, 0.0, 4.0 - 0.7 * 0.25], [0, 0, 1], radius=3.0, height=10.0)
+    assert default_grid(lower, 0.25).origin[0] == -0.25
 
 
 # ------------------------------------------------------------- packings
@@ -256,6 +262,20 @@ def test_labels_are_rod_containing_voxel_centre(rng):
     assert np.array_equal(lab.reshape(-1), expect)
     # and labelled voxels carry material
     assert vol.data[lab > 0].min() > 0.2  # a centre just inside a rim corner: about 1/4
+
+
+def test_units_are_converted_to_mm():
+    mm = one_rod([0.1, 0.2, 5.0], [0.3, 0.5, 0.8], length=8.0, diameter=1.0)
+    um = RodTable(centers=mm.centers * 1000, axes=mm.axes, lengths=mm.lengths * 1000,
+                  diameters=mm.diameters * 1000, shape="cylinder", container_radius=5000.0,
+                  container_height=10000.0, source="synthetic", units="um")
+    a = render_volume(mm, voxel_size=0.25).data
+    assert np.array_equal(render_volume(um, voxel_size=0.25).data, a)
+    arbitrary = RodTable(centers=mm.centers, axes=mm.axes, lengths=mm.lengths, diameters=mm.diameters,
+                         shape="cylinder", container_radius=5.0, container_height=10.0, source="simulation",
+                         units="arbitrary")
+    with pytest.warns(UserWarning, match="taken as mm"):
+        assert np.array_equal(render_volume(arbitrary, voxel_size=0.25).data, a)
 
 
 # ------------------------------------------------------------- bad input

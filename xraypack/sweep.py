@@ -1,0 +1,381 @@
+"""Sweeps of many packings, or of many scans, as Dask tasks.
+
+A sweep spec (TOML, ``CONTRACT.md`` section 3) lists aspect ratios, container
+sizes, particle numbers and seeds; every combination is one packing, one task.
+Each task writes its own rod table atomically, so a finished packing survives a
+killed worker or a killed sweep, and rerunning the sweep skips it. The summary
+(``summary.csv``) is rebuilt from the rod tables on disk at the end.
+
+Dask is an optional dependency (``pip install xraypack[dask]``); without it
+:func:`run_sweep` raises an :class:`~xraypack.errors.InputError` that says so.
+"""
+
+from __future__ import annotations
+
+import csv
+import itertools
+import math
+import time
+import tomllib
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+from .errors import InputError
+from .outputs import atomic_file
+from .rodtable import read_rod_table
+
+__all__ = ["Packing", "Scan", "read_spec", "read_scan_spec", "run_packing", "run_scan", "run_sweep",
+           "SweepResult", "SUMMARY_COLUMNS", "SCAN_SUMMARY_COLUMNS"]
+
+SUMMARY_COLUMNS = ("alpha", "n", "radius", "height", "seed", "phi", "L", "L_over_R", "L_over_H",
+                   "seconds", "path", "phi_j", "delta")
+SPEC_KEYS = {"alpha", "n", "radius", "height", "seeds", "minimiser"}
+SCAN_KEYS = {"scans", "segment"}
+#: Options of a scan sweep's [segment] table, passed to segment_volume (flip_z to read_volume).
+SEGMENT_OPTIONS = {"voxel_size", "rod_diameter", "rod_length", "top_cut", "container_radius",
+                   "container_center", "shape", "threshold", "denoise", "flip_z"}
+SCAN_SUMMARY_COLUMNS = ("scan", "n_rods", "phi", "container_radius", "container_height",
+                        "rod_length", "rod_diameter", "seconds", "path")
+
+
+@dataclass(frozen=True)
+class Packing:
+    """One packing of a sweep: the arguments of :func:`sim.jam`."""
+
+    alpha: float
+    n: int
+    radius: float
+    height: float
+    seed: int
+    minimiser: str = "cg"
+
+    @property
+    def name(self) -> str:
+        """File stem, unique within a sweep."""
+        return f"alpha{self.alpha:g}_n{self.n}_R{self.radius:g}_H{self.height:g}_seed{self.seed}"
+
+
+def _as_list(spec: dict, key: str, where: str, kind) -> list:
+    if key not in spec:
+        raise InputError(f"{where}: missing key {key!r}")
+    val = spec[key]
+    vals = val if isinstance(val, list) else [val]
+    if not vals:
+        raise InputError(f"{where}: {key!r} is an empty list")
+    out = []
+    for v in vals:
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise InputError(f"{where}: {key!r} value {v!r} is not a number")
+        if kind is int and float(v) != int(v):
+            raise InputError(f"{where}: {key!r} value {v!r} is not a whole number")
+        out.append(kind(v))
+    return out
+
+
+def _load_toml(path: Path, where: str) -> dict:
+    if not path.is_file():
+        raise InputError(f"{where}: no such file")
+    try:
+        return tomllib.loads(path.read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
+        raise InputError(f"{where}: not valid TOML ({err})") from None
+
+
+def is_scan_spec(path) -> bool:
+    """True when the spec lists scans to segment rather than packings to jam."""
+    path = Path(path)
+    return "scans" in _load_toml(path, f"sweep spec {path}")
+
+
+def read_spec(path) -> list[Packing]:
+    """Read a sweep spec and expand it into packings.
+
+    Parameters
+    ----------
+    path : path-like
+        TOML with lists ``alpha``, ``radius``, ``height``, ``seeds`` and ``n``
+        (an integer or a list); optionally ``minimiser`` (``'cg'`` or ``'fire'``).
+
+    Returns
+    -------
+    list of Packing
+        Every combination, in a fixed order.
+    """
+    path = Path(path)
+    where = f"sweep spec {path}"
+    spec = _load_toml(path, where)
+    unknown = sorted(set(spec) - SPEC_KEYS)
+    if unknown:
+        raise InputError(f"{where}: unknown key {unknown[0]!r} (known: {', '.join(sorted(SPEC_KEYS))})")
+    alphas = _as_list(spec, "alpha", where, float)
+    ns = _as_list(spec, "n", where, int)
+    radii = _as_list(spec, "radius", where, float)
+    heights = _as_list(spec, "height", where, float)
+    seeds = _as_list(spec, "seeds", where, int)
+    minimiser = spec.get("minimiser", "cg")
+    if minimiser not in ("cg", "fire"):
+        raise InputError(f"{where}: minimiser {minimiser!r} is not 'cg' or 'fire'")
+    for key, vals in (("alpha", alphas), ("radius", radii), ("height", heights)):
+        if any(not (math.isfinite(v) and v > 0) for v in vals):
+            raise InputError(f"{where}: every {key!r} must be positive")
+    if any(a < 1 for a in alphas):
+        raise InputError(f"{where}: alpha must be >= 1 (spheres), got {min(alphas)}")
+    if any(n < 1 for n in ns):
+        raise InputError(f"{where}: n must be >= 1, got {min(ns)}")
+    return [Packing(a, n, r, h, s, minimiser)
+            for a, n, r, h, s in itertools.product(alphas, ns, radii, heights, seeds)]
+
+
+@dataclass(frozen=True)
+class Scan:
+    """One scan of a scan sweep: a volume and the options of ``xraypack segment``."""
+
+    volume: str
+    options: tuple = ()
+
+    @property
+    def name(self) -> str:
+        p = Path(self.volume)
+        return p.stem if p.is_file() else p.name
+
+
+def read_scan_spec(path) -> list[Scan]:
+    """Read a scan sweep spec: ``scans`` (paths or globs, relative to the spec) and ``[segment]``."""
+    import glob
+
+    path = Path(path)
+    where = f"sweep spec {path}"
+    spec = _load_toml(path, where)
+    unknown = sorted(set(spec) - SCAN_KEYS)
+    if unknown:
+        raise InputError(f"{where}: unknown key {unknown[0]!r} in a scan sweep (known: scans, segment)")
+    pats = spec["scans"] if isinstance(spec["scans"], list) else [spec["scans"]]
+    options = spec.get("segment", {})
+    if not isinstance(options, dict):
+        raise InputError(f"{where}: 'segment' must be a table of segment options")
+    bad = sorted(set(options) - SEGMENT_OPTIONS)
+    if bad:
+        raise InputError(f"{where}: unknown segment option {bad[0]!r} (known: {', '.join(sorted(SEGMENT_OPTIONS))})")
+    found: list[str] = []
+    for pat in pats:
+        if not isinstance(pat, str):
+            raise InputError(f"{where}: scans entry {pat!r} is not a path")
+        full = pat if Path(pat).is_absolute() else str(path.parent / pat)
+        hits = sorted(glob.glob(full))
+        if not hits:
+            raise InputError(f"{where}: scans entry {pat!r} matches no file or folder")
+        found.extend(hits)
+    scans = [Scan(f, tuple(sorted(options.items()))) for f in dict.fromkeys(found)]
+    names = [s.name for s in scans]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise InputError(f"{where}: two scans share the name {dup[0]!r}; their tables would collide")
+    return scans
+
+
+def run_scan(scan: Scan, out_dir) -> dict:
+    """Segment one scan unless its rod table is already on disk; return its summary row."""
+    import time as _time
+
+    from .segment import segment_volume
+    from .volume import read_volume
+
+    out_dir = Path(out_dir)
+    path = out_dir / "scans" / f"{scan.name}.csv"
+    if not path.exists():
+        t0 = _time.perf_counter()
+        opts = dict(scan.options)
+        vol = read_volume(scan.volume, voxel_size=opts.pop("voxel_size", None),
+                          flip_z=bool(opts.pop("flip_z", False)))
+        if "container_center" in opts:
+            opts["container_center"] = tuple(opts["container_center"])
+        res = segment_volume(vol, **opts)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        res.table.with_meta(volume=str(scan.volume), seconds=round(_time.perf_counter() - t0, 3)).write(path)
+    t = read_rod_table(path)
+    return {
+        "scan": str(scan.volume), "n_rods": t.n, "phi": t.packing_fraction(),
+        "container_radius": t.container_radius, "container_height": t.container_height,
+        "rod_length": float(t.median_length) if t.n else float("nan"),
+        "rod_diameter": float(sorted(t.diameters)[t.n // 2]) if t.n else float("nan"),
+        "seconds": float(t.meta.get("seconds", "nan")), "path": str(path.relative_to(out_dir)),
+    }
+
+
+def _summary_row(p: Packing, path: Path, out_dir: Path) -> dict:
+    table = read_rod_table(path)
+    meta = table.meta
+    L = float(meta.get("L", table.median_length))
+    return {
+        "alpha": p.alpha, "n": p.n, "radius": p.radius, "height": p.height, "seed": p.seed,
+        "phi": float(meta.get("phi", table.packing_fraction())),
+        "L": L, "L_over_R": L / p.radius, "L_over_H": L / p.height,
+        "seconds": float(meta.get("seconds", "nan")),
+        "path": str(path.relative_to(out_dir)),
+        "phi_j": float(meta.get("phi_j", "nan")),
+        "delta": float(meta.get("delta", "nan")),
+    }
+
+
+def run_packing(p: Packing, out_dir) -> dict:
+    """Jam one packing unless its rod table is already on disk; return its summary row.
+
+    The rod table is written atomically, so a table that exists is complete.
+    """
+    out_dir = Path(out_dir)
+    path = out_dir / "packings" / f"{p.name}.csv"
+    if not path.exists():
+        import sim
+
+        result = sim.jam(p.alpha, p.n, radius=p.radius, height=p.height, seed=p.seed,
+                         minimiser=p.minimiser)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        result.table.write(path)
+    return _summary_row(p, path, out_dir)
+
+
+@dataclass
+class SweepResult:
+    """What a sweep produced."""
+
+    rows: list[dict]
+    failures: dict[str, str] = field(default_factory=dict)
+    skipped: int = 0
+    seconds: float = 0.0
+    summary_path: Path | None = None
+    fit_dir: Path | None = None
+
+
+def _client(workers: int, scheduler: str | None):
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:
+        raise InputError("xraypack sweep: needs Dask; install it with pip install 'xraypack[dask]'") from None
+    if scheduler:
+        try:
+            return Client(scheduler, timeout="10s"), None
+        except (OSError, TimeoutError) as err:
+            raise InputError(f"--scheduler {scheduler}: cannot connect ({err})") from None
+    if workers < 1:
+        raise InputError(f"--workers must be >= 1, got {workers}")
+    # Loopback only; one thread per worker: each packing is single-threaded-heavy Numba.
+    import logging
+
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                           host="127.0.0.1", dashboard_address="127.0.0.1:0",
+                           silence_logs=logging.WARNING)
+    return Client(cluster), cluster
+
+
+def write_summary(rows: list[dict], path: Path, columns=SUMMARY_COLUMNS) -> Path:
+    """Write ``summary.csv`` (one row per task, `columns`) atomically, in a fixed order."""
+    rows = sorted(rows, key=lambda r: tuple(str(r[c]) if isinstance(r[c], str) else r[c]
+                                            for c in columns[:5]))
+    with atomic_file(path, what="sweep summary") as tmp:
+        with open(tmp, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(columns)
+            for r in rows:
+                w.writerow([repr(r[c]) if isinstance(r[c], float) else r[c] for c in columns])
+    return path
+
+
+def run_sweep(spec_path, out_dir, *, workers: int = 2, scheduler: str | None = None,
+              fit: bool = True, progress: Callable[[str], None] | None = None) -> SweepResult:
+    """Run every task of a sweep spec on Dask and write ``out_dir/summary.csv``.
+
+    A spec with ``alpha``, ``radius``, ``height``, ``n`` and ``seeds`` jams
+    every combination (:func:`read_spec`); a spec with ``scans`` segments every
+    scan (:func:`read_scan_spec`).
+
+    Parameters
+    ----------
+    spec_path : path-like
+        The TOML sweep spec.
+    out_dir : path-like
+        Gets one rod table per task (``packings/*.csv`` or ``scans/*.csv``),
+        ``summary.csv``, ``failures.csv`` when a task failed, and for packings
+        ``fit/`` (the boundary-layer fits of the summary) where the sweep has
+        enough container sizes.
+    workers : int
+        Local cluster size (ignored with `scheduler`).
+    scheduler : str, optional
+        Address of an existing Dask scheduler, e.g. ``tcp://10.0.0.5:8786``.
+    fit : bool
+        Fit the summary of packings at the end.
+    progress : callable, optional
+        Called with one line of progress text at a time.
+    """
+    t0 = time.perf_counter()
+    say = progress or (lambda s: None)
+    scans = is_scan_spec(spec_path)
+    if scans:
+        tasks, folder, func, columns, what = read_scan_spec(spec_path), "scans", run_scan, SCAN_SUMMARY_COLUMNS, "scans"
+    else:
+        tasks, folder, func, columns, what = read_spec(spec_path), "packings", run_packing, SUMMARY_COLUMNS, "packings"
+    out_dir = Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise InputError(f"output folder {out_dir}: exists and is not a folder")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    done = [t for t in tasks if (out_dir / folder / f"{t.name}.csv").exists()]
+    todo = [t for t in tasks if t not in done]
+    rows = [func(t, out_dir) for t in done]  # reads the finished tables only
+    failures: dict[str, str] = {}
+    say(f"sweep: {len(tasks)} {what}, {len(done)} already complete, {len(todo)} to run")
+    if todo:
+        from distributed import as_completed
+
+        client, cluster = _client(workers, scheduler)
+        try:
+            futures = {client.submit(func, t, str(out_dir), key=f"xraypack-{t.name}", pure=False): t
+                       for t in todo}
+            for k, fut in enumerate(as_completed(futures), start=1):
+                t = futures[fut]
+                try:
+                    rows.append(fut.result())
+                    status = "done"
+                except Exception as err:  # a failed task must not lose the others
+                    failures[t.name] = "".join(traceback.format_exception_only(type(err), err)).strip()
+                    status = f"FAILED ({failures[t.name].splitlines()[-1]})"
+                say(f"sweep: [{k}/{len(todo)}] {t.name}: {status}")
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    summary = write_summary(rows, out_dir / "summary.csv", columns)
+    if failures:
+        with atomic_file(out_dir / "failures.csv", what="sweep failures") as tmp:
+            with open(tmp, "w", newline="") as fh:
+                w = csv.writer(fh)
+                w.writerow(("task", "error"))
+                w.writerows(sorted(failures.items()))
+    elif (out_dir / "failures.csv").exists():
+        (out_dir / "failures.csv").unlink()
+    result = SweepResult(rows=rows, failures=failures, skipped=len(done),
+                         seconds=time.perf_counter() - t0, summary_path=summary)
+    if fit and rows and not scans:
+        result.fit_dir = _fit_summary(summary, out_dir / "fit", say)
+    return result
+
+
+def _fit_summary(summary: Path, fit_dir: Path, say) -> Path | None:
+    """Fit the boundary-layer model to the summary, where the sweep allows it."""
+    try:
+        from .analyse import fits
+    except ImportError:
+        say("sweep: the fits module is not available; skipping the fit")
+        return None
+    err = None
+    for model in ("both", "iso"):  # the two-step fit needs several heights; iso does not
+        try:
+            fits.write_fits(fits.fit_phi_file(summary, model=model), fit_dir)
+            break
+        except InputError as e:
+            err = e
+    else:
+        say(f"sweep: no fit ({err})")
+        return None
+    say(f"sweep: fit written to {fit_dir}")
+    return fit_dir
