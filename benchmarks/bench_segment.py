@@ -1,6 +1,7 @@
 """Segmentation benchmark: accuracy, run time and peak memory of ``segment_volume``.
 
 Scenes are dense layered packings of alpha = 8 rods (``tests/test_segment_scenes.py``)
+and a jammed packing of the simulator (``tests/data/jammed_alpha8_150.csv``),
 rendered with ``xraypack.synth.render_volume`` (partial volume), a Gaussian
 point-spread function and Gaussian noise at a contrast-to-noise ratio. Every
 case is segmented in a fresh process (so that its peak memory is its own) and
@@ -30,20 +31,20 @@ OUT = ROOT / "benchmarks" / "out"
 D, L = 3.2, 25.6  # the paper's rods, mm (alpha = 8)
 
 
-def _segment_child(path, vs, q):
+def _segment_child(path, vs, q, shape_model="cylinder"):
     from xraypack.segment import segment_volume
     from xraypack.volume import Volume
 
     data = np.load(path, mmap_mode="r")
     t0 = time.perf_counter()
-    res = segment_volume(Volume(data, (vs,) * 3))
+    res = segment_volume(Volume(data, (vs,) * 3), shape=shape_model)
     dt = time.perf_counter() - t0
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2  # GiB (ru_maxrss in KiB)
     res.table.write(str(path) + ".rods.csv")
     q.put((dt, peak, res.timings))
 
 
-def run_case(name, table, vs, *, blur=1.5, cnr=4.0, shape=None, seed=0):
+def run_case(name, table, vs, *, blur=1.5, cnr=4.0, shape=None, seed=0, shape_model="cylinder"):
     from test_segment_scenes import ct
 
     from xraypack.compare import match_rods
@@ -64,7 +65,7 @@ def run_case(name, table, vs, *, blur=1.5, cnr=4.0, shape=None, seed=0):
     del vol
     ctx = mp.get_context("spawn")
     q = ctx.Queue()
-    p = ctx.Process(target=_segment_child, args=(str(path), vs, q))
+    p = ctx.Process(target=_segment_child, args=(str(path), vs, q, shape_model))
     p.start()
     dt, peak, timings = q.get()
     p.join()
@@ -115,6 +116,11 @@ def main():
 
     add(run_case("speed_172", small, 0.2, shape=(376, 239, 239)))
     if not args.quick:
+        from xraypack.rodtable import read_rod_table
+
+        jammed = read_rod_table(ROOT / "tests" / "data" / "jammed_alpha8_150.csv")
+        for f in (1, 2):
+            add(run_case(f"jammed_ds{f}", jammed, 0.2 * f, shape_model="spherocylinder"))
         for f in (1, 2, 3):
             add(run_case(f"dense_ds{f}", dense, 0.2 * f))
         for blur in (0.5, 1.5, 2.5):

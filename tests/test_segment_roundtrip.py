@@ -174,3 +174,25 @@ def test_top_cut_in_the_pipeline_matches_the_exact_rule():
     m = match_rods(expect, res.table)
     # rods within a voxel of the cut may go either way
     assert abs(res.table.n - expect.n) <= 2 and m.n_matched >= expect.n - 2
+
+
+#: A jammed packing from the simulator (150 spherocylinders, alpha 8, phi 0.41), in mm.
+JAMMED = __import__("pathlib").Path(__file__).parent / "data" / "jammed_alpha8_150.csv"
+
+
+def test_jammed_packing_at_16_voxels_per_diameter_meets_the_targets():
+    from test_segment_scenes import ct as scan
+
+    from xraypack.rodtable import read_rod_table
+
+    t = read_rod_table(JAMMED)
+    vs = t.diameters[0] / 16
+    n = int(np.ceil(2 * t.container_radius / vs)) + 4
+    frac = render_volume(t, voxel_size=vs, shape=(int(np.ceil(t.container_height / vs)), n, n)).data
+    res = segment_volume(Volume(scan(frac), (vs,) * 3), shape="spherocylinder")
+    s = match_rods(t, res.table).summary(vs)
+    # the targets (blur 1.5 voxels, CNR 4)
+    assert s["recall"] >= 0.99 and s["precision"] >= 0.99, s
+    assert s["center_median_vox"] <= 0.3 and s["center_p95_vox"] <= 1.0, s
+    assert s["axis_median_deg"] <= 0.2 and s["axis_p95_deg"] <= 1.0, s
+    assert s["length_median_rel"] <= 0.01, s

@@ -221,7 +221,8 @@ def segment_volume(volume, *, rod_diameter=None, rod_length=None, top_cut=None,
     joined_share = 0.0
     if l_hint is None and n_cores:
         rough = RodModel(radius=a, length=L, voxel=vmax, length_known=False)
-        joined_share = float(np.mean(cwid > rough.max_width(CORE_LEVEL)))
+        # share of the core volume in joined cores (a few big ones matter, crumbs do not)
+        joined_share = float(sums[cwid > rough.max_width(CORE_LEVEL), 0].sum() / max(sums[:, 0].sum(), 1.0))
     if l_hint is None and joined_share > 0.05:
         # Without a length hint the first guess (from cores, some of them
         # joined) can be far off: split joined cores on the radius alone, and
