@@ -292,8 +292,19 @@ class _Demo:
                  "length_median_rel": "length error, median |found/true - 1|", "length_bias_rel": "length bias, median (found/true - 1)",
                  "diameter_median_rel": "diameter error, median |found/true - 1|",
                  "diameter_bias_rel": "diameter bias, median (found/true - 1)"}
-        rec.tables.append(Table(["quantity", "value"], [[names.get(k, k), v] for k, v in summary.items()],
-                                caption="found rods against the sample's true rods"))
+        rows = [[names.get(k, k), v] for k, v in summary.items()]
+        if match.n_matched:
+            import numpy as np
+
+            # A frame error (container axis or floor misplaced) moves every rod alike: show it apart.
+            d = found.centers[match.found_index] - truth.centers[match.truth_index]
+            offset = d.mean(axis=0)
+            rest = np.linalg.norm(d - offset, axis=1)
+            summary.update(offset_x=float(offset[0]), offset_y=float(offset[1]), offset_z=float(offset[2]),
+                           center_median_after_offset=float(np.median(rest)))
+            rows += [["mean offset found - true (x, y, z) (mm)", ", ".join(f"{v:.3g}" for v in offset)],
+                     ["centre error after removing the mean offset, median (mm)", float(np.median(rest))]]
+        rec.tables.append(Table(["quantity", "value"], rows, caption="found rods against the sample's true rods"))
         lines = ["quantity,value"] + [f"{k},{v!r}" for k, v in summary.items()]
         (self.work / "accuracy.csv").write_text("\n".join(lines) + "\n")
         rec.files.append(("accuracy.csv", "the accuracy numbers"))
