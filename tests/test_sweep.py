@@ -111,7 +111,8 @@ def test_sweep_matches_single_runs_and_resumes(tmp_path):
 @pytest.mark.slow
 def test_killed_sweep_loses_no_finished_packing(tmp_path):
     pytest.importorskip("distributed")
-    spec = write_spec(tmp_path / "s.toml", alphas="2, 4, 8", radii="3.0, 4.0", heights="10.0", n=16)
+    # The sweep: 3 alpha x 2 sizes x 2 seeds.
+    spec = write_spec(tmp_path / "s.toml", alphas="1.5, 3, 6", radii="4.0, 5.0", heights="12.0", n=60)
     out = tmp_path / "sweep"
     cmd = [sys.executable, "-m", "xraypack", "sweep", str(spec), "-o", str(out), "--workers", "2", "--no-fit"]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
@@ -126,9 +127,56 @@ def test_killed_sweep_loses_no_finished_packing(tmp_path):
     from xraypack.rodtable import read_rod_table
 
     for path in (out / "packings").glob("*.csv"):  # whatever looks complete is complete
-        assert read_rod_table(path).n == 16
+        assert read_rod_table(path).n == 60
     done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     assert len(read_summary(out / "summary.csv")) == 12
     for name, data in finished.items():
         assert (out / "packings" / name).read_bytes() == data
+    # Every packing of the sweep is the packing a lone run with the same seed gives.
+    import sim
+
+    for row in read_summary(out / "summary.csv")[::5]:
+        alone = sim.jam(float(row["alpha"]), int(row["n"]), radius=float(row["radius"]),
+                        height=float(row["height"]), seed=int(row["seed"]))
+        assert float(row["phi_j"]) == pytest.approx(alone.phi_j, rel=1e-12)
+
+
+def test_scan_sweep_equals_segmenting_each_scan(tmp_path):
+    pytest.importorskip("distributed")
+    import shutil
+
+    from xraypack.rodtable import read_rod_table
+    from xraypack.samples import SAMPLE_ALPHA4
+    from xraypack.segment import segment_volume
+    from xraypack.volume import read_volume
+
+    scans = tmp_path / "scans_in"
+    scans.mkdir()
+    for name in ("a.tif", "b.tif"):
+        shutil.copy(SAMPLE_ALPHA4, scans / name)
+    spec = tmp_path / "scans.toml"
+    spec.write_text('scans = ["scans_in/*.tif"]\n[segment]\ntop_cut = 30.0\n')
+    from xraypack.sweep import SCAN_SUMMARY_COLUMNS, run_sweep
+
+    result = run_sweep(spec, tmp_path / "out", workers=1)
+    assert not result.failures and len(result.rows) == 2
+    rows = read_summary(tmp_path / "out" / "summary.csv")
+    assert tuple(rows[0]) == SCAN_SUMMARY_COLUMNS
+    direct = segment_volume(read_volume(scans / "a.tif"), top_cut=30.0).table
+    for name in ("a", "b"):
+        found = read_rod_table(tmp_path / "out" / "scans" / f"{name}.csv")
+        assert found.n == direct.n and found.container_height == 30.0
+        assert found.centers == pytest.approx(direct.centers, abs=1e-12)
+
+
+def test_scan_spec_errors(tmp_path):
+    from xraypack.sweep import read_scan_spec
+
+    spec = tmp_path / "s.toml"
+    spec.write_text('scans = ["nothing/*.tif"]\n')
+    with pytest.raises(InputError, match="matches no file"):
+        read_scan_spec(spec)
+    spec.write_text('scans = ["*.toml"]\n[segment]\ncolour = 1\n')
+    with pytest.raises(InputError, match="unknown segment option 'colour'"):
+        read_scan_spec(spec)
