@@ -246,6 +246,12 @@ def find_container(data, spacing, threshold, *, radius=None, center=None, n_slab
             v = np.asarray(data[k])[disk]
             prof[i] = (v > threshold).mean()
             low[i] = np.percentile(v, 10)
+        # The floor is the lowest run of nearly full slices; the scan may start
+        # with a little air below it (slices mostly empty), which is skipped
+        # when it is at most a quarter of the volume.
+        k0 = int(np.argmax(prof >= 0.85)) if (prof >= 0.85).any() else -1
+        if 0 < k0 <= ks.size // 4 and prof[0] < 0.5:
+            prof, low, ks = prof[k0:], low[k0:], ks[k0:]
         if prof[0] >= 0.85 and (prof < 0.8).any():
             # Sub-voxel: the 10th percentile of each slice is material on the
             # floor and air anywhere in the packing (rods lying on the floor
