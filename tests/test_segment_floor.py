@@ -27,3 +27,21 @@ def test_floor_found_with_air_below(margin):
     below = round((floor + margin) / 0.2) * 0.2
     assert c.floor_found
     assert c.floor == pytest.approx(below, abs=0.1)  # half a voxel
+
+
+def test_wall_found_around_a_dense_bed_of_vertical_rods():
+    # Vertical rods on a square lattice fill about half of every slab's pixels
+    # through the whole slab: the wall must still be told from a floor slab.
+    R, d, pitch = 6.0, 1.6, 1.75
+    g = np.arange(-R, R + 1e-9, pitch)
+    xx, yy = np.meshgrid(g, g)
+    keep = np.hypot(xx, yy) < R - 0.5 * d - 0.05
+    n = int(keep.sum())
+    table = RodTable(centers=np.c_[xx[keep], yy[keep], np.full(n, 4.5)], axes=[[0, 0, 1]] * n,
+                     lengths=[8.0] * n, diameters=[d] * n, shape="cylinder", container_radius=R,
+                     container_height=10.0, source="synthetic")
+    vol = render_ct(table, voxel_size=0.2, wall=1.0, margin=0.4, blur=0.8, cnr=6, seed=4)
+    data = np.asarray(vol.data)
+    c = find_container(data, vol.voxel_size, midpoint_threshold(data))
+    assert c.wall_found
+    assert c.radius == pytest.approx(R, abs=0.2)  # one voxel (rods on a lattice hide the inner edge)

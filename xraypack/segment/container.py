@@ -167,8 +167,11 @@ def _ring_fit(frac, spacing_yx):
     k = int(below[-1]) + 1
     f0, f1 = prof[k - 1], prof[k]
     r_in = float(centres[k - 1] + (level - f0) / (f1 - f0) * step) if f1 != f0 else float(centres[k])
+    # A slab in the floor is foreground everywhere inside; a packing is not,
+    # even of vertical rods that fill a pixel through the whole slab (at most
+    # the packing fraction, < 0.75, of the pixels).
     inside = rr < 0.85 * r_in
-    if not inside.any() or ring[inside].mean() > 0.2:
+    if not inside.any() or ring[inside].mean() > 0.8:
         return None
     return cy, cx, r_in, rms
 
