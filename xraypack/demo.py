@@ -183,7 +183,8 @@ class _Demo:
         table.write(self.work / "rods.csv")
         cont = result.report.get("container", {})
         # Table frame = volume corner frame shifted by the container axis and floor the segmentation found.
-        origin = (-float(cont.get("floor", 0.0)), -float(cont.get("center_y", 0.0)), -float(cont.get("center_x", 0.0)))
+        keys = ("floor", "center_y", "center_x")
+        origin = tuple(-float(cont[k]) for k in keys) if all(k in cont for k in keys) else None
         self.ctx.update(table=table, labels=result.labels, seg=result, origin_mm=origin)
         rec.numbers.update({"rods found": table.n, "phi (rod volume / container volume)": table.packing_fraction(),
                             "container radius (mm)": table.container_radius,
@@ -246,7 +247,7 @@ class _Demo:
         rec.commands.append(f"xraypack render {_q(rods)} -o {_q(self.final / 'render_cutaway.png')} "
                             "--color-by height --camera side --cutaway")
         region = self._label_region()
-        if region is not None:
+        if region is not None and self.ctx["origin_mm"] is not None:
             render.render_labels_png(self.ctx["labels"], self.ctx["voxel_size"], self.work / "labels_region.png",
                                      origin_mm=self.ctx["origin_mm"], region_mm=region)
             rec.figures.append(("labels_region.png", "segmented labels as surfaces, central region "
@@ -264,8 +265,18 @@ class _Demo:
         zc = 0.5 * table.container_height
         return ((zc - side, zc + side), (-side, side), (-side, side))
 
+    def _origin(self):
+        if self.ctx["origin_mm"] is None:
+            raise StageUnavailable("stage segcheck not available: the segmentation result does not report its "
+                                   "container floor and axis "
+                                   "(report['container'] floor, center_y, center_x), so the volume cannot be "
+                                   "placed in the rod table's frame")
+        return self.ctx["origin_mm"]
+
     def segcheck(self, rec: StageRecord) -> None:
         from .figures.segcheck import segmentation_check_figure
+
+        self._origin()
 
         rec.numbers["corner of voxel (0, 0, 0), (z0, y0, x0) mm"] = ", ".join(f"{v:.4g}" for v in self.ctx["origin_mm"])
         segmentation_check_figure(self.ctx["volume_data"], self.ctx["labels"], self.ctx["table"],
