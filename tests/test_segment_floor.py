@@ -45,3 +45,22 @@ def test_wall_found_around_a_dense_bed_of_vertical_rods():
     c = find_container(data, vol.voxel_size, midpoint_threshold(data))
     assert c.wall_found
     assert c.radius == pytest.approx(R, abs=0.2)  # one voxel (rods on a lattice hide the inner edge)
+
+
+def test_denoise_decision_protects_the_core_level():
+    # CNR 10: the midpoint is safe (flip 3e-7) but the core level at 3/4 of the
+    # contrast is not (flip 6e-3), and the rod cores would fall to pieces.
+    from xraypack.segment.binarise import NoiseEstimate, binarise
+
+    rng = np.random.default_rng(0)
+    data = np.zeros((40, 40, 40), np.float32)
+    data[:, 10:30, 10:30] = 1.0
+    data += rng.normal(0, 0.1, data.shape).astype(np.float32)
+    est = NoiseEstimate(sigma=0.1, contrast=1.0, cnr=10.0, threshold=0.5)
+    assert est.flip_fraction < 1e-6 and est.flip_fraction_at(0.75) > 1e-3
+    _, rep = binarise(data, denoise="auto")
+    assert rep.denoise_sigma == 0.0
+    _, core, rep = binarise(data, denoise="auto", core_level=0.75)
+    assert rep.denoise_sigma > 0
+    # After smoothing the core is whole: no holes in the block's interior.
+    assert core[5:35, 13:27, 13:27].all()

@@ -101,7 +101,9 @@ def match_rods(truth: RodTable, found: RodTable, *, gate: float | None = None) -
     Match
     """
     if truth.units != found.units:
-        raise InputError(f"rod tables: units differ ({truth.units!r} and {found.units!r})")
+        # Compare in mm: known length units are converted, a non-length unit
+        # (the simulator's 'arbitrary') is taken as mm with a warning.
+        truth, found = truth.in_mm(), found.in_mm()
     if gate is None:
         gate = 0.25 * truth.median_length if truth.n else 1.0
     if not (np.isfinite(gate) and gate > 0):

@@ -251,6 +251,37 @@ class RodTable:
             columns={k: v[idx] for k, v in self.columns.items()}, meta=dict(self.meta),
         )
 
+    def in_mm(self) -> "RodTable":
+        """The table with every length in mm.
+
+        Known length units (``um``, ``cm``, ``m``, ...) are converted; a unit
+        that is not a length (the simulator's default ``arbitrary``) is taken
+        as mm, with a warning. A table already in mm is returned as it is.
+        """
+        import warnings
+
+        from .volume import UNIT_TO_MM
+
+        unit = str(self.units).strip().lower()
+        if unit == "mm":
+            return self
+        scale = UNIT_TO_MM.get(unit)
+        if scale is None:
+            warnings.warn(f"rod table: units {self.units!r} are not a length; taken as mm", stacklevel=2)
+            return replace(self, units="mm", meta=dict(self.meta, units_taken_as_mm=self.units))
+        meta = dict(self.meta)
+        for key in ("box_size", "top_cut", "voxel_size"):
+            if key in meta:
+                try:
+                    meta[key] = float(meta[key]) * scale
+                except (TypeError, ValueError):
+                    pass
+        return replace(
+            self, centers=self.centers * scale, lengths=self.lengths * scale,
+            diameters=self.diameters * scale, container_radius=self.container_radius * scale,
+            container_height=self.container_height * scale, units="mm", meta=meta,
+        )
+
     def with_meta(self, **kwargs) -> "RodTable":
         """A copy with metadata keys added or replaced."""
         meta = dict(self.meta)

@@ -59,9 +59,17 @@ class NoiseEstimate:
     @property
     def flip_fraction(self) -> float:
         """Fraction of voxels that noise moves across a mid-way threshold."""
+        return self.flip_fraction_at(0.5)
+
+    def flip_fraction_at(self, level: float) -> float:
+        """Fraction of voxels that noise moves across ``air + level * contrast``.
+
+        The nearer class is ``min(level, 1 - level)`` of the contrast away.
+        """
         if not math.isfinite(self.cnr):
             return 0.0
-        return float(0.5 * special.erfc(self.cnr / 2 / math.sqrt(2)))
+        margin = min(level, 1.0 - level) * self.cnr
+        return float(0.5 * special.erfc(margin / math.sqrt(2)))
 
 
 def _otsu(values):
@@ -205,12 +213,19 @@ def binarise(data, mask=None, *, method: str = "midpoint", denoise="auto", where
     noise = measure_noise(data, mask, where=where)
     sigma = 0.0
     if denoise == "auto":
-        if noise.flip_fraction > MAX_FLIP:
+        # Every threshold used must be safe from noise: the midpoint, and the
+        # core level (nearer the material peak, so it needs a higher CNR).
+        levels = [0.5] + ([core_level] if core_level is not None else [])
+        level = min(levels, key=lambda v: min(v, 1.0 - v))
+        flip = noise.flip_fraction_at(level)
+        if flip > MAX_FLIP:
+            # Aim at the CNR that keeps that level's flips below MAX_FLIP, at least TARGET_CNR.
+            need = max(TARGET_CNR, float(special.erfcinv(2 * MAX_FLIP)) * math.sqrt(2) / min(level, 1 - level))
             # 3-D Gaussian of sigma s divides white noise by (4 pi)^(3/4) s^(3/2).
-            s = (TARGET_CNR / noise.cnr / (4 * math.pi) ** 0.75) ** (2 / 3)
+            s = (need / noise.cnr / (4 * math.pi) ** 0.75) ** (2 / 3)
             sigma = float(min(max(s, 0.7), 3.0))
             decision = (f"denoised: measured CNR {noise.cnr:.1f} would misclassify "
-                        f"{noise.flip_fraction:.1e} of voxels; Gaussian sigma {sigma:.2f} voxel")
+                        f"{flip:.1e} of voxels at the {level:g} level; Gaussian sigma {sigma:.2f} voxel")
         else:
             decision = f"not denoised: measured CNR {noise.cnr:.1f} is enough"
     elif denoise is False or denoise is None or denoise == 0:

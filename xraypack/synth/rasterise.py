@@ -110,27 +110,8 @@ def label_dtype(n_rods: int):
 
 
 def table_in_mm(table: RodTable) -> RodTable:
-    """The table with lengths in mm: known length units are converted, others taken as mm.
-
-    A table in another unit (``um``, ``cm``, ...; :data:`xraypack.volume.UNIT_TO_MM`)
-    is scaled; a table whose unit is not a length (the simulator's default
-    ``arbitrary``) is rendered as if in mm, with a warning.
-    """
-    unit = str(table.units).strip().lower()
-    if unit == "mm":
-        return table
-    scale = UNIT_TO_MM.get(unit)
-    if scale is None:
-        warnings.warn(f"rod table: units {table.units!r} are not a length; taken as mm", stacklevel=3)
-        return table
-    meta = dict(table.meta)
-    if "box_size" in meta:
-        meta["box_size"] = float(meta["box_size"]) * scale
-    return RodTable(centers=table.centers * scale, axes=table.axes, lengths=table.lengths * scale,
-                    diameters=table.diameters * scale, shape=table.shape,
-                    container_radius=table.container_radius * scale,
-                    container_height=table.container_height * scale, source=table.source, units="mm",
-                    ids=table.ids, meta=meta, columns=table.columns)
+    """The table with lengths in mm (:meth:`xraypack.rodtable.RodTable.in_mm`)."""
+    return table.in_mm()
 
 
 def check_rods(table: RodTable, grid: Grid | None = None) -> None:
