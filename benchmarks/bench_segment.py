@@ -96,13 +96,29 @@ def print_row(row, header=False):
     print(" | ".join(f.format(row[c]) for c, f in COLS), flush=True)
 
 
+def replot():
+    """Redraw the plots from benchmarks/out/segment.csv."""
+    with open(OUT / "segment.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    for r in rows:
+        for k, v in r.items():
+            try:
+                r[k] = float(v)
+            except ValueError:
+                pass
+    _plots(rows)
+
+
 def main():
     from test_segment_scenes import layered
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="only the speed-target case")
     ap.add_argument("--large", action="store_true", help="also the paper's large container (630 x 630 x 370)")
+    ap.add_argument("--replot", action="store_true", help="only redraw the plots from segment.csv")
     args = ap.parse_args()
+    if args.replot:
+        return replot()
     small = layered(radius=22.4, height=75.2, diameter=D, length=L, n=172, seed=1)
     dense = layered(radius=22.4, height=75.2, diameter=D, length=L, seed=1)
     rows = []
@@ -153,11 +169,11 @@ def _plots(rows):
     ax[0].plot(x, [r["precision"] for r in ds], "s-", label="precision")
     ax[0].set_xlabel("voxels per diameter")
     ax[0].legend()
-    ax[1].plot(x, [r["centre_med_vox"] * 0.2 * 3 / r["vox_per_D"] * r["vox_per_D"] / 3 for r in ds], "o-",
-               label="centre median (voxel)")
+    ax[1].plot(x, [r["centre_med_vox"] for r in ds], "o-", label="centre median (voxel)")
     ax[1].plot(x, [r["axis_med_deg"] for r in ds], "s-", label="axis median (deg)")
     ax[1].plot(x, [r["length_med_pct"] for r in ds], "^-", label="length median (%)")
     ax[1].set_xlabel("voxels per diameter")
+    ax[1].set_yscale("log")
     ax[1].legend()
     ax[2].plot(x, [r["seconds"] for r in ds], "o-")
     ax[2].set_xlabel("voxels per diameter")
@@ -165,6 +181,7 @@ def _plots(rows):
     fig.suptitle("Error and run time against downsampling (blur 1.5 voxel, CNR 4)")
     fig.tight_layout()
     fig.savefig(OUT / "segment_downsampling.png", dpi=120)
+    plt.close(fig)
     bn = [r for r in rows if r["case"].startswith("dense_b")] + [r for r in rows if r["case"] == "dense_ds1"]
     fig, ax = plt.subplots(1, 2, figsize=(9, 3.6))
     for blur in sorted({r["blur"] for r in bn}):
