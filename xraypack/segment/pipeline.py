@@ -60,11 +60,21 @@ class SegmentResult:
 
 
 class _Clock:
+    """Times stages; with `verbose`, one line per stage on stderr (and, on big
+    volumes, a "stage ..." line when a stage starts, overwritten on a terminal)."""
+
     def __init__(self, verbose, progress):
         self.t = time.perf_counter()
         self.timings = {}
         self.verbose = verbose
         self.progress = progress
+        self.big = False
+
+    def begin(self, stage):
+        if self.verbose and self.big:
+            end = "\r" if sys.stderr.isatty() else "\n"
+            sys.stderr.write(f"segment: {stage:<10} ...{end}")
+            sys.stderr.flush()
 
     def lap(self, stage, note=""):
         now = time.perf_counter()
@@ -166,6 +176,8 @@ def segment_volume(volume, *, rod_diameter=None, rod_length=None, top_cut=None,
             raise InputError(f"container_center: expected two numbers (x, y) in mm, got {container_center!r}")
         center_yx = (float(cc[1]), float(cc[0]))
     report: dict = {"shape": list(data.shape), "voxel_size": list(vs), "rod_shape": shape}
+    clock.big = data.size > 20_000_000
+    clock.begin("container")
 
     # --- container
     noise0 = measure_noise(data, where=where)
@@ -186,12 +198,14 @@ def segment_volume(volume, *, rod_diameter=None, rod_length=None, top_cut=None,
         _check_hints(d_hint, l_hint, cont.radius, height)
 
     # --- binarise
+    clock.begin("binarise")
     binary, core, brep = binarise(data, None if mask is None else np.asarray(mask), method=threshold,
                                   denoise=denoise, where=where, core_level=CORE_GREY)
     report["binarise"] = brep.as_dict()
     clock.lap("binarise", brep.decision)
 
     # --- distance transform
+    clock.begin("distance")
     # The distance map of the core binary (above 3/4 contrast) has deep necks
     # between touching rods; the flood then fills the whole (midpoint) binary.
     dist = distance_map(core, vs)
@@ -238,17 +252,20 @@ def segment_volume(volume, *, rod_diameter=None, rod_length=None, top_cut=None,
     for attempt in range(2):
         model = RodModel(radius=a, length=L, voxel=vmax)
         # --- rod-model repair
+        clock.begin("repair")
         markers, n_markers, rrep = repair_markers(markers, n_cores, dist, model, spacing=vs, grey=grey_crop)
         report["repair"] = rrep.as_dict()
         clock.lap("repair", f"{rrep.debris} debris, {rrep.split} split into {rrep.pieces}, "
                   f"{rrep.merged} merged -> {n_markers} markers")
         # --- flood
+        clock.begin("flood")
         seed_sums = label_sums(markers, n_markers, spacing=vs)
         seeds = moments_from_sums(seed_sums)
         labels = flood(markers, binary, dist)
         del markers
         clock.lap("flood")
         # --- geometry (starting from the markers' axes)
+        clock.begin("geometry")
         a_full = 0.5 * d_hint if d_hint else a / math.sqrt(max(core_fraction, 1e-6))
         geo = rod_geometry(labels, n_markers, spacing=vs, radius_hint=a_full, shape=shape, init=seeds)
         labels, n_merged, absorbed, mapping = absorb_fragments(labels, geo, model, spacing=vs)
