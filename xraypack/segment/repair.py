@@ -164,8 +164,24 @@ def _split(comp, dist, grey, origin, level, model, spacing, vv, grey_level=0.0):
             big = _pieces(lab, k, spacing, model.min_piece(lv))
             if big.size >= 2:
                 return _recurse(lab, big, dist, grey, origin, lv, model, spacing, vv, grey_level)
-    # Still one piece: rods end to end (or a bent joint): cut along the axis.
     idx = np.nonzero(comp)
+    # Still one piece, a flat ribbon (two parallel rods side by side whose
+    # contact the blur filled): cut it lengthwise, across its second axis.
+    if width > model.max_width(level):
+        pts = np.column_stack([z, y, x])
+        pts = pts - pts.mean(axis=0)
+        w, v = np.linalg.eigh(pts.T @ pts / len(pts))
+        if w[1] < 0.2 * w[2] and w[1] > 2.5 * max(w[0], 1e-30):
+            side = pts @ v[:, 1] > 0
+            halves = [side, ~side]
+            if all(h.sum() >= 0.25 * len(pts) for h in halves):
+                out = []
+                for h in halves:
+                    sub = np.zeros_like(comp)
+                    sub[idx[0][h], idx[1][h], idx[2][h]] = True
+                    out.extend(_split(sub, dist, grey, origin, level, model, spacing, vv, 1.0))
+                return out
+    # Still one piece: rods end to end (or a bent joint): cut along the axis.
     k = int(round((length + 2 * level * model.radius) / model.length))
     if model.length_known and k >= 2 and width <= 1.5 * model.max_width(level):
         c = np.array([z.mean(), y.mean(), x.mean()])
