@@ -196,3 +196,17 @@ def test_jammed_packing_at_16_voxels_per_diameter_meets_the_targets():
     assert s["center_median_vox"] <= 0.3 and s["center_p95_vox"] <= 1.0, s
     assert s["axis_median_deg"] <= 0.2 and s["axis_p95_deg"] <= 1.0, s
     assert s["length_median_rel"] <= 0.01, s
+
+
+def test_anisotropic_voxels():
+    # z voxels 1.5 times the x-y ones: the distance map and all moments use the spacing.
+    vs = (0.15, 0.1, 0.1)
+    c = [[0, -0.6, 1.0], [0.2, 0.6, 1.2], [0.0, 0.0, 3.0]]  # rods 0 and 1 almost touch at x = -2.5
+    u = [[1, 0, 0.1], [1, 0.1, 0.0], [0.3, 1, 0.6]]
+    t = rods(c, u, H=4.0)
+    frac = render_volume(t, voxel_size=vs, shape=(34, 64, 80)).data
+    res = segment_volume(Volume(ct(frac), vs), rod_diameter=D, rod_length=L)
+    s = match_rods(t, res.table).summary(0.1)
+    assert s["recall"] == 1 and s["precision"] == 1, s
+    assert s["center_median_vox"] < 0.5 and s["axis_median_deg"] < 1.0 and s["length_median_rel"] < 0.03, s
+    assert res.table.meta["voxel_size"] == [0.15, 0.1, 0.1]
