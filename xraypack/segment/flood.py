@@ -28,8 +28,25 @@ def _flood(labels, mask, dist, dmax, levels, nxt):
     head = np.full(levels, -1, dtype=np.int64)
     tail = np.full(levels, -1, dtype=np.int64)
     scale = (levels - 1) / dmax if dmax > 0 else 0.0
+    offs = np.array([-ny * nx, ny * nx, -nx, nx, -1, 1], dtype=np.int64)
     for p in range(n):
         if lab[p] != 0:
+            # only seeds with a neighbour left to flood enter the queue
+            k = p // (ny * nx)
+            rem = p - k * ny * nx
+            j = rem // nx
+            i = rem - j * nx
+            open_nb = False
+            for t in range(6):
+                if (t == 0 and k == 0) or (t == 1 and k == nz - 1) or (t == 2 and j == 0) \
+                        or (t == 3 and j == ny - 1) or (t == 4 and i == 0) or (t == 5 and i == nx - 1):
+                    continue
+                q = p + offs[t]
+                if msk[q] and lab[q] == 0:
+                    open_nb = True
+                    break
+            if not open_nb:
+                continue
             lev = int((dmax - d[p]) * scale)
             lev = min(max(lev, 0), levels - 1)
             if tail[lev] == -1:
@@ -37,7 +54,6 @@ def _flood(labels, mask, dist, dmax, levels, nxt):
             else:
                 nxt[tail[lev]] = p
             tail[lev] = p
-    offs = np.array([-ny * nx, ny * nx, -nx, nx, -1, 1], dtype=np.int64)
     cl = 0
     while cl < levels:
         p = head[cl]
