@@ -58,7 +58,7 @@ def _slab_coords(k0, k1, shape, spacing):
     return z, y, x
 
 
-def _iter_labelled(labels, spacing, keep=None):
+def _iter_labelled(labels, spacing):
     """Yield ``(lab, z, y, x)`` of the labelled voxels, slab by slab (flat float64 arrays)."""
     nz, ny, nx = labels.shape
     for k0 in range(0, nz, SLAB):

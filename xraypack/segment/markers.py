@@ -6,8 +6,9 @@ into the wedge around every contact line or point, so the *core*
 ``distance > c a`` of a rod (a thin rod of radius ``(1 - c) a`` and length
 ``L - 2 c a``, for flat and round ends alike) stays separate from the cores of
 its neighbours. Only where blur fills the wedge does the distance at the
-contact rise to about ``a / 2``; ``c = 0.6`` keeps such necks out, and
-:mod:`.repair` raises ``c`` locally where two cores still join.
+contact rise to about ``a / 2``; ``c = 0.6`` keeps such necks out (the
+pipeline takes the distance map of the binary at 3/4 contrast, where the
+wedges are emptier still), and :mod:`.repair` splits the cores that still join.
 """
 
 from __future__ import annotations

@@ -6,15 +6,18 @@ rod of radius ``a`` and length ``L`` (radius ``(1 - c) a``, length
 ``L - 2 c a``):
 
 1. **discard debris**: cores far smaller than a rod's;
-2. **split** cores too wide or too long: raise the core level ``c`` inside the
-   core until it falls apart into rod-sized pieces (rods side by side, crossing
-   or touching end to side are joined only through a neck where the distance
-   is below ``a``); a line-like core still longer than a rod (rods end to end,
-   flat faces flush) is cut along its axis into ``round(length / L)`` pieces;
+2. **split** cores too wide or too long, trying in turn: grey levels of the
+   smoothed scan (the blurred wedge between touching rods stays darker than
+   their axes), higher core levels ``c`` (rods side by side, crossing or
+   touching end to side are joined through a neck where the distance is below
+   ``a``), a lengthwise cut of a flat ribbon (two parallel rods), and a cut
+   along the axis into ``round(length / L)`` pieces (rods end to end, flat
+   faces flush); the pieces are regrown over the whole original core;
 3. **merge** collinear, adjacent fragments whose union is no longer than one
    rod's core, joined through rod material;
 
-and the repaired markers are re-flooded (:func:`.flood.flood`).
+then the repaired markers are flooded (:func:`.flood.flood`) and
+:func:`absorb_fragments` joins flooded fragments to the rod they continue.
 Only the few cores that fail the check are looked at one by one (in their
 bounding box); the checks themselves are vectorised over all cores.
 """
