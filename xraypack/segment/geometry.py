@@ -1,8 +1,10 @@
 """Per-label geometry: centroid, principal axis, length, diameter, quality.
 
-Everything is computed for all labels at once from sums accumulated with
-:func:`numpy.bincount` over z-slabs of the label volume (no Python loop over
-labels). Coordinates are voxel centres in mm, image order ``(z, y, x)``:
+Everything is computed for all labels at once, in one pass over the label
+volume per quantity (no Python loop over labels): per-label sums accumulated
+by a threaded Numba kernel (one fused pass instead of ten
+:func:`numpy.bincount` calls and their temporaries), or by
+:func:`numpy.bincount` over z-slabs for small volumes. Coordinates are voxel centres in mm, image order ``(z, y, x)``:
 voxel ``k`` spans ``[k, k+1] * dz`` so its centre is at ``(k + 0.5) * dz``.
 
 The rod model: a solid cylinder of radius ``a`` and length ``L`` has axial
