@@ -210,3 +210,23 @@ def test_anisotropic_voxels():
     assert s["recall"] == 1 and s["precision"] == 1, s
     assert s["center_median_vox"] < 0.5 and s["axis_median_deg"] < 1.0 and s["length_median_rel"] < 0.03, s
     assert res.table.meta["voxel_size"] == [0.15, 0.1, 0.1]
+
+
+def test_realistic_scan_of_the_jammed_packing_in_its_container():
+    # xraypack.synth.render_ct: acrylic wall and floor 3 mm (air below the floor), PSF 0.8 voxel,
+    # CNR 5, ring artefacts, cupping, intensity drift along z, air above zero, uint8, at
+    # 8 voxels per diameter (the bundled demo sample's settings), no hints.
+    from xraypack.rodtable import read_rod_table
+    from xraypack.synth.ct import render_ct
+
+    t = read_rod_table(JAMMED)
+    vs = 0.4
+    vol = render_ct(t, voxel_size=vs, wall=3.0, blur=0.8, cnr=5.0, air=0.12, rings=0.04, cupping=0.15,
+                    drift=0.06, dtype="uint8", seed=1)
+    res = segment_volume(vol, shape="spherocylinder")
+    cont = res.report["container"]
+    assert cont["wall_found"] and cont["floor_found"]
+    assert res.table.container_radius == pytest.approx(t.container_radius, abs=0.5 * vs)
+    s = match_rods(t, res.table).summary(vs)
+    assert s["recall"] >= 0.97 and s["precision"] >= 0.97, s
+    assert s["center_median_vox"] < 0.5 and s["axis_median_deg"] < 0.5 and s["length_median_rel"] < 0.02, s

@@ -246,17 +246,25 @@ def find_container(data, spacing, threshold, *, radius=None, center=None, n_slab
             v = np.asarray(data[k])[disk]
             prof[i] = (v > threshold).mean()
             low[i] = np.percentile(v, 10)
-        if prof[0] >= 0.85 and (prof < 0.8).any():
+        # The floor: a run of solid slices near the bottom (air may lie below it).
+        solid = prof >= 0.85
+        first = int(np.argmax(solid)) if solid.any() else -1
+        # Without a wall in view, only a floor at the bottom of the volume counts
+        # (a layer of rods in contact is solid at its mid-height too).
+        if first > 0 and not c.wall_found:
+            first = -1
+        if 0 <= first < max(1, ks.size // 3) and (prof[first:] < 0.8).any():
             # Sub-voxel: the 10th percentile of each slice is material on the
             # floor and air anywhere in the packing (rods lying on the floor
             # leave gaps): it crosses half way between the two levels where the
             # blurred floor surface is.
-            n_floor = int(np.argmax(prof < 0.85))  # slices in and near the floor
-            g_floor = np.median(low[:max(1, n_floor // 2)])  # deep in it, away from its blurred surface
-            g_pack = np.median(low[prof < 0.8])
+            n_floor = int(np.argmax(prof[first:] < 0.85))  # solid slices of the floor
+            g_floor = np.median(low[first + n_floor // 4:first + max(1, 3 * n_floor // 4)])  # deep in it
+            above = np.flatnonzero(prof[first:] < 0.8) + first
+            g_pack = np.median(low[above])
             level = 0.5 * (g_floor + g_pack)
-            j = int(np.argmax(low < level))
-            if j > 0:
+            j = first + int(np.argmax(low[first:] < level))
+            if j > first:
                 g0, g1 = low[j - 1], low[j]
                 t = (g0 - level) / (g0 - g1) if g0 != g1 else 0.5
                 c.floor = float((ks[j - 1] + 0.5 + t * (ks[j] - ks[j - 1])) * dz)
