@@ -230,3 +230,27 @@ def test_realistic_scan_of_the_jammed_packing_in_its_container():
     s = match_rods(t, res.table).summary(vs)
     assert s["recall"] >= 0.97 and s["precision"] >= 0.97, s
     assert s["center_median_vox"] < 0.5 and s["axis_median_deg"] < 0.5 and s["length_median_rel"] < 0.02, s
+
+
+@pytest.mark.parametrize("name", [
+    "ALPHA8_NARROW", "ALPHA4", "ALPHA16_LONG",
+    pytest.param("SPHERES", marks=pytest.mark.xfail(
+        strict=True, reason="known gap: the glass-bead sample's wall is darker than the beads and the "
+                            "dense beads hide its ring, so no wall or floor is found and the frame is off")),
+])
+def test_bundled_sample_volumes(name):
+    # The bundled samples (xraypack.samples): realistic scans with their true rod tables.
+    from xraypack import samples
+    from xraypack.rodtable import read_rod_table
+    from xraypack.volume import read_volume
+
+    volume_path = getattr(samples, f"SAMPLE_{name}")
+    if not volume_path.exists():
+        pytest.skip(f"sample {volume_path.name} is not bundled in this checkout")
+    truth = read_rod_table(getattr(samples, f"SAMPLE_{name}_RODS"))
+    vol = read_volume(volume_path)
+    res = segment_volume(vol, shape=truth.shape)
+    s = match_rods(truth, res.table).summary(min(vol.voxel_size))
+    assert s["recall"] >= 0.97 and s["precision"] >= 0.97, s
+    assert s["center_median_vox"] < 0.3 and s["axis_median_deg"] < 1.0 and s["length_median_rel"] < 0.01, s
+    assert res.table.container_radius == pytest.approx(truth.container_radius, rel=0.02)
