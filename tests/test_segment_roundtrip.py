@@ -196,3 +196,61 @@ def test_jammed_packing_at_16_voxels_per_diameter_meets_the_targets():
     assert s["center_median_vox"] <= 0.3 and s["center_p95_vox"] <= 1.0, s
     assert s["axis_median_deg"] <= 0.2 and s["axis_p95_deg"] <= 1.0, s
     assert s["length_median_rel"] <= 0.01, s
+
+
+def test_anisotropic_voxels():
+    # z voxels 1.5 times the x-y ones: the distance map and all moments use the spacing.
+    vs = (0.15, 0.1, 0.1)
+    c = [[0, -0.6, 1.0], [0.2, 0.6, 1.2], [0.0, 0.0, 3.0]]  # rods 0 and 1 almost touch at x = -2.5
+    u = [[1, 0, 0.1], [1, 0.1, 0.0], [0.3, 1, 0.6]]
+    t = rods(c, u, H=4.0)
+    frac = render_volume(t, voxel_size=vs, shape=(34, 64, 80)).data
+    res = segment_volume(Volume(ct(frac), vs), rod_diameter=D, rod_length=L)
+    s = match_rods(t, res.table).summary(0.1)
+    assert s["recall"] == 1 and s["precision"] == 1, s
+    assert s["center_median_vox"] < 0.5 and s["axis_median_deg"] < 1.0 and s["length_median_rel"] < 0.03, s
+    assert res.table.meta["voxel_size"] == [0.15, 0.1, 0.1]
+
+
+def test_realistic_scan_of_the_jammed_packing_in_its_container():
+    # xraypack.synth.render_ct: acrylic wall and floor 3 mm (air below the floor), PSF 0.8 voxel,
+    # CNR 5, ring artefacts, cupping, intensity drift along z, air above zero, uint8, at
+    # 8 voxels per diameter (the bundled demo sample's settings), no hints.
+    from xraypack.rodtable import read_rod_table
+    from xraypack.synth.ct import render_ct
+
+    t = read_rod_table(JAMMED)
+    vs = 0.4
+    vol = render_ct(t, voxel_size=vs, wall=3.0, blur=0.8, cnr=5.0, air=0.12, rings=0.04, cupping=0.15,
+                    drift=0.06, dtype="uint8", seed=1)
+    res = segment_volume(vol, shape="spherocylinder")
+    cont = res.report["container"]
+    assert cont["wall_found"] and cont["floor_found"]
+    assert res.table.container_radius == pytest.approx(t.container_radius, abs=0.5 * vs)
+    s = match_rods(t, res.table).summary(vs)
+    assert s["recall"] >= 0.97 and s["precision"] >= 0.97, s
+    assert s["center_median_vox"] < 0.5 and s["axis_median_deg"] < 0.5 and s["length_median_rel"] < 0.02, s
+
+
+@pytest.mark.parametrize("name", [
+    "ALPHA8_NARROW", "ALPHA4", "ALPHA16_LONG",
+    pytest.param("SPHERES", marks=pytest.mark.xfail(
+        strict=True, reason="known gap: the glass-bead sample's wall is darker than the beads and the "
+                            "dense beads hide its ring, so no wall or floor is found and the frame is off")),
+])
+def test_bundled_sample_volumes(name):
+    # The bundled samples (xraypack.samples): realistic scans with their true rod tables.
+    from xraypack import samples
+    from xraypack.rodtable import read_rod_table
+    from xraypack.volume import read_volume
+
+    volume_path = getattr(samples, f"SAMPLE_{name}")
+    if not volume_path.exists():
+        pytest.skip(f"sample {volume_path.name} is not bundled in this checkout")
+    truth = read_rod_table(getattr(samples, f"SAMPLE_{name}_RODS"))
+    vol = read_volume(volume_path)
+    res = segment_volume(vol, shape=truth.shape)
+    s = match_rods(truth, res.table).summary(min(vol.voxel_size))
+    assert s["recall"] >= 0.97 and s["precision"] >= 0.97, s
+    assert s["center_median_vox"] < 0.3 and s["axis_median_deg"] < 1.0 and s["length_median_rel"] < 0.01, s
+    assert res.table.container_radius == pytest.approx(truth.container_radius, rel=0.02)

@@ -6,15 +6,18 @@ rod of radius ``a`` and length ``L`` (radius ``(1 - c) a``, length
 ``L - 2 c a``):
 
 1. **discard debris**: cores far smaller than a rod's;
-2. **split** cores too wide or too long: raise the core level ``c`` inside the
-   core until it falls apart into rod-sized pieces (rods side by side, crossing
-   or touching end to side are joined only through a neck where the distance
-   is below ``a``); a line-like core still longer than a rod (rods end to end,
-   flat faces flush) is cut along its axis into ``round(length / L)`` pieces;
+2. **split** cores too wide or too long, trying in turn: grey levels of the
+   smoothed scan (the blurred wedge between touching rods stays darker than
+   their axes), higher core levels ``c`` (rods side by side, crossing or
+   touching end to side are joined through a neck where the distance is below
+   ``a``), a lengthwise cut of a flat ribbon (two parallel rods), and a cut
+   along the axis into ``round(length / L)`` pieces (rods end to end, flat
+   faces flush); the pieces are regrown over the whole original core;
 3. **merge** collinear, adjacent fragments whose union is no longer than one
    rod's core, joined through rod material;
 
-and the repaired markers are re-flooded (:func:`.flood.flood`).
+then the repaired markers are flooded (:func:`.flood.flood`) and
+:func:`absorb_fragments` joins flooded fragments to the rod they continue.
 Only the few cores that fail the check are looked at one by one (in their
 bounding box); the checks themselves are vectorised over all cores.
 """
@@ -164,8 +167,24 @@ def _split(comp, dist, grey, origin, level, model, spacing, vv, grey_level=0.0):
             big = _pieces(lab, k, spacing, model.min_piece(lv))
             if big.size >= 2:
                 return _recurse(lab, big, dist, grey, origin, lv, model, spacing, vv, grey_level)
-    # Still one piece: rods end to end (or a bent joint): cut along the axis.
     idx = np.nonzero(comp)
+    # Still one piece, a flat ribbon (two parallel rods side by side whose
+    # contact the blur filled): cut it lengthwise, across its second axis.
+    if width > model.max_width(level):
+        pts = np.column_stack([z, y, x])
+        pts = pts - pts.mean(axis=0)
+        w, v = np.linalg.eigh(pts.T @ pts / len(pts))
+        if w[1] < 0.2 * w[2] and w[1] > 2.5 * max(w[0], 1e-30):
+            side = pts @ v[:, 1] > 0
+            halves = [side, ~side]
+            if all(h.sum() >= 0.25 * len(pts) for h in halves):
+                out = []
+                for h in halves:
+                    sub = np.zeros_like(comp)
+                    sub[idx[0][h], idx[1][h], idx[2][h]] = True
+                    out.extend(_split(sub, dist, grey, origin, level, model, spacing, vv, 1.0))
+                return out
+    # Still one piece: rods end to end (or a bent joint): cut along the axis.
     k = int(round((length + 2 * level * model.radius) / model.length))
     if model.length_known and k >= 2 and width <= 1.5 * model.max_width(level):
         c = np.array([z.mean(), y.mean(), x.mean()])
