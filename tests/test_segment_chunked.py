@@ -48,7 +48,7 @@ def scene(n, *, side, height, seed=0, gap=0.03):
             u.append(ax)
     c, u = np.array(c), np.array(u)
     return RodTable(centers=c, axes=u, lengths=np.full(len(c), L), diameters=np.full(len(c), D), shape="cylinder",
-                    container_radius=side / 2, container_height=height, source="synthetic")
+                    container_radius=0.75 * side, container_height=height, source="synthetic")  # box corners inside
 
 
 def scan(table, side, height, *, cnr=5.0, seed=0):

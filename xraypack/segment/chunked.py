@@ -479,7 +479,7 @@ def segment_volume_chunked(volume, *, chunk_size: int | None = None, overlap: in
         read-only memory map from :func:`~xraypack.volume.read_volume` is read
         one slab at a time.
     chunk_size : int, optional
-        Slices in the core of each slab. Default ``max(2 * overlap, 64)``.
+        Slices in the core of each slab. Default ``max(4 * overlap, 64)``.
     overlap : int, optional
         Slices added above and below each core (the halo); at least half a rod
         length plus a diameter. Default :func:`default_overlap` (one rod length
@@ -619,7 +619,7 @@ threshold, denoise, verbose, progress
             ov = default_overlap(L0, D0, vs[0])
         else:
             ov = int(overlap)
-        cs = int(chunk_size) if chunk_size is not None else max(2 * ov, 64)
+        cs = int(chunk_size) if chunk_size is not None else max(4 * ov, 64)
         layout = _layout(nz, cs, ov)
         if len(layout) >= 2**(31 - RANK_BITS):
             raise InputError(f"chunk_size: {cs} slices give {len(layout)} slabs; at most "
@@ -662,7 +662,7 @@ threshold, denoise, verbose, progress
                 raise InputError(f"overlap: {ov} slices is less than half a rod length plus a diameter "
                                  f"({need} slices); rods would be cut")
             ov = default_overlap(L, 2 * a_full, vs[0])
-            layout = _layout(nz, max(cs, 2 * ov) if chunk_size is None else cs, ov)
+            layout = _layout(nz, max(cs, 4 * ov) if chunk_size is None else cs, ov)
 
         # --- pass 3: the rods (twice when the length estimate is off by > 10 %)
         if labels_path is not None:
