@@ -179,3 +179,25 @@ def test_dask_workers_give_the_same_rods(tall):
     a = segment_volume_chunked(vol, chunk_size=40)
     b = segment_volume_chunked(vol, chunk_size=40, workers=2)
     same_rods(a, b, VS)
+
+
+def test_cli_chunk_size(tmp_path):
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+    from xraypack.rodtable import read_rod_table
+
+    out, lab = tmp_path / "rods.csv", tmp_path / "labels.tif"
+    cmd = [sys.executable, "-m", "xraypack", "segment", str(SAMPLE_ALPHA4), "-o", str(out), "--chunk-size", "32",
+           "--labels", str(lab)]
+    done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    got = read_rod_table(out)
+    ref = segment_volume(read_volume(SAMPLE_ALPHA4)).table
+    m = match_rods(ref, got)
+    assert m.n_matched == ref.n == got.n and np.max(m.center_error) < 0.1 * 0.4
+    assert got.meta["chunk_size"] == "32"
+    assert read_volume(lab).data.max() == got.n
+    bad = subprocess.run(cmd[:-1] + [str(tmp_path / "labels.png")], cwd=ROOT, capture_output=True, text=True)
+    assert bad.returncode == 2 and "labels" in bad.stderr and not (tmp_path / "labels.png").exists()

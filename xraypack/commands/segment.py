@@ -60,6 +60,8 @@ def add_arguments(p):
     p.add_argument("--denoise", default="auto",
                    help="'auto' (only when the measured noise needs it), 'off', or a Gaussian sigma in voxels")
     p.add_argument("--labels", help="also write the label volume (TIFF)")
+    p.add_argument("--chunk-size", type=int, help="segment z-slabs of this many slices (plus one rod length "
+                   "above and below), for stacks larger than memory")
     p.add_argument("--report", help="also write what was estimated and decided (JSON)")
     p.add_argument("-v", "--verbose", action="store_true", help="time and result of every stage on stderr")
 
@@ -104,14 +106,18 @@ def run(args) -> int:
     if args.verbose:
         sys.stderr.write(f"segment: volume {vol.path}: {vol.shape} {vol.data.dtype}, voxel {vol.voxel_size} mm "
                          f"({vol.voxel_size_source})\n")
-    res = segment_volume(
+    seg, chunks = segment_volume, {}
+    if args.chunk_size is not None:
+        from ..segment.chunked import segment_volume_chunked as seg
+        chunks = {"chunk_size": args.chunk_size, "labels": args.labels}
+    res = seg(
         vol, rod_diameter=args.rod_diameter, rod_length=args.rod_length, top_cut=args.top_cut,
         container_radius=args.container_radius, container_center=center, shape=args.shape,
-        threshold=args.threshold, denoise=denoise, verbose=args.verbose,
+        threshold=args.threshold, denoise=denoise, verbose=args.verbose, **chunks,
     )
     table = res.table.with_meta(volume=str(vol.path), voxel_size_from=vol.voxel_size_source,
                                 flip_z=bool(args.flip_z))
-    if args.labels:
+    if args.labels and not chunks:
         from ..volume import write_volume
         import numpy as np
 

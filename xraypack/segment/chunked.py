@@ -72,6 +72,8 @@ RANK_BITS = 20
 RADIUS_CROP = 160
 #: Side (voxels) of the central probe the first rod-length guess (for the overlap) comes from.
 PROBE = 192
+#: Relative change of the rod length that makes the pipeline repair again (as in pipeline.py).
+LENGTH_RECHECK = 0.03
 #: Bytes read through a memory map before its pages are handed back to the OS.
 RELEASE_BYTES = 256 * 2**20
 
@@ -561,8 +563,12 @@ threshold, denoise, verbose, progress
     try:
         src = runner.paged
         # --- container (the whole stack, slice by slice)
+        sample0 = sample_voxels(src)
+        if not np.isfinite(sample0).all():  # the slabs check every voxel
+            raise InputError(f"{where}: contains NaN or infinite values")
         noise0 = measure_noise(src, where=where)
-        thr0 = midpoint_threshold(sample_voxels(src), noise0.threshold, noise0.sigma)
+        thr0 = midpoint_threshold(sample0, noise0.threshold, noise0.sigma)
+        del sample0
         cont = find_container(src, vs, thr0, radius=r_hint, center=center_yx)
         _release(data)
         known_radius = math.isfinite(cont.radius)
@@ -649,11 +655,12 @@ threshold, denoise, verbose, progress
             _, clen, cwid, _ = _shape_stats(sums)
             L, L_from = estimate_length(clen, cwid, a, CORE_LEVEL, voxel=0.5 * vmax), "estimated from the rod cores"
             rough = RodModel(radius=a, length=L, voxel=vmax, length_known=False)
-            joined_share = float(np.mean(cwid > rough.max_width(CORE_LEVEL))) if len(cwid) else 0.0
+            # share of the core volume in joined cores (as the pipeline)
+            joined_share = float(sums[cwid > rough.max_width(CORE_LEVEL), 0].sum() / max(sums[:, 0].sum(), 1.0))
             if joined_share > 0.05:
                 res = runner.run(layout, replace(p, length=L), ("pieces",), "pieces")
                 _, plen, pwid, _ = _shape_stats(np.concatenate([r["piece_sums"] for r in res]))
-                L = estimate_length(plen, pwid, a, CORE_LEVEL, voxel=0.5 * vmax)
+                L = estimate_length(plen, pwid, a, CORE_LEVEL, voxel=0.5 * vmax, quantile=85.0)
             clock.lap("markers", f"core radius {a:.4g} mm, L = {L:.4g} mm ({L_from})")
         a_full = 0.5 * d_hint if d_hint else a / math.sqrt(max(core_fraction, 1e-6))
         need = int(math.ceil((0.5 * L + 2 * a_full) / vs[0]))
@@ -664,7 +671,7 @@ threshold, denoise, verbose, progress
             ov = default_overlap(L, 2 * a_full, vs[0])
             layout = _layout(nz, max(cs, 4 * ov) if chunk_size is None else cs, ov)
 
-        # --- pass 3: the rods (twice when the length estimate is off by > 10 %)
+        # --- pass 3: the rods (twice when the length estimate is off by > LENGTH_RECHECK)
         if labels_path is not None:
             staged = _stage(labels_path, (nz, ny, nx))
         for attempt in range(2):
@@ -678,7 +685,7 @@ threshold, denoise, verbose, progress
                 break
             whole = ~geo.edge & np.isfinite(geo.length) & (geo.n_voxels > 0)
             L_found = float(np.median(geo.length[whole])) if whole.any() else L
-            if abs(L_found - L) <= 0.1 * L:
+            if abs(L_found - L) <= LENGTH_RECHECK * L:
                 break
             L, L_from = L_found, "estimated from the rods found (second pass)"
             if staged is not None:
