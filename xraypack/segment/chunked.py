@@ -454,12 +454,10 @@ def _probe(src, p: _Params, side, halo):
         box.append(slice(b0, b1))
         inner.append(slice(s0 - b0, s1 - b0))
     raw = src[tuple(box)]
-    pm = replace(p, nz=src.shape[0],
-                 mask=replace(p.mask, shape=src.shape))
     work = ndimage.gaussian_filter(raw.astype(np.float32), p.sigma) if p.sigma > 0 else raw
     binary = work > p.threshold
     if p.mask.kind is not None:
-        binary &= pm.mask[tuple(box)]
+        binary &= p.mask[tuple(box)]
     core = (work > p.core_threshold) & binary
     if not core.any():
         core = binary
@@ -563,12 +561,13 @@ threshold, denoise, verbose, progress
     try:
         src = runner.paged
         # --- container (the whole stack, slice by slice)
-        sample0 = sample_voxels(src)
-        if not np.isfinite(sample0).all():  # the slabs check every voxel
-            raise InputError(f"{where}: contains NaN or infinite values")
-        noise0 = measure_noise(src, where=where)
-        thr0 = midpoint_threshold(sample0, noise0.threshold, noise0.sigma)
-        del sample0
+        try:
+            noise0 = measure_noise(src, where=where)
+        except InputError:
+            if data.dtype.kind == "f" and not np.isfinite(sample_voxels(src)).all():  # the slabs check every voxel
+                raise InputError(f"{where}: contains NaN or infinite values") from None
+            raise
+        thr0 = midpoint_threshold(sample_voxels(src), noise0.threshold, noise0.sigma)
         cont = find_container(src, vs, thr0, radius=r_hint, center=center_yx)
         _release(data)
         known_radius = math.isfinite(cont.radius)
@@ -594,8 +593,7 @@ threshold, denoise, verbose, progress
             parts = runner.run(lay, replace(base, sigma=sigma), ("sample",), "sample")
             return np.concatenate([q["sample"] for q in parts])
 
-        brep = _global_threshold(src if kind is None else src, None if kind is None else mask, threshold,
-                                 denoise, where, run_sample)
+        brep = _global_threshold(src, None if kind is None else mask, threshold, denoise, where, run_sample)
         _release(data)
         p = replace(base, sigma=brep.denoise_sigma, threshold=brep.threshold,
                     core_threshold=brep.core_threshold, contrast=brep.contrast, peaks=brep.peaks)
