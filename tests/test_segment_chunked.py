@@ -174,11 +174,15 @@ def test_bad_options():
 
 
 @pytest.mark.slow
-def test_dask_workers_give_the_same_rods(tall):
+def test_dask_workers_give_the_same_rods_and_labels(tall, tmp_path):
+    # A memory-mapped TIFF: each worker reopens it and writes its slabs' labels.
     _, vol = tall
-    a = segment_volume_chunked(vol, chunk_size=40)
-    b = segment_volume_chunked(vol, chunk_size=40, workers=2)
+    write_volume(tmp_path / "v.tif", vol.data, voxel_size=VS)
+    mm = read_volume(tmp_path / "v.tif")
+    a = segment_volume_chunked(mm, chunk_size=40, labels=tmp_path / "a.npy")
+    b = segment_volume_chunked(mm, chunk_size=40, workers=2, labels=tmp_path / "b.npy")
     same_rods(a, b, VS)
+    np.testing.assert_array_equal(a.labels, b.labels)
 
 
 def test_cli_chunk_size(tmp_path):
