@@ -167,8 +167,11 @@ def _ring_fit(frac, spacing_yx):
     k = int(below[-1]) + 1
     f0, f1 = prof[k - 1], prof[k]
     r_in = float(centres[k - 1] + (level - f0) / (f1 - f0) * step) if f1 != f0 else float(centres[k])
+    # A slab in the floor is foreground everywhere inside; a packing is not,
+    # even of vertical rods that fill a pixel through the whole slab (at most
+    # the packing fraction, < 0.75, of the pixels).
     inside = rr < 0.85 * r_in
-    if not inside.any() or ring[inside].mean() > 0.2:
+    if not inside.any() or ring[inside].mean() > 0.8:
         return None
     return cy, cx, r_in, rms
 
@@ -246,6 +249,12 @@ def find_container(data, spacing, threshold, *, radius=None, center=None, n_slab
             v = np.asarray(data[k])[disk]
             prof[i] = (v > threshold).mean()
             low[i] = np.percentile(v, 10)
+        # The floor is the lowest run of nearly full slices; the scan may start
+        # with a little air below it (slices mostly empty), which is skipped
+        # when it is at most a quarter of the volume.
+        k0 = int(np.argmax(prof >= 0.85)) if (prof >= 0.85).any() else -1
+        if 0 < k0 <= ks.size // 4 and prof[0] < 0.5:
+            prof, low, ks = prof[k0:], low[k0:], ks[k0:]
         if prof[0] >= 0.85 and (prof < 0.8).any():
             # Sub-voxel: the 10th percentile of each slice is material on the
             # floor and air anywhere in the packing (rods lying on the floor
