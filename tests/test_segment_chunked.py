@@ -110,7 +110,11 @@ def test_sample_volumes_match_in_memory(path):
     got = segment_volume_chunked(vol, chunk_size=32)
     assert got.report["chunks"]["slabs"] >= 3
     same_rods(ref, got, vol.voxel_size[0])
-    assert got.report["binarise"]["threshold"] == ref.report["binarise"]["threshold"]
+    # the same global decisions (this guards against the two drifting apart)
+    assert got.report["binarise"] == ref.report["binarise"]
+    # (the same 149 cores; moment sums in slab coordinates round differently, so a borderline
+    # split piece of the length estimate may differ: the 85th percentile moves by ~1e-5)
+    assert got.report["rod_length_used"] == pytest.approx(ref.report["rod_length_used"], rel=1e-3)
     assert got.report["core_ridge_radius"] == ref.report["core_ridge_radius"]
     assert got.labels is None
 
@@ -130,6 +134,7 @@ def test_tall_scene_matches_in_memory_and_truth(tall, tmp_path):
     crossing = ((bottoms[:, None] < bounds) & (tops[:, None] > bounds)).any(axis=1)
     assert crossing.sum() >= 10
     assert "denoised:" in got.report["binarise"]["decision"]  # the smoothed sample pass is used
+    assert got.report["binarise"] == ref.report["binarise"]
     m = same_rods(ref, got, VS)
     t = match_rods(truth, got.table)
     assert t.n_matched == truth.n == got.table.n

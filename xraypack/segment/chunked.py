@@ -49,7 +49,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
-from scipy import ndimage
+from scipy import ndimage, special
 
 from ..errors import InputError
 from ..volume import Volume, check_voxel_size
@@ -415,11 +415,15 @@ def _global_threshold(src, mask, method, denoise, where, run_sample):
     noise = measure_noise(src, mask, where=where)
     sigma = 0.0
     if denoise == "auto":
-        if noise.flip_fraction > MAX_FLIP:
-            s = (TARGET_CNR / noise.cnr / (4 * math.pi) ** 0.75) ** (2 / 3)
+        # the midpoint and the core level must both be safe from noise (as binarise)
+        level = min((0.5, CORE_GREY), key=lambda v: min(v, 1.0 - v))
+        flip = noise.flip_fraction_at(level)
+        if flip > MAX_FLIP:
+            need = max(TARGET_CNR, float(special.erfcinv(2 * MAX_FLIP)) * math.sqrt(2) / min(level, 1 - level))
+            s = (need / noise.cnr / (4 * math.pi) ** 0.75) ** (2 / 3)
             sigma = float(min(max(s, 0.7), 3.0))
             decision = (f"denoised: measured CNR {noise.cnr:.1f} would misclassify "
-                        f"{noise.flip_fraction:.1e} of voxels; Gaussian sigma {sigma:.2f} voxel")
+                        f"{flip:.1e} of voxels at the {level:g} level; Gaussian sigma {sigma:.2f} voxel")
         else:
             decision = f"not denoised: measured CNR {noise.cnr:.1f} is enough"
     elif denoise is False or denoise is None or denoise == 0:
