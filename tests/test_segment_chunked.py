@@ -112,7 +112,7 @@ def test_sample_volumes_match_in_memory(path):
     same_rods(ref, got, vol.voxel_size[0])
     # the same global decisions (this guards against the two drifting apart)
     assert got.report["binarise"] == ref.report["binarise"]
-    # (the same 149 cores; moment sums in slab coordinates round differently, so a borderline
+    # (the same cores; moment sums in slab coordinates round differently, so a borderline
     # split piece of the length estimate may differ: the 85th percentile moves by ~1e-5)
     assert got.report["rod_length_used"] == pytest.approx(ref.report["rod_length_used"], rel=1e-3)
     assert got.report["core_ridge_radius"] == ref.report["core_ridge_radius"]
