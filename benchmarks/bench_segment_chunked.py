@@ -4,10 +4,11 @@ The volume is one synthetic block of randomly oriented rods (D = 8 voxels,
 L = 32 voxels, 96 x 96 voxels across, blur 1 voxel, CNR 5) stacked in z to
 the height wanted, written as an uncompressed uint8 TIFF and read back as a
 memory map (:func:`xraypack.volume.read_volume`). Every run is a fresh
-process: ``ru_maxrss`` (resident set, includes the memory map's pages that
-were touched) and the tracemalloc peak (NumPy and Python allocations) are its
-own. Both methods get the rod hints; the chunked one uses the default chunk size
-(its default chunk size, four times the overlap: 176 + 2 x 44 slices a slab).
+process with its own peak resident set (``VmHWM``: includes the memory map's
+pages that were touched; ``ru_maxrss`` would also count the parent's pages at
+the fork, which Linux carries across ``execve``) and tracemalloc peak (NumPy and
+Python allocations). Both methods get the rod hints; the chunked one uses
+its default chunk size, four times the overlap (176 + 2 x 44 slices a slab).
 
     nice -n 10 python benchmarks/bench_segment_chunked.py [--quick]
 
@@ -47,7 +48,11 @@ dt = time.perf_counter() - t0
 peak = tracemalloc.get_traced_memory()[1]
 tracemalloc.stop()
 res.table.write({path!r} + ({chunked!r} and ".chunked.csv" or ".inmem.csv"))
-print(json.dumps(dict(seconds=dt, traced=peak, maxrss=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
+# VmHWM: the peak resident set of this process image. (ru_maxrss would also count
+# the parent's pages at the fork before exec: Linux carries it across execve.)
+hwm = [int(l.split()[1]) * 1024 for l in open("/proc/self/status") if l.startswith("VmHWM")]
+maxrss = hwm[0] if hwm else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+print(json.dumps(dict(seconds=dt, traced=peak, maxrss=maxrss,
                       rods=res.table.n, slabs=res.report.get("chunks", {{}}).get("slabs", 1))))
 """
 
@@ -78,13 +83,15 @@ def main():
         data = np.concatenate([block] * reps)
         path = OUT / f"chunked_{reps}.tif"
         write_volume(path, data, voxel_size=VS)
+        shape_text, mvox = "x".join(map(str, data.shape)), data.size / 1e6
+        del data
         for chunked in (False, True):
             r = run(path, chunked)
-            r.update(method="chunked" if chunked else "in-memory", shape="x".join(map(str, data.shape)),
-                     mvoxels=data.size / 1e6, rods_true=reps * table.n)
+            r.update(method="chunked" if chunked else "in-memory", shape=shape_text, mvoxels=mvox,
+                     rods_true=reps * table.n)
             rows.append(r)
             print(f"{r['method']:>9} {r['shape']:>12} {r['mvoxels']:6.1f} Mvox  {r['seconds']:7.1f} s  "
-                  f"traced {r['traced'] / 2**20:7.0f} MiB  maxrss {r['maxrss'] / 2**20:7.0f} MiB  "
+                  f"traced {r['traced'] / 2**20:7.0f} MiB  peak RSS {r['maxrss'] / 2**20:7.0f} MiB  "
                   f"rods {r['rods']} / {r['rods_true']}  slabs {r['slabs']}", flush=True)
         a = read_rod_table(str(path) + ".inmem.csv")
         b = read_rod_table(str(path) + ".chunked.csv")
@@ -100,7 +107,7 @@ def main():
         w = csv.DictWriter(fh, keys, extrasaction="ignore")
         w.writeheader()
         w.writerows(rows)
-    print("\n| method | shape | Mvoxels | time (s) | traced peak (MiB) | max RSS (MiB) | rods |")
+    print("\n| method | shape | Mvoxels | time (s) | traced peak (MiB) | peak RSS (MiB) | rods |")
     print("| --- | --- | --- | --- | --- | --- | --- |")
     for r in rows:
         print(f"| {r['method']} | {r['shape']} | {r['mvoxels']:.1f} | {r['seconds']:.1f} | "
@@ -114,7 +121,7 @@ def main():
     for method, mk in (("in-memory", "o-"), ("chunked", "s-")):
         rr = [r for r in rows if r["method"] == method]
         x = [r["mvoxels"] for r in rr]
-        ax[0].plot(x, [r["maxrss"] / 2**20 for r in rr], mk, label=f"{method}, max RSS")
+        ax[0].plot(x, [r["maxrss"] / 2**20 for r in rr], mk, label=f"{method}, peak RSS")
         ax[0].plot(x, [r["traced"] / 2**20 for r in rr], mk, alpha=0.5, label=f"{method}, traced")
         ax[1].plot(x, [r["seconds"] for r in rr], mk, label=method)
     ax[0].set(xlabel="volume (million voxels)", ylabel="peak memory (MiB)")

@@ -55,7 +55,7 @@ from ..errors import InputError
 from ..volume import Volume, check_voxel_size
 from .binarise import MAX_FLIP, TARGET_CNR, BinariseReport, _otsu, class_peaks, measure_noise, \
     midpoint_threshold, sample_voxels
-from .container import Container, find_container
+from .container import find_container
 from .distance import distance_map
 from .flood import flood
 from .geometry import RodGeometry, label_sums, moments_from_sums, rod_geometry
