@@ -180,3 +180,38 @@ def test_scan_spec_errors(tmp_path):
     spec.write_text('scans = ["*.toml"]\n[segment]\ncolour = 1\n')
     with pytest.raises(InputError, match="unknown segment option 'colour'"):
         read_scan_spec(spec)
+
+
+@pytest.mark.slow
+def test_worker_killed_mid_sweep_loses_nothing(tmp_path):
+    """A worker that dies mid-sweep: Dask reruns its task elsewhere, finished tables stay."""
+    pytest.importorskip("distributed")
+    import threading
+
+    from distributed import Client, LocalCluster
+
+    from xraypack.sweep import run_sweep
+
+    spec = write_spec(tmp_path / "s.toml", alphas="1.5, 3", radii="4.0, 5.0", heights="12.0", n=40)
+    out = tmp_path / "sweep"
+    with LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1", dashboard_address="127.0.0.1:0") as cluster:
+        result = {}
+        worker = threading.Thread(target=lambda: result.update(r=run_sweep(
+            spec, out, scheduler=cluster.scheduler_address, fit=False)))
+        worker.start()
+        deadline = time.time() + 300
+        while time.time() < deadline and not list((out / "packings").glob("*.csv")):
+            time.sleep(0.1)
+        finished = {p.name: p.read_bytes() for p in (out / "packings").glob("*.csv")}
+        assert finished
+        with Client(cluster) as client:
+            victim = sorted(client.scheduler_info()["workers"])[0]
+            try:
+                client.run(os._exit, 1, workers=[victim])  # the nanny restarts it
+            except Exception:  # the worker dies before it can answer: expected
+                pass
+        worker.join(600)
+    r = result["r"]
+    assert not r.failures and len(r.rows) == 8
+    for name, data in finished.items():
+        assert (out / "packings" / name).read_bytes() == data
