@@ -81,7 +81,7 @@ def part_minimiser():
 def part_force():
     rows = []
     for alpha in (1.0, 9.0, 32.0):
-        for n in (64, 256, 1024, 4096, 16384):
+        for n in (64, 256, 1024, 4096):
             # a periodic box at phi ~ 0.6 phi_J; skipped where the rods would not fit
             sc = Scene(n, alpha, box=1.0)
             phi = 0.6 * sim.phi_estimate(alpha)
@@ -89,7 +89,7 @@ def part_force():
                 continue
             x, u = _initial_state(sc, np.random.default_rng(0))
             sc.set_phi(phi)
-            res = cg(sc, x, u, Tolerances(e_stop=1e-16, max_iter=300))
+            res = cg(sc, x, u, Tolerances(e_stop=1e-16, max_iter=100))
             x, u = res.x, res.u
             sc.energy(x, u)
             k = max(5, 20000 // n)

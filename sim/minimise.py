@@ -4,16 +4,24 @@ Degrees of freedom are the 3N centres and, for rods, the 2N tip displacements
 tangent to each unit axis (``u -> normalise(u + q / h)``), so one step length
 means the same for translations and rotations at every aspect ratio.
 
-Both minimisers stop on all of these together (:class:`Tolerances`):
+A minimisation stops (:class:`Tolerances`, status in :class:`MinResult`) when
 
-- the energy per rod is below ``e_stop`` (an unjammed state has reached zero,
-  or the jamming test ``E/N < 1e-16`` has already been passed), or
-- the relative change of the energy over one iteration is below ``e_rel``,
-  the largest force and the largest torque (gradients times the diameter) are
-  below ``f_rel * sqrt(2 E / N)`` (a small fraction of the mean contact force)
-  or ``f_abs``;
+- ``'zero'``: the energy per rod is below ``e_stop`` (an unjammed state has
+  reached zero, or the jamming test ``E/N < 1e-16`` is already passed);
+- ``'converged'``: the energy changed by less than ``e_rel`` of itself in one
+  iteration *and* the largest force and the largest torque (gradients times
+  the diameter) are below ``f_rel * sqrt(2 E / N)`` (a small fraction of the
+  mean contact force) or ``f_abs``; or the decrease has become geometric and
+  its Aitken extrapolation leaves less than ``e_limit`` of the energy;
+- ``'stalled'``: no decrease beyond rounding over a window of iterations (a
+  minimum on a kink of the energy, where the gradient need not vanish);
+- ``'jammed'`` (only with ``jam_test``): after a long creep the extrapolated
+  limit stays a thousand times above ``e_stop``;
+- ``'max_iter'``: after ``max_iter`` iterations (reported, never silent).
 
-or after ``max_iter`` iterations (reported, never silent).
+The energy of two nearly parallel rods has a kink (their distance switches
+from one end to the other as they turn through parallel); the line search
+bisects across kinks and compares energies only to their rounding level.
 """
 
 from __future__ import annotations

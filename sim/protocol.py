@@ -124,9 +124,12 @@ class JamResult:
     table : xraypack.rodtable.RodTable
         The jammed packing (``shape='spherocylinder'``, ``source='simulation'``).
     phi_j : float
-        Jamming fraction from the fit of the over-compressed series.
+        Jamming fraction: from the fit of the over-compressed series, or the
+        middle of the bisection bracket when the fit fails (table metadata
+        ``fit_status`` says which; ``phi_j_fit`` and ``phi_j_bisection`` hold both).
     delta : float
-        Fitted exponent of ``E/N = A (phi - phi_J)^delta``.
+        Fitted exponent of ``E/N = A (phi - phi_J)^delta`` (NaN, with
+        ``fit_status`` saying why, when fewer than 3 compressed states stayed jammed).
     seconds : float
         Wall time.
     stages : dict
@@ -367,7 +370,16 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="cg",
 
     # -- 4. fit and output
     t0 = time.perf_counter()
-    phi_j, delta, amp = fit_power_law(series[:, 0], series[:, 1], phi_bis)
+    phi_fit, delta, amp = fit_power_law(series[:, 0], series[:, 1], phi_bis)
+    jammed_points = int(np.count_nonzero(series[:, 1] >= opt.e_jam)) if len(series) else 0
+    if not math.isfinite(phi_fit):
+        fit_status = f"failed: {jammed_points} jammed over-compressed states (3 needed)"
+    elif not (0.55 < delta < 5.9) or abs(phi_fit - phi_bis) > 100 * opt.phi_tol * phi_bis:
+        fit_status = "unreliable: delta at its bound or phi_J far from the bisection"
+    else:
+        fit_status = "ok"
+    # phi_J is the fitted one when the fit holds, else the bisection's (never NaN)
+    phi_j = phi_fit if fit_status == "ok" else phi_bis
     out = hi
     table = _table(scene, out, opt, units)
     stages["fit"] = time.perf_counter() - t0
@@ -376,7 +388,8 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="cg",
     meta = dict(table.meta)
     meta.update(
         alpha=float(scene.alpha), n=int(scene.n), seed=seed, minimiser=minimiser,
-        phi=table.packing_fraction(), phi_j=phi_j, phi_j_bisection=phi_bis, delta=delta,
+        phi=table.packing_fraction(), phi_j=phi_j, phi_j_bisection=phi_bis, phi_j_fit=phi_fit,
+        fit_status=fit_status, delta=delta,
         energy_amplitude=amp, e_per_n=out.e_per_n, L=scene.length,
         contact_number=z_all, contact_number_pairs=z_pairs,
         iterations=counts["iterations"], minimisations=counts["minimisations"],

@@ -116,6 +116,7 @@ def test_jammed_packing_is_valid(alpha, n, geom):
         assert _max_wall_overlap(t) < OVERLAP_TOL
         assert t.meta["L_over_R"] == pytest.approx(t.lengths[0] / geom["radius"])
     # jammed: the over-compressed energies grow like (phi - phi_J)^2
+    assert t.meta["fit_status"] == "ok"
     assert res.delta == pytest.approx(2.0, abs=0.35)
     assert np.all(np.diff(res.series[:, 1]) > 0)
     assert set(res.stages) == {"growth", "bisection", "compression", "fit"}

@@ -85,7 +85,7 @@ def run(args) -> int:
         lines.append(f"L/box         {m['L_over_box']:.6g}")
     lines += [
         f"phi_J         {result.phi_j:.6f}   (bisection {result.phi_j_bisection:.6f}; table phi {m['phi']:.6f})",
-        f"delta         {result.delta:.3f}",
+        f"delta         {result.delta:.3f}   (fit {m['fit_status']})",
         f"contacts      {m['contact_number']:.3f} per rod ({m['contact_number_pairs']:.3f} between rods)",
         f"run time      {result.seconds:.1f} s  ("
         + ", ".join(f"{k} {v:.1f} s" for k, v in result.stages.items()) + ")",
