@@ -22,7 +22,7 @@ from sim.minimise import Tolerances, cg
 from sim.protocol import _initial_state
 from sim.scene import Scene
 
-SCENE = dict(alpha=4.0, n=48, radius=1.6, height=3.2)  # a small container packing
+SCENE = dict(alpha=2.0, n=64, box=10.0)  # a small bulk packing
 
 
 def run(**kw):
