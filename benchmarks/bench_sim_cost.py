@@ -27,6 +27,8 @@ SCENE = dict(alpha=2.0, n=64, box=10.0)  # a small bulk packing
 
 def run(**kw):
     args = dict(SCENE)
+    if "radius" in kw or "box" in kw:  # a scene of its own
+        args = {"alpha": SCENE["alpha"], "n": SCENE["n"]}
     args.update(kw)
     alpha, n = args.pop("alpha"), args.pop("n")
     t = time.perf_counter()
