@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from _segref import exact_segment_distance
+from test_sim_segref import exact_segment_distance
 from sim.geometry import point_segment_distance, segment_distance, segment_distances
 
 DIAMETER = 1.0
