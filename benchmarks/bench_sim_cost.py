@@ -22,11 +22,13 @@ from sim.minimise import Tolerances, cg
 from sim.protocol import _initial_state
 from sim.scene import Scene
 
-SCENE = dict(alpha=4.0, n=48, radius=1.6, height=3.2)  # a small container packing
+SCENE = dict(alpha=2.0, n=64, box=10.0)  # a small bulk packing
 
 
 def run(**kw):
     args = dict(SCENE)
+    if "radius" in kw or "box" in kw:  # a scene of its own
+        args = {"alpha": SCENE["alpha"], "n": SCENE["n"]}
     args.update(kw)
     alpha, n = args.pop("alpha"), args.pop("n")
     t = time.perf_counter()
@@ -81,7 +83,7 @@ def part_minimiser():
 def part_force():
     rows = []
     for alpha in (1.0, 9.0, 32.0):
-        for n in (64, 256, 1024, 4096, 16384):
+        for n in (64, 256, 1024, 4096):
             # a periodic box at phi ~ 0.6 phi_J; skipped where the rods would not fit
             sc = Scene(n, alpha, box=1.0)
             phi = 0.6 * sim.phi_estimate(alpha)
@@ -89,7 +91,7 @@ def part_force():
                 continue
             x, u = _initial_state(sc, np.random.default_rng(0))
             sc.set_phi(phi)
-            res = cg(sc, x, u, Tolerances(e_stop=1e-16, max_iter=300))
+            res = cg(sc, x, u, Tolerances(e_stop=1e-16, max_iter=100))
             x, u = res.x, res.u
             sc.energy(x, u)
             k = max(5, 20000 // n)
