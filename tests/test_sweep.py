@@ -215,3 +215,14 @@ def test_worker_killed_mid_sweep_loses_nothing(tmp_path):
     assert not r.failures and len(r.rows) == 8
     for name, data in finished.items():
         assert (out / "packings" / name).read_bytes() == data
+
+
+def test_without_dask_the_sweep_says_how_to_install_it(tmp_path, monkeypatch):
+    # Hide distributed: importing it raises ImportError, as on a machine without the extra.
+    monkeypatch.setitem(sys.modules, "distributed", None)
+    from xraypack.sweep import run_sweep
+
+    spec = write_spec(tmp_path / "s.toml", alphas="2", radii="3.0", heights="10.0", seeds="0")
+    with pytest.raises(InputError, match=r"pip install 'xraypack\[dask\]'"):
+        run_sweep(spec, tmp_path / "out", workers=1)
+    assert not (tmp_path / "out").exists()

@@ -248,11 +248,18 @@ class SweepResult:
     fit_dir: Path | None = None
 
 
-def _client(workers: int, scheduler: str | None):
+def _require_dask() -> None:
+    """InputError saying how to install Dask when it is missing."""
     try:
-        from distributed import Client, LocalCluster
+        import distributed  # noqa: F401
     except ImportError:
         raise InputError("xraypack sweep: needs Dask; install it with pip install 'xraypack[dask]'") from None
+
+
+def _client(workers: int, scheduler: str | None):
+    _require_dask()
+    from distributed import Client, LocalCluster
+
     if scheduler:
         try:
             return Client(scheduler, timeout="10s"), None
@@ -318,9 +325,11 @@ def run_sweep(spec_path, out_dir, *, workers: int = 2, scheduler: str | None = N
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError(f"output folder {out_dir}: exists and is not a folder")
-    out_dir.mkdir(parents=True, exist_ok=True)
     done = [t for t in tasks if (out_dir / folder / f"{t.name}.csv").exists()]
     todo = [t for t in tasks if t not in done]
+    if todo:
+        _require_dask()  # before anything is written
+    out_dir.mkdir(parents=True, exist_ok=True)
     rows = [func(t, out_dir) for t in done]  # reads the finished tables only
     failures: dict[str, str] = {}
     say(f"sweep: {len(tasks)} {what}, {len(done)} already complete, {len(todo)} to run")
