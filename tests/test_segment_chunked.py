@@ -48,7 +48,7 @@ def scene(n, *, side, height, seed=0, gap=0.03):
             u.append(ax)
     c, u = np.array(c), np.array(u)
     return RodTable(centers=c, axes=u, lengths=np.full(len(c), L), diameters=np.full(len(c), D), shape="cylinder",
-                    container_radius=side / 2, container_height=height, source="synthetic")
+                    container_radius=0.75 * side, container_height=height, source="synthetic")  # box corners inside
 
 
 def scan(table, side, height, *, cnr=5.0, seed=0):
@@ -110,7 +110,11 @@ def test_sample_volumes_match_in_memory(path):
     got = segment_volume_chunked(vol, chunk_size=32)
     assert got.report["chunks"]["slabs"] >= 3
     same_rods(ref, got, vol.voxel_size[0])
-    assert got.report["binarise"]["threshold"] == ref.report["binarise"]["threshold"]
+    # the same global decisions (this guards against the two drifting apart)
+    assert got.report["binarise"] == ref.report["binarise"]
+    # (the same cores; moment sums in slab coordinates round differently, so a borderline
+    # split piece of the length estimate may differ: the 85th percentile moves by ~1e-5)
+    assert got.report["rod_length_used"] == pytest.approx(ref.report["rod_length_used"], rel=1e-3)
     assert got.report["core_ridge_radius"] == ref.report["core_ridge_radius"]
     assert got.labels is None
 
@@ -130,6 +134,7 @@ def test_tall_scene_matches_in_memory_and_truth(tall, tmp_path):
     crossing = ((bottoms[:, None] < bounds) & (tops[:, None] > bounds)).any(axis=1)
     assert crossing.sum() >= 10
     assert "denoised:" in got.report["binarise"]["decision"]  # the smoothed sample pass is used
+    assert got.report["binarise"] == ref.report["binarise"]
     m = same_rods(ref, got, VS)
     t = match_rods(truth, got.table)
     assert t.n_matched == truth.n == got.table.n
@@ -174,8 +179,34 @@ def test_bad_options():
 
 
 @pytest.mark.slow
-def test_dask_workers_give_the_same_rods(tall):
+def test_dask_workers_give_the_same_rods_and_labels(tall, tmp_path):
+    # A memory-mapped TIFF: each worker reopens it and writes its slabs' labels.
     _, vol = tall
-    a = segment_volume_chunked(vol, chunk_size=40)
-    b = segment_volume_chunked(vol, chunk_size=40, workers=2)
+    write_volume(tmp_path / "v.tif", vol.data, voxel_size=VS)
+    mm = read_volume(tmp_path / "v.tif")
+    a = segment_volume_chunked(mm, chunk_size=40, labels=tmp_path / "a.npy")
+    b = segment_volume_chunked(mm, chunk_size=40, workers=2, labels=tmp_path / "b.npy")
     same_rods(a, b, VS)
+    np.testing.assert_array_equal(a.labels, b.labels)
+
+
+def test_cli_chunk_size(tmp_path):
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+    from xraypack.rodtable import read_rod_table
+
+    out, lab = tmp_path / "rods.csv", tmp_path / "labels.tif"
+    cmd = [sys.executable, "-m", "xraypack", "segment", str(SAMPLE_ALPHA4), "-o", str(out), "--chunk-size", "32",
+           "--labels", str(lab)]
+    done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    got = read_rod_table(out)
+    ref = segment_volume(read_volume(SAMPLE_ALPHA4)).table
+    m = match_rods(ref, got)
+    assert m.n_matched == ref.n == got.n and np.max(m.center_error) < 0.1 * 0.4
+    assert got.meta["chunk_size"] == "32"
+    assert read_volume(lab).data.max() == got.n
+    bad = subprocess.run(cmd[:-1] + [str(tmp_path / "labels.png")], cwd=ROOT, capture_output=True, text=True)
+    assert bad.returncode == 2 and "labels" in bad.stderr and not (tmp_path / "labels.png").exists()

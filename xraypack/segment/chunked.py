@@ -49,13 +49,13 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
-from scipy import ndimage
+from scipy import ndimage, special
 
 from ..errors import InputError
 from ..volume import Volume, check_voxel_size
 from .binarise import MAX_FLIP, TARGET_CNR, BinariseReport, _otsu, class_peaks, measure_noise, \
     midpoint_threshold, sample_voxels
-from .container import Container, find_container
+from .container import find_container
 from .distance import distance_map
 from .flood import flood
 from .geometry import RodGeometry, label_sums, moments_from_sums, rod_geometry
@@ -72,6 +72,8 @@ RANK_BITS = 20
 RADIUS_CROP = 160
 #: Side (voxels) of the central probe the first rod-length guess (for the overlap) comes from.
 PROBE = 192
+#: Relative change of the rod length that makes the pipeline repair again (as in pipeline.py).
+LENGTH_RECHECK = 0.03
 #: Bytes read through a memory map before its pages are handed back to the OS.
 RELEASE_BYTES = 256 * 2**20
 
@@ -413,11 +415,15 @@ def _global_threshold(src, mask, method, denoise, where, run_sample):
     noise = measure_noise(src, mask, where=where)
     sigma = 0.0
     if denoise == "auto":
-        if noise.flip_fraction > MAX_FLIP:
-            s = (TARGET_CNR / noise.cnr / (4 * math.pi) ** 0.75) ** (2 / 3)
+        # the midpoint and the core level must both be safe from noise (as binarise)
+        level = min((0.5, CORE_GREY), key=lambda v: min(v, 1.0 - v))
+        flip = noise.flip_fraction_at(level)
+        if flip > MAX_FLIP:
+            need = max(TARGET_CNR, float(special.erfcinv(2 * MAX_FLIP)) * math.sqrt(2) / min(level, 1 - level))
+            s = (need / noise.cnr / (4 * math.pi) ** 0.75) ** (2 / 3)
             sigma = float(min(max(s, 0.7), 3.0))
             decision = (f"denoised: measured CNR {noise.cnr:.1f} would misclassify "
-                        f"{noise.flip_fraction:.1e} of voxels; Gaussian sigma {sigma:.2f} voxel")
+                        f"{flip:.1e} of voxels at the {level:g} level; Gaussian sigma {sigma:.2f} voxel")
         else:
             decision = f"not denoised: measured CNR {noise.cnr:.1f} is enough"
     elif denoise is False or denoise is None or denoise == 0:
@@ -452,12 +458,10 @@ def _probe(src, p: _Params, side, halo):
         box.append(slice(b0, b1))
         inner.append(slice(s0 - b0, s1 - b0))
     raw = src[tuple(box)]
-    pm = replace(p, nz=src.shape[0],
-                 mask=replace(p.mask, shape=src.shape))
     work = ndimage.gaussian_filter(raw.astype(np.float32), p.sigma) if p.sigma > 0 else raw
     binary = work > p.threshold
     if p.mask.kind is not None:
-        binary &= pm.mask[tuple(box)]
+        binary &= p.mask[tuple(box)]
     core = (work > p.core_threshold) & binary
     if not core.any():
         core = binary
@@ -479,7 +483,7 @@ def segment_volume_chunked(volume, *, chunk_size: int | None = None, overlap: in
         read-only memory map from :func:`~xraypack.volume.read_volume` is read
         one slab at a time.
     chunk_size : int, optional
-        Slices in the core of each slab. Default ``max(2 * overlap, 64)``.
+        Slices in the core of each slab. Default ``max(4 * overlap, 64)``.
     overlap : int, optional
         Slices added above and below each core (the halo); at least half a rod
         length plus a diameter. Default :func:`default_overlap` (one rod length
@@ -561,7 +565,12 @@ threshold, denoise, verbose, progress
     try:
         src = runner.paged
         # --- container (the whole stack, slice by slice)
-        noise0 = measure_noise(src, where=where)
+        try:
+            noise0 = measure_noise(src, where=where)
+        except InputError:
+            if data.dtype.kind == "f" and not np.isfinite(sample_voxels(src)).all():  # the slabs check every voxel
+                raise InputError(f"{where}: contains NaN or infinite values") from None
+            raise
         thr0 = midpoint_threshold(sample_voxels(src), noise0.threshold, noise0.sigma)
         cont = find_container(src, vs, thr0, radius=r_hint, center=center_yx)
         _release(data)
@@ -588,8 +597,7 @@ threshold, denoise, verbose, progress
             parts = runner.run(lay, replace(base, sigma=sigma), ("sample",), "sample")
             return np.concatenate([q["sample"] for q in parts])
 
-        brep = _global_threshold(src if kind is None else src, None if kind is None else mask, threshold,
-                                 denoise, where, run_sample)
+        brep = _global_threshold(src, None if kind is None else mask, threshold, denoise, where, run_sample)
         _release(data)
         p = replace(base, sigma=brep.denoise_sigma, threshold=brep.threshold,
                     core_threshold=brep.core_threshold, contrast=brep.contrast, peaks=brep.peaks)
@@ -619,7 +627,7 @@ threshold, denoise, verbose, progress
             ov = default_overlap(L0, D0, vs[0])
         else:
             ov = int(overlap)
-        cs = int(chunk_size) if chunk_size is not None else max(2 * ov, 64)
+        cs = int(chunk_size) if chunk_size is not None else max(4 * ov, 64)
         layout = _layout(nz, cs, ov)
         if len(layout) >= 2**(31 - RANK_BITS):
             raise InputError(f"chunk_size: {cs} slices give {len(layout)} slabs; at most "
@@ -649,11 +657,12 @@ threshold, denoise, verbose, progress
             _, clen, cwid, _ = _shape_stats(sums)
             L, L_from = estimate_length(clen, cwid, a, CORE_LEVEL, voxel=0.5 * vmax), "estimated from the rod cores"
             rough = RodModel(radius=a, length=L, voxel=vmax, length_known=False)
-            joined_share = float(np.mean(cwid > rough.max_width(CORE_LEVEL))) if len(cwid) else 0.0
+            # share of the core volume in joined cores (as the pipeline)
+            joined_share = float(sums[cwid > rough.max_width(CORE_LEVEL), 0].sum() / max(sums[:, 0].sum(), 1.0))
             if joined_share > 0.05:
                 res = runner.run(layout, replace(p, length=L), ("pieces",), "pieces")
                 _, plen, pwid, _ = _shape_stats(np.concatenate([r["piece_sums"] for r in res]))
-                L = estimate_length(plen, pwid, a, CORE_LEVEL, voxel=0.5 * vmax)
+                L = estimate_length(plen, pwid, a, CORE_LEVEL, voxel=0.5 * vmax, quantile=85.0)
             clock.lap("markers", f"core radius {a:.4g} mm, L = {L:.4g} mm ({L_from})")
         a_full = 0.5 * d_hint if d_hint else a / math.sqrt(max(core_fraction, 1e-6))
         need = int(math.ceil((0.5 * L + 2 * a_full) / vs[0]))
@@ -662,9 +671,9 @@ threshold, denoise, verbose, progress
                 raise InputError(f"overlap: {ov} slices is less than half a rod length plus a diameter "
                                  f"({need} slices); rods would be cut")
             ov = default_overlap(L, 2 * a_full, vs[0])
-            layout = _layout(nz, max(cs, 2 * ov) if chunk_size is None else cs, ov)
+            layout = _layout(nz, max(cs, 4 * ov) if chunk_size is None else cs, ov)
 
-        # --- pass 3: the rods (twice when the length estimate is off by > 10 %)
+        # --- pass 3: the rods (twice when the length estimate is off by > LENGTH_RECHECK)
         if labels_path is not None:
             staged = _stage(labels_path, (nz, ny, nx))
         for attempt in range(2):
@@ -678,7 +687,7 @@ threshold, denoise, verbose, progress
                 break
             whole = ~geo.edge & np.isfinite(geo.length) & (geo.n_voxels > 0)
             L_found = float(np.median(geo.length[whole])) if whole.any() else L
-            if abs(L_found - L) <= 0.1 * L:
+            if abs(L_found - L) <= LENGTH_RECHECK * L:
                 break
             L, L_from = L_found, "estimated from the rods found (second pass)"
             if staged is not None:
