@@ -7,7 +7,7 @@ Definitions (documented choices; the paper estimates its layers by eye):
   where the paper's profiles have recovered; reduced to ``min(m, R/2, H/4)``
   in small containers). Its standard error is the scatter of phi over slabs
   of height L in the bulk, over the square root of their number (``None``
-  with fewer than two slabs).
+  with fewer than three slabs: the scatter of two is no estimate).
 - the stretched exponential: ``phi/phi_inf = 1 - A exp(-(d/lam)**beta)``,
   fitted (least squares, bin centres) for ``d < fit_range`` (default 1.5 L);
   ``A`` is the deficit at the wall (negative for a dense layer), bounded to
@@ -102,7 +102,7 @@ def bulk_phi(table: RodTable, slicer: RodSlicer, margin: float) -> tuple[float, 
     phi = float(slicer.total([rho], [z0], [z1])[0] / (math.pi * rho**2 * (z1 - z0)))
     k = int((z1 - z0) // L)
     err = None
-    if k >= 2:
+    if k >= 3:
         e = z0 + L * np.arange(k + 1)
         slabs = slicer.total(np.full(k, rho), e[:-1], e[1:]) / (math.pi * rho**2 * L)
         err = float(np.std(slabs, ddof=1) / math.sqrt(k))
