@@ -176,6 +176,38 @@ class BinariseReport:
         return dict(self.__dict__)
 
 
+def denoise_decision(noise: "NoiseEstimate", denoise="auto", core_level: float | None = None):
+    """Gaussian sigma (voxels, 0 for none) and a one-line reason, from the measured noise.
+
+    ``'auto'`` smooths only when noise would flip more than :data:`MAX_FLIP` of
+    the voxels at the midpoint or at `core_level`, whichever is nearer a class;
+    ``False``/``None``/0 never; a number is that sigma.
+    """
+    sigma = 0.0
+    if denoise == "auto":
+        # Every threshold used must be safe from noise: the midpoint, and the
+        # core level (nearer the material peak, so it needs a higher CNR).
+        levels = [0.5] + ([core_level] if core_level is not None else [])
+        level = min(levels, key=lambda v: min(v, 1.0 - v))
+        flip = noise.flip_fraction_at(level)
+        if flip > MAX_FLIP:
+            # Aim at the CNR that keeps that level's flips below MAX_FLIP, at least TARGET_CNR.
+            need = max(TARGET_CNR, float(special.erfcinv(2 * MAX_FLIP)) * math.sqrt(2) / min(level, 1 - level))
+            # 3-D Gaussian of sigma s divides white noise by (4 pi)^(3/4) s^(3/2).
+            s = (need / noise.cnr / (4 * math.pi) ** 0.75) ** (2 / 3)
+            sigma = float(min(max(s, 0.7), 3.0))
+            decision = (f"denoised: measured CNR {noise.cnr:.1f} would misclassify "
+                        f"{flip:.1e} of voxels at the {level:g} level; Gaussian sigma {sigma:.2f} voxel")
+        else:
+            decision = f"not denoised: measured CNR {noise.cnr:.1f} is enough"
+    elif denoise is False or denoise is None or denoise == 0:
+        decision = "not denoised (option)"
+    else:
+        sigma = float(denoise)
+        decision = f"denoised (option): Gaussian sigma {sigma:.2f} voxel"
+    return sigma, decision
+
+
 def binarise(data, mask=None, *, method: str = "midpoint", denoise="auto", where: str = "volume",
              core_level: float | None = None):
     """Rod material as a boolean volume.
@@ -211,28 +243,7 @@ def binarise(data, mask=None, *, method: str = "midpoint", denoise="auto", where
     if method not in ("midpoint", "otsu", "hysteresis"):
         raise InputError(f"threshold: {method!r} is not 'midpoint', 'otsu' or 'hysteresis'")
     noise = measure_noise(data, mask, where=where)
-    sigma = 0.0
-    if denoise == "auto":
-        # Every threshold used must be safe from noise: the midpoint, and the
-        # core level (nearer the material peak, so it needs a higher CNR).
-        levels = [0.5] + ([core_level] if core_level is not None else [])
-        level = min(levels, key=lambda v: min(v, 1.0 - v))
-        flip = noise.flip_fraction_at(level)
-        if flip > MAX_FLIP:
-            # Aim at the CNR that keeps that level's flips below MAX_FLIP, at least TARGET_CNR.
-            need = max(TARGET_CNR, float(special.erfcinv(2 * MAX_FLIP)) * math.sqrt(2) / min(level, 1 - level))
-            # 3-D Gaussian of sigma s divides white noise by (4 pi)^(3/4) s^(3/2).
-            s = (need / noise.cnr / (4 * math.pi) ** 0.75) ** (2 / 3)
-            sigma = float(min(max(s, 0.7), 3.0))
-            decision = (f"denoised: measured CNR {noise.cnr:.1f} would misclassify "
-                        f"{flip:.1e} of voxels at the {level:g} level; Gaussian sigma {sigma:.2f} voxel")
-        else:
-            decision = f"not denoised: measured CNR {noise.cnr:.1f} is enough"
-    elif denoise is False or denoise is None or denoise == 0:
-        decision = "not denoised (option)"
-    else:
-        sigma = float(denoise)
-        decision = f"denoised (option): Gaussian sigma {sigma:.2f} voxel"
+    sigma, decision = denoise_decision(noise, denoise, core_level)
     if sigma > 0:
         work = ndimage.gaussian_filter(np.asarray(data, dtype=np.float32), sigma)
         values = sample_voxels(work, mask)

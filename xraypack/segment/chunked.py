@@ -49,11 +49,11 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
-from scipy import ndimage, special
+from scipy import ndimage
 
 from ..errors import InputError
 from ..volume import Volume, check_voxel_size
-from .binarise import MAX_FLIP, TARGET_CNR, BinariseReport, _otsu, class_peaks, measure_noise, \
+from .binarise import BinariseReport, _otsu, class_peaks, denoise_decision, measure_noise, \
     midpoint_threshold, sample_voxels
 from .container import find_container
 from .distance import distance_map
@@ -413,24 +413,7 @@ def _global_threshold(src, mask, method, denoise, where, run_sample):
     if method not in ("midpoint", "otsu", "hysteresis"):
         raise InputError(f"threshold: {method!r} is not 'midpoint', 'otsu' or 'hysteresis'")
     noise = measure_noise(src, mask, where=where)
-    sigma = 0.0
-    if denoise == "auto":
-        # the midpoint and the core level must both be safe from noise (as binarise)
-        level = min((0.5, CORE_GREY), key=lambda v: min(v, 1.0 - v))
-        flip = noise.flip_fraction_at(level)
-        if flip > MAX_FLIP:
-            need = max(TARGET_CNR, float(special.erfcinv(2 * MAX_FLIP)) * math.sqrt(2) / min(level, 1 - level))
-            s = (need / noise.cnr / (4 * math.pi) ** 0.75) ** (2 / 3)
-            sigma = float(min(max(s, 0.7), 3.0))
-            decision = (f"denoised: measured CNR {noise.cnr:.1f} would misclassify "
-                        f"{flip:.1e} of voxels at the {level:g} level; Gaussian sigma {sigma:.2f} voxel")
-        else:
-            decision = f"not denoised: measured CNR {noise.cnr:.1f} is enough"
-    elif denoise is False or denoise is None or denoise == 0:
-        decision = "not denoised (option)"
-    else:
-        sigma = float(denoise)
-        decision = f"denoised (option): Gaussian sigma {sigma:.2f} voxel"
+    sigma, decision = denoise_decision(noise, denoise, CORE_GREY)
     if sigma > 0:
         values = run_sample(sigma)
         thr = _otsu(values)
