@@ -83,6 +83,15 @@ def _load_toml(path: Path, where: str) -> dict:
         raise InputError(f"{where}: not valid TOML ({err})") from None
 
 
+def _load_spec(path: Path, where: str, keys: set, kind: str) -> dict:
+    """The spec's TOML, with an InputError for a key that `kind` does not know."""
+    spec = _load_toml(path, where)
+    unknown = sorted(set(spec) - keys)
+    if unknown:
+        raise InputError(f"{where}: unknown key {unknown[0]!r} in a {kind} (known: {', '.join(sorted(keys))})")
+    return spec
+
+
 def is_scan_spec(path) -> bool:
     """True when the spec lists scans to segment rather than packings to jam."""
     path = Path(path)
@@ -105,10 +114,7 @@ def read_spec(path) -> list[Packing]:
     """
     path = Path(path)
     where = f"sweep spec {path}"
-    spec = _load_toml(path, where)
-    unknown = sorted(set(spec) - SPEC_KEYS)
-    if unknown:
-        raise InputError(f"{where}: unknown key {unknown[0]!r} (known: {', '.join(sorted(SPEC_KEYS))})")
+    spec = _load_spec(path, where, SPEC_KEYS, "packing sweep")
     alphas = _as_list(spec, "alpha", where, float)
     ns = _as_list(spec, "n", where, int)
     radii = _as_list(spec, "radius", where, float)
@@ -147,10 +153,7 @@ def read_scan_spec(path) -> list[Scan]:
 
     path = Path(path)
     where = f"sweep spec {path}"
-    spec = _load_toml(path, where)
-    unknown = sorted(set(spec) - SCAN_KEYS)
-    if unknown:
-        raise InputError(f"{where}: unknown key {unknown[0]!r} in a scan sweep (known: scans, segment)")
+    spec = _load_spec(path, where, SCAN_KEYS, "scan sweep")
     pats = spec["scans"] if isinstance(spec["scans"], list) else [spec["scans"]]
     options = spec.get("segment", {})
     if not isinstance(options, dict):
