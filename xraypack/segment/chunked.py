@@ -60,7 +60,7 @@ from .distance import distance_map
 from .flood import flood
 from .geometry import RodGeometry, label_sums, moments_from_sums, rod_geometry
 from .markers import CORE_LEVEL, core_markers, estimate_length, estimate_radius
-from .pipeline import CORE_GREY, SegmentResult, _check_hints, _Clock, _grey_crops, _positive, _to_table
+from .pipeline import CORE_GREY, SegmentResult, _check_hints, _check_options, _Clock, _grey_crops, _to_table
 from .repair import RodModel, _shape_stats, absorb_fragments, repair_markers
 from .topcut import apply_top_cut
 
@@ -518,22 +518,11 @@ threshold, denoise, verbose, progress
     for name, v in (("chunk_size", chunk_size), ("overlap", overlap), ("workers", workers)):
         if v is not None and (isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < (0 if name == "overlap" else 1)):
             raise InputError(f"{name}: must be a positive whole number of {'slices' if name != 'workers' else 'processes'}, got {v!r}")
-    d_hint = _positive(rod_diameter, "rod_diameter")
-    l_hint = _positive(rod_length, "rod_length")
-    cut = _positive(top_cut, "top_cut")
-    r_hint = _positive(container_radius, "container_radius")
-    nz, ny, nx = data.shape
+    d_hint, l_hint, cut, r_hint, center_yx = _check_options(
+        data.shape, vs, shape=shape, rod_diameter=rod_diameter, rod_length=rod_length, top_cut=top_cut,
+        container_radius=container_radius, container_center=container_center)
     extent = tuple(n * d for n, d in zip(data.shape, vs))
-    if cut is not None and cut > extent[0]:
-        raise InputError(f"top_cut: {cut:g} mm is above the top of the volume ({extent[0]:g} mm)")
-    if d_hint is not None and l_hint is not None and l_hint < d_hint and shape == "spherocylinder":
-        raise InputError(f"rod_length: {l_hint:g} mm is shorter than rod_diameter {d_hint:g} mm")
-    center_yx = None
-    if container_center is not None:
-        cc = np.asarray(container_center, dtype=np.float64).reshape(-1)
-        if cc.size != 2 or not np.isfinite(cc).all():
-            raise InputError(f"container_center: expected two numbers (x, y) in mm, got {container_center!r}")
-        center_yx = (float(cc[1]), float(cc[0]))
+    nz, ny, nx = data.shape
     labels_path = None
     if labels is not None:
         labels_path = Path(labels)

@@ -100,6 +100,29 @@ def _positive(value, name):
     return v
 
 
+def _check_options(shape_zyx, vs, *, shape, rod_diameter, rod_length, top_cut, container_radius,
+                   container_center):
+    """Validated hints: ``(d_hint, l_hint, cut, r_hint, center_yx)``; InputError naming the bad one."""
+    if shape not in ("cylinder", "spherocylinder"):
+        raise InputError(f"shape: {shape!r} is not 'cylinder' or 'spherocylinder'")
+    d_hint = _positive(rod_diameter, "rod_diameter")
+    l_hint = _positive(rod_length, "rod_length")
+    cut = _positive(top_cut, "top_cut")
+    r_hint = _positive(container_radius, "container_radius")
+    height = shape_zyx[0] * vs[0]
+    if cut is not None and cut > height:
+        raise InputError(f"top_cut: {cut:g} mm is above the top of the volume ({height:g} mm)")
+    if d_hint is not None and l_hint is not None and l_hint < d_hint and shape == "spherocylinder":
+        raise InputError(f"rod_length: {l_hint:g} mm is shorter than rod_diameter {d_hint:g} mm")
+    center_yx = None
+    if container_center is not None:
+        cc = np.asarray(container_center, dtype=np.float64).reshape(-1)
+        if cc.size != 2 or not np.isfinite(cc).all():
+            raise InputError(f"container_center: expected two numbers (x, y) in mm, got {container_center!r}")
+        center_yx = (float(cc[1]), float(cc[0]))
+    return d_hint, l_hint, cut, r_hint, center_yx
+
+
 def segment_volume(volume, *, rod_diameter=None, rod_length=None, top_cut=None,
                    container_radius=None, container_center=None, voxel_size=None,
                    shape: str = "cylinder", threshold: str = "midpoint", denoise="auto",
@@ -158,23 +181,10 @@ def segment_volume(volume, *, rod_diameter=None, rod_length=None, top_cut=None,
         raise InputError(f"{where}: is {data.ndim}-D with shape {data.shape}; expected a 3-D stack (z, y, x)")
     if data.dtype.kind == "f" and not np.isfinite(data).all():
         raise InputError(f"{where}: contains NaN or infinite values")
-    if shape not in ("cylinder", "spherocylinder"):
-        raise InputError(f"shape: {shape!r} is not 'cylinder' or 'spherocylinder'")
-    d_hint = _positive(rod_diameter, "rod_diameter")
-    l_hint = _positive(rod_length, "rod_length")
-    cut = _positive(top_cut, "top_cut")
-    r_hint = _positive(container_radius, "container_radius")
+    d_hint, l_hint, cut, r_hint, center_yx = _check_options(
+        data.shape, vs, shape=shape, rod_diameter=rod_diameter, rod_length=rod_length, top_cut=top_cut,
+        container_radius=container_radius, container_center=container_center)
     extent = tuple(n * d for n, d in zip(data.shape, vs))
-    if cut is not None and cut > extent[0]:
-        raise InputError(f"top_cut: {cut:g} mm is above the top of the volume ({extent[0]:g} mm)")
-    if d_hint is not None and l_hint is not None and l_hint < d_hint and shape == "spherocylinder":
-        raise InputError(f"rod_length: {l_hint:g} mm is shorter than rod_diameter {d_hint:g} mm")
-    center_yx = None
-    if container_center is not None:
-        cc = np.asarray(container_center, dtype=np.float64).reshape(-1)
-        if cc.size != 2 or not np.isfinite(cc).all():
-            raise InputError(f"container_center: expected two numbers (x, y) in mm, got {container_center!r}")
-        center_yx = (float(cc[1]), float(cc[0]))
     report: dict = {"shape": list(data.shape), "voxel_size": list(vs), "rod_shape": shape}
     clock.big = data.size > 20_000_000
     clock.begin("container")
@@ -382,7 +392,6 @@ def _to_table(geo, cont, vs, shape, height, report) -> RodTable:
     ok &= np.isfinite(geo.center).all(axis=1) & (geo.length > 0) & (geo.diameter > 0)
     if shape == "spherocylinder":
         ok &= geo.length >= geo.diameter
-    vv = float(np.prod(vs))
     idx = np.flatnonzero(ok)
     c = geo.center[idx]
     centers = np.column_stack([c[:, 2] - cont.center[1], c[:, 1] - cont.center[0], c[:, 0] - cont.floor])
