@@ -1,64 +1,134 @@
 """Bulk phi_J against aspect ratio in the periodic box, beside the literature.
 
-    nice -n 10 python benchmarks/bench_sim_phi_alpha.py [--seeds 3] [--budget 1800]
+    nice -n 10 python benchmarks/bench_sim_phi_alpha.py [--seeds 5] [--jobs 2] [--budget 5400]
 
-Runs alpha = 1, 1.25, 1.5, 2, 4, 8, 16, 32 with the N below (the issue asks for
-N >= 1000 at alpha <= 2 and >= 5 seeds; on the shared 2-core machine the
-default is smaller: see the printed table), prints a table and writes
-benchmarks/out/phi_alpha.csv and phi_alpha.png.
+Runs alpha = 1, 1.25, 1.5, 2, 4, 8, 16, 32 in a periodic cube with the N
+below: N >= 1000 everywhere, and at alpha >= 16 enough rods that the box is
+at least about twice the rod length at jamming (so no rod meets its own image
+and the box holds several rod lengths of bulk). Every finished run is
+appended to ``benchmarks/results/phi_alpha_runs.csv`` and skipped when the script
+is run again (so a long benchmark can be done in pieces); the table is made
+from all the runs in that file with the N asked for. Prints the table and
+writes ``benchmarks/out/phi_alpha.png``.
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
 import math
+import os
 import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
 
 import numpy as np
 
-from bench_sim_common import LITERATURE, OUT, box_for, machine, table
+from bench_sim_common import LITERATURE, OUT, ROOT, box_for, machine, table
 
-import sim
+DEFAULT_N = {1.0: 1024, 1.25: 1024, 1.5: 1024, 2.0: 1024, 4.0: 1024, 8.0: 1024, 16.0: 1024, 32.0: 2048}
+RUNS = ROOT / "benchmarks" / "results" / "phi_alpha_runs.csv"
+FIELDS = ["alpha", "n", "seed", "phi_j", "phi_j_bisection", "phi_j_fit", "fit_status", "delta",
+          "contact_number", "L_over_box", "seconds", "iterations", "minimiser"]
 
-# The box must exceed the rod length: N grows with alpha.
-DEFAULT_N = {1.0: 128, 1.25: 128, 1.5: 128, 2.0: 128, 4.0: 128, 8.0: 128, 16.0: 256, 32.0: 400}
+
+def one_run(alpha: float, n: int, seed: int, minimiser: str) -> dict:
+    """Jam one periodic packing; returns a row of FIELDS."""
+    import sim
+
+    r = sim.jam(alpha, n, box=box_for(n, alpha), seed=seed, minimiser=minimiser)
+    m = r.table.meta
+    return dict(alpha=alpha, n=n, seed=seed, phi_j=r.phi_j, phi_j_bisection=r.phi_j_bisection,
+                phi_j_fit=m["phi_j_fit"], fit_status=m["fit_status"].split(":")[0], delta=r.delta,
+                contact_number=m["contact_number"], L_over_box=m["L_over_box"], seconds=r.seconds,
+                iterations=m["iterations"], minimiser=minimiser)
+
+
+def load_runs() -> list[dict]:
+    if not RUNS.exists():
+        return []
+    with RUNS.open() as f:
+        return list(csv.DictReader(f))
+
+
+def append_run(row: dict) -> None:
+    new = not RUNS.exists()
+    with RUNS.open("a", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=FIELDS)
+        if new:
+            w.writeheader()
+        w.writerow(row)
 
 
 def main():
     p = argparse.ArgumentParser()
-    p.add_argument("--seeds", type=int, default=2)
+    p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--scale", type=float, default=1.0, help="multiply every N")
     p.add_argument("--alphas", type=str, default=",".join(str(a) for a in DEFAULT_N))
-    p.add_argument("--budget", type=float, default=3000.0, help="stop starting runs after this many seconds")
+    p.add_argument("--jobs", type=int, default=2, help="runs at once (one Numba thread each when > 1)")
+    p.add_argument("--minimiser", default="default", help="'cg', 'fire' or 'default' (sim.jam's own)")
+    p.add_argument("--budget", type=float, default=5400.0, help="stop starting runs after this many seconds")
+    p.add_argument("--table-only", action="store_true", help="only print the table of the runs on file")
     args = p.parse_args()
     alphas = [float(a) for a in args.alphas.split(",")]
+    n_of = {a: int(DEFAULT_N.get(a, 1024) * args.scale) for a in alphas}
+    minimiser = args.minimiser
+    if minimiser == "default":
+        import inspect
+
+        import sim
+        minimiser = inspect.signature(sim.jam).parameters["minimiser"].default
+
+    done = {(float(r["alpha"]), int(r["n"]), int(r["seed"]), r["minimiser"]) for r in load_runs()}
+    todo = [(a, n_of[a], s) for s in range(args.seeds) for a in alphas
+            if (a, n_of[a], s, minimiser) not in done]
     t0 = time.perf_counter()
-    rows, raw = [], []
-    for alpha in alphas:
-        n = int(DEFAULT_N.get(alpha, 128) * args.scale)
-        phis, secs, zs, deltas = [], [], [], []
-        for seed in range(args.seeds):
-            if time.perf_counter() - t0 > args.budget:
-                break
-            r = sim.jam(alpha, n, box=box_for(n, alpha), seed=seed)
-            phis.append(r.phi_j)
-            secs.append(r.seconds)
-            zs.append(r.table.meta["contact_number"])
-            deltas.append(r.delta)
-            raw.append((alpha, n, seed, r.phi_j, r.phi_j_bisection, r.delta, zs[-1], r.seconds))
-            print(f"  alpha {alpha:g} N {n} seed {seed}: phi_J {r.phi_j:.5f} delta {r.delta:.2f} "
-                  f"z {zs[-1]:.2f} {r.seconds:.0f} s", flush=True)
-        if not phis:
+    if todo and not args.table_only:
+        if args.jobs > 1:
+            os.environ["NUMBA_NUM_THREADS"] = "1"
+        with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+            pending = {}
+            queue = list(todo)
+
+            def submit():
+                if queue and time.perf_counter() - t0 < args.budget:
+                    a, n, s = queue.pop(0)
+                    pending[pool.submit(one_run, a, n, s, minimiser)] = (a, n, s)
+
+            for _ in range(args.jobs):
+                submit()
+            while pending:
+                fut = next(as_completed(pending))
+                a, n, s = pending.pop(fut)
+                try:
+                    row = fut.result()
+                except Exception as err:  # report, keep the others
+                    print(f"  alpha {a:g} N {n} seed {s}: FAILED {type(err).__name__}: {err}", flush=True)
+                else:
+                    append_run(row)
+                    print(f"  alpha {a:g} N {n} seed {s}: phi_J {row['phi_j']:.5f} ({row['fit_status']}) "
+                          f"delta {row['delta']:.2f} z {row['contact_number']:.2f} "
+                          f"L/box {row['L_over_box']:.2f} {row['seconds']:.0f} s", flush=True)
+                submit()
+
+    runs = [r for r in load_runs() if r["minimiser"] == minimiser]
+    rows = []
+    for a in alphas:
+        sel = [r for r in runs if float(r["alpha"]) == a and int(r["n"]) == n_of[a]]
+        if not sel:
             continue
-        m = float(np.mean(phis))
-        s = float(np.std(phis, ddof=1) / math.sqrt(len(phis))) if len(phis) > 1 else float("nan")
-        rows.append([alpha, n, len(phis), m, s, m * (alpha - 1), float(np.mean(zs)), float(np.mean(deltas)),
-                     float(np.mean(secs)), LITERATURE.get(alpha, "")])
-    print(machine())
-    print(table(rows, ["alpha", "N", "seeds", "phi_J", "stderr", "phi_J (alpha-1)", "z", "delta",
-                       "s/run", "literature"]))
-    np.savetxt(OUT / "phi_alpha.csv", np.array(raw), delimiter=",",
-               header="alpha,n,seed,phi_j,phi_j_bisection,delta,contact_number,seconds", comments="")
+        phis = np.array([float(r["phi_j"]) for r in sel])
+        m = float(phis.mean())
+        s = float(phis.std(ddof=1) / math.sqrt(len(phis))) if len(phis) > 1 else float("nan")
+        fits_ok = sum(r["fit_status"] == "ok" for r in sel)
+        rows.append([a, n_of[a], len(sel), m, s, m * (a - 1), float(np.mean([float(r["contact_number"]) for r in sel])),
+                     float(np.median([float(r["delta"]) for r in sel])), f"{fits_ok}/{len(sel)}",
+                     float(np.mean([float(r["L_over_box"]) for r in sel])),
+                     float(np.mean([float(r["seconds"]) for r in sel])), LITERATURE.get(a, "")])
+    print(machine(), f"minimiser {minimiser}")
+    print(table(rows, ["alpha", "N", "seeds", "phi_J", "stderr", "phi_J (alpha-1)", "z", "median delta",
+                       "fits ok", "L/box", "s/run", "literature / target"]))
+    if not rows:
+        return
     try:
         import matplotlib
         matplotlib.use("Agg")
@@ -67,6 +137,7 @@ def main():
         a = np.array([r[0] for r in rows])
         ax.errorbar(a, [r[3] for r in rows], yerr=[r[4] for r in rows], fmt="o-", label="xraypack sim (box)")
         ax.axhline(0.639, color="gray", ls=":", label="spheres 0.639")
+        ax.axhspan(0.695, 0.721, xmin=0.0, xmax=0.2, color="C2", alpha=0.3, label="max 0.695-0.721")
         aa = np.linspace(4, 32, 50)
         ax.fill_between(aa, 4.9 / (aa - 1), 5.4 / (aa - 1), color="C1", alpha=0.3, label="phi(alpha-1) = 4.9-5.4")
         ax.set_xscale("log")
