@@ -40,6 +40,10 @@ __all__ = ["RodModel", "repair_markers"]
 SPLIT_LEVELS = (0.68, 0.76, 0.84)
 #: Grey levels (fraction of the air-to-rod contrast) tried next.
 GREY_LEVELS = (0.8, 0.85, 0.9, 0.94)
+#: Widest union of two fragments merged, in units of a single core's ``max_width``
+#: (noise widens single cores at a few voxels per diameter; two parallel rods
+#: side by side are twice as wide and more).
+MERGE_WIDTH = 1.3
 #: Smoothing (voxels) of the grey values used for splitting.
 GREY_SMOOTH = 1.2
 
@@ -109,26 +113,41 @@ def _crop_sums(mask, origin, spacing):
                      (z * y).sum(), (z * x).sum(), (y * x).sum()]), (z, y, x)
 
 
-def _pieces(lab, k, spacing, min_length):
-    """Labels of the pieces at least `min_length` long (core length ``sqrt(12 l1)``)."""
-    _, plen, _, _ = _shape_stats(label_sums(lab, k, spacing=spacing))
-    return np.flatnonzero(plen >= min_length)
+def _pieces(lab, k, dist, model, spacing, level):
+    """Groups of piece labels (1-based) that make a rod's core at least ``min_piece`` long.
+
+    Noise breaks a rod's core at a high level into short pieces: pieces a few
+    core radii long are first merged when collinear (:func:`_merge_fragments`
+    on the crop), so that a broken rod still counts as one.
+    """
+    sums = label_sums(lab, k, spacing=spacing)
+    _, plen, _, _ = _shape_stats(sums)
+    sums[plen < 3.0 * model.radius] = 0
+    lut = _merge_fragments(k, sums, dist, model, spacing, level, RepairReport())
+    groups = [np.flatnonzero(lut[1:] == g) + 1 for g in range(1, int(lut.max()) + 1)]
+    if not groups:
+        return []
+    gsums = np.array([sums[g - 1].sum(axis=0) for g in groups])
+    _, glen, _, _ = _shape_stats(gsums)
+    return [g for g, ln in zip(groups, glen) if ln >= model.min_piece(level)]
 
 
-def _recurse(lab, big, dist, grey, origin, lv, model, spacing, vv, grey_level):
+def _recurse(lab, big, dist, grey, origin, lv, model, spacing, vv, grey_level, cuts):
     out = []
     objects = ndimage.find_objects(lab)
-    for b in big:
-        sl = _grow(objects[b])
+    for g in big:
+        sl = _grow(tuple(slice(min(objects[b - 1][d].start for b in g), max(objects[b - 1][d].stop for b in g))
+                         for d in range(3)))
         off = [q.start for q in sl]
         sub_origin = tuple(o + q for o, q in zip(origin, off))
-        g = None if grey is None else grey[sl]
-        for idx in _split(lab[sl] == b + 1, dist[sl], g, sub_origin, lv, model, spacing, vv, grey_level):
+        sub = grey if grey is None else grey[sl]
+        comp = np.isin(lab[sl], g)
+        for idx in _split(comp, dist[sl], sub, sub_origin, lv, model, spacing, vv, grey_level, cuts):
             out.append(tuple(i + q for i, q in zip(idx, off)))
     return out
 
 
-def _split(comp, dist, grey, origin, level, model, spacing, vv, grey_level=0.0):
+def _split(comp, dist, grey, origin, level, model, spacing, vv, grey_level=0.0, cuts=True):
     """Pieces of one core that fit the rod model.
 
     ``comp`` is a boolean crop (one voxel of margin) of the core, ``dist`` the
@@ -153,9 +172,9 @@ def _split(comp, dist, grey, origin, level, model, spacing, vv, grey_level=0.0):
             lab, k = ndimage.label(comp & (grey > gl), structure=_FACES)
             if k < 2:
                 continue
-            big = _pieces(lab, k, spacing, model.min_piece(level))
-            if big.size >= 2:
-                return _recurse(lab, big, dist, grey, origin, level, model, spacing, vv, gl)
+            big = _pieces(lab, k, dist, model, spacing, level)
+            if len(big) >= 2:
+                return _recurse(lab, big, dist, grey, origin, level, model, spacing, vv, gl, cuts)
     if True:
         for lv in SPLIT_LEVELS:
             if lv <= level:
@@ -164,10 +183,12 @@ def _split(comp, dist, grey, origin, level, model, spacing, vv, grey_level=0.0):
             if k < 2:
                 continue
             # Pieces long enough to be a rod's core at this level; crumbs are left to the flood.
-            big = _pieces(lab, k, spacing, model.min_piece(lv))
-            if big.size >= 2:
-                return _recurse(lab, big, dist, grey, origin, lv, model, spacing, vv, grey_level)
+            big = _pieces(lab, k, dist, model, spacing, lv)
+            if len(big) >= 2:
+                return _recurse(lab, big, dist, grey, origin, lv, model, spacing, vv, grey_level, cuts)
     idx = np.nonzero(comp)
+    if not cuts:
+        return [idx]
     # Still one piece, a flat ribbon (two parallel rods side by side whose
     # contact the blur filled): cut it lengthwise, across its second axis.
     if width > model.max_width(level):
@@ -193,6 +214,107 @@ def _split(comp, dist, grey, origin, level, model, spacing, vv, grey_level=0.0):
         part = np.clip(np.searchsorted(edges, s, side="right") - 1, 0, k - 1)
         return [tuple(i[part == p] for i in idx) for p in range(k)]
     return [idx]
+
+
+def _split_core(comp, dist, grey, origin, level, model, spacing, vv, rounds=2):
+    """Split one joined core into rod markers regrown over the whole core.
+
+    The pieces of :func:`_split` (cores at higher levels) are regrown over
+    `comp` (so that each marker spans its rod's full length). A rod none of
+    whose pieces survived would be swallowed by a neighbour's marker: the
+    regrown voxels farther than one rod radius from their piece's axis line
+    (or beyond a core length along it) are split again and become markers of
+    their own, for up to `rounds` rounds.
+
+    Returns
+    -------
+    grown : int32 ndarray on the crop, labels ``1..k``
+    k : int
+    """
+    pieces = _split(comp, dist, grey, origin, level, model, spacing, vv)
+    seeds = np.zeros(comp.shape, dtype=np.int32)
+    for p, piece in enumerate(pieces):
+        seeds[piece] = p + 1
+    k = len(pieces)
+    if k <= 1:
+        return seeds, k
+    grown = flood(seeds, comp, dist)
+    lc = model.core_length(level)
+    for _ in range(rounds):
+        far = _unexplained(seeds, grown, k, spacing, model.radius, lc)
+        if not far.any():
+            break
+        lab, n_far = ndimage.label(far, structure=_FACES)
+        extra = []
+        for c in _long_pieces(lab, n_far, spacing, model.min_piece(level)):
+            for e in _split(lab == c, dist, grey, origin, level, model, spacing, vv, cuts=False):
+                e = _line_inliers(e, spacing, model.core_radius(level) + model.voxel)
+                # a rod's core, not the thin seam between two rods' shells
+                if e[0].size >= 0.4 * model.core_voxels(level, vv) and \
+                        _crop_length(e, spacing) >= model.min_piece(level):
+                    extra.append(e)
+        if not extra:
+            break
+        for e in extra:
+            k += 1
+            seeds[e] = k
+        grown = flood(seeds, comp, dist)
+    return grown, k
+
+
+def _long_pieces(lab, k, spacing, min_length):
+    """Labels (1-based) of the pieces at least `min_length` long (core length ``sqrt(12 l1)``)."""
+    _, plen, _, _ = _shape_stats(label_sums(lab, k, spacing=spacing))
+    return np.flatnonzero(plen >= min_length) + 1
+
+
+def _line_inliers(idx, spacing, tol, iterations=3):
+    """The voxels of `idx` (index tuple) within `tol` of their robustly fitted axis line."""
+    pts = np.column_stack([np.asarray(i, dtype=np.float64) * s for i, s in zip(idx, spacing)])
+    keep = np.ones(len(pts), dtype=bool)
+    for _ in range(iterations):
+        if keep.sum() < 3:
+            break
+        c = pts[keep].mean(axis=0)
+        _, v = np.linalg.eigh(np.cov(pts[keep].T, bias=True))
+        rel = pts - c
+        perp = np.linalg.norm(rel - np.outer(rel @ v[:, 2], v[:, 2]), axis=1)
+        keep = perp <= tol
+    return tuple(i[keep] for i in idx)
+
+
+def _crop_length(idx, spacing):
+    """Core length ``sqrt(12 l1)`` of a set of crop voxels (index tuple)."""
+    pts = np.column_stack([np.asarray(i, dtype=np.float64) * s for i, s in zip(idx, spacing)])
+    if len(pts) < 2:
+        return 0.0
+    return float(np.sqrt(12.0 * max(np.linalg.eigvalsh(np.cov(pts.T, bias=True))[-1], 0.0)))
+
+
+def _unexplained(seeds, grown, k, spacing, radius, core_length):
+    """Voxels of `grown` farther than `radius` from the axis line of their seed
+    (from the seeds' moments), or beyond `core_length` along it from the seed's ends."""
+    sp = np.asarray(spacing, dtype=np.float64)
+    mom, _, _, axis = _shape_stats(label_sums(seeds, k, spacing=spacing))
+    kk, jj, ii = np.nonzero(grown)
+    lab = grown[kk, jj, ii] - 1
+    pts = (np.column_stack([kk, jj, ii]) + 0.5) * sp
+    rel = pts - mom.centroid[lab]
+    s = np.einsum("ij,ij->i", rel, axis[lab])
+    perp = np.linalg.norm(rel - s[:, None] * axis[lab], axis=1)
+    sk, sj, si = np.nonzero(seeds)
+    slab = seeds[sk, sj, si] - 1
+    ss = np.einsum("ij,ij->i", (np.column_stack([sk, sj, si]) + 0.5) * sp - mom.centroid[slab], axis[slab])
+    lo = np.full(k, np.inf)
+    hi = np.full(k, -np.inf)
+    np.minimum.at(lo, slab, ss)
+    np.maximum.at(hi, slab, ss)
+    spare = np.maximum(core_length - (hi - lo), 0.0)
+    beyond = (s < lo[lab] - spare[lab]) | (s > hi[lab] + spare[lab])
+    far = np.zeros(grown.shape, dtype=bool)
+    bad = (perp > radius) | beyond
+    far[kk[bad], jj[bad], ii[bad]] = True
+    return far
 
 
 class _UnionFind:
@@ -271,20 +393,14 @@ def repair_markers(markers, n, distance, model: RodModel, *, spacing, level: flo
             comp = crop == i + 1
             origin = tuple(s.start for s in sl)
             g = None if grey is None else grey(sl)
-            pieces = _split(comp, np.asarray(distance[sl]), g, origin, level, model, spacing, vv)
-            if len(pieces) <= 1:
+            grown, k = _split_core(comp, np.asarray(distance[sl]), g, origin, level, model, spacing, vv)
+            if k <= 1:
                 continue
             rep.split += 1
-            rep.pieces += len(pieces)
-            # The pieces (cores at a higher level) are regrown over the whole
-            # original core, so that each marker spans its rod's full length.
-            seeds = np.zeros(comp.shape, dtype=np.int32)
-            for p, piece in enumerate(pieces):
-                seeds[piece] = p + 1
-            grown = flood(seeds, comp, np.asarray(distance[sl]))
+            rep.pieces += k
             crop[comp] = 0
             crop[grown > 0] = grown[grown > 0] + (next_label - 1)
-            next_label += len(pieces)
+            next_label += k
         if next_label > n + 1:
             lut = np.concatenate([lut, np.arange(n + 1, next_label, dtype=np.int32)])
             sums = label_sums(markers, next_label - 1, spacing=spacing)
@@ -318,7 +434,7 @@ def _merge_fragments(total, sums, distance, model, spacing, level, rep):
         for i, j in pairs:
             s = sums[i] + sums[j]
             _, ln, wd, _ = _shape_stats(s[None])
-            if ln[0] <= 1.15 * lc and wd[0] <= model.max_width(level):
+            if ln[0] <= 1.15 * lc and wd[0] <= MERGE_WIDTH * model.max_width(level):
                 cand.append((wd[0], i, j))
         cand.sort()
         group = {i: sums[i].copy() for i in ids}
@@ -328,7 +444,7 @@ def _merge_fragments(total, sums, distance, model, spacing, level, rep):
                 continue
             s = group[ri] + group[rj]
             _, ln, wd, _ = _shape_stats(s[None])
-            if ln[0] > 1.15 * lc or wd[0] > model.max_width(level):
+            if ln[0] > 1.15 * lc or wd[0] > MERGE_WIDTH * model.max_width(level):
                 continue
             if not _joined_through_material(mom.centroid[i], mom.centroid[j], distance, spacing, model):
                 continue
