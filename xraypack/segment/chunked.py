@@ -61,7 +61,7 @@ from .flood import flood
 from .geometry import RodGeometry, label_sums, moments_from_sums, rod_geometry
 from .markers import CORE_LEVEL, core_markers, estimate_length, estimate_radius
 from .pipeline import CORE_GREY, SegmentResult, _check_hints, _check_options, _Clock, _grey_crops, _to_table
-from .repair import RodModel, _shape_stats, absorb_fragments, repair_markers
+from .repair import RodModel, _shape_stats, absorb_fragments, repair_markers, split_overfull
 from .topcut import apply_top_cut
 
 __all__ = ["segment_volume_chunked", "default_overlap"]
@@ -294,9 +294,17 @@ def _rods(markers, n_cores, dist, binary, grey, shape, c0, c1, e0, p: _Params, i
     markers, n, rrep = repair_markers(markers, n_cores, dist, model, spacing=vs, grey=grey)
     seed_sums = label_sums(markers, n, spacing=vs)
     labels = flood(markers, binary, dist)
-    del markers, dist, binary
+    del markers
     geo = rod_geometry(labels, n, spacing=vs, radius_hint=p.a_full, shape=p.shape,
                        init=moments_from_sums(seed_sums))
+    again, n_again, _ = split_overfull(labels, geo, dist, model, spacing=vs, grey=grey)
+    if again is not None:
+        seed_sums = label_sums(again, n_again, spacing=vs)
+        labels, n = flood(again, binary, dist), n_again
+        del again
+        geo = rod_geometry(labels, n, spacing=vs, radius_hint=p.a_full, shape=p.shape,
+                           init=moments_from_sums(seed_sums))
+    del dist, binary
     labels, n_merged, absorbed, mapping = absorb_fragments(labels, geo, model, spacing=vs)
     if absorbed:
         merged = np.zeros((n_merged, seed_sums.shape[1]))

@@ -23,7 +23,7 @@ from .distance import distance_map
 from .flood import flood
 from .geometry import rod_geometry
 from .markers import CORE_LEVEL, core_markers, estimate_length, estimate_radius
-from .repair import RodModel, _shape_stats, absorb_fragments, repair_markers
+from .repair import RodModel, _shape_stats, absorb_fragments, repair_markers, split_overfull
 from .geometry import label_sums, moments_from_sums
 from .topcut import apply_top_cut
 
@@ -278,6 +278,15 @@ def segment_volume(volume, *, rod_diameter=None, rod_length=None, top_cut=None,
         clock.begin("geometry")
         a_full = 0.5 * d_hint if d_hint else a / math.sqrt(max(core_fraction, 1e-6))
         geo = rod_geometry(labels, n_markers, spacing=vs, radius_hint=a_full, shape=shape, init=seeds)
+        again, n_again, n_split = split_overfull(labels, geo, dist, model, spacing=vs, grey=grey_crop)
+        if again is not None:
+            # labels holding several rods: their cores split, everything flooded again
+            seed_sums = label_sums(again, n_again, spacing=vs)
+            seeds = moments_from_sums(seed_sums)
+            labels, n_markers = flood(again, binary, dist), n_again
+            del again
+            geo = rod_geometry(labels, n_markers, spacing=vs, radius_hint=a_full, shape=shape, init=seeds)
+        report["labels_split"] = n_split
         labels, n_merged, absorbed, mapping = absorb_fragments(labels, geo, model, spacing=vs)
         if absorbed:
             # moment sums are additive: the merged rods' markers are the sums of theirs

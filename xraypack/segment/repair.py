@@ -44,6 +44,9 @@ GREY_LEVELS = (0.8, 0.85, 0.9, 0.94)
 #: (noise widens single cores at a few voxels per diameter; two parallel rods
 #: side by side are twice as wide and more).
 MERGE_WIDTH = 1.3
+#: Distance (rod radii) from a marker's axis beyond which its regrown voxels
+#: are another rod's.
+FAR = 1.75
 #: Smoothing (voxels) of the grey values used for splitting.
 GREY_SMOOTH = 1.2
 
@@ -222,7 +225,7 @@ def _split_core(comp, dist, grey, origin, level, model, spacing, vv, rounds=2):
     The pieces of :func:`_split` (cores at higher levels) are regrown over
     `comp` (so that each marker spans its rod's full length). A rod none of
     whose pieces survived would be swallowed by a neighbour's marker: the
-    regrown voxels farther than one rod radius from their piece's axis line
+    regrown voxels farther than ``FAR`` rod radii from their piece's axis line
     (or beyond a core length along it) are split again and become markers of
     their own, for up to `rounds` rounds.
 
@@ -232,26 +235,36 @@ def _split_core(comp, dist, grey, origin, level, model, spacing, vv, rounds=2):
     k : int
     """
     pieces = _split(comp, dist, grey, origin, level, model, spacing, vv)
+    k = len(pieces)
     seeds = np.zeros(comp.shape, dtype=np.int32)
+    if k <= 1:
+        for piece in pieces:
+            seeds[piece] = 1
+        return seeds, k
+    tol = model.core_radius(level) + model.voxel
+    # A piece no level could split (still several rods wide) is left out: its
+    # voxels, regrown from its neighbours, are far from their axes and are
+    # split again below, away from the neighbours' cores.
+    pieces = [p for p in pieces if _idx_shape(p, spacing)[1] <= MERGE_WIDTH * model.max_width(level)]
+    k = len(pieces)
     for p, piece in enumerate(pieces):
         seeds[piece] = p + 1
-    k = len(pieces)
-    if k <= 1:
-        return seeds, k
     grown = flood(seeds, comp, dist)
     lc = model.core_length(level)
-    for _ in range(rounds):
-        far = _unexplained(seeds, grown, k, spacing, model.radius, lc)
+    for _ in range(rounds if model.length_known else 0):
+        # The seam between two parallel rods side by side lies 1.35 a from
+        # both axes; a swallowed rod's core at least 2.3 a from the swallower's.
+        far = _unexplained(seeds, grown, k, spacing, FAR * model.radius, lc)
         if not far.any():
             break
         lab, n_far = ndimage.label(far, structure=_FACES)
         extra = []
         for c in _long_pieces(lab, n_far, spacing, model.min_piece(level)):
             for e in _split(lab == c, dist, grey, origin, level, model, spacing, vv, cuts=False):
-                e = _line_inliers(e, spacing, model.core_radius(level) + model.voxel)
+                e = _line_inliers(e, spacing, tol)
                 # a rod's core, not the thin seam between two rods' shells
                 if e[0].size >= 0.4 * model.core_voxels(level, vv) and \
-                        _crop_length(e, spacing) >= model.min_piece(level):
+                        _idx_shape(e, spacing)[0] >= model.min_piece(level):
                     extra.append(e)
         if not extra:
             break
@@ -283,12 +296,13 @@ def _line_inliers(idx, spacing, tol, iterations=3):
     return tuple(i[keep] for i in idx)
 
 
-def _crop_length(idx, spacing):
-    """Core length ``sqrt(12 l1)`` of a set of crop voxels (index tuple)."""
+def _idx_shape(idx, spacing):
+    """Core length ``sqrt(12 l1)`` and width ``sqrt(2 (l2 + l3))`` of crop voxels (index tuple)."""
     pts = np.column_stack([np.asarray(i, dtype=np.float64) * s for i, s in zip(idx, spacing)])
     if len(pts) < 2:
-        return 0.0
-    return float(np.sqrt(12.0 * max(np.linalg.eigvalsh(np.cov(pts.T, bias=True))[-1], 0.0)))
+        return 0.0, 0.0
+    w = np.maximum(np.linalg.eigvalsh(np.cov(pts.T, bias=True)), 0.0)
+    return float(np.sqrt(12.0 * w[2])), float(np.sqrt(2.0 * (w[0] + w[1])))
 
 
 def _unexplained(seeds, grown, k, spacing, radius, core_length):
@@ -472,12 +486,15 @@ def _joined_through_material(c0, c1, distance, spacing, model):
 
 
 def absorb_fragments(labels, geo, model: RodModel, *, spacing):
-    """Merge each flooded label much shorter than a rod into the touching rod it continues.
+    """Merge flooded fragments of one rod: labels much shorter than a rod, or
+    filling less than half of one (a sliver split off lengthwise), join the
+    touching label they continue.
 
-    A fragment (length below half a rod) joins the
-    neighbour it touches whose axis line passes within one radius of the
-    fragment's centre and whose length with the fragment stays within 1.15 L.
-    ``geo`` is the :class:`~.geometry.RodGeometry` of `labels` (image order, mm).
+    A fragment joins the touching neighbour (itself a fragment or not) whose
+    axis line (of the longer of the two) passes within one radius of the other's
+    centre and with which it spans at most 1.15 L along that axis; the closest
+    such neighbour wins, the smallest fragments go first. ``geo`` is the
+    :class:`~.geometry.RodGeometry` of `labels` (image order, mm).
 
     Returns
     -------
@@ -486,13 +503,23 @@ def absorb_fragments(labels, geo, model: RodModel, *, spacing):
     """
     n = len(geo.length)
     identity = np.arange(n + 1, dtype=np.int32)
-    short = np.flatnonzero((geo.length < 0.5 * model.length) & (geo.n_voxels > 0))
+    present = geo.n_voxels > 0
+    frag = present & ((geo.length < 0.7 * model.length) | (geo.fill < 0.5))
+    short = np.flatnonzero(frag)
     if short.size == 0:
         return labels, n, 0, identity
+    short = short[np.argsort(geo.n_voxels[short], kind="stable")]
     objects = ndimage.find_objects(labels, max_label=n)
-    target = np.arange(n + 1, dtype=np.int32)
+    # moment sums: a union as long and as thin as a typical label is one rod
+    sums = label_sums(labels, n, spacing=spacing)
+    _, slen, swid, _ = _shape_stats(np.where(present[:, None], sums, 1.0))
+    typ_len, typ_wid = float(np.median(slen[present])), float(np.median(swid[present]))
+    group = sums.copy()
+    uf = _UnionFind(n)
+    # span of each group along its root's axis, from centres +- half lengths
+    lo = -0.5 * np.nan_to_num(geo.length)
+    hi = -lo
     merged = 0
-    sp = np.asarray(spacing)
     for i in short:
         sl = objects[i]
         if sl is None:
@@ -503,26 +530,98 @@ def absorb_fragments(labels, geo, model: RodModel, *, spacing):
         shell = ndimage.binary_dilation(me, structure=_FACES) & ~me
         cand = np.unique(crop[shell])
         cand = cand[(cand > 0) & (cand != i + 1)] - 1
-        best, best_d = -1, np.inf
+        ri = uf.find(i)
+        best, best_d, best_span = -1, np.inf, None
         for j in cand:
-            if j in short:
+            rj = uf.find(j)
+            if rj == ri or not present[j]:
                 continue
-            d = geo.center[i] - geo.center[j]
-            s = float(d @ geo.axis[j])
-            perp = float(np.linalg.norm(d - s * geo.axis[j]))
-            reach = abs(s) + 0.5 * geo.length[i] + 0.5 * geo.length[j]
-            if perp < model.radius and reach <= 1.15 * model.length and perp < best_d:
-                best, best_d = j, perp
-        if best >= 0:
-            target[i + 1] = best + 1
+            # measure along the root of the longer group
+            root, other = (rj, ri) if hi[rj] - lo[rj] >= hi[ri] - lo[ri] else (ri, rj)
+            ax = geo.axis[root]
+            d = geo.center[other] - geo.center[root]
+            s = float(d @ ax)
+            perp = float(np.linalg.norm(d - s * ax))
+            cos = abs(float(geo.axis[other] @ ax))
+            half = 0.5 * (hi[other] - lo[other])
+            mid = s + 0.5 * (hi[other] + lo[other])
+            span = (min(lo[root], mid - half * cos), max(hi[root], mid + half * cos))
+            fits = perp < model.radius and span[1] - span[0] <= 1.15 * model.length
+            if not fits and cos > 0.97 and not (geo.edge[root] or geo.edge[other]):
+                # a sliver split off lengthwise: the union has one rod's shape
+                # (two parallel rods side by side are 1.7 times as wide)
+                _, ul, uw, _ = _shape_stats((group[root] + group[other])[None])
+                fits = ul[0] <= 1.1 * typ_len and uw[0] <= 1.3 * typ_wid
+                perp = perp + model.radius
+            if fits and perp < best_d:
+                best, best_d, best_span = (root, other), perp, span
+        if best_span is not None:
+            root, other = best
+            uf.parent[other] = root
+            lo[root], hi[root] = best_span
+            group[root] += group[other]
             merged += 1
     if not merged:
         return labels, n, 0, identity
-    # follow chains, then renumber consecutively
-    for _ in range(3):
-        target = target[target]
-    keep = np.unique(target[1:])
-    new = np.zeros(n + 1, dtype=np.int32)
+    roots = np.array([uf.find(i) for i in range(n)])
+    keep = np.unique(roots)
+    new = np.zeros(n, dtype=np.int32)
     new[keep] = np.arange(1, keep.size + 1, dtype=np.int32)
-    mapping = new[target]
+    mapping = np.concatenate([[0], new[roots]]).astype(np.int32)
     return mapping[labels], int(keep.size), merged, mapping
+
+
+def split_overfull(labels, geo, distance, model: RodModel, *, spacing, level: float = CORE_LEVEL, grey=None):
+    """Markers for a second flood, with the cores of labels holding several rods split.
+
+    A flooded label filling more than 1.4 rods' volume (``geo.fill``) or longer
+    than 1.3 L holds rods whose pieces did not survive the split of their
+    joined core; alone in its bounding box, its core splits cleanly
+    (:func:`_split_core`). Every other label keeps its core as its marker.
+
+    Parameters
+    ----------
+    labels : int32 ndarray
+        Flooded labels ``1..n``; ``geo`` their :class:`~.geometry.RodGeometry`.
+    distance, model, spacing, level, grey
+        As for :func:`repair_markers`.
+
+    Returns
+    -------
+    markers : int32 ndarray or None
+        Labels ``1..m`` of the rod cores; None when no label is overfull.
+    m : int
+    split : int
+        Labels split.
+    """
+    n = len(geo.length)
+    bad = (geo.n_voxels > 0) & ((geo.fill > 1.4) | (model.length_known & (geo.length > 1.3 * model.length)))
+    if not bad.any():
+        return None, n, 0
+    vv = float(np.prod(spacing))
+    markers = np.where(distance > level * model.radius, labels, 0).astype(np.int32)
+    objects = ndimage.find_objects(labels, max_label=n)
+    next_label, split = n + 1, 0
+    for i in np.flatnonzero(bad):
+        if objects[i] is None:
+            continue
+        sl = _grow(objects[i])
+        crop = markers[sl]
+        comp = crop == i + 1
+        grown, k = _split_core(comp, np.asarray(distance[sl]), None if grey is None else grey(sl),
+                               tuple(s.start for s in sl), level, model, spacing, vv)
+        if k <= 1:
+            continue
+        crop[comp] = 0
+        crop[grown > 0] = grown[grown > 0] + (next_label - 1)
+        next_label += k
+        split += 1
+    if not split:
+        return None, n, 0
+    # renumber consecutively
+    present = np.zeros(next_label, dtype=bool)
+    present[np.unique(markers)] = True
+    present[0] = False
+    lut = np.zeros(next_label, dtype=np.int32)
+    lut[present] = np.arange(1, int(present.sum()) + 1, dtype=np.int32)
+    return lut[markers], int(present.sum()), split
