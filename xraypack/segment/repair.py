@@ -198,7 +198,8 @@ def _split(comp, dist, grey, origin, level, model, spacing, vv, grey_level=0.0, 
         pts = np.column_stack([z, y, x])
         pts = pts - pts.mean(axis=0)
         w, v = np.linalg.eigh(pts.T @ pts / len(pts))
-        if w[1] < 0.2 * w[2] and w[1] > 2.5 * max(w[0], 1e-30):
+        # two rods side by side are about 2 a apart (a thin core at a high level is not)
+        if w[1] < 0.2 * w[2] and w[1] > 2.5 * max(w[0], 1e-30) and w[1] > (0.7 * model.radius) ** 2:
             side = pts @ v[:, 1] > 0
             halves = [side, ~side]
             if all(h.sum() >= 0.25 * len(pts) for h in halves):
