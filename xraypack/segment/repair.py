@@ -47,6 +47,9 @@ MERGE_WIDTH = 1.3
 #: Distance (rod radii) from a marker's axis beyond which its regrown voxels
 #: are another rod's.
 FAR = 1.75
+#: Fill (label volume over pi a^2 L) below which a flooded label is a sliver
+#: of a rod, not a rod (whole and cut rods fill 0.6 or more at 8 voxels per D).
+SLIVER_FILL = 0.4
 #: Smoothing (voxels) of the grey values used for splitting.
 GREY_SMOOTH = 1.2
 
@@ -494,7 +497,8 @@ def absorb_fragments(labels, geo, model: RodModel, *, spacing):
     A fragment joins the touching neighbour (itself a fragment or not) whose
     axis line (of the longer of the two) passes within one radius of the other's
     centre and with which it spans at most 1.15 L along that axis; the closest
-    such neighbour wins, the smallest fragments go first. ``geo`` is the
+    such neighbour wins, the smallest fragments go first. A sliver filling less
+    than ``SLIVER_FILL`` of its cylinder joins the label it shares most faces with. ``geo`` is the
     :class:`~.geometry.RodGeometry` of `labels` (image order, mm).
 
     Returns
@@ -529,8 +533,9 @@ def absorb_fragments(labels, geo, model: RodModel, *, spacing):
         crop = labels[sl]
         me = crop == i + 1
         shell = ndimage.binary_dilation(me, structure=_FACES) & ~me
-        cand = np.unique(crop[shell])
-        cand = cand[(cand > 0) & (cand != i + 1)] - 1
+        cand, contact = np.unique(crop[shell], return_counts=True)
+        keep = (cand > 0) & (cand != i + 1)
+        cand, contact = cand[keep] - 1, contact[keep]
         ri = uf.find(i)
         best, best_d, best_span = -1, np.inf, None
         for j in cand:
@@ -556,6 +561,13 @@ def absorb_fragments(labels, geo, model: RodModel, *, spacing):
                 perp = perp + model.radius
             if fits and perp < best_d:
                 best, best_d, best_span = (root, other), perp, span
+        if best_span is None and geo.fill[i] < SLIVER_FILL and cand.size:
+            # a thin sliver of a rod (no rod fills so little of its own cylinder)
+            # joins the label it shares the most faces with
+            j = int(cand[np.argmax(contact)])
+            rj = uf.find(j)
+            if rj != ri:
+                best, best_span = (rj, ri), (lo[rj], hi[rj])
         if best_span is not None:
             root, other = best
             uf.parent[other] = root
