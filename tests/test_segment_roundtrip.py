@@ -198,6 +198,24 @@ def test_jammed_packing_at_16_voxels_per_diameter_meets_the_targets():
     assert s["length_median_rel"] <= 0.01, s
 
 
+def test_jammed_packing_at_8_voxels_per_diameter_meets_the_targets():
+    # The 8-voxel-per-diameter target (recall and precision >= 0.97) with its
+    # blur of 1.5 voxels and CNR 4: the blur fills the contacts, joining the cores of
+    # touching rods; the repair must split them (and the labels that still hold two rods).
+    from test_segment_scenes import ct as scan
+
+    from xraypack.rodtable import read_rod_table
+
+    t = read_rod_table(JAMMED)
+    vs = t.diameters[0] / 8
+    n = int(np.ceil(2 * t.container_radius / vs)) + 4
+    frac = render_volume(t, voxel_size=vs, shape=(int(np.ceil(t.container_height / vs)), n, n)).data
+    res = segment_volume(Volume(scan(frac), (vs,) * 3), shape="spherocylinder")
+    s = match_rods(t, res.table).summary(vs)
+    assert s["recall"] >= 0.97 and s["precision"] >= 0.97, s
+    assert s["center_median_vox"] <= 0.5 and s["axis_median_deg"] <= 1.0 and s["length_median_rel"] <= 0.03, s
+
+
 def test_anisotropic_voxels():
     # z voxels 1.5 times the x-y ones: the distance map and all moments use the spacing.
     vs = (0.15, 0.1, 0.1)
