@@ -64,3 +64,21 @@ def test_denoise_decision_protects_the_core_level():
     assert rep.denoise_sigma > 0
     # After smoothing the core is whole: no holes in the block's interior.
     assert core[5:35, 13:27, 13:27].all()
+
+
+@pytest.mark.parametrize("wall_level", [0.3, 0.45])
+def test_wall_and_floor_darker_than_the_rods_are_found(wall_level):
+    # A dense bed of short rods in a container whose wall and floor grey (0.3, 0.45 of
+    # the rods') lies below the air-to-rod midpoint: not foreground, but the middle
+    # of three grey classes (air, wall, rods).
+    from xraypack.synth.placement import deposit
+
+    R, floor, margin = 5.0, 1.2, 0.6
+    table = deposit(alpha=2, diameter=0.8, radius=R, height=5.0, n=400, seed=2)
+    vol = render_ct(table, voxel_size=0.2, wall=1.0, floor=floor, margin=margin, wall_level=wall_level,
+                    blur=0.8, cnr=6, seed=3)
+    data = np.asarray(vol.data)
+    c = find_container(data, vol.voxel_size, midpoint_threshold(data))
+    assert c.wall_found and c.floor_found, c
+    assert c.radius == pytest.approx(R, abs=0.1)  # half a voxel
+    assert c.floor == pytest.approx(round((floor + margin) / 0.2) * 0.2, abs=0.1)

@@ -250,13 +250,9 @@ def test_realistic_scan_of_the_jammed_packing_in_its_container():
     assert s["center_median_vox"] < 0.5 and s["axis_median_deg"] < 0.5 and s["length_median_rel"] < 0.02, s
 
 
-@pytest.mark.parametrize("name", [
-    "ALPHA8_NARROW", "ALPHA4", "ALPHA16_LONG",
-    pytest.param("SPHERES", marks=pytest.mark.xfail(
-        strict=True, reason="known gap: the glass-bead sample's wall is darker than the beads and the "
-                            "dense beads hide its ring, so no wall or floor is found and the frame is off")),
-])
+@pytest.mark.parametrize("name", ["ALPHA8_NARROW", "ALPHA4", "ALPHA16_LONG", "SPHERES"])
 def test_bundled_sample_volumes(name):
+    # SPHERES: its wall and floor are darker than the beads (found as the middle grey class).
     # The bundled samples (xraypack.samples): realistic scans with their true rod tables.
     from xraypack import samples
     from xraypack.rodtable import read_rod_table
@@ -270,5 +266,11 @@ def test_bundled_sample_volumes(name):
     res = segment_volume(vol, shape=truth.shape)
     s = match_rods(truth, res.table).summary(min(vol.voxel_size))
     assert s["recall"] >= 0.97 and s["precision"] >= 0.97, s
-    assert s["center_median_vox"] < 0.3 and s["axis_median_deg"] < 1.0 and s["length_median_rel"] < 0.01, s
+    assert s["center_median_vox"] < 0.3, s
+    if name == "SPHERES":
+        # spherocylinders with L = D are spheres: no axis; their length is a diameter
+        # (measured from the moments as the rods' diameters are, within 2 %)
+        assert s["length_median_rel"] < 0.02, s
+    else:
+        assert s["axis_median_deg"] < 1.0 and s["length_median_rel"] < 0.01, s
     assert res.table.container_radius == pytest.approx(truth.container_radius, rel=0.02)

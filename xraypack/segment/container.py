@@ -176,6 +176,20 @@ def _ring_fit(frac, spacing_yx):
     return cy, cx, r_in, rms
 
 
+def _wall_band(data):
+    """Grey range ``(lo, hi]`` of the middle of three classes (air, a darker wall, rods): multi-Otsu."""
+    from skimage.filters import threshold_multiotsu
+
+    from .binarise import sample_voxels
+
+    values = sample_voxels(data)
+    try:
+        lo, hi = threshold_multiotsu(values, classes=3)
+    except ValueError:  # fewer than three grey values
+        return math.inf, math.inf
+    return float(lo), float(hi)
+
+
 def find_container(data, spacing, threshold, *, radius=None, center=None, n_slabs: int = 8) -> Container:
     """Find (or take) the container axis, inner radius and floor.
 
@@ -199,17 +213,36 @@ def find_container(data, spacing, threshold, *, radius=None, center=None, n_slab
     dz, dy, dx = spacing
     n_slabs = max(1, min(n_slabs, nz // 8))
     bounds = np.linspace(0, nz, n_slabs + 1).astype(int)
-    fits = []
+    band = _wall_band(data)
+    fits, band_fits = [], []
     for k0, k1 in zip(bounds[:-1], bounds[1:]):
         frac = np.zeros((ny, nx))
+        # the middle class only while no bright wall has been seen
+        bfrac = None if fits else np.zeros((ny, nx))
         for k in range(k0, k1):
-            frac += np.asarray(data[k]) > threshold
+            sl = np.asarray(data[k])
+            frac += sl > threshold
+            if bfrac is not None and (k - k0) % 3 == 0:
+                # every third slice, lightly smoothed (a dark wall's contrast to air is small)
+                g = ndimage.gaussian_filter(sl.astype(np.float32), 1.0)
+                bfrac += (g > band[0]) & (g <= band[1])
         frac /= max(k1 - k0, 1)
         f = _ring_fit(frac, (dy, dx))
         if f is not None:
             fits.append(((k0 + k1) / 2 * dz,) + f)
+        elif bfrac is not None:
+            # scaled to the wall's plateau (noise keeps it below 1)
+            top = float(np.percentile(bfrac, 99.5))
+            f = _ring_fit(np.minimum(bfrac / top, 1.0), (dy, dx)) if top > 0 else None
+            if f is not None:
+                band_fits.append(((k0 + k1) / 2 * dz,) + f)
     # Slabs inside the floor are foreground everywhere: no ring there.
     wall = len(fits) >= max(1, n_slabs // 2)
+    # A wall darker than the rods (between air and rod grey) is a ring of the
+    # middle class instead.
+    dark = not wall and len(band_fits) >= max(1, n_slabs // 2)
+    if dark:
+        fits, wall = band_fits, True
     source = {}
     c = Container(center=(ny * dy / 2, nx * dx / 2), radius=float("nan"), floor=0.0)
     if wall:
@@ -223,6 +256,8 @@ def find_container(data, spacing, threshold, *, radius=None, center=None, n_slab
             sx = np.polyfit(f[:, 0], f[:, 2], 1)[0]
             c.tilt = float(np.degrees(np.arctan(np.hypot(sy, sx))))
         source.update(center="wall", radius="wall")
+        if dark:
+            source.update(center="wall (darker than the rods)", radius="wall (darker than the rods)")
     else:
         source.update(center="volume centre", radius="none")
     if center is not None:
@@ -247,8 +282,17 @@ def find_container(data, spacing, threshold, *, radius=None, center=None, n_slab
         low = np.empty(ks.size)
         for i, k in enumerate(ks):
             v = np.asarray(data[k])[disk]
-            prof[i] = (v > threshold).mean()
-            low[i] = np.percentile(v, 10)
+            if dark:
+                # the floor is as dark as the wall: the middle class, where a
+                # light smoothing has taken the noise out of it
+                g = ndimage.gaussian_filter(np.asarray(data[k], dtype=np.float32), 1.0)[disk]
+                prof[i] = ((g > band[0]) & (g <= band[1])).mean()
+                # its small contrast to air drowns the 10th percentile in
+                # noise: the floor surface is where this fraction falls half way
+                low[i] = prof[i]
+            else:
+                prof[i] = (v > threshold).mean()
+                low[i] = np.percentile(v, 10)
         # The floor: a run of solid slices near the bottom (air may lie below it).
         solid = prof >= 0.85
         first = int(np.argmax(solid)) if solid.any() else -1
@@ -266,8 +310,11 @@ def find_container(data, spacing, threshold, *, radius=None, center=None, n_slab
             above = np.flatnonzero(prof[first:] < 0.8) + first
             g_pack = np.median(low[above])
             level = 0.5 * (g_floor + g_pack)
-            j = first + int(np.argmax(low[first:] < level))
-            if j > first:
+            # going up from the middle of the floor (its blurred bottom face, on
+            # air, crosses the level too)
+            mid = first + n_floor // 2
+            j = mid + int(np.argmax(low[mid:] < level))
+            if j > mid:
                 g0, g1 = low[j - 1], low[j]
                 t = (g0 - level) / (g0 - g1) if g0 != g1 else 0.5
                 c.floor = float((ks[j - 1] + 0.5 + t * (ks[j] - ks[j - 1])) * dz)
