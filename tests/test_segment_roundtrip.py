@@ -161,6 +161,9 @@ def test_dense_layered_packing_without_hints(vox_per_d, min_rate, axis_deg):
     assert s["recall"] >= min_rate and s["precision"] >= min_rate, s
     # the targets at 16 voxels per diameter: centre <= 0.3 voxel, axis <= 0.2 deg, length <= 1 %
     assert s["center_median_vox"] < 0.3 and s["axis_median_deg"] < axis_deg and s["length_median_rel"] < 0.01, s
+    # diameters from the least widened angular sectors: the blur-filled wedges along
+    # the contacts (every rod touches four neighbours) do not count (all sectors: +3.5 %, +8 %)
+    assert abs(s["diameter_bias_rel"]) < (0.025 if vox_per_d == 16 else 0.07), s
 
 
 def test_top_cut_in_the_pipeline_matches_the_exact_rule():

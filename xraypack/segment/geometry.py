@@ -118,11 +118,13 @@ def _sums_kernel(labels, n, dz, dy, dx, cen, ax, r2max, trim, chunks):
 
 
 @numba.njit(parallel=True, cache=True)
-def _profile_kernel(labels, n, dz, dy, dx, cen, ax, r2near, r2core, half_mid, chunks):
-    """Per label: [n_mid, sum r2 mid, n_all, sum r2 all, n_core, sum s core, sum s^2 core]."""
+def _profile_kernel(labels, n, dz, dy, dx, cen, ax, e1, e2, r2near, r2core, half_mid, nsec, chunks):
+    """Per label: [n_mid, sum r2 mid, n_all, sum r2 all, n_core, sum s core, sum s^2 core],
+    and per label and angular sector about the axis (basis e1, e2): [n_mid, sum r2 mid]."""
     nz, ny, nx = labels.shape
     chunks = max(1, min(nz, chunks))
     part = np.zeros((chunks, n + 1, 7))
+    sec = np.zeros((chunks, n + 1, nsec, 2))
     for c in numba.prange(chunks):
         for k in range(c * nz // chunks, (c + 1) * nz // chunks):
             z = (k + 0.5) * dz
@@ -145,14 +147,36 @@ def _profile_kernel(labels, n, dz, dy, dx, cen, ax, r2near, r2core, half_mid, ch
                     if r2 <= r2near[q] and abs(sp) < half_mid[q]:
                         o[0] += 1.0
                         o[1] += r2
+                        t = np.arctan2(pz * e2[q, 0] + py * e2[q, 1] + px * e2[q, 2],
+                                       pz * e1[q, 0] + py * e1[q, 1] + px * e1[q, 2])
+                        b = int((t + np.pi) * (nsec / (2.0 * np.pi))) % nsec
+                        sec[c, lab, b, 0] += 1.0
+                        sec[c, lab, b, 1] += r2
                     if r2 <= r2core[q]:
                         o[4] += 1.0
                         o[5] += sp
                         o[6] += sp * sp
     out = np.zeros((n + 1, 7))
+    out_sec = np.zeros((n + 1, nsec, 2))
     for c in range(chunks):
         out += part[c]
-    return out
+        out_sec += sec[c]
+    return out, out_sec
+
+
+#: Angular sectors about a rod's axis for its diameter.
+SECTORS = 16
+#: Percentile of the sector radii taken as the radius.
+SECTOR_QUANTILE = 25.0
+
+
+def _perpendicular_basis(axis):
+    """Two unit vectors ``(n, 3)`` perpendicular to each axis and to each other."""
+    ref = np.where(np.abs(axis[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    e1 = np.cross(axis, ref)
+    e1 /= np.maximum(np.linalg.norm(e1, axis=1, keepdims=True), 1e-300)
+    e2 = np.cross(axis, e1)
+    return np.ascontiguousarray(e1), np.ascontiguousarray(e2)
 
 
 def _chunks() -> int:
@@ -403,9 +427,11 @@ def rod_geometry(labels, n=None, *, spacing=(1.0, 1.0, 1.0), radius_hint=None,
     # (r < a / 2 for flat ends: blur rounds the rims of flat ends, not their centres)
     core = 0.5 if shape == "cylinder" else 1.3
     c3f = np.where(np.isfinite(c3), c3, 0.0)
-    acc = _profile_kernel(np.ascontiguousarray(labels), int(n), float(spacing[0]), float(spacing[1]),
-                          float(spacing[2]), c3f, np.ascontiguousarray(axis3), (1.3 * a_trim) ** 2,
-                          (core * a_trim) ** 2, 0.5 * half, _chunks()).T
+    e1, e2 = _perpendicular_basis(np.where(np.isfinite(axis3), axis3, [[1.0, 0.0, 0.0]]))
+    acc, sec = _profile_kernel(np.ascontiguousarray(labels), int(n), float(spacing[0]), float(spacing[1]),
+                               float(spacing[2]), c3f, np.ascontiguousarray(axis3), e1, e2, (1.3 * a_trim) ** 2,
+                               (core * a_trim) ** 2, 0.5 * half, SECTORS, _chunks())
+    acc = acc.T
     with np.errstate(invalid="ignore", divide="ignore"):
         r2_mid = acc[1, 1:] / acc[0, 1:]
         r2_all = acc[3, 1:] / acc[2, 1:]
@@ -415,6 +441,13 @@ def rod_geometry(labels, n=None, *, spacing=(1.0, 1.0, 1.0), radius_hint=None,
     r2_mid = np.where(acc[0, 1:] > 0, r2_mid, perp)
     var_s = np.where(acc[4, 1:] > 0, var_s, w[:, 0])
     a = np.sqrt(2.0 * np.maximum(r2_mid, 0.0))
+    # The diameter: a low percentile over angular sectors of sqrt(2 <r^2>), since
+    # blur-filled wedges along the contacts with neighbours widen the sectors
+    # they lie in (the fill and the length keep the all-round radius `a`).
+    with np.errstate(invalid="ignore", divide="ignore"):
+        a_sec = np.sqrt(2.0 * sec[1:, :, 1] / sec[1:, :, 0])
+    full = (sec[1:, :, 0] >= 4).all(axis=1)
+    a_diam = np.where(full, np.percentile(np.where(np.isfinite(a_sec), a_sec, 0.0), SECTOR_QUANTILE, axis=1), a)
     length = length_from_variance(var_s, a, shape)
     voxel_volume = float(np.prod(spacing))
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -424,6 +457,6 @@ def rod_geometry(labels, n=None, *, spacing=(1.0, 1.0, 1.0), radius_hint=None,
         fill = count * voxel_volume / model_volume
         residual = np.abs(np.sqrt(2.0 * np.maximum(r2_all, 0.0)) - a) / a
     return RodGeometry(
-        center=c3, axis=axis3, length=length, diameter=2.0 * a, n_voxels=count,
+        center=c3, axis=axis3, length=length, diameter=2.0 * a_diam, n_voxels=count,
         fill=fill, residual=residual, edge=touches_edge(labels, n),
     )
