@@ -11,7 +11,9 @@ The rod model: a solid cylinder of radius ``a`` and length ``L`` has axial
 variance ``L**2 / 12`` and mean squared distance from its axis ``a**2 / 2``;
 a spherocylinder's caps change the axial variance (:func:`length_from_variance`).
 Diameters are measured on the middle half of each rod, where both shapes have
-the full circular cross-section.
+the full circular cross-section, per angular sector about the axis: the 25th
+percentile of the sectors' radii, as blur fills the wedges along the contacts
+with neighbours and widens the sectors they lie in.
 """
 
 from __future__ import annotations

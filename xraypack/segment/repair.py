@@ -12,12 +12,17 @@ rod of radius ``a`` and length ``L`` (radius ``(1 - c) a``, length
    touching end to side are joined through a neck where the distance is below
    ``a``), a lengthwise cut of a flat ribbon (two parallel rods), and a cut
    along the axis into ``round(length / L)`` pieces (rods end to end, flat
-   faces flush); the pieces are regrown over the whole original core;
+   faces flush); noise-broken pieces of one rod are merged first when
+   collinear; the pieces are regrown over the whole original core, and
+   regrown voxels far from their piece's axis line (a rod none of whose
+   pieces survived) are split again into markers of their own;
 3. **merge** collinear, adjacent fragments whose union is no longer than one
    rod's core, joined through rod material;
 
-then the repaired markers are flooded (:func:`.flood.flood`) and
-:func:`absorb_fragments` joins flooded fragments to the rod they continue.
+then the repaired markers are flooded (:func:`.flood.flood`),
+:func:`split_overfull` splits the cores of labels still holding several rods
+(for a second flood), and :func:`absorb_fragments` joins flooded fragments and
+slivers to the rod they belong to.
 Only the few cores that fail the check are looked at one by one (in their
 bounding box); the checks themselves are vectorised over all cores.
 """
@@ -34,7 +39,7 @@ from .flood import flood
 from .geometry import label_sums, moments_from_sums
 from .markers import CORE_LEVEL, _FACES
 
-__all__ = ["RodModel", "repair_markers"]
+__all__ = ["RodModel", "repair_markers", "split_overfull", "absorb_fragments"]
 
 #: Core levels tried, in turn, when splitting a joined core.
 SPLIT_LEVELS = (0.68, 0.76, 0.84)
