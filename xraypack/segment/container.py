@@ -223,8 +223,8 @@ def find_container(data, spacing, threshold, *, radius=None, center=None, n_slab
             sl = np.asarray(data[k])
             frac += sl > threshold
             if bfrac is not None and (k - k0) % 3 == 0:
-                # every third slice, lightly smoothed (a dark wall's contrast to air is small)
-                g = ndimage.gaussian_filter(sl.astype(np.float32), 1.0)
+                # every third slice, smoothed over 3 x 3 pixels (a dark wall's contrast to air is small)
+                g = ndimage.uniform_filter(sl.astype(np.float32), 3)
                 bfrac += (g > band[0]) & (g <= band[1])
         frac /= max(k1 - k0, 1)
         f = _ring_fit(frac, (dy, dx))
