@@ -1,0 +1,70 @@
+"""Rod-model repair of flooded labels: overfull labels split, slivers absorbed."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import ndimage
+
+from xraypack.rodtable import RodTable
+from xraypack.segment.distance import distance_map
+from xraypack.segment.flood import flood
+from xraypack.segment.geometry import rod_geometry
+from xraypack.segment.repair import RodModel, absorb_fragments, split_overfull
+from xraypack.synth import render_volume
+
+VS, D, L = 0.4, 3.2, 25.6  # 8 voxels per diameter, as the jammed benchmark at 0.4 mm
+
+
+def _scene():
+    # Three rods in contact: 0 and 1 crossing at 60 degrees, 2 side by side with 1
+    # (parallel, touching along its length).
+    c = np.array([[0.0, 0.0, 8.0], [0.0, 0.0, 8.0 + D], [0.0, D, 8.0 + D]])
+    t60 = np.radians(60)
+    u = np.array([[1.0, 0.0, 0.0], [np.cos(t60), np.sin(t60), 0.0], [np.cos(t60), np.sin(t60), 0.0]])
+    c[2, :2] = c[1, :2] + D * np.array([-np.sin(t60), np.cos(t60)])
+    t = RodTable(centers=c, axes=u, lengths=np.full(3, L), diameters=np.full(3, D), shape="cylinder",
+                 container_radius=20.0, container_height=16.0, source="synthetic")
+    frac, truth = render_volume(t, voxel_size=VS, shape=(40, 90, 90), labels=True)
+    binary = ndimage.gaussian_filter(np.asarray(frac.data if hasattr(frac, "data") else frac, np.float32),
+                                     1.5) > 0.5
+    return t, binary, np.asarray(truth)
+
+
+def _owner_of(labels, truth, i):
+    vals, cnt = np.unique(labels[(truth == i + 1) & (labels > 0)], return_counts=True)
+    return int(vals[np.argmax(cnt)]), float(cnt.max() / cnt.sum())
+
+
+def test_a_label_holding_three_touching_rods_is_split_into_them():
+    t, binary, truth = _scene()
+    dist = distance_map(binary, (VS,) * 3)
+    model = RodModel(radius=D / 2, length=L, voxel=VS)
+    labels = np.where(binary, 1, 0).astype(np.int32)  # one label for all three rods
+    geo = rod_geometry(labels, 1, spacing=(VS,) * 3, radius_hint=D / 2)
+    assert geo.fill[0] > 1.4  # three rods' volume about one axis
+    markers, m, split = split_overfull(labels, geo, dist, model, spacing=(VS,) * 3)
+    assert split == 1 and m == 3
+    relabelled = flood(markers, binary, dist)
+    owners = [_owner_of(relabelled, truth, i) for i in range(3)]
+    assert len({o for o, _ in owners}) == 3, owners
+    assert all(share > 0.9 for _, share in owners), owners
+
+
+def test_a_sliver_joins_the_rod_it_shares_most_faces_with():
+    t, binary, truth = _scene()
+    labels = truth.astype(np.int32) * binary
+    # the outer shell (beyond 0.65 a) of one side of rod 0 becomes label 4: a sliver
+    # hugging the rod, as the flood leaves where a rod's core was split lengthwise
+    nz, ny, _ = labels.shape
+    z = (np.arange(nz) + 0.5) * VS - 8.0
+    y = (np.arange(ny) + 0.5) * VS - 0.5 * ny * VS
+    zz, yy = np.meshgrid(z, y, indexing="ij")
+    sliver = (labels == 1) & ((np.hypot(zz, yy) > 0.65 * D / 2) & (yy > 0))[:, :, None]
+    labels[sliver] = 4
+    dist = distance_map(binary, (VS,) * 3)
+    geo = rod_geometry(labels, 4, spacing=(VS,) * 3, radius_hint=D / 2)
+    assert geo.fill[3] < 0.4
+    model = RodModel(radius=D / 2, length=L, voxel=VS)
+    out, m, merged, mapping = absorb_fragments(labels, geo, model, spacing=(VS,) * 3)
+    assert m == 3 and mapping[4] == mapping[1]
+    assert len({mapping[1], mapping[2], mapping[3]}) == 3
