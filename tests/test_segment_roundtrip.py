@@ -161,6 +161,9 @@ def test_dense_layered_packing_without_hints(vox_per_d, min_rate, axis_deg):
     assert s["recall"] >= min_rate and s["precision"] >= min_rate, s
     # the issue's targets at 16 voxels per diameter: centre <= 0.3 voxel, axis <= 0.2 deg, length <= 1 %
     assert s["center_median_vox"] < 0.3 and s["axis_median_deg"] < axis_deg and s["length_median_rel"] < 0.01, s
+    # diameters from the least widened angular sectors: the blur-filled wedges along
+    # the contacts (every rod touches four neighbours) do not count (all sectors: +3.5 %, +8 %)
+    assert abs(s["diameter_bias_rel"]) < (0.025 if vox_per_d == 16 else 0.07), s
 
 
 def test_top_cut_in_the_pipeline_matches_the_exact_rule():
@@ -198,6 +201,24 @@ def test_jammed_packing_at_16_voxels_per_diameter_meets_the_targets():
     assert s["length_median_rel"] <= 0.01, s
 
 
+def test_jammed_packing_at_8_voxels_per_diameter_meets_the_targets():
+    # The issue's 8-voxel-per-diameter target (recall and precision >= 0.97) with its
+    # blur of 1.5 voxels and CNR 4: the blur fills the contacts, joining the cores of
+    # touching rods; the repair must split them (and the labels that still hold two rods).
+    from test_segment_scenes import ct as scan
+
+    from xraypack.rodtable import read_rod_table
+
+    t = read_rod_table(JAMMED)
+    vs = t.diameters[0] / 8
+    n = int(np.ceil(2 * t.container_radius / vs)) + 4
+    frac = render_volume(t, voxel_size=vs, shape=(int(np.ceil(t.container_height / vs)), n, n)).data
+    res = segment_volume(Volume(scan(frac), (vs,) * 3), shape="spherocylinder")
+    s = match_rods(t, res.table).summary(vs)
+    assert s["recall"] >= 0.97 and s["precision"] >= 0.97, s
+    assert s["center_median_vox"] <= 0.5 and s["axis_median_deg"] <= 1.0 and s["length_median_rel"] <= 0.03, s
+
+
 def test_anisotropic_voxels():
     # z voxels 1.5 times the x-y ones: the distance map and all moments use the spacing.
     vs = (0.15, 0.1, 0.1)
@@ -232,13 +253,9 @@ def test_realistic_scan_of_the_jammed_packing_in_its_container():
     assert s["center_median_vox"] < 0.5 and s["axis_median_deg"] < 0.5 and s["length_median_rel"] < 0.02, s
 
 
-@pytest.mark.parametrize("name", [
-    "ALPHA8_NARROW", "ALPHA4", "ALPHA16_LONG",
-    pytest.param("SPHERES", marks=pytest.mark.xfail(
-        strict=True, reason="known gap: the glass-bead sample's wall is darker than the beads and the "
-                            "dense beads hide its ring, so no wall or floor is found and the frame is off")),
-])
+@pytest.mark.parametrize("name", ["ALPHA8_NARROW", "ALPHA4", "ALPHA16_LONG", "SPHERES"])
 def test_bundled_sample_volumes(name):
+    # SPHERES: its wall and floor are darker than the beads (found as the middle grey class).
     # The bundled samples (xraypack.samples): realistic scans with their true rod tables.
     from xraypack import samples
     from xraypack.rodtable import read_rod_table
@@ -252,5 +269,11 @@ def test_bundled_sample_volumes(name):
     res = segment_volume(vol, shape=truth.shape)
     s = match_rods(truth, res.table).summary(min(vol.voxel_size))
     assert s["recall"] >= 0.97 and s["precision"] >= 0.97, s
-    assert s["center_median_vox"] < 0.3 and s["axis_median_deg"] < 1.0 and s["length_median_rel"] < 0.01, s
+    assert s["center_median_vox"] < 0.3, s
+    if name == "SPHERES":
+        # spherocylinders with L = D are spheres: no axis; their length is a diameter
+        # (measured from the moments as the rods' diameters are, within 2 %)
+        assert s["length_median_rel"] < 0.02, s
+    else:
+        assert s["axis_median_deg"] < 1.0 and s["length_median_rel"] < 0.01, s
     assert res.table.container_radius == pytest.approx(truth.container_radius, rel=0.02)

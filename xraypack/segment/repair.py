@@ -12,12 +12,17 @@ rod of radius ``a`` and length ``L`` (radius ``(1 - c) a``, length
    touching end to side are joined through a neck where the distance is below
    ``a``), a lengthwise cut of a flat ribbon (two parallel rods), and a cut
    along the axis into ``round(length / L)`` pieces (rods end to end, flat
-   faces flush); the pieces are regrown over the whole original core;
+   faces flush); noise-broken pieces of one rod are merged first when
+   collinear; the pieces are regrown over the whole original core, and
+   regrown voxels far from their piece's axis line (a rod none of whose
+   pieces survived) are split again into markers of their own;
 3. **merge** collinear, adjacent fragments whose union is no longer than one
    rod's core, joined through rod material;
 
-then the repaired markers are flooded (:func:`.flood.flood`) and
-:func:`absorb_fragments` joins flooded fragments to the rod they continue.
+then the repaired markers are flooded (:func:`.flood.flood`),
+:func:`split_overfull` splits the cores of labels still holding several rods
+(for a second flood), and :func:`absorb_fragments` joins flooded fragments and
+slivers to the rod they belong to.
 Only the few cores that fail the check are looked at one by one (in their
 bounding box); the checks themselves are vectorised over all cores.
 """
@@ -34,12 +39,22 @@ from .flood import flood
 from .geometry import label_sums, moments_from_sums
 from .markers import CORE_LEVEL, _FACES
 
-__all__ = ["RodModel", "repair_markers"]
+__all__ = ["RodModel", "repair_markers", "split_overfull", "absorb_fragments"]
 
 #: Core levels tried, in turn, when splitting a joined core.
 SPLIT_LEVELS = (0.68, 0.76, 0.84)
 #: Grey levels (fraction of the air-to-rod contrast) tried next.
 GREY_LEVELS = (0.8, 0.85, 0.9, 0.94)
+#: Widest union of two fragments merged, in units of a single core's ``max_width``
+#: (noise widens single cores at a few voxels per diameter; two parallel rods
+#: side by side are twice as wide and more).
+MERGE_WIDTH = 1.3
+#: Distance (rod radii) from a marker's axis beyond which its regrown voxels
+#: are another rod's.
+FAR = 1.75
+#: Fill (label volume over pi a^2 L) below which a flooded label is a sliver
+#: of a rod, not a rod (whole and cut rods fill 0.6 or more at 8 voxels per D).
+SLIVER_FILL = 0.4
 #: Smoothing (voxels) of the grey values used for splitting.
 GREY_SMOOTH = 1.2
 
@@ -109,26 +124,41 @@ def _crop_sums(mask, origin, spacing):
                      (z * y).sum(), (z * x).sum(), (y * x).sum()]), (z, y, x)
 
 
-def _pieces(lab, k, spacing, min_length):
-    """Labels of the pieces at least `min_length` long (core length ``sqrt(12 l1)``)."""
-    _, plen, _, _ = _shape_stats(label_sums(lab, k, spacing=spacing))
-    return np.flatnonzero(plen >= min_length)
+def _pieces(lab, k, dist, model, spacing, level):
+    """Groups of piece labels (1-based) that make a rod's core at least ``min_piece`` long.
+
+    Noise breaks a rod's core at a high level into short pieces: pieces a few
+    core radii long are first merged when collinear (:func:`_merge_fragments`
+    on the crop), so that a broken rod still counts as one.
+    """
+    sums = label_sums(lab, k, spacing=spacing)
+    _, plen, _, _ = _shape_stats(sums)
+    sums[plen < 3.0 * model.radius] = 0
+    lut = _merge_fragments(k, sums, dist, model, spacing, level, RepairReport())
+    groups = [np.flatnonzero(lut[1:] == g) + 1 for g in range(1, int(lut.max()) + 1)]
+    if not groups:
+        return []
+    gsums = np.array([sums[g - 1].sum(axis=0) for g in groups])
+    _, glen, _, _ = _shape_stats(gsums)
+    return [g for g, ln in zip(groups, glen) if ln >= model.min_piece(level)]
 
 
-def _recurse(lab, big, dist, grey, origin, lv, model, spacing, vv, grey_level):
+def _recurse(lab, big, dist, grey, origin, lv, model, spacing, vv, grey_level, cuts):
     out = []
     objects = ndimage.find_objects(lab)
-    for b in big:
-        sl = _grow(objects[b])
+    for g in big:
+        sl = _grow(tuple(slice(min(objects[b - 1][d].start for b in g), max(objects[b - 1][d].stop for b in g))
+                         for d in range(3)))
         off = [q.start for q in sl]
         sub_origin = tuple(o + q for o, q in zip(origin, off))
-        g = None if grey is None else grey[sl]
-        for idx in _split(lab[sl] == b + 1, dist[sl], g, sub_origin, lv, model, spacing, vv, grey_level):
+        sub = grey if grey is None else grey[sl]
+        comp = np.isin(lab[sl], g)
+        for idx in _split(comp, dist[sl], sub, sub_origin, lv, model, spacing, vv, grey_level, cuts):
             out.append(tuple(i + q for i, q in zip(idx, off)))
     return out
 
 
-def _split(comp, dist, grey, origin, level, model, spacing, vv, grey_level=0.0):
+def _split(comp, dist, grey, origin, level, model, spacing, vv, grey_level=0.0, cuts=True):
     """Pieces of one core that fit the rod model.
 
     ``comp`` is a boolean crop (one voxel of margin) of the core, ``dist`` the
@@ -153,9 +183,9 @@ def _split(comp, dist, grey, origin, level, model, spacing, vv, grey_level=0.0):
             lab, k = ndimage.label(comp & (grey > gl), structure=_FACES)
             if k < 2:
                 continue
-            big = _pieces(lab, k, spacing, model.min_piece(level))
-            if big.size >= 2:
-                return _recurse(lab, big, dist, grey, origin, level, model, spacing, vv, gl)
+            big = _pieces(lab, k, dist, model, spacing, level)
+            if len(big) >= 2:
+                return _recurse(lab, big, dist, grey, origin, level, model, spacing, vv, gl, cuts)
     if True:
         for lv in SPLIT_LEVELS:
             if lv <= level:
@@ -164,17 +194,20 @@ def _split(comp, dist, grey, origin, level, model, spacing, vv, grey_level=0.0):
             if k < 2:
                 continue
             # Pieces long enough to be a rod's core at this level; crumbs are left to the flood.
-            big = _pieces(lab, k, spacing, model.min_piece(lv))
-            if big.size >= 2:
-                return _recurse(lab, big, dist, grey, origin, lv, model, spacing, vv, grey_level)
+            big = _pieces(lab, k, dist, model, spacing, lv)
+            if len(big) >= 2:
+                return _recurse(lab, big, dist, grey, origin, lv, model, spacing, vv, grey_level, cuts)
     idx = np.nonzero(comp)
+    if not cuts:
+        return [idx]
     # Still one piece, a flat ribbon (two parallel rods side by side whose
     # contact the blur filled): cut it lengthwise, across its second axis.
     if width > model.max_width(level):
         pts = np.column_stack([z, y, x])
         pts = pts - pts.mean(axis=0)
         w, v = np.linalg.eigh(pts.T @ pts / len(pts))
-        if w[1] < 0.2 * w[2] and w[1] > 2.5 * max(w[0], 1e-30):
+        # two rods side by side are about 2 a apart (a thin core at a high level is not)
+        if w[1] < 0.2 * w[2] and w[1] > 2.5 * max(w[0], 1e-30) and w[1] > (0.7 * model.radius) ** 2:
             side = pts @ v[:, 1] > 0
             halves = [side, ~side]
             if all(h.sum() >= 0.25 * len(pts) for h in halves):
@@ -193,6 +226,118 @@ def _split(comp, dist, grey, origin, level, model, spacing, vv, grey_level=0.0):
         part = np.clip(np.searchsorted(edges, s, side="right") - 1, 0, k - 1)
         return [tuple(i[part == p] for i in idx) for p in range(k)]
     return [idx]
+
+
+def _split_core(comp, dist, grey, origin, level, model, spacing, vv, rounds=2):
+    """Split one joined core into rod markers regrown over the whole core.
+
+    The pieces of :func:`_split` (cores at higher levels) are regrown over
+    `comp` (so that each marker spans its rod's full length). A rod none of
+    whose pieces survived would be swallowed by a neighbour's marker: the
+    regrown voxels farther than ``FAR`` rod radii from their piece's axis line
+    (or beyond a core length along it) are split again and become markers of
+    their own, for up to `rounds` rounds.
+
+    Returns
+    -------
+    grown : int32 ndarray on the crop, labels ``1..k``
+    k : int
+    """
+    pieces = _split(comp, dist, grey, origin, level, model, spacing, vv)
+    k = len(pieces)
+    seeds = np.zeros(comp.shape, dtype=np.int32)
+    if k <= 1:
+        for piece in pieces:
+            seeds[piece] = 1
+        return seeds, k
+    tol = model.core_radius(level) + model.voxel
+    # A piece no level could split (still several rods wide) is left out: its
+    # voxels, regrown from its neighbours, are far from their axes and are
+    # split again below, away from the neighbours' cores.
+    pieces = [p for p in pieces if _idx_shape(p, spacing)[1] <= MERGE_WIDTH * model.max_width(level)]
+    k = len(pieces)
+    for p, piece in enumerate(pieces):
+        seeds[piece] = p + 1
+    grown = flood(seeds, comp, dist)
+    lc = model.core_length(level)
+    for _ in range(rounds if model.length_known else 0):
+        # The seam between two parallel rods side by side lies 1.35 a from
+        # both axes; a swallowed rod's core at least 2.3 a from the swallower's.
+        far = _unexplained(seeds, grown, k, spacing, FAR * model.radius, lc)
+        if not far.any():
+            break
+        lab, n_far = ndimage.label(far, structure=_FACES)
+        extra = []
+        for c in _long_pieces(lab, n_far, spacing, model.min_piece(level)):
+            for e in _split(lab == c, dist, grey, origin, level, model, spacing, vv, cuts=False):
+                e = _line_inliers(e, spacing, tol)
+                # a rod's core, not the thin seam between two rods' shells
+                if e[0].size >= 0.4 * model.core_voxels(level, vv) and \
+                        _idx_shape(e, spacing)[0] >= model.min_piece(level):
+                    extra.append(e)
+        if not extra:
+            break
+        for e in extra:
+            k += 1
+            seeds[e] = k
+        grown = flood(seeds, comp, dist)
+    return grown, k
+
+
+def _long_pieces(lab, k, spacing, min_length):
+    """Labels (1-based) of the pieces at least `min_length` long (core length ``sqrt(12 l1)``)."""
+    _, plen, _, _ = _shape_stats(label_sums(lab, k, spacing=spacing))
+    return np.flatnonzero(plen >= min_length) + 1
+
+
+def _line_inliers(idx, spacing, tol, iterations=3):
+    """The voxels of `idx` (index tuple) within `tol` of their robustly fitted axis line."""
+    pts = np.column_stack([np.asarray(i, dtype=np.float64) * s for i, s in zip(idx, spacing)])
+    keep = np.ones(len(pts), dtype=bool)
+    for _ in range(iterations):
+        if keep.sum() < 3:
+            break
+        c = pts[keep].mean(axis=0)
+        _, v = np.linalg.eigh(np.cov(pts[keep].T, bias=True))
+        rel = pts - c
+        perp = np.linalg.norm(rel - np.outer(rel @ v[:, 2], v[:, 2]), axis=1)
+        keep = perp <= tol
+    return tuple(i[keep] for i in idx)
+
+
+def _idx_shape(idx, spacing):
+    """Core length ``sqrt(12 l1)`` and width ``sqrt(2 (l2 + l3))`` of crop voxels (index tuple)."""
+    pts = np.column_stack([np.asarray(i, dtype=np.float64) * s for i, s in zip(idx, spacing)])
+    if len(pts) < 2:
+        return 0.0, 0.0
+    w = np.maximum(np.linalg.eigvalsh(np.cov(pts.T, bias=True)), 0.0)
+    return float(np.sqrt(12.0 * w[2])), float(np.sqrt(2.0 * (w[0] + w[1])))
+
+
+def _unexplained(seeds, grown, k, spacing, radius, core_length):
+    """Voxels of `grown` farther than `radius` from the axis line of their seed
+    (from the seeds' moments), or beyond `core_length` along it from the seed's ends."""
+    sp = np.asarray(spacing, dtype=np.float64)
+    mom, _, _, axis = _shape_stats(label_sums(seeds, k, spacing=spacing))
+    kk, jj, ii = np.nonzero(grown)
+    lab = grown[kk, jj, ii] - 1
+    pts = (np.column_stack([kk, jj, ii]) + 0.5) * sp
+    rel = pts - mom.centroid[lab]
+    s = np.einsum("ij,ij->i", rel, axis[lab])
+    perp = np.linalg.norm(rel - s[:, None] * axis[lab], axis=1)
+    sk, sj, si = np.nonzero(seeds)
+    slab = seeds[sk, sj, si] - 1
+    ss = np.einsum("ij,ij->i", (np.column_stack([sk, sj, si]) + 0.5) * sp - mom.centroid[slab], axis[slab])
+    lo = np.full(k, np.inf)
+    hi = np.full(k, -np.inf)
+    np.minimum.at(lo, slab, ss)
+    np.maximum.at(hi, slab, ss)
+    spare = np.maximum(core_length - (hi - lo), 0.0)
+    beyond = (s < lo[lab] - spare[lab]) | (s > hi[lab] + spare[lab])
+    far = np.zeros(grown.shape, dtype=bool)
+    bad = (perp > radius) | beyond
+    far[kk[bad], jj[bad], ii[bad]] = True
+    return far
 
 
 class _UnionFind:
@@ -271,20 +416,14 @@ def repair_markers(markers, n, distance, model: RodModel, *, spacing, level: flo
             comp = crop == i + 1
             origin = tuple(s.start for s in sl)
             g = None if grey is None else grey(sl)
-            pieces = _split(comp, np.asarray(distance[sl]), g, origin, level, model, spacing, vv)
-            if len(pieces) <= 1:
+            grown, k = _split_core(comp, np.asarray(distance[sl]), g, origin, level, model, spacing, vv)
+            if k <= 1:
                 continue
             rep.split += 1
-            rep.pieces += len(pieces)
-            # The pieces (cores at a higher level) are regrown over the whole
-            # original core, so that each marker spans its rod's full length.
-            seeds = np.zeros(comp.shape, dtype=np.int32)
-            for p, piece in enumerate(pieces):
-                seeds[piece] = p + 1
-            grown = flood(seeds, comp, np.asarray(distance[sl]))
+            rep.pieces += k
             crop[comp] = 0
             crop[grown > 0] = grown[grown > 0] + (next_label - 1)
-            next_label += len(pieces)
+            next_label += k
         if next_label > n + 1:
             lut = np.concatenate([lut, np.arange(n + 1, next_label, dtype=np.int32)])
             sums = label_sums(markers, next_label - 1, spacing=spacing)
@@ -318,7 +457,7 @@ def _merge_fragments(total, sums, distance, model, spacing, level, rep):
         for i, j in pairs:
             s = sums[i] + sums[j]
             _, ln, wd, _ = _shape_stats(s[None])
-            if ln[0] <= 1.15 * lc and wd[0] <= model.max_width(level):
+            if ln[0] <= 1.15 * lc and wd[0] <= MERGE_WIDTH * model.max_width(level):
                 cand.append((wd[0], i, j))
         cand.sort()
         group = {i: sums[i].copy() for i in ids}
@@ -328,7 +467,7 @@ def _merge_fragments(total, sums, distance, model, spacing, level, rep):
                 continue
             s = group[ri] + group[rj]
             _, ln, wd, _ = _shape_stats(s[None])
-            if ln[0] > 1.15 * lc or wd[0] > model.max_width(level):
+            if ln[0] > 1.15 * lc or wd[0] > MERGE_WIDTH * model.max_width(level):
                 continue
             if not _joined_through_material(mom.centroid[i], mom.centroid[j], distance, spacing, model):
                 continue
@@ -356,12 +495,16 @@ def _joined_through_material(c0, c1, distance, spacing, model):
 
 
 def absorb_fragments(labels, geo, model: RodModel, *, spacing):
-    """Merge each flooded label much shorter than a rod into the touching rod it continues.
+    """Merge flooded fragments of one rod: labels much shorter than a rod, or
+    filling less than half of one (a sliver split off lengthwise), join the
+    touching label they continue.
 
-    A fragment (length below half a rod) joins the
-    neighbour it touches whose axis line passes within one radius of the
-    fragment's centre and whose length with the fragment stays within 1.15 L.
-    ``geo`` is the :class:`~.geometry.RodGeometry` of `labels` (image order, mm).
+    A fragment joins the touching neighbour (itself a fragment or not) whose
+    axis line (of the longer of the two) passes within one radius of the other's
+    centre and with which it spans at most 1.15 L along that axis; the closest
+    such neighbour wins, the smallest fragments go first. A sliver filling less
+    than ``SLIVER_FILL`` of its cylinder joins the label it shares most faces with. ``geo`` is the
+    :class:`~.geometry.RodGeometry` of `labels` (image order, mm).
 
     Returns
     -------
@@ -370,13 +513,23 @@ def absorb_fragments(labels, geo, model: RodModel, *, spacing):
     """
     n = len(geo.length)
     identity = np.arange(n + 1, dtype=np.int32)
-    short = np.flatnonzero((geo.length < 0.5 * model.length) & (geo.n_voxels > 0))
+    present = geo.n_voxels > 0
+    frag = present & ((geo.length < 0.7 * model.length) | (geo.fill < 0.5))
+    short = np.flatnonzero(frag)
     if short.size == 0:
         return labels, n, 0, identity
+    short = short[np.argsort(geo.n_voxels[short], kind="stable")]
     objects = ndimage.find_objects(labels, max_label=n)
-    target = np.arange(n + 1, dtype=np.int32)
+    # moment sums: a union as long and as thin as a typical label is one rod
+    sums = label_sums(labels, n, spacing=spacing)
+    _, slen, swid, _ = _shape_stats(np.where(present[:, None], sums, 1.0))
+    typ_len, typ_wid = float(np.median(slen[present])), float(np.median(swid[present]))
+    group = sums.copy()
+    uf = _UnionFind(n)
+    # span of each group along its root's axis, from centres +- half lengths
+    lo = -0.5 * np.nan_to_num(geo.length)
+    hi = -lo
     merged = 0
-    sp = np.asarray(spacing)
     for i in short:
         sl = objects[i]
         if sl is None:
@@ -385,28 +538,108 @@ def absorb_fragments(labels, geo, model: RodModel, *, spacing):
         crop = labels[sl]
         me = crop == i + 1
         shell = ndimage.binary_dilation(me, structure=_FACES) & ~me
-        cand = np.unique(crop[shell])
-        cand = cand[(cand > 0) & (cand != i + 1)] - 1
-        best, best_d = -1, np.inf
+        cand, contact = np.unique(crop[shell], return_counts=True)
+        keep = (cand > 0) & (cand != i + 1)
+        cand, contact = cand[keep] - 1, contact[keep]
+        ri = uf.find(i)
+        best, best_d, best_span = -1, np.inf, None
         for j in cand:
-            if j in short:
+            rj = uf.find(j)
+            if rj == ri or not present[j]:
                 continue
-            d = geo.center[i] - geo.center[j]
-            s = float(d @ geo.axis[j])
-            perp = float(np.linalg.norm(d - s * geo.axis[j]))
-            reach = abs(s) + 0.5 * geo.length[i] + 0.5 * geo.length[j]
-            if perp < model.radius and reach <= 1.15 * model.length and perp < best_d:
-                best, best_d = j, perp
-        if best >= 0:
-            target[i + 1] = best + 1
+            # measure along the root of the longer group
+            root, other = (rj, ri) if hi[rj] - lo[rj] >= hi[ri] - lo[ri] else (ri, rj)
+            ax = geo.axis[root]
+            d = geo.center[other] - geo.center[root]
+            s = float(d @ ax)
+            perp = float(np.linalg.norm(d - s * ax))
+            cos = abs(float(geo.axis[other] @ ax))
+            half = 0.5 * (hi[other] - lo[other])
+            mid = s + 0.5 * (hi[other] + lo[other])
+            span = (min(lo[root], mid - half * cos), max(hi[root], mid + half * cos))
+            fits = perp < model.radius and span[1] - span[0] <= 1.15 * model.length
+            if not fits and cos > 0.97 and not (geo.edge[root] or geo.edge[other]):
+                # a sliver split off lengthwise: the union has one rod's shape
+                # (two parallel rods side by side are 1.7 times as wide)
+                _, ul, uw, _ = _shape_stats((group[root] + group[other])[None])
+                fits = ul[0] <= 1.1 * typ_len and uw[0] <= 1.3 * typ_wid
+                perp = perp + model.radius
+            if fits and perp < best_d:
+                best, best_d, best_span = (root, other), perp, span
+        if best_span is None and geo.fill[i] < SLIVER_FILL and cand.size:
+            # a thin sliver of a rod (no rod fills so little of its own cylinder)
+            # joins the label it shares the most faces with
+            j = int(cand[np.argmax(contact)])
+            rj = uf.find(j)
+            if rj != ri:
+                best, best_span = (rj, ri), (lo[rj], hi[rj])
+        if best_span is not None:
+            root, other = best
+            uf.parent[other] = root
+            lo[root], hi[root] = best_span
+            group[root] += group[other]
             merged += 1
     if not merged:
         return labels, n, 0, identity
-    # follow chains, then renumber consecutively
-    for _ in range(3):
-        target = target[target]
-    keep = np.unique(target[1:])
-    new = np.zeros(n + 1, dtype=np.int32)
+    roots = np.array([uf.find(i) for i in range(n)])
+    keep = np.unique(roots)
+    new = np.zeros(n, dtype=np.int32)
     new[keep] = np.arange(1, keep.size + 1, dtype=np.int32)
-    mapping = new[target]
+    mapping = np.concatenate([[0], new[roots]]).astype(np.int32)
     return mapping[labels], int(keep.size), merged, mapping
+
+
+def split_overfull(labels, geo, distance, model: RodModel, *, spacing, level: float = CORE_LEVEL, grey=None):
+    """Markers for a second flood, with the cores of labels holding several rods split.
+
+    A flooded label filling more than 1.4 rods' volume (``geo.fill``) or longer
+    than 1.3 L holds rods whose pieces did not survive the split of their
+    joined core; alone in its bounding box, its core splits cleanly
+    (:func:`_split_core`). Every other label keeps its core as its marker.
+
+    Parameters
+    ----------
+    labels : int32 ndarray
+        Flooded labels ``1..n``; ``geo`` their :class:`~.geometry.RodGeometry`.
+    distance, model, spacing, level, grey
+        As for :func:`repair_markers`.
+
+    Returns
+    -------
+    markers : int32 ndarray or None
+        Labels ``1..m`` of the rod cores; None when no label is overfull.
+    m : int
+    split : int
+        Labels split.
+    """
+    n = len(geo.length)
+    bad = (geo.n_voxels > 0) & ((geo.fill > 1.4) | (model.length_known & (geo.length > 1.3 * model.length)))
+    if not bad.any():
+        return None, n, 0
+    vv = float(np.prod(spacing))
+    markers = np.where(distance > level * model.radius, labels, 0).astype(np.int32)
+    objects = ndimage.find_objects(labels, max_label=n)
+    next_label, split = n + 1, 0
+    for i in np.flatnonzero(bad):
+        if objects[i] is None:
+            continue
+        sl = _grow(objects[i])
+        crop = markers[sl]
+        comp = crop == i + 1
+        grown, k = _split_core(comp, np.asarray(distance[sl]), None if grey is None else grey(sl),
+                               tuple(s.start for s in sl), level, model, spacing, vv)
+        if k <= 1:
+            continue
+        crop[comp] = 0
+        crop[grown > 0] = grown[grown > 0] + (next_label - 1)
+        next_label += k
+        split += 1
+    if not split:
+        return None, n, 0
+    # renumber consecutively
+    present = np.zeros(next_label, dtype=bool)
+    present[np.unique(markers)] = True
+    present[0] = False
+    lut = np.zeros(next_label, dtype=np.int32)
+    lut[present] = np.arange(1, int(present.sum()) + 1, dtype=np.int32)
+    return lut[markers], int(present.sum()), split
