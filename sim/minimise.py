@@ -31,7 +31,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Tolerances", "MinResult", "minimise", "cg", "fire"]
+from .loops import STATUS, fire_loop
+
+__all__ = ["Tolerances", "MinResult", "minimise", "cg", "fire", "fire_py"]
 
 
 @dataclass
@@ -315,8 +317,33 @@ def fire(scene, x, u, tol: Tolerances | None = None, *, dt0=None, dt_max=None, c
 
     Unit masses for the centres and the tip displacements; time in units of
     the diameter over the square root of the contact stiffness. Arguments and
-    return as :func:`cg`.
+    return as :func:`cg`. The loop runs compiled (:func:`sim.loops.fire_loop`);
+    with a `callback` it runs in Python (:func:`fire_py`, the same algorithm).
     """
+    if callback is not None:
+        return fire_py(scene, x, u, tol, dt0=dt0, dt_max=dt_max, callback=callback)
+    tol = tol or Tolerances()
+    x = x.copy()
+    u = u.copy()
+    dt = 0.05 * scene.sigma if dt0 is None else dt0
+    dt_max = 0.25 * scene.sigma if dt_max is None else dt_max
+    h = 0.0 if scene.sphere_kernel else scene.h
+    nl = scene.neighbours
+    nl.update(x, u, h, scene.sigma)
+    x0, u0, h0, s0 = nl.reference()
+    status, it, ev, e, builds, pi, pj, sh, m, h0, s0 = fire_loop(
+        x, u, h, scene.sigma, scene.length, scene.sphere_kernel, scene.rotations, not scene.periodic,
+        scene.radius, scene.height, nl.periodic, nl.lo, nl.ext, nl.skin_fraction,
+        nl.pi, nl.pj, nl.shift, nl.npairs, x0, u0, h0, s0,
+        tol.e_stop, tol.e_rel, tol.f_rel, tol.f_abs, tol.e_limit, int(tol.max_iter), tol.jam_test,
+        dt, dt_max)
+    nl.adopt(pi, pj, sh, m, x0, u0, h0, s0, builds)
+    scene.evaluations += ev
+    return MinResult(x, u, e, it, ev, STATUS[status])
+
+
+def fire_py(scene, x, u, tol: Tolerances | None = None, *, dt0=None, dt_max=None, callback=None) -> MinResult:
+    """FIRE as a Python loop (the reference of :func:`fire`; slower)."""
     tol = tol or Tolerances()
     n = scene.n
     x = x.copy()

@@ -178,6 +178,17 @@ class NeighbourList:
         disp = max_tip_displacement(x, u, h, x0, u0, h0)
         return 2.0 * disp + growth < skin
 
+    def reference(self):
+        """``(x, u, h, sigma)`` at the last build (arrays owned by the list; a build must exist)."""
+        x0, u0, h0, sigma0, _ = self._ref
+        return x0, u0, h0, sigma0
+
+    def adopt(self, pi, pj, shift, npairs, x0, u0, h0, sigma0, builds):
+        """Take over a list rebuilt by a compiled loop (:mod:`sim.loops`) at (x0, u0, h0, sigma0)."""
+        self.pi, self.pj, self.shift, self.npairs = pi, pj, shift, int(npairs)
+        self._ref = (x0, u0, float(h0), float(sigma0), self.skin_fraction * float(sigma0))
+        self.builds += int(builds)
+
     def update(self, x, u, h, sigma) -> bool:
         """Rebuild if needed (wrapping `x` in place for a periodic box); True if rebuilt."""
         if self.valid(x, u, h, sigma):

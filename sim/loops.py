@@ -1,0 +1,282 @@
+"""Minimiser loops compiled whole with Numba (no Python call per iteration).
+
+:func:`fire_loop` is the FIRE minimiser of :func:`sim.minimise.fire_py` with
+the energy, the neighbour-list check and rebuild, and the stopping rules
+inside one compiled function; :mod:`sim.minimise` wraps it. The arithmetic
+is the Python loop's, up to the order of summation of dot products (sums
+run over rods in index order, so a run is deterministic).
+
+Status codes returned: 0 'zero', 1 'converged', 2 'stalled', 3 'jammed',
+4 'max_iter' (:data:`STATUS`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .energy import rod_energy, sphere_energy
+from .neighbours import build_pairs, max_tip_displacement
+
+__all__ = ["STATUS", "fire_loop"]
+
+STATUS = ("zero", "converged", "stalled", "jammed", "max_iter")
+_EPS = np.finfo(np.float64).eps
+
+
+@njit(cache=True)
+def _dot(a, b):
+    s = 0.0
+    for i in range(a.shape[0]):
+        s += a[i, 0] * b[i, 0] + a[i, 1] * b[i, 1] + a[i, 2] * b[i, 2]
+    return s
+
+
+@njit(cache=True)
+def _max_row_norm(a):
+    m = 0.0
+    for i in range(a.shape[0]):
+        v = a[i, 0] * a[i, 0] + a[i, 1] * a[i, 1] + a[i, 2] * a[i, 2]
+        if v > m:
+            m = v
+    return math.sqrt(m)
+
+
+@njit(cache=True)
+def _retract(u, p, step, h):
+    """u <- normalise(u + step / h * p), in place."""
+    f = step / h
+    for i in range(u.shape[0]):
+        vx = u[i, 0] + f * p[i, 0]
+        vy = u[i, 1] + f * p[i, 1]
+        vz = u[i, 2] + f * p[i, 2]
+        nrm = math.sqrt(vx * vx + vy * vy + vz * vz)
+        u[i, 0] = vx / nrm
+        u[i, 1] = vy / nrm
+        u[i, 2] = vz / nrm
+
+
+@njit(cache=True)
+def _tangent(p, u):
+    """p <- p - (p . u) u per row, in place."""
+    for i in range(p.shape[0]):
+        d = p[i, 0] * u[i, 0] + p[i, 1] * u[i, 1] + p[i, 2] * u[i, 2]
+        p[i, 0] -= d * u[i, 0]
+        p[i, 1] -= d * u[i, 1]
+        p[i, 2] -= d * u[i, 2]
+
+
+@njit(cache=True)
+def _noise(x, gx, gq, rot, length, h):
+    """Rounding level of the energy (as :func:`sim.minimise._noise`)."""
+    scale = length
+    sx = 0.0
+    sq = 0.0
+    for i in range(x.shape[0]):
+        for c in range(3):
+            ax = abs(x[i, c])
+            if ax > scale:
+                scale = ax
+            sx += abs(gx[i, c])
+            if rot:
+                sq += abs(gq[i, c])
+    return 4.0 * _EPS * (sx * scale + sq * h)
+
+
+@njit(cache=True)
+def _forces_small(gx, gq, rot, sigma, e, n, f_abs, f_rel):
+    ftol = max(f_abs, f_rel * math.sqrt(2.0 * max(e, 0.0) / n))
+    fmax = sigma * _max_row_norm(gx)
+    if rot:
+        fmax = max(fmax, sigma * _max_row_norm(gq))
+    return fmax < ftol
+
+
+@njit(cache=True)
+def _stalled(hist, k, e_rel, e_limit, e_stop, jam_test, noise, n):
+    """:func:`sim.minimise._stalled` on ``hist[:k]``: -1 (go on), 1, 2 or 3."""
+    window = 50
+    if k <= 2 * window:
+        return -1
+    e = hist[k - 1]
+    d1 = hist[k - 2 * window - 1] - hist[k - window - 1]
+    d2 = hist[k - window - 1] - e
+    if d2 <= max(window * e_rel * e, 10.0 * noise):
+        return 2
+    if d1 > d2 > 0:
+        rest = d2 * d2 / (d1 - d2)
+        if rest <= e_limit * e:
+            return 1
+        if (jam_test and e_stop > 0 and k >= 40 * window and d2 < 1e-3 * e
+                and e - rest > 1e3 * e_stop * n):
+            return 3
+    return -1
+
+
+@njit(cache=True)
+def _energy(x, u, h, sigma, sphere, walls, R, H, pi, pj, shift, npairs, gx, gq, contacts):
+    if sphere:
+        e, _ = sphere_energy(x, sigma, pi, pj, shift, npairs, walls, R, H, gx, contacts)
+        return e
+    e, _ = rod_energy(x, u, h, sigma, pi, pj, shift, npairs, walls, R, H, gx, gq, contacts)
+    return e
+
+
+@njit(cache=True)
+def _rebuild(x, u, h, sigma, skin_fraction, periodic, lo, ext, pi, pj, shift):
+    """Wrap `x` (periodic) and rebuild the pair list; returns the (possibly new) buffers."""
+    n = x.shape[0]
+    if periodic:
+        for i in range(n):
+            for c in range(3):
+                v = (x[i, c] - lo[c]) % ext[c]
+                x[i, c] = v + lo[c]
+    cut = sigma + skin_fraction * sigma
+    m = build_pairs(x, u, h, cut, periodic, lo, ext, pi, pj, shift)
+    while m > pi.shape[0]:
+        cap = int(m * 1.3) + 16
+        pi = np.empty(cap, dtype=np.int64)
+        pj = np.empty(cap, dtype=np.int64)
+        shift = np.empty((cap, 3))
+        m = build_pairs(x, u, h, cut, periodic, lo, ext, pi, pj, shift)
+    return pi, pj, shift, m
+
+
+@njit(cache=True)
+def _check_list(x, u, h, sigma, skin_fraction, periodic, lo, ext, pi, pj, shift, npairs, ref_x, ref_u,
+                ref_h, ref_sigma):
+    """Rebuild the list if a tip has moved half the skin since (`ref_x`, `ref_u`) (updated in place).
+
+    Returns the list, the new reference ``h`` and ``sigma``, and 1 if rebuilt else 0.
+    """
+    skin = skin_fraction * ref_sigma
+    if 2.0 * max_tip_displacement(x, u, h, ref_x, ref_u, ref_h) + max(sigma - ref_sigma, 0.0) < skin:
+        return pi, pj, shift, npairs, ref_h, ref_sigma, 0
+    pi, pj, shift, npairs = _rebuild(x, u, h, sigma, skin_fraction, periodic, lo, ext, pi, pj, shift)
+    ref_x[:] = x
+    ref_u[:] = u
+    return pi, pj, shift, npairs, h, sigma, 1
+
+
+@njit(cache=True)
+def fire_loop(x, u, h, sigma, length, sphere, rot, walls, R, H, periodic, lo, ext, skin_fraction,
+              pi, pj, shift, npairs, ref_x, ref_u, ref_h, ref_sigma,
+              e_stop, e_rel, f_rel, f_abs, e_limit, max_iter, jam_test, dt0, dt_max):
+    """FIRE from (`x`, `u`) in place; see :func:`sim.minimise.fire`.
+
+    The neighbour list (`pi`, `pj`, `shift`, `npairs`, built at `ref_x`,
+    `ref_u`, `ref_h`, `ref_sigma`) is checked at every evaluation and rebuilt
+    (reference updated in place) when a tip has moved half the skin.
+
+    Returns
+    -------
+    tuple
+        ``(status, iterations, evaluations, E, builds, pi, pj, shift, npairs)``.
+    """
+    n = x.shape[0]
+    a = 0.5 * sigma
+    n_min, f_inc, f_dec, a_start, f_a = 5, 1.1, 0.5, 0.1, 0.99
+    gx = np.zeros((n, 3))
+    gq = np.zeros((n, 3))
+    vx = np.zeros((n, 3))
+    vq = np.zeros((n, 3))
+    contacts = np.zeros(n, dtype=np.int64)
+    hist = np.empty(max_iter + 1)
+    k = 0
+    evals = 0
+    builds = 0
+
+    pi, pj, shift, npairs, ref_h, ref_sigma, b = _check_list(
+        x, u, h, sigma, skin_fraction, periodic, lo, ext, pi, pj, shift, npairs, ref_x, ref_u, ref_h, ref_sigma)
+    builds += b
+    e = _energy(x, u, h, sigma, sphere, walls, R, H, pi, pj, shift, npairs, gx, gq, contacts)
+    evals += 1
+
+    dt = dt0
+    alpha = a_start
+    n_pos = 0
+    status = 4
+    it = 0
+    e_old = e
+    for it in range(1, max_iter + 1):
+        if e / n < e_stop or e == 0.0:
+            status = 0
+            break
+        # forces are -gx, -gq
+        power = -_dot(gx, vx)
+        if rot:
+            power -= _dot(gq, vq)
+        if power > 0:
+            n_pos += 1
+            if n_pos > n_min:
+                dt = min(dt * f_inc, dt_max)
+                alpha *= f_a
+        else:
+            n_pos = 0
+            dt *= f_dec
+            alpha = a_start
+            for i in range(n):
+                for c in range(3):
+                    x[i, c] -= 0.5 * dt * vx[i, c]
+            if rot:
+                _retract(u, vq, -0.5 * dt, h)
+                vq[:] = 0.0
+            vx[:] = 0.0
+        for i in range(n):
+            for c in range(3):
+                vx[i, c] -= dt * gx[i, c]
+        if rot:
+            for i in range(n):
+                for c in range(3):
+                    vq[i, c] -= dt * gq[i, c]
+        v2 = _dot(vx, vx)
+        f2 = _dot(gx, gx)
+        if rot:
+            v2 += _dot(vq, vq)
+            f2 += _dot(gq, gq)
+        vnorm = math.sqrt(v2)
+        fnorm = math.sqrt(f2)
+        if fnorm > 0:
+            mix = alpha * vnorm / fnorm
+            for i in range(n):
+                for c in range(3):
+                    vx[i, c] = (1 - alpha) * vx[i, c] - mix * gx[i, c]
+            if rot:
+                for i in range(n):
+                    for c in range(3):
+                        vq[i, c] = (1 - alpha) * vq[i, c] - mix * gq[i, c]
+        vmax = _max_row_norm(vx)
+        if rot:
+            vmax = max(vmax, _max_row_norm(vq))
+        step = dt
+        if vmax * dt > a:
+            step = a / vmax
+        for i in range(n):
+            for c in range(3):
+                x[i, c] += step * vx[i, c]
+        if rot:
+            _retract(u, vq, step, h)
+            _tangent(vq, u)
+        pi, pj, shift, npairs, ref_h, ref_sigma, b = _check_list(
+            x, u, h, sigma, skin_fraction, periodic, lo, ext, pi, pj, shift, npairs, ref_x, ref_u, ref_h,
+            ref_sigma)
+        builds += b
+        e = _energy(x, u, h, sigma, sphere, walls, R, H, pi, pj, shift, npairs, gx, gq, contacts)
+        evals += 1
+        if e / n < e_stop or e == 0.0:
+            status = 0
+            break
+        if abs(e_old - e) <= e_rel * e and _forces_small(gx, gq, rot, sigma, e, n, f_abs, f_rel):
+            status = 1
+            break
+        e_old = e
+        hist[k] = e
+        k += 1
+        noise = _noise(x, gx, gq, rot, length, h) + 1e-14 * e
+        stop = _stalled(hist, k, e_rel, e_limit, e_stop, jam_test, noise, n)
+        if stop >= 0:
+            status = stop
+            break
+    return status, it, evals, e, builds, pi, pj, shift, npairs, ref_h, ref_sigma

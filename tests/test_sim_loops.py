@@ -1,0 +1,64 @@
+"""Compiled minimiser loops (sim.loops) against the Python loops they replace."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sim.minimise import Tolerances, fire, fire_py
+from sim.protocol import _initial_state
+from sim.scene import Scene
+
+
+def _start(n, alpha, phi, seed, **geom):
+    sc = Scene(n, alpha, **geom)
+    x, u = _initial_state(sc, np.random.default_rng(seed))
+    sc.set_phi(phi)
+    return sc, x, u
+
+
+@pytest.mark.parametrize("alpha, n, phi, geom", [
+    (1.0, 8, 0.5, dict(radius=1.0, height=2.0)),   # over-compressed spheres: a finite minimum
+    (1.0, 24, 0.5, dict(box=4.0)),                 # periodic, relaxes to zero
+    (4.0, 24, 0.5, dict(box=6.0)),                 # rods, periodic
+    (4.0, 12, 0.6, dict(radius=1.2, height=2.4)),  # rods against the walls, jammed
+])
+def test_compiled_fire_follows_the_python_loop(alpha, n, phi, geom):
+    sc, x, u = _start(n, alpha, phi, 1, **geom)
+    tol = Tolerances(max_iter=3000)
+    ref = fire_py(sc, x, u, tol, callback=lambda it, e: None)
+    ev0, builds0 = sc.evaluations, sc.neighbours.builds
+    got = fire(sc, x, u, tol)
+    assert got.status == ref.status
+    assert got.evaluations == sc.evaluations - ev0 and sc.neighbours.builds >= builds0
+    # same trajectory up to the order of summation of dot products
+    assert abs(got.iterations - ref.iterations) <= max(5, ref.iterations // 50)
+    assert got.energy == pytest.approx(ref.energy, rel=1e-6, abs=1e-14 * n)
+    if ref.energy > 1e-10:  # a finite minimum: the same one
+        np.testing.assert_allclose(got.x, ref.x, atol=1e-6)
+        np.testing.assert_allclose(got.u, ref.u, atol=1e-6)
+    # the list the loop left behind is the list of its final state
+    e_scene, _, _ = sc.energy(got.x.copy(), got.u.copy())
+    assert e_scene == pytest.approx(got.energy, rel=1e-12, abs=1e-300)
+
+
+def test_compiled_fire_rebuilds_the_list_when_rods_move_far():
+    # start with a list built far away: the loop must rebuild before it trusts it
+    sc, x, u = _start(24, 4.0, 0.5, 3, box=6.0)
+    far_x = np.mod(x + 1.7, 6.0)
+    sc.neighbours.update(far_x, u, sc.h, sc.sigma)
+    got = fire(sc, x, u, Tolerances(max_iter=1))
+    ref_sc, _, _ = _start(24, 4.0, 0.5, 3, box=6.0)
+    e_ref, _, _ = ref_sc.energy(x.copy(), u.copy())
+    e0 = fire(ref_sc, x, u, Tolerances(max_iter=1)).energy
+    assert got.energy == e0 and e_ref > 0
+
+
+def test_compiled_fire_is_deterministic():
+    sc, x, u = _start(24, 4.0, 0.55, 5, box=6.0)
+    a = fire(sc, x, u, Tolerances(max_iter=2000))
+    sc2, _, _ = _start(24, 4.0, 0.55, 5, box=6.0)
+    b = fire(sc2, x, u, Tolerances(max_iter=2000))
+    np.testing.assert_array_equal(a.x, b.x)
+    np.testing.assert_array_equal(a.u, b.u)
+    assert a.energy == b.energy and a.iterations == b.iterations
