@@ -107,9 +107,9 @@ def _stalled(hist, k, e_rel, e_limit, e_stop, jam_test, noise, n):
         return 2
     if d1 > d2 > 0:
         rest = d2 * d2 / (d1 - d2)
-        if rest <= e_limit * e:
+        if rest <= e_limit * e and (not jam_test or k >= 20 * window):
             return 1
-        if (jam_test and e_stop > 0 and k >= 40 * window and d2 < 1e-3 * e
+        if (jam_test and e_stop > 0 and k >= 100 * window and d2 < 1e-3 * e
                 and e - rest > 1e3 * e_stop * n):
             return 3
     return -1

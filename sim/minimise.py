@@ -12,11 +12,13 @@ A minimisation stops (:class:`Tolerances`, status in :class:`MinResult`) when
   iteration *and* the largest force and the largest torque (gradients times
   the diameter) are below ``f_rel * sqrt(2 E / N)`` (a small fraction of the
   mean contact force) or ``f_abs``; or the decrease has become geometric and
-  its Aitken extrapolation leaves less than ``e_limit`` of the energy;
+  its Aitken extrapolation leaves less than ``e_limit`` of the energy (with
+  ``jam_test``, only after 1000 iterations: a creep that slows down looks
+  geometric for a while);
 - ``'stalled'``: no decrease beyond rounding over a window of iterations (a
   minimum on a kink of the energy, where the gradient need not vanish);
-- ``'jammed'`` (only with ``jam_test``): after a long creep the extrapolated
-  limit stays a thousand times above ``e_stop``;
+- ``'jammed'`` (only with ``jam_test``): after a long creep (5000
+  iterations) the extrapolated limit stays a thousand times above ``e_stop``;
 - ``'max_iter'``: after ``max_iter`` iterations (reported, never silent).
 
 The energy of two nearly parallel rods has a kink (their distance switches
@@ -104,11 +106,13 @@ def _stalled(history, tol, noise, n, window=50):
         return "stalled"
     if d1 > d2 > 0:
         rest = d2 * d2 / (d1 - d2)
-        if rest <= tol.e_limit * e:
+        # A creep that merely slows down looks geometric for a while: with the
+        # jamming test on, trust the extrapolation only after a long history.
+        if rest <= tol.e_limit * e and (not tol.jam_test or len(history) >= 20 * window):
             return "converged"
         # Jammed only after a long creep that cannot reach e_stop: an
         # unjammed state may creep for a while and then lose its last overlaps.
-        if (tol.jam_test and tol.e_stop > 0 and len(history) >= 40 * window and d2 < 1e-3 * e
+        if (tol.jam_test and tol.e_stop > 0 and len(history) >= 100 * window and d2 < 1e-3 * e
                 and e - rest > 1e3 * tol.e_stop * n):
             return "jammed"
     return None

@@ -5,12 +5,21 @@
    to ``phi_start`` and relaxed; then grown in steps of ``growth`` (relative)
    with a relaxation after each, until a state cannot be relaxed below
    ``E/N = e_jam`` (O'Hern et al. 2003: 1e-16).
-2. Bisection between the last unjammed and the first jammed state, each trial
-   relaxed from the unjammed one, until the bracket is narrower than
-   ``phi_tol`` (relative).
-3. From the jammed state, a series of over-compressed states at
-   ``phi_J (1 + eps)`` is relaxed fully and ``E/N = A (phi - phi_J)^delta``
-   fitted to give ``phi_J`` and ``delta`` (2 for harmonic contacts).
+2. Coarse bisection between the last unjammed and the first jammed state,
+   each trial relaxed from the unjammed one, to a bracket of relative width
+   ``coarse_tol``; the jammed end is then re-made by compressing the
+   unjammed end to the top of the bracket (growing on by ``coarse_tol`` until
+   jammed), so that it is a gentle compression, not a deep jump.
+3. Unloading: bisection between that jammed state and a decompressed
+   unjammed one, each trial relaxing the latest jammed state at a smaller
+   phi, to ``phi_tol``. This follows one packing down to its own jamming
+   point, so a tighter ``phi_tol`` refines the same packing (the path above
+   ``coarse_tol`` does not depend on ``phi_tol``).
+4. From the jammed end, a series of over-compressed states at
+   ``phi (1 + eps)`` is relaxed fully and ``E/N = A (phi - phi_J)^delta``
+   fitted to give ``phi_J`` (kept in the bracket) and ``delta`` (2 for
+   harmonic contacts). If a compressed state comes unjammed, the jammed end
+   was a slowly relaxing unjammed state: growth resumes from there.
 
 The state returned is the jammed end of the bracket: overlaps of order
 ``sqrt(e_jam)`` of the diameter.
@@ -36,6 +45,9 @@ from .scene import Scene
 
 __all__ = ["jam", "JamResult", "Options", "phi_estimate"]
 _DEBUG = bool(os.environ.get("SIM_DEBUG"))
+# relative distance outside the bracket within which the fitted phi_J is
+# still taken (the fit's own accuracy, measured ~1e-5)
+_FIT_SLACK = 1e-4
 
 # Rough phi_J(alpha) for spherocylinders (literature.md), used only to check
 # up front that the rods will fit and to pick a start size.
@@ -60,6 +72,10 @@ class Options:
         Energy per rod above which a relaxed state is jammed.
     phi_tol : float
         Relative width of the final jammed/unjammed bracket.
+    coarse_tol : float
+        Relative width of the first bracket, bisected from the unjammed end;
+        below it the jammed end is unloaded to its own jamming point (the same
+        path for every ``phi_tol <= coarse_tol``).
     growth : float
         Relative growth of phi per step before the first jammed state.
     phi_start : float or None
@@ -76,7 +92,8 @@ class Options:
     """
 
     e_jam: float = 1e-16
-    phi_tol: float = 1e-5
+    phi_tol: float = 1e-4
+    coarse_tol: float = 1e-3
     growth: float = 0.03
     phi_start: float | None = None
     compress: tuple = (2e-5, 6e-5, 2e-4, 6e-4, 2e-3, 6e-3)
@@ -94,7 +111,7 @@ class Options:
             if k not in names:
                 raise InputError(f"jam: unknown option {k!r} (expected one of {', '.join(sorted(names))})")
         opt = cls(**kw)
-        for name in ("e_jam", "phi_tol", "growth", "e_rel", "f_rel", "skin"):
+        for name in ("e_jam", "phi_tol", "coarse_tol", "growth", "e_rel", "f_rel", "skin"):
             v = getattr(opt, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise InputError(f"jam: {name} must be a positive number, got {v!r}")
@@ -239,7 +256,7 @@ def fit_power_law(phi, e_per_n, phi_guess):
     return float(sol.x[2]), float(sol.x[1]), float(math.exp(sol.x[0]))
 
 
-def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="cg",
+def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="fire",
         progress=None, units="arbitrary", allow_spanning=False, **tolerances) -> JamResult:
     """Jam N frictionless spherocylinders and return the packing.
 
@@ -255,7 +272,8 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="cg",
         Side of a periodic cube, instead of a cylinder.
     seed : int, optional
         Seed of the random start; a run is deterministic for a given seed.
-    minimiser : {'cg', 'fire'}, optional
+    minimiser : {'fire', 'cg'}, optional
+        FIRE (default, compiled) or Polak-Ribiere+ conjugate gradients (the paper's; Python).
     progress : callable, optional
         Called as ``progress(stage, phi, e_per_n)`` after each relaxation.
     units : str, optional
@@ -325,23 +343,36 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="cg",
     stages["growth"] = time.perf_counter() - t0
 
     series = np.zeros((0, 2))
+    coarse = max(opt.phi_tol, opt.coarse_tol)
     for _attempt in range(4):
-        # -- 2. bisection
+        # -- 2a. coarse bisection, each trial relaxed from the unjammed end
         t0 = time.perf_counter()
-        while hi.phi - lo.phi > opt.phi_tol * lo.phi:
+        while hi.phi - lo.phi > coarse * lo.phi:
             phi = 0.5 * (lo.phi + hi.phi)
             lo, hi = bracket(relax(lo.x, lo.u, phi, classify, "bisection"), lo, hi)
-        if hi.e_per_n > max(100.0 * opt.e_jam, 10.0 * (opt.phi_tol * hi.phi) ** 2):
-            # The last step fell into a packing that is well jammed already (a
-            # jump in E/N across the bracket): bisect again from the jammed
-            # side, each trial relaxing that packing, to its own jamming point.
-            low, step = None, opt.phi_tol
-            while low is None:
-                low, hi = bracket(relax(hi.x, hi.u, hi.phi * (1.0 - step), classify, "settle"), None, hi)
-                step *= 4.0
-            while hi.phi - low.phi > opt.phi_tol * low.phi:
-                low, hi = bracket(relax(hi.x, hi.u, 0.5 * (low.phi + hi.phi), classify, "settle"), low, hi)
-            lo = low
+        # The jammed end may be a deep state from a big growth step (every
+        # coarse trial unjammed): re-jam from the unjammed end at the top of
+        # the bracket, growing on by the coarse width until jammed, so that
+        # the jammed end is a gentle compression of the unjammed one.
+        step = (hi.phi - lo.phi) / lo.phi
+        while True:
+            res = relax(lo.x, lo.u, lo.phi * (1.0 + step), classify, "bisection")
+            if res.e_per_n >= opt.e_jam:
+                hi = _State(scene.phi, res.x, res.u, res.e_per_n)
+                break
+            lo = _State(scene.phi, res.x, res.u, res.e_per_n)
+            step = coarse
+        # -- 2b. unload the jammed end to its own jamming point: each trial
+        # relaxes the latest jammed state at a smaller phi (one branch, one
+        # packing), so a finer phi_tol refines this packing instead of
+        # following another path to another one.
+        low, step = None, max((hi.phi - lo.phi) / hi.phi, opt.phi_tol)
+        while low is None:
+            low, hi = bracket(relax(hi.x, hi.u, hi.phi * (1.0 - step), classify, "unloading"), None, hi)
+            step *= 2.0
+        while hi.phi - low.phi > opt.phi_tol * low.phi:
+            low, hi = bracket(relax(hi.x, hi.u, 0.5 * (low.phi + hi.phi), classify, "unloading"), low, hi)
+        lo = low
         phi_bis = 0.5 * (lo.phi + hi.phi)
         stages["bisection"] += time.perf_counter() - t0
 
@@ -350,7 +381,8 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="cg",
         points = []
         cx, cu = hi.x, hi.u
         for eps in opt.compress:
-            res = relax(cx, cu, phi_bis * (1.0 + eps), full, "compression")
+            # above the jammed end, so that every state is jammed if hi is
+            res = relax(cx, cu, hi.phi * (1.0 + eps), full, "compression")
             points.append((scene.phi, res.e_per_n))
             cx, cu = res.x, res.u
             if res.e_per_n < opt.e_jam:
@@ -374,12 +406,13 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="cg",
     jammed_points = int(np.count_nonzero(series[:, 1] >= opt.e_jam)) if len(series) else 0
     if not math.isfinite(phi_fit):
         fit_status = f"failed: {jammed_points} jammed over-compressed states (3 needed)"
-    elif not (0.55 < delta < 5.9) or abs(phi_fit - phi_bis) > 100 * opt.phi_tol * phi_bis:
-        fit_status = "unreliable: delta at its bound or phi_J far from the bisection"
+    elif not (0.55 < delta < 5.9) or not (lo.phi * (1.0 - _FIT_SLACK) <= phi_fit <= hi.phi * (1.0 + _FIT_SLACK)):
+        fit_status = "unreliable: delta at its bound or phi_J outside the bisection bracket"
     else:
         fit_status = "ok"
-    # phi_J is the fitted one when the fit holds, else the bisection's (never NaN)
-    phi_j = phi_fit if fit_status == "ok" else phi_bis
+    # phi_J is the fitted one when the fit holds, in the bracket (the jamming
+    # point of this branch is in it), else the bisection's (never NaN)
+    phi_j = min(max(phi_fit, lo.phi), hi.phi) if fit_status == "ok" else phi_bis
     out = hi
     table = _table(scene, out, opt, units)
     stages["fit"] = time.perf_counter() - t0

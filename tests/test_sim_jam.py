@@ -14,9 +14,9 @@ from xraypack.errors import InputError
 from xraypack.rodtable import RodTable
 
 # The packing returned is the jammed end of a bracket of relative width
-# phi_tol = 1e-5: a growth of the rods by ~phi_tol / 3, which moves a tip by up
-# to phi_tol L / 6. Overlaps are checked against phi_tol L.
-OVERLAP_TOL = 1e-5
+# phi_tol (default 1e-4): a growth of the rods by ~phi_tol / 3, which moves a
+# tip by up to phi_tol L / 6. Overlaps are checked against phi_tol L.
+OVERLAP_TOL = sim.Options().phi_tol
 
 
 def _max_overlap(table: RodTable) -> float:
@@ -63,7 +63,7 @@ def test_one_rod_jams_along_the_container_diagonal():
                      1e-6, 0.5)
     h_exact = (alpha - 1) * a_exact
     phi_exact = math.pi * a_exact**2 * (2 * h_exact + 4 / 3 * a_exact) / (math.pi * radius**2 * height)
-    res = sim.jam(alpha, 1, radius=radius, height=height, allow_spanning=True)
+    res = sim.jam(alpha, 1, radius=radius, height=height, allow_spanning=True, phi_tol=1e-5)
     assert res.phi_j == pytest.approx(phi_exact, rel=1e-6)
     t = res.table
     assert t.lengths[0] == pytest.approx(2 * alpha * a_exact, rel=1e-5)
@@ -123,6 +123,23 @@ def test_jammed_packing_is_valid(alpha, n, geom):
     assert res.seconds >= sum(res.stages.values()) * 0.99
 
 
+@pytest.mark.parametrize("alpha, n, seed, geom", [
+    (4.0, 24, 1, dict(box=6.0)),
+    (2.0, 12, 0, dict(radius=1.2, height=2.0)),
+])
+def test_a_tighter_phi_tol_refines_the_same_packing(alpha, n, seed, geom):
+    # below coarse_tol the path does not depend on phi_tol: the tight bracket
+    # (an independent measure) must hold the default run's phi_J
+    default = sim.jam(alpha, n, seed=seed, **geom)
+    tight = sim.jam(alpha, n, seed=seed, phi_tol=1e-7, **geom)
+    lo_hi = tight.phi_j_bisection * (1 - 1e-7), tight.phi_j_bisection * (1 + 1e-7)
+    assert default.table.meta["fit_status"] == "ok"
+    assert default.phi_j == pytest.approx(tight.phi_j_bisection, rel=2e-6)
+    assert lo_hi[0] <= tight.phi_j <= lo_hi[1]  # the fit is kept inside the bracket
+    # and the default bracket holds the tight one
+    assert abs(default.phi_j_bisection - tight.phi_j_bisection) < 1e-4 * tight.phi_j
+
+
 def test_written_table_round_trips(tmp_path):
     res = sim.jam(1.5, 6, radius=1.0, height=1.5, seed=4)
     path = res.table.write(tmp_path / "rods.csv")
@@ -140,7 +157,9 @@ def test_deterministic_for_a_seed():
 
 
 def test_over_compressed_start_is_decompressed_to_the_same_bracket():
-    kw = dict(radius=1.0, height=2.0, seed=0)
+    # CG: FIRE's inertia carries the squeezed spheres into another (also
+    # force-balanced) packing that jams at 0.379
+    kw = dict(radius=1.0, height=2.0, seed=0, minimiser="cg")
     normal = sim.jam(1.0, 8, **kw)
     squeezed = sim.jam(1.0, 8, phi_start=0.6, **kw)  # far above phi_J = 0.42
     assert squeezed.phi_j == pytest.approx(normal.phi_j, rel=1e-6)

@@ -12,8 +12,9 @@ Jam N frictionless spherocylinders of aspect ratio ALPHA = (l + 2a) / 2a in a
 cylinder of radius R and height H (side wall, floor and lid), or in a periodic
 cube of side SIZE, and write the rod table (source: simulation, shape:
 spherocylinder, phi in its metadata). Rods grow from zero size at fixed ALPHA;
-phi_J is bracketed by bisection (jammed: E/N > 1e-16 after relaxation) and
-refined by fitting E/N = A (phi - phi_J)^delta to over-compressed states.
+phi_J is bracketed by bisection (jammed: E/N > 1e-16 after relaxation; to
+1e-3, then by unloading the jammed state) and refined by fitting
+E/N = A (phi - phi_J)^delta to over-compressed states.
 Lengths are in arbitrary units unless --units is given. Progress (stage,
 phi, E/N) goes to stderr; the summary (L, L/R, L/H, phi_J, delta, contact
 number, run time) to stdout.
@@ -30,10 +31,10 @@ def add_arguments(parser):
     parser.add_argument("--periodic", action="store_true", help="a periodic cube instead of a cylinder")
     parser.add_argument("--box", type=float, help="side of the periodic cube (with --periodic)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the random start (default 0)")
-    parser.add_argument("--minimiser", choices=("cg", "fire"), default="cg",
-                        help="energy minimiser (default cg)")
+    parser.add_argument("--minimiser", choices=("cg", "fire"), default="fire",
+                        help="energy minimiser (default fire, compiled; cg is the paper's)")
     parser.add_argument("--phi-tol", type=float, default=None,
-                        help="relative width of the jamming bracket (default 1e-5)")
+                        help="relative width of the jamming bracket (default 1e-4; the fit refines it)")
     parser.add_argument("--units", default="arbitrary", help="length unit written to the table")
     parser.add_argument("--allow-spanning", action="store_true",
                         help="allow rods as long as the container (skip the fit check)")
