@@ -4,8 +4,8 @@ time per force evaluation against N.
     nice -n 10 python benchmarks/bench_sim_cost.py [--part all|tol|growth|n|minimiser|force]
 
 phi_J errors are against the tightest run of the same scene and seed
-(phi_tol = 1e-7), so they measure the protocol's convergence, not the spread
-between packings. Writes benchmarks/out/cost_*.csv and cost_force.png.
+(phi_tol = 1e-7, or 1e-6), so they measure the protocol's convergence, not
+the spread between packings (given as the seed spread). Writes benchmarks/out/cost_*.csv and cost_force.png.
 """
 
 from __future__ import annotations
@@ -47,36 +47,44 @@ def part_tol(seed=0):
 
 
 def part_growth(seed=0):
+    ref, _ = run(seed=seed, growth=0.01, phi_tol=1e-6)
     rows = []
     for g in (0.01, 0.03, 0.1, 0.3):
         r, t = run(seed=seed, growth=g)
-        rows.append([g, r.phi_j, r.phi_j_bisection, r.delta, t])
-    print(table(rows, ["growth step", "phi_J", "phi_J bisection", "delta", "seconds"]))
+        rows.append([g, r.phi_j, abs(r.phi_j - ref.phi_j), r.delta, r.table.meta["fit_status"], t,
+                     r.table.meta["force_evaluations"]])
+    print(f"reference: growth 0.01, phi_tol 1e-6: phi_J = {ref.phi_j:.7f}")
+    print(table(rows, ["growth step", "phi_J", "|phi_J - reference|", "delta", "fit", "seconds",
+                       "force evaluations"]))
     return rows
 
 
 def part_n():
     rows = []
-    for n, radius, height in ((24, 1.25, 2.5), (48, 1.6, 3.2), (96, 2.0, 4.0), (192, 2.5, 5.0)):
+    for n, radius, height in ((24, 1.25, 2.5), (48, 1.6, 3.2), (96, 2.0, 4.0), (192, 2.5, 5.0),
+                              (384, 3.15, 6.3), (768, 4.0, 8.0)):
         phis, ts = [], []
         for seed in range(2):
             r, t = run(n=n, radius=radius, height=height, seed=seed)
             phis.append(r.phi_j)
             ts.append(t)
-        rows.append([n, float(np.mean(phis)), float(np.std(phis)), float(np.mean(ts)),
-                     float(np.mean(ts)) / n])
-    print(table(rows, ["N", "phi_J (mean of 2 seeds)", "spread", "seconds", "seconds per rod"]))
+        tight, t_tight = run(n=n, radius=radius, height=height, seed=0, phi_tol=1e-6)
+        rows.append([n, float(np.mean(phis)), float(np.std(phis)), abs(phis[0] - tight.phi_j),
+                     float(np.mean(ts)), float(np.mean(ts)) / n, t_tight])
+    print(table(rows, ["N", "phi_J (mean of 2 seeds)", "seed spread", "|seed 0 - its phi_tol 1e-6 run|",
+                       "seconds", "seconds per rod", "seconds (phi_tol 1e-6)"]))
     return rows
 
 
 def part_minimiser():
     rows = []
     for scene in (dict(alpha=1.0, n=8, radius=1.0, height=2.0), dict(alpha=1.0, n=64, box=10.0),
-                  dict(alpha=4.0, n=48, radius=1.6, height=3.2)):
+                  dict(alpha=4.0, n=48, radius=1.6, height=3.2), dict(alpha=8.0, n=128, radius=1.0, height=2.0)):
         for m in ("cg", "fire"):
             r, t = run(**scene, seed=0, minimiser=m)
-            rows.append([str(scene), m, r.phi_j, r.delta, t, r.table.meta["force_evaluations"]])
-    print(table(rows, ["scene", "minimiser", "phi_J", "delta", "seconds", "force evaluations"]))
+            rows.append([str(scene), m, r.phi_j, r.delta, r.table.meta["fit_status"], t,
+                         r.table.meta["force_evaluations"]])
+    print(table(rows, ["scene", "minimiser", "phi_J", "delta", "fit", "seconds", "force evaluations"]))
     return rows
 
 

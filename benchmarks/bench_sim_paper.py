@@ -1,6 +1,6 @@
 """The paper's figure scene: N = 1024 spherocylinders, alpha = 9, H = 3R = 4.05 L.
 
-    nice -n 10 python benchmarks/bench_sim_paper.py [--n 1024] [--phi-tol 1e-5]
+    nice -n 10 python benchmarks/bench_sim_paper.py [--n 1024] [--phi-tol 1e-4] [--minimiser fire]
 
 R = 1 and H = 3 give L ~ H / 4.05 at phi ~ 0.41 (the final L/R, L/H are
 printed). Prints phi_J, delta, contacts and the time per stage, and writes
@@ -21,8 +21,8 @@ def main():
     p = argparse.ArgumentParser()
     p.add_argument("--n", type=int, default=1024)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--phi-tol", type=float, default=1e-5)
-    p.add_argument("--minimiser", default="cg")
+    p.add_argument("--phi-tol", type=float, default=sim.Options().phi_tol)
+    p.add_argument("--minimiser", default="fire", choices=("fire", "cg"))
     args = p.parse_args()
 
     def progress(stage, phi, e):

@@ -152,7 +152,8 @@ class JamResult:
     stages : dict
         Seconds per stage: 'growth', 'bisection', 'compression', 'fit'.
     series : (K, 2) ndarray
-        The over-compressed ``(phi, E/N)`` points.
+        The over-compressed ``(phi, E/N)`` points (the fit uses those whose
+        relaxation stopped on a rule, not on ``max_iter``; meta ``fit_points``).
     """
 
     table: RodTable
@@ -378,12 +379,13 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="fire
 
         # -- 3. over-compressed series, each relaxed to convergence
         t0 = time.perf_counter()
-        points = []
+        points, relaxed = [], []
         cx, cu = hi.x, hi.u
         for eps in opt.compress:
             # above the jammed end, so that every state is jammed if hi is
             res = relax(cx, cu, hi.phi * (1.0 + eps), full, "compression")
             points.append((scene.phi, res.e_per_n))
+            relaxed.append(res.status != "max_iter")
             cx, cu = res.x, res.u
             if res.e_per_n < opt.e_jam:
                 break
@@ -402,10 +404,12 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="fire
 
     # -- 4. fit and output
     t0 = time.perf_counter()
-    phi_fit, delta, amp = fit_power_law(series[:, 0], series[:, 1], phi_bis)
-    jammed_points = int(np.count_nonzero(series[:, 1] >= opt.e_jam)) if len(series) else 0
+    # only states that reached a stopping rule (not max_iter) are minima to fit
+    fit_series = series[np.array(relaxed, dtype=bool)] if len(series) else series
+    phi_fit, delta, amp = fit_power_law(fit_series[:, 0], fit_series[:, 1], phi_bis)
+    jammed_points = int(np.count_nonzero(fit_series[:, 1] >= opt.e_jam)) if len(fit_series) else 0
     if not math.isfinite(phi_fit):
-        fit_status = f"failed: {jammed_points} jammed over-compressed states (3 needed)"
+        fit_status = f"failed: {jammed_points} relaxed jammed over-compressed states (3 needed)"
     elif not (0.55 < delta < 5.9) or not (lo.phi * (1.0 - _FIT_SLACK) <= phi_fit <= hi.phi * (1.0 + _FIT_SLACK)):
         fit_status = "unreliable: delta at its bound or phi_J outside the bisection bracket"
     else:
@@ -422,7 +426,7 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="fire
     meta.update(
         alpha=float(scene.alpha), n=int(scene.n), seed=seed, minimiser=minimiser,
         phi=table.packing_fraction(), phi_j=phi_j, phi_j_bisection=phi_bis, phi_j_fit=phi_fit,
-        fit_status=fit_status, delta=delta,
+        fit_status=fit_status, fit_points=jammed_points, delta=delta,
         energy_amplitude=amp, e_per_n=out.e_per_n, L=scene.length,
         contact_number=z_all, contact_number_pairs=z_pairs,
         iterations=counts["iterations"], minimisations=counts["minimisations"],
