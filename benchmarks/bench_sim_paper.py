@@ -35,10 +35,11 @@ def main():
     m = r.table.meta
     r.table.write(OUT / f"paper_scene_n{args.n}.csv")
     print(machine())
-    rows = [[args.n, r.phi_j, r.phi_j_bisection, r.delta, m["L_over_R"], m["L_over_H"], 1 / m["L_over_H"],
-             m["contact_number"], m["iterations"], m["force_evaluations"], r.seconds]]
-    print(table(rows, ["N", "phi_J (fit)", "phi_J (bisection)", "delta", "L/R", "L/H", "H/L", "z",
-                       "iterations", "force evaluations", "seconds"]))
+    rows = [[args.n, r.phi_j, r.phi_j_bisection, m["phi_j_fit"], m["fit_status"], r.delta, m["L_over_R"],
+             m["L_over_H"], 1 / m["L_over_H"], m["contact_number"], m["iterations"], m["force_evaluations"],
+             r.seconds]]
+    print(table(rows, ["N", "phi_J", "phi_J (bisection)", "phi_J (fit)", "fit", "delta", "L/R", "L/H", "H/L",
+                       "z", "iterations", "force evaluations", "seconds"]))
     print(table([[k, v, v / r.seconds] for k, v in r.stages.items()], ["stage", "seconds", "fraction"]))
 
 
