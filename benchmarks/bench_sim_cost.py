@@ -30,6 +30,7 @@ def run(**kw):
     if "radius" in kw or "box" in kw:  # a scene of its own
         args = {"alpha": SCENE["alpha"], "n": SCENE["n"]}
     args.update(kw)
+    args.setdefault("minimiser", "fire")
     alpha, n = args.pop("alpha"), args.pop("n")
     t = time.perf_counter()
     r = sim.jam(alpha, n, **args)

@@ -30,6 +30,7 @@ def main():
     p.add_argument("--scale", type=float, default=1.0, help="multiply every N")
     p.add_argument("--alphas", type=str, default=",".join(str(a) for a in DEFAULT_N))
     p.add_argument("--budget", type=float, default=3000.0, help="stop starting runs after this many seconds")
+    p.add_argument("--minimiser", default="fire", choices=("fire", "cg"))
     args = p.parse_args()
     alphas = [float(a) for a in args.alphas.split(",")]
     t0 = time.perf_counter()
@@ -40,7 +41,7 @@ def main():
         for seed in range(args.seeds):
             if time.perf_counter() - t0 > args.budget:
                 break
-            r = sim.jam(alpha, n, box=box_for(n, alpha), seed=seed)
+            r = sim.jam(alpha, n, box=box_for(n, alpha), seed=seed, minimiser=args.minimiser)
             phis.append(r.phi_j)
             secs.append(r.seconds)
             zs.append(r.table.meta["contact_number"])

@@ -257,7 +257,7 @@ def fit_power_law(phi, e_per_n, phi_guess):
     return float(sol.x[2]), float(sol.x[1]), float(math.exp(sol.x[0]))
 
 
-def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="fire",
+def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="cg",
         progress=None, units="arbitrary", allow_spanning=False, **tolerances) -> JamResult:
     """Jam N frictionless spherocylinders and return the packing.
 
@@ -273,8 +273,9 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="fire
         Side of a periodic cube, instead of a cylinder.
     seed : int, optional
         Seed of the random start; a run is deterministic for a given seed.
-    minimiser : {'fire', 'cg'}, optional
-        FIRE (default, compiled) or Polak-Ribiere+ conjugate gradients (the paper's; Python).
+    minimiser : {'cg', 'fire'}, optional
+        Polak-Ribiere+ conjugate gradients (default: the paper's; a Python
+        loop) or FIRE (compiled, 3-12x faster; the CLI's default).
     progress : callable, optional
         Called as ``progress(stage, phi, e_per_n)`` after each relaxation.
     units : str, optional

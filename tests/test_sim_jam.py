@@ -89,7 +89,17 @@ def test_spheres_match_the_segment_code_path():
     spheres = sim.jam(1.0, 8, **kw)
     segments = sim.jam(1.0, 8, kernel="segment", **kw)
     assert spheres.phi_j == pytest.approx(segments.phi_j, rel=1e-8)
-    assert spheres.table.meta["contact_number"] == segments.table.meta["contact_number"]
+    assert spheres.table.meta["e_per_n"] == pytest.approx(segments.table.meta["e_per_n"], rel=1e-3)
+    # The runs end on states unloaded to E/N ~ 1e-10, where a contact can be
+    # open or closed by rounding; on one configuration both kernels count the same.
+    t = segments.table
+    counts = []
+    for kernel in (True, False):
+        sc = sim.Scene(8, 1.0, radius=1.0, height=2.0, sphere_kernel=kernel)
+        sc.set_radius(t.diameters[0] / 2)
+        counts.append(sc.contacts(t.centers.copy(), t.axes.copy()))
+    np.testing.assert_array_equal(counts[0], counts[1])
+    assert counts[1].sum() / 8 == t.meta["contact_number"]
 
 
 @pytest.mark.parametrize("alpha, n, geom", [
@@ -130,8 +140,8 @@ def test_jammed_packing_is_valid(alpha, n, geom):
 def test_a_tighter_phi_tol_refines_the_same_packing(alpha, n, seed, geom):
     # below coarse_tol the path does not depend on phi_tol: the tight bracket
     # (an independent measure) must hold the default run's phi_J
-    default = sim.jam(alpha, n, seed=seed, **geom)
-    tight = sim.jam(alpha, n, seed=seed, phi_tol=1e-7, **geom)
+    default = sim.jam(alpha, n, seed=seed, minimiser="fire", **geom)
+    tight = sim.jam(alpha, n, seed=seed, minimiser="fire", phi_tol=1e-7, **geom)
     lo_hi = tight.phi_j_bisection * (1 - 1e-7), tight.phi_j_bisection * (1 + 1e-7)
     assert default.table.meta["fit_status"] == "ok"
     assert default.phi_j == pytest.approx(tight.phi_j_bisection, rel=2e-6)
