@@ -10,16 +10,18 @@
    ``coarse_tol``; the jammed end is then re-made by compressing the
    unjammed end to the top of the bracket (growing on by ``coarse_tol`` until
    jammed), so that it is a gentle compression, not a deep jump.
-3. Unloading: bisection between that jammed state and a decompressed
+3. From that jammed state, a series of over-compressed states at
+   ``phi (1 + eps)``: if one comes unjammed, the jammed end was a slowly
+   relaxing unjammed state, and growth resumes from there (steps 2-3 again).
+4. Unloading: bisection between the jammed state and a decompressed
    unjammed one, each trial relaxing the latest jammed state at a smaller
    phi, to ``phi_tol``. This follows one packing down to its own jamming
-   point, so a tighter ``phi_tol`` refines the same packing (the path above
-   ``coarse_tol`` does not depend on ``phi_tol``).
-4. From the jammed end, a series of over-compressed states at
-   ``phi (1 + eps)`` is relaxed fully and ``E/N = A (phi - phi_J)^delta``
-   fitted to give ``phi_J`` (kept in the bracket) and ``delta`` (2 for
-   harmonic contacts). If a compressed state comes unjammed, the jammed end
-   was a slowly relaxing unjammed state: growth resumes from there.
+   point; every step before it is the same for every ``phi_tol <=
+   coarse_tol``, so a tighter ``phi_tol`` refines the same packing.
+5. A second over-compressed series from the final jammed end is fitted with
+   ``E/N = A (phi - phi_J)^delta`` to give ``phi_J`` (kept in the bracket)
+   and ``delta`` (2 for harmonic contacts); if the fit fails or is refused,
+   ``phi_J`` is the middle of the bracket (``fit_status`` says which).
 
 The state returned is the jammed end of the bracket: overlaps of order
 ``sqrt(e_jam)`` of the diameter.
@@ -344,7 +346,19 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="cg",
         lo, hi = bracket(relax(st.x, st.u, phi, classify, "growth"), lo, hi)
     stages["growth"] = time.perf_counter() - t0
 
-    series = np.zeros((0, 2))
+    def over_compress(st):
+        """Relax states at ``st.phi (1 + eps)``, each from the last; stop at one that unjams."""
+        points, relaxed = [], []
+        cx, cu = st.x, st.u
+        for eps in opt.compress:
+            res = relax(cx, cu, st.phi * (1.0 + eps), full, "compression")
+            points.append((scene.phi, res.e_per_n))
+            relaxed.append(res.status != "max_iter")
+            cx, cu = res.x, res.u
+            if res.e_per_n < opt.e_jam:
+                break
+        return np.array(points), relaxed, res
+
     coarse = max(opt.phi_tol, opt.coarse_tol)
     for _attempt in range(4):
         # -- 2a. coarse bisection, each trial relaxed from the unjammed end
@@ -364,46 +378,45 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="cg",
                 break
             lo = _State(scene.phi, res.x, res.u, res.e_per_n)
             step = coarse
-        # -- 2b. unload the jammed end to its own jamming point: each trial
-        # relaxes the latest jammed state at a smaller phi (one branch, one
-        # packing), so a finer phi_tol refines this packing instead of
-        # following another path to another one.
-        low, step = None, max((hi.phi - lo.phi) / hi.phi, opt.phi_tol)
-        while low is None:
-            low, hi = bracket(relax(hi.x, hi.u, hi.phi * (1.0 - step), classify, "unloading"), None, hi)
-            step *= 2.0
-        while hi.phi - low.phi > opt.phi_tol * low.phi:
-            low, hi = bracket(relax(hi.x, hi.u, 0.5 * (low.phi + hi.phi), classify, "unloading"), low, hi)
-        lo = low
-        phi_bis = 0.5 * (lo.phi + hi.phi)
         stages["bisection"] += time.perf_counter() - t0
 
-        # -- 3. over-compressed series, each relaxed to convergence
+        # -- 3. over-compressed series from the coarse jammed end: the check
+        # that it is jammed (the same for every phi_tol)
         t0 = time.perf_counter()
-        points, relaxed = [], []
-        cx, cu = hi.x, hi.u
-        for eps in opt.compress:
-            # above the jammed end, so that every state is jammed if hi is
-            res = relax(cx, cu, hi.phi * (1.0 + eps), full, "compression")
-            points.append((scene.phi, res.e_per_n))
-            relaxed.append(res.status != "max_iter")
-            cx, cu = res.x, res.u
-            if res.e_per_n < opt.e_jam:
-                break
-        series = np.array(points)
+        series, relaxed, res = over_compress(hi)
         stages["compression"] += time.perf_counter() - t0
         if res.e_per_n >= opt.e_jam:
             break
         # A compressed state came unjammed: the jammed end of the bracket was
         # a slowly relaxing unjammed state. Grow on from there and bracket again.
         t0 = time.perf_counter()
-        lo, hi, step = _State(scene.phi, res.x, res.u, res.e_per_n), None, 4.0 * opt.phi_tol
+        lo, hi, step = _State(scene.phi, res.x, res.u, res.e_per_n), None, 0.25 * coarse
         while hi is None:
             lo, hi = bracket(relax(lo.x, lo.u, lo.phi * (1.0 + step), classify, "growth"), lo, hi)
             step *= 2.0
         stages["growth"] += time.perf_counter() - t0
 
-    # -- 4. fit and output
+    # -- 4. unload the jammed end to its own jamming point: each trial
+    # relaxes the latest jammed state at a smaller phi (one branch, one
+    # packing). Everything before this (the series too) is the same for every
+    # phi_tol <= coarse_tol, so a finer phi_tol refines this packing instead
+    # of following another path to another one.
+    t0 = time.perf_counter()
+    low, step = None, max((hi.phi - lo.phi) / hi.phi, opt.phi_tol)
+    while low is None:
+        low, hi = bracket(relax(hi.x, hi.u, hi.phi * (1.0 - step), classify, "unloading"), None, hi)
+        step *= 2.0
+    while hi.phi - low.phi > opt.phi_tol * low.phi:
+        low, hi = bracket(relax(hi.x, hi.u, 0.5 * (low.phi + hi.phi), classify, "unloading"), low, hi)
+    lo = low
+    phi_bis = 0.5 * (lo.phi + hi.phi)
+    stages["bisection"] += time.perf_counter() - t0
+    # -- 5. the series that is fitted: from the final jammed end, close to phi_J
+    t0 = time.perf_counter()
+    series, relaxed, _ = over_compress(hi)
+    stages["compression"] += time.perf_counter() - t0
+
+    # -- 6. fit and output
     t0 = time.perf_counter()
     # only states that reached a stopping rule (not max_iter) are minima to fit
     fit_series = series[np.array(relaxed, dtype=bool)] if len(series) else series
