@@ -259,6 +259,22 @@ def fit_power_law(phi, e_per_n, phi_guess):
     return float(sol.x[2]), float(sol.x[1]), float(math.exp(sol.x[0]))
 
 
+def _fit(series, relaxed, phi_lo, phi_hi, phi_bis, e_jam):
+    """Fit the jammed points of a series; returns ``(phi_J, delta, A, points, status)``."""
+    # only jammed states that reached a stopping rule (not max_iter) are fitted
+    keep = np.array(relaxed, dtype=bool) & (series[:, 1] >= e_jam) if len(series) else []
+    pts = series[keep] if len(series) else np.zeros((0, 2))
+    phi_fit, delta, amp = fit_power_law(pts[:, 0], pts[:, 1], phi_bis)
+    n_pts = len(pts)
+    if not math.isfinite(phi_fit):
+        status = f"failed: {n_pts} relaxed jammed over-compressed states (3 needed)"
+    elif not (0.55 < delta < 5.9) or not (phi_lo * (1.0 - _FIT_SLACK) <= phi_fit <= phi_hi * (1.0 + _FIT_SLACK)):
+        status = "unreliable: delta at its bound or phi_J outside the bisection bracket"
+    else:
+        status = "ok"
+    return phi_fit, delta, amp, n_pts, status
+
+
 def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="cg",
         progress=None, units="arbitrary", allow_spanning=False, **tolerances) -> JamResult:
     """Jam N frictionless spherocylinders and return the packing.
@@ -384,6 +400,7 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="cg",
         # that it is jammed (the same for every phi_tol)
         t0 = time.perf_counter()
         series, relaxed, res = over_compress(hi)
+        check = (series, relaxed)
         stages["compression"] += time.perf_counter() - t0
         if res.e_per_n >= opt.e_jam:
             break
@@ -416,21 +433,19 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="cg",
     series, relaxed, _ = over_compress(hi)
     stages["compression"] += time.perf_counter() - t0
 
-    # -- 6. fit and output
+    # -- 6. fit and output: the series of the final jammed end, else the check
+    # series of the coarse one (the same branch, farther from phi_J)
     t0 = time.perf_counter()
-    # only states that reached a stopping rule (not max_iter) are minima to fit
-    fit_series = series[np.array(relaxed, dtype=bool)] if len(series) else series
-    phi_fit, delta, amp = fit_power_law(fit_series[:, 0], fit_series[:, 1], phi_bis)
-    jammed_points = int(np.count_nonzero(fit_series[:, 1] >= opt.e_jam)) if len(fit_series) else 0
-    if not math.isfinite(phi_fit):
-        fit_status = f"failed: {jammed_points} relaxed jammed over-compressed states (3 needed)"
-    elif not (0.55 < delta < 5.9) or not (lo.phi * (1.0 - _FIT_SLACK) <= phi_fit <= hi.phi * (1.0 + _FIT_SLACK)):
-        fit_status = "unreliable: delta at its bound or phi_J outside the bisection bracket"
-    else:
-        fit_status = "ok"
+    fit = _fit(series, relaxed, lo.phi, hi.phi, phi_bis, opt.e_jam)
+    if fit[4] != "ok" and len(check[0]):
+        fit_check = _fit(*check, lo.phi, hi.phi, phi_bis, opt.e_jam)
+        if fit_check[4] == "ok":
+            fit = fit_check[:4] + ("ok (check series: the final one " + fit[4] + ")",)
+            series = check[0]
+    phi_fit, delta, amp, jammed_points, fit_status = fit
     # phi_J is the fitted one when the fit holds, in the bracket (the jamming
     # point of this branch is in it), else the bisection's (never NaN)
-    phi_j = min(max(phi_fit, lo.phi), hi.phi) if fit_status == "ok" else phi_bis
+    phi_j = min(max(phi_fit, lo.phi), hi.phi) if fit_status.startswith("ok") else phi_bis
     out = hi
     table = _table(scene, out, opt, units)
     stages["fit"] = time.perf_counter() - t0

@@ -126,7 +126,7 @@ def test_jammed_packing_is_valid(alpha, n, geom):
         assert _max_wall_overlap(t) < OVERLAP_TOL
         assert t.meta["L_over_R"] == pytest.approx(t.lengths[0] / geom["radius"])
     # jammed: the over-compressed energies grow like (phi - phi_J)^2
-    assert t.meta["fit_status"] == "ok"
+    assert t.meta["fit_status"].startswith("ok")
     assert res.delta == pytest.approx(2.0, abs=0.35)
     assert np.all(np.diff(res.series[:, 1]) > 0)
     assert set(res.stages) == {"growth", "bisection", "compression", "fit"}
@@ -143,7 +143,7 @@ def test_a_tighter_phi_tol_refines_the_same_packing(alpha, n, seed, geom):
     default = sim.jam(alpha, n, seed=seed, minimiser="fire", **geom)
     tight = sim.jam(alpha, n, seed=seed, minimiser="fire", phi_tol=1e-7, **geom)
     lo_hi = tight.phi_j_bisection * (1 - 1e-7), tight.phi_j_bisection * (1 + 1e-7)
-    assert default.table.meta["fit_status"] == "ok"
+    assert default.table.meta["fit_status"].startswith("ok")
     assert default.phi_j == pytest.approx(tight.phi_j_bisection, rel=2e-6)
     assert lo_hi[0] <= tight.phi_j <= lo_hi[1]  # the fit is kept inside the bracket
     # and the default bracket holds the tight one
