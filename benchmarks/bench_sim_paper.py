@@ -1,6 +1,6 @@
 """The paper's figure scene: N = 1024 spherocylinders, alpha = 9, H = 3R = 4.05 L.
 
-    nice -n 10 python benchmarks/bench_sim_paper.py [--n 1024] [--phi-tol 1e-5]
+    nice -n 10 python benchmarks/bench_sim_paper.py [--n 1024] [--phi-tol 1e-4] [--minimiser fire]
 
 R = 1 and H = 3 give L ~ H / 4.05 at phi ~ 0.41 (the final L/R, L/H are
 printed). Prints phi_J, delta, contacts and the time per stage, and writes
@@ -21,8 +21,8 @@ def main():
     p = argparse.ArgumentParser()
     p.add_argument("--n", type=int, default=1024)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--phi-tol", type=float, default=1e-5)
-    p.add_argument("--minimiser", default="cg")
+    p.add_argument("--phi-tol", type=float, default=sim.Options().phi_tol)
+    p.add_argument("--minimiser", default="fire", choices=("fire", "cg"))
     args = p.parse_args()
 
     def progress(stage, phi, e):
@@ -35,10 +35,11 @@ def main():
     m = r.table.meta
     r.table.write(OUT / f"paper_scene_n{args.n}.csv")
     print(machine())
-    rows = [[args.n, r.phi_j, r.phi_j_bisection, r.delta, m["L_over_R"], m["L_over_H"], 1 / m["L_over_H"],
-             m["contact_number"], m["iterations"], m["force_evaluations"], r.seconds]]
-    print(table(rows, ["N", "phi_J (fit)", "phi_J (bisection)", "delta", "L/R", "L/H", "H/L", "z",
-                       "iterations", "force evaluations", "seconds"]))
+    rows = [[args.n, r.phi_j, r.phi_j_bisection, m["phi_j_fit"], m["fit_status"], r.delta, m["L_over_R"],
+             m["L_over_H"], 1 / m["L_over_H"], m["contact_number"], m["iterations"], m["force_evaluations"],
+             r.seconds]]
+    print(table(rows, ["N", "phi_J", "phi_J (bisection)", "phi_J (fit)", "fit", "delta", "L/R", "L/H", "H/L",
+                       "z", "iterations", "force evaluations", "seconds"]))
     print(table([[k, v, v / r.seconds] for k, v in r.stages.items()], ["stage", "seconds", "fraction"]))
 
 

@@ -65,18 +65,13 @@ def main():
     p.add_argument("--scale", type=float, default=1.0, help="multiply every N")
     p.add_argument("--alphas", type=str, default=",".join(str(a) for a in DEFAULT_N))
     p.add_argument("--jobs", type=int, default=2, help="runs at once (one Numba thread each when > 1)")
-    p.add_argument("--minimiser", default="default", help="'cg', 'fire' or 'default' (sim.jam's own)")
+    p.add_argument("--minimiser", default="fire", choices=("fire", "cg"))
     p.add_argument("--budget", type=float, default=5400.0, help="stop starting runs after this many seconds")
     p.add_argument("--table-only", action="store_true", help="only print the table of the runs on file")
     args = p.parse_args()
     alphas = [float(a) for a in args.alphas.split(",")]
     n_of = {a: int(DEFAULT_N.get(a, 1024) * args.scale) for a in alphas}
     minimiser = args.minimiser
-    if minimiser == "default":
-        import inspect
-
-        import sim
-        minimiser = inspect.signature(sim.jam).parameters["minimiser"].default
 
     done = {(float(r["alpha"]), int(r["n"]), int(r["seed"]), r["minimiser"]) for r in load_runs()}
     todo = [(a, n_of[a], s) for s in range(args.seeds) for a in alphas

@@ -12,11 +12,13 @@ A minimisation stops (:class:`Tolerances`, status in :class:`MinResult`) when
   iteration *and* the largest force and the largest torque (gradients times
   the diameter) are below ``f_rel * sqrt(2 E / N)`` (a small fraction of the
   mean contact force) or ``f_abs``; or the decrease has become geometric and
-  its Aitken extrapolation leaves less than ``e_limit`` of the energy;
+  its Aitken extrapolation leaves less than ``e_limit`` of the energy (with
+  ``jam_test``, only after 1000 iterations: a creep that slows down looks
+  geometric for a while);
 - ``'stalled'``: no decrease beyond rounding over a window of iterations (a
   minimum on a kink of the energy, where the gradient need not vanish);
-- ``'jammed'`` (only with ``jam_test``): after a long creep the extrapolated
-  limit stays a thousand times above ``e_stop``;
+- ``'jammed'`` (only with ``jam_test``): after a long creep (5000
+  iterations) the extrapolated limit stays a thousand times above ``e_stop``;
 - ``'max_iter'``: after ``max_iter`` iterations (reported, never silent).
 
 The energy of two nearly parallel rods has a kink (their distance switches
@@ -31,7 +33,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Tolerances", "MinResult", "minimise", "cg", "fire"]
+from .loops import STATUS, fire_loop
+
+__all__ = ["Tolerances", "MinResult", "minimise", "cg", "fire", "fire_py"]
 
 
 @dataclass
@@ -102,11 +106,13 @@ def _stalled(history, tol, noise, n, window=50):
         return "stalled"
     if d1 > d2 > 0:
         rest = d2 * d2 / (d1 - d2)
-        if rest <= tol.e_limit * e:
+        # A creep that merely slows down looks geometric for a while: with the
+        # jamming test on, trust the extrapolation only after a long history.
+        if rest <= tol.e_limit * e and (not tol.jam_test or len(history) >= 20 * window):
             return "converged"
         # Jammed only after a long creep that cannot reach e_stop: an
         # unjammed state may creep for a while and then lose its last overlaps.
-        if (tol.jam_test and tol.e_stop > 0 and len(history) >= 40 * window and d2 < 1e-3 * e
+        if (tol.jam_test and tol.e_stop > 0 and len(history) >= 100 * window and d2 < 1e-3 * e
                 and e - rest > 1e3 * tol.e_stop * n):
             return "jammed"
     return None
@@ -315,8 +321,33 @@ def fire(scene, x, u, tol: Tolerances | None = None, *, dt0=None, dt_max=None, c
 
     Unit masses for the centres and the tip displacements; time in units of
     the diameter over the square root of the contact stiffness. Arguments and
-    return as :func:`cg`.
+    return as :func:`cg`. The loop runs compiled (:func:`sim.loops.fire_loop`);
+    with a `callback` it runs in Python (:func:`fire_py`, the same algorithm).
     """
+    if callback is not None:
+        return fire_py(scene, x, u, tol, dt0=dt0, dt_max=dt_max, callback=callback)
+    tol = tol or Tolerances()
+    x = x.copy()
+    u = u.copy()
+    dt = 0.05 * scene.sigma if dt0 is None else dt0
+    dt_max = 0.25 * scene.sigma if dt_max is None else dt_max
+    h = 0.0 if scene.sphere_kernel else scene.h
+    nl = scene.neighbours
+    nl.update(x, u, h, scene.sigma)
+    x0, u0, h0, s0 = nl.reference()
+    status, it, ev, e, builds, pi, pj, sh, m, h0, s0 = fire_loop(
+        x, u, h, scene.sigma, scene.length, scene.sphere_kernel, scene.rotations, not scene.periodic,
+        scene.radius, scene.height, nl.periodic, nl.lo, nl.ext, nl.skin_fraction,
+        nl.pi, nl.pj, nl.shift, nl.npairs, x0, u0, h0, s0,
+        tol.e_stop, tol.e_rel, tol.f_rel, tol.f_abs, tol.e_limit, int(tol.max_iter), tol.jam_test,
+        dt, dt_max)
+    nl.adopt(pi, pj, sh, m, x0, u0, h0, s0, builds)
+    scene.evaluations += ev
+    return MinResult(x, u, e, it, ev, STATUS[status])
+
+
+def fire_py(scene, x, u, tol: Tolerances | None = None, *, dt0=None, dt_max=None, callback=None) -> MinResult:
+    """FIRE as a Python loop (the reference of :func:`fire`; slower)."""
     tol = tol or Tolerances()
     n = scene.n
     x = x.copy()

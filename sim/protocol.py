@@ -5,12 +5,23 @@
    to ``phi_start`` and relaxed; then grown in steps of ``growth`` (relative)
    with a relaxation after each, until a state cannot be relaxed below
    ``E/N = e_jam`` (O'Hern et al. 2003: 1e-16).
-2. Bisection between the last unjammed and the first jammed state, each trial
-   relaxed from the unjammed one, until the bracket is narrower than
-   ``phi_tol`` (relative).
-3. From the jammed state, a series of over-compressed states at
-   ``phi_J (1 + eps)`` is relaxed fully and ``E/N = A (phi - phi_J)^delta``
-   fitted to give ``phi_J`` and ``delta`` (2 for harmonic contacts).
+2. Coarse bisection between the last unjammed and the first jammed state,
+   each trial relaxed from the unjammed one, to a bracket of relative width
+   ``coarse_tol``; the jammed end is then re-made by compressing the
+   unjammed end to the top of the bracket (growing on by ``coarse_tol`` until
+   jammed), so that it is a gentle compression, not a deep jump.
+3. From that jammed state, a series of over-compressed states at
+   ``phi (1 + eps)``: if one comes unjammed, the jammed end was a slowly
+   relaxing unjammed state, and growth resumes from there (steps 2-3 again).
+4. Unloading: bisection between the jammed state and a decompressed
+   unjammed one, each trial relaxing the latest jammed state at a smaller
+   phi, to ``phi_tol``. This follows one packing down to its own jamming
+   point; every step before it is the same for every ``phi_tol <=
+   coarse_tol``, so a tighter ``phi_tol`` refines the same packing.
+5. A second over-compressed series from the final jammed end is fitted with
+   ``E/N = A (phi - phi_J)^delta`` to give ``phi_J`` (kept in the bracket)
+   and ``delta`` (2 for harmonic contacts); if the fit fails or is refused,
+   ``phi_J`` is the middle of the bracket (``fit_status`` says which).
 
 The state returned is the jammed end of the bracket: overlaps of order
 ``sqrt(e_jam)`` of the diameter.
@@ -36,6 +47,9 @@ from .scene import Scene
 
 __all__ = ["jam", "JamResult", "Options", "phi_estimate"]
 _DEBUG = bool(os.environ.get("SIM_DEBUG"))
+# relative distance outside the bracket within which the fitted phi_J is
+# still taken (the fit's own accuracy, measured ~1e-5)
+_FIT_SLACK = 1e-4
 
 # Rough phi_J(alpha) for spherocylinders (literature.md), used only to check
 # up front that the rods will fit and to pick a start size.
@@ -60,6 +74,10 @@ class Options:
         Energy per rod above which a relaxed state is jammed.
     phi_tol : float
         Relative width of the final jammed/unjammed bracket.
+    coarse_tol : float
+        Relative width of the first bracket, bisected from the unjammed end;
+        below it the jammed end is unloaded to its own jamming point (the same
+        path for every ``phi_tol <= coarse_tol``).
     growth : float
         Relative growth of phi per step before the first jammed state.
     phi_start : float or None
@@ -76,7 +94,8 @@ class Options:
     """
 
     e_jam: float = 1e-16
-    phi_tol: float = 1e-5
+    phi_tol: float = 1e-4
+    coarse_tol: float = 1e-3
     growth: float = 0.03
     phi_start: float | None = None
     compress: tuple = (2e-5, 6e-5, 2e-4, 6e-4, 2e-3, 6e-3)
@@ -94,7 +113,7 @@ class Options:
             if k not in names:
                 raise InputError(f"jam: unknown option {k!r} (expected one of {', '.join(sorted(names))})")
         opt = cls(**kw)
-        for name in ("e_jam", "phi_tol", "growth", "e_rel", "f_rel", "skin"):
+        for name in ("e_jam", "phi_tol", "coarse_tol", "growth", "e_rel", "f_rel", "skin"):
             v = getattr(opt, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise InputError(f"jam: {name} must be a positive number, got {v!r}")
@@ -135,7 +154,8 @@ class JamResult:
     stages : dict
         Seconds per stage: 'growth', 'bisection', 'compression', 'fit'.
     series : (K, 2) ndarray
-        The over-compressed ``(phi, E/N)`` points.
+        The over-compressed ``(phi, E/N)`` points (the fit uses those whose
+        relaxation stopped on a rule, not on ``max_iter``; meta ``fit_points``).
     """
 
     table: RodTable
@@ -239,6 +259,22 @@ def fit_power_law(phi, e_per_n, phi_guess):
     return float(sol.x[2]), float(sol.x[1]), float(math.exp(sol.x[0]))
 
 
+def _fit(series, relaxed, phi_lo, phi_hi, phi_bis, e_jam):
+    """Fit the jammed points of a series; returns ``(phi_J, delta, A, points, status)``."""
+    # only jammed states that reached a stopping rule (not max_iter) are fitted
+    keep = np.array(relaxed, dtype=bool) & (series[:, 1] >= e_jam) if len(series) else []
+    pts = series[keep] if len(series) else np.zeros((0, 2))
+    phi_fit, delta, amp = fit_power_law(pts[:, 0], pts[:, 1], phi_bis)
+    n_pts = len(pts)
+    if not math.isfinite(phi_fit):
+        status = f"failed: {n_pts} relaxed jammed over-compressed states (3 needed)"
+    elif not (0.55 < delta < 5.9) or not (phi_lo * (1.0 - _FIT_SLACK) <= phi_fit <= phi_hi * (1.0 + _FIT_SLACK)):
+        status = "unreliable: delta at its bound or phi_J outside the bisection bracket"
+    else:
+        status = "ok"
+    return phi_fit, delta, amp, n_pts, status
+
+
 def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="cg",
         progress=None, units="arbitrary", allow_spanning=False, **tolerances) -> JamResult:
     """Jam N frictionless spherocylinders and return the packing.
@@ -256,6 +292,8 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="cg",
     seed : int, optional
         Seed of the random start; a run is deterministic for a given seed.
     minimiser : {'cg', 'fire'}, optional
+        Polak-Ribiere+ conjugate gradients (default: the paper's; a Python
+        loop) or FIRE (compiled, 3-12x faster; the CLI's default).
     progress : callable, optional
         Called as ``progress(stage, phi, e_per_n)`` after each relaxation.
     units : str, optional
@@ -324,62 +362,90 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="cg",
         lo, hi = bracket(relax(st.x, st.u, phi, classify, "growth"), lo, hi)
     stages["growth"] = time.perf_counter() - t0
 
-    series = np.zeros((0, 2))
-    for _attempt in range(4):
-        # -- 2. bisection
-        t0 = time.perf_counter()
-        while hi.phi - lo.phi > opt.phi_tol * lo.phi:
-            phi = 0.5 * (lo.phi + hi.phi)
-            lo, hi = bracket(relax(lo.x, lo.u, phi, classify, "bisection"), lo, hi)
-        if hi.e_per_n > max(100.0 * opt.e_jam, 10.0 * (opt.phi_tol * hi.phi) ** 2):
-            # The last step fell into a packing that is well jammed already (a
-            # jump in E/N across the bracket): bisect again from the jammed
-            # side, each trial relaxing that packing, to its own jamming point.
-            low, step = None, opt.phi_tol
-            while low is None:
-                low, hi = bracket(relax(hi.x, hi.u, hi.phi * (1.0 - step), classify, "settle"), None, hi)
-                step *= 4.0
-            while hi.phi - low.phi > opt.phi_tol * low.phi:
-                low, hi = bracket(relax(hi.x, hi.u, 0.5 * (low.phi + hi.phi), classify, "settle"), low, hi)
-            lo = low
-        phi_bis = 0.5 * (lo.phi + hi.phi)
-        stages["bisection"] += time.perf_counter() - t0
-
-        # -- 3. over-compressed series, each relaxed to convergence
-        t0 = time.perf_counter()
-        points = []
-        cx, cu = hi.x, hi.u
+    def over_compress(st):
+        """Relax states at ``st.phi (1 + eps)``, each from the last; stop at one that unjams."""
+        points, relaxed = [], []
+        cx, cu = st.x, st.u
         for eps in opt.compress:
-            res = relax(cx, cu, phi_bis * (1.0 + eps), full, "compression")
+            res = relax(cx, cu, st.phi * (1.0 + eps), full, "compression")
             points.append((scene.phi, res.e_per_n))
+            relaxed.append(res.status != "max_iter")
             cx, cu = res.x, res.u
             if res.e_per_n < opt.e_jam:
                 break
-        series = np.array(points)
+        return np.array(points), relaxed, res
+
+    coarse = max(opt.phi_tol, opt.coarse_tol)
+    for _attempt in range(4):
+        # -- 2a. coarse bisection, each trial relaxed from the unjammed end
+        t0 = time.perf_counter()
+        while hi.phi - lo.phi > coarse * lo.phi:
+            phi = 0.5 * (lo.phi + hi.phi)
+            lo, hi = bracket(relax(lo.x, lo.u, phi, classify, "bisection"), lo, hi)
+        # The jammed end may be a deep state from a big growth step (every
+        # coarse trial unjammed): re-jam from the unjammed end at the top of
+        # the bracket, growing on by the coarse width until jammed, so that
+        # the jammed end is a gentle compression of the unjammed one.
+        step = (hi.phi - lo.phi) / lo.phi
+        while True:
+            res = relax(lo.x, lo.u, lo.phi * (1.0 + step), classify, "bisection")
+            if res.e_per_n >= opt.e_jam:
+                hi = _State(scene.phi, res.x, res.u, res.e_per_n)
+                break
+            lo = _State(scene.phi, res.x, res.u, res.e_per_n)
+            step = coarse
+        stages["bisection"] += time.perf_counter() - t0
+
+        # -- 3. over-compressed series from the coarse jammed end: the check
+        # that it is jammed (the same for every phi_tol)
+        t0 = time.perf_counter()
+        series, relaxed, res = over_compress(hi)
+        check = (series, relaxed)
         stages["compression"] += time.perf_counter() - t0
         if res.e_per_n >= opt.e_jam:
             break
         # A compressed state came unjammed: the jammed end of the bracket was
         # a slowly relaxing unjammed state. Grow on from there and bracket again.
         t0 = time.perf_counter()
-        lo, hi, step = _State(scene.phi, res.x, res.u, res.e_per_n), None, 4.0 * opt.phi_tol
+        lo, hi, step = _State(scene.phi, res.x, res.u, res.e_per_n), None, 0.25 * coarse
         while hi is None:
             lo, hi = bracket(relax(lo.x, lo.u, lo.phi * (1.0 + step), classify, "growth"), lo, hi)
             step *= 2.0
         stages["growth"] += time.perf_counter() - t0
 
-    # -- 4. fit and output
+    # -- 4. unload the jammed end to its own jamming point: each trial
+    # relaxes the latest jammed state at a smaller phi (one branch, one
+    # packing). Everything before this (the series too) is the same for every
+    # phi_tol <= coarse_tol, so a finer phi_tol refines this packing instead
+    # of following another path to another one.
     t0 = time.perf_counter()
-    phi_fit, delta, amp = fit_power_law(series[:, 0], series[:, 1], phi_bis)
-    jammed_points = int(np.count_nonzero(series[:, 1] >= opt.e_jam)) if len(series) else 0
-    if not math.isfinite(phi_fit):
-        fit_status = f"failed: {jammed_points} jammed over-compressed states (3 needed)"
-    elif not (0.55 < delta < 5.9) or abs(phi_fit - phi_bis) > 100 * opt.phi_tol * phi_bis:
-        fit_status = "unreliable: delta at its bound or phi_J far from the bisection"
-    else:
-        fit_status = "ok"
-    # phi_J is the fitted one when the fit holds, else the bisection's (never NaN)
-    phi_j = phi_fit if fit_status == "ok" else phi_bis
+    low, step = None, max((hi.phi - lo.phi) / hi.phi, opt.phi_tol)
+    while low is None:
+        low, hi = bracket(relax(hi.x, hi.u, hi.phi * (1.0 - step), classify, "unloading"), None, hi)
+        step *= 2.0
+    while hi.phi - low.phi > opt.phi_tol * low.phi:
+        low, hi = bracket(relax(hi.x, hi.u, 0.5 * (low.phi + hi.phi), classify, "unloading"), low, hi)
+    lo = low
+    phi_bis = 0.5 * (lo.phi + hi.phi)
+    stages["bisection"] += time.perf_counter() - t0
+    # -- 5. the series that is fitted: from the final jammed end, close to phi_J
+    t0 = time.perf_counter()
+    series, relaxed, _ = over_compress(hi)
+    stages["compression"] += time.perf_counter() - t0
+
+    # -- 6. fit and output: the series of the final jammed end, else the check
+    # series of the coarse one (the same branch, farther from phi_J)
+    t0 = time.perf_counter()
+    fit = _fit(series, relaxed, lo.phi, hi.phi, phi_bis, opt.e_jam)
+    if fit[4] != "ok" and len(check[0]):
+        fit_check = _fit(*check, lo.phi, hi.phi, phi_bis, opt.e_jam)
+        if fit_check[4] == "ok":
+            fit = fit_check[:4] + ("ok (check series: the final one " + fit[4] + ")",)
+            series = check[0]
+    phi_fit, delta, amp, jammed_points, fit_status = fit
+    # phi_J is the fitted one when the fit holds, in the bracket (the jamming
+    # point of this branch is in it), else the bisection's (never NaN)
+    phi_j = min(max(phi_fit, lo.phi), hi.phi) if fit_status.startswith("ok") else phi_bis
     out = hi
     table = _table(scene, out, opt, units)
     stages["fit"] = time.perf_counter() - t0
@@ -389,7 +455,7 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="cg",
     meta.update(
         alpha=float(scene.alpha), n=int(scene.n), seed=seed, minimiser=minimiser,
         phi=table.packing_fraction(), phi_j=phi_j, phi_j_bisection=phi_bis, phi_j_fit=phi_fit,
-        fit_status=fit_status, delta=delta,
+        fit_status=fit_status, fit_points=jammed_points, delta=delta,
         energy_amplitude=amp, e_per_n=out.e_per_n, L=scene.length,
         contact_number=z_all, contact_number_pairs=z_pairs,
         iterations=counts["iterations"], minimisations=counts["minimisations"],
