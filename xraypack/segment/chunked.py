@@ -293,7 +293,7 @@ def _rods(markers, n_cores, dist, binary, grey, shape, c0, c1, e0, p: _Params, i
     model = RodModel(radius=p.radius, length=p.length, voxel=vmax)
     markers, n, rrep = repair_markers(markers, n_cores, dist, model, spacing=vs, grey=grey)
     seed_sums = label_sums(markers, n, spacing=vs)
-    labels = flood(markers, binary, dist)
+    labels = flood(markers, binary, dist, out=markers)  # the markers are not needed after
     del markers, dist, binary
     geo = rod_geometry(labels, n, spacing=vs, radius_hint=p.a_full, shape=p.shape,
                        init=moments_from_sums(seed_sums))

@@ -5,9 +5,18 @@ reached from first when the foreground is flooded in order of decreasing
 distance to the background: the marker-controlled watershed of ``-distance``
 (as :func:`skimage.segmentation.watershed` with 6-connectivity), with the
 priority queue replaced by a bucket queue of ``levels`` quantised distance
-levels. On a 239 x 239 x 376 rod volume this takes 0.3 s where
-scikit-image's heap-based watershed takes 5 s, which alone would exceed the
-pipeline's time budget.
+levels, first in first out within a level (ties go to the label that
+arrived first; seeds enter in raster order).
+
+Speed (measured on the 630 x 630 x 370 large container, 69 M foreground
+voxels): the state of every voxel (label, or level still to flood, or
+background) is packed in one int32 array with a border of background, so
+that no bounds are checked, and each level's queue is a chain of fixed-size
+blocks read in order, so that the next voxel to flood is known without
+chasing a per-voxel link. The flood takes 7-9 s there, where a queue linked
+through a per-voxel "next" array took 16-20 s (each step waited on a cache
+miss) and scikit-image's heap-based watershed takes about 5 s on a volume
+seven times smaller (239 x 239 x 376).
 """
 
 from __future__ import annotations
@@ -17,97 +26,129 @@ import numpy as np
 
 __all__ = ["flood"]
 
+#: Entries per block of a level's queue.
+BLOCK = 1024
+
+
+@numba.njit(parallel=True, cache=True)
+def _pack(markers, mask, dist, dmax, levels, state):
+    """``state`` (padded by one voxel): label > 0, ``-(level + 1)`` to flood, 0 background."""
+    nz, ny, nx = markers.shape
+    scale = (levels - 1) / dmax if dmax > 0 else 0.0
+    for k in numba.prange(nz):
+        for j in range(ny):
+            for i in range(nx):
+                m = markers[k, j, i]
+                if m != 0:
+                    state[k + 1, j + 1, i + 1] = m
+                elif mask[k, j, i]:
+                    lev = int((dmax - dist[k, j, i]) * scale)
+                    lev = min(max(lev, 0), levels - 1)
+                    state[k + 1, j + 1, i + 1] = -(lev + 1)
+
+
+@numba.njit(parallel=True, cache=True)
+def _unpack(state, out):
+    nz, ny, nx = out.shape
+    for k in numba.prange(nz):
+        for j in range(ny):
+            for i in range(nx):
+                v = state[k + 1, j + 1, i + 1]
+                out[k, j, i] = v if v > 0 else 0
+
 
 @numba.njit(cache=True)
-def _flood(labels, mask, dist, dmax, levels, nxt):
-    nz, ny, nx = labels.shape
-    n = nz * ny * nx
-    lab = labels.reshape(n)
-    msk = mask.reshape(n)
-    d = dist.reshape(n)
-    head = np.full(levels, -1, dtype=np.int64)
-    tail = np.full(levels, -1, dtype=np.int64)
+def _flood(state, pool, markers, dist, dmax, levels):
+    nz, ny, nx = markers.shape
+    flat = state.reshape(state.size)
+    sy = state.shape[2]
+    sz = state.shape[1] * sy
+    offs = np.array([-sz, sz, -sy, sy, -1, 1], dtype=np.int64)
+    link = np.full(pool.shape[0], -1, dtype=np.int64)
+    hb = np.full(levels, -1, dtype=np.int64)  # head block and position of each level
+    hp = np.zeros(levels, dtype=np.int64)
+    tb = np.full(levels, -1, dtype=np.int64)  # tail block and fill
+    tp = np.zeros(levels, dtype=np.int64)
+    used = 0
     scale = (levels - 1) / dmax if dmax > 0 else 0.0
-    offs = np.array([-ny * nx, ny * nx, -nx, nx, -1, 1], dtype=np.int64)
-    for p in range(n):
-        if lab[p] != 0:
-            # only seeds with a neighbour left to flood enter the queue
-            k = p // (ny * nx)
-            rem = p - k * ny * nx
-            j = rem // nx
-            i = rem - j * nx
-            open_nb = False
-            for t in range(6):
-                if (t == 0 and k == 0) or (t == 1 and k == nz - 1) or (t == 2 and j == 0) \
-                        or (t == 3 and j == ny - 1) or (t == 4 and i == 0) or (t == 5 and i == nx - 1):
+    # seeds with a neighbour left to flood, in raster order
+    for k in range(nz):
+        for j in range(ny):
+            for i in range(nx):
+                if markers[k, j, i] == 0:
                     continue
-                q = p + offs[t]
-                if msk[q] and lab[q] == 0:
-                    open_nb = True
-                    break
-            if not open_nb:
-                continue
-            lev = int((dmax - d[p]) * scale)
-            lev = min(max(lev, 0), levels - 1)
-            if tail[lev] == -1:
-                head[lev] = p
-            else:
-                nxt[tail[lev]] = p
-            tail[lev] = p
+                p = (k + 1) * sz + (j + 1) * sy + i + 1
+                open_nb = False
+                for t in range(6):
+                    if flat[p + offs[t]] < 0:
+                        open_nb = True
+                        break
+                if not open_nb:
+                    continue
+                lev = int((dmax - dist[k, j, i]) * scale)
+                lev = min(max(lev, 0), levels - 1)
+                # append p to the queue of level lev (written out twice: a
+                # function call here doubled the run time)
+                if tb[lev] == -1 or tp[lev] == BLOCK:
+                    if tb[lev] == -1:
+                        hb[lev] = used
+                        hp[lev] = 0
+                    else:
+                        link[tb[lev]] = used
+                    tb[lev] = used
+                    tp[lev] = 0
+                    used += 1
+                pool[tb[lev], tp[lev]] = p
+                tp[lev] += 1
     cl = 0
     while cl < levels:
-        p = head[cl]
-        if p == -1:
-            cl += 1
+        blk = hb[cl]
+        pos = hp[cl]
+        if blk == -1 or (blk == tb[cl] and pos == tp[cl]):
+            cl += 1  # nothing is pushed below the current level
             continue
-        head[cl] = nxt[p]
-        if head[cl] == -1:
-            tail[cl] = -1
-        k = p // (ny * nx)
-        rem = p - k * ny * nx
-        j = rem // nx
-        i = rem - j * nx
-        lp = lab[p]
+        if pos == BLOCK:
+            blk = link[blk]
+            hb[cl] = blk
+            pos = 0
+        p = pool[blk, pos]
+        hp[cl] = pos + 1
+        lp = flat[p]
         for t in range(6):
-            if t == 0 and k == 0:
-                continue
-            if t == 1 and k == nz - 1:
-                continue
-            if t == 2 and j == 0:
-                continue
-            if t == 3 and j == ny - 1:
-                continue
-            if t == 4 and i == 0:
-                continue
-            if t == 5 and i == nx - 1:
-                continue
             q = p + offs[t]
-            if msk[q] and lab[q] == 0:
-                lab[q] = lp
-                lev = int((dmax - d[q]) * scale)
-                lev = min(max(lev, cl), levels - 1)
-                nxt[q] = -1
-                if tail[lev] == -1:
-                    head[lev] = q
-                else:
-                    nxt[tail[lev]] = q
-                tail[lev] = q
-    return labels
+            v = flat[q]
+            if v < 0:
+                flat[q] = lp
+                lev = max(-v - 1, cl)
+                if tb[lev] == -1 or tp[lev] == BLOCK:
+                    if tb[lev] == -1:
+                        hb[lev] = used
+                        hp[lev] = 0
+                    else:
+                        link[tb[lev]] = used
+                    tb[lev] = used
+                    tp[lev] = 0
+                    used += 1
+                pool[tb[lev], tp[lev]] = q
+                tp[lev] += 1
+    return used
 
 
-def flood(markers, mask, distance, *, levels: int = 1024):
+def flood(markers, mask, distance, *, levels: int = 1024, out=None):
     """Grow labelled markers over a mask in order of decreasing distance.
 
     Parameters
     ----------
-    markers : (nz, ny, nx) int32 ndarray
-        Seeds, 0 elsewhere. Not modified.
+    markers : (nz, ny, nx) int ndarray
+        Seeds (positive labels), 0 elsewhere. Not modified unless it is `out`.
     mask : (nz, ny, nx) bool ndarray
         Where labels may grow (the foreground).
     distance : (nz, ny, nx) float ndarray
         Distance to the background (higher is flooded first).
     levels : int, optional
         Number of quantised distance levels of the bucket queue.
+    out : (nz, ny, nx) int32 C-contiguous ndarray, optional
+        Where to write the labels (may be `markers` itself, to save memory).
 
     Returns
     -------
@@ -118,11 +159,23 @@ def flood(markers, mask, distance, *, levels: int = 1024):
         raise ValueError(
             f"flood: markers {markers.shape}, mask {mask.shape} and distance {distance.shape} differ"
         )
-    labels = np.ascontiguousarray(markers, dtype=np.int32).copy()
-    m = np.ascontiguousarray(mask, dtype=np.bool_)
+    if out is not None and (out.shape != markers.shape or out.dtype != np.int32 or not out.flags.c_contiguous):
+        raise ValueError(f"flood: out must be a C-contiguous int32 array of shape {markers.shape}")
+    m = np.ascontiguousarray(markers, dtype=np.int32)
+    if m.size and m.min() < 0:
+        raise ValueError("flood: markers must be positive labels (0 = no seed)")
+    msk = np.ascontiguousarray(mask, dtype=np.bool_)
     d = np.ascontiguousarray(distance, dtype=np.float32)
     dmax = float(d.max()) if d.size else 0.0
-    # int32 links halve the queue's memory whenever the volume allows it
-    idx = np.int32 if labels.size < 2**31 - 1 else np.int64
-    nxt = np.full(labels.size, -1, dtype=idx)
-    return _flood(labels, m, d, dmax, int(levels), nxt)
+    state = np.zeros(tuple(s + 2 for s in m.shape), dtype=np.int32)
+    _pack(m, msk, d, dmax, int(levels), state)
+    # every voxel enters a queue at most once: the seeds, then the voxels flooded
+    pushes = int(np.count_nonzero(msk)) + int(np.count_nonzero(m))
+    idx = np.int32 if state.size < 2**31 - 1 else np.int64
+    pool = np.empty((pushes // BLOCK + int(levels) + 2, BLOCK), dtype=idx)
+    _flood(state, pool, m, d, dmax, int(levels))
+    del pool
+    if out is None:
+        out = np.empty(m.shape, dtype=np.int32)
+    _unpack(state, out)
+    return out

@@ -271,7 +271,7 @@ def segment_volume(volume, *, rod_diameter=None, rod_length=None, top_cut=None,
         clock.begin("flood")
         seed_sums = label_sums(markers, n_markers, spacing=vs)
         seeds = moments_from_sums(seed_sums)
-        labels = flood(markers, binary, dist)
+        labels = flood(markers, binary, dist, out=markers)  # the markers are not needed after
         del markers
         clock.lap("flood")
         # --- geometry (starting from the markers' axes)

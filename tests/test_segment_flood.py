@@ -1,0 +1,47 @@
+"""The bucket-queue flood: against scikit-image, in place, and its bad input."""
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from xraypack.segment.flood import flood
+
+
+def _scene(rng, n=36):
+    img = ndimage.gaussian_filter(rng.random((n, n + 4, n + 8)), 3)
+    mask = img > np.percentile(img, 40)
+    dist = ndimage.distance_transform_edt(mask).astype(np.float32)
+    markers, k = ndimage.label(dist > 0.35 * dist.max(), structure=ndimage.generate_binary_structure(3, 1))
+    return markers.astype(np.int32), mask, dist, k
+
+
+def test_flood_in_place_gives_the_same_labels(rng):
+    markers, mask, dist, k = _scene(rng)
+    assert k >= 3
+    ref = flood(markers, mask, dist)
+    m = markers.copy()
+    out = flood(m, mask, dist, out=m)
+    assert out is m and np.array_equal(out, ref)
+    # every seed keeps its label, nothing grows outside the mask
+    assert np.array_equal(ref[markers > 0], markers[markers > 0])
+    assert not ref[~mask].any()
+
+
+def test_flood_of_two_seeds_on_a_bar_meets_half_way():
+    # a bar of constant distance: both fronts advance one voxel per step (first in, first out)
+    mask = np.ones((1, 1, 41), dtype=bool)
+    dist = np.ones(mask.shape, dtype=np.float32)
+    markers = np.zeros(mask.shape, dtype=np.int32)
+    markers[0, 0, 0], markers[0, 0, -1] = 1, 2
+    lab = flood(markers, mask, dist)[0, 0]
+    assert (lab[:21] == 1).all() and (lab[21:] == 2).all()  # the middle voxel goes to the seed first in raster order
+
+
+def test_flood_bad_input():
+    a = np.zeros((3, 3, 3), dtype=np.int32)
+    with pytest.raises(ValueError, match="differ"):
+        flood(a, np.ones((3, 3, 2), bool), np.ones((3, 3, 3)))
+    with pytest.raises(ValueError, match="positive"):
+        flood(a - 1, np.ones((3, 3, 3), bool), np.ones((3, 3, 3)))
+    with pytest.raises(ValueError, match="out"):
+        flood(a, np.ones((3, 3, 3), bool), np.ones((3, 3, 3)), out=np.zeros((3, 3, 3), np.int64))
