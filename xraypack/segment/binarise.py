@@ -16,7 +16,8 @@ from scipy import ndimage, special
 
 from ..errors import InputError
 
-__all__ = ["NoiseEstimate", "measure_noise", "binarise", "BinariseReport", "sample_voxels", "midpoint_threshold"]
+__all__ = ["NoiseEstimate", "measure_noise", "binarise", "BinariseReport", "sample_voxels", "midpoint_threshold",
+           "smooth"]
 
 #: Largest acceptable fraction of voxels put on the wrong side of the threshold by noise.
 MAX_FLIP = 1e-4
@@ -70,6 +71,48 @@ class NoiseEstimate:
             return 0.0
         margin = min(level, 1.0 - level) * self.cnr
         return float(0.5 * special.erfc(margin / math.sqrt(2)))
+
+
+def smooth(data, sigma: float, *, threads: int | None = None) -> np.ndarray:
+    """Gaussian smoothing as float32, in z-slabs on threads.
+
+    Bitwise equal to ``ndimage.gaussian_filter(np.asarray(data, np.float32), sigma)``
+    (mode ``'reflect'``): every slab carries a halo of the kernel's radius in z,
+    and scipy's filter releases the GIL. Only one slab at a time is converted
+    to float32 per thread (no full-volume copy of the input).
+
+    Parameters
+    ----------
+    data : (nz, ny, nx) array_like
+    sigma : float
+        Standard deviation in voxels.
+    threads : int, optional
+        Default: the CPUs available to this process.
+    """
+    from concurrent.futures import ThreadPoolExecutor
+
+    from .distance import available_threads
+
+    nz = data.shape[0]
+    threads = available_threads() if threads is None else max(1, int(threads))
+    halo = int(4.0 * float(sigma) + 0.5)  # scipy's radius at truncate=4
+    step = max(16, -(-nz // (4 * threads)))
+    out = np.empty(data.shape, dtype=np.float32)
+
+    def one(k0):
+        k1 = min(k0 + step, nz)
+        e0, e1 = max(k0 - halo, 0), min(k1 + halo, nz)
+        g = ndimage.gaussian_filter(np.asarray(data[e0:e1], dtype=np.float32), sigma)
+        out[k0:k1] = g[k0 - e0:k1 - e0]
+
+    starts = range(0, nz, step)
+    if threads == 1 or len(starts) == 1:
+        for k0 in starts:
+            one(k0)
+    else:
+        with ThreadPoolExecutor(threads) as ex:
+            list(ex.map(one, starts))
+    return out
 
 
 def _otsu(values):
@@ -245,7 +288,7 @@ def binarise(data, mask=None, *, method: str = "midpoint", denoise="auto", where
     noise = measure_noise(data, mask, where=where)
     sigma, decision = denoise_decision(noise, denoise, core_level)
     if sigma > 0:
-        work = ndimage.gaussian_filter(np.asarray(data, dtype=np.float32), sigma)
+        work = smooth(data, sigma)
         values = sample_voxels(work, mask)
         thr = _otsu(values)
     else:

@@ -54,7 +54,7 @@ from scipy import ndimage
 from ..errors import InputError
 from ..volume import Volume, check_voxel_size
 from .binarise import BinariseReport, _otsu, class_peaks, denoise_decision, measure_noise, \
-    midpoint_threshold, sample_voxels
+    midpoint_threshold, sample_voxels, smooth
 from .container import find_container
 from .distance import distance_map
 from .flood import flood
@@ -219,7 +219,7 @@ class _Params:
 
 def _binarise_slab(raw, e0, p: _Params):
     """Binary and core binary of a slab, with the global thresholds (as :func:`.binarise.binarise`)."""
-    work = ndimage.gaussian_filter(raw.astype(np.float32), p.sigma) if p.sigma > 0 else raw
+    work = smooth(raw, p.sigma) if p.sigma > 0 else raw
     if p.method != "hysteresis":
         binary = work > p.threshold
     else:
@@ -247,7 +247,7 @@ def _slab_task(slab, c0, c1, e0, p: _Params, what: tuple, index: int = 0) -> dic
     out = {}
     if "sample" in what:
         # Smoothed grey values on the pipeline's subsample grid, inside this core.
-        work = ndimage.gaussian_filter(raw.astype(np.float32), p.sigma)
+        work = smooth(raw, p.sigma)
         step = _sample_step(p)
         k = np.arange(((c0 + step - 1) // step) * step, c1, step)
         vals = work[k - e0, ::step, ::step]
@@ -441,7 +441,7 @@ def _probe(src, p: _Params, side, halo):
         box.append(slice(b0, b1))
         inner.append(slice(s0 - b0, s1 - b0))
     raw = src[tuple(box)]
-    work = ndimage.gaussian_filter(raw.astype(np.float32), p.sigma) if p.sigma > 0 else raw
+    work = smooth(raw, p.sigma) if p.sigma > 0 else raw
     binary = work > p.threshold
     if p.mask.kind is not None:
         binary &= p.mask[tuple(box)]

@@ -12,7 +12,14 @@ import os
 
 import numpy as np
 
-__all__ = ["distance_map"]
+__all__ = ["distance_map", "available_threads"]
+
+
+def available_threads() -> int:
+    """CPUs this process may run on (its affinity mask, else the CPU count)."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
 
 
 def distance_map(binary, spacing, *, threads: int | None = None) -> np.ndarray:
@@ -28,7 +35,7 @@ def distance_map(binary, spacing, *, threads: int | None = None) -> np.ndarray:
     import edt
 
     if threads is None:
-        threads = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        threads = available_threads()
     b = np.ascontiguousarray(binary, dtype=np.uint8)
     return edt.edt(b, anisotropy=tuple(float(s) for s in spacing), black_border=False,
                    parallel=int(threads)).astype(np.float32, copy=False)

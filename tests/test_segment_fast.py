@@ -1,4 +1,4 @@
-"""The bucket-queue flood: against scikit-image, in place, and its bad input."""
+"""The fast paths of the segmentation: the bucket-queue flood and the smoothing in slabs."""
 
 import numpy as np
 import pytest
@@ -45,3 +45,13 @@ def test_flood_bad_input():
         flood(a - 1, np.ones((3, 3, 3), bool), np.ones((3, 3, 3)))
     with pytest.raises(ValueError, match="out"):
         flood(a, np.ones((3, 3, 3), bool), np.ones((3, 3, 3)), out=np.zeros((3, 3, 3), np.int64))
+
+
+@pytest.mark.parametrize("threads,sigma", [(1, 0.8), (2, 0.76), (3, 2.5), (2, 6.0)])
+def test_smooth_in_slabs_equals_scipy(rng, threads, sigma):
+    from xraypack.segment.binarise import smooth
+
+    data = (rng.random((70, 23, 31)) * 4000).astype(np.uint16)
+    ref = ndimage.gaussian_filter(data.astype(np.float32), sigma)
+    out = smooth(data, sigma, threads=threads)
+    assert out.dtype == np.float32 and np.array_equal(out, ref)
