@@ -167,7 +167,24 @@ def _resolve_crop(crop, shape, where):
     return out
 
 
-def read_volume(path, *, voxel_size=None, flip_z: bool = False, mmap: bool = True, crop=None) -> Volume:
+def _read_pages(read, n, page_ndim, progress, step=16):
+    """Slices ``0 .. n - 1`` read ``step`` at a time by ``read(a, b)``, as one (n, ...) array."""
+    out = None
+    for a in range(0, n, step):
+        b = min(a + step, n)
+        part = np.asarray(read(a, b))
+        if part.ndim == page_ndim:  # a single slice comes without its z axis
+            part = part[None]
+        if out is None:
+            out = np.empty((n,) + part.shape[1:], dtype=part.dtype)
+        out[a:b] = part
+        if progress is not None:
+            progress(b, n)
+    return out
+
+
+def read_volume(path, *, voxel_size=None, flip_z: bool = False, mmap: bool = True, crop=None,
+                progress=None) -> Volume:
     """Read a CT volume.
 
     Parameters
@@ -185,6 +202,9 @@ def read_volume(path, *, voxel_size=None, flip_z: bool = False, mmap: bool = Tru
         Part of the volume to read (indices after `flip_z`). A memory-mapped
         file is cropped without reading; otherwise only the slices (pages or
         files) inside the crop are read.
+    progress : callable, optional
+        ``progress(done, total)`` as slices (files or pages) are read; not
+        called for a memory-mapped file (nothing is read).
 
     Returns
     -------
@@ -220,9 +240,8 @@ def read_volume(path, *, voxel_size=None, flip_z: bool = False, mmap: bool = Tru
                 meta_vs = _metadata_voxel_size(tif)
                 first_shape = tif.series[0].shape
             z0, z1 = z_range(len(files))
-            data = tifffile.imread([str(f) for f in files[z0:z1]])
-            if z1 - z0 == 1 and data.ndim == len(first_shape):
-                data = data[None]
+            data = _read_pages(lambda a, b: tifffile.imread([str(f) for f in files[z0 + a:z0 + b]]),
+                               z1 - z0, len(first_shape), progress)
         except (tifffile.TiffFileError, ValueError, OSError) as err:
             raise InputError(f"{where}: cannot read the slices ({err})") from None
     else:
@@ -242,9 +261,12 @@ def read_volume(path, *, voxel_size=None, flip_z: bool = False, mmap: bool = Tru
                     shp = series.shape
                     if crop is not None and len(shp) == 3 and len(series.pages) == shp[0]:
                         z0, z1 = z_range(shp[0])
-                        data = tif.asarray(key=range(z0, z1), series=0).reshape((z1 - z0,) + shp[1:])
+                        data = _read_pages(lambda a, b: tif.asarray(key=range(z0 + a, z0 + b), series=0),
+                                           z1 - z0, 2, progress)
                         crop = (slice(None),) + tuple(crop)[1:]
                         flip_crop_done = True
+                    elif len(shp) == 3 and len(series.pages) == shp[0]:
+                        data = _read_pages(lambda a, b: tif.asarray(key=range(a, b), series=0), shp[0], 2, progress)
                     else:
                         data = series.asarray()
         except InputError:

@@ -64,6 +64,10 @@ def add_arguments(p):
                    "above and below), for stacks larger than memory")
     p.add_argument("--report", help="also write what was estimated and decided (JSON)")
     p.add_argument("-v", "--verbose", action="store_true", help="time and result of every stage on stderr")
+    bars = p.add_mutually_exclusive_group()
+    bars.add_argument("--progress", action="store_true",
+                      help="progress bars on stderr even when it is not a terminal (default: only on a terminal)")
+    bars.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
 
 
 def _denoise(text):
@@ -102,7 +106,11 @@ def run(args) -> int:
     center = _center(args.container_center) if args.container_center else None
     denoise = _denoise(args.denoise)
     crop = _crop(args.crop) if args.crop else None
-    vol = read_volume(args.volume, voxel_size=vs, flip_z=args.flip_z, crop=crop)
+    from ..progress import Bar
+
+    bars = True if args.progress else (False if args.quiet else None)
+    with Bar("segment: load      ", 1, enabled=bars) as bar:
+        vol = read_volume(args.volume, voxel_size=vs, flip_z=args.flip_z, crop=crop, progress=bar)
     if args.verbose:
         sys.stderr.write(f"segment: volume {vol.path}: {vol.shape} {vol.data.dtype}, voxel {vol.voxel_size} mm "
                          f"({vol.voxel_size_source})\n")
@@ -113,7 +121,7 @@ def run(args) -> int:
     res = seg(
         vol, rod_diameter=args.rod_diameter, rod_length=args.rod_length, top_cut=args.top_cut,
         container_radius=args.container_radius, container_center=center, shape=args.shape,
-        threshold=args.threshold, denoise=denoise, verbose=args.verbose, **chunks,
+        threshold=args.threshold, denoise=denoise, verbose=args.verbose, bars=bars, **chunks,
     )
     table = res.table.with_meta(volume=str(vol.path), voxel_size_from=vol.voxel_size_source,
                                 flip_z=bool(args.flip_z))

@@ -43,15 +43,14 @@ from __future__ import annotations
 import math
 import mmap
 import os
-import sys
 import tempfile
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
-from scipy import ndimage
 
 from ..errors import InputError
+from ..progress import Bar
 from ..volume import Volume, check_voxel_size
 from .binarise import BinariseReport, _otsu, class_peaks, denoise_decision, measure_noise, \
     midpoint_threshold, sample_voxels, smooth
@@ -350,10 +349,10 @@ def _sample_step(p: _Params) -> int:
 class _Runner:
     """Runs a pass of slab tasks: a plain loop, or Dask tasks on a local cluster."""
 
-    def __init__(self, data, workers, scheduler, verbose):
+    def __init__(self, data, workers, scheduler, bars=False):
         self.data, self.paged = data, _Paged(data)
         self.client = self.cluster = None
-        self.verbose = verbose
+        self.bars = bars
         mk = _memmap_key(data) if isinstance(data, np.ndarray) else None
         self.memmap = mk
         if workers not in (None, 1) or scheduler is not None:
@@ -378,22 +377,26 @@ class _Runner:
         return self.data[e0:e1]
 
     def run(self, layout, p: _Params, what: tuple, label: str):
-        results = []
-        if self.client is None:
-            for i, (c0, c1, e0, e1) in enumerate(layout):
-                slab = self.paged.slab(e0, e1) if self.memmap is None else _MemmapSlab(*self.memmap, e0, e1)
-                results.append(_slab_task(slab, c0, c1, e0, p, what, i))
-                del slab
-                if self.verbose:
-                    sys.stderr.write(f"segment: {label:<10} slab {i + 1}/{len(layout)}\r")
-            if self.verbose:
-                sys.stderr.write("\n")
-            return results
-        import dask
+        results = [None] * len(layout)
+        with Bar(f"segment: {label:<10}", len(layout), enabled=self.bars) as bar:
+            if self.client is None:
+                for i, (c0, c1, e0, e1) in enumerate(layout):
+                    slab = self.paged.slab(e0, e1) if self.memmap is None else _MemmapSlab(*self.memmap, e0, e1)
+                    results[i] = _slab_task(slab, c0, c1, e0, p, what, i)
+                    del slab
+                    bar.update()
+                return results
+            import dask
+            from distributed import as_completed
 
-        tasks = [dask.delayed(_slab_task, pure=False)(self._slab(e0, e1), c0, c1, e0, p, what, i)
-                 for i, (c0, c1, e0, e1) in enumerate(layout)]
-        return list(self.client.compute(tasks, sync=True))
+            tasks = [dask.delayed(_slab_task, pure=False)(self._slab(e0, e1), c0, c1, e0, p, what, i)
+                     for i, (c0, c1, e0, e1) in enumerate(layout)]
+            futures = self.client.compute(tasks)
+            index = {f.key: i for i, f in enumerate(futures)}
+            for f in as_completed(futures):
+                results[index[f.key]] = f.result()
+                bar.update()
+        return results
 
 
 def _layout(nz, chunk_size, overlap):
@@ -456,7 +459,7 @@ def segment_volume_chunked(volume, *, chunk_size: int | None = None, overlap: in
                            rod_diameter=None, rod_length=None, top_cut=None, container_radius=None,
                            container_center=None, voxel_size=None, shape: str = "cylinder",
                            threshold: str = "midpoint", denoise="auto", verbose: bool = False,
-                           progress=None) -> SegmentResult:
+                           progress=None, bars=False) -> SegmentResult:
     """Reconstruct every rod of a CT volume too large for memory, slab by slab.
 
     Parameters
@@ -484,6 +487,9 @@ def segment_volume_chunked(volume, *, chunk_size: int | None = None, overlap: in
     rod_diameter, rod_length, top_cut, container_radius, container_center, voxel_size, shape, \
 threshold, denoise, verbose, progress
         As in :func:`~xraypack.segment.segment_volume`.
+    bars : bool or None
+        A progress bar per pass over the slabs (None: when stderr is a
+        terminal; True always; False, the default, never).
 
     Returns
     -------
@@ -499,7 +505,7 @@ threshold, denoise, verbose, progress
         As :func:`~xraypack.segment.segment_volume`, and for a bad `chunk_size`,
         `overlap` or `labels` path, or `workers` without Dask.
     """
-    clock = _Clock(verbose, progress)
+    clock = _Clock(verbose, progress, bars)
     if isinstance(volume, Volume):
         data, vs = volume.data, check_voxel_size(voxel_size if voxel_size is not None else volume.voxel_size)
         where = f"volume {volume.path}" if volume.path is not None else "volume"
@@ -532,7 +538,7 @@ threshold, denoise, verbose, progress
             raise InputError(f"labels {labels_path}: folder {labels_path.parent} does not exist")
     report: dict = {"shape": [nz, ny, nx], "voxel_size": list(vs), "rod_shape": shape}
 
-    runner = _Runner(data, workers, scheduler, verbose)
+    runner = _Runner(data, workers, scheduler, clock.bars)
     staged = None
     try:
         src = runner.paged

@@ -28,6 +28,8 @@ __all__ = ["flood"]
 
 #: Entries per block of a level's queue.
 BLOCK = 1024
+#: Level ranges the flood is cut into when it reports progress.
+PROGRESS_STEPS = 32
 
 
 @numba.njit(parallel=True, cache=True)
@@ -58,20 +60,15 @@ def _unpack(state, out):
 
 
 @numba.njit(cache=True)
-def _flood(state, pool, markers, dist, dmax, levels):
+def _seed(state, pool, link, hb, hp, tb, tp, markers, dist, dmax, levels):
+    """Queue the seeds with a neighbour left to flood, in raster order; returns the blocks used."""
     nz, ny, nx = markers.shape
     flat = state.reshape(state.size)
     sy = state.shape[2]
     sz = state.shape[1] * sy
     offs = np.array([-sz, sz, -sy, sy, -1, 1], dtype=np.int64)
-    link = np.full(pool.shape[0], -1, dtype=np.int64)
-    hb = np.full(levels, -1, dtype=np.int64)  # head block and position of each level
-    hp = np.zeros(levels, dtype=np.int64)
-    tb = np.full(levels, -1, dtype=np.int64)  # tail block and fill
-    tp = np.zeros(levels, dtype=np.int64)
     used = 0
     scale = (levels - 1) / dmax if dmax > 0 else 0.0
-    # seeds with a neighbour left to flood, in raster order
     for k in range(nz):
         for j in range(ny):
             for i in range(nx):
@@ -100,8 +97,18 @@ def _flood(state, pool, markers, dist, dmax, levels):
                     used += 1
                 pool[tb[lev], tp[lev]] = p
                 tp[lev] += 1
-    cl = 0
-    while cl < levels:
+    return used
+
+
+@numba.njit(cache=True)
+def _drain(state, pool, link, hb, hp, tb, tp, used, cl, stop):
+    """Flood the queued voxels of levels ``cl .. stop - 1``; returns (blocks used, voxels popped)."""
+    flat = state.reshape(state.size)
+    sy = state.shape[2]
+    sz = state.shape[1] * sy
+    offs = np.array([-sz, sz, -sy, sy, -1, 1], dtype=np.int64)
+    popped = 0
+    while cl < stop:
         blk = hb[cl]
         pos = hp[cl]
         if blk == -1 or (blk == tb[cl] and pos == tp[cl]):
@@ -113,6 +120,7 @@ def _flood(state, pool, markers, dist, dmax, levels):
             pos = 0
         p = pool[blk, pos]
         hp[cl] = pos + 1
+        popped += 1
         lp = flat[p]
         for t in range(6):
             q = p + offs[t]
@@ -131,10 +139,10 @@ def _flood(state, pool, markers, dist, dmax, levels):
                     used += 1
                 pool[tb[lev], tp[lev]] = q
                 tp[lev] += 1
-    return used
+    return used, popped
 
 
-def flood(markers, mask, distance, *, levels: int = 1024, out=None):
+def flood(markers, mask, distance, *, levels: int = 1024, out=None, progress=None):
     """Grow labelled markers over a mask in order of decreasing distance.
 
     Parameters
@@ -149,6 +157,10 @@ def flood(markers, mask, distance, *, levels: int = 1024, out=None):
         Number of quantised distance levels of the bucket queue.
     out : (nz, ny, nx) int32 C-contiguous ndarray, optional
         Where to write the labels (may be `markers` itself, to save memory).
+    progress : callable, optional
+        ``progress(done, total)``: voxels taken from the queue so far, out of
+        at most the seeds plus the mask (called a few dozen times; at the end
+        with ``done == total``).
 
     Returns
     -------
@@ -171,9 +183,25 @@ def flood(markers, mask, distance, *, levels: int = 1024, out=None):
     _pack(m, msk, d, dmax, int(levels), state)
     # every voxel enters a queue at most once: the seeds, then the voxels flooded
     pushes = int(np.count_nonzero(msk)) + int(np.count_nonzero(m))
+    levels = int(levels)
     idx = np.int32 if state.size < 2**31 - 1 else np.int64
-    pool = np.empty((pushes // BLOCK + int(levels) + 2, BLOCK), dtype=idx)
-    _flood(state, pool, m, d, dmax, int(levels))
+    pool = np.empty((pushes // BLOCK + levels + 2, BLOCK), dtype=idx)
+    link = np.full(pool.shape[0], -1, dtype=np.int64)
+    hb = np.full(levels, -1, dtype=np.int64)  # head block and position of each level's queue
+    hp = np.zeros(levels, dtype=np.int64)
+    tb = np.full(levels, -1, dtype=np.int64)  # tail block and its fill
+    tp = np.zeros(levels, dtype=np.int64)
+    used = _seed(state, pool, link, hb, hp, tb, tp, m, d, dmax, levels)
+    # in a few dozen level ranges when progress is reported (the queues persist between them)
+    step = levels if progress is None else max(1, levels // PROGRESS_STEPS)
+    done = 0
+    for cl in range(0, levels, step):
+        used, popped = _drain(state, pool, link, hb, hp, tb, tp, used, cl, min(cl + step, levels))
+        done += popped
+        if progress is not None:
+            progress(min(done, pushes), pushes)
+    if progress is not None:
+        progress(pushes, pushes)
     del pool
     if out is None:
         out = np.empty(m.shape, dtype=np.int32)

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError
+from ..progress import Bar, bars_enabled
 from ..rodtable import RodTable, canonical_axes
 from ..volume import Volume, check_voxel_size
 from .binarise import binarise, measure_noise, midpoint_threshold, sample_voxels
@@ -61,20 +62,29 @@ class SegmentResult:
 
 class _Clock:
     """Times stages; with `verbose`, one line per stage on stderr (and, on big
-    volumes, a "stage ..." line when a stage starts, overwritten on a terminal)."""
+    volumes, a "stage ..." line when a stage starts, overwritten on a terminal).
 
-    def __init__(self, verbose, progress):
+    ``bars`` (None: when stderr is a terminal; True; False) enables the
+    progress bars of :meth:`bar`.
+    """
+
+    def __init__(self, verbose, progress, bars=False):
         self.t = time.perf_counter()
         self.timings = {}
         self.verbose = verbose
         self.progress = progress
         self.big = False
+        self.bars = bars_enabled(bars)
 
     def begin(self, stage):
         if self.verbose and self.big:
             end = "\r" if sys.stderr.isatty() else "\n"
             sys.stderr.write(f"segment: {stage:<10} ...{end}")
             sys.stderr.flush()
+
+    def bar(self, stage, total) -> Bar:
+        """A progress bar for `stage` (drawn only when bars are enabled)."""
+        return Bar(f"segment: {stage:<10}", total, enabled=self.bars)
 
     def lap(self, stage, note=""):
         now = time.perf_counter()
@@ -126,7 +136,7 @@ def _check_options(shape_zyx, vs, *, shape, rod_diameter, rod_length, top_cut, c
 def segment_volume(volume, *, rod_diameter=None, rod_length=None, top_cut=None,
                    container_radius=None, container_center=None, voxel_size=None,
                    shape: str = "cylinder", threshold: str = "midpoint", denoise="auto",
-                   verbose: bool = False, progress=None) -> SegmentResult:
+                   verbose: bool = False, progress=None, bars=False) -> SegmentResult:
     """Reconstruct every rod of a CT volume.
 
     Parameters
@@ -156,6 +166,9 @@ def segment_volume(volume, *, rod_diameter=None, rod_length=None, top_cut=None,
         Print the time and result of every stage on stderr.
     progress : callable, optional
         ``progress(stage, seconds)`` after every stage.
+    bars : bool or None
+        Progress bars on stderr for the long stages (flood, geometry): None
+        when stderr is a terminal, True always, False (default) never.
 
     Returns
     -------
@@ -167,7 +180,7 @@ def segment_volume(volume, *, rod_diameter=None, rod_length=None, top_cut=None,
         Bad input: not 3-D, NaNs, no contrast, a bad voxel size, a top cut above
         the volume, rod hints larger than the container.
     """
-    clock = _Clock(verbose, progress)
+    clock = _Clock(verbose, progress, bars)
     if isinstance(volume, Volume):
         data, vs = volume.data, check_voxel_size(voxel_size if voxel_size is not None else volume.voxel_size)
         where = f"volume {volume.path}" if volume.path is not None else "volume"
@@ -271,14 +284,18 @@ def segment_volume(volume, *, rod_diameter=None, rod_length=None, top_cut=None,
         clock.begin("flood")
         seed_sums = label_sums(markers, n_markers, spacing=vs)
         seeds = moments_from_sums(seed_sums)
-        labels = flood(markers, binary, dist, out=markers)  # the markers are not needed after
+        with clock.bar("flood", 1) as bar:
+            labels = flood(markers, binary, dist, out=markers, progress=bar)  # the markers are not needed after
         del markers
         clock.lap("flood")
         # --- geometry (starting from the markers' axes)
         clock.begin("geometry")
+        bar = clock.bar("geometry", 3)  # geometry, fragments, geometry of the merged rods
         a_full = 0.5 * d_hint if d_hint else a / math.sqrt(max(core_fraction, 1e-6))
         geo = rod_geometry(labels, n_markers, spacing=vs, radius_hint=a_full, shape=shape, init=seeds)
+        bar.update()
         labels, n_merged, absorbed, mapping = absorb_fragments(labels, geo, model, spacing=vs)
+        bar.update()
         if absorbed:
             # moment sums are additive: the merged rods' markers are the sums of theirs
             merged_sums = np.zeros((n_merged, seed_sums.shape[1]))
@@ -286,6 +303,8 @@ def segment_volume(volume, *, rod_diameter=None, rod_length=None, top_cut=None,
             seeds = moments_from_sums(merged_sums)
             n_markers = n_merged
             geo = rod_geometry(labels, n_markers, spacing=vs, radius_hint=a_full, shape=shape, init=seeds)
+        bar.update()
+        bar.close()
         report["fragments_absorbed"] = absorbed
         clock.lap("geometry", f"{absorbed} fragments absorbed" if absorbed else "")
         if cores is None:
