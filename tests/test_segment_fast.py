@@ -55,3 +55,14 @@ def test_smooth_in_slabs_equals_scipy(rng, threads, sigma):
     ref = ndimage.gaussian_filter(data.astype(np.float32), sigma)
     out = smooth(data, sigma, threads=threads)
     assert out.dtype == np.float32 and np.array_equal(out, ref)
+
+
+def test_relabel_is_numpy_lookup(rng):
+    from xraypack.segment.relabel import relabel
+
+    lab = rng.integers(0, 50, size=(9, 11, 13)).astype(np.int32)
+    lut = rng.permutation(50).astype(np.int32)
+    out = relabel(lab, lut)
+    assert out.dtype == np.int32 and np.array_equal(out, lut[lab])
+    with pytest.raises(ValueError, match="outside"):
+        relabel(lab, lut[:10])

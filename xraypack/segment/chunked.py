@@ -60,6 +60,7 @@ from .flood import flood
 from .geometry import RodGeometry, label_sums, moments_from_sums, rod_geometry
 from .markers import CORE_LEVEL, core_markers, estimate_length, estimate_radius
 from .pipeline import CORE_GREY, SegmentResult, _check_hints, _check_options, _Clock, _grey_crops, _to_table
+from .relabel import relabel
 from .repair import RodModel, _shape_stats, absorb_fragments, repair_markers
 from .topcut import apply_top_cut
 
@@ -326,7 +327,7 @@ def _rods(markers, n_cores, dist, binary, grey, shape, c0, c1, e0, p: _Params, i
     if p.labels_path is not None:
         lut = np.zeros(n + 1, dtype=np.int32)
         lut[ids + 1] = (index << RANK_BITS) + np.arange(1, ids.size + 1, dtype=np.int32)
-        staged = lut[labels]
+        staged = relabel(labels, lut)
         ny, nx = shape[1:]
         m = np.memmap(p.labels_path, dtype=np.int32, mode="r+", shape=shape,
                       offset=p.labels_offset + e0 * ny * nx * 4)

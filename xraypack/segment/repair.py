@@ -33,6 +33,7 @@ from scipy.spatial import cKDTree
 from .flood import flood
 from .geometry import label_sums, moments_from_sums
 from .markers import CORE_LEVEL, _FACES
+from .relabel import relabel
 
 __all__ = ["RodModel", "repair_markers"]
 
@@ -292,7 +293,7 @@ def repair_markers(markers, n, distance, model: RodModel, *, spacing, level: flo
     sums[np.flatnonzero(debris)] = 0
     merged_lut = _merge_fragments(total, sums, distance, model, spacing, level, rep)
     # one pass over the volume for both lookups (debris out, merges)
-    markers = merged_lut[lut][markers]
+    markers = relabel(markers, merged_lut[lut])
     rep.markers = int(merged_lut.max())
     return markers, rep.markers, rep
 
@@ -409,4 +410,4 @@ def absorb_fragments(labels, geo, model: RodModel, *, spacing):
     new = np.zeros(n + 1, dtype=np.int32)
     new[keep] = np.arange(1, keep.size + 1, dtype=np.int32)
     mapping = new[target]
-    return mapping[labels], int(keep.size), merged, mapping
+    return relabel(labels, mapping), int(keep.size), merged, mapping

@@ -1,0 +1,54 @@
+"""Label lookup ``lut[labels]`` on a whole volume, in parallel.
+
+NumPy's fancy indexing does it on one core (1.5-2.5 s on the 630 x 630 x 370
+large container, twice per run); :func:`relabel` gives the same array on
+every core.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+__all__ = ["relabel"]
+
+
+@numba.njit(parallel=True, cache=True)
+def _relabel(labels, lut, out, bad):
+    nz, ny, nx = labels.shape
+    n = lut.size
+    for k in numba.prange(nz):
+        for j in range(ny):
+            for i in range(nx):
+                v = labels[k, j, i]
+                if v < 0 or v >= n:
+                    bad[k] = True
+                    out[k, j, i] = 0
+                else:
+                    out[k, j, i] = lut[v]
+
+
+def relabel(labels, lut) -> np.ndarray:
+    """``lut[labels]`` as a new int32 array.
+
+    Parameters
+    ----------
+    labels : (nz, ny, nx) int ndarray
+        Values ``0 .. len(lut) - 1``.
+    lut : (n,) int ndarray
+        New label of every old label.
+
+    Raises
+    ------
+    ValueError
+        If a label is negative or not below ``len(lut)``.
+    """
+    lab = np.ascontiguousarray(labels)
+    if lab.ndim != 3 or lab.dtype.kind not in "iu":
+        return np.asarray(lut, dtype=np.int32)[lab]
+    out = np.empty(lab.shape, dtype=np.int32)
+    bad = np.zeros(max(lab.shape[0], 1), dtype=np.bool_)
+    _relabel(lab, np.ascontiguousarray(lut, dtype=np.int32), out, bad)
+    if bad.any():
+        raise ValueError(f"relabel: labels outside 0 .. {len(lut) - 1}")
+    return out
