@@ -64,5 +64,7 @@ def test_relabel_is_numpy_lookup(rng):
     lut = rng.permutation(50).astype(np.int32)
     out = relabel(lab, lut)
     assert out.dtype == np.int32 and np.array_equal(out, lut[lab])
+    ref, same = lut[lab], lab.copy()
+    assert relabel(same, lut, out=same) is same and np.array_equal(same, ref)  # in place
     with pytest.raises(ValueError, match="outside"):
         relabel(lab, lut[:10])

@@ -28,8 +28,8 @@ def _relabel(labels, lut, out, bad):
                     out[k, j, i] = lut[v]
 
 
-def relabel(labels, lut) -> np.ndarray:
-    """``lut[labels]`` as a new int32 array.
+def relabel(labels, lut, *, out=None) -> np.ndarray:
+    """``lut[labels]`` as an int32 array (new, or `out`).
 
     Parameters
     ----------
@@ -37,6 +37,9 @@ def relabel(labels, lut) -> np.ndarray:
         Values ``0 .. len(lut) - 1``.
     lut : (n,) int ndarray
         New label of every old label.
+    out : (nz, ny, nx) int32 C-contiguous ndarray, optional
+        Where to write the result; may be `labels` itself (each voxel is read
+        before it is written).
 
     Raises
     ------
@@ -46,7 +49,10 @@ def relabel(labels, lut) -> np.ndarray:
     lab = np.ascontiguousarray(labels)
     if lab.ndim != 3 or lab.dtype.kind not in "iu":
         return np.asarray(lut, dtype=np.int32)[lab]
-    out = np.empty(lab.shape, dtype=np.int32)
+    if out is None:
+        out = np.empty(lab.shape, dtype=np.int32)
+    elif out.shape != lab.shape or out.dtype != np.int32 or not out.flags.c_contiguous:
+        raise ValueError(f"relabel: out must be a C-contiguous int32 array of shape {lab.shape}")
     bad = np.zeros(max(lab.shape[0], 1), dtype=np.bool_)
     _relabel(lab, np.ascontiguousarray(lut, dtype=np.int32), out, bad)
     if bad.any():

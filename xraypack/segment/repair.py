@@ -293,7 +293,8 @@ def repair_markers(markers, n, distance, model: RodModel, *, spacing, level: flo
     sums[np.flatnonzero(debris)] = 0
     merged_lut = _merge_fragments(total, sums, distance, model, spacing, level, rep)
     # one pass over the volume for both lookups (debris out, merges)
-    markers = relabel(markers, merged_lut[lut])
+    in_place = markers.dtype == np.int32 and markers.flags.c_contiguous
+    markers = relabel(markers, merged_lut[lut], out=markers if in_place else None)
     rep.markers = int(merged_lut.max())
     return markers, rep.markers, rep
 
