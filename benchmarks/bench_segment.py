@@ -36,12 +36,15 @@ def _segment_child(path, vs, q, shape_model="cylinder"):
     from xraypack.volume import Volume
 
     data = np.load(path, mmap_mode="r")
+    r0 = resource.getrusage(resource.RUSAGE_SELF)
     t0 = time.perf_counter()
     res = segment_volume(Volume(data, (vs,) * 3), shape=shape_model)
     dt = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_SELF)
+    cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2  # GiB (ru_maxrss in KiB)
     res.table.write(str(path) + ".rods.csv")
-    q.put((dt, peak, res.timings))
+    q.put((dt, peak, res.timings, cpu))
 
 
 def run_case(name, table, vs, *, blur=1.5, cnr=4.0, shape=None, seed=0, shape_model="cylinder"):
@@ -67,7 +70,7 @@ def run_case(name, table, vs, *, blur=1.5, cnr=4.0, shape=None, seed=0, shape_mo
     q = ctx.Queue()
     p = ctx.Process(target=_segment_child, args=(str(path), vs, q, shape_model))
     p.start()
-    dt, peak, timings = q.get()
+    dt, peak, timings, cpu = q.get()
     p.join()
     found = read_rod_table(str(path) + ".rods.csv")
     s = match_rods(table, found).summary(vs)
@@ -77,7 +80,7 @@ def run_case(name, table, vs, *, blur=1.5, cnr=4.0, shape=None, seed=0, shape_mo
            "centre_med_vox": s["center_median_vox"], "centre_p95_vox": s["center_p95_vox"],
            "axis_med_deg": s["axis_median_deg"], "axis_p95_deg": s["axis_p95_deg"],
            "length_med_pct": 100 * s["length_median_rel"], "diam_bias_pct": 100 * s["diameter_bias_rel"],
-           "seconds": dt, "peak_GiB": peak, "render_s": render_s,
+           "seconds": dt, "peak_GiB": peak, "render_s": render_s, "cpu_s": cpu,
            "stages": " ".join(f"{k}={v:.2f}" for k, v in timings.items())}
     return row
 
