@@ -68,3 +68,25 @@ def test_relabel_is_numpy_lookup(rng):
     assert relabel(same, lut, out=same) is same and np.array_equal(same, ref)  # in place
     with pytest.raises(ValueError, match="outside"):
         relabel(lab, lut[:10])
+
+
+@pytest.mark.parametrize("where", ["inside", "at a face", "everywhere"])
+def test_distance_on_the_material_box_equals_the_whole_volume(rng, where):
+    import edt
+
+    from xraypack.segment.distance import distance_map
+
+    b = np.zeros((40, 50, 60), dtype=bool)
+    blob = ndimage.gaussian_filter(rng.random((14, 20, 18)), 2) > 0.5
+    if where == "inside":
+        b[10:24, 12:32, 20:38] = blob
+    elif where == "at a face":
+        b[0:14, 30:50, 20:38] = blob  # touches the bottom and the y = max faces
+    else:
+        b[:] = ndimage.gaussian_filter(rng.random(b.shape), 2) > 0.5
+    sp = (0.3, 0.2, 0.25)
+    ref = edt.edt(b.astype(np.uint8), anisotropy=sp, black_border=False).astype(np.float32)
+    got = distance_map(b, sp)
+    assert got.dtype == np.float32 and got.shape == b.shape
+    assert np.array_equal(got, ref) and (got > 0).sum() == b.sum()
+    assert not distance_map(np.zeros((3, 4, 5), bool), sp).any()
