@@ -43,24 +43,24 @@ from __future__ import annotations
 import math
 import mmap
 import os
-import sys
 import tempfile
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
-from scipy import ndimage
 
 from ..errors import InputError
+from ..progress import Bar
 from ..volume import Volume, check_voxel_size
 from .binarise import BinariseReport, _otsu, class_peaks, denoise_decision, measure_noise, \
-    midpoint_threshold, sample_voxels
+    midpoint_threshold, sample_voxels, smooth
 from .container import find_container
 from .distance import distance_map
 from .flood import flood
 from .geometry import RodGeometry, label_sums, moments_from_sums, rod_geometry
 from .markers import CORE_LEVEL, core_markers, estimate_length, estimate_radius
 from .pipeline import CORE_GREY, SegmentResult, _check_hints, _check_options, _Clock, _grey_crops, _to_table
+from .relabel import relabel
 from .repair import RodModel, _shape_stats, absorb_fragments, repair_markers, split_overfull
 from .topcut import apply_top_cut
 
@@ -219,7 +219,7 @@ class _Params:
 
 def _binarise_slab(raw, e0, p: _Params):
     """Binary and core binary of a slab, with the global thresholds (as :func:`.binarise.binarise`)."""
-    work = ndimage.gaussian_filter(raw.astype(np.float32), p.sigma) if p.sigma > 0 else raw
+    work = smooth(raw, p.sigma) if p.sigma > 0 else raw
     if p.method != "hysteresis":
         binary = work > p.threshold
     else:
@@ -247,7 +247,7 @@ def _slab_task(slab, c0, c1, e0, p: _Params, what: tuple, index: int = 0) -> dic
     out = {}
     if "sample" in what:
         # Smoothed grey values on the pipeline's subsample grid, inside this core.
-        work = ndimage.gaussian_filter(raw.astype(np.float32), p.sigma)
+        work = smooth(raw, p.sigma)
         step = _sample_step(p)
         k = np.arange(((c0 + step - 1) // step) * step, c1, step)
         vals = work[k - e0, ::step, ::step]
@@ -293,14 +293,14 @@ def _rods(markers, n_cores, dist, binary, grey, shape, c0, c1, e0, p: _Params, i
     model = RodModel(radius=p.radius, length=p.length, voxel=vmax)
     markers, n, rrep = repair_markers(markers, n_cores, dist, model, spacing=vs, grey=grey)
     seed_sums = label_sums(markers, n, spacing=vs)
-    labels = flood(markers, binary, dist)
+    labels = flood(markers, binary, dist, out=markers)  # the markers are not needed after
     del markers
     geo = rod_geometry(labels, n, spacing=vs, radius_hint=p.a_full, shape=p.shape,
                        init=moments_from_sums(seed_sums))
     again, n_again, _ = split_overfull(labels, geo, dist, model, spacing=vs, grey=grey)
     if again is not None:
         seed_sums = label_sums(again, n_again, spacing=vs)
-        labels, n = flood(again, binary, dist), n_again
+        labels, n = flood(again, binary, dist, out=again), n_again
         del again
         geo = rod_geometry(labels, n, spacing=vs, radius_hint=p.a_full, shape=p.shape,
                            init=moments_from_sums(seed_sums))
@@ -335,7 +335,7 @@ def _rods(markers, n_cores, dist, binary, grey, shape, c0, c1, e0, p: _Params, i
     if p.labels_path is not None:
         lut = np.zeros(n + 1, dtype=np.int32)
         lut[ids + 1] = (index << RANK_BITS) + np.arange(1, ids.size + 1, dtype=np.int32)
-        staged = lut[labels]
+        staged = relabel(labels, lut)
         ny, nx = shape[1:]
         m = np.memmap(p.labels_path, dtype=np.int32, mode="r+", shape=shape,
                       offset=p.labels_offset + e0 * ny * nx * 4)
@@ -358,10 +358,10 @@ def _sample_step(p: _Params) -> int:
 class _Runner:
     """Runs a pass of slab tasks: a plain loop, or Dask tasks on a local cluster."""
 
-    def __init__(self, data, workers, scheduler, verbose):
+    def __init__(self, data, workers, scheduler, bars=False):
         self.data, self.paged = data, _Paged(data)
         self.client = self.cluster = None
-        self.verbose = verbose
+        self.bars = bars
         mk = _memmap_key(data) if isinstance(data, np.ndarray) else None
         self.memmap = mk
         if workers not in (None, 1) or scheduler is not None:
@@ -386,22 +386,26 @@ class _Runner:
         return self.data[e0:e1]
 
     def run(self, layout, p: _Params, what: tuple, label: str):
-        results = []
-        if self.client is None:
-            for i, (c0, c1, e0, e1) in enumerate(layout):
-                slab = self.paged.slab(e0, e1) if self.memmap is None else _MemmapSlab(*self.memmap, e0, e1)
-                results.append(_slab_task(slab, c0, c1, e0, p, what, i))
-                del slab
-                if self.verbose:
-                    sys.stderr.write(f"segment: {label:<10} slab {i + 1}/{len(layout)}\r")
-            if self.verbose:
-                sys.stderr.write("\n")
-            return results
-        import dask
+        results = [None] * len(layout)
+        with Bar(f"segment: {label:<10}", len(layout), enabled=self.bars) as bar:
+            if self.client is None:
+                for i, (c0, c1, e0, e1) in enumerate(layout):
+                    slab = self.paged.slab(e0, e1) if self.memmap is None else _MemmapSlab(*self.memmap, e0, e1)
+                    results[i] = _slab_task(slab, c0, c1, e0, p, what, i)
+                    del slab
+                    bar.update()
+                return results
+            import dask
+            from distributed import as_completed
 
-        tasks = [dask.delayed(_slab_task, pure=False)(self._slab(e0, e1), c0, c1, e0, p, what, i)
-                 for i, (c0, c1, e0, e1) in enumerate(layout)]
-        return list(self.client.compute(tasks, sync=True))
+            tasks = [dask.delayed(_slab_task, pure=False)(self._slab(e0, e1), c0, c1, e0, p, what, i)
+                     for i, (c0, c1, e0, e1) in enumerate(layout)]
+            futures = self.client.compute(tasks)
+            index = {f.key: i for i, f in enumerate(futures)}
+            for f in as_completed(futures):
+                results[index[f.key]] = f.result()
+                bar.update()
+        return results
 
 
 def _layout(nz, chunk_size, overlap):
@@ -449,7 +453,7 @@ def _probe(src, p: _Params, side, halo):
         box.append(slice(b0, b1))
         inner.append(slice(s0 - b0, s1 - b0))
     raw = src[tuple(box)]
-    work = ndimage.gaussian_filter(raw.astype(np.float32), p.sigma) if p.sigma > 0 else raw
+    work = smooth(raw, p.sigma) if p.sigma > 0 else raw
     binary = work > p.threshold
     if p.mask.kind is not None:
         binary &= p.mask[tuple(box)]
@@ -464,7 +468,7 @@ def segment_volume_chunked(volume, *, chunk_size: int | None = None, overlap: in
                            rod_diameter=None, rod_length=None, top_cut=None, container_radius=None,
                            container_center=None, voxel_size=None, shape: str = "cylinder",
                            threshold: str = "midpoint", denoise="auto", verbose: bool = False,
-                           progress=None) -> SegmentResult:
+                           progress=None, bars=False) -> SegmentResult:
     """Reconstruct every rod of a CT volume too large for memory, slab by slab.
 
     Parameters
@@ -492,6 +496,9 @@ def segment_volume_chunked(volume, *, chunk_size: int | None = None, overlap: in
     rod_diameter, rod_length, top_cut, container_radius, container_center, voxel_size, shape, \
 threshold, denoise, verbose, progress
         As in :func:`~xraypack.segment.segment_volume`.
+    bars : bool or None
+        A progress bar per pass over the slabs (None: when stderr is a
+        terminal; True always; False, the default, never).
 
     Returns
     -------
@@ -507,7 +514,7 @@ threshold, denoise, verbose, progress
         As :func:`~xraypack.segment.segment_volume`, and for a bad `chunk_size`,
         `overlap` or `labels` path, or `workers` without Dask.
     """
-    clock = _Clock(verbose, progress)
+    clock = _Clock(verbose, progress, bars)
     if isinstance(volume, Volume):
         data, vs = volume.data, check_voxel_size(voxel_size if voxel_size is not None else volume.voxel_size)
         where = f"volume {volume.path}" if volume.path is not None else "volume"
@@ -540,7 +547,7 @@ threshold, denoise, verbose, progress
             raise InputError(f"labels {labels_path}: folder {labels_path.parent} does not exist")
     report: dict = {"shape": [nz, ny, nx], "voxel_size": list(vs), "rod_shape": shape}
 
-    runner = _Runner(data, workers, scheduler, verbose)
+    runner = _Runner(data, workers, scheduler, clock.bars)
     staged = None
     try:
         src = runner.paged

@@ -38,6 +38,7 @@ from scipy.spatial import cKDTree
 from .flood import flood
 from .geometry import label_sums, moments_from_sums
 from .markers import CORE_LEVEL, _FACES
+from .relabel import relabel
 
 __all__ = ["RodModel", "repair_markers", "split_overfull", "absorb_fragments"]
 
@@ -431,7 +432,8 @@ def repair_markers(markers, n, distance, model: RodModel, *, spacing, level: flo
     sums[np.flatnonzero(debris)] = 0
     merged_lut = _merge_fragments(total, sums, distance, model, spacing, level, rep)
     # one pass over the volume for both lookups (debris out, merges)
-    markers = merged_lut[lut][markers]
+    in_place = markers.dtype == np.int32 and markers.flags.c_contiguous
+    markers = relabel(markers, merged_lut[lut], out=markers if in_place else None)
     rep.markers = int(merged_lut.max())
     return markers, rep.markers, rep
 
@@ -586,7 +588,7 @@ def absorb_fragments(labels, geo, model: RodModel, *, spacing):
     new = np.zeros(n, dtype=np.int32)
     new[keep] = np.arange(1, keep.size + 1, dtype=np.int32)
     mapping = np.concatenate([[0], new[roots]]).astype(np.int32)
-    return mapping[labels], int(keep.size), merged, mapping
+    return relabel(labels, mapping), int(keep.size), merged, mapping
 
 
 def split_overfull(labels, geo, distance, model: RodModel, *, spacing, level: float = CORE_LEVEL, grey=None):
