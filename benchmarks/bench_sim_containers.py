@@ -19,8 +19,10 @@ import time
 from pathlib import Path
 
 OUT = Path(__file__).resolve().parent / "out" / "containers"
-#: N per alpha: the smallest N whose rods fit in the container (L < 2R), then doubling.
-DEFAULT_N = {4.0: [40, 80, 160, 320], 9.0: [80, 160, 320], 16.0: [160, 320]}
+#: N per alpha: four container sizes with L/R + L/H from about 1 (alpha 4) or 1.4
+#: (alpha 9) or 1.6 (alpha 16) down to 0.55, 0.8 and 1.0 (N ~ alpha-dependent / x^3);
+#: the paper's containers reach smaller x, which needs N ~ 10^4 here.
+DEFAULT_N = {4.0: [273, 500, 800, 1600], 9.0: [370, 600, 1024, 2000], 16.0: [500, 800, 1200, 2000]}
 
 
 def main() -> None:
