@@ -68,3 +68,22 @@ def test_a_sliver_joins_the_rod_it_shares_most_faces_with():
     out, m, merged, mapping = absorb_fragments(labels, geo, model, spacing=(VS,) * 3)
     assert m == 3 and mapping[4] == mapping[1]
     assert len({mapping[1], mapping[2], mapping[3]}) == 3
+
+
+def test_repair_reports_progress_to_the_end():
+    # the three touching rods give one joined core at the core level: one split step
+    # plus the merge step, and the last report is complete
+    from xraypack.segment.markers import CORE_LEVEL
+    from xraypack.segment.repair import repair_markers
+
+    t, binary, truth = _scene()
+    dist = distance_map(binary, (VS,) * 3)
+    cores, n = ndimage.label(dist > CORE_LEVEL * D / 2)
+    model = RodModel(radius=D / 2, length=L, voxel=VS)
+    calls = []
+    markers, m, rep = repair_markers(cores.astype(np.int32), n, dist, model, spacing=(VS,) * 3,
+                                     progress=lambda done, total: calls.append((done, total)))
+    assert rep.split >= 1 and m >= 3
+    # one step per joined core tried (at least the ones split) and one for the merge
+    assert calls[-1][0] == calls[-1][1] >= rep.split + 1
+    assert [c[0] for c in calls] == sorted(c[0] for c in calls)

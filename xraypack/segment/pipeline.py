@@ -276,7 +276,9 @@ def segment_volume(volume, *, rod_diameter=None, rod_length=None, top_cut=None,
         model = RodModel(radius=a, length=L, voxel=vmax)
         # --- rod-model repair
         clock.begin("repair")
-        markers, n_markers, rrep = repair_markers(markers, n_cores, dist, model, spacing=vs, grey=grey_crop)
+        with clock.bar("repair", 1) as bar:
+            markers, n_markers, rrep = repair_markers(markers, n_cores, dist, model, spacing=vs, grey=grey_crop,
+                                                      progress=bar)
         report["repair"] = rrep.as_dict()
         clock.lap("repair", f"{rrep.debris} debris, {rrep.split} split into {rrep.pieces}, "
                   f"{rrep.merged} merged -> {n_markers} markers")

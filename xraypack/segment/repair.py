@@ -369,7 +369,7 @@ class RepairReport:
 
 
 def repair_markers(markers, n, distance, model: RodModel, *, spacing, level: float = CORE_LEVEL,
-                   grey=None):
+                   grey=None, progress=None):
     """Debris out, joined cores split, collinear fragments merged.
 
     Parameters
@@ -386,6 +386,9 @@ def repair_markers(markers, n, distance, model: RodModel, *, spacing, level: flo
     grey : callable, optional
         ``grey(slices) -> float32 crop``: grey values smoothed and scaled to
         0 (air) .. 1 (rod) on a crop, for splitting where distance levels fail.
+    progress : callable, optional
+        Called as ``progress(done, total)``: one step per joined core split,
+        and one for the merging of fragments (``done == total`` at the end).
 
     Returns
     -------
@@ -405,9 +408,12 @@ def repair_markers(markers, n, distance, model: RodModel, *, spacing, level: flo
     lut = np.arange(n + 1, dtype=np.int32)
     lut[1:][debris] = 0
     next_label = n + 1
+    steps = int(joined.sum()) + 1
     if joined.any():
         objects = ndimage.find_objects(markers, max_label=n)
-        for i in np.flatnonzero(joined):
+        for step, i in enumerate(np.flatnonzero(joined)):
+            if progress is not None:
+                progress(step, steps)
             sl = objects[i]
             if sl is None:
                 continue
@@ -430,11 +436,15 @@ def repair_markers(markers, n, distance, model: RodModel, *, spacing, level: flo
             sums = label_sums(markers, next_label - 1, spacing=spacing)
     total = next_label - 1
     sums[np.flatnonzero(debris)] = 0
+    if progress is not None:
+        progress(steps - 1, steps)
     merged_lut = _merge_fragments(total, sums, distance, model, spacing, level, rep)
     # one pass over the volume for both lookups (debris out, merges)
     in_place = markers.dtype == np.int32 and markers.flags.c_contiguous
     markers = relabel(markers, merged_lut[lut], out=markers if in_place else None)
     rep.markers = int(merged_lut.max())
+    if progress is not None:
+        progress(steps, steps)
     return markers, rep.markers, rep
 
 
