@@ -275,7 +275,7 @@ def _fit(series, relaxed, phi_lo, phi_hi, phi_bis, e_jam):
     return phi_fit, delta, amp, n_pts, status
 
 
-def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="cg",
+def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="fire",
         progress=None, units="arbitrary", allow_spanning=False, **tolerances) -> JamResult:
     """Jam N frictionless spherocylinders and return the packing.
 
@@ -292,8 +292,8 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="cg",
     seed : int, optional
         Seed of the random start; a run is deterministic for a given seed.
     minimiser : {'cg', 'fire'}, optional
-        Polak-Ribiere+ conjugate gradients (default: the paper's; a Python
-        loop) or FIRE (compiled, 3-12x faster; the CLI's default).
+        FIRE (default: compiled, 3-12x faster) or Polak-Ribiere+ conjugate
+        gradients (the paper's minimiser; a Python loop).
     progress : callable, optional
         Called as ``progress(stage, phi, e_per_n)`` after each relaxation.
     units : str, optional

@@ -49,7 +49,7 @@ class Packing:
     radius: float
     height: float
     seed: int
-    minimiser: str = "cg"
+    minimiser: str = "fire"
 
     @property
     def name(self) -> str:
@@ -105,7 +105,7 @@ def read_spec(path) -> list[Packing]:
     ----------
     path : path-like
         TOML with lists ``alpha``, ``radius``, ``height``, ``seeds`` and ``n``
-        (an integer or a list); optionally ``minimiser`` (``'cg'`` or ``'fire'``).
+        (an integer or a list); optionally ``minimiser`` (``'fire'``, the default, or ``'cg'``).
 
     Returns
     -------
@@ -120,7 +120,7 @@ def read_spec(path) -> list[Packing]:
     radii = _as_list(spec, "radius", where, float)
     heights = _as_list(spec, "height", where, float)
     seeds = _as_list(spec, "seeds", where, int)
-    minimiser = spec.get("minimiser", "cg")
+    minimiser = spec.get("minimiser", "fire")
     if minimiser not in ("cg", "fire"):
         raise InputError(f"{where}: minimiser {minimiser!r} is not 'cg' or 'fire'")
     for key, vals in (("alpha", alphas), ("radius", radii), ("height", heights)):
