@@ -90,3 +90,23 @@ def test_distance_on_the_material_box_equals_the_whole_volume(rng, where):
     assert got.dtype == np.float32 and got.shape == b.shape
     assert np.array_equal(got, ref) and (got > 0).sum() == b.sum()
     assert not distance_map(np.zeros((3, 4, 5), bool), sp).any()
+
+
+@pytest.mark.parametrize("case", ["blobs", "one deep region"])
+def test_distance_slab_by_slab_equals_the_whole_transform(rng, case):
+    # the slab mode (used when a progress bar is drawn) must give scipy's exact
+    # distances; a region deeper than the first halo forces the halo to grow
+    from xraypack.segment.distance import distance_map
+
+    sp = (0.3, 0.2, 0.25)
+    if case == "blobs":
+        b = ndimage.gaussian_filter(rng.random((90, 30, 30)), 2) > 0.5
+    else:
+        b = np.ones((90, 30, 30), dtype=bool)
+        b[0] = False  # the nearest background of the top slices is 89 slices down
+    ref = ndimage.distance_transform_edt(b, sampling=sp).astype(np.float32)
+    calls = []
+    got = distance_map(b, sp, progress=lambda done, total: calls.append((done, total)), slab=16)
+    assert np.allclose(got, ref, rtol=1e-6, atol=0)
+    assert np.array_equal(got, distance_map(b, sp))
+    assert calls[-1] == (6, 6) and [c[0] for c in calls] == list(range(1, 7))

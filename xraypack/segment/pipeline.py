@@ -231,7 +231,8 @@ def segment_volume(volume, *, rod_diameter=None, rod_length=None, top_cut=None,
     clock.begin("distance")
     # The distance map of the core binary (above 3/4 contrast) has deep necks
     # between touching rods; the flood then fills the whole (midpoint) binary.
-    dist = distance_map(core, vs)
+    with clock.bar("distance", 1) as bar:  # slab by slab only when the bar is drawn
+        dist = distance_map(core, vs, progress=bar if bar.enabled else None)
     core_fraction = float(np.count_nonzero(core)) / max(float(np.count_nonzero(binary)), 1.0)
     del core
     clock.lap("distance")
@@ -265,7 +266,9 @@ def segment_volume(volume, *, rod_diameter=None, rod_length=None, top_cut=None,
         # joined) can be far off: split joined cores on the radius alone, and
         # take the length from the pieces.
         rough = RodModel(radius=a, length=L, voxel=vmax, length_known=False)
-        pieces, n_pieces, _ = repair_markers(markers.copy(), n_cores, dist, rough, spacing=vs, grey=grey_crop)
+        with clock.bar("markers", 1) as bar:
+            pieces, n_pieces, _ = repair_markers(markers.copy(), n_cores, dist, rough, spacing=vs,
+                                                 grey=grey_crop, progress=bar)
         _, plen, pwid, _ = _shape_stats(label_sums(pieces, n_pieces, spacing=vs))
         del pieces
         L = estimate_length(plen, pwid, a, CORE_LEVEL, voxel=0.5 * vmax, quantile=85.0)
