@@ -114,13 +114,14 @@ def main():
         phis = np.array([float(r["phi_j"]) for r in sel])
         m = float(phis.mean())
         s = float(phis.std(ddof=1) / math.sqrt(len(phis))) if len(phis) > 1 else float("nan")
-        fits_ok = sum(r["fit_status"] == "ok" for r in sel)
+        fitted = [float(r["delta"]) for r in sel if r["fit_status"].startswith("ok")]
+        fits_ok = len(fitted)
         rows.append([a, n_of[a], len(sel), m, s, m * (a - 1), float(np.mean([float(r["contact_number"]) for r in sel])),
-                     float(np.median([float(r["delta"]) for r in sel])), f"{fits_ok}/{len(sel)}",
+                     float(np.median(fitted)) if fitted else float("nan"), f"{fits_ok}/{len(sel)}",
                      float(np.mean([float(r["L_over_box"]) for r in sel])),
                      float(np.mean([float(r["seconds"]) for r in sel])), LITERATURE.get(a, "")])
     print(machine(), f"minimiser {minimiser}")
-    print(table(rows, ["alpha", "N", "seeds", "phi_J", "stderr", "phi_J (alpha-1)", "z", "median delta",
+    print(table(rows, ["alpha", "N", "seeds", "phi_J", "stderr", "phi_J (alpha-1)", "z", "median delta (fits ok)",
                        "fits ok", "L/box", "s/run", "literature / target"]))
     if not rows:
         return
