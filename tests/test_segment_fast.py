@@ -55,6 +55,11 @@ def test_smooth_in_slabs_equals_scipy(rng, threads, sigma):
     ref = ndimage.gaussian_filter(data.astype(np.float32), sigma)
     out = smooth(data, sigma, threads=threads)
     assert out.dtype == np.float32 and np.array_equal(out, ref)
+    calls = []
+    again = smooth(data, sigma, threads=threads, progress=lambda k, n: calls.append((k, n)))
+    assert np.array_equal(again, ref)
+    n = calls[-1][1]
+    assert calls == [(k, n) for k in range(1, n + 1)] and n == -(-70 // max(16, -(-70 // (4 * threads))))
 
 
 def test_relabel_is_numpy_lookup(rng):

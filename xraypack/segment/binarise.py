@@ -73,7 +73,7 @@ class NoiseEstimate:
         return float(0.5 * special.erfc(margin / math.sqrt(2)))
 
 
-def smooth(data, sigma: float, *, threads: int | None = None) -> np.ndarray:
+def smooth(data, sigma: float, *, threads: int | None = None, progress=None) -> np.ndarray:
     """Gaussian smoothing as float32, in z-slabs on threads.
 
     Bitwise equal to ``ndimage.gaussian_filter(np.asarray(data, np.float32), sigma)``
@@ -88,6 +88,8 @@ def smooth(data, sigma: float, *, threads: int | None = None) -> np.ndarray:
         Standard deviation in voxels.
     threads : int, optional
         Default: the CPUs available to this process.
+    progress : callable, optional
+        Called as ``progress(done, total)`` after each slab (from this thread).
     """
     from concurrent.futures import ThreadPoolExecutor
 
@@ -107,11 +109,15 @@ def smooth(data, sigma: float, *, threads: int | None = None) -> np.ndarray:
 
     starts = range(0, nz, step)
     if threads == 1 or len(starts) == 1:
-        for k0 in starts:
-            one(k0)
+        done = map(one, starts)
+        for k, _ in enumerate(done):
+            if progress is not None:
+                progress(k + 1, len(starts))
     else:
         with ThreadPoolExecutor(threads) as ex:
-            list(ex.map(one, starts))
+            for k, _ in enumerate(ex.map(one, starts)):
+                if progress is not None:
+                    progress(k + 1, len(starts))
     return out
 
 
@@ -252,7 +258,7 @@ def denoise_decision(noise: "NoiseEstimate", denoise="auto", core_level: float |
 
 
 def binarise(data, mask=None, *, method: str = "midpoint", denoise="auto", where: str = "volume",
-             core_level: float | None = None):
+             core_level: float | None = None, progress=None):
     """Rod material as a boolean volume.
 
     Parameters
@@ -276,6 +282,9 @@ def binarise(data, mask=None, *, method: str = "midpoint", denoise="auto", where
         (material - air)`` (class peaks). Blur fills the wedge between touching
         rods to about half contrast; a higher level leaves the wedge out, so
         that the distance map of the core binary has deep necks between rods.
+    progress : callable, optional
+        Called as ``progress(done, total)``: per slab of the smoothing (when
+        there is one), then once when the thresholds are applied.
 
     Returns
     -------
@@ -288,7 +297,7 @@ def binarise(data, mask=None, *, method: str = "midpoint", denoise="auto", where
     noise = measure_noise(data, mask, where=where)
     sigma, decision = denoise_decision(noise, denoise, core_level)
     if sigma > 0:
-        work = smooth(data, sigma)
+        work = smooth(data, sigma, progress=None if progress is None else lambda k, n: progress(k, n + 1))
         values = sample_voxels(work, mask)
         thr = _otsu(values)
     else:
@@ -311,6 +320,8 @@ def binarise(data, mask=None, *, method: str = "midpoint", denoise="auto", where
         binary &= mask
     if not binary.any():
         raise InputError(f"{where}: no voxel is above the threshold {thr:g} inside the container")
+    if progress is not None:
+        progress(1, 1)
     rep = BinariseReport(threshold=thr, method=method, noise_sigma=noise.sigma,
                          contrast=noise.contrast, cnr=noise.cnr, denoise_sigma=sigma, decision=decision,
                          peaks=(float(peaks[0]), float(peaks[1])))

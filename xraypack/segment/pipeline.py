@@ -222,8 +222,9 @@ def segment_volume(volume, *, rod_diameter=None, rod_length=None, top_cut=None,
 
     # --- binarise
     clock.begin("binarise")
-    binary, core, brep = binarise(data, None if mask is None else np.asarray(mask), method=threshold,
-                                  denoise=denoise, where=where, core_level=CORE_GREY)
+    with clock.bar("binarise", 1) as bar:
+        binary, core, brep = binarise(data, None if mask is None else np.asarray(mask), method=threshold,
+                                      denoise=denoise, where=where, core_level=CORE_GREY, progress=bar)
     report["binarise"] = brep.as_dict()
     clock.lap("binarise", brep.decision)
 
