@@ -183,17 +183,22 @@ def test_top_cut_in_the_pipeline_matches_the_exact_rule():
 JAMMED = __import__("pathlib").Path(__file__).parent / "data" / "jammed_alpha8_150.csv"
 
 
-def test_jammed_packing_at_16_voxels_per_diameter_meets_the_targets():
+def _jammed_round_trip(voxels_per_diameter):
+    """Match summary of the jammed packing scanned (blur 1.5, CNR 4) and segmented."""
     from test_segment_scenes import ct as scan
 
     from xraypack.rodtable import read_rod_table
 
     t = read_rod_table(JAMMED)
-    vs = t.diameters[0] / 16
+    vs = t.diameters[0] / voxels_per_diameter
     n = int(np.ceil(2 * t.container_radius / vs)) + 4
     frac = render_volume(t, voxel_size=vs, shape=(int(np.ceil(t.container_height / vs)), n, n)).data
     res = segment_volume(Volume(scan(frac), (vs,) * 3), shape="spherocylinder")
-    s = match_rods(t, res.table).summary(vs)
+    return match_rods(t, res.table).summary(vs)
+
+
+def test_jammed_packing_at_16_voxels_per_diameter_meets_the_targets():
+    s = _jammed_round_trip(16)
     # the issue's targets (blur 1.5 voxels, CNR 4)
     assert s["recall"] >= 0.99 and s["precision"] >= 0.99, s
     assert s["center_median_vox"] <= 0.3 and s["center_p95_vox"] <= 1.0, s
@@ -205,16 +210,7 @@ def test_jammed_packing_at_8_voxels_per_diameter_meets_the_targets():
     # The issue's 8-voxel-per-diameter target (recall and precision >= 0.97) with its
     # blur of 1.5 voxels and CNR 4: the blur fills the contacts, joining the cores of
     # touching rods; the repair must split them (and the labels that still hold two rods).
-    from test_segment_scenes import ct as scan
-
-    from xraypack.rodtable import read_rod_table
-
-    t = read_rod_table(JAMMED)
-    vs = t.diameters[0] / 8
-    n = int(np.ceil(2 * t.container_radius / vs)) + 4
-    frac = render_volume(t, voxel_size=vs, shape=(int(np.ceil(t.container_height / vs)), n, n)).data
-    res = segment_volume(Volume(scan(frac), (vs,) * 3), shape="spherocylinder")
-    s = match_rods(t, res.table).summary(vs)
+    s = _jammed_round_trip(8)
     assert s["recall"] >= 0.97 and s["precision"] >= 0.97, s
     assert s["center_median_vox"] <= 0.5 and s["axis_median_deg"] <= 1.0 and s["length_median_rel"] <= 0.03, s
 
