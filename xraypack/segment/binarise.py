@@ -257,6 +257,19 @@ def denoise_decision(noise: "NoiseEstimate", denoise="auto", core_level: float |
     return sigma, decision
 
 
+def threshold_from_sample(values, otsu: float, noise: "NoiseEstimate", sigma: float, method: str):
+    """The threshold of `method` and the two class peaks, from a grey-value sample.
+
+    `otsu` is Otsu's threshold of `values`; `sigma` the smoothing (voxels, 0 for
+    none) the sample went through, which leaves ``noise.sigma`` reduced as white
+    noise through a Gaussian. Returns ``(threshold, (air_peak, rod_peak))``.
+    """
+    noise_left = noise.sigma / ((4 * math.pi) ** 0.75 * sigma**1.5) if sigma > 0 else noise.sigma
+    peaks = class_peaks(values, otsu, noise_left)
+    thr = otsu if method == "otsu" else 0.5 * (peaks[0] + peaks[1])
+    return thr, peaks
+
+
 def binarise(data, mask=None, *, method: str = "midpoint", denoise="auto", where: str = "volume",
              core_level: float | None = None, progress=None):
     """Rod material as a boolean volume.
@@ -304,11 +317,7 @@ def binarise(data, mask=None, *, method: str = "midpoint", denoise="auto", where
         work = data
         values = sample_voxels(work, mask)
         thr = noise.threshold
-    # noise left after smoothing (white noise through a Gaussian of sigma voxels)
-    noise_left = noise.sigma / ((4 * math.pi) ** 0.75 * sigma**1.5) if sigma > 0 else noise.sigma
-    peaks = class_peaks(values, thr, noise_left)
-    if method != "otsu":
-        thr = 0.5 * (peaks[0] + peaks[1])
+    thr, peaks = threshold_from_sample(values, thr, noise, sigma, method)
     if method != "hysteresis":
         binary = np.asarray(work > thr)
     else:

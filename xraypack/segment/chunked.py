@@ -52,8 +52,8 @@ import numpy as np
 from ..errors import InputError
 from ..progress import Bar
 from ..volume import Volume, check_voxel_size
-from .binarise import BinariseReport, _otsu, class_peaks, denoise_decision, measure_noise, \
-    midpoint_threshold, sample_voxels, smooth
+from .binarise import BinariseReport, _otsu, denoise_decision, measure_noise, midpoint_threshold, \
+    sample_voxels, smooth, threshold_from_sample
 from .container import find_container
 from .distance import distance_map
 from .flood import flood
@@ -432,10 +432,7 @@ def _global_threshold(src, mask, method, denoise, where, run_sample):
     else:
         values = sample_voxels(src, mask)
         thr = noise.threshold
-    noise_left = noise.sigma / ((4 * math.pi) ** 0.75 * sigma**1.5) if sigma > 0 else noise.sigma
-    peaks = class_peaks(values, thr, noise_left)
-    if method != "otsu":
-        thr = 0.5 * (peaks[0] + peaks[1])
+    thr, peaks = threshold_from_sample(values, thr, noise, sigma, method)
     rep = BinariseReport(threshold=thr, method=method, noise_sigma=noise.sigma, contrast=noise.contrast,
                          cnr=noise.cnr, denoise_sigma=sigma, decision=decision,
                          peaks=(float(peaks[0]), float(peaks[1])))
