@@ -26,7 +26,10 @@ import numpy as np
 from bench_sim_common import LITERATURE, OUT, ROOT, box_for, machine, table
 
 DEFAULT_N = {1.0: 1024, 1.25: 1024, 1.5: 1024, 2.0: 1024, 4.0: 1024, 8.0: 1024, 16.0: 1024, 32.0: 2048}
-RUNS = ROOT / "benchmarks" / "results" / "phi_alpha_runs.csv"
+# one file of runs per protocol version (sim.protocol.PROTOCOL): runs of
+# different protocols are never averaged together
+PROTOCOL = 3
+RUNS = ROOT / "benchmarks" / "results" / f"phi_alpha_runs_v{PROTOCOL}.csv"
 FIELDS = ["alpha", "n", "seed", "phi_j", "phi_j_bisection", "phi_j_fit", "fit_status", "delta",
           "contact_number", "L_over_box", "seconds", "iterations", "minimiser"]
 
@@ -37,6 +40,8 @@ def one_run(alpha: float, n: int, seed: int, minimiser: str) -> dict:
 
     r = sim.jam(alpha, n, box=box_for(n, alpha), seed=seed, minimiser=minimiser)
     m = r.table.meta
+    if m["protocol"] != PROTOCOL:
+        raise RuntimeError(f"sim protocol {m['protocol']} is not the benchmark's {PROTOCOL}")
     return dict(alpha=alpha, n=n, seed=seed, phi_j=r.phi_j, phi_j_bisection=r.phi_j_bisection,
                 phi_j_fit=m["phi_j_fit"], fit_status=m["fit_status"].split(":")[0], delta=r.delta,
                 contact_number=m["contact_number"], L_over_box=m["L_over_box"], seconds=r.seconds,
@@ -120,7 +125,7 @@ def main():
                      float(np.median(fitted)) if fitted else float("nan"), f"{fits_ok}/{len(sel)}",
                      float(np.mean([float(r["L_over_box"]) for r in sel])),
                      float(np.mean([float(r["seconds"]) for r in sel])), LITERATURE.get(a, "")])
-    print(machine(), f"minimiser {minimiser}")
+    print(machine(), f"minimiser {minimiser}, protocol v{PROTOCOL}")
     print(table(rows, ["alpha", "N", "seeds", "phi_J", "stderr", "phi_J (alpha-1)", "z", "median delta (fits ok)",
                        "fits ok", "L/box", "s/run", "literature / target"]))
     if not rows:

@@ -163,8 +163,12 @@ def _check_list(x, u, h, sigma, skin_fraction, periodic, lo, ext, pi, pj, shift,
 @njit(cache=True)
 def fire_loop(x, u, h, sigma, length, sphere, rot, walls, R, H, periodic, lo, ext, skin_fraction,
               pi, pj, shift, npairs, ref_x, ref_u, ref_h, ref_sigma,
-              e_stop, e_rel, f_rel, f_abs, e_limit, max_iter, jam_test, dt0, dt_max):
+              e_stop, e_rel, f_rel, f_abs, e_limit, max_iter, jam_test, dt0, dt_max, extend=0):
     """FIRE from (`x`, `u`) in place; see :func:`sim.minimise.fire`.
+
+    At ``max_iter`` a run whose energy fell by more than half over the last
+    ``max_iter / 4`` iterations goes on, checked again every ``max_iter / 4``
+    iterations, up to ``extend * max_iter`` more (:func:`sim.minimise.minimise`).
 
     The neighbour list (`pi`, `pj`, `shift`, `npairs`, built at `ref_x`,
     `ref_u`, `ref_h`, `ref_sigma`) is checked at every evaluation and rebuilt
@@ -183,7 +187,9 @@ def fire_loop(x, u, h, sigma, length, sphere, rot, walls, R, H, periodic, lo, ex
     vx = np.zeros((n, 3))
     vq = np.zeros((n, 3))
     contacts = np.zeros(n, dtype=np.int64)
-    hist = np.empty(max_iter + 1)
+    total = max_iter * (1 + extend)
+    piece = max(max_iter // 4, 1)
+    hist = np.empty(total + 1)
     k = 0
     evals = 0
     builds = 0
@@ -200,7 +206,10 @@ def fire_loop(x, u, h, sigma, length, sphere, rot, walls, R, H, periodic, lo, ex
     status = 4
     it = 0
     e_old = e
-    for it in range(1, max_iter + 1):
+    for it in range(1, total + 1):
+        if it > max_iter and (it - 1 - max_iter) % piece == 0 and k > piece and e > 0.5 * hist[k - 1 - piece]:
+            it -= 1  # out of time and levelling off: stop here (max_iter)
+            break
         if e / n < e_stop or e == 0.0:
             status = 0
             break

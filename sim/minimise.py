@@ -29,7 +29,7 @@ bisects across kinks and compares energies only to their rounding level.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -316,7 +316,8 @@ def cg(scene, x, u, tol: Tolerances | None = None, *, max_step=None, callback=No
     return MinResult(x, u, e, it, scene.evaluations - ev0, status)
 
 
-def fire(scene, x, u, tol: Tolerances | None = None, *, dt0=None, dt_max=None, callback=None) -> MinResult:
+def fire(scene, x, u, tol: Tolerances | None = None, *, dt0=None, dt_max=None, callback=None,
+         extend=0) -> MinResult:
     """Minimise with FIRE (Bitzek et al. 2006, with the FIRE 2.0 half-step back).
 
     Unit masses for the centres and the tip displacements; time in units of
@@ -325,6 +326,8 @@ def fire(scene, x, u, tol: Tolerances | None = None, *, dt0=None, dt_max=None, c
     with a `callback` it runs in Python (:func:`fire_py`, the same algorithm).
     """
     if callback is not None:
+        if extend:
+            raise ValueError("fire: extend runs only in the compiled loop (no callback)")
         return fire_py(scene, x, u, tol, dt0=dt0, dt_max=dt_max, callback=callback)
     tol = tol or Tolerances()
     x = x.copy()
@@ -340,7 +343,7 @@ def fire(scene, x, u, tol: Tolerances | None = None, *, dt0=None, dt_max=None, c
         scene.radius, scene.height, nl.periodic, nl.lo, nl.ext, nl.skin_fraction,
         nl.pi, nl.pj, nl.shift, nl.npairs, x0, u0, h0, s0,
         tol.e_stop, tol.e_rel, tol.f_rel, tol.f_abs, tol.e_limit, int(tol.max_iter), tol.jam_test,
-        dt, dt_max)
+        dt, dt_max, int(extend))
     nl.adopt(pi, pj, sh, m, x0, u0, h0, s0, builds)
     scene.evaluations += ev
     return MinResult(x, u, e, it, ev, STATUS[status])
@@ -425,13 +428,44 @@ def fire_py(scene, x, u, tol: Tolerances | None = None, *, dt0=None, dt_max=None
     return MinResult(x, u, e, it, scene.evaluations - ev0, status)
 
 
-def minimise(scene, x, u, tol=None, method="cg", **kw) -> MinResult:
-    """Minimise with ``method`` 'cg' or 'fire'."""
+def _run(scene, x, u, tol, method, kw) -> MinResult:
     if method == "cg":
         return cg(scene, x, u, tol, **kw)
     if method == "fire":
         return fire(scene, x, u, tol, **kw)
     raise ValueError(f"minimiser: unknown method {method!r} (expected 'cg' or 'fire')")
+
+
+def minimise(scene, x, u, tol=None, method="cg", *, extend=0, **kw) -> MinResult:
+    """Minimise with ``method`` 'cg' or 'fire'.
+
+    With ``extend > 0``, a run that stops on ``max_iter`` while its energy is
+    still falling goes on in pieces of ``max_iter / 4`` iterations, as long
+    as each piece more than halves the energy, up to ``extend`` times
+    ``max_iter`` more iterations (FIRE: inside the compiled loop, without a
+    restart; CG: restarted for each piece): an unjammed state next to jamming can take
+    10^5 iterations to lose its last overlaps, and must not look jammed for
+    want of time, while a jammed one levels off. ``iterations`` and
+    ``evaluations`` of the result count every piece.
+    """
+    tol = tol or Tolerances()
+    if method == "fire" and kw.get("callback") is None:
+        return fire(scene, x, u, tol, extend=extend, **kw)  # extended inside the loop
+    res = _run(scene, x, u, tol, method, kw)
+    budget = int(extend) * tol.max_iter
+    piece = replace(tol, max_iter=max(tol.max_iter // 4, 1))
+    its, evs = res.iterations, res.evaluations
+    while res.status == "max_iter" and budget > 0 and res.energy > 0:
+        e_before = res.energy
+        res = _run(scene, res.x, res.u, piece, method, kw)
+        budget -= res.iterations
+        its += res.iterations
+        evs += res.evaluations
+        if res.status == "max_iter" and res.energy > 0.5 * e_before:
+            break
+    res.iterations, res.evaluations = its, evs
+    return res
+
 
 WEAK_WOLFE = True
 

@@ -45,7 +45,11 @@ from .energy import pair_distances
 from .minimise import MinResult, Tolerances, minimise
 from .scene import Scene
 
-__all__ = ["jam", "JamResult", "Options", "phi_estimate"]
+__all__ = ["jam", "JamResult", "Options", "phi_estimate", "PROTOCOL"]
+# Version of the protocol, written to the table (``protocol``): 3 carries
+# relaxations on past max_iter while their energy still halves (``extend``)
+# and brackets again up to ``attempts`` times.
+PROTOCOL = 3
 _DEBUG = bool(os.environ.get("SIM_DEBUG"))
 # relative distance outside the bracket within which the fitted phi_J is
 # still taken (the fit's own accuracy, measured ~1e-5)
@@ -86,6 +90,15 @@ class Options:
         Relative over-compressions ``eps`` of the fitted series.
     e_rel, f_rel, f_abs, max_iter :
         Stopping rules of each minimisation (:class:`sim.minimise.Tolerances`).
+    extend : int
+        A relaxation that stops on ``max_iter`` while its energy is still
+        falling (by more than half over the last ``max_iter / 4``
+        iterations) is continued, up to ``extend`` more times ``max_iter``:
+        close to jamming an unjammed state can take ~10^5 iterations to lose
+        its last overlaps, and must not be judged jammed for want of time.
+    attempts : int
+        Times the protocol grows on and brackets again when a state of the
+        check series comes unjammed (the jammed end was slowly relaxing).
     skin : float
         Neighbour-list skin as a fraction of the diameter.
     kernel : {'auto', 'segment'}
@@ -103,6 +116,8 @@ class Options:
     f_rel: float = 1e-5
     f_abs: float = 1e-15
     max_iter: int = 20000
+    extend: int = 9
+    attempts: int = 8
     skin: float = 0.3
     kernel: str = "auto"
 
@@ -119,6 +134,10 @@ class Options:
                 raise InputError(f"jam: {name} must be a positive number, got {v!r}")
         if not (isinstance(opt.max_iter, (int, np.integer)) and opt.max_iter >= 1):
             raise InputError(f"jam: max_iter must be a positive integer, got {opt.max_iter!r}")
+        for name in ("extend", "attempts"):
+            v = getattr(opt, name)
+            if isinstance(v, bool) or not (isinstance(v, (int, np.integer)) and v >= 0):
+                raise InputError(f"jam: {name} must be a non-negative integer, got {v!r}")
         if opt.phi_start is not None and not (math.isfinite(opt.phi_start) and opt.phi_start > 0):
             raise InputError(f"jam: phi_start must be a positive number, got {opt.phi_start!r}")
         comp = tuple(float(c) for c in opt.compress)
@@ -332,7 +351,7 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="fire
     def relax(state_x, state_u, phi, tol, stage) -> MinResult:
         scene.set_phi(phi)
         check_box()
-        res = minimise(scene, state_x, state_u, tol, method=minimiser)
+        res = minimise(scene, state_x, state_u, tol, method=minimiser, extend=opt.extend)
         counts["iterations"] += res.iterations
         counts["minimisations"] += 1
         if not math.isfinite(res.energy):
@@ -376,7 +395,7 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="fire
         return np.array(points), relaxed, res
 
     coarse = max(opt.phi_tol, opt.coarse_tol)
-    for _attempt in range(4):
+    for _attempt in range(opt.attempts + 1):
         # -- 2a. coarse bisection, each trial relaxed from the unjammed end
         t0 = time.perf_counter()
         while hi.phi - lo.phi > coarse * lo.phi:
@@ -453,7 +472,7 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="fire
     z_pairs, z_all = _contact_numbers(scene, out)
     meta = dict(table.meta)
     meta.update(
-        alpha=float(scene.alpha), n=int(scene.n), seed=seed, minimiser=minimiser,
+        alpha=float(scene.alpha), n=int(scene.n), seed=seed, minimiser=minimiser, protocol=PROTOCOL,
         phi=table.packing_fraction(), phi_j=phi_j, phi_j_bisection=phi_bis, phi_j_fit=phi_fit,
         fit_status=fit_status, fit_points=jammed_points, delta=delta,
         energy_amplitude=amp, e_per_n=out.e_per_n, L=scene.length,

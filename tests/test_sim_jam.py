@@ -204,6 +204,8 @@ def test_alpha_64_rods():
     (dict(alpha=2.0, n=4, box=5.0, minimiser="bfgs"), "minimiser"),
     (dict(alpha=2.0, n=4, box=5.0, tolerance=1), "unknown option"),
     (dict(alpha=2.0, n=4, box=5.0, phi_tol=-1.0), "phi_tol"),
+    (dict(alpha=2.0, n=4, box=5.0, extend=-1), "extend"),
+    (dict(alpha=2.0, n=4, box=5.0, attempts=1.5), "attempts"),
     (dict(alpha=8.0, n=10, radius=1.0, height=1.0), "cannot fit"),
     (dict(alpha=32.0, n=20, box=5.0), "box"),
 ])

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sim.minimise import Tolerances, fire, fire_py
+from sim.minimise import Tolerances, fire, fire_py, minimise
 from sim.protocol import _initial_state
 from sim.scene import Scene
 
@@ -62,3 +62,31 @@ def test_compiled_fire_is_deterministic():
     np.testing.assert_array_equal(a.x, b.x)
     np.testing.assert_array_equal(a.u, b.u)
     assert a.energy == b.energy and a.iterations == b.iterations
+
+
+def test_extend_carries_an_unjammed_relaxation_to_zero():
+    # periodic rods at phi 0.2 relax to zero in ~300 iterations; 74 are not enough
+    sc, x, u = _start(64, 16.0, 0.2, 2, box=12.0)
+    tol = Tolerances(max_iter=74, jam_test=False)
+    short = minimise(sc, x, u, tol, method="fire")
+    full = minimise(sc, x, u, Tolerances(max_iter=20000, jam_test=False), method="fire")
+    longer = minimise(sc, x, u, tol, method="fire", extend=50)
+    assert short.status == "max_iter" and short.e_per_n > 1e-6
+    assert full.status == "zero"
+    # the extended run is the full one, carried on past max_iter without a restart
+    assert longer.status == "zero" and longer.iterations == full.iterations
+    cg_longer = minimise(sc, x, u, Tolerances(max_iter=400, jam_test=False), method="cg", extend=50)
+    assert cg_longer.e_per_n < 1e-16
+
+
+def test_extend_stops_where_a_jammed_energy_levels_off():
+    # rods against the walls at phi 0.6: a finite minimum; the energy stops halving
+    sc, x, u = _start(12, 4.0, 0.6, 1, radius=1.2, height=2.4)
+    tol = Tolerances(max_iter=400, e_rel=0.0, f_rel=0.0, f_abs=0.0, jam_test=False)
+    ref = minimise(sc, x, u, Tolerances(max_iter=20000), method="fire")
+    short = minimise(sc, x, u, tol, method="fire")
+    got = minimise(sc, x, u, tol, method="fire", extend=1000)
+    assert ref.e_per_n > 1e-6 and short.status == "max_iter"
+    # the last 100 iterations before max_iter did not halve E: stopped there, no further
+    assert got.status == "max_iter" and got.iterations == 400 and got.energy == short.energy
+    assert got.energy == pytest.approx(ref.energy, rel=0.1)  # levelling off near the minimum
