@@ -20,7 +20,7 @@ from numba import njit
 from .energy import rod_energy, sphere_energy
 from .neighbours import build_pairs, max_tip_displacement
 
-__all__ = ["STATUS", "fire_loop"]
+__all__ = ["STATUS", "fire_loop", "cg_loop"]
 
 STATUS = ("zero", "converged", "stalled", "jammed", "max_iter")
 _EPS = np.finfo(np.float64).eps
@@ -289,3 +289,275 @@ def fire_loop(x, u, h, sigma, length, sphere, rot, walls, R, H, periodic, lo, ex
             status = stop
             break
     return status, it, evals, e, builds, pi, pj, shift, npairs, ref_h, ref_sigma
+
+
+# ---------------------------------------------------------------- CG
+@njit(cache=True)
+def _probe(a, x0, u0, px, pq, h, sigma, sphere, rot, walls, R, H, periodic, lo, ext, skin_fraction,
+           pi, pj, shift, npairs, ref_x, ref_u, ref_h, ref_sigma, xt, ut, gx, gq, contacts):
+    """E and dE/da at ``x0 + a px`` (axes retracted along `pq`), into (`xt`, `ut`, `gx`, `gq`).
+
+    As :meth:`sim.minimise._Line.at`; returns ``(e, d, list..., rebuilt)``.
+    """
+    n = x0.shape[0]
+    for i in range(n):
+        for c in range(3):
+            xt[i, c] = x0[i, c] + a * px[i, c]
+    dq = 0.0
+    if rot:
+        f = a / h
+        for i in range(n):
+            vx = u0[i, 0] + f * pq[i, 0]
+            vy = u0[i, 1] + f * pq[i, 1]
+            vz = u0[i, 2] + f * pq[i, 2]
+            nrm = math.sqrt(vx * vx + vy * vy + vz * vz)
+            ut[i, 0] = vx / nrm
+            ut[i, 1] = vy / nrm
+            ut[i, 2] = vz / nrm
+    else:
+        ut[:] = u0
+    pi, pj, shift, npairs, ref_h, ref_sigma, b = _check_list(
+        xt, ut, h, sigma, skin_fraction, periodic, lo, ext, pi, pj, shift, npairs, ref_x, ref_u, ref_h, ref_sigma)
+    e = _energy(xt, ut, h, sigma, sphere, walls, R, H, pi, pj, shift, npairs, gx, gq, contacts)
+    d = _dot(gx, px)
+    if rot:
+        f = a / h
+        for i in range(n):
+            vx = u0[i, 0] + f * pq[i, 0]
+            vy = u0[i, 1] + f * pq[i, 1]
+            vz = u0[i, 2] + f * pq[i, 2]
+            nrm = math.sqrt(vx * vx + vy * vy + vz * vz)
+            dq += (gq[i, 0] * pq[i, 0] + gq[i, 1] * pq[i, 1] + gq[i, 2] * pq[i, 2]) / nrm
+    return e + 0.0, d + dq, pi, pj, shift, npairs, ref_h, ref_sigma, b
+
+
+@njit(cache=True)
+def cg_loop(x, u, h, sigma, length, sphere, rot, walls, R, H, periodic, lo, ext, skin_fraction,
+            pi, pj, shift, npairs, ref_x, ref_u, ref_h, ref_sigma,
+            e_stop, e_rel, f_rel, f_abs, e_limit, max_iter, jam_test, max_step, extend=0):
+    """Polak-Ribiere+ CG from (`x`, `u`); the arithmetic of :func:`sim.minimise.cg_py`.
+
+    The line search is :func:`sim.minimise._line_search` (weak Wolfe, secant
+    with bisection across kinks, energies compared to their rounding).
+    Returns ``(status, iterations, evaluations, E, builds, x, u, list...)``
+    (`x`, `u` are new arrays).
+    """
+    n = x.shape[0]
+    c1, c2, max_eval = 1e-4, 0.1, 40
+    gx = np.zeros((n, 3))
+    gq = np.zeros((n, 3))
+    xt = np.empty((n, 3))
+    ut = np.empty((n, 3))
+    gxt = np.zeros((n, 3))
+    gqt = np.zeros((n, 3))
+    xb = np.empty((n, 3))
+    ub = np.empty((n, 3))
+    gxb = np.zeros((n, 3))
+    gqb = np.zeros((n, 3))
+    contacts = np.zeros(n, dtype=np.int64)
+    total = max_iter * (1 + extend)
+    piece = max(max_iter // 4, 1)
+    hist = np.empty(total + 1)
+    k = 0
+    evals = 0
+    builds = 0
+    x = x.copy()
+    u = u.copy()
+    pi, pj, shift, npairs, ref_h, ref_sigma, b = _check_list(
+        x, u, h, sigma, skin_fraction, periodic, lo, ext, pi, pj, shift, npairs, ref_x, ref_u, ref_h, ref_sigma)
+    builds += b
+    e = _energy(x, u, h, sigma, sphere, walls, R, H, pi, pj, shift, npairs, gx, gq, contacts)
+    evals += 1
+    px = -gx
+    pq = -gq
+    g2 = _dot(gx, gx)
+    if rot:
+        g2 += _dot(gq, gq)
+    have_prev = False
+    a_prev = 0.0
+    d_prev = 0.0
+    status = 4
+    fails = 0
+    it = 0
+    for it in range(1, total + 1):
+        if it > max_iter and (it - 1 - max_iter) % piece == 0 and k > piece and e > 0.5 * hist[k - 1 - piece]:
+            it -= 1
+            break
+        if e / n < e_stop or e == 0.0:
+            status = 0
+            break
+        d0 = _dot(gx, px)
+        if rot:
+            d0 += _dot(gq, pq)
+        if d0 >= 0.0:  # not a descent direction: restart
+            px[:] = -gx
+            if rot:
+                pq[:] = -gq
+            d0 = -g2
+        pmax = _max_row_norm(px)
+        if rot:
+            pmax = max(pmax, _max_row_norm(pq))
+        if pmax == 0.0:
+            status = 1
+            break
+        a_max = max_step / pmax
+        if not have_prev:
+            a1 = min(a_max, 0.1 * sigma / pmax)
+        elif d0 != 0:
+            a1 = min(a_max, a_prev * d_prev / d0)
+        else:
+            a1 = a_max
+        noise = _noise(x, gx, gq, rot, length, h) + 1e-14 * e
+
+        # ---- line search (sim.minimise._line_search)
+        e0 = e
+        have_best = False
+        best_e = 0.0
+        best_a = 0.0
+        found = 0  # 0 none, 1 the last probe, 2 the best probe
+        res_e = 0.0
+        res_a = 0.0
+        a_lo, e_lo, d_lo = 0.0, e0, d0
+        a = min(a1, a_max)
+        zoom = False
+        z_lo = z_elo = z_dlo = z_hi = z_ehi = z_dhi = 0.0
+        budget = 0
+        for i in range(max_eval):
+            et, dt_, pi, pj, shift, npairs, ref_h, ref_sigma, b = _probe(
+                a, x, u, px, pq, h, sigma, sphere, rot, walls, R, H, periodic, lo, ext, skin_fraction,
+                pi, pj, shift, npairs, ref_x, ref_u, ref_h, ref_sigma, xt, ut, gxt, gqt, contacts)
+            builds += b
+            evals += 1
+            if et <= e0 + noise and (not have_best or et < best_e):
+                have_best, best_e, best_a = True, et, a
+                xb[:] = xt
+                ub[:] = ut
+                gxb[:] = gxt
+                gqb[:] = gqt
+            if et > e0 + c1 * a * d0 + noise or (i > 0 and et > e_lo + noise):
+                zoom = True
+                z_lo, z_elo, z_dlo, z_hi, z_ehi, z_dhi = a_lo, e_lo, d_lo, a, et, dt_
+                budget = max_eval - i
+                break
+            if dt_ >= c2 * d0:
+                found, res_e, res_a = 1, et, a
+                break
+            if dt_ >= 0:
+                zoom = True
+                z_lo, z_elo, z_dlo, z_hi, z_ehi, z_dhi = a, et, dt_, a_lo, e_lo, d_lo
+                budget = max_eval - i
+                break
+            if a >= a_max:
+                found, res_e, res_a = 1, et, a
+                break
+            grow = a / (a - a_lo) * d_lo / (d_lo - dt_) if dt_ > d_lo else 100.0
+            a_lo, e_lo, d_lo = a, et, dt_
+            a = min(a * min(max(grow, 2.0), 100.0), a_max)
+        if zoom:
+            w2 = abs(z_hi - z_lo)
+            w1 = w2
+            for _ in range(budget):
+                width = z_hi - z_lo
+                if abs(width) <= 1e-14 * max(abs(z_lo), abs(z_hi)):
+                    break
+                if abs(width) > 0.5 * w2:
+                    a = z_lo + 0.5 * width
+                else:
+                    if z_dhi != z_dlo:
+                        a = z_lo - z_dlo * width / (z_dhi - z_dlo)
+                    else:
+                        a = z_lo + 0.5 * width
+                    lo_a = min(z_lo + 0.1 * width, z_hi - 0.1 * width)
+                    hi_a = max(z_lo + 0.1 * width, z_hi - 0.1 * width)
+                    a = min(max(a, lo_a), hi_a)
+                et, dt_, pi, pj, shift, npairs, ref_h, ref_sigma, b = _probe(
+                    a, x, u, px, pq, h, sigma, sphere, rot, walls, R, H, periodic, lo, ext, skin_fraction,
+                    pi, pj, shift, npairs, ref_x, ref_u, ref_h, ref_sigma, xt, ut, gxt, gqt, contacts)
+                builds += b
+                evals += 1
+                if et <= e0 + noise and (not have_best or et < best_e):
+                    have_best, best_e, best_a = True, et, a
+                    xb[:] = xt
+                    ub[:] = ut
+                    gxb[:] = gxt
+                    gqb[:] = gqt
+                if et > e0 + c1 * a * d0 + noise or et > z_elo + noise:
+                    z_hi, z_ehi, z_dhi = a, et, dt_
+                else:
+                    if dt_ >= c2 * d0:
+                        found, res_e, res_a = 1, et, a
+                        break
+                    if dt_ * (z_hi - z_lo) >= 0:
+                        z_hi, z_ehi, z_dhi = z_lo, z_elo, z_dlo
+                    z_lo, z_elo, z_dlo = a, et, dt_
+                w2 = w1
+                w1 = abs(z_hi - z_lo)
+        if found == 0 and have_best and best_a > 0:
+            found, res_e, res_a = 2, best_e, best_a
+        # ---- end of the line search
+        if found == 0:
+            fails += 1
+            if fails >= 2:
+                status = 2
+                break
+            px[:] = -gx
+            if rot:
+                pq[:] = -gq
+            have_prev = False
+            continue
+        fails = 0
+        if found == 2:
+            xt[:] = xb
+            ut[:] = ub
+            gxt[:] = gxb
+            gqt[:] = gqb
+        de = e - res_e
+        have_prev, a_prev, d_prev = True, res_a, d0
+        x[:] = xt
+        u[:] = ut
+        # Polak-Ribiere+ with the old gradient carried to the new tangent planes
+        if rot:
+            _tangent(gq, u)
+            _tangent(pq, u)
+        y = 0.0
+        g2_new = 0.0
+        for i in range(n):
+            for c in range(3):
+                y += gxt[i, c] * (gxt[i, c] - gx[i, c])
+                g2_new += gxt[i, c] * gxt[i, c]
+        if rot:
+            yq = 0.0
+            g2q = 0.0
+            for i in range(n):
+                for c in range(3):
+                    yq += gqt[i, c] * (gqt[i, c] - gq[i, c])
+                    g2q += gqt[i, c] * gqt[i, c]
+            y += yq
+            g2_new += g2q
+        beta = max(0.0, y / g2) if g2 > 0 else 0.0
+        if it % (5 * n + 50) == 0:
+            beta = 0.0
+        for i in range(n):
+            for c in range(3):
+                px[i, c] = -gxt[i, c] + beta * px[i, c]
+        if rot:
+            for i in range(n):
+                for c in range(3):
+                    pq[i, c] = -gqt[i, c] + beta * pq[i, c]
+        e = res_e
+        gx[:] = gxt
+        gq[:] = gqt
+        g2 = g2_new
+        if e / n < e_stop or e == 0.0:
+            status = 0
+            break
+        if de <= e_rel * e and _forces_small(gx, gq, rot, sigma, e, n, f_abs, f_rel):
+            status = 1
+            break
+        hist[k] = e
+        k += 1
+        stop = _stalled(hist, k, e_rel, e_limit, e_stop, jam_test, noise, n)
+        if stop >= 0:
+            status = stop
+            break
+    return status, it, evals, e, builds, x, u, pi, pj, shift, npairs, ref_h, ref_sigma

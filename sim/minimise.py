@@ -19,7 +19,9 @@ A minimisation stops (:class:`Tolerances`, status in :class:`MinResult`) when
   minimum on a kink of the energy, where the gradient need not vanish);
 - ``'jammed'`` (only with ``jam_test``): after a long creep (5000
   iterations) the extrapolated limit stays a thousand times above ``e_stop``;
-- ``'max_iter'``: after ``max_iter`` iterations (reported, never silent).
+- ``'max_iter'``: after ``max_iter`` iterations (reported, never silent);
+  with ``extend`` (:func:`minimise`), only once the energy has stopped
+  halving every ``max_iter / 4`` iterations.
 
 The energy of two nearly parallel rods has a kink (their distance switches
 from one end to the other as they turn through parallel); the line search
@@ -29,13 +31,13 @@ bisects across kinks and compares energies only to their rounding level.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
-from .loops import STATUS, fire_loop
+from .loops import STATUS, cg_loop, fire_loop
 
-__all__ = ["Tolerances", "MinResult", "minimise", "cg", "fire", "fire_py"]
+__all__ = ["Tolerances", "MinResult", "minimise", "cg", "cg_py", "fire", "fire_py"]
 
 
 @dataclass
@@ -220,8 +222,38 @@ def _noise(scene, x, gx, gq):
     return 4.0 * eps * n
 
 
-def cg(scene, x, u, tol: Tolerances | None = None, *, max_step=None, callback=None) -> MinResult:
-    """Minimise with Polak-Ribiere+ conjugate gradients.
+def cg(scene, x, u, tol: Tolerances | None = None, *, max_step=None, callback=None, extend=0) -> MinResult:
+    """Minimise with Polak-Ribiere+ conjugate gradients (compiled).
+
+    Arguments and return as :func:`cg_py`, the same algorithm as a Python
+    loop (run when a `callback` is given); :func:`sim.loops.cg_loop` runs it
+    compiled, with the neighbour list checked inside.
+    """
+    if callback is not None:
+        if extend:
+            raise ValueError("cg: extend runs only in the compiled loop (no callback)")
+        return cg_py(scene, x, u, tol, max_step=max_step, callback=callback)
+    tol = tol or Tolerances()
+    max_step = scene.a if max_step is None else max_step
+    x = np.array(x, dtype=np.float64)
+    u = np.array(u, dtype=np.float64)
+    h = 0.0 if scene.sphere_kernel else scene.h
+    nl = scene.neighbours
+    nl.update(x, u, h, scene.sigma)
+    x0, u0, h0, s0 = nl.reference()
+    status, it, ev, e, builds, x, u, pi, pj, sh, m, h0, s0 = cg_loop(
+        x, u, h, scene.sigma, scene.length, scene.sphere_kernel, scene.rotations, not scene.periodic,
+        scene.radius, scene.height, nl.periodic, nl.lo, nl.ext, nl.skin_fraction,
+        nl.pi, nl.pj, nl.shift, nl.npairs, x0, u0, h0, s0,
+        tol.e_stop, tol.e_rel, tol.f_rel, tol.f_abs, tol.e_limit, int(tol.max_iter), tol.jam_test,
+        float(max_step), int(extend))
+    nl.adopt(pi, pj, sh, m, x0, u0, h0, s0, builds)
+    scene.evaluations += ev
+    return MinResult(x, u, e, it, ev, STATUS[status])
+
+
+def cg_py(scene, x, u, tol: Tolerances | None = None, *, max_step=None, callback=None) -> MinResult:
+    """Minimise with Polak-Ribiere+ conjugate gradients (Python loop; the reference of :func:`cg`).
 
     Parameters
     ----------
@@ -428,43 +460,22 @@ def fire_py(scene, x, u, tol: Tolerances | None = None, *, dt0=None, dt_max=None
     return MinResult(x, u, e, it, scene.evaluations - ev0, status)
 
 
-def _run(scene, x, u, tol, method, kw) -> MinResult:
-    if method == "cg":
-        return cg(scene, x, u, tol, **kw)
-    if method == "fire":
-        return fire(scene, x, u, tol, **kw)
-    raise ValueError(f"minimiser: unknown method {method!r} (expected 'cg' or 'fire')")
-
-
 def minimise(scene, x, u, tol=None, method="cg", *, extend=0, **kw) -> MinResult:
     """Minimise with ``method`` 'cg' or 'fire'.
 
-    With ``extend > 0``, a run that stops on ``max_iter`` while its energy is
-    still falling goes on in pieces of ``max_iter / 4`` iterations, as long
-    as each piece more than halves the energy, up to ``extend`` times
-    ``max_iter`` more iterations (FIRE: inside the compiled loop, without a
-    restart; CG: restarted for each piece): an unjammed state next to jamming can take
+    With ``extend > 0``, a run that reaches ``max_iter`` while its energy is
+    still falling goes on, checked every ``max_iter / 4`` iterations, as
+    long as the energy more than halves from one check to the next, up to
+    ``extend`` times ``max_iter`` more iterations (inside the compiled
+    loops, without a restart): an unjammed state next to jamming can take
     10^5 iterations to lose its last overlaps, and must not look jammed for
-    want of time, while a jammed one levels off. ``iterations`` and
-    ``evaluations`` of the result count every piece.
+    want of time, while a jammed one levels off.
     """
-    tol = tol or Tolerances()
-    if method == "fire" and kw.get("callback") is None:
-        return fire(scene, x, u, tol, extend=extend, **kw)  # extended inside the loop
-    res = _run(scene, x, u, tol, method, kw)
-    budget = int(extend) * tol.max_iter
-    piece = replace(tol, max_iter=max(tol.max_iter // 4, 1))
-    its, evs = res.iterations, res.evaluations
-    while res.status == "max_iter" and budget > 0 and res.energy > 0:
-        e_before = res.energy
-        res = _run(scene, res.x, res.u, piece, method, kw)
-        budget -= res.iterations
-        its += res.iterations
-        evs += res.evaluations
-        if res.status == "max_iter" and res.energy > 0.5 * e_before:
-            break
-    res.iterations, res.evaluations = its, evs
-    return res
+    if method == "cg":
+        return cg(scene, x, u, tol, extend=extend, **kw)
+    if method == "fire":
+        return fire(scene, x, u, tol, extend=extend, **kw)
+    raise ValueError(f"minimiser: unknown method {method!r} (expected 'cg' or 'fire')")
 
 
 WEAK_WOLFE = True

@@ -23,6 +23,11 @@
    and ``delta`` (2 for harmonic contacts); if the fit fails or is refused,
    ``phi_J`` is the middle of the bracket (``fit_status`` says which).
 
+Every relaxation that runs out of iterations while its energy still halves
+goes on (``extend``): next to jamming an unjammed state of long rods can take
+10^5 iterations to lose its last overlaps, and a verdict "jammed" for want of
+time puts phi_J low (by 2 % at alpha = 16).
+
 The state returned is the jammed end of the bracket: overlaps of order
 ``sqrt(e_jam)`` of the diameter.
 """

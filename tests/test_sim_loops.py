@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sim.minimise import Tolerances, fire, fire_py, minimise
+from sim.minimise import Tolerances, cg, cg_py, fire, fire_py, minimise
 from sim.protocol import _initial_state
 from sim.scene import Scene
 
@@ -38,6 +38,37 @@ def test_compiled_fire_follows_the_python_loop(alpha, n, phi, geom):
         np.testing.assert_allclose(got.x, ref.x, atol=1e-6)
         np.testing.assert_allclose(got.u, ref.u, atol=1e-6)
     # the list the loop left behind is the list of its final state
+    e_scene, _, _ = sc.energy(got.x.copy(), got.u.copy())
+    assert e_scene == pytest.approx(got.energy, rel=1e-12, abs=1e-300)
+
+
+@pytest.mark.parametrize("alpha, n, phi, geom, one_end", [
+    (1.0, 8, 0.5, dict(radius=1.0, height=2.0), True),    # over-compressed spheres: one (flat) minimum
+    (1.0, 24, 0.5, dict(box=4.0), True),                  # periodic, relaxes to zero
+    (4.0, 24, 0.5, dict(box=6.0), True),                  # rods, periodic, to zero
+    (4.0, 12, 0.6, dict(radius=1.2, height=2.4), False),  # rods against the walls: many minima
+])
+def test_compiled_cg_follows_the_python_loop(alpha, n, phi, geom, one_end):
+    sc, x, u = _start(n, alpha, phi, 1, **geom)
+    # the first iterations: the same steps up to rounding
+    ref = cg_py(sc, x, u, Tolerances(max_iter=10), callback=lambda it, e: None)
+    got = cg(sc, x, u, Tolerances(max_iter=10))
+    assert got.evaluations == ref.evaluations
+    assert got.energy == pytest.approx(ref.energy, rel=1e-12, abs=1e-14 * n)
+    np.testing.assert_allclose(got.x, ref.x, atol=1e-11)
+    np.testing.assert_allclose(got.u, ref.u, atol=1e-11)
+    if not one_end:  # rounding sends the two to different minima after a while
+        return
+    # the whole run: the same end (CG amplifies rounding; minima can be flat,
+    # so only the status, the energy and the iteration count are compared)
+    tol = Tolerances(max_iter=400)
+    ref = cg_py(sc, x, u, tol, callback=lambda it, e: None)
+    ev0 = sc.evaluations
+    got = cg(sc, x, u, tol)
+    assert got.status == ref.status
+    assert got.evaluations == sc.evaluations - ev0
+    assert abs(got.iterations - ref.iterations) <= max(5, ref.iterations // 20)
+    assert got.energy == pytest.approx(ref.energy, rel=1e-6, abs=1e-14 * n)
     e_scene, _, _ = sc.energy(got.x.copy(), got.u.copy())
     assert e_scene == pytest.approx(got.energy, rel=1e-12, abs=1e-300)
 
