@@ -28,7 +28,7 @@ from bench_sim_common import LITERATURE, OUT, ROOT, box_for, machine, table
 DEFAULT_N = {1.0: 1024, 1.25: 1024, 1.5: 1024, 2.0: 1024, 4.0: 1024, 8.0: 1024, 16.0: 1024, 32.0: 2048}
 # one file of runs per protocol version (sim.protocol.PROTOCOL): runs of
 # different protocols are never averaged together
-PROTOCOL = 3
+PROTOCOL = 4
 RUNS = ROOT / "benchmarks" / "results" / f"phi_alpha_runs_v{PROTOCOL}.csv"
 FIELDS = ["alpha", "n", "seed", "phi_j", "phi_j_bisection", "phi_j_fit", "fit_status", "delta",
           "contact_number", "L_over_box", "seconds", "iterations", "minimiser"]

@@ -12,7 +12,8 @@
    jammed), so that it is a gentle compression, not a deep jump.
 3. From that jammed state, a series of over-compressed states at
    ``phi (1 + eps)``: if one comes unjammed, the jammed end was a slowly
-   relaxing unjammed state, and growth resumes from there (steps 2-3 again).
+   relaxing unjammed state, and growth resumes from there (steps 2-3 again,
+   up to ``attempts`` times in all with step 5).
 4. Unloading: bisection between the jammed state and a decompressed
    unjammed one, each trial relaxing the latest jammed state at a smaller
    phi, to ``phi_tol``. This follows one packing down to its own jamming
@@ -53,8 +54,9 @@ from .scene import Scene
 __all__ = ["jam", "JamResult", "Options", "phi_estimate", "PROTOCOL"]
 # Version of the protocol, written to the table (``protocol``): 3 carries
 # relaxations on past max_iter while their energy still halves (``extend``)
-# and brackets again up to ``attempts`` times.
-PROTOCOL = 3
+# and brackets again up to ``attempts`` times; 4 also brackets again when
+# the final jammed end comes unjammed in its own over-compressed series.
+PROTOCOL = 4
 _DEBUG = bool(os.environ.get("SIM_DEBUG"))
 # relative distance outside the bracket within which the fitted phi_J is
 # still taken (the fit's own accuracy, measured ~1e-5)
@@ -400,7 +402,19 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="fire
         return np.array(points), relaxed, res
 
     coarse = max(opt.phi_tol, opt.coarse_tol)
-    for _attempt in range(opt.attempts + 1):
+
+    def grow_on(res):
+        """From an unjammed state, grow in doubling steps until jammed; the new bracket."""
+        t0 = time.perf_counter()
+        lo, hi, step = _State(scene.phi, res.x, res.u, res.e_per_n), None, 0.25 * coarse
+        while hi is None:
+            lo, hi = bracket(relax(lo.x, lo.u, lo.phi * (1.0 + step), classify, "growth"), lo, hi)
+            step *= 2.0
+        stages["growth"] += time.perf_counter() - t0
+        return lo, hi
+
+    attempts_left = opt.attempts
+    while True:
         # -- 2a. coarse bisection, each trial relaxed from the unjammed end
         t0 = time.perf_counter()
         while hi.phi - lo.phi > coarse * lo.phi:
@@ -426,36 +440,40 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="fire
         series, relaxed, res = over_compress(hi)
         check = (series, relaxed)
         stages["compression"] += time.perf_counter() - t0
-        if res.e_per_n >= opt.e_jam:
-            break
-        # A compressed state came unjammed: the jammed end of the bracket was
-        # a slowly relaxing unjammed state. Grow on from there and bracket again.
-        t0 = time.perf_counter()
-        lo, hi, step = _State(scene.phi, res.x, res.u, res.e_per_n), None, 0.25 * coarse
-        while hi is None:
-            lo, hi = bracket(relax(lo.x, lo.u, lo.phi * (1.0 + step), classify, "growth"), lo, hi)
-            step *= 2.0
-        stages["growth"] += time.perf_counter() - t0
+        if res.e_per_n < opt.e_jam and attempts_left > 0:
+            # A compressed state came unjammed: the jammed end of the bracket
+            # was a slowly relaxing unjammed state. Grow on and bracket again.
+            attempts_left -= 1
+            lo, hi = grow_on(res)
+            continue
 
-    # -- 4. unload the jammed end to its own jamming point: each trial
-    # relaxes the latest jammed state at a smaller phi (one branch, one
-    # packing). Everything before this (the series too) is the same for every
-    # phi_tol <= coarse_tol, so a finer phi_tol refines this packing instead
-    # of following another path to another one.
-    t0 = time.perf_counter()
-    low, step = None, max((hi.phi - lo.phi) / hi.phi, opt.phi_tol)
-    while low is None:
-        low, hi = bracket(relax(hi.x, hi.u, hi.phi * (1.0 - step), classify, "unloading"), None, hi)
-        step *= 2.0
-    while hi.phi - low.phi > opt.phi_tol * low.phi:
-        low, hi = bracket(relax(hi.x, hi.u, 0.5 * (low.phi + hi.phi), classify, "unloading"), low, hi)
-    lo = low
-    phi_bis = 0.5 * (lo.phi + hi.phi)
-    stages["bisection"] += time.perf_counter() - t0
-    # -- 5. the series that is fitted: from the final jammed end, close to phi_J
-    t0 = time.perf_counter()
-    series, relaxed, _ = over_compress(hi)
-    stages["compression"] += time.perf_counter() - t0
+        # -- 4. unload the jammed end to its own jamming point: each trial
+        # relaxes the latest jammed state at a smaller phi (one branch, one
+        # packing). Everything before this (the series too) is the same for
+        # every phi_tol <= coarse_tol, so a finer phi_tol refines this packing
+        # instead of following another path to another one.
+        t0 = time.perf_counter()
+        low, step = None, max((hi.phi - lo.phi) / hi.phi, opt.phi_tol)
+        while low is None:
+            low, hi = bracket(relax(hi.x, hi.u, hi.phi * (1.0 - step), classify, "unloading"), None, hi)
+            step *= 2.0
+        while hi.phi - low.phi > opt.phi_tol * low.phi:
+            low, hi = bracket(relax(hi.x, hi.u, 0.5 * (low.phi + hi.phi), classify, "unloading"), low, hi)
+        lo = low
+        phi_bis = 0.5 * (lo.phi + hi.phi)
+        stages["bisection"] += time.perf_counter() - t0
+        # -- 5. the series that is fitted: from the final jammed end, close to phi_J
+        t0 = time.perf_counter()
+        series, relaxed, res = over_compress(hi)
+        stages["compression"] += time.perf_counter() - t0
+        if res.e_per_n < opt.e_jam and attempts_left > 0:
+            # The final jammed end comes unjammed when compressed: it was not
+            # jammed either. Grow on from there and bracket again.
+            attempts_left -= 1
+            lo, hi = grow_on(res)
+            continue
+        break
+    rebrackets = opt.attempts - attempts_left
 
     # -- 6. fit and output: the series of the final jammed end, else the check
     # series of the coarse one (the same branch, farther from phi_J)
@@ -482,7 +500,7 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="fire
         fit_status=fit_status, fit_points=jammed_points, delta=delta,
         energy_amplitude=amp, e_per_n=out.e_per_n, L=scene.length,
         contact_number=z_all, contact_number_pairs=z_pairs,
-        iterations=counts["iterations"], minimisations=counts["minimisations"],
+        iterations=counts["iterations"], minimisations=counts["minimisations"], rebrackets=rebrackets,
         force_evaluations=scene.evaluations, neighbour_builds=scene.neighbours.builds,
         seconds=round(seconds, 3),
         seconds_growth=round(stages["growth"], 3), seconds_bisection=round(stages["bisection"], 3),
