@@ -1,10 +1,12 @@
 """Minimiser loops compiled whole with Numba (no Python call per iteration).
 
-:func:`fire_loop` is the FIRE minimiser of :func:`sim.minimise.fire_py` with
-the energy, the neighbour-list check and rebuild, and the stopping rules
-inside one compiled function; :mod:`sim.minimise` wraps it. The arithmetic
-is the Python loop's, up to the order of summation of dot products (sums
-run over rods in index order, so a run is deterministic).
+:func:`fire_loop` is the FIRE minimiser of :func:`sim.minimise.fire_py`,
+and :func:`cg_loop` the conjugate gradients of :func:`sim.minimise.cg_py`
+(with its line search), each with the energy, the neighbour-list check and
+rebuild, and the stopping rules inside one compiled function;
+:mod:`sim.minimise` wraps them. The arithmetic is the Python loops', up to
+the order of summation of dot products (sums run over rods in index order,
+so a run is deterministic).
 
 Status codes returned: 0 'zero', 1 'converged', 2 'stalled', 3 'jammed',
 4 'max_iter' (:data:`STATUS`).

@@ -318,8 +318,8 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="fire
     seed : int, optional
         Seed of the random start; a run is deterministic for a given seed.
     minimiser : {'cg', 'fire'}, optional
-        FIRE (default: compiled, 3-12x faster) or Polak-Ribiere+ conjugate
-        gradients (the paper's minimiser; a Python loop).
+        FIRE (default) or Polak-Ribiere+ conjugate gradients (the paper's
+        minimiser); both run compiled (:mod:`sim.loops`).
     progress : callable, optional
         Called as ``progress(stage, phi, e_per_n)`` after each relaxation.
     units : str, optional
