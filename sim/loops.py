@@ -118,6 +118,12 @@ def _stalled(hist, k, e_rel, e_limit, e_stop, jam_test, noise, n):
 
 
 @njit(cache=True)
+def _levelled_off(it, max_iter, piece, hist, k, e):
+    """Past `max_iter`, at a check every `piece` iterations: True (stop) if E did not halve since the last."""
+    return it > max_iter and (it - 1 - max_iter) % piece == 0 and k > piece and e > 0.5 * hist[k - 1 - piece]
+
+
+@njit(cache=True)
 def _energy(x, u, h, sigma, sphere, walls, R, H, pi, pj, shift, npairs, gx, gq, contacts):
     if sphere:
         e, _ = sphere_energy(x, sigma, pi, pj, shift, npairs, walls, R, H, gx, contacts)
@@ -209,7 +215,7 @@ def fire_loop(x, u, h, sigma, length, sphere, rot, walls, R, H, periodic, lo, ex
     it = 0
     e_old = e
     for it in range(1, total + 1):
-        if it > max_iter and (it - 1 - max_iter) % piece == 0 and k > piece and e > 0.5 * hist[k - 1 - piece]:
+        if _levelled_off(it, max_iter, piece, hist, k, e):
             it -= 1  # out of time and levelling off: stop here (max_iter)
             break
         if e / n < e_stop or e == 0.0:
@@ -382,7 +388,7 @@ def cg_loop(x, u, h, sigma, length, sphere, rot, walls, R, H, periodic, lo, ext,
     fails = 0
     it = 0
     for it in range(1, total + 1):
-        if it > max_iter and (it - 1 - max_iter) % piece == 0 and k > piece and e > 0.5 * hist[k - 1 - piece]:
+        if _levelled_off(it, max_iter, piece, hist, k, e):
             it -= 1
             break
         if e / n < e_stop or e == 0.0:
