@@ -347,8 +347,7 @@ def cg_loop(x, u, h, sigma, length, sphere, rot, walls, R, H, periodic, lo, ext,
 
     The line search is :func:`sim.minimise._line_search` (weak Wolfe, secant
     with bisection across kinks, energies compared to their rounding).
-    Returns ``(status, iterations, evaluations, E, builds, x, u, list...)``
-    (`x`, `u` are new arrays).
+    (`x`, `u`) are updated in place; returns as :func:`fire_loop`.
     """
     n = x.shape[0]
     c1, c2, max_eval = 1e-4, 0.1, 40
@@ -369,8 +368,6 @@ def cg_loop(x, u, h, sigma, length, sphere, rot, walls, R, H, periodic, lo, ext,
     k = 0
     evals = 0
     builds = 0
-    x = x.copy()
-    u = u.copy()
     pi, pj, shift, npairs, ref_h, ref_sigma, b = _check_list(
         x, u, h, sigma, skin_fraction, periodic, lo, ext, pi, pj, shift, npairs, ref_x, ref_u, ref_h, ref_sigma)
     builds += b
@@ -428,7 +425,7 @@ def cg_loop(x, u, h, sigma, length, sphere, rot, walls, R, H, periodic, lo, ext,
         a_lo, e_lo, d_lo = 0.0, e0, d0
         a = min(a1, a_max)
         zoom = False
-        z_lo = z_elo = z_dlo = z_hi = z_ehi = z_dhi = 0.0
+        z_lo = z_elo = z_dlo = z_hi = z_dhi = 0.0
         budget = 0
         for i in range(max_eval):
             et, dt_, pi, pj, shift, npairs, ref_h, ref_sigma, b = _probe(
@@ -444,7 +441,7 @@ def cg_loop(x, u, h, sigma, length, sphere, rot, walls, R, H, periodic, lo, ext,
                 gqb[:] = gqt
             if et > e0 + c1 * a * d0 + noise or (i > 0 and et > e_lo + noise):
                 zoom = True
-                z_lo, z_elo, z_dlo, z_hi, z_ehi, z_dhi = a_lo, e_lo, d_lo, a, et, dt_
+                z_lo, z_elo, z_dlo, z_hi, z_dhi = a_lo, e_lo, d_lo, a, dt_
                 budget = max_eval - i
                 break
             if dt_ >= c2 * d0:
@@ -452,7 +449,7 @@ def cg_loop(x, u, h, sigma, length, sphere, rot, walls, R, H, periodic, lo, ext,
                 break
             if dt_ >= 0:
                 zoom = True
-                z_lo, z_elo, z_dlo, z_hi, z_ehi, z_dhi = a, et, dt_, a_lo, e_lo, d_lo
+                z_lo, z_elo, z_dlo, z_hi, z_dhi = a, et, dt_, a_lo, d_lo
                 budget = max_eval - i
                 break
             if a >= a_max:
@@ -490,13 +487,13 @@ def cg_loop(x, u, h, sigma, length, sphere, rot, walls, R, H, periodic, lo, ext,
                     gxb[:] = gxt
                     gqb[:] = gqt
                 if et > e0 + c1 * a * d0 + noise or et > z_elo + noise:
-                    z_hi, z_ehi, z_dhi = a, et, dt_
+                    z_hi, z_dhi = a, dt_
                 else:
                     if dt_ >= c2 * d0:
                         found, res_e, res_a = 1, et, a
                         break
                     if dt_ * (z_hi - z_lo) >= 0:
-                        z_hi, z_ehi, z_dhi = z_lo, z_elo, z_dlo
+                        z_hi, z_dhi = z_lo, z_dlo
                     z_lo, z_elo, z_dlo = a, et, dt_
                 w2 = w1
                 w1 = abs(z_hi - z_lo)
@@ -568,4 +565,4 @@ def cg_loop(x, u, h, sigma, length, sphere, rot, walls, R, H, periodic, lo, ext,
         if stop >= 0:
             status = stop
             break
-    return status, it, evals, e, builds, x, u, pi, pj, shift, npairs, ref_h, ref_sigma
+    return status, it, evals, e, builds, pi, pj, shift, npairs, ref_h, ref_sigma

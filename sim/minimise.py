@@ -235,18 +235,22 @@ def cg(scene, x, u, tol: Tolerances | None = None, *, max_step=None, callback=No
         return cg_py(scene, x, u, tol, max_step=max_step, callback=callback)
     tol = tol or Tolerances()
     max_step = scene.a if max_step is None else max_step
+    return _compiled(scene, cg_loop, x, u, tol, float(max_step), int(extend))
+
+
+def _compiled(scene, loop, x, u, tol, *tail) -> MinResult:
+    """Run a compiled loop of :mod:`sim.loops` on copies of (`x`, `u`) with the scene's list."""
     x = np.array(x, dtype=np.float64)
     u = np.array(u, dtype=np.float64)
     h = 0.0 if scene.sphere_kernel else scene.h
     nl = scene.neighbours
     nl.update(x, u, h, scene.sigma)
     x0, u0, h0, s0 = nl.reference()
-    status, it, ev, e, builds, x, u, pi, pj, sh, m, h0, s0 = cg_loop(
+    status, it, ev, e, builds, pi, pj, sh, m, h0, s0 = loop(
         x, u, h, scene.sigma, scene.length, scene.sphere_kernel, scene.rotations, not scene.periodic,
         scene.radius, scene.height, nl.periodic, nl.lo, nl.ext, nl.skin_fraction,
         nl.pi, nl.pj, nl.shift, nl.npairs, x0, u0, h0, s0,
-        tol.e_stop, tol.e_rel, tol.f_rel, tol.f_abs, tol.e_limit, int(tol.max_iter), tol.jam_test,
-        float(max_step), int(extend))
+        tol.e_stop, tol.e_rel, tol.f_rel, tol.f_abs, tol.e_limit, int(tol.max_iter), tol.jam_test, *tail)
     nl.adopt(pi, pj, sh, m, x0, u0, h0, s0, builds)
     scene.evaluations += ev
     return MinResult(x, u, e, it, ev, STATUS[status])
@@ -362,23 +366,9 @@ def fire(scene, x, u, tol: Tolerances | None = None, *, dt0=None, dt_max=None, c
             raise ValueError("fire: extend runs only in the compiled loop (no callback)")
         return fire_py(scene, x, u, tol, dt0=dt0, dt_max=dt_max, callback=callback)
     tol = tol or Tolerances()
-    x = x.copy()
-    u = u.copy()
     dt = 0.05 * scene.sigma if dt0 is None else dt0
     dt_max = 0.25 * scene.sigma if dt_max is None else dt_max
-    h = 0.0 if scene.sphere_kernel else scene.h
-    nl = scene.neighbours
-    nl.update(x, u, h, scene.sigma)
-    x0, u0, h0, s0 = nl.reference()
-    status, it, ev, e, builds, pi, pj, sh, m, h0, s0 = fire_loop(
-        x, u, h, scene.sigma, scene.length, scene.sphere_kernel, scene.rotations, not scene.periodic,
-        scene.radius, scene.height, nl.periodic, nl.lo, nl.ext, nl.skin_fraction,
-        nl.pi, nl.pj, nl.shift, nl.npairs, x0, u0, h0, s0,
-        tol.e_stop, tol.e_rel, tol.f_rel, tol.f_abs, tol.e_limit, int(tol.max_iter), tol.jam_test,
-        dt, dt_max, int(extend))
-    nl.adopt(pi, pj, sh, m, x0, u0, h0, s0, builds)
-    scene.evaluations += ev
-    return MinResult(x, u, e, it, ev, STATUS[status])
+    return _compiled(scene, fire_loop, x, u, tol, dt, dt_max, int(extend))
 
 
 def fire_py(scene, x, u, tol: Tolerances | None = None, *, dt0=None, dt_max=None, callback=None) -> MinResult:
@@ -478,10 +468,6 @@ def minimise(scene, x, u, tol=None, method="cg", *, extend=0, **kw) -> MinResult
     raise ValueError(f"minimiser: unknown method {method!r} (expected 'cg' or 'fire')")
 
 
-WEAK_WOLFE = True
-
-
 def _wolfe(d, d0, c2):
-    if WEAK_WOLFE:
-        return d >= c2 * d0
-    return abs(d) <= -c2 * d0
+    """The weak Wolfe curvature condition (the strong one stalls on kinks; as in :func:`sim.loops.cg_loop`)."""
+    return d >= c2 * d0
