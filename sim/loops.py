@@ -169,6 +169,16 @@ def _check_list(x, u, h, sigma, skin_fraction, periodic, lo, ext, pi, pj, shift,
 
 
 @njit(cache=True)
+def _evaluate(x, u, h, sigma, sphere, walls, R, H, periodic, lo, ext, skin_fraction, pi, pj, shift, npairs,
+              ref_x, ref_u, ref_h, ref_sigma, gx, gq, contacts):
+    """Check (and rebuild) the list, then E and its gradients into `gx`, `gq`; returns E, the list, rebuilt."""
+    pi, pj, shift, npairs, ref_h, ref_sigma, b = _check_list(
+        x, u, h, sigma, skin_fraction, periodic, lo, ext, pi, pj, shift, npairs, ref_x, ref_u, ref_h, ref_sigma)
+    e = _energy(x, u, h, sigma, sphere, walls, R, H, pi, pj, shift, npairs, gx, gq, contacts)
+    return e, pi, pj, shift, npairs, ref_h, ref_sigma, b
+
+
+@njit(cache=True)
 def fire_loop(x, u, h, sigma, length, sphere, rot, walls, R, H, periodic, lo, ext, skin_fraction,
               pi, pj, shift, npairs, ref_x, ref_u, ref_h, ref_sigma,
               e_stop, e_rel, f_rel, f_abs, e_limit, max_iter, jam_test, dt0, dt_max, extend=0):
@@ -202,10 +212,10 @@ def fire_loop(x, u, h, sigma, length, sphere, rot, walls, R, H, periodic, lo, ex
     evals = 0
     builds = 0
 
-    pi, pj, shift, npairs, ref_h, ref_sigma, b = _check_list(
-        x, u, h, sigma, skin_fraction, periodic, lo, ext, pi, pj, shift, npairs, ref_x, ref_u, ref_h, ref_sigma)
+    e, pi, pj, shift, npairs, ref_h, ref_sigma, b = _evaluate(
+        x, u, h, sigma, sphere, walls, R, H, periodic, lo, ext, skin_fraction, pi, pj, shift, npairs,
+        ref_x, ref_u, ref_h, ref_sigma, gx, gq, contacts)
     builds += b
-    e = _energy(x, u, h, sigma, sphere, walls, R, H, pi, pj, shift, npairs, gx, gq, contacts)
     evals += 1
 
     dt = dt0
@@ -276,11 +286,10 @@ def fire_loop(x, u, h, sigma, length, sphere, rot, walls, R, H, periodic, lo, ex
         if rot:
             _retract(u, vq, step, h)
             _tangent(vq, u)
-        pi, pj, shift, npairs, ref_h, ref_sigma, b = _check_list(
-            x, u, h, sigma, skin_fraction, periodic, lo, ext, pi, pj, shift, npairs, ref_x, ref_u, ref_h,
-            ref_sigma)
+        e, pi, pj, shift, npairs, ref_h, ref_sigma, b = _evaluate(
+            x, u, h, sigma, sphere, walls, R, H, periodic, lo, ext, skin_fraction, pi, pj, shift, npairs,
+            ref_x, ref_u, ref_h, ref_sigma, gx, gq, contacts)
         builds += b
-        e = _energy(x, u, h, sigma, sphere, walls, R, H, pi, pj, shift, npairs, gx, gq, contacts)
         evals += 1
         if e / n < e_stop or e == 0.0:
             status = 0
@@ -324,9 +333,9 @@ def _probe(a, x0, u0, px, pq, h, sigma, sphere, rot, walls, R, H, periodic, lo, 
             ut[i, 2] = vz / nrm
     else:
         ut[:] = u0
-    pi, pj, shift, npairs, ref_h, ref_sigma, b = _check_list(
-        xt, ut, h, sigma, skin_fraction, periodic, lo, ext, pi, pj, shift, npairs, ref_x, ref_u, ref_h, ref_sigma)
-    e = _energy(xt, ut, h, sigma, sphere, walls, R, H, pi, pj, shift, npairs, gx, gq, contacts)
+    e, pi, pj, shift, npairs, ref_h, ref_sigma, b = _evaluate(
+        xt, ut, h, sigma, sphere, walls, R, H, periodic, lo, ext, skin_fraction, pi, pj, shift, npairs,
+        ref_x, ref_u, ref_h, ref_sigma, gx, gq, contacts)
     d = _dot(gx, px)
     if rot:
         f = a / h
@@ -368,10 +377,10 @@ def cg_loop(x, u, h, sigma, length, sphere, rot, walls, R, H, periodic, lo, ext,
     k = 0
     evals = 0
     builds = 0
-    pi, pj, shift, npairs, ref_h, ref_sigma, b = _check_list(
-        x, u, h, sigma, skin_fraction, periodic, lo, ext, pi, pj, shift, npairs, ref_x, ref_u, ref_h, ref_sigma)
+    e, pi, pj, shift, npairs, ref_h, ref_sigma, b = _evaluate(
+        x, u, h, sigma, sphere, walls, R, H, periodic, lo, ext, skin_fraction, pi, pj, shift, npairs,
+        ref_x, ref_u, ref_h, ref_sigma, gx, gq, contacts)
     builds += b
-    e = _energy(x, u, h, sigma, sphere, walls, R, H, pi, pj, shift, npairs, gx, gq, contacts)
     evals += 1
     px = -gx
     pq = -gq
