@@ -169,6 +169,14 @@ def _check_list(x, u, h, sigma, skin_fraction, periodic, lo, ext, pi, pj, shift,
 
 
 @njit(cache=True)
+def _buffers(n, max_iter, extend):
+    """Gradients, contacts and the energy history of a loop, its total budget and check interval."""
+    total = max_iter * (1 + extend)
+    return (np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n, dtype=np.int64), np.empty(total + 1), total,
+            max(max_iter // 4, 1))
+
+
+@njit(cache=True)
 def _evaluate(x, u, h, sigma, sphere, walls, R, H, periodic, lo, ext, skin_fraction, pi, pj, shift, npairs,
               ref_x, ref_u, ref_h, ref_sigma, gx, gq, contacts):
     """Check (and rebuild) the list, then E and its gradients into `gx`, `gq`; returns E, the list, rebuilt."""
@@ -200,14 +208,9 @@ def fire_loop(x, u, h, sigma, length, sphere, rot, walls, R, H, periodic, lo, ex
     n = x.shape[0]
     a = 0.5 * sigma
     n_min, f_inc, f_dec, a_start, f_a = 5, 1.1, 0.5, 0.1, 0.99
-    gx = np.zeros((n, 3))
-    gq = np.zeros((n, 3))
+    gx, gq, contacts, hist, total, piece = _buffers(n, max_iter, extend)
     vx = np.zeros((n, 3))
     vq = np.zeros((n, 3))
-    contacts = np.zeros(n, dtype=np.int64)
-    total = max_iter * (1 + extend)
-    piece = max(max_iter // 4, 1)
-    hist = np.empty(total + 1)
     k = 0
     evals = 0
     builds = 0
@@ -349,6 +352,18 @@ def _probe(a, x0, u0, px, pq, h, sigma, sphere, rot, walls, R, H, periodic, lo, 
 
 
 @njit(cache=True)
+def _keep_best(e, a, e_max, have_best, best_e, best_a, xt, ut, gxt, gqt, xb, ub, gxb, gqb):
+    """Keep the probe (`xt` ... into `xb` ...) if its energy is the lowest so far and at most `e_max`."""
+    if e <= e_max and (not have_best or e < best_e):
+        xb[:] = xt
+        ub[:] = ut
+        gxb[:] = gxt
+        gqb[:] = gqt
+        return True, e, a
+    return have_best, best_e, best_a
+
+
+@njit(cache=True)
 def cg_loop(x, u, h, sigma, length, sphere, rot, walls, R, H, periodic, lo, ext, skin_fraction,
             pi, pj, shift, npairs, ref_x, ref_u, ref_h, ref_sigma,
             e_stop, e_rel, f_rel, f_abs, e_limit, max_iter, jam_test, max_step, extend=0):
@@ -360,8 +375,7 @@ def cg_loop(x, u, h, sigma, length, sphere, rot, walls, R, H, periodic, lo, ext,
     """
     n = x.shape[0]
     c1, c2, max_eval = 1e-4, 0.1, 40
-    gx = np.zeros((n, 3))
-    gq = np.zeros((n, 3))
+    gx, gq, contacts, hist, total, piece = _buffers(n, max_iter, extend)
     xt = np.empty((n, 3))
     ut = np.empty((n, 3))
     gxt = np.zeros((n, 3))
@@ -370,10 +384,6 @@ def cg_loop(x, u, h, sigma, length, sphere, rot, walls, R, H, periodic, lo, ext,
     ub = np.empty((n, 3))
     gxb = np.zeros((n, 3))
     gqb = np.zeros((n, 3))
-    contacts = np.zeros(n, dtype=np.int64)
-    total = max_iter * (1 + extend)
-    piece = max(max_iter // 4, 1)
-    hist = np.empty(total + 1)
     k = 0
     evals = 0
     builds = 0
@@ -442,12 +452,8 @@ def cg_loop(x, u, h, sigma, length, sphere, rot, walls, R, H, periodic, lo, ext,
                 pi, pj, shift, npairs, ref_x, ref_u, ref_h, ref_sigma, xt, ut, gxt, gqt, contacts)
             builds += b
             evals += 1
-            if et <= e0 + noise and (not have_best or et < best_e):
-                have_best, best_e, best_a = True, et, a
-                xb[:] = xt
-                ub[:] = ut
-                gxb[:] = gxt
-                gqb[:] = gqt
+            have_best, best_e, best_a = _keep_best(et, a, e0 + noise, have_best, best_e, best_a,
+                                                   xt, ut, gxt, gqt, xb, ub, gxb, gqb)
             if et > e0 + c1 * a * d0 + noise or (i > 0 and et > e_lo + noise):
                 zoom = True
                 z_lo, z_elo, z_dlo, z_hi, z_dhi = a_lo, e_lo, d_lo, a, dt_
@@ -489,12 +495,8 @@ def cg_loop(x, u, h, sigma, length, sphere, rot, walls, R, H, periodic, lo, ext,
                     pi, pj, shift, npairs, ref_x, ref_u, ref_h, ref_sigma, xt, ut, gxt, gqt, contacts)
                 builds += b
                 evals += 1
-                if et <= e0 + noise and (not have_best or et < best_e):
-                    have_best, best_e, best_a = True, et, a
-                    xb[:] = xt
-                    ub[:] = ut
-                    gxb[:] = gxt
-                    gqb[:] = gqt
+                have_best, best_e, best_a = _keep_best(et, a, e0 + noise, have_best, best_e, best_a,
+                                                       xt, ut, gxt, gqt, xb, ub, gxb, gqb)
                 if et > e0 + c1 * a * d0 + noise or et > z_elo + noise:
                     z_hi, z_dhi = a, dt_
                 else:
