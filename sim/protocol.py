@@ -29,6 +29,12 @@ goes on (``extend``): next to jamming an unjammed state of long rods can take
 10^5 iterations to lose its last overlaps, and a verdict "jammed" for want of
 time puts phi_J low (by 2 % at alpha = 16).
 
+With ``strict``, the bisection and the unloading call a state jammed only
+when its forces balance: at alpha = 32 a state judged jammed by the quick
+rules (its decrease levelling off) was seen to creep for 10^5 iterations and
+then lose all its overlaps, even compressed by 1 %. Relaxations that run
+out of iterations unbalanced are taken as jammed and counted (``undecided``).
+
 The state returned is the jammed end of the bracket: overlaps of order
 ``sqrt(e_jam)`` of the diameter.
 """
@@ -106,6 +112,18 @@ class Options:
     attempts : int
         Times the protocol grows on and brackets again when a state of the
         check series comes unjammed (the jammed end was slowly relaxing).
+    strict : bool
+        Verdicts of the bisection and the unloading by force balance: a
+        relaxed state is jammed only when E/N >= ``e_jam`` and the largest
+        force and torque are below ``f_jam`` of the mean contact force (or the
+        energy has stalled at its rounding on a kink); the extrapolation and
+        creep rules of the quick verdicts are not used, and each relaxation
+        runs up to ``max_iter (1 + extend)`` iterations in one go. Growth keeps
+        the quick verdicts (a false "jammed" there only widens the bracket).
+        About 2-3x slower for long rods; phi_J of alpha = 32 is 1.5 % higher
+        and its over-compressed series fit with delta ~ 2.
+    f_jam : float
+        Force-balance tolerance of the strict verdicts.
     skin : float
         Neighbour-list skin as a fraction of the diameter.
     kernel : {'auto', 'segment'}
@@ -121,9 +139,11 @@ class Options:
     compress: tuple = (2e-5, 6e-5, 2e-4, 6e-4, 2e-3, 6e-3)
     e_rel: float = 1e-10
     f_rel: float = 1e-5
+    f_jam: float = 1e-4
     f_abs: float = 1e-15
     max_iter: int = 20000
     extend: int = 9
+    strict: bool = False
     attempts: int = 8
     skin: float = 0.3
     kernel: str = "auto"
@@ -135,12 +155,14 @@ class Options:
             if k not in names:
                 raise InputError(f"jam: unknown option {k!r} (expected one of {', '.join(sorted(names))})")
         opt = cls(**kw)
-        for name in ("e_jam", "phi_tol", "coarse_tol", "growth", "e_rel", "f_rel", "skin"):
+        for name in ("e_jam", "phi_tol", "coarse_tol", "growth", "e_rel", "f_rel", "f_jam", "skin"):
             v = getattr(opt, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise InputError(f"jam: {name} must be a positive number, got {v!r}")
         if not (isinstance(opt.max_iter, (int, np.integer)) and opt.max_iter >= 1):
             raise InputError(f"jam: max_iter must be a positive integer, got {opt.max_iter!r}")
+        if not isinstance(opt.strict, (bool, np.bool_)):
+            raise InputError(f"jam: strict must be True or False, got {opt.strict!r}")
         for name in ("extend", "attempts"):
             v = getattr(opt, name)
             if isinstance(v, bool) or not (isinstance(v, (int, np.integer)) and v >= 0):
@@ -155,9 +177,19 @@ class Options:
             raise InputError(f"jam: kernel must be 'auto' or 'segment', got {opt.kernel!r}")
         return opt
 
-    def tolerances(self, e_stop: float, jam_test: bool = True) -> Tolerances:
+    def tolerances(self, e_stop: float, jam_test: bool = True, force_balance: bool = False) -> Tolerances:
+        """Stopping rules; with ``force_balance`` a state is jammed only on force balance (``f_jam``)."""
+        if force_balance:
+            return Tolerances(e_stop=e_stop, e_rel=self.e_rel, f_rel=self.f_jam, f_abs=self.f_abs,
+                              e_limit=0.0, max_iter=self.budget, jam_test=False)
         return Tolerances(e_stop=e_stop, e_rel=self.e_rel, f_rel=self.f_rel,
-                          f_abs=self.f_abs, max_iter=int(self.max_iter), jam_test=jam_test)
+                          f_abs=self.f_abs, max_iter=self.budget if self.strict else int(self.max_iter),
+                          jam_test=jam_test)
+
+    @property
+    def budget(self) -> int:
+        """Iterations of one strict relaxation: ``max_iter (1 + extend)``, in one run."""
+        return int(self.max_iter) * (1 + int(self.extend))
 
 
 @dataclass
@@ -344,8 +376,13 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="fire
     rng = np.random.default_rng(seed)
     x, u = _initial_state(scene, rng)
     stages = {"growth": 0.0, "bisection": 0.0, "compression": 0.0, "fit": 0.0}
-    counts = {"iterations": 0, "minimisations": 0}
-    classify = opt.tolerances(e_stop=opt.e_jam)
+    counts = {"iterations": 0, "minimisations": 0, "undecided": 0}
+    # growth only looks for a jammed state to bracket from: the quick
+    # verdicts (an extrapolated or levelled-off decrease) are enough, since a
+    # false "jammed" there only makes the bracket too wide; every verdict of
+    # the bisection and the unloading needs force balance (``strict``)
+    quick = opt.tolerances(e_stop=opt.e_jam)
+    classify = opt.tolerances(e_stop=opt.e_jam, force_balance=opt.strict)
     # over-compressed states: to convergence, but stop one that is unjamming
     full = opt.tolerances(e_stop=1e-3 * opt.e_jam, jam_test=False)
 
@@ -358,9 +395,11 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="fire
     def relax(state_x, state_u, phi, tol, stage) -> MinResult:
         scene.set_phi(phi)
         check_box()
-        res = minimise(scene, state_x, state_u, tol, method=minimiser, extend=opt.extend)
+        res = minimise(scene, state_x, state_u, tol, method=minimiser, extend=0 if opt.strict else opt.extend)
         counts["iterations"] += res.iterations
         counts["minimisations"] += 1
+        if opt.strict and tol is classify and res.status == "max_iter" and res.e_per_n >= opt.e_jam:
+            counts["undecided"] += 1  # out of iterations, not force balanced: taken as jammed
         if not math.isfinite(res.energy):
             raise RuntimeError("sim: energy became non-finite")  # never silent
         if progress is not None:
@@ -377,7 +416,7 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="fire
     # -- 1. growth
     t0 = time.perf_counter()
     phi = opt.phi_start if opt.phi_start is not None else 0.6 * phi_est
-    res = relax(x, u, phi, classify, "growth")
+    res = relax(x, u, phi, quick, "growth")
     st = _State(phi, res.x, res.u, res.e_per_n)
     # Grow until jammed, or (over-compressed at the start) shrink until not.
     lo, hi = (st, None) if st.e_per_n < opt.e_jam else (None, st)
@@ -385,7 +424,7 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="fire
     while lo is None or hi is None:
         st = lo if hi is None else hi
         phi = st.phi * factor
-        lo, hi = bracket(relax(st.x, st.u, phi, classify, "growth"), lo, hi)
+        lo, hi = bracket(relax(st.x, st.u, phi, quick, "growth"), lo, hi)
     stages["growth"] = time.perf_counter() - t0
 
     def over_compress(st):
@@ -408,7 +447,7 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="fire
         t0 = time.perf_counter()
         lo, hi, step = _State(scene.phi, res.x, res.u, res.e_per_n), None, 0.25 * coarse
         while hi is None:
-            lo, hi = bracket(relax(lo.x, lo.u, lo.phi * (1.0 + step), classify, "growth"), lo, hi)
+            lo, hi = bracket(relax(lo.x, lo.u, lo.phi * (1.0 + step), quick, "growth"), lo, hi)
             step *= 2.0
         stages["growth"] += time.perf_counter() - t0
         return lo, hi
@@ -501,6 +540,7 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="fire
         energy_amplitude=amp, e_per_n=out.e_per_n, L=scene.length,
         contact_number=z_all, contact_number_pairs=z_pairs,
         iterations=counts["iterations"], minimisations=counts["minimisations"], rebrackets=rebrackets,
+        verdicts="strict" if opt.strict else "quick", undecided=counts["undecided"],
         force_evaluations=scene.evaluations, neighbour_builds=scene.neighbours.builds,
         seconds=round(seconds, 3),
         seconds_growth=round(stages["growth"], 3), seconds_bisection=round(stages["bisection"], 3),

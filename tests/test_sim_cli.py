@@ -42,6 +42,17 @@ def test_periodic_run(tmp_path):
     t = RodTable.read(out)
     assert t.is_periodic and t.meta["box_size"] == 3.5 and t.units == "mm"
     np.testing.assert_allclose(t.lengths / t.diameters, 1.5)
+    assert t.meta["verdicts"] == "quick" and "verdicts      quick" in p.stdout
+
+
+def test_strict_run_says_so(tmp_path):
+    out = tmp_path / "box.csv"
+    p = _run("--alpha", "2", "--n", "32", "--periodic", "--box", "5", "--seed", "1", "--strict", "--quiet",
+             "-o", str(out))
+    assert p.returncode == 0, p.stderr
+    t = RodTable.read(out)
+    assert t.meta["verdicts"] == "strict" and t.meta["fit_status"] == "ok"
+    assert f"{t.meta['undecided']} relaxations out of iterations" in p.stdout
 
 
 @pytest.mark.parametrize("args, message", [

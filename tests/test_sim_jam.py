@@ -192,6 +192,34 @@ def test_alpha_64_rods():
     assert _max_wall_overlap(t) < OVERLAP_TOL
 
 
+def _force_balance(table: RodTable) -> float:
+    """Largest net force or torque on a rod (times the diameter) over the mean contact force sqrt(2E/N)."""
+    from sim.scene import Scene
+
+    scene = Scene(table.n, table.lengths[0] / table.diameters[0], box=float(table.meta["box_size"]))
+    scene.set_radius(0.5 * table.diameters[0])
+    e, gx, gq = scene.energy(table.centers.copy(), table.axes)
+    f = np.sqrt(np.sum(gx**2, axis=1) + np.sum(gq**2, axis=1))
+    return float(scene.sigma * f.max() / math.sqrt(2.0 * e / table.n))
+
+
+def test_strict_verdicts_return_a_force_balanced_packing():
+    # The quick verdicts take this packing's decrease levelling off for
+    # jamming: its returned state is 8 % of a contact force from balance and
+    # its series cannot be fitted. With strict verdicts the jammed end is in
+    # force balance (to f_jam) and the series fits with delta = 2 (harmonic).
+    quick = sim.jam(2.0, 32, box=5.0, seed=1)
+    strict = sim.jam(2.0, 32, box=5.0, seed=1, strict=True)
+    assert strict.table.meta["verdicts"] == "strict" and quick.table.meta["verdicts"] == "quick"
+    assert _force_balance(strict.table) < sim.Options().f_jam
+    assert _force_balance(quick.table) > 100 * sim.Options().f_jam
+    assert strict.table.meta["fit_status"] == "ok"
+    assert strict.delta == pytest.approx(2.0, abs=0.05)
+    # the same packing path, judged better: a phi_J at most a little higher
+    assert 0.0 <= strict.phi_j - quick.phi_j < 0.01 * quick.phi_j
+    assert _max_overlap(strict.table) < OVERLAP_TOL
+
+
 @pytest.mark.parametrize("kwargs, match", [
     (dict(alpha=0.5, n=4, box=5.0), "alpha"),
     (dict(alpha=float("nan"), n=4, box=5.0), "alpha"),
@@ -206,6 +234,8 @@ def test_alpha_64_rods():
     (dict(alpha=2.0, n=4, box=5.0, phi_tol=-1.0), "phi_tol"),
     (dict(alpha=2.0, n=4, box=5.0, extend=-1), "extend"),
     (dict(alpha=2.0, n=4, box=5.0, attempts=1.5), "attempts"),
+    (dict(alpha=2.0, n=4, box=5.0, strict="yes"), "strict"),
+    (dict(alpha=2.0, n=4, box=5.0, f_jam=0.0), "f_jam"),
     (dict(alpha=8.0, n=10, radius=1.0, height=1.0), "cannot fit"),
     (dict(alpha=32.0, n=20, box=5.0), "box"),
 ])

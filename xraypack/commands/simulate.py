@@ -35,6 +35,9 @@ def add_arguments(parser):
                         help="energy minimiser (default fire; cg is the paper's; both compiled)")
     parser.add_argument("--phi-tol", type=float, default=None,
                         help="relative width of the jamming bracket (default 1e-4; the fit refines it)")
+    parser.add_argument("--strict", action="store_true",
+                        help="jammed only on force balance in the bisection (slower; for long rods, "
+                             "where a creeping state can look jammed)")
     parser.add_argument("--units", default="arbitrary", help="length unit written to the table")
     parser.add_argument("--allow-spanning", action="store_true",
                         help="allow rods as long as the container (skip the fit check)")
@@ -69,6 +72,8 @@ def run(args) -> int:
     options = {}
     if args.phi_tol is not None:
         options["phi_tol"] = args.phi_tol
+    if args.strict:
+        options["strict"] = True
     result = sim.jam(
         args.alpha, args.n, seed=args.seed, minimiser=args.minimiser,
         progress=None if args.quiet else progress, units=args.units,
@@ -88,6 +93,9 @@ def run(args) -> int:
         f"phi_J         {result.phi_j:.6f}   (bisection {result.phi_j_bisection:.6f}; table phi {m['phi']:.6f})",
         f"delta         {result.delta:.3f}   (fit {m['fit_status']})",
         f"contacts      {m['contact_number']:.3f} per rod ({m['contact_number_pairs']:.3f} between rods)",
+        f"verdicts      {m['verdicts']}"
+        + (f" (force balance), {m['undecided']} relaxations out of iterations taken as jammed"
+           if m['verdicts'] == "strict" else ""),
         f"run time      {result.seconds:.1f} s  ("
         + ", ".join(f"{k} {v:.1f} s" for k, v in result.stages.items()) + ")",
         f"wrote         {args.output}",
