@@ -532,13 +532,14 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="fire
     stages["fit"] = time.perf_counter() - t0
     seconds = time.perf_counter() - t_start
     z_pairs, z_all = _contact_numbers(scene, out)
+    balance = _force_balance(scene, out)
     meta = dict(table.meta)
     meta.update(
         alpha=float(scene.alpha), n=int(scene.n), seed=seed, minimiser=minimiser, protocol=PROTOCOL,
         phi=table.packing_fraction(), phi_j=phi_j, phi_j_bisection=phi_bis, phi_j_fit=phi_fit,
         fit_status=fit_status, fit_points=jammed_points, delta=delta,
         energy_amplitude=amp, e_per_n=out.e_per_n, L=scene.length,
-        contact_number=z_all, contact_number_pairs=z_pairs,
+        contact_number=z_all, contact_number_pairs=z_pairs, force_balance=balance,
         iterations=counts["iterations"], minimisations=counts["minimisations"], rebrackets=rebrackets,
         verdicts="strict" if opt.strict else "quick", undecided=counts["undecided"],
         force_evaluations=scene.evaluations, neighbour_builds=scene.neighbours.builds,
@@ -572,6 +573,18 @@ def _table(scene: Scene, st: _State, opt: Options, units: str) -> RodTable:
         shape="spherocylinder", container_radius=scene.radius, container_height=scene.height,
         source="simulation", units=units, meta=meta,
     )
+
+
+def _force_balance(scene: Scene, st: _State) -> float:
+    """Largest net force or torque on a rod (times the diameter) over the mean contact force ``sqrt(2E/N)``."""
+    scene.set_phi(st.phi)
+    e, gx, gq = scene.energy(st.x.copy(), st.u)
+    if e <= 0.0:
+        return 0.0
+    f = np.sum(gx**2, axis=1)
+    if gq is not None:
+        f = f + np.sum(gq**2, axis=1)
+    return float(scene.sigma * math.sqrt(f.max()) / math.sqrt(2.0 * e / scene.n))
 
 
 def _contact_numbers(scene: Scene, st: _State):

@@ -213,6 +213,8 @@ def test_strict_verdicts_return_a_force_balanced_packing():
     assert strict.table.meta["verdicts"] == "strict" and quick.table.meta["verdicts"] == "quick"
     assert _force_balance(strict.table) < sim.Options().f_jam
     assert _force_balance(quick.table) > 100 * sim.Options().f_jam
+    for r in (quick, strict):  # the table says the same
+        assert r.table.meta["force_balance"] == pytest.approx(_force_balance(r.table), rel=1e-6)
     assert strict.table.meta["fit_status"] == "ok"
     assert strict.delta == pytest.approx(2.0, abs=0.05)
     # the same packing path, judged better: a phi_J at most a little higher

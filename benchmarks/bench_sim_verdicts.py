@@ -1,0 +1,151 @@
+"""Quick against strict jam verdicts on the same starts (periodic box).
+
+    nice -n 10 python benchmarks/bench_sim_verdicts.py [--alphas 8,16,32] [--n 512] [--seeds 3] [--jobs 2]
+
+Every start (alpha, N, seed) is jammed twice: with the quick verdicts (the
+default: a levelling-off or extrapolated decrease counts as jammed) and with
+``strict=True`` (the bisection and the unloading need force balance). Prints,
+per alpha, phi_J of both and their paired difference, phi_J (alpha - 1), the
+fits and their delta, the contact number, the force balance of the returned
+state (largest net force or torque over the mean contact force), the
+relaxations taken as jammed unbalanced (``undecided``) and the run times.
+Runs are appended to ``benchmarks/results/verdicts_runs.csv`` and skipped when
+the script is run again; writes ``benchmarks/out/verdicts.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import os
+from concurrent.futures import ProcessPoolExecutor, as_completed
+
+import numpy as np
+
+from bench_sim_common import OUT, ROOT, box_for, machine, table
+
+RUNS = ROOT / "benchmarks" / "results" / "verdicts_runs.csv"
+FIELDS = ["alpha", "n", "seed", "verdicts", "phi_j", "fit_status", "delta", "contact_number",
+          "force_balance", "undecided", "L_over_box", "seconds", "iterations", "protocol"]
+
+
+def one_run(alpha: float, n: int, seed: int, strict: bool) -> dict:
+    import sim
+
+    r = sim.jam(alpha, n, box=box_for(n, alpha), seed=seed, strict=strict)
+    m = r.table.meta
+    return dict(alpha=alpha, n=n, seed=seed, verdicts=m["verdicts"], phi_j=r.phi_j,
+                fit_status=m["fit_status"].split(":")[0], delta=r.delta, contact_number=m["contact_number"],
+                force_balance=m["force_balance"], undecided=m["undecided"], L_over_box=m["L_over_box"],
+                seconds=r.seconds, iterations=m["iterations"], protocol=m["protocol"])
+
+
+def load_runs() -> list[dict]:
+    if not RUNS.exists():
+        return []
+    with RUNS.open() as f:
+        return list(csv.DictReader(f))
+
+
+def append_run(row: dict) -> None:
+    new = not RUNS.exists()
+    with RUNS.open("a", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=FIELDS)
+        if new:
+            w.writeheader()
+        w.writerow(row)
+
+
+def summarise(runs, alphas, n):
+    rows, pairs = [], {}
+    for a in alphas:
+        got = {(int(r["seed"]), r["verdicts"]): r for r in runs
+               if float(r["alpha"]) == a and int(r["n"]) == n}
+        seeds = sorted(s for s, v in got if v == "quick" and (s, "strict") in got)
+        if not seeds:
+            continue
+        q = [got[(s, "quick")] for s in seeds]
+        st = [got[(s, "strict")] for s in seeds]
+        pq = np.array([float(r["phi_j"]) for r in q])
+        ps = np.array([float(r["phi_j"]) for r in st])
+        pairs[a] = (pq, ps)
+
+        def fits(rs):
+            ok = [float(r["delta"]) for r in rs if r["fit_status"].startswith("ok")]
+            return f"{len(ok)}/{len(rs)}" + (f" (delta {np.median(ok):.2f})" if ok else "")
+
+        def mean(rs, k):
+            return float(np.mean([float(r[k]) for r in rs]))
+
+        d = (ps - pq) / pq
+        rows.append([a, len(seeds), f"{pq.mean():.4f}", f"{ps.mean():.4f}",
+                     f"{100 * d.mean():+.2f} +- {100 * d.std(ddof=1) / math.sqrt(len(d)) if len(d) > 1 else 0:.2f}",
+                     f"{pq.mean() * (a - 1):.3f} / {ps.mean() * (a - 1):.3f}", fits(q), fits(st),
+                     f"{mean(q, 'contact_number'):.2f} / {mean(st, 'contact_number'):.2f}",
+                     f"{np.median([float(r['force_balance']) for r in q]):.1e} / "
+                     f"{np.median([float(r['force_balance']) for r in st]):.1e}",
+                     f"{mean(st, 'undecided'):.1f}",
+                     f"{mean(q, 'seconds'):.0f} / {mean(st, 'seconds'):.0f}"])
+    header = ["alpha", "seeds", "phi_J quick", "phi_J strict", "strict - quick (%)", "phi (alpha-1) q / s",
+              "fits quick", "fits strict", "z q / s", "force balance q / s (median)", "undecided (strict)",
+              "s/run q / s"]
+    return table(rows, header), pairs
+
+
+def plot(pairs, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 3.6))
+    for a, (pq, ps) in pairs.items():
+        x = np.full(len(pq), a)
+        ax.plot(x * 0.96, pq * (a - 1), "o", color="C0", label="quick" if a == min(pairs) else None)
+        ax.plot(x * 1.04, ps * (a - 1), "s", color="C3", label="strict" if a == min(pairs) else None)
+    ax.axhspan(4.3, 5.5, color="0.9", label="target at alpha 32")
+    ax.set_xscale("log")
+    ax.set_xlabel("alpha")
+    ax.set_ylabel("phi_J (alpha - 1)")
+    ax.legend(frameon=False)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+
+
+def main():
+    p = argparse.ArgumentParser()
+    p.add_argument("--alphas", default="8,16,32")
+    p.add_argument("--n", type=int, default=512)
+    p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--jobs", type=int, default=2)
+    p.add_argument("--verdicts", default="quick,strict", help="which of quick, strict to run")
+    p.add_argument("--table-only", action="store_true")
+    args = p.parse_args()
+    alphas = [float(a) for a in args.alphas.split(",")]
+    done = {(float(r["alpha"]), int(r["n"]), int(r["seed"]), r["verdicts"]) for r in load_runs()}
+    kinds = [k.strip() for k in args.verdicts.split(",")]
+    todo = [(a, args.n, s, k == "strict") for a in alphas for s in range(args.seeds) for k in kinds
+            if (a, args.n, s, k) not in done]
+    if todo and not args.table_only:
+        if args.jobs > 1:
+            os.environ["NUMBA_NUM_THREADS"] = "1"
+        # longest first, so the two workers finish together
+        todo.sort(key=lambda t: (-t[0], not t[3]))
+        with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+            futures = {pool.submit(one_run, *t): t for t in todo}
+            for f in as_completed(futures):
+                row = f.result()
+                append_run(row)
+                print(f"  done alpha {row['alpha']:g} seed {row['seed']} {row['verdicts']}: phi_J {row['phi_j']:.5f} "
+                      f"({row['seconds']:.0f} s)", flush=True)
+    text, pairs = summarise(load_runs(), alphas, args.n)
+    print(f"\nQuick against strict verdicts, periodic box, N = {args.n} ({machine()})\n")
+    print(text)
+    if pairs:
+        plot(pairs, OUT / "verdicts.png")
+        print(f"\nwrote {OUT / 'verdicts.png'}")
+
+
+if __name__ == "__main__":
+    main()
