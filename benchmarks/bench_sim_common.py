@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import os
 import platform
 import sys
@@ -45,3 +46,21 @@ def table(rows, header) -> str:
 def box_for(n: int, alpha: float) -> float:
     """A box side for n rods (the rods grow to fill it; any size works)."""
     return 10.0
+
+
+def load_runs(path: Path) -> list[dict]:
+    """The runs recorded in the CSV file `path` (none if it does not exist)."""
+    if not path.exists():
+        return []
+    with path.open() as f:
+        return list(csv.DictReader(f))
+
+
+def append_run(path: Path, fields: list[str], row: dict) -> None:
+    """Append one run to the CSV file `path` (with a header when new)."""
+    new = not path.exists()
+    with path.open("a", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=fields)
+        if new:
+            w.writeheader()
+        w.writerow(row)

@@ -15,7 +15,6 @@ writes ``benchmarks/out/phi_alpha.png``.
 from __future__ import annotations
 
 import argparse
-import csv
 import math
 import os
 import time
@@ -23,7 +22,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 
 import numpy as np
 
-from bench_sim_common import LITERATURE, OUT, ROOT, box_for, machine, table
+from bench_sim_common import append_run, load_runs, LITERATURE, OUT, ROOT, box_for, machine, table
 
 DEFAULT_N = {1.0: 1024, 1.25: 1024, 1.5: 1024, 2.0: 1024, 4.0: 1024, 8.0: 1024, 16.0: 1024, 32.0: 2048}
 # one file of runs per protocol version (sim.protocol.PROTOCOL): runs of
@@ -48,22 +47,6 @@ def one_run(alpha: float, n: int, seed: int, minimiser: str) -> dict:
                 iterations=m["iterations"], minimiser=minimiser)
 
 
-def load_runs() -> list[dict]:
-    if not RUNS.exists():
-        return []
-    with RUNS.open() as f:
-        return list(csv.DictReader(f))
-
-
-def append_run(row: dict) -> None:
-    new = not RUNS.exists()
-    with RUNS.open("a", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=FIELDS)
-        if new:
-            w.writeheader()
-        w.writerow(row)
-
-
 def main():
     p = argparse.ArgumentParser()
     p.add_argument("--seeds", type=int, default=5)
@@ -78,7 +61,7 @@ def main():
     n_of = {a: int(DEFAULT_N.get(a, 1024) * args.scale) for a in alphas}
     minimiser = args.minimiser
 
-    done = {(float(r["alpha"]), int(r["n"]), int(r["seed"]), r["minimiser"]) for r in load_runs()}
+    done = {(float(r["alpha"]), int(r["n"]), int(r["seed"]), r["minimiser"]) for r in load_runs(RUNS)}
     todo = [(a, n_of[a], s) for s in range(args.seeds) for a in alphas
             if (a, n_of[a], s, minimiser) not in done]
     t0 = time.perf_counter()
@@ -104,13 +87,13 @@ def main():
                 except Exception as err:  # report, keep the others
                     print(f"  alpha {a:g} N {n} seed {s}: FAILED {type(err).__name__}: {err}", flush=True)
                 else:
-                    append_run(row)
+                    append_run(RUNS, FIELDS, row)
                     print(f"  alpha {a:g} N {n} seed {s}: phi_J {row['phi_j']:.5f} ({row['fit_status']}) "
                           f"delta {row['delta']:.2f} z {row['contact_number']:.2f} "
                           f"L/box {row['L_over_box']:.2f} {row['seconds']:.0f} s", flush=True)
                 submit()
 
-    runs = [r for r in load_runs() if r["minimiser"] == minimiser]
+    runs = [r for r in load_runs(RUNS) if r["minimiser"] == minimiser]
     rows = []
     for a in alphas:
         sel = [r for r in runs if float(r["alpha"]) == a and int(r["n"]) == n_of[a]]

@@ -16,14 +16,13 @@ the script is run again; writes ``benchmarks/out/verdicts.png``.
 from __future__ import annotations
 
 import argparse
-import csv
 import math
 import os
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
 import numpy as np
 
-from bench_sim_common import OUT, ROOT, box_for, machine, table
+from bench_sim_common import append_run, load_runs, OUT, ROOT, box_for, machine, table
 
 RUNS = ROOT / "benchmarks" / "results" / "verdicts_runs.csv"
 FIELDS = ["alpha", "n", "seed", "verdicts", "phi_j", "fit_status", "delta", "contact_number",
@@ -39,22 +38,6 @@ def one_run(alpha: float, n: int, seed: int, strict: bool) -> dict:
                 fit_status=m["fit_status"].split(":")[0], delta=r.delta, contact_number=m["contact_number"],
                 force_balance=m["force_balance"], undecided=m["undecided"], L_over_box=m["L_over_box"],
                 seconds=r.seconds, iterations=m["iterations"], protocol=m["protocol"])
-
-
-def load_runs() -> list[dict]:
-    if not RUNS.exists():
-        return []
-    with RUNS.open() as f:
-        return list(csv.DictReader(f))
-
-
-def append_run(row: dict) -> None:
-    new = not RUNS.exists()
-    with RUNS.open("a", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=FIELDS)
-        if new:
-            w.writeheader()
-        w.writerow(row)
 
 
 def summarise(runs, alphas, n):
@@ -123,7 +106,7 @@ def main():
     p.add_argument("--table-only", action="store_true")
     args = p.parse_args()
     alphas = [float(a) for a in args.alphas.split(",")]
-    done = {(float(r["alpha"]), int(r["n"]), int(r["seed"]), r["verdicts"]) for r in load_runs()}
+    done = {(float(r["alpha"]), int(r["n"]), int(r["seed"]), r["verdicts"]) for r in load_runs(RUNS)}
     kinds = [k.strip() for k in args.verdicts.split(",")]
     todo = [(a, args.n, s, k == "strict") for a in alphas for s in range(args.seeds) for k in kinds
             if (a, args.n, s, k) not in done]
@@ -136,10 +119,10 @@ def main():
             futures = {pool.submit(one_run, *t): t for t in todo}
             for f in as_completed(futures):
                 row = f.result()
-                append_run(row)
+                append_run(RUNS, FIELDS, row)
                 print(f"  done alpha {row['alpha']:g} seed {row['seed']} {row['verdicts']}: phi_J {row['phi_j']:.5f} "
                       f"({row['seconds']:.0f} s)", flush=True)
-    text, pairs = summarise(load_runs(), alphas, args.n)
+    text, pairs = summarise(load_runs(RUNS), alphas, args.n)
     print(f"\nQuick against strict verdicts, periodic box, N = {args.n} ({machine()})\n")
     print(text)
     if pairs:
