@@ -120,8 +120,11 @@ class Options:
         creep rules of the quick verdicts are not used, and each relaxation
         runs up to ``max_iter (1 + extend)`` iterations in one go. Growth keeps
         the quick verdicts (a false "jammed" there only widens the bracket).
-        About 2-3x slower for long rods; phi_J of alpha = 32 is 1.5 % higher
-        and its over-compressed series fit with delta ~ 2.
+        Measured on the same starts (N = 512, box): phi_J higher by 1.7 % at
+        alpha = 32 (its series then fit, delta ~ 2.1), 0.6 % at alpha = 16,
+        0 at alpha = 8; 2-7x slower. Next to phi_J many relaxations end
+        unbalanced at the budget (``undecided``), so the returned state need
+        not be in force balance (meta ``force_balance``).
     f_jam : float
         Force-balance tolerance of the strict verdicts.
     skin : float

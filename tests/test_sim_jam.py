@@ -203,11 +203,13 @@ def _force_balance(table: RodTable) -> float:
     return float(scene.sigma * f.max() / math.sqrt(2.0 * e / table.n))
 
 
-def test_strict_verdicts_return_a_force_balanced_packing():
+def test_strict_verdicts_balance_a_packing_the_quick_ones_leave_unbalanced():
     # The quick verdicts take this packing's decrease levelling off for
     # jamming: its returned state is 8 % of a contact force from balance and
     # its series cannot be fitted. With strict verdicts the jammed end is in
     # force balance (to f_jam) and the series fits with delta = 2 (harmonic).
+    # (Not a rule for large N: there relaxations next to phi_J can run out
+    # of iterations unbalanced, counted in meta 'undecided'.)
     quick = sim.jam(2.0, 32, box=5.0, seed=1)
     strict = sim.jam(2.0, 32, box=5.0, seed=1, strict=True)
     assert strict.table.meta["verdicts"] == "strict" and quick.table.meta["verdicts"] == "quick"
