@@ -52,7 +52,7 @@ def test_strict_run_says_so(tmp_path):
     assert p.returncode == 0, p.stderr
     t = RodTable.read(out)
     assert t.meta["verdicts"] == "strict" and t.meta["fit_status"] == "ok"
-    assert f"{t.meta['undecided']} relaxations out of iterations" in p.stdout
+    assert f"undecided {t.meta['undecided']} (out of iterations" in p.stdout
 
 
 @pytest.mark.parametrize("args, message", [

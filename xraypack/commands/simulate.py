@@ -94,7 +94,7 @@ def run(args) -> int:
         f"delta         {result.delta:.3f}   (fit {m['fit_status']})",
         f"contacts      {m['contact_number']:.3f} per rod ({m['contact_number_pairs']:.3f} between rods)",
         f"verdicts      {m['verdicts']}"
-        + (f" (force balance), {m['undecided']} relaxations out of iterations taken as jammed"
+        + (f" (force balance); undecided {m['undecided']} (out of iterations, taken as jammed)"
            if m['verdicts'] == "strict" else ""),
         f"run time      {result.seconds:.1f} s  ("
         + ", ".join(f"{k} {v:.1f} s" for k, v in result.stages.items()) + ")",
