@@ -182,17 +182,19 @@ class Options:
 
     def tolerances(self, e_stop: float, jam_test: bool = True, force_balance: bool = False) -> Tolerances:
         """Stopping rules; with ``force_balance`` a state is jammed only on force balance (``f_jam``)."""
+        max_iter = self.iterations[0]
         if force_balance:
             return Tolerances(e_stop=e_stop, e_rel=self.e_rel, f_rel=self.f_jam, f_abs=self.f_abs,
-                              e_limit=0.0, max_iter=self.budget, jam_test=False)
+                              e_limit=0.0, max_iter=max_iter, jam_test=False)
         return Tolerances(e_stop=e_stop, e_rel=self.e_rel, f_rel=self.f_rel,
-                          f_abs=self.f_abs, max_iter=self.budget if self.strict else int(self.max_iter),
-                          jam_test=jam_test)
+                          f_abs=self.f_abs, max_iter=max_iter, jam_test=jam_test)
 
     @property
-    def budget(self) -> int:
-        """Iterations of one strict relaxation: ``max_iter (1 + extend)``, in one run."""
-        return int(self.max_iter) * (1 + int(self.extend))
+    def iterations(self) -> tuple[int, int]:
+        """``(max_iter, extend)`` of each relaxation: strict runs the whole ``max_iter (1 + extend)`` in one go."""
+        if self.strict:
+            return int(self.max_iter) * (1 + int(self.extend)), 0
+        return int(self.max_iter), int(self.extend)
 
 
 @dataclass
@@ -398,7 +400,7 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="fire
     def relax(state_x, state_u, phi, tol, stage) -> MinResult:
         scene.set_phi(phi)
         check_box()
-        res = minimise(scene, state_x, state_u, tol, method=minimiser, extend=0 if opt.strict else opt.extend)
+        res = minimise(scene, state_x, state_u, tol, method=minimiser, extend=opt.iterations[1])
         counts["iterations"] += res.iterations
         counts["minimisations"] += 1
         if opt.strict and tol is classify and res.status == "max_iter" and res.e_per_n >= opt.e_jam:
