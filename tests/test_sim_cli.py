@@ -55,6 +55,17 @@ def test_strict_run_says_so(tmp_path):
     assert f"undecided {t.meta['undecided']} (out of iterations" in p.stdout
 
 
+def test_anneal_run_says_so(tmp_path):
+    out = tmp_path / "box.csv"
+    p = _run("--alpha", "2", "--n", "32", "--periodic", "--box", "5", "--seed", "0", "--anneal", "2", "--quiet",
+             "-o", str(out))
+    assert p.returncode == 0, p.stderr
+    t = RodTable.read(out)
+    assert t.meta["anneal"] == "2" and float(t.meta["anneal_amplitude"]) == 0.2  # meta is read back as text
+    assert f"climbed {t.meta['anneal_levels']} levels of 0.01 ({t.meta['shakes']} shakes)" in p.stdout
+    assert "anneal " in p.stdout.split("run time")[1]  # the stage's time
+
+
 @pytest.mark.parametrize("args, message", [
     (["--alpha", "0.5", "--n", "8", "--periodic", "--box", "5"], "alpha"),
     (["--alpha", "2", "--n", "-3", "--periodic", "--box", "5"], "n must"),
@@ -65,6 +76,7 @@ def test_strict_run_says_so(tmp_path):
     (["--alpha", "8", "--n", "10", "--radius", "1", "--height", "1"], "cannot fit"),
     (["--alpha", "2", "--n", "8", "--periodic", "--box", "5", "--minimiser", "lbfgs"], "minimiser"),
     (["--alpha", "x", "--n", "8", "--periodic", "--box", "5"], "alpha"),
+    (["--alpha", "2", "--n", "8", "--periodic", "--box", "5", "--anneal", "-2"], "anneal"),
 ])
 def test_bad_input_exits_2_without_output(tmp_path, args, message):
     out = tmp_path / "rods.csv"

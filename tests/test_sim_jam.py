@@ -224,6 +224,38 @@ def test_strict_verdicts_balance_a_packing_the_quick_ones_leave_unbalanced():
     assert _max_overlap(strict.table) < OVERLAP_TOL
 
 
+def test_annealing_shakes_a_quenched_packing_denser():
+    # Shaking a jammed state by 0.2 diameters and relaxing it again unjams
+    # it when the quench stopped short of a denser jammed state. At alpha = 4
+    # (N = 64, box 8, seed 0) the quench jams at 0.610; annealing climbs at
+    # least one level of 1 % and jams about 2.5 % higher, still isotropic.
+    quench = sim.jam(4.0, 64, box=8.0, seed=0)
+    anneal = sim.jam(4.0, 64, box=8.0, seed=0, anneal=3)
+    m = anneal.table.meta
+    assert quench.table.meta["anneal"] == 0 and "anneal" not in quench.stages
+    assert m["anneal"] == 3 and m["anneal_levels"] >= 1 and m["shakes"] >= m["anneal_levels"] + 3
+    assert anneal.phi_j > 1.01 * quench.phi_j
+    # the returned state is a jammed packing: overlapping, barely
+    assert m["e_per_n"] >= sim.Options().e_jam
+    assert _max_overlap(anneal.table) < OVERLAP_TOL
+    u = anneal.table.axes
+    s = np.linalg.eigvalsh(1.5 * u.T @ u / len(u) - 0.5 * np.eye(3))[-1]
+    assert s < 0.25  # random axes of 64 rods: S ~ 0.1; a nematic would be > 0.5
+
+
+def test_annealing_in_a_cylinder_keeps_the_rods_inside():
+    # Shakes push tips through the wall; the relaxed, jammed end is inside
+    # again. In this small cylinder (alpha = 4, N = 96, H = 2R) the quench
+    # jams at 0.523 and annealing gives 0.552.
+    quench = sim.jam(4.0, 96, radius=1.0, height=2.0, seed=0)
+    anneal = sim.jam(4.0, 96, radius=1.0, height=2.0, seed=0, anneal=3)
+    assert anneal.table.meta["anneal_levels"] >= 1
+    assert anneal.phi_j > 1.02 * quench.phi_j
+    assert anneal.table.meta["phi"] == pytest.approx(anneal.table.packing_fraction(), rel=1e-12)
+    assert _max_overlap(anneal.table) < OVERLAP_TOL
+    assert _max_wall_overlap(anneal.table) < OVERLAP_TOL
+
+
 @pytest.mark.parametrize("kwargs, match", [
     (dict(alpha=0.5, n=4, box=5.0), "alpha"),
     (dict(alpha=float("nan"), n=4, box=5.0), "alpha"),
@@ -240,6 +272,9 @@ def test_strict_verdicts_balance_a_packing_the_quick_ones_leave_unbalanced():
     (dict(alpha=2.0, n=4, box=5.0, attempts=1.5), "attempts"),
     (dict(alpha=2.0, n=4, box=5.0, strict="yes"), "strict"),
     (dict(alpha=2.0, n=4, box=5.0, f_jam=0.0), "f_jam"),
+    (dict(alpha=2.0, n=4, box=5.0, anneal=-1), "anneal"),
+    (dict(alpha=2.0, n=4, box=5.0, anneal=2, anneal_amplitude=3.0), "anneal_amplitude"),
+    (dict(alpha=2.0, n=4, box=5.0, anneal=2, anneal_step=0.0), "anneal_step"),
     (dict(alpha=8.0, n=10, radius=1.0, height=1.0), "cannot fit"),
     (dict(alpha=32.0, n=20, box=5.0), "box"),
 ])

@@ -38,6 +38,9 @@ def add_arguments(parser):
     parser.add_argument("--strict", action="store_true",
                         help="jammed only on force balance in the bisection (slower; for long rods, "
                              "where a creeping state can look jammed)")
+    parser.add_argument("--anneal", type=int, default=0, metavar="K",
+                        help="anneal: shake the jammed state up to K times per level and compress while a "
+                             "shake unjams it (a tapped packing, denser than the quench; default 0, off)")
     parser.add_argument("--units", default="arbitrary", help="length unit written to the table")
     parser.add_argument("--allow-spanning", action="store_true",
                         help="allow rods as long as the container (skip the fit check)")
@@ -74,6 +77,8 @@ def run(args) -> int:
         options["phi_tol"] = args.phi_tol
     if args.strict:
         options["strict"] = True
+    if args.anneal:
+        options["anneal"] = args.anneal
     result = sim.jam(
         args.alpha, args.n, seed=args.seed, minimiser=args.minimiser,
         progress=None if args.quiet else progress, units=args.units,
@@ -96,6 +101,11 @@ def run(args) -> int:
         f"verdicts      {m['verdicts']}"
         + (f" (force balance); undecided {m['undecided']} (out of iterations, taken as jammed)"
            if m['verdicts'] == "strict" else ""),
+    ]
+    if m["anneal"]:
+        lines.append(f"anneal        {m['anneal']} shakes of {m['anneal_amplitude']:g} diameters per level; "
+                     f"climbed {m['anneal_levels']} levels of {m['anneal_step']:g} ({m['shakes']} shakes)")
+    lines += [
         f"run time      {result.seconds:.1f} s  ("
         + ", ".join(f"{k} {v:.1f} s" for k, v in result.stages.items()) + ")",
         f"wrote         {args.output}",

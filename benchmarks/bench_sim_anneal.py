@@ -1,0 +1,152 @@
+"""Annealed against quenched jamming on the same starts (periodic box).
+
+    nice -n 10 python benchmarks/bench_sim_anneal.py [--alphas 8,16,32] [--n 512] [--seeds 3] [--anneal 3] [--jobs 2]
+
+Every start (alpha, N, seed) is jammed with ``anneal=K``: after growth the
+jammed state is shaken (every centre and tip by 0.2 diameters, Gaussian) and
+relaxed, up to K times, and compressed by 1 % while a shake unjams it (see
+:mod:`sim.protocol`). The quench of the same start (the default protocol) is
+taken from ``bench_sim_verdicts.py``'s runs (``results/verdicts_runs.csv``,
+its quick verdicts) and run here only where missing. Prints, per alpha, both
+phi_J and their paired difference, phi_J (alpha - 1) beside the target at
+alpha = 32, the nematic order parameter S of the annealed packings (random
+axes of N = 512 rods give S ~ 0.02), the fits, the contact number, the levels
+climbed and the run times. Runs go to ``results/anneal_runs.csv`` (skipped
+when the script is run again); writes ``benchmarks/out/anneal.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+from concurrent.futures import ProcessPoolExecutor, as_completed
+
+import numpy as np
+
+from bench_sim_common import OUT, ROOT, append_run, box_for, load_runs, machine, table
+from bench_sim_verdicts import FIELDS as QUENCH_FIELDS
+from bench_sim_verdicts import RUNS as QUENCH_RUNS
+from bench_sim_verdicts import one_run as quench_run
+
+RUNS = ROOT / "benchmarks" / "results" / "anneal_runs.csv"
+FIELDS = ["alpha", "n", "seed", "anneal", "phi_j", "fit_status", "delta", "contact_number", "force_balance",
+          "order_S", "anneal_levels", "shakes", "undecided", "seconds", "seconds_anneal", "protocol"]
+
+
+def order_parameter(axes: np.ndarray) -> float:
+    """Nematic order parameter: the largest eigenvalue of ``<(3 u u - 1) / 2>``."""
+    q = 1.5 * axes.T @ axes / len(axes) - 0.5 * np.eye(3)
+    return float(np.linalg.eigvalsh(q)[-1])
+
+
+def anneal_run(alpha: float, n: int, seed: int, anneal: int) -> dict:
+    import sim
+
+    r = sim.jam(alpha, n, box=box_for(n, alpha), seed=seed, anneal=anneal)
+    m = r.table.meta
+    return dict(alpha=alpha, n=n, seed=seed, anneal=anneal, phi_j=r.phi_j, fit_status=m["fit_status"].split(":")[0],
+                delta=r.delta, contact_number=m["contact_number"], force_balance=m["force_balance"],
+                order_S=order_parameter(r.table.axes), anneal_levels=m["anneal_levels"], shakes=m["shakes"],
+                undecided=m["undecided"], seconds=r.seconds, seconds_anneal=m["seconds_anneal"],
+                protocol=m["protocol"])
+
+
+def _quench(alpha, n):
+    return {int(r["seed"]): r for r in load_runs(QUENCH_RUNS)
+            if r["verdicts"] == "quick" and float(r["alpha"]) == alpha and int(r["n"]) == n}
+
+
+def summarise(runs, alphas, n, anneal):
+    rows, pairs = [], {}
+    for a in alphas:
+        quench = _quench(a, n)
+        got = {int(r["seed"]): r for r in runs
+               if float(r["alpha"]) == a and int(r["n"]) == n and int(r["anneal"]) == anneal}
+        seeds = sorted(s for s in got if s in quench)
+        if not seeds:
+            continue
+        q = [quench[s] for s in seeds]
+        an = [got[s] for s in seeds]
+        pq = np.array([float(r["phi_j"]) for r in q])
+        pa = np.array([float(r["phi_j"]) for r in an])
+        pairs[a] = (pq, pa)
+
+        def fits(rs):
+            ok = [float(r["delta"]) for r in rs if r["fit_status"].startswith("ok")]
+            return f"{len(ok)}/{len(rs)}" + (f" (delta {np.median(ok):.2f})" if ok else "")
+
+        def mean(rs, k):
+            return float(np.mean([float(r[k]) for r in rs]))
+
+        d = (pa - pq) / pq
+        err = 100 * d.std(ddof=1) / math.sqrt(len(d)) if len(d) > 1 else 0.0
+        rows.append([a, len(seeds), f"{pq.mean():.4f}", f"{pa.mean():.4f}", f"{100 * d.mean():+.2f} +- {err:.2f}",
+                     f"{pq.mean() * (a - 1):.3f} / {pa.mean() * (a - 1):.3f}", f"{mean(an, 'order_S'):.3f}",
+                     fits(q), fits(an), f"{mean(q, 'contact_number'):.2f} / {mean(an, 'contact_number'):.2f}",
+                     f"{mean(an, 'anneal_levels'):.1f} ({mean(an, 'shakes'):.0f})",
+                     f"{mean(q, 'seconds'):.0f} / {mean(an, 'seconds'):.0f}"])
+    header = ["alpha", "seeds", "phi_J quench", "phi_J anneal", "anneal - quench (%)", "phi (alpha-1) q / a",
+              "S anneal", "fits q", "fits a", "z q / a", "levels (shakes)", "s/run q / a"]
+    return table(rows, header), pairs
+
+
+def plot(pairs, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 3.6))
+    for a, (pq, pa) in pairs.items():
+        x = np.full(len(pq), a)
+        ax.plot(x * 0.96, pq * (a - 1), "o", color="C0", label="quench" if a == min(pairs) else None)
+        ax.plot(x * 1.04, pa * (a - 1), "D", color="C2", label="annealed" if a == min(pairs) else None)
+    ax.axhspan(4.3, 5.5, color="0.9", label="target at alpha 32")
+    ax.set_xscale("log")
+    ax.set_xlabel("alpha")
+    ax.set_ylabel("phi_J (alpha - 1)")
+    ax.legend(frameon=False)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+
+
+def main():
+    p = argparse.ArgumentParser()
+    p.add_argument("--alphas", default="8,16,32")
+    p.add_argument("--n", type=int, default=512)
+    p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--anneal", type=int, default=3, help="shakes per level")
+    p.add_argument("--jobs", type=int, default=2)
+    p.add_argument("--table-only", action="store_true")
+    args = p.parse_args()
+    alphas = [float(a) for a in args.alphas.split(",")]
+    done = {(float(r["alpha"]), int(r["n"]), int(r["seed"]), int(r["anneal"])) for r in load_runs(RUNS)}
+    todo = [("anneal", (a, args.n, s, args.anneal)) for a in alphas for s in range(args.seeds)
+            if (a, args.n, s, args.anneal) not in done]
+    todo += [("quench", (a, args.n, s, False)) for a in alphas for s in range(args.seeds)
+             if s not in _quench(a, args.n)]
+    if todo and not args.table_only:
+        if args.jobs > 1:
+            os.environ["NUMBA_NUM_THREADS"] = "1"
+        todo.sort(key=lambda t: -t[1][0])  # longest first
+        with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+            futures = {pool.submit(anneal_run if kind == "anneal" else quench_run, *t): kind for kind, t in todo}
+            for f in as_completed(futures):
+                row = f.result()
+                if futures[f] == "anneal":
+                    append_run(RUNS, FIELDS, row)
+                else:
+                    append_run(QUENCH_RUNS, QUENCH_FIELDS, row)
+                print(f"  done {futures[f]} alpha {row['alpha']:g} seed {row['seed']}: phi_J {row['phi_j']:.5f} "
+                      f"({row['seconds']:.0f} s)", flush=True)
+    text, pairs = summarise(load_runs(RUNS), alphas, args.n, args.anneal)
+    print(f"\nAnnealed (anneal = {args.anneal}) against quenched jamming, periodic box, N = {args.n} ({machine()})\n")
+    print(text)
+    if pairs:
+        plot(pairs, OUT / "anneal.png")
+        print(f"\nwrote {OUT / 'anneal.png'}")
+
+
+if __name__ == "__main__":
+    main()
