@@ -35,15 +35,15 @@ rules (its decrease levelling off) was seen to creep for 10^5 iterations and
 then lose all its overlaps, even compressed by 1 %. Relaxations that run
 out of iterations unbalanced are taken as jammed and counted (``undecided``).
 
-With ``anneal = K > 0``, a stage between 1 and 2 shakes the jammed state:
-every rod's centre and both tips are displaced by Gaussian noise of
+With ``anneal = K > 0``, the jammed end of every coarse bracket (step 2) is
+shaken: every rod's centre and both tips are displaced by Gaussian noise of
 ``anneal_amplitude`` diameters and the state is relaxed again (force-balance
-verdicts), up to K times; if one shaken state loses its overlaps, it is
-compressed by ``anneal_step`` and the stage repeats, until a jammed state
-survives K shakes. Steps 2-5 then bracket the jamming point between the
-last unjammed state and that one. This is annealed jamming (a tapped
-packing), not the jamming point of the quench: at alpha = 32 it raised
-phi (alpha - 1) from 4.2 to 4.3 with the order parameter unchanged.
+verdicts), up to K times. If one shaken state loses its overlaps, it is
+compressed by ``anneal_step`` and shaken again until a jammed state survives
+K shakes, and step 2 brackets again between the last unjammed state and
+that one; steps 3-5 follow once a coarse jammed end survives its shakes.
+This is annealed jamming (a tapped packing), not the jamming point of the
+quench: it is denser, by an amount measured in ``bench_sim_anneal.py``.
 
 The state returned is the jammed end of the bracket: overlaps of order
 ``sqrt(e_jam)`` of the diameter.
@@ -459,11 +459,7 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="fire
         lo, hi = bracket(relax(st.x, st.u, phi, quick, "growth"), lo, hi)
     stages["growth"] = time.perf_counter() - t0
 
-    # -- 1b. annealing: shake the jammed state; climb while a shake unjams it
-    if opt.anneal > 0:
-        t0 = time.perf_counter()
-        lo, hi = _anneal(scene, opt, lo, hi, relax, balanced, np.random.default_rng([seed, 1]), counts)
-        stages["anneal"] = time.perf_counter() - t0
+    shake_rng = np.random.default_rng([seed, 1])  # its own stream: the start is the quench's
 
     def over_compress(st):
         """Relax states at ``st.phi (1 + eps)``, each from the last; stop at one that unjams."""
@@ -510,6 +506,14 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="fire
             lo = _State(scene.phi, res.x, res.u, res.e_per_n)
             step = coarse
         stages["bisection"] += time.perf_counter() - t0
+        # -- 2b. annealing: the jammed end must survive the shakes; where one
+        # unjams it, climb and bracket again
+        if opt.anneal > 0:
+            t0 = time.perf_counter()
+            climbed, lo, hi = _anneal(scene, opt, lo, hi, relax, balanced, shake_rng, counts)
+            stages["anneal"] += time.perf_counter() - t0
+            if climbed:
+                continue
 
         # -- 3. over-compressed series from the coarse jammed end: the check
         # that it is jammed (the same for every phi_tol)
@@ -617,8 +621,10 @@ def _shaken(scene: Scene, st: _State, amplitude: float, rng: np.random.Generator
 
 def _anneal(scene, opt, lo, hi, relax, tol, rng, counts):
     """Climb from the jammed state `hi`: shake it up to ``opt.anneal`` times; while one
-    shaken state unjams, compress by ``anneal_step`` and shake again. Returns the
-    bracket (last unjammed state, the jammed state that survived every shake)."""
+    shaken state unjams, compress by ``anneal_step`` and shake again. Returns
+    ``(climbed, lo, hi)``: whether a shake unjammed `hi`, and the bracket (last
+    unjammed state, the jammed state that survived every shake)."""
+    climbed = False
     while True:
         for _ in range(opt.anneal):
             x, u = _shaken(scene, hi, opt.anneal_amplitude, rng)
@@ -627,7 +633,8 @@ def _anneal(scene, opt, lo, hi, relax, tol, rng, counts):
             if res.e_per_n < opt.e_jam:
                 break
         else:
-            return lo, hi  # jammed against every shake
+            return climbed, lo, hi  # jammed against every shake
+        climbed = True
         counts["anneal_levels"] += 1
         st = _State(hi.phi, res.x, res.u, res.e_per_n)
         while True:  # compress the unjammed state until it jams
