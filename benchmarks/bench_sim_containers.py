@@ -1,6 +1,6 @@
 """Jammed packings in cylinders of several sizes: phi against L/R + L/H (the paper's Fig. phisim).
 
-    nice -n 10 python benchmarks/bench_sim_containers.py [--alphas 4,9,16] [--scale 1] [--workers 2]
+    nice -n 10 python benchmarks/bench_sim_containers.py [--alphas 4,9,16] [--scale 1] [--workers 2] [--anneal K]
 
 For every alpha, N spherocylinders are jammed in a cylinder with H = 3R for
 several N (a larger N gives smaller rods, so a smaller L/R + L/H), each as a
@@ -8,7 +8,8 @@ task of ``xraypack sweep`` (so the run resumes where it stopped). The summary
 of each alpha is fitted with eq. (fittingold), phi = phi_inf [1 + 2C (L/R + L/H)];
 the paper finds C ~ -0.08 for the simulations. Prints a table and writes
 benchmarks/out/containers/<alpha>/ (rod tables, summary.csv, fit/) and
-benchmarks/out/containers.png.
+benchmarks/out/containers.png; with ``--anneal K`` (annealed packings, see
+:func:`sim.jam`), benchmarks/out/containers_anneal<K>/ and containers_anneal<K>.png.
 """
 
 from __future__ import annotations
@@ -35,15 +36,17 @@ def main() -> None:
     p.add_argument("--seeds", type=int, default=1)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--minimiser", default="fire", choices=("cg", "fire"))
+    p.add_argument("--anneal", type=int, default=0, help="shakes per level (0: the quench)")
     args = p.parse_args()
+    out = OUT.with_name(f"containers_anneal{args.anneal}") if args.anneal else OUT
     rows = []
     for alpha in (float(a) for a in args.alphas.split(",")):
         ns = [max(2, int(round(n * args.scale))) for n in DEFAULT_N.get(alpha, [64, 128, 256])]
-        folder = OUT / f"alpha{alpha:g}"
+        folder = out / f"alpha{alpha:g}"
         folder.mkdir(parents=True, exist_ok=True)
         spec = folder / "spec.toml"
         spec.write_text(f"alpha = [{alpha}]\nradius = [1.0]\nheight = [3.0]\nn = {ns}\n"
-                        f"seeds = {list(range(args.seeds))}\nminimiser = '{args.minimiser}'\n")
+                        f"seeds = {list(range(args.seeds))}\nminimiser = '{args.minimiser}'\nanneal = {args.anneal}\n")
         t0 = time.perf_counter()
         res = run_sweep(spec, folder, workers=args.workers, fit=True,
                         progress=lambda s: print(s, flush=True))
@@ -61,7 +64,7 @@ def main() -> None:
                   f"({len(res.rows)} packings, {wall:.0f} s wall)")
         for name, err in res.failures.items():
             print(f"alpha {alpha:g}: {name} failed: {err.splitlines()[-1]}")
-    with open(OUT / "containers.csv", "w", newline="") as fh:
+    with open(out / "containers.csv", "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(("alpha", "n", "seed", "phi", "L_over_R_plus_L_over_H", "seconds"))
         w.writerows(rows)
@@ -78,8 +81,8 @@ def main() -> None:
     ax.set_ylabel("phi")
     ax.legend()
     fig.tight_layout()
-    fig.savefig(OUT.parent / "containers.png", dpi=120)
-    print(f"wrote {OUT / 'containers.csv'} and {OUT.parent / 'containers.png'}")
+    fig.savefig(out.parent / f"{out.name}.png", dpi=120)
+    print(f"wrote {out / 'containers.csv'} and {out.parent / (out.name + '.png')}")
 
 
 if __name__ == "__main__":  # the guard Dask's local cluster needs

@@ -1,9 +1,10 @@
 """Boundary layers of the simulated container packings, against the profile bin width.
 
-    python benchmarks/bench_sim_layers.py [--bins 10,20,40,80]
+    python benchmarks/bench_sim_layers.py [--bins 10,20,40,80] [--anneal K]
 
 Reads the packings of ``bench_sim_containers.py`` (run that first:
-benchmarks/out/containers/alpha*/packings/*.csv) and analyses each with the
+benchmarks/out/containers/alpha*/packings/*.csv, or containers_anneal<K>/ with
+``--anneal K``) and analyses each with the
 analyser at bin widths L/10 (the analyser's default), L/20, L/40 and L/80. Prints,
 per packing and layer, delta_L/L, where it came from (the stretched-exponential
 fit, or the default L/2 when the fit does not resolve a layer),
@@ -34,11 +35,13 @@ def main() -> None:
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--bins", default="10,20,40,80", help="bin widths as L over these numbers")
+    p.add_argument("--anneal", type=int, default=0, help="the annealed packings (bench_sim_containers --anneal K)")
     args = p.parse_args()
+    folder = OUT / (f"containers_anneal{args.anneal}" if args.anneal else "containers")
     per_l = [int(b) for b in args.bins.split(",")]
-    files = sorted((OUT / "containers").glob("alpha*/packings/*.csv"))
+    files = sorted(folder.glob("alpha*/packings/*.csv"))
     if not files:
-        raise SystemExit("bench_sim_layers: no packings in benchmarks/out/containers; "
+        raise SystemExit(f"bench_sim_layers: no packings in {folder}; "
                          "run benchmarks/bench_sim_containers.py first")
     rows, means, curves = [], {}, {}
     t0 = time.perf_counter()
@@ -88,7 +91,7 @@ def main() -> None:
         ax.legend(fontsize=7)
     axes[0][0].set_ylabel("phi / phi_inf")
     fig.tight_layout()
-    path = Path(OUT) / "layers.png"
+    path = Path(OUT) / ("layers.png" if not args.anneal else f"layers_anneal{args.anneal}.png")
     fig.savefig(path, dpi=120)
     print(f"wrote {path}")
     if not all(math.isfinite(float(r[7])) for r in rows):

@@ -40,6 +40,19 @@ def test_spec_expands_every_combination(tmp_path):
     assert {p.alpha for p in packings} == {1.0, 2.0, 4.0} and {p.n for p in packings} == {10, 20}
 
 
+def test_annealed_packing_of_a_spec_is_the_annealed_single_run(tmp_path):
+    import sim
+    from xraypack.sweep import run_packing
+
+    spec = write_spec(tmp_path / "s.toml", alphas="4", radii="1.0", heights="2.0", n=96, seeds="0")
+    spec.write_text(spec.read_text() + "anneal = 3\n")
+    (p,) = read_spec(spec)
+    assert p.anneal == 3 and p.name.endswith("_anneal3")  # never mixed up with the quench's table
+    row = run_packing(p, tmp_path / "out")
+    alone = sim.jam(4.0, 96, radius=1.0, height=2.0, seed=0, anneal=3)
+    assert float(row["phi_j"]) == pytest.approx(alone.phi_j, rel=1e-12)
+
+
 @pytest.mark.parametrize(
     "text,expect",
     [
@@ -50,6 +63,7 @@ def test_spec_expands_every_combination(tmp_path):
         ("alpha = [2\n", "not valid TOML"),
         ("alpha = ['x']\nradius=[3]\nheight=[6]\nn=10\nseeds=[0]\n", "not a number"),
         ("alpha = [2]\nradius=[3]\nheight=[6]\nn=10.5\nseeds=[0]\n", "whole number"),
+        ("alpha = [2]\nradius=[3]\nheight=[6]\nn=10\nseeds=[0]\nanneal=-1\n", "anneal -1"),
     ],
 )
 def test_bad_spec_names_file_and_problem(tmp_path, text, expect):

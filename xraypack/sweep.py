@@ -31,7 +31,7 @@ __all__ = ["Packing", "Scan", "read_spec", "read_scan_spec", "run_packing", "run
 
 SUMMARY_COLUMNS = ("alpha", "n", "radius", "height", "seed", "phi", "L", "L_over_R", "L_over_H",
                    "seconds", "path", "phi_j", "delta")
-SPEC_KEYS = {"alpha", "n", "radius", "height", "seeds", "minimiser"}
+SPEC_KEYS = {"alpha", "n", "radius", "height", "seeds", "minimiser", "anneal"}
 SCAN_KEYS = {"scans", "segment"}
 #: Options of a scan sweep's [segment] table, passed to segment_volume (flip_z to read_volume).
 SEGMENT_OPTIONS = {"voxel_size", "rod_diameter", "rod_length", "top_cut", "container_radius",
@@ -50,11 +50,13 @@ class Packing:
     height: float
     seed: int
     minimiser: str = "fire"
+    anneal: int = 0
 
     @property
     def name(self) -> str:
         """File stem, unique within a sweep."""
-        return f"alpha{self.alpha:g}_n{self.n}_R{self.radius:g}_H{self.height:g}_seed{self.seed}"
+        tail = f"_anneal{self.anneal}" if self.anneal else ""
+        return f"alpha{self.alpha:g}_n{self.n}_R{self.radius:g}_H{self.height:g}_seed{self.seed}{tail}"
 
 
 def _as_list(spec: dict, key: str, where: str, kind) -> list:
@@ -105,7 +107,8 @@ def read_spec(path) -> list[Packing]:
     ----------
     path : path-like
         TOML with lists ``alpha``, ``radius``, ``height``, ``seeds`` and ``n``
-        (an integer or a list); optionally ``minimiser`` (``'fire'``, the default, or ``'cg'``).
+        (an integer or a list); optionally ``minimiser`` (``'fire'``, the default, or ``'cg'``)
+        and ``anneal`` (shakes per level of :func:`sim.jam`'s annealing; 0, the default, is the quench).
 
     Returns
     -------
@@ -123,6 +126,9 @@ def read_spec(path) -> list[Packing]:
     minimiser = spec.get("minimiser", "fire")
     if minimiser not in ("cg", "fire"):
         raise InputError(f"{where}: minimiser {minimiser!r} is not 'cg' or 'fire'")
+    anneal = spec.get("anneal", 0)
+    if isinstance(anneal, bool) or not isinstance(anneal, int) or anneal < 0:
+        raise InputError(f"{where}: anneal {anneal!r} is not a non-negative integer")
     for key, vals in (("alpha", alphas), ("radius", radii), ("height", heights)):
         if any(not (math.isfinite(v) and v > 0) for v in vals):
             raise InputError(f"{where}: every {key!r} must be positive")
@@ -130,7 +136,7 @@ def read_spec(path) -> list[Packing]:
         raise InputError(f"{where}: alpha must be >= 1 (spheres), got {min(alphas)}")
     if any(n < 1 for n in ns):
         raise InputError(f"{where}: n must be >= 1, got {min(ns)}")
-    return [Packing(a, n, r, h, s, minimiser)
+    return [Packing(a, n, r, h, s, minimiser, anneal)
             for a, n, r, h, s in itertools.product(alphas, ns, radii, heights, seeds)]
 
 
@@ -233,7 +239,7 @@ def run_packing(p: Packing, out_dir) -> dict:
         import sim
 
         result = sim.jam(p.alpha, p.n, radius=p.radius, height=p.height, seed=p.seed,
-                         minimiser=p.minimiser)
+                         minimiser=p.minimiser, anneal=p.anneal)
         path.parent.mkdir(parents=True, exist_ok=True)
         result.table.write(path)
     return _summary_row(p, path, out_dir)
