@@ -19,6 +19,8 @@ import csv
 import time
 from pathlib import Path
 
+import bench_sim_common  # noqa: F401  (puts the project on sys.path, as for the other benchmarks)
+
 OUT = Path(__file__).resolve().parent / "out" / "containers"
 #: N per alpha: four container sizes with L/R + L/H from about 1 (alpha 4) or 1.4
 #: (alpha 9) or 1.6 (alpha 16) down to 0.55, 0.8 and 1.0 (N ~ alpha-dependent / x^3);
