@@ -24,7 +24,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 
 import numpy as np
 
-from bench_sim_common import OUT, ROOT, append_run, box_for, load_runs, machine, table
+from bench_sim_common import OUT, ROOT, append_run, box_for, load_runs, machine, plot_paired, table
 from bench_sim_verdicts import FIELDS as QUENCH_FIELDS
 from bench_sim_verdicts import RUNS as QUENCH_RUNS
 from bench_sim_verdicts import one_run as quench_run
@@ -91,26 +91,6 @@ def summarise(runs, alphas, n, anneal):
     return table(rows, header), pairs
 
 
-def plot(pairs, path):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(5, 3.6))
-    for a, (pq, pa) in pairs.items():
-        x = np.full(len(pq), a)
-        ax.plot(x * 0.96, pq * (a - 1), "o", color="C0", label="quench" if a == min(pairs) else None)
-        ax.plot(x * 1.04, pa * (a - 1), "D", color="C2", label="annealed" if a == min(pairs) else None)
-    ax.axhspan(4.3, 5.5, color="0.9", label="target at alpha 32")
-    ax.set_xscale("log")
-    ax.set_xlabel("alpha")
-    ax.set_ylabel("phi_J (alpha - 1)")
-    ax.legend(frameon=False)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-
-
 def main():
     p = argparse.ArgumentParser()
     p.add_argument("--alphas", default="8,16,32")
@@ -144,7 +124,7 @@ def main():
     print(f"\nAnnealed (anneal = {args.anneal}) against quenched jamming, periodic box, N = {args.n} ({machine()})\n")
     print(text)
     if pairs:
-        plot(pairs, OUT / "anneal.png")
+        plot_paired(pairs, OUT / "anneal.png", ("quench", "annealed"), (("o", "C0"), ("D", "C2")))
         print(f"\nwrote {OUT / 'anneal.png'}")
 
 

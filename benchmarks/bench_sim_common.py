@@ -64,3 +64,24 @@ def append_run(path: Path, fields: list[str], row: dict) -> None:
         if new:
             w.writeheader()
         w.writerow(row)
+
+
+def plot_paired(pairs, path, labels, styles=(("o", "C0"), ("s", "C3"))) -> None:
+    """phi_J (alpha - 1) of paired runs ``{alpha: (first, second)}`` against alpha, beside the alpha = 32 target."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 3.6))
+    for a, runs in pairs.items():
+        for k, (phi, label, (marker, colour)) in enumerate(zip(runs, labels, styles)):
+            x = [a * (0.96 if k == 0 else 1.04)] * len(phi)
+            ax.plot(x, [p * (a - 1) for p in phi], marker, color=colour, label=label if a == min(pairs) else None)
+    ax.axhspan(4.3, 5.5, color="0.9", label="target at alpha 32")
+    ax.set_xscale("log")
+    ax.set_xlabel("alpha")
+    ax.set_ylabel("phi_J (alpha - 1)")
+    ax.legend(frameon=False)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)

@@ -22,7 +22,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 
 import numpy as np
 
-from bench_sim_common import append_run, load_runs, OUT, ROOT, box_for, machine, table
+from bench_sim_common import OUT, ROOT, append_run, box_for, load_runs, machine, plot_paired, table
 
 RUNS = ROOT / "benchmarks" / "results" / "verdicts_runs.csv"
 FIELDS = ["alpha", "n", "seed", "verdicts", "phi_j", "fit_status", "delta", "contact_number",
@@ -76,26 +76,6 @@ def summarise(runs, alphas, n):
     return table(rows, header), pairs
 
 
-def plot(pairs, path):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(5, 3.6))
-    for a, (pq, ps) in pairs.items():
-        x = np.full(len(pq), a)
-        ax.plot(x * 0.96, pq * (a - 1), "o", color="C0", label="quick" if a == min(pairs) else None)
-        ax.plot(x * 1.04, ps * (a - 1), "s", color="C3", label="strict" if a == min(pairs) else None)
-    ax.axhspan(4.3, 5.5, color="0.9", label="target at alpha 32")
-    ax.set_xscale("log")
-    ax.set_xlabel("alpha")
-    ax.set_ylabel("phi_J (alpha - 1)")
-    ax.legend(frameon=False)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-
-
 def main():
     p = argparse.ArgumentParser()
     p.add_argument("--alphas", default="8,16,32")
@@ -126,7 +106,7 @@ def main():
     print(f"\nQuick against strict verdicts, periodic box, N = {args.n} ({machine()})\n")
     print(text)
     if pairs:
-        plot(pairs, OUT / "verdicts.png")
+        plot_paired(pairs, OUT / "verdicts.png", ("quick", "strict"))
         print(f"\nwrote {OUT / 'verdicts.png'}")
 
 
