@@ -62,7 +62,7 @@ def test_anneal_run_says_so(tmp_path):
     assert p.returncode == 0, p.stderr
     t = RodTable.read(out)
     assert t.meta["anneal"] == "2" and float(t.meta["anneal_amplitude"]) == 0.2  # meta is read back as text
-    assert f"climbed {t.meta['anneal_levels']} levels of 0.01 ({t.meta['shakes']} shakes)" in p.stdout
+    assert f"climbed {t.meta['anneal_levels']} levels of 0.01 ({t.meta['shakes']} shakes; undecided" in p.stdout
     assert "anneal " in p.stdout.split("run time")[1]  # the stage's time
 
 

@@ -104,7 +104,8 @@ def run(args) -> int:
     ]
     if m["anneal"]:
         lines.append(f"anneal        {m['anneal']} shakes of {m['anneal_amplitude']:g} diameters per level; "
-                     f"climbed {m['anneal_levels']} levels of {m['anneal_step']:g} ({m['shakes']} shakes)")
+                     f"climbed {m['anneal_levels']} levels of {m['anneal_step']:g} ({m['shakes']} shakes; "
+                     f"undecided {m['undecided']})")
     lines += [
         f"run time      {result.seconds:.1f} s  ("
         + ", ".join(f"{k} {v:.1f} s" for k, v in result.stages.items()) + ")",
