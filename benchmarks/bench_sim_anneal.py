@@ -24,7 +24,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 
 import numpy as np
 
-from bench_sim_common import OUT, ROOT, append_run, box_for, load_runs, machine, plot_paired, table
+from bench_sim_common import OUT, ROOT, append_run, box_for, fits, load_runs, machine, mean, plot_paired, table
 from bench_sim_verdicts import FIELDS as QUENCH_FIELDS
 from bench_sim_verdicts import RUNS as QUENCH_RUNS
 from bench_sim_verdicts import one_run as quench_run
@@ -71,13 +71,6 @@ def summarise(runs, alphas, n, anneal):
         pq = np.array([float(r["phi_j"]) for r in q])
         pa = np.array([float(r["phi_j"]) for r in an])
         pairs[a] = (pq, pa)
-
-        def fits(rs):
-            ok = [float(r["delta"]) for r in rs if r["fit_status"].startswith("ok")]
-            return f"{len(ok)}/{len(rs)}" + (f" (delta {np.median(ok):.2f})" if ok else "")
-
-        def mean(rs, k):
-            return float(np.mean([float(r[k]) for r in rs]))
 
         d = (pa - pq) / pq
         err = 100 * d.std(ddof=1) / math.sqrt(len(d)) if len(d) > 1 else 0.0

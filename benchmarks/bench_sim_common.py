@@ -85,3 +85,16 @@ def plot_paired(pairs, path, labels, styles=(("o", "C0"), ("s", "C3"))) -> None:
     ax.legend(frameon=False)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
+
+
+def fits(runs) -> str:
+    """How many recorded runs' fits held, with their median delta: ``'2/3 (delta 2.15)'``."""
+    import numpy as np
+
+    ok = [float(r["delta"]) for r in runs if r["fit_status"].startswith("ok")]
+    return f"{len(ok)}/{len(runs)}" + (f" (delta {np.median(ok):.2f})" if ok else "")
+
+
+def mean(runs, key) -> float:
+    """Mean of the field `key` over recorded runs (CSV rows)."""
+    return sum(float(r[key]) for r in runs) / len(runs)

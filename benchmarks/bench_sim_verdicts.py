@@ -22,7 +22,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 
 import numpy as np
 
-from bench_sim_common import OUT, ROOT, append_run, box_for, load_runs, machine, plot_paired, table
+from bench_sim_common import OUT, ROOT, append_run, box_for, fits, load_runs, machine, mean, plot_paired, table
 
 RUNS = ROOT / "benchmarks" / "results" / "verdicts_runs.csv"
 FIELDS = ["alpha", "n", "seed", "verdicts", "phi_j", "fit_status", "delta", "contact_number",
@@ -53,13 +53,6 @@ def summarise(runs, alphas, n):
         pq = np.array([float(r["phi_j"]) for r in q])
         ps = np.array([float(r["phi_j"]) for r in st])
         pairs[a] = (pq, ps)
-
-        def fits(rs):
-            ok = [float(r["delta"]) for r in rs if r["fit_status"].startswith("ok")]
-            return f"{len(ok)}/{len(rs)}" + (f" (delta {np.median(ok):.2f})" if ok else "")
-
-        def mean(rs, k):
-            return float(np.mean([float(r[k]) for r in rs]))
 
         d = (ps - pq) / pq
         rows.append([a, len(seeds), f"{pq.mean():.4f}", f"{ps.mean():.4f}",
