@@ -412,8 +412,8 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="fire
     # false "jammed" there only makes the bracket too wide; every verdict of
     # the bisection and the unloading needs force balance (``strict``)
     quick = opt.tolerances(e_stop=opt.e_jam)
-    classify = opt.tolerances(e_stop=opt.e_jam, force_balance=opt.strict)
-    balanced = opt.tolerances(e_stop=opt.e_jam, force_balance=True)  # annealing's verdicts
+    balanced = opt.tolerances(e_stop=opt.e_jam, force_balance=True)  # annealing's, and strict's
+    classify = balanced if opt.strict else quick
     # over-compressed states: to convergence, but stop one that is unjamming
     full = opt.tolerances(e_stop=1e-3 * opt.e_jam, jam_test=False)
 
@@ -429,8 +429,7 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="fire
         res = minimise(scene, state_x, state_u, tol, method=minimiser, extend=opt.iterations[1])
         counts["iterations"] += res.iterations
         counts["minimisations"] += 1
-        if (tol is balanced or (opt.strict and tol is classify)) and res.status == "max_iter" \
-                and res.e_per_n >= opt.e_jam:
+        if tol is balanced and res.status == "max_iter" and res.e_per_n >= opt.e_jam:
             counts["undecided"] += 1  # out of iterations, not force balanced: taken as jammed
         if not math.isfinite(res.energy):
             raise RuntimeError("sim: energy became non-finite")  # never silent
