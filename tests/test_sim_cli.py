@@ -64,6 +64,17 @@ def test_anneal_run_says_so(tmp_path):
     assert t.meta["anneal"] == "2" and float(t.meta["anneal_amplitude"]) == 0.2  # meta is read back as text
     assert f"climbed {t.meta['anneal_levels']} levels of 0.01 ({t.meta['shakes']} shakes; undecided" in p.stdout
     assert "anneal " in p.stdout.split("run time")[1]  # the stage's time
+    assert "warning" not in p.stderr  # rods anneal without a warning
+
+
+def test_annealing_spheres_warns_in_one_line(tmp_path):
+    out = tmp_path / "spheres.csv"
+    p = _run("--alpha", "1", "--n", "16", "--periodic", "--box", "3", "--seed", "0", "--anneal", "1", "--quiet",
+             "-o", str(out))
+    assert p.returncode == 0, p.stderr
+    warned = [ln for ln in p.stderr.splitlines() if "warning" in ln]
+    assert len(warned) == 1 and warned[0].startswith("xraypack simulate: warning: jam: annealing spheres")
+    assert RodTable.read(out).meta["anneal"] == "1"
 
 
 @pytest.mark.parametrize("args, message", [

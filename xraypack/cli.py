@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+import warnings
 
 from . import __version__
 from .errors import InputError
@@ -81,8 +82,14 @@ def main(argv: list[str] | None = None) -> int:
     )
     module.add_arguments(parser)
     args = parser.parse_args(rest)
+
+    def one_line_warning(message, category, filename, lineno, file=None, line=None):
+        sys.stderr.write(f"xraypack {name}: warning: {message}\n")
+
     try:
-        return int(module.run(args) or 0)
+        with warnings.catch_warnings():
+            warnings.showwarning = one_line_warning
+            return int(module.run(args) or 0)
     except InputError as err:
         sys.stderr.write(f"xraypack {name}: error: {err}\n")
         return 2
