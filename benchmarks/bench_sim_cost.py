@@ -90,6 +90,12 @@ def part_minimiser():
 
 
 def part_force():
+    """Time per force evaluation and per neighbour rebuild, on one thread and on all
+    (the pair distances and the list search run in ``prange``; the sums do not)."""
+    import numba
+
+    most = numba.get_num_threads()
+    counts = sorted({1, most})
     rows = []
     for alpha in (1.0, 9.0, 32.0):
         for n in (64, 256, 1024, 4096):
@@ -103,18 +109,30 @@ def part_force():
             res = cg(sc, x, u, Tolerances(e_stop=1e-16, max_iter=100))
             x, u = res.x, res.u
             sc.energy(x, u)
-            k = max(5, 20000 // n)
-            t = time.perf_counter()
-            for _ in range(k):
+            row = [alpha, n, None]
+            for threads in counts:
+                numba.set_num_threads(threads)
                 sc.energy(x, u)
-            dt = (time.perf_counter() - t) / k
-            t = time.perf_counter()
-            sc.neighbours._ref = None
-            sc.neighbours.update(x, u, sc.h, sc.sigma)
-            tb = time.perf_counter() - t
-            rows.append([alpha, n, sc.neighbours.npairs / n, dt * 1e3, dt / n * 1e6, tb * 1e3])
-    print(table(rows, ["alpha", "N", "listed pairs per rod", "ms per force evaluation", "us per rod",
-                       "ms per neighbour rebuild"]))
+                k = max(5, 20000 // n)
+                t = time.perf_counter()
+                for _ in range(k):
+                    sc.energy(x, u)
+                dt = (time.perf_counter() - t) / k
+                k = max(3, 2000 // n)
+                t = time.perf_counter()
+                for _ in range(k):
+                    sc.neighbours._ref = None
+                    sc.neighbours.update(x, u, sc.h, sc.sigma)
+                tb = (time.perf_counter() - t) / k
+                row[2] = sc.neighbours.npairs / n
+                row += [dt * 1e3, dt / n * 1e6, tb * 1e3]
+            numba.set_num_threads(most)
+            rows.append(row)
+    head = ["alpha", "N", "listed pairs per rod"]
+    for threads in counts:
+        head += [f"ms per force evaluation ({threads} thr)", f"us per rod ({threads} thr)",
+                 f"ms per neighbour rebuild ({threads} thr)"]
+    print(table(rows, head))
     try:
         import matplotlib
         matplotlib.use("Agg")
@@ -122,7 +140,10 @@ def part_force():
         fig, ax = plt.subplots(figsize=(5, 3.5))
         for alpha in (1.0, 9.0, 32.0):
             rr = [r for r in rows if r[0] == alpha]
-            ax.plot([r[1] for r in rr], [r[4] for r in rr], "o-", label=f"alpha {alpha:g}")
+            line, = ax.plot([r[1] for r in rr], [r[4] for r in rr], "o-", label=f"alpha {alpha:g}, 1 thread")
+            if len(counts) > 1:
+                ax.plot([r[1] for r in rr], [r[7] for r in rr], "s--", color=line.get_color(),
+                        label=f"alpha {alpha:g}, {counts[-1]} threads")
         ax.set_xscale("log")
         ax.set_xlabel("N")
         ax.set_ylabel("us per rod per force evaluation")

@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from .geometry import _segseg
 
@@ -90,6 +90,25 @@ def _wall_terms(ex, ey, ez, a, R, H, out):
     return e, nc
 
 
+@njit(cache=True, parallel=True)
+def _pair_geometry(x, u, h, sigma, pi, pj, shift, npairs, d2, s, t):
+    """Squared axis distance and closest-point parameters of every listed pair,
+    in parallel; ``d2[k] = inf`` where the bounding boxes (widened by sigma) miss."""
+    for k in prange(npairs):
+        i = pi[k]
+        j = pj[k]
+        rx = x[j, 0] + shift[k, 0] - x[i, 0]
+        ry = x[j, 1] + shift[k, 1] - x[i, 1]
+        rz = x[j, 2] + shift[k, 2] - x[i, 2]
+        if (abs(rx) >= h * (abs(u[i, 0]) + abs(u[j, 0])) + sigma
+                or abs(ry) >= h * (abs(u[i, 1]) + abs(u[j, 1])) + sigma
+                or abs(rz) >= h * (abs(u[i, 2]) + abs(u[j, 2])) + sigma):
+            d2[k] = np.inf
+            continue
+        d2[k], s[k], t[k] = _segseg(rx, ry, rz, u[i, 0], u[i, 1], u[i, 2], h,
+                                    u[j, 0], u[j, 1], u[j, 2], h)
+
+
 @njit(cache=True)
 def rod_energy(x, u, h, sigma, pi, pj, shift, npairs, walls, R, H, gx, gq, contacts):
     """Energy and gradient of N spherocylinders.
@@ -126,21 +145,23 @@ def rod_energy(x, u, h, sigma, pi, pj, shift, npairs, walls, R, H, gx, gq, conta
     e_tot = 0.0
     worst = 0.0
     a = 0.5 * sigma
+    # the distances in parallel; the sums below in list order, so the result
+    # does not depend on the number of threads
+    pd2 = np.empty(npairs)
+    ps = np.empty(npairs)
+    pt = np.empty(npairs)
+    _pair_geometry(x, u, h, sigma, pi, pj, shift, npairs, pd2, ps, pt)
     for k in range(npairs):
+        d2 = pd2[k]
+        if d2 >= sigma * sigma:
+            continue
         i = pi[k]
         j = pj[k]
+        s = ps[k]
+        t = pt[k]
         rx = x[j, 0] + shift[k, 0] - x[i, 0]
         ry = x[j, 1] + shift[k, 1] - x[i, 1]
         rz = x[j, 2] + shift[k, 2] - x[i, 2]
-        # bounding boxes of the two segments, widened by sigma
-        if (abs(rx) >= h * (abs(u[i, 0]) + abs(u[j, 0])) + sigma
-                or abs(ry) >= h * (abs(u[i, 1]) + abs(u[j, 1])) + sigma
-                or abs(rz) >= h * (abs(u[i, 2]) + abs(u[j, 2])) + sigma):
-            continue
-        d2, s, t = _segseg(rx, ry, rz, u[i, 0], u[i, 1], u[i, 2], h,
-                           u[j, 0], u[j, 1], u[j, 2], h)
-        if d2 >= sigma * sigma:
-            continue
         d = math.sqrt(d2)
         ov = 1.0 - d / sigma
         e_tot += 0.5 * ov * ov

@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from .geometry import _segseg
 
@@ -36,57 +36,18 @@ def _wrap(k, nc, ext, periodic):
     return k, 0.0, 0 <= k < nc
 
 
-@njit(cache=True)
-def build_pairs(x, u, h, cut, periodic, lo, ext, out_i, out_j, out_shift):
-    """Fill the arrays with pairs (i < j, image) whose segments are closer than `cut`.
-
-    Parameters
-    ----------
-    x, u : (N, 3) ndarray
-        Centres (in ``[lo, lo + ext)`` for a periodic box) and unit axes.
-    h : float
-        Axis half length.
-    cut : float
-        Segment distance below which a pair is kept.
-    periodic : bool
-        Periodic cube of side ``ext[0]`` (else open cells clamped to the domain).
-    lo, ext : (3,) ndarray
-        Domain corner and extent.
-    out_i, out_j, out_shift : ndarray
-        Output buffers of capacity M.
-
-    Returns
-    -------
-    int
-        Number of pairs found (may exceed M: then only M were stored).
-    """
-    n = x.shape[0]
+@njit(cache=True, parallel=True)
+def _rod_pairs(x, u, h, cut, periodic, ext, nc, head, nxt, ci, rods, rows_j, rows_shift, counts):
+    """For every rod ``i = rods[r]`` (in parallel), its partners j > i closer than
+    `cut`, in the serial visiting order: row r of `rows_j` / `rows_shift`
+    (``counts[r]`` may exceed the rows' width: then only the first ones were stored)."""
+    width = rows_j.shape[1]
     rc = 2.0 * h + cut  # centre distance beyond which segments cannot be within cut
-    nc = np.empty(3, dtype=np.int64)
-    side = np.empty(3)
-    for c in range(3):
-        nc[c] = max(1, int(ext[c] / rc))
-        side[c] = ext[c] / nc[c]
-    ncell = nc[0] * nc[1] * nc[2]
-    head = -np.ones(ncell, dtype=np.int64)
-    nxt = -np.ones(n, dtype=np.int64)
-    ci = np.empty((n, 3), dtype=np.int64)
-    for i in range(n):
-        for c in range(3):
-            k = int(math.floor((x[i, c] - lo[c]) / side[c]))
-            if k < 0:
-                k = 0
-            elif k >= nc[c]:
-                k = nc[c] - 1
-            ci[i, c] = k
-        cell = (ci[i, 0] * nc[1] + ci[i, 1]) * nc[2] + ci[i, 2]
-        nxt[i] = head[cell]
-        head[cell] = i
-    cap = out_i.shape[0]
-    m = 0
     rc2 = rc * rc
     cut2 = cut * cut
-    for i in range(n):
+    for r in prange(rods.shape[0]):
+        i = rods[r]
+        m = 0
         for dx in range(-1, 2):
             kx, sx, okx = _wrap(ci[i, 0] + dx, nc[0], ext[0], periodic)
             if not okx:
@@ -115,14 +76,102 @@ def build_pairs(x, u, h, cut, periodic, lo, ext, out_i, out_j, out_shift):
                                 d2, _, _ = _segseg(rx, ry, rz, u[i, 0], u[i, 1], u[i, 2], h,
                                                    u[j, 0], u[j, 1], u[j, 2], h)
                                 if d2 < cut2:
-                                    if m < cap:
-                                        out_i[m] = i
-                                        out_j[m] = j
-                                        out_shift[m, 0] = sx
-                                        out_shift[m, 1] = sy
-                                        out_shift[m, 2] = sz
+                                    if m < width:
+                                        rows_j[r, m] = j
+                                        rows_shift[r, m, 0] = sx
+                                        rows_shift[r, m, 1] = sy
+                                        rows_shift[r, m, 2] = sz
                                     m += 1
                         j = nxt[j]
+        counts[r] = m
+
+
+@njit(cache=True)
+def build_pairs(x, u, h, cut, periodic, lo, ext, out_i, out_j, out_shift):
+    """Fill the arrays with pairs (i < j, image) whose segments are closer than `cut`.
+
+    Parameters
+    ----------
+    x, u : (N, 3) ndarray
+        Centres (in ``[lo, lo + ext)`` for a periodic box) and unit axes.
+    h : float
+        Axis half length.
+    cut : float
+        Segment distance below which a pair is kept.
+    periodic : bool
+        Periodic cube of side ``ext[0]`` (else open cells clamped to the domain).
+    lo, ext : (3,) ndarray
+        Domain corner and extent.
+    out_i, out_j, out_shift : ndarray
+        Output buffers of capacity M.
+
+    Returns
+    -------
+    int
+        Number of pairs found (may exceed M: then only M were stored).
+
+    Notes
+    -----
+    The rods are searched in parallel (``prange``); the pairs are stored in
+    the serial order (by i, then by cell offset and cell chain), so the list,
+    and every sum over it, does not depend on the number of threads.
+    """
+    n = x.shape[0]
+    rc = 2.0 * h + cut
+    nc = np.empty(3, dtype=np.int64)
+    side = np.empty(3)
+    for c in range(3):
+        nc[c] = max(1, int(ext[c] / rc))
+        side[c] = ext[c] / nc[c]
+    ncell = nc[0] * nc[1] * nc[2]
+    head = -np.ones(ncell, dtype=np.int64)
+    nxt = -np.ones(n, dtype=np.int64)
+    ci = np.empty((n, 3), dtype=np.int64)
+    for i in range(n):
+        for c in range(3):
+            k = int(math.floor((x[i, c] - lo[c]) / side[c]))
+            if k < 0:
+                k = 0
+            elif k >= nc[c]:
+                k = nc[c] - 1
+            ci[i, c] = k
+        cell = (ci[i, 0] * nc[1] + ci[i, 1]) * nc[2] + ci[i, 2]
+        nxt[i] = head[cell]
+        head[cell] = i
+    # rows of 16 partners hold almost every rod; the few with more are searched again
+    rods = np.arange(n)
+    counts = np.zeros(n, dtype=np.int64)
+    rows_j = np.empty((n, 16), dtype=np.int64)
+    rows_shift = np.empty((n, 16, 3))
+    _rod_pairs(x, u, h, cut, periodic, ext, nc, head, nxt, ci, rods, rows_j, rows_shift, counts)
+    more = np.nonzero(counts > 16)[0]
+    slot = -np.ones(n, dtype=np.int64)  # row of rod i in the second search
+    wide = max(counts.max(), 16) if n > 0 else 16
+    more_j = np.empty((more.shape[0], wide), dtype=np.int64)
+    more_shift = np.empty((more.shape[0], wide, 3))
+    more_counts = np.zeros(more.shape[0], dtype=np.int64)
+    if more.shape[0] > 0:
+        _rod_pairs(x, u, h, cut, periodic, ext, nc, head, nxt, ci, more, more_j, more_shift, more_counts)
+        for r in range(more.shape[0]):
+            slot[more[r]] = r
+    cap = out_i.shape[0]
+    m = 0
+    for i in range(n):
+        r = slot[i]
+        for k in range(counts[i]):
+            if m < cap:
+                out_i[m] = i
+                if r < 0:
+                    out_j[m] = rows_j[i, k]
+                    out_shift[m, 0] = rows_shift[i, k, 0]
+                    out_shift[m, 1] = rows_shift[i, k, 1]
+                    out_shift[m, 2] = rows_shift[i, k, 2]
+                else:
+                    out_j[m] = more_j[r, k]
+                    out_shift[m, 0] = more_shift[r, k, 0]
+                    out_shift[m, 1] = more_shift[r, k, 1]
+                    out_shift[m, 2] = more_shift[r, k, 2]
+            m += 1
     return m
 
 

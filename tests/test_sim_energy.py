@@ -194,3 +194,63 @@ def test_sphere_energy_analytic():
     expect = 0.5 * 0.3**2 + 2 * 0.5 * (1 - 0.3 / 0.5) ** 2
     assert e == pytest.approx(expect, rel=1e-14)
     assert list(c) == [2, 2]
+
+
+def _build(x, u, h, cut, periodic, lo, ext):
+    from sim.neighbours import build_pairs
+
+    cap = 64 * len(x)
+    pi, pj, sh = np.empty(cap, dtype=np.int64), np.empty(cap, dtype=np.int64), np.empty((cap, 3))
+    m = build_pairs(x, u, h, cut, periodic, np.asarray(lo, float), np.asarray(ext, float), pi, pj, sh)
+    assert m <= cap
+    return pi[:m], pj[:m], sh[:m]
+
+
+def _energy_of(x, u, h, pairs):
+    pi, pj, sh = pairs
+    n = len(x)
+    gx, gq, c = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros(n, dtype=np.int64)
+    e, worst = rod_energy(x, u, h, 0.5, pi, pj, sh, len(pi), False, 0.0, 0.0, gx, gq, c)
+    return np.array([e, worst]), gx, gq, c
+
+
+def test_pair_list_is_every_pair_within_reach_and_independent_of_threads(rng):
+    # crowded rods (up to ~30 partners j > i each: the rows of 16 overflow) in a
+    # periodic box smaller than 3 cells per side
+    import numba
+
+    from sim.geometry import segment_distance
+
+    n, box, h, cut = 120, 3.0, 0.5, 0.6
+    x = rng.uniform(-0.5 * box, 0.5 * box, size=(n, 3))
+    u = _unit(rng.normal(size=(n, 3)))
+    lo, ext = (-0.5 * box,) * 3, (box,) * 3
+    want = set()
+    for i in range(n):
+        for j in range(i + 1, n):
+            for s in itertools.product((-1, 0, 1), repeat=3):
+                s = box * np.array(s, dtype=float)
+                if segment_distance(x[i], u[i], h, x[j] + s, u[j], h)[0] < cut:
+                    want.add((i, j, *s))
+    partners = np.bincount([w[0] for w in want], minlength=n)
+    assert partners.max() > 16  # the second search runs
+    threads = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        one = _build(x, u, h, cut, True, lo, ext)
+        numba.set_num_threads(threads)
+        many = _build(x, u, h, cut, True, lo, ext)
+        numba.set_num_threads(1)
+        e_one = _energy_of(x, u, h, one)
+        numba.set_num_threads(threads)
+        e_many = _energy_of(x, u, h, one)
+    finally:
+        numba.set_num_threads(threads)
+    for a, b in zip(e_one, e_many):  # the sums run in list order on any number of threads
+        np.testing.assert_array_equal(a, b)
+    assert e_one[0][0] > 0
+    pi, pj, sh = one
+    assert {(i, j, *s) for i, j, s in zip(pi, pj, sh)} == want and len(pi) == len(want)
+    assert np.all(np.diff(pi) >= 0)  # grouped by rod, as the serial search stores them
+    for a, b in zip(one, many):
+        np.testing.assert_array_equal(a, b)
