@@ -15,6 +15,7 @@ from __future__ import annotations
 import csv
 import itertools
 import math
+import os
 import time
 import tomllib
 import traceback
@@ -228,15 +229,22 @@ def _summary_row(p: Packing, path: Path, out_dir: Path) -> dict:
     }
 
 
-def run_packing(p: Packing, out_dir) -> dict:
+def run_packing(p: Packing, out_dir, *, threads: int | None = None) -> dict:
     """Jam one packing unless its rod table is already on disk; return its summary row.
 
     The rod table is written atomically, so a table that exists is complete.
+    `threads` caps the Numba threads of the jam (a local cluster gives each of
+    its workers an equal share of the cores, so they do not oversubscribe them).
     """
     out_dir = Path(out_dir)
     path = out_dir / "packings" / f"{p.name}.csv"
     if not path.exists():
         import sim
+
+        if threads is not None:
+            import numba
+
+            numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))
 
         result = sim.jam(p.alpha, p.n, radius=p.radius, height=p.height, seed=p.seed,
                          minimiser=p.minimiser, anneal=p.anneal)
@@ -276,7 +284,7 @@ def _client(workers: int, scheduler: str | None):
             raise InputError(f"--scheduler {scheduler}: cannot connect ({err})") from None
     if workers < 1:
         raise InputError(f"--workers must be >= 1, got {workers}")
-    # Loopback only; one thread per worker: each packing is single-threaded-heavy Numba.
+    # Loopback only; one Dask thread per worker (a packing's Numba threads: run_packing).
     import logging
 
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
@@ -347,7 +355,8 @@ def run_sweep(spec_path, out_dir, *, workers: int = 2, scheduler: str | None = N
 
         client, cluster = _client(workers, scheduler)
         try:
-            futures = {client.submit(func, t, str(out_dir), key=f"xraypack-{t.name}", pure=False): t
+            share = {} if scans or scheduler else {"threads": max(1, (os.cpu_count() or 1) // workers)}
+            futures = {client.submit(func, t, str(out_dir), **share, key=f"xraypack-{t.name}", pure=False): t
                        for t in todo}
             for k, fut in enumerate(as_completed(futures), start=1):
                 t = futures[fut]
