@@ -7,7 +7,8 @@ jammed state is shaken (every centre and tip by 0.2 diameters, Gaussian) and
 relaxed, up to K times, and compressed by 1 % while a shake unjams it (see
 :mod:`sim.protocol`). The quench of the same start (the default protocol) is
 taken from ``bench_sim_verdicts.py``'s runs (``results/verdicts_runs.csv``,
-its quick verdicts) and run here only where missing. Prints, per alpha, both
+its quick verdicts) or the bulk table's (``results/phi_alpha_runs_v4.csv``),
+and run here only where missing. Prints, per alpha, both
 phi_J and their paired difference, phi_J (alpha - 1) beside the target at
 alpha = 32, the nematic order parameter S of the annealed packings (random
 axes of N = 512 rods give S ~ 0.02), the fits, the contact number, the levels
@@ -53,8 +54,15 @@ def anneal_run(alpha: float, n: int, seed: int, anneal: int) -> dict:
 
 
 def _quench(alpha, n):
-    return {int(r["seed"]): r for r in load_runs(QUENCH_RUNS)
-            if r["verdicts"] == "quick" and float(r["alpha"]) == alpha and int(r["n"]) == n}
+    """The quench of each seed: a quick run of bench_sim_verdicts.py or, the same
+    protocol and start, a run of the bulk table (bench_sim_phi_alpha.py)."""
+    from bench_sim_phi_alpha import RUNS as BULK_RUNS
+
+    got = {int(r["seed"]): r for r in load_runs(BULK_RUNS)
+           if r["minimiser"] == "fire" and float(r["alpha"]) == alpha and int(r["n"]) == n}
+    got.update({int(r["seed"]): r for r in load_runs(QUENCH_RUNS)
+                if r["verdicts"] == "quick" and float(r["alpha"]) == alpha and int(r["n"]) == n})
+    return got
 
 
 def summarise(runs, alphas, n, anneal):

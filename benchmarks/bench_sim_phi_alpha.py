@@ -47,6 +47,56 @@ def one_run(alpha: float, n: int, seed: int, minimiser: str) -> dict:
                 iterations=m["iterations"], minimiser=minimiser)
 
 
+ANNEALED = ROOT / "benchmarks" / "results" / "anneal_runs.csv"  # bench_sim_anneal.py's runs
+
+
+def annealed_means(k: int = 3) -> dict:
+    """alpha -> (mean phi_J, its standard error, N, seeds) of the annealed runs with K = `k`."""
+    out = {}
+    runs = [r for r in load_runs(ANNEALED) if int(r["anneal"]) == k]
+    for a in sorted({float(r["alpha"]) for r in runs}):
+        sel = [r for r in runs if float(r["alpha"]) == a]
+        n = max(int(r["n"]) for r in sel)
+        phis = np.array([float(r["phi_j"]) for r in sel if int(r["n"]) == n])
+        err = float(phis.std(ddof=1) / math.sqrt(len(phis))) if len(phis) > 1 else float("nan")
+        out[a] = (float(phis.mean()), err, n, len(phis))
+    return out
+
+
+def target_rows(quench: dict, annealed: dict) -> list:
+    """The issue's four targets against ``alpha -> (phi_J, stderr, N, seeds)`` of each protocol."""
+
+    def sphere(d):
+        if 1.0 not in d:
+            return "-", "-"
+        m, e, n, k = d[1.0]
+        return f"{m:.4f} +- {e:.4f} (N {n}, {k} seeds)", "yes" if abs(m - 0.639) <= 0.006 else "no"
+
+    def peak(d):
+        small = {a: v for a, v in d.items() if a <= 4.0}
+        if len(small) < 3:
+            return "-", "-"
+        a = max(small, key=lambda a: small[a][0])
+        m = small[a][0]
+        ok = 1.3 <= a <= 1.6 and 0.69 <= m <= 0.73
+        return f"{m:.4f} at alpha {a:g}", "yes" if ok else "no"
+
+    def at(d, alpha, lo, hi, scale):
+        if alpha not in d:
+            return "-", "-"
+        m, e, n, k = d[alpha]
+        v, ve = m * scale, e * scale
+        return f"{v:.3f} +- {ve:.3f} (N {n}, {k} seeds)", "yes" if lo <= v <= hi else "no"
+
+    rows = []
+    for name, f in (("spheres 0.639 +- 0.006", sphere),
+                    ("maximum at alpha in [1.3, 1.6], phi in [0.69, 0.73]", peak),
+                    ("alpha = 8: phi_J 0.50 +- 0.04", lambda d: at(d, 8.0, 0.46, 0.54, 1.0)),
+                    ("alpha = 32: phi_J (alpha - 1) in [4.3, 5.5]", lambda d: at(d, 32.0, 4.3, 5.5, 31.0))):
+        rows.append([name, *f(quench), *f(annealed)])
+    return rows
+
+
 def main():
     p = argparse.ArgumentParser()
     p.add_argument("--seeds", type=int, default=5)
@@ -113,13 +163,22 @@ def main():
                        "fits ok", "L/box", "s/run", "literature / target"]))
     if not rows:
         return
+    quench = {r[0]: (r[3], r[4], r[1], r[2]) for r in rows}
+    annealed = annealed_means()
+    print("\nThe issue's targets: the quench (this table) and the annealed packings "
+          f"({ANNEALED.name}, K = 3, their own N)\n")
+    print(table(target_rows(quench, annealed), ["target", "quench", "met", "annealed", "met"]))
     try:
         import matplotlib
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
         fig, ax = plt.subplots(figsize=(5, 3.5))
         a = np.array([r[0] for r in rows])
-        ax.errorbar(a, [r[3] for r in rows], yerr=[r[4] for r in rows], fmt="o-", label="xraypack sim (box)")
+        ax.errorbar(a, [r[3] for r in rows], yerr=[r[4] for r in rows], fmt="o-", label="xraypack sim (box), quench")
+        if annealed:
+            aa = sorted(annealed)
+            ax.errorbar(aa, [annealed[k][0] for k in aa], yerr=[annealed[k][1] for k in aa], fmt="D--", color="C3",
+                        label="annealed (K = 3, N = 512)")
         ax.axhline(0.639, color="gray", ls=":", label="spheres 0.639")
         ax.axhspan(0.695, 0.721, xmin=0.0, xmax=0.2, color="C2", alpha=0.3, label="max 0.695-0.721")
         aa = np.linspace(4, 32, 50)
