@@ -64,6 +64,7 @@ from scipy.optimize import least_squares
 from xraypack.errors import InputError
 from xraypack.rodtable import RodTable
 
+from .contacts import rigid_core
 from .energy import pair_distances
 from .minimise import MinResult, Tolerances, minimise
 from .scene import Scene
@@ -576,7 +577,7 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="fire
     table = _table(scene, out, opt, units)
     stages["fit"] = time.perf_counter() - t0
     seconds = time.perf_counter() - t_start
-    z_pairs, z_all = _contact_numbers(scene, out)
+    z_pairs, z_all, core_share, z_core = _contact_numbers(scene, out)
     balance = _force_balance(scene, out)
     meta = dict(table.meta)
     meta.update(
@@ -584,7 +585,8 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="fire
         phi=table.packing_fraction(), phi_j=phi_j, phi_j_bisection=phi_bis, phi_j_fit=phi_fit,
         fit_status=fit_status, fit_points=jammed_points, delta=delta,
         energy_amplitude=amp, e_per_n=out.e_per_n, L=scene.length,
-        contact_number=z_all, contact_number_pairs=z_pairs, force_balance=balance,
+        contact_number=z_all, contact_number_pairs=z_pairs, rigid_core=core_share, contact_number_core=z_core,
+        force_balance=balance,
         iterations=counts["iterations"], minimisations=counts["minimisations"], rebrackets=rebrackets,
         verdicts="strict" if opt.strict else "quick", undecided=counts["undecided"],
         anneal=int(opt.anneal), anneal_levels=counts["anneal_levels"], shakes=counts["shakes"],
@@ -681,11 +683,16 @@ def _force_balance(scene: Scene, st: _State) -> float:
 
 
 def _contact_numbers(scene: Scene, st: _State):
-    """Mean pair contacts per rod, and mean contacts including walls."""
+    """Mean pair contacts per rod, mean contacts including walls, and the rigid
+    core (:func:`sim.contacts.rigid_core`): its share of the rods and its contact number."""
     scene.set_phi(st.phi)
     contacts = scene.contacts(st.x, st.u)
     nl = scene.neighbours
     h = 0.0 if scene.sphere_kernel else scene.h
     d = pair_distances(st.x, st.u, h, nl.pi, nl.pj, nl.shift, nl.npairs)
-    z_pairs = 2.0 * float(np.count_nonzero(d < scene.sigma)) / scene.n
-    return z_pairs, float(contacts.sum()) / scene.n
+    touch = d < scene.sigma
+    pi, pj = nl.pi[: nl.npairs][touch], nl.pj[: nl.npairs][touch]
+    pairs = np.bincount(pi, minlength=scene.n) + np.bincount(pj, minlength=scene.n)
+    core, z_core = rigid_core(pi, pj, scene.n, need=(6 if scene.rotations else 4), walls=contacts - pairs)
+    z_pairs = 2.0 * float(np.count_nonzero(touch)) / scene.n
+    return z_pairs, float(contacts.sum()) / scene.n, float(core.mean()), z_core

@@ -98,6 +98,8 @@ def run(args) -> int:
         f"phi_J         {result.phi_j:.6f}   (bisection {result.phi_j_bisection:.6f}; table phi {m['phi']:.6f})",
         f"delta         {result.delta:.3f}   (fit {m['fit_status']})",
         f"contacts      {m['contact_number']:.3f} per rod ({m['contact_number_pairs']:.3f} between rods)",
+        f"rigid core    {100 * m['rigid_core']:.1f} % of the rods, {m['contact_number_core']:.3f} contacts per core rod "
+        f"(rattlers removed)",
         f"verdicts      {m['verdicts']}"
         + (f" (force balance); undecided {m['undecided']} (out of iterations, taken as jammed)"
            if m['verdicts'] == "strict" else ""),
