@@ -48,6 +48,12 @@ def _fallback_normal(ux, uy, uz, vx, vy, vz, sign):
 
 
 @njit(cache=True, inline="always")
+def _separation(x, shift, i, j, k):
+    """``x[j] + shift[k] - x[i]``: from rod i to the listed image of rod j."""
+    return x[j, 0] + shift[k, 0] - x[i, 0], x[j, 1] + shift[k, 1] - x[i, 1], x[j, 2] + shift[k, 2] - x[i, 2]
+
+
+@njit(cache=True, inline="always")
 def _add_pair(g, i, j, fx, fy, fz):
     """g[j] += f, g[i] -= f."""
     g[i, 0] -= fx
@@ -97,9 +103,7 @@ def _pair_geometry(x, u, h, sigma, pi, pj, shift, npairs, d2, s, t):
     for k in prange(npairs):
         i = pi[k]
         j = pj[k]
-        rx = x[j, 0] + shift[k, 0] - x[i, 0]
-        ry = x[j, 1] + shift[k, 1] - x[i, 1]
-        rz = x[j, 2] + shift[k, 2] - x[i, 2]
+        rx, ry, rz = _separation(x, shift, i, j, k)
         if (abs(rx) >= h * (abs(u[i, 0]) + abs(u[j, 0])) + sigma
                 or abs(ry) >= h * (abs(u[i, 1]) + abs(u[j, 1])) + sigma
                 or abs(rz) >= h * (abs(u[i, 2]) + abs(u[j, 2])) + sigma):
@@ -159,9 +163,7 @@ def rod_energy(x, u, h, sigma, pi, pj, shift, npairs, walls, R, H, gx, gq, conta
         j = pj[k]
         s = ps[k]
         t = pt[k]
-        rx = x[j, 0] + shift[k, 0] - x[i, 0]
-        ry = x[j, 1] + shift[k, 1] - x[i, 1]
-        rz = x[j, 2] + shift[k, 2] - x[i, 2]
+        rx, ry, rz = _separation(x, shift, i, j, k)
         d = math.sqrt(d2)
         ov = 1.0 - d / sigma
         e_tot += 0.5 * ov * ov
@@ -231,9 +233,7 @@ def sphere_energy(x, sigma, pi, pj, shift, npairs, walls, R, H, gx, contacts):
     for k in range(npairs):
         i = pi[k]
         j = pj[k]
-        rx = x[j, 0] + shift[k, 0] - x[i, 0]
-        ry = x[j, 1] + shift[k, 1] - x[i, 1]
-        rz = x[j, 2] + shift[k, 2] - x[i, 2]
+        rx, ry, rz = _separation(x, shift, i, j, k)
         d2 = rx * rx + ry * ry + rz * rz
         if d2 >= s2:
             continue
@@ -272,8 +272,7 @@ def pair_distances(x, u, h, pi, pj, shift, npairs):
     for k in range(npairs):
         i = pi[k]
         j = pj[k]
-        d2, _, _ = _segseg(x[j, 0] + shift[k, 0] - x[i, 0], x[j, 1] + shift[k, 1] - x[i, 1],
-                           x[j, 2] + shift[k, 2] - x[i, 2], u[i, 0], u[i, 1], u[i, 2], h,
-                           u[j, 0], u[j, 1], u[j, 2], h)
+        rx, ry, rz = _separation(x, shift, i, j, k)
+        d2, _, _ = _segseg(rx, ry, rz, u[i, 0], u[i, 1], u[i, 2], h, u[j, 0], u[j, 1], u[j, 2], h)
         out[k] = math.sqrt(d2)
     return out
