@@ -32,7 +32,8 @@ from bench_sim_verdicts import one_run as quench_run
 
 RUNS = ROOT / "benchmarks" / "results" / "anneal_runs.csv"
 FIELDS = ["alpha", "n", "seed", "anneal", "phi_j", "fit_status", "delta", "contact_number", "force_balance",
-          "order_S", "anneal_levels", "shakes", "undecided", "seconds", "seconds_anneal", "protocol"]
+          "order_S", "anneal_levels", "shakes", "undecided", "seconds", "seconds_anneal", "protocol",
+          "rigid_core", "contact_number_core"]
 
 
 def order_parameter(axes: np.ndarray) -> float:
@@ -50,7 +51,7 @@ def anneal_run(alpha: float, n: int, seed: int, anneal: int) -> dict:
                 delta=r.delta, contact_number=m["contact_number"], force_balance=m["force_balance"],
                 order_S=order_parameter(r.table.axes), anneal_levels=m["anneal_levels"], shakes=m["shakes"],
                 undecided=m["undecided"], seconds=r.seconds, seconds_anneal=m["seconds_anneal"],
-                protocol=m["protocol"])
+                protocol=m["protocol"], rigid_core=m["rigid_core"], contact_number_core=m["contact_number_core"])
 
 
 def _quench(alpha, n):
@@ -63,6 +64,16 @@ def _quench(alpha, n):
     got.update({int(r["seed"]): r for r in load_runs(QUENCH_RUNS)
                 if r["verdicts"] == "quick" and float(r["alpha"]) == alpha and int(r["n"]) == n})
     return got
+
+
+def _core(runs) -> str:
+    """Mean rigid core and its contact number over the runs that recorded them (since session 6)."""
+    had = [r for r in runs if r.get("rigid_core")]
+    if not had:
+        return "-"
+    share = np.mean([float(r["rigid_core"]) for r in had])
+    z = [float(r["contact_number_core"]) for r in had if math.isfinite(float(r["contact_number_core"]))]
+    return f"{100 * share:.0f} % ({np.mean(z):.2f}; {len(had)})" if z else f"{100 * share:.0f} % (-; {len(had)})"
 
 
 def summarise(runs, alphas, n, anneal):
@@ -86,9 +97,10 @@ def summarise(runs, alphas, n, anneal):
                      f"{pq.mean() * (a - 1):.3f} / {pa.mean() * (a - 1):.3f}", f"{mean(an, 'order_S'):.3f}",
                      fits(q), fits(an), f"{mean(q, 'contact_number'):.2f} / {mean(an, 'contact_number'):.2f}",
                      f"{mean(an, 'anneal_levels'):.1f} ({mean(an, 'shakes'):.0f})",
-                     f"{mean(q, 'seconds'):.0f} / {mean(an, 'seconds'):.0f}"])
+                     _core(an), f"{mean(q, 'seconds'):.0f} / {mean(an, 'seconds'):.0f}"])
     header = ["alpha", "seeds", "phi_J quench", "phi_J anneal", "anneal - quench (%)", "phi (alpha-1) q / a",
-              "S anneal", "fits q", "fits a", "z q / a", "levels (shakes)", "s/run q / a"]
+              "S anneal", "fits q", "fits a", "z q / a", "levels (shakes)", "rigid core a (z core; runs)",
+              "s/run q / a"]
     return table(rows, header), pairs
 
 

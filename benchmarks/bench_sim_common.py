@@ -57,8 +57,20 @@ def load_runs(path: Path) -> list[dict]:
 
 
 def append_run(path: Path, fields: list[str], row: dict) -> None:
-    """Append one run to the CSV file `path` (with a header when new)."""
+    """Append one run to the CSV file `path` (with a header when new; a file with
+    fewer columns is first rewritten with `fields`, its old rows left blank there)."""
     new = not path.exists()
+    if not new:
+        with path.open() as f:
+            head = next(csv.reader(f), [])
+        if head != fields and set(head) <= set(fields):
+            old = load_runs(path)
+            tmp = path.with_suffix(".tmp")
+            with tmp.open("w", newline="") as f:
+                w = csv.DictWriter(f, fieldnames=fields, restval="")
+                w.writeheader()
+                w.writerows(old)
+            tmp.replace(path)
     with path.open("a", newline="") as f:
         w = csv.DictWriter(f, fieldnames=fields)
         if new:
