@@ -51,6 +51,7 @@ The state returned is the jammed end of the bracket: overlaps of order
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import sys
@@ -58,6 +59,7 @@ import time
 import warnings
 from dataclasses import dataclass, field, fields
 
+import numba
 import numpy as np
 from scipy.optimize import least_squares
 
@@ -151,6 +153,13 @@ class Options:
     kernel : {'auto', 'segment'}
         'segment' runs spheres (alpha = 1) through the spherocylinder kernel
         instead of the sphere kernel, to check one against the other.
+    threads : int
+        Numba threads of the pair loops during the run (capped at
+        ``NUMBA_NUM_THREADS``). One by default: the loops are fine-grained,
+        and processes that together ask for more threads than there are cores
+        slow down many times over (spinning OpenMP threads: the reference
+        scene took 263 s instead of 16 s beside three busy processes). The
+        packing does not depend on it.
     """
 
     e_jam: float = 1e-16
@@ -172,6 +181,7 @@ class Options:
     attempts: int = 8
     skin: float = 0.3
     kernel: str = "auto"
+    threads: int = 1
 
     @classmethod
     def from_kwargs(cls, kw: dict) -> "Options":
@@ -189,6 +199,8 @@ class Options:
             raise InputError(f"jam: max_iter must be a positive integer, got {opt.max_iter!r}")
         if not isinstance(opt.strict, (bool, np.bool_)):
             raise InputError(f"jam: strict must be True or False, got {opt.strict!r}")
+        if isinstance(opt.threads, bool) or not (isinstance(opt.threads, (int, np.integer)) and opt.threads >= 1):
+            raise InputError(f"jam: threads must be a positive integer, got {opt.threads!r}")
         for name in ("extend", "attempts", "anneal"):
             v = getattr(opt, name)
             if isinstance(v, bool) or not (isinstance(v, (int, np.integer)) and v >= 0):
@@ -364,8 +376,8 @@ def _fit(series, relaxed, phi_lo, phi_hi, phi_bis, e_jam):
     return phi_fit, delta, amp, n_pts, status
 
 
-def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="fire",
-        progress=None, units="arbitrary", allow_spanning=False, **tolerances) -> JamResult:
+def _jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="fire",
+         progress=None, units="arbitrary", allow_spanning=False, **tolerances) -> JamResult:
     """Jam N frictionless spherocylinders and return the packing.
 
     Parameters
@@ -605,6 +617,17 @@ def jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="fire
     table = table.with_meta(**meta)
     return JamResult(table=table, phi_j=phi_j, delta=delta, seconds=seconds, stages=stages,
                      series=series, phi_j_bisection=phi_bis)
+
+
+@functools.wraps(_jam)
+def jam(alpha, n, **kwargs) -> JamResult:
+    opt = Options.from_kwargs({k: v for k, v in kwargs.items() if k in {f.name for f in fields(Options)}})
+    before = numba.get_num_threads()
+    numba.set_num_threads(min(int(opt.threads), numba.config.NUMBA_NUM_THREADS))
+    try:
+        return _jam(alpha, n, **kwargs)
+    finally:
+        numba.set_num_threads(before)
 
 
 def _shaken(scene: Scene, st: _State, amplitude: float, rng: np.random.Generator):

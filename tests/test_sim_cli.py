@@ -88,6 +88,7 @@ def test_annealing_spheres_warns_in_one_line(tmp_path):
     (["--alpha", "2", "--n", "8", "--periodic", "--box", "5", "--minimiser", "lbfgs"], "minimiser"),
     (["--alpha", "x", "--n", "8", "--periodic", "--box", "5"], "alpha"),
     (["--alpha", "2", "--n", "8", "--periodic", "--box", "5", "--anneal", "-2"], "anneal"),
+    (["--alpha", "2", "--n", "8", "--periodic", "--box", "5", "--threads", "0"], "threads"),
 ])
 def test_bad_input_exits_2_without_output(tmp_path, args, message):
     out = tmp_path / "rods.csv"

@@ -159,6 +159,17 @@ def test_written_table_round_trips(tmp_path):
     assert back.meta["alpha"] == 1.5 and back.meta["seed"] == "4"
 
 
+def test_the_packing_does_not_depend_on_the_threads():
+    import numba
+
+    one = sim.jam(4.0, 48, radius=1.6, height=3.2, seed=2, threads=1)
+    more = sim.jam(4.0, 48, radius=1.6, height=3.2, seed=2, threads=2)
+    assert numba.get_num_threads() == numba.config.NUMBA_NUM_THREADS  # restored after the run
+    assert one.phi_j == more.phi_j
+    np.testing.assert_array_equal(one.table.centers, more.table.centers)
+    np.testing.assert_array_equal(one.table.axes, more.table.axes)
+
+
 def test_deterministic_for_a_seed():
     a = sim.jam(2.0, 6, radius=1.0, height=1.5, seed=7)
     b = sim.jam(2.0, 6, radius=1.0, height=1.5, seed=7)
@@ -273,6 +284,8 @@ def test_annealing_in_a_cylinder_keeps_the_rods_inside():
     (dict(alpha=2.0, n=4, box=5.0, strict="yes"), "strict"),
     (dict(alpha=2.0, n=4, box=5.0, f_jam=0.0), "f_jam"),
     (dict(alpha=2.0, n=4, box=5.0, anneal=-1), "anneal"),
+    (dict(alpha=2.0, n=4, box=5.0, threads=0), "threads"),
+    (dict(alpha=2.0, n=4, box=5.0, threads=True), "threads"),
     (dict(alpha=2.0, n=4, box=5.0, anneal=2, anneal_amplitude=3.0), "anneal_amplitude"),
     (dict(alpha=2.0, n=4, box=5.0, anneal=2, anneal_step=0.0), "anneal_step"),
     (dict(alpha=8.0, n=10, radius=1.0, height=1.0), "cannot fit"),

@@ -233,21 +233,16 @@ def run_packing(p: Packing, out_dir, *, threads: int | None = None) -> dict:
     """Jam one packing unless its rod table is already on disk; return its summary row.
 
     The rod table is written atomically, so a table that exists is complete.
-    `threads` caps the Numba threads of the jam (a local cluster gives each of
-    its workers an equal share of the cores, so they do not oversubscribe them).
+    `threads` are the Numba threads of the jam (one by default; a local
+    cluster gives each of its workers an equal share of the cores).
     """
     out_dir = Path(out_dir)
     path = out_dir / "packings" / f"{p.name}.csv"
     if not path.exists():
         import sim
 
-        if threads is not None:
-            import numba
-
-            numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))
-
         result = sim.jam(p.alpha, p.n, radius=p.radius, height=p.height, seed=p.seed,
-                         minimiser=p.minimiser, anneal=p.anneal)
+                         minimiser=p.minimiser, anneal=p.anneal, threads=max(1, int(threads or 1)))
         path.parent.mkdir(parents=True, exist_ok=True)
         result.table.write(path)
     return _summary_row(p, path, out_dir)

@@ -41,6 +41,9 @@ def add_arguments(parser):
     parser.add_argument("--anneal", type=int, default=0, metavar="K",
                         help="anneal: shake the jammed state up to K times per level and compress while a "
                              "shake unjams it (a tapped packing, denser than the quench; default 0, off)")
+    parser.add_argument("--threads", type=int, default=1, metavar="N",
+                        help="Numba threads for the pair loops (default 1; the packing does not depend on it; "
+                             "more threads than free cores slow it down many times)")
     parser.add_argument("--units", default="arbitrary", help="length unit written to the table")
     parser.add_argument("--allow-spanning", action="store_true",
                         help="allow rods as long as the container (skip the fit check)")
@@ -79,6 +82,7 @@ def run(args) -> int:
         options["strict"] = True
     if args.anneal:
         options["anneal"] = args.anneal
+    options["threads"] = args.threads
     result = sim.jam(
         args.alpha, args.n, seed=args.seed, minimiser=args.minimiser,
         progress=None if args.quiet else progress, units=args.units,
