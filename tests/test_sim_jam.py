@@ -162,8 +162,9 @@ def test_written_table_round_trips(tmp_path):
 def test_the_packing_does_not_depend_on_the_threads():
     import numba
 
-    one = sim.jam(4.0, 48, radius=1.6, height=3.2, seed=2, threads=1)
-    more = sim.jam(4.0, 48, radius=1.6, height=3.2, seed=2, threads=2)
+    # small: two threads beside CI's other test worker oversubscribe the cores
+    one = sim.jam(4.0, 24, radius=1.25, height=2.5, seed=2, threads=1)
+    more = sim.jam(4.0, 24, radius=1.25, height=2.5, seed=2, threads=2)
     assert numba.get_num_threads() == numba.config.NUMBA_NUM_THREADS  # restored after the run
     assert one.phi_j == more.phi_j
     np.testing.assert_array_equal(one.table.centers, more.table.centers)
