@@ -419,7 +419,7 @@ def _jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="fir
     if opt.anneal and not scene.rotations:
         warnings.warn("jam: annealing spheres (alpha = 1) can order them past random close packing "
                       "(0.620 -> 0.656 at N = 64; +0.6 % at N = 1024); the result is not the quench's phi_J",
-                      UserWarning, stacklevel=2)
+                      UserWarning, stacklevel=3)  # the caller of jam()
     rng = np.random.default_rng(seed)
     x, u = _initial_state(scene, rng)
     stages = {"growth": 0.0, **({"anneal": 0.0} if opt.anneal else {}), "bisection": 0.0, "compression": 0.0,
