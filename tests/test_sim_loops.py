@@ -59,15 +59,17 @@ def test_compiled_cg_follows_the_python_loop(alpha, n, phi, geom, one_end):
     np.testing.assert_allclose(got.u, ref.u, atol=1e-11)
     if not one_end:  # rounding sends the two to different minima after a while
         return
-    # the whole run: the same end (CG amplifies rounding; minima can be flat,
-    # so only the status, the energy and the iteration count are compared)
+    # the whole run: the same end (CG amplifies rounding, which differs with the
+    # CPU's vector width, so after the first steps the paths part: 47 against 53
+    # iterations on one machine, equal on another; minima can be flat, so only
+    # the status, the energy and the iteration count within a quarter are compared)
     tol = Tolerances(max_iter=400)
     ref = cg_py(sc, x, u, tol, callback=lambda it, e: None)
     ev0 = sc.evaluations
     got = cg(sc, x, u, tol)
     assert got.status == ref.status
     assert got.evaluations == sc.evaluations - ev0
-    assert abs(got.iterations - ref.iterations) <= max(5, ref.iterations // 20)
+    assert abs(got.iterations - ref.iterations) <= max(5, ref.iterations // 4)
     assert got.energy == pytest.approx(ref.energy, rel=1e-6, abs=1e-14 * n)
     e_scene, _, _ = sc.energy(got.x.copy(), got.u.copy())
     assert e_scene == pytest.approx(got.energy, rel=1e-12, abs=1e-300)
