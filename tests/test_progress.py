@@ -6,7 +6,6 @@ import subprocess
 import sys
 
 import numpy as np
-import pytest
 from scipy import ndimage
 
 from conftest import ROOT

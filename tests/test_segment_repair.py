@@ -61,7 +61,6 @@ def test_a_sliver_joins_the_rod_it_shares_most_faces_with():
     zz, yy = np.meshgrid(z, y, indexing="ij")
     sliver = (labels == 1) & ((np.hypot(zz, yy) > 0.65 * D / 2) & (yy > 0))[:, :, None]
     labels[sliver] = 4
-    dist = distance_map(binary, (VS,) * 3)
     geo = rod_geometry(labels, 4, spacing=(VS,) * 3, radius_hint=D / 2)
     assert geo.fill[3] < 0.4
     model = RodModel(radius=D / 2, length=L, voxel=VS)

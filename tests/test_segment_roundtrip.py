@@ -82,7 +82,7 @@ def test_lattice_of_parallel_rods_and_rods_end_to_end():
     c = [[x, y, z] for x in (-1.0, 0.0, 1.0) for y in (-1.0, 0.0, 1.0) for z in (2.55, 7.65)]
     u = [[0, 0, 1]] * len(c)
     res, m = run(rods(c, u, H=10.3), (106, 48, 48))
-    s = check(m, centre_vox=0.8)
+    check(m, centre_vox=0.8)
     # blur-filled wedges between lattice neighbours widen the rods (measured +7 %)
     assert res.report["rod_diameter_found"] == pytest.approx(D, rel=0.10)
     assert res.report["rod_length_found"] == pytest.approx(L, rel=0.03)

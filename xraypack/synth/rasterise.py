@@ -12,14 +12,13 @@ height (the planes run in parallel, so no two threads write the same voxel).
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..errors import InputError
 from ..rodtable import RodTable
-from ..volume import UNIT_TO_MM, Volume, check_voxel_size
+from ..volume import Volume, check_voxel_size
 from . import _kernels
 from .grid import Grid, default_grid, rod_bounds
 
