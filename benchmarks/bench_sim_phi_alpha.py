@@ -165,6 +165,10 @@ def main():
         return
     quench = {r[0]: (r[3], r[4], r[1], r[2]) for r in rows}
     annealed = annealed_means()
+    if annealed:
+        print(f"\nAnnealed ({ANNEALED.name}, K = 3, bench_sim_anneal.py): the same starts, shaken and relaxed\n")
+        print(table([[a, n, k, m, e, m * (a - 1), LITERATURE.get(a, "")] for a, (m, e, n, k) in sorted(annealed.items())],
+                    ["alpha", "N", "seeds", "phi_J", "stderr", "phi_J (alpha-1)", "literature / target"]))
     print("\nThe issue's targets: the quench (this table) and the annealed packings "
           f"({ANNEALED.name}, K = 3, their own N)\n")
     print(table(target_rows(quench, annealed), ["target", "quench", "met", "annealed", "met"]))
@@ -178,7 +182,7 @@ def main():
         if annealed:
             aa = sorted(annealed)
             ax.errorbar(aa, [annealed[k][0] for k in aa], yerr=[annealed[k][1] for k in aa], fmt="D--", color="C3",
-                        label="annealed (K = 3, N = 512)")
+                        label="annealed (K = 3)")
         ax.axhline(0.639, color="gray", ls=":", label="spheres 0.639")
         ax.axhspan(0.695, 0.721, xmin=0.0, xmax=0.2, color="C2", alpha=0.3, label="max 0.695-0.721")
         aa = np.linspace(4, 32, 50)
