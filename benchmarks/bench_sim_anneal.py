@@ -1,6 +1,6 @@
 """Annealed against quenched jamming on the same starts (periodic box).
 
-    nice -n 10 python benchmarks/bench_sim_anneal.py [--alphas 8,16,32] [--n 512] [--seeds 3] [--anneal 3] [--jobs 2]
+    nice -n 10 python benchmarks/bench_sim_anneal.py [--alphas 8,16,32] [--n 512] [--seeds 3] [--first-seed 0] [--anneal 3] [--jobs 2]
 
 Every start (alpha, N, seed) is jammed with ``anneal=K``: after growth the
 jammed state is shaken (every centre and tip by 0.2 diameters, Gaussian) and
@@ -108,16 +108,18 @@ def main():
     p = argparse.ArgumentParser()
     p.add_argument("--alphas", default="8,16,32")
     p.add_argument("--n", type=int, default=512)
-    p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--seeds", type=int, default=3, help="seeds 0 .. SEEDS - 1")
+    p.add_argument("--first-seed", type=int, default=0, help="start at this seed (to split the seeds between runs)")
     p.add_argument("--anneal", type=int, default=3, help="shakes per level")
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--table-only", action="store_true")
     args = p.parse_args()
     alphas = [float(a) for a in args.alphas.split(",")]
     done = {(float(r["alpha"]), int(r["n"]), int(r["seed"]), int(r["anneal"])) for r in load_runs(RUNS)}
-    todo = [("anneal", (a, args.n, s, args.anneal)) for a in alphas for s in range(args.seeds)
+    seeds = range(args.first_seed, args.seeds)
+    todo = [("anneal", (a, args.n, s, args.anneal)) for a in alphas for s in seeds
             if (a, args.n, s, args.anneal) not in done]
-    todo += [("quench", (a, args.n, s, False)) for a in alphas for s in range(args.seeds)
+    todo += [("quench", (a, args.n, s, False)) for a in alphas for s in seeds
              if s not in _quench(a, args.n)]
     if todo and not args.table_only:
         if args.jobs > 1:
