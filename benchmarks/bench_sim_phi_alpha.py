@@ -2,14 +2,16 @@
 
     nice -n 10 python benchmarks/bench_sim_phi_alpha.py [--seeds 5] [--jobs 2] [--budget 5400]
 
-Runs alpha = 1, 1.25, 1.5, 2, 4, 8, 16, 32 in a periodic cube with the N
+Runs alpha = 1, 1.25, 1.35, 1.5, 1.75, 2, 4, 8, 16, 32 in a periodic cube with the N
 below: N >= 1000 everywhere, and at alpha >= 16 enough rods that the box is
 at least about twice the rod length at jamming (so no rod meets its own image
 and the box holds several rod lengths of bulk). Every finished run is
-appended to ``benchmarks/results/phi_alpha_runs.csv`` and skipped when the script
+appended to ``benchmarks/results/phi_alpha_runs_v4.csv`` and skipped when the script
 is run again (so a long benchmark can be done in pieces); the table is made
-from all the runs in that file with the N asked for. Prints the table and
-writes ``benchmarks/out/phi_alpha.png``.
+from all the runs in that file with the N asked for. Prints the table, the
+annealed runs of ``bench_sim_anneal.py`` beside it, and the issue's four
+targets for both (the maximum: the vertex of the parabola through the highest
+alpha and its two neighbours), and writes ``benchmarks/out/phi_alpha.png``.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ import numpy as np
 
 from bench_sim_common import append_run, load_runs, LITERATURE, OUT, ROOT, box_for, machine, table
 
-DEFAULT_N = {1.0: 1024, 1.25: 1024, 1.5: 1024, 2.0: 1024, 4.0: 1024, 8.0: 1024, 16.0: 1024, 32.0: 2048}
+DEFAULT_N = {1.0: 1024, 1.25: 1024, 1.35: 1024, 1.5: 1024, 1.75: 1024, 2.0: 1024, 4.0: 1024, 8.0: 1024, 16.0: 1024, 32.0: 2048}
 # one file of runs per protocol version (sim.protocol.PROTOCOL): runs of
 # different protocols are never averaged together
 PROTOCOL = 4
@@ -76,10 +78,18 @@ def target_rows(quench: dict, annealed: dict) -> list:
         small = {a: v for a, v in d.items() if a <= 4.0}
         if len(small) < 3:
             return "-", "-"
-        a = max(small, key=lambda a: small[a][0])
-        m = small[a][0]
+        grid = sorted(small)
+        i = max(range(len(grid)), key=lambda i: small[grid[i]][0])
+        a, m = grid[i], small[grid[i]][0]
+        if 0 < i < len(grid) - 1:  # the vertex of the parabola through the highest point and its neighbours
+            three = grid[i - 1:i + 2]
+            c = np.polyfit(three, [small[x][0] for x in three], 2)
+            a, m = -c[1] / (2 * c[0]), float(np.polyval(c, -c[1] / (2 * c[0])))
+            where = f"{m:.4f} at alpha {a:.2f} (parabola through {', '.join(f'{x:g}' for x in three)})"
+        else:
+            where = f"{m:.4f} at alpha {a:g} (the end of the alphas run)"
         ok = 1.3 <= a <= 1.6 and 0.69 <= m <= 0.73
-        return f"{m:.4f} at alpha {a:g}", "yes" if ok else "no"
+        return where, "yes" if ok else "no"
 
     def at(d, alpha, lo, hi, scale):
         if alpha not in d:
