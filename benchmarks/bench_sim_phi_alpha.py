@@ -81,15 +81,33 @@ def target_rows(quench: dict, annealed: dict) -> list:
         grid = sorted(small)
         i = max(range(len(grid)), key=lambda i: small[grid[i]][0])
         a, m = grid[i], small[grid[i]][0]
-        if 0 < i < len(grid) - 1:  # the vertex of the parabola through the highest point and its neighbours
-            three = grid[i - 1:i + 2]
-            c = np.polyfit(three, [small[x][0] for x in three], 2)
-            a, m = -c[1] / (2 * c[0]), float(np.polyval(c, -c[1] / (2 * c[0])))
-            where = f"{m:.4f} at alpha {a:.2f} (parabola through {', '.join(f'{x:g}' for x in three)})"
-        else:
-            where = f"{m:.4f} at alpha {a:g} (the end of the alphas run)"
-        ok = 1.3 <= a <= 1.6 and 0.69 <= m <= 0.73
-        return where, "yes" if ok else "no"
+        if not 0 < i < len(grid) - 1:
+            ok = 1.3 <= a <= 1.6 and 0.69 <= m <= 0.73
+            return f"{m:.4f} at alpha {a:g} (the end of the alphas run)", "yes" if ok else "no"
+        # the vertex of the parabola through the highest point and its neighbours, and its
+        # spread when each phi_J is drawn from its mean and standard error
+        three = grid[i - 1:i + 2]
+        mean = np.array([small[x][0] for x in three])
+        err = np.array([small[x][1] for x in three])
+        err = np.where(np.isfinite(err), err, 0.0)
+
+        def vertex(y):
+            c = np.polyfit(three, y, 2)
+            if c[0] >= 0:  # no maximum between them
+                return np.nan, np.nan
+            v = -c[1] / (2 * c[0])
+            return v, float(np.polyval(c, v))
+
+        a, m = vertex(mean)
+        draws = np.array([vertex(mean + err * z) for z in np.random.default_rng(0).standard_normal((2000, 3))])
+        sa = float(np.nanstd(draws[:, 0]))
+        where = (f"{m:.4f} at alpha {a:.3f} +- {sa:.3f} (parabola through "
+                 f"{', '.join(f'{x:g}' for x in three)}; +- from the seeds' errors)")
+        if not 0.69 <= m <= 0.73:
+            return where, "no"
+        if 1.3 <= a <= 1.6:
+            return where, "yes"
+        return where, "within its error" if 1.3 - sa <= a <= 1.6 + sa else "no"
 
     def at(d, alpha, lo, hi, scale):
         if alpha not in d:
