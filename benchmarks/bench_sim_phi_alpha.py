@@ -100,7 +100,8 @@ def target_rows(quench: dict, annealed: dict) -> list:
 
         a, m = vertex(mean)
         draws = np.array([vertex(mean + err * z) for z in np.random.default_rng(0).standard_normal((2000, 3))])
-        sa = float(np.nanstd(draws[:, 0]))
+        lo, hi = np.nanpercentile(draws[:, 0], [16, 84])  # robust: a flat top sends some vertices far
+        sa = float(hi - lo) / 2
         where = (f"{m:.4f} at alpha {a:.3f} +- {sa:.3f} (parabola through "
                  f"{', '.join(f'{x:g}' for x in three)}; +- from the seeds' errors)")
         if not 0.69 <= m <= 0.73:
