@@ -46,20 +46,22 @@ def run(table, shape_vox, *, frac=None, **kw):
     return res, match_rods(table, res.table)
 
 
-def check(m, *, centre_vox=0.5, axis_deg=1.0, length=0.03):
+def misses(m, *, centre_vox=0.5, axis_deg=1.0, length=0.03):
+    """The criteria the matched rods `m` fail: every rod found once, and the median
+    centre, axis and length errors within the bounds; empty when all hold."""
     s = m.summary(VS)
-    assert s["recall"] == 1.0 and s["precision"] == 1.0, s
-    assert s["center_median_vox"] <= centre_vox, s
-    assert s["axis_median_deg"] <= axis_deg, s
-    assert s["length_median_rel"] <= length, s
-    return s
+    bounds = {"recall": s["recall"] == 1.0, "precision": s["precision"] == 1.0,
+              "center_median_vox": s["center_median_vox"] <= centre_vox,
+              "axis_median_deg": s["axis_median_deg"] <= axis_deg,
+              "length_median_rel": s["length_median_rel"] <= length}
+    return {k: s[k] for k, ok in bounds.items() if not ok}
 
 
 def test_rods_side_by_side_touching():
     # Four horizontal rods in contact along their whole length, plus a tilted pair touching.
     c = [[0, y, 1.0] for y in (-1.5, -0.5, 0.5, 1.5)] + [[0.3, -0.6, 3.2], [0.3, 0.4, 3.25]]
     u = [[1, 0, 0]] * 4 + [[1, 0, 0.25], [1, 0, 0.25]]
-    check(run(rods(c, u), (48, 64, 80), rod_diameter=D, rod_length=L)[1])
+    assert not misses(run(rods(c, u), (48, 64, 80), rod_diameter=D, rod_length=L)[1])
 
 
 def test_rods_crossing_in_contact():
@@ -82,7 +84,7 @@ def test_lattice_of_parallel_rods_and_rods_end_to_end():
     c = [[x, y, z] for x in (-1.0, 0.0, 1.0) for y in (-1.0, 0.0, 1.0) for z in (2.55, 7.65)]
     u = [[0, 0, 1]] * len(c)
     res, m = run(rods(c, u, H=10.3), (106, 48, 48))
-    check(m, centre_vox=0.8)
+    assert not misses(m, centre_vox=0.8)
     # blur-filled wedges between lattice neighbours widen the rods (measured +7 %)
     assert res.report["rod_diameter_found"] == pytest.approx(D, rel=0.10)
     assert res.report["rod_length_found"] == pytest.approx(L, rel=0.03)
@@ -134,7 +136,7 @@ def test_rods_touching_the_wall_and_floor_in_a_container():
     # The table is in the container frame: origin on the axis at the inner floor.
     # Known bias (measured): rods leaning on the wall come out about half a voxel
     # towards it, and the floor 0.3 voxel high, hence the looser centre bound.
-    check(match_rods(t, res.table), centre_vox=1.0)
+    assert not misses(match_rods(t, res.table), centre_vox=1.0)
 
 
 def test_random_deposit_without_hints():

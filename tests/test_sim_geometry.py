@@ -21,34 +21,45 @@ def _rotated(u, theta, rng):
     return np.cos(theta) * u + np.sin(theta) * v
 
 
-def _check(c1, u1, h1, c2, u2, h2):
+def _error(c1, u1, h1, c2, u2, h2):
+    """``(d, err)``: the distance and its worst error against the exact reference, counting
+    the returned closest points (inf when they lie outside their segments)."""
     d, s, t = segment_distance(np.asarray(c1, float), np.asarray(u1, float), h1,
                                np.asarray(c2, float), np.asarray(u2, float), h2)
     ref = exact_segment_distance(c1, u1, h1, c2, u2, h2)
-    assert abs(d - ref) <= TOL, (d, ref)
+    if not (-h1 <= s <= h1 and -h2 <= t <= h2):
+        return d, np.inf
     # the returned parameters name two points of the segments at that distance
-    assert -h1 <= s <= h1 and -h2 <= t <= h2
     p = np.asarray(c1) + s * np.asarray(u1)
     q = np.asarray(c2) + t * np.asarray(u2)
-    assert abs(np.linalg.norm(q - p) - d) <= TOL
+    return d, max(abs(d - ref), abs(np.linalg.norm(q - p) - d))
+
+
+def _check(c1, u1, h1, c2, u2, h2):
+    d, err = _error(c1, u1, h1, c2, u2, h2)
+    assert err <= TOL, (d, err)
     return d
 
 
 def test_random_pairs(rng):
+    worst = 0.0
     for _ in range(300):
         c1 = rng.normal(size=3) * 4
         c2 = c1 + rng.normal(size=3) * 3
-        _check(c1, _unit(rng.normal(size=3)), rng.uniform(0, 16), c2, _unit(rng.normal(size=3)),
-               rng.uniform(0, 16))
+        worst = max(worst, _error(c1, _unit(rng.normal(size=3)), rng.uniform(0, 16), c2, _unit(rng.normal(size=3)),
+                                  rng.uniform(0, 16))[1])
+    assert worst <= TOL
 
 
 @pytest.mark.parametrize("sign", [1.0, -1.0])
 def test_exactly_parallel_and_antiparallel(rng, sign):
+    worst = 0.0
     for _ in range(60):
         u = _unit(rng.normal(size=3))
         c1 = rng.normal(size=3)
         c2 = c1 + rng.normal(size=3) * 2 + u * rng.uniform(-40, 40)
-        _check(c1, u, rng.uniform(0, 16), c2, sign * u, rng.uniform(0, 16))
+        worst = max(worst, _error(c1, u, rng.uniform(0, 16), c2, sign * u, rng.uniform(0, 16))[1])
+    assert worst <= TOL
 
 
 def test_parallel_side_by_side_is_the_perpendicular_gap():
@@ -62,6 +73,7 @@ def test_parallel_side_by_side_is_the_perpendicular_gap():
 @pytest.mark.parametrize("exponent", [-14, -13, -12, -10, -8, -6, -4, -2])
 @pytest.mark.parametrize("sign", [1.0, -1.0])
 def test_nearly_parallel(rng, exponent, sign):
+    worst = 0.0
     for _ in range(25):
         u1 = _unit(rng.normal(size=3))
         theta = sign * 10.0**exponent * rng.uniform(1, 10)
@@ -70,10 +82,11 @@ def test_nearly_parallel(rng, exponent, sign):
         c1 = rng.normal(size=3)
         # side by side, shifted along the axis, and crossing through each other
         c2 = c1 + rng.normal(size=3) * rng.choice([1e-9, 1e-3, 1.0]) + u1 * rng.uniform(-h1, h1)
-        _check(c1, u1, h1, c2, u2, h2)
+        worst = max(worst, _error(c1, u1, h1, c2, u2, h2)[1])
         s0, t0 = rng.uniform(-h1, h1), rng.uniform(-h2, h2)
         p = c1 + s0 * u1
-        _check(c1, u1, h1, p - t0 * u2, u2, h2)
+        worst = max(worst, _error(c1, u1, h1, p - t0 * u2, u2, h2)[1])
+    assert worst <= TOL
 
 
 def test_crossing_segments_touch(rng):
