@@ -214,9 +214,10 @@ def main():
                         label="annealed (K = 3)")
         ax.axhline(0.639, color="gray", ls=":", label="spheres 0.639")
         ax.axhspan(0.695, 0.721, xmin=0.0, xmax=0.2, color="C2", alpha=0.3, label="max 0.695-0.721")
-        aa = np.linspace(4, 32, 50)
+        aa = np.linspace(8, 32, 50)  # the random contact equation holds for long rods
         ax.fill_between(aa, 4.9 / (aa - 1), 5.4 / (aa - 1), color="C1", alpha=0.3, label="phi(alpha-1) = 4.9-5.4")
         ax.set_xscale("log")
+        ax.set_ylim(0.0, 0.8)
         ax.set_xlabel("alpha")
         ax.set_ylabel("phi_J")
         ax.legend(fontsize=7)
