@@ -53,12 +53,15 @@ ANNEALED = ROOT / "benchmarks" / "results" / "anneal_runs.csv"  # bench_sim_anne
 
 
 def annealed_means(k: int = 3) -> dict:
-    """alpha -> (mean phi_J, its standard error, N, seeds) of the annealed runs with K = `k`."""
+    """alpha -> (mean phi_J, its standard error, N, seeds) of the annealed runs with K = `k`, at the N with most seeds."""
     out = {}
     runs = [r for r in load_runs(ANNEALED) if int(r["anneal"]) == k]
     for a in sorted({float(r["alpha"]) for r in runs}):
         sel = [r for r in runs if float(r["alpha"]) == a]
-        n = max(int(r["n"]) for r in sel)
+        counts = {}
+        for r in sel:
+            counts[int(r["n"])] = counts.get(int(r["n"]), 0) + 1
+        n = max(counts, key=lambda n: (counts[n], n))  # the N with the most seeds, then the larger
         phis = np.array([float(r["phi_j"]) for r in sel if int(r["n"]) == n])
         err = float(phis.std(ddof=1) / math.sqrt(len(phis))) if len(phis) > 1 else float("nan")
         out[a] = (float(phis.mean()), err, n, len(phis))
