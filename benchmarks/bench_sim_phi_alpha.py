@@ -20,6 +20,7 @@ import argparse
 import math
 import os
 import time
+from collections import Counter
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
 import numpy as np
@@ -58,9 +59,7 @@ def annealed_means(k: int = 3) -> dict:
     runs = [r for r in load_runs(ANNEALED) if int(r["anneal"]) == k]
     for a in sorted({float(r["alpha"]) for r in runs}):
         sel = [r for r in runs if float(r["alpha"]) == a]
-        counts = {}
-        for r in sel:
-            counts[int(r["n"])] = counts.get(int(r["n"]), 0) + 1
+        counts = Counter(int(r["n"]) for r in sel)
         n = max(counts, key=lambda n: (counts[n], n))  # the N with the most seeds, then the larger
         phis = np.array([float(r["phi_j"]) for r in sel if int(r["n"]) == n])
         err = float(phis.std(ddof=1) / math.sqrt(len(phis))) if len(phis) > 1 else float("nan")
