@@ -17,7 +17,8 @@ phi in bins of L/10 is compared with independent references:
   ones (its own error, from halving both resolutions, is printed).
 
 Prints a table (n_eta, seconds, max |phi - phi_ref| per case and shape) and
-saves ``benchmarks/out/analyse_accuracy.png``. Run:
+saves ``benchmarks/out/analyse_accuracy.png``; every row is appended to
+``benchmarks/results/analyse.csv`` (``results_csv.py``; scene = the case). Run:
 ``nice -n 10 python benchmarks/bench_analyse_accuracy.py [--quick]``.
 """
 
@@ -33,6 +34,11 @@ from scipy import integrate
 
 from xraypack.analyse.geometry import RodSlicer
 from xraypack.rodtable import RodTable
+
+from results_csv import record
+
+#: The figures of results/analyse.csv (one row per case, shape and n_eta).
+FIGURES = ["shape", "rods", "max_phi", "n_eta", "n_xi", "seconds", "us_per_rod", "max_abs_error"]
 
 OUT = Path(__file__).resolve().parent / "out"
 ALPHA, L = 8.0, 8.0
@@ -219,6 +225,7 @@ def main():
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for r in rows:
         print(f"| {r[0]} | {r[1]} | {r[2]} | {r[3]:.3f} | {r[4]} | {r[5]} | {r[6]:.3f} | {r[7]:.0f} | {r[8]:.2e} |")
+    record("analyse", FIGURES, [dict(zip(["scene", *FIGURES], r)) for r in rows])
     OUT.mkdir(exist_ok=True)
     import matplotlib
 

@@ -2,7 +2,8 @@
 
 Each case runs in a fresh subprocess so that its peak memory (max RSS above the
 process after imports) is its own. Prints a Markdown table; saves the 5000-rod
-image to ``benchmarks/out/render_5000.png``.
+image to ``benchmarks/out/render_5000.png``. Every case is also appended to
+``benchmarks/results/render.csv`` (``results_csv.py``).
 
 Run: ``nice -n 10 python benchmarks/bench_render.py [--quick]``
 """
@@ -20,6 +21,13 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "benchmarks" / "out"
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from results_csv import record  # noqa: E402
+
+#: The figures of results/render.csv.
+FIGURES = ["rods", "shape", "points_around", "msaa", "one_actor_per_rod", "cells", "mesh_s", "build_s",
+           "first_frame_s", "next_frame_s", "peak_MB"]
 
 
 def _table(n: int, shape: str):
@@ -117,6 +125,11 @@ def main() -> None:
         print(f"| {r['n']} | {r['shape']} | {r['res']} | {r['msaa']} | {'yes' if r['actors'] else 'no'} | "
               f"{r['cells'] or '-'} | {mesh} | {r['build_s']:.3f} | {r['first_s']:.2f} | {r['frame_s']:.2f} "
               f"| {r['peak_mb']:.0f} |", flush=True)
+        record("render", FIGURES, [dict(
+            scene=f"{r['n']} random rods 10 x 1 mm, phi ~0.3, cylinder H = 2R; off screen {c['size']} x {c['size']}",
+            rods=r["n"], shape=r["shape"], points_around=r["res"], msaa=r["msaa"], one_actor_per_rod=r["actors"],
+            cells=r["cells"], mesh_s=None if r["mesh_s"] != r["mesh_s"] else r["mesh_s"], build_s=r["build_s"],
+            first_frame_s=r["first_s"], next_frame_s=r["frame_s"], peak_MB=r["peak_mb"])], quiet=True)
 
 
 if __name__ == "__main__":

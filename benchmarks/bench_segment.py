@@ -9,7 +9,10 @@ matched one to one with the truth (``xraypack.compare``).
 
     nice -n 10 python benchmarks/bench_segment.py [--quick] [--large]
 
-Prints a table and writes ``benchmarks/out/segment_*.png`` and ``segment.csv``.
+Prints a table, appends every case to ``benchmarks/results/segment.csv``
+(``results_csv.py``: date, commit, machine, scene = the case, options, the
+figures below) and writes ``benchmarks/out/segment_*.png`` and ``segment.csv``
+(that run's rows, for ``--replot``).
 """
 
 from __future__ import annotations
@@ -27,6 +30,14 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT), str(ROOT / "tests")]
 OUT = ROOT / "benchmarks" / "out"
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from results_csv import record  # noqa: E402
+
+#: The figures of results/segment.csv (the scene column is the case's name).
+FIGURES = ["shape", "vox_per_D", "blur", "cnr", "rods", "found", "recall", "precision", "centre_med_vox",
+           "centre_p95_vox", "axis_med_deg", "axis_p95_deg", "length_med_pct", "diam_bias_pct", "seconds",
+           "peak_GiB", "render_s", "cpu_s", "stages"]
 
 D, L = 3.2, 25.6  # the paper's rods, mm (alpha = 8)
 
@@ -132,6 +143,9 @@ def main():
         rows.append(row)
         print_row(row, header=first)
         first = False
+        data = {k: v for k, v in row.items() if k != "case"}
+        data["cnr"] = row["cnr"] or float("inf")  # cnr 0 renders no noise
+        record("segment", FIGURES, [{"scene": row["case"], **data}])
 
     add(run_case("speed_172", small, 0.2, shape=(376, 239, 239)))
     if not args.quick:

@@ -12,7 +12,9 @@ its default chunk size, four times the overlap (176 + 2 x 44 slices a slab).
 
     nice -n 10 python benchmarks/bench_segment_chunked.py [--quick]
 
-Prints a table and writes ``benchmarks/out/chunked_memory.png`` and ``chunked.csv``.
+Prints a table, appends every run to ``benchmarks/results/chunked.csv``
+(``results_csv.py``) and writes ``benchmarks/out/chunked_memory.png`` and
+``chunked.csv`` (that run's rows in bytes).
 """
 
 from __future__ import annotations
@@ -30,6 +32,14 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT), str(ROOT / "tests")]
 OUT = ROOT / "benchmarks" / "out"
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from results_csv import record  # noqa: E402
+
+#: The figures of results/chunked.csv (memory in MiB; same_rods and the centre
+#: difference on the chunked row, against the in-memory run of the same volume).
+FIGURES = ["method", "shape", "mvoxels", "seconds", "traced_MiB", "peak_rss_MiB", "rods", "rods_true", "slabs",
+           "same_rods", "max_center_diff_vox"]
 
 CHILD = r"""
 import json, resource, sys, time, tracemalloc
@@ -101,6 +111,10 @@ def main():
         print(f"          chunked vs in-memory: {m.n_matched} matched of {a.n} / {b.n}, "
               f"max centre difference {rows[-1]['max_center_diff_vox']:.2e} voxel", flush=True)
         path.unlink()
+        record("chunked", FIGURES, [
+            {"scene": f"{reps} stacked blocks of {table.n} rods (D 8, L 32 voxels, blur 1, CNR 5, uint8)",
+             **{k: r.get(k) for k in FIGURES if k in r}, "traced_MiB": r["traced"] / 2**20,
+             "peak_rss_MiB": r["maxrss"] / 2**20} for r in rows[-2:]])
     keys = ["method", "shape", "mvoxels", "seconds", "traced", "maxrss", "rods", "rods_true", "slabs",
             "same_rods", "max_center_diff_vox"]
     with open(OUT / "chunked.csv", "w", newline="") as fh:

@@ -13,7 +13,9 @@ phi_J and their paired difference, phi_J (alpha - 1) beside the target at
 alpha = 32, the nematic order parameter S of the annealed packings (random
 axes of N = 512 rods give S ~ 0.02), the fits, the contact number, the levels
 climbed and the run times. Runs go to ``results/anneal_runs.csv`` (skipped
-when the script is run again); writes ``benchmarks/out/anneal.png``.
+when the script is run again); writes ``benchmarks/out/anneal.png``. When
+it made new runs (or with ``--record``) it appends the table's rows to
+``benchmarks/results/sim_anneal.csv`` (``results_csv.py``).
 """
 
 from __future__ import annotations
@@ -29,11 +31,17 @@ from bench_sim_common import OUT, ROOT, append_run, box_for, fits, load_runs, ma
 from bench_sim_verdicts import FIELDS as QUENCH_FIELDS
 from bench_sim_verdicts import RUNS as QUENCH_RUNS
 from bench_sim_verdicts import one_run as quench_run
+from results_csv import record
 
 RUNS = ROOT / "benchmarks" / "results" / "anneal_runs.csv"
 FIELDS = ["alpha", "n", "seed", "anneal", "phi_j", "fit_status", "delta", "contact_number", "force_balance",
           "order_S", "anneal_levels", "shakes", "undecided", "seconds", "seconds_anneal", "protocol",
           "rigid_core", "contact_number_core"]
+#: The figures of results/sim_anneal.csv (the paired quench and annealed runs of one alpha and N).
+RECORD_FIGURES = ["alpha", "n", "anneal", "seeds", "phi_j_quench", "phi_j_anneal", "gain_pct", "gain_err_pct",
+                  "phi_alpha_minus_1_quench", "phi_alpha_minus_1_anneal", "order_S", "fits_quench", "fits_anneal",
+                  "z_quench", "z_anneal", "levels", "shakes", "rigid_core_pct", "z_core", "s_per_run_quench",
+                  "s_per_run_anneal"]
 
 
 def order_parameter(axes: np.ndarray) -> float:
@@ -67,7 +75,7 @@ def _quench(alpha, n):
 
 
 def _core(runs) -> str:
-    """Mean rigid core and its contact number over the runs that recorded them (since session 6)."""
+    """Mean rigid core and its contact number over the runs that recorded them (older runs did not)."""
     had = [r for r in runs if r.get("rigid_core")]
     if not had:
         return "-"
@@ -76,7 +84,8 @@ def _core(runs) -> str:
     return f"{100 * share:.0f} % ({np.mean(z):.2f}; {len(had)})" if z else f"{100 * share:.0f} % (-; {len(had)})"
 
 
-def summarise(runs, alphas, n, anneal):
+def summarise(runs, alphas, n, anneal, records=None):
+    """The table of paired runs (text) and the pairs; appends one dict a row to `records` if given."""
     rows, pairs = [], {}
     for a in alphas:
         quench = _quench(a, n)
@@ -98,6 +107,19 @@ def summarise(runs, alphas, n, anneal):
                      fits(q), fits(an), f"{mean(q, 'contact_number'):.2f} / {mean(an, 'contact_number'):.2f}",
                      f"{mean(an, 'anneal_levels'):.1f} ({mean(an, 'shakes'):.0f})",
                      _core(an), f"{mean(q, 'seconds'):.0f} / {mean(an, 'seconds'):.0f}"])
+        if records is not None:
+            had = [r for r in an if r.get("rigid_core")]
+            zc = [float(r["contact_number_core"]) for r in had if math.isfinite(float(r["contact_number_core"]))]
+            records.append(dict(
+                alpha=a, n=n, anneal=anneal, seeds=len(seeds), phi_j_quench=float(pq.mean()),
+                phi_j_anneal=float(pa.mean()), gain_pct=100 * float(d.mean()), gain_err_pct=float(err),
+                phi_alpha_minus_1_quench=float(pq.mean()) * (a - 1), phi_alpha_minus_1_anneal=float(pa.mean()) * (a - 1),
+                order_S=mean(an, "order_S"), fits_quench=fits(q), fits_anneal=fits(an),
+                z_quench=mean(q, "contact_number"), z_anneal=mean(an, "contact_number"),
+                levels=mean(an, "anneal_levels"), shakes=mean(an, "shakes"),
+                rigid_core_pct=100 * float(np.mean([float(r["rigid_core"]) for r in had])) if had else None,
+                z_core=float(np.mean(zc)) if zc else None,
+                s_per_run_quench=mean(q, "seconds"), s_per_run_anneal=mean(an, "seconds")))
     header = ["alpha", "seeds", "phi_J quench", "phi_J anneal", "anneal - quench (%)", "phi (alpha-1) q / a",
               "S anneal", "fits q", "fits a", "z q / a", "levels (shakes)", "rigid core a (z core; runs)",
               "s/run q / a"]
@@ -113,6 +135,7 @@ def main():
     p.add_argument("--anneal", type=int, default=3, help="shakes per level")
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--table-only", action="store_true")
+    p.add_argument("--record", action="store_true", help="append the table to results/sim_anneal.csv without new runs")
     args = p.parse_args()
     alphas = [float(a) for a in args.alphas.split(",")]
     done = {(float(r["alpha"]), int(r["n"]), int(r["seed"]), int(r["anneal"])) for r in load_runs(RUNS)}
@@ -121,7 +144,8 @@ def main():
             if (a, args.n, s, args.anneal) not in done]
     todo += [("quench", (a, args.n, s, False)) for a in alphas for s in seeds
              if s not in _quench(a, args.n)]
-    if todo and not args.table_only:
+    ran = bool(todo and not args.table_only)
+    if ran:
         if args.jobs > 1:
             os.environ["NUMBA_NUM_THREADS"] = "1"
         todo.sort(key=lambda t: -t[1][0])  # longest first
@@ -135,7 +159,11 @@ def main():
                     append_run(QUENCH_RUNS, QUENCH_FIELDS, row)
                 print(f"  done {futures[f]} alpha {row['alpha']:g} seed {row['seed']}: phi_J {row['phi_j']:.5f} "
                       f"({row['seconds']:.0f} s)", flush=True)
-    text, pairs = summarise(load_runs(RUNS), alphas, args.n, args.anneal)
+    records = []
+    text, pairs = summarise(load_runs(RUNS), alphas, args.n, args.anneal, records)
+    if ran or args.record:
+        record("sim_anneal", RECORD_FIGURES, records, scene="periodic cube (bulk), paired starts",
+               options=f"anneal {args.anneal}, FIRE, quench from {QUENCH_RUNS.name} or the bulk runs")
     print(f"\nAnnealed (anneal = {args.anneal}) against quenched jamming, periodic box, N = {args.n} ({machine()})\n")
     print(text)
     if pairs:

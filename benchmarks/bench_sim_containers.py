@@ -10,6 +10,8 @@ the paper finds C ~ -0.08 for the simulations. Prints a table and writes
 benchmarks/out/containers/<alpha>/ (rod tables, summary.csv, fit/) and
 benchmarks/out/containers.png; with ``--anneal K`` (annealed packings, see
 :func:`sim.jam`), benchmarks/out/containers_anneal<K>/ and containers_anneal<K>.png.
+Every packing and every alpha's fit are appended to
+``benchmarks/results/sim_containers.csv`` (``results_csv.py``).
 """
 
 from __future__ import annotations
@@ -20,6 +22,12 @@ import time
 from pathlib import Path
 
 import bench_sim_common  # noqa: F401  (puts the project on sys.path, as for the other benchmarks)
+from results_csv import record
+
+#: The figures of results/sim_containers.csv: a packing fills alpha .. seconds, a fit
+#: of one alpha's packings (scene "fit ...") alpha, anneal and phi_inf .. wall_s.
+FIGURES = ["alpha", "n", "seed", "anneal", "L_over_R_plus_L_over_H", "phi", "seconds", "phi_inf", "phi_inf_err",
+           "C", "C_err", "packings", "wall_s"]
 
 OUT = Path(__file__).resolve().parent / "out" / "containers"
 #: N per alpha: four container sizes with L/R + L/H from about 1 (alpha 4) or 1.4
@@ -60,8 +68,17 @@ def main() -> None:
             x = r["L_over_R"] + r["L_over_H"]
             rows.append((alpha, r["n"], r["seed"], r["phi"], x, r["seconds"]))
             print(f"alpha {alpha:g}  N {r['n']:5d}  L/R+L/H {x:.3f}  phi {r['phi']:.4f}  {r['seconds']:.0f} s")
+        options = f"minimiser {args.minimiser}, anneal {args.anneal}, workers {args.workers}"
+        record("sim_containers", FIGURES, [dict(
+            scene=f"cylinder H = 3R, N {r['n']}", alpha=alpha, n=r["n"], seed=r["seed"], anneal=args.anneal,
+            L_over_R_plus_L_over_H=r["L_over_R"] + r["L_over_H"], phi=r["phi"], seconds=r["seconds"])
+            for r in sorted(res.rows, key=lambda r: r["n"])], options=options)
         if fit is not None:
             (pi, pe), (c, ce) = fit.params["phi_inf_iso"], fit.params["C_iso"]
+            record("sim_containers", FIGURES, [dict(
+                scene="fit phi = phi_inf [1 + 2C (L/R + L/H)] over the sizes (H = 3R)", alpha=alpha,
+                anneal=args.anneal, phi_inf=pi, phi_inf_err=pe, C=c, C_err=ce, packings=len(res.rows), wall_s=wall)],
+                options=options)
             print(f"alpha {alpha:g}: phi_inf = {pi:.4f} +- {pe:.4f}, C = {c:.3f} +- {ce:.3f} "
                   f"({len(res.rows)} packings, {wall:.0f} s wall)")
         for name, err in res.failures.items():

@@ -5,7 +5,9 @@ time per force evaluation against N.
 
 phi_J errors are against the tightest run of the same scene and seed
 (phi_tol = 1e-7, or 1e-6), so they measure the protocol's convergence, not
-the spread between packings (given as the seed spread). Writes benchmarks/out/cost_*.csv and cost_force.png.
+the spread between packings (given as the seed spread). Writes benchmarks/out/cost_*.csv and cost_force.png,
+and appends every row to ``benchmarks/results/sim_cost.csv`` (``results_csv.py``; the column ``part``
+says which sweep, and each part fills its own columns).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import time
 import numpy as np
 
 from bench_sim_common import OUT, machine, table
+from results_csv import record
 
 import sim
 from sim.minimise import Tolerances, cg
@@ -23,6 +26,38 @@ from sim.protocol import _initial_state
 from sim.scene import Scene
 
 SCENE = dict(alpha=2.0, n=64, box=10.0)  # a small bulk packing
+
+#: The figures of results/sim_cost.csv (part: tol, growth, n, minimiser or force).
+FIGURES = ["part", "alpha", "n", "phi_tol", "growth", "minimiser", "threads", "phi_j", "error", "seed_spread",
+           "delta", "fit", "seconds", "seconds_tight", "seconds_per_rod", "force_evaluations", "pairs_per_rod",
+           "ms_per_evaluation", "us_per_rod", "ms_per_rebuild"]
+BOX_SCENE = "alpha 2, N 64, periodic box, seed 0"
+
+
+def records(part, rows, threads=(1,)):
+    """The rows of one part as dicts of FIGURES (with their scene)."""
+    out = []
+    for r in rows:
+        if part == "tol":
+            out.append(dict(scene=BOX_SCENE, part=part, alpha=2.0, n=64, phi_tol=r[0], phi_j=r[1], error=r[2],
+                            seconds=r[3], force_evaluations=r[4]))
+        elif part == "growth":
+            out.append(dict(scene=BOX_SCENE, part=part, alpha=2.0, n=64, growth=r[0], phi_j=r[1], error=r[2],
+                            delta=r[3], fit=r[4], seconds=r[5], force_evaluations=r[6]))
+        elif part == "n":
+            out.append(dict(scene=f"alpha 2, N {r[0]}, cylinder H = 2R (one number density), seeds 0-1", part=part,
+                            alpha=2.0, n=r[0], phi_j=r[1], seed_spread=r[2], error=r[3], seconds=r[4],
+                            seconds_per_rod=r[5], seconds_tight=r[6]))
+        elif part == "minimiser":
+            out.append(dict(scene=f"{r[0]}, seed 0", part=part, minimiser=r[1], phi_j=r[2], delta=r[3], fit=r[4],
+                            seconds=r[5], force_evaluations=r[6]))
+        elif part == "force":
+            for k, t in enumerate(threads):
+                ms, us, rebuild = r[3 + 3 * k:6 + 3 * k]
+                out.append(dict(scene=f"alpha {r[0]:g}, N {r[1]}, periodic box at 0.6 phi_J", part=part, alpha=r[0],
+                                n=r[1], threads=t, pairs_per_rod=r[2], ms_per_evaluation=ms, us_per_rod=us,
+                                ms_per_rebuild=rebuild))
+    return out
 
 
 def run(**kw):
@@ -166,6 +201,13 @@ def main():
         if args.part in ("all", name):
             print(f"\n## {name}")
             rows = fn()
+            if name == "force":
+                import numba
+
+                threads = sorted({1, numba.get_num_threads()})
+            else:
+                threads = (1,)
+            record("sim_cost", FIGURES, records(name, rows, threads), options=f"--part {name}, FIRE unless stated")
             np.savetxt(OUT / f"cost_{name}.csv", np.array([[str(v) for v in r] for r in rows]), fmt="%s",
                        delimiter=";")
 

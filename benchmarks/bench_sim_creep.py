@@ -9,7 +9,8 @@ and 1 %, with no verdict but E/N < 1e-16 (unjammed) or force balance to
 Prints E/N, the contact number and the largest net force or torque (over the
 mean contact force sqrt(2E/N)) every 10^4 iterations. A state that was
 jammed keeps its energy and balances its forces; one that was creeping loses
-its overlaps.
+its overlaps. Every printed row is appended to
+``benchmarks/results/sim_creep.csv`` (``results_csv.py``).
 """
 
 from __future__ import annotations
@@ -21,6 +22,12 @@ import time
 import numpy as np
 
 from bench_sim_common import box_for, machine, table
+from results_csv import record
+
+#: The figures of results/sim_creep.csv: one row per 10^4 iterations of one relaxation
+#: (compression: the relative compression of the quick jam's returned state).
+FIGURES = ["alpha", "n", "seed", "phi_j_quick", "compression", "phi", "iterations", "e_per_n", "z",
+           "force_balance", "status", "seconds"]
 
 
 def balance(scene, x, u):
@@ -47,7 +54,7 @@ def main():
     print(f"quick jam: phi_J {r.phi_j:.6f} (phi (alpha - 1) {r.phi_j * (args.alpha - 1):.3f}), returned state "
           f"E/N {m['e_per_n']:.2e}, force balance {m['force_balance']:.1e}, fit {m['fit_status']}, "
           f"{time.perf_counter() - t0:.0f} s ({machine()})")
-    rows = []
+    rows, recs = [], []
     chunk = 10000
     tol = Tolerances(e_stop=1e-16, e_limit=0.0, jam_test=False, f_rel=1e-4, max_iter=chunk)
     for eps in (0.0, 1e-3, 1e-2):
@@ -61,9 +68,15 @@ def main():
             e, f = balance(scene, x, u)
             z = scene.contacts(x, u).sum() / scene.n
             rows.append([f"{eps:g}", it, f"{e:.3e}", f"{z:.2f}", f"{f:.1e}", status])
+            recs.append(dict(scene=f"periodic box, alpha {args.alpha:g}, N {args.n}, seed {args.seed}: "
+                                   "the quick jam's state relaxed on with FIRE",
+                             alpha=args.alpha, n=args.n, seed=args.seed, phi_j_quick=r.phi_j, compression=eps,
+                             phi=scene.phi, iterations=it, e_per_n=e, z=z, force_balance=f, status=status,
+                             seconds=time.perf_counter() - t))
         verdict = {"zero": "unjammed", "converged": "jammed (force balance)"}.get(status, status)
         print(f"  phi x (1 + {eps:g}) = {scene.phi:.6f}: {verdict} after {it} iterations, "
               f"{time.perf_counter() - t:.0f} s", flush=True)
+    record("sim_creep", FIGURES, recs)
     print()
     print(table(rows, ["compression", "iterations", "E/N", "z", "force balance", "status"]))
 

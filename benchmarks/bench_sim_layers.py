@@ -12,7 +12,8 @@ delta_phi/phi_inf, C = (delta_L/L)(delta_phi/phi_inf) and the bin-independent
 integrated excess C_excess; then the mean over the packings of each alpha,
 beside the paper's simulations (boundary length ~ 0.25 L, delta_phi/phi_inf ~
 -0.32, C ~ -0.08). Saves benchmarks/out/layers.png (phi/phi_inf against the
-distance to the nearest wall, in diameters, at the finest bin).
+distance to the nearest wall, in diameters, at the finest bin), and appends the
+means to ``benchmarks/results/sim_layers.csv`` (``results_csv.py``).
 """
 
 from __future__ import annotations
@@ -25,6 +26,11 @@ from pathlib import Path
 import numpy as np
 
 from bench_sim_common import OUT, machine, table
+from results_csv import record
+
+#: The figures of results/sim_layers.csv: the nearest-wall layer, mean over the container sizes of one alpha.
+FIGURES = ["alpha", "anneal", "bin", "packings", "fits", "delta_L_over_L", "delta_L_over_d", "dphi_over_phi_inf",
+           "C", "C_excess"]
 
 PAPER = "paper (simulations, by eye): delta_L ~ 0.25 L, delta_phi/phi_inf ~ -0.32, C ~ -0.08"
 
@@ -67,13 +73,18 @@ def main() -> None:
     print(table(rows, ["alpha", "N", "L/R+L/H", "bin", "layer", "delta_L/L", "from", "dphi/phi_inf", "C",
                        "C_excess"]))
     print("\n## Nearest-wall layer, mean over the container sizes\n")
-    mrows = []
+    mrows, recs = [], []
     for (alpha, k), v in sorted(means.items()):
         v = np.array(v, dtype=float)
+        recs.append(dict(scene="nearest-wall layer of the container packings (H = 3R), mean over the sizes",
+                         alpha=alpha, anneal=args.anneal, bin=f"L/{k}", packings=len(v), fits=int(v[:, 1].sum()),
+                         delta_L_over_L=v[:, 0].mean(), delta_L_over_d=v[:, 0].mean() * alpha,
+                         dphi_over_phi_inf=v[:, 2].mean(), C=v[:, 3].mean(), C_excess=v[:, 4].mean()))
         mrows.append([alpha, f"L/{k}", f"{int(v[:, 1].sum())}/{len(v)}", f"{v[:, 0].mean():.3f}",
                       f"{v[:, 0].mean() * alpha:.2f}", f"{v[:, 2].mean():+.3f}", f"{v[:, 3].mean():+.3f}",
                       f"{v[:, 4].mean():+.3f}"])
     print(table(mrows, ["alpha", "bin", "fits", "delta_L/L", "delta_L/d", "dphi/phi_inf", "C", "C_excess"]))
+    record("sim_layers", FIGURES, recs)
     print(f"\n{PAPER}")
     import matplotlib
 

@@ -12,6 +12,9 @@ from all the runs in that file with the N asked for. Prints the table, the
 annealed runs of ``bench_sim_anneal.py`` beside it, and the issue's four
 targets for both (the maximum: the vertex of the parabola through the highest
 alpha and its two neighbours), and writes ``benchmarks/out/phi_alpha.png``.
+When it made new runs (or with ``--record``) it appends both tables to
+``benchmarks/results/sim_phi_alpha.csv`` (one row per protocol and alpha) and
+the targets to ``sim_targets.csv`` (``results_csv.py``).
 """
 
 from __future__ import annotations
@@ -26,6 +29,14 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 import numpy as np
 
 from bench_sim_common import append_run, load_runs, LITERATURE, OUT, ROOT, box_for, machine, table
+from results_csv import record
+
+#: The figures of results/sim_phi_alpha.csv (protocol: quench, or annealed K = 3).
+BULK_FIGURES = ["protocol", "alpha", "n", "seeds", "phi_j", "stderr", "phi_j_alpha_minus_1", "z", "median_delta",
+                "fits_ok", "L_over_box", "s_per_run"]
+#: The figures of results/sim_targets.csv.
+TARGET_FIGURES = ["target", "protocol", "measured", "met"]
+BULK_SCENE = "periodic cube (bulk)"
 
 DEFAULT_N = {1.0: 1024, 1.25: 1024, 1.35: 1024, 1.5: 1024, 1.75: 1024, 2.0: 1024, 4.0: 1024, 8.0: 1024, 16.0: 1024, 32.0: 2048}
 # one file of runs per protocol version (sim.protocol.PROTOCOL): runs of
@@ -64,6 +75,21 @@ def annealed_means(k: int = 3) -> dict:
         phis = np.array([float(r["phi_j"]) for r in sel if int(r["n"]) == n])
         err = float(phis.std(ddof=1) / math.sqrt(len(phis))) if len(phis) > 1 else float("nan")
         out[a] = (float(phis.mean()), err, n, len(phis))
+    return out
+
+
+def annealed_records(k: int = 3) -> list[dict]:
+    """The annealed rows of results/sim_phi_alpha.csv: per alpha, the runs of
+    :func:`annealed_means` (the N with the most seeds) with their z, fits and times."""
+    runs = [r for r in load_runs(ANNEALED) if int(r["anneal"]) == k]
+    out = []
+    for a, (m, e, n, seeds) in sorted(annealed_means(k).items()):
+        sel = [r for r in runs if float(r["alpha"]) == a and int(r["n"]) == n]
+        fitted = [float(r["delta"]) for r in sel if r["fit_status"].startswith("ok")]
+        out.append(dict(protocol=f"annealed K = {k}", alpha=a, n=n, seeds=seeds, phi_j=m, stderr=e,
+                        phi_j_alpha_minus_1=m * (a - 1), z=float(np.mean([float(r["contact_number"]) for r in sel])),
+                        median_delta=float(np.median(fitted)) if fitted else float("nan"),
+                        fits_ok=f"{len(fitted)}/{len(sel)}", s_per_run=float(np.mean([float(r["seconds"]) for r in sel]))))
     return out
 
 
@@ -137,6 +163,8 @@ def main():
     p.add_argument("--minimiser", default="fire", choices=("fire", "cg"))
     p.add_argument("--budget", type=float, default=5400.0, help="stop starting runs after this many seconds")
     p.add_argument("--table-only", action="store_true", help="only print the table of the runs on file")
+    p.add_argument("--record", action="store_true",
+                   help="append the tables to results/sim_phi_alpha.csv and sim_targets.csv even without new runs")
     args = p.parse_args()
     alphas = [float(a) for a in args.alphas.split(",")]
     n_of = {a: int(DEFAULT_N.get(a, 1024) * args.scale) for a in alphas}
@@ -146,6 +174,7 @@ def main():
     todo = [(a, n_of[a], s) for s in range(args.seeds) for a in alphas
             if (a, n_of[a], s, minimiser) not in done]
     t0 = time.perf_counter()
+    ran = 0
     if todo and not args.table_only:
         if args.jobs > 1:
             os.environ["NUMBA_NUM_THREADS"] = "1"
@@ -169,6 +198,7 @@ def main():
                     print(f"  alpha {a:g} N {n} seed {s}: FAILED {type(err).__name__}: {err}", flush=True)
                 else:
                     append_run(RUNS, FIELDS, row)
+                    ran += 1
                     print(f"  alpha {a:g} N {n} seed {s}: phi_J {row['phi_j']:.5f} ({row['fit_status']}) "
                           f"delta {row['delta']:.2f} z {row['contact_number']:.2f} "
                           f"L/box {row['L_over_box']:.2f} {row['seconds']:.0f} s", flush=True)
@@ -202,7 +232,21 @@ def main():
                     ["alpha", "N", "seeds", "phi_J", "stderr", "phi_J (alpha-1)", "literature / target"]))
     print("\nThe issue's targets: the quench (this table) and the annealed packings "
           f"({ANNEALED.name}, K = 3, their own N)\n")
-    print(table(target_rows(quench, annealed), ["target", "quench", "met", "annealed", "met"]))
+    targets = target_rows(quench, annealed)
+    print(table(targets, ["target", "quench", "met", "annealed", "met"]))
+    if ran or args.record:
+        options = f"minimiser {minimiser}, protocol v{PROTOCOL}, quick verdicts"
+        bulk = [dict(protocol="quench", alpha=r[0], n=r[1], seeds=r[2], phi_j=r[3], stderr=r[4],
+                     phi_j_alpha_minus_1=r[5], z=r[6], median_delta=r[7], fits_ok=r[8], L_over_box=r[9],
+                     s_per_run=r[10]) for r in rows]
+        record("sim_phi_alpha", BULK_FIGURES, bulk, scene=BULK_SCENE, options=options)
+        if annealed:
+            record("sim_phi_alpha", BULK_FIGURES, annealed_records(), scene=BULK_SCENE,
+                   options=f"{options}, anneal 3 ({ANNEALED.name})")
+        record("sim_targets", TARGET_FIGURES,
+               [dict(target=t[0], protocol=proto, measured=t[1 + 2 * i], met=t[2 + 2 * i])
+                for t in targets for i, proto in enumerate(("quench", "annealed K = 3"))],
+               scene=BULK_SCENE, options=options)
     try:
         import matplotlib
         matplotlib.use("Agg")

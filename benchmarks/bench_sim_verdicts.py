@@ -10,7 +10,9 @@ fits and their delta, the contact number, the force balance of the returned
 state (largest net force or torque over the mean contact force), the
 relaxations taken as jammed unbalanced (``undecided``) and the run times.
 Runs are appended to ``benchmarks/results/verdicts_runs.csv`` and skipped when
-the script is run again; writes ``benchmarks/out/verdicts.png``.
+the script is run again; writes ``benchmarks/out/verdicts.png``. When it made
+new runs (or with ``--record``) it appends the table's rows to
+``benchmarks/results/sim_verdicts.csv`` (``results_csv.py``).
 """
 
 from __future__ import annotations
@@ -23,10 +25,16 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 import numpy as np
 
 from bench_sim_common import OUT, ROOT, append_run, box_for, fits, load_runs, machine, mean, plot_paired, table
+from results_csv import record
 
 RUNS = ROOT / "benchmarks" / "results" / "verdicts_runs.csv"
 FIELDS = ["alpha", "n", "seed", "verdicts", "phi_j", "fit_status", "delta", "contact_number",
           "force_balance", "undecided", "L_over_box", "seconds", "iterations", "protocol"]
+#: The figures of results/sim_verdicts.csv (the paired quick and strict runs of one alpha and N).
+RECORD_FIGURES = ["alpha", "n", "seeds", "phi_j_quick", "phi_j_strict", "diff_pct", "diff_err_pct",
+                  "phi_alpha_minus_1_quick", "phi_alpha_minus_1_strict", "fits_quick", "fits_strict", "z_quick",
+                  "z_strict", "force_balance_quick", "force_balance_strict", "undecided_strict", "s_per_run_quick",
+                  "s_per_run_strict"]
 
 
 def one_run(alpha: float, n: int, seed: int, strict: bool) -> dict:
@@ -40,7 +48,8 @@ def one_run(alpha: float, n: int, seed: int, strict: bool) -> dict:
                 seconds=r.seconds, iterations=m["iterations"], protocol=m["protocol"])
 
 
-def summarise(runs, alphas, n):
+def summarise(runs, alphas, n, records=None):
+    """The table of paired runs (text) and the pairs; appends one dict a row to `records` if given."""
     rows, pairs = [], {}
     for a in alphas:
         got = {(int(r["seed"]), r["verdicts"]): r for r in runs
@@ -63,6 +72,18 @@ def summarise(runs, alphas, n):
                      f"{np.median([float(r['force_balance']) for r in st]):.1e}",
                      f"{mean(st, 'undecided'):.1f}",
                      f"{mean(q, 'seconds'):.0f} / {mean(st, 'seconds'):.0f}"])
+        if records is not None:
+            records.append(dict(
+                alpha=a, n=n, seeds=len(seeds), phi_j_quick=float(pq.mean()), phi_j_strict=float(ps.mean()),
+                diff_pct=100 * float(d.mean()),
+                diff_err_pct=100 * float(d.std(ddof=1)) / math.sqrt(len(d)) if len(d) > 1 else 0.0,
+                phi_alpha_minus_1_quick=float(pq.mean()) * (a - 1), phi_alpha_minus_1_strict=float(ps.mean()) * (a - 1),
+                fits_quick=fits(q), fits_strict=fits(st), z_quick=mean(q, "contact_number"),
+                z_strict=mean(st, "contact_number"),
+                force_balance_quick=float(np.median([float(r["force_balance"]) for r in q])),
+                force_balance_strict=float(np.median([float(r["force_balance"]) for r in st])),
+                undecided_strict=mean(st, "undecided"), s_per_run_quick=mean(q, "seconds"),
+                s_per_run_strict=mean(st, "seconds")))
     header = ["alpha", "seeds", "phi_J quick", "phi_J strict", "strict - quick (%)", "phi (alpha-1) q / s",
               "fits quick", "fits strict", "z q / s", "force balance q / s (median)", "undecided (strict)",
               "s/run q / s"]
@@ -77,13 +98,15 @@ def main():
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--verdicts", default="quick,strict", help="which of quick, strict to run")
     p.add_argument("--table-only", action="store_true")
+    p.add_argument("--record", action="store_true", help="append the table to results/sim_verdicts.csv without new runs")
     args = p.parse_args()
     alphas = [float(a) for a in args.alphas.split(",")]
     done = {(float(r["alpha"]), int(r["n"]), int(r["seed"]), r["verdicts"]) for r in load_runs(RUNS)}
     kinds = [k.strip() for k in args.verdicts.split(",")]
     todo = [(a, args.n, s, k == "strict") for a in alphas for s in range(args.seeds) for k in kinds
             if (a, args.n, s, k) not in done]
-    if todo and not args.table_only:
+    ran = bool(todo and not args.table_only)
+    if ran:
         if args.jobs > 1:
             os.environ["NUMBA_NUM_THREADS"] = "1"
         # longest first, so the two workers finish together
@@ -95,7 +118,11 @@ def main():
                 append_run(RUNS, FIELDS, row)
                 print(f"  done alpha {row['alpha']:g} seed {row['seed']} {row['verdicts']}: phi_J {row['phi_j']:.5f} "
                       f"({row['seconds']:.0f} s)", flush=True)
-    text, pairs = summarise(load_runs(RUNS), alphas, args.n)
+    records = []
+    text, pairs = summarise(load_runs(RUNS), alphas, args.n, records)
+    if ran or args.record:
+        record("sim_verdicts", RECORD_FIGURES, records, scene="periodic cube (bulk), paired starts",
+               options=f"FIRE, protocol 4, verdicts {args.verdicts}")
     print(f"\nQuick against strict verdicts, periodic box, N = {args.n} ({machine()})\n")
     print(text)
     if pairs:

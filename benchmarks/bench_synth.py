@@ -15,6 +15,10 @@ Tables:
 
 Peak memory is the largest traced Python allocation (tracemalloc: numpy arrays
 included) during the call, next to the size of the output array.
+
+Every row is also appended to ``benchmarks/results/synth_accuracy.csv``
+(tables 1 and the per-voxel check) or ``synth_speed.csv`` (tables 2, 3), see
+``results_csv.py``.
 """
 
 from __future__ import annotations
@@ -35,6 +39,16 @@ from xraypack.synth import render_ct, render_volume  # noqa: E402
 from xraypack.synth.rasterise import check_supersample  # noqa: E402
 
 OUT = ROOT / "benchmarks" / "out"
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from results_csv import record  # noqa: E402
+
+#: The figures of results/synth_accuracy.csv (test: rod_volume or voxel_fraction).
+ACCURACY = ["test", "shape", "vox_per_D", "subvoxels", "mean_error", "max_abs_error", "rms_error"]
+#: The figures of results/synth_speed.csv.
+SPEED = ["rods", "voxel_mm", "volume_shape", "mvoxels", "subvoxels", "wall_s", "cpu_s", "cpu_ms_per_rod",
+         "peak_MB", "output_MB", "peak_over_output"]
+SCENE = "random rods (overlaps allowed), alpha 8, D 3.2 mm, container R 63 mm H 74 mm; wall 3 mm, blur 1, CNR 5, uint16"
 
 #: The paper's rods and large container (mm).
 D, ALPHA, R_LARGE, H = 3.2, 8.0, 63.0, 74.0
@@ -88,6 +102,10 @@ def accuracy_table():
                     errs.append(got / t.volumes()[0] - 1)
                 errs = np.array(errs)
                 print(f"| {shape} | {vpd} | {m} | {errs.mean():+.2e} | {np.abs(errs).max():.2e} |")
+                record("synth_accuracy", ACCURACY, [dict(
+                    scene="one rod, L = 8 D, volume against the exact one, 40 random orientations",
+                    test="rod_volume", shape=shape, vox_per_D=vpd, subvoxels=m, mean_error=float(errs.mean()),
+                    max_abs_error=float(np.abs(errs).max()))], quiet=True)
 
 
 def voxel_accuracy():
@@ -127,6 +145,11 @@ def voxel_accuracy():
                 errs.append(vol[k, j, i] - inside.mean())
             errs = np.array(errs)
             print(f"| {shape} | {m} | {np.abs(errs).max():.4f} | {np.sqrt(np.mean(errs**2)):.4f} |")
+            record("synth_accuracy", ACCURACY, [dict(
+                scene="one rod, L = 4 D, fraction of 300 surface voxels against 40^3 points each",
+                test="voxel_fraction", shape=shape, vox_per_D=6, subvoxels=m, mean_error=float(errs.mean()),
+                max_abs_error=float(np.abs(errs).max()), rms_error=float(np.sqrt(np.mean(errs**2))))],
+                quiet=True)
 
 
 def size_table(quick):
@@ -144,6 +167,10 @@ def size_table(quick):
         print(f"| {vs} | {vol.shape} | {vol.data.size / 1e6:.1f} M | {m} | {dt:.1f} | {cpu:.1f} | "
               f"{peak / 1e6:.0f} | {out_mb:.0f} | {peak / 1e6 / out_mb:.2f} |")
         rows.append((vol.data.size, dt))
+        record("synth_speed", SPEED, [dict(
+            scene=SCENE, rods=table.n, voxel_mm=vs, volume_shape="x".join(map(str, vol.shape)),
+            mvoxels=vol.data.size / 1e6, subvoxels=m, wall_s=dt, cpu_s=cpu, cpu_ms_per_rod=1000 * cpu / table.n,
+            peak_MB=peak / 1e6, output_MB=out_mb, peak_over_output=peak / 1e6 / out_mb)])
         del vol
     return rows
 
@@ -155,8 +182,14 @@ def rods_table():
     rows = []
     for n in (250, 500, 1000, 2000):
         table = random_rods(n, seed=n)
-        _, dt, cpu, _ = measure(lambda: render_ct(table, voxel_size=0.4, wall=3.0, blur=1.0, cnr=5.0, seed=1))
+        vol, dt, cpu, peak = measure(lambda: render_ct(table, voxel_size=0.4, wall=3.0, blur=1.0, cnr=5.0, seed=1))
         print(f"| {n} | {dt:.2f} | {cpu:.2f} | {1000 * cpu / n:.2f} |")
+        record("synth_speed", SPEED, [dict(
+            scene=SCENE, rods=n, voxel_mm=0.4, volume_shape="x".join(map(str, vol.shape)),
+            mvoxels=vol.data.size / 1e6, subvoxels=check_supersample(None, table, 0.4), wall_s=dt, cpu_s=cpu,
+            cpu_ms_per_rod=1000 * cpu / n, peak_MB=peak / 1e6, output_MB=vol.data.nbytes / 1e6,
+            peak_over_output=peak / vol.data.nbytes)])
+        del vol
         rows.append((n, dt))
     return rows
 
