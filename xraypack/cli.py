@@ -1,9 +1,9 @@
 """The ``xraypack`` command line.
 
-One entry point with a sub-command per pipeline stage (``CONTRACT.md``
-section 3). Each sub-command lives in ``xraypack/commands/<name>.py`` with
-``HELP``, ``add_arguments(parser)`` and ``run(args) -> int``; only the module
-of the command being run is imported, so ``xraypack --help`` is instant.
+One entry point with a sub-command per pipeline stage. Each sub-command
+lives in ``xraypack/commands/<name>.py`` with ``HELP``,
+``add_arguments(parser)`` and ``run(args) -> int``; only the module of the
+command being run is imported, so ``xraypack --help`` is instant.
 
 Bad input raises :class:`xraypack.errors.InputError`; it is printed here as one
 line on stderr and the exit status is 2.
@@ -19,17 +19,17 @@ import warnings
 from . import __version__
 from .errors import InputError
 
-#: name -> (module, one-line help, issue that brings it)
+#: name -> (module, one-line help)
 COMMANDS = {
-    "segment": ("xraypack.commands.segment", "reconstruct every rod of a CT volume; write the rod table", 5),
-    "profiles": ("xraypack.commands.profiles", "phi(z), phi(r), S(z), S(r) and boundary layers of a rod table", 2),
-    "fit": ("xraypack.commands.fit", "fit the boundary-layer model phi(R, H) to packing fractions", 2),
-    "synth": ("xraypack.commands.synth", "render a rod table into a CT-like volume (the inverse of segment)", 4),
-    "simulate": ("xraypack.commands.simulate", "jam N spherocylinders in a cylinder or a periodic box", 3),
-    "roundtrip": ("xraypack.commands.roundtrip", "match two rod tables one to one; print recall, precision, errors", 5),
-    "render": ("xraypack.commands.render", "draw the rods of a rod table in 3D, off screen, to PNG", 6),
-    "demo": ("xraypack.commands.demo", "the main job on the bundled sample volume, end to end, with report.html", 6),
-    "sweep": ("xraypack.commands.sweep", "many packings as Dask tasks; DIR/summary.csv", 7),
+    "segment": ("xraypack.commands.segment", "reconstruct every rod of a CT volume; write the rod table"),
+    "profiles": ("xraypack.commands.profiles", "phi(z), phi(r), S(z), S(r) and boundary layers of a rod table"),
+    "fit": ("xraypack.commands.fit", "fit the boundary-layer model phi(R, H) to packing fractions"),
+    "synth": ("xraypack.commands.synth", "render a rod table into a CT-like volume (the inverse of segment)"),
+    "simulate": ("xraypack.commands.simulate", "jam N spherocylinders in a cylinder or a periodic box"),
+    "roundtrip": ("xraypack.commands.roundtrip", "match two rod tables one to one; print recall, precision, errors"),
+    "render": ("xraypack.commands.render", "draw the rods of a rod table in 3D, off screen, to PNG"),
+    "demo": ("xraypack.commands.demo", "the main job on the bundled sample volume, end to end, with report.html"),
+    "sweep": ("xraypack.commands.sweep", "many packings (or scans) as Dask tasks; DIR/summary.csv"),
 }
 
 
@@ -67,14 +67,8 @@ def main(argv: list[str] | None = None) -> int:
     name, rest = argv[0], argv[1:]
     if name not in COMMANDS:
         top.error(f"unknown command {name!r}; choose one of {', '.join(COMMANDS)}")
-    module_name, help_text, issue = COMMANDS[name]
-    try:
-        module = importlib.import_module(module_name)
-    except ModuleNotFoundError as err:
-        if err.name != module_name:
-            raise
-        sys.stderr.write(f"xraypack {name}: not available yet in this version (issue #{issue})\n")
-        return 2
+    module_name, help_text = COMMANDS[name]
+    module = importlib.import_module(module_name)
     parser = OneLineParser(
         prog=f"xraypack {name}",
         description=getattr(module, "DESCRIPTION", help_text),
