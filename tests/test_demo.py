@@ -1,8 +1,8 @@
 """``xraypack demo``: the end-to-end job and its report.
 
-The full run needs every stage of the pipeline; a stage whose code is not in
-this version is reported by the demo, and the full-run test is then skipped
-with that reason (a stage that *fails* fails the test).
+The full run needs every stage of the pipeline; a stage that cannot run on
+this machine (no off-screen OpenGL) is reported by the demo, and the full-run
+test is then skipped with that reason (a stage that *fails* fails the test).
 """
 
 from __future__ import annotations
@@ -27,7 +27,8 @@ def _check_links(report):
 
 def test_missing_stage_is_reported_and_dependants_skipped(tmp_path, monkeypatch):
     def sample(self, rec):
-        demo._require("xraypack.no_such_stage_module", "thing", "sample")
+        raise demo.StageUnavailable("stage sample not available: the bundled sample file "
+                                    "xraypack/data/no_such_sample.tif is not in this installation")
 
     monkeypatch.setattr(demo._Demo, "sample", sample)
     messages = []
@@ -36,7 +37,7 @@ def test_missing_stage_is_reported_and_dependants_skipped(tmp_path, monkeypatch)
     err = info.value
     assert set(err.failed) == set(demo.STAGES)
     assert err.failed["segment"] == "stage segment skipped: needs stage sample"
-    assert "xraypack.no_such_stage_module" in err.failed["sample"]
+    assert "no_such_sample.tif" in err.failed["sample"]
     report = tmp_path / "out" / "report.html"
     assert err.report == report and report.is_file()
     text = report.read_text()
@@ -56,12 +57,6 @@ def test_failing_stage_is_reported_with_its_error(tmp_path, monkeypatch):
         demo.run_demo(tmp_path / "out", progress=None)
 
 
-def test_require_names_the_missing_attribute():
-    with pytest.raises(demo.StageUnavailable, match=r"stage x not available: xraypack.errors.nope"):
-        demo._require("xraypack.errors", "nope", "x")
-    assert demo._require("xraypack.errors", "InputError", "x").__name__ == "InputError"
-
-
 @pytest.fixture(scope="module")
 def full_demo(tmp_path_factory):
     out = tmp_path_factory.mktemp("demo") / "out"
@@ -71,7 +66,7 @@ def full_demo(tmp_path_factory):
         failed = {k: v for k, v in err.failed.items() if "not available" not in v and "skipped" not in v}
         if failed:
             pytest.fail("; ".join(failed.values()))
-        pytest.skip(f"demo not runnable in this version: {next(iter(err.failed.values()))}")
+        pytest.skip(f"demo not runnable on this machine: {next(iter(err.failed.values()))}")
     return result
 
 
@@ -114,7 +109,7 @@ def test_demo_without_opengl_skips_only_the_pictures(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "xraypack", "demo", "-o", str(out)], cwd=ROOT,
                           capture_output=True, text=True, timeout=300, env={**os.environ, **BROKEN_GL})
     if "not available" in proc.stderr and "stage render" not in proc.stderr.splitlines()[-1]:
-        pytest.skip(f"demo not runnable in this version: {proc.stderr.splitlines()[-1]}")
+        pytest.skip(f"demo not runnable on this machine: {proc.stderr.splitlines()[-1]}")
     assert proc.returncode == 1
     last = proc.stderr.strip().splitlines()[-1]
     assert "stage render not available" in last and "libegl1" in last

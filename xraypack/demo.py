@@ -12,16 +12,16 @@ Stages, each timed and reported:
 7. ``report``: ``report.html``, one page with all of it and the command lines
    that reproduce each output.
 
-A stage whose code is missing from this version of xraypack, or that fails, is
-reported (stages that need its output are skipped); the report says so at the
-top and :func:`run_demo` raises :class:`DemoIncomplete` after writing it. A
-machine without working off-screen OpenGL gets no 3D pictures (the render
-stage says why) but everything else.
+A stage that cannot run here (a bundled sample file missing from the
+installation, no working off-screen OpenGL, rendering turned off) or that
+fails is reported (stages that need its output are skipped); the report says
+so at the top and :func:`run_demo` raises :class:`DemoIncomplete` after
+writing it. A machine without working off-screen OpenGL gets no 3D pictures
+(the render stage says why) but everything else.
 """
 
 from __future__ import annotations
 
-import importlib
 import shlex
 import shutil
 import sys
@@ -52,7 +52,8 @@ CAPTIONS = {
 
 
 class StageUnavailable(RuntimeError):
-    """A stage's code is not in this version of xraypack."""
+    """A stage cannot run here: a bundled file is missing, off-screen OpenGL does
+    not work, or the stage was turned off (the message says which)."""
 
 
 class DemoIncomplete(RuntimeError):
@@ -116,22 +117,6 @@ class DemoResult:
         return {k: s.message for k, s in self.stages.items() if s.status != "ok"}
 
 
-def _require(module: str, attr: str | None, stage: str):
-    """Import ``module.attr`` or raise StageUnavailable naming the stage and what is missing."""
-    try:
-        mod = importlib.import_module(module)
-    except ModuleNotFoundError as err:
-        if err.name and (module == err.name or module.startswith(err.name + ".")):
-            raise StageUnavailable(f"stage {stage} not available: module {module} is not in this "
-                                   f"version of xraypack") from None
-        raise
-    if attr is None:
-        return mod
-    if not hasattr(mod, attr):
-        raise StageUnavailable(f"stage {stage} not available: {module}.{attr} is not in this version of xraypack")
-    return getattr(mod, attr)
-
-
 def _stderr_progress(message: str) -> None:
     sys.stderr.write(f"demo: {message}\n")
     sys.stderr.flush()
@@ -153,7 +138,8 @@ class _Demo:
 
     # ---------------------------------------------------------------- stages
     def sample(self, rec: StageRecord) -> None:
-        sample = _require("xraypack.samples", "DEMO", "sample")
+        from .samples import DEMO as sample
+
         missing = [p for p in (sample.volume, sample.rods) if not Path(p).is_file()]
         if missing:
             raise StageUnavailable(f"stage sample not available: the bundled sample file {missing[0]} is not "
@@ -175,7 +161,8 @@ class _Demo:
         rec.files.append(("truth.csv", "the true rod table of the sample (a copy)"))
 
     def segment(self, rec: StageRecord) -> None:
-        segment_volume = _require("xraypack.segment.pipeline", "segment_volume", "segment")
+        from .segment import segment_volume
+
         volume = self.ctx["volume"]
         hints = self.ctx.get("segment_hints", {})
         result = segment_volume(volume, **hints, progress=lambda stage, dt: self.say(f"  segment {stage} {dt:.2f} s"))
@@ -204,7 +191,8 @@ class _Demo:
                             + (f" {opts}" if opts else ""))
 
     def profiles(self, rec: StageRecord) -> None:
-        analyse = _require("xraypack.analyse", "analyse", "profiles")
+        from .analyse import analyse
+
         analysis = analyse(self.ctx["table"])
         analysis.write(self.work / "profiles")
         summary = analysis.summary()
@@ -287,7 +275,8 @@ class _Demo:
         rec.commands.append(f"xraypack demo -o {_q(self.final)}  # the segmentation check figure")
 
     def accuracy(self, rec: StageRecord) -> None:
-        match_rods = _require("xraypack.compare", "match_rods", "accuracy")
+        from .compare import match_rods
+
         truth, found = self.ctx["truth"], self.ctx["table"]
         match = match_rods(truth, found)
         self.ctx["match"] = match
