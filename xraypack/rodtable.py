@@ -1,7 +1,7 @@
 """The rod table: the one format written by the scan pipeline and the simulator.
 
 A rod table is a CSV file with ``# key: value`` metadata lines first
-(``CONTRACT.md`` section 1). This module is the only place that parses or
+(``docs/rod-table.md``). This module is the only place that parses or
 writes it. :class:`RodTable` holds the rods as arrays and the container and
 metadata as fields.
 
@@ -42,7 +42,7 @@ def canonical_axes(axes) -> np.ndarray:
     """Normalise rod axes and fix their sign.
 
     The sign is chosen so that ``uz >= 0``; for ``uz == 0``, ``ux > 0``; for
-    ``uz == ux == 0``, ``uy > 0`` (``CONTRACT.md`` section 1).
+    ``uz == ux == 0``, ``uy > 0`` (``docs/rod-table.md``).
 
     Parameters
     ----------
@@ -348,7 +348,7 @@ def read_rod_table(path: str | os.PathLike) -> RodTable:
     Parameters
     ----------
     path : path-like
-        CSV file in the format of ``CONTRACT.md`` section 1.
+        CSV file in the format of ``docs/rod-table.md``.
 
     Returns
     -------

@@ -1,6 +1,6 @@
 """Sweeps of many packings, or of many scans, as Dask tasks.
 
-A sweep spec (TOML, ``CONTRACT.md`` section 3) lists aspect ratios, container
+A sweep spec (TOML, ``docs/rod-table.md``, sweeps) lists aspect ratios, container
 sizes, particle numbers and seeds; every combination is one packing, one task.
 Each task writes its own rod table atomically, so a finished packing survives a
 killed worker or a killed sweep, and rerunning the sweep skips it. The summary

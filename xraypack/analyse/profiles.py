@@ -1,6 +1,6 @@
 """Profiles of a rod table: phi(z), phi(r), S(z), S(r), and against wall distance.
 
-Definitions are those of ``CONTRACT.md`` section 3. Bins start at 0 (``z``
+Definitions are those of ``docs/rod-table.md`` (profiles). Bins start at 0 (``z``
 from the floor, ``r`` from the axis, ``d`` from a wall) and have width `bin`,
 the last one cut at the end of the range. ``phi`` is the rod material inside
 each bin's region (exact rod shapes, :class:`~xraypack.analyse.geometry.RodSlicer`)

@@ -44,7 +44,7 @@ def _pair(text: str) -> tuple[float, float]:
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("rods", metavar="RODS.csv", help="rod table (CONTRACT section 1)")
+    parser.add_argument("rods", metavar="RODS.csv", help="rod table (format: docs/rod-table.md)")
     parser.add_argument("-o", "--output", metavar="DIR", required=True, help="output folder (created if needed)")
     parser.add_argument("--bin", type=float, metavar="MM", help="bin width in the table's units (default L/10)")
     parser.add_argument("--r-max", type=float, metavar="MM",
