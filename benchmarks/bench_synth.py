@@ -185,7 +185,7 @@ def rods_table():
         vol, dt, cpu, peak = measure(lambda: render_ct(table, voxel_size=0.4, wall=3.0, blur=1.0, cnr=5.0, seed=1))
         print(f"| {n} | {dt:.2f} | {cpu:.2f} | {1000 * cpu / n:.2f} |")
         record("synth_speed", SPEED, [dict(
-            scene=SCENE, rods=n, voxel_mm=0.4, volume_shape="x".join(map(str, vol.shape)),
+            scene=f"{SCENE}; rod-count sweep (seed = rods)", rods=n, voxel_mm=0.4, volume_shape="x".join(map(str, vol.shape)),
             mvoxels=vol.data.size / 1e6, subvoxels=check_supersample(None, table, 0.4), wall_s=dt, cpu_s=cpu,
             cpu_ms_per_rod=1000 * cpu / n, peak_MB=peak / 1e6, output_MB=vol.data.nbytes / 1e6,
             peak_over_output=peak / vol.data.nbytes)])
