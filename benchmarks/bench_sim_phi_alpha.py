@@ -9,7 +9,7 @@ and the box holds several rod lengths of bulk). Every finished run is
 appended to ``benchmarks/results/phi_alpha_runs_v4.csv`` and skipped when the script
 is run again (so a long benchmark can be done in pieces); the table is made
 from all the runs in that file with the N asked for. Prints the table, the
-annealed runs of ``bench_sim_anneal.py`` beside it, and the issue's four
+annealed runs of ``bench_sim_anneal.py`` beside it, and the four bulk
 targets for both (the maximum: the vertex of the parabola through the highest
 alpha and its two neighbours), and writes ``benchmarks/out/phi_alpha.png``.
 When it made new runs (or with ``--record``) it appends both tables to
@@ -94,7 +94,7 @@ def annealed_records(k: int = 3) -> list[dict]:
 
 
 def target_rows(quench: dict, annealed: dict) -> list:
-    """The issue's four targets against ``alpha -> (phi_J, stderr, N, seeds)`` of each protocol."""
+    """The four bulk targets against ``alpha -> (phi_J, stderr, N, seeds)`` of each protocol."""
 
     def sphere(d):
         if 1.0 not in d:
@@ -230,7 +230,7 @@ def main():
         print(f"\nAnnealed ({ANNEALED.name}, K = 3, bench_sim_anneal.py): the same starts, shaken and relaxed\n")
         print(table([[a, n, k, m, e, m * (a - 1), LITERATURE.get(a, "")] for a, (m, e, n, k) in sorted(annealed.items())],
                     ["alpha", "N", "seeds", "phi_J", "stderr", "phi_J (alpha-1)", "literature / target"]))
-    print("\nThe issue's targets: the quench (this table) and the annealed packings "
+    print("\nThe bulk targets: the quench (this table) and the annealed packings "
           f"({ANNEALED.name}, K = 3, their own N)\n")
     targets = target_rows(quench, annealed)
     print(table(targets, ["target", "quench", "met", "annealed", "met"]))
