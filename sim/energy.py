@@ -22,7 +22,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .geometry import _segseg
+from .geometry import closest_approach
 
 __all__ = ["rod_energy", "sphere_energy", "pair_distances"]
 
@@ -109,8 +109,8 @@ def _pair_geometry(x, u, h, sigma, pi, pj, shift, npairs, d2, s, t):
                 or abs(rz) >= h * (abs(u[i, 2]) + abs(u[j, 2])) + sigma):
             d2[k] = np.inf
             continue
-        d2[k], s[k], t[k] = _segseg(rx, ry, rz, u[i, 0], u[i, 1], u[i, 2], h,
-                                    u[j, 0], u[j, 1], u[j, 2], h)
+        d2[k], s[k], t[k] = closest_approach(rx, ry, rz, u[i, 0], u[i, 1], u[i, 2], h,
+                                             u[j, 0], u[j, 1], u[j, 2], h)
 
 
 @njit(cache=True)
@@ -273,6 +273,6 @@ def pair_distances(x, u, h, pi, pj, shift, npairs):
         i = pi[k]
         j = pj[k]
         rx, ry, rz = _separation(x, shift, i, j, k)
-        d2, _, _ = _segseg(rx, ry, rz, u[i, 0], u[i, 1], u[i, 2], h, u[j, 0], u[j, 1], u[j, 2], h)
+        d2, _, _ = closest_approach(rx, ry, rz, u[i, 0], u[i, 1], u[i, 2], h, u[j, 0], u[j, 1], u[j, 2], h)
         out[k] = math.sqrt(d2)
     return out

@@ -22,7 +22,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["segment_distance", "point_segment_distance", "segment_distances"]
+__all__ = ["segment_distance", "point_segment_distance", "segment_distances", "closest_approach"]
 
 
 @njit(cache=True, inline="always")
@@ -43,11 +43,27 @@ def _point_segment(px, py, pz, cx, cy, cz, ux, uy, uz, h):
 
 
 @njit(cache=True)
-def _segseg(rx, ry, rz, u1x, u1y, u1z, h1, u2x, u2y, u2z, h2):
-    """Closest approach of segment 1 at the origin and segment 2 at r.
+def closest_approach(rx, ry, rz, u1x, u1y, u1z, h1, u2x, u2y, u2z, h2):
+    """Closest approach of segment 1 centred at the origin and segment 2 centred at r.
 
-    Returns ``(d2, s, t)``: the squared distance and the parameters of the
-    closest points ``s u1`` and ``r + t u2`` (``t`` along the given ``u2``).
+    The scalar form of :func:`segment_distance`, for the compiled pair loops.
+
+    Parameters
+    ----------
+    rx, ry, rz : float
+        Centre of segment 2 relative to the centre of segment 1.
+    u1x, u1y, u1z, u2x, u2y, u2z : float
+        Unit axes of segments 1 and 2.
+    h1, h2 : float
+        Half lengths (zero for a point).
+
+    Returns
+    -------
+    d2 : float
+        Squared closest distance.
+    s, t : float
+        Parameters of the closest points ``s u1`` and ``r + t u2`` (``t``
+        along the given ``u2``).
     """
     # Work with u2 pointing the same way as u1 (the segment is unchanged).
     flip = 1.0
@@ -131,8 +147,8 @@ def segment_distance(c1, u1, h1, c2, u2, h2):
     s, t : float
         Parameters of the closest points ``c1 + s u1`` and ``c2 + t u2``.
     """
-    d2, s, t = _segseg(c2[0] - c1[0], c2[1] - c1[1], c2[2] - c1[2],
-                       u1[0], u1[1], u1[2], h1, u2[0], u2[1], u2[2], h2)
+    d2, s, t = closest_approach(c2[0] - c1[0], c2[1] - c1[1], c2[2] - c1[2],
+                                u1[0], u1[1], u1[2], h1, u2[0], u2[1], u2[2], h2)
     return math.sqrt(d2), s, t
 
 
@@ -149,7 +165,7 @@ def segment_distances(c1, u1, h1, c2, u2, h2):
     m = c1.shape[0]
     out = np.empty(m)
     for k in range(m):
-        d2, _, _ = _segseg(c2[k, 0] - c1[k, 0], c2[k, 1] - c1[k, 1], c2[k, 2] - c1[k, 2],
-                           u1[k, 0], u1[k, 1], u1[k, 2], h1[k], u2[k, 0], u2[k, 1], u2[k, 2], h2[k])
+        d2, _, _ = closest_approach(c2[k, 0] - c1[k, 0], c2[k, 1] - c1[k, 1], c2[k, 2] - c1[k, 2],
+                                    u1[k, 0], u1[k, 1], u1[k, 2], h1[k], u2[k, 0], u2[k, 1], u2[k, 2], h2[k])
         out[k] = math.sqrt(d2)
     return out

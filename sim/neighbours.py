@@ -19,7 +19,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .geometry import _segseg
+from .geometry import closest_approach
 
 __all__ = ["NeighbourList", "build_pairs"]
 
@@ -73,8 +73,8 @@ def _rod_pairs(x, u, h, cut, periodic, ext, nc, head, nxt, ci, rods, rows_j, row
                                     and abs(ry) < h * (abs(u[i, 1]) + abs(u[j, 1])) + cut
                                     and abs(rz) < h * (abs(u[i, 2]) + abs(u[j, 2])) + cut
                                     and rx * rx + ry * ry + rz * rz < rc2):
-                                d2, _, _ = _segseg(rx, ry, rz, u[i, 0], u[i, 1], u[i, 2], h,
-                                                   u[j, 0], u[j, 1], u[j, 2], h)
+                                d2, _, _ = closest_approach(rx, ry, rz, u[i, 0], u[i, 1], u[i, 2], h,
+                                                            u[j, 0], u[j, 1], u[j, 2], h)
                                 if d2 < cut2:
                                     if m < width:
                                         rows_j[r, m] = j
