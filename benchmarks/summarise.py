@@ -268,6 +268,129 @@ ORDER = ["segment", "chunked", "analyse", "synth_accuracy", "synth_speed", "rend
          "sim_cost"]
 
 
+def pick(rows, **eq):
+    """The latest row (by date, then file order) whose columns equal `eq` (numbers compared as numbers)."""
+    sel = [(r.get("date", ""), i, r) for i, r in enumerate(rows)
+           if all(norm(r.get(k, "")) == norm(str(v)) for k, v in eq.items())]
+    return max(sel, key=lambda t: (t[0], t[1]))[2] if sel else None
+
+
+def span(rows, col, f, **eq):
+    """The range of `col` over the rows matching `eq`: ``a-b`` (or one value)."""
+    xs = [num(r.get(col)) for r in rows if all(norm(r.get(k, "")) == norm(str(v)) for k, v in eq.items())]
+    xs = [x for x in xs if x is not None]
+    if not xs:
+        return "-"
+    lo, hi = fmt(str(min(xs)), f), fmt(str(max(xs)), f)
+    return lo if lo == hi else f"{lo}-{hi}"
+
+
+def _g(r, col, f=None):
+    return fmt(r.get(col, "") if r else "", f)
+
+
+def head_segment(rows):
+    sp, lg, j8 = pick(rows, scene="speed_172", recall=1), pick(rows, scene="large_container", recall=1), \
+        pick(rows, scene="jammed_ds2")
+    return (f"speed case ({_g(sp, 'shape')}, {_g(sp, 'rods')} rods, 16 voxels/D, blur 1.5, CNR 4): recall "
+            f"{_g(sp, 'recall', '.3f')}, precision {_g(sp, 'precision', '.3f')}, centre error "
+            f"{_g(sp, 'centre_med_vox', '.2f')} voxel, {span(rows, 'seconds', '.2f', scene='speed_172', options=sp['options'] if sp else '')} s "
+            f"({span(rows, 'cpu_s', '.1f', scene='speed_172')} s CPU); large container ({_g(lg, 'shape')}, "
+            f"{_g(lg, 'rods')} rods): recall {_g(lg, 'recall', '.3f')} in "
+            f"{span(rows, 'seconds', '.0f', scene='large_container', options=lg['options'] if lg else '')} s, "
+            f"peak {_g(lg, 'peak_GiB', '.1f')} GiB; jammed at 8 voxels/D: recall {_g(j8, 'recall', '.3f')}, "
+            f"precision {_g(j8, 'precision', '.3f')}")
+
+
+def head_chunked(rows):
+    sizes = sorted({num(r["mvoxels"]) for r in rows if num(r.get("mvoxels"))})
+    if not sizes:
+        return "-"
+    big = sizes[-1]
+    a = pick(rows, mvoxels=big, method="in-memory")
+    b = pick(rows, mvoxels=big, method="chunked")
+    ratios = []
+    for m in sizes:
+        x, y = pick(rows, mvoxels=m, method="in-memory"), pick(rows, mvoxels=m, method="chunked")
+        if x and y and num(x["seconds"]) and num(y["seconds"]):
+            ratios.append(num(y["seconds"]) / num(x["seconds"]))
+    return (f"at {big:g} M voxels peak RSS {_g(b, 'peak_rss_MiB', '.0f')} MiB chunked against "
+            f"{_g(a, 'peak_rss_MiB', '.0f')} MiB in memory, the same rods (centres within "
+            f"{_g(b, 'max_center_diff_vox')} voxel); {min(ratios):.1f}-{max(ratios):.1f}x the in-memory time")
+
+
+def head_analyse(rows):
+    d = [r for r in rows if r.get("max_abs_error") and norm(r.get("n_eta", "")) == norm("16")]
+    worst = max((num(r["max_abs_error"]) for r in d), default=None)
+    return (f"max error of phi in a bin at the default n_eta = 16: {fmt(str(worst), '.1e')} (target 1e-3), "
+            f"{span(d, 'us_per_rod', '.0f')} us per rod and profile; whole analyse() of 2000 / 10000 cylinders "
+            f"{_g(pick(rows, shape='cylinder', rods=2000, n_eta=16, max_abs_error=''), 'seconds')} / "
+            f"{_g(pick(rows, shape='cylinder', rods=10000, n_eta=16, max_abs_error=''), 'seconds')} s")
+
+
+def head_synth(rows_acc, rows_speed):
+    c = pick(rows_acc, test="rod_volume", shape="cylinder", vox_per_D=6, subvoxels=4)
+    s = pick(rows_acc, test="rod_volume", shape="spherocylinder", vox_per_D=6, subvoxels=4)
+    big = pick(rows_speed, voxel_mm=0.2)
+    return (f"a rod's volume within {_g(c, 'max_abs_error', '.0e')} (cylinder) / {_g(s, 'max_abs_error', '.0e')} "
+            f"(spherocylinder) at 6 voxels per D; the paper's large container at 0.2 mm ({_g(big, 'volume_shape')}, "
+            f"{_g(big, 'rods')} rods) in {_g(big, 'cpu_s', '.0f')} s CPU, {_g(big, 'wall_s', '.0f')} s wall, peak "
+            f"{_g(big, 'peak_MB', '.0f')} MB = {_g(big, 'peak_over_output', '.1f')}x the output")
+
+
+def head_render(rows):
+    g = pick(rows, rods=5000, shape="cylinder", msaa=0, one_actor_per_rod="no")
+    a = pick(rows, rods=5000, shape="cylinder", msaa=0, one_actor_per_rod="yes")
+    m = pick(rows, rods=5000, shape="cylinder", msaa=8)
+    big = pick(rows, rods=50000, shape="cylinder", points_around=8)
+    return (f"5000 rods: one glyph mesh builds in {_g(g, 'build_s', '.2f')} s against {_g(a, 'build_s', '.1f')} s "
+            f"with an actor per rod; 8x MSAA first frame {_g(m, 'first_frame_s', '.2f')} s against "
+            f"{_g(g, 'first_frame_s', '.2f')} s; 50 000 rods first frame {_g(big, 'first_frame_s', '.1f')} s")
+
+
+def head_targets(rows):
+    out = []
+    for t in dict.fromkeys(r["target"] for r in rows):
+        q, a = pick(rows, target=t, protocol="quench"), pick(rows, target=t, protocol="annealed K = 3")
+        out.append(f"{t}: quench {_g(q, 'measured').split(' (')[0]} ({_g(q, 'met')}), annealed "
+                   f"{_g(a, 'measured').split(' (')[0]} ({_g(a, 'met')})")
+    return "; ".join(out)
+
+
+def head_scenes(rows):
+    out = []
+    for name, label in (("reference scene (alpha 8, H = 2R)", "reference scene"),
+                        ("paper scene (alpha 9, H = 3R)", "paper scene")):
+        for m in dict.fromkeys(r["machine"] for r in rows if r["scene"] == name and r.get("verdicts") == "quick"
+                               and r.get("anneal") == "0" and r.get("seconds") and r.get("options", "") == ""):
+            times = [f"{_g(pick(rows, scene=name, machine=m, threads=t, options='', verdicts='quick', anneal=0), 'seconds', '~')} s "
+                     f"({t} thread{'s' if t > 1 else ''})" for t in (1, 2)
+                     if pick(rows, scene=name, machine=m, threads=t, options='', verdicts='quick', anneal=0)]
+            r = pick(rows, scene=name, machine=m, options="", verdicts="quick", anneal=0)
+            out.append(f"{label} phi_J {_g(r, 'phi_j', '.6f')} in {', '.join(times)} on {short_machine(m)}")
+    return "; ".join(out)
+
+
+HEADLINES = [("segmentation", ["segment"], head_segment), ("chunked segmentation", ["chunked"], head_chunked),
+             ("analyser", ["analyse"], head_analyse), ("synthetic volumes", ["synth_accuracy", "synth_speed"], head_synth),
+             ("3D rendering", ["render"], head_render), ("simulator: bulk targets", ["sim_targets"], head_targets),
+             ("simulator: scenes", ["sim_scenes"], head_scenes)]
+
+
+def headlines(files) -> str:
+    lines = ["| area | headline figures (latest rows; ranges over the runs) | files |", "| --- | --- | --- |"]
+    for name, areas, make in HEADLINES:
+        if not all(a in files for a in areas):
+            continue
+        try:
+            text = make(*(read(files[a])[1] for a in areas))
+        except (KeyError, TypeError, ValueError) as err:  # a layout changed: say so, keep the rest
+            text = f"(not summarised: {type(err).__name__} {err})"
+        links = ", ".join(f"[{a}.csv](results/{a}.csv)" for a in areas)
+        lines.append(f"| {name} | {text.replace('|', '/')} | {links} |")
+    return "\n".join(lines)
+
+
 def read(path: Path) -> tuple[list[str], list[dict]]:
     with path.open(newline="") as f:
         r = csv.DictReader(f)
@@ -296,7 +419,8 @@ def area_files() -> dict[str, Path]:
 def summary() -> str:
     files = area_files()
     names = [a for a in ORDER if a in files] + [a for a in files if a not in ORDER]
-    parts = ["<!-- generated by benchmarks/summarise.py from benchmarks/results/*.csv: do not edit by hand -->", ""]
+    parts = ["<!-- generated by benchmarks/summarise.py from benchmarks/results/*.csv: do not edit by hand -->", "",
+             headlines(files), ""]
     for area in names:
         head, rows = read(files[area])
         if not rows:
