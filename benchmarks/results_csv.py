@@ -8,7 +8,7 @@ Every benchmark script appends the rows of the table it prints to
 - ``date``: ISO 8601, UTC (``2026-12-17T06:30Z``; rows converted from older
   records may carry the day only);
 - ``commit``: ``git rev-parse --short HEAD``, with ``+dirty`` when the working
-  tree has changes (``git status --porcelain``);
+  tree has changes to tracked files (``git status --porcelain --untracked-files=no``);
 - ``machine``: CPU model and core count (``AMD EPYC, 2 cores``);
 - ``scene``: what was measured; ``options``: the script's command-line options
   (or the options that matter for the row);
