@@ -249,9 +249,9 @@ SPECS = {
          C("delta_L_over_d", "delta_L/d", ".2f"), C("dphi_over_phi_inf", "dphi/phi_inf", "+.3f"),
          C("C", None, "+.3f"), C("C_excess", None, "+.3f")])),
     "sim_creep": ("Simulator: creep of a quick 'jammed' state (`bench_sim_creep.py`)", simple(
-        ["scene", "alpha", "n", "seed", "compression", "options"],
+        ["scene", "alpha", "n", "seed", "compression", "phi", "options"],
         [C("scene"), C("phi_j_quick", "phi_J quick", ".6f"), C("compression"), C("phi", None, ".6f"),
-         C("iterations"), C("e_per_n", "E/N", ".2e"), C("status"), C("seconds", "s", ".0f")],
+         C("iterations"), C("e_per_n", "E/N", ".2e"), C("status"), C("seconds", "s", ".0f"), C("notes")],
         where=lambda r: r.get("status") != "max_iter")),
     "sim_cost": ("Simulator: error against run time (`bench_sim_cost.py`)", simple(
         ["part", "scene", "minimiser", "phi_tol", "growth", "n", "alpha", "threads", "options", "machine"],
