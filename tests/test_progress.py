@@ -78,7 +78,6 @@ def _scene():
 
 def test_pipeline_bars_only_when_asked(capsys):
     from xraypack.segment import segment_volume
-    from xraypack.segment.chunked import segment_volume_chunked
 
     vol = _scene()
     res = segment_volume(vol, voxel_size=0.1)  # default: no bars
@@ -87,7 +86,7 @@ def test_pipeline_bars_only_when_asked(capsys):
     err = capsys.readouterr().err
     for stage in ("flood", "geometry"):
         assert re.search(rf"segment: {stage}\s+\[#+\]\s+100 %", err), err
-    res = segment_volume_chunked(vol, voxel_size=0.1, chunk_size=20, bars=True)
+    res = segment_volume(vol, voxel_size=0.1, chunk_size=20, bars=True)
     err = capsys.readouterr().err
     assert res.table.n == 2 and re.search(r"segment: rods\s+\[#+\]\s+100 %", err), err
 

@@ -1,7 +1,7 @@
-"""Chunked (z-slab) segmentation against the in-memory pipeline.
+"""Segmentation by z-slabs against the same driver on the whole volume in memory.
 
 The reference is :func:`xraypack.segment.segment_volume` on the same volume
-(which fits in memory here): the chunked result must have the same rods, one
+as one slab (which fits in memory here): the slab result must have the same rods, one
 to one, with centres within 0.1 voxel, and the same label volume up to the
 numbering. The synthetic scene is tall enough that every slab is smaller than
 the volume and rods cross slab boundaries; its truth is the rendered table.
@@ -18,7 +18,8 @@ from xraypack.errors import InputError
 from xraypack.rodtable import RodTable
 from xraypack.samples import SAMPLE_ALPHA4, SAMPLE_SPHERES
 from xraypack.segment import segment_volume
-from xraypack.segment.chunked import _layout, _Mask, _memmap_key, _MemmapSlab, segment_volume_chunked
+from xraypack.segment.slabs import ContainerMask, layout
+from xraypack.segment.source import MemmapSlab, memmap_key
 from xraypack.segment.container import Container
 from xraypack.synth import render_volume
 from xraypack.synth.placement import segment_distance
@@ -76,16 +77,16 @@ def test_mask_of_any_block_is_the_container_mask(rng):
     shape, vs = (37, 41, 29), (0.3, 0.2, 0.25)
     cont = Container(center=(4.1, 3.3), radius=3.2, floor=1.45)
     full = cont.mask(shape, vs)
-    m = _Mask("full", shape, vs, cont.floor, cont.center, cont.radius)
+    m = ContainerMask("full", shape, vs, cont.floor, cont.center, cont.radius)
     for key in [np.s_[:], np.s_[5:20], np.s_[::3, ::2, ::4], np.s_[7, 1:-1, 1:-1], np.s_[30:, 3, :]]:
         np.testing.assert_array_equal(m[key], full[key])
-    floor_only = _Mask("floor", shape, vs, cont.floor)
+    floor_only = ContainerMask("floor", shape, vs, cont.floor)
     np.testing.assert_array_equal(floor_only[2:9], np.broadcast_to(full.any(axis=(1, 2))[2:9, None, None],
                                                                     (7,) + shape[1:]))
 
 
 def test_layout_cores_tile_the_volume():
-    lay = _layout(100, 30, 12)
+    lay = layout(100, 30, 12)
     assert [c[:2] for c in lay] == [(0, 30), (30, 60), (60, 90), (90, 100)]
     assert [c[2:] for c in lay] == [(0, 42), (18, 72), (48, 100), (78, 100)]
 
@@ -96,18 +97,18 @@ def test_memmap_views_are_reopened_not_copied(tmp_path, rng):
     vol = read_volume(tmp_path / "v.tif", flip_z=True, crop=(slice(2, 17), slice(1, 8), slice(3, 10)))
     expect = data[::-1][2:17, 1:8, 3:10]
     np.testing.assert_array_equal(vol.data, expect)
-    root, key = _memmap_key(vol.data)
-    slab = _MemmapSlab(root, key, 4, 9)
+    root, key = memmap_key(vol.data)
+    slab = MemmapSlab(root, key, 4, 9)
     assert len(pickle.dumps(slab)) < 1000  # the file's name, not its data
     np.testing.assert_array_equal(pickle.loads(pickle.dumps(slab)).read(), expect[4:9])
-    assert _memmap_key(np.array(vol.data)) is None
+    assert memmap_key(np.array(vol.data)) is None
 
 
 @pytest.mark.parametrize("path", [SAMPLE_ALPHA4, SAMPLE_SPHERES], ids=["alpha4", "spheres"])
 def test_sample_volumes_match_in_memory(path):
     vol = read_volume(path)
     ref = segment_volume(vol)
-    got = segment_volume_chunked(vol, chunk_size=32)
+    got = segment_volume(vol, chunk_size=32)
     assert got.report["chunks"]["slabs"] >= 3
     same_rods(ref, got, vol.voxel_size[0])
     # the same global decisions (this guards against the two drifting apart)
@@ -119,18 +120,30 @@ def test_sample_volumes_match_in_memory(path):
     assert got.labels is None
 
 
+def test_one_slab_task_is_the_in_memory_run():
+    # A chunk larger than the volume: one slab holding everything, run as a slab
+    # task (read afresh, radius from the central probe) - the very same rods.
+    vol = read_volume(SAMPLE_ALPHA4)
+    ref = segment_volume(vol)
+    got = segment_volume(vol, chunk_size=vol.shape[0] + 5)
+    assert got.report["chunks"]["slabs"] == 1 and got.labels is None
+    for key in ("centers", "axes", "lengths", "diameters"):
+        np.testing.assert_array_equal(getattr(got.table, key), getattr(ref.table, key))
+    assert got.report["repair"] == ref.report["repair"]
+
+
 def test_tall_scene_matches_in_memory_and_truth(tall, tmp_path):
     truth, vol = tall
     ref = segment_volume(vol)
-    got = segment_volume_chunked(vol, chunk_size=40, labels=tmp_path / "labels.npy")
+    got = segment_volume(vol, chunk_size=40, labels=tmp_path / "labels.npy")
     ch = got.report["chunks"]
-    layout = _layout(vol.shape[0], ch["chunk_size"], ch["overlap"])
-    assert len(layout) >= 3 and all(e1 - e0 < vol.shape[0] for _, _, e0, e1 in layout)
+    slabs = layout(vol.shape[0], ch["chunk_size"], ch["overlap"])
+    assert len(slabs) >= 3 and all(e1 - e0 < vol.shape[0] for _, _, e0, e1 in slabs)
     assert ch["cut_rods"] == 0
     # rods that cross a boundary between slab cores are in the scene
     tops = truth.centers[:, 2] + 0.5 * L * np.abs(truth.axes[:, 2])
     bottoms = truth.centers[:, 2] - 0.5 * L * np.abs(truth.axes[:, 2])
-    bounds = np.array([c0 for c0, *_ in layout[1:]]) * VS
+    bounds = np.array([c0 for c0, *_ in slabs[1:]]) * VS
     crossing = ((bottoms[:, None] < bounds) & (tops[:, None] > bounds)).any(axis=1)
     assert crossing.sum() >= 10
     assert "denoised:" in got.report["binarise"]["decision"]  # the smoothed sample pass is used
@@ -152,7 +165,7 @@ def test_tall_scene_matches_in_memory_and_truth(tall, tmp_path):
 def test_labels_tiff_and_hints(tall, tmp_path):
     _, vol = tall
     ref = segment_volume(vol, rod_length=L, rod_diameter=D)
-    got = segment_volume_chunked(vol, chunk_size=30, rod_length=L, rod_diameter=D, labels=tmp_path / "l.tif")
+    got = segment_volume(vol, chunk_size=30, rod_length=L, rod_diameter=D, labels=tmp_path / "l.tif")
     same_rods(ref, got, VS)
     back = read_volume(tmp_path / "l.tif")
     assert back.data.dtype == np.uint16 and back.voxel_size == (VS,) * 3
@@ -165,17 +178,17 @@ def test_bad_options():
     data = np.zeros((40, 20, 20), np.uint8)
     data[10:30, 8:12, 8:12] = 200
     with pytest.raises(InputError, match="chunk_size"):
-        segment_volume_chunked(data, voxel_size=0.1, chunk_size=0)
+        segment_volume(data, voxel_size=0.1, chunk_size=0)
     with pytest.raises(InputError, match="labels"):
-        segment_volume_chunked(data, voxel_size=0.1, labels="x.png")
+        segment_volume(data, voxel_size=0.1, labels="x.png")
     with pytest.raises(InputError, match="overlap"):
-        segment_volume_chunked(data, voxel_size=0.1, rod_length=2.0, overlap=2, chunk_size=10)
+        segment_volume(data, voxel_size=0.1, rod_length=2.0, overlap=2, chunk_size=10)
     with pytest.raises(InputError, match="3-D"):
-        segment_volume_chunked(data[0], voxel_size=0.1)
+        segment_volume(data[0], voxel_size=0.1)
     bad = data.astype(np.float32)
     bad[35, 1, 1] = np.nan
     with pytest.raises(InputError, match="NaN"):
-        segment_volume_chunked(bad, voxel_size=0.1, chunk_size=10)
+        segment_volume(bad, voxel_size=0.1, chunk_size=10)
 
 
 @pytest.mark.slow
@@ -184,8 +197,8 @@ def test_dask_workers_give_the_same_rods_and_labels(tall, tmp_path):
     _, vol = tall
     write_volume(tmp_path / "v.tif", vol.data, voxel_size=VS)
     mm = read_volume(tmp_path / "v.tif")
-    a = segment_volume_chunked(mm, chunk_size=40, labels=tmp_path / "a.npy")
-    b = segment_volume_chunked(mm, chunk_size=40, workers=2, labels=tmp_path / "b.npy")
+    a = segment_volume(mm, chunk_size=40, labels=tmp_path / "a.npy")
+    b = segment_volume(mm, chunk_size=40, workers=2, labels=tmp_path / "b.npy")
     same_rods(a, b, VS)
     np.testing.assert_array_equal(a.labels, b.labels)
 

@@ -24,7 +24,8 @@ def _umask_mode() -> int:
     return 0o666 & ~mask
 
 
-def _check_parent(path: Path, what: str) -> None:
+def check_parent(path: Path, what: str) -> None:
+    """InputError unless the folder of `path` exists (`what` names the output)."""
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.exists():
         raise InputError(f"{what} {path}: folder {parent} does not exist")
@@ -46,7 +47,7 @@ def atomic_file(path: str | os.PathLike, *, what: str = "output") -> Iterator[Pa
         How the file is named in error messages.
     """
     path = Path(path)
-    _check_parent(path, what)
+    check_parent(path, what)
     if path.is_dir():
         raise InputError(f"{what} {path}: is a folder, expected a file name")
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent or ".")
@@ -73,7 +74,7 @@ def atomic_dir(path: str | os.PathLike, *, what: str = "output folder") -> Itera
     if path.exists() and not path.is_dir():
         raise InputError(f"{what} {path}: exists and is not a folder")
     target_parent = path if path.exists() else path.parent
-    _check_parent(path if not path.exists() else path / "x", what)
+    check_parent(path if not path.exists() else path / "x", what)
     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".part", dir=target_parent))
     try:
         yield tmp

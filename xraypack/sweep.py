@@ -25,6 +25,7 @@ from typing import Callable
 
 from .errors import InputError
 from .outputs import atomic_file
+from .parallel import Executor, require_dask
 from .rodtable import read_rod_table
 
 __all__ = ["Packing", "Scan", "read_spec", "read_scan_spec", "run_packing", "run_scan", "run_sweep",
@@ -260,34 +261,6 @@ class SweepResult:
     fit_dir: Path | None = None
 
 
-def _require_dask() -> None:
-    """InputError saying how to install Dask when it is missing."""
-    try:
-        import distributed  # noqa: F401
-    except ImportError:
-        raise InputError("xraypack sweep: needs Dask; install it with pip install 'xraypack[dask]'") from None
-
-
-def _client(workers: int, scheduler: str | None):
-    _require_dask()
-    from distributed import Client, LocalCluster
-
-    if scheduler:
-        try:
-            return Client(scheduler, timeout="10s"), None
-        except (OSError, TimeoutError) as err:
-            raise InputError(f"--scheduler {scheduler}: cannot connect ({err})") from None
-    if workers < 1:
-        raise InputError(f"--workers must be >= 1, got {workers}")
-    # Loopback only; one Dask thread per worker (a packing's Numba threads: run_packing).
-    import logging
-
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                           host="127.0.0.1", dashboard_address="127.0.0.1:0",
-                           silence_logs=logging.WARNING)
-    return Client(cluster), cluster
-
-
 def write_summary(rows: list[dict], path: Path, columns=SUMMARY_COLUMNS) -> Path:
     """Write ``summary.csv`` (one row per task, `columns`) atomically, in a fixed order."""
     rows = sorted(rows, key=lambda r: tuple(str(r[c]) if isinstance(r[c], str) else r[c]
@@ -340,32 +313,28 @@ def run_sweep(spec_path, out_dir, *, workers: int = 2, scheduler: str | None = N
     done = [t for t in tasks if (out_dir / folder / f"{t.name}.csv").exists()]
     todo = [t for t in tasks if t not in done]
     if todo:
-        _require_dask()  # before anything is written
+        require_dask("xraypack sweep")  # before anything is written
+        if scheduler is None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+            raise InputError(f"--workers must be >= 1, got {workers}")
     out_dir.mkdir(parents=True, exist_ok=True)
     rows = [func(t, out_dir) for t in done]  # reads the finished tables only
     failures: dict[str, str] = {}
     say(f"sweep: {len(tasks)} {what}, {len(done)} already complete, {len(todo)} to run")
     if todo:
-        from distributed import as_completed
-
-        client, cluster = _client(workers, scheduler)
-        try:
+        # Loopback only; one Dask thread per worker (a packing's Numba threads: run_packing).
+        with Executor(workers, scheduler, what="xraypack sweep", serial_one=False) as ex:
             share = {} if scans or scheduler else {"threads": max(1, (os.cpu_count() or 1) // workers)}
-            futures = {client.submit(func, t, str(out_dir), **share, key=f"xraypack-{t.name}", pure=False): t
-                       for t in todo}
-            for k, fut in enumerate(as_completed(futures), start=1):
-                t = futures[fut]
+            calls = [(t, str(out_dir)) for t in todo]
+            keys = [f"xraypack-{t.name}" for t in todo]
+            for k, (i, outcome) in enumerate(ex.as_completed(func, calls, kwargs=share, keys=keys), start=1):
+                t = todo[i]
                 try:
-                    rows.append(fut.result())
+                    rows.append(outcome.result())
                     status = "done"
                 except Exception as err:  # a failed task must not lose the others
                     failures[t.name] = "".join(traceback.format_exception_only(type(err), err)).strip()
                     status = f"FAILED ({failures[t.name].splitlines()[-1]})"
                 say(f"sweep: [{k}/{len(todo)}] {t.name}: {status}")
-        finally:
-            client.close()
-            if cluster is not None:
-                cluster.close()
     summary = write_summary(rows, out_dir / "summary.csv", columns)
     if failures:
         with atomic_file(out_dir / "failures.csv", what="sweep failures") as tmp:

@@ -93,13 +93,13 @@ def run(args) -> int:
     # tifffile logs its own warning for unreadable files; ours is the one-line error.
     logging.getLogger("tifffile").setLevel(logging.ERROR)
     from ..errors import InputError
-    from ..outputs import _check_parent
+    from ..outputs import check_parent
     from ..segment import segment_volume
     from ..volume import parse_voxel_size, read_volume
     from pathlib import Path
 
     out = Path(args.output)
-    _check_parent(out, "rod table")
+    check_parent(out, "rod table")
     if out.is_dir():
         raise InputError(f"rod table {out}: is a folder, expected a file name")
     vs = parse_voxel_size(args.voxel_size) if args.voxel_size else None
@@ -114,24 +114,14 @@ def run(args) -> int:
     if args.verbose:
         sys.stderr.write(f"segment: volume {vol.path}: {vol.shape} {vol.data.dtype}, voxel {vol.voxel_size} mm "
                          f"({vol.voxel_size_source})\n")
-    seg, chunks = segment_volume, {}
-    if args.chunk_size is not None:
-        from ..segment.chunked import segment_volume_chunked as seg
-        chunks = {"chunk_size": args.chunk_size, "labels": args.labels}
-    res = seg(
+    res = segment_volume(
         vol, rod_diameter=args.rod_diameter, rod_length=args.rod_length, top_cut=args.top_cut,
         container_radius=args.container_radius, container_center=center, shape=args.shape,
-        threshold=args.threshold, denoise=denoise, verbose=args.verbose, bars=bars, **chunks,
+        threshold=args.threshold, denoise=denoise, verbose=args.verbose, bars=bars,
+        chunk_size=args.chunk_size, labels=args.labels,
     )
     table = res.table.with_meta(volume=str(vol.path), voxel_size_from=vol.voxel_size_source,
                                 flip_z=bool(args.flip_z))
-    if args.labels and not chunks:
-        from ..volume import write_volume
-        import numpy as np
-
-        lab = res.labels
-        dtype = np.uint16 if lab.max() < 65536 else np.float32
-        write_volume(args.labels, lab.astype(dtype), voxel_size=vol.voxel_size, compress=True)
     if args.report:
         from ..outputs import atomic_file
 

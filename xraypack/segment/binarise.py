@@ -17,7 +17,7 @@ from scipy import ndimage, special
 from ..errors import InputError
 
 __all__ = ["NoiseEstimate", "measure_noise", "binarise", "BinariseReport", "sample_voxels", "midpoint_threshold",
-           "smooth"]
+           "smooth", "otsu_threshold", "CORE_GREY"]
 
 #: Largest acceptable fraction of voxels put on the wrong side of the threshold by noise.
 MAX_FLIP = 1e-4
@@ -25,6 +25,8 @@ MAX_FLIP = 1e-4
 TARGET_CNR = 14.0
 #: Voxels used to estimate thresholds and noise (a regular subsample).
 SAMPLE = 4_000_000
+#: Grey level (fraction of the air-to-rod contrast) of the core binary the markers come from.
+CORE_GREY = 0.75
 
 
 def sample_voxels(data, mask=None, n: int = SAMPLE):
@@ -121,7 +123,8 @@ def smooth(data, sigma: float, *, threads: int | None = None, progress=None) -> 
     return out
 
 
-def _otsu(values):
+def otsu_threshold(values) -> float:
+    """Otsu's threshold of a grey-value sample."""
     from skimage.filters import threshold_otsu
 
     return float(threshold_otsu(values))
@@ -155,7 +158,7 @@ def class_peaks(values, otsu: float | None = None, noise: float = 0.0):
     plateau, when small or blurred rods never fill a voxel with material, or
     when the tail of the air class swamps the material's peak).
     """
-    t = _otsu(values) if otsu is None else otsu
+    t = otsu_threshold(values) if otsu is None else otsu
     lo, hi = values[values <= t], values[values > t]
     if lo.size == 0 or hi.size == 0:
         return t, t
@@ -182,7 +185,7 @@ def measure_noise(data, mask=None, *, where: str = "volume") -> NoiseEstimate:
     lo, hi = float(values.min()), float(values.max())
     if not hi > lo:
         raise InputError(f"{where}: has no contrast (every voxel is {lo:g})")
-    thr = _otsu(values)
+    thr = otsu_threshold(values)
     c0, c1 = values[values <= thr].mean(), values[values > thr].mean()
     contrast = float(c1 - c0)
     # Noise from a few central slabs (cheap) of 3 slices each.
@@ -312,7 +315,7 @@ def binarise(data, mask=None, *, method: str = "midpoint", denoise="auto", where
     if sigma > 0:
         work = smooth(data, sigma, progress=None if progress is None else lambda k, n: progress(k, n + 1))
         values = sample_voxels(work, mask)
-        thr = _otsu(values)
+        thr = otsu_threshold(values)
     else:
         work = data
         values = sample_voxels(work, mask)

@@ -18,11 +18,12 @@ from scipy import ndimage
 
 from ..errors import InputError
 
-__all__ = ["CORE_LEVEL", "core_markers", "estimate_radius", "estimate_length"]
+__all__ = ["CORE_LEVEL", "FACES", "core_markers", "estimate_radius", "estimate_length"]
 
 #: Core threshold as a fraction of the rod radius.
 CORE_LEVEL = 0.6
-_FACES = ndimage.generate_binary_structure(3, 1)
+#: Face connectivity (6 neighbours) of cores and their pieces.
+FACES = ndimage.generate_binary_structure(3, 1)
 
 
 def core_markers(distance, radius: float, *, level: float = CORE_LEVEL):
@@ -34,7 +35,7 @@ def core_markers(distance, radius: float, *, level: float = CORE_LEVEL):
     n : int
     """
     labels = np.zeros(distance.shape, dtype=np.int32)
-    n = ndimage.label(distance > level * radius, structure=_FACES, output=labels)
+    n = ndimage.label(distance > level * radius, structure=FACES, output=labels)
     return labels, int(n)
 
 

@@ -1,40 +1,49 @@
 """The scan pipeline: CT volume -> rod table (the paper's section 3.2).
 
-Stages (each its own module): container -> binarise -> distance -> markers ->
-repair -> flood -> geometry -> top cut. :func:`segment_volume` chains them and
-records the time of each stage and what it estimated or decided.
+One driver for a volume in memory and for a stack larger than memory:
+
+1. **Global measurements, once** (:mod:`.survey`): the noise, the container,
+   the binarisation thresholds, the rod radius and the rod length.
+2. **The per-slab chain** (:mod:`.slabs`): binarise -> distance -> markers ->
+   repair -> flood -> geometry, on one slab (the whole volume, the default)
+   or on z-slabs of ``chunk_size`` slices with a halo, one after another or
+   as Dask tasks (:class:`~xraypack.parallel.Executor`).
+3. **Ownership**: a rod belongs to the slab whose core holds its centroid.
+4. **The table** (:mod:`.table`), the top cut (:mod:`.topcut`) and the
+   label volume (:mod:`.labelfile`).
+
+:func:`segment_volume` records the time of each stage and what it
+estimated or decided.
 """
 
 from __future__ import annotations
 
 import math
-import sys
-import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 import numpy as np
 
 from ..errors import InputError
-from ..progress import Bar, bars_enabled
-from ..rodtable import RodTable, canonical_axes
-from ..volume import Volume, check_voxel_size
-from .binarise import binarise, measure_noise, midpoint_threshold, sample_voxels
-from .container import find_container
-from .distance import distance_map
-from .flood import flood
-from .geometry import rod_geometry
-from .markers import CORE_LEVEL, core_markers, estimate_length, estimate_radius
-from .repair import RodModel, _shape_stats, absorb_fragments, repair_markers, split_overfull
-from .geometry import label_sums, moments_from_sums
+from ..parallel import Executor
+from ..progress import Bar
+from .binarise import CORE_GREY
+from .clock import Clock
+from .labelfile import finish_labels, stage_labels, write_labels, zero_labels
+from .options import check_hints, check_options, check_slab_options, volume_input
+from .slabs import RANK_BITS, SlabParams, Slab, concat_rows, layout, slab_task
+from .source import MemmapSlab, PagedVolume, memmap_key, release
+from .survey import (LENGTH_RECHECK, default_overlap, first_length, global_thresholds, length_from_cores,
+                     length_from_pieces, measure_container, probe_radius, projected_radius)
+from .table import QUALITY_FLAGS, summarise, to_table
 from .topcut import apply_top_cut
 
 __all__ = ["SegmentResult", "segment_volume", "QUALITY_FLAGS", "CORE_GREY"]
 
-#: Grey level (fraction of the air-to-rod contrast) of the binary the markers come from.
-CORE_GREY = 0.75
-
-#: Bits of the per-rod ``quality`` column (0 = a whole rod fitting the model).
-QUALITY_FLAGS = {"edge": 1, "short": 2, "long": 4, "diameter": 8, "fill": 16}
+#: Voxels above which the stages say when they start (verbose).
+BIG_VOLUME = 20_000_000
+#: Slices of a slab core when slabs are asked for (workers) without a chunk size: at least this.
+MIN_CHUNK = 64
 
 
 @dataclass
@@ -45,104 +54,321 @@ class SegmentResult:
     ----------
     table : RodTable
         The rods (source ``'scan'``), container frame, mm.
-    labels : (nz, ny, nx) int32 ndarray
+    labels : (nz, ny, nx) int ndarray or None
         Label ``i + 1`` marks the voxels of rod ``i`` of the table *before* the
-        top cut (``table.columns['label']`` gives each rod's label).
+        top cut (``table.columns['label']`` gives each rod's label). A
+        run over slabs gives a read-only memory map of the file `labels`
+        (None without one).
     timings : dict
         Seconds per stage.
     report : dict
         What was measured, estimated and decided.
     """
 
-    table: RodTable
-    labels: np.ndarray
+    table: object
+    labels: np.ndarray | None
     timings: dict = field(default_factory=dict)
     report: dict = field(default_factory=dict)
 
 
-class _Clock:
-    """Times stages; with `verbose`, one line per stage on stderr (and, on big
-    volumes, a "stage ..." line when a stage starts, overwritten on a terminal).
+class _Passes:
+    """Runs passes of the slab chain: on one kept slab in this process, or as slab tasks."""
 
-    ``bars`` (None: when stderr is a terminal; True; False) enables the
-    progress bars of :meth:`bar`.
-    """
+    def __init__(self, data, executor: Executor, clock: Clock, single: bool):
+        self.data, self.executor, self.clock, self.single = data, executor, clock, single
+        self.memmap = memmap_key(data) if isinstance(data, np.ndarray) else None
+        self.kept = None
 
-    def __init__(self, verbose, progress, bars=False):
-        self.t = time.perf_counter()
-        self.timings = {}
-        self.verbose = verbose
-        self.progress = progress
-        self.big = False
-        self.bars = bars_enabled(bars)
+    def _source(self, e0, e1):
+        return MemmapSlab(*self.memmap, e0, e1) if self.memmap is not None else self.data[e0:e1]
 
-    def begin(self, stage):
-        if self.verbose and self.big:
-            end = "\r" if sys.stderr.isatty() else "\n"
-            sys.stderr.write(f"segment: {stage:<10} ...{end}")
-            sys.stderr.flush()
+    def run(self, slabs, p: SlabParams, what: tuple, label: str) -> list:
+        if self.single:
+            if self.kept is None:
+                nz = self.data.shape[0]
+                self.kept = Slab(self.data, 0, nz, 0, nz, clock=self.clock)
+            return [self.kept.run(p, what)]
+        calls = [(self._source(e0, e1), c0, c1, e0, p, what, i) for i, (c0, c1, e0, e1) in enumerate(slabs)]
+        with Bar(f"segment: {label:<10}", len(slabs), enabled=self.clock.bars) as bar:
+            out = self.executor.map(slab_task, calls, done=lambda i: bar.update())
+        release(self.data)
+        return out
 
-    def bar(self, stage, total) -> Bar:
-        """A progress bar for `stage` (drawn only when bars are enabled)."""
-        return Bar(f"segment: {stage:<10}", total, enabled=self.bars)
-
-    def lap(self, stage, note=""):
-        now = time.perf_counter()
-        dt = now - self.t
-        self.timings[stage] = self.timings.get(stage, 0.0) + dt
-        self.t = now
-        if self.verbose:
-            sys.stderr.write(f"segment: {stage:<10} {dt:7.2f} s  {note}\n")
-            sys.stderr.flush()
-        if self.progress is not None:
-            self.progress(stage, dt)
+    def close(self):
+        if self.kept is not None:
+            self.kept.release()
+            self.kept = None
 
 
-def _positive(value, name):
-    if value is None:
-        return None
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise InputError(f"{name}: {value!r} is not a number") from None
-    if not (math.isfinite(v) and v > 0):
-        raise InputError(f"{name}: must be a positive length in mm, got {value!r}")
-    return v
+class _ScanRun:
+    """The state of one segmentation run between its stages (see :func:`segment_volume`)."""
 
+    def __init__(self, volume, voxel_size, opts: dict, slab_opts: dict, clock: Clock):
+        self.clock = clock
+        data, self.vs, self.where = volume_input(volume, voxel_size)
+        self.shape, self.method, self.denoise = opts["shape"], opts["threshold"], opts["denoise"]
+        self.hints = check_options(data.shape, self.vs, shape=self.shape, rod_diameter=opts["rod_diameter"],
+                                   rod_length=opts["rod_length"], top_cut=opts["top_cut"],
+                                   container_radius=opts["container_radius"],
+                                   container_center=opts["container_center"])
+        cs, ov, workers, scheduler = (slab_opts[k] for k in ("chunk_size", "overlap", "workers", "scheduler"))
+        self.labels_path = check_slab_options(cs, ov, workers, slab_opts["labels"])
+        self.single = cs is None and workers in (None, 1) and scheduler is None
+        self.chunk_size, self.overlap, self.workers = cs, ov, workers
+        if self.single:
+            data = np.asarray(data) if not isinstance(data, np.ndarray) else data
+            if data.dtype.kind == "f" and not np.isfinite(data).all():
+                raise InputError(f"{self.where}: contains NaN or infinite values")
+        self.data = data
+        self.src = data if self.single else PagedVolume(data)
+        self.report = {"shape": list(data.shape), "voxel_size": list(self.vs), "rod_shape": self.shape}
+        clock.big = int(np.prod(data.shape)) > BIG_VOLUME
+        self.executor = Executor(workers, scheduler, what="workers")
+        self.passes = _Passes(data, self.executor, clock, self.single)
+        self.staged = None
 
-def _check_options(shape_zyx, vs, *, shape, rod_diameter, rod_length, top_cut, container_radius,
-                   container_center):
-    """Validated hints: ``(d_hint, l_hint, cut, r_hint, center_yx)``; InputError naming the bad one."""
-    if shape not in ("cylinder", "spherocylinder"):
-        raise InputError(f"shape: {shape!r} is not 'cylinder' or 'spherocylinder'")
-    d_hint = _positive(rod_diameter, "rod_diameter")
-    l_hint = _positive(rod_length, "rod_length")
-    cut = _positive(top_cut, "top_cut")
-    r_hint = _positive(container_radius, "container_radius")
-    height = shape_zyx[0] * vs[0]
-    if cut is not None and cut > height:
-        raise InputError(f"top_cut: {cut:g} mm is above the top of the volume ({height:g} mm)")
-    if d_hint is not None and l_hint is not None and l_hint < d_hint and shape == "spherocylinder":
-        raise InputError(f"rod_length: {l_hint:g} mm is shorter than rod_diameter {d_hint:g} mm")
-    center_yx = None
-    if container_center is not None:
-        cc = np.asarray(container_center, dtype=np.float64).reshape(-1)
-        if cc.size != 2 or not np.isfinite(cc).all():
-            raise InputError(f"container_center: expected two numbers (x, y) in mm, got {container_center!r}")
-        center_yx = (float(cc[1]), float(cc[0]))
-    return d_hint, l_hint, cut, r_hint, center_yx
+    def close(self):
+        self.passes.close()
+        self.executor.close()
+        if self.staged is not None:
+            Path(self.staged[0]).unlink(missing_ok=True)
+            self.staged = None
+
+    # ---------------------------------------------------------------- global measurements
+
+    def measure(self):
+        """Container and thresholds: ``self.cont``, ``self.height``, ``self.brep``, ``self.p``."""
+        clock, src = self.clock, self.src
+        clock.begin("container")
+        try:
+            self.cont, mask, self.height = measure_container(src, self.vs, self.hints, self.where)
+        except InputError:
+            if not self.single and self.data.dtype.kind == "f":
+                from .binarise import sample_voxels
+
+                if not np.isfinite(sample_voxels(src)).all():  # the slabs check every voxel
+                    raise InputError(f"{self.where}: contains NaN or infinite values") from None
+            raise
+        release(self.data)
+        cont = self.cont
+        clock.lap("container", f"wall {'found' if cont.wall_found else 'not seen'}, "
+                  f"floor {'found' if cont.floor_found else 'not seen'}")
+        clock.begin("binarise")
+        base = SlabParams(nz=self.data.shape[0], spacing=self.vs, mask=mask, method=self.method, sigma=0.0,
+                          threshold=0.0, core_threshold=0.0, contrast=0.0, air=0.0, shape=self.shape,
+                          check_finite=not self.single)
+        self.brep = brep = global_thresholds(src, mask, self.method, self.denoise, self.where,
+                                             lambda sigma: self._sample(base, sigma))
+        release(self.data)
+        self.p = replace(base, sigma=brep.denoise_sigma, threshold=brep.threshold,
+                         core_threshold=brep.core_threshold, contrast=brep.contrast, air=brep.peaks[0])
+        self.report["binarise"] = brep.as_dict()
+
+    def _sample(self, base: SlabParams, sigma):
+        """The smoothed volume's regular subsample, slab by slab (halo: the kernel's radius)."""
+        halo = int(4.0 * sigma + 0.5) + 1
+        nz = self.data.shape[0]
+        slabs = layout(nz, None if self.single else max(self.chunk_size or MIN_CHUNK, 2 * halo), halo)
+        parts = self.passes.run(slabs, replace(base, sigma=sigma), ("sample",), "sample")
+        return np.concatenate([q["sample"] for q in parts])
+
+    # ---------------------------------------------------------------- slabs
+
+    def plan(self):
+        """The slabs: ``self.slabs``; the radius from the central probe for a run over many."""
+        self.a = self.a_from = None
+        self.slabs = layout(self.data.shape[0], None, 0)
+        self.cs = self.ov = None
+        if self.single:
+            return
+        vs, d_hint, l_hint = self.vs, self.hints.rod_diameter, self.hints.rod_length
+        if d_hint is None:
+            self.a, self.a_from = probe_radius(self.src, self.p), "estimated from the distance map"
+            release(self.data)
+        if self.overlap is None:
+            L0 = l_hint if l_hint is not None else first_length(
+                self.src, self.p, self.a if self.a is not None else 0.5 * d_hint * 0.8, vs)
+            release(self.data)
+            D0 = d_hint if d_hint is not None else 2.5 * self.a
+            self.ov = default_overlap(L0, D0, vs[0])
+        else:
+            self.ov = int(self.overlap)
+        self.cs = int(self.chunk_size) if self.chunk_size is not None else max(4 * self.ov, MIN_CHUNK)
+        self.slabs = layout(self.data.shape[0], self.cs, self.ov)
+        if len(self.slabs) >= 2**(31 - RANK_BITS):
+            raise InputError(f"chunk_size: {self.cs} slices give {len(self.slabs)} slabs; at most "
+                             f"{2**(31 - RANK_BITS) - 1} (use a larger chunk size)")
+        self.clock.lap("markers", f"slabs of {self.cs} slices + {self.ov} above and below: {len(self.slabs)} slabs")
+
+    def count(self):
+        """Core fraction and the material's footprint; the rod cores with them when possible."""
+        with_cores = not self.single and self.hints.rod_length is None and self.a is not None
+        what = ("stats", "cores") if with_cores else ("stats",)
+        p = replace(self.p, radius=self.a if self.a is not None else 1.0)
+        res = self.passes.run(self.slabs, p, what, "stats")
+        n_bin = sum(r["n_binary"] for r in res)
+        if n_bin == 0:
+            raise InputError(f"{self.where}: no voxel is above the threshold {self.brep.threshold:g} "
+                             "inside the container")
+        n_core = sum(r["n_core"] for r in res)
+        fallback = n_core == 0   # no voxel reaches the core level: the cores are the binary's
+        self.core_fraction = 1.0 if fallback else n_core / max(float(n_bin), 1.0)
+        self.projection = np.logical_or.reduce([r["projection"] for r in res])
+        self.p = replace(self.p, core_is_binary=fallback)
+        self.core_sums = np.concatenate([r["core_sums"] for r in res]) if with_cores and not fallback else None
+        self.clock.lap("binarise", self.brep.decision)
+
+    def rod_size(self):
+        """The core ridge radius ``self.a`` and the rod length ``self.L`` (hints, or from the cores)."""
+        clock, vs, vmax = self.clock, self.vs, max(self.vs)
+        d_hint, l_hint = self.hints.rod_diameter, self.hints.rod_length
+        # The core level is relative to the ridge height of the core distance map
+        # (the rod radius less the blur's erosion at 3/4 contrast), always measured.
+        # With a diameter hint, the core radius follows from the volume ratio of the
+        # core and full binaries, (a_core / a)^2.
+        if d_hint is not None:
+            self.a, self.a_from = 0.5 * d_hint * math.sqrt(self.core_fraction), "option"
+        elif self.a is None:
+            self.a = self.passes.run(self.slabs, self.p, ("radius",), "distance")[0]["radius"]
+            self.a_from = "estimated from the distance map"
+        a = self.a
+        self.p = replace(self.p, radius=a)
+        clock.lap("distance", f"core fraction {self.core_fraction:.3f}")
+        self.L, self.L_from = l_hint, "option"
+        if l_hint is None:
+            sums = self.core_sums
+            if sums is None:
+                sums = np.concatenate([r["core_sums"] for r in self.passes.run(self.slabs, self.p, ("cores",), "cores")])
+            self.L, joined = length_from_cores(sums, a, vmax)
+            self.L_from = "estimated from the rod cores"
+            clock.lap("markers", f"{len(sums)} cores, core radius {a:.4g} mm, L = {self.L:.4g} mm ({self.L_from})")
+            if joined:
+                # The first guess (from cores, some of them joined) can be far off:
+                # split joined cores on the radius alone, and take the length from the pieces.
+                res = self.passes.run(self.slabs, replace(self.p, length=self.L), ("pieces",), "pieces")
+                self.L = length_from_pieces(np.concatenate([r["piece_sums"] for r in res]), a, vmax)
+                clock.lap("markers", f"L = {self.L:.4g} mm from split cores")
+        self.core_sums = None
+        self.a_full = 0.5 * d_hint if d_hint else a / math.sqrt(max(self.core_fraction, 1e-6))
+        self._check_overlap(vs)
+
+    def _check_overlap(self, vs):
+        """A halo of at least half a rod length plus a diameter (else rods would be cut)."""
+        if self.single:
+            return
+        need = int(math.ceil((0.5 * self.L + 2 * self.a_full) / vs[0]))
+        if self.ov < need:
+            if self.overlap is not None:
+                raise InputError(f"overlap: {self.ov} slices is less than half a rod length plus a diameter "
+                                 f"({need} slices); rods would be cut")
+            self.ov = default_overlap(self.L, 2 * self.a_full, vs[0])
+            self.cs = max(self.cs, 4 * self.ov) if self.chunk_size is None else self.cs
+            self.slabs = layout(self.data.shape[0], self.cs, self.ov)
+
+    def rods(self):
+        """The rods of every slab (twice when the length used is off by more than LENGTH_RECHECK)."""
+        shape = self.data.shape
+        if self.labels_path is not None and not self.single:
+            self.staged = stage_labels(self.labels_path, shape)
+        for attempt in range(2):
+            again = attempt == 0 and self.hints.rod_length is None
+            p = replace(self.p, length=self.L, a_full=self.a_full, keep_cores=again,
+                        labels_path=None if self.staged is None else str(self.staged[0]),
+                        labels_offset=0 if self.staged is None else self.staged[1])
+            res = self.passes.run(self.slabs, p, ("rods",), "rods")
+            geo = concat_rows([r["rows"] for r in res])
+            if not self.single:
+                self.clock.lap("flood", f"{len(geo.length)} rods owned by {len(self.slabs)} slabs")
+            if not again:
+                break
+            # The length estimate is checked against the rods found; if it was
+            # off, the repair runs again with their median length.
+            whole = ~geo.edge & np.isfinite(geo.length) & (geo.n_voxels > 0)
+            L_found = float(np.median(geo.length[whole])) if whole.any() else self.L
+            if abs(L_found - self.L) <= LENGTH_RECHECK * self.L:
+                break
+            self.L, self.L_from = L_found, "estimated from the rods found (second pass)"
+            self.clock.lap("markers", f"length re-estimated: L = {self.L:.4g} mm; repairing again")
+            if self.staged is not None:
+                zero_labels(self.staged, shape)
+        self.passes.close()
+        return geo, res
+
+    # ---------------------------------------------------------------- the result
+
+    def label_volume(self, res):
+        """The label volume: in memory for one slab (and written when asked), else the finished file."""
+        if self.single:
+            labels = res[0]["labels"]
+            if self.labels_path is not None:
+                write_labels(self.labels_path, labels, self.vs)
+            return labels
+        if self.staged is None:
+            return None
+        counts = [len(r["rows"]["length"]) for r in res]
+        labels = finish_labels(self.staged, self.labels_path, self.data.shape, counts, self.vs)
+        self.staged = None
+        return labels
+
+    def counts(self, res):
+        """Repair and geometry counts of every slab into the report."""
+        rrep = {}
+        for r in res:
+            for k, v in r["repair"].items():
+                rrep[k] = rrep.get(k, 0) + v
+        self.report["repair"] = rrep
+        self.report["labels_split"] = int(sum(r["labels_split"] for r in res))
+        self.report["fragments_absorbed"] = int(sum(r["absorbed"] for r in res))
+        if not self.single:
+            self.report["chunks"] = {"chunk_size": self.cs, "overlap": self.ov, "slabs": len(self.slabs),
+                                     "workers": self.workers or 1, "cut_rods": int(sum(r["cut"] for r in res))}
+            self.clock.lap("geometry")
+        if not math.isfinite(self.cont.radius):
+            extent_yx = tuple(n * d for n, d in zip(self.data.shape[1:], self.vs[1:]))
+            self.cont.radius = projected_radius(self.projection, self.cont, self.vs, extent_yx)
+            self.cont.source["radius"] = "extent of the rod material (no wall seen)"
+            check_hints(self.hints, self.cont.radius, self.height)
+
+    def table(self, geo):
+        """The rod table with its metadata, after the top cut."""
+        cont, vs, report, hints = self.cont, self.vs, self.report, self.hints
+        table = to_table(geo, cont, vs, self.shape, self.height, report)
+        report.update({"container": cont.as_dict(), "core_ridge_radius": self.a, "rod_radius_from": self.a_from,
+                       "rod_length_used": self.L, "rod_length_from": self.L_from, "rods": table.n})
+        summarise(table, report)
+        if hints.top_cut is not None:
+            table = apply_top_cut(table, hints.top_cut)
+            report["top_cut_removed"] = table.meta["top_cut_removed"]
+        meta = {
+            "voxel_size": vs[0] if len(set(vs)) == 1 else list(vs),
+            "rod_diameter_hint": hints.rod_diameter if hints.rod_diameter is not None else "none",
+            "rod_length_hint": hints.rod_length if hints.rod_length is not None else "none",
+            "rod_diameter_estimate": report.get("rod_diameter_found", float("nan")),
+            "rod_length_estimate": report.get("rod_length_found", float("nan")),
+            "threshold": self.brep.threshold, "threshold_method": self.method, "denoise": self.brep.decision,
+            "container_radius_from": cont.source.get("radius"), "container_center_from": cont.source.get("center"),
+            "floor_from": cont.source.get("floor"), "wall_fit_residual": cont.residual,
+        }
+        if not self.single:
+            meta.update({"chunk_size": self.cs, "chunk_overlap": self.ov})
+        table.meta.update(meta)
+        return table
 
 
 def segment_volume(volume, *, rod_diameter=None, rod_length=None, top_cut=None,
                    container_radius=None, container_center=None, voxel_size=None,
                    shape: str = "cylinder", threshold: str = "midpoint", denoise="auto",
+                   chunk_size: int | None = None, overlap: int | None = None, workers: int | None = None,
+                   scheduler: str | None = None, labels=None,
                    verbose: bool = False, progress=None, bars=False) -> SegmentResult:
-    """Reconstruct every rod of a CT volume.
+    """Reconstruct every rod of a CT volume, in memory or slab by slab.
 
     Parameters
     ----------
-    volume : Volume or (nz, ny, nx) ndarray
-        Grey values, rods brighter than air; slice 0 at the bottom.
+    volume : Volume, (nz, ny, nx) ndarray or memory map, or Dask array
+        Grey values, rods brighter than air; slice 0 at the bottom. A
+        read-only memory map from :func:`~xraypack.volume.read_volume` is read
+        one slab at a time when `chunk_size` is given.
     rod_diameter, rod_length : float, optional
         Hints in mm; estimated from the data when not given.
     top_cut : float, optional
@@ -162,290 +388,64 @@ def segment_volume(volume, *, rod_diameter=None, rod_length=None, top_cut=None,
         See :func:`.binarise.binarise`.
     denoise : 'auto', bool or float
         See :func:`.binarise.binarise`.
+    chunk_size : int, optional
+        Segment z-slabs with cores of this many slices (each with a halo of
+        `overlap` slices above and below), holding one slab in memory at a
+        time. Default: the whole volume as one slab (with `workers` or
+        `scheduler`: ``max(4 * overlap, 64)``).
+    overlap : int, optional
+        The halo (slices); at least half a rod length plus a diameter. Default
+        one rod length plus a diameter plus 4 voxels, from the hints or a
+        first estimate.
+    workers : int, optional
+        Process the slabs as Dask tasks on a local cluster of this many
+        processes (needs ``xraypack[dask]``); default: one after another.
+    scheduler : str, optional
+        Address of an existing Dask scheduler instead (the volume's file and
+        `labels` must be on a file system the workers share).
+    labels : path-like, optional
+        Also write the label volume here (``.npy``: int32; ``.tif``: ImageJ
+        uint16 or float32 with the voxel size); slab by slab, never whole in
+        memory, when the run has slabs.
     verbose : bool
         Print the time and result of every stage on stderr.
     progress : callable, optional
         ``progress(stage, seconds)`` after every stage.
     bars : bool or None
-        Progress bars on stderr for the long stages (flood, geometry): None
-        when stderr is a terminal, True always, False (default) never.
+        Progress bars on stderr for the long stages: None when stderr is a
+        terminal, True always, False (default) never.
 
     Returns
     -------
     SegmentResult
+        With slabs, ``report['chunks']`` describes them and its ``cut_rods``
+        counts owned rods that reached the end of their slab (0 unless the
+        overlap is too small).
 
     Raises
     ------
     InputError
         Bad input: not 3-D, NaNs, no contrast, a bad voxel size, a top cut above
-        the volume, rod hints larger than the container.
+        the volume, rod hints larger than the container, a bad `chunk_size`,
+        `overlap` or `labels` path, or `workers` without Dask.
     """
-    clock = _Clock(verbose, progress, bars)
-    if isinstance(volume, Volume):
-        data, vs = volume.data, check_voxel_size(voxel_size if voxel_size is not None else volume.voxel_size)
-        where = f"volume {volume.path}" if volume.path is not None else "volume"
-    else:
-        if voxel_size is None:
-            raise InputError("voxel_size: needed when the volume is a bare array")
-        data, vs = volume, check_voxel_size(voxel_size)
-        where = "volume"
-    data = np.asarray(data) if not isinstance(data, np.ndarray) else data
-    if data.ndim != 3:
-        raise InputError(f"{where}: is {data.ndim}-D with shape {data.shape}; expected a 3-D stack (z, y, x)")
-    if data.dtype.kind == "f" and not np.isfinite(data).all():
-        raise InputError(f"{where}: contains NaN or infinite values")
-    d_hint, l_hint, cut, r_hint, center_yx = _check_options(
-        data.shape, vs, shape=shape, rod_diameter=rod_diameter, rod_length=rod_length, top_cut=top_cut,
-        container_radius=container_radius, container_center=container_center)
-    extent = tuple(n * d for n, d in zip(data.shape, vs))
-    report: dict = {"shape": list(data.shape), "voxel_size": list(vs), "rod_shape": shape}
-    clock.big = data.size > 20_000_000
-    clock.begin("container")
-
-    # --- container
-    noise0 = measure_noise(data, where=where)
-    # The wall's surface is where the grey value is half way from air to material.
-    thr0 = midpoint_threshold(sample_voxels(data), noise0.threshold, noise0.sigma)
-    cont = find_container(data, vs, thr0, radius=r_hint, center=center_yx)
-    known_radius = math.isfinite(cont.radius)
-    mask = cont.mask(data.shape, vs) if (cont.wall_found or cont.floor_found or r_hint is not None) else None
-    if mask is not None and not known_radius:
-        mask = (np.arange(data.shape[0]) + 0.5)[:, None, None] * vs[0] > cont.floor
-        mask = np.broadcast_to(mask, data.shape)
-    height = extent[0] - cont.floor
-    if cut is not None and cut > height:
-        raise InputError(f"top_cut: {cut:g} mm is above the top of the volume ({height:g} mm above the floor)")
-    clock.lap("container", f"wall {'found' if cont.wall_found else 'not seen'}, "
-              f"floor {'found' if cont.floor_found else 'not seen'}")
-    if known_radius:
-        _check_hints(d_hint, l_hint, cont.radius, height)
-
-    # --- binarise
-    clock.begin("binarise")
-    with clock.bar("binarise", 1) as bar:
-        binary, core, brep = binarise(data, None if mask is None else np.asarray(mask), method=threshold,
-                                      denoise=denoise, where=where, core_level=CORE_GREY, progress=bar)
-    report["binarise"] = brep.as_dict()
-    clock.lap("binarise", brep.decision)
-
-    # --- distance transform
-    clock.begin("distance")
-    # The distance map of the core binary (above 3/4 contrast) has deep necks
-    # between touching rods; the flood then fills the whole (midpoint) binary.
-    with clock.bar("distance", 1) as bar:  # slab by slab only when the bar is drawn
-        dist = distance_map(core, vs, progress=bar if bar.enabled else None)
-    core_fraction = float(np.count_nonzero(core)) / max(float(np.count_nonzero(binary)), 1.0)
-    del core
-    clock.lap("distance")
-
-    # --- markers
-    # The core level is relative to the ridge height of the core distance map
-    # (the rod radius less the blur's erosion at 3/4 contrast), always measured.
-    # With a diameter hint, the core radius follows from the volume ratio of the
-    # core and full binaries, (a_core / a)^2.
-    if d_hint is not None:
-        a, a_from = 0.5 * d_hint * math.sqrt(core_fraction), "option"
-    else:
-        a, a_from = estimate_radius(dist), "estimated from the distance map"
-    vmax = max(vs)
-    markers, n_cores = core_markers(dist, a)
-    if l_hint is not None:
-        L, L_from = l_hint, "option"
-    else:
-        sums = label_sums(markers, n_cores, spacing=vs)
-        _, clen, cwid, _ = _shape_stats(sums)
-        L, L_from = estimate_length(clen, cwid, a, CORE_LEVEL, voxel=0.5 * vmax), "estimated from the rod cores"
-    clock.lap("markers", f"{n_cores} cores, core radius {a:.4g} mm, L = {L:.4g} mm ({L_from})")
-    grey_crop = _grey_crops(data, brep, mask)
-    joined_share = 0.0
-    if l_hint is None and n_cores:
-        rough = RodModel(radius=a, length=L, voxel=vmax, length_known=False)
-        # share of the core volume in joined cores (a few big ones matter, crumbs do not)
-        joined_share = float(sums[cwid > rough.max_width(CORE_LEVEL), 0].sum() / max(sums[:, 0].sum(), 1.0))
-    if l_hint is None and joined_share > 0.05:
-        # Without a length hint the first guess (from cores, some of them
-        # joined) can be far off: split joined cores on the radius alone, and
-        # take the length from the pieces.
-        rough = RodModel(radius=a, length=L, voxel=vmax, length_known=False)
-        with clock.bar("markers", 1) as bar:
-            pieces, n_pieces, _ = repair_markers(markers.copy(), n_cores, dist, rough, spacing=vs,
-                                                 grey=grey_crop, progress=bar)
-        _, plen, pwid, _ = _shape_stats(label_sums(pieces, n_pieces, spacing=vs))
-        del pieces
-        L = estimate_length(plen, pwid, a, CORE_LEVEL, voxel=0.5 * vmax, quantile=85.0)
-        L_from = "estimated from the rod cores"
-        clock.lap("markers", f"L = {L:.4g} mm from {n_pieces} split cores")
-    cores = markers.copy() if l_hint is None else None
-    for attempt in range(2):
-        model = RodModel(radius=a, length=L, voxel=vmax)
-        # --- rod-model repair
-        clock.begin("repair")
-        with clock.bar("repair", 1) as bar:
-            markers, n_markers, rrep = repair_markers(markers, n_cores, dist, model, spacing=vs, grey=grey_crop,
-                                                      progress=bar)
-        report["repair"] = rrep.as_dict()
-        clock.lap("repair", f"{rrep.debris} debris, {rrep.split} split into {rrep.pieces}, "
-                  f"{rrep.merged} merged -> {n_markers} markers")
-        # --- flood
-        clock.begin("flood")
-        seed_sums = label_sums(markers, n_markers, spacing=vs)
-        seeds = moments_from_sums(seed_sums)
-        with clock.bar("flood", 1) as bar:
-            labels = flood(markers, binary, dist, out=markers, progress=bar)  # the markers are not needed after
-        del markers
-        clock.lap("flood")
-        # --- geometry (starting from the markers' axes)
-        clock.begin("geometry")
-        bar = clock.bar("geometry", 3)  # geometry, fragments, geometry of the merged rods
-        a_full = 0.5 * d_hint if d_hint else a / math.sqrt(max(core_fraction, 1e-6))
-        geo = rod_geometry(labels, n_markers, spacing=vs, radius_hint=a_full, shape=shape, init=seeds)
-        again, n_again, n_split = split_overfull(labels, geo, dist, model, spacing=vs, grey=grey_crop)
-        if again is not None:
-            # labels holding several rods: their cores split, everything flooded again
-            seed_sums = label_sums(again, n_again, spacing=vs)
-            seeds = moments_from_sums(seed_sums)
-            labels, n_markers = flood(again, binary, dist, out=again), n_again
-            del again
-            geo = rod_geometry(labels, n_markers, spacing=vs, radius_hint=a_full, shape=shape, init=seeds)
-        report["labels_split"] = n_split
-        bar.update()
-        labels, n_merged, absorbed, mapping = absorb_fragments(labels, geo, model, spacing=vs)
-        bar.update()
-        if absorbed:
-            # moment sums are additive: the merged rods' markers are the sums of theirs
-            merged_sums = np.zeros((n_merged, seed_sums.shape[1]))
-            np.add.at(merged_sums, mapping[1:] - 1, seed_sums)
-            seeds = moments_from_sums(merged_sums)
-            n_markers = n_merged
-            geo = rod_geometry(labels, n_markers, spacing=vs, radius_hint=a_full, shape=shape, init=seeds)
-        bar.update()
-        bar.close()
-        report["fragments_absorbed"] = absorbed
-        clock.lap("geometry", f"{absorbed} fragments absorbed" if absorbed else "")
-        if cores is None:
-            break
-        # The length estimate is checked against the rods found; if it was
-        # off by more than 3 %, the repair runs again with their median length.
-        whole = ~geo.edge & np.isfinite(geo.length) & (geo.n_voxels > 0)
-        L_found = float(np.median(geo.length[whole])) if whole.any() else L
-        if abs(L_found - L) <= 0.03 * L:
-            break
-        L, L_from = L_found, "estimated from the rods found (second pass)"
-        markers, cores = cores, None
-        clock.lap("markers", f"length re-estimated: L = {L:.4g} mm; repairing again")
-    del dist
-
-    # container radius from the rod material when neither given nor seen
-    if not known_radius:
-        proj = binary.any(axis=0)
-        jj, ii = np.nonzero(proj)
-        r = np.hypot((jj + 0.5) * vs[1] - cont.center[0], (ii + 0.5) * vs[2] - cont.center[1])
-        cont.radius = float(r.max() + 0.5 * max(vs[1], vs[2])) if r.size else 0.5 * min(extent[1:])
-        cont.source["radius"] = "extent of the rod material (no wall seen)"
-        _check_hints(d_hint, l_hint, cont.radius, height)
-    del binary
-
-    table = _to_table(geo, cont, vs, shape, height, report)
-    report["container"] = cont.as_dict()
-    report["core_ridge_radius"] = a
-    report["rod_radius_from"] = a_from
-    report["rod_length_used"] = L
-    report["rod_length_from"] = L_from
-    if table.n:
-        report["rod_length_found"] = float(np.median(table.lengths))
-        report["rod_diameter_found"] = float(np.median(table.diameters))
-    report["rods"] = table.n
-    if table.n:
-        # Dominant orientation: principal axis of the length-weighted order tensor.
-        q = np.einsum("n,ni,nj->ij", table.lengths, table.axes, table.axes) / table.lengths.sum()
-        w, v = np.linalg.eigh(q)
-        report["dominant_axis"] = [float(c) for c in canonical_axes(v[:, -1])[0]]
-        report["dominant_order"] = float(1.5 * w[-1] - 0.5)
-        report["S_vertical"] = float(np.mean(1.5 * table.axes[:, 2] ** 2 - 0.5))
-    if cut is not None:
-        table = apply_top_cut(table, cut)
-        report["top_cut_removed"] = table.meta["top_cut_removed"]
-    table.meta.update({
-        "voxel_size": vs[0] if len(set(vs)) == 1 else list(vs),
-        "rod_diameter_hint": d_hint if d_hint is not None else "none",
-        "rod_length_hint": l_hint if l_hint is not None else "none",
-        "rod_diameter_estimate": report.get("rod_diameter_found", float("nan")),
-        "rod_length_estimate": report.get("rod_length_found", float("nan")),
-        "threshold": brep.threshold, "threshold_method": threshold,
-        "denoise": brep.decision,
-        "container_radius_from": cont.source.get("radius"),
-        "container_center_from": cont.source.get("center"),
-        "floor_from": cont.source.get("floor"),
-        "wall_fit_residual": cont.residual,
-    })
+    clock = Clock(verbose, progress, bars)
+    opts = dict(rod_diameter=rod_diameter, rod_length=rod_length, top_cut=top_cut,
+                container_radius=container_radius, container_center=container_center, shape=shape,
+                threshold=threshold, denoise=denoise)
+    slab_opts = dict(chunk_size=chunk_size, overlap=overlap, workers=workers, scheduler=scheduler, labels=labels)
+    run = _ScanRun(volume, voxel_size, opts, slab_opts, clock)
+    try:
+        run.measure()
+        run.plan()
+        run.count()
+        run.rod_size()
+        geo, res = run.rods()
+        run.counts(res)
+        label_volume = run.label_volume(res)
+    finally:
+        run.close()
+    table = run.table(geo)
     clock.lap("table", f"{table.n} rods")
-    report["timings"] = dict(clock.timings)
-    return SegmentResult(table=table, labels=labels, timings=dict(clock.timings), report=report)
-
-
-def _grey_crops(data, brep, mask):
-    """``crop(slices)``: grey values of a crop smoothed (GREY_SMOOTH), air 0 and rod 1.
-
-    The rod level is the 99th percentile of the smoothed crop: at a few voxels
-    per diameter the blurred rods never reach a plateau that the histogram
-    peak would show.
-    """
-    from scipy import ndimage
-
-    from .repair import GREY_SMOOTH
-
-    air = brep.peaks[0]
-    pad = int(math.ceil(3 * GREY_SMOOTH))
-
-    def crop(sl):
-        big = tuple(slice(max(q.start - pad, 0), min(q.stop + pad, n)) for q, n in zip(sl, data.shape))
-        g = ndimage.gaussian_filter(np.asarray(data[big], dtype=np.float32), GREY_SMOOTH)
-        inner = tuple(slice(q.start - b.start, q.stop - b.start) for q, b in zip(sl, big))
-        g = g[inner]
-        rod = float(np.percentile(g, 99))
-        g = (g - np.float32(air)) * np.float32(1.0 / (rod - air) if rod > air else 1.0)
-        if mask is not None:
-            g = np.where(np.asarray(mask[sl]), g, 0.0)
-        return g
-
-    return crop
-
-
-def _check_hints(d_hint, l_hint, radius, height):
-    if d_hint is not None and d_hint >= 2 * radius:
-        raise InputError(f"rod_diameter: {d_hint:g} mm does not fit in the container (diameter {2 * radius:g} mm)")
-    diag = math.hypot(2 * radius, height)
-    if l_hint is not None and l_hint > diag:
-        raise InputError(f"rod_length: {l_hint:g} mm does not fit in the container "
-                         f"(radius {radius:g} mm, height {height:g} mm)")
-
-
-def _to_table(geo, cont, vs, shape, height, report) -> RodTable:
-    """Rod geometry (image order, volume corner) -> rod table (container frame, x y z)."""
-    ok = np.isfinite(geo.length) & np.isfinite(geo.diameter) & (geo.n_voxels > 0)
-    ok &= np.isfinite(geo.center).all(axis=1) & (geo.length > 0) & (geo.diameter > 0)
-    if shape == "spherocylinder":
-        ok &= geo.length >= geo.diameter
-    idx = np.flatnonzero(ok)
-    c = geo.center[idx]
-    centers = np.column_stack([c[:, 2] - cont.center[1], c[:, 1] - cont.center[0], c[:, 0] - cont.floor])
-    ax = geo.axis[idx][:, ::-1]
-    L, D = geo.length[idx], geo.diameter[idx]
-    # Quality flags against the median rod of the scan.
-    Lm = float(np.median(L)) if idx.size else 0.0
-    Dm = float(np.median(D)) if idx.size else 0.0
-    q = np.zeros(idx.size, dtype=np.int64)
-    q |= np.where(geo.edge[idx], QUALITY_FLAGS["edge"], 0)
-    q |= np.where(L < 0.8 * Lm, QUALITY_FLAGS["short"], 0)
-    q |= np.where(L > 1.2 * Lm, QUALITY_FLAGS["long"], 0)
-    q |= np.where(np.abs(D - Dm) > 0.15 * Dm, QUALITY_FLAGS["diameter"], 0)
-    q |= np.where(np.abs(geo.fill[idx] - 1.0) > 0.25, QUALITY_FLAGS["fill"], 0)
-    report["dropped_degenerate"] = int((~ok).sum())
-    report["quality_counts"] = {k: int(((q & v) > 0).sum()) for k, v in QUALITY_FLAGS.items()}
-    return RodTable(
-        centers=centers, axes=ax, lengths=L, diameters=D, shape=shape,
-        container_radius=cont.radius, container_height=height, source="scan",
-        columns={"label": (idx + 1).astype(np.int64), "n_voxels": geo.n_voxels[idx].astype(np.int64),
-                 "volume_ratio": geo.fill[idx], "fit_residual": geo.residual[idx],
-                 "edge": geo.edge[idx].astype(np.int64), "quality": q},
-    )
+    run.report["timings"] = dict(clock.timings)
+    return SegmentResult(table=table, labels=label_volume, timings=dict(clock.timings), report=run.report)

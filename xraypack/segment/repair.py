@@ -29,6 +29,7 @@ bounding box); the checks themselves are vectorised over all cores.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -37,10 +38,10 @@ from scipy.spatial import cKDTree
 
 from .flood import flood
 from .geometry import label_sums, moments_from_sums
-from .markers import CORE_LEVEL, _FACES
+from .markers import CORE_LEVEL, FACES
 from .relabel import relabel
 
-__all__ = ["RodModel", "repair_markers", "split_overfull", "absorb_fragments"]
+__all__ = ["RodModel", "shape_stats", "grey_crops", "repair_markers", "split_overfull", "absorb_fragments"]
 
 #: Core levels tried, in turn, when splitting a joined core.
 SPLIT_LEVELS = (0.68, 0.76, 0.84)
@@ -101,12 +102,36 @@ class RodModel:
         return np.pi * rc * rc * self.core_length(level) / voxel_volume
 
 
+def grey_crops(data, air: float, mask=None):
+    """``crop(slices)``: grey values of a crop smoothed (GREY_SMOOTH), air 0 and rod 1.
+
+    `air` is the air level of the volume (its lower class peak). The rod level
+    is the 99th percentile of the smoothed crop: at a few voxels per diameter
+    the blurred rods never reach a plateau that the histogram peak would show.
+    Outside `mask` (the container) the grey value is 0.
+    """
+    pad = int(math.ceil(3 * GREY_SMOOTH))
+
+    def crop(sl):
+        big = tuple(slice(max(q.start - pad, 0), min(q.stop + pad, n)) for q, n in zip(sl, data.shape))
+        g = ndimage.gaussian_filter(np.asarray(data[big], dtype=np.float32), GREY_SMOOTH)
+        inner = tuple(slice(q.start - b.start, q.stop - b.start) for q, b in zip(sl, big))
+        g = g[inner]
+        rod = float(np.percentile(g, 99))
+        g = (g - np.float32(air)) * np.float32(1.0 / (rod - air) if rod > air else 1.0)
+        if mask is not None:
+            g = np.where(np.asarray(mask[sl]), g, 0.0)
+        return g
+
+    return crop
+
+
 def _grow(sl):
     """A bounding box one voxel larger on every side (clipped below at 0; slicing clips above)."""
     return tuple(slice(max(q.start - 1, 0), q.stop + 1) for q in sl)
 
 
-def _shape_stats(sums):
+def shape_stats(sums):
     """Core length ``sqrt(12 l1)`` and width ``sqrt(2 (l2 + l3))`` and axis per row."""
     mom = moments_from_sums(sums)
     w, v = np.linalg.eigh(mom.cov)
@@ -133,14 +158,14 @@ def _pieces(lab, k, dist, model, spacing, level):
     on the crop), so that a broken rod still counts as one.
     """
     sums = label_sums(lab, k, spacing=spacing)
-    _, plen, _, _ = _shape_stats(sums)
+    _, plen, _, _ = shape_stats(sums)
     sums[plen < 3.0 * model.radius] = 0
     lut = _merge_fragments(k, sums, dist, model, spacing, level, RepairReport())
     groups = [np.flatnonzero(lut[1:] == g) + 1 for g in range(1, int(lut.max()) + 1)]
     if not groups:
         return []
     gsums = np.array([sums[g - 1].sum(axis=0) for g in groups])
-    _, glen, _, _ = _shape_stats(gsums)
+    _, glen, _, _ = shape_stats(gsums)
     return [g for g, ln in zip(groups, glen) if ln >= model.min_piece(level)]
 
 
@@ -172,7 +197,7 @@ def _split(comp, dist, grey, origin, level, model, spacing, vv, grey_level=0.0, 
     sums, (z, y, x) = _crop_sums(comp, origin, spacing)
     if sums[0] == 0:
         return []
-    _, length, width, axis = _shape_stats(sums[None])
+    _, length, width, axis = shape_stats(sums[None])
     length, width, axis = float(length[0]), float(width[0]), axis[0]
     too_long = model.length_known and length > 1.3 * model.core_length(level)
     if width <= model.max_width(level) and not too_long:
@@ -181,7 +206,7 @@ def _split(comp, dist, grey, origin, level, model, spacing, vv, grey_level=0.0, 
         for gl in GREY_LEVELS:
             if gl <= grey_level:
                 continue
-            lab, k = ndimage.label(comp & (grey > gl), structure=_FACES)
+            lab, k = ndimage.label(comp & (grey > gl), structure=FACES)
             if k < 2:
                 continue
             big = _pieces(lab, k, dist, model, spacing, level)
@@ -191,7 +216,7 @@ def _split(comp, dist, grey, origin, level, model, spacing, vv, grey_level=0.0, 
         for lv in SPLIT_LEVELS:
             if lv <= level:
                 continue
-            lab, k = ndimage.label(comp & (dist > lv * model.radius), structure=_FACES)
+            lab, k = ndimage.label(comp & (dist > lv * model.radius), structure=FACES)
             if k < 2:
                 continue
             # Pieces long enough to be a rod's core at this level; crumbs are left to the flood.
@@ -267,7 +292,7 @@ def _split_core(comp, dist, grey, origin, level, model, spacing, vv, rounds=2):
         far = _unexplained(seeds, grown, k, spacing, FAR * model.radius, lc)
         if not far.any():
             break
-        lab, n_far = ndimage.label(far, structure=_FACES)
+        lab, n_far = ndimage.label(far, structure=FACES)
         extra = []
         for c in _long_pieces(lab, n_far, spacing, model.min_piece(level)):
             for e in _split(lab == c, dist, grey, origin, level, model, spacing, vv, cuts=False):
@@ -287,7 +312,7 @@ def _split_core(comp, dist, grey, origin, level, model, spacing, vv, rounds=2):
 
 def _long_pieces(lab, k, spacing, min_length):
     """Labels (1-based) of the pieces at least `min_length` long (core length ``sqrt(12 l1)``)."""
-    _, plen, _, _ = _shape_stats(label_sums(lab, k, spacing=spacing))
+    _, plen, _, _ = shape_stats(label_sums(lab, k, spacing=spacing))
     return np.flatnonzero(plen >= min_length) + 1
 
 
@@ -319,7 +344,7 @@ def _unexplained(seeds, grown, k, spacing, radius, core_length):
     """Voxels of `grown` farther than `radius` from the axis line of their seed
     (from the seeds' moments), or beyond `core_length` along it from the seed's ends."""
     sp = np.asarray(spacing, dtype=np.float64)
-    mom, _, _, axis = _shape_stats(label_sums(seeds, k, spacing=spacing))
+    mom, _, _, axis = shape_stats(label_sums(seeds, k, spacing=spacing))
     kk, jj, ii = np.nonzero(grown)
     lab = grown[kk, jj, ii] - 1
     pts = (np.column_stack([kk, jj, ii]) + 0.5) * sp
@@ -399,7 +424,7 @@ def repair_markers(markers, n, distance, model: RodModel, *, spacing, level: flo
     rep = RepairReport(cores=n)
     vv = float(np.prod(spacing))
     sums = label_sums(markers, n, spacing=spacing)
-    _, length, width, _ = _shape_stats(sums)
+    _, length, width, _ = shape_stats(sums)
     count = sums[:, 0]
     debris = count < 0.08 * model.core_voxels(level, vv)
     rep.debris = int(debris.sum())
@@ -455,7 +480,7 @@ def _merge_fragments(total, sums, distance, model, spacing, level, rep):
     lut = np.zeros(total + 1, dtype=np.int32)
     if not alive.any():
         return lut
-    mom, length, width, axis = _shape_stats(np.where(alive[:, None], sums, 1.0))
+    mom, length, width, axis = shape_stats(np.where(alive[:, None], sums, 1.0))
     lc = model.core_length(level)
     short = alive & (length < 0.8 * lc) & model.length_known
     uf = _UnionFind(total)
@@ -468,7 +493,7 @@ def _merge_fragments(total, sums, distance, model, spacing, level, rep):
         cand = []
         for i, j in pairs:
             s = sums[i] + sums[j]
-            _, ln, wd, _ = _shape_stats(s[None])
+            _, ln, wd, _ = shape_stats(s[None])
             if ln[0] <= 1.15 * lc and wd[0] <= MERGE_WIDTH * model.max_width(level):
                 cand.append((wd[0], i, j))
         cand.sort()
@@ -478,7 +503,7 @@ def _merge_fragments(total, sums, distance, model, spacing, level, rep):
             if ri == rj:
                 continue
             s = group[ri] + group[rj]
-            _, ln, wd, _ = _shape_stats(s[None])
+            _, ln, wd, _ = shape_stats(s[None])
             if ln[0] > 1.15 * lc or wd[0] > MERGE_WIDTH * model.max_width(level):
                 continue
             if not _joined_through_material(mom.centroid[i], mom.centroid[j], distance, spacing, model):
@@ -534,7 +559,7 @@ def absorb_fragments(labels, geo, model: RodModel, *, spacing):
     objects = ndimage.find_objects(labels, max_label=n)
     # moment sums: a union as long and as thin as a typical label is one rod
     sums = label_sums(labels, n, spacing=spacing)
-    _, slen, swid, _ = _shape_stats(np.where(present[:, None], sums, 1.0))
+    _, slen, swid, _ = shape_stats(np.where(present[:, None], sums, 1.0))
     typ_len, typ_wid = float(np.median(slen[present])), float(np.median(swid[present]))
     group = sums.copy()
     uf = _UnionFind(n)
@@ -549,7 +574,7 @@ def absorb_fragments(labels, geo, model: RodModel, *, spacing):
         sl = _grow(sl)
         crop = labels[sl]
         me = crop == i + 1
-        shell = ndimage.binary_dilation(me, structure=_FACES) & ~me
+        shell = ndimage.binary_dilation(me, structure=FACES) & ~me
         cand, contact = np.unique(crop[shell], return_counts=True)
         keep = (cand > 0) & (cand != i + 1)
         cand, contact = cand[keep] - 1, contact[keep]
@@ -573,7 +598,7 @@ def absorb_fragments(labels, geo, model: RodModel, *, spacing):
             if not fits and cos > 0.97 and not (geo.edge[root] or geo.edge[other]):
                 # a sliver split off lengthwise: the union has one rod's shape
                 # (two parallel rods side by side are 1.7 times as wide)
-                _, ul, uw, _ = _shape_stats((group[root] + group[other])[None])
+                _, ul, uw, _ = shape_stats((group[root] + group[other])[None])
                 fits = ul[0] <= 1.1 * typ_len and uw[0] <= 1.3 * typ_wid
                 perp = perp + model.radius
             if fits and perp < best_d:

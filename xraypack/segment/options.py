@@ -1,0 +1,118 @@
+"""Validated input of the scan pipeline: the volume, its voxel size and the options.
+
+Every check raises :class:`~xraypack.errors.InputError` with one line naming
+the argument and the problem.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from ..volume import Volume, check_voxel_size
+
+__all__ = ["Hints", "volume_input", "check_options", "check_hints", "check_slab_options"]
+
+#: Rod models the geometry knows.
+ROD_SHAPES = ("cylinder", "spherocylinder")
+
+
+@dataclass(frozen=True)
+class Hints:
+    """What the user said of the scan, in mm (None: to be found from the data)."""
+
+    rod_diameter: float | None
+    rod_length: float | None
+    top_cut: float | None
+    container_radius: float | None
+    center_yx: tuple | None
+
+
+def positive(value, name):
+    """`value` as a positive finite float (None stays None); InputError naming `name` otherwise."""
+    if value is None:
+        return None
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"{name}: {value!r} is not a number") from None
+    if not (math.isfinite(v) and v > 0):
+        raise InputError(f"{name}: must be a positive length in mm, got {value!r}")
+    return v
+
+
+def volume_input(volume, voxel_size):
+    """``(data, spacing, where)`` of a :class:`~xraypack.volume.Volume` or an array with `voxel_size`.
+
+    `data` keeps its type (ndarray, memory map or Dask array); anything else
+    becomes an ndarray. `where` names the volume in errors.
+    """
+    if isinstance(volume, Volume):
+        data, vs = volume.data, check_voxel_size(voxel_size if voxel_size is not None else volume.voxel_size)
+        where = f"volume {volume.path}" if volume.path is not None else "volume"
+    else:
+        if voxel_size is None:
+            raise InputError("voxel_size: needed when the volume is a bare array")
+        data, vs = volume, check_voxel_size(voxel_size)
+        where = "volume"
+    if not hasattr(data, "shape") or not hasattr(data, "dtype"):
+        data = np.asarray(data)
+    if len(data.shape) != 3:
+        raise InputError(f"{where}: is {len(data.shape)}-D with shape {tuple(data.shape)}; "
+                         "expected a 3-D stack (z, y, x)")
+    return data, vs, where
+
+
+def check_options(shape_zyx, vs, *, shape, rod_diameter, rod_length, top_cut, container_radius,
+                  container_center) -> Hints:
+    """Validated hints; InputError naming the bad one."""
+    if shape not in ROD_SHAPES:
+        raise InputError(f"shape: {shape!r} is not 'cylinder' or 'spherocylinder'")
+    d_hint = positive(rod_diameter, "rod_diameter")
+    l_hint = positive(rod_length, "rod_length")
+    cut = positive(top_cut, "top_cut")
+    r_hint = positive(container_radius, "container_radius")
+    height = shape_zyx[0] * vs[0]
+    if cut is not None and cut > height:
+        raise InputError(f"top_cut: {cut:g} mm is above the top of the volume ({height:g} mm)")
+    if d_hint is not None and l_hint is not None and l_hint < d_hint and shape == "spherocylinder":
+        raise InputError(f"rod_length: {l_hint:g} mm is shorter than rod_diameter {d_hint:g} mm")
+    center_yx = None
+    if container_center is not None:
+        cc = np.asarray(container_center, dtype=np.float64).reshape(-1)
+        if cc.size != 2 or not np.isfinite(cc).all():
+            raise InputError(f"container_center: expected two numbers (x, y) in mm, got {container_center!r}")
+        center_yx = (float(cc[1]), float(cc[0]))
+    return Hints(d_hint, l_hint, cut, r_hint, center_yx)
+
+
+def check_hints(hints: Hints, radius, height) -> None:
+    """InputError when a rod hint does not fit in a container of `radius` and `height` (mm)."""
+    d, L = hints.rod_diameter, hints.rod_length
+    if d is not None and d >= 2 * radius:
+        raise InputError(f"rod_diameter: {d:g} mm does not fit in the container (diameter {2 * radius:g} mm)")
+    diag = math.hypot(2 * radius, height)
+    if L is not None and L > diag:
+        raise InputError(f"rod_length: {L:g} mm does not fit in the container "
+                         f"(radius {radius:g} mm, height {height:g} mm)")
+
+
+def check_slab_options(chunk_size, overlap, workers, labels):
+    """Validated ``chunk_size``, ``overlap``, ``workers`` and the label volume's path (or None)."""
+    for name, v in (("chunk_size", chunk_size), ("overlap", overlap), ("workers", workers)):
+        least = 0 if name == "overlap" else 1
+        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < least):
+            unit = "processes" if name == "workers" else "slices"
+            raise InputError(f"{name}: must be a positive whole number of {unit}, got {v!r}")
+    if labels is None:
+        return None
+    path = Path(labels)
+    if path.suffix.lower() not in (".npy", ".tif", ".tiff"):
+        raise InputError(f"labels {path}: must end in .npy, .tif or .tiff")
+    if not path.parent.is_dir():
+        raise InputError(f"labels {path}: folder {path.parent} does not exist")
+    return path

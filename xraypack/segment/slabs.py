@@ -1,0 +1,383 @@
+"""The per-slab chain of the scan pipeline, and which slab owns which rod.
+
+The volume is cut in z into *cores* of ``chunk_size`` slices; each slab is
+its core plus ``overlap`` slices above and below (the halo). An in-memory run
+is one slab: the whole volume, with no halo. On every slab the same chain
+runs with the volume's global measurements (:class:`SlabParams`): binarise
+-> distance -> rod cores -> rod-model repair -> flood -> geometry. A rod
+belongs to the slab whose core holds its centroid and is taken whole from
+that slab (the halo is at least half a rod length plus a diameter); a slab
+that is the whole volume owns every label.
+
+:class:`Slab` makes each image of the chain on first use and keeps it, so
+that the passes of a run over one slab in memory compute every image once;
+:func:`slab_task` runs passes on a slab read afresh (a worker's task).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InputError
+from .binarise import SAMPLE, smooth
+from .distance import distance_map
+from .flood import flood
+from .geometry import RodGeometry, label_sums, moments_from_sums, rod_geometry
+from .markers import core_markers
+from .relabel import relabel
+from .repair import RodModel, absorb_fragments, grey_crops, repair_markers, split_overfull
+from .source import MemmapSlab
+
+__all__ = ["RANK_BITS", "ContainerMask", "SlabParams", "Slab", "layout", "slab_task", "owned", "concat_rows",
+           "sample_step"]
+
+#: Bits of a staged label given to the rank of a rod within its slab (the rest: the slab).
+RANK_BITS = 20
+
+
+def layout(nz, chunk_size, overlap):
+    """Slabs as ``(core start, core stop, slab start, slab stop)`` slices; None: one slab."""
+    if chunk_size is None:
+        return [(0, nz, 0, nz)]
+    starts = range(0, nz, chunk_size)
+    return [(c0, min(c0 + chunk_size, nz), max(c0 - overlap, 0), min(c0 + chunk_size + overlap, nz))
+            for c0 in starts]
+
+
+@dataclass(frozen=True)
+class ContainerMask:
+    """The container interior, computed for any block of the volume (never whole).
+
+    ``kind`` None: no mask; ``'floor'``: above the floor; ``'full'``: above the
+    floor and inside the inner radius. Voxel centres count, as in
+    :meth:`.container.Container.mask`.
+    """
+
+    kind: str | None
+    shape: tuple
+    spacing: tuple
+    floor: float = 0.0
+    center: tuple = (0.0, 0.0)
+    radius: float = math.inf
+
+    def __getitem__(self, key):
+        key = key if isinstance(key, tuple) else (key,)
+        key = key + (slice(None),) * (3 - len(key))
+        idx = [np.arange(n)[k] for n, k in zip(self.shape, key)]
+        z, y, x = ((np.atleast_1d(i) + 0.5) * d for i, d in zip(idx, self.spacing))
+        m = np.broadcast_to((z > self.floor)[:, None, None], (z.size, y.size, x.size))
+        if self.kind == "full":
+            disk = (y[:, None] - self.center[0]) ** 2 + (x[None, :] - self.center[1]) ** 2 < self.radius ** 2
+            m = m & disk[None]
+        m = np.ascontiguousarray(m)
+        return m.reshape(tuple(i.size for i in idx if np.ndim(i)))
+
+
+@dataclass(frozen=True)
+class SlabParams:
+    """The global measurements every slab works with (small and picklable)."""
+
+    nz: int
+    spacing: tuple
+    mask: ContainerMask
+    method: str
+    sigma: float
+    threshold: float
+    core_threshold: float
+    contrast: float
+    air: float
+    shape: str
+    core_is_binary: bool = False       # no voxel of the volume reaches the core level
+    check_finite: bool = True          # check each slab for NaN (not yet done for the volume)
+    radius: float = float("nan")      # core ridge radius a
+    length: float = float("nan")      # rod length L
+    a_full: float = float("nan")      # rod radius for the geometry's trimming
+    keep_cores: bool = True            # the rods pass may run again on the same cores
+    labels_path: str | None = None
+    labels_offset: int = 0
+
+
+def sample_step(p: SlabParams) -> int:
+    """Stride of the regular grey-value subsample (as :func:`.binarise.sample_voxels`)."""
+    size = p.nz * p.mask.shape[1] * p.mask.shape[2]
+    return max(1, int(round((size / SAMPLE) ** (1 / 3))))
+
+
+def owned(center_z, e0, c0, c1, dz):
+    """Rows whose centroid (slab coordinates, mm) lies in the core slices ``c0..c1``."""
+    z = center_z + e0 * dz
+    return np.isfinite(z) & (z >= c0 * dz) & (z < c1 * dz)
+
+
+class Slab:
+    """One z-slab and the images of the chain, each made on first use.
+
+    Parameters
+    ----------
+    raw : (nz, ny, nx) ndarray
+        Grey values of the slab (core and halo).
+    c0, c1, e0 : int
+        Core slices ``c0..c1`` and the slab's first slice `e0`, in the volume.
+    index : int
+        The slab's rank (for staged labels and errors).
+    clock : Clock, optional
+        Stage laps and bars (a run over one slab in this process).
+    """
+
+    def __init__(self, raw, c0, c1, e0, nz, *, index=0, clock=None):
+        self.raw, self.c0, self.c1, self.e0, self.index, self.clock = raw, c0, c1, e0, index, clock
+        self.e1 = e0 + raw.shape[0]
+        self.whole = c0 == 0 and c1 == nz   # the only slab: its core is the volume
+        self._work = self._binary = self._core = self._dist = self._mask = None
+        self._cores = None        # (radius, markers, count): the pristine rod cores
+        self._checked = False
+
+    # ---------------------------------------------------------------- images
+
+    def _bar(self, stage, total=1):
+        return self.clock.bar(stage, total) if self.clock is not None else None
+
+    def work(self, p: SlabParams):
+        """Grey values, smoothed when the global measurements chose denoising."""
+        if self._work is None:
+            if p.sigma > 0:
+                bar = self._bar("binarise")
+                prog = None if bar is None else (lambda k, n: bar(k, n + 1))
+                self._work = smooth(self.raw, p.sigma, progress=prog)
+                if bar is not None:
+                    bar.close()
+            else:
+                self._work = self.raw
+        return self._work
+
+    def sample(self, p: SlabParams):
+        """The smoothed grey values of the volume's regular subsample inside this core (float64)."""
+        work = self.work(p)
+        step = sample_step(p)
+        k = np.arange(((self.c0 + step - 1) // step) * step, self.c1, step)
+        vals = work[k - self.e0, ::step, ::step]
+        if p.mask.kind is not None:
+            vals = vals[p.mask[k[0]:k[-1] + 1:step, ::step, ::step]] if k.size else vals.reshape(-1)
+        return vals.reshape(-1).astype(np.float64)
+
+    def binaries(self, p: SlabParams):
+        """``(binary, core)``: rod material at the global threshold, and above the core level."""
+        if self._binary is None:
+            raw = self.raw
+            if p.check_finite and not self._checked and raw.dtype.kind == "f" and not np.isfinite(raw).all():
+                raise InputError(f"volume: contains NaN or infinite values (slices {self.e0}..{self.e1})")
+            self._checked = True
+            work = self.work(p)
+            if p.method != "hysteresis":
+                binary = np.asarray(work > p.threshold)
+            else:
+                from skimage.filters import apply_hysteresis_threshold
+
+                q = 0.25 * p.contrast
+                binary = apply_hysteresis_threshold(np.asarray(work), p.threshold - q, p.threshold + q)
+            if p.mask.kind is not None:
+                self._mask = p.mask[self.e0:self.e1]
+                binary &= self._mask
+            self._binary = binary
+            self._core = np.asarray(work > p.core_threshold) & binary
+            self._work = None
+        return self._binary, self._core
+
+    def distance(self, p: SlabParams):
+        """Distance map (mm) of the core binary (of the binary where no voxel reaches the core level)."""
+        if self._dist is None:
+            binary, core = self.binaries(p)
+            bar = self._bar("distance")
+            # slab by slab only when the bar is drawn
+            self._dist = distance_map(binary if p.core_is_binary else core, p.spacing,
+                                      progress=bar if bar is not None and bar.enabled else None)
+            if bar is not None:
+                bar.close()
+            self._core = None
+        return self._dist
+
+    def cores(self, p: SlabParams, *, use: str = "copy"):
+        """``(markers, n)``: the rod cores at the radius ``p.radius``.
+
+        `use` ``'read'``: the kept cores themselves, not to be changed;
+        ``'copy'``: a copy to change (the cores are kept for a later pass);
+        ``'take'``: the cores themselves to change, forgotten here.
+        """
+        if self._cores is None or self._cores[0] != p.radius:
+            markers, n = core_markers(self.distance(p), p.radius)
+            self._cores = (p.radius, markers, n)
+        _, markers, n = self._cores
+        if use == "take":
+            self._cores = None
+        return (markers.copy() if use == "copy" else markers), n
+
+    def grey(self, p: SlabParams):
+        """The repair's grey-value crops of this slab."""
+        self.binaries(p)
+        return grey_crops(self.raw, p.air, self._mask)
+
+    def own(self, center_z, dz):
+        """Rows (labels ``1..n`` less one) this slab owns, from their centroids' z (slab coordinates)."""
+        if self.whole:
+            return np.ones(center_z.shape, dtype=bool)
+        return owned(center_z, self.e0, self.c0, self.c1, dz)
+
+    def release(self):
+        """Forget every image (the slab's memory goes back)."""
+        self._work = self._binary = self._core = self._dist = self._mask = self._cores = None
+
+    # ---------------------------------------------------------------- passes
+
+    def run(self, p: SlabParams, what: tuple) -> dict:
+        """The results of the passes named in `what` (owned parts only, small)."""
+        out = {}
+        if "sample" in what:
+            out["sample"] = self.sample(p)
+        if "stats" in what:
+            binary, core = self.binaries(p)
+            cs = slice(self.c0 - self.e0, self.c1 - self.e0)
+            out["n_binary"] = int(np.count_nonzero(binary[cs]))
+            out["n_core"] = int(np.count_nonzero(core[cs]))
+            out["projection"] = binary[cs].any(axis=0)
+        if "radius" in what:
+            from .markers import estimate_radius
+
+            out["radius"] = estimate_radius(self.distance(p))
+        for key in ("cores", "pieces"):
+            if key in what:
+                out[f"{key[:-1]}_sums"] = self._core_sums(p, pieces=key == "pieces")
+        if "rods" in what:
+            out.update(self.rods(p))
+        return out
+
+    def _core_sums(self, p: SlabParams, *, pieces: bool):
+        """Moment sums of the owned rod cores, or (`pieces`) of the cores split on the radius alone."""
+        vs = p.spacing
+        markers, n = self.cores(p, use="copy" if pieces else "read")
+        if pieces:
+            rough = RodModel(radius=p.radius, length=p.length, voxel=max(vs), length_known=False)
+            bar = self._bar("markers")
+            markers, n, _ = repair_markers(markers, n, self.distance(p), rough, spacing=vs, grey=self.grey(p),
+                                           progress=bar)
+            if bar is not None:
+                bar.close()
+        sums = label_sums(markers, n, spacing=vs)
+        return sums[self.own(moments_from_sums(sums).centroid[:, 0], vs[0])]
+
+    def rods(self, p: SlabParams) -> dict:
+        """Repair, flood and geometry; the owned rods as rows of :class:`RodGeometry`."""
+        vs, clock = p.spacing, self.clock
+        model = RodModel(radius=p.radius, length=p.length, voxel=max(vs))
+        markers, n_cores = self.cores(p, use="copy" if p.keep_cores else "take")
+        binary, _ = self.binaries(p)
+        dist, grey = self.distance(p), self.grey(p)
+        if clock is not None:
+            clock.begin("repair")
+        bar = self._bar("repair")
+        markers, n, rrep = repair_markers(markers, n_cores, dist, model, spacing=vs, grey=grey, progress=bar)
+        if clock is not None:
+            bar.close()
+            clock.lap("repair", f"{rrep.debris} debris, {rrep.split} split into {rrep.pieces}, "
+                      f"{rrep.merged} merged -> {n} markers")
+            clock.begin("flood")
+        seed_sums = label_sums(markers, n, spacing=vs)
+        bar = self._bar("flood")
+        labels = flood(markers, binary, dist, out=markers, progress=bar)  # the markers are not needed after
+        del markers
+        if clock is not None:
+            bar.close()
+            clock.lap("flood")
+            clock.begin("geometry")
+        geo, labels, n, n_split, absorbed = self._geometry(labels, n, seed_sums, dist, grey, model, p)
+        if clock is not None:
+            clock.lap("geometry", f"{absorbed} fragments absorbed" if absorbed else "")
+        return self._owned_rows(labels, geo, n, p, rrep.as_dict(), n_split, absorbed)
+
+    def _geometry(self, labels, n, seed_sums, dist, grey, model, p: SlabParams):
+        """Geometry from the flooded labels; labels holding several rods split, fragments absorbed."""
+        vs = p.spacing
+        bar = self._bar("geometry", 3)  # geometry, fragments, geometry of the merged rods
+        geo = rod_geometry(labels, n, spacing=vs, radius_hint=p.a_full, shape=p.shape,
+                           init=moments_from_sums(seed_sums))
+        again, n_again, n_split = split_overfull(labels, geo, dist, model, spacing=vs, grey=grey)
+        if again is not None:
+            # labels holding several rods: their cores split, everything flooded again
+            seed_sums = label_sums(again, n_again, spacing=vs)
+            labels, n = flood(again, self._binary, dist, out=again), n_again
+            del again
+            geo = rod_geometry(labels, n, spacing=vs, radius_hint=p.a_full, shape=p.shape,
+                               init=moments_from_sums(seed_sums))
+        if bar is not None:
+            bar.update()
+        labels, n_merged, absorbed, mapping = absorb_fragments(labels, geo, model, spacing=vs)
+        if bar is not None:
+            bar.update()
+        if absorbed:
+            # moment sums are additive: the merged rods' markers are the sums of theirs
+            merged = np.zeros((n_merged, seed_sums.shape[1]))
+            np.add.at(merged, mapping[1:] - 1, seed_sums)
+            n = n_merged
+            geo = rod_geometry(labels, n, spacing=vs, radius_hint=p.a_full, shape=p.shape,
+                               init=moments_from_sums(merged))
+        if bar is not None:
+            bar.update()
+            bar.close()
+        return geo, labels, n, n_split, absorbed
+
+    def _owned_rows(self, labels, geo, n, p: SlabParams, repair, n_split, absorbed) -> dict:
+        """The owned rods (volume coordinates), their staged labels, and the slab's counts."""
+        vs = p.spacing
+        ids = np.flatnonzero(self.own(geo.center[:, 0], vs[0]))
+        # Faces: the slab's y and x faces are the volume's; its z faces only at the ends.
+        real = [labels[:, 0], labels[:, -1], labels[:, :, 0], labels[:, :, -1]]
+        inner = []
+        (real if self.e0 == 0 else inner).append(labels[0])
+        (real if self.e1 == p.nz else inner).append(labels[-1])
+        edge, cut = np.zeros(n + 1, bool), np.zeros(n + 1, bool)
+        for f in real:
+            edge[np.unique(f)] = True
+        for f in inner:
+            cut[np.unique(f)] = True
+        if ids.size >= 2**RANK_BITS and not self.whole:
+            raise InputError(f"chunk_size: slab {self.index} holds {ids.size} rods; use a smaller chunk size")
+        center = geo.center[ids].copy()
+        center[:, 0] += self.e0 * vs[0]
+        rows = {"center": center, "axis": geo.axis[ids], "length": geo.length[ids], "diameter": geo.diameter[ids],
+                "n_voxels": geo.n_voxels[ids], "fill": geo.fill[ids], "residual": geo.residual[ids],
+                "edge": edge[1:][ids]}
+        out = {"rows": rows, "cut": int(cut[1:][ids].sum()), "repair": repair, "labels_split": n_split,
+               "absorbed": absorbed}
+        if self.whole and self.clock is not None:
+            out["labels"] = labels   # one slab in this process: the labels are the volume's
+        elif p.labels_path is not None:
+            self._stage_labels(labels, ids, n, p)
+        return out
+
+    def _stage_labels(self, labels, ids, n, p: SlabParams):
+        """Write the owned labels as ``(slab, rank)`` into the staged label volume."""
+        lut = np.zeros(n + 1, dtype=np.int32)
+        lut[ids + 1] = (self.index << RANK_BITS) + np.arange(1, ids.size + 1, dtype=np.int32)
+        staged = relabel(labels, lut)
+        ny, nx = labels.shape[1:]
+        m = np.memmap(p.labels_path, dtype=np.int32, mode="r+", shape=labels.shape,
+                      offset=p.labels_offset + self.e0 * ny * nx * 4)
+        sel = staged > 0
+        m[sel] = staged[sel]
+        m.flush()
+        del m
+
+
+def slab_task(source, c0, c1, e0, p: SlabParams, what: tuple, index: int = 0) -> dict:
+    """Run the passes `what` on a slab read from `source` (a :class:`.source.MemmapSlab` or an array)."""
+    raw = source.read() if isinstance(source, MemmapSlab) else np.asarray(source)
+    return Slab(raw, c0, c1, e0, p.nz, index=index).run(p, what)
+
+
+def concat_rows(parts) -> RodGeometry:
+    """The rows of every slab as one :class:`RodGeometry` (slab order)."""
+    keys = ("center", "axis", "length", "diameter", "n_voxels", "fill", "residual", "edge")
+    return RodGeometry(**{k: np.concatenate([q[k] for q in parts]) if parts else np.zeros((0, 3) if k in
+                          ("center", "axis") else 0) for k in keys})

@@ -1,0 +1,178 @@
+"""Global measurements of a scan, made once before the slabs: container, thresholds, rod size.
+
+The noise, the container and the binarisation thresholds come from the
+whole stack (read slice by slice, or through a regular subsample); the rod
+radius from the exact distance map of a central box; the rod length from the
+rod cores of every slab. Every slab then works with the same numbers, so a
+run over many slabs decides as a run over one.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..errors import InputError
+from .binarise import (CORE_GREY, BinariseReport, denoise_decision, measure_noise, midpoint_threshold,
+                       otsu_threshold, sample_voxels, smooth, threshold_from_sample)
+from .container import find_container
+from .distance import distance_map
+from .markers import CORE_LEVEL, core_markers, estimate_length, estimate_radius
+from .geometry import label_sums
+from .options import Hints, check_hints
+from .repair import RodModel, shape_stats
+from .slabs import ContainerMask, SlabParams
+
+__all__ = ["RADIUS_CROP", "PROBE", "JOINED_SHARE", "LENGTH_RECHECK", "THRESHOLD_METHODS", "measure_container",
+           "global_thresholds", "probe_radius", "first_length", "default_overlap", "length_from_cores",
+           "projected_radius"]
+
+#: Side (voxels) of the central crop the rod radius is measured on.
+RADIUS_CROP = 160
+#: Side (voxels) of the central probe the first rod-length guess (for the halo) comes from.
+PROBE = 192
+#: Share of the core volume in joined cores above which the length comes from split cores.
+JOINED_SHARE = 0.05
+#: Relative difference of the rods' median length from the length used that makes the repair run again.
+LENGTH_RECHECK = 0.03
+#: Binarisation methods (see :func:`.binarise.binarise`).
+THRESHOLD_METHODS = ("midpoint", "otsu", "hysteresis")
+
+
+def default_overlap(length, diameter, voxel_z) -> int:
+    """Halo (slices) above and below each slab core: one rod length plus a diameter plus 4 voxels."""
+    return int(math.ceil((length + diameter) / voxel_z)) + 4
+
+
+def measure_container(src, vs, hints: Hints, where: str):
+    """``(container, mask, height)``: the container from the whole stack, its interior, the height above the floor.
+
+    The wall's surface is where the grey value is half way from air to
+    material. The mask is None when neither wall nor floor is seen and no
+    radius is given; above the floor only when the radius is not known yet.
+    """
+    noise0 = measure_noise(src, where=where)
+    thr0 = midpoint_threshold(sample_voxels(src), noise0.threshold, noise0.sigma)
+    cont = find_container(src, vs, thr0, radius=hints.container_radius, center=hints.center_yx)
+    known_radius = math.isfinite(cont.radius)
+    kind = None
+    if cont.wall_found or cont.floor_found or hints.container_radius is not None:
+        kind = "full" if known_radius else "floor"
+    mask = ContainerMask(kind, tuple(src.shape), vs, cont.floor, tuple(cont.center), cont.radius)
+    height = src.shape[0] * vs[0] - cont.floor
+    if hints.top_cut is not None and hints.top_cut > height:
+        raise InputError(f"top_cut: {hints.top_cut:g} mm is above the top of the volume ({height:g} mm above the floor)")
+    if known_radius:
+        check_hints(hints, cont.radius, height)
+    return cont, mask, height
+
+
+def global_thresholds(src, mask: ContainerMask, method, denoise, where, run_sample) -> BinariseReport:
+    """The thresholds of :func:`.binarise.binarise` for the whole volume.
+
+    With denoising, the subsample of the smoothed volume comes from
+    ``run_sample(sigma)`` (slab by slab).
+    """
+    if method not in THRESHOLD_METHODS:
+        raise InputError(f"threshold: {method!r} is not 'midpoint', 'otsu' or 'hysteresis'")
+    m = None if mask.kind is None else mask
+    noise = measure_noise(src, m, where=where)
+    sigma, decision = denoise_decision(noise, denoise, CORE_GREY)
+    if sigma > 0:
+        values = run_sample(sigma)
+        thr = otsu_threshold(values)
+    else:
+        values = sample_voxels(src, m)
+        thr = noise.threshold
+    thr, peaks = threshold_from_sample(values, thr, noise, sigma, method)
+    rep = BinariseReport(threshold=thr, method=method, noise_sigma=noise.sigma, contrast=noise.contrast,
+                         cnr=noise.cnr, denoise_sigma=sigma, decision=decision,
+                         peaks=(float(peaks[0]), float(peaks[1])))
+    rep.core_threshold = float(peaks[0] + CORE_GREY * (peaks[1] - peaks[0]))
+    return rep
+
+
+def _probe(src, p: SlabParams, side, halo):
+    """Distance map of a central box (``side`` a side, plus ``halo``) and its inner slices."""
+    box, inner = [], []
+    for n in src.shape:
+        s0 = max(0, (n - side) // 2)
+        s1 = s0 + min(n, side)
+        b0, b1 = max(s0 - halo, 0), min(s1 + halo, n)
+        box.append(slice(b0, b1))
+        inner.append(slice(s0 - b0, s1 - b0))
+    raw = src[tuple(box)]
+    work = smooth(raw, p.sigma) if p.sigma > 0 else raw
+    binary = work > p.threshold
+    if p.mask.kind is not None:
+        binary &= p.mask[tuple(box)]
+    core = (work > p.core_threshold) & binary
+    if not core.any():
+        core = binary
+    return distance_map(core, p.spacing), tuple(inner), tuple(box)
+
+
+def probe_radius(src, p: SlabParams) -> float:
+    """Core ridge radius (mm) from the exact distance map of the central :data:`RADIUS_CROP` box.
+
+    The box's halo doubles until the deepest distance inside is less than half
+    of it, so that the box's faces do not change the distances inside.
+    """
+    halo = 16
+    while True:
+        dist, inner, _ = _probe(src, p, RADIUS_CROP, halo)
+        if float(dist[inner].max(initial=0.0)) < 0.5 * halo * min(p.spacing) or halo >= max(src.shape):
+            break
+        halo *= 2
+    return estimate_radius(dist[inner], crop=RADIUS_CROP)
+
+
+def first_length(src, p: SlabParams, a, vs):
+    """A first rod length (mm) for the halo: cores of a central probe not cut by its faces."""
+    dist, _, box = _probe(src, p, PROBE, 0)
+    markers, n = core_markers(dist, a)
+    del dist
+    if n == 0:
+        raise InputError("volume: no rod cores found to estimate the rod length from")
+    cut = np.zeros(n + 1, bool)
+    for axis, sl in enumerate(box):
+        for end, at_volume_face in ((0, sl.start == 0), (-1, sl.stop == src.shape[axis])):
+            if not at_volume_face:
+                cut[np.unique(np.take(markers, end, axis=axis))] = True
+    sums = label_sums(markers, n, spacing=vs)
+    _, clen, cwid, _ = shape_stats(sums)
+    whole = ~cut[1:]
+    if not whole.any():
+        # every core crosses the probe: rods are longer than it
+        return float(PROBE * max(vs))
+    return estimate_length(clen[whole], cwid[whole], a, CORE_LEVEL, voxel=0.5 * max(vs))
+
+
+def length_from_cores(sums, a, vmax):
+    """``(L, joined)``: the rod length (mm) from the cores' moment sums, and whether joined cores matter.
+
+    `joined` is True when more than :data:`JOINED_SHARE` of the core volume
+    lies in cores wider than one rod's (a few big ones matter, crumbs do not):
+    the length should then come from the cores split on the radius alone.
+    """
+    _, clen, cwid, _ = shape_stats(sums)
+    L = estimate_length(clen, cwid, a, CORE_LEVEL, voxel=0.5 * vmax)
+    if not len(sums):
+        return L, False
+    rough = RodModel(radius=a, length=L, voxel=vmax, length_known=False)
+    share = float(sums[cwid > rough.max_width(CORE_LEVEL), 0].sum() / max(sums[:, 0].sum(), 1.0))
+    return L, share > JOINED_SHARE
+
+
+def length_from_pieces(sums, a, vmax):
+    """The rod length (mm) from the pieces of split cores: their 85th percentile (whole rods)."""
+    _, plen, pwid, _ = shape_stats(sums)
+    return estimate_length(plen, pwid, a, CORE_LEVEL, voxel=0.5 * vmax, quantile=85.0)
+
+
+def projected_radius(projection, cont, vs, extent_yx):
+    """Container radius (mm) from the extent of the rod material seen from above (no wall seen)."""
+    jj, ii = np.nonzero(projection)
+    r = np.hypot((jj + 0.5) * vs[1] - cont.center[0], (ii + 0.5) * vs[2] - cont.center[1])
+    return float(r.max() + 0.5 * max(vs[1], vs[2])) if r.size else 0.5 * min(extent_yx)

@@ -1,0 +1,65 @@
+"""Rod geometry of the slabs -> the rod table, its quality flags and its summary."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..rodtable import RodTable, canonical_axes
+
+__all__ = ["QUALITY_FLAGS", "to_table", "summarise"]
+
+#: Bits of the per-rod ``quality`` column (0 = a whole rod fitting the model).
+QUALITY_FLAGS = {"edge": 1, "short": 2, "long": 4, "diameter": 8, "fill": 16}
+
+
+def to_table(geo, cont, vs, shape, height, report) -> RodTable:
+    """Rod geometry (image order, volume corner) -> rod table (container frame, x y z).
+
+    Rows without a finite, positive length and diameter (and, for
+    spherocylinders, shorter than their diameter) are dropped and counted in
+    ``report['dropped_degenerate']``; ``report['quality_counts']`` counts the flags.
+    """
+    ok = np.isfinite(geo.length) & np.isfinite(geo.diameter) & (geo.n_voxels > 0)
+    ok &= np.isfinite(geo.center).all(axis=1) & (geo.length > 0) & (geo.diameter > 0)
+    if shape == "spherocylinder":
+        ok &= geo.length >= geo.diameter
+    idx = np.flatnonzero(ok)
+    c = geo.center[idx]
+    centers = np.column_stack([c[:, 2] - cont.center[1], c[:, 1] - cont.center[0], c[:, 0] - cont.floor])
+    ax = geo.axis[idx][:, ::-1]
+    L, D = geo.length[idx], geo.diameter[idx]
+    # Quality flags against the median rod of the scan.
+    Lm = float(np.median(L)) if idx.size else 0.0
+    Dm = float(np.median(D)) if idx.size else 0.0
+    q = np.zeros(idx.size, dtype=np.int64)
+    q |= np.where(geo.edge[idx], QUALITY_FLAGS["edge"], 0)
+    q |= np.where(L < 0.8 * Lm, QUALITY_FLAGS["short"], 0)
+    q |= np.where(L > 1.2 * Lm, QUALITY_FLAGS["long"], 0)
+    q |= np.where(np.abs(D - Dm) > 0.15 * Dm, QUALITY_FLAGS["diameter"], 0)
+    q |= np.where(np.abs(geo.fill[idx] - 1.0) > 0.25, QUALITY_FLAGS["fill"], 0)
+    report["dropped_degenerate"] = int((~ok).sum())
+    report["quality_counts"] = {k: int(((q & v) > 0).sum()) for k, v in QUALITY_FLAGS.items()}
+    return RodTable(
+        centers=centers, axes=ax, lengths=L, diameters=D, shape=shape,
+        container_radius=cont.radius, container_height=height, source="scan",
+        columns={"label": (idx + 1).astype(np.int64), "n_voxels": geo.n_voxels[idx].astype(np.int64),
+                 "volume_ratio": geo.fill[idx], "fit_residual": geo.residual[idx],
+                 "edge": geo.edge[idx].astype(np.int64), "quality": q},
+    )
+
+
+def summarise(table: RodTable, report: dict) -> None:
+    """Median rod size and the dominant orientation into `report`.
+
+    The dominant axis is the principal axis of the length-weighted order
+    tensor; ``S_vertical`` is the mean of ``P2(uz)``.
+    """
+    if not table.n:
+        return
+    report["rod_length_found"] = float(np.median(table.lengths))
+    report["rod_diameter_found"] = float(np.median(table.diameters))
+    q = np.einsum("n,ni,nj->ij", table.lengths, table.axes, table.axes) / table.lengths.sum()
+    w, v = np.linalg.eigh(q)
+    report["dominant_axis"] = [float(c) for c in canonical_axes(v[:, -1])[0]]
+    report["dominant_order"] = float(1.5 * w[-1] - 0.5)
+    report["S_vertical"] = float(np.mean(1.5 * table.axes[:, 2] ** 2 - 0.5))
