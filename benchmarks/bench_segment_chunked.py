@@ -46,12 +46,14 @@ import json, resource, sys, time, tracemalloc
 sys.path[:0] = [{root!r}]
 from xraypack.volume import read_volume
 from xraypack.segment import segment_volume
-from xraypack.segment.chunked import segment_volume_chunked
+from xraypack.segment.survey import default_overlap
 vol = read_volume({path!r})
 tracemalloc.start()
 t0 = time.perf_counter()
 if {chunked!r}:
-    res = segment_volume_chunked(vol, rod_length=4.0, rod_diameter=1.0)
+    # slab cores of four halos (a halo: one rod length plus a diameter plus 4 voxels)
+    res = segment_volume(vol, rod_length=4.0, rod_diameter=1.0,
+                         chunk_size=4 * default_overlap(4.0, 1.0, vol.voxel_size[0]))
 else:
     res = segment_volume(vol, rod_length=4.0, rod_diameter=1.0)
 dt = time.perf_counter() - t0
