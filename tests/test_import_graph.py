@@ -6,7 +6,6 @@ from xraypack only the rod table and its error type.
 """
 
 import ast
-from pathlib import Path
 
 import pytest
 

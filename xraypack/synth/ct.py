@@ -33,6 +33,7 @@ not depend on the slab size.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from scipy import ndimage
@@ -164,20 +165,59 @@ def render_ct(table: RodTable, *, voxel_size, shape=None, origin=None, margin=No
         No rods, rods outside the volume or the container, a bad voxel size,
         a negative or non-finite option, an unknown dtype or noise model.
     """
+    levels = _check_levels(dtype=dtype, noise_model=noise_model, wall=wall, floor=floor, blur=blur, rings=rings,
+                           cupping=cupping, drift=drift, rod_level=rod_level, air=air, wall_level=wall_level,
+                           cnr=cnr, noise=noise, full_scale=full_scale)
+    wall, floor = levels.wall, levels.floor
+    entropy = _seed_entropy(seed)
+
+    check_rods(table)
+    table = table_in_mm(table)
+    if table.is_periodic and (wall > 0 or floor > 0):
+        raise InputError("wall: a periodic box has no container wall or floor")
+    supersample = check_supersample(supersample, table, voxel_size)
+    grid = resolve_grid(table, voxel_size, shape, origin, margin=margin, wall=wall, floor=floor)
+    check_rods(table, grid)
+    rods = RodArrays.from_table(table)
+    f = _scanner_factors(table, grid, levels, n_rings, entropy, supersample)
+    out = np.empty(grid.shape, dtype=DTYPES[dtype])
+    lab = np.zeros(grid.shape, dtype=label_dtype(table.n)) if labels else None
+    _render_slabs(rods, grid, levels, f, out, lab, supersample)
+    vol = Volume(data=out, voxel_size=grid.voxel_size, path=None, voxel_size_source="option")
+    return (vol, lab) if labels else vol
+
+
+@dataclass(frozen=True)
+class _Levels:
+    """Validated grey levels, artefacts and noise of :func:`render_ct`."""
+
+    dtype: str
+    noise_model: str
+    wall: float
+    floor: float
+    blur: float
+    rings: float
+    cupping: float
+    drift: float
+    rod_level: float
+    air: float
+    wall_level: float
+    sigma: float
+    scale: float
+
+
+def _check_levels(*, dtype, noise_model, wall, floor, blur, rings, cupping, drift, rod_level, air, wall_level,
+                  cnr, noise, full_scale) -> _Levels:
+    """The options of :func:`render_ct` checked; InputError naming the bad one."""
     if dtype not in DTYPES:
         raise InputError(f"dtype: {dtype!r} is not one of {', '.join(DTYPES)}")
     if noise_model not in ("gaussian", "poisson"):
         raise InputError(f"noise_model: {noise_model!r} is not 'gaussian' or 'poisson'")
     wall = _nonneg("wall", wall)
     floor = wall if floor is None else _nonneg("floor", floor)
-    blur = _nonneg("blur", blur)
-    rings = _nonneg("rings", rings)
-    cupping = _nonneg("cupping", cupping)
-    drift = _finite("drift", drift)
     rod_level = _finite("rod_level", rod_level)
     air = _finite("air", air)
     wall_level = rod_level if wall_level is None else _finite("wall_level", wall_level)
-    n_rings = int(n_rings)
     if cnr is not None:
         cnr = _nonneg("cnr", cnr)
         if cnr == 0 or rod_level == air:
@@ -190,43 +230,82 @@ def render_ct(table: RodTable, *, voxel_size, shape=None, origin=None, margin=No
     scale = FULL_SCALE[dtype] if full_scale is None else _nonneg("full_scale", full_scale)
     if scale == 0:
         raise InputError("full_scale: must be positive")
-    entropy = _seed_entropy(seed)
+    return _Levels(dtype=dtype, noise_model=noise_model, wall=wall, floor=floor, blur=_nonneg("blur", blur),
+                   rings=_nonneg("rings", rings), cupping=_nonneg("cupping", cupping),
+                   drift=_finite("drift", drift), rod_level=rod_level, air=air, wall_level=wall_level,
+                   sigma=sigma, scale=scale)
 
-    check_rods(table)
-    table = table_in_mm(table)
-    if table.is_periodic and (wall > 0 or floor > 0):
-        raise InputError("wall: a periodic box has no container wall or floor")
-    supersample = check_supersample(supersample, table, voxel_size)
-    grid = resolve_grid(table, voxel_size, shape, origin, margin=margin, wall=wall, floor=floor)
-    check_rods(table, grid)
-    rods = RodArrays.from_table(table)
+
+def _scanner_factors(table, grid, lv: _Levels, n_rings, entropy, supersample) -> dict:
+    """Per-plane and per-pixel factors (small arrays): wall and floor, cupping, rings, drift, blur."""
     nz, ny, nx = grid.shape
     dz, dy, dx = grid.voxel_size
-
-    # per-plane and per-pixel factors (small arrays)
     y = grid.centres(1)[:, None]
     x = grid.centres(2)[None, :]
-    r_out = table.container_radius + wall
-    if wall > 0 or floor > 0:
+    r_out = table.container_radius + lv.wall
+    f = {"has_wall": lv.wall > 0 or lv.floor > 0}
+    if f["has_wall"]:
         disk_out = _kernels.disk_image(ny, nx, grid.origin[1], grid.origin[2], dy, dx, r_out, supersample)
         disk_in = _kernels.disk_image(ny, nx, grid.origin[1], grid.origin[2], dy, dx,
                                       table.container_radius, supersample)
         z_top = grid.origin[0] + nz * dz
-        wall_z = (_plane_overlap(grid, 0.0, z_top) if wall > 0 else np.zeros(nz)).astype(np.float32)
-        floor_z = (_plane_overlap(grid, -floor, 0.0) if floor > 0 else np.zeros(nz)).astype(np.float32)
-        annulus = (disk_out - disk_in).astype(np.float32)
-        disk_out = disk_out.astype(np.float32)
-    cup = (1.0 + cupping * (np.hypot(x, y) / r_out) ** 2).astype(np.float32) if cupping > 0 else None
-    ring_img = _ring_image(grid, n_rings, rings, r_out, entropy).astype(np.float32) if rings > 0 else None
+        f["wall_z"] = (_plane_overlap(grid, 0.0, z_top) if lv.wall > 0 else np.zeros(nz)).astype(np.float32)
+        f["floor_z"] = (_plane_overlap(grid, -lv.floor, 0.0) if lv.floor > 0 else np.zeros(nz)).astype(np.float32)
+        f["annulus"] = (disk_out - disk_in).astype(np.float32)
+        f["disk_out"] = disk_out.astype(np.float32)
+    f["cup"] = (1.0 + lv.cupping * (np.hypot(x, y) / r_out) ** 2).astype(np.float32) if lv.cupping > 0 else None
+    f["ring"] = (_ring_image(grid, int(n_rings), lv.rings, r_out, entropy).astype(np.float32)
+                 if lv.rings > 0 else None)
     zc = grid.centres(0)
-    drift_z = 1.0 + drift * ((zc - grid.origin[0]) / (nz * dz) - 0.5)
-    sig_vox = [blur * min(grid.voxel_size) / d for d in grid.voxel_size]
-    halo = int(TRUNCATE * sig_vox[0] + 0.5) if blur > 0 else 0
+    f["drift_z"] = 1.0 + lv.drift * ((zc - grid.origin[0]) / (nz * dz) - 0.5)
+    f["sig_vox"] = [lv.blur * min(grid.voxel_size) / d for d in grid.voxel_size]
+    f["halo"] = int(TRUNCATE * f["sig_vox"][0] + 0.5) if lv.blur > 0 else 0
+    f["entropy"] = entropy
+    return f
 
-    out = np.empty(grid.shape, dtype=DTYPES[dtype])
-    lab = np.zeros(grid.shape, dtype=label_dtype(table.n)) if labels else None
+
+def _material_to_grey(plane, kk, lv: _Levels, f):
+    """A plane of rod fractions -> grey values before the PSF (wall, floor, cupping), in place."""
+    if f["has_wall"]:
+        f_wall = f["wall_z"][kk] * f["annulus"] + f["floor_z"][kk] * f["disk_out"]
+        # where a rod pokes into the wall there is still only one material
+        np.minimum(f_wall, 1.0 - plane, out=f_wall)
+        np.maximum(f_wall, 0.0, out=f_wall)
+    plane *= lv.rod_level - lv.air
+    if f["has_wall"]:
+        f_wall *= lv.wall_level - lv.air
+        plane += f_wall
+    if f["cup"] is not None:
+        plane *= f["cup"]
+    plane += lv.air
+
+
+def _detector(plane, kk, lv: _Levels, f, info):
+    """A blurred plane -> detector values (rings, drift, noise, scale, rounding), in place."""
+    if f["ring"] is not None:
+        plane += f["ring"]
+    plane *= np.float32(f["drift_z"][kk])
+    sigma = lv.sigma
+    if sigma > 0:
+        rng = np.random.default_rng([f["entropy"], 0, kk])
+        if lv.noise_model == "gaussian":
+            plane += rng.standard_normal(plane.shape, dtype=np.float32) * np.float32(sigma)
+        else:
+            counts_per_grey = lv.rod_level / sigma**2
+            plane[...] = rng.poisson(np.maximum(plane, 0.0) * counts_per_grey) / counts_per_grey
+    if lv.scale != 1.0:
+        plane *= np.float32(lv.scale)
+    if info is not None:
+        np.rint(plane, out=plane)
+        np.clip(plane, info.min, info.max, out=plane)
+
+
+def _render_slabs(rods, grid, lv: _Levels, f, out, lab, supersample):
+    """Render `out` (and the labels `lab`) in z-slabs, each blurred with a halo of the PSF."""
+    nz, ny, nx = grid.shape
+    halo = f["halo"]
     info = np.iinfo(out.dtype) if out.dtype.kind == "u" else None
-    has_wall = wall > 0 or floor > 0
+    labels = lab is not None
     slab = min(SLAB, max(8, nz // 4))
     # Rolling buffer of pre-blur grey planes [b0, b1): each plane is rendered once,
     # also when it serves as the halo of two slabs.
@@ -250,40 +329,12 @@ def render_ct(table: RodTable, *, voxel_size, shape=None, origin=None, margin=No
         render_slab(rods, grid, r0, e1, part, labels=None if lab_buf is None else lab_buf[r0 - b0:],
                     supersample=supersample)
         for kk in range(r0, e1):
-            plane = buf[kk - b0]
-            if has_wall:
-                f_wall = wall_z[kk] * annulus + floor_z[kk] * disk_out
-                # where a rod pokes into the wall there is still only one material
-                np.minimum(f_wall, 1.0 - plane, out=f_wall)
-                np.maximum(f_wall, 0.0, out=f_wall)
-            plane *= rod_level - air
-            if has_wall:
-                f_wall *= wall_level - air
-                plane += f_wall
-            if cup is not None:
-                plane *= cup
-            plane += air
+            _material_to_grey(buf[kk - b0], kk, lv, f)
         if labels:
             lab[k0:k1] = lab_buf[k0 - b0:k1 - b0]
-        g = ndimage.gaussian_filter(buf, sig_vox, mode="reflect", truncate=TRUNCATE) if blur > 0 else buf
+        g = ndimage.gaussian_filter(buf, f["sig_vox"], mode="reflect", truncate=TRUNCATE) if lv.blur > 0 else buf
         for kk in range(k0, k1):
             plane = g[kk - b0].copy() if g is buf else g[kk - b0]
-            if ring_img is not None:
-                plane += ring_img
-            plane *= np.float32(drift_z[kk])
-            if sigma > 0:
-                rng = np.random.default_rng([entropy, 0, kk])
-                if noise_model == "gaussian":
-                    plane += rng.standard_normal(plane.shape, dtype=np.float32) * np.float32(sigma)
-                else:
-                    counts_per_grey = rod_level / sigma**2
-                    plane[...] = rng.poisson(np.maximum(plane, 0.0) * counts_per_grey) / counts_per_grey
-            if scale != 1.0:
-                plane *= np.float32(scale)
-            if info is not None:
-                np.rint(plane, out=plane)
-                np.clip(plane, info.min, info.max, out=plane)
+            _detector(plane, kk, lv, f, info)
             out[kk] = plane
         del g
-    vol = Volume(data=out, voxel_size=grid.voxel_size, path=None, voxel_size_source="option")
-    return (vol, lab) if labels else vol
