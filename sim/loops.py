@@ -312,13 +312,43 @@ def fire_loop(x, u, h, sigma, length, sphere, rot, walls, R, H, periodic, lo, ex
 
 
 # ---------------------------------------------------------------- CG
+# Line search constants: sufficient decrease, curvature (weak Wolfe) and the
+# evaluations allowed per line search (as :func:`sim.minimise._line_search`).
+_C1 = 1e-4
+_C2 = 0.1
+_MAX_EVAL = 40
+
+
 @njit(cache=True)
-def _probe(a, x0, u0, px, pq, h, sigma, sphere, rot, walls, R, H, periodic, lo, ext, skin_fraction,
-           pi, pj, shift, npairs, ref_x, ref_u, ref_h, ref_sigma, xt, ut, gx, gq, contacts):
+def _probe(a, x0, u0, px, pq, geo, nl, ref_x, ref_u, xt, ut, gx, gq, contacts):
     """E and dE/da at ``x0 + a px`` (axes retracted along `pq`), into (`xt`, `ut`, `gx`, `gq`).
 
-    As :meth:`sim.minimise._Line.at`; returns ``(e, d, list..., rebuilt)``.
+    As :meth:`sim.minimise._Line.at`.
+
+    Parameters
+    ----------
+    a : float
+        Step along the direction.
+    x0, u0 : (N, 3) ndarray
+        Start of the line.
+    px, pq : (N, 3) ndarray
+        Direction of the centres and of the tips.
+    geo : tuple
+        ``(h, sigma, sphere, rot, walls, R, H, periodic, lo, ext, skin_fraction)``.
+    nl : tuple
+        Neighbour list ``(pi, pj, shift, npairs, ref_h, ref_sigma)`` built at
+        (`ref_x`, `ref_u`); checked and rebuilt as in :func:`_evaluate`.
+    xt, ut, gx, gq, contacts : ndarray
+        Outputs: the probed state, its gradients and contact counts.
+
+    Returns
+    -------
+    tuple
+        ``(e, d, nl, rebuilt)``: energy, derivative along the line, the
+        (possibly rebuilt) list and 1 if it was rebuilt, else 0.
     """
+    h, sigma, sphere, rot, walls, R, H, periodic, lo, ext, skin_fraction = geo
+    pi, pj, shift, npairs, ref_h, ref_sigma = nl
     n = x0.shape[0]
     for i in range(n):
         for c in range(3):
@@ -348,7 +378,7 @@ def _probe(a, x0, u0, px, pq, h, sigma, sphere, rot, walls, R, H, periodic, lo, 
             vz = u0[i, 2] + f * pq[i, 2]
             nrm = math.sqrt(vx * vx + vy * vy + vz * vz)
             dq += (gq[i, 0] * pq[i, 0] + gq[i, 1] * pq[i, 1] + gq[i, 2] * pq[i, 2]) / nrm
-    return e + 0.0, d + dq, pi, pj, shift, npairs, ref_h, ref_sigma, b
+    return e + 0.0, d + dq, (pi, pj, shift, npairs, ref_h, ref_sigma), b
 
 
 @njit(cache=True)
@@ -364,6 +394,270 @@ def _keep_best(e, a, e_max, have_best, best_e, best_a, xt, ut, gxt, gqt, xb, ub,
 
 
 @njit(cache=True)
+def _trial(a, x, u, px, pq, e_max, geo, nl, ref_x, ref_u, work, best):
+    """One probe of the line search (:func:`_probe`), kept in `work` if it is the best so far.
+
+    Parameters
+    ----------
+    a : float
+        Step along the direction.
+    x, u, px, pq : (N, 3) ndarray
+        Start of the line and its direction (as :func:`_probe`).
+    e_max : float
+        Highest energy a kept probe may have.
+    geo, nl, ref_x, ref_u :
+        Scene constants and neighbour list, as :func:`_probe`.
+    work : tuple
+        ``(xt, ut, gxt, gqt, xb, ub, gxb, gqb, contacts)``: the probe and the best probe.
+    best : tuple
+        ``(have_best, best_e, best_a)``.
+
+    Returns
+    -------
+    tuple
+        ``(e, d, nl, rebuilt, best)``.
+    """
+    xt, ut, gxt, gqt, xb, ub, gxb, gqb, contacts = work
+    e, d, nl, b = _probe(a, x, u, px, pq, geo, nl, ref_x, ref_u, xt, ut, gxt, gqt, contacts)
+    have_best, best_e, best_a = best
+    best = _keep_best(e, a, e_max, have_best, best_e, best_a, xt, ut, gxt, gqt, xb, ub, gxb, gqb)
+    return e, d, nl, b, best
+
+
+@njit(cache=True)
+def _zoom(x, u, px, pq, e0, d0, noise, bracket, budget, geo, nl, ref_x, ref_u, work, best):
+    """Narrow a bracket to a step with sufficient decrease and weak Wolfe curvature.
+
+    The zoom of :func:`sim.minimise._line_search`: a safeguarded secant on
+    the derivative, a bisection when the bracket did not halve in two steps
+    (a kink), at most `budget` probes (:func:`_trial`).
+
+    Parameters
+    ----------
+    bracket : tuple
+        ``(lo, e_lo, d_lo, hi, d_hi)``: the end with the lower energy, its
+        energy and derivative, the other end and its derivative.
+
+    Returns
+    -------
+    tuple
+        ``(found, e, a, nl, evaluations, builds, best)``: ``found`` is 1 for
+        a step that satisfies both conditions (energy ``e``, step ``a``),
+        else 0.
+    """
+    z_lo, z_elo, z_dlo, z_hi, z_dhi = bracket
+    evals = 0
+    builds = 0
+    w2 = abs(z_hi - z_lo)
+    w1 = w2
+    for _ in range(budget):
+        width = z_hi - z_lo
+        if abs(width) <= 1e-14 * max(abs(z_lo), abs(z_hi)):
+            break
+        if abs(width) > 0.5 * w2:
+            a = z_lo + 0.5 * width
+        else:
+            if z_dhi != z_dlo:
+                a = z_lo - z_dlo * width / (z_dhi - z_dlo)
+            else:
+                a = z_lo + 0.5 * width
+            lo_a = min(z_lo + 0.1 * width, z_hi - 0.1 * width)
+            hi_a = max(z_lo + 0.1 * width, z_hi - 0.1 * width)
+            a = min(max(a, lo_a), hi_a)
+        et, dt_, nl, b, best = _trial(a, x, u, px, pq, e0 + noise, geo, nl, ref_x, ref_u, work, best)
+        builds += b
+        evals += 1
+        if et > e0 + _C1 * a * d0 + noise or et > z_elo + noise:
+            z_hi, z_dhi = a, dt_
+        else:
+            if dt_ >= _C2 * d0:
+                return 1, et, a, nl, evals, builds, best
+            if dt_ * (z_hi - z_lo) >= 0:
+                z_hi, z_dhi = z_lo, z_dlo
+            z_lo, z_elo, z_dlo = a, et, dt_
+        w2 = w1
+        w1 = abs(z_hi - z_lo)
+    return 0, 0.0, 0.0, nl, evals, builds, best
+
+
+@njit(cache=True)
+def _line_search(x, u, px, pq, e0, d0, a1, a_max, noise, geo, nl, ref_x, ref_u, work):
+    """Weak Wolfe line search along (`px`, `pq`) from (`x`, `u`); :func:`sim.minimise._line_search`.
+
+    Steps grow from `a1` (extrapolating the derivative, 2x to 100x, up to
+    `a_max`) until one satisfies both conditions or a minimum is bracketed,
+    which :func:`_zoom` narrows; energies are compared up to `noise`.
+
+    Returns
+    -------
+    tuple
+        ``(found, e, a, nl, evaluations, builds)``. ``found`` is 0 (no lower
+        energy), 1 (the last probe, in ``work[:4]``) or 2 (the lowest probe,
+        in ``work[4:8]``); ``e`` and ``a`` are its energy and step.
+    """
+    best = (False, 0.0, 0.0)
+    evals = 0
+    builds = 0
+    a_lo, e_lo, d_lo = 0.0, e0, d0
+    a = min(a1, a_max)
+    zoom = False
+    bracket = (0.0, 0.0, 0.0, 0.0, 0.0)
+    budget = 0
+    for i in range(_MAX_EVAL):
+        et, dt_, nl, b, best = _trial(a, x, u, px, pq, e0 + noise, geo, nl, ref_x, ref_u, work, best)
+        builds += b
+        evals += 1
+        if et > e0 + _C1 * a * d0 + noise or (i > 0 and et > e_lo + noise):
+            zoom, bracket, budget = True, (a_lo, e_lo, d_lo, a, dt_), _MAX_EVAL - i
+            break
+        if dt_ >= _C2 * d0:
+            return 1, et, a, nl, evals, builds
+        if dt_ >= 0:
+            zoom, bracket, budget = True, (a, et, dt_, a_lo, d_lo), _MAX_EVAL - i
+            break
+        if a >= a_max:
+            return 1, et, a, nl, evals, builds
+        grow = a / (a - a_lo) * d_lo / (d_lo - dt_) if dt_ > d_lo else 100.0
+        a_lo, e_lo, d_lo = a, et, dt_
+        a = min(a * min(max(grow, 2.0), 100.0), a_max)
+    if zoom:
+        found, res_e, res_a, nl, ev, bu, best = _zoom(x, u, px, pq, e0, d0, noise, bracket, budget,
+                                                      geo, nl, ref_x, ref_u, work, best)
+        evals += ev
+        builds += bu
+        if found:
+            return found, res_e, res_a, nl, evals, builds
+    have_best, best_e, best_a = best
+    if have_best and best_a > 0:
+        return 2, best_e, best_a, nl, evals, builds
+    return 0, 0.0, 0.0, nl, evals, builds
+
+
+@njit(cache=True)
+def _cg_buffers(n, contacts):
+    """Work arrays of the line search: ``(xt, ut, gxt, gqt, xb, ub, gxb, gqb, contacts)`` (probe, best probe)."""
+    return (np.empty((n, 3)), np.empty((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)),
+            np.empty((n, 3)), np.empty((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)), contacts)
+
+
+@njit(cache=True)
+def _steepest(px, pq, gx, gq, rot):
+    """Restart: the direction (`px`, `pq`) <- minus the gradient, in place."""
+    px[:] = -gx
+    if rot:
+        pq[:] = -gq
+
+
+@njit(cache=True)
+def _descent(px, pq, gx, gq, rot, g2):
+    """Slope along (`px`, `pq`), restarting from steepest descent where it is not downhill.
+
+    Returns
+    -------
+    d0 : float
+        Derivative of E along the direction (``-g2`` after a restart).
+    pmax : float
+        Largest row norm of the direction (0: nothing to move).
+    """
+    d0 = _dot(gx, px)
+    if rot:
+        d0 += _dot(gq, pq)
+    if d0 >= 0.0:  # not a descent direction: restart
+        _steepest(px, pq, gx, gq, rot)
+        d0 = -g2
+    pmax = _max_row_norm(px)
+    if rot:
+        pmax = max(pmax, _max_row_norm(pq))
+    return d0, pmax
+
+
+@njit(cache=True)
+def _first_step(pmax, d0, max_step, sigma, have_prev, a_prev, d_prev):
+    """First trial step and the largest step (no tip moves more than `max_step`).
+
+    Without a previous step, 0.1 diameter for the fastest tip; else the last
+    step scaled by the ratio of the slopes (Nocedal & Wright, 3.60).
+
+    Returns
+    -------
+    a1, a_max : float
+    """
+    a_max = max_step / pmax
+    if not have_prev:
+        a1 = min(a_max, 0.1 * sigma / pmax)
+    elif d0 != 0:
+        a1 = min(a_max, a_prev * d_prev / d0)
+    else:
+        a1 = a_max
+    return a1, a_max
+
+
+@njit(cache=True)
+def _accept(found, x, u, work):
+    """Move (`x`, `u`) to the step the line search found (the best probe when ``found == 2``)."""
+    xt, ut, gxt, gqt, xb, ub, gxb, gqb, _ = work
+    if found == 2:
+        xt[:] = xb
+        ut[:] = ub
+        gxt[:] = gxb
+        gqt[:] = gqb
+    x[:] = xt
+    u[:] = ut
+
+
+@njit(cache=True)
+def _pr_sums(g, g_old):
+    """``(g . (g - g_old), g . g)``, summed over rows in index order."""
+    y = 0.0
+    gg = 0.0
+    for i in range(g.shape[0]):
+        for c in range(3):
+            y += g[i, c] * (g[i, c] - g_old[i, c])
+            gg += g[i, c] * g[i, c]
+    return y, gg
+
+
+@njit(cache=True)
+def _conjugate(p, g, beta):
+    """p <- -g + beta p, in place."""
+    for i in range(p.shape[0]):
+        for c in range(3):
+            p[i, c] = -g[i, c] + beta * p[i, c]
+
+
+@njit(cache=True)
+def _new_direction(u, gx, gq, gxt, gqt, px, pq, rot, g2, restart):
+    """Polak-Ribiere+ update of (`px`, `pq`) at the new state, in place.
+
+    The old gradient and direction are first carried to the new tangent
+    planes of `u`; ``beta = max(0, g.(g - g_old) / g2)``, 0 with `restart`.
+    The new gradient (`gxt`, `gqt`) is then copied into (`gx`, `gq`).
+
+    Returns
+    -------
+    g2 : float
+        Squared norm of the new gradient.
+    """
+    if rot:
+        _tangent(gq, u)
+        _tangent(pq, u)
+    y, g2_new = _pr_sums(gxt, gx)
+    if rot:
+        yq, g2q = _pr_sums(gqt, gq)
+        y += yq
+        g2_new += g2q
+    beta = max(0.0, y / g2) if g2 > 0 else 0.0
+    if restart:
+        beta = 0.0
+    _conjugate(px, gxt, beta)
+    if rot:
+        _conjugate(pq, gqt, beta)
+    gx[:] = gxt
+    gq[:] = gqt
+    return g2_new
+
+
+@njit(cache=True)
 def cg_loop(x, u, h, sigma, length, sphere, rot, walls, R, H, periodic, lo, ext, skin_fraction,
             pi, pj, shift, npairs, ref_x, ref_u, ref_h, ref_sigma,
             e_stop, e_rel, f_rel, f_abs, e_limit, max_iter, jam_test, max_step, extend=0):
@@ -374,24 +668,15 @@ def cg_loop(x, u, h, sigma, length, sphere, rot, walls, R, H, periodic, lo, ext,
     (`x`, `u`) are updated in place; returns as :func:`fire_loop`.
     """
     n = x.shape[0]
-    c1, c2, max_eval = 1e-4, 0.1, 40
     gx, gq, contacts, hist, total, piece = _buffers(n, max_iter, extend)
-    xt = np.empty((n, 3))
-    ut = np.empty((n, 3))
-    gxt = np.zeros((n, 3))
-    gqt = np.zeros((n, 3))
-    xb = np.empty((n, 3))
-    ub = np.empty((n, 3))
-    gxb = np.zeros((n, 3))
-    gqb = np.zeros((n, 3))
+    work = _cg_buffers(n, contacts)
+    geo = (h, sigma, sphere, rot, walls, R, H, periodic, lo, ext, skin_fraction)
     k = 0
-    evals = 0
-    builds = 0
-    e, pi, pj, shift, npairs, ref_h, ref_sigma, b = _evaluate(
+    e, pi, pj, shift, npairs, ref_h, ref_sigma, builds = _evaluate(
         x, u, h, sigma, sphere, walls, R, H, periodic, lo, ext, skin_fraction, pi, pj, shift, npairs,
         ref_x, ref_u, ref_h, ref_sigma, gx, gq, contacts)
-    builds += b
-    evals += 1
+    nl = (pi, pj, shift, npairs, ref_h, ref_sigma)
+    evals = 1
     px = -gx
     pq = -gq
     g2 = _dot(gx, gx)
@@ -410,160 +695,30 @@ def cg_loop(x, u, h, sigma, length, sphere, rot, walls, R, H, periodic, lo, ext,
         if e / n < e_stop or e == 0.0:
             status = 0
             break
-        d0 = _dot(gx, px)
-        if rot:
-            d0 += _dot(gq, pq)
-        if d0 >= 0.0:  # not a descent direction: restart
-            px[:] = -gx
-            if rot:
-                pq[:] = -gq
-            d0 = -g2
-        pmax = _max_row_norm(px)
-        if rot:
-            pmax = max(pmax, _max_row_norm(pq))
+        d0, pmax = _descent(px, pq, gx, gq, rot, g2)
         if pmax == 0.0:
             status = 1
             break
-        a_max = max_step / pmax
-        if not have_prev:
-            a1 = min(a_max, 0.1 * sigma / pmax)
-        elif d0 != 0:
-            a1 = min(a_max, a_prev * d_prev / d0)
-        else:
-            a1 = a_max
+        a1, a_max = _first_step(pmax, d0, max_step, sigma, have_prev, a_prev, d_prev)
         noise = _noise(x, gx, gq, rot, length, h) + 1e-14 * e
-
-        # ---- line search (sim.minimise._line_search)
-        e0 = e
-        have_best = False
-        best_e = 0.0
-        best_a = 0.0
-        found = 0  # 0 none, 1 the last probe, 2 the best probe
-        res_e = 0.0
-        res_a = 0.0
-        a_lo, e_lo, d_lo = 0.0, e0, d0
-        a = min(a1, a_max)
-        zoom = False
-        z_lo = z_elo = z_dlo = z_hi = z_dhi = 0.0
-        budget = 0
-        for i in range(max_eval):
-            et, dt_, pi, pj, shift, npairs, ref_h, ref_sigma, b = _probe(
-                a, x, u, px, pq, h, sigma, sphere, rot, walls, R, H, periodic, lo, ext, skin_fraction,
-                pi, pj, shift, npairs, ref_x, ref_u, ref_h, ref_sigma, xt, ut, gxt, gqt, contacts)
-            builds += b
-            evals += 1
-            have_best, best_e, best_a = _keep_best(et, a, e0 + noise, have_best, best_e, best_a,
-                                                   xt, ut, gxt, gqt, xb, ub, gxb, gqb)
-            if et > e0 + c1 * a * d0 + noise or (i > 0 and et > e_lo + noise):
-                zoom = True
-                z_lo, z_elo, z_dlo, z_hi, z_dhi = a_lo, e_lo, d_lo, a, dt_
-                budget = max_eval - i
-                break
-            if dt_ >= c2 * d0:
-                found, res_e, res_a = 1, et, a
-                break
-            if dt_ >= 0:
-                zoom = True
-                z_lo, z_elo, z_dlo, z_hi, z_dhi = a, et, dt_, a_lo, d_lo
-                budget = max_eval - i
-                break
-            if a >= a_max:
-                found, res_e, res_a = 1, et, a
-                break
-            grow = a / (a - a_lo) * d_lo / (d_lo - dt_) if dt_ > d_lo else 100.0
-            a_lo, e_lo, d_lo = a, et, dt_
-            a = min(a * min(max(grow, 2.0), 100.0), a_max)
-        if zoom:
-            w2 = abs(z_hi - z_lo)
-            w1 = w2
-            for _ in range(budget):
-                width = z_hi - z_lo
-                if abs(width) <= 1e-14 * max(abs(z_lo), abs(z_hi)):
-                    break
-                if abs(width) > 0.5 * w2:
-                    a = z_lo + 0.5 * width
-                else:
-                    if z_dhi != z_dlo:
-                        a = z_lo - z_dlo * width / (z_dhi - z_dlo)
-                    else:
-                        a = z_lo + 0.5 * width
-                    lo_a = min(z_lo + 0.1 * width, z_hi - 0.1 * width)
-                    hi_a = max(z_lo + 0.1 * width, z_hi - 0.1 * width)
-                    a = min(max(a, lo_a), hi_a)
-                et, dt_, pi, pj, shift, npairs, ref_h, ref_sigma, b = _probe(
-                    a, x, u, px, pq, h, sigma, sphere, rot, walls, R, H, periodic, lo, ext, skin_fraction,
-                    pi, pj, shift, npairs, ref_x, ref_u, ref_h, ref_sigma, xt, ut, gxt, gqt, contacts)
-                builds += b
-                evals += 1
-                have_best, best_e, best_a = _keep_best(et, a, e0 + noise, have_best, best_e, best_a,
-                                                       xt, ut, gxt, gqt, xb, ub, gxb, gqb)
-                if et > e0 + c1 * a * d0 + noise or et > z_elo + noise:
-                    z_hi, z_dhi = a, dt_
-                else:
-                    if dt_ >= c2 * d0:
-                        found, res_e, res_a = 1, et, a
-                        break
-                    if dt_ * (z_hi - z_lo) >= 0:
-                        z_hi, z_dhi = z_lo, z_dlo
-                    z_lo, z_elo, z_dlo = a, et, dt_
-                w2 = w1
-                w1 = abs(z_hi - z_lo)
-        if found == 0 and have_best and best_a > 0:
-            found, res_e, res_a = 2, best_e, best_a
-        # ---- end of the line search
+        found, res_e, res_a, nl, ev, bu = _line_search(x, u, px, pq, e, d0, a1, a_max, noise, geo, nl,
+                                                       ref_x, ref_u, work)
+        evals += ev
+        builds += bu
         if found == 0:
             fails += 1
             if fails >= 2:
                 status = 2
                 break
-            px[:] = -gx
-            if rot:
-                pq[:] = -gq
+            _steepest(px, pq, gx, gq, rot)
             have_prev = False
             continue
         fails = 0
-        if found == 2:
-            xt[:] = xb
-            ut[:] = ub
-            gxt[:] = gxb
-            gqt[:] = gqb
+        _accept(found, x, u, work)
         de = e - res_e
         have_prev, a_prev, d_prev = True, res_a, d0
-        x[:] = xt
-        u[:] = ut
-        # Polak-Ribiere+ with the old gradient carried to the new tangent planes
-        if rot:
-            _tangent(gq, u)
-            _tangent(pq, u)
-        y = 0.0
-        g2_new = 0.0
-        for i in range(n):
-            for c in range(3):
-                y += gxt[i, c] * (gxt[i, c] - gx[i, c])
-                g2_new += gxt[i, c] * gxt[i, c]
-        if rot:
-            yq = 0.0
-            g2q = 0.0
-            for i in range(n):
-                for c in range(3):
-                    yq += gqt[i, c] * (gqt[i, c] - gq[i, c])
-                    g2q += gqt[i, c] * gqt[i, c]
-            y += yq
-            g2_new += g2q
-        beta = max(0.0, y / g2) if g2 > 0 else 0.0
-        if it % (5 * n + 50) == 0:
-            beta = 0.0
-        for i in range(n):
-            for c in range(3):
-                px[i, c] = -gxt[i, c] + beta * px[i, c]
-        if rot:
-            for i in range(n):
-                for c in range(3):
-                    pq[i, c] = -gqt[i, c] + beta * pq[i, c]
+        g2 = _new_direction(u, gx, gq, work[2], work[3], px, pq, rot, g2, it % (5 * n + 50) == 0)
         e = res_e
-        gx[:] = gxt
-        gq[:] = gqt
-        g2 = g2_new
         if e / n < e_stop or e == 0.0:
             status = 0
             break
@@ -576,4 +731,5 @@ def cg_loop(x, u, h, sigma, length, sphere, rot, walls, R, H, periodic, lo, ext,
         if stop >= 0:
             status = stop
             break
+    pi, pj, shift, npairs, ref_h, ref_sigma = nl
     return status, it, evals, e, builds, pi, pj, shift, npairs, ref_h, ref_sigma
