@@ -7,6 +7,7 @@ numbering. The synthetic scene is tall enough that every slab is smaller than
 the volume and rods cross slab boundaries; its truth is the rendered table.
 """
 
+import math
 import pickle
 
 import numpy as np
@@ -18,7 +19,8 @@ from xraypack.errors import InputError
 from xraypack.rodtable import RodTable
 from xraypack.samples import SAMPLE_ALPHA4, SAMPLE_SPHERES
 from xraypack.segment import segment_volume
-from xraypack.segment.slabs import ContainerMask, layout
+from xraypack.segment.container import ContainerMask
+from xraypack.segment.slabs import layout
 from xraypack.segment.source import MemmapSlab, memmap_key
 from xraypack.segment.container import Container
 from xraypack.synth import render_volume
@@ -73,13 +75,18 @@ def same_rods(ref, got, voxel):
     return m
 
 
-def test_mask_of_any_block_is_the_container_mask(rng):
+def test_mask_of_any_block_is_the_container_interior(rng):
     shape, vs = (37, 41, 29), (0.3, 0.2, 0.25)
     cont = Container(center=(4.1, 3.3), radius=3.2, floor=1.45)
-    full = cont.mask(shape, vs)
-    m = ContainerMask("full", shape, vs, cont.floor, cont.center, cont.radius)
+    # truth: voxel centres, one by one
+    full = np.zeros(shape, bool)
+    for k, j, i in np.ndindex(*shape):
+        z, y, x = (k + 0.5) * vs[0], (j + 0.5) * vs[1], (i + 0.5) * vs[2]
+        full[k, j, i] = z > 1.45 and math.hypot(y - 4.1, x - 3.3) < 3.2
+    m = cont.interior(shape, vs)
     for key in [np.s_[:], np.s_[5:20], np.s_[::3, ::2, ::4], np.s_[7, 1:-1, 1:-1], np.s_[30:, 3, :]]:
         np.testing.assert_array_equal(m[key], full[key])
+    np.testing.assert_array_equal(cont.disk(shape, vs), full[-1])
     floor_only = ContainerMask("floor", shape, vs, cont.floor)
     np.testing.assert_array_equal(floor_only[2:9], np.broadcast_to(full.any(axis=(1, 2))[2:9, None, None],
                                                                     (7,) + shape[1:]))

@@ -24,7 +24,36 @@ from scipy import ndimage
 
 from ..errors import InputError
 
-__all__ = ["Container", "find_container", "fit_circle"]
+__all__ = ["Container", "ContainerMask", "find_container", "fit_circle"]
+
+
+
+@dataclass(frozen=True)
+class ContainerMask:
+    """The container interior, computed for any block of the volume (never whole).
+
+    ``kind`` None: no mask; ``'floor'``: above the floor; ``'full'``: above the
+    floor and inside the inner radius. A voxel is inside when its centre is.
+    """
+
+    kind: str | None
+    shape: tuple
+    spacing: tuple
+    floor: float = 0.0
+    center: tuple = (0.0, 0.0)
+    radius: float = math.inf
+
+    def __getitem__(self, key):
+        key = key if isinstance(key, tuple) else (key,)
+        key = key + (slice(None),) * (3 - len(key))
+        idx = [np.arange(n)[k] for n, k in zip(self.shape, key)]
+        z, y, x = ((np.atleast_1d(i) + 0.5) * d for i, d in zip(idx, self.spacing))
+        m = np.broadcast_to((z > self.floor)[:, None, None], (z.size, y.size, x.size))
+        if self.kind == "full":
+            disk = (y[:, None] - self.center[0]) ** 2 + (x[None, :] - self.center[1]) ** 2 < self.radius ** 2
+            m = m & disk[None]
+        m = np.ascontiguousarray(m)
+        return m.reshape(tuple(i.size for i in idx if np.ndim(i)))
 
 
 @dataclass
@@ -60,15 +89,11 @@ class Container:
 
     def disk(self, shape, spacing) -> np.ndarray:
         """(ny, nx) bool: pixel centres inside the inner radius."""
-        _, dy, dx = spacing
-        y = (np.arange(shape[1]) + 0.5) * dy - self.center[0]
-        x = (np.arange(shape[2]) + 0.5) * dx - self.center[1]
-        return (y[:, None] ** 2 + x[None, :] ** 2) < self.radius**2
+        return ContainerMask("full", (1,) + tuple(shape[1:]), spacing, -math.inf, self.center, self.radius)[0]
 
-    def mask(self, shape, spacing) -> np.ndarray:
-        """(nz, ny, nx) bool: voxel centres inside the container (above the floor, inside the wall)."""
-        z = (np.arange(shape[0]) + 0.5) * spacing[0]
-        return (z > self.floor)[:, None, None] & self.disk(shape, spacing)[None]
+    def interior(self, shape, spacing, kind="full") -> "ContainerMask":
+        """The voxels inside the container (above the floor, and inside the wall for ``'full'``)."""
+        return ContainerMask(kind, tuple(shape), tuple(spacing), self.floor, tuple(self.center), self.radius)
 
     def as_dict(self) -> dict:
         return {

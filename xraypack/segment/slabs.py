@@ -16,13 +16,13 @@ that the passes of a run over one slab in memory compute every image once;
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..errors import InputError
 from .binarise import SAMPLE, smooth
+from .container import ContainerMask
 from .distance import distance_map
 from .flood import flood
 from .geometry import RodGeometry, label_sums, moments_from_sums, rod_geometry
@@ -31,7 +31,7 @@ from .relabel import relabel
 from .repair import RodModel, absorb_fragments, grey_crops, repair_markers, split_overfull
 from .source import MemmapSlab
 
-__all__ = ["RANK_BITS", "ContainerMask", "SlabParams", "Slab", "layout", "slab_task", "owned", "concat_rows",
+__all__ = ["RANK_BITS", "SlabParams", "Slab", "layout", "slab_task", "owned", "concat_rows",
            "sample_step"]
 
 #: Bits of a staged label given to the rank of a rod within its slab (the rest: the slab).
@@ -45,35 +45,6 @@ def layout(nz, chunk_size, overlap):
     starts = range(0, nz, chunk_size)
     return [(c0, min(c0 + chunk_size, nz), max(c0 - overlap, 0), min(c0 + chunk_size + overlap, nz))
             for c0 in starts]
-
-
-@dataclass(frozen=True)
-class ContainerMask:
-    """The container interior, computed for any block of the volume (never whole).
-
-    ``kind`` None: no mask; ``'floor'``: above the floor; ``'full'``: above the
-    floor and inside the inner radius. Voxel centres count, as in
-    :meth:`.container.Container.mask`.
-    """
-
-    kind: str | None
-    shape: tuple
-    spacing: tuple
-    floor: float = 0.0
-    center: tuple = (0.0, 0.0)
-    radius: float = math.inf
-
-    def __getitem__(self, key):
-        key = key if isinstance(key, tuple) else (key,)
-        key = key + (slice(None),) * (3 - len(key))
-        idx = [np.arange(n)[k] for n, k in zip(self.shape, key)]
-        z, y, x = ((np.atleast_1d(i) + 0.5) * d for i, d in zip(idx, self.spacing))
-        m = np.broadcast_to((z > self.floor)[:, None, None], (z.size, y.size, x.size))
-        if self.kind == "full":
-            disk = (y[:, None] - self.center[0]) ** 2 + (x[None, :] - self.center[1]) ** 2 < self.radius ** 2
-            m = m & disk[None]
-        m = np.ascontiguousarray(m)
-        return m.reshape(tuple(i.size for i in idx if np.ndim(i)))
 
 
 @dataclass(frozen=True)
@@ -125,11 +96,14 @@ class Slab:
         The slab's rank (for staged labels and errors).
     clock : Clock, optional
         Stage laps and bars (a run over one slab in this process).
+    box : tuple of slices, optional
+        Where `raw` lies in the volume, when it is a box rather than whole slices.
     """
 
-    def __init__(self, raw, c0, c1, e0, nz, *, index=0, clock=None):
+    def __init__(self, raw, c0, c1, e0, nz, *, index=0, clock=None, box=None):
         self.raw, self.c0, self.c1, self.e0, self.index, self.clock = raw, c0, c1, e0, index, clock
         self.e1 = e0 + raw.shape[0]
+        self.box = (slice(self.e0, self.e1),) if box is None else box
         self.whole = c0 == 0 and c1 == nz   # the only slab: its core is the volume
         self._work = self._binary = self._core = self._dist = self._mask = None
         self._cores = None        # (radius, markers, count): the pristine rod cores
@@ -179,7 +153,7 @@ class Slab:
                 q = 0.25 * p.contrast
                 binary = apply_hysteresis_threshold(np.asarray(work), p.threshold - q, p.threshold + q)
             if p.mask.kind is not None:
-                self._mask = p.mask[self.e0:self.e1]
+                self._mask = p.mask[self.box]
                 binary &= self._mask
             self._binary = binary
             self._core = np.asarray(work > p.core_threshold) & binary

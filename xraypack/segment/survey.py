@@ -10,19 +10,20 @@ run over many slabs decides as a run over one.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
 from ..errors import InputError
 from .binarise import (CORE_GREY, BinariseReport, denoise_decision, measure_noise, midpoint_threshold,
-                       otsu_threshold, sample_voxels, smooth, threshold_from_sample)
+                       otsu_threshold, sample_voxels, threshold_from_sample)
 from .container import find_container
-from .distance import distance_map
 from .markers import CORE_LEVEL, core_markers, estimate_length, estimate_radius
 from .geometry import label_sums
 from .options import Hints, check_hints
 from .repair import RodModel, shape_stats
-from .slabs import ContainerMask, SlabParams
+from .container import ContainerMask
+from .slabs import Slab, SlabParams
 
 __all__ = ["RADIUS_CROP", "PROBE", "JOINED_SHARE", "LENGTH_RECHECK", "THRESHOLD_METHODS", "measure_container",
            "global_thresholds", "probe_radius", "first_length", "default_overlap", "length_from_cores",
@@ -59,7 +60,7 @@ def measure_container(src, vs, hints: Hints, where: str):
     kind = None
     if cont.wall_found or cont.floor_found or hints.container_radius is not None:
         kind = "full" if known_radius else "floor"
-    mask = ContainerMask(kind, tuple(src.shape), vs, cont.floor, tuple(cont.center), cont.radius)
+    mask = cont.interior(src.shape, vs, kind)
     height = src.shape[0] * vs[0] - cont.floor
     if hints.top_cut is not None and hints.top_cut > height:
         raise InputError(f"top_cut: {hints.top_cut:g} mm is above the top of the volume ({height:g} mm above the floor)")
@@ -94,7 +95,11 @@ def global_thresholds(src, mask: ContainerMask, method, denoise, where, run_samp
 
 
 def _probe(src, p: SlabParams, side, halo):
-    """Distance map of a central box (``side`` a side, plus ``halo``) and its inner slices."""
+    """Distance map of a central box (``side`` a side, plus ``halo``) and its inner slices.
+
+    The box goes through the slabs' chain; where it holds no voxel at the core
+    level, its cores are its binary.
+    """
     box, inner = [], []
     for n in src.shape:
         s0 = max(0, (n - side) // 2)
@@ -102,15 +107,10 @@ def _probe(src, p: SlabParams, side, halo):
         b0, b1 = max(s0 - halo, 0), min(s1 + halo, n)
         box.append(slice(b0, b1))
         inner.append(slice(s0 - b0, s1 - b0))
-    raw = src[tuple(box)]
-    work = smooth(raw, p.sigma) if p.sigma > 0 else raw
-    binary = work > p.threshold
-    if p.mask.kind is not None:
-        binary &= p.mask[tuple(box)]
-    core = (work > p.core_threshold) & binary
-    if not core.any():
-        core = binary
-    return distance_map(core, p.spacing), tuple(inner), tuple(box)
+    box = tuple(box)
+    slab = Slab(src[box], 0, 0, box[0].start, p.nz, box=box)
+    _, core = slab.binaries(p)
+    return slab.distance(p if core.any() else replace(p, core_is_binary=True)), tuple(inner), box
 
 
 def probe_radius(src, p: SlabParams) -> float:
