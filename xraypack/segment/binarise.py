@@ -17,7 +17,8 @@ from scipy import ndimage, special
 from ..errors import InputError
 
 __all__ = ["NoiseEstimate", "measure_noise", "binarise", "BinariseReport", "sample_voxels", "midpoint_threshold",
-           "smooth", "otsu_threshold", "CORE_GREY"]
+           "smooth", "otsu_threshold", "CORE_GREY", "METHODS",
+           "choose_thresholds", "apply_thresholds"]
 
 #: Largest acceptable fraction of voxels put on the wrong side of the threshold by noise.
 MAX_FLIP = 1e-4
@@ -273,6 +274,65 @@ def threshold_from_sample(values, otsu: float, noise: "NoiseEstimate", sigma: fl
     return thr, peaks
 
 
+#: Binarisation methods (see :func:`binarise`).
+METHODS = ("midpoint", "otsu", "hysteresis")
+
+
+def choose_thresholds(data, mask=None, *, method: str = "midpoint", denoise="auto", where: str = "volume",
+                      core_level: float | None = CORE_GREY, smoothed_sample=None) -> BinariseReport:
+    """The noise, the denoising and the thresholds of a volume (see :func:`binarise`).
+
+    Parameters
+    ----------
+    data : (nz, ny, nx) array_like
+        Grey values (or a paged view of them).
+    mask : array_like, optional
+        Container interior (indexable like `data`).
+    method, denoise, where, core_level
+        As in :func:`binarise`.
+    smoothed_sample : callable, optional
+        ``smoothed_sample(sigma)``: the regular subsample (:func:`sample_voxels`)
+        of the volume smoothed with `sigma`; default: smooth the whole volume.
+    """
+    if method not in METHODS:
+        raise InputError(f"threshold: {method!r} is not 'midpoint', 'otsu' or 'hysteresis'")
+    noise = measure_noise(data, mask, where=where)
+    sigma, decision = denoise_decision(noise, denoise, core_level)
+    if sigma > 0:
+        values = (smoothed_sample(sigma) if smoothed_sample is not None
+                  else sample_voxels(smooth(data, sigma), mask))
+        thr = otsu_threshold(values)
+    else:
+        values = sample_voxels(data, mask)
+        thr = noise.threshold
+    thr, peaks = threshold_from_sample(values, thr, noise, sigma, method)
+    rep = BinariseReport(threshold=thr, method=method, noise_sigma=noise.sigma, contrast=noise.contrast,
+                         cnr=noise.cnr, denoise_sigma=sigma, decision=decision,
+                         peaks=(float(peaks[0]), float(peaks[1])))
+    if core_level is not None:
+        rep.core_threshold = float(peaks[0] + core_level * (peaks[1] - peaks[0]))
+    return rep
+
+
+def apply_thresholds(work, *, method, threshold, core_threshold, contrast, mask=None):
+    """``(binary, core)``: rod material of smoothed grey values, and the part above the core level.
+
+    ``'hysteresis'`` keeps a voxel above ``threshold - contrast / 4`` when it is
+    connected to one above ``threshold + contrast / 4``. Outside `mask` is background.
+    """
+    if method != "hysteresis":
+        binary = np.asarray(work > threshold)
+    else:
+        from skimage.filters import apply_hysteresis_threshold
+
+        q = 0.25 * contrast
+        binary = apply_hysteresis_threshold(np.asarray(work), threshold - q, threshold + q)
+    if mask is not None:
+        binary &= mask
+    core = np.asarray(work > core_threshold) & binary
+    return binary, core
+
+
 def binarise(data, mask=None, *, method: str = "midpoint", denoise="auto", where: str = "volume",
              core_level: float | None = None, progress=None):
     """Rod material as a boolean volume.
@@ -308,39 +368,23 @@ def binarise(data, mask=None, *, method: str = "midpoint", denoise="auto", where
     core : bool ndarray, only with `core_level`
     report : BinariseReport
     """
-    if method not in ("midpoint", "otsu", "hysteresis"):
-        raise InputError(f"threshold: {method!r} is not 'midpoint', 'otsu' or 'hysteresis'")
-    noise = measure_noise(data, mask, where=where)
-    sigma, decision = denoise_decision(noise, denoise, core_level)
-    if sigma > 0:
-        work = smooth(data, sigma, progress=None if progress is None else lambda k, n: progress(k, n + 1))
-        values = sample_voxels(work, mask)
-        thr = otsu_threshold(values)
-    else:
-        work = data
-        values = sample_voxels(work, mask)
-        thr = noise.threshold
-    thr, peaks = threshold_from_sample(values, thr, noise, sigma, method)
-    if method != "hysteresis":
-        binary = np.asarray(work > thr)
-    else:
-        from skimage.filters import apply_hysteresis_threshold
+    smoothed = {}
 
-        q = 0.25 * noise.contrast
-        binary = apply_hysteresis_threshold(np.asarray(work), thr - q, thr + q)
-    if mask is not None:
-        binary &= mask
+    def smoothed_sample(sigma):
+        smoothed["work"] = smooth(data, sigma, progress=None if progress is None else lambda k, n: progress(k, n + 1))
+        return sample_voxels(smoothed["work"], mask)
+
+    rep = choose_thresholds(data, mask, method=method, denoise=denoise, where=where, core_level=core_level,
+                            smoothed_sample=smoothed_sample)
+    work = smoothed.get("work", data)
+    binary, core = apply_thresholds(work, method=method, threshold=rep.threshold, core_threshold=rep.core_threshold,
+                                    contrast=rep.contrast, mask=mask)
     if not binary.any():
-        raise InputError(f"{where}: no voxel is above the threshold {thr:g} inside the container")
+        raise InputError(f"{where}: no voxel is above the threshold {rep.threshold:g} inside the container")
     if progress is not None:
         progress(1, 1)
-    rep = BinariseReport(threshold=thr, method=method, noise_sigma=noise.sigma,
-                         contrast=noise.contrast, cnr=noise.cnr, denoise_sigma=sigma, decision=decision,
-                         peaks=(float(peaks[0]), float(peaks[1])))
     if core_level is None:
         return binary, rep
-    rep.core_threshold = float(peaks[0] + core_level * (peaks[1] - peaks[0]))
-    core = np.asarray(work > rep.core_threshold) & binary
     if not core.any():
         core = binary
     return binary, core, rep

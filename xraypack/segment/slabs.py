@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError
-from .binarise import SAMPLE, smooth
+from .binarise import SAMPLE, apply_thresholds, smooth
 from .container import ContainerMask
 from .distance import distance_map
 from .flood import flood
@@ -145,18 +145,11 @@ class Slab:
                 raise InputError(f"volume: contains NaN or infinite values (slices {self.e0}..{self.e1})")
             self._checked = True
             work = self.work(p)
-            if p.method != "hysteresis":
-                binary = np.asarray(work > p.threshold)
-            else:
-                from skimage.filters import apply_hysteresis_threshold
-
-                q = 0.25 * p.contrast
-                binary = apply_hysteresis_threshold(np.asarray(work), p.threshold - q, p.threshold + q)
             if p.mask.kind is not None:
                 self._mask = p.mask[self.box]
-                binary &= self._mask
-            self._binary = binary
-            self._core = np.asarray(work > p.core_threshold) & binary
+            self._binary, self._core = apply_thresholds(work, method=p.method, threshold=p.threshold,
+                                                        core_threshold=p.core_threshold, contrast=p.contrast,
+                                                        mask=self._mask)
             self._work = None
         return self._binary, self._core
 

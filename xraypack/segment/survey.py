@@ -15,8 +15,7 @@ from dataclasses import replace
 import numpy as np
 
 from ..errors import InputError
-from .binarise import (CORE_GREY, BinariseReport, denoise_decision, measure_noise, midpoint_threshold,
-                       otsu_threshold, sample_voxels, threshold_from_sample)
+from .binarise import CORE_GREY, BinariseReport, choose_thresholds, measure_noise, midpoint_threshold, sample_voxels
 from .container import find_container
 from .markers import CORE_LEVEL, core_markers, estimate_length, estimate_radius
 from .geometry import label_sums
@@ -25,7 +24,7 @@ from .repair import RodModel, shape_stats
 from .container import ContainerMask
 from .slabs import Slab, SlabParams
 
-__all__ = ["RADIUS_CROP", "PROBE", "JOINED_SHARE", "LENGTH_RECHECK", "THRESHOLD_METHODS", "measure_container",
+__all__ = ["RADIUS_CROP", "PROBE", "JOINED_SHARE", "LENGTH_RECHECK", "measure_container",
            "global_thresholds", "probe_radius", "first_length", "default_overlap", "length_from_cores",
            "projected_radius"]
 
@@ -37,8 +36,6 @@ PROBE = 192
 JOINED_SHARE = 0.05
 #: Relative difference of the rods' median length from the length used that makes the repair run again.
 LENGTH_RECHECK = 0.03
-#: Binarisation methods (see :func:`.binarise.binarise`).
-THRESHOLD_METHODS = ("midpoint", "otsu", "hysteresis")
 
 
 def default_overlap(length, diameter, voxel_z) -> int:
@@ -75,23 +72,8 @@ def global_thresholds(src, mask: ContainerMask, method, denoise, where, run_samp
     With denoising, the subsample of the smoothed volume comes from
     ``run_sample(sigma)`` (slab by slab).
     """
-    if method not in THRESHOLD_METHODS:
-        raise InputError(f"threshold: {method!r} is not 'midpoint', 'otsu' or 'hysteresis'")
-    m = None if mask.kind is None else mask
-    noise = measure_noise(src, m, where=where)
-    sigma, decision = denoise_decision(noise, denoise, CORE_GREY)
-    if sigma > 0:
-        values = run_sample(sigma)
-        thr = otsu_threshold(values)
-    else:
-        values = sample_voxels(src, m)
-        thr = noise.threshold
-    thr, peaks = threshold_from_sample(values, thr, noise, sigma, method)
-    rep = BinariseReport(threshold=thr, method=method, noise_sigma=noise.sigma, contrast=noise.contrast,
-                         cnr=noise.cnr, denoise_sigma=sigma, decision=decision,
-                         peaks=(float(peaks[0]), float(peaks[1])))
-    rep.core_threshold = float(peaks[0] + CORE_GREY * (peaks[1] - peaks[0]))
-    return rep
+    return choose_thresholds(src, None if mask.kind is None else mask, method=method, denoise=denoise, where=where,
+                             core_level=CORE_GREY, smoothed_sample=run_sample)
 
 
 def _probe(src, p: SlabParams, side, halo):
