@@ -1,14 +1,14 @@
-"""CT volumes in and out: TIFF stacks and their voxel size.
+"""CT volumes in and out: every reader behind one call, TIFF out, and the voxel size.
 
 Array order is ``(z, y, x)``; slice 0 is the bottom of the container. The voxel
 size, in mm, travels with the data as :attr:`Volume.voxel_size` ``(dz, dy, dx)``
-and is validated in one place, :func:`check_voxel_size`.
+and is validated in one place, :func:`check_voxel_size`. The formats read are
+those of :mod:`xraypack.readers` (TIFF, ImageJ and OME-TIFF, slice folders,
+MetaImage, NRRD, ``.npy``, HDF5/NeXus, zarr/OME-Zarr).
 """
 
 from __future__ import annotations
 
-import math
-import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -16,17 +16,11 @@ import numpy as np
 
 from .errors import InputError
 from .outputs import atomic_file
+from .readers import open_source
+from .readers.common import ACCEPTED_DTYPES, UNIT_TO_MM, LazyStack, check_grey_shape, check_memory
 
-__all__ = ["Volume", "read_volume", "write_volume", "check_voxel_size", "parse_voxel_size"]
-
-#: Input dtypes the contract accepts.
-INPUT_DTYPES = (np.uint8, np.uint16, np.int16, np.float32)
-#: Length units understood in TIFF metadata, as mm per unit.
-UNIT_TO_MM = {
-    "mm": 1.0, "millimeter": 1.0, "millimetre": 1.0,
-    "um": 1e-3, "µm": 1e-3, "\\u00b5m": 1e-3, "micron": 1e-3, "microns": 1e-3, "micrometer": 1e-3,
-    "micrometre": 1e-3, "cm": 10.0, "centimeter": 10.0, "m": 1000.0, "meter": 1000.0, "nm": 1e-6,
-}
+__all__ = ["Volume", "read_volume", "write_volume", "check_voxel_size", "parse_voxel_size", "UNIT_TO_MM",
+           "ACCEPTED_DTYPES"]
 
 
 @dataclass
@@ -43,12 +37,19 @@ class Volume:
         Where it was read from.
     voxel_size_source : str
         ``'option'``, ``'metadata'`` or ``'default'``.
+    format : str or None
+        What it was read from (``'ImageJ TIFF'``, ``'OME-Zarr'``, ...).
+    dtype_note : str or None
+        How the stored grey values were converted on reading (byte order, a
+        dtype the pipeline does not take as it is); None when read as stored.
     """
 
     data: np.ndarray
     voxel_size: tuple[float, float, float]
     path: Path | None = None
     voxel_size_source: str = "option"
+    format: str | None = None
+    dtype_note: str | None = None
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -97,57 +98,6 @@ def parse_voxel_size(text: str) -> tuple[float, float, float]:
     return check_voxel_size(vals, name="--voxel-size")
 
 
-def _natural_key(p: Path):
-    return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", p.name)]
-
-
-def _metadata_voxel_size(tif) -> tuple[float, float, float] | None:
-    """Voxel size in mm from ImageJ metadata and resolution tags, if a length unit is given."""
-    ij = tif.imagej_metadata or {}
-    unit = str(ij.get("unit", "")).strip().lower()
-    scale = UNIT_TO_MM.get(unit)
-    page = tif.pages[0]
-    tags = page.tags
-    if scale is None:
-        res_unit = tags.get("ResolutionUnit")
-        # TIFF ResolutionUnit 3 = centimetre; 2 = inch (not used by CT software for voxels).
-        if res_unit is not None and int(res_unit.value) == 3 and not ij:
-            scale = 10.0
-    if scale is None:
-        return None
-
-    def pitch(tag):
-        t = tags.get(tag)
-        if t is None:
-            return None
-        num, den = t.value
-        if num == 0:
-            return None
-        return den / num * scale
-
-    dx, dy = pitch("XResolution"), pitch("YResolution")
-    if dx is None or dy is None:
-        return None
-    dz = float(ij["spacing"]) * scale if "spacing" in ij else dx
-    vals = (dz, dy, dx)
-    if not all(math.isfinite(v) and v > 0 for v in vals):
-        return None
-    return vals
-
-
-def _check_array(data: np.ndarray, where: str) -> None:
-    if data.ndim == 4 and data.shape[-1] in (3, 4):
-        raise InputError(f"{where}: is an RGB(A) image {data.shape}; expected a grey-value stack")
-    if data.ndim != 3:
-        raise InputError(f"{where}: is {data.ndim}-D with shape {data.shape}; expected a 3-D stack (z, y, x)")
-    if data.dtype.type not in INPUT_DTYPES:
-        raise InputError(
-            f"{where}: dtype {data.dtype} is not supported (expected uint8, uint16, int16 or float32)"
-        )
-    if min(data.shape) < 1:
-        raise InputError(f"{where}: has no voxels (shape {data.shape})")
-
-
 def _resolve_crop(crop, shape, where):
     """Crop as three (start, stop) pairs within `shape`; None keeps everything."""
     if crop is None:
@@ -167,131 +117,108 @@ def _resolve_crop(crop, shape, where):
     return out
 
 
-def _read_pages(read, n, page_ndim, progress, step=16):
-    """Slices ``0 .. n - 1`` read ``step`` at a time by ``read(a, b)``, as one (n, ...) array."""
-    out = None
+def _read_pages(read, z0, z1, shape, dtype, progress, step=16):
+    """Stored slices ``z0 .. z1 - 1`` read ``step`` at a time by ``read(a, b)``, as one array."""
+    n = z1 - z0
+    out = np.empty((n,) + tuple(shape[1:]), dtype=dtype)
     for a in range(0, n, step):
         b = min(a + step, n)
-        part = np.asarray(read(a, b))
-        if part.ndim == page_ndim:  # a single slice comes without its z axis
-            part = part[None]
-        if out is None:
-            out = np.empty((n,) + part.shape[1:], dtype=part.dtype)
-        out[a:b] = part
+        out[a:b] = read(z0 + a, z0 + b)
         if progress is not None:
             progress(b, n)
     return out
 
 
+def _check_finite(data, where, step=32):
+    """InputError if an in-memory or memory-mapped float volume holds NaN or inf (checked slab by slab)."""
+    if data.dtype.kind != "f" or isinstance(data, LazyStack):
+        return  # a lazy view is checked slab by slab by the segmentation
+    for k in range(0, data.shape[0], step):
+        if not np.isfinite(data[k:k + step]).all():
+            raise InputError(f"{where}: float volume contains NaN or infinite values")
+
+
 def read_volume(path, *, voxel_size=None, flip_z: bool = False, mmap: bool = True, crop=None,
-                progress=None) -> Volume:
-    """Read a CT volume.
+                progress=None, dataset=None) -> Volume:
+    """Read a CT volume from any of the formats of :mod:`xraypack.readers`.
 
     Parameters
     ----------
     path : path-like
-        A multi-page TIFF, or a folder of single-slice TIFFs (natural sort order).
+        A multi-page TIFF (ImageJ or OME-TIFF), a folder of single-slice TIFF,
+        PNG or BMP files (natural sort order), a MetaImage ``.mhd``/``.mha``,
+        a NRRD ``.nrrd``/``.nhdr``, a NumPy ``.npy``, an HDF5/NeXus file, or a
+        zarr/OME-Zarr store. The format is told by the first bytes, then the
+        suffix.
     voxel_size : float or (dz, dy, dx), optional
-        In mm; wins over the file's metadata.
+        In mm; wins over the file's metadata (needed for ``.npy``, PNG/BMP
+        slices and files without one).
     flip_z : bool, optional
         Reverse the slice order (when slice 0 is the top).
     mmap : bool, optional
         Memory-map the file where it allows (uncompressed, contiguous): nothing
         is read until used, so a stack larger than memory can be cropped.
+        zarr stores and chunked HDF5 datasets are always read on demand.
     crop : tuple of up to 3 slices (z, y, x), optional
         Part of the volume to read (indices after `flip_z`). A memory-mapped
-        file is cropped without reading; otherwise only the slices (pages or
-        files) inside the crop are read.
+        or lazily read file is cropped without reading; otherwise only the
+        slices (pages, files) inside the crop are read.
     progress : callable, optional
-        ``progress(done, total)`` as slices (files or pages) are read; not
-        called for a memory-mapped file (nothing is read).
+        ``progress(done, total)`` as slices are read into memory; not called
+        for a memory-mapped or lazily read file (nothing is read).
+    dataset : str, optional
+        The dataset inside an HDF5 file or a zarr group (default: the NeXus
+        default signal, the OME-Zarr image, or the only 3-D dataset).
 
     Returns
     -------
     Volume
+        Its `data` is an ndarray, a read-only memory map, or a lazy
+        :class:`~xraypack.readers.common.LazyStack` (zarr, chunked HDF5) that
+        :func:`~xraypack.segment.segment_volume` reads slab by slab.
 
     Raises
     ------
     InputError
-        Missing file, no pages, not 3-D, RGB, an unsupported dtype, an empty
-        crop, NaNs, or no voxel size in the metadata nor given.
+        Missing or unreadable file, a truncated file or a header claiming more
+        data than the file holds (refused before anything is allocated), colour
+        or multi-channel images, not 3-D, an unsupported dtype, a missing
+        dataset, an empty crop, NaNs, more than the memory available, or no
+        voxel size in the metadata nor given.
     """
-    import tifffile
-
     path = Path(path)
     where = f"volume {path}"
     if not path.exists():
         raise InputError(f"{where}: no such file or folder")
-    meta_vs = None
-
-    def z_range(nz):
-        z_only = (tuple(crop)[0],) if crop is not None else None
-        z0, z1 = _resolve_crop(z_only, (nz, 1, 1), where)[0]
-        return (nz - z1, nz - z0) if flip_z else (z0, z1)
-
-    if path.is_dir():
-        files = sorted(
-            (p for p in path.iterdir() if p.suffix.lower() in (".tif", ".tiff")), key=_natural_key
-        )
-        if not files:
-            raise InputError(f"{where}: folder holds no .tif files")
-        try:
-            with tifffile.TiffFile(files[0]) as tif:
-                meta_vs = _metadata_voxel_size(tif)
-                first_shape = tif.series[0].shape
-            z0, z1 = z_range(len(files))
-            data = _read_pages(lambda a, b: tifffile.imread([str(f) for f in files[z0 + a:z0 + b]]),
-                               z1 - z0, len(first_shape), progress)
-        except (tifffile.TiffFileError, ValueError, OSError) as err:
-            raise InputError(f"{where}: cannot read the slices ({err})") from None
-    else:
-        try:
-            with tifffile.TiffFile(path) as tif:
-                if len(tif.pages) == 0:
-                    raise InputError(f"{where}: TIFF has no pages")
-                meta_vs = _metadata_voxel_size(tif)
-                series = tif.series[0]
-                data = None
-                if mmap and series.dataoffset is not None:
-                    try:
-                        data = tifffile.memmap(path, mode="r")
-                    except (ValueError, OSError):
-                        data = None
-                if data is None:
-                    shp = series.shape
-                    if crop is not None and len(shp) == 3 and len(series.pages) == shp[0]:
-                        z0, z1 = z_range(shp[0])
-                        data = _read_pages(lambda a, b: tif.asarray(key=range(z0 + a, z0 + b), series=0),
-                                           z1 - z0, 2, progress)
-                        crop = (slice(None),) + tuple(crop)[1:]
-                        flip_crop_done = True
-                    elif len(shp) == 3 and len(series.pages) == shp[0]:
-                        data = _read_pages(lambda a, b: tif.asarray(key=range(a, b), series=0), shp[0], 2, progress)
-                    else:
-                        data = series.asarray()
-        except InputError:
-            raise
-        except (tifffile.TiffFileError, ValueError, OSError, IndexError) as err:
-            raise InputError(f"{where}: not a readable TIFF ({err})") from None
-    if data.ndim == 4 and data.shape[1] in (3, 4) and data.shape[-1] not in (3, 4):
-        raise InputError(f"{where}: has several channels {data.shape}; expected a grey-value stack")
-    _check_array(data, where)
-    if flip_z:
-        data = data[::-1]
-    if crop is not None:
-        if path.is_dir() or "flip_crop_done" in locals():
-            crop = (slice(None),) + tuple(crop)[1:]
-        (z0, z1), (y0, y1), (x0, x1) = _resolve_crop(crop, data.shape, where)
-        data = data[z0:z1, y0:y1, x0:x1]
-    if data.dtype.kind == "f" and not np.all(np.isfinite(data)):
-        raise InputError(f"{where}: float volume contains NaN or infinite values")
+    src = open_source(path, where, dataset=dataset, mmap=mmap)
+    try:
+        shape = check_grey_shape(src.shape, where)
+        (z0, z1), (y0, y1), (x0, x1) = _resolve_crop(crop, shape, where)
+        zs = (shape[0] - z1, shape[0] - z0) if flip_z else (z0, z1)  # stored slices inside the crop
+        if src.array is not None:
+            data = src.array
+            if isinstance(data, LazyStack):
+                data = data.view(flip=flip_z).view([(z0, z1), (y0, y1), (x0, x1)])
+            else:
+                data = data[::-1] if flip_z else data
+                data = data[z0:z1, y0:y1, x0:x1]
+        else:
+            check_memory(where, (zs[1] - zs[0]) * shape[1] * shape[2] * src.dtype.itemsize)
+            data = _read_pages(src.pages, zs[0], zs[1], shape, src.dtype, progress)
+            data = data[::-1] if flip_z else data
+            data = data[:, y0:y1, x0:x1]
+    finally:
+        if src.close is not None:
+            src.close()
+    _check_finite(data, where)
     if voxel_size is not None:
         vs, source = check_voxel_size(voxel_size, name="--voxel-size"), "option"
-    elif meta_vs is not None:
-        vs, source = check_voxel_size(meta_vs, name=f"{where} metadata voxel size"), "metadata"
+    elif src.voxel_size is not None:
+        vs, source = check_voxel_size(src.voxel_size, name=f"{where} metadata voxel size"), "metadata"
     else:
-        raise InputError(f"{where}: no voxel size in the TIFF metadata; give --voxel-size MM")
-    return Volume(data=data, voxel_size=vs, path=path, voxel_size_source=source)
+        raise InputError(f"{where}: {src.no_voxel_size}; give --voxel-size MM")
+    return Volume(data=data, voxel_size=vs, path=path, voxel_size_source=source, format=src.format,
+                  dtype_note=src.note)
 
 
 def write_volume(path, data, *, voxel_size, compress: bool = False) -> Path:

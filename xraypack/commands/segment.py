@@ -6,11 +6,11 @@ import json
 import sys
 
 HELP = "reconstruct every rod of a CT volume; write the rod table"
-DESCRIPTION = """Reconstruct every rod of a CT volume (multi-page TIFF or a folder of slices)
-and write the rod table (source: scan) in the container frame: origin on the
-container axis at the inner floor, z up, mm. Rod dimensions and the container
-radius are hints; without them they are estimated from the data and the
-estimate is reported."""
+DESCRIPTION = """Reconstruct every rod of a CT volume (TIFF, OME-TIFF, MetaImage, NRRD, .npy,
+HDF5, zarr, or a folder of slices) and write the rod table (source: scan) in
+the container frame: origin on the container axis at the inner floor, z up,
+mm. Rod dimensions and the container radius are hints; without them they are
+estimated from the data and the estimate is reported."""
 
 
 def _center(text):
@@ -41,9 +41,13 @@ def _crop(text):
 
 
 def add_arguments(p):
-    p.add_argument("volume", help="multi-page TIFF or folder of single-slice TIFFs")
+    p.add_argument("volume", help="volume: TIFF (ImageJ, OME), MetaImage .mhd/.mha, NRRD, .npy, HDF5/NeXus, "
+                   "zarr/OME-Zarr, or a folder of TIFF/PNG/BMP slices")
+    p.add_argument("--dataset", metavar="PATH",
+                   help="the dataset inside an HDF5/NeXus file or a zarr group (default: the NeXus default "
+                   "signal, or the only 3-D dataset)")
     p.add_argument("-o", "--output", required=True, help="rod table to write (CSV)")
-    p.add_argument("--voxel-size", help="MM or Z,Y,X in mm (wins over the TIFF metadata)")
+    p.add_argument("--voxel-size", help="MM or Z,Y,X in mm (wins over the file's metadata)")
     p.add_argument("--rod-diameter", type=float, help="rod diameter hint, mm")
     p.add_argument("--rod-length", type=float, help="rod length hint, mm")
     p.add_argument("--top-cut", type=float, help="remove every rod reaching above this height (mm above the floor)")
@@ -110,10 +114,13 @@ def run(args) -> int:
 
     bars = True if args.progress else (False if args.quiet else None)
     with Bar("segment: load      ", 1, enabled=bars) as bar:
-        vol = read_volume(args.volume, voxel_size=vs, flip_z=args.flip_z, crop=crop, progress=bar)
+        vol = read_volume(args.volume, voxel_size=vs, flip_z=args.flip_z, crop=crop, progress=bar,
+                          dataset=args.dataset)
     if args.verbose:
-        sys.stderr.write(f"segment: volume {vol.path}: {vol.shape} {vol.data.dtype}, voxel {vol.voxel_size} mm "
-                         f"({vol.voxel_size_source})\n")
+        sys.stderr.write(f"segment: volume {vol.path}: {vol.format}, {vol.shape} {vol.data.dtype}, voxel "
+                         f"{vol.voxel_size} mm ({vol.voxel_size_source})\n")
+        if vol.dtype_note:
+            sys.stderr.write(f"segment: grey values: {vol.dtype_note}\n")
     res = segment_volume(
         vol, rod_diameter=args.rod_diameter, rod_length=args.rod_length, top_cut=args.top_cut,
         container_radius=args.container_radius, container_center=center, shape=args.shape,

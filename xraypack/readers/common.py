@@ -1,0 +1,376 @@
+"""What every reader shares: the source it returns, dtypes, units and the size checks.
+
+A reader never allocates the grey values before the checks here have passed:
+the byte count a header claims is compared with the bytes the file holds (and,
+for compressed data, with what any compression can give), and what has to be
+read into memory is compared with the memory available.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ..errors import InputError
+
+__all__ = [
+    "UNIT_TO_MM", "ACCEPTED_DTYPES", "Source", "LazyStack", "unit_to_mm", "natural_key", "check_dtype",
+    "check_grey_shape", "check_stored", "check_ratio", "check_memory", "available_memory", "human_bytes",
+    "raw_source", "inflate_slices", "finite_float", "MAX_RATIO",
+]
+
+#: Length units, as mm per unit (keys lower case).
+UNIT_TO_MM = {
+    "mm": 1.0, "millimeter": 1.0, "millimetre": 1.0, "millimeters": 1.0, "millimetres": 1.0,
+    "um": 1e-3, "µm": 1e-3, "\\u00b5m": 1e-3, "micron": 1e-3, "microns": 1e-3, "micrometer": 1e-3,
+    "micrometre": 1e-3, "micrometers": 1e-3, "micrometres": 1e-3,
+    "cm": 10.0, "centimeter": 10.0, "centimetre": 10.0, "dm": 100.0, "decimeter": 100.0,
+    "m": 1000.0, "meter": 1000.0, "metre": 1000.0,
+    "nm": 1e-6, "nanometer": 1e-6, "nanometre": 1e-6, "pm": 1e-9, "picometer": 1e-9,
+    "å": 1e-7, "angstrom": 1e-7, "in": 25.4, "inch": 25.4,
+}
+
+#: Grey-value dtypes read as they are (any byte order).
+ACCEPTED_DTYPES = ("uint8", "uint16", "uint32", "int8", "int16", "int32", "float32", "float64")
+#: Dtypes converted on reading, to the dtype named.
+CONVERTED_DTYPES = {"float16": "float32"}
+
+#: Largest ratio of decoded to stored bytes taken from deflate (zlib, gzip), LZW or PackBits
+#: data: deflate cannot do better than about 1032:1.
+MAX_RATIO = 1100
+
+
+def unit_to_mm(text) -> float | None:
+    """mm per `text` (``'µm'``, ``'micrometer'``, ``'mm'``, ...); None if it is not a known length unit."""
+    if text is None:
+        return None
+    t = str(text).strip().lower().replace("\u03bc", "\u00b5")
+    return UNIT_TO_MM.get(t)
+
+
+def natural_key(p: Path):
+    """Sort key of a file name with its numbers compared as numbers (``s2`` before ``s10``)."""
+    return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", p.name)]
+
+
+def human_bytes(n: float) -> str:
+    """``n`` bytes as ``'1.9 kB'``, ``'63.0 GiB'``."""
+    if n < 1e4:
+        return f"{int(n)} bytes"
+    for unit, size in (("TiB", 2**40), ("GiB", 2**30), ("MiB", 2**20), ("kiB", 2**10)):
+        if n >= size:
+            return f"{n / size:.1f} {unit}"
+    return f"{int(n)} bytes"  # pragma: no cover
+
+
+def check_dtype(dtype, where: str) -> tuple[np.dtype, str | None]:
+    """``(dtype to read as, note)``: the stored `dtype` if accepted, else its conversion; InputError otherwise."""
+    dt = np.dtype(dtype)
+    name = dt.newbyteorder("=").name if dt.byteorder not in ("|", "=") else dt.name
+    if name in ACCEPTED_DTYPES:
+        return dt, None
+    if name in CONVERTED_DTYPES:
+        to = np.dtype(CONVERTED_DTYPES[name])
+        return to, f"{name} converted to {to.name} on reading"
+    raise InputError(f"{where}: dtype {name} is not supported (expected {', '.join(ACCEPTED_DTYPES[:-1])} "
+                     f"or {ACCEPTED_DTYPES[-1]})")
+
+
+def check_grey_shape(shape, where: str) -> tuple[int, int, int]:
+    """`shape` as ``(nz, ny, nx)``; InputError if it is not 3-D or has no voxels."""
+    shape = tuple(int(n) for n in shape)
+    if len(shape) != 3:
+        raise InputError(f"{where}: is {len(shape)}-D with shape {shape}; expected a 3-D stack (z, y, x)")
+    if min(shape) < 1:
+        raise InputError(f"{where}: has no voxels (shape {shape})")
+    return shape
+
+
+def check_stored(where: str, claimed: int, offset: int, size: int, what: str = "the header") -> None:
+    """InputError unless ``offset + claimed`` bytes fit in a file of `size` bytes."""
+    if offset < 0 or offset + claimed > size:
+        have = max(size - offset, 0)
+        raise InputError(f"{where}: {what} claims {human_bytes(claimed)} of data from byte {offset}, but the file "
+                         f"holds {human_bytes(have)} there ({human_bytes(size)} in all): truncated or damaged")
+
+
+def check_ratio(where: str, decoded: int, stored: int, codec: str, what: str = "the header") -> None:
+    """InputError when `decoded` bytes could not come from `stored` bytes of `codec` data."""
+    if decoded > MAX_RATIO * max(stored, 1):
+        raise InputError(f"{where}: {what} claims {human_bytes(decoded)} from {human_bytes(stored)} of {codec} "
+                         f"data, more than {codec} can give: damaged or hostile")
+
+
+def available_memory() -> int:
+    """Bytes of memory available now (``MemAvailable``; else the physical memory)."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return int(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):  # pragma: no cover
+        return 2**63
+
+
+def check_memory(where: str, nbytes: int, hint: str = "crop it (--crop)") -> None:
+    """InputError when reading `nbytes` into memory would exceed the memory available."""
+    have = available_memory()
+    if nbytes > have:
+        raise InputError(f"{where}: reading it needs {human_bytes(nbytes)} of memory, more than the "
+                         f"{human_bytes(have)} available; {hint}")
+
+
+class LazyStack:
+    """A ``(z, y, x)`` view of an array store (zarr array, HDF5 dataset, memory map) read on demand.
+
+    Indexing with integers and slices (any step) reads only what the key
+    covers and returns an ndarray; ``np.asarray`` reads the whole view. Store
+    axes other than z, y, x must have length 1 and are indexed at 0.
+
+    Parameters
+    ----------
+    store : array-like
+        Anything indexable by a tuple of slices and integers with positive steps.
+    axes : tuple of 3 int
+        The store's axes that are z, y and x.
+    dtype : dtype, optional
+        Convert to this on reading (default: the store's).
+    owner : object, optional
+        Kept alive with the view (an open file).
+    """
+
+    def __init__(self, store, axes=None, *, dtype=None, owner=None, box=None, flip=False):
+        self.store, self.owner = store, owner
+        ndim = len(store.shape)
+        self.axes = tuple(axes) if axes is not None else tuple(range(ndim - 3, ndim))
+        full = [(0, int(store.shape[a])) for a in self.axes]
+        self.box = tuple(box) if box is not None else tuple(full)
+        self.flip = bool(flip)
+        self.dtype = np.dtype(dtype) if dtype is not None else np.dtype(store.dtype)
+        self.shape = tuple(b - a for a, b in self.box)
+        self.ndim = 3
+        self.size = int(np.prod(self.shape))
+        self.nbytes = self.size * self.dtype.itemsize
+
+    def view(self, box=None, flip: bool = False) -> "LazyStack":
+        """The sub-view ``box`` (three (start, stop) in this view), optionally with z reversed."""
+        nb = list(self.box)
+        if box is not None:
+            for axis, (a, b) in enumerate(box):
+                lo, hi = self.box[axis]
+                if axis == 0 and self.flip:
+                    nb[0] = (hi - b, hi - a)
+                else:
+                    nb[axis] = (lo + a, lo + b)
+        return LazyStack(self.store, self.axes, dtype=self.dtype, owner=self.owner, box=nb,
+                         flip=self.flip != bool(flip))
+
+    def __len__(self):
+        return self.shape[0]
+
+    def __repr__(self):
+        return f"LazyStack(shape={self.shape}, dtype={self.dtype}, store={type(self.store).__name__})"
+
+    def __array__(self, dtype=None, copy=None):
+        out = self[:, :, :]
+        return out.astype(dtype, copy=False) if dtype is not None else out
+
+    def __getitem__(self, key):
+        if not isinstance(key, tuple):
+            key = (key,)
+        if any(k is Ellipsis for k in key):
+            i = key.index(Ellipsis)
+            key = key[:i] + (slice(None),) * (3 - len(key) + 1) + key[i + 1:]
+        if len(key) > 3:
+            raise IndexError(f"too many indices for a 3-D volume: {len(key)}")
+        key = tuple(key) + (slice(None),) * (3 - len(key))
+        store_key = [0] * len(self.store.shape)
+        flips, drops, empty = [], [], False
+        for axis, (k, n) in enumerate(zip(key, self.shape)):
+            lo, hi = self.box[axis]
+            rev = axis == 0 and self.flip
+            if isinstance(k, slice):
+                r = range(*k.indices(n))
+            else:
+                i = int(k)
+                if not -n <= i < n:
+                    raise IndexError(f"index {i} is out of bounds for axis {axis} with size {n}")
+                r = range(i % n, i % n + 1)
+                drops.append(axis)
+            if len(r) == 0:
+                empty = True
+                store_key[self.axes[axis]] = slice(lo, lo)
+                continue
+            first, last = r[0], r[-1]
+            s0, s1 = (hi - 1 - first, hi - 1 - last) if rev else (lo + first, lo + last)
+            step = -r.step if rev else r.step
+            if step > 0:
+                store_key[self.axes[axis]] = slice(s0, s1 + 1, step)
+            else:
+                store_key[self.axes[axis]] = slice(s1, s0 + 1, -step)
+                flips.append(axis)
+        if empty:
+            shape = [len(range(*k.indices(n))) if isinstance(k, slice) else 1 for k, n in zip(key, self.shape)]
+            out = np.zeros(shape, dtype=self.dtype)
+        else:
+            out = np.asarray(self.store[tuple(store_key)])
+            # the store dropped its own axes (indexed at 0); what is left is (z, y, x) in store order
+            order = np.argsort(np.argsort(self.axes))
+            out = out.transpose(order) if out.ndim == 3 else out
+            for axis in flips:
+                out = np.flip(out, axis)
+            out = np.asarray(out, dtype=self.dtype)
+        if drops:
+            out = out[tuple(0 if a in drops else slice(None) for a in range(3))]
+        return np.ascontiguousarray(out)
+
+
+@dataclass
+class Source:
+    """What a reader found: the grey values (or how to read them) and the metadata.
+
+    Exactly one of `array` (an ndarray, memory map or :class:`LazyStack`,
+    sliced without reading when it is not an in-memory array) and `pages`
+    (``pages(z0, z1)`` reads slices ``z0:z1`` of the stored order into memory)
+    is set.
+    """
+
+    shape: tuple
+    dtype: np.dtype
+    format: str
+    voxel_size: tuple | None = None
+    array: object = None
+    pages: Callable | None = None
+    note: str | None = None
+    close: Callable | None = None
+    no_voxel_size: str = "no voxel size in the file's metadata"
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def lazy(self) -> bool:
+        """True when the array is read on demand (a memory map or a lazy view)."""
+        return self.array is not None and (isinstance(self.array, (np.memmap, LazyStack)))
+
+
+def raw_source(path: Path, where: str, *, shape, dtype, offset: int, encoding: str, fmt: str, voxel_size,
+               mmap: bool = True, what: str = "the header") -> Source:
+    """A :class:`Source` of raw voxels in `path` from byte `offset` (``encoding`` raw, gzip, zlib or bzip2).
+
+    The claimed byte count is checked against the file before anything is read;
+    raw data is memory-mapped, compressed data is decompressed slice by slice.
+    """
+    shape = check_grey_shape(shape, where)
+    stored = np.dtype(dtype)
+    read_as, note = check_dtype(stored, where)
+    size = path.stat().st_size
+    claimed = int(np.prod(shape)) * stored.itemsize
+    if encoding == "raw":
+        check_stored(where, claimed, offset, size, what)
+        if stored.byteorder not in ("=", "|") and not stored.isnative:
+            note = note or f"stored {'big' if stored.byteorder == '>' else 'little'}-endian"
+        if mmap and read_as == stored:
+            try:
+                data = np.memmap(path, dtype=stored, mode="r", offset=offset, shape=shape)
+            except (ValueError, OSError) as err:
+                raise InputError(f"{where}: cannot memory-map the data ({err})") from None
+            return Source(shape, stored, fmt, voxel_size, array=data, note=note)
+
+        def pages(z0, z1):
+            m = np.memmap(path, dtype=stored, mode="r", offset=offset, shape=shape)
+            out = np.array(m[z0:z1], dtype=read_as.newbyteorder("="))
+            del m
+            return out
+        return Source(shape, read_as, fmt, voxel_size, pages=pages, note=note)
+    if encoding in ("gzip", "zlib", "bzip2"):
+        if offset > size:
+            check_stored(where, 1, offset, size, what)
+        check_ratio(where, claimed, size - offset, encoding, what)
+        native = stored.newbyteorder("=")
+        if not stored.isnative:
+            note = note or f"stored {'big' if stored.byteorder == '>' else 'little'}-endian, " \
+                           "converted to the native byte order"
+
+        def pages(z0, z1):
+            out = inflate_slices(path, where, offset, encoding, stored, shape, z0, z1)
+            if not stored.isnative:
+                out = out.byteswap(inplace=True).view(native)
+            return out.astype(read_as.newbyteorder("="), copy=False)
+        return Source(shape, read_as.newbyteorder("="), fmt, voxel_size, pages=pages, note=note)
+    raise InputError(f"{where}: encoding {encoding!r} is not supported (raw, gzip, zlib or bzip2)")
+
+
+def _pieces(f, encoding):
+    """Decompressed pieces (at most 16 MiB each) of the gzip, zlib or bzip2 stream read from `f`."""
+    import bz2
+    import zlib
+
+    # 32 + MAX_WBITS: a zlib or a gzip stream, told by its header
+    dec = zlib.decompressobj(32 + zlib.MAX_WBITS) if encoding in ("gzip", "zlib") else bz2.BZ2Decompressor()
+    while True:
+        raw = f.read(1 << 20)
+        if not raw:
+            return
+        if encoding in ("gzip", "zlib"):
+            while raw:
+                piece = dec.decompress(raw, 1 << 24)
+                raw = dec.unconsumed_tail
+                yield piece
+                if dec.eof:
+                    return
+        else:
+            yield dec.decompress(raw, 1 << 24)
+            while not dec.eof and not dec.needs_input:
+                yield dec.decompress(b"", 1 << 24)
+            if dec.eof:
+                return
+
+
+def inflate_slices(path: Path, where: str, offset: int, encoding: str, dtype, shape, z0: int, z1: int):
+    """Slices ``z0:z1`` of a gzip, zlib or bzip2 stream of voxels starting at byte `offset` of `path`."""
+    import zlib
+
+    dtype = np.dtype(dtype)
+    per_slice = int(shape[1]) * int(shape[2]) * dtype.itemsize
+    skip, want = z0 * per_slice, (z1 - z0) * per_slice
+    out = np.empty((z1 - z0,) + tuple(shape[1:]), dtype=dtype)
+    buf = out.reshape(-1).view(np.uint8)
+    got = 0
+    try:
+        with open(path, "rb") as f:
+            f.seek(offset)
+            for piece in _pieces(f, encoding):
+                if skip:
+                    cut = min(skip, len(piece))
+                    piece, skip = piece[cut:], skip - cut
+                n = min(len(piece), want - got)
+                buf[got:got + n] = np.frombuffer(piece, np.uint8, n)
+                got += n
+                if got >= want:
+                    break
+    except (zlib.error, OSError, EOFError, ValueError) as err:
+        raise InputError(f"{where}: cannot decompress the {encoding} data ({err})") from None
+    if got < want:
+        raise InputError(f"{where}: the {encoding} data ends early ({human_bytes(z0 * per_slice + got)} of "
+                         f"{human_bytes(z1 * per_slice)}): truncated")
+    return out
+
+
+def finite_float(text, where: str, what: str) -> float:
+    """`text` as a finite float; InputError naming `what`."""
+    try:
+        v = float(text)
+    except (TypeError, ValueError):
+        raise InputError(f"{where}: {what} {text!r} is not a number") from None
+    if not math.isfinite(v):
+        raise InputError(f"{where}: {what} {text!r} is not finite")
+    return v
