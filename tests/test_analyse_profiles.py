@@ -68,15 +68,20 @@ def test_aligned_rods_order(axis, S, rng):
     np.testing.assert_allclose(p.value[occupied], S, atol=1e-12)
     assert np.all(np.isnan(p.value[~occupied]))
     assert p.n.sum() == 200
-    assert analyse(t).S == pytest.approx(S, abs=1e-12)
+    # one orientation: no scatter, so the bin statistics give a zero error (nan for a lone rod)
+    assert np.all(p.err[p.n > 1] == 0) and np.all(np.isnan(p.err[p.n < 2]))
+    a = analyse(t, n_boot=0)
+    assert a.S == pytest.approx(S, abs=1e-12) and a.S_err == 0.0
 
 
 def test_isotropic_axes_have_no_order(rng):
     n = 4000
     u = rng.normal(size=(n, 3))
     c = np.column_stack([rng.uniform(-10, 10, n), rng.uniform(-10, 10, n), rng.uniform(1, 23, n)])
-    a = analyse(rods(c, u))
+    a = analyse(rods(c, u), n_boot=0)
     assert abs(a.S) < 3 / math.sqrt(n)
+    # isotropic: var((3 c^2 - 1)/2) = 1/5, so the standard error of S is sqrt(1/(5 n))
+    assert a.S_err == pytest.approx(math.sqrt(0.2 / n), rel=0.1)
 
 
 def test_order_against_the_nearest_wall():
@@ -133,7 +138,7 @@ def test_depleted_side_layer_is_found(rng):
     x, y = np.meshgrid(g, g)
     keep = np.hypot(x, y) < R - 2.0
     t = rods(np.column_stack([x[keep], y[keep], np.full(keep.sum(), H / 2)]), [0, 0, 1], length=H, diameter=0.5)
-    a = analyse(t, z_range=(0.0, H), bin=0.5)  # L = H here: the default z range would be empty
+    a = analyse(t, z_range=(0.0, H), bin=0.5, n_boot=0)  # L = H here: the default z range would be empty
     side = a.layers["side"]
     assert side.profile.value[0] == 0.0
     assert side.delta_phi_rel < -0.3 and side.C < 0 and side.C_excess < 0
@@ -146,7 +151,7 @@ def test_depleted_side_layer_is_found(rng):
 def test_write_is_all_or_nothing(rng, tmp_path, monkeypatch):
     n = 200
     c = np.column_stack([rng.uniform(-10, 10, n), rng.uniform(-10, 10, n), rng.uniform(1, 23, n)])
-    a = analyse(rods(c, rng.normal(size=(n, 3))))
+    a = analyse(rods(c, rng.normal(size=(n, 3))), n_boot=0)
     import xraypack.figures.profiles as fp
 
     def broken(*args, **kw):

@@ -198,18 +198,31 @@ class _Demo:
         summary = analysis.summary()
         self.ctx["summary"] = summary
         units = summary.get("units", "mm")
+
+        def pm(key):
+            """The value, or (value, standard error) when the error is known."""
+            err = summary.get(f"{key}_err")
+            return summary[key] if err is None or err != err else (summary[key], err)
+
+        rec.text = ("Values are given as value ± one standard error (1 sigma): phi(z), phi(r), phi_inf and the "
+                    f"layer values from {summary['bootstrap_resamples']} bootstrap resamples of the rods (seed "
+                    f"{summary['bootstrap_seed']}), S from the rods' scatter. The rods are taken as independent; "
+                    "segmentation biases are not included. profiles/*.csv have the error of every bin (*_err).")
         rec.numbers.update({"rods": summary["n_rods"], "L, median rod length (%s)" % units: summary["L"],
-                            "bin (%s)" % units: summary["bin"], "phi, global": summary["phi"],
-                            "S, nematic order": summary["S"]})
+                            "bin (%s)" % units: summary["bin"], "phi, global": pm("phi"),
+                            "S, nematic order": pm("S")})
         if summary.get("phi_inf") is not None:
-            err = summary.get("phi_inf_err")
-            rec.numbers["phi_inf, bulk"] = summary["phi_inf"] if err is None else (summary["phi_inf"], err)
+            rec.numbers["phi_inf, bulk"] = pm("phi_inf")
         layers = [k[: -len("_delta_L_over_L")] for k in summary if k.endswith("_delta_L_over_L")]
         if layers:
-            cols = ("delta_L_over_L", "delta_phi_over_phi_inf", "C", "fit_lambda", "fit_beta")
-            rows = [[name] + [summary.get(f"{name}_{c}", float("nan")) for c in cols] for name in layers]
+            cols = ("delta_L_over_L", "delta_phi_over_phi_inf", "C")
+            rows = [[name] + [pm(f"{name}_{c}") for c in cols]
+                    + [pm(f"{name}_{c}") if f"{name}_{c}" in summary else float("nan") for c in ("fit_lambda", "fit_beta")]
+                    for name in layers]
             rec.tables.append(Table(["layer", "deltaL / L", "delta phi / phi_inf", "C = (deltaL/L)(delta phi/phi_inf)",
-                                     "fit lambda", "fit beta"], rows, caption="boundary layers"))
+                                     "fit lambda", "fit beta"], rows,
+                                    caption="boundary layers (value ± standard error; the fit's own errors for "
+                                            "lambda and beta)"))
         out = self.work / "profiles"
         order = {k: i for i, k in enumerate(CAPTIONS)}
         for p in sorted(out.glob("*.png"), key=lambda p: (order.get(p.stem, len(order)), p.stem)):

@@ -92,9 +92,15 @@ class Section:
 
 
 def format_number(value) -> str:
-    """Numbers as they appear in the report: 4 significant digits, ints exact, ``v ± s`` pairs."""
+    """Numbers as they appear in the report: 4 significant digits, ints exact, ``v ± s`` pairs.
+
+    A pair is a value and its standard error; the error gets 2 significant digits.
+    """
     if isinstance(value, (tuple, list)) and len(value) == 2:
-        return f"{format_number(value[0])} ± {format_number(value[1])}"
+        err = value[1]
+        if isinstance(err, float) and math.isfinite(err):
+            return f"{format_number(value[0])} ± {err:.2g}"
+        return f"{format_number(value[0])} ± {format_number(err)}"
     if isinstance(value, bool) or value is None:
         return str(value)
     try:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 import math
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -19,9 +19,10 @@ from ..errors import InputError
 from ..outputs import atomic_dir
 from ..rodtable import RodTable
 from .boundary import Layer, boundary_layer, bulk_phi
-from .geometry import DEFAULT_N_ETA, RodSlicer
+from .geometry import DEFAULT_N_ETA, RodSlicer, WeightedSlicer
 from .profiles import (LAYERS, Profile, S_r, S_wall, S_z, default_bin, default_r_max, default_z_range,
-                       nematic, phi_r, phi_wall, phi_z)
+                       nematic, phi_r, phi_wall, phi_z, standard_error)
+from .uncertainty import DEFAULT_N_BOOT, DEFAULT_SEED, bootstrap, check_n_boot, standard_errors
 
 __all__ = ["Analysis", "analyse"]
 
@@ -37,13 +38,28 @@ class Analysis:
         Median rod length and bin width, in the table's units.
     phi, S : float
         Global packing fraction (``table.packing_fraction()``) and nematic order.
+    phi_err, S_err : float or None
+        Their standard errors (1 sigma), exact for independent rods and
+        without resampling: ``phi_err = sqrt(N var(v)) / V`` from the rod
+        volumes ``v`` (what the bootstrap over rods converges to; 0 when all
+        rods have one volume, since the number of rods is fixed), ``S_err`` the
+        rods' standard deviation of ``(3 cos^2 theta - 1)/2`` over ``sqrt(N)``.
+        See :mod:`xraypack.analyse.uncertainty`.
     profiles : dict of str to Profile
-        ``phi_z``, ``phi_r``, ``S_z``, ``S_r``, ``S_wall`` (empty for a periodic box).
+        ``phi_z``, ``phi_r``, ``S_z``, ``S_r``, ``S_wall`` (empty for a periodic box);
+        each ``Profile.err`` holds the standard error of every bin.
     layers : dict of str to Layer
-        ``side``, ``bottom``, ``top`` and ``nearest`` (phi/phi_inf against distance).
+        ``side``, ``bottom``, ``top`` and ``nearest`` (phi/phi_inf against distance),
+        with the standard errors of their values in ``Layer.errors``.
     phi_inf, phi_inf_err, bulk_margin : float
-        Bulk packing fraction, its standard error (``None`` if unknown) and the
-        wall margin of the bulk region.
+        Bulk packing fraction, its standard error (the bootstrap over rods;
+        without it, ``n_boot = 0``, the slab estimate; ``None`` if unknown) and
+        the wall margin of the bulk region.
+    phi_inf_err_slabs : float or None
+        The scatter of phi over slabs of height L in the bulk over the square
+        root of their number (``None`` with fewer than three slabs).
+    n_boot, seed : int
+        Bootstrap resamples (0: none) and their seed.
     options : dict
         The region restrictions and accuracy knobs used.
     """
@@ -59,6 +75,11 @@ class Analysis:
     phi_inf_err: float | None = None
     bulk_margin: float | None = None
     options: dict = field(default_factory=dict)
+    phi_err: float | None = None
+    S_err: float | None = None
+    phi_inf_err_slabs: float | None = None
+    n_boot: int = 0
+    seed: int = DEFAULT_SEED
 
     @property
     def has_walls(self) -> bool:
@@ -66,18 +87,25 @@ class Analysis:
         return not self.table.is_periodic
 
     def summary(self) -> dict:
-        """Scalars: rod count, phi, S, phi_inf, boundary-layer values and fit parameters."""
+        """Scalars: rod count, phi, S, phi_inf, boundary-layer values and fit parameters.
+
+        Every value with an uncertainty has its standard error (1 sigma) under
+        the same name with ``_err`` (see :mod:`xraypack.analyse.uncertainty`);
+        ``bootstrap_resamples`` and ``bootstrap_seed`` say how it was made.
+        """
         t = self.table
         out = {
             "n_rods": t.n, "shape": t.shape, "units": t.units, "L": self.L, "bin": self.bin,
             "geometry": "periodic_box" if t.is_periodic else "cylinder",
             "container_radius": t.container_radius, "container_height": t.container_height,
-            "phi": self.phi, "S": self.S,
+            "phi": self.phi, "S": self.S, "phi_err": self.phi_err, "S_err": self.S_err,
+            "bootstrap_resamples": self.n_boot, "bootstrap_seed": self.seed,
         }
         if not self.has_walls:
             out["note"] = "periodic box: no walls, so no profiles or boundary layers"
             return out
-        out.update({"phi_inf": self.phi_inf, "phi_inf_err": self.phi_inf_err, "bulk_margin": self.bulk_margin})
+        out.update({"phi_inf": self.phi_inf, "phi_inf_err": self.phi_inf_err, "bulk_margin": self.bulk_margin,
+                    "phi_inf_err_slabs": self.phi_inf_err_slabs})
         out.update({k: v for k, v in self.options.items()})
         for name, layer in self.layers.items():
             for k, v in layer.summary(self.L).items():
@@ -104,32 +132,42 @@ class Analysis:
     def _write_csvs(self, tmp: Path) -> None:
         L = self.L
         p = self.profiles
+        # The standard errors go in extra *_err columns after the others (nan where unknown).
         for name, coord, value in (("phi_z", "z", "phi"), ("phi_r", "r", "phi")):
             pr = p[name]
             _write_columns(tmp / f"{name}.csv", {coord: pr.centers, value: pr.value,
                                                 f"{coord}_over_L": pr.centers / L,
-                                                f"{coord}_lo": pr.edges[:-1], f"{coord}_hi": pr.edges[1:]})
+                                                f"{coord}_lo": pr.edges[:-1], f"{coord}_hi": pr.edges[1:],
+                                                "phi_err": _err(pr)})
         for name, coord in (("S_z", "z"), ("S_r", "r"), ("S_wall", "d")):
             pr = p[name]
             _write_columns(tmp / f"{name}.csv", {coord: pr.centers, "S": pr.value, "n": pr.n,
-                                                f"{coord}_over_L": pr.centers / L})
+                                                f"{coord}_over_L": pr.centers / L, "S_err": _err(pr)})
         for name, layer in self.layers.items():
             pr = layer.profile
             cols = {"d": pr.centers, "phi_over_phi_inf": pr.value, "d_over_L": pr.centers / L}
             if layer.fit is not None:
                 cols["fit"] = layer.fit(pr.centers)
+            cols["phi_over_phi_inf_err"] = _err(pr)
             _write_columns(tmp / f"phi_wall_{name}.csv", cols)
+        fit_keys = ("fit_A", "fit_A_err", "fit_lambda", "fit_lambda_err", "fit_beta", "fit_beta_err")
+        err_keys = ("delta_L_err", "delta_L_over_L_err", "delta_phi_over_phi_inf_err", "C_err", "C_excess_err")
         rows = []
         for name, layer in self.layers.items():
             s = layer.summary(L)
             rows.append([name, s["delta_L"], s["delta_L_over_L"], s["delta_L_from"], s["delta_phi_over_phi_inf"],
-                         s["C"], s["C_excess"]] + [s.get(k, "") for k in (
-                             "fit_A", "fit_A_err", "fit_lambda", "fit_lambda_err", "fit_beta", "fit_beta_err")])
-        head = ("layer,delta_L,delta_L_over_L,delta_L_from,delta_phi_over_phi_inf,C,C_excess,"
-                "fit_A,fit_A_err,fit_lambda,fit_lambda_err,fit_beta,fit_beta_err")
-        lines = [f"# phi_inf: {self.phi_inf!r}", f"# L: {L!r}", head]
+                         s["C"], s["C_excess"]] + [s.get(k, "") for k in fit_keys]
+                        + [s.get(k, math.nan) for k in err_keys])
+        head = ",".join(("layer,delta_L,delta_L_over_L,delta_L_from,delta_phi_over_phi_inf,C,C_excess",)
+                        + fit_keys + err_keys)
+        lines = [f"# phi_inf: {self.phi_inf!r}", f"# L: {L!r}", f"# phi_inf_err: {self.phi_inf_err!r}", head]
         lines += [",".join(_fmt(v) for v in row) for row in rows]
         (tmp / "boundary_layers.csv").write_text("\n".join(lines) + "\n")
+
+
+def _err(profile: Profile) -> np.ndarray:
+    """The profile's standard errors, or nan in every bin when they were not computed."""
+    return profile.err if profile.err is not None else np.full(len(profile.value), np.nan)
 
 
 def _fmt(v) -> str:
@@ -160,10 +198,65 @@ def _jsonable(d: dict) -> dict:
     return out
 
 
+def _phi_chain(table: RodTable, slicer, *, bin: float, r_max: float, z_range, margin: float,
+               fit_range: float | None) -> dict:
+    """phi(z), phi(r), phi_inf and the four layers of `table`, from `slicer`'s rod volumes.
+
+    The point estimate runs it on the table's :class:`RodSlicer`; each
+    bootstrap resample on a :class:`WeightedSlicer` of it. Without material in
+    the bulk region it stops after ``phi_inf`` (no ``layers``).
+    """
+    out = {"phi_z": phi_z(table, bin=bin, r_max=r_max, slicer=slicer),
+           "phi_r": phi_r(table, bin=bin, z_range=z_range, slicer=slicer)}
+    out["phi_inf"], out["phi_inf_err_slabs"], out["bulk_margin"] = bulk_phi(table, slicer, margin)
+    if not out["phi_inf"] > 0:
+        return out
+    out["layers"] = {}
+    for layer in LAYERS + ("nearest",):
+        prof = (out["phi_z"] if layer == "bottom" else
+                phi_wall(table, layer, bin=bin, r_max=r_max, z_range=z_range, slicer=slicer))
+        prof = Profile(f"phi_{layer}", "d", prof.edges, prof.value, volume=prof.volume)
+        out["layers"][layer] = boundary_layer(table, prof, out["phi_inf"], slicer, fit_range=fit_range,
+                                              r_max=r_max, z_range=z_range)
+    return out
+
+
+#: The layer values that get bootstrap errors (names as in ``Layer.errors``).
+_LAYER_VALUES = {"delta_L": "delta_L", "delta_phi_over_phi_inf": "delta_phi_rel", "C": "C", "C_excess": "C_excess"}
+
+
+def _bootstrap_errors(a: Analysis, slicer: RodSlicer, chain_args: dict) -> None:
+    """Fill `a`'s bootstrap errors of phi(z), phi(r), phi_inf and the layers."""
+    table = a.table
+    weighted = WeightedSlicer(slicer)
+
+    def statistic(w):
+        weighted.weights = w
+        c = _phi_chain(table, weighted, **chain_args)
+        if "layers" not in c:
+            return None  # no material in this resample's bulk: no phi_inf to divide by
+        out = {"phi_z": c["phi_z"].value, "phi_r": c["phi_r"].value, "phi_inf": c["phi_inf"]}
+        for name, layer in c["layers"].items():
+            out[f"{name}:profile"] = layer.profile.value
+            out.update({f"{name}:{k}": getattr(layer, attr) for k, attr in _LAYER_VALUES.items()})
+        return out
+
+    err = standard_errors(bootstrap(statistic, table.n, a.n_boot, a.seed))
+    if not err:
+        return
+    a.phi_inf_err = err["phi_inf"]
+    for name in ("phi_z", "phi_r"):
+        a.profiles[name] = replace(a.profiles[name], err=err[name])
+    for name, layer in a.layers.items():
+        a.layers[name] = replace(layer, profile=replace(layer.profile, err=err[f"{name}:profile"]),
+                                 errors={k: err[f"{name}:{k}"] for k in _LAYER_VALUES})
+
+
 def analyse(table: RodTable, *, bin: float | None = None, r_max: float | None = None,
             z_range: tuple[float, float] | None = None, bulk_margin: float | None = None,
-            fit_range: float | None = None, n_eta: int = DEFAULT_N_ETA, n_xi: int | None = None) -> Analysis:
-    """All profiles, boundary layers and scalars of a rod table.
+            fit_range: float | None = None, n_eta: int = DEFAULT_N_ETA, n_xi: int | None = None,
+            n_boot: int = DEFAULT_N_BOOT, seed: int = DEFAULT_SEED) -> Analysis:
+    """All profiles, boundary layers and scalars of a rod table, with their standard errors.
 
     Parameters
     ----------
@@ -180,21 +273,38 @@ def analyse(table: RodTable, *, bin: float | None = None, r_max: float | None = 
         Distances fitted by the stretched exponential (default 1.5 L).
     n_eta, n_xi : int, optional
         Accuracy knobs of :class:`~xraypack.analyse.geometry.RodSlicer`.
+    n_boot : int, optional
+        Bootstrap resamples over rods for the standard errors of phi(z),
+        phi(r), phi_inf and the layer values (default 200; 0 for none: then
+        ``phi_inf_err`` is the slab estimate, the phi profiles' ``err`` is
+        ``None`` and the layers' ``errors`` are empty). The errors of phi, S
+        and the S profiles are exact formulas and come either way. See
+        :mod:`xraypack.analyse.uncertainty`.
+    seed : int, optional
+        Seed of the resamples (default 0): the same seed and table give the
+        same errors.
 
     Returns
     -------
     Analysis
         For a periodic box (metadata ``geometry: periodic_box``) only ``phi``
-        and ``S`` are filled: there are no walls to measure profiles against.
+        and ``S`` (and their errors) are filled: there are no walls to measure
+        profiles against.
     """
     if table.n == 0:
         raise InputError("analyse: the rod table has no rods")
+    n_boot = check_n_boot(n_boot)
     L = table.median_length
-    S = float(np.mean(nematic(table.axes[:, 2])))
+    s_rod = nematic(table.axes[:, 2])
     binw = default_bin(table) if bin is None else float(bin)
     if not (math.isfinite(binw) and binw > 0):
         raise InputError(f"bin must be a positive length, got {bin!r}")
-    a = Analysis(table=table, L=L, bin=binw, phi=table.packing_fraction(), S=S)
+    vols = table.volumes()
+    # Global phi = sum of the rod volumes over the container's: over draws of N rods its
+    # variance is N var(volume) / V^2 exactly (the bootstrap's limit; 0 for equal rods).
+    phi_err = math.sqrt(table.n * np.var(vols - vols[0])) / table.container_volume
+    a = Analysis(table=table, L=L, bin=binw, phi=table.packing_fraction(), S=float(np.mean(s_rod)),
+                 phi_err=phi_err, S_err=standard_error(s_rod), n_boot=n_boot, seed=int(seed))
     if table.is_periodic:
         return a
     R, H = table.container_radius, table.container_height
@@ -207,19 +317,16 @@ def analyse(table: RodTable, *, bin: float | None = None, r_max: float | None = 
     slicer = RodSlicer(table, n_eta=n_eta, n_xi=n_xi)
     a.options = {"r_max": r_max, "z_min": z_range[0], "z_max": z_range[1], "n_eta": slicer.n_eta,
                  "n_xi": slicer.n_xi}
-    a.profiles = {
-        "phi_z": phi_z(table, bin=binw, r_max=r_max, slicer=slicer),
-        "phi_r": phi_r(table, bin=binw, z_range=z_range, slicer=slicer),
-        "S_z": S_z(table, bin=binw), "S_r": S_r(table, bin=binw), "S_wall": S_wall(table, bin=binw),
-    }
     margin = 0.5 * L if bulk_margin is None else float(bulk_margin)
-    a.phi_inf, a.phi_inf_err, a.bulk_margin = bulk_phi(table, slicer, margin)
-    if not a.phi_inf > 0:
+    chain_args = dict(bin=binw, r_max=r_max, z_range=z_range, margin=margin, fit_range=fit_range)
+    c = _phi_chain(table, slicer, **chain_args)
+    a.profiles = {"phi_z": c["phi_z"], "phi_r": c["phi_r"], "S_z": S_z(table, bin=binw),
+                  "S_r": S_r(table, bin=binw), "S_wall": S_wall(table, bin=binw)}
+    a.phi_inf, a.phi_inf_err_slabs, a.bulk_margin = c["phi_inf"], c["phi_inf_err_slabs"], c["bulk_margin"]
+    a.phi_inf_err = a.phi_inf_err_slabs
+    if "layers" not in c:
         raise InputError("analyse: no rod material in the bulk region, so phi_inf is 0 (is the container right?)")
-    for layer in LAYERS + ("nearest",):
-        prof = (a.profiles["phi_z"] if layer == "bottom" else
-                phi_wall(table, layer, bin=binw, r_max=r_max, z_range=z_range, slicer=slicer))
-        prof = Profile(f"phi_{layer}", "d", prof.edges, prof.value, volume=prof.volume)
-        a.layers[layer] = boundary_layer(table, prof, a.phi_inf, slicer, fit_range=fit_range,
-                                         r_max=r_max, z_range=z_range)
+    a.layers = c["layers"]
+    if n_boot:
+        _bootstrap_errors(a, slicer, chain_args)
     return a

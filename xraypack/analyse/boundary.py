@@ -21,6 +21,14 @@ Definitions (documented choices; the paper estimates its layers by eye):
 - ``C_excess``: the integrated excess ``(1/L) sum_k (phi_k/phi_inf - 1) dd_k``
   over the bins with ``d < fit_range``; it does not depend on ``delta_L`` and
   is what eq. (fitting) measures, to first order.
+
+Uncertainties: :class:`Layer` ``errors`` holds one standard error (1 sigma)
+of ``delta_L``, ``delta_phi_over_phi_inf``, ``C`` and ``C_excess``, from the
+bootstrap over rods of :mod:`xraypack.analyse.uncertainty`: every resample
+goes through this whole module again (its own ``phi_inf``, fit, choice of
+``delta_L`` and layer region), so the errors carry the fit and that choice.
+The ``fit_*_err`` values are the fit's own standard errors (least squares on
+the bin values, scaled by the residuals), another thing.
 """
 
 from __future__ import annotations
@@ -42,6 +50,13 @@ __all__ = ["StretchedExp", "Layer", "bulk_phi", "fit_stretched_exp", "boundary_l
 def stretched_exp(d, A, lam, beta):
     """``1 - A exp(-(d/lam)**beta)``."""
     return 1.0 - A * np.exp(-((np.asarray(d) / lam) ** beta))
+
+
+def _stretched_exp_jac(d, A, lam, beta):
+    """Derivatives of :func:`stretched_exp` in ``(A, lam, beta)``, for ``d > 0``."""
+    u = (d / lam) ** beta
+    e = np.exp(-u)
+    return np.column_stack([-e, -A * e * beta * u / lam, A * e * u * np.log(d / lam)])
 
 
 @dataclass(frozen=True)
@@ -66,7 +81,12 @@ class StretchedExp:
 
 @dataclass(frozen=True)
 class Layer:
-    """One boundary layer (side, bottom, top or nearest wall)."""
+    """One boundary layer (side, bottom, top or nearest wall).
+
+    ``errors`` maps ``delta_L``, ``delta_phi_over_phi_inf``, ``C`` and
+    ``C_excess`` to one standard error each (bootstrap over rods; empty when
+    not computed); ``summary`` writes them as ``*_err`` beside the values.
+    """
 
     name: str
     profile: Profile  # phi/phi_inf against distance d
@@ -78,13 +98,19 @@ class Layer:
     fit: StretchedExp | None = None
     fit_message: str = ""
     extra: dict = field(default_factory=dict)
+    errors: dict = field(default_factory=dict)
 
     def summary(self, L: float) -> dict:
-        """Scalars of the layer (lengths also over L)."""
+        """Scalars of the layer (lengths also over L), then their standard errors when known."""
         out = {
             "delta_L": self.delta_L, "delta_L_over_L": self.delta_L / L, "delta_L_from": self.delta_L_from,
             "delta_phi_over_phi_inf": self.delta_phi_rel, "C": self.C, "C_excess": self.C_excess,
         }
+        if self.errors:
+            e = self.errors
+            out.update({"delta_L_err": e["delta_L"], "delta_L_over_L_err": e["delta_L"] / L,
+                        "delta_phi_over_phi_inf_err": e["delta_phi_over_phi_inf"], "C_err": e["C"],
+                        "C_excess_err": e["C_excess"]})
         if self.fit is not None:
             f = self.fit
             out.update({"fit_A": f.A, "fit_A_err": f.A_err, "fit_lambda": f.lam, "fit_lambda_err": f.lam_err,
@@ -95,7 +121,13 @@ class Layer:
 
 
 def bulk_phi(table: RodTable, slicer: RodSlicer, margin: float) -> tuple[float, float | None, float]:
-    """phi of ``{d_min >= margin}``, its standard error and the margin used."""
+    """phi of ``{d_min >= margin}``, its slab standard error and the margin used.
+
+    The slab error is the scatter of phi over slabs of height L in the bulk
+    over the square root of their number (``None`` with fewer than three):
+    a batch-means estimate that keeps the packing's correlations within a
+    slab. `slicer` may be a :class:`~xraypack.analyse.geometry.WeightedSlicer`.
+    """
     R, H, L = table.container_radius, table.container_height, table.median_length
     m = min(margin, 0.5 * R, 0.25 * H)
     rho, z0, z1 = R - m, m, H - m
@@ -123,7 +155,8 @@ def fit_stretched_exp(d, y, *, L: float) -> tuple[StretchedExp | None, str]:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", OptimizeWarning)
-            p, cov = curve_fit(stretched_exp, d, y, p0=p0, bounds=bounds, maxfev=20000)
+            p, cov = curve_fit(stretched_exp, d, y, p0=p0, bounds=bounds, maxfev=20000,
+                               jac=_stretched_exp_jac if np.all(d > 0) else "2-point")
     except (RuntimeError, ValueError) as err:
         return None, f"fit did not converge ({err})"
     err = np.sqrt(np.diag(cov)) if np.all(np.isfinite(cov)) else np.full(3, np.inf)

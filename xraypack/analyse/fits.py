@@ -12,8 +12,12 @@ Two fits of the paper (Freeman et al. 2019):
 - eq. (fittingold), one line against ``x = L/R + L/H``:
   ``phi = p0 + p1 x``, ``phi_inf_iso = p0``, ``C_iso = p1 / (2 p0)``.
 
-Weights are ``1/phi_std**2`` when the input gives ``phi_std`` (errors are
-then absolute); without it every point weighs the same and has the same
+Weights are ``1/phi_std**2`` when the input gives ``phi_std`` (or
+``phi_err``, the name ``xraypack profiles`` gives a standard error: either is
+one standard deviation of the point, 1 sigma), and the errors are then
+absolute: the parameters' standard errors follow from them alone, not from
+the scatter about the lines (the reduced chi^2 printed beside says whether
+the two agree). Without it every point weighs the same and has the same
 noise, estimated from the pooled residuals of the lines of the first step
 (or of the single line of the iso fit), so there must be more points than
 line parameters. Standard errors of the two-step parameters are
@@ -44,7 +48,7 @@ __all__ = ["PhiData", "LineFit", "ModelFit", "read_phi_csv", "fit_phi", "fit_phi
 PARAMETERS = ("phi_inf", "C_R", "C_T_plus_C_B", "phi_inf_iso", "C_iso")
 MODELS = ("both", "two-step", "iso")
 _ALIASES = {"R": ("R", "radius"), "H": ("H", "height"), "L": ("L",), "phi": ("phi",),
-            "phi_std": ("phi_std",), "alpha": ("alpha",)}
+            "phi_std": ("phi_std", "phi_err"), "alpha": ("alpha",)}
 
 
 @dataclass(frozen=True)
@@ -96,11 +100,15 @@ class ModelFit:
     step2: LineFit | None = None  # intercepts vs L/H
     iso: LineFit | None = None  # phi vs L/R + L/H
     chi2_red_step2: float | None = None
+    chi2_red_iso: float | None = None  # with phi_std only: weighted residuals of the iso line
 
 
 # ----------------------------------------------------------------- reading
 def read_phi_csv(path: str | os.PathLike) -> list[PhiData]:
     """Read ``PHI.csv``: columns ``L,R,H,phi`` (or ``radius``, ``height``), optional ``phi_std``, ``alpha``.
+
+    ``phi_err`` is read as ``phi_std`` (one standard error of each point)
+    when there is no ``phi_std`` column.
 
     Returns one :class:`PhiData` per distinct ``alpha`` (one in all without
     that column). Unknown columns (a sweep summary's ``seed``, ``path``...)
@@ -260,6 +268,9 @@ def fit_phi(data: PhiData, *, model: str = "both") -> ModelFit:
         out.params["phi_inf_iso"] = (p0, float(math.sqrt(cov[0, 0])))
         out.params["C_iso"] = (p1 / (2 * p0), float(math.sqrt(max(g_c @ cov @ g_c, 0.0))))
         out.iso = LineFit(p0, p1, cov, x, phi, sd, "iso")
+        if sd is not None and data.n > 2:
+            r = (phi - (p0 + p1 * x)) / sd
+            out.chi2_red_iso = float(r @ r / (data.n - 2))
     return out
 
 
@@ -289,9 +300,14 @@ def format_table(fits: list[ModelFit]) -> str:
     for r in rows:
         lines.append("  ".join(f"{v:>14.6g}" if isinstance(v, float) else f"{str(v):>14}" for v in r))
     for f in fits:
+        tag = "" if f.data.alpha is None else f" (alpha = {f.data.alpha:g})"
         if f.chi2_red_step2 is not None:
-            tag = "" if f.data.alpha is None else f" (alpha = {f.data.alpha:g})"
             lines.append(f"reduced chi^2 of the intercepts against L/H{tag}: {f.chi2_red_step2:.3g}")
+        if f.chi2_red_iso is not None:
+            lines.append(f"reduced chi^2 of phi against L/R + L/H, with the given errors{tag}: {f.chi2_red_iso:.3g}")
+        weights = "weighted by the given phi errors" if f.data.phi_std is not None else \
+            "unweighted, noise from the scatter about the lines"
+        lines.append(f"fits{tag}: {weights}; stderr is one standard error (1 sigma)")
     return "\n".join(lines)
 
 

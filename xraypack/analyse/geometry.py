@@ -38,14 +38,16 @@ whole or nothing.
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 
 import numba
 import numpy as np
+import scipy.sparse
 
 from ..errors import InputError
 from ..rodtable import RodTable
 
-__all__ = ["RodSlicer", "DEFAULT_N_ETA", "DEFAULT_N_XI"]
+__all__ = ["RodSlicer", "WeightedSlicer", "DEFAULT_N_ETA", "DEFAULT_N_XI"]
 
 #: Default accuracy knobs (see ``benchmarks/results/analyse.md``).
 DEFAULT_N_ETA = 16
@@ -160,6 +162,25 @@ class RodSlicer:
             out[rods] = self.pair_volumes(rods, rr[[0] * len(rods)], zz0[[0] * len(rods)], zz1[[0] * len(rods)])
         return out
 
+    def matrix(self, rho, z0, z1) -> scipy.sparse.csr_matrix:
+        """Volume of each rod inside each region, as a sparse ``(K, n)`` matrix.
+
+        Row ``k`` holds the volume of every rod inside ``{r < rho[k],
+        z0[k] < z < z1[k]}``, so ``matrix(...) @ w`` is the rod volume in each
+        region with rod ``i`` counted ``w[i]`` times (``w = 1``: :meth:`total`,
+        to rounding).
+        """
+        rho, z0, z1 = (np.atleast_1d(np.asarray(v, dtype=np.float64)) for v in (rho, z0, z1))
+        if not (rho.shape == z0.shape == z1.shape) or rho.ndim != 1:
+            raise InputError(f"rho, z0, z1 must be 1-D of one length, got {rho.shape}, {z0.shape}, {z1.shape}")
+        inside, rods, regs = self._classify(rho, z0, z1)
+        ir, irod = np.nonzero(inside)
+        v = self.pair_volumes(rods, rho[regs], z0[regs], z1[regs]) if len(rods) else np.zeros(0)
+        data = np.concatenate([self.volumes[irod], v])
+        rows = np.concatenate([ir, regs])
+        cols = np.concatenate([irod, rods])
+        return scipy.sparse.csr_matrix((data, (rows, cols)), shape=(len(rho), self.n))
+
     def pair_volumes(self, rods, rho, z0, z1) -> np.ndarray:
         """Volume of rod ``rods[m]`` inside ``{r < rho[m], z0[m] < z < z1[m]}``."""
         rods = np.asarray(rods, dtype=np.int64)
@@ -235,6 +256,56 @@ class RodSlicer:
         return _pairs_kernel(a, self.h[i], self.s[i], self.c[i], self.p[i], self.q[i], z0r, z1r, rho,
                              np.ascontiguousarray(eta), np.ascontiguousarray(weta), self._xi_t, self._xi_w,
                              self.sphero)
+
+
+class WeightedSlicer:
+    """A :class:`RodSlicer` that counts rod ``i`` ``weights[i]`` times: one bootstrap resample.
+
+    It answers :meth:`total` like the slicer it wraps, so every profile and
+    layer function of the analyser runs on it unchanged. The per-rod volumes
+    of each set of regions are computed once (:meth:`RodSlicer.matrix`) and
+    kept for the most recent `cache` sets, so that a new resample of the same
+    regions costs one sparse product.
+
+    Parameters
+    ----------
+    slicer : RodSlicer
+    weights : (n,) array_like, optional
+        Times each rod is counted (default 1 each); set :attr:`weights` for
+        the next resample.
+    cache : int, optional
+        Sets of regions kept (least recently used ones are dropped).
+    """
+
+    def __init__(self, slicer: RodSlicer, weights=None, *, cache: int = 64):
+        self.slicer = slicer
+        self.weights = np.ones(slicer.n) if weights is None else np.asarray(weights, dtype=np.float64)
+        self._cache: OrderedDict = OrderedDict()
+        self._size = int(cache)
+
+    @property
+    def n(self) -> int:
+        """Number of rods of the table (not of the resample)."""
+        return self.slicer.n
+
+    @property
+    def volumes(self) -> np.ndarray:
+        """Volume of each rod times its weight."""
+        return self.slicer.volumes * self.weights
+
+    def total(self, rho, z0, z1) -> np.ndarray:
+        """Weighted rod volume in each region ``{r < rho[k], z0[k] < z < z1[k]}``."""
+        rho, z0, z1 = (np.atleast_1d(np.asarray(v, dtype=np.float64)) for v in (rho, z0, z1))
+        key = (rho.tobytes(), z0.tobytes(), z1.tobytes())
+        m = self._cache.get(key)
+        if m is None:
+            m = self.slicer.matrix(rho, z0, z1)
+            self._cache[key] = m
+            while len(self._cache) > self._size:
+                self._cache.popitem(last=False)
+        else:
+            self._cache.move_to_end(key)
+        return m @ self.weights
 
 
 @numba.njit(cache=True)

@@ -6,6 +6,13 @@ the last one cut at the end of the range. ``phi`` is the rod material inside
 each bin's region (exact rod shapes, :class:`~xraypack.analyse.geometry.RodSlicer`)
 over the region's volume. ``S = <(3 cos^2 theta - 1)/2>`` is over rods whose
 centre lies in the bin; an empty bin has ``n = 0`` and ``S = nan``.
+
+Uncertainties (``Profile.err``, one standard error, 1 sigma): for S the bin
+statistics, the standard error of a mean over the bin's rods (sample standard
+deviation, ``ddof = 1``, over ``sqrt(n)``; ``nan`` for ``n < 2``), exact for
+rods drawn independently and 0 when they all have one orientation. The phi
+profiles get theirs from the bootstrap over rods of
+:mod:`xraypack.analyse.uncertainty` (:func:`~xraypack.analyse.analyse`).
 """
 
 from __future__ import annotations
@@ -21,7 +28,7 @@ from .geometry import RodSlicer
 
 __all__ = [
     "Profile", "bin_edges", "nematic", "phi_z", "phi_r", "S_z", "S_r", "S_wall", "phi_wall",
-    "default_bin", "default_r_max", "default_z_range", "wall_distances", "LAYERS",
+    "default_bin", "default_r_max", "default_z_range", "wall_distances", "LAYERS", "standard_error",
 ]
 
 #: Wall distances: to the side wall (R - r), the floor (z), the top (H - z), the nearest.
@@ -46,6 +53,10 @@ class Profile:
         Rods whose centre is in each bin (S profiles).
     volume : (K,) ndarray, optional
         Volume of each bin's region (phi profiles).
+    err : (K,) ndarray, optional
+        One standard error (1 sigma) of each bin's value: the bin statistics
+        for S, the bootstrap over rods for phi and phi/phi_inf (``None``
+        when not computed).
     """
 
     name: str
@@ -54,6 +65,7 @@ class Profile:
     value: np.ndarray
     n: np.ndarray | None = None
     volume: np.ndarray | None = None
+    err: np.ndarray | None = None
 
     @property
     def centers(self) -> np.ndarray:
@@ -95,8 +107,23 @@ def nematic(cos_theta) -> np.ndarray:
     return 1.5 * c * c - 0.5
 
 
+def standard_error(values) -> float:
+    """Standard error of the mean of `values`: ``std(ddof=1) / sqrt(n)``, ``nan`` for ``n < 2``.
+
+    One sigma for independent draws; exactly 0 when all values are equal.
+    """
+    v = np.asarray(values, dtype=np.float64)
+    if v.size < 2:
+        return math.nan
+    return float(np.std(v, ddof=1) / math.sqrt(v.size))
+
+
 def _binned_mean(x, values, edges):
-    """Mean of `values` over the points with ``edges[k] <= x < edges[k+1]`` (last bin closed)."""
+    """Mean of `values` over the points with ``edges[k] <= x < edges[k+1]`` (last bin closed).
+
+    Returns the means, the counts and the standard errors of the means
+    (:func:`standard_error` of each bin's values).
+    """
     k = np.searchsorted(edges, x, side="right") - 1
     k[x == edges[-1]] = len(edges) - 2
     ok = (k >= 0) & (k < len(edges) - 1)
@@ -104,7 +131,11 @@ def _binned_mean(x, values, edges):
     tot = np.bincount(k[ok], weights=values[ok], minlength=len(edges) - 1)
     with np.errstate(invalid="ignore", divide="ignore"):
         mean = np.where(n > 0, tot / np.maximum(n, 1), np.nan)
-    return mean, n
+        # Sum of squared deviations about each bin's own mean (two-pass: exact 0 for equal values).
+        dev = values[ok] - mean[k[ok]]
+        ss = np.bincount(k[ok], weights=dev * dev, minlength=len(edges) - 1)
+        sem = np.where(n > 1, np.sqrt(ss / np.maximum(n - 1, 1) / np.maximum(n, 1)), np.nan)
+    return mean, n, sem
 
 
 def _slicer(table, slicer):
@@ -168,12 +199,16 @@ def phi_r(table: RodTable, *, bin: float | None = None, z_range: tuple[float, fl
 
 
 def _S_profile(name, coord, x, cos_t, edges):
-    mean, n = _binned_mean(x, nematic(cos_t), edges)
-    return Profile(name, coord, edges, mean, n=n)
+    mean, n, sem = _binned_mean(x, nematic(cos_t), edges)
+    return Profile(name, coord, edges, mean, n=n, err=sem)
 
 
 def S_z(table: RodTable, *, bin: float | None = None) -> Profile:
-    """Nematic order against the vertical, over rods whose centre is in each slab."""
+    """Nematic order against the vertical, over rods whose centre is in each slab.
+
+    ``err`` is the standard error of each slab's mean (bin statistics, see
+    the module notes).
+    """
     _check_walls(table, "S(z)")
     bin = default_bin(table) if bin is None else float(bin)
     e = bin_edges(table.container_height, bin)
@@ -181,7 +216,10 @@ def S_z(table: RodTable, *, bin: float | None = None) -> Profile:
 
 
 def S_r(table: RodTable, *, bin: float | None = None) -> Profile:
-    """Nematic order against the vertical, over rods whose centre is in each annulus."""
+    """Nematic order against the vertical, over rods whose centre is in each annulus.
+
+    ``err`` as for :func:`S_z`.
+    """
     _check_walls(table, "S(r)")
     bin = default_bin(table) if bin is None else float(bin)
     e = bin_edges(table.container_radius, bin)

@@ -18,11 +18,14 @@ comes from the mean slope. Also the single-variable fit
   phi = phi_inf_iso [1 + 2 C_iso (L/R + L/H)]             (eq. fittingold)
 
 PHI.csv has columns L,R,H,phi (a sweep's summary.csv with radius,height works
-too), optionally phi_std (the points' standard deviations, used as weights
-1/phi_std^2) and alpha (one fit per aspect ratio). Without phi_std every point
+too), optionally phi_std or phi_err (the points' standard errors, 1 sigma,
+e.g. phi_err of 'xraypack profiles'; used as weights 1/phi_std^2 and taken as
+absolute) and alpha (one fit per aspect ratio). Without them every point
 weighs the same and the noise is estimated from the scatter about the lines.
-Standard errors are propagated from every point through both steps. The
-two-step fit needs at least two heights; --model iso fits eq. fittingold alone.
+Standard errors (1 sigma) of the parameters are propagated from every point
+through both steps; the reduced chi^2 says whether the given errors match
+the scatter. The two-step fit needs at least two heights; --model iso fits
+eq. fittingold alone.
 
 Files: DIR/fit.csv (alpha,parameter,value,stderr with parameters phi_inf,
 C_R, C_T_plus_C_B, phi_inf_iso, C_iso), DIR/fit_lines.csv (per-H lines) and
@@ -34,7 +37,7 @@ example:
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("table", metavar="PHI.csv", help="packing fractions: columns L,R,H,phi[,phi_std][,alpha]")
+    parser.add_argument("table", metavar="PHI.csv", help="packing fractions: columns L,R,H,phi[,phi_std or phi_err][,alpha]")
     parser.add_argument("-o", "--output", metavar="DIR", required=True, help="output folder (created if needed)")
     parser.add_argument("--model", choices=("both", "two-step", "iso"), default="both",
                         help="which fits to make (default both)")

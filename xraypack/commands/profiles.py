@@ -24,8 +24,19 @@ delta_phi/phi_inf and C = (delta_L/L)(delta_phi/phi_inf) per layer
 PNG plots. phi_inf is phi of the container minus a shell of L/2 at every wall.
 A periodic-box table has no walls: only the global phi and S are reported.
 
-Files: DIR/phi_z.csv (z,phi,...), phi_r.csv (r,phi,...), S_z.csv (z,S,n,...),
-S_r.csv (r,S,n,...), S_wall.csv, phi_wall_*.csv, boundary_layers.csv,
+Every number comes with its standard error (1 sigma), printed as "+-" and
+written in *_err columns and keys. For phi, phi(z), phi(r), phi_inf and the
+layer values it is the standard deviation over BOOTSTRAP resamples of the rods
+(drawn with replacement, default 200, seeded by --seed: the same command gives
+the same errors); each resample is analysed again, fits included. For S it is
+the rods' scatter in the bin over sqrt(n). Rods are taken as independent: in a
+dense packing the material of a region fluctuates less than that, so read the
+errors as those of an estimate from this many rods. Segmentation biases are
+not in them.
+
+Files: DIR/phi_z.csv (z,phi,...,phi_err), phi_r.csv (r,phi,...,phi_err),
+S_z.csv (z,S,n,...,S_err), S_r.csv (r,S,n,...,S_err), S_wall.csv,
+phi_wall_*.csv (...,phi_over_phi_inf_err), boundary_layers.csv (...,C_err,...),
 summary.json, *.png. All are written, or none.
 
 example:
@@ -55,6 +66,12 @@ def add_arguments(parser) -> None:
                         help="phi_inf is phi farther than this from every wall (default L/2)")
     parser.add_argument("--accuracy", type=int, metavar="N", default=None,
                         help="quadrature planes across each rod (default 16; more is slower and more exact)")
+    parser.add_argument("--bootstrap", type=int, metavar="N", default=None,
+                        help="bootstrap resamples of the rods for the errors (default 200; 0: none, then only "
+                             "the S errors and the slab error of phi_inf)")
+    parser.add_argument("--seed", type=int, metavar="S", default=None, help="seed of the resamples (default 0)")
+    parser.add_argument("--print-bins", action="store_true",
+                        help="also print every bin of phi(z), phi(r), S(z) and S(r) with its error")
     parser.add_argument("--no-plots", action="store_true", help="write the CSV and JSON files only")
 
 
@@ -78,32 +95,63 @@ def check_output_folder(path, what: str) -> None:
         raise InputError(f"{what} {path}: folder {target} is not writable")
 
 
+def _pm(value, err, fmt: str = ".6g", efmt: str = ".2g") -> str:
+    """``value +- err``, or the value alone when the error is unknown."""
+    import math
+
+    text = f"{value:{fmt}}"
+    if err is None or not math.isfinite(err):
+        return text
+    return f"{text} +- {err:{efmt}}"
+
+
+def _print_bins(a) -> None:
+    L = a.L
+    for name, coord, what in (("phi_z", "z", "phi"), ("phi_r", "r", "phi"), ("S_z", "z", "S"), ("S_r", "r", "S")):
+        p = a.profiles[name]
+        err = p.err if p.err is not None else [None] * len(p.value)
+        print(f"{name}: {coord}/L, {what} +- standard error" + (", rods" if p.n is not None else ""))
+        for k, (x, v, e) in enumerate(zip(p.centers / L, p.value, err)):
+            tail = f"  {p.n[k]}" if p.n is not None else ""
+            print(f"  {x:8.4g}  {_pm(v, e, '.5g'):>22}{tail}")
+
+
 def run(args) -> int:
     from ..analyse import analyse
     from ..analyse.geometry import DEFAULT_N_ETA
+    from ..analyse.uncertainty import DEFAULT_N_BOOT, DEFAULT_SEED
     from ..rodtable import read_rod_table
 
     check_output_folder(args.output, "output folder")
     table = read_rod_table(args.rods)
     a = analyse(table, bin=args.bin, r_max=args.r_max, z_range=args.z_range, bulk_margin=args.bulk_margin,
-                n_eta=args.accuracy or DEFAULT_N_ETA)
+                n_eta=args.accuracy or DEFAULT_N_ETA,
+                n_boot=DEFAULT_N_BOOT if args.bootstrap is None else args.bootstrap,
+                seed=DEFAULT_SEED if args.seed is None else args.seed)
     a.write(args.output, plots=not args.no_plots)
     s = a.summary()
     u = table.units
+    how = (f"{s['bootstrap_resamples']} bootstrap resamples of the rods, seed {s['bootstrap_seed']}"
+           if s["bootstrap_resamples"] else "no bootstrap")
     print(f"rods            {s['n_rods']}")
     print(f"L (median)      {s['L']:.6g} {u}   bin {s['bin']:.6g} {u}")
-    print(f"phi (global)    {s['phi']:.6g}")
-    print(f"S (global)      {s['S']:.6g}")
+    print(f"errors          +- one standard error ({how}; S: bin statistics)")
+    print(f"phi (global)    {_pm(s['phi'], s['phi_err'])}")
+    print(f"S (global)      {_pm(s['S'], s['S_err'])}")
     if not a.has_walls:
         print("periodic box: no walls, so no profiles or boundary layers")
         return 0
-    err = "" if s["phi_inf_err"] is None else f" +- {s['phi_inf_err']:.2g}"
-    print(f"phi_inf         {s['phi_inf']:.6g}{err}   (farther than {s['bulk_margin']:.4g} {u} from every wall)")
-    print(f"{'layer':<8} {'delta_L/L':>10} {'dphi/phi_inf':>13} {'C':>10} {'C_excess':>10}  delta_L from")
+    slabs = "" if s["phi_inf_err_slabs"] is None else f"; slab scatter +- {s['phi_inf_err_slabs']:.2g}"
+    print(f"phi_inf         {_pm(s['phi_inf'], s['phi_inf_err'])}   "
+          f"(farther than {s['bulk_margin']:.4g} {u} from every wall{slabs})")
+    print(f"{'layer':<8} {'delta_L/L':>20} {'dphi/phi_inf':>20} {'C':>20} {'C_excess':>20}  delta_L from")
     for name in ("side", "bottom", "top", "nearest"):
         p = f"{name}_"
-        print(f"{name:<8} {s[p + 'delta_L_over_L']:>10.4g} {s[p + 'delta_phi_over_phi_inf']:>13.4g} "
-              f"{s[p + 'C']:>10.4g} {s[p + 'C_excess']:>10.4g}  {s[p + 'delta_L_from']}")
+        cells = [_pm(s[p + k], s.get(p + k + "_err"), ".4g", ".2g")
+                 for k in ("delta_L_over_L", "delta_phi_over_phi_inf", "C", "C_excess")]
+        print(f"{name:<8} " + " ".join(f"{c:>20}" for c in cells) + f"  {s[p + 'delta_L_from']}")
+    if args.print_bins:
+        _print_bins(a)
     print(f"xraypack profiles: {table.n} rods ({table.shape}) from {args.rods}; written to {args.output}",
           file=sys.stderr)
     return 0
