@@ -320,35 +320,13 @@ _MAX_EVAL = 40
 
 
 @njit(cache=True)
-def _probe(a, x0, u0, px, pq, geo, nl, ref_x, ref_u, xt, ut, gx, gq, contacts):
+def _probe(a, x0, u0, px, pq, h, sigma, sphere, rot, walls, R, H, periodic, lo, ext, skin_fraction,
+           pi, pj, shift, npairs, ref_x, ref_u, ref_h, ref_sigma, xt, ut, gx, gq, contacts):
     """E and dE/da at ``x0 + a px`` (axes retracted along `pq`), into (`xt`, `ut`, `gx`, `gq`).
 
-    As :meth:`sim.minimise._Line.at`.
-
-    Parameters
-    ----------
-    a : float
-        Step along the direction.
-    x0, u0 : (N, 3) ndarray
-        Start of the line.
-    px, pq : (N, 3) ndarray
-        Direction of the centres and of the tips.
-    geo : tuple
-        ``(h, sigma, sphere, rot, walls, R, H, periodic, lo, ext, skin_fraction)``.
-    nl : tuple
-        Neighbour list ``(pi, pj, shift, npairs, ref_h, ref_sigma)`` built at
-        (`ref_x`, `ref_u`); checked and rebuilt as in :func:`_evaluate`.
-    xt, ut, gx, gq, contacts : ndarray
-        Outputs: the probed state, its gradients and contact counts.
-
-    Returns
-    -------
-    tuple
-        ``(e, d, nl, rebuilt)``: energy, derivative along the line, the
-        (possibly rebuilt) list and 1 if it was rebuilt, else 0.
+    As :meth:`sim.minimise._Line.at`; the neighbour list is checked (and
+    rebuilt) as in :func:`_evaluate`. Returns ``(e, d, list..., rebuilt)``.
     """
-    h, sigma, sphere, rot, walls, R, H, periodic, lo, ext, skin_fraction = geo
-    pi, pj, shift, npairs, ref_h, ref_sigma = nl
     n = x0.shape[0]
     for i in range(n):
         for c in range(3):
@@ -378,7 +356,7 @@ def _probe(a, x0, u0, px, pq, geo, nl, ref_x, ref_u, xt, ut, gx, gq, contacts):
             vz = u0[i, 2] + f * pq[i, 2]
             nrm = math.sqrt(vx * vx + vy * vy + vz * vz)
             dq += (gq[i, 0] * pq[i, 0] + gq[i, 1] * pq[i, 1] + gq[i, 2] * pq[i, 2]) / nrm
-    return e + 0.0, d + dq, (pi, pj, shift, npairs, ref_h, ref_sigma), b
+    return e + 0.0, d + dq, pi, pj, shift, npairs, ref_h, ref_sigma, b
 
 
 @njit(cache=True)
@@ -394,49 +372,27 @@ def _keep_best(e, a, e_max, have_best, best_e, best_a, xt, ut, gxt, gqt, xb, ub,
 
 
 @njit(cache=True)
-def _trial(a, x, u, px, pq, e_max, geo, nl, ref_x, ref_u, work, best):
-    """One probe of the line search (:func:`_probe`), kept in `work` if it is the best so far.
-
-    Parameters
-    ----------
-    a : float
-        Step along the direction.
-    x, u, px, pq : (N, 3) ndarray
-        Start of the line and its direction (as :func:`_probe`).
-    e_max : float
-        Highest energy a kept probe may have.
-    geo, nl, ref_x, ref_u :
-        Scene constants and neighbour list, as :func:`_probe`.
-    work : tuple
-        ``(xt, ut, gxt, gqt, xb, ub, gxb, gqb, contacts)``: the probe and the best probe.
-    best : tuple
-        ``(have_best, best_e, best_a)``.
-
-    Returns
-    -------
-    tuple
-        ``(e, d, nl, rebuilt, best)``.
-    """
-    xt, ut, gxt, gqt, xb, ub, gxb, gqb, contacts = work
-    e, d, nl, b = _probe(a, x, u, px, pq, geo, nl, ref_x, ref_u, xt, ut, gxt, gqt, contacts)
-    have_best, best_e, best_a = best
-    best = _keep_best(e, a, e_max, have_best, best_e, best_a, xt, ut, gxt, gqt, xb, ub, gxb, gqb)
-    return e, d, nl, b, best
-
-
-@njit(cache=True)
 def _zoom(x, u, px, pq, e0, d0, noise, bracket, budget, geo, nl, ref_x, ref_u, work, best):
     """Narrow a bracket to a step with sufficient decrease and weak Wolfe curvature.
 
     The zoom of :func:`sim.minimise._line_search`: a safeguarded secant on
     the derivative, a bisection when the bracket did not halve in two steps
-    (a kink), at most `budget` probes (:func:`_trial`).
+    (a kink), at most `budget` probes (:func:`_probe`, the lowest kept by
+    :func:`_keep_best`).
 
     Parameters
     ----------
+    x, u, px, pq : (N, 3) ndarray
+        Start of the line and its direction.
+    e0, d0, noise : float
+        Energy and slope at the start, rounding level of the energy.
     bracket : tuple
         ``(lo, e_lo, d_lo, hi, d_hi)``: the end with the lower energy, its
         energy and derivative, the other end and its derivative.
+    budget : int
+        Probes allowed.
+    geo, nl, ref_x, ref_u, work, best :
+        As :func:`_line_search`; `best` is ``(have_best, best_e, best_a)``.
 
     Returns
     -------
@@ -446,6 +402,10 @@ def _zoom(x, u, px, pq, e0, d0, noise, bracket, budget, geo, nl, ref_x, ref_u, w
         else 0.
     """
     z_lo, z_elo, z_dlo, z_hi, z_dhi = bracket
+    have_best, best_e, best_a = best
+    h, sigma, sphere, rot, walls, R, H, periodic, lo, ext, skin_fraction = geo
+    pi, pj, shift, npairs, ref_h, ref_sigma = nl
+    xt, ut, gxt, gqt, xb, ub, gxb, gqb, contacts = work
     evals = 0
     builds = 0
     w2 = abs(z_hi - z_lo)
@@ -464,20 +424,26 @@ def _zoom(x, u, px, pq, e0, d0, noise, bracket, budget, geo, nl, ref_x, ref_u, w
             lo_a = min(z_lo + 0.1 * width, z_hi - 0.1 * width)
             hi_a = max(z_lo + 0.1 * width, z_hi - 0.1 * width)
             a = min(max(a, lo_a), hi_a)
-        et, dt_, nl, b, best = _trial(a, x, u, px, pq, e0 + noise, geo, nl, ref_x, ref_u, work, best)
+        et, dt_, pi, pj, shift, npairs, ref_h, ref_sigma, b = _probe(
+            a, x, u, px, pq, h, sigma, sphere, rot, walls, R, H, periodic, lo, ext, skin_fraction,
+            pi, pj, shift, npairs, ref_x, ref_u, ref_h, ref_sigma, xt, ut, gxt, gqt, contacts)
+        have_best, best_e, best_a = _keep_best(et, a, e0 + noise, have_best, best_e, best_a,
+                                               xt, ut, gxt, gqt, xb, ub, gxb, gqb)
         builds += b
         evals += 1
         if et > e0 + _C1 * a * d0 + noise or et > z_elo + noise:
             z_hi, z_dhi = a, dt_
         else:
             if dt_ >= _C2 * d0:
-                return 1, et, a, nl, evals, builds, best
+                nl = (pi, pj, shift, npairs, ref_h, ref_sigma)
+                return 1, et, a, nl, evals, builds, (have_best, best_e, best_a)
             if dt_ * (z_hi - z_lo) >= 0:
                 z_hi, z_dhi = z_lo, z_dlo
             z_lo, z_elo, z_dlo = a, et, dt_
         w2 = w1
         w1 = abs(z_hi - z_lo)
-    return 0, 0.0, 0.0, nl, evals, builds, best
+    nl = (pi, pj, shift, npairs, ref_h, ref_sigma)
+    return 0, 0.0, 0.0, nl, evals, builds, (have_best, best_e, best_a)
 
 
 @njit(cache=True)
@@ -488,6 +454,25 @@ def _line_search(x, u, px, pq, e0, d0, a1, a_max, noise, geo, nl, ref_x, ref_u, 
     `a_max`) until one satisfies both conditions or a minimum is bracketed,
     which :func:`_zoom` narrows; energies are compared up to `noise`.
 
+    Parameters
+    ----------
+    x, u, px, pq : (N, 3) ndarray
+        Start of the line and its direction (centres, tips).
+    e0, d0 : float
+        Energy and slope at the start (``d0 < 0``).
+    a1, a_max : float
+        First and largest step.
+    noise : float
+        Rounding level of the energy.
+    geo : tuple
+        ``(h, sigma, sphere, rot, walls, R, H, periodic, lo, ext, skin_fraction)``.
+    nl : tuple
+        Neighbour list ``(pi, pj, shift, npairs, ref_h, ref_sigma)`` built at
+        (`ref_x`, `ref_u`), checked and rebuilt at every probe.
+    work : tuple
+        ``(xt, ut, gxt, gqt, xb, ub, gxb, gqb, contacts)``: the last probe
+        and the lowest one (:func:`_cg_buffers`).
+
     Returns
     -------
     tuple
@@ -495,7 +480,10 @@ def _line_search(x, u, px, pq, e0, d0, a1, a_max, noise, geo, nl, ref_x, ref_u, 
         energy), 1 (the last probe, in ``work[:4]``) or 2 (the lowest probe,
         in ``work[4:8]``); ``e`` and ``a`` are its energy and step.
     """
-    best = (False, 0.0, 0.0)
+    h, sigma, sphere, rot, walls, R, H, periodic, lo, ext, skin_fraction = geo
+    pi, pj, shift, npairs, ref_h, ref_sigma = nl
+    xt, ut, gxt, gqt, xb, ub, gxb, gqb, contacts = work
+    have_best, best_e, best_a = False, 0.0, 0.0
     evals = 0
     builds = 0
     a_lo, e_lo, d_lo = 0.0, e0, d0
@@ -504,30 +492,35 @@ def _line_search(x, u, px, pq, e0, d0, a1, a_max, noise, geo, nl, ref_x, ref_u, 
     bracket = (0.0, 0.0, 0.0, 0.0, 0.0)
     budget = 0
     for i in range(_MAX_EVAL):
-        et, dt_, nl, b, best = _trial(a, x, u, px, pq, e0 + noise, geo, nl, ref_x, ref_u, work, best)
+        et, dt_, pi, pj, shift, npairs, ref_h, ref_sigma, b = _probe(
+            a, x, u, px, pq, h, sigma, sphere, rot, walls, R, H, periodic, lo, ext, skin_fraction,
+            pi, pj, shift, npairs, ref_x, ref_u, ref_h, ref_sigma, xt, ut, gxt, gqt, contacts)
+        have_best, best_e, best_a = _keep_best(et, a, e0 + noise, have_best, best_e, best_a,
+                                               xt, ut, gxt, gqt, xb, ub, gxb, gqb)
         builds += b
         evals += 1
         if et > e0 + _C1 * a * d0 + noise or (i > 0 and et > e_lo + noise):
             zoom, bracket, budget = True, (a_lo, e_lo, d_lo, a, dt_), _MAX_EVAL - i
             break
         if dt_ >= _C2 * d0:
-            return 1, et, a, nl, evals, builds
+            return 1, et, a, (pi, pj, shift, npairs, ref_h, ref_sigma), evals, builds
         if dt_ >= 0:
             zoom, bracket, budget = True, (a, et, dt_, a_lo, d_lo), _MAX_EVAL - i
             break
         if a >= a_max:
-            return 1, et, a, nl, evals, builds
+            return 1, et, a, (pi, pj, shift, npairs, ref_h, ref_sigma), evals, builds
         grow = a / (a - a_lo) * d_lo / (d_lo - dt_) if dt_ > d_lo else 100.0
         a_lo, e_lo, d_lo = a, et, dt_
         a = min(a * min(max(grow, 2.0), 100.0), a_max)
+    nl = (pi, pj, shift, npairs, ref_h, ref_sigma)
     if zoom:
         found, res_e, res_a, nl, ev, bu, best = _zoom(x, u, px, pq, e0, d0, noise, bracket, budget,
-                                                      geo, nl, ref_x, ref_u, work, best)
+                                                      geo, nl, ref_x, ref_u, work, (have_best, best_e, best_a))
         evals += ev
         builds += bu
         if found:
             return found, res_e, res_a, nl, evals, builds
-    have_best, best_e, best_a = best
+        have_best, best_e, best_a = best
     if have_best and best_a > 0:
         return 2, best_e, best_a, nl, evals, builds
     return 0, 0.0, 0.0, nl, evals, builds
