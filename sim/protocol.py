@@ -376,6 +376,287 @@ def _fit(series, relaxed, phi_lo, phi_hi, phi_bis, e_jam):
     return phi_fit, delta, amp, n_pts, status
 
 
+class _Run:
+    """One run of the protocol: its scene, options and minimiser, the stopping rules, counters and stage times.
+
+    Parameters
+    ----------
+    scene : Scene
+        The container and rods (its phi is set by every relaxation).
+    opt : Options
+        Protocol settings.
+    minimiser : {'cg', 'fire'}
+        Minimiser of every relaxation.
+    progress : callable or None
+        Called as ``progress(stage, phi, e_per_n)`` after each relaxation.
+    """
+
+    def __init__(self, scene: Scene, opt: Options, minimiser: str, progress):
+        self.scene, self.opt, self.minimiser, self.progress = scene, opt, minimiser, progress
+        self.stages = {"growth": 0.0, **({"anneal": 0.0} if opt.anneal else {}), "bisection": 0.0,
+                       "compression": 0.0, "fit": 0.0}
+        self.counts = {"iterations": 0, "minimisations": 0, "undecided": 0, "anneal_levels": 0, "shakes": 0}
+        # growth only looks for a jammed state to bracket from: the quick
+        # verdicts (an extrapolated or levelled-off decrease) are enough, since a
+        # false "jammed" there only makes the bracket too wide; every verdict of
+        # the bisection and the unloading needs force balance (``strict``)
+        self.quick = opt.tolerances(e_stop=opt.e_jam)
+        self.balanced = opt.tolerances(e_stop=opt.e_jam, force_balance=True)  # annealing's, and strict's
+        self.classify = self.balanced if opt.strict else self.quick
+        # over-compressed states: to convergence, but stop one that is unjamming
+        self.full = opt.tolerances(e_stop=1e-3 * opt.e_jam, jam_test=False)
+        self.coarse = max(opt.phi_tol, opt.coarse_tol)
+
+    def _check_box(self):
+        """Refuse rods grown as long as the periodic box (less the skin)."""
+        scene = self.scene
+        if scene.periodic and scene.length + self.opt.skin * scene.sigma >= scene.box:
+            raise InputError(
+                f"jam: the rods grew to length {scene.length:.4g}, not shorter than the box "
+                f"{scene.box:g}; use more rods")
+
+    def relax(self, state_x, state_u, phi, tol, stage) -> MinResult:
+        """Relax (`state_x`, `state_u`) at `phi` with the stopping rules `tol`; counted and reported as `stage`."""
+        scene, opt = self.scene, self.opt
+        scene.set_phi(phi)
+        self._check_box()
+        res = minimise(scene, state_x, state_u, tol, method=self.minimiser, extend=opt.iterations[1])
+        self.counts["iterations"] += res.iterations
+        self.counts["minimisations"] += 1
+        if tol is self.balanced and res.status == "max_iter" and res.e_per_n >= opt.e_jam:
+            self.counts["undecided"] += 1  # out of iterations, not force balanced: taken as jammed
+        if not math.isfinite(res.energy):
+            raise RuntimeError("sim: energy became non-finite")  # never silent
+        if self.progress is not None:
+            self.progress(stage, phi, res.e_per_n)
+        if _DEBUG:
+            print(f"    [{stage}] phi={phi:.8f} E/N={res.e_per_n:.3e} {res.status} it={res.iterations} "
+                  f"ev={res.evaluations}", file=sys.stderr)
+        return res
+
+    def bracket(self, res, lo, hi):
+        """Put the relaxed state on the unjammed (lo) or jammed (hi) side; returns the new ``(lo, hi)``."""
+        st = _State(self.scene.phi, res.x, res.u, res.e_per_n)
+        return (st, hi) if st.e_per_n < self.opt.e_jam else (lo, st)
+
+    def over_compress(self, st):
+        """Relax states at ``st.phi (1 + eps)``, each from the last; stop at one that unjams.
+
+        Returns
+        -------
+        series : (K, 2) ndarray
+            ``(phi, E/N)`` of the relaxed states.
+        relaxed : list of bool
+            Whether each relaxation stopped on a rule (not on ``max_iter``).
+        res : MinResult
+            The last relaxation.
+        """
+        t0 = time.perf_counter()
+        points, relaxed = [], []
+        cx, cu = st.x, st.u
+        for eps in self.opt.compress:
+            res = self.relax(cx, cu, st.phi * (1.0 + eps), self.full, "compression")
+            points.append((self.scene.phi, res.e_per_n))
+            relaxed.append(res.status != "max_iter")
+            cx, cu = res.x, res.u
+            if res.e_per_n < self.opt.e_jam:
+                break
+        self.stages["compression"] += time.perf_counter() - t0
+        return np.array(points), relaxed, res
+
+    def grow_on(self, res):
+        """From an unjammed state, grow in doubling steps until jammed; the new bracket ``(lo, hi)``."""
+        t0 = time.perf_counter()
+        lo, hi, step = _State(self.scene.phi, res.x, res.u, res.e_per_n), None, 0.25 * self.coarse
+        while hi is None:
+            lo, hi = self.bracket(self.relax(lo.x, lo.u, lo.phi * (1.0 + step), self.quick, "growth"), lo, hi)
+            step *= 2.0
+        self.stages["growth"] += time.perf_counter() - t0
+        return lo, hi
+
+
+def _grow(run: _Run, x, u, phi):
+    """Step 1: relax the start at `phi`, then grow by ``growth`` until jammed (or shrink until not).
+
+    Returns
+    -------
+    lo, hi : _State
+        The last unjammed and the first jammed state.
+    """
+    t0 = time.perf_counter()
+    opt = run.opt
+    res = run.relax(x, u, phi, run.quick, "growth")
+    st = _State(phi, res.x, res.u, res.e_per_n)
+    # Grow until jammed, or (over-compressed at the start) shrink until not.
+    lo, hi = (st, None) if st.e_per_n < opt.e_jam else (None, st)
+    factor = 1.0 + opt.growth if hi is None else 1.0 / (1.0 + opt.growth)
+    while lo is None or hi is None:
+        st = lo if hi is None else hi
+        phi = st.phi * factor
+        lo, hi = run.bracket(run.relax(st.x, st.u, phi, run.quick, "growth"), lo, hi)
+    run.stages["growth"] = time.perf_counter() - t0
+    return lo, hi
+
+
+def _coarse_bisection(run: _Run, lo: _State, hi: _State):
+    """Step 2a: bisect from the unjammed end to ``coarse`` width, then re-jam gently from it.
+
+    Returns
+    -------
+    lo, hi : _State
+        The coarse bracket; `hi` a gentle compression of `lo`.
+    """
+    t0 = time.perf_counter()
+    opt, coarse = run.opt, run.coarse
+    while hi.phi - lo.phi > coarse * lo.phi:
+        phi = 0.5 * (lo.phi + hi.phi)
+        lo, hi = run.bracket(run.relax(lo.x, lo.u, phi, run.classify, "bisection"), lo, hi)
+    # The jammed end may be a deep state from a big growth step (every
+    # coarse trial unjammed): re-jam from the unjammed end at the top of
+    # the bracket, growing on by the coarse width until jammed, so that
+    # the jammed end is a gentle compression of the unjammed one.
+    step = (hi.phi - lo.phi) / lo.phi
+    while True:
+        res = run.relax(lo.x, lo.u, lo.phi * (1.0 + step), run.classify, "bisection")
+        if res.e_per_n >= opt.e_jam:
+            hi = _State(run.scene.phi, res.x, res.u, res.e_per_n)
+            break
+        lo = _State(run.scene.phi, res.x, res.u, res.e_per_n)
+        step = coarse
+    run.stages["bisection"] += time.perf_counter() - t0
+    return lo, hi
+
+
+def _unload(run: _Run, lo: _State, hi: _State):
+    """Step 4: unload the jammed end `hi` to its own jamming point, to ``phi_tol``.
+
+    Each trial relaxes the latest jammed state at a smaller phi (one branch,
+    one packing). Everything before this is the same for every ``phi_tol <=
+    coarse_tol``, so a finer ``phi_tol`` refines this packing instead of
+    following another path to another one.
+
+    Returns
+    -------
+    lo, hi : _State
+        The final bracket.
+    phi_bis : float
+        Its middle.
+    """
+    t0 = time.perf_counter()
+    opt = run.opt
+    low, step = None, max((hi.phi - lo.phi) / hi.phi, opt.phi_tol)
+    while low is None:
+        low, hi = run.bracket(run.relax(hi.x, hi.u, hi.phi * (1.0 - step), run.classify, "unloading"), None, hi)
+        step *= 2.0
+    while hi.phi - low.phi > opt.phi_tol * low.phi:
+        low, hi = run.bracket(run.relax(hi.x, hi.u, 0.5 * (low.phi + hi.phi), run.classify, "unloading"), low, hi)
+    run.stages["bisection"] += time.perf_counter() - t0
+    return low, hi, 0.5 * (low.phi + hi.phi)
+
+
+def _bracket_jamming(run: _Run, lo: _State, hi: _State, shake_rng: np.random.Generator):
+    """Steps 2-5 from the growth bracket: coarse bisection, annealing, check series, unloading, fitted series.
+
+    A check or fitted series in which a state comes unjammed sends the
+    protocol back to growth and step 2 (up to ``attempts`` times).
+
+    Returns
+    -------
+    lo, hi, phi_bis :
+        The final bracket and its middle (:func:`_unload`).
+    final, check : tuple
+        ``(series, relaxed)`` of :meth:`_Run.over_compress` from the final
+        and from the coarse jammed end.
+    rebrackets : int
+        Times the protocol went back to growth.
+    """
+    opt = run.opt
+    attempts_left = opt.attempts
+    while True:
+        lo, hi = _coarse_bisection(run, lo, hi)
+        # -- 2b. annealing: the jammed end must survive the shakes; where one
+        # unjams it, climb and bracket again
+        if opt.anneal > 0:
+            climbed, lo, hi = _anneal(run, lo, hi, shake_rng)
+            if climbed:
+                continue
+        # -- 3. over-compressed series from the coarse jammed end: the check
+        # that it is jammed (the same for every phi_tol)
+        series, relaxed, res = run.over_compress(hi)
+        check = (series, relaxed)
+        if not (res.e_per_n < opt.e_jam and attempts_left > 0):
+            lo, hi, phi_bis = _unload(run, lo, hi)
+            # -- 5. the series that is fitted: from the final jammed end, close to phi_J
+            series, relaxed, res = run.over_compress(hi)
+            if not (res.e_per_n < opt.e_jam and attempts_left > 0):
+                return lo, hi, phi_bis, (series, relaxed), check, opt.attempts - attempts_left
+        # A compressed state of either series came unjammed: the jammed end
+        # it was compressed from was a slowly relaxing unjammed state. Grow
+        # on from there and bracket again.
+        attempts_left -= 1
+        lo, hi = run.grow_on(res)
+
+
+def _final_fit(final, check, lo: _State, hi: _State, phi_bis: float, e_jam: float):
+    """Step 6: fit ``E/N = A (phi - phi_J)^delta`` to the final series, else to the check series.
+
+    The check series is of the coarse jammed end (the same branch, farther
+    from phi_J).
+
+    Returns
+    -------
+    phi_j : float
+        The fitted phi_J kept in the bracket when the fit holds (the jamming
+        point of this branch is in it), else `phi_bis` (never NaN).
+    fit : tuple
+        ``(phi_J, delta, A, points, status)`` of :func:`_fit`.
+    series : (K, 2) ndarray
+        The series fitted.
+    """
+    series = final[0]
+    fit = _fit(*final, lo.phi, hi.phi, phi_bis, e_jam)
+    if fit[4] != "ok" and len(check[0]):
+        fit_check = _fit(*check, lo.phi, hi.phi, phi_bis, e_jam)
+        if fit_check[4] == "ok":
+            fit = fit_check[:4] + ("ok (check series: the final one " + fit[4] + ")",)
+            series = check[0]
+    phi_fit, fit_status = fit[0], fit[4]
+    phi_j = min(max(phi_fit, lo.phi), hi.phi) if fit_status.startswith("ok") else phi_bis
+    return phi_j, fit, series
+
+
+def _metadata(run: _Run, table: RodTable, out: _State, seed, phi_j, phi_bis, fit, rebrackets, seconds):
+    """Metadata of the result table: the run's settings, phi_J and the fit, contacts, counters and times."""
+    scene, opt, counts, stages = run.scene, run.opt, run.counts, run.stages
+    phi_fit, delta, amp, jammed_points, fit_status = fit
+    z_pairs, z_all, core_share, z_core = _contact_numbers(scene, out)
+    balance = _force_balance(scene, out)
+    meta = dict(table.meta)
+    meta.update(
+        alpha=float(scene.alpha), n=int(scene.n), seed=seed, minimiser=run.minimiser, protocol=PROTOCOL,
+        phi=table.packing_fraction(), phi_j=phi_j, phi_j_bisection=phi_bis, phi_j_fit=phi_fit,
+        fit_status=fit_status, fit_points=jammed_points, delta=delta,
+        energy_amplitude=amp, e_per_n=out.e_per_n, L=scene.length,
+        contact_number=z_all, contact_number_pairs=z_pairs, rigid_core=core_share, contact_number_core=z_core,
+        force_balance=balance,
+        iterations=counts["iterations"], minimisations=counts["minimisations"], rebrackets=rebrackets,
+        verdicts="strict" if opt.strict else "quick", undecided=counts["undecided"],
+        anneal=int(opt.anneal), anneal_levels=counts["anneal_levels"], shakes=counts["shakes"],
+        force_evaluations=scene.evaluations, neighbour_builds=scene.neighbours.builds,
+        seconds=round(seconds, 3),
+        seconds_growth=round(stages["growth"], 3), seconds_bisection=round(stages["bisection"], 3),
+        seconds_compression=round(stages["compression"], 3),
+    )
+    if opt.anneal:
+        meta.update(anneal_amplitude=float(opt.anneal_amplitude), anneal_step=float(opt.anneal_step),
+                    seconds_anneal=round(stages["anneal"], 3))
+    if scene.periodic:
+        meta.update(L_over_box=scene.length / scene.box)
+    else:
+        meta.update(L_over_R=scene.length / scene.radius, L_over_H=scene.length / scene.height)
+    return meta
+
+
 def _jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="fire",
          progress=None, units="arbitrary", allow_spanning=False, **tolerances) -> JamResult:
     """Jam N frictionless spherocylinders and return the packing.
@@ -422,201 +703,20 @@ def _jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="fir
                       UserWarning, stacklevel=3)  # the caller of jam()
     rng = np.random.default_rng(seed)
     x, u = _initial_state(scene, rng)
-    stages = {"growth": 0.0, **({"anneal": 0.0} if opt.anneal else {}), "bisection": 0.0, "compression": 0.0,
-              "fit": 0.0}
-    counts = {"iterations": 0, "minimisations": 0, "undecided": 0, "anneal_levels": 0, "shakes": 0}
-    # growth only looks for a jammed state to bracket from: the quick
-    # verdicts (an extrapolated or levelled-off decrease) are enough, since a
-    # false "jammed" there only makes the bracket too wide; every verdict of
-    # the bisection and the unloading needs force balance (``strict``)
-    quick = opt.tolerances(e_stop=opt.e_jam)
-    balanced = opt.tolerances(e_stop=opt.e_jam, force_balance=True)  # annealing's, and strict's
-    classify = balanced if opt.strict else quick
-    # over-compressed states: to convergence, but stop one that is unjamming
-    full = opt.tolerances(e_stop=1e-3 * opt.e_jam, jam_test=False)
-
-    def check_box():
-        if scene.periodic and scene.length + opt.skin * scene.sigma >= scene.box:
-            raise InputError(
-                f"jam: the rods grew to length {scene.length:.4g}, not shorter than the box "
-                f"{scene.box:g}; use more rods")
-
-    def relax(state_x, state_u, phi, tol, stage) -> MinResult:
-        scene.set_phi(phi)
-        check_box()
-        res = minimise(scene, state_x, state_u, tol, method=minimiser, extend=opt.iterations[1])
-        counts["iterations"] += res.iterations
-        counts["minimisations"] += 1
-        if tol is balanced and res.status == "max_iter" and res.e_per_n >= opt.e_jam:
-            counts["undecided"] += 1  # out of iterations, not force balanced: taken as jammed
-        if not math.isfinite(res.energy):
-            raise RuntimeError("sim: energy became non-finite")  # never silent
-        if progress is not None:
-            progress(stage, phi, res.e_per_n)
-        if _DEBUG:
-            print(f"    [{stage}] phi={phi:.8f} E/N={res.e_per_n:.3e} {res.status} it={res.iterations} ev={res.evaluations}", file=sys.stderr)
-        return res
-
-    def bracket(res, lo, hi):
-        """Put the relaxed state on the unjammed (lo) or jammed (hi) side."""
-        st = _State(scene.phi, res.x, res.u, res.e_per_n)
-        return (st, hi) if st.e_per_n < opt.e_jam else (lo, st)
-
+    run = _Run(scene, opt, minimiser, progress)
     # -- 1. growth
-    t0 = time.perf_counter()
-    phi = opt.phi_start if opt.phi_start is not None else 0.6 * phi_est
-    res = relax(x, u, phi, quick, "growth")
-    st = _State(phi, res.x, res.u, res.e_per_n)
-    # Grow until jammed, or (over-compressed at the start) shrink until not.
-    lo, hi = (st, None) if st.e_per_n < opt.e_jam else (None, st)
-    factor = 1.0 + opt.growth if hi is None else 1.0 / (1.0 + opt.growth)
-    while lo is None or hi is None:
-        st = lo if hi is None else hi
-        phi = st.phi * factor
-        lo, hi = bracket(relax(st.x, st.u, phi, quick, "growth"), lo, hi)
-    stages["growth"] = time.perf_counter() - t0
-
+    lo, hi = _grow(run, x, u, opt.phi_start if opt.phi_start is not None else 0.6 * phi_est)
     shake_rng = np.random.default_rng([seed, 1])  # its own stream: the start is the quench's
-
-    def over_compress(st):
-        """Relax states at ``st.phi (1 + eps)``, each from the last; stop at one that unjams."""
-        points, relaxed = [], []
-        cx, cu = st.x, st.u
-        for eps in opt.compress:
-            res = relax(cx, cu, st.phi * (1.0 + eps), full, "compression")
-            points.append((scene.phi, res.e_per_n))
-            relaxed.append(res.status != "max_iter")
-            cx, cu = res.x, res.u
-            if res.e_per_n < opt.e_jam:
-                break
-        return np.array(points), relaxed, res
-
-    coarse = max(opt.phi_tol, opt.coarse_tol)
-
-    def grow_on(res):
-        """From an unjammed state, grow in doubling steps until jammed; the new bracket."""
-        t0 = time.perf_counter()
-        lo, hi, step = _State(scene.phi, res.x, res.u, res.e_per_n), None, 0.25 * coarse
-        while hi is None:
-            lo, hi = bracket(relax(lo.x, lo.u, lo.phi * (1.0 + step), quick, "growth"), lo, hi)
-            step *= 2.0
-        stages["growth"] += time.perf_counter() - t0
-        return lo, hi
-
-    attempts_left = opt.attempts
-    while True:
-        # -- 2a. coarse bisection, each trial relaxed from the unjammed end
-        t0 = time.perf_counter()
-        while hi.phi - lo.phi > coarse * lo.phi:
-            phi = 0.5 * (lo.phi + hi.phi)
-            lo, hi = bracket(relax(lo.x, lo.u, phi, classify, "bisection"), lo, hi)
-        # The jammed end may be a deep state from a big growth step (every
-        # coarse trial unjammed): re-jam from the unjammed end at the top of
-        # the bracket, growing on by the coarse width until jammed, so that
-        # the jammed end is a gentle compression of the unjammed one.
-        step = (hi.phi - lo.phi) / lo.phi
-        while True:
-            res = relax(lo.x, lo.u, lo.phi * (1.0 + step), classify, "bisection")
-            if res.e_per_n >= opt.e_jam:
-                hi = _State(scene.phi, res.x, res.u, res.e_per_n)
-                break
-            lo = _State(scene.phi, res.x, res.u, res.e_per_n)
-            step = coarse
-        stages["bisection"] += time.perf_counter() - t0
-        # -- 2b. annealing: the jammed end must survive the shakes; where one
-        # unjams it, climb and bracket again
-        if opt.anneal > 0:
-            t0 = time.perf_counter()
-            climbed, lo, hi = _anneal(scene, opt, lo, hi, relax, balanced, shake_rng, counts)
-            stages["anneal"] += time.perf_counter() - t0
-            if climbed:
-                continue
-
-        # -- 3. over-compressed series from the coarse jammed end: the check
-        # that it is jammed (the same for every phi_tol)
-        t0 = time.perf_counter()
-        series, relaxed, res = over_compress(hi)
-        check = (series, relaxed)
-        stages["compression"] += time.perf_counter() - t0
-        if res.e_per_n < opt.e_jam and attempts_left > 0:
-            # A compressed state came unjammed: the jammed end of the bracket
-            # was a slowly relaxing unjammed state. Grow on and bracket again.
-            attempts_left -= 1
-            lo, hi = grow_on(res)
-            continue
-
-        # -- 4. unload the jammed end to its own jamming point: each trial
-        # relaxes the latest jammed state at a smaller phi (one branch, one
-        # packing). Everything before this (the series too) is the same for
-        # every phi_tol <= coarse_tol, so a finer phi_tol refines this packing
-        # instead of following another path to another one.
-        t0 = time.perf_counter()
-        low, step = None, max((hi.phi - lo.phi) / hi.phi, opt.phi_tol)
-        while low is None:
-            low, hi = bracket(relax(hi.x, hi.u, hi.phi * (1.0 - step), classify, "unloading"), None, hi)
-            step *= 2.0
-        while hi.phi - low.phi > opt.phi_tol * low.phi:
-            low, hi = bracket(relax(hi.x, hi.u, 0.5 * (low.phi + hi.phi), classify, "unloading"), low, hi)
-        lo = low
-        phi_bis = 0.5 * (lo.phi + hi.phi)
-        stages["bisection"] += time.perf_counter() - t0
-        # -- 5. the series that is fitted: from the final jammed end, close to phi_J
-        t0 = time.perf_counter()
-        series, relaxed, res = over_compress(hi)
-        stages["compression"] += time.perf_counter() - t0
-        if res.e_per_n < opt.e_jam and attempts_left > 0:
-            # The final jammed end comes unjammed when compressed: it was not
-            # jammed either. Grow on from there and bracket again.
-            attempts_left -= 1
-            lo, hi = grow_on(res)
-            continue
-        break
-    rebrackets = opt.attempts - attempts_left
-
-    # -- 6. fit and output: the series of the final jammed end, else the check
-    # series of the coarse one (the same branch, farther from phi_J)
+    # -- 2-5. bracket, check, unload
+    lo, hi, phi_bis, final, check, rebrackets = _bracket_jamming(run, lo, hi, shake_rng)
+    # -- 6. fit and output
     t0 = time.perf_counter()
-    fit = _fit(series, relaxed, lo.phi, hi.phi, phi_bis, opt.e_jam)
-    if fit[4] != "ok" and len(check[0]):
-        fit_check = _fit(*check, lo.phi, hi.phi, phi_bis, opt.e_jam)
-        if fit_check[4] == "ok":
-            fit = fit_check[:4] + ("ok (check series: the final one " + fit[4] + ")",)
-            series = check[0]
-    phi_fit, delta, amp, jammed_points, fit_status = fit
-    # phi_J is the fitted one when the fit holds, in the bracket (the jamming
-    # point of this branch is in it), else the bisection's (never NaN)
-    phi_j = min(max(phi_fit, lo.phi), hi.phi) if fit_status.startswith("ok") else phi_bis
-    out = hi
-    table = _table(scene, out, opt, units)
-    stages["fit"] = time.perf_counter() - t0
+    phi_j, fit, series = _final_fit(final, check, lo, hi, phi_bis, opt.e_jam)
+    table = _table(scene, hi, opt, units)
+    run.stages["fit"] = time.perf_counter() - t0
     seconds = time.perf_counter() - t_start
-    z_pairs, z_all, core_share, z_core = _contact_numbers(scene, out)
-    balance = _force_balance(scene, out)
-    meta = dict(table.meta)
-    meta.update(
-        alpha=float(scene.alpha), n=int(scene.n), seed=seed, minimiser=minimiser, protocol=PROTOCOL,
-        phi=table.packing_fraction(), phi_j=phi_j, phi_j_bisection=phi_bis, phi_j_fit=phi_fit,
-        fit_status=fit_status, fit_points=jammed_points, delta=delta,
-        energy_amplitude=amp, e_per_n=out.e_per_n, L=scene.length,
-        contact_number=z_all, contact_number_pairs=z_pairs, rigid_core=core_share, contact_number_core=z_core,
-        force_balance=balance,
-        iterations=counts["iterations"], minimisations=counts["minimisations"], rebrackets=rebrackets,
-        verdicts="strict" if opt.strict else "quick", undecided=counts["undecided"],
-        anneal=int(opt.anneal), anneal_levels=counts["anneal_levels"], shakes=counts["shakes"],
-        force_evaluations=scene.evaluations, neighbour_builds=scene.neighbours.builds,
-        seconds=round(seconds, 3),
-        seconds_growth=round(stages["growth"], 3), seconds_bisection=round(stages["bisection"], 3),
-        seconds_compression=round(stages["compression"], 3),
-    )
-    if opt.anneal:
-        meta.update(anneal_amplitude=float(opt.anneal_amplitude), anneal_step=float(opt.anneal_step),
-                    seconds_anneal=round(stages["anneal"], 3))
-    if scene.periodic:
-        meta.update(L_over_box=scene.length / scene.box)
-    else:
-        meta.update(L_over_R=scene.length / scene.radius, L_over_H=scene.length / scene.height)
-    table = table.with_meta(**meta)
-    return JamResult(table=table, phi_j=phi_j, delta=delta, seconds=seconds, stages=stages,
+    table = table.with_meta(**_metadata(run, table, hi, seed, phi_j, phi_bis, fit, rebrackets, seconds))
+    return JamResult(table=table, phi_j=phi_j, delta=fit[1], seconds=seconds, stages=run.stages,
                      series=series, phi_j_bisection=phi_bis)
 
 
@@ -648,27 +748,39 @@ def _shaken(scene: Scene, st: _State, amplitude: float, rng: np.random.Generator
     return x, u
 
 
-def _anneal(scene, opt, lo, hi, relax, tol, rng, counts):
-    """Climb from the jammed state `hi`: shake it up to ``opt.anneal`` times; while one
-    shaken state unjams, compress by ``anneal_step`` and shake again. Returns
-    ``(climbed, lo, hi)``: whether a shake unjammed `hi`, and the bracket (last
-    unjammed state, the jammed state that survived every shake)."""
+def _anneal(run: _Run, lo: _State, hi: _State, rng: np.random.Generator):
+    """Step 2b: shake the jammed end `hi`; while a shake unjams it, compress and shake again.
+
+    Each level is shaken up to ``opt.anneal`` times (:func:`_shaken`); a
+    shaken state that unjams is compressed by ``anneal_step`` until it jams,
+    and the new level is shaken again. Verdicts are the force-balance ones.
+
+    Returns
+    -------
+    climbed : bool
+        Whether a shake unjammed `hi`.
+    lo, hi : _State
+        The bracket: the last unjammed state and the jammed state that survived every shake.
+    """
+    t0 = time.perf_counter()
+    scene, opt, counts = run.scene, run.opt, run.counts
     climbed = False
     while True:
         for _ in range(opt.anneal):
             x, u = _shaken(scene, hi, opt.anneal_amplitude, rng)
             counts["shakes"] += 1
-            res = relax(x, u, hi.phi, tol, "anneal")
+            res = run.relax(x, u, hi.phi, run.balanced, "anneal")
             if res.e_per_n < opt.e_jam:
                 break
         else:
+            run.stages["anneal"] += time.perf_counter() - t0
             return climbed, lo, hi  # jammed against every shake
         climbed = True
         counts["anneal_levels"] += 1
         st = _State(hi.phi, res.x, res.u, res.e_per_n)
         while True:  # compress the unjammed state until it jams
             lo = st
-            res = relax(st.x, st.u, st.phi * (1.0 + opt.anneal_step), tol, "anneal")
+            res = run.relax(st.x, st.u, st.phi * (1.0 + opt.anneal_step), run.balanced, "anneal")
             st = _State(scene.phi, res.x, res.u, res.e_per_n)
             if st.e_per_n >= opt.e_jam:
                 hi = st
