@@ -566,10 +566,10 @@ def _descent(px, pq, gx, gq, rot, g2):
 
 @njit(cache=True)
 def _first_step(pmax, d0, max_step, sigma, have_prev, a_prev, d_prev):
-    """First trial step and the largest step (no tip moves more than `max_step`).
+    """First trial step and the largest step (no centre or tip moves more than `max_step`).
 
-    Without a previous step, 0.1 diameter for the fastest tip; else the last
-    step scaled by the ratio of the slopes (Nocedal & Wright, 3.60).
+    Without a previous step, the one that moves the fastest centre or tip by
+    0.1 diameter; else the last step times the last slope over this one.
 
     Returns
     -------
