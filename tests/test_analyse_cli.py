@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 
@@ -46,6 +47,46 @@ def test_profiles_writes_the_contract_files(rods_csv, tmp_path):
     for png in ("phi_z.png", "phi_r.png", "S_z.png", "S_r.png", "phi_wall.png"):
         assert (out / png).stat().st_size > 1000
     assert "phi_inf" in p.stdout and (out / "boundary_layers.csv").exists()
+    # the standard errors: extra columns after the existing ones, keys beside the values
+    full = {"phi_z.csv": "z,phi,z_over_L,z_lo,z_hi,phi_err", "phi_r.csv": "r,phi,r_over_L,r_lo,r_hi,phi_err",
+            "S_z.csv": "z,S,n,z_over_L,S_err", "S_r.csv": "r,S,n,r_over_L,S_err", "S_wall.csv": "d,S,n,d_over_L,S_err",
+            "phi_wall_side.csv": "d,phi_over_phi_inf,d_over_L,fit,phi_over_phi_inf_err"}
+    for name, head in full.items():
+        assert (out / name).read_text().splitlines()[0] == head
+    assert np.all(z["phi_err"] > 0) and np.all(np.isfinite(sz["S_err"][sz["n"] > 1]))
+    lines = (out / "boundary_layers.csv").read_text().splitlines()
+    assert lines[3] == ("layer,delta_L,delta_L_over_L,delta_L_from,delta_phi_over_phi_inf,C,C_excess,fit_A,fit_A_err,"
+                        "fit_lambda,fit_lambda_err,fit_beta,fit_beta_err,delta_L_err,delta_L_over_L_err,"
+                        "delta_phi_over_phi_inf_err,C_err,C_excess_err")
+    assert lines[2].startswith("# phi_inf_err: ")
+    s = json.loads((out / "summary.json").read_text())
+    assert s["bootstrap_resamples"] == 200 and s["bootstrap_seed"] == 0
+    for key in ("phi", "S", "phi_inf", "side_delta_L", "side_delta_L_over_L", "bottom_delta_phi_over_phi_inf",
+                "top_C", "nearest_C_excess"):
+        assert s[key + "_err"] >= 0, key
+    assert f"{s['phi_inf']:.6g} +- {s['phi_inf_err']:.2g}" in p.stdout
+    assert f"{s['S']:.6g} +- {s['S_err']:.2g}" in p.stdout
+
+
+def test_profiles_bootstrap_options(rods_csv, tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    for out in (a, b):
+        p = run("profiles", rods_csv, "-o", out, "--bootstrap", "20", "--seed", "7", "--no-plots", "--print-bins")
+        assert p.returncode == 0, p.stderr
+    assert (a / "summary.json").read_text() == (b / "summary.json").read_text()
+    s = json.loads((a / "summary.json").read_text())
+    assert s["bootstrap_resamples"] == 20 and s["bootstrap_seed"] == 7
+    assert "phi_z: z/L, phi +- standard error" in p.stdout and "S_r: r/L" in p.stdout
+    # no bootstrap: nan errors in the phi columns, the exact S errors stay
+    p = run("profiles", rods_csv, "-o", tmp_path / "none", "--bootstrap", "0", "--no-plots")
+    assert p.returncode == 0, p.stderr
+    z = np.genfromtxt(tmp_path / "none" / "phi_z.csv", delimiter=",", names=True)
+    assert np.all(np.isnan(z["phi_err"]))
+    sz = np.genfromtxt(tmp_path / "none" / "S_z.csv", delimiter=",", names=True)
+    assert np.all(np.isfinite(sz["S_err"][sz["n"] > 1]))
+    p = run("profiles", rods_csv, "-o", tmp_path / "one", "--bootstrap", "1")
+    _bad(p, tmp_path / "one")
+    assert "one resample gives no spread" in p.stderr
 
 
 def _bad(p, out):
@@ -92,7 +133,14 @@ def test_fit_command(tmp_path):
     assert got["phi_inf"] == pytest.approx(0.47) and got["C_R"] == pytest.approx(-0.08)
     assert got["C_T_plus_C_B"] == pytest.approx(0.1)
     assert "phi_inf_iso" in got and "C_iso" in got and "phi_inf" in p.stdout
+    assert "weighted by the given phi errors" in p.stdout and "reduced chi^2 of phi against" in p.stdout
     assert (out / "fit_phi_vs_L_over_R.png").exists() and (out / "fit_iso.png").exists()
+    # the errors of 'xraypack profiles' (phi_err) are read as phi_std
+    err_path = tmp_path / "phi_err.csv"
+    err_path.write_text(path.read_text().replace("phi_std", "phi_err"))
+    p = run("fit", err_path, "-o", tmp_path / "fit_err", "--no-plots")
+    assert p.returncode == 0, p.stderr
+    assert (tmp_path / "fit_err" / "fit.csv").read_text() == (out / "fit.csv").read_text()
     # fewer points than parameters: exit 2, one line naming the file, nothing written
     small = tmp_path / "small.csv"
     small.write_text("L,R,H,phi\n2.57,2,7.4,0.4\n2.57,3,12.8,0.41\n")

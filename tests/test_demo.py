@@ -97,6 +97,16 @@ def test_demo_end_to_end(full_demo):
     assert f"<td>{truth.n}</td>" in text and f"<td>{acc['n_matched']}</td>" in text
     assert f"<td>{float(acc['recall']):.4g}</td>" in text
     assert float(acc["recall"]) > 0.5, "the demo's segmentation misses most true rods"
+    # the analyser's numbers with their standard errors, as in profiles/summary.json
+    import html
+    import json
+
+    from xraypack.report import format_number
+
+    s = json.loads((r.out_dir / "profiles" / "summary.json").read_text())
+    assert s["bootstrap_resamples"] == 200 and s["phi_inf_err"] > 0
+    for key in ("phi_inf", "S", "side_C", "top_delta_phi_over_phi_inf"):
+        assert html.escape(format_number((s[key], s[key + "_err"]))) in text, key
 
 
 @pytest.mark.slow

@@ -126,3 +126,46 @@ def test_bad_inputs_name_the_file(tmp_path):
                        [[2.5, 3.0, h, 0.4] for h in (7.4, 7.4, 7.4, 12.8, 12.8, 12.8)])
     with pytest.raises(InputError, match="same abscissa"):
         fit_phi_file(same_r)
+
+
+def test_weighted_fits_with_unequal_known_errors():
+    # exact model data with known Gaussian errors that differ from point to point
+    # (as the analyser's errors do: small containers are noisier): the weighted fit
+    # recovers the model within its errors, the errors match the scatter over
+    # realisations, and it beats the unweighted fit of the same data
+    rng = np.random.default_rng(17)
+    L, R, H = grid()
+    sigma = 0.001 + 0.012 * (L / R) ** 2  # 0.0012 .. 0.0323
+    truth = model(L, R, H)
+    est, err, unweighted, chi2 = [], [], [], []
+    for _ in range(300):
+        phi = truth + rng.normal(0, sigma)
+        f = fit_phi(PhiData(L, R, H, phi, sigma))
+        est.append([f.params[k][0] for k in TRUE])
+        err.append([f.params[k][1] for k in TRUE])
+        chi2.append(f.chi2_red_iso)
+        u = fit_phi(PhiData(L, R, H, phi), model="two-step")
+        unweighted.append([u.params[k][0] for k in TRUE])
+    est, err, unweighted = np.array(est), np.array(err), np.array(unweighted)
+    truth_v = np.array(list(TRUE.values()))
+    # the errors come from the given ones alone: phi_inf's (linear in phi) is the same in every fit
+    np.testing.assert_allclose(err[:, 0], err[0, 0], rtol=1e-9)
+    np.testing.assert_allclose(np.sqrt(np.mean(err**2, axis=0)), est.std(0), rtol=0.12)
+    assert np.all(np.abs(est.mean(0) - truth_v) < 3 * est.std(0) / np.sqrt(len(est)))
+    # each fit within 3 sigma of the truth (99.7 %: at most a couple of the 300 outside)
+    assert np.mean(np.all(np.abs(est - truth_v) < 3 * err, axis=1)) > 0.98
+    assert np.all(est.std(0) < unweighted.std(0))
+    # exact model data: the iso line does not fit them, and the chi^2 with the given errors says so
+    assert np.median(chi2) > 1
+
+
+def test_phi_err_column_is_read_as_phi_std(tmp_path):
+    L, R, H = grid()
+    rows = [[a, b, c, p, 0.003] for a, b, c, p in zip(L, R, H, model(L, R, H))]
+    a = fit_phi_file(write_csv(tmp_path / "std.csv", ["L", "R", "H", "phi", "phi_std"], rows))[0]
+    b = fit_phi_file(write_csv(tmp_path / "err.csv", ["L", "R", "H", "phi", "phi_err"], rows))[0]
+    np.testing.assert_array_equal(b.data.phi_std, 0.003)
+    assert a.params == b.params
+    zero = write_csv(tmp_path / "zero.csv", ["L", "R", "H", "phi", "phi_err"], [r[:4] + [0.0] for r in rows])
+    with pytest.raises(InputError, match="phi_err 0.0 must be positive"):
+        read_phi_csv(zero)

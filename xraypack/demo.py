@@ -216,11 +216,11 @@ class _Demo:
         layers = [k[: -len("_delta_L_over_L")] for k in summary if k.endswith("_delta_L_over_L")]
         if layers:
             cols = ("delta_L_over_L", "delta_phi_over_phi_inf", "C")
-            rows = [[name] + [pm(f"{name}_{c}") for c in cols]
+            rows = [[name] + [pm(f"{name}_{c}") for c in cols] + [summary.get(f"{name}_delta_L_from", "")]
                     + [pm(f"{name}_{c}") if f"{name}_{c}" in summary else float("nan") for c in ("fit_lambda", "fit_beta")]
                     for name in layers]
             rec.tables.append(Table(["layer", "deltaL / L", "delta phi / phi_inf", "C = (deltaL/L)(delta phi/phi_inf)",
-                                     "fit lambda", "fit beta"], rows,
+                                     "deltaL from", "fit lambda", "fit beta"], rows,
                                     caption="boundary layers (value ± standard error; the fit's own errors for "
                                             "lambda and beta)"))
         out = self.work / "profiles"

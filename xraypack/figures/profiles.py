@@ -19,6 +19,15 @@ def _shade(ax, lo, hi, color, label):
     ax.axvspan(lo, hi, color=color, alpha=0.15, lw=0, label=label)
 
 
+def _band(ax, p, L, scale: float = 1.0) -> None:
+    """Shade one standard error either side of a step profile (when it has errors)."""
+    if p.err is None:
+        return
+    lo = np.append(p.value - p.err, p.value[-1] - p.err[-1]) * scale
+    hi = np.append(p.value + p.err, p.value[-1] + p.err[-1]) * scale
+    ax.fill_between(p.edges / L, lo, hi, step="post", color="0.6", alpha=0.35, lw=0, label="± 1 standard error")
+
+
 def _save(fig, path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -41,6 +50,7 @@ def plot_analysis(a, folder) -> list[Path]:
     # phi(z) with the bottom and top layers shaded
     fig, ax = plt.subplots(figsize=(6, 4))
     p = a.profiles["phi_z"]
+    _band(ax, p, L)
     ax.step(p.edges / L, np.append(p.value, p.value[-1]), where="post", color="k", lw=1)
     ax.axhline(a.phi_inf, color="0.5", ls="--", lw=1, label=r"$\phi_\infty$")
     _shade(ax, 0, a.layers["bottom"].delta_L / L, _COLORS["bottom"], "bottom layer")
@@ -52,6 +62,7 @@ def plot_analysis(a, folder) -> list[Path]:
     # phi(r) with the side layer
     fig, ax = plt.subplots(figsize=(6, 4))
     p = a.profiles["phi_r"]
+    _band(ax, p, L)
     ax.step(p.edges / L, np.append(p.value, p.value[-1]), where="post", color="k", lw=1)
     ax.axhline(a.phi_inf, color="0.5", ls="--", lw=1, label=r"$\phi_\infty$")
     _shade(ax, (R - a.layers["side"].delta_L) / L, R / L, _COLORS["side"], "side layer")
@@ -65,6 +76,9 @@ def plot_analysis(a, folder) -> list[Path]:
         p = a.profiles[name]
         ok = p.n > 0
         ax.plot(p.centers[ok] / L, p.value[ok], "o-", ms=3, color="k")
+        if p.err is not None:
+            ax.errorbar(p.centers[ok] / L, p.value[ok], yerr=np.nan_to_num(p.err[ok]), fmt="none", ecolor="0.4",
+                        lw=0.8, capsize=2)
         ax.axhline(0, color="0.5", lw=0.8)
         ax.set(xlabel=xlabel, ylabel="S" if name != "S_wall" else r"S against the wall normal", ylim=(-0.55, 1.05))
         out.append(folder / f"{name}.png")
@@ -75,6 +89,8 @@ def plot_analysis(a, folder) -> list[Path]:
         p = layer.profile
         d = p.centers / L
         ax.plot(d, p.value, "o", ms=3, color=_COLORS[name], label=name)
+        if p.err is not None:
+            ax.errorbar(d, p.value, yerr=p.err, fmt="none", ecolor=_COLORS[name], lw=0.6, alpha=0.6)
         if layer.fit is not None:
             dd = np.linspace(0, p.edges[-1], 200)
             ax.plot(dd / L, layer.fit(dd), "-", color=_COLORS[name], lw=1)
