@@ -193,6 +193,11 @@ def test_every_format_reads_as_the_tiff(tmp_path, data, fmt):
         assert np.array_equal(v.data[4:1:-2, 3], data[4:1:-2, 3]) and np.array_equal(v.data[-1], data[-1])
 
 
+def test_imagej_stack_without_axes_is_slices_not_channels(tmp_path, data):
+    tifffile.imwrite(tmp_path / "v.tif", data[:3], imagej=True)  # tifffile calls these 3 "channels"
+    assert np.array_equal(read_volume(tmp_path / "v.tif", voxel_size=0.1).data, data[:3])
+
+
 def test_bmp_slices_in_natural_order(tmp_path):
     from PIL import Image
 
@@ -291,6 +296,12 @@ def _bad(tmp, case, data):
         with tifffile.TiffFile(p) as tif:
             cut = tif.series[0].dataoffset + data.nbytes // 2
         p.write_bytes(p.read_bytes()[:cut])
+    elif case == "imagej_negative_spacing":
+        tifffile.imwrite(p, data, imagej=True, resolution=(10, 10), metadata={"spacing": -0.4, "unit": "mm"})
+        kw = {}
+    elif case == "ome_two_channels":
+        p = tmp / "v.ome.tif"
+        tifffile.imwrite(p, np.stack([data, data]), ome=True, metadata={"axes": "CZYX"})
     elif case == "tiff_int64":
         tifffile.imwrite(p, data.astype(np.int64), photometric="minisblack")
     elif case == "png_rgb_slice":
@@ -380,16 +391,17 @@ def _bad(tmp, case, data):
 
 
 BAD = ["tiff_bomb_16_pages_65000", "tiff_zlib_bomb", "rgb_page", "rgba_page", "two_channel_page",
-       "truncated_zlib_stack", "truncated_imagej", "tiff_int64", "png_rgb_slice", "slices_of_two_sizes",
-       "truncated_png_slice", "single_png", "mhd_claims_more", "mhd_missing_raw", "mhd_unknown_type", "mhd_int64",
-       "mha_truncated", "mha_zlib_truncated", "nrrd_claims_more", "nrrd_gzip_bomb", "nrrd_gzip_truncated",
-       "nrrd_unknown_type", "npy_truncated", "npy_claims_more", "npy_objects", "npy_bool", "hdf5_missing_dataset",
-       "hdf5_several_datasets", "hdf5_truncated", "zarr_missing_dataset", "zarr_missing_chunks", "unknown_format",
-       "bare_raw"]
+       "truncated_zlib_stack", "truncated_imagej", "imagej_negative_spacing", "ome_two_channels", "tiff_int64",
+       "png_rgb_slice", "slices_of_two_sizes", "truncated_png_slice", "single_png", "mhd_claims_more",
+       "mhd_missing_raw", "mhd_unknown_type", "mhd_int64", "mha_truncated", "mha_zlib_truncated",
+       "nrrd_claims_more", "nrrd_gzip_bomb", "nrrd_gzip_truncated", "nrrd_unknown_type", "npy_truncated",
+       "npy_claims_more", "npy_objects", "npy_bool", "hdf5_missing_dataset", "hdf5_several_datasets",
+       "hdf5_truncated", "zarr_missing_dataset", "zarr_missing_chunks", "unknown_format", "bare_raw"]
 #: What each message must say (besides the file's name).
 SAYS = {"tiff_bomb_16_pages_65000": "65000x65000", "tiff_zlib_bomb": "deflate", "rgb_page": "colour",
         "rgba_page": "colour", "two_channel_page": "2 samples per pixel", "truncated_zlib_stack": "truncated",
-        "truncated_imagej": "truncated", "tiff_int64": "dtype int64", "png_rgb_slice": "colour",
+        "truncated_imagej": "truncated", "imagej_negative_spacing": "(-0.4, 0.1, 0.1) mm is not positive",
+        "ome_two_channels": "2 channels", "tiff_int64": "dtype int64", "png_rgb_slice": "colour",
         "slices_of_two_sizes": "the first slice", "mhd_claims_more": "claims", "mhd_missing_raw": "does not exist",
         "mhd_unknown_type": "ElementType", "mhd_int64": "dtype int64", "mha_truncated": "truncated",
         "mha_zlib_truncated": "truncated", "nrrd_claims_more": "claims", "nrrd_gzip_bomb": "gzip",

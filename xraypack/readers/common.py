@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import os
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -147,10 +147,12 @@ class LazyStack:
         Convert to this on reading (default: the store's).
     owner : object, optional
         Kept alive with the view (an open file).
+    name : str
+        How the volume is named in errors.
     """
 
-    def __init__(self, store, axes=None, *, dtype=None, owner=None, box=None, flip=False):
-        self.store, self.owner = store, owner
+    def __init__(self, store, axes=None, *, dtype=None, owner=None, box=None, flip=False, name="volume"):
+        self.store, self.owner, self.name = store, owner, name
         ndim = len(store.shape)
         self.axes = tuple(axes) if axes is not None else tuple(range(ndim - 3, ndim))
         full = [(0, int(store.shape[a])) for a in self.axes]
@@ -173,7 +175,7 @@ class LazyStack:
                 else:
                     nb[axis] = (lo + a, lo + b)
         return LazyStack(self.store, self.axes, dtype=self.dtype, owner=self.owner, box=nb,
-                         flip=self.flip != bool(flip))
+                         flip=self.flip != bool(flip), name=self.name)
 
     def __len__(self):
         return self.shape[0]
@@ -182,6 +184,7 @@ class LazyStack:
         return f"LazyStack(shape={self.shape}, dtype={self.dtype}, store={type(self.store).__name__})"
 
     def __array__(self, dtype=None, copy=None):
+        check_memory(self.name, self.nbytes, "segment it slab by slab (--chunk-size) or crop it (--crop)")
         out = self[:, :, :]
         return out.astype(dtype, copy=False) if dtype is not None else out
 
@@ -254,12 +257,6 @@ class Source:
     note: str | None = None
     close: Callable | None = None
     no_voxel_size: str = "no voxel size in the file's metadata"
-    extra: dict = field(default_factory=dict)
-
-    @property
-    def lazy(self) -> bool:
-        """True when the array is read on demand (a memory map or a lazy view)."""
-        return self.array is not None and (isinstance(self.array, (np.memmap, LazyStack)))
 
 
 def raw_source(path: Path, where: str, *, shape, dtype, offset: int, encoding: str, fmt: str, voxel_size,

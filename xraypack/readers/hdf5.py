@@ -140,15 +140,15 @@ def read_hdf5(path: Path, where: str, *, dataset=None, mmap: bool = True) -> Sou
             if mmap:
                 data = np.memmap(path, dtype=ds.dtype, mode="r", offset=int(offset), shape=shape)
                 f.close()
-                data = LazyStack(data, dtype=read_as) if read_as != ds.dtype else data
+                data = LazyStack(data, dtype=read_as, name=here) if read_as != ds.dtype else data
                 return Source(shape, read_as, "HDF5", vs, array=data, note=note, no_voxel_size=why)
         stored = int(ds.id.get_storage_size())
         if not ds.compression and stored < claimed and ds.chunks is not None:
             raise InputError(f"{here}: stores {stored} of its {claimed} bytes (chunks never written): incomplete")
         if ds.compression == "gzip":
             check_ratio(here, claimed, stored, "gzip", "the dataset")
-        return Source(shape, read_as, "HDF5", vs, array=LazyStack(ds, axes, dtype=read_as, owner=f), note=note,
-                      no_voxel_size=why)
+        data = LazyStack(ds, axes, dtype=read_as, owner=f, name=here)
+        return Source(shape, read_as, "HDF5", vs, array=data, note=note, no_voxel_size=why)
     except BaseException:
         f.close()
         raise

@@ -38,7 +38,7 @@ def read_npy(path: Path, where: str, *, mmap: bool = True) -> Source:
     why = "a .npy file holds no voxel size"
     data = np.memmap(path, dtype=dtype, mode="r", offset=offset, shape=shape, order="F" if fortran else "C")
     if read_as != dtype:
-        data = LazyStack(data, dtype=read_as)
+        data = LazyStack(data, dtype=read_as, name=where)
     elif not mmap:
         data = np.array(data)
     return Source(shape, read_as, "NumPy .npy", None, array=data, note=note, no_voxel_size=why)

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from .common import Source, check_dtype, check_memory, natural_key
+from .common import Source, check_dtype, natural_key
 from .tiff import check_tiff_pages, decode_error, tiff_voxel_size
 
 __all__ = ["read_slices", "SLICE_SUFFIXES"]
@@ -103,7 +103,6 @@ def read_slices(folder: Path, where: str) -> Source:
         note = note or f"slices stored big-endian ({stored.str}), converted to the native byte order"
 
     def pages(z0, z1):
-        check_memory(where, (z1 - z0) * shape[0] * shape[1] * native.itemsize)
         out = np.empty((z1 - z0,) + shape, dtype=native)
         for k, f in enumerate(files[z0:z1]):
             out[k] = np.asarray(read(f, f"{where}: slice {f.name}", (shape, stored, first))).reshape(shape)

@@ -169,11 +169,18 @@ def tiff_voxel_size(tif) -> tuple[tuple | None, str]:
     return _imagej_voxel_size(tif)
 
 
-def _grey_axes(series, where) -> tuple:
-    """The series' shape without its length-1 axes; InputError for channels or colour samples."""
+def _grey_axes(tif, series, where) -> tuple:
+    """The series' shape without its length-1 axes; InputError for channels or colour samples.
+
+    An ImageJ ``channels`` axis counts as channels only in a composite or
+    colour hyperstack: tifffile writes a plain (n, y, x) stack without axes
+    as n grey-scale "channels", which are slices.
+    """
     shape, axes = tuple(series.shape), str(series.axes)
+    mode = str((tif.imagej_metadata or {}).get("mode", "")).lower() if tif.is_imagej else ""
+    channels = tif.is_ome or mode in ("composite", "color", "colour")
     for n, a in zip(shape, axes):
-        if a in "CS" and n > 1:
+        if n > 1 and (a == "S" or (a == "C" and channels)):
             kind = "colour samples" if a == "S" else "channels"
             raise InputError(f"{where}: has {n} {kind} (axes {axes}, shape {shape}); expected one grey-value "
                              "channel")
@@ -195,7 +202,7 @@ def read_tiff(path: Path, where: str, *, mmap: bool = True) -> Source:
         check_tiff_pages(tif, where, size)
         vs, why = tiff_voxel_size(tif)
         series = tif.series[0]
-        shape = _grey_axes(series, where)
+        shape = _grey_axes(tif, series, where)
         fmt = "OME-TIFF" if tif.is_ome else "ImageJ TIFF" if tif.is_imagej else "TIFF"
         stored = np.dtype(series.dtype)
         read_as, note = check_dtype(stored, where)
@@ -208,7 +215,7 @@ def read_tiff(path: Path, where: str, *, mmap: bool = True) -> Source:
             if data is not None:
                 tif.close()
                 if read_as != stored:
-                    data = LazyStack(data, dtype=read_as)
+                    data = LazyStack(data, dtype=read_as, name=where)
                 return Source(shape, read_as, fmt, vs, array=data, note=note, no_voxel_size=why)
         paged = len(series.pages) == shape[0] and all(p is not None for p in series.pages)
 

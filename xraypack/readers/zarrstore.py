@@ -135,4 +135,5 @@ def read_zarr(path: Path, where: str, *, dataset=None) -> Source:
     if stored is not None and stored < total:
         raise InputError(f"{where}: stores {stored} of its {total} chunks (the rest would read as the fill "
                          "value): incomplete")
-    return Source(shape, read_as, fmt, vs, array=LazyStack(arr, axes, dtype=read_as), note=note, no_voxel_size=why)
+    data = LazyStack(arr, axes, dtype=read_as, name=where)
+    return Source(shape, read_as, fmt, vs, array=data, note=note, no_voxel_size=why)
