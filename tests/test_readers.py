@@ -296,6 +296,24 @@ def _bad(tmp, case, data):
         with tifffile.TiffFile(p) as tif:
             cut = tif.series[0].dataoffset + data.nbytes // 2
         p.write_bytes(p.read_bytes()[:cut])
+    elif case == "imagej_claims_more_images":
+        write_volume(p, data[:2], voxel_size=0.1)
+        b = p.read_bytes()
+        assert b.count(b"images=2\n") == 1
+        p.write_bytes(b.replace(b"images=2\n", b"images=9\n"))
+    elif case == "truncated_zlib_slice":
+        p = tmp / "s"
+        p.mkdir()
+        for k, sl in enumerate(data):
+            write_volume(p / f"s{k}.tif", sl[None], voxel_size=0.1, compress=True)
+        (p / "s4.tif").write_bytes((p / "s4.tif").read_bytes()[:300])
+    elif case == "corrupt_zlib_stack":
+        write_volume(p, data, voxel_size=0.1, compress=True)
+        with tifffile.TiffFile(p) as tif:
+            off = tif.pages[2].dataoffsets[0]
+        b = bytearray(p.read_bytes())
+        b[off:off + 16] = bytes(range(16))
+        p.write_bytes(bytes(b))
     elif case == "imagej_negative_spacing":
         tifffile.imwrite(p, data, imagej=True, resolution=(10, 10), metadata={"spacing": -0.4, "unit": "mm"})
         kw = {}
@@ -390,7 +408,8 @@ def _bad(tmp, case, data):
     return p, kw
 
 
-BAD = ["tiff_bomb_16_pages_65000", "tiff_zlib_bomb", "rgb_page", "rgba_page", "two_channel_page",
+BAD = ["tiff_bomb_16_pages_65000", "tiff_zlib_bomb", "imagej_claims_more_images", "truncated_zlib_slice",
+       "corrupt_zlib_stack", "rgb_page", "rgba_page", "two_channel_page",
        "truncated_zlib_stack", "truncated_imagej", "imagej_negative_spacing", "ome_two_channels", "tiff_int64",
        "png_rgb_slice", "slices_of_two_sizes", "truncated_png_slice", "single_png", "mhd_claims_more",
        "mhd_missing_raw", "mhd_unknown_type", "mhd_int64", "mha_truncated", "mha_zlib_truncated",
@@ -398,7 +417,8 @@ BAD = ["tiff_bomb_16_pages_65000", "tiff_zlib_bomb", "rgb_page", "rgba_page", "t
        "npy_claims_more", "npy_objects", "npy_bool", "hdf5_missing_dataset", "hdf5_several_datasets",
        "hdf5_truncated", "zarr_missing_dataset", "zarr_missing_chunks", "unknown_format", "bare_raw"]
 #: What each message must say (besides the file's name).
-SAYS = {"tiff_bomb_16_pages_65000": "65000x65000", "tiff_zlib_bomb": "deflate", "rgb_page": "colour",
+SAYS = {"tiff_bomb_16_pages_65000": "65000x65000", "imagej_claims_more_images": "9 images",
+        "truncated_zlib_slice": "slice s4.tif", "corrupt_zlib_stack": "not a readable TIFF", "tiff_zlib_bomb": "deflate", "rgb_page": "colour",
         "rgba_page": "colour", "two_channel_page": "2 samples per pixel", "truncated_zlib_stack": "truncated",
         "truncated_imagej": "truncated", "imagej_negative_spacing": "(-0.4, 0.1, 0.1) mm is not positive",
         "ome_two_channels": "2 channels", "tiff_int64": "dtype int64", "png_rgb_slice": "colour",
@@ -419,6 +439,28 @@ def test_bad_input_is_one_line_naming_the_file(tmp_path, data, case):
         read_volume(p, **kw)
     msg = str(err.value)
     assert "\n" not in msg and p.name in msg and SAYS.get(case, "") in msg, msg
+
+
+def test_reads_larger_than_the_memory_available_are_refused(tmp_path, data, monkeypatch):
+    import xraypack.readers.common as common
+
+    paged = write_volume(tmp_path / "z.tif", data, voxel_size=0.1, compress=True)
+    monkeypatch.setattr(common, "available_memory", lambda: 200)
+    with pytest.raises(InputError, match="z.tif: reading it needs 672 bytes of memory, more than the 200 bytes"):
+        read_volume(paged)
+    assert np.array_equal(read_volume(paged, crop=(slice(2, 3),)).data, data[2:3])  # 112 bytes fit
+    lazy = read_volume(hdf5(tmp_path / "v.h5", data, chunked=True)).data
+    assert np.array_equal(lazy[1:2], data[1:2])  # a slab at a time is fine; the whole is not
+    with pytest.raises(InputError, match="v.h5.*--chunk-size"):
+        np.asarray(lazy)
+
+
+@pytest.mark.parametrize("module, path", [("h5py", "v.h5"), ("zarr", "v.zarr")])
+def test_a_missing_extra_is_named(tmp_path, data, monkeypatch, module, path):
+    p = hdf5(tmp_path / path, data) if module == "h5py" else plain_zarr(tmp_path / path, data)
+    monkeypatch.setitem(sys.modules, module, None)  # import fails
+    with pytest.raises(InputError, match=rf"{path}: reading .* needs {module}: pip install 'xraypack\[(hdf5|zarr)\]'"):
+        read_volume(p, voxel_size=0.1)
 
 
 @pytest.mark.parametrize("case", ["tiff_bomb_16_pages_65000", "rgba_page", "truncated_zlib_stack",
