@@ -306,6 +306,7 @@ def analyse(table: RodTable, *, bin: float | None = None, r_max: float | None = 
     a = Analysis(table=table, L=L, bin=binw, phi=table.packing_fraction(), S=float(np.mean(s_rod)),
                  phi_err=phi_err, S_err=standard_error(s_rod), n_boot=n_boot, seed=int(seed))
     if table.is_periodic:
+        a.n_boot = 0  # phi and S have exact errors: nothing to resample
         return a
     R, H = table.container_radius, table.container_height
     r_max = default_r_max(table) if r_max is None else float(r_max)

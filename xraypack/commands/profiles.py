@@ -25,14 +25,16 @@ PNG plots. phi_inf is phi of the container minus a shell of L/2 at every wall.
 A periodic-box table has no walls: only the global phi and S are reported.
 
 Every number comes with its standard error (1 sigma), printed as "+-" and
-written in *_err columns and keys. For phi, phi(z), phi(r), phi_inf and the
-layer values it is the standard deviation over BOOTSTRAP resamples of the rods
+written in *_err columns and keys. For phi(z), phi(r), phi_inf and the layer
+values it is the standard deviation over BOOTSTRAP resamples of the rods
 (drawn with replacement, default 200, seeded by --seed: the same command gives
 the same errors); each resample is analysed again, fits included. For S it is
-the rods' scatter in the bin over sqrt(n). Rods are taken as independent: in a
-dense packing the material of a region fluctuates less than that, so read the
-errors as those of an estimate from this many rods. Segmentation biases are
-not in them.
+the rods' scatter in the bin over sqrt(n), for the global phi the scatter of
+the rod volumes (0 for equal rods). Rods are taken as independent: in a jammed
+packing the material of a region fluctuates several times less from packing
+to packing than that (docs/rod-table.md), so read the phi errors as those of
+an estimate from this many independent rods; the slab scatter printed beside
+phi_inf keeps the packing's correlations. Segmentation biases are in none.
 
 Files: DIR/phi_z.csv (z,phi,...,phi_err), phi_r.csv (r,phi,...,phi_err),
 S_z.csv (z,S,n,...,S_err), S_r.csv (r,S,n,...,S_err), S_wall.csv,
@@ -68,7 +70,7 @@ def add_arguments(parser) -> None:
                         help="quadrature planes across each rod (default 16; more is slower and more exact)")
     parser.add_argument("--bootstrap", type=int, metavar="N", default=None,
                         help="bootstrap resamples of the rods for the errors (default 200; 0: none, then only "
-                             "the S errors and the slab error of phi_inf)")
+                             "the errors of S and of the global phi, and the slab error of phi_inf)")
     parser.add_argument("--seed", type=int, metavar="S", default=None, help="seed of the resamples (default 0)")
     parser.add_argument("--print-bins", action="store_true",
                         help="also print every bin of phi(z), phi(r), S(z) and S(r) with its error")
