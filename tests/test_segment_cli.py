@@ -109,11 +109,16 @@ def test_real_fibre_scan_orientation(tmp_path):
 
 
 def test_crop_option_reads_part_of_the_volume(tmp_path):
-    _rod_volume(tmp_path / "v.tif")  # rods at z = 1.0 and 2.5 mm, 0.1 mm voxels
+    from xraypack.segment import rod_tops
+
+    truth = _rod_volume(tmp_path / "v.tif")  # rods at z = 1.0 and 2.5 mm, 0.1 mm voxels
     r = cli("segment", tmp_path / "v.tif", "-o", tmp_path / "rods.csv", "--crop", "0:18,:,:")
     assert r.returncode == 0, r.stderr
     t = read_rod_table(tmp_path / "rods.csv")
-    assert t.n == 1 and abs(t.centers[0, 2] - 1.0) < 0.05 and t.container_height == 1.8
+    assert t.n == 1 and abs(t.centers[0, 2] - 1.0) < 0.05
+    # air lies above the lower rod in the 1.8 mm of the crop: phi refers to the rod's top
+    assert t.container_height == pytest.approx(rod_tops(truth)[0], abs=0.05)
+    assert t.meta["container_height_from"] == "top of the rod material"
 
 
 def test_real_tube_scan_finishes(tmp_path):

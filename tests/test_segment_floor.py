@@ -82,3 +82,26 @@ def test_wall_and_floor_darker_than_the_rods_are_found(wall_level):
     assert c.wall_found and c.floor_found, c
     assert c.radius == pytest.approx(R, abs=0.1)  # half a voxel
     assert c.floor == pytest.approx(round((floor + margin) / 0.2) * 0.2, abs=0.1)
+
+
+def test_container_height_is_the_top_of_the_rods_when_air_lies_above():
+    # Four rods standing on the floor, tops at 8.0 mm (two) and 6.5 mm (two),
+    # in a volume 10 mm tall: the height phi refers to is the top of the rods.
+    from xraypack.segment import segment_volume
+
+    xy = np.array([[-3.0, 0.0], [3.0, 0.0], [0.0, 3.0], [0.0, -3.0]])
+    lengths = np.array([8.0, 8.0, 6.5, 6.5])
+    table = RodTable(centers=np.c_[xy, lengths / 2], axes=[[0, 0, 1]] * 4, lengths=lengths,
+                     diameters=[1.6] * 4, shape="cylinder", container_radius=6.0, container_height=10.0,
+                     source="synthetic")
+    vol = render_ct(table, voxel_size=0.2, wall=1.0, floor=1.0, blur=0.8, cnr=8, seed=3)
+    res = segment_volume(vol, rod_diameter=1.6)
+    assert res.table.n == 4
+    from xraypack.segment import rod_tops
+
+    assert res.table.container_height == rod_tops(res.table).max()
+    # the frame's accuracy today: the floor within a voxel
+    assert res.table.container_height == pytest.approx(8.0, abs=0.2)
+    assert res.table.meta["container_height_from"] == "top of the rod material"
+    cut = segment_volume(vol, rod_diameter=1.6, top_cut=9.0)
+    assert cut.table.container_height == 9.0 and cut.table.meta["container_height_from"] == "top cut"

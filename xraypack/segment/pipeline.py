@@ -36,7 +36,7 @@ from .source import MemmapSlab, PagedVolume, memmap_key, release
 from .survey import (LENGTH_RECHECK, default_overlap, first_length, global_thresholds, length_from_cores,
                      length_from_pieces, measure_container, probe_radius, projected_radius)
 from .table import QUALITY_FLAGS, summarise, to_table
-from .topcut import apply_top_cut
+from .topcut import apply_top_cut, rod_tops
 
 __all__ = ["SegmentResult", "segment_volume", "QUALITY_FLAGS", "CORE_GREY"]
 
@@ -333,6 +333,16 @@ class _ScanRun:
         """The rod table with its metadata, after the top cut."""
         cont, vs, report, hints = self.cont, self.vs, self.report, self.hints
         table = to_table(geo, cont, vs, self.shape, self.height, report)
+        height_from = "top of the volume"
+        if hints.top_cut is None and table.n:
+            top = float(rod_tops(table).max())
+            if top < self.height - vs[0]:
+                # air above the packing: the height phi refers to is the top of the rod material
+                self.height, height_from = top, "top of the rod material"
+                table = to_table(geo, cont, vs, self.shape, self.height, report)
+        elif hints.top_cut is not None:
+            height_from = "top cut"
+        report["container_height_from"] = height_from
         report.update({"container": cont.as_dict(), "core_ridge_radius": self.a, "rod_radius_from": self.a_from,
                        "rod_length_used": self.L, "rod_length_from": self.L_from, "rods": table.n})
         summarise(table, report)
@@ -348,6 +358,7 @@ class _ScanRun:
             "threshold": self.brep.threshold, "threshold_method": self.method, "denoise": self.brep.decision,
             "container_radius_from": cont.source.get("radius"), "container_center_from": cont.source.get("center"),
             "floor_from": cont.source.get("floor"), "wall_fit_residual": cont.residual,
+            "container_height_from": height_from,
         }
         if not self.single:
             meta.update({"chunk_size": self.cs, "chunk_overlap": self.ov})
