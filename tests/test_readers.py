@@ -122,17 +122,22 @@ def hdf5(path, a, *, chunked=False, nexus=False):
     return path
 
 
-def ome_zarr(path, a, vs=VS):
+def ome_zarr(path, a, vs=VS, version="0.4"):
+    """An OME-Zarr image: version 0.4 (zarr format 2) or 0.5 (zarr format 3, metadata under ``ome``)."""
     zarr = pytest.importorskip("zarr")
-    g = zarr.open_group(str(path), mode="w")
-    g.attrs["multiscales"] = [{
-        "version": "0.4", "name": "scan",
+    g = zarr.open_group(str(path), mode="w", zarr_format=2 if version == "0.4" else 3)
+    ms = [{
+        "version": version, "name": "scan",
         "axes": [{"name": "c", "type": "channel"}] + [{"name": n, "type": "space", "unit": "micrometer"}
                                                     for n in "zyx"],
         "datasets": [{"path": "0", "coordinateTransformations": [
             {"type": "scale", "scale": [1.0] + [v * 1000 for v in vs]}]},
             {"path": "1", "coordinateTransformations": [{"type": "scale", "scale": [1.0] + [v * 2000 for v in vs]}]}],
     }]
+    if version == "0.4":
+        g.attrs["multiscales"] = ms
+    else:
+        g.attrs["ome"] = {"version": version, "multiscales": ms}
     arr = g.create_array("0", shape=(1,) + a.shape, chunks=(1, 2, a.shape[1], a.shape[2]), dtype=a.dtype)
     arr[:] = a[None]
     low = g.create_array("1", shape=(1,) + tuple(n // 2 for n in a.shape), dtype=a.dtype)
@@ -169,6 +174,7 @@ WRITERS = {
     "nexus": (lambda p, a: hdf5(p / "v.nxs", a, nexus=True), "metadata", np.memmap),
     "zarr": (lambda p, a: plain_zarr(p / "v.zarr", a), "option", LazyStack),
     "ome_zarr": (lambda p, a: ome_zarr(p / "v.zarr", a), "metadata", LazyStack),
+    "ome_zarr_0.5": (lambda p, a: ome_zarr(p / "v.zarr", a, version="0.5"), "metadata", LazyStack),
 }
 
 

@@ -30,7 +30,8 @@ class Volume:
     Attributes
     ----------
     data : ndarray, shape (nz, ny, nx)
-        Grey values (may be a read-only memory map).
+        Grey values (may be a read-only memory map, or a
+        :class:`~xraypack.readers.common.LazyStack` read on demand).
     voxel_size : tuple of 3 floats
         ``(dz, dy, dx)`` in mm.
     path : Path or None

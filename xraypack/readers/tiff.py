@@ -51,9 +51,10 @@ def _colour(page) -> str | None:
 
 def check_tiff_pages(tif, where: str, size: int) -> None:
     """InputError for a colour page, a truncated file, or pages that claim more than the file holds."""
-    if len(tif.pages) == 0:
-        raise InputError(f"{where}: TIFF has no pages")
-    first = tif.pages.first
+    try:
+        first = tif.pages.first  # not len(tif.pages): that parses every page of a contiguous stack
+    except IndexError:
+        raise InputError(f"{where}: TIFF has no pages") from None
     colour = _colour(first)
     if colour is not None:
         shape = "x".join(str(n) for n in first.shape)

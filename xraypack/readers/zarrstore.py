@@ -11,8 +11,6 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-import numpy as np
-
 from ..errors import InputError
 from .common import LazyStack, Source, check_dtype, check_grey_shape, unit_to_mm
 
