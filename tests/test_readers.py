@@ -297,8 +297,11 @@ def _bad(tmp, case, data):
     elif case == "truncated_zlib_stack":
         write_volume(p, data, voxel_size=0.1, compress=True)
         p.write_bytes(p.read_bytes()[:p.stat().st_size * 2 // 3])
-    elif case == "truncated_imagej":  # cut in the middle of its contiguous data
-        write_volume(p, data, voxel_size=0.1)
+    elif case in ("truncated_plain_stack", "truncated_imagej"):  # cut in the middle of its contiguous data
+        if case == "truncated_plain_stack":
+            tifffile.imwrite(p, data, photometric="minisblack")
+        else:
+            write_volume(p, data, voxel_size=0.1)
         with tifffile.TiffFile(p) as tif:
             cut = tif.series[0].dataoffset + data.nbytes // 2
         p.write_bytes(p.read_bytes()[:cut])
@@ -415,8 +418,8 @@ def _bad(tmp, case, data):
 
 
 BAD = ["tiff_bomb_16_pages_65000", "tiff_zlib_bomb", "imagej_claims_more_images", "truncated_zlib_slice",
-       "corrupt_zlib_stack", "rgb_page", "rgba_page", "two_channel_page",
-       "truncated_zlib_stack", "truncated_imagej", "imagej_negative_spacing", "ome_two_channels", "tiff_int64",
+       "corrupt_zlib_stack", "rgb_page", "rgba_page", "two_channel_page", "truncated_zlib_stack",
+       "truncated_plain_stack", "truncated_imagej", "imagej_negative_spacing", "ome_two_channels", "tiff_int64",
        "png_rgb_slice", "slices_of_two_sizes", "truncated_png_slice", "single_png", "mhd_claims_more",
        "mhd_missing_raw", "mhd_unknown_type", "mhd_int64", "mha_truncated", "mha_zlib_truncated",
        "nrrd_claims_more", "nrrd_gzip_bomb", "nrrd_gzip_truncated", "nrrd_unknown_type", "npy_truncated",
@@ -425,7 +428,7 @@ BAD = ["tiff_bomb_16_pages_65000", "tiff_zlib_bomb", "imagej_claims_more_images"
 #: What each message must say (besides the file's name).
 SAYS = {"tiff_bomb_16_pages_65000": "65000x65000", "imagej_claims_more_images": "9 images",
         "truncated_zlib_slice": "slice s4.tif", "corrupt_zlib_stack": "not a readable TIFF", "tiff_zlib_bomb": "deflate", "rgb_page": "colour",
-        "rgba_page": "colour", "two_channel_page": "2 samples per pixel", "truncated_zlib_stack": "truncated",
+        "rgba_page": "colour", "two_channel_page": "2 samples per pixel", "truncated_zlib_stack": "truncated", "truncated_plain_stack": "truncated",
         "truncated_imagej": "truncated", "imagej_negative_spacing": "(-0.4, 0.1, 0.1) mm is not positive",
         "ome_two_channels": "2 channels", "tiff_int64": "dtype int64", "png_rgb_slice": "colour",
         "slices_of_two_sizes": "the first slice", "mhd_claims_more": "claims", "mhd_missing_raw": "does not exist",
@@ -470,6 +473,7 @@ def test_a_missing_extra_is_named(tmp_path, data, monkeypatch, module, path):
 
 
 @pytest.mark.parametrize("case", ["tiff_bomb_16_pages_65000", "rgba_page", "truncated_zlib_stack",
+                                  "truncated_plain_stack", "truncated_imagej", "truncated_zlib_slice",
                                   "nrrd_gzip_bomb", "mhd_claims_more", "hdf5_missing_dataset", "npy_truncated"])
 def test_cli_bad_input_exit_2_and_nothing_written(tmp_path, data, case, capsys):
     p, kw = _bad(tmp_path, case, data)

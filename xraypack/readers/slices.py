@@ -14,7 +14,7 @@ import numpy as np
 
 from ..errors import InputError
 from .common import Source, check_dtype, natural_key
-from .tiff import check_tiff_pages, decode_error, tiff_voxel_size
+from .tiff import check_tiff_pages, decode_error, quiet_tifffile, tiff_voxel_size
 
 __all__ = ["read_slices", "SLICE_SUFFIXES"]
 
@@ -35,7 +35,7 @@ def _tiff_slice(path: Path, where: str, expect=None):
     import tifffile
 
     try:
-        with tifffile.TiffFile(path) as tif:
+        with quiet_tifffile(), tifffile.TiffFile(path) as tif:
             check_tiff_pages(tif, where, path.stat().st_size)
             series = tif.series[0]
             shape, dtype = tuple(n for n in series.shape if n != 1), np.dtype(series.dtype)

@@ -9,8 +9,10 @@ page no more than its codec can give).
 
 from __future__ import annotations
 
+import logging
 import math
 import xml.etree.ElementTree as ET
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +21,7 @@ from ..errors import InputError
 from .common import (LazyStack, Source, check_dtype, check_grey_shape, check_memory, check_ratio, check_stored,
                      human_bytes, unit_to_mm)
 
-__all__ = ["read_tiff", "check_tiff_pages", "tiff_voxel_size", "is_tiff"]
+__all__ = ["read_tiff", "check_tiff_pages", "tiff_voxel_size", "is_tiff", "quiet_tifffile"]
 
 #: TIFF Photometric values that are colour, by name.
 _COLOUR = {2: "RGB", 3: "palette colour", 5: "CMYK", 6: "YCbCr", 8: "CIELab", 9: "ICCLab", 10: "ITULab",
@@ -31,6 +33,18 @@ _BOUNDED = {5: "LZW", 8: "deflate", 32946: "deflate", 32773: "PackBits"}
 def is_tiff(head: bytes) -> bool:
     """True when `head` starts like a TIFF or BigTIFF file."""
     return head[:4] in (b"II*\x00", b"MM\x00*", b"II+\x00", b"MM\x00+")
+
+
+@contextmanager
+def quiet_tifffile():
+    """tifffile's own log lines held back: what is wrong with the file is said in the one-line error."""
+    log = logging.getLogger("tifffile")
+    level = log.level
+    log.setLevel(logging.CRITICAL + 1)
+    try:
+        yield
+    finally:
+        log.setLevel(level)
 
 
 def decode_error(where: str, err: Exception) -> InputError:
@@ -190,6 +204,11 @@ def _grey_axes(tif, series, where) -> tuple:
 
 def read_tiff(path: Path, where: str, *, mmap: bool = True) -> Source:
     """A multi-page (ImageJ, OME or plain) TIFF as a :class:`Source`, memory-mapped when it allows."""
+    with quiet_tifffile():
+        return _read_tiff(path, where, mmap)
+
+
+def _read_tiff(path: Path, where: str, mmap: bool) -> Source:
     import tifffile
 
     size = path.stat().st_size
@@ -222,15 +241,19 @@ def read_tiff(path: Path, where: str, *, mmap: bool = True) -> Source:
 
         def pages(z0, z1):
             try:
-                if paged:
-                    out = tif.asarray(key=range(z0, z1), series=0)
-                else:
-                    check_memory(where, int(np.prod(shape)) * stored.itemsize)
-                    out = series.asarray().reshape(shape)[z0:z1]
+                with quiet_tifffile():
+                    return _pages(z0, z1)
             except (InputError, MemoryError):
                 raise
             except Exception as err:
                 raise decode_error(where, err) from None
+
+        def _pages(z0, z1):
+            if paged:
+                out = tif.asarray(key=range(z0, z1), series=0)
+            else:
+                check_memory(where, int(np.prod(shape)) * stored.itemsize)
+                out = series.asarray().reshape(shape)[z0:z1]
             out = np.asarray(out).reshape((z1 - z0,) + shape[1:])
             return out.astype(read_as, copy=False)
         return Source(shape, read_as, fmt, vs, pages=pages, note=note, close=tif.close, no_voxel_size=why)
