@@ -61,7 +61,8 @@ def mhd(path, a, vs=VS, *, local=False, msb=False, compressed=False, etype=None,
     return path
 
 
-def nrrd(path, a, vs=VS, *, encoding="raw", endian="little", kind=None, sizes=None, detached=False, units="mm"):
+def nrrd(path, a, vs=VS, *, encoding="raw", endian="little", kind=None, sizes=None, detached=False, units="mm",
+         spacings=False):
     """A NRRD file (attached data, or a ``.nhdr`` header with a detached data file)."""
     raw = a.astype(a.dtype.newbyteorder(">" if endian == "big" else "<")).tobytes()
     raw = {"raw": raw, "gzip": gzip.compress(raw) if encoding == "gzip" else b"",
@@ -71,6 +72,9 @@ def nrrd(path, a, vs=VS, *, encoding="raw", endian="little", kind=None, sizes=No
             f"sizes: {sizes or f'{nx} {ny} {nz}'}\nspace dimension: 3\n"
             f"space directions: ({vs[2]},0,0) (0,{vs[1]},0) (0,0,{vs[0]})\n"
             f'space units: "{units}" "{units}" "{units}"\nendian: {endian}\nencoding: {encoding}\nx:=1\n')
+    if spacings:  # the older form: spacings, no space, units taken as mm
+        head = head.replace("space dimension: 3\n", "").split("space directions")[0] + \
+            f"spacings: {vs[2]} {vs[1]} {vs[0]}\nendian: {endian}\nencoding: {encoding}\n"
     if detached:
         data_file = path.with_suffix(".raw")
         data_file.write_bytes(raw)
@@ -166,6 +170,7 @@ WRITERS = {
     "nrrd_gzip_big_endian": (lambda p, a: nrrd(p / "v.nrrd", a, encoding="gzip", endian="big"), "metadata",
                              np.ndarray),
     "nrrd_bzip2": (lambda p, a: nrrd(p / "v.nrrd", a, encoding="bzip2"), "metadata", np.ndarray),
+    "nrrd_spacings": (lambda p, a: nrrd(p / "v.nrrd", a, spacings=True), "metadata", np.memmap),
     "nhdr_um": (lambda p, a: nrrd(p / "v.nhdr", a, detached=True, units="um", vs=[v * 1000 for v in VS]),
                 "metadata", np.memmap),
     "npy": (lambda p, a: np.save(p / "v.npy", a) or p / "v.npy", "option", np.memmap),
@@ -202,6 +207,15 @@ def test_every_format_reads_as_the_tiff(tmp_path, data, fmt):
 def test_imagej_stack_without_axes_is_slices_not_channels(tmp_path, data):
     tifffile.imwrite(tmp_path / "v.tif", data[:3], imagej=True)  # tifffile calls these 3 "channels"
     assert np.array_equal(read_volume(tmp_path / "v.tif", voxel_size=0.1).data, data[:3])
+
+
+def test_the_format_is_told_by_the_first_bytes_not_the_suffix(tmp_path, data):
+    np.save(tmp_path / "v.npy", data)
+    (tmp_path / "v.npy").rename(tmp_path / "v.dat")
+    assert read_volume(tmp_path / "v.dat", voxel_size=0.1).format == "NumPy .npy"
+    nrrd(tmp_path / "v.nrrd", data).rename(tmp_path / "v.bin")
+    v = read_volume(tmp_path / "v.bin")
+    assert v.format == "NRRD" and np.array_equal(v.data, data)
 
 
 def test_bmp_slices_in_natural_order(tmp_path):
@@ -406,6 +420,9 @@ def _bad(tmp, case, data):
         p = tmp / "v.zarr"
         arr = zarr.open_array(str(p), mode="w", shape=data.shape, chunks=(2, 7, 8), dtype=data.dtype)
         arr[:2] = data[:2]
+    elif case == "dataset_for_a_tiff":
+        write_volume(p, data, voxel_size=0.1)
+        kw["dataset"] = "/entry/data"
     elif case == "unknown_format":
         p = tmp / "v.xyz"
         p.write_bytes(b"\x00\x01 not a volume")
@@ -424,11 +441,14 @@ BAD = ["tiff_bomb_16_pages_65000", "tiff_zlib_bomb", "imagej_claims_more_images"
        "mhd_missing_raw", "mhd_unknown_type", "mhd_int64", "mha_truncated", "mha_zlib_truncated",
        "nrrd_claims_more", "nrrd_gzip_bomb", "nrrd_gzip_truncated", "nrrd_unknown_type", "npy_truncated",
        "npy_claims_more", "npy_objects", "npy_bool", "hdf5_missing_dataset", "hdf5_several_datasets",
-       "hdf5_truncated", "zarr_missing_dataset", "zarr_missing_chunks", "unknown_format", "bare_raw"]
+       "hdf5_truncated", "zarr_missing_dataset", "zarr_missing_chunks", "dataset_for_a_tiff", "unknown_format",
+       "bare_raw"]
+
 #: What each message must say (besides the file's name).
 SAYS = {"tiff_bomb_16_pages_65000": "65000x65000", "imagej_claims_more_images": "9 images",
-        "truncated_zlib_slice": "slice s4.tif", "corrupt_zlib_stack": "not a readable TIFF", "tiff_zlib_bomb": "deflate", "rgb_page": "colour",
-        "rgba_page": "colour", "two_channel_page": "2 samples per pixel", "truncated_zlib_stack": "truncated", "truncated_plain_stack": "truncated",
+        "truncated_zlib_slice": "slice s4.tif", "corrupt_zlib_stack": "not a readable TIFF", "tiff_zlib_bomb": "deflate",
+        "rgb_page": "colour", "rgba_page": "colour", "two_channel_page": "2 samples per pixel",
+        "truncated_zlib_stack": "truncated", "truncated_plain_stack": "truncated",
         "truncated_imagej": "truncated", "imagej_negative_spacing": "(-0.4, 0.1, 0.1) mm is not positive",
         "ome_two_channels": "2 channels", "tiff_int64": "dtype int64", "png_rgb_slice": "colour",
         "slices_of_two_sizes": "the first slice", "mhd_claims_more": "claims", "mhd_missing_raw": "does not exist",
@@ -438,6 +458,7 @@ SAYS = {"tiff_bomb_16_pages_65000": "65000x65000", "imagej_claims_more_images": 
         "npy_claims_more": "claims", "npy_objects": "objects", "npy_bool": "dtype bool",
         "hdf5_missing_dataset": "no dataset '/scan/nope'", "hdf5_several_datasets": "--dataset",
         "zarr_missing_dataset": "no dataset '7'", "zarr_missing_chunks": "chunks", "single_png": "2-D image",
+        "dataset_for_a_tiff": "--dataset is for HDF5 and zarr",
         "bare_raw": ".mhd", "unknown_format": "not a volume format"}
 
 
