@@ -248,8 +248,10 @@ def test_float16_is_converted_and_said_so(tmp_path, capsys):
     assert "float16 converted to float32" in v.dtype_note
 
 
-def test_zarr_and_metaimage_give_the_same_rods_as_the_tiff(tmp_path):
+def test_zarr_compressed_pages_and_metaimage_give_the_same_rods_as_the_tiff(tmp_path, monkeypatch):
     pytest.importorskip("zarr")
+    import xraypack.readers.common as common
+
     from xraypack.compare import match_rods
     from xraypack.segment import segment_volume
     from xraypack.synth import render_volume
@@ -262,8 +264,10 @@ def test_zarr_and_metaimage_give_the_same_rods_as_the_tiff(tmp_path):
     ref = segment_volume(read_volume(write_volume(tmp_path / "v.tif", a, voxel_size=0.1)), chunk_size=20)
     assert ref.table.n == 3
     vz = read_volume(ome_zarr(tmp_path / "v.zarr", a, vs=(0.1,) * 3))
-    assert isinstance(vz.data, LazyStack)
-    for vol in (vz, read_volume(mhd(tmp_path / "v.mha", a, (0.1,) * 3, local=True, msb=True))):
+    monkeypatch.setattr(common, "available_memory", lambda: a.nbytes // 4)
+    vt = read_volume(write_volume(tmp_path / "z.tif", a, voxel_size=0.1, compress=True))  # pages on demand
+    assert isinstance(vz.data, LazyStack) and isinstance(vt.data, LazyStack)
+    for vol in (vz, vt, read_volume(mhd(tmp_path / "v.mha", a, (0.1,) * 3, local=True, msb=True))):
         got = segment_volume(vol, chunk_size=20)  # slab by slab from the lazy view / big-endian memory map
         m = match_rods(ref.table, got.table)
         assert m.n_matched == got.table.n == 3 and np.max(m.center_error) < 1e-9, vol.format
@@ -446,7 +450,8 @@ BAD = ["tiff_bomb_16_pages_65000", "tiff_zlib_bomb", "imagej_claims_more_images"
 
 #: What each message must say (besides the file's name).
 SAYS = {"tiff_bomb_16_pages_65000": "65000x65000", "imagej_claims_more_images": "9 images",
-        "truncated_zlib_slice": "slice s4.tif", "corrupt_zlib_stack": "not a readable TIFF", "tiff_zlib_bomb": "deflate",
+        "truncated_zlib_slice": "slice s4.tif", "corrupt_zlib_stack": "not a readable TIFF",
+        "tiff_zlib_bomb": "deflate",
         "rgb_page": "colour", "rgba_page": "colour", "two_channel_page": "2 samples per pixel",
         "truncated_zlib_stack": "truncated", "truncated_plain_stack": "truncated",
         "truncated_imagej": "truncated", "imagej_negative_spacing": "(-0.4, 0.1, 0.1) mm is not positive",
@@ -475,10 +480,17 @@ def test_reads_larger_than_the_memory_available_are_refused(tmp_path, data, monk
     import xraypack.readers.common as common
 
     paged = write_volume(tmp_path / "z.tif", data, voxel_size=0.1, compress=True)
+    stream = nrrd(tmp_path / "v.nrrd", data, encoding="gzip")
     monkeypatch.setattr(common, "available_memory", lambda: 200)
-    with pytest.raises(InputError, match="z.tif: reading it needs 672 bytes of memory, more than the 200 bytes"):
-        read_volume(paged)
-    assert np.array_equal(read_volume(paged, crop=(slice(2, 3),)).data, data[2:3])  # 112 bytes fit
+    with pytest.raises(InputError, match="v.nrrd: reading it needs 672 bytes of memory, more than the 200 bytes"):
+        read_volume(stream)  # a compressed stream cannot be read on demand
+    assert isinstance(read_volume(stream, crop=(slice(2, 3),)).data, np.ndarray)  # 112 bytes fit
+    v = read_volume(paged, flip_z=True, crop=(slice(1, 6), slice(2, 7)))  # compressed pages: read on demand
+    assert isinstance(v.data, LazyStack) and "on demand" in v.dtype_note
+    want = data[::-1][1:6, 2:7]
+    assert np.array_equal(v.data[1:3], want[1:3]) and np.array_equal(v.data[::2, 1], want[::2, 1])
+    with pytest.raises(InputError, match="z.tif: reading it needs .*--chunk-size"):
+        np.asarray(v.data)
     lazy = read_volume(hdf5(tmp_path / "v.h5", data, chunked=True)).data
     assert np.array_equal(lazy[1:2], data[1:2])  # a slab at a time is fine; the whole is not
     with pytest.raises(InputError, match="v.h5.*--chunk-size"):

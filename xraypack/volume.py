@@ -17,7 +17,8 @@ import numpy as np
 from .errors import InputError
 from .outputs import atomic_file
 from .readers import open_source
-from .readers.common import ACCEPTED_DTYPES, UNIT_TO_MM, LazyStack, check_grey_shape, check_memory
+from .readers import common as readers_common
+from .readers.common import ACCEPTED_DTYPES, UNIT_TO_MM, LazyStack, PageStore, check_grey_shape, check_memory
 
 __all__ = ["Volume", "read_volume", "write_volume", "check_voxel_size", "parse_voxel_size", "UNIT_TO_MM",
            "ACCEPTED_DTYPES"]
@@ -42,7 +43,8 @@ class Volume:
         What it was read from (``'ImageJ TIFF'``, ``'OME-Zarr'``, ...).
     dtype_note : str or None
         How the stored grey values were converted on reading (byte order, a
-        dtype the pipeline does not take as it is); None when read as stored.
+        dtype the pipeline does not take as it is), or read on demand (larger
+        than the memory available); None when read as stored.
     """
 
     data: np.ndarray
@@ -163,7 +165,9 @@ def read_volume(path, *, voxel_size=None, flip_z: bool = False, mmap: bool = Tru
     crop : tuple of up to 3 slices (z, y, x), optional
         Part of the volume to read (indices after `flip_z`). A memory-mapped
         or lazily read file is cropped without reading; otherwise only the
-        slices (pages, files) inside the crop are read.
+        slices (pages, files) inside the crop are read. Compressed TIFF pages
+        and slice files larger than the memory available are not read here
+        but on demand, slice by slice (segment them with `chunk_size`).
     progress : callable, optional
         ``progress(done, total)`` as slices are read into memory; not called
         for a memory-mapped or lazily read file (nothing is read).
@@ -192,24 +196,32 @@ def read_volume(path, *, voxel_size=None, flip_z: bool = False, mmap: bool = Tru
     if not path.exists():
         raise InputError(f"{where}: no such file or folder")
     src = open_source(path, where, dataset=dataset, mmap=mmap)
+    keep_open = False
     try:
         shape = check_grey_shape(src.shape, where)
-        (z0, z1), (y0, y1), (x0, x1) = _resolve_crop(crop, shape, where)
+        box = _resolve_crop(crop, shape, where)
+        (z0, z1), (y0, y1), (x0, x1) = box
         zs = (shape[0] - z1, shape[0] - z0) if flip_z else (z0, z1)  # stored slices inside the crop
+        nbytes = (zs[1] - zs[0]) * shape[1] * shape[2] * src.dtype.itemsize
+        note = src.note
+        if src.array is None and src.seekable and nbytes > readers_common.available_memory():
+            # larger than memory: slices read on demand (segment it slab by slab)
+            src.array, keep_open = LazyStack(PageStore(src.pages, shape, src.dtype), name=where), True
+            note = "; ".join(filter(None, [note, "larger than the memory available: read slice by slice on demand"]))
         if src.array is not None:
             data = src.array
             if isinstance(data, LazyStack):
-                data = data.view(flip=flip_z).view([(z0, z1), (y0, y1), (x0, x1)])
+                data = data.view(flip=flip_z).view(box)
             else:
                 data = data[::-1] if flip_z else data
                 data = data[z0:z1, y0:y1, x0:x1]
         else:
-            check_memory(where, (zs[1] - zs[0]) * shape[1] * shape[2] * src.dtype.itemsize)
+            check_memory(where, nbytes)
             data = _read_pages(src.pages, zs[0], zs[1], shape, src.dtype, progress)
             data = data[::-1] if flip_z else data
             data = data[:, y0:y1, x0:x1]
     finally:
-        if src.close is not None:
+        if src.close is not None and not keep_open:
             src.close()
     _check_finite(data, where)
     if voxel_size is not None:
@@ -219,7 +231,7 @@ def read_volume(path, *, voxel_size=None, flip_z: bool = False, mmap: bool = Tru
     else:
         raise InputError(f"{where}: {src.no_voxel_size}; give --voxel-size MM")
     return Volume(data=data, voxel_size=vs, path=path, voxel_size_source=source, format=src.format,
-                  dtype_note=src.note)
+                  dtype_note=note)
 
 
 def write_volume(path, data, *, voxel_size, compress: bool = False) -> Path:

@@ -22,7 +22,7 @@ from ..errors import InputError
 __all__ = [
     "UNIT_TO_MM", "ACCEPTED_DTYPES", "Source", "LazyStack", "unit_to_mm", "natural_key", "check_dtype",
     "check_grey_shape", "check_stored", "check_ratio", "check_memory", "available_memory", "human_bytes",
-    "raw_source", "inflate_slices", "finite_float", "MAX_RATIO",
+    "raw_source", "inflate_slices", "finite_float", "MAX_RATIO", "PageStore",
 ]
 
 #: Length units, as mm per unit (keys lower case).
@@ -245,7 +245,9 @@ class Source:
     Exactly one of `array` (an ndarray, memory map or :class:`LazyStack`,
     sliced without reading when it is not an in-memory array) and `pages`
     (``pages(z0, z1)`` reads slices ``z0:z1`` of the stored order into memory)
-    is set.
+    is set. `seekable` pages are read as cheaply at any slice (TIFF pages,
+    slice files), so a volume larger than memory is read on demand through a
+    :class:`PageStore`; a compressed stream is not.
     """
 
     shape: tuple
@@ -257,6 +259,32 @@ class Source:
     note: str | None = None
     close: Callable | None = None
     no_voxel_size: str = "no voxel size in the file's metadata"
+    seekable: bool = False
+
+
+class PageStore:
+    """A ``(nz, ny, nx)`` store that reads whole slices with ``pages(z0, z1)`` (for :class:`LazyStack`).
+
+    Indexed by three slices with positive steps; only the slices the key
+    covers are read, a few at a time.
+    """
+
+    def __init__(self, pages: Callable, shape, dtype, step: int = 16):
+        self.pages, self.shape, self.dtype, self.step = pages, tuple(shape), np.dtype(dtype), step
+
+    def __getitem__(self, key):
+        kz, ky, kx = key
+        zs = range(*kz.indices(self.shape[0]))
+        probe = np.empty((1,) + self.shape[1:], dtype=np.bool_)[:, ky, kx]
+        out = np.empty((len(zs),) + probe.shape[1:], dtype=self.dtype)
+        if zs.step == 1:
+            for a in range(0, len(zs), self.step):
+                b = min(a + self.step, len(zs))
+                out[a:b] = self.pages(zs[a], zs[a] + b - a)[:, ky, kx]
+        else:
+            for i, z in enumerate(zs):
+                out[i] = self.pages(z, z + 1)[0, ky, kx]
+        return out
 
 
 def raw_source(path: Path, where: str, *, shape, dtype, offset: int, encoding: str, fmt: str, voxel_size,
@@ -287,7 +315,7 @@ def raw_source(path: Path, where: str, *, shape, dtype, offset: int, encoding: s
             out = np.array(m[z0:z1], dtype=read_as.newbyteorder("="))
             del m
             return out
-        return Source(shape, read_as, fmt, voxel_size, pages=pages, note=note)
+        return Source(shape, read_as, fmt, voxel_size, pages=pages, note=note, seekable=True)
     if encoding in ("gzip", "zlib", "bzip2"):
         if offset > size:
             check_stored(where, 1, offset, size, what)

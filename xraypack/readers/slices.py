@@ -107,4 +107,5 @@ def read_slices(folder: Path, where: str) -> Source:
         for k, f in enumerate(files[z0:z1]):
             out[k] = np.asarray(read(f, f"{where}: slice {f.name}", (shape, stored, first))).reshape(shape)
         return out
-    return Source((len(files),) + shape, native, f"{kind} slices", vs, pages=pages, note=note, no_voxel_size=why)
+    return Source((len(files),) + shape, native, f"{kind} slices", vs, pages=pages, note=note, no_voxel_size=why,
+                  seekable=True)

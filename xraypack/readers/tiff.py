@@ -256,7 +256,8 @@ def _read_tiff(path: Path, where: str, mmap: bool) -> Source:
                 out = series.asarray().reshape(shape)[z0:z1]
             out = np.asarray(out).reshape((z1 - z0,) + shape[1:])
             return out.astype(read_as, copy=False)
-        return Source(shape, read_as, fmt, vs, pages=pages, note=note, close=tif.close, no_voxel_size=why)
+        return Source(shape, read_as, fmt, vs, pages=pages, note=note, close=tif.close, no_voxel_size=why,
+                      seekable=paged)
     except BaseException:
         tif.close()
         raise
