@@ -295,6 +295,15 @@ def tiff_bomb(path, w=65000, h=65000, pages=16, compression=1, count=None):
     return path
 
 
+def png_bomb(path, w=65000, h=65000):
+    """A tiny PNG whose header claims w x h grey pixels."""
+    def chunk(kind, body):
+        return struct.pack(">I", len(body)) + kind + body + struct.pack(">I", zlib.crc32(kind + body))
+    path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 0, 0, 0, 0))
+                     + chunk(b"IDAT", zlib.compress(bytes(64))) + chunk(b"IEND", b""))
+    return path
+
+
 def _bad(tmp, case, data):
     """``(path, read_volume keywords)`` of one bad input."""
     p = tmp / "v.tif"
@@ -359,6 +368,9 @@ def _bad(tmp, case, data):
         from PIL import Image
 
         Image.fromarray(np.zeros((5, 8), np.uint16)).save(p / "s4.png")
+    elif case == "png_bomb_slice":
+        p = slices(tmp / "s", data, ".png")
+        png_bomb(p / "s0.png")
     elif case == "truncated_png_slice":
         p = slices(tmp / "s", data, ".png")
         (p / "s2.png").write_bytes((p / "s2.png").read_bytes()[:40])
@@ -441,7 +453,7 @@ def _bad(tmp, case, data):
 BAD = ["tiff_bomb_16_pages_65000", "tiff_zlib_bomb", "imagej_claims_more_images", "truncated_zlib_slice",
        "corrupt_zlib_stack", "rgb_page", "rgba_page", "two_channel_page", "truncated_zlib_stack",
        "truncated_plain_stack", "truncated_imagej", "imagej_negative_spacing", "ome_two_channels", "tiff_int64",
-       "png_rgb_slice", "slices_of_two_sizes", "truncated_png_slice", "single_png", "mhd_claims_more",
+       "png_rgb_slice", "png_bomb_slice", "slices_of_two_sizes", "truncated_png_slice", "single_png", "mhd_claims_more",
        "mhd_missing_raw", "mhd_unknown_type", "mhd_int64", "mha_truncated", "mha_zlib_truncated",
        "nrrd_claims_more", "nrrd_gzip_bomb", "nrrd_gzip_truncated", "nrrd_unknown_type", "npy_truncated",
        "npy_claims_more", "npy_objects", "npy_bool", "hdf5_missing_dataset", "hdf5_several_datasets",
@@ -455,7 +467,7 @@ SAYS = {"tiff_bomb_16_pages_65000": "65000x65000", "imagej_claims_more_images": 
         "rgb_page": "colour", "rgba_page": "colour", "two_channel_page": "2 samples per pixel",
         "truncated_zlib_stack": "truncated", "truncated_plain_stack": "truncated",
         "truncated_imagej": "truncated", "imagej_negative_spacing": "(-0.4, 0.1, 0.1) mm is not positive",
-        "ome_two_channels": "2 channels", "tiff_int64": "dtype int64", "png_rgb_slice": "colour",
+        "ome_two_channels": "2 channels", "tiff_int64": "dtype int64", "png_rgb_slice": "colour", "png_bomb_slice": "s0.png",
         "slices_of_two_sizes": "the first slice", "mhd_claims_more": "claims", "mhd_missing_raw": "does not exist",
         "mhd_unknown_type": "ElementType", "mhd_int64": "dtype int64", "mha_truncated": "truncated",
         "mha_zlib_truncated": "truncated", "nrrd_claims_more": "claims", "nrrd_gzip_bomb": "gzip",

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from .common import LazyStack, Source, check_dtype, check_grey_shape, check_stored
+from .common import LazyStack, Source, check_dtype, check_grey_shape, check_memory, check_stored
 
 __all__ = ["read_npy", "is_npy"]
 
@@ -40,5 +40,6 @@ def read_npy(path: Path, where: str, *, mmap: bool = True) -> Source:
     if read_as != dtype:
         data = LazyStack(data, dtype=read_as, name=where)
     elif not mmap:
+        check_memory(where, data.nbytes, "read it memory-mapped")
         data = np.array(data)
     return Source(shape, read_as, "NumPy .npy", None, array=data, note=note, no_voxel_size=why)
