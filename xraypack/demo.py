@@ -206,13 +206,17 @@ class _Demo:
 
         rec.text = ("Values are given as value ± one standard error (1 sigma): phi(z), phi(r), phi_inf and the "
                     f"layer values from {summary['bootstrap_resamples']} bootstrap resamples of the rods (seed "
-                    f"{summary['bootstrap_seed']}), S from the rods' scatter. The rods are taken as independent; "
-                    "segmentation biases are not included. profiles/*.csv have the error of every bin (*_err).")
+                    f"{summary['bootstrap_seed']}), S from the rods' scatter. The rods are taken as independent: in a "
+                    "jammed packing the phi errors are several times the scatter between packings "
+                    "(docs/rod-table.md, standard errors); segmentation biases are in none of them. "
+                    "profiles/*.csv have the error of every bin (*_err).")
         rec.numbers.update({"rods": summary["n_rods"], "L, median rod length (%s)" % units: summary["L"],
                             "bin (%s)" % units: summary["bin"], "phi, global": pm("phi"),
                             "S, nematic order": pm("S")})
         if summary.get("phi_inf") is not None:
             rec.numbers["phi_inf, bulk"] = pm("phi_inf")
+            if summary.get("phi_inf_err_slabs") is not None:
+                rec.numbers["phi_inf error from the scatter over slabs of height L"] = summary["phi_inf_err_slabs"]
         layers = [k[: -len("_delta_L_over_L")] for k in summary if k.endswith("_delta_L_over_L")]
         if layers:
             cols = ("delta_L_over_L", "delta_phi_over_phi_inf", "C")

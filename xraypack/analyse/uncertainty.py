@@ -40,13 +40,17 @@ check the bootstrap against it.
 
 What it does not include
 ------------------------
-The rods of a packing are not independent: they do not overlap, and a dense
-packing fills space more evenly than independent rods would, so the
-material in a region fluctuates less from packing to packing than this
-error says; it is the error of an estimate from this many rods, read as if
-they were independent. ``phi_inf_err_slabs`` (the scatter over slabs of
-height L in the bulk) keeps the packing's correlations within a slab, where
-there are three slabs or more; repeated packings measure the rest.
+The rods of a packing are not independent: they do not overlap, and a jammed
+packing fills space far more evenly than independent rods would, so the
+material in a region fluctuates less from packing to packing than the phi
+errors say; they are the errors of an estimate from this many rods, read as
+if they were independent. On 11 jammed packings of 500 spherocylinders
+(alpha 4, R = 1, H = 3) the scatter of phi_inf between packings was 0.0050
+against a bootstrap error of 0.027, and a phi(z) bin's about a fifth of its
+error; the S errors matched the scatter (``docs/rod-table.md``).
+``phi_inf_err_slabs`` (the scatter over slabs of height L in the bulk,
+0.0044 there) keeps the packing's correlations within a slab, where there
+are three slabs or more; repeated packings measure the rest.
 """
 
 from __future__ import annotations
