@@ -60,7 +60,7 @@ def natural_key(p: Path):
 
 
 def human_bytes(n: float) -> str:
-    """``n`` bytes as ``'1.9 kB'``, ``'63.0 GiB'``."""
+    """``n`` bytes as ``'1896 bytes'``, ``'15.8 kiB'``, ``'63.0 GiB'``."""
     if n < 1e4:
         return f"{int(n)} bytes"
     for unit, size in (("TiB", 2**40), ("GiB", 2**30), ("MiB", 2**20), ("kiB", 2**10)):
@@ -72,7 +72,7 @@ def human_bytes(n: float) -> str:
 def check_dtype(dtype, where: str) -> tuple[np.dtype, str | None]:
     """``(dtype to read as, note)``: the stored `dtype` if accepted, else its conversion; InputError otherwise."""
     dt = np.dtype(dtype)
-    name = dt.newbyteorder("=").name if dt.byteorder not in ("|", "=") else dt.name
+    name = dt.name  # whatever the byte order
     if name in ACCEPTED_DTYPES:
         return dt, None
     if name in CONVERTED_DTYPES:
