@@ -75,8 +75,11 @@ def test_bootstrap_phi_inf_error_matches_the_analytic_one(iid_analysis):
     assert a.n_boot == 200 and a.seed == 0
     analytic = analytic_phi_inf_error(t, 2.0)
     # 200 resamples know an error to about 5 %
-    assert a.phi_inf_err == pytest.approx(analytic, rel=0.2)
-    assert a.summary()["phi_inf_err"] == a.phi_inf_err
+    assert a.phi_inf_err_bootstrap == pytest.approx(analytic, rel=0.2)
+    assert a.summary()["phi_inf_err_bootstrap"] == a.phi_inf_err_bootstrap
+    # the headline error is the slab estimate where there are three slabs or more
+    assert a.summary()["phi_inf_err"] == (a.phi_inf_err_slabs if a.phi_inf_err_slabs is not None
+                                          else a.phi_inf_err_bootstrap)
 
 
 def test_bootstrap_bin_errors_match_the_analytic_ones(iid_analysis):
@@ -108,7 +111,7 @@ def test_error_shrinks_as_one_over_sqrt_n():
     for n, H in ((n1, H1), (n2, H2)):
         t = random_rods(rng, n, H=H)
         a = analyse(t, bulk_margin=margin, n_boot=100)
-        errs.append(a.phi_inf_err)
+        errs.append(a.phi_inf_err_bootstrap)
         s_errs.append(a.S_err)
     assert errs[0] / errs[1] == pytest.approx(2.0, rel=0.2)
     assert s_errs[0] / s_errs[1] == pytest.approx(math.sqrt(n2 / n1), rel=0.1)
@@ -156,9 +159,9 @@ def test_the_resamples_are_seeded():
     rng = np.random.default_rng(6)
     t = random_rods(rng, 200)
     a, b, c = (analyse(t, n_boot=10, seed=s) for s in (3, 3, 4))
-    assert a.phi_inf_err == b.phi_inf_err
+    assert a.phi_inf_err_bootstrap == b.phi_inf_err_bootstrap
     np.testing.assert_array_equal(a.profiles["phi_z"].err, b.profiles["phi_z"].err)
-    assert a.phi_inf_err != c.phi_inf_err
+    assert a.phi_inf_err_bootstrap != c.phi_inf_err_bootstrap
     # the point estimates do not depend on the resamples
     assert a.phi_inf == c.phi_inf == analyse(t, n_boot=0).phi_inf
 

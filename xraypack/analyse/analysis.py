@@ -52,12 +52,16 @@ class Analysis:
         ``side``, ``bottom``, ``top`` and ``nearest`` (phi/phi_inf against distance),
         with the standard errors of their values in ``Layer.errors``.
     phi_inf, phi_inf_err, bulk_margin : float
-        Bulk packing fraction, its standard error (the bootstrap over rods;
-        without it, ``n_boot = 0``, the slab estimate; ``None`` if unknown) and
-        the wall margin of the bulk region.
+        Bulk packing fraction, its standard error and the wall margin of the
+        bulk region. The error is the slab estimate where there are three slabs
+        or more (it keeps the packing's correlations: on jammed packings it
+        matches the scatter between packings, where the bootstrap over rods is
+        about 5x too large), else the bootstrap over rods; ``None`` if unknown.
     phi_inf_err_slabs : float or None
         The scatter of phi over slabs of height L in the bulk over the square
         root of their number (``None`` with fewer than three slabs).
+    phi_inf_err_bootstrap : float or None
+        The bootstrap over rods (``None`` without resamples).
     n_boot, seed : int
         Bootstrap resamples (0: none) and their seed.
     options : dict
@@ -78,6 +82,7 @@ class Analysis:
     phi_err: float | None = None
     S_err: float | None = None
     phi_inf_err_slabs: float | None = None
+    phi_inf_err_bootstrap: float | None = None
     n_boot: int = 0
     seed: int = DEFAULT_SEED
 
@@ -105,7 +110,8 @@ class Analysis:
             out["note"] = "periodic box: no walls, so no profiles or boundary layers"
             return out
         out.update({"phi_inf": self.phi_inf, "phi_inf_err": self.phi_inf_err, "bulk_margin": self.bulk_margin,
-                    "phi_inf_err_slabs": self.phi_inf_err_slabs})
+                    "phi_inf_err_slabs": self.phi_inf_err_slabs,
+                    "phi_inf_err_bootstrap": self.phi_inf_err_bootstrap})
         out.update({k: v for k, v in self.options.items()})
         for name, layer in self.layers.items():
             for k, v in layer.summary(self.L).items():
@@ -244,7 +250,8 @@ def _bootstrap_errors(a: Analysis, slicer: RodSlicer, chain_args: dict) -> None:
     err = standard_errors(bootstrap(statistic, table.n, a.n_boot, a.seed))
     if not err:
         return
-    a.phi_inf_err = err["phi_inf"]
+    a.phi_inf_err_bootstrap = err["phi_inf"]
+    a.phi_inf_err = a.phi_inf_err_slabs if a.phi_inf_err_slabs is not None else err["phi_inf"]
     for name in ("phi_z", "phi_r"):
         a.profiles[name] = replace(a.profiles[name], err=err[name])
     for name, layer in a.layers.items():
@@ -276,7 +283,7 @@ def analyse(table: RodTable, *, bin: float | None = None, r_max: float | None = 
     n_boot : int, optional
         Bootstrap resamples over rods for the standard errors of phi(z),
         phi(r), phi_inf and the layer values (default 200; 0 for none: then
-        ``phi_inf_err`` is the slab estimate, the phi profiles' ``err`` is
+        the phi profiles' ``err`` is
         ``None`` and the layers' ``errors`` are empty). The errors of phi, S
         and the S profiles are exact formulas and come either way. See
         :mod:`xraypack.analyse.uncertainty`.

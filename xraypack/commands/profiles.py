@@ -143,7 +143,9 @@ def run(args) -> int:
     if not a.has_walls:
         print("periodic box: no walls, so no profiles or boundary layers")
         return 0
-    slabs = "" if s["phi_inf_err_slabs"] is None else f"; slab scatter +- {s['phi_inf_err_slabs']:.2g}"
+    slabs = "" if s["phi_inf_err_slabs"] is None else "; error: scatter over slabs of height L"
+    if s.get("phi_inf_err_bootstrap") is not None:
+        slabs += f"; bootstrap over rods +- {s['phi_inf_err_bootstrap']:.2g}"
     print(f"phi_inf         {_pm(s['phi_inf'], s['phi_inf_err'])}   "
           f"(farther than {s['bulk_margin']:.4g} {u} from every wall{slabs})")
     print(f"{'layer':<8} {'delta_L/L':>20} {'dphi/phi_inf':>20} {'C':>20} {'C_excess':>20}  delta_L from")
