@@ -29,7 +29,7 @@ Accuracy knobs: ``n_eta`` (planes; ``ceil(n_eta/2)`` per piece when split)
 and ``n_xi`` (Gauss-Legendre nodes per panel). The remaining error comes from
 kinks not located exactly (the cylinder ``r = rho`` crossing the edge of a
 section) and the caps' arcs; ``benchmarks/bench_analyse_accuracy.py``
-measures it against independent references (``benchmarks/results/analyse.md``).
+measures it against independent references (``benchmarks/results/analyse.csv``, ``docs/performance.md``).
 The integration over (rod, region) pairs runs in one Numba kernel; only pairs
 where the region boundary cuts the rod are integrated, the others count as
 whole or nothing.
@@ -49,7 +49,7 @@ from ..rodtable import RodTable
 
 __all__ = ["RodSlicer", "WeightedSlicer", "DEFAULT_N_ETA", "DEFAULT_N_XI"]
 
-#: Default accuracy knobs (see ``benchmarks/results/analyse.md``).
+#: Default accuracy knobs (see ``benchmarks/results/analyse.csv``, ``docs/performance.md``).
 DEFAULT_N_ETA = 16
 #: Gauss nodes per panel: one is exact for a cylinder's straight sections.
 DEFAULT_N_XI = {"cylinder": 1, "spherocylinder": 6}
@@ -69,7 +69,7 @@ class RodSlicer:
         Accuracy knobs: planes across each rod (default 16), and Gauss nodes
         per panel of a section (default 1 for cylinders, 6 for
         spherocylinders). The defaults keep phi in a bin of L/10 within 1e-3
-        of the exact value (``benchmarks/results/analyse.md``).
+        of the exact value (``benchmarks/results/analyse.csv``, ``docs/performance.md``).
 
     Examples
     --------

@@ -91,7 +91,7 @@ def check_supersample(supersample, table: RodTable | None = None, voxel_size=Non
     rod and the largest voxel edge (4 at 6 voxels per diameter, 2 at 16): the
     rendered volume is then right to about 1e-3 (1.3e-3 at 4 voxels per
     diameter) and every voxel's fraction to about 1% of its volume
-    (``benchmarks/results/synth.md``).
+    (``benchmarks/results/synth_accuracy.csv``, ``docs/performance.md``).
     """
     if supersample is None:
         if table is None or table.n == 0:
