@@ -23,6 +23,9 @@ def add_arguments(parser) -> None:
 
 def run(args) -> int:
     from ..demo import DemoIncomplete, run_demo
+    from ..outputs import check_outputs
+
+    check_outputs({"-o": args.output}, folders=("-o",))
 
     progress = None if args.quiet else (lambda m: (sys.stderr.write(f"demo: {m}\n"), sys.stderr.flush()))
     try:

@@ -48,6 +48,9 @@ def run(args) -> int:
     from ..analyse.fits import fit_phi_file, format_table, write_fits
     from .profiles import check_output_folder
 
+    from ..outputs import check_outputs
+
+    check_outputs({"-o": args.output}, {"the input table": args.table}, folders=("-o",))
     check_output_folder(args.output, "output folder")
     fits = fit_phi_file(args.table, model=args.model)
     write_fits(fits, args.output, plots=not args.no_plots)

@@ -124,6 +124,9 @@ def run(args) -> int:
     from ..analyse.uncertainty import DEFAULT_N_BOOT, DEFAULT_SEED
     from ..rodtable import read_rod_table
 
+    from ..outputs import check_outputs
+
+    check_outputs({"-o": args.output}, {"the input rod table": args.rods}, folders=("-o",))
     check_output_folder(args.output, "output folder")
     table = read_rod_table(args.rods)
     a = analyse(table, bin=args.bin, r_max=args.r_max, z_range=args.z_range, bulk_margin=args.bulk_margin,

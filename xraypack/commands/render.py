@@ -49,6 +49,9 @@ def run(args) -> int:
 
     if not args.output and not args.show:
         raise InputError("-o/--output: give a PNG file name to write (or --show for a window)")
+    from ..outputs import check_outputs
+
+    check_outputs({"-o": args.output}, {"the input rod table": args.rods})
     size = _size(args.size)
     table = read_rod_table(args.rods)
     opts = dict(color_by=args.color_by, camera=args.camera, cutaway=args.cutaway,

@@ -97,15 +97,15 @@ def run(args) -> int:
     # tifffile logs its own warning for unreadable files; ours is the one-line error.
     logging.getLogger("tifffile").setLevel(logging.ERROR)
     from ..errors import InputError
-    from ..outputs import check_parent
+    from ..outputs import check_outputs, check_parent
     from ..segment import segment_volume
     from ..volume import parse_voxel_size, read_volume
     from pathlib import Path
 
     out = Path(args.output)
+    check_outputs({"-o": args.output, "--labels": args.labels, "--report": args.report},
+                  {"the input volume": args.volume})
     check_parent(out, "rod table")
-    if out.is_dir():
-        raise InputError(f"rod table {out}: is a folder, expected a file name")
     vs = parse_voxel_size(args.voxel_size) if args.voxel_size else None
     center = _center(args.container_center) if args.container_center else None
     denoise = _denoise(args.denoise)

@@ -66,9 +66,12 @@ def _check_args(args):
 
 
 def run(args) -> int:
-    import sim  # imported here so that `xraypack --help` stays instant
+    from ..outputs import check_outputs
 
     geometry = _check_args(args)
+    check_outputs({"-o": args.output})
+    import sim  # imported here so that `xraypack --help` stays instant
+
     if not args.output.lower().endswith(".csv"):
         raise InputError(f"-o {args.output}: the rod table must be a .csv file")
 

@@ -47,7 +47,10 @@ def add_arguments(p):
 
 
 def run(args) -> int:
+    from ..outputs import check_outputs
     from ..sweep import run_sweep
+
+    check_outputs({"-o": args.output}, {"the sweep spec": args.spec}, folders=("-o",))
 
     result = run_sweep(args.spec, args.output, workers=args.workers, scheduler=args.scheduler,
                        fit=not args.no_fit, progress=lambda s: print(s, file=sys.stderr, flush=True))

@@ -86,14 +86,14 @@ def run(args) -> int:
     import numpy as np
 
     from ..errors import InputError
+    from ..outputs import check_outputs
     from ..rodtable import read_rod_table
     from ..volume import parse_voxel_size, write_volume
 
+    check_outputs({"-o": args.output, "--labels": args.labels}, {"the input rod table": args.rods})
     for what, path in (("-o", args.output), ("--labels", args.labels)):
         if path is not None and not Path(path).resolve().parent.is_dir():
             raise InputError(f"{what} {path}: folder {Path(path).parent} does not exist")
-    if args.labels and Path(args.labels).resolve() == Path(args.output).resolve():
-        raise InputError(f"--labels {args.labels}: is the same file as -o")
     table = read_rod_table(args.rods)
     voxel_size = parse_voxel_size(args.voxel_size)
     shape = _parse_shape(args.shape) if args.shape else None

@@ -1,0 +1,134 @@
+"""Outputs never replace an input, another output, or a node that is not a regular file.
+
+Every case must be refused with exit status 2 and one line on stderr naming the
+option, before anything is read or computed: the inputs stay byte for byte the
+same and no file appears.
+"""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import ROOT
+from xraypack.errors import InputError
+from xraypack.outputs import atomic_file, check_outputs
+from xraypack.rodtable import RodTable
+from xraypack.volume import write_volume
+
+needs_fifo = pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="no named pipes on this system")
+
+
+def cli(cwd, *args):
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    return subprocess.run([sys.executable, "-m", "xraypack", *map(str, args)], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=120)
+
+
+def _table():
+    return RodTable(centers=[[0, 0, 1.0], [0.5, 0, 2.5]], axes=[[1, 0, 0.1], [0, 1, 0]], lengths=[2.0, 2.0],
+                    diameters=[0.5, 0.5], shape="cylinder", container_radius=3, container_height=4,
+                    source="synthetic")
+
+
+@pytest.fixture
+def work(tmp_path):
+    """A folder with a tiny volume v.tif and a tiny rod table t.csv."""
+    write_volume(tmp_path / "v.tif", np.arange(4 * 5 * 6, dtype=np.uint16).reshape(4, 5, 6), voxel_size=0.1)
+    _table().write(tmp_path / "t.csv")
+    return tmp_path
+
+
+def _snapshot(folder):
+    return {p.name: (p.read_bytes() if p.is_file() else None) for p in sorted(folder.iterdir())}
+
+
+def _refused(work, args, option, words):
+    before = _snapshot(work)
+    r = cli(work, *args)
+    assert r.returncode == 2, (r.returncode, r.stdout, r.stderr)
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    assert f"{option} " in lines[0] and words in lines[0], lines[0]
+    assert _snapshot(work) == before  # inputs unchanged, nothing new
+
+
+@pytest.mark.parametrize("args,option,words", [
+    (["segment", "v.tif", "-o", "v.tif", "-q"], "-o", "is the input volume"),
+    (["segment", "v.tif", "-o", "./v.tif", "-q"], "-o", "is the input volume"),
+    (["segment", "v.tif", "-o", "r.csv", "--labels", "v.tif", "-q"], "--labels", "is the input volume"),
+    (["segment", "v.tif", "-o", "r.csv", "--report", "r.csv", "-q"], "--report", "is the same file as -o"),
+    (["segment", "v.tif", "-o", "r.csv", "--labels", "./r.csv", "-q"], "--labels", "is the same file as -o"),
+    (["synth", "t.csv", "-o", "t.csv", "--voxel-size", "0.4"], "-o", "is the input rod table"),
+    (["synth", "t.csv", "-o", "x.tif", "--labels", "t.csv", "--voxel-size", "0.4"], "--labels",
+     "is the input rod table"),
+    (["synth", "t.csv", "-o", "x.tif", "--labels", "x.tif", "--voxel-size", "0.4"], "--labels",
+     "is the same file as -o"),
+    (["render", "t.csv", "-o", "t.csv"], "-o", "is the input rod table"),
+    (["profiles", "t.csv", "-o", "t.csv"], "-o", "exists and is not a folder"),
+    (["fit", "t.csv", "-o", "t.csv"], "-o", "exists and is not a folder"),
+    (["segment", "v.tif", "-o", ".", "-q"], "-o", "is a folder, expected a file name"),
+])
+def test_output_is_an_input_or_another_output(work, args, option, words):
+    _refused(work, args, option, words)
+
+
+def test_symlink_to_the_input_counts_as_the_input(work):
+    os.symlink(work / "v.tif", work / "link.tif")
+    _refused(work, ["segment", "v.tif", "-o", "link.tif", "-q"], "-o", "is the input volume")
+    _refused(work, ["segment", "link.tif", "-o", str(work / "v.tif"), "-q"], "-o", "is the input volume")
+
+
+@needs_fifo
+@pytest.mark.parametrize("args,option", [
+    (["segment", "v.tif", "-o", "p", "-q"], "-o"),
+    (["segment", "v.tif", "-o", "r.csv", "--labels", "p", "-q"], "--labels"),
+    (["segment", "v.tif", "-o", "r.csv", "--report", "p", "-q"], "--report"),
+    (["synth", "t.csv", "-o", "p", "--voxel-size", "0.4"], "-o"),
+    (["synth", "t.csv", "-o", "x.tif", "--labels", "p", "--voxel-size", "0.4"], "--labels"),
+    (["render", "t.csv", "-o", "p"], "-o"),
+    (["simulate", "--alpha", "2", "--n", "4", "--radius", "3", "--height", "6", "-o", "p"], "-o"),
+    (["profiles", "t.csv", "-o", "p"], "-o"),
+])
+def test_fifo_output_is_refused(work, args, option):
+    os.mkfifo(work / "p")
+    words = "is not a folder" if args[0] == "profiles" else "exists and is not a regular file"
+    _refused(work, args, option, words)
+    assert not (work / "p").is_file()
+
+
+@pytest.mark.skipif(not (hasattr(os, "geteuid") and os.geteuid() == 0 and os.path.exists("/dev/full")),
+                    reason="only as root, with /dev/full")
+@pytest.mark.parametrize("args,option", [
+    (["segment", "v.tif", "-o", "/dev/full", "-q"], "-o"),
+    (["segment", "v.tif", "-o", "r.csv", "--labels", "/dev/full", "-q"], "--labels"),
+    (["synth", "t.csv", "-o", "/dev/full", "--voxel-size", "0.4"], "-o"),
+])
+def test_device_output_is_refused(work, args, option):
+    before = os.stat("/dev/full")
+    _refused(work, args, option, "exists and is not a regular file")
+    after = os.stat("/dev/full")
+    assert after.st_rdev == before.st_rdev and after.st_ino == before.st_ino
+
+
+@needs_fifo
+def test_atomic_file_refuses_a_fifo(tmp_path):
+    os.mkfifo(tmp_path / "p")
+    with pytest.raises(InputError, match="exists and is not a regular file"):
+        with atomic_file(tmp_path / "p", what="rod table") as tmp:
+            tmp.write_text("x")
+    assert not (tmp_path / "p").is_file()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p"]
+
+
+def test_check_outputs_accepts_distinct_new_files(tmp_path):
+    (tmp_path / "in.csv").write_text("x")
+    (tmp_path / "old.csv").write_text("old")  # an existing regular file may be replaced
+    check_outputs({"-o": tmp_path / "old.csv", "--labels": tmp_path / "new.tif", "--report": None},
+                  {"the input": tmp_path / "in.csv"})
+    check_outputs({"-o": tmp_path / "out"}, {"the input": tmp_path / "in.csv"}, folders=("-o",))
+    with pytest.raises(InputError, match=r"^-o .*: is the input; choose another file name$"):
+        check_outputs({"-o": Path(str(tmp_path) + "/./in.csv")}, {"the input": tmp_path / "in.csv"})
