@@ -400,3 +400,39 @@ def test_show_without_display_is_an_input_error(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "xraypack", "render", str(rods), "--show"], cwd=ROOT,
                           capture_output=True, text=True, timeout=120, env=env)
     assert proc.returncode == 2 and "display" in proc.stderr and proc.stderr.count("\n") == 1
+
+
+def test_rods_mesh_file_carries_each_rods_data(tmp_path):
+    # Written without OpenGL; read back, every cell names its rod and that rod's numbers.
+    import subprocess
+    import sys
+
+    import pyvista as pv
+
+    from conftest import ROOT
+    from xraypack.render import save_rods_mesh
+
+    t = RodTable(centers=[[0, 0, 2.0], [1.5, 0, 3.0], [-1.5, 0.5, 1.0]], axes=[[0, 0, 1], [1, 0, 0], [0, 0.6, 0.8]],
+                 lengths=[2.0, 3.0, 1.0], diameters=[0.4, 0.5, 0.3], shape="cylinder", container_radius=3.0,
+                 container_height=5.0, source="synthetic", columns={"quality": np.array([0, 2, 16])})
+    for suffix in (".vtp", ".vtk"):
+        path = save_rods_mesh(t, tmp_path / f"rods{suffix}", resolution=8)
+        m = pv.read(path)
+        rod = np.asarray(m.cell_data["rod"])
+        assert sorted(set(rod)) == [0, 1, 2] and m.n_cells == 3 * int(m.field_data["cells_per_rod"][0])
+        for name, values in (("length", t.lengths), ("diameter", t.diameters), ("quality", [0, 2, 16]),
+                             ("id", t.ids)):
+            np.testing.assert_array_equal(np.asarray(m.cell_data[name]), np.asarray(values)[rod])
+        np.testing.assert_allclose(np.asarray(m.cell_data["axis"]), t.axes[rod])
+        # the vertical rod 0 spans z = 1 .. 3 and the horizontal rod 1 x = 0 .. 3
+        pts = np.asarray(m.points)
+        z = pts[np.isin(np.arange(m.n_points), m.extract_cells(np.flatnonzero(rod == 0))["vtkOriginalPointIds"]), 2]
+        assert z.min() == pytest.approx(1.0, abs=1e-5) and z.max() == pytest.approx(3.0, abs=1e-5)
+    t.write(tmp_path / "t.csv")
+    r = subprocess.run([sys.executable, "-m", "xraypack", "render", str(tmp_path / "t.csv"), "-o",
+                        str(tmp_path / "cli.vtp")], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert pv.read(tmp_path / "cli.vtp").n_cells > 0
+    bad = subprocess.run([sys.executable, "-m", "xraypack", "render", str(tmp_path / "t.csv"), "-o",
+                          str(tmp_path / "rods.obj")], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "rods.obj" in bad.stderr and not (tmp_path / "rods.obj").exists()

@@ -38,7 +38,7 @@ from .errors import InputError
 from .outputs import atomic_file
 
 __all__ = [
-    "rods_mesh", "plot_rods", "render_png", "labels_mesh", "plot_labels", "render_labels_png",
+    "rods_mesh", "save_rods_mesh", "MESH_SUFFIXES", "plot_rods", "render_png", "labels_mesh", "plot_labels", "render_labels_png",
     "probe_rendering", "require_rendering", "RenderingUnavailable", "CAMERAS", "COLOR_BY",
     "glyph_template", "auto_resolution", "set_camera",
 ]
@@ -307,6 +307,51 @@ def rods_mesh(table, *, resolution: int | None = None, color_by: str = "uz") -> 
     mesh.cell_data["color"] = np.repeat(_rod_colors(table, color_by), tpl["n_cells"], axis=0)
     mesh.field_data["cells_per_rod"] = [tpl["n_cells"]]
     return mesh
+
+
+#: File types :func:`save_rods_mesh` writes (VTK XML PolyData, legacy VTK).
+MESH_SUFFIXES = (".vtp", ".vtk")
+
+
+def save_rods_mesh(table, path, *, resolution: int | None = None) -> Path:
+    """Write all rods as one PolyData (``.vtp`` or ``.vtk``) for ParaView or PyVista.
+
+    Needs no OpenGL. Besides the geometry of :func:`rods_mesh`, every cell
+    carries its rod's data: ``id``, ``axis`` (3 components), ``length`` and
+    ``diameter`` in the table's units, and every numeric extra column of the
+    table (``quality``, ``label``...) under its own name.
+
+    Parameters
+    ----------
+    table : RodTable
+    path : path-like
+        Ends in ``.vtp`` or ``.vtk``; written atomically.
+    resolution : int, optional
+        Points around each rod (default :func:`auto_resolution`).
+
+    Returns
+    -------
+    Path
+    """
+    path = Path(path)
+    if path.suffix.lower() not in MESH_SUFFIXES:
+        raise InputError(f"mesh {path}: expected a .vtp or .vtk file name")
+    mesh = rods_mesh(table, resolution=resolution, color_by="none")
+    if table.n:
+        rod = np.asarray(mesh.cell_data["rod"])
+        per_rod = {"id": table.ids, "axis": table.axes, "length": table.lengths, "diameter": table.diameters}
+        per_rod.update({k: v for k, v in table.columns.items() if np.asarray(v).dtype.kind in "iuf"})
+        for name, values in per_rod.items():
+            mesh.cell_data[name] = np.asarray(values)[rod]
+        del mesh.cell_data["color"]
+    with atomic_file(path, what="mesh") as tmp:
+        named = tmp.with_name(tmp.name + path.suffix.lower())
+        try:
+            mesh.save(str(named), binary=True)
+            os.replace(named, tmp)
+        finally:
+            named.unlink(missing_ok=True)
+    return path
 
 
 def _label_rgb(values: np.ndarray) -> np.ndarray:

@@ -6,10 +6,13 @@ import sys
 
 from ..errors import InputError
 
-HELP = "draw the rods of a rod table in 3D, off screen, to PNG"
+HELP = "draw the rods of a rod table in 3D, off screen, to PNG (or write them as a .vtp/.vtk mesh)"
 DESCRIPTION = """Draw every rod of a rod table in 3D (cylinders, or capsules for
 spherocylinders, of their true size) inside a translucent container, off screen
-to a PNG file, or in an interactive window with --show.
+to a PNG file, or in an interactive window with --show. With -o RODS.vtp (or
+.vtk) the rods are written as one PolyData for ParaView or PyVista instead,
+with per-rod cell data (id, axis, length, diameter and the table's numeric
+columns such as quality); this needs no OpenGL.
 
 Colourings: uz (|u_z|, 0 horizontal .. 1 vertical), direction (|u_x|,|u_y|,|u_z|
 as RGB), height (z of the centre), label (one colour per rod id), none, or the
@@ -30,7 +33,7 @@ def _size(text: str) -> tuple[int, int]:
 
 def add_arguments(parser) -> None:
     parser.add_argument("rods", help="rod table (CSV)")
-    parser.add_argument("-o", "--output", help="PNG file to write (required unless --show)")
+    parser.add_argument("-o", "--output", help="PNG file to write, or a .vtp/.vtk mesh (required unless --show)")
     parser.add_argument("--color-by", default="uz",
                         help="uz, direction, height, label, none, or a column name (default: uz)")
     parser.add_argument("--camera", default="oblique", choices=("oblique", "top", "side"),
@@ -52,10 +55,17 @@ def run(args) -> int:
     from ..outputs import check_outputs
 
     check_outputs({"-o": args.output}, {"the input rod table": args.rods})
+    if args.output and not args.output.lower().endswith((".png",) + render.MESH_SUFFIXES):
+        raise InputError(f"-o {args.output}: expected a .png image, or a .vtp or .vtk mesh")
     size = _size(args.size)
     table = read_rod_table(args.rods)
     opts = dict(color_by=args.color_by, camera=args.camera, cutaway=args.cutaway,
                 container=not args.no_container, window_size=size, resolution=args.resolution)
+    if args.output and args.output.lower().endswith(render.MESH_SUFFIXES):
+        print(render.save_rods_mesh(table, args.output, resolution=args.resolution))
+        if not args.show:
+            return 0
+        args.output = None
     try:
         if args.output:
             path = render.render_png(table, args.output, **opts)
