@@ -135,3 +135,12 @@ def test_written_files_get_the_normal_mode(tmp_path, rng):
     finally:
         os.umask(mask)
     assert stat.S_IMODE(path.stat().st_mode) == 0o644
+
+
+def test_repr_is_one_short_line_of_counts_and_container():
+    from xraypack.samples import SAMPLE_ALPHA4_RODS
+
+    t = read_rod_table(SAMPLE_ALPHA4_RODS)
+    text = repr(t)
+    assert "\n" not in text and len(text) < 200, text
+    assert text.startswith(f"RodTable({t.n} cylinders from ") and f"R {t.container_radius:.4g} mm" in text

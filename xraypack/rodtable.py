@@ -141,6 +141,14 @@ class RodTable:
         self.validate()
         self.axes = canonical_axes(self.axes) if n else np.zeros((0, 3))
 
+    def __repr__(self) -> str:
+        """One line: the counts, the rods' shape and source, the container (not the arrays)."""
+        u = self.units
+        box = (f"periodic box {self.container_height:.4g} {u}" if self.is_periodic else
+               f"container R {self.container_radius:.4g} {u}, H {self.container_height:.4g} {u}")
+        extra = f", columns {', '.join(self.columns)}" if self.columns else ""
+        return f"RodTable({self.n} {self.shape}s from {self.source}, {box}{extra})"
+
     # ------------------------------------------------------------------ checks
     def validate(self, where: str = "rod table") -> None:
         """Raise :class:`InputError` naming the first problem found."""
