@@ -57,7 +57,7 @@ def main() -> None:
         alpha = L / d
         x = L / t.container_radius + L / t.container_height
         for k in per_l:
-            a = analyse(t, bin=L / k)
+            a = analyse(t, bin=L / k, n_boot=0)  # the layer values only; their errors are not tabled here
             for name, lay in a.layers.items():
                 s = lay.summary(L)
                 rows.append([f"{alpha:.0f}", t.n, f"{x:.3f}", f"L/{k}", name, f"{s['delta_L_over_L']:.3f}",
