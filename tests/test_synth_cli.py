@@ -79,3 +79,13 @@ def test_cli_table_with_no_rods(tmp_path):
     res = run(csv, "-o", tmp_path / "v.tif", "--voxel-size", "0.1")
     assert res.returncode == 2 and "no rods" in res.stderr
     assert not (tmp_path / "v.tif").exists()
+
+
+@pytest.mark.parametrize("opts", [["--voxel-size", "0.0001"], ["--voxel-size", "0.1", "--shape", "100000,100000,100000"]],
+                         ids=["tiny voxels", "huge shape"])
+def test_a_grid_larger_than_memory_is_refused_before_allocating(rods_csv, tmp_path, opts):
+    out = tmp_path / "v.tif"
+    r = run(rods_csv[1], "-o", out, *opts)
+    err = [line for line in r.stderr.splitlines() if "error" in line]
+    assert r.returncode == 2 and len(err) == 1 and "of memory, more than the" in err[0], r.stderr
+    assert "Traceback" not in r.stderr and not out.exists()

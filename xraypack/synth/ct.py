@@ -43,8 +43,8 @@ from ..rodtable import RodTable
 from ..volume import Volume
 from . import _kernels
 from .grid import Grid
-from .rasterise import (RodArrays, check_rods, check_supersample, label_dtype, render_slab, resolve_grid,
-                        table_in_mm)
+from .rasterise import (RodArrays, check_grid_memory, check_rods, check_supersample, label_dtype, render_slab,
+                        resolve_grid, table_in_mm)
 
 __all__ = ["render_ct", "DTYPES", "FULL_SCALE"]
 
@@ -180,6 +180,8 @@ def render_ct(table: RodTable, *, voxel_size, shape=None, origin=None, margin=No
     check_rods(table, grid)
     rods = RodArrays.from_table(table)
     f = _scanner_factors(table, grid, levels, n_rings, entropy, supersample)
+    check_grid_memory(grid, np.dtype(DTYPES[dtype]).itemsize
+                      + (np.dtype(label_dtype(table.n)).itemsize if labels else 0))
     out = np.empty(grid.shape, dtype=DTYPES[dtype])
     lab = np.zeros(grid.shape, dtype=label_dtype(table.n)) if labels else None
     _render_slabs(rods, grid, levels, f, out, lab, supersample)

@@ -22,7 +22,8 @@ from ..volume import Volume, check_voxel_size
 from . import _kernels
 from .grid import Grid, default_grid, rod_bounds
 
-__all__ = ["render_volume", "resolve_grid", "check_rods", "RodArrays", "render_slab", "label_dtype"]
+__all__ = ["render_volume", "resolve_grid", "check_rods", "RodArrays", "render_slab", "label_dtype",
+           "check_grid_memory"]
 
 #: z-planes rendered at a time (bounds the labels' work arrays).
 SLAB = 64
@@ -106,6 +107,18 @@ def check_supersample(supersample, table: RodTable | None = None, voxel_size=Non
 def label_dtype(n_rods: int):
     """uint16 for up to 65535 rods, else uint32 (label 0 is background)."""
     return np.uint16 if n_rods < 65535 else np.uint32
+
+
+def check_grid_memory(grid, bytes_per_voxel: int) -> None:
+    """InputError before allocating when the grid's volumes would not fit in the memory available now."""
+    from ..readers.common import available_memory, human_bytes
+
+    need = int(np.prod(np.asarray(grid.shape, dtype=np.float64)) * bytes_per_voxel)
+    have = available_memory()
+    if need > have:
+        shape = "x".join(str(int(n)) for n in grid.shape)
+        raise InputError(f"grid of {shape} voxels: needs {human_bytes(need)} of memory, more than the "
+                         f"{human_bytes(have)} available; use a larger voxel size or a smaller shape")
 
 
 def table_in_mm(table: RodTable) -> RodTable:
@@ -263,6 +276,7 @@ def render_volume(table: RodTable, *, voxel_size, shape=None, origin=None, margi
     grid = resolve_grid(table, voxel_size, shape, origin, margin=margin)
     check_rods(table, grid)
     rods = RodArrays.from_table(table)
+    check_grid_memory(grid, 4 + (np.dtype(label_dtype(table.n)).itemsize if labels else 0))
     out = np.zeros(grid.shape, dtype=np.float32)
     lab = np.zeros(grid.shape, dtype=label_dtype(table.n)) if labels else None
     for k0 in range(0, grid.shape[0], SLAB):
