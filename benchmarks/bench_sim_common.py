@@ -64,13 +64,9 @@ def append_run(path: Path, fields: list[str], row: dict) -> None:
         with path.open() as f:
             head = next(csv.reader(f), [])
         if head != fields and set(head) <= set(fields):
-            old = load_runs(path)
-            tmp = path.with_suffix(".tmp")
-            with tmp.open("w", newline="") as f:
-                w = csv.DictWriter(f, fieldnames=fields, restval="")
-                w.writeheader()
-                w.writerows(old)
-            tmp.replace(path)
+            from results_csv import widen
+
+            widen(path, fields)
     with path.open("a", newline="") as f:
         w = csv.DictWriter(f, fieldnames=fields)
         if new:

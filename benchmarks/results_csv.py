@@ -132,6 +132,17 @@ def read_header(path: Path) -> list[str]:
         return next(csv.reader(f), [])
 
 
+def widen(path: Path, cols: Sequence[str]) -> None:
+    """Rewrite the CSV file `path` with the columns `cols` (a superset of its own), old rows blank in the new ones."""
+    old = load_rows(path)
+    tmp = path.with_suffix(".tmp")
+    with tmp.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(cols), restval="")
+        w.writeheader()
+        w.writerows(old)
+    tmp.replace(path)
+
+
 def load_rows(area_or_path) -> list[dict]:
     """The rows of an area file (an area name or a path), as dicts of strings; none if it does not exist."""
     path = Path(area_or_path) if str(area_or_path).endswith(".csv") else area_path(str(area_or_path))
@@ -158,13 +169,7 @@ def record(area: str, figures: Sequence[str], rows: Iterable[Mapping], *, scene:
         head = read_header(path)
         if head != cols:
             if extend and set(head) <= set(cols):
-                old = load_rows(path)
-                tmp = path.with_suffix(".tmp")
-                with tmp.open("w", newline="") as f:
-                    w = csv.DictWriter(f, fieldnames=cols, restval="")
-                    w.writeheader()
-                    w.writerows(old)
-                tmp.replace(path)
+                widen(path, cols)
             else:
                 missing = [c for c in head if c not in cols]
                 extra = [c for c in cols if c not in head]
