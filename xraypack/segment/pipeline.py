@@ -27,6 +27,7 @@ import numpy as np
 from ..errors import InputError
 from ..parallel import Executor
 from ..progress import Bar
+from ..rodtable import RodTable
 from .binarise import CORE_GREY
 from .clock import Clock
 from .labelfile import finish_labels, stage_labels, write_labels, zero_labels
@@ -65,7 +66,7 @@ class SegmentResult:
         What was measured, estimated and decided.
     """
 
-    table: object
+    table: RodTable
     labels: np.ndarray | None
     timings: dict = field(default_factory=dict)
     report: dict = field(default_factory=dict)

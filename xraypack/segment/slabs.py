@@ -213,9 +213,10 @@ class Slab:
             from .markers import estimate_radius
 
             out["radius"] = estimate_radius(self.distance(p))
-        for key in ("cores", "pieces"):
-            if key in what:
-                out[f"{key[:-1]}_sums"] = self._core_sums(p, pieces=key == "pieces")
+        if "cores" in what:
+            out["core_sums"] = self._core_sums(p, pieces=False)
+        if "pieces" in what:
+            out["piece_sums"] = self._core_sums(p, pieces=True)
         if "rods" in what:
             out.update(self.rods(p))
         return out
