@@ -1,15 +1,18 @@
-"""Progress bars: what they report, and that they stay silent unless asked or on a terminal."""
+"""Progress and logging: what the bars and stage records report, silent unless asked or on a terminal."""
 
 import io
+import logging
 import re
 import subprocess
 import sys
 
 import numpy as np
+import pytest
 from scipy import ndimage
 
 from conftest import ROOT
-from xraypack.progress import Bar, bars_enabled
+from xraypack.errors import InputError
+from xraypack.progress import Bar, TqdmBar, bars_enabled
 from xraypack.rodtable import RodTable
 
 
@@ -76,19 +79,89 @@ def _scene():
     return (1000 + 2000 * ndimage.gaussian_filter(frac, 1.0)).astype(np.uint16)
 
 
-def test_pipeline_bars_only_when_asked(capsys):
+def test_pipeline_is_silent_unless_asked_and_logs_every_stage(capsys, caplog):
     from xraypack.segment import segment_volume
 
     vol = _scene()
-    res = segment_volume(vol, voxel_size=0.1)  # default: no bars
-    assert res.table.n == 2 and capsys.readouterr().err == ""
-    segment_volume(vol, voxel_size=0.1, bars=True)
+    seen = []
+    with caplog.at_level(logging.INFO, logger="xraypack"):
+        res = segment_volume(vol, voxel_size=0.1, progress=lambda stage, dt: seen.append((stage, dt)))
+    assert res.table.n == 2
+    out = capsys.readouterr()
+    assert out.err == "" and out.out == ""  # no handler configured: nothing printed
+    # one record and one callback per lap, and their times add up to the timings
+    stages = [r.getMessage().split()[1] for r in caplog.records if r.name == "xraypack.segment.clock"]
+    assert stages == [s for s, _ in seen] and set(stages) == set(res.timings)
+    for stage, total in res.timings.items():
+        assert sum(dt for s, dt in seen if s == stage) == pytest.approx(total, rel=1e-12)
+
+
+class _Counted(TqdmBar):
+    made = []
+
+    def __init__(self, label, total, *, stream=None):
+        super().__init__(label, total, stream=io.StringIO())
+        _Counted.made.append(self)
+
+
+def test_progress_true_draws_tqdm_bars_that_reach_their_totals(monkeypatch, capsys):
+    pytest.importorskip("tqdm")
+    import xraypack.progress as progress
+    from xraypack.segment import segment_volume
+
+    monkeypatch.setattr(progress, "TqdmBar", _Counted)
+    _Counted.made.clear()
+    segment_volume(_scene(), voxel_size=0.1, progress=True)
+    labels = [b.label.split()[1] for b in _Counted.made]
+    assert {"flood", "geometry", "repair"} <= set(labels)
+    for b in _Counted.made:
+        assert b.closed and b.done == b.total and b._bar.n == b.total, (b.label, b.done, b.total)
+    assert capsys.readouterr().err == ""  # the bars went to their own stream
+
+
+def test_progress_true_without_tqdm_draws_the_builtin_bar(monkeypatch, capsys):
+    from xraypack.segment import segment_volume
+
+    monkeypatch.setitem(sys.modules, "tqdm", None)
+    res = segment_volume(_scene(), voxel_size=0.1, chunk_size=20, progress=True)
+    err = capsys.readouterr().err
+    assert res.table.n == 2 and re.search(r"segment: rods\s+\[#+\]\s+100 %", err), err
+    with pytest.raises(InputError, match="progress: 'yes' is not"):
+        segment_volume(_scene(), voxel_size=0.1, progress="yes")
+
+
+def test_deprecated_verbose_and_bars_still_work(capsys):
+    from xraypack.segment import segment_volume
+
+    vol = _scene()
+    with pytest.warns(DeprecationWarning, match="bars= is deprecated"):
+        segment_volume(vol, voxel_size=0.1, bars=True)
     err = capsys.readouterr().err
     for stage in ("flood", "geometry"):
         assert re.search(rf"segment: {stage}\s+\[#+\]\s+100 %", err), err
-    res = segment_volume(vol, voxel_size=0.1, chunk_size=20, bars=True)
+    seen = []
+    with pytest.warns(DeprecationWarning, match="verbose= is deprecated"):
+        segment_volume(vol, voxel_size=0.1, verbose=True, progress=lambda stage, dt: seen.append(stage))
     err = capsys.readouterr().err
-    assert res.table.n == 2 and re.search(r"segment: rods\s+\[#+\]\s+100 %", err), err
+    assert [line.split()[1] for line in err.splitlines()] == seen and "flood" in seen  # a line per lap
+    with pytest.raises(TypeError, match="unexpected keyword argument 'verbos'"):
+        segment_volume(vol, voxel_size=0.1, verbos=True)
+
+
+def test_stderr_handler_overwrites_transient_lines_only_on_a_terminal():
+    from xraypack.logs import StderrHandler
+
+    for stream, end in ((_Tty(), "\r"), (io.StringIO(), "\n")):
+        h = StderrHandler(stream)
+        log = logging.getLogger("xraypack.test.handler")
+        log.addHandler(h)
+        log.setLevel(logging.INFO)
+        try:
+            log.info("stage ...", extra={"transient": True})
+            log.info("stage done")
+        finally:
+            log.removeHandler(h)
+        assert stream.getvalue() == f"stage ...{end}stage done\n"
 
 
 def test_cli_progress_flags(tmp_path):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -104,6 +105,28 @@ def test_bad_tables_name_file_row_problem(tmp_path, old, new, expect):
     assert "bad.csv" in msg and expect in msg and "\n" not in msg
 
 
+def test_row_messages_name_file_lines_and_plain_numbers(tmp_path):
+    path = tmp_path / "bad.csv"
+    path.write_text(GOOD.replace("# shape: cylinder", "# shape: spherocylinder")
+                    .replace("1,1.0,2.0,9.0,1.0,0.0,0.0,25.7,3.2", "1,1.0,2.0,9.0,1.0,0.0,0.0,2.5,3.2"))
+    with pytest.raises(InputError) as err:
+        read_rod_table(path)
+    # the rod is the file's 9th line (1-based, as an editor numbers it), not row 1 of the arrays
+    assert str(err.value) == (f"rod table {path}: line 9: spherocylinder length 2.5 is shorter than its "
+                              "diameter 3.2")
+    with pytest.raises(InputError) as err:
+        RodTable(centers=[[0, 0, 1], [0, 0, 2]], axes=[[0, 0, 1]] * 2, lengths=[1.0, np.float64(-12.8)],
+                 diameters=[0.5, 0.5], shape="cylinder", container_radius=1, container_height=3, source="scan")
+    assert str(err.value) == "rod table: rod at index 1: length -12.8 is not positive"
+
+
+def test_a_byte_order_mark_is_read_past(tmp_path):
+    path = tmp_path / "bom.csv"
+    path.write_bytes(b"\xef\xbb\xbf" + GOOD.encode())
+    t = read_rod_table(path)
+    assert t.n == 2 and t.shape == "cylinder" and t.container_radius == 22.5
+
+
 def test_good_table_reads(tmp_path):
     path = tmp_path / "good.csv"
     path.write_text(GOOD)
@@ -144,3 +167,44 @@ def test_repr_is_one_short_line_of_counts_and_container():
     text = repr(t)
     assert "\n" not in text and len(text) < 200, text
     assert text.startswith(f"RodTable({t.n} cylinders from ") and f"R {t.container_radius:.4g} mm" in text
+
+
+def test_to_pandas_is_what_pandas_reads_from_the_file(tmp_path, rng):
+    pd = pytest.importorskip("pandas")
+    t = make_table(rng, n=7).with_meta(volume_origin=[0.0, -1.5, -1.5])
+    t = replace(t, columns={"quality": np.arange(7) % 3, "note": np.array(list("abcdefg"))})
+    df = t.to_pandas()
+    on_disk = pd.read_csv(t.write(tmp_path / "rods.csv"), comment="#")
+    pd.testing.assert_frame_equal(df, on_disk)
+    assert df.attrs["shape"] == "cylinder" and df.attrs["container_radius"] == 10.0
+    assert df.attrs["seed"] == 7 and df.attrs["volume_origin"] == [0.0, -1.5, -1.5]
+    back = RodTable.from_pandas(df)
+    for name in ("centers", "axes", "lengths", "diameters", "ids"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(t, name))
+    assert list(back.columns) == ["quality", "note"] and list(back.columns["note"]) == list("abcdefg")
+    assert back.meta == t.meta and back.container_height == 20.0
+
+
+def test_from_pandas_takes_metadata_as_keywords_and_names_bad_rows():
+    pd = pytest.importorskip("pandas")
+    df = pd.DataFrame({"x": [0.0, 1.0], "y": [0.0, 0.0], "z": [1.0, 2.0], "ux": [0, 0], "uy": [0, 1],
+                       "uz": [1, 0], "length": [4.0, 4.0], "diameter": [1.0, 1.0]}, index=[10, 11])
+    t = RodTable.from_pandas(df, shape="cylinder", container_radius=3, container_height=5, source="synthetic",
+                             seed=4)
+    assert t.n == 2 and list(t.ids) == [0, 1] and t.units == "mm" and t.meta == {"seed": 4}
+    np.testing.assert_array_equal(t.axes[1], [0, 1, 0])
+    np.testing.assert_allclose(t.packing_fraction(), 2 * np.pi * 0.25 * 4 / (np.pi * 9 * 5), rtol=1e-15)
+    with pytest.raises(InputError, match=r"^DataFrame: no 'shape'; give it as from_pandas\(df, shape=...\)"):
+        RodTable.from_pandas(df, container_radius=3, container_height=5, source="scan")
+    with pytest.raises(InputError, match="^DataFrame: missing column 'uz'"):
+        RodTable.from_pandas(df.drop(columns="uz"), shape="cylinder", container_radius=3, container_height=5,
+                             source="scan")
+    bad = df.assign(length=[4.0, -1.0])
+    with pytest.raises(InputError, match="^DataFrame: row 11: length -1.0 is not positive$"):
+        RodTable.from_pandas(bad, shape="cylinder", container_radius=3, container_height=5, source="scan")
+
+
+def test_to_pandas_without_pandas_names_the_extra(monkeypatch, rng):
+    monkeypatch.setitem(sys.modules, "pandas", None)
+    with pytest.raises(ImportError, match=r"^RodTable.to_pandas needs pandas: pip install 'xraypack\[pandas\]'$"):
+        make_table(rng, n=2).to_pandas()

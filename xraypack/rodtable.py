@@ -27,7 +27,7 @@ import numpy as np
 from .errors import InputError
 from .outputs import atomic_file
 
-__all__ = ["RodTable", "read_rod_table", "canonical_axes", "SHAPES", "SOURCES"]
+__all__ = ["RodTable", "read_rod_table", "canonical_axes", "check_rows", "SHAPES", "SOURCES"]
 
 HEADER = "# xraypack rod table v1"
 SHAPES = ("cylinder", "spherocylinder")
@@ -58,7 +58,7 @@ def canonical_axes(axes) -> np.ndarray:
     norm = np.linalg.norm(u, axis=1)
     if np.any(~np.isfinite(norm)) or np.any(norm == 0):
         bad = int(np.flatnonzero(~np.isfinite(norm) | (norm == 0))[0])
-        raise InputError(f"axes: row {bad} has a zero-length or non-finite axis")
+        raise InputError(f"axes: rod at index {bad} has a zero-length or non-finite axis")
     # Leave axes that are already unit (to rounding) untouched, so that a
     # write/read round trip is exact to the last bit.
     renorm = np.abs(norm - 1.0) > 4 * np.finfo(np.float64).eps
@@ -70,6 +70,49 @@ def canonical_axes(axes) -> np.ndarray:
     # -0.0 would print as "-0.0": make the zero components positive.
     u += 0.0
     return u
+
+
+def _num(v) -> str:
+    """A number as Python prints a float (``-12.8``, ``nan``), whatever its numpy type."""
+    return repr(float(v))
+
+
+def check_rows(centers, axes, lengths, diameters, shape: str, where: str, rows=None) -> None:
+    """Raise :class:`InputError` naming the first rod that is not a valid rod.
+
+    Parameters
+    ----------
+    centers, axes : (N, 3) ndarray
+    lengths, diameters : (N,) ndarray
+    shape : {'cylinder', 'spherocylinder'}
+    where : str
+        How the table is named in the message.
+    rows : sequence of str, optional
+        How each rod is named; default ``'rod at index i'`` (from 0).
+    """
+    def name(i) -> str:
+        return str(rows[i]) if rows is not None else f"rod at index {i}"
+
+    arrays = {
+        "x": centers[:, 0], "y": centers[:, 1], "z": centers[:, 2],
+        "ux": axes[:, 0], "uy": axes[:, 1], "uz": axes[:, 2], "length": lengths, "diameter": diameters,
+    }
+    for col, arr in arrays.items():
+        bad = np.flatnonzero(~np.isfinite(arr))
+        if bad.size:
+            raise InputError(f"{where}: {name(bad[0])}: {col} is {_num(arr[bad[0]])}, not a finite number")
+    checks = [
+        (np.linalg.norm(axes, axis=1) == 0, lambda i: "the axis (ux, uy, uz) has zero length"),
+        (~(lengths > 0), lambda i: f"length {_num(lengths[i])} is not positive"),
+        (~(diameters > 0), lambda i: f"diameter {_num(diameters[i])} is not positive"),
+    ]
+    if shape == "spherocylinder":
+        checks.append((lengths < diameters, lambda i: f"spherocylinder length {_num(lengths[i])} is shorter "
+                       f"than its diameter {_num(diameters[i])}"))
+    first = [(int(np.flatnonzero(bad)[0]), k) for k, (bad, _) in enumerate(checks) if bad.any()]
+    if first:
+        i, k = min(first)
+        raise InputError(f"{where}: {name(i)}: {checks[k][1](i)}")
 
 
 @dataclass
@@ -150,8 +193,17 @@ class RodTable:
         return f"RodTable({self.n} {self.shape}s from {self.source}, {box}{extra})"
 
     # ------------------------------------------------------------------ checks
-    def validate(self, where: str = "rod table") -> None:
-        """Raise :class:`InputError` naming the first problem found."""
+    def validate(self, where: str = "rod table", *, rows=None) -> None:
+        """Raise :class:`InputError` naming the first problem found.
+
+        Parameters
+        ----------
+        where : str
+            How the table is named in the message.
+        rows : sequence of str, optional
+            How each rod is named (e.g. ``'line 43'`` of a file); default
+            ``'rod at index i'``, counted from 0 as the arrays are.
+        """
         if self.shape not in SHAPES:
             raise InputError(f"{where}: unknown shape {self.shape!r} (expected one of {', '.join(SHAPES)})")
         if self.source not in SOURCES:
@@ -159,33 +211,8 @@ class RodTable:
         for name in ("container_radius", "container_height"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
-                raise InputError(f"{where}: {name} must be a positive number, got {v!r}")
-        arrays = {
-            "x": self.centers[:, 0], "y": self.centers[:, 1], "z": self.centers[:, 2],
-            "ux": self.axes[:, 0], "uy": self.axes[:, 1], "uz": self.axes[:, 2],
-            "length": self.lengths, "diameter": self.diameters,
-        }
-        for name, arr in arrays.items():
-            bad = np.flatnonzero(~np.isfinite(arr))
-            if bad.size:
-                raise InputError(f"{where}: row {int(bad[0])}: {name} is {arr[bad[0]]!r}, not a finite number")
-        norm = np.linalg.norm(self.axes, axis=1)
-        bad = np.flatnonzero(norm == 0)
-        if bad.size:
-            raise InputError(f"{where}: row {int(bad[0])}: the axis (ux, uy, uz) has zero length")
-        bad = np.flatnonzero(self.diameters <= 0)
-        if bad.size:
-            raise InputError(f"{where}: row {int(bad[0])}: diameter {self.diameters[bad[0]]!r} is not positive")
-        bad = np.flatnonzero(self.lengths <= 0)
-        if bad.size:
-            raise InputError(f"{where}: row {int(bad[0])}: length {self.lengths[bad[0]]!r} is not positive")
-        if self.shape == "spherocylinder":
-            bad = np.flatnonzero(self.lengths < self.diameters)
-            if bad.size:
-                raise InputError(
-                    f"{where}: row {int(bad[0])}: spherocylinder length {self.lengths[bad[0]]!r} "
-                    f"is shorter than its diameter {self.diameters[bad[0]]!r}"
-                )
+                raise InputError(f"{where}: {name} must be a positive number, got {_num(v)}")
+        check_rows(self.centers, self.axes, self.lengths, self.diameters, self.shape, where, rows)
 
     # -------------------------------------------------------------- properties
     @property
@@ -304,13 +331,7 @@ class RodTable:
         """
         path = Path(path)
         lines = [HEADER]
-        head = {
-            "shape": self.shape,
-            "units": self.units,
-            "container_radius": self.container_radius,
-            "container_height": self.container_height,
-            "source": self.source,
-        }
+        head = self._head()
         for key, val in list(head.items()) + [(k, v) for k, v in self.meta.items() if k not in head]:
             text = _format_meta(val)
             if "\n" in text or "\r" in text:
@@ -327,10 +348,117 @@ class RodTable:
             tmp.write_text("\n".join(lines) + "\n")
         return path
 
+    # ----------------------------------------------------------------- pandas
+    def to_pandas(self):
+        """The rods as a :class:`pandas.DataFrame`, as ``pd.read_csv(path, comment="#")`` reads the file.
+
+        Returns
+        -------
+        pandas.DataFrame
+            One row per rod, the file's columns in its order (``id, x, y, z,
+            ux, uy, uz, length, diameter``, then the extra columns); the
+            metadata (``shape``, ``units``, ``container_radius``,
+            ``container_height``, ``source`` and every key of :attr:`meta`)
+            in ``df.attrs``.
+
+        Raises
+        ------
+        ImportError
+            Without pandas (``pip install 'xraypack[pandas]'``).
+        """
+        pd = _pandas("RodTable.to_pandas")
+        cols = {"id": self.ids}
+        for k, name in enumerate("xyz"):
+            cols[name] = self.centers[:, k]
+        for k, name in enumerate(("ux", "uy", "uz")):
+            cols[name] = self.axes[:, k]
+        cols.update(length=self.lengths, diameter=self.diameters)
+        cols.update({k: v for k, v in self.columns.items() if k not in cols})
+        df = pd.DataFrame({k: np.array(v, copy=True) for k, v in cols.items()})
+        df.attrs.update(self._head())
+        df.attrs.update({k: v for k, v in self.meta.items() if k not in df.attrs})
+        return df
+
+    @classmethod
+    def from_pandas(cls, df, **meta) -> "RodTable":
+        """A rod table from a DataFrame with the file's columns.
+
+        Parameters
+        ----------
+        df : pandas.DataFrame
+            Columns ``x, y, z, ux, uy, uz, length, diameter`` (``id``
+            optional: ``0 .. N-1``); every other column is kept in
+            :attr:`columns`. Its ``attrs`` (as :meth:`to_pandas` writes
+            them) give the metadata.
+        **meta
+            Metadata that add to or replace ``df.attrs``: ``shape``,
+            ``container_radius``, ``container_height`` and ``source`` are
+            needed from one or the other; ``units`` defaults to ``'mm'``;
+            any other key goes to :attr:`meta`.
+
+        Returns
+        -------
+        RodTable
+            Validated, with canonical axes (as any table made).
+
+        Raises
+        ------
+        InputError
+            A missing column or metadata key, a column that is not numbers,
+            or a rod that is not valid (named by its DataFrame index).
+        """
+        where = "DataFrame"
+        names = [str(c) for c in getattr(df, "columns", ())]
+        missing = [c for c in COLUMNS[1:] if c not in names]
+        if missing:
+            raise InputError(f"{where}: missing column {missing[0]!r} (expected {','.join(COLUMNS)})")
+        info = dict(getattr(df, "attrs", {}) or {})
+        info.update(meta)
+        info.setdefault("units", "mm")
+        absent = [k for k in REQUIRED_KEYS if k not in info]
+        if absent:
+            raise InputError(f"{where}: no {absent[0]!r}; give it as from_pandas(df, {absent[0]}=...) or in df.attrs")
+        values = {}
+        for c in COLUMNS:
+            if c == "id" and c not in names:
+                continue
+            try:
+                values[c] = np.asarray(df[c], dtype=np.int64 if c == "id" else np.float64)
+            except (TypeError, ValueError):
+                raise InputError(f"{where}: column {c!r} is not {'integers' if c == 'id' else 'numbers'}") from None
+        centers = np.column_stack([values[c] for c in ("x", "y", "z")]).reshape(-1, 3)
+        axes = np.column_stack([values[c] for c in ("ux", "uy", "uz")]).reshape(-1, 3)
+        labels = list(getattr(df, "index", range(len(centers))))
+        check_rows(centers, axes, values["length"], values["diameter"], str(info["shape"]), where,
+                   [f"row {_label(v)}" for v in labels])
+        head = {k: info.pop(k) for k in REQUIRED_KEYS}
+        extra = {c: np.asarray(df[c]) for c in names if c not in COLUMNS}
+        return cls(centers=centers, axes=axes, lengths=values["length"], diameters=values["diameter"],
+                   ids=values.get("id"), columns=extra, meta=info, **head)
+
+    def _head(self) -> dict:
+        """The required metadata keys, in the file's order."""
+        return {"shape": self.shape, "units": self.units, "container_radius": self.container_radius,
+                "container_height": self.container_height, "source": self.source}
+
     @classmethod
     def read(cls, path: str | os.PathLike) -> "RodTable":
         """Read and validate a rod table; see :func:`read_rod_table`."""
         return read_rod_table(path)
+
+
+def _pandas(what: str):
+    """The pandas module, or a one-line ImportError naming the extra that installs it."""
+    try:
+        import pandas
+    except ImportError:
+        raise ImportError(f"{what} needs pandas: pip install 'xraypack[pandas]'") from None
+    return pandas
+
+
+def _label(v) -> str:
+    """A DataFrame index label as text (``7``, ``'a'``), numpy scalars as plain Python values."""
+    return repr(v.item() if isinstance(v, np.generic) else v)
 
 
 def _format_meta(val) -> str:
@@ -375,7 +503,7 @@ def read_rod_table(path: str | os.PathLike) -> RodTable:
     if path.is_dir():
         raise InputError(f"rod table {path}: is a folder, not a file")
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8-sig")  # a byte-order mark (spreadsheet export) is skipped
     except UnicodeDecodeError:
         raise InputError(f"rod table {path}: not a text file") from None
     meta: dict[str, str] = {}
@@ -430,14 +558,6 @@ def read_rod_table(path: str | os.PathLike) -> RodTable:
             data[c][r] = v
         for h in extra_names:
             extra_raw[h].append(vals[index[h]])
-    # Row-specific checks here, so that the message names the file line.
-    for r, (lineno, _) in enumerate(rows):
-        if data["ux"][r] == 0 and data["uy"][r] == 0 and data["uz"][r] == 0:
-            raise InputError(f"{where}: line {lineno}: the axis (ux, uy, uz) has zero length")
-        if not data["length"][r] > 0:
-            raise InputError(f"{where}: line {lineno}: length {data['length'][r]!r} is not positive")
-        if not data["diameter"][r] > 0:
-            raise InputError(f"{where}: line {lineno}: diameter {data['diameter'][r]!r} is not positive")
     fields = {}
     for key in ("container_radius", "container_height"):
         try:
@@ -446,14 +566,17 @@ def read_rod_table(path: str | os.PathLike) -> RodTable:
             raise InputError(f"{where}: {key} {meta[key]!r} is not a number") from None
     if meta["shape"] not in SHAPES:
         raise InputError(f"{where}: unknown shape {meta['shape']!r} (expected one of {', '.join(SHAPES)})")
+    centers = np.column_stack([data["x"], data["y"], data["z"]]) if n else np.zeros((0, 3))
+    axes = np.column_stack([data["ux"], data["uy"], data["uz"]]) if n else np.zeros((0, 3))
+    # Row checks here, so that the message names the file's line (1-based, as an editor shows it).
+    check_rows(centers, axes, data["length"], data["diameter"], meta["shape"], where,
+               [f"line {lineno}" for lineno, _ in rows])
     other = {k: _parse_meta(k, v) for k, v in meta.items()
              if k not in REQUIRED_KEYS and not k.startswith("xraypack rod table")}
     columns = {h: _parse_column(vals) for h, vals in extra_raw.items()}
     try:
         return RodTable(
-            centers=np.column_stack([data["x"], data["y"], data["z"]]) if n else np.zeros((0, 3)),
-            axes=np.column_stack([data["ux"], data["uy"], data["uz"]]) if n else np.zeros((0, 3)),
-            lengths=data["length"], diameters=data["diameter"], ids=ids,
+            centers=centers, axes=axes, lengths=data["length"], diameters=data["diameter"], ids=ids,
             shape=meta["shape"], units=meta["units"], source=meta["source"],
             container_radius=fields["container_radius"], container_height=fields["container_height"],
             meta=other, columns=columns,

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import sys
 
 HELP = "reconstruct every rod of a CT volume; write the rod table"
 DESCRIPTION = """Reconstruct every rod of a CT volume (TIFF, OME-TIFF, MetaImage, NRRD, .npy,
@@ -96,7 +95,6 @@ def run(args) -> int:
 
     # tifffile logs its own warning for unreadable files; ours is the one-line error.
     logging.getLogger("tifffile").setLevel(logging.ERROR)
-    from ..errors import InputError
     from ..outputs import check_outputs, check_parent
     from ..segment import segment_volume
     from ..volume import parse_voxel_size, read_volume
@@ -110,25 +108,29 @@ def run(args) -> int:
     center = _center(args.container_center) if args.container_center else None
     denoise = _denoise(args.denoise)
     crop = _crop(args.crop) if args.crop else None
-    from ..progress import Bar
+    from ..frame import grid_meta, voxel_grid
+    from ..logs import log_to_stderr
+    from ..progress import Bar, Bars
 
-    bars = True if args.progress else (False if args.quiet else None)
-    with Bar("segment: load      ", 1, enabled=bars) as bar:
-        vol = read_volume(args.volume, voxel_size=vs, flip_z=args.flip_z, crop=crop, progress=bar,
-                          dataset=args.dataset)
-    if args.verbose:
-        sys.stderr.write(f"segment: volume {vol.path}: {vol.format}, {vol.shape} {vol.data.dtype}, voxel "
-                         f"{vol.voxel_size} mm ({vol.voxel_size_source})\n")
+    with log_to_stderr(logging.INFO if args.verbose else logging.WARNING):
+        log = logging.getLogger(__name__)
+        bars = None if args.quiet else Bars("builtin", enabled=True if args.progress else None)
+        with Bar("segment: load      ", 1, enabled=bars is not None and bars.enabled) as bar:
+            vol = read_volume(args.volume, voxel_size=vs, flip_z=args.flip_z, crop=crop, progress=bar,
+                              dataset=args.dataset)
+        log.info(f"segment: volume {vol.path}: {vol.format}, {vol.shape} {vol.data.dtype}, voxel "
+                 f"{vol.voxel_size} mm ({vol.voxel_size_source})")
         if vol.dtype_note:
-            sys.stderr.write(f"segment: grey values: {vol.dtype_note}\n")
-    res = segment_volume(
-        vol, rod_diameter=args.rod_diameter, rod_length=args.rod_length, top_cut=args.top_cut,
-        container_radius=args.container_radius, container_center=center, shape=args.shape,
-        threshold=args.threshold, denoise=denoise, verbose=args.verbose, bars=bars,
-        chunk_size=args.chunk_size, labels=args.labels,
-    )
+            log.info(f"segment: grey values: {vol.dtype_note}")
+        res = segment_volume(
+            vol, rod_diameter=args.rod_diameter, rod_length=args.rod_length, top_cut=args.top_cut,
+            container_radius=args.container_radius, container_center=center, shape=args.shape,
+            threshold=args.threshold, denoise=denoise, progress=bars, chunk_size=args.chunk_size,
+            labels=args.labels,
+        )
+        log.info("segment: total      " + f"{sum(res.timings.values()):7.2f} s")
     table = res.table.with_meta(volume=str(vol.path), voxel_size_from=vol.voxel_size_source,
-                                flip_z=bool(args.flip_z))
+                                flip_z=bool(args.flip_z), **grid_meta(voxel_grid(res)))
     if args.report:
         from ..outputs import atomic_file
 
@@ -152,6 +154,4 @@ def run(args) -> int:
               f"S (vertical) = {r['S_vertical']:.3f}")
     q = r["quality_counts"]
     print("flags: " + ", ".join(f"{k} {v}" for k, v in q.items()))
-    if args.verbose:
-        sys.stderr.write("segment: total      " + f"{sum(res.timings.values()):7.2f} s\n")
     return 0

@@ -7,13 +7,14 @@ the argument and the problem.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import InputError
-from ..volume import Volume, check_voxel_size
+from ..volume import Volume, check_voxel_size, read_volume
 
 __all__ = ["Hints", "volume_input", "check_options", "check_hints", "check_slab_options"]
 
@@ -45,12 +46,27 @@ def positive(value, name):
     return v
 
 
-def volume_input(volume, voxel_size):
-    """``(data, spacing, where)`` of a :class:`~xraypack.volume.Volume` or an array with `voxel_size`.
+def volume_input(volume, voxel_size) -> tuple:
+    """``(data, spacing, where)`` of a path, a :class:`~xraypack.volume.Volume` or an array with `voxel_size`.
 
-    `data` keeps its type (ndarray, memory map or Dask array); anything else
-    becomes an ndarray. `where` names the volume in errors.
+    Parameters
+    ----------
+    volume : path-like, Volume, array_like or Dask array
+        A path is read with :func:`~xraypack.volume.read_volume`.
+    voxel_size : float or (dz, dy, dx), optional
+        In mm; wins over the voxel size of a path or a Volume, needed for an array.
+
+    Returns
+    -------
+    data : ndarray, memory map, lazy stack or Dask array
+        Keeps its type; anything else becomes an ndarray.
+    spacing : (dz, dy, dx)
+    where : str
+        Names the volume in errors.
     """
+    if isinstance(volume, (str, os.PathLike)):
+        vs = check_voxel_size(voxel_size) if voxel_size is not None else None
+        volume, voxel_size = read_volume(volume, voxel_size=vs), None
     if isinstance(volume, Volume):
         data, vs = volume.data, check_voxel_size(voxel_size if voxel_size is not None else volume.voxel_size)
         where = f"volume {volume.path}" if volume.path is not None else "volume"

@@ -21,15 +21,15 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..errors import InputError
 from ..parallel import Executor
-from ..progress import Bar
 from ..rodtable import RodTable
 from .binarise import CORE_GREY
-from .clock import Clock
+from .clock import Clock, clock_for_call
 from .labelfile import finish_labels, stage_labels, write_labels, zero_labels
 from .options import check_hints, check_options, check_slab_options, volume_input
 from .slabs import RANK_BITS, SlabParams, Slab, concat_rows, layout, slab_task
@@ -38,6 +38,13 @@ from .survey import (LENGTH_RECHECK, default_overlap, first_length, global_thres
                      length_from_pieces, measure_container, probe_radius, projected_radius)
 from .table import QUALITY_FLAGS, summarise, to_table
 from .topcut import apply_top_cut, rod_tops
+
+if TYPE_CHECKING:
+    import os
+    from collections.abc import Callable
+
+    from ..progress import Bars
+    from ..volume import Volume
 
 __all__ = ["SegmentResult", "segment_volume", "QUALITY_FLAGS", "CORE_GREY"]
 
@@ -90,7 +97,7 @@ class _Passes:
                 self.kept = Slab(self.data, 0, nz, 0, nz, clock=self.clock)
             return [self.kept.run(p, what)]
         calls = [(self._source(e0, e1), c0, c1, e0, p, what, i) for i, (c0, c1, e0, e1) in enumerate(slabs)]
-        with Bar(f"segment: {label:<10}", len(slabs), enabled=self.clock.bars) as bar:
+        with self.clock.bar(label, len(slabs)) as bar:
             out = self.executor.map(slab_task, calls, done=lambda i: bar.update())
         release(self.data)
         return out
@@ -367,20 +374,24 @@ class _ScanRun:
         return table
 
 
-def segment_volume(volume, *, rod_diameter=None, rod_length=None, top_cut=None,
-                   container_radius=None, container_center=None, voxel_size=None,
-                   shape: str = "cylinder", threshold: str = "midpoint", denoise="auto",
+def segment_volume(volume: Volume | np.ndarray | str | os.PathLike, *, rod_diameter: float | None = None,
+                   rod_length: float | None = None, top_cut: float | None = None,
+                   container_radius: float | None = None, container_center: tuple[float, float] | None = None,
+                   voxel_size: float | tuple[float, float, float] | None = None,
+                   shape: str = "cylinder", threshold: str = "midpoint", denoise: str | bool | float = "auto",
                    chunk_size: int | None = None, overlap: int | None = None, workers: int | None = None,
-                   scheduler: str | None = None, labels=None,
-                   verbose: bool = False, progress=None, bars=False) -> SegmentResult:
+                   scheduler: str | None = None, labels: str | os.PathLike | None = None,
+                   progress: bool | Callable[[str, float], None] | Bars | None = None,
+                   **deprecated) -> SegmentResult:
     """Reconstruct every rod of a CT volume, in memory or slab by slab.
 
     Parameters
     ----------
-    volume : Volume, (nz, ny, nx) ndarray or memory map, or Dask array
-        Grey values, rods brighter than air; slice 0 at the bottom. A
-        read-only memory map from :func:`~xraypack.volume.read_volume` is read
-        one slab at a time when `chunk_size` is given.
+    volume : path-like, Volume, (nz, ny, nx) ndarray or memory map, or Dask array
+        Grey values, rods brighter than air; slice 0 at the bottom. A path is
+        read with :func:`~xraypack.volume.read_volume` (any of its formats;
+        `voxel_size`, when given, wins over the file's). A read-only memory
+        map is read one slab at a time when `chunk_size` is given.
     rod_diameter, rod_length : float, optional
         Hints in mm; estimated from the data when not given.
     top_cut : float, optional
@@ -393,7 +404,8 @@ def segment_volume(volume, *, rod_diameter=None, rod_length=None, top_cut=None,
         Axis position in mm from the volume's corner; else found from the wall,
         or the middle of the volume.
     voxel_size : float or (dz, dy, dx), optional
-        Needed when `volume` is a bare array.
+        In mm; needed when `volume` is a bare array, else it wins over the
+        volume's own.
     shape : {'cylinder', 'spherocylinder'}
         Rod model (flat ends as in the experiment, or the simulator's caps).
     threshold : {'midpoint', 'otsu', 'hysteresis'}
@@ -419,13 +431,17 @@ def segment_volume(volume, *, rod_diameter=None, rod_length=None, top_cut=None,
         Also write the label volume here (``.npy``: int32; ``.tif``: ImageJ
         uint16 or float32 with the voxel size); slab by slab, never whole in
         memory, when the run has slabs.
-    verbose : bool
-        Print the time and result of every stage on stderr.
-    progress : callable, optional
-        ``progress(stage, seconds)`` after every stage.
-    bars : bool or None
-        Progress bars on stderr for the long stages: None when stderr is a
-        terminal, True always, False (default) never.
+    progress : bool, callable or Bars, optional
+        True: a progress bar for each long stage (``tqdm.auto`` when tqdm is
+        installed, a widget in a notebook; else a text bar on stderr); a
+        callable: ``progress(stage, seconds)`` after every stage; a
+        :class:`~xraypack.progress.Bars`: those bars. Default: nothing is
+        drawn. The time and result of every stage are logged at INFO level
+        to ``logging.getLogger("xraypack")`` either way.
+    **deprecated
+        ``verbose`` (stage lines on stderr; configure logging instead) and
+        ``bars`` (use `progress`), kept for one release with a
+        :class:`DeprecationWarning`.
 
     Returns
     -------
@@ -439,9 +455,10 @@ def segment_volume(volume, *, rod_diameter=None, rod_length=None, top_cut=None,
     InputError
         Bad input: not 3-D, NaNs, no contrast, a bad voxel size, a top cut above
         the volume, rod hints larger than the container, a bad `chunk_size`,
-        `overlap` or `labels` path, or `workers` without Dask.
+        `overlap` or `labels` path, or `workers` without Dask; a path that
+        :func:`~xraypack.volume.read_volume` refuses.
     """
-    clock = Clock(verbose, progress, bars)
+    clock = clock_for_call(progress, deprecated)
     opts = dict(rod_diameter=rod_diameter, rod_length=rod_length, top_cut=top_cut,
                 container_radius=container_radius, container_center=container_center, shape=shape,
                 threshold=threshold, denoise=denoise)
