@@ -64,7 +64,21 @@ class Match:
         return self.n_matched / self.n_found if self.n_found else float("nan")
 
     def summary(self, voxel_size: float | None = None) -> dict:
-        """Recall, precision and error statistics (median and 95th percentile)."""
+        """Recall, precision and error statistics (median and 95th percentile).
+
+        Parameters
+        ----------
+        voxel_size : float, optional
+            mm; also give the centre errors in voxels (``center_median_vox``,
+            ``center_p95_vox``).
+
+        Returns
+        -------
+        dict
+            ``n_truth``, ``n_found``, ``n_matched``, ``recall``, ``precision``,
+            ``gate`` and the error statistics (``center_median``, ``axis_p95_deg``,
+            ``length_bias_rel``, ...).
+        """
 
         def q(a, p):
             return float(np.percentile(a, p)) if a.size else float("nan")
@@ -135,7 +149,20 @@ def match_rods(truth: RodTable, found: RodTable, *, gate: float | None = None) -
 
 
 def format_summary(s: dict, units: str = "mm") -> str:
-    """The summary of :meth:`Match.summary` as a small aligned text table."""
+    """The summary of :meth:`Match.summary` as a small aligned text table.
+
+    Parameters
+    ----------
+    s : dict
+        From :meth:`Match.summary`.
+    units : str
+        Of the lengths.
+
+    Returns
+    -------
+    str
+        One line per statistic.
+    """
     vox = "center_median_vox" in s
     rows = [
         ("true rods", f"{s['n_truth']}"), ("found rods", f"{s['n_found']}"),

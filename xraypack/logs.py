@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import logging
 import sys
+from collections.abc import Iterator
 from contextlib import contextmanager
 
 __all__ = ["LOGGER", "StderrHandler", "log_to_stderr"]
@@ -51,7 +52,7 @@ class StderrHandler(logging.StreamHandler):
 
 
 @contextmanager
-def log_to_stderr(level: int = logging.INFO):
+def log_to_stderr(level: int = logging.INFO) -> Iterator[StderrHandler]:
     """Show the library's records of `level` and above on stderr while the block runs.
 
     Parameters

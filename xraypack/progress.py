@@ -16,11 +16,13 @@ from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Callable
+from typing import TextIO
 
 __all__ = ["Bar", "TqdmBar", "Bars", "bars_enabled", "stage_progress"]
 
 
-def bars_enabled(setting: bool | None, stream=None) -> bool:
+def bars_enabled(setting: bool | None, stream: TextIO | None = None) -> bool:
     """Whether bars draw.
 
     Parameters
@@ -211,7 +213,7 @@ class Bars:
         self.enabled = bars_enabled(enabled, sys.stderr if stream is None else stream)
         self.tqdm = self.enabled and (kind == "tqdm" or (kind == "auto" and _have_tqdm()))
 
-    def bar(self, label: str, total) -> "Bar | TqdmBar":
+    def bar(self, label: str, total: float) -> Bar:
         """A bar for one stage.
 
         Parameters
@@ -231,7 +233,7 @@ class Bars:
         return Bar(label, total, enabled=self.enabled, stream=self.stream)
 
 
-def stage_progress(progress) -> tuple:
+def stage_progress(progress: bool | Callable[[str, float], None] | Bars | None) -> tuple:
     """The ``progress=`` option of the library as ``(bars, callback)``.
 
     Parameters

@@ -20,12 +20,18 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass, field, replace
+from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .errors import InputError
 from .outputs import atomic_file
+
+if TYPE_CHECKING:
+    import pandas
+    from numpy.typing import ArrayLike
 
 __all__ = ["RodTable", "read_rod_table", "canonical_axes", "check_rows", "SHAPES", "SOURCES"]
 
@@ -38,7 +44,7 @@ REQUIRED_KEYS = ("shape", "units", "container_radius", "container_height", "sour
 FLOAT_KEYS = ("container_radius", "container_height", "top_cut", "alpha", "phi", "box_size")
 
 
-def canonical_axes(axes) -> np.ndarray:
+def canonical_axes(axes: ArrayLike) -> np.ndarray:
     """Normalise rod axes and fix their sign.
 
     The sign is chosen so that ``uz >= 0``; for ``uz == 0``, ``ux > 0``; for
@@ -77,7 +83,8 @@ def _num(v) -> str:
     return repr(float(v))
 
 
-def check_rows(centers, axes, lengths, diameters, shape: str, where: str, rows=None) -> None:
+def check_rows(centers: np.ndarray, axes: np.ndarray, lengths: np.ndarray, diameters: np.ndarray, shape: str,
+               where: str, rows: Sequence[str] | None = None) -> None:
     """Raise :class:`InputError` naming the first rod that is not a valid rod.
 
     Parameters
@@ -89,6 +96,12 @@ def check_rows(centers, axes, lengths, diameters, shape: str, where: str, rows=N
         How the table is named in the message.
     rows : sequence of str, optional
         How each rod is named; default ``'rod at index i'`` (from 0).
+
+    Raises
+    ------
+    InputError
+        A non-finite value, a zero-length axis, a length or diameter that is not
+        positive, a spherocylinder shorter than its diameter.
     """
     def name(i) -> str:
         return str(rows[i]) if rows is not None else f"rod at index {i}"
@@ -193,7 +206,7 @@ class RodTable:
         return f"RodTable({self.n} {self.shape}s from {self.source}, {box}{extra})"
 
     # ------------------------------------------------------------------ checks
-    def validate(self, where: str = "rod table", *, rows=None) -> None:
+    def validate(self, where: str = "rod table", *, rows: Sequence[str] | None = None) -> None:
         """Raise :class:`InputError` naming the first problem found.
 
         Parameters
@@ -236,7 +249,13 @@ class RodTable:
         return self.lengths / self.diameters
 
     def volumes(self) -> np.ndarray:
-        """Volume of every rod, by its shape (spherocylinder caps included)."""
+        """Volume of every rod, by its shape (spherocylinder caps included).
+
+        Returns
+        -------
+        (N,) ndarray
+            In ``units**3``.
+        """
         a = 0.5 * self.diameters
         if self.shape == "cylinder":
             return np.pi * a**2 * self.lengths
@@ -244,13 +263,24 @@ class RodTable:
         return np.pi * a**2 * core + 4.0 / 3.0 * np.pi * a**3
 
     def segment_half_lengths(self) -> np.ndarray:
-        """Half length of the axis segment: ``L/2`` for cylinders, ``L/2 - a`` for spherocylinders."""
+        """Half length of the axis segment: ``L/2`` for cylinders, ``L/2 - a`` for spherocylinders.
+
+        Returns
+        -------
+        (N,) ndarray
+        """
         if self.shape == "cylinder":
             return 0.5 * self.lengths
         return 0.5 * (self.lengths - self.diameters)
 
     def endpoints(self) -> tuple[np.ndarray, np.ndarray]:
-        """The two ends of each rod's axis segment (see :meth:`segment_half_lengths`)."""
+        """The two ends of each rod's axis segment (see :meth:`segment_half_lengths`).
+
+        Returns
+        -------
+        start, end : (N, 3) ndarray
+            ``centre -/+ half length * axis``.
+        """
         h = self.segment_half_lengths()[:, None]
         return self.centers - h * self.axes, self.centers + h * self.axes
 
@@ -272,12 +302,27 @@ class RodTable:
         return math.pi * self.container_radius**2 * self.container_height
 
     def packing_fraction(self) -> float:
-        """Global phi: total rod volume over the container volume."""
+        """Global phi: total rod volume over the container volume.
+
+        Returns
+        -------
+        float
+        """
         return float(self.volumes().sum() / self.container_volume)
 
     # ---------------------------------------------------------------- editing
-    def subset(self, mask) -> "RodTable":
-        """A new table with the rods selected by a boolean mask or index array."""
+    def subset(self, mask: ArrayLike) -> RodTable:
+        """A new table with the rods selected.
+
+        Parameters
+        ----------
+        mask : (N,) bool array_like, or index array
+
+        Returns
+        -------
+        RodTable
+            The same metadata; the ids and extra columns of the rods kept.
+        """
         idx = np.arange(self.n)[mask]
         return replace(
             self,
@@ -292,6 +337,10 @@ class RodTable:
         Known length units (``um``, ``cm``, ``m``, ...) are converted; a unit
         that is not a length (the simulator's default ``arbitrary``) is taken
         as mm, with a warning. A table already in mm is returned as it is.
+
+        Returns
+        -------
+        RodTable
         """
         import warnings
 
@@ -317,8 +366,18 @@ class RodTable:
             container_height=self.container_height * scale, units="mm", meta=meta,
         )
 
-    def with_meta(self, **kwargs) -> "RodTable":
-        """A copy with metadata keys added or replaced."""
+    def with_meta(self, **kwargs: object) -> RodTable:
+        """A copy with metadata keys added or replaced.
+
+        Parameters
+        ----------
+        **kwargs
+            Metadata keys and values.
+
+        Returns
+        -------
+        RodTable
+        """
         meta = dict(self.meta)
         meta.update(kwargs)
         return replace(self, meta=meta)
@@ -328,6 +387,20 @@ class RodTable:
         """Write the table atomically (no partial file on failure).
 
         Floats are written with ``repr`` so that reading them back is exact.
+
+        Parameters
+        ----------
+        path : path-like
+
+        Returns
+        -------
+        Path
+            `path`.
+
+        Raises
+        ------
+        InputError
+            A missing folder, a metadata value on several lines.
         """
         path = Path(path)
         lines = [HEADER]
@@ -349,7 +422,7 @@ class RodTable:
         return path
 
     # ----------------------------------------------------------------- pandas
-    def to_pandas(self):
+    def to_pandas(self) -> pandas.DataFrame:
         """The rods as a :class:`pandas.DataFrame`, as ``pd.read_csv(path, comment="#")`` reads the file.
 
         Returns
@@ -380,7 +453,7 @@ class RodTable:
         return df
 
     @classmethod
-    def from_pandas(cls, df, **meta) -> "RodTable":
+    def from_pandas(cls, df: pandas.DataFrame, **meta: object) -> RodTable:
         """A rod table from a DataFrame with the file's columns.
 
         Parameters
@@ -443,7 +516,16 @@ class RodTable:
 
     @classmethod
     def read(cls, path: str | os.PathLike) -> "RodTable":
-        """Read and validate a rod table; see :func:`read_rod_table`."""
+        """Read and validate a rod table; see :func:`read_rod_table`.
+
+        Parameters
+        ----------
+        path : path-like
+
+        Returns
+        -------
+        RodTable
+        """
         return read_rod_table(path)
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+from collections.abc import Sequence
 from pathlib import Path
 
 import matplotlib
@@ -22,10 +24,22 @@ def _line(ax, fit, x, color, **kw):
     ax.plot(xx, fit.intercept + fit.slope * xx, color=color, lw=1, **kw)
 
 
-def plot_fits(fits, folder) -> list[Path]:
+def plot_fits(fits: Sequence, folder: str | os.PathLike) -> list[Path]:
     """Write ``fit_phi_vs_L_over_R.png``, ``fit_intercepts_vs_L_over_H.png`` and ``fit_iso.png``.
 
     Only the plots of the fits that were made are written.
+
+    Parameters
+    ----------
+    fits : sequence of ModelFit
+        From :func:`xraypack.analyse.fits.fit_phi`, one per aspect ratio.
+    folder : path-like
+        Existing folder to write into.
+
+    Returns
+    -------
+    list of Path
+        The files written.
     """
     folder = Path(folder)
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import matplotlib
@@ -34,7 +35,7 @@ def _save(fig, path: Path) -> None:
     plt.close(fig)
 
 
-def plot_analysis(a, folder) -> list[Path]:
+def plot_analysis(a, folder: str | os.PathLike) -> list[Path]:
     """Write ``phi_z.png``, ``phi_r.png``, ``S_z.png``, ``S_r.png``, ``S_wall.png``, ``phi_wall.png``.
 
     Parameters
@@ -43,6 +44,11 @@ def plot_analysis(a, folder) -> list[Path]:
         With walls (not a periodic box).
     folder : path-like
         Existing folder to write into.
+
+    Returns
+    -------
+    list of Path
+        The files written.
     """
     folder = Path(folder)
     L, H, R = a.L, a.table.container_height, a.table.container_radius

@@ -16,12 +16,18 @@ origin has ``origin_mm = (0, 0, 0)``.
 
 from __future__ import annotations
 
+import os
+from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..errors import InputError
 from ..outputs import atomic_file
+
+if TYPE_CHECKING:
+    from ..rodtable import RodTable
 
 __all__ = ["segmentation_check_figure", "slice_segments", "SLICE_AXES"]
 
@@ -42,7 +48,7 @@ def _interval(alpha, beta, gamma):
     return lo, hi
 
 
-def slice_segments(table, plane: str, value: float) -> tuple[np.ndarray, np.ndarray]:
+def slice_segments(table: RodTable, plane: str, value: float) -> tuple[np.ndarray, np.ndarray]:
     """The axis of every rod that a slice cuts, projected into the slice.
 
     A point ``p(s) = c + s u`` of a rod's axis is kept when its projection into
@@ -183,8 +189,11 @@ def _build_figure(volume_data, labels, table, spacing, origin, *, z_mm, y_mm, x_
     return fig
 
 
-def segmentation_check_figure(volume_data, labels, table, *, voxel_size, origin_mm=(0.0, 0.0, 0.0),
-                              path, z_mm=None, y_mm=None, x_mm=None, title=None, dpi: int = 110) -> Path:
+def segmentation_check_figure(volume_data: np.ndarray, labels: np.ndarray | None, table: RodTable, *,
+                              voxel_size: float | tuple[float, float, float],
+                              origin_mm: tuple[float, float, float] = (0.0, 0.0, 0.0), path: str | os.PathLike,
+                              z_mm: Sequence[float] | None = None, y_mm: float | None = None,
+                              x_mm: float | None = None, title: str | None = None, dpi: int = 110) -> Path:
     """Write the segmentation check figure (PNG) for a scan, its labels and its rod table.
 
     Parameters

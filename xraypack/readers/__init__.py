@@ -23,6 +23,7 @@ zarr / OME-Zarr    a folder with ``zarr.json``/``.zarray``/...    lazy
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 from ..errors import InputError
@@ -59,7 +60,7 @@ def _kind(path: Path, head: bytes) -> str | None:
     return kind
 
 
-def open_source(path, where: str, *, dataset=None, mmap: bool = True) -> Source:
+def open_source(path: str | os.PathLike, where: str, *, dataset: str | None = None, mmap: bool = True) -> Source:
     """The :class:`~.common.Source` of the volume at `path` (a file or a folder).
 
     Parameters
@@ -72,6 +73,16 @@ def open_source(path, where: str, *, dataset=None, mmap: bool = True) -> Source:
         The dataset inside an HDF5 file or a zarr group.
     mmap : bool
         Memory-map raw data where the format allows.
+
+    Returns
+    -------
+    Source
+
+    Raises
+    ------
+    InputError
+        An unreadable file, a format xraypack does not read, `dataset` for a
+        format without datasets, and what the format's reader refuses.
     """
     path = Path(path)
     if path.is_dir():

@@ -46,21 +46,52 @@ CONVERTED_DTYPES = {"float16": "float32"}
 MAX_RATIO = 1100
 
 
-def unit_to_mm(text) -> float | None:
-    """mm per `text` (``'µm'``, ``'micrometer'``, ``'mm'``, ...); None if it is not a known length unit."""
+def unit_to_mm(text: str | None) -> float | None:
+    """mm per unit of length.
+
+    Parameters
+    ----------
+    text : str or None
+        ``'µm'``, ``'micrometer'``, ``'mm'``, ... (any case; Greek mu or micro sign).
+
+    Returns
+    -------
+    float or None
+        None if `text` is not a known length unit.
+    """
     if text is None:
         return None
     t = str(text).strip().lower().replace("\u03bc", "\u00b5")
     return UNIT_TO_MM.get(t)
 
 
-def natural_key(p: Path):
-    """Sort key of a file name with its numbers compared as numbers (``s2`` before ``s10``)."""
+def natural_key(p: Path) -> list:
+    """Sort key of a file name with its numbers compared as numbers (``s2`` before ``s10``).
+
+    Parameters
+    ----------
+    p : Path
+
+    Returns
+    -------
+    list of int and str
+    """
     return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", p.name)]
 
 
 def human_bytes(n: float) -> str:
-    """``n`` bytes as ``'1896 bytes'``, ``'15.8 kiB'``, ``'63.0 GiB'``."""
+    """A byte count for messages.
+
+    Parameters
+    ----------
+    n : float
+        Bytes.
+
+    Returns
+    -------
+    str
+        ``'1896 bytes'``, ``'15.8 kiB'``, ``'63.0 GiB'``.
+    """
     if n < 1e4:
         return f"{int(n)} bytes"
     for unit, size in (("TiB", 2**40), ("GiB", 2**30), ("MiB", 2**20), ("kiB", 2**10)):
@@ -69,8 +100,28 @@ def human_bytes(n: float) -> str:
     return f"{int(n)} bytes"  # pragma: no cover
 
 
-def check_dtype(dtype, where: str) -> tuple[np.dtype, str | None]:
-    """``(dtype to read as, note)``: the stored `dtype` if accepted, else its conversion; InputError otherwise."""
+def check_dtype(dtype: np.dtype | str, where: str) -> tuple[np.dtype, str | None]:
+    """The dtype a stored dtype is read as.
+
+    Parameters
+    ----------
+    dtype : dtype-like
+        As stored (any byte order).
+    where : str
+        Names the file in errors.
+
+    Returns
+    -------
+    read_as : numpy.dtype
+        The stored dtype if accepted, else what it is converted to.
+    note : str or None
+        The conversion, in words (None when read as stored).
+
+    Raises
+    ------
+    InputError
+        A dtype neither accepted nor converted.
+    """
     dt = np.dtype(dtype)
     name = dt.name  # whatever the byte order
     if name in ACCEPTED_DTYPES:
@@ -82,8 +133,24 @@ def check_dtype(dtype, where: str) -> tuple[np.dtype, str | None]:
                      f"or {ACCEPTED_DTYPES[-1]})")
 
 
-def check_grey_shape(shape, where: str) -> tuple[int, int, int]:
-    """`shape` as ``(nz, ny, nx)``; InputError if it is not 3-D or has no voxels."""
+def check_grey_shape(shape: tuple, where: str) -> tuple[int, int, int]:
+    """A grey-value shape as ``(nz, ny, nx)``.
+
+    Parameters
+    ----------
+    shape : sequence of int
+    where : str
+        Names the file in errors.
+
+    Returns
+    -------
+    (nz, ny, nx)
+
+    Raises
+    ------
+    InputError
+        Not 3-D, or no voxels.
+    """
     shape = tuple(int(n) for n in shape)
     if len(shape) != 3:
         raise InputError(f"{where}: is {len(shape)}-D with shape {shape}; expected a 3-D stack (z, y, x)")
@@ -93,7 +160,21 @@ def check_grey_shape(shape, where: str) -> tuple[int, int, int]:
 
 
 def check_stored(where: str, claimed: int, offset: int, size: int, what: str = "the header") -> None:
-    """InputError unless ``offset + claimed`` bytes fit in a file of `size` bytes."""
+    """InputError unless ``offset + claimed`` bytes fit in a file of `size` bytes.
+
+    Parameters
+    ----------
+    where : str
+        Names the file in errors.
+    claimed : int
+        Bytes the header says follow.
+    offset : int
+        Where they start.
+    size : int
+        Bytes in the file.
+    what : str
+        What makes the claim.
+    """
     if offset < 0 or offset + claimed > size:
         have = max(size - offset, 0)
         raise InputError(f"{where}: {what} claims {human_bytes(claimed)} of data from byte {offset}, but the file "
@@ -101,14 +182,32 @@ def check_stored(where: str, claimed: int, offset: int, size: int, what: str = "
 
 
 def check_ratio(where: str, decoded: int, stored: int, codec: str, what: str = "the header") -> None:
-    """InputError when `decoded` bytes could not come from `stored` bytes of `codec` data."""
+    """InputError when `decoded` bytes could not come from `stored` bytes of `codec` data.
+
+    Parameters
+    ----------
+    where : str
+        Names the file in errors.
+    decoded, stored : int
+        Bytes claimed once decoded, and bytes stored.
+    codec : str
+        ``'gzip'``, ``'zlib'``, ...; no codec gives more than ``MAX_RATIO`` : 1.
+    what : str
+        What makes the claim.
+    """
     if decoded > MAX_RATIO * max(stored, 1):
         raise InputError(f"{where}: {what} claims {human_bytes(decoded)} from {human_bytes(stored)} of {codec} "
                          f"data, more than {codec} can give: damaged or hostile")
 
 
 def available_memory() -> int:
-    """Bytes of memory available now (``MemAvailable``; else the physical memory)."""
+    """Bytes of memory available now.
+
+    Returns
+    -------
+    int
+        ``MemAvailable`` of ``/proc/meminfo``; else the physical memory.
+    """
     try:
         with open("/proc/meminfo") as f:
             for line in f:
@@ -123,7 +222,16 @@ def available_memory() -> int:
 
 
 def check_memory(where: str, nbytes: int, hint: str = "crop it (--crop)") -> None:
-    """InputError when reading `nbytes` into memory would exceed the memory available."""
+    """InputError when reading `nbytes` into memory would exceed the memory available.
+
+    Parameters
+    ----------
+    where : str
+        Names the file in errors.
+    nbytes : int
+    hint : str
+        What to do instead, for the message.
+    """
     have = available_memory()
     if nbytes > have:
         raise InputError(f"{where}: reading it needs {human_bytes(nbytes)} of memory, more than the "
@@ -164,8 +272,20 @@ class LazyStack:
         self.size = int(np.prod(self.shape))
         self.nbytes = self.size * self.dtype.itemsize
 
-    def view(self, box=None, flip: bool = False) -> "LazyStack":
-        """The sub-view ``box`` (three (start, stop) in this view), optionally with z reversed."""
+    def view(self, box: tuple | None = None, flip: bool = False) -> LazyStack:
+        """A sub-view, nothing read.
+
+        Parameters
+        ----------
+        box : sequence of three (start, stop), optional
+            In this view's indices.
+        flip : bool
+            Reverse z.
+
+        Returns
+        -------
+        LazyStack
+        """
         nb = list(self.box)
         if box is not None:
             for axis, (a, b) in enumerate(box):
@@ -287,12 +407,41 @@ class PageStore:
         return out
 
 
-def raw_source(path: Path, where: str, *, shape, dtype, offset: int, encoding: str, fmt: str, voxel_size,
-               mmap: bool = True, what: str = "the header") -> Source:
-    """A :class:`Source` of raw voxels in `path` from byte `offset` (``encoding`` raw, gzip, zlib or bzip2).
+def raw_source(path: Path, where: str, *, shape: tuple, dtype: np.dtype | str, offset: int, encoding: str,
+               fmt: str, voxel_size: tuple | None, mmap: bool = True, what: str = "the header") -> Source:
+    """A :class:`Source` of raw voxels in `path` from byte `offset`.
 
     The claimed byte count is checked against the file before anything is read;
     raw data is memory-mapped, compressed data is decompressed slice by slice.
+
+    Parameters
+    ----------
+    path : Path
+    where : str
+        Names the file in errors.
+    shape : (nz, ny, nx)
+    dtype : dtype-like
+        As stored.
+    offset : int
+        Byte where the voxels start.
+    encoding : {'raw', 'gzip', 'zlib', 'bzip2'}
+    fmt : str
+        The format's name (:attr:`Source.format`).
+    voxel_size : (dz, dy, dx) or None
+        From the header, mm.
+    mmap : bool
+        Memory-map raw data (else read it into memory).
+    what : str
+        What makes the claims, for messages.
+
+    Returns
+    -------
+    Source
+
+    Raises
+    ------
+    InputError
+        A bad shape or dtype, or more data claimed than the file holds.
     """
     shape = check_grey_shape(shape, where)
     stored = np.dtype(dtype)
@@ -360,8 +509,32 @@ def _pieces(f, encoding):
                 return
 
 
-def inflate_slices(path: Path, where: str, offset: int, encoding: str, dtype, shape, z0: int, z1: int):
-    """Slices ``z0:z1`` of a gzip, zlib or bzip2 stream of voxels starting at byte `offset` of `path`."""
+def inflate_slices(path: Path, where: str, offset: int, encoding: str, dtype: np.dtype | str, shape: tuple,
+                   z0: int, z1: int) -> np.ndarray:
+    """Slices ``z0:z1`` of a compressed stream of voxels.
+
+    Parameters
+    ----------
+    path : Path
+    where : str
+        Names the file in errors.
+    offset : int
+        Byte where the stream starts.
+    encoding : {'gzip', 'zlib', 'bzip2'}
+    dtype : dtype-like
+    shape : (nz, ny, nx)
+    z0, z1 : int
+        Stored slices to return.
+
+    Returns
+    -------
+    (z1 - z0, ny, nx) ndarray
+
+    Raises
+    ------
+    InputError
+        A stream that cannot be decompressed or ends early.
+    """
     import zlib
 
     dtype = np.dtype(dtype)
@@ -390,8 +563,26 @@ def inflate_slices(path: Path, where: str, offset: int, encoding: str, dtype, sh
     return out
 
 
-def finite_float(text, where: str, what: str) -> float:
-    """`text` as a finite float; InputError naming `what`."""
+def finite_float(text: str, where: str, what: str) -> float:
+    """A header value as a finite float.
+
+    Parameters
+    ----------
+    text : str
+    where : str
+        Names the file in errors.
+    what : str
+        Names the value in errors.
+
+    Returns
+    -------
+    float
+
+    Raises
+    ------
+    InputError
+        Not a number, or not finite.
+    """
     try:
         v = float(text)
     except (TypeError, ValueError):

@@ -24,7 +24,18 @@ HDF5_SUFFIXES = (".h5", ".hdf5", ".hdf", ".he5", ".nxs", ".nx5", ".nx")
 
 
 def is_hdf5(head: bytes) -> bool:
-    """True when `head` starts like an HDF5 file."""
+    """True when `head` starts like an HDF5 file.
+
+    Parameters
+    ----------
+    head : bytes
+        The file's first bytes (8 hold the HDF5 signature).
+
+    Returns
+    -------
+    bool
+        Also for NeXus, which is HDF5.
+    """
     return head.startswith(b"\x89HDF\r\n\x1a\n")
 
 
@@ -114,8 +125,30 @@ def _voxel_size(ds, h5py) -> tuple[tuple | None, str]:
     return tuple(vs), ""
 
 
-def read_hdf5(path: Path, where: str, *, dataset=None, mmap: bool = True) -> Source:
-    """An HDF5 / NeXus dataset as a :class:`Source` (memory map or on-demand view)."""
+def read_hdf5(path: Path, where: str, *, dataset: str | None = None, mmap: bool = True) -> Source:
+    """An HDF5 / NeXus dataset as a :class:`Source` (memory map or on-demand view).
+
+    Parameters
+    ----------
+    path : Path
+        An HDF5 or NeXus file.
+    where : str
+        How the volume is named in errors.
+    dataset : str, optional
+        Path of the dataset in the file (default: the NeXus default signal, or the only 3-D dataset).
+    mmap : bool
+        Memory-map a contiguous, uncompressed dataset.
+
+    Returns
+    -------
+    Source
+        A memory map, or a lazy view of a chunked dataset; the voxel size from the NeXus axes or ``element_size_um``.
+
+    Raises
+    ------
+    InputError
+        No h5py, no such dataset or several 3-D ones, an unreadable file.
+    """
     try:
         import h5py
     except ImportError:

@@ -29,7 +29,18 @@ MAX_HEADER = 1 << 16
 
 
 def is_metaimage(head: bytes) -> bool:
-    """True when `head` starts like a MetaImage header."""
+    """True when `head` starts like a MetaImage header.
+
+    Parameters
+    ----------
+    head : bytes
+        The file's first bytes.
+
+    Returns
+    -------
+    bool
+        For a header that opens with ``ObjectType``, ``NDims`` or ``Comment``.
+    """
     first = head.lstrip()[:16].lower()
     return first.startswith((b"objecttype", b"ndims", b"comment"))
 
@@ -59,7 +70,27 @@ def _true(text) -> bool:
 
 
 def read_metaimage(path: Path, where: str, *, mmap: bool = True) -> Source:
-    """A ``.mhd`` or ``.mha`` volume as a :class:`Source`; its claimed size checked against the data file."""
+    """A ``.mhd`` or ``.mha`` volume as a :class:`Source`; its claimed size checked against the data file.
+
+    Parameters
+    ----------
+    path : Path
+        The ``.mhd`` header (its ``ElementDataFile`` beside it) or a ``.mha`` file.
+    where : str
+        How the volume is named in errors.
+    mmap : bool
+        Memory-map raw voxels (zlib data is inflated slice by slice).
+
+    Returns
+    -------
+    Source
+        The voxel size from ``ElementSpacing``.
+
+    Raises
+    ------
+    InputError
+        A missing data file, a header claiming more data than it holds, an unknown element type.
+    """
     h, end = _header(path, where)
     try:
         ndims = int(h.get("ndims", "3"))

@@ -13,12 +13,43 @@ __all__ = ["read_npy", "is_npy"]
 
 
 def is_npy(head: bytes) -> bool:
-    """True when `head` starts like a ``.npy`` file."""
+    """True when `head` starts like a ``.npy`` file.
+
+    Parameters
+    ----------
+    head : bytes
+        The file's first bytes (6 hold the magic string).
+
+    Returns
+    -------
+    bool
+        For every ``.npy`` format version.
+    """
     return head.startswith(b"\x93NUMPY")
 
 
 def read_npy(path: Path, where: str, *, mmap: bool = True) -> Source:
-    """A ``.npy`` array as a :class:`Source`: its header checked against the file size, then memory-mapped."""
+    """A ``.npy`` array as a :class:`Source`: its header checked against the file size, then memory-mapped.
+
+    Parameters
+    ----------
+    path : Path
+        The ``.npy`` file.
+    where : str
+        How the volume is named in errors.
+    mmap : bool
+        Memory-map it (else read it into memory).
+
+    Returns
+    -------
+    Source
+        Without a voxel size (a ``.npy`` has none: give it).
+
+    Raises
+    ------
+    InputError
+        A damaged header, or fewer bytes than the header claims.
+    """
     fmt = np.lib.format
     try:
         with open(path, "rb") as f:

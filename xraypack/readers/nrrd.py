@@ -43,7 +43,18 @@ MAX_HEADER = 1 << 20
 
 
 def is_nrrd(head: bytes) -> bool:
-    """True when `head` starts like a NRRD file."""
+    """True when `head` starts like a NRRD file.
+
+    Parameters
+    ----------
+    head : bytes
+        The file's first bytes (``NRRD000X``).
+
+    Returns
+    -------
+    bool
+        For a ``.nrrd`` or a detached ``.nhdr`` header.
+    """
     return head.startswith(b"NRRD000")
 
 
@@ -109,7 +120,27 @@ def _voxel_size(h: dict, spatial: list, where: str) -> tuple[tuple | None, str]:
 
 
 def read_nrrd(path: Path, where: str, *, mmap: bool = True) -> Source:
-    """A NRRD volume as a :class:`Source`; its claimed size checked against the data before reading."""
+    """A NRRD volume as a :class:`Source`; its claimed size checked against the data before reading.
+
+    Parameters
+    ----------
+    path : Path
+        A ``.nrrd`` file, or a ``.nhdr`` header with its data file.
+    where : str
+        How the volume is named in errors.
+    mmap : bool
+        Memory-map raw voxels (gzip and bzip2 data are decompressed slice by slice).
+
+    Returns
+    -------
+    Source
+        The voxel size from ``spacings`` or ``space directions``.
+
+    Raises
+    ------
+    InputError
+        A missing header field, a data file that is missing or shorter than claimed.
+    """
     h, end = _header(path, where)
     for key in ("type", "dimension", "sizes", "encoding"):
         if key not in h:

@@ -76,7 +76,24 @@ def _image_slice(path: Path, where: str, expect=None):
 
 
 def read_slices(folder: Path, where: str) -> Source:
-    """A folder of single-slice files as a :class:`Source` read slice by slice."""
+    """A folder of single-slice files as a :class:`Source` read slice by slice.
+
+    Parameters
+    ----------
+    folder : Path
+        TIFF, PNG or BMP files of one size and dtype, in natural sort order.
+    where : str
+        Names the volume in errors.
+
+    Returns
+    -------
+    Source
+
+    Raises
+    ------
+    InputError
+        No slice files, slices of different sizes or dtypes, colour slices.
+    """
     files = [p for p in folder.iterdir() if p.suffix.lower() in SLICE_SUFFIXES and not p.name.startswith(".")
              and p.is_file()]
     if not files:

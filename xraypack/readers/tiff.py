@@ -12,14 +12,19 @@ from __future__ import annotations
 import logging
 import math
 import xml.etree.ElementTree as ET
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..errors import InputError
 from .common import (LazyStack, Source, check_dtype, check_grey_shape, check_memory, check_ratio, check_stored,
                      human_bytes, unit_to_mm)
+
+if TYPE_CHECKING:
+    import tifffile
 
 __all__ = ["read_tiff", "check_tiff_pages", "tiff_voxel_size", "is_tiff", "quiet_tifffile"]
 
@@ -31,13 +36,29 @@ _BOUNDED = {5: "LZW", 8: "deflate", 32946: "deflate", 32773: "PackBits"}
 
 
 def is_tiff(head: bytes) -> bool:
-    """True when `head` starts like a TIFF or BigTIFF file."""
+    """True when `head` starts like a TIFF or BigTIFF file.
+
+    Parameters
+    ----------
+    head : bytes
+        The file's first 4 bytes or more.
+
+    Returns
+    -------
+    bool
+        For either byte order.
+    """
     return head[:4] in (b"II*\x00", b"MM\x00*", b"II+\x00", b"MM\x00+")
 
 
 @contextmanager
-def quiet_tifffile():
-    """tifffile's own log lines held back: what is wrong with the file is said in the one-line error."""
+def quiet_tifffile() -> Iterator[None]:
+    """tifffile's own log lines held back: what is wrong with the file is said in the one-line error.
+
+    Yields
+    ------
+    None
+    """
     log = logging.getLogger("tifffile")
     level = log.level
     log.setLevel(logging.CRITICAL + 1)
@@ -48,7 +69,19 @@ def quiet_tifffile():
 
 
 def decode_error(where: str, err: Exception) -> InputError:
-    """The one-line error for a TIFF that tifffile or a codec cannot decode."""
+    """The one-line error for a TIFF that tifffile or a codec cannot decode.
+
+    Parameters
+    ----------
+    where : str
+        Names the file.
+    err : Exception
+        What tifffile or the codec raised.
+
+    Returns
+    -------
+    InputError
+    """
     text = " ".join(str(err).split()) or type(err).__name__
     return InputError(f"{where}: not a readable TIFF ({text})")
 
@@ -63,8 +96,17 @@ def _colour(page) -> str | None:
     return None
 
 
-def check_tiff_pages(tif, where: str, size: int) -> None:
-    """InputError for a colour page, a truncated file, or pages that claim more than the file holds."""
+def check_tiff_pages(tif: tifffile.TiffFile, where: str, size: int) -> None:
+    """InputError for a colour page, a truncated file, or pages that claim more than the file holds.
+
+    Parameters
+    ----------
+    tif : tifffile.TiffFile
+    where : str
+        Names the file in errors.
+    size : int
+        Bytes in the file.
+    """
     try:
         first = tif.pages.first  # not len(tif.pages): that parses every page of a contiguous stack
     except IndexError:
@@ -175,8 +217,20 @@ def _ome_voxel_size(xml: str) -> tuple[tuple | None, str]:
     return vals, ""
 
 
-def tiff_voxel_size(tif) -> tuple[tuple | None, str]:
-    """``(voxel size (dz, dy, dx) in mm or None, why there is none)`` from OME-XML or ImageJ metadata."""
+def tiff_voxel_size(tif: tifffile.TiffFile) -> tuple[tuple | None, str]:
+    """The voxel size in a TIFF's OME-XML or ImageJ metadata.
+
+    Parameters
+    ----------
+    tif : tifffile.TiffFile
+
+    Returns
+    -------
+    voxel_size : (dz, dy, dx) or None
+        mm.
+    why : str
+        Why there is none, for the message (empty when there is one).
+    """
     if tif.is_ome and tif.ome_metadata:
         vs, why = _ome_voxel_size(tif.ome_metadata)
         if vs is not None or not tif.is_imagej:
@@ -203,7 +257,27 @@ def _grey_axes(tif, series, where) -> tuple:
 
 
 def read_tiff(path: Path, where: str, *, mmap: bool = True) -> Source:
-    """A multi-page (ImageJ, OME or plain) TIFF as a :class:`Source`, memory-mapped when it allows."""
+    """A multi-page (ImageJ, OME or plain) TIFF as a :class:`Source`, memory-mapped when it allows.
+
+    Parameters
+    ----------
+    path : Path
+        The TIFF or BigTIFF file.
+    where : str
+        How the volume is named in errors.
+    mmap : bool
+        Memory-map contiguous uncompressed pages (else read them page by page).
+
+    Returns
+    -------
+    Source
+        The voxel size from the OME-XML or ImageJ metadata.
+
+    Raises
+    ------
+    InputError
+        Not a readable TIFF, colour pages, a truncated file.
+    """
     with quiet_tifffile():
         return _read_tiff(path, where, mmap)
 

@@ -18,7 +18,16 @@ __all__ = ["read_zarr", "is_zarr"]
 
 
 def is_zarr(path: Path) -> bool:
-    """True when the folder `path` is a zarr store (array or group, v2 or v3)."""
+    """True when the folder `path` is a zarr store (array or group, v2 or v3).
+
+    Parameters
+    ----------
+    path : Path
+
+    Returns
+    -------
+    bool
+    """
     return path.is_dir() and (path.suffix.lower() == ".zarr" or any(
         (path / m).exists() for m in ("zarr.json", ".zarray", ".zgroup")))
 
@@ -86,8 +95,28 @@ def _arrays(group, prefix=""):
     return out
 
 
-def read_zarr(path: Path, where: str, *, dataset=None) -> Source:
-    """A zarr array or OME-Zarr image as a :class:`Source` read on demand."""
+def read_zarr(path: Path, where: str, *, dataset: str | None = None) -> Source:
+    """A zarr array or OME-Zarr image as a :class:`Source` read on demand.
+
+    Parameters
+    ----------
+    path : Path
+        The store (a folder).
+    where : str
+        How the volume is named in errors.
+    dataset : str, optional
+        The array inside a group (default: the OME-Zarr image's first scale, or the only 3-D array).
+
+    Returns
+    -------
+    Source
+        A lazy view; the voxel size from the multiscales metadata.
+
+    Raises
+    ------
+    InputError
+        No zarr, no such array or several 3-D ones, an unreadable store.
+    """
     try:
         import zarr
     except ImportError:

@@ -12,6 +12,7 @@ import logging
 import sys
 import time
 import warnings
+from collections.abc import Callable
 
 from ..logs import LOGGER
 from ..progress import Bar, Bars, bars_enabled, stage_progress
@@ -98,7 +99,8 @@ class Clock:
             self.progress(stage, dt)
 
 
-def clock_for_call(progress=None, deprecated: dict | None = None, *, what: str = "segment_volume") -> Clock:
+def clock_for_call(progress: bool | Callable[[str, float], None] | Bars | None = None,
+                   deprecated: dict | None = None, *, what: str = "segment_volume") -> Clock:
     """The :class:`Clock` of one call, from its ``progress=`` and the deprecated keywords.
 
     Parameters

@@ -46,7 +46,8 @@ def positive(value, name):
     return v
 
 
-def volume_input(volume, voxel_size) -> tuple:
+def volume_input(volume: Volume | np.ndarray | str | os.PathLike,
+                 voxel_size: float | tuple[float, float, float] | None) -> tuple:
     """``(data, spacing, where)`` of a path, a :class:`~xraypack.volume.Volume` or an array with `voxel_size`.
 
     Parameters

@@ -21,12 +21,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..errors import InputError
 from ..rodtable import RodTable
 from ..volume import check_voxel_size
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
 __all__ = ["Grid", "default_grid", "rod_bounds"]
 
@@ -68,29 +72,68 @@ class Grid:
         return np.array([o + n * d for o, n, d in zip(self.origin, self.shape, self.voxel_size)][::-1])
 
     def centres(self, axis: int) -> np.ndarray:
-        """Voxel-centre coordinates (mm) along array `axis` (0 = z, 1 = y, 2 = x)."""
+        """Voxel-centre coordinates along one array axis.
+
+        Parameters
+        ----------
+        axis : int
+            0 = z, 1 = y, 2 = x.
+
+        Returns
+        -------
+        (n,) ndarray
+            mm, in the container frame.
+        """
         return self.origin[axis] + (np.arange(self.shape[axis]) + 0.5) * self.voxel_size[axis]
 
-    def to_mm(self, index) -> np.ndarray:
-        """(..., 3) voxel indices ``(k, j, i)`` (may be fractional) -> (..., 3) points ``(x, y, z)``."""
+    def to_mm(self, index: ArrayLike) -> np.ndarray:
+        """Voxel indices to points of the container frame.
+
+        Parameters
+        ----------
+        index : (..., 3) array_like
+            ``(k, j, i)``, may be fractional (a whole number is a voxel centre).
+
+        Returns
+        -------
+        (..., 3) ndarray
+            ``(x, y, z)`` in mm.
+        """
         idx = np.asarray(index, dtype=np.float64)
         zyx = np.asarray(self.origin) + (idx + 0.5) * np.asarray(self.voxel_size)
         return zyx[..., ::-1]
 
-    def to_index(self, points) -> np.ndarray:
-        """(..., 3) points ``(x, y, z)`` in mm -> (..., 3) fractional voxel indices ``(k, j, i)``.
+    def to_index(self, points: ArrayLike) -> np.ndarray:
+        """Points of the container frame to fractional voxel indices: the inverse of :meth:`to_mm`.
 
-        The inverse of :meth:`to_mm`: a voxel centre maps to whole numbers.
+        Parameters
+        ----------
+        points : (..., 3) array_like
+            ``(x, y, z)`` in mm.
+
+        Returns
+        -------
+        (..., 3) ndarray
+            ``(k, j, i)``; a voxel centre maps to whole numbers.
         """
         zyx = np.asarray(points, dtype=np.float64)[..., ::-1]
         return (zyx - np.asarray(self.origin)) / np.asarray(self.voxel_size) - 0.5
 
 
 def rod_bounds(table: RodTable) -> tuple[np.ndarray, np.ndarray]:
-    """Exact axis-aligned bounding boxes of every rod, (N, 3) lower and upper (x, y, z).
+    """Exact axis-aligned bounding boxes of every rod.
 
     A flat-ended cylinder reaches ``a sqrt(1 - u_i^2)`` beyond its end centres
     along axis i; a spherocylinder reaches ``a``.
+
+    Parameters
+    ----------
+    table : RodTable
+
+    Returns
+    -------
+    lower, upper : (N, 3) ndarray
+        ``(x, y, z)`` corners, in the table's units.
     """
     p, q = table.endpoints()
     a = 0.5 * table.diameters[:, None]
@@ -101,7 +144,8 @@ def rod_bounds(table: RodTable) -> tuple[np.ndarray, np.ndarray]:
     return np.minimum(p, q) - reach, np.maximum(p, q) + reach
 
 
-def default_grid(table: RodTable, voxel_size, *, margin=None, wall: float = 0.0,
+def default_grid(table: RodTable, voxel_size: float | tuple[float, float, float], *,
+                 margin: float | None = None, wall: float = 0.0,
                  floor: float | None = None) -> Grid:
     """The grid that holds the container (and its wall and floor) and every rod.
 

@@ -27,8 +27,18 @@ __all__ = ["deposit", "segment_distance"]
 
 
 @njit(cache=True)
-def segment_distance(p1, q1, p2, q2):
-    """Shortest distance between the segments p1-q1 and p2-q2 (3-vectors)."""
+def segment_distance(p1: np.ndarray, q1: np.ndarray, p2: np.ndarray, q2: np.ndarray) -> float:
+    """Shortest distance between the segments p1-q1 and p2-q2.
+
+    Parameters
+    ----------
+    p1, q1, p2, q2 : (3,) ndarray of float64
+        The segments' ends.
+
+    Returns
+    -------
+    float
+    """
     d1 = q1 - p1
     d2 = q2 - p2
     r = p1 - p2
