@@ -120,7 +120,7 @@ def test_bad_inputs_name_the_file(tmp_path):
     with pytest.raises(InputError, match=r"missing.csv: missing column 'H'"):
         read_phi_csv(missing)
     nan = write_csv(tmp_path / "nan.csv", ["L", "R", "H", "phi"], [[2.5, 3.0, 7.4, "nan"]])
-    with pytest.raises(InputError, match="row 1: phi is nan"):
+    with pytest.raises(InputError, match="line 2: phi is nan"):
         read_phi_csv(nan)
     same_r = write_csv(tmp_path / "sameR.csv", ["L", "R", "H", "phi"],
                        [[2.5, 3.0, h, 0.4] for h in (7.4, 7.4, 7.4, 12.8, 12.8, 12.8)])
@@ -167,5 +167,5 @@ def test_phi_err_column_is_read_as_phi_std(tmp_path):
     np.testing.assert_array_equal(b.data.phi_std, 0.003)
     assert a.params == b.params
     zero = write_csv(tmp_path / "zero.csv", ["L", "R", "H", "phi", "phi_err"], [r[:4] + [0.0] for r in rows])
-    with pytest.raises(InputError, match="phi_err 0.0 must be positive"):
+    with pytest.raises(InputError, match="line 2: phi_err 0 must be positive"):
         read_phi_csv(zero)

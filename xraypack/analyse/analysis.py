@@ -19,7 +19,8 @@ from ..errors import InputError
 from ..outputs import atomic_dir
 from ..rodtable import RodTable
 from .boundary import Layer, boundary_layer, bulk_phi
-from .geometry import DEFAULT_N_ETA, RodSlicer, WeightedSlicer
+from .checks import check_frame, phi_warnings
+from .geometry import DEFAULT_N_ETA, RodSlicer, WeightedSlicer, check_accuracy
 from .profiles import (LAYERS, Profile, S_r, S_wall, S_z, default_bin, default_r_max, default_z_range,
                        nematic, phi_r, phi_wall, phi_z, standard_error)
 from .uncertainty import DEFAULT_N_BOOT, DEFAULT_SEED, bootstrap, check_n_boot, standard_errors
@@ -66,6 +67,12 @@ class Analysis:
         Bootstrap resamples (0: none) and their seed.
     options : dict
         The region restrictions and accuracy knobs used.
+    warnings : list of str
+        What makes the numbers doubtful: rod centres outside the container,
+        overlapping rods, phi above 1 (:mod:`xraypack.analyse.checks`).
+    grey : GreyPhi or None
+        The grey-value phi of the scan on the same bins, when given
+        (:func:`xraypack.analyse.greyphi.grey_for_analysis`).
     """
 
     table: RodTable
@@ -85,6 +92,8 @@ class Analysis:
     phi_inf_err_bootstrap: float | None = None
     n_boot: int = 0
     seed: int = DEFAULT_SEED
+    warnings: list = field(default_factory=list)
+    grey: object | None = None
 
     @property
     def has_walls(self) -> bool:
@@ -116,6 +125,10 @@ class Analysis:
         for name, layer in self.layers.items():
             for k, v in layer.summary(self.L).items():
                 out[f"{name}_{k}"] = v
+        if self.grey is not None:
+            out.update(self.grey.summary())
+        if self.warnings:
+            out["warnings"] = "; ".join(self.warnings)
         return out
 
     def write(self, folder: str | os.PathLike, *, plots: bool = True) -> Path:
@@ -133,6 +146,10 @@ class Analysis:
                     from ..figures.profiles import plot_analysis
 
                     plot_analysis(self, tmp)
+                    if self.grey is not None:
+                        from ..figures.greyphi import plot_grey
+
+                        plot_grey(self, tmp)
         return folder
 
     def _write_csvs(self, tmp: Path) -> None:
@@ -141,10 +158,12 @@ class Analysis:
         # The standard errors go in extra *_err columns after the others (nan where unknown).
         for name, coord, value in (("phi_z", "z", "phi"), ("phi_r", "r", "phi")):
             pr = p[name]
-            _write_columns(tmp / f"{name}.csv", {coord: pr.centers, value: pr.value,
-                                                f"{coord}_over_L": pr.centers / L,
-                                                f"{coord}_lo": pr.edges[:-1], f"{coord}_hi": pr.edges[1:],
-                                                "phi_err": _err(pr)})
+            cols = {coord: pr.centers, value: pr.value, f"{coord}_over_L": pr.centers / L,
+                    f"{coord}_lo": pr.edges[:-1], f"{coord}_hi": pr.edges[1:], "phi_err": _err(pr)}
+            if self.grey is not None:
+                gp = self.grey.profiles[name]
+                cols.update({"phi_grey": gp.value, "phi_grey_err": _err(gp)})
+            _write_columns(tmp / f"{name}.csv", cols)
         for name, coord in (("S_z", "z"), ("S_r", "r"), ("S_wall", "d")):
             pr = p[name]
             _write_columns(tmp / f"{name}.csv", {coord: pr.centers, "S": pr.value, "n": pr.n,
@@ -315,17 +334,14 @@ def analyse(table: RodTable, *, bin: float | None = None, r_max: float | None = 
     if table.is_periodic:
         a.n_boot = 0  # phi and S have exact errors: nothing to resample
         return a
-    R, H = table.container_radius, table.container_height
-    r_max = default_r_max(table) if r_max is None else float(r_max)
-    if not 0 < r_max <= R:
-        raise InputError(f"r_max {r_max!r} must be in (0, R = {R!r}] (R - 0.3 L = {R - 0.3 * L:.4g})")
-    z_range = default_z_range(table) if z_range is None else tuple(map(float, z_range))
-    if not (0 <= z_range[0] < z_range[1] <= H):
-        raise InputError(f"z_range {z_range!r} must satisfy 0 <= z0 < z1 <= H = {H!r} (L = {L:.4g})")
+    frame_warning = check_frame(table)
+    if frame_warning:
+        a.warnings.append(frame_warning)
+    r_max, z_range, margin = _regions(table, r_max, z_range, bulk_margin)
+    check_accuracy(n_eta, n_xi)
     slicer = RodSlicer(table, n_eta=n_eta, n_xi=n_xi)
     a.options = {"r_max": r_max, "z_min": z_range[0], "z_max": z_range[1], "n_eta": slicer.n_eta,
                  "n_xi": slicer.n_xi}
-    margin = 0.5 * L if bulk_margin is None else float(bulk_margin)
     chain_args = dict(bin=binw, r_max=r_max, z_range=z_range, margin=margin, fit_range=fit_range)
     c = _phi_chain(table, slicer, **chain_args)
     a.profiles = {"phi_z": c["phi_z"], "phi_r": c["phi_r"], "S_z": S_z(table, bin=binw),
@@ -337,4 +353,32 @@ def analyse(table: RodTable, *, bin: float | None = None, r_max: float | None = 
     a.layers = c["layers"]
     if n_boot:
         _bootstrap_errors(a, slicer, chain_args)
+    a.warnings += phi_warnings(a)
     return a
+
+
+def _regions(table: RodTable, r_max, z_range, bulk_margin):
+    """The phi(z) radius, the phi(r) heights and the bulk margin, checked (defaults named as such)."""
+    R, H, L = table.container_radius, table.container_height, table.median_length
+    if r_max is None:
+        r_max = default_r_max(table)
+        if not r_max > 0:
+            raise InputError(f"the container radius R = {R:.4g} is not more than 0.3 L = {0.3 * L:.4g} (L the "
+                             "median rod length), so the default phi(z) region r < R - 0.3 L is empty; "
+                             "give --r-max")
+    r_max = float(r_max)
+    if not 0 < r_max <= R:
+        raise InputError(f"r_max {r_max:g} must be in (0, R = {R:.6g}]")
+    if z_range is None:
+        z_range = default_z_range(table)
+        if not z_range[0] < z_range[1]:
+            raise InputError(f"the container height H = {H:.4g} is not more than the median rod length "
+                             f"L = {L:.4g}, so the default phi(r) heights L/2 < z < H - L/2 are empty; "
+                             "give --z-range")
+    z_range = tuple(float(v) for v in z_range)
+    if not (0 <= z_range[0] < z_range[1] <= H):
+        raise InputError(f"z_range ({z_range[0]:g}, {z_range[1]:g}) must satisfy 0 <= z0 < z1 <= H = {H:.6g}")
+    margin = 0.5 * L if bulk_margin is None else float(bulk_margin)
+    if not (math.isfinite(margin) and margin >= 0):
+        raise InputError(f"bulk margin must be a length >= 0 (the shell left out at every wall), got {margin:g}")
+    return r_max, z_range, margin

@@ -116,15 +116,20 @@ def read_phi_csv(path: str | os.PathLike) -> list[PhiData]:
     """
     path = Path(path)
     where = f"fit input {path}"
+    if path.is_dir():
+        raise InputError(f"{where}: is a folder, not a file")
     if not path.is_file():
         raise InputError(f"{where}: no such file")
     try:
-        lines = [ln for ln in path.read_text().splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+        text = path.read_text(encoding="utf-8-sig")
     except UnicodeDecodeError:
         raise InputError(f"{where}: not a text file") from None
-    if not lines:
+    # (file line number, text) of every data line: comments and blank lines skipped.
+    numbered = [(k + 1, ln) for k, ln in enumerate(text.splitlines())
+                if ln.strip() and not ln.lstrip().startswith("#")]
+    if not numbered:
         raise InputError(f"{where}: empty file")
-    rows = list(csv.reader(lines))
+    rows = list(csv.reader([ln for _, ln in numbered]))
     header = [h.strip() for h in rows[0]]
     cols = {}
     for key, names in _ALIASES.items():
@@ -137,17 +142,20 @@ def read_phi_csv(path: str | os.PathLike) -> list[PhiData]:
         raise InputError(f"{where}: no data rows")
     data = {k: np.empty(len(rows) - 1) for k in cols}
     for r, row in enumerate(rows[1:]):
+        at = f"{where}: line {numbered[r + 1][0]}"
         if len(row) != len(header):
-            raise InputError(f"{where}: row {r + 1}: {len(row)} values for {len(header)} columns")
+            raise InputError(f"{at}: {len(row)} values for {len(header)} columns")
         for k, j in cols.items():
             try:
                 v = float(row[j])
             except ValueError:
-                raise InputError(f"{where}: row {r + 1}: {header[j]} {row[j]!r} is not a number") from None
+                raise InputError(f"{at}: {header[j]} {row[j]!r} is not a number") from None
             if not math.isfinite(v):
-                raise InputError(f"{where}: row {r + 1}: {header[j]} is {row[j]}, not a finite number")
+                raise InputError(f"{at}: {header[j]} is {row[j]}, not a finite number")
             if k in ("L", "R", "H", "phi_std") and v <= 0:
-                raise InputError(f"{where}: row {r + 1}: {header[j]} {v!r} must be positive")
+                raise InputError(f"{at}: {header[j]} {v:g} must be positive")
+            if k == "phi" and not 0 < v <= 1:
+                raise InputError(f"{at}: phi {v:g} is not a packing fraction (it must be in (0, 1])")
             data[k][r] = v
     out = []
     alphas = np.unique(data["alpha"]) if "alpha" in data else [None]

@@ -47,7 +47,7 @@ import scipy.sparse
 from ..errors import InputError
 from ..rodtable import RodTable
 
-__all__ = ["RodSlicer", "WeightedSlicer", "DEFAULT_N_ETA", "DEFAULT_N_XI"]
+__all__ = ["RodSlicer", "WeightedSlicer", "DEFAULT_N_ETA", "DEFAULT_N_XI", "check_accuracy", "accuracy_memory"]
 
 #: Default accuracy knobs (see ``benchmarks/results/analyse.csv``, ``docs/performance.md``).
 DEFAULT_N_ETA = 16
@@ -56,6 +56,44 @@ DEFAULT_N_XI = {"cylinder": 1, "spherocylinder": 6}
 #: (rod, region) pairs per chunk, to bound the memory of the chord arrays.
 _CHUNK = 1024
 _TINY = 1e-300
+
+
+#: Most eta pieces of one (rod, region) pair: ten break points.
+_MAX_PIECES = 11
+
+
+def _positive_int(name, v) -> int:
+    if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) or not float(v).is_integer() \
+            or v < 1:
+        raise InputError(f"{name} must be a whole number >= 1, got {v!r}")
+    return int(v)
+
+
+def accuracy_memory(n_eta: int, n_xi: int) -> int:
+    """Bytes the quadrature of :class:`RodSlicer` allocates at most for these knobs.
+
+    The Gauss-Legendre nodes of ``n`` points come from an ``n x n``
+    eigenvalue problem (about three such float64 arrays), and each chunk of
+    ``(rod, region)`` pairs holds its planes (four float64 arrays of
+    ``_CHUNK x 11 x ceil(n_eta / 2)``, or ``_CHUNK x n_eta``).
+    """
+    split = max(3, -(-int(n_eta) // 2))
+    nodes = 3 * 8 * max(split, int(n_xi)) ** 2
+    planes = 4 * 8 * _CHUNK * max(_MAX_PIECES * split, int(n_eta))
+    return nodes + planes
+
+
+def check_accuracy(n_eta, n_xi=None) -> None:
+    """Refuse accuracy knobs that are not whole numbers >= 1, or need more memory than is available."""
+    from ..readers.common import available_memory, human_bytes
+
+    n_eta = _positive_int("n_eta (--accuracy, planes across each rod)", n_eta)
+    n_xi = max(DEFAULT_N_XI.values()) if n_xi is None else _positive_int("n_xi", n_xi)
+    need, have = accuracy_memory(n_eta, n_xi), available_memory()
+    if need > have:
+        raise InputError(f"accuracy {n_eta} planes across each rod needs {human_bytes(need)} of memory, more "
+                         f"than the {human_bytes(have)} available; the default {DEFAULT_N_ETA} keeps phi in a "
+                         "bin within 1e-3")
 
 
 class RodSlicer:
@@ -84,9 +122,7 @@ class RodSlicer:
     def __init__(self, table: RodTable, *, n_eta: int = DEFAULT_N_ETA, n_xi: int | None = None):
         if n_xi is None:
             n_xi = DEFAULT_N_XI[table.shape]
-        for name, v in (("n_eta", n_eta), ("n_xi", n_xi)):
-            if not float(v).is_integer() or v < 1:
-                raise InputError(f"{name} must be a positive integer, got {v!r}")
+        check_accuracy(n_eta, n_xi)
         self.n_eta, self.n_xi = int(n_eta), int(n_xi)
         self.n_eta_split = max(3, -(-self.n_eta // 2))  # nodes per piece where eta is split
         self.sphero = table.shape == "spherocylinder"

@@ -36,6 +36,16 @@ to packing than that (docs/rod-table.md), so read the phi errors as those of
 an estimate from this many independent rods; the slab scatter printed beside
 phi_inf keeps the packing's correlations. Segmentation biases are in none.
 
+With --volume SCAN (the scan the table was made from, or rendered to: its
+shape and voxel size must be the table's volume_shape and voxel_size, and the
+table must give volume_origin), phi(z), phi(r) and phi_inf are also measured
+from the grey values alone, without the rods: every voxel's material fraction
+(g - air)/(rod - air) with the two levels measured locally in the scan, averaged
+over the same regions (columns phi_grey, phi_grey_err; grey_* keys; and
+phi_z_grey.png, phi_r_grey.png). Its errors are the scan's noise and the
+calibration's. When the two phi_inf differ by more than twice their combined
+errors, a line on stderr says so. Method and limits: docs/analysis.md.
+
 Files: DIR/phi_z.csv (z,phi,...,phi_err), phi_r.csv (r,phi,...,phi_err),
 S_z.csv (z,S,n,...,S_err), S_r.csv (r,S,n,...,S_err), S_wall.csv,
 phi_wall_*.csv (...,phi_over_phi_inf_err), boundary_layers.csv (...,C_err,...),
@@ -64,6 +74,8 @@ def add_arguments(parser) -> None:
                         help="phi(z) and top/bottom layers use only r < R_MAX (default R - 0.3 L)")
     parser.add_argument("--z-range", type=_pair, metavar="Z0,Z1",
                         help="phi(r) and the side layer use only Z0 < z < Z1 (default L/2,H-L/2)")
+    parser.add_argument("--volume", metavar="SCAN",
+                        help="the scan of the table: add the grey-value phi(z), phi(r) and phi_inf")
     parser.add_argument("--bulk-margin", type=float, metavar="MM",
                         help="phi_inf is phi farther than this from every wall (default L/2)")
     parser.add_argument("--accuracy", type=int, metavar="N", default=None,
@@ -119,21 +131,35 @@ def _print_bins(a) -> None:
 
 
 def run(args) -> int:
+    import warnings
+
     from ..analyse import analyse
-    from ..analyse.geometry import DEFAULT_N_ETA
+    from ..analyse.geometry import DEFAULT_N_ETA, check_accuracy
+    from ..analyse.greyphi import disagreement, grey_for_analysis, read_scan_for_table
     from ..analyse.uncertainty import DEFAULT_N_BOOT, DEFAULT_SEED
+    from ..errors import InputError
     from ..rodtable import read_rod_table
 
     from ..outputs import check_outputs
 
-    check_outputs({"-o": args.output}, {"the input rod table": args.rods}, folders=("-o",))
+    check_outputs({"-o": args.output}, {"the input rod table": args.rods, "the volume": args.volume},
+                  folders=("-o",))
     check_output_folder(args.output, "output folder")
+    n_eta = DEFAULT_N_ETA if args.accuracy is None else args.accuracy
+    try:
+        check_accuracy(n_eta)
+    except InputError as err:
+        raise InputError(f"--accuracy {args.accuracy}: {err}") from None
     table = read_rod_table(args.rods)
+    scan = read_scan_for_table(table, args.volume) if args.volume is not None else None
     a = analyse(table, bin=args.bin, r_max=args.r_max, z_range=args.z_range, bulk_margin=args.bulk_margin,
-                n_eta=args.accuracy or DEFAULT_N_ETA,
-                n_boot=DEFAULT_N_BOOT if args.bootstrap is None else args.bootstrap,
+                n_eta=n_eta, n_boot=DEFAULT_N_BOOT if args.bootstrap is None else args.bootstrap,
                 seed=DEFAULT_SEED if args.seed is None else args.seed)
+    if scan is not None:
+        a.grey = grey_for_analysis(a, *scan, where=f"volume {args.volume}")
     a.write(args.output, plots=not args.no_plots)
+    for w in a.warnings:
+        warnings.warn(w, stacklevel=1)
     s = a.summary()
     u = table.units
     how = (f"{s['bootstrap_resamples']} bootstrap resamples of the rods, seed {s['bootstrap_seed']}"
@@ -157,6 +183,14 @@ def run(args) -> int:
         cells = [_pm(s[p + k], s.get(p + k + "_err"), ".4g", ".2g")
                  for k in ("delta_L_over_L", "delta_phi_over_phi_inf", "C", "C_excess")]
         print(f"{name:<8} " + " ".join(f"{c:>20}" for c in cells) + f"  {s[p + 'delta_L_from']}")
+    if a.grey is not None:
+        g = a.grey
+        slabs = "" if g.phi_inf_err_slabs is None else f"; slab scatter +- {g.phi_inf_err_slabs:.2g}"
+        print(f"grey values     phi {_pm(g.phi, g.phi_err)}   phi_inf {_pm(g.phi_inf, g.phi_inf_err)}   "
+              f"(errors: noise and calibration{slabs})")
+        line = disagreement(a)
+        if line:
+            print(f"xraypack profiles: {line}", file=sys.stderr)
     if args.print_bins:
         _print_bins(a)
     print(f"xraypack profiles: {table.n} rods ({table.shape}) from {args.rods}; written to {args.output}",

@@ -1,0 +1,148 @@
+"""The grey-value phi against the truth: the true tables of rendered volumes, and analytic cases."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from conftest import ROOT, SAMPLE_VOLUMES
+from xraypack.analyse import analyse
+from xraypack.analyse.greyclip import censored_fit, declip
+from xraypack.analyse.greyphi import (ContainerFrame, disk_weights, frame_from_table, grey_for_analysis, grey_phi,
+                                      read_scan_for_table)
+from xraypack.errors import InputError
+from xraypack.rodtable import read_rod_table
+from xraypack.synth import default_grid, deposit, render_ct
+
+
+def run(*args):
+    return subprocess.run([sys.executable, "-m", "xraypack", *map(str, args)], cwd=ROOT,
+                          capture_output=True, text=True, timeout=300)
+
+
+@pytest.fixture(scope="module")
+def alpha4():
+    """The bundled alpha = 4 sample (uint8, clipped air, blur 0.7, CNR 8) and its true table's analysis."""
+    table = read_rod_table(SAMPLE_VOLUMES / "alpha4.csv")
+    a = analyse(table, n_boot=0)
+    a.grey = grey_for_analysis(a, *read_scan_for_table(table, SAMPLE_VOLUMES / "alpha4.tif"))
+    return a
+
+
+def test_sample_grey_phi_inf_within_0_003_of_the_true_table(alpha4):
+    g = alpha4.grey
+    assert abs(g.phi_inf - alpha4.phi_inf) < 0.003
+    assert abs(g.phi - alpha4.phi) < 0.003
+    assert 0 < g.phi_inf_err < 0.005
+
+
+def test_sample_grey_profiles_follow_the_true_bins(alpha4):
+    for name in ("phi_z", "phi_r"):
+        grey, true = alpha4.grey.profiles[name].value, alpha4.profiles[name].value
+        assert grey.shape == true.shape
+        # bins of L/10 (3.2 voxels): the blur and the noise leave a few thousandths per bin
+        assert np.median(np.abs(grey - true)) < 0.01
+
+
+@pytest.fixture(scope="module")
+def cupped_scene():
+    """A deposited packing rendered with strong cupping, drift and blur (float32: nothing clipped)."""
+    t = deposit(alpha=3, diameter=2.0, radius=6.0, height=9.0, seed=3, settle=20)
+    kw = dict(wall=2.5, blur=1.5, cnr=4.0, air=0.1, cupping=0.15, drift=0.1, dtype="float32")
+    vol = render_ct(t, voxel_size=0.125, seed=2, **kw)
+    grid = default_grid(t, 0.125, wall=2.5)
+    frame = ContainerFrame(vol.voxel_size, grid.origin, t.container_radius, t.container_height)
+    return t, np.asarray(vol.data), frame
+
+
+def test_cupping_drift_and_blur_cancel_in_the_interior_phi(cupped_scene):
+    t, data, frame = cupped_scene
+    phi, err, levels = grey_phi(data, container=frame)
+    # the truth: the table's rods over the container (16 voxels per diameter, blur 1.5 voxels)
+    assert abs(phi - t.packing_fraction()) < 0.003
+    assert 0 < err < 0.003
+    # the levels measured locally: the rod level rises by the rendered cupping, 0.15 (r / R_out)^2
+    s = levels.summary()
+    assert s["rod_level_axis"] == pytest.approx(0.1 + 0.9, abs=0.02)
+    assert s["rod_level_wall"] == pytest.approx(0.1 + 0.9 * (1 + 0.15 * (6.0 / 8.5) ** 2), abs=0.03)
+
+
+def test_the_segmentation_call_with_a_dict_container_is_the_frame(cupped_scene):
+    t, data, frame = cupped_scene
+    z0, y0, x0 = frame.origin
+    box = {"center_yx": (-y0, -x0), "floor": -z0, "radius": frame.radius, "height": frame.height}
+    a = grey_phi(data, voxel_size=frame.voxel_size, container=box)
+    b = grey_phi(data, container=frame)
+    assert a[0] == pytest.approx(b[0], abs=1e-12)
+
+
+def test_disk_weights_cover_the_disk_area():
+    frame = ContainerFrame((1.0, 0.3, 0.3), (0.0, -6.0, -6.0), 5.0, 3.0)
+    for rho in (0.7, 2.345, 5.0):
+        w = disk_weights(frame, (1, 40, 40), rho)
+        # 8 x 8 sub-samples in the voxels the circle crosses: a few 1e-3 of a small disk
+        assert w.sum() * 0.09 == pytest.approx(math.pi * rho**2, rel=5e-3)
+
+
+def test_censored_fit_recovers_a_clipped_normal():
+    rng = np.random.default_rng(1)
+    x = 12.0 + 20.0 * rng.standard_normal(200_000)
+    stored = np.clip(np.rint(x), 0, 255)
+    assert np.mean(stored) > 14.0  # clipping biases the plain mean
+    coef, s = censored_fit(stored, np.ones((len(x), 1)), (0.0, 255.0))
+    assert coef[0] == pytest.approx(12.0, abs=0.15)
+    assert s == pytest.approx(20.0, rel=0.01)
+
+
+def test_declip_restores_the_mean_of_clipped_air():
+    rng = np.random.default_rng(2)
+    for mu in (15.0, 40.0):
+        g = np.clip(np.rint(mu + 22.5 * rng.standard_normal((30, 50, 50))), 0, 255).astype(np.uint8)
+        assert abs(declip(g, (0.0, 255.0), 22.5, 22.5, smoothing=0.7).mean() - mu) < 0.15
+
+
+def test_a_table_without_a_frame_or_with_another_shape_is_refused(tmp_path):
+    table = read_rod_table(SAMPLE_VOLUMES / "alpha4.csv")
+    bare = replace(table, meta={k: v for k, v in table.meta.items() if k != "volume_origin"})
+    with pytest.raises(InputError, match="no 'volume_origin'"):
+        frame_from_table(bare)
+    with pytest.raises(InputError, match="differs from the rod table's volume_shape"):
+        read_scan_for_table(table, SAMPLE_VOLUMES / "spheres.tif")
+    other = table.with_meta(voxel_size=0.5)
+    with pytest.raises(InputError, match="voxel size .* differs from the rod table's voxel_size"):
+        read_scan_for_table(other, SAMPLE_VOLUMES / "alpha4.tif")
+
+
+def test_profiles_volume_mismatch_is_one_line_exit_2_nothing_written(tmp_path):
+    out = tmp_path / "p"
+    p = run("profiles", SAMPLE_VOLUMES / "alpha4.csv", "--volume", SAMPLE_VOLUMES / "spheres.tif", "-o", out)
+    assert p.returncode == 2
+    assert len(p.stderr.strip().splitlines()) == 1 and "volume_shape" in p.stderr
+    assert not out.exists()
+
+
+def test_profiles_volume_columns_and_the_disagreement_line(tmp_path):
+    table = read_rod_table(SAMPLE_VOLUMES / "alpha4.csv")
+    out = tmp_path / "true"
+    p = run("profiles", SAMPLE_VOLUMES / "alpha4.csv", "--volume", SAMPLE_VOLUMES / "alpha4.tif", "-o", out,
+            "--no-plots", "--bootstrap", "0")
+    assert p.returncode == 0, p.stderr
+    assert "differ by" not in p.stderr
+    head = (out / "phi_z.csv").read_text().splitlines()[0].split(",")
+    assert head[:6] == ["z", "phi", "z_over_L", "z_lo", "z_hi", "phi_err"] and head[6:] == ["phi_grey", "phi_grey_err"]
+    s = json.loads((out / "summary.json").read_text())
+    assert abs(s["grey_phi_inf"] - s["phi_inf"]) < 0.003
+    # rods found 5 % too thin (as a blurred segmentation finds them): 10 % less material in the table
+    thin = replace(table, diameters=0.95 * table.diameters)
+    thin_csv = thin.write(tmp_path / "thin.csv")
+    p = run("profiles", thin_csv, "--volume", SAMPLE_VOLUMES / "alpha4.tif", "-o", tmp_path / "thin",
+            "--no-plots", "--bootstrap", "0")
+    assert p.returncode == 0, p.stderr
+    lines = [ln for ln in p.stderr.splitlines() if "differ by" in ln]
+    assert len(lines) == 1 and "grey-value phi_inf" in lines[0]
