@@ -15,7 +15,7 @@ import pytest
 
 from conftest import ROOT
 from xraypack.errors import InputError
-from xraypack.outputs import atomic_file, check_outputs
+from xraypack.outputs import atomic_dir, atomic_file, check_outputs
 from xraypack.rodtable import RodTable
 from xraypack.volume import write_volume
 
@@ -132,3 +132,105 @@ def test_check_outputs_accepts_distinct_new_files(tmp_path):
     check_outputs({"-o": tmp_path / "out"}, {"the input": tmp_path / "in.csv"}, folders=("-o",))
     with pytest.raises(InputError, match=r"^-o .*: is the input; choose another file name$"):
         check_outputs({"-o": Path(str(tmp_path) + "/./in.csv")}, {"the input": tmp_path / "in.csv"})
+
+
+# ---------------------------------------------------------------- failed writes and killed writers
+def _dead_pid():
+    """The id of a process that has ended."""
+    p = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    return int(p.stdout)
+
+
+def test_a_full_disk_is_one_error_naming_the_file_and_leaves_nothing(tmp_path):
+    from fulldisk import full_disk, left_in
+
+    with full_disk(tmp_path) as disk:
+        with pytest.raises(InputError, match=r"rod table .*r\.csv: cannot write it: No space left"):
+            with atomic_file(disk / "r.csv", what="rod table") as tmp:
+                tmp.write_bytes(bytes(100_000))
+        with pytest.raises(InputError, match=r"output folder .*out: cannot write it"):
+            with atomic_dir(disk / "out", what="output folder") as tmp:
+                (tmp / "a.csv").write_bytes(bytes(100_000))
+        assert left_in(disk) == []
+
+
+def test_a_write_error_inside_the_block_is_named_without_a_disk(tmp_path):
+    import errno
+
+    def fill(tmp):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    with pytest.raises(InputError, match=r"volume .*v\.tif: cannot write it: No space left on device"):
+        with atomic_file(tmp_path / "v.tif", what="volume") as tmp:
+            fill(tmp)
+    # numpy's short write, as tifffile reports it
+    with pytest.raises(InputError, match="short write .*disk is probably full"):
+        with atomic_file(tmp_path / "v.tif", what="volume"):
+            raise OSError("998784 requested and 1864 written")
+    # a missing input read inside the block stays what it is
+    with pytest.raises(FileNotFoundError):
+        with atomic_file(tmp_path / "v.tif", what="volume"):
+            open(tmp_path / "no_such_input.csv")
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="no /proc")
+def test_a_folder_that_refuses_new_files_is_one_error(tmp_path):
+    with pytest.raises(InputError, match=r"rod table /proc/r\.csv: cannot create a file in /proc"):
+        with atomic_file("/proc/r.csv", what="rod table"):
+            pass
+
+
+def test_stale_temporaries_of_dead_processes_are_removed_by_the_next_write(tmp_path):
+    from xraypack.outputs import _HOST
+
+    dead, alive = _dead_pid(), os.getppid()
+    stale = [tmp_path / f".v.tif.{_HOST}-{dead}-abcd1234.part", tmp_path / f".v.tif.{_HOST}-{dead}-x1.staged.npy",
+             tmp_path / f".v.tif.{_HOST}-{dead}-x2.part.vtp"]
+    keep = [tmp_path / f".v.tif.{_HOST}-{alive}-abcd1234.part",  # a running writer
+            tmp_path / f".v.tif.otherhost-{dead}-abcd1234.part",  # another machine's, in a shared folder
+            tmp_path / f".w.tif.{_HOST}-{dead}-abcd1234.part"]  # another target
+    for p in stale + keep:
+        p.write_text("x")
+    with atomic_file(tmp_path / "v.tif") as tmp:
+        tmp.write_text("new")
+    assert (tmp_path / "v.tif").read_text() == "new"
+    assert not any(p.exists() for p in stale) and all(p.exists() for p in keep)
+
+
+KILLED_WRITER = """
+import os, signal, sys
+from xraypack.outputs import atomic_files
+with atomic_files([sys.argv[1], sys.argv[2]]) as (a, b):
+    a.write_text("volume")
+    b.write_text("labels")
+    os.kill(os.getpid(), signal.SIGKILL)
+"""
+
+
+def test_a_writer_killed_after_writing_every_file_leaves_no_target_and_the_rerun_cleans_up(tmp_path):
+    from xraypack.outputs import atomic_files
+
+    v, lab = tmp_path / "v.tif", tmp_path / "l.tif"
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    r = subprocess.run([sys.executable, "-c", KILLED_WRITER, str(v), str(lab)], env=env, capture_output=True)
+    assert r.returncode == -9
+    left = sorted(p.name for p in tmp_path.iterdir())
+    assert len(left) == 2 and all(n.endswith(".part") for n in left)  # both complete, neither renamed
+    with atomic_files([v, lab]) as (a, b):
+        a.write_text("volume")
+        b.write_text("labels")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["l.tif", "v.tif"]
+
+
+def test_an_error_in_the_block_leaves_neither_file(tmp_path):
+    from xraypack.outputs import atomic_files
+
+    (tmp_path / "l.tif").write_text("old labels")
+    with pytest.raises(ZeroDivisionError):
+        with atomic_files([tmp_path / "v.tif", tmp_path / "l.tif"]) as (a, b):
+            b.write_text("new labels")
+            a.write_text("half a volume")
+            1 / 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["l.tif"]
+    assert (tmp_path / "l.tif").read_text() == "old labels"

@@ -6,13 +6,18 @@ lives in ``xraypack/commands/<name>.py`` with ``HELP``,
 command being run is imported, so ``xraypack --help`` is instant.
 
 Bad input raises :class:`xraypack.errors.InputError`; it is printed here as one
-line on stderr and the exit status is 2.
+line on stderr and the exit status is 2. So is a write that fails for want of
+room or permission (:func:`xraypack.outputs.write_error`). Ctrl-C is
+"interrupted" and 130, also when a compiled loop hands it back wrapped in a
+``SystemError``; stdout closed early (``xraypack ... | head -1``) ends quietly
+with 141, as a process killed by SIGPIPE does.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 import warnings
 
@@ -83,13 +88,51 @@ def main(argv: list[str] | None = None) -> int:
     try:
         with warnings.catch_warnings():
             warnings.showwarning = one_line_warning
-            return int(module.run(args) or 0)
+            status = int(module.run(args) or 0)
+            sys.stdout.flush()  # a closed pipe shows here, not at exit
+            return status
     except InputError as err:
         sys.stderr.write(f"xraypack {name}: error: {err}\n")
         return 2
+    except BrokenPipeError:
+        return _stdout_closed()
     except KeyboardInterrupt:
         sys.stderr.write(f"xraypack {name}: interrupted\n")
         return 130
+    except SystemError as err:
+        if not _interrupted(err):
+            raise
+        sys.stderr.write(f"xraypack {name}: interrupted\n")
+        return 130
+    except OSError as err:
+        from .outputs import write_error
+
+        if not write_error(err):
+            raise
+        where = f"{os.fsdecode(err.filename)}: " if err.filename is not None else ""
+        sys.stderr.write(f"xraypack {name}: error: {where}cannot write it: {err.strerror or err}\n")
+        return 2
+
+
+def _interrupted(err: BaseException) -> bool:
+    """True if `err` wraps a KeyboardInterrupt (Numba's dispatcher turns Ctrl-C into a SystemError)."""
+    seen = set()
+    while err is not None and id(err) not in seen:
+        if isinstance(err, KeyboardInterrupt):
+            return True
+        seen.add(id(err))
+        err = err.__cause__ or err.__context__
+    return False
+
+
+def _stdout_closed() -> int:
+    """Stdout's reader has gone: point stdout at /dev/null so the exit flush is quiet; 141."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
+    return 141
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -1,21 +1,37 @@
 """Write outputs all-or-nothing.
 
 A command that fails half way must not leave a file that looks complete.
-:func:`atomic_file` and :func:`atomic_dir` write into a temporary sibling and
-rename it into place only when the block finishes without an exception.
+:func:`atomic_file`, :func:`atomic_files` and :func:`atomic_dir` write into
+temporary siblings and rename them into place only when the block finishes
+without an exception. A full disk, a read-only file system or a folder that
+refuses new files is an :class:`~xraypack.errors.InputError` naming the output.
+
+Temporary names are ``.NAME.HOST-PID-XXXX.part`` (``.staged.npy`` for staged
+label volumes): a process killed with SIGKILL cannot remove its own, so the
+next write of the same target removes those of processes of this host that no
+longer run (:func:`remove_stale`).
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
+import re
 import shutil
+import socket
 import stat
 import tempfile
 from pathlib import Path
 from typing import Iterator
 
 from .errors import InputError
+
+#: errno values that only a write gives: no room, a read-only file system, a file too large.
+WRITE_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EFBIG}
+#: errno values that are a failed write when they name one of the files being written.
+PATH_ERRNOS = {errno.EACCES, errno.EPERM, errno.EIO, errno.ENOENT, errno.ENOTDIR}
+_HOST = re.sub(r"[^A-Za-z0-9_]", "_", socket.gethostname()) or "host"
 
 
 def _umask_mode() -> int:
@@ -34,6 +50,91 @@ def check_parent(path: Path, what: str) -> None:
         raise InputError(f"{what} {path}: {parent} is not a folder")
     if not os.access(parent, os.W_OK):
         raise InputError(f"{what} {path}: folder {parent} is not writable")
+
+
+def temp_prefix(path: Path) -> str:
+    """The start of this process's temporary names for `path` (``.NAME.HOST-PID-``)."""
+    return f".{path.name}.{_HOST}-{os.getpid()}-"
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OSError):
+        return True
+    return True
+
+
+def remove_stale(path: Path) -> list[Path]:
+    """Remove the temporary siblings of `path` left by processes of this host that no longer run.
+
+    Returns the paths removed. Temporaries of running processes, and of other
+    hosts (a shared folder), are left alone.
+    """
+    path = Path(path)
+    pattern = re.compile(re.escape(f".{path.name}.") + r"(?P<host>[A-Za-z0-9_]+)-(?P<pid>\d+)-[^.]+"
+                         r"\.(part|staged\.npy)(\.[A-Za-z0-9]+)?$")
+    removed = []
+    try:
+        entries = list(os.scandir(path.parent if str(path.parent) else "."))
+    except OSError:
+        return removed
+    for entry in entries:
+        m = pattern.match(entry.name)
+        if m is None or m["host"] != _HOST or int(m["pid"]) == os.getpid() or _alive(int(m["pid"])):
+            continue
+        try:
+            if entry.is_dir(follow_symlinks=False):
+                shutil.rmtree(entry.path)
+            else:
+                os.unlink(entry.path)
+            removed.append(Path(entry.path))
+        except OSError:
+            pass
+    return removed
+
+
+def write_error(err: BaseException, paths=()) -> bool:
+    """True if `err` is a failed write: no room, a read-only file system, no permission.
+
+    ENOSPC, EDQUOT, EROFS and EFBIG always are; EACCES, EPERM, EIO, ENOENT and
+    ENOTDIR only when they name a file under one of `paths` (the files or
+    folders being written), so that a missing input stays what it is. numpy's
+    ``tofile`` (behind tifffile) reports a short write as a bare
+    ``OSError('N requested and M written')``; that counts too.
+    """
+    if not isinstance(err, OSError) or isinstance(err, (BrokenPipeError, InterruptedError)):
+        return False
+    if err.errno in WRITE_ERRNOS or (err.errno is None and "written" in str(err)):
+        return True
+    if err.errno in PATH_ERRNOS and err.filename is not None:
+        name = os.path.abspath(os.fsdecode(err.filename))
+        return any(name == os.path.abspath(p) or name.startswith(os.path.abspath(p) + os.sep) for p in paths)
+    return False
+
+
+def _cannot_write(what: str, path: Path, err: OSError) -> InputError:
+    reason = err.strerror or str(err)
+    if err.errno is None and "written" in str(err):
+        reason = f"short write ({err}): the disk is probably full"
+    return InputError(f"{what} {path}: cannot write it: {reason}")
+
+
+def make_temp(path: Path, what: str, *, suffix: str = ".part", folder: bool = False) -> Path:
+    """A new temporary sibling of `path` (file or folder), after removing stale ones of the same target."""
+    path = Path(path)
+    remove_stale(path)
+    parent = path.parent if str(path.parent) else Path(".")
+    try:
+        if folder:
+            return Path(tempfile.mkdtemp(prefix=temp_prefix(path), suffix=suffix, dir=parent))
+        fd, tmp = tempfile.mkstemp(prefix=temp_prefix(path), suffix=suffix, dir=parent)
+        os.close(fd)
+        return Path(tmp)
+    except OSError as err:
+        raise InputError(f"{what} {path}: cannot create a file in {parent}: {err.strerror or err}") from None
 
 
 def _is_special(path: Path) -> bool:
@@ -89,6 +190,15 @@ def check_outputs(outputs: dict, inputs: dict | None = None, *, folders: tuple =
                 raise InputError(f"{name} {path}: is the same file as {other}; choose another file name")
 
 
+def _check_target(path: Path, what: str) -> None:
+    check_parent(path, what)
+    if path.is_dir():
+        raise InputError(f"{what} {path}: is a folder, expected a file name")
+    if _is_special(path):
+        # Renaming over a FIFO or a device node would replace the node itself.
+        raise InputError(f"{what} {path}: exists and is not a regular file")
+
+
 @contextlib.contextmanager
 def atomic_file(path: str | os.PathLike, *, what: str = "output") -> Iterator[Path]:
     """Yield a temporary path; on success rename it to `path`.
@@ -99,25 +209,61 @@ def atomic_file(path: str | os.PathLike, *, what: str = "output") -> Iterator[Pa
         Final file name.
     what : str, optional
         How the file is named in error messages.
+
+    Raises
+    ------
+    InputError
+        The folder is missing or not writable, `path` is a folder or a special
+        file, or the write fails for want of room or permission.
     """
-    path = Path(path)
-    check_parent(path, what)
-    if path.is_dir():
-        raise InputError(f"{what} {path}: is a folder, expected a file name")
-    if _is_special(path):
-        # Renaming over a FIFO or a device node would replace the node itself.
-        raise InputError(f"{what} {path}: exists and is not a regular file")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent or ".")
-    os.close(fd)
-    tmp = Path(tmp)
-    try:
+    with atomic_files([path], what=what) as (tmp,):
         yield tmp
-        # mkstemp makes the file private (0600); give it the mode a normal write would.
-        os.chmod(tmp, _umask_mode())
-        os.replace(tmp, path)
+
+
+@contextlib.contextmanager
+def atomic_files(paths, *, what: str = "output") -> Iterator[list[Path]]:
+    """Yield one temporary path per target; when the block succeeds, rename them all.
+
+    Nothing is renamed before every file is complete, so an exception (or a
+    SIGKILL while the files are written) leaves none of the targets new; only
+    the renames themselves, microseconds, could be cut in between.
+
+    Parameters
+    ----------
+    paths : sequence of path-like
+        Final file names (different files).
+    what : str or sequence of str, optional
+        How each file is named in error messages.
+    """
+    paths = [Path(p) for p in paths]
+    whats = [what] * len(paths) if isinstance(what, str) else list(what)
+    for path, w in zip(paths, whats):
+        _check_target(path, w)
+    tmps: list[Path] = []
+    try:
+        for path, w in zip(paths, whats):
+            tmps.append(make_temp(path, w))
+        current = None
+        try:
+            yield list(tmps)
+            mode = _umask_mode()
+            for current, (tmp, path) in enumerate(zip(tmps, paths)):
+                # mkstemp makes the file private (0600); give it the mode a normal write would.
+                os.chmod(tmp, mode)
+            for current, (tmp, path) in enumerate(zip(tmps, paths)):
+                os.replace(tmp, path)
+        except OSError as err:
+            if write_error(err, tmps + paths):
+                if current is None:  # in the block: the file named by the error, else the first
+                    named = [k for k, t in enumerate(tmps) if err.filename is not None
+                             and os.path.abspath(os.fsdecode(err.filename)).startswith(os.path.abspath(t))]
+                    current = named[0] if named else 0
+                raise _cannot_write(whats[current], paths[current], err) from None
+            raise
     finally:
-        if tmp.exists():
-            tmp.unlink()
+        for tmp in tmps:
+            if tmp.exists():
+                tmp.unlink()
 
 
 @contextlib.contextmanager
@@ -132,22 +278,32 @@ def atomic_dir(path: str | os.PathLike, *, what: str = "output folder") -> Itera
         raise InputError(f"{what} {path}: exists and is not a folder")
     target_parent = path if path.exists() else path.parent
     check_parent(path if not path.exists() else path / "x", what)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".part", dir=target_parent))
+    tmp = make_temp(target_parent / path.name, what, folder=True)
     try:
-        yield tmp
-        path.mkdir(parents=True, exist_ok=True)
-        mode = _umask_mode()
-        for item in sorted(tmp.iterdir()):
-            if item.is_file():
-                os.chmod(item, mode)
-            dest = path / item.name
-            if dest.is_dir() and not item.is_dir():
-                shutil.rmtree(dest)
-            if item.is_dir():
-                if dest.exists():
-                    shutil.rmtree(dest)
-                shutil.move(str(item), str(dest))
-            else:
-                os.replace(item, dest)
+        try:
+            yield tmp
+            path.mkdir(parents=True, exist_ok=True)
+            _move_into(tmp, path)
+        except OSError as err:
+            if write_error(err, (tmp, path)):
+                raise _cannot_write(what, path, err) from None
+            raise
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _move_into(tmp: Path, path: Path) -> None:
+    """Move every entry of the folder `tmp` into the folder `path`, replacing what is there."""
+    mode = _umask_mode()
+    for item in sorted(tmp.iterdir()):
+        if item.is_file():
+            os.chmod(item, mode)
+        dest = path / item.name
+        if dest.is_dir() and not item.is_dir():
+            shutil.rmtree(dest)
+        if item.is_dir():
+            if dest.exists():
+                shutil.rmtree(dest)
+            shutil.move(str(item), str(dest))
+        else:
+            os.replace(item, dest)

@@ -15,13 +15,13 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
-from .outputs import atomic_file
+from .outputs import atomic_files
 from .readers import open_source
 from .readers import common as readers_common
 from .readers.common import ACCEPTED_DTYPES, UNIT_TO_MM, LazyStack, PageStore, check_grey_shape, check_memory
 
-__all__ = ["Volume", "read_volume", "write_volume", "check_voxel_size", "parse_voxel_size", "UNIT_TO_MM",
-           "ACCEPTED_DTYPES"]
+__all__ = ["Volume", "read_volume", "write_volume", "write_volumes", "check_voxel_size", "parse_voxel_size",
+           "UNIT_TO_MM", "ACCEPTED_DTYPES"]
 
 
 @dataclass
@@ -234,6 +234,26 @@ def read_volume(path, *, voxel_size=None, flip_z: bool = False, mmap: bool = Tru
                   dtype_note=note)
 
 
+def _checked(path, data):
+    data = np.asarray(data)
+    if data.ndim != 3:
+        raise InputError(f"volume {path}: data is {data.ndim}-D with shape {data.shape}; expected 3-D")
+    if data.dtype.type not in (np.uint8, np.uint16, np.float32):
+        raise InputError(f"volume {path}: cannot write dtype {data.dtype} (uint8, uint16 or float32)")
+    return data
+
+
+def _imwrite(tmp, data, vs, compress):
+    import tifffile
+
+    tifffile.imwrite(
+        tmp, data, imagej=True, photometric="minisblack",
+        resolution=(1.0 / vs[2], 1.0 / vs[1]),
+        metadata={"spacing": vs[0], "unit": "mm", "axes": "ZYX"},
+        compression="zlib" if compress else None,
+    )
+
+
 def write_volume(path, data, *, voxel_size, compress: bool = False) -> Path:
     """Write a 3-D stack as an ImageJ TIFF with its voxel size in mm.
 
@@ -246,20 +266,27 @@ def write_volume(path, data, *, voxel_size, compress: bool = False) -> Path:
     compress : bool, optional
         zlib compression (smaller file, but it cannot be memory-mapped).
     """
-    import tifffile
+    return write_volumes({path: data}, voxel_size=voxel_size, compress=compress)[0]
 
+
+def write_volumes(volumes: dict, *, voxel_size, compress: bool = False, what="volume") -> list[Path]:
+    """Write several stacks of one voxel size all or nothing (:func:`xraypack.outputs.atomic_files`).
+
+    Every file is written in full before any is renamed into place, so a
+    failure or a kill while writing leaves none of them new.
+
+    Parameters
+    ----------
+    volumes : dict
+        Path -> ndarray (nz, ny, nx) of uint8, uint16 or float32.
+    voxel_size, compress
+        As in :func:`write_volume`.
+    what : str or sequence of str, optional
+        How each file is named in error messages.
+    """
     vs = check_voxel_size(voxel_size)
-    data = np.asarray(data)
-    if data.ndim != 3:
-        raise InputError(f"volume {path}: data is {data.ndim}-D with shape {data.shape}; expected 3-D")
-    if data.dtype.type not in (np.uint8, np.uint16, np.float32):
-        raise InputError(f"volume {path}: cannot write dtype {data.dtype} (uint8, uint16 or float32)")
-    with atomic_file(path, what="volume") as tmp:
-        tifffile.imwrite(
-            tmp, data, imagej=True, photometric="minisblack",
-            resolution=(1.0 / vs[2], 1.0 / vs[1]),
-            metadata={"spacing": vs[0], "unit": "mm", "axes": "ZYX"},
-            compression="zlib" if compress else None,
-        )
-    return Path(path)
-
+    items = [(Path(p), _checked(p, d)) for p, d in volumes.items()]
+    with atomic_files([p for p, _ in items], what=what) as tmps:
+        for tmp, (_, data) in zip(tmps, items):
+            _imwrite(tmp, data, vs, compress)
+    return [p for p, _ in items]

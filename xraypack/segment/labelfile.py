@@ -9,7 +9,6 @@ consecutively (rod row ``i`` of the table is label ``i + 1``) into the target,
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -21,9 +20,14 @@ __all__ = ["stage_labels", "zero_labels", "finish_labels", "write_labels"]
 
 
 def stage_labels(path: Path, shape):
-    """A zeroed int32 .npy next to `path` for the slabs to write into: ``(file, data offset)``."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".staged.npy", dir=path.parent)
-    os.close(fd)
+    """A zeroed int32 .npy next to `path` for the slabs to write into: ``(file, data offset)``.
+
+    Staged files of the same target left by killed runs are removed first
+    (:func:`xraypack.outputs.make_temp`).
+    """
+    from ..outputs import make_temp
+
+    tmp = make_temp(Path(path), "label volume", suffix=".staged.npy")
     m = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.int32, shape=shape)
     offset = m.offset
     del m
@@ -65,14 +69,14 @@ def finish_labels(staged, path: Path, shape, counts, vs):
     m = np.memmap(staged[0], dtype=np.int32, mode="r+", offset=staged[1], shape=shape)
     step = 32
 
-    def pages():
+    def pages(m):
         for k in range(0, shape[0], step):
             v = np.asarray(m[k:k + step])
             g = np.where(v > 0, first[v >> RANK_BITS] + (v & (2**RANK_BITS - 1)), 0)
             yield k, g
 
     if path.suffix.lower() == ".npy":
-        for k, g in pages():
+        for k, g in pages(m):
             m[k:k + step] = g
         m.flush()
         release(m)
@@ -88,7 +92,7 @@ def finish_labels(staged, path: Path, shape, counts, vs):
         out = tifffile.memmap(tmp, shape=shape, dtype=dtype, imagej=True, photometric="minisblack",
                               resolution=(1.0 / vs[2], 1.0 / vs[1]),
                               metadata={"spacing": vs[0], "unit": "mm", "axes": "ZYX"})
-        for k, g in pages():
+        for k, g in pages(m):
             out[k:k + step] = g.astype(dtype)
             if k % (8 * step) == 0:
                 out.flush()

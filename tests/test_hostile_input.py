@@ -1,0 +1,79 @@
+"""The command line against careless use: closed pipes, Ctrl-C inside compiled loops, failed writes.
+
+Each case must end with one line on stderr and the documented exit status,
+never a traceback.
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+import subprocess
+import sys
+
+import pytest
+
+from conftest import ROOT
+from xraypack import cli
+
+SAMPLE = ROOT / "xraypack" / "data" / "alpha4.csv"
+
+
+def _fail_with(monkeypatch, exc):
+    import xraypack.commands.roundtrip as roundtrip
+
+    def run(args):
+        raise exc
+
+    monkeypatch.setattr(roundtrip, "run", run)
+
+
+# ---------------------------------------------------------------- roundtrip
+def test_roundtrip_into_a_closed_pipe_ends_quietly():
+    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    # the reader exits after the first line; the writer then meets a closed pipe
+    r = subprocess.run(f"set -o pipefail; '{sys.executable}' -m xraypack roundtrip '{SAMPLE}' '{SAMPLE}' | head -1",
+                       shell=True, executable="/bin/bash", env=env, capture_output=True, text=True, timeout=120)
+    assert r.stdout.strip().startswith("true rods") and r.stdout.count("\n") == 1
+    assert "Traceback" not in r.stderr and "BrokenPipe" not in r.stderr, r.stderr
+    assert r.returncode in (0, 141)
+
+
+def test_roundtrip_refuses_a_voxel_size_that_is_not_positive(capsys):
+    assert cli.main(["roundtrip", str(SAMPLE), str(SAMPLE), "--voxel-size", "-1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["xraypack roundtrip: error: --voxel-size: must be a positive length in mm, got -1.0"]
+
+
+# ---------------------------------------------------------------- any command
+def test_ctrl_c_wrapped_by_a_compiled_loop_is_interrupted_130(monkeypatch, capsys):
+    try:
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as ki:
+            raise SystemError("CPUDispatcher(<function fire_loop>) returned a result with an exception set") from ki
+    except SystemError as err:
+        wrapped = err
+    _fail_with(monkeypatch, wrapped)
+    assert cli.main(["roundtrip", str(SAMPLE), str(SAMPLE)]) == 130
+    assert capsys.readouterr().err == "xraypack roundtrip: interrupted\n"
+
+
+def test_a_system_error_that_is_not_ctrl_c_is_not_hidden(monkeypatch):
+    _fail_with(monkeypatch, SystemError("a real bug"))
+    with pytest.raises(SystemError, match="a real bug"):
+        cli.main(["roundtrip", str(SAMPLE), str(SAMPLE)])
+
+
+@pytest.mark.parametrize("code", [errno.ENOSPC, errno.EROFS, errno.EDQUOT])
+def test_a_failed_write_anywhere_is_one_line_naming_the_path(monkeypatch, capsys, code):
+    _fail_with(monkeypatch, OSError(code, os.strerror(code), "/data/out/r.csv"))
+    assert cli.main(["roundtrip", str(SAMPLE), str(SAMPLE)]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert err == [f"xraypack roundtrip: error: /data/out/r.csv: cannot write it: {os.strerror(code)}"]
+
+
+def test_other_os_errors_are_not_taken_for_a_full_disk(monkeypatch):
+    _fail_with(monkeypatch, ConnectionResetError(errno.ECONNRESET, "reset"))
+    with pytest.raises(ConnectionResetError):
+        cli.main(["roundtrip", str(SAMPLE), str(SAMPLE)])
