@@ -89,3 +89,74 @@ def test_a_grid_larger_than_memory_is_refused_before_allocating(rods_csv, tmp_pa
     err = [line for line in r.stderr.splitlines() if "error" in line]
     assert r.returncode == 2 and len(err) == 1 and "of memory, more than the" in err[0], r.stderr
     assert "Traceback" not in r.stderr and not out.exists()
+
+
+def test_max_memory_refuses_what_the_volume_needs(rods_csv, tmp_path, capsys):
+    from xraypack import cli
+
+    import re
+
+    out = tmp_path / "v.tif"
+    # 0.1 mm voxels over the fixture's container (R 2.5 + 2 voxels, H 5 + 2 voxels): 52 x 54 x 54 voxels
+    assert cli.main(["synth", str(rods_csv[1]), "-o", str(out), "--voxel-size", "0.1", "--max-memory", "100k"]) == 2
+    err = [line for line in capsys.readouterr().err.splitlines() if "error" in line]
+    assert len(err) == 1 and "grid of 52x54x54 voxels" in err[0] and "--max-memory of 100.0 kiB" in err[0], err
+    need = float(re.search(r"needs about ([0-9.]+) kiB", err[0])[1]) * 1024
+    assert 52 * 54 * 54 * 2 <= need <= 4 * 52 * 54 * 54 * 2  # the uint16 volume, and slabs of a few planes
+    assert not out.exists()
+    assert cli.main(["synth", str(rods_csv[1]), "-o", str(out), "--voxel-size", "0.1", "--max-memory", "lots"]) == 2
+    assert "--max-memory: 'lots' is not a size" in capsys.readouterr().err
+    assert cli.main(["synth", str(rods_csv[1]), "-o", str(out), "--voxel-size", "0.1", "--max-memory", "64M"]) == 0
+    assert out.is_file()
+
+
+def test_memory_sizes_parse_in_powers_of_1024():
+    from xraypack.errors import InputError
+    from xraypack.memory import parse_memory
+
+    assert [parse_memory(t) for t in ("1000", "10k", "1.5M", "8G", "2GiB", "1tb")] == [
+        1000, 10 * 1024, 3 * 2**19, 8 * 2**30, 2 * 2**30, 2**40]
+    for bad in ("0", "-1G", "G", "1 parsec"):
+        with pytest.raises(InputError):
+            parse_memory(bad)
+
+
+def test_a_full_disk_leaves_neither_the_volume_nor_the_labels(rods_csv, tmp_path, capsys):
+    from fulldisk import full_disk, left_in
+    from xraypack import cli
+
+    with full_disk(tmp_path) as disk:
+        status = cli.main(["synth", str(rods_csv[1]), "-o", str(disk / "v.tif"), "--labels", str(disk / "l.tif"),
+                           "--voxel-size", "0.1", "--compress"])
+        err = [line for line in capsys.readouterr().err.splitlines() if "error" in line]
+        assert status == 2 and len(err) == 1 and "cannot write it" in err[0] and "disk" in err[0] + "space", err
+        assert left_in(disk) == []
+
+
+def test_the_labels_are_not_renamed_before_the_volume_is_written(rods_csv, tmp_path, monkeypatch):
+    """The volume's write fails after the labels were written in full: neither file appears."""
+    import xraypack.volume as volume
+    from xraypack import cli
+
+    real, calls = volume._imwrite, []
+
+    def imwrite(tmp, data, vs, compress):
+        calls.append(tmp)
+        if len(calls) == 2:
+            raise KeyboardInterrupt  # as if killed while the second file was written
+        real(tmp, data, vs, compress)
+
+    monkeypatch.setattr(volume, "_imwrite", imwrite)
+    assert cli.main(["synth", str(rods_csv[1]), "-o", str(tmp_path / "v.tif"), "--labels", str(tmp_path / "l.tif"),
+                     "--voxel-size", "0.1"]) == 130
+    assert len(calls) == 2 and sorted(p.name for p in tmp_path.iterdir()) == ["rods.csv"]
+
+
+def test_a_part_file_left_by_a_killed_synth_is_removed_by_the_next(rods_csv, tmp_path):
+    from xraypack.outputs import _HOST
+
+    p = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    stale = tmp_path / f".v.tif.{_HOST}-{int(p.stdout)}-k1ll3d00.part"
+    stale.write_bytes(bytes(1000))
+    assert run(rods_csv[1], "-o", tmp_path / "v.tif", "--voxel-size", "0.2").returncode == 0
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["rods.csv", "v.tif"]

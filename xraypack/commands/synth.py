@@ -15,6 +15,9 @@ or --cnr), ring artefacts (--rings), beam-hardening cupping (--cupping), an
 intensity drift along z (--drift) and an air level (--air). Grey 1.0 is the rod
 material; it is written as 30000 in uint16, 150 in uint8 and 1.0 in float32.
 The voxel size is written into the TIFF, so `xraypack segment` reads it back.
+The memory the volume needs is estimated first; more than --max-memory (or
+than the memory available) is refused before anything is allocated. With
+--labels both files are written in full before either is renamed into place.
 
 The volume's x-y centre is the container axis and, without a floor, the bottom
 face of slice 0 is the container floor z = 0 (voxel (k, j, i) has its centre at
@@ -57,6 +60,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--labels", metavar="LABELS.tif", default=None,
                         help="also write the ground-truth labels (uint16; rod row i -> i + 1)")
     parser.add_argument("--compress", action="store_true", help="zlib-compress the TIFFs")
+    parser.add_argument("--max-memory", metavar="SIZE", default=None,
+                        help="refuse a volume needing more memory than this, e.g. 8G or 500M "
+                             "(default: the memory available now)")
 
 
 def _parse_shape(text):
@@ -78,7 +84,7 @@ def _render(table, voxel_size, shape, args):
         table, voxel_size=voxel_size, shape=shape, margin=args.margin, wall=args.wall, floor=args.floor,
         wall_level=args.wall_level, air=args.air, blur=args.blur, noise=args.noise, cnr=args.cnr,
         noise_model=args.noise_model, rings=args.rings, cupping=args.cupping, drift=args.drift,
-        dtype=args.dtype, seed=args.seed, labels=bool(args.labels),
+        dtype=args.dtype, seed=args.seed, labels=bool(args.labels), max_memory=args.max_bytes,
     )
 
 
@@ -88,15 +94,17 @@ def run(args) -> int:
     from ..errors import InputError
     from ..outputs import check_outputs
     from ..rodtable import read_rod_table
-    from ..volume import parse_voxel_size, write_volume
+    from ..memory import parse_memory
+    from ..volume import parse_voxel_size, write_volumes
 
     check_outputs({"-o": args.output, "--labels": args.labels}, {"the input rod table": args.rods})
     for what, path in (("-o", args.output), ("--labels", args.labels)):
         if path is not None and not Path(path).resolve().parent.is_dir():
             raise InputError(f"{what} {path}: folder {Path(path).parent} does not exist")
-    table = read_rod_table(args.rods)
     voxel_size = parse_voxel_size(args.voxel_size)
     shape = _parse_shape(args.shape) if args.shape else None
+    args.max_bytes = None if args.max_memory is None else parse_memory(args.max_memory)
+    table = read_rod_table(args.rods)
     if args.labels and table.n >= 65535:
         raise InputError(f"--labels: {table.n} rods do not fit a uint16 label volume (at most 65534)")
     print(f"xraypack synth: rendering {table.n} rods ...", file=sys.stderr)
@@ -106,15 +114,11 @@ def run(args) -> int:
     for w in caught:
         print(f"xraypack synth: note: {w.message}", file=sys.stderr)
     vol, labels = result if args.labels else (result, None)
+    outputs = {args.output: vol.data}
     if labels is not None:
-        write_volume(args.labels, labels.astype(np.uint16, copy=False), voxel_size=vol.voxel_size,
-                     compress=args.compress)
-    try:
-        write_volume(args.output, vol.data, voxel_size=vol.voxel_size, compress=args.compress)
-    except BaseException:
-        if labels is not None:  # all or nothing
-            Path(args.labels).unlink(missing_ok=True)
-        raise
+        outputs[args.labels] = labels.astype(np.uint16, copy=False)
+    write_volumes(outputs, voxel_size=vol.voxel_size, compress=args.compress,
+                  what=["volume", "label volume"][:len(outputs)])
     nz, ny, nx = vol.shape
     print(f"{args.output}: {nz} x {ny} x {nx} voxels (z, y, x) {vol.data.dtype}, "
           f"voxel size {','.join(f'{v:g}' for v in vol.voxel_size)} mm, {table.n} rods")

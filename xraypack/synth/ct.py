@@ -110,7 +110,7 @@ def render_ct(table: RodTable, *, voxel_size, shape=None, origin=None, margin=No
               cnr: float | None = None, noise_model: str = "gaussian", rings: float = 0.0,
               n_rings: int = 12, cupping: float = 0.0, drift: float = 0.0, dtype: str = "uint16",
               full_scale: float | None = None, seed: int | None = None, labels: bool = False,
-              supersample: int | None = None):
+              supersample: int | None = None, max_memory: int | None = None):
     """A CT-like grey-value volume of a rod table.
 
     Parameters
@@ -152,6 +152,9 @@ def render_ct(table: RodTable, *, voxel_size, shape=None, origin=None, margin=No
     supersample : int, optional
         Sub-voxels per edge at rod surfaces; default automatic
         (:func:`~xraypack.synth.rasterise.check_supersample`).
+    max_memory : int, optional
+        Bytes the volume, the labels and the slab buffers may take (default:
+        the memory available now); more is refused before allocating.
 
     Returns
     -------
@@ -163,7 +166,8 @@ def render_ct(table: RodTable, *, voxel_size, shape=None, origin=None, margin=No
     ------
     InputError
         No rods, rods outside the volume or the container, a bad voxel size,
-        a negative or non-finite option, an unknown dtype or noise model.
+        a negative or non-finite option, an unknown dtype or noise model, or
+        more memory than `max_memory`.
     """
     levels = _check_levels(dtype=dtype, noise_model=noise_model, wall=wall, floor=floor, blur=blur, rings=rings,
                            cupping=cupping, drift=drift, rod_level=rod_level, air=air, wall_level=wall_level,
@@ -179,9 +183,10 @@ def render_ct(table: RodTable, *, voxel_size, shape=None, origin=None, margin=No
     grid = resolve_grid(table, voxel_size, shape, origin, margin=margin, wall=wall, floor=floor)
     check_rods(table, grid)
     rods = RodArrays.from_table(table)
-    f = _scanner_factors(table, grid, levels, n_rings, entropy, supersample)
     check_grid_memory(grid, np.dtype(DTYPES[dtype]).itemsize
-                      + (np.dtype(label_dtype(table.n)).itemsize if labels else 0))
+                      + (np.dtype(label_dtype(table.n)).itemsize if labels else 0),
+                      extra=_slab_bytes(grid, levels.blur, labels), max_memory=max_memory)
+    f = _scanner_factors(table, grid, levels, n_rings, entropy, supersample)
     out = np.empty(grid.shape, dtype=DTYPES[dtype])
     lab = np.zeros(grid.shape, dtype=label_dtype(table.n)) if labels else None
     _render_slabs(rods, grid, levels, f, out, lab, supersample)
@@ -261,7 +266,7 @@ def _scanner_factors(table, grid, lv: _Levels, n_rings, entropy, supersample) ->
     zc = grid.centres(0)
     f["drift_z"] = 1.0 + lv.drift * ((zc - grid.origin[0]) / (nz * dz) - 0.5)
     f["sig_vox"] = [lv.blur * min(grid.voxel_size) / d for d in grid.voxel_size]
-    f["halo"] = int(TRUNCATE * f["sig_vox"][0] + 0.5) if lv.blur > 0 else 0
+    f["halo"] = _halo(grid, lv.blur)
     f["entropy"] = entropy
     return f
 
@@ -300,6 +305,19 @@ def _detector(plane, kk, lv: _Levels, f, info):
     if info is not None:
         np.rint(plane, out=plane)
         np.clip(plane, info.min, info.max, out=plane)
+
+
+def _halo(grid: Grid, blur: float) -> int:
+    """Planes of the PSF's kernel radius along z."""
+    return int(TRUNCATE * blur * min(grid.voxel_size) / grid.voxel_size[0] + 0.5) if blur > 0 else 0
+
+
+def _slab_bytes(grid: Grid, blur: float, labels: bool) -> float:
+    """Bytes of the working arrays besides the output: the float32 slabs (rolling buffer,
+    its copy, its blur), their labels, and the per-pixel factors (wall, cupping, rings)."""
+    nz, ny, nx = grid.shape
+    planes = min(SLAB, max(8, nz // 4)) + 2 * _halo(grid, blur)
+    return 3.0 * planes * ny * nx * 4 + (2.0 * planes * ny * nx * 2 if labels else 0.0) + 6.0 * ny * nx * 8
 
 
 def _render_slabs(rods, grid, lv: _Levels, f, out, lab, supersample):

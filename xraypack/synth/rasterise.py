@@ -109,16 +109,18 @@ def label_dtype(n_rods: int):
     return np.uint16 if n_rods < 65535 else np.uint32
 
 
-def check_grid_memory(grid, bytes_per_voxel: int) -> None:
-    """InputError before allocating when the grid's volumes would not fit in the memory available now."""
-    from ..readers.common import available_memory, human_bytes
+def check_grid_memory(grid, bytes_per_voxel: int, *, extra: float = 0, max_memory: int | None = None) -> None:
+    """InputError before allocating when the grid's volumes (and `extra` bytes) would not fit.
 
-    need = int(np.prod(np.asarray(grid.shape, dtype=np.float64)) * bytes_per_voxel)
-    have = available_memory()
-    if need > have:
-        shape = "x".join(str(int(n)) for n in grid.shape)
-        raise InputError(f"grid of {shape} voxels: needs {human_bytes(need)} of memory, more than the "
-                         f"{human_bytes(have)} available; use a larger voxel size or a smaller shape")
+    The limit is `max_memory` bytes, or the memory available now
+    (:func:`xraypack.memory.check_fits`).
+    """
+    from ..memory import check_fits
+
+    need = float(np.prod(np.asarray(grid.shape, dtype=np.float64))) * bytes_per_voxel + extra
+    shape = "x".join(str(int(n)) for n in grid.shape)
+    check_fits(f"grid of {shape} voxels", need, max_memory=max_memory,
+               hint="use a larger voxel size or a smaller shape")
 
 
 def table_in_mm(table: RodTable) -> RodTable:
@@ -228,7 +230,7 @@ def resolve_grid(table: RodTable, voxel_size, shape=None, origin=None, *, margin
 
 
 def render_volume(table: RodTable, *, voxel_size, shape=None, origin=None, margin=None,
-                  labels: bool = False, supersample: int | None = None):
+                  labels: bool = False, supersample: int | None = None, max_memory: int | None = None):
     """Partial-volume fraction of rod material in every voxel.
 
     Parameters
@@ -254,6 +256,8 @@ def render_volume(table: RodTable, *, voxel_size, shape=None, origin=None, margi
     supersample : int, optional
         Sub-voxels per edge in voxels cut by a rod surface; default automatic,
         from the voxels per diameter (:func:`check_supersample`).
+    max_memory : int, optional
+        Bytes the volumes may take (default: the memory available now).
 
     Returns
     -------
@@ -268,7 +272,8 @@ def render_volume(table: RodTable, *, voxel_size, shape=None, origin=None, margi
     Raises
     ------
     InputError
-        No rods, a bad voxel size or shape, or a rod reaching outside the volume.
+        No rods, a bad voxel size or shape, a rod reaching outside the volume,
+        or volumes larger than `max_memory`.
     """
     check_rods(table)
     table = table_in_mm(table)
@@ -276,7 +281,7 @@ def render_volume(table: RodTable, *, voxel_size, shape=None, origin=None, margi
     grid = resolve_grid(table, voxel_size, shape, origin, margin=margin)
     check_rods(table, grid)
     rods = RodArrays.from_table(table)
-    check_grid_memory(grid, 4 + (np.dtype(label_dtype(table.n)).itemsize if labels else 0))
+    check_grid_memory(grid, 4 + (np.dtype(label_dtype(table.n)).itemsize if labels else 0), max_memory=max_memory)
     out = np.zeros(grid.shape, dtype=np.float32)
     lab = np.zeros(grid.shape, dtype=label_dtype(table.n)) if labels else None
     for k0 in range(0, grid.shape[0], SLAB):
