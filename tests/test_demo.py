@@ -140,3 +140,21 @@ def test_demo_frame_puts_each_rod_centre_in_its_label(full_demo):
     assert inside.all()
     hit = labels[k, j, i] == table.columns["label"]
     assert hit.mean() > 0.9, hit.mean()
+
+
+def test_a_full_disk_ends_the_demo_with_one_line_naming_the_final_path(tmp_path, monkeypatch, capsys):
+    from fulldisk import full_disk, left_in
+    from xraypack import cli
+    from xraypack.outputs import atomic_file
+
+    def sample(self, rec):  # the first stage writes its first file
+        with atomic_file(self.work / "sample.csv", what="rod table") as tmp:
+            tmp.write_bytes(bytes(100_000))
+
+    monkeypatch.setattr(demo._Demo, "sample", sample)
+    with full_disk(tmp_path) as disk:
+        assert cli.main(["demo", "-o", str(disk / "out"), "--no-render", "--quiet"]) == 2
+        err = capsys.readouterr().err.splitlines()
+        assert err == [f"xraypack demo: error: rod table {disk / 'out' / 'sample.csv'}: cannot write it: "
+                       "No space left on device"]
+        assert left_in(disk) == []

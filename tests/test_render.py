@@ -436,3 +436,54 @@ def test_rods_mesh_file_carries_each_rods_data(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "xraypack", "render", str(tmp_path / "t.csv"), "-o",
                           str(tmp_path / "rods.obj")], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "rods.obj" in bad.stderr and not (tmp_path / "rods.obj").exists()
+
+
+# ------------------------------------------------------------ hostile sizes and coordinates
+@pytest.mark.parametrize("shape", ["cylinder", "spherocylinder"])
+@pytest.mark.parametrize("res", [3, 8, 13, 64])
+def test_glyph_size_is_that_of_the_template(shape, res):
+    tpl = render.glyph_template(shape, res)
+    assert render.glyph_size(shape, res) == (len(tpl["points"]), len(tpl["faces"]))
+
+
+def test_a_mesh_larger_than_the_memory_limit_is_refused_before_it_is_built(rng):
+    table = _random_table(rng, 196, "cylinder")
+    with pytest.raises(InputError, match="resolution: at most 4096 points"):
+        render.rods_mesh(table, resolution=100000)
+    # 196 rods x 4096 points around: 4 x 4096 points and 7 x 4096 + 2 entries per rod, at 150 and 70 bytes
+    with pytest.raises(InputError, match=r"mesh of 196 rods at 4096 points around: needs about 834\.6 MiB .*"
+                                         r"--max-memory of 500\.0 MiB; lower --resolution"):
+        render.rods_mesh(table, resolution=4096, max_memory=500 * 2**20)
+
+
+def test_cli_resolution_100000_is_one_line_before_anything_is_drawn(tmp_path):
+    out = tmp_path / "a.png"
+    r = subprocess.run([sys.executable, "-m", "xraypack", "render", str(ROOT / "xraypack/data/alpha4.csv"),
+                        "-o", str(out), "--resolution", "100000"], cwd=ROOT, capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 2 and r.stderr.strip().count("\n") == 0 and "at most 4096" in r.stderr, r.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_rod_beyond_float32_is_refused_for_a_mesh(rng, tmp_path):
+    table = _table([[1e300, 0, 5], [0, 0, 20]], [[0, 0, 1], [1, 0, 0]])
+    with pytest.raises(InputError, match=r"1 rod\(s\) lie beyond the float32 range .*id 0 at x, y, z = 1e\+300"):
+        render.save_rods_mesh(table, tmp_path / "r.vtp")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_rod_at_1e300_does_not_blank_the_picture(gl, rng, tmp_path):
+    """The picture is that of the table without the far rod, with a warning naming it."""
+    from PIL import Image
+
+    good = _random_table(rng, 30, "cylinder")
+    bad = RodTable(centers=np.vstack([good.centers, [[1e300, 0, 5]]]), axes=np.vstack([good.axes, [[0, 0, 1]]]),
+                   lengths=np.append(good.lengths, 12.0), diameters=np.append(good.diameters, 2.0),
+                   shape="cylinder", container_radius=10.0, container_height=40.0, source="synthetic")
+    with pytest.warns(UserWarning, match=r"1 of 31 rods lie more than 10 container sizes .* id 30 at x, y, z = 1e\+300"):
+        render.render_png(bad, tmp_path / "bad.png", window_size=(200, 200), color_by="none")
+    render.render_png(good, tmp_path / "good.png", window_size=(200, 200), color_by="none")
+    a = np.asarray(Image.open(tmp_path / "bad.png"), dtype=int)
+    b = np.asarray(Image.open(tmp_path / "good.png"), dtype=int)
+    rods = (np.abs(b - b[0, 0]).sum(axis=2) > 30).mean()  # pixels that are not background
+    assert rods > 0.05 and np.abs(a - b).max() <= 2

@@ -30,7 +30,7 @@ import traceback
 from dataclasses import dataclass
 from pathlib import Path
 
-from .outputs import atomic_dir
+from .outputs import WriteError, atomic_dir
 from .report import Section, Table, write_report
 
 __all__ = ["run_demo", "DemoResult", "DemoIncomplete", "StageUnavailable", "STAGES"]
@@ -348,6 +348,8 @@ class _Demo:
                 getattr(self, name)(rec)
             except StageUnavailable as err:
                 rec.status, rec.message = "unavailable", str(err)
+            except WriteError:  # a full disk: no report could be written either
+                raise
             except Exception as err:  # noqa: BLE001 - reported, and raised at the end
                 last = traceback.extract_tb(err.__traceback__)[-1]
                 rec.status = "failed"

@@ -115,11 +115,15 @@ def write_error(err: BaseException, paths=()) -> bool:
     return False
 
 
-def _cannot_write(what: str, path: Path, err: OSError) -> InputError:
+class WriteError(InputError):
+    """An output that cannot be written: no room, a read-only file system, no permission."""
+
+
+def _cannot_write(what: str, path: Path, err: OSError) -> WriteError:
     reason = err.strerror or str(err)
     if err.errno is None and "written" in str(err):
         reason = f"short write ({err}): the disk is probably full"
-    return InputError(f"{what} {path}: cannot write it: {reason}")
+    return WriteError(f"{what} {path}: cannot write it: {reason}")
 
 
 def make_temp(path: Path, what: str, *, suffix: str = ".part", folder: bool = False) -> Path:
@@ -134,7 +138,7 @@ def make_temp(path: Path, what: str, *, suffix: str = ".part", folder: bool = Fa
         os.close(fd)
         return Path(tmp)
     except OSError as err:
-        raise InputError(f"{what} {path}: cannot create a file in {parent}: {err.strerror or err}") from None
+        raise WriteError(f"{what} {path}: cannot create a file in {parent}: {err.strerror or err}") from None
 
 
 def _is_special(path: Path) -> bool:
@@ -288,6 +292,8 @@ def atomic_dir(path: str | os.PathLike, *, what: str = "output folder") -> Itera
             if write_error(err, (tmp, path)):
                 raise _cannot_write(what, path, err) from None
             raise
+        except WriteError as err:  # a file of the block: named by its final path, not the temporary one
+            raise WriteError(str(err).replace(str(tmp), str(path))) from None
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 

@@ -40,7 +40,7 @@ from .outputs import atomic_file
 __all__ = [
     "rods_mesh", "save_rods_mesh", "MESH_SUFFIXES", "plot_rods", "render_png", "labels_mesh", "plot_labels", "render_labels_png",
     "probe_rendering", "require_rendering", "RenderingUnavailable", "CAMERAS", "COLOR_BY",
-    "glyph_template", "auto_resolution", "set_camera",
+    "glyph_template", "glyph_size", "mesh_bytes", "auto_resolution", "set_camera",
 ]
 
 #: Camera presets: direction from the focal point to the camera, and the view-up vector.
@@ -51,6 +51,14 @@ CAMERAS = {
 }
 #: Built-in colourings (any per-rod column name of the table is accepted too).
 COLOR_BY = ("uz", "direction", "height", "label", "none")
+#: Bytes a rod mesh costs per point and per entry of its cell array, the mesh, its VTK copy and the
+#: OpenGL buffers together (peak memory of renders of 196 rods at 400 and 1600 points around: 1090 bytes
+#: per point around a cylinder, 4 points and 7 entries each).
+BYTES_PER_POINT, BYTES_PER_ENTRY = 150, 70
+#: Most points around a rod: a rod as wide as the largest window (8192 pixels) shows no more.
+MAX_RESOLUTION = 4096
+#: Rods whose centre is farther than this many scene diagonals from the scene are not drawn.
+FAR = 10.0
 _EGL = "vtkEGLRenderWindow"
 _INSTALL_HINT = "on Debian/Ubuntu install the system packages libegl1 and libgl1-mesa-dri"
 
@@ -177,8 +185,7 @@ def glyph_template(shape: str, resolution: int) -> dict:
         VTK cell array of one glyph), ``n_cells``.
     """
     n = int(resolution)
-    if n < 3:
-        raise InputError(f"resolution: must be at least 3 points around a rod, got {resolution!r}")
+    glyph_size(shape, n)  # the resolution checked
     t = 2 * np.pi * np.arange(n) / n
     ring = np.column_stack([np.cos(t), np.sin(t), np.zeros(n)])
     nxt = (np.arange(n) + 1) % n
@@ -227,6 +234,37 @@ def glyph_template(shape: str, resolution: int) -> dict:
     return {"points": points, "sign": sign, "normals": normals, "faces": faces, "n_cells": n_cells}
 
 
+def glyph_size(shape: str, resolution: int) -> tuple[int, int]:
+    """Points and cell-array entries of one :func:`glyph_template`, computed without building it."""
+    n = int(resolution)
+    if n < 3:
+        raise InputError(f"resolution: must be at least 3 points around a rod, got {resolution!r}")
+    if n > MAX_RESOLUTION:
+        raise InputError(f"resolution: at most {MAX_RESOLUTION} points around a rod (a rod as wide as the "
+                         f"largest picture shows no more), got {resolution!r}")
+    if shape == "spherocylinder":
+        m = max(2, n // 4)
+        return 2 * (m * n + 1), 5 * n + 2 * (5 * n * (m - 1) + 4 * n)
+    return 4 * n, 5 * n + 2 * (n + 1)
+
+
+def mesh_bytes(shape: str, resolution: int, n_rods: int) -> float:
+    """Estimated peak memory of drawing `n_rods` rods at `resolution` (:data:`BYTES_PER_POINT`)."""
+    points, entries = glyph_size(shape, resolution)
+    return float(n_rods) * (points * BYTES_PER_POINT + entries * BYTES_PER_ENTRY)
+
+
+def _check_finite_points(table) -> None:
+    """InputError for a rod whose points would not fit float32 (the mesh's and the GPU's precision)."""
+    reach = np.abs(table.centers).max(axis=1) + table.lengths
+    bad = np.flatnonzero(~(reach < 0.5 * float(np.finfo(np.float32).max)))
+    if bad.size:
+        i = int(bad[0])
+        c = ", ".join(f"{v:.3g}" for v in table.centers[i])
+        raise InputError(f"rod table: {bad.size} rod(s) lie beyond the float32 range of a mesh (first: id "
+                         f"{table.ids[i]} at x, y, z = {c} {table.units}); fix or remove them")
+
+
 def _index_mask(faces: np.ndarray) -> np.ndarray:
     """True where a flat VTK cell array holds a point index (not a cell size)."""
     mask = np.ones(len(faces), dtype=bool)
@@ -253,7 +291,8 @@ def auto_resolution(n_rods: int) -> int:
     return 16 if n_rods <= 10000 else 8
 
 
-def rods_mesh(table, *, resolution: int | None = None, color_by: str = "uz") -> "pv.PolyData":
+def rods_mesh(table, *, resolution: int | None = None, color_by: str = "uz",
+              max_memory: int | None = None) -> "pv.PolyData":
     """All rods of a table as one surface mesh.
 
     Parameters
@@ -261,6 +300,9 @@ def rods_mesh(table, *, resolution: int | None = None, color_by: str = "uz") -> 
     table : RodTable
     resolution : int, optional
         Points around each rod's circumference (default :func:`auto_resolution`).
+    max_memory : int, optional
+        Bytes the mesh may take (:func:`mesh_bytes`; default: the memory
+        available now); more is refused before anything is allocated.
     color_by : str, optional
         What the cell data ``'color'`` holds (see the module docstring): a
         scalar per cell, or RGB bytes (shape (C, 3)) for ``'direction'`` and
@@ -272,8 +314,20 @@ def rods_mesh(table, *, resolution: int | None = None, color_by: str = "uz") -> 
         ``N * P`` points and ``N * C`` cells for a glyph of ``P`` points and
         ``C`` cells, in float32; point data ``'Normals'``, cell data
         ``'color'`` and ``'rod'`` (the row of the table each cell belongs to).
+
+    Raises
+    ------
+    InputError
+        A resolution below 3, a mesh larger than `max_memory`, or a rod
+        beyond the float32 range.
     """
-    tpl = glyph_template(table.shape, auto_resolution(table.n) if resolution is None else resolution)
+    from .memory import check_fits
+
+    res = auto_resolution(table.n) if resolution is None else resolution
+    check_fits(f"mesh of {table.n} rods at {res} points around", mesh_bytes(table.shape, res, table.n),
+               max_memory=max_memory, hint="lower --resolution")
+    _check_finite_points(table)
+    tpl = glyph_template(table.shape, res)
     n, p = table.n, len(tpl["points"])
     u = table.axes
     if n == 0:
@@ -313,7 +367,7 @@ def rods_mesh(table, *, resolution: int | None = None, color_by: str = "uz") -> 
 MESH_SUFFIXES = (".vtp", ".vtk")
 
 
-def save_rods_mesh(table, path, *, resolution: int | None = None) -> Path:
+def save_rods_mesh(table, path, *, resolution: int | None = None, max_memory: int | None = None) -> Path:
     """Write all rods as one PolyData (``.vtp`` or ``.vtk``) for ParaView or PyVista.
 
     Needs no OpenGL. Besides the geometry of :func:`rods_mesh`, every cell
@@ -328,6 +382,8 @@ def save_rods_mesh(table, path, *, resolution: int | None = None) -> Path:
         Ends in ``.vtp`` or ``.vtk``; written atomically.
     resolution : int, optional
         Points around each rod (default :func:`auto_resolution`).
+    max_memory : int, optional
+        As in :func:`rods_mesh`.
 
     Returns
     -------
@@ -336,7 +392,7 @@ def save_rods_mesh(table, path, *, resolution: int | None = None) -> Path:
     path = Path(path)
     if path.suffix.lower() not in MESH_SUFFIXES:
         raise InputError(f"mesh {path}: expected a .vtp or .vtk file name")
-    mesh = rods_mesh(table, resolution=resolution, color_by="none")
+    mesh = rods_mesh(table, resolution=resolution, color_by="none", max_memory=max_memory)
     if table.n:
         rod = np.asarray(mesh.cell_data["rod"])
         per_rod = {"id": table.ids, "axis": table.axes, "length": table.lengths, "diameter": table.diameters}
@@ -429,6 +485,25 @@ def _scene_bounds(table) -> tuple[float, ...]:
     return (-r, r, -r, r, 0.0, height)
 
 
+def _drop_far(table, bounds):
+    """`table` without the rods more than :data:`FAR` scene diagonals from `bounds`, with a warning."""
+    import warnings
+
+    b = np.asarray(bounds, dtype=float)
+    centre = 0.5 * (b[0::2] + b[1::2])
+    size = float(np.linalg.norm(b[1::2] - b[0::2])) or 1.0
+    with np.errstate(over="ignore", invalid="ignore"):
+        near = np.abs(table.centers - centre).max(axis=1, initial=0.0) <= FAR * size
+    if near.all():
+        return table
+    i = int(np.flatnonzero(~near)[0])
+    c = ", ".join(f"{v:.3g}" for v in table.centers[i])
+    warnings.warn(f"{int((~near).sum())} of {table.n} rods lie more than {FAR:g} container sizes from the "
+                  f"container and are not drawn (first: id {table.ids[i]} at x, y, z = {c} {table.units})",
+                  stacklevel=3)
+    return table.subset(near)
+
+
 def set_camera(plotter: "pv.Plotter", bounds, camera: str = "oblique") -> None:
     """Point the camera at the centre of `bounds` from a preset direction and fit the view.
 
@@ -451,7 +526,8 @@ def set_camera(plotter: "pv.Plotter", bounds, camera: str = "oblique") -> None:
 
 def plot_rods(table, *, color_by: str = "uz", camera: str = "oblique", cutaway: bool = False,
               container: bool = True, window_size=(800, 800), off_screen: bool = True,
-              resolution: int | None = None, scalar_bar: bool = True) -> "pv.Plotter":
+              resolution: int | None = None, scalar_bar: bool = True,
+              max_memory: int | None = None) -> "pv.Plotter":
     """A plotter with the rods of a table (one mesh) and the container.
 
     Parameters
@@ -475,18 +551,27 @@ def plot_rods(table, *, color_by: str = "uz", camera: str = "oblique", cutaway: 
         Points around each rod (default: 16 up to 10000 rods, 8 beyond).
     scalar_bar : bool, optional
         Show the colour bar for scalar colourings.
+    max_memory : int, optional
+        Bytes the rods' mesh may take (:func:`rods_mesh`).
 
     Returns
     -------
     pyvista.Plotter
+
+    Notes
+    -----
+    Rods whose centre lies more than :data:`FAR` scene diagonals from the
+    container are left out with a warning: they would be far outside the
+    picture, and one rod at 1e300 mm would blank it.
     """
     bounds = _scene_bounds(table)
+    table = _drop_far(table, bounds)
     cut_y = 0.5 * (bounds[2] + bounds[3])  # the container axis, y = 0
     if cutaway:
         table = table.subset(table.centers[:, 1] >= cut_y)
     plotter = _new_plotter(off_screen, window_size)
     if table.n:
-        mesh = rods_mesh(table, resolution=resolution, color_by=color_by)
+        mesh = rods_mesh(table, resolution=resolution, color_by=color_by, max_memory=max_memory)
         kw = dict(smooth_shading=True, show_scalar_bar=False)
         if color_by in ("direction", "label"):
             plotter.add_mesh(mesh, scalars="color", rgb=True, **kw)

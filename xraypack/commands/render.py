@@ -18,6 +18,11 @@ Colourings: uz (|u_z|, 0 horizontal .. 1 vertical), direction (|u_x|,|u_y|,|u_z|
 as RGB), height (z of the centre), label (one colour per rod id), none, or the
 name of any extra per-rod column of the table.
 
+The memory the rods' mesh needs (it grows with --resolution) is estimated
+first; more than --max-memory (or than the memory available) is refused before
+anything is built. Rods far outside the container (more than ten container
+sizes away) are left out of the picture with a warning.
+
 Exit status 3 if off-screen rendering does not work on this machine (on
 Debian/Ubuntu install libegl1 and libgl1-mesa-dri)."""
 
@@ -42,12 +47,16 @@ def add_arguments(parser) -> None:
     parser.add_argument("--no-container", action="store_true", help="do not draw the container")
     parser.add_argument("--size", default="800,800", help="image size W,H in pixels (default: 800,800)")
     parser.add_argument("--resolution", type=int, default=None,
-                        help="points around each rod (default: 16 up to 10000 rods, 8 beyond)")
+                        help="points around each rod, 3 to 4096 (default: 16 up to 10000 rods, 8 beyond)")
     parser.add_argument("--show", action="store_true", help="open an interactive window (needs a display)")
+    parser.add_argument("--max-memory", metavar="SIZE", default=None,
+                        help="refuse a mesh needing more memory than this, e.g. 8G or 500M "
+                             "(default: the memory available now)")
 
 
 def run(args) -> int:
     from .. import render
+    from ..memory import parse_memory
     from ..rodtable import read_rod_table
 
     if not args.output and not args.show:
@@ -58,11 +67,15 @@ def run(args) -> int:
     if args.output and not args.output.lower().endswith((".png",) + render.MESH_SUFFIXES):
         raise InputError(f"-o {args.output}: expected a .png image, or a .vtp or .vtk mesh")
     size = _size(args.size)
+    if args.resolution is not None:
+        render.glyph_size("cylinder", args.resolution)  # 3 to MAX_RESOLUTION, before reading anything
+    max_memory = None if args.max_memory is None else parse_memory(args.max_memory)
     table = read_rod_table(args.rods)
     opts = dict(color_by=args.color_by, camera=args.camera, cutaway=args.cutaway,
-                container=not args.no_container, window_size=size, resolution=args.resolution)
+                container=not args.no_container, window_size=size, resolution=args.resolution,
+                max_memory=max_memory)
     if args.output and args.output.lower().endswith(render.MESH_SUFFIXES):
-        print(render.save_rods_mesh(table, args.output, resolution=args.resolution))
+        print(render.save_rods_mesh(table, args.output, resolution=args.resolution, max_memory=max_memory))
         if not args.show:
             return 0
         args.output = None

@@ -19,10 +19,15 @@ def add_arguments(p):
 
 def run(args) -> int:
     import json
+    import math
 
     from ..compare import format_summary, match_rods
     from ..rodtable import read_rod_table
 
+    from ..errors import InputError
+
+    if args.voxel_size is not None and not (math.isfinite(args.voxel_size) and args.voxel_size > 0):
+        raise InputError(f"--voxel-size: must be a positive length in mm, got {args.voxel_size!r}")
     truth = read_rod_table(args.truth)
     found = read_rod_table(args.found)
     vs = args.voxel_size
