@@ -64,6 +64,9 @@ def test_annealed_packing_of_a_spec_is_the_annealed_single_run(tmp_path):
         ("alpha = ['x']\nradius=[3]\nheight=[6]\nn=10\nseeds=[0]\n", "not a number"),
         ("alpha = [2]\nradius=[3]\nheight=[6]\nn=10.5\nseeds=[0]\n", "whole number"),
         ("alpha = [2]\nradius=[3]\nheight=[6]\nn=10\nseeds=[0]\nanneal=-1\n", "anneal -1"),
+        ("alpha = [2]\nradius=[3]\nheight=[6]\nn=10\nseeds=[0, -1]\n", "seeds must be >= 0, got -1"),
+        ("alpha = [2]\nradius=[3]\nheight=[6]\nn=10\nseeds=[1e30]\n", "'seeds' value 1e+30 is not a whole number"),
+        ("alpha = [2]\nradius=[3]\nheight=[6]\nn=10.0\nseeds=[0]\n", "'n' value 10.0 is not a whole number"),
     ],
 )
 def test_bad_spec_names_file_and_problem(tmp_path, text, expect):
@@ -194,6 +197,66 @@ def test_scan_spec_errors(tmp_path):
     spec.write_text('scans = ["*.toml"]\n[segment]\ncolour = 1\n')
     with pytest.raises(InputError, match="unknown segment option 'colour'"):
         read_scan_spec(spec)
+
+
+@pytest.mark.parametrize("option, expect", [
+    ("container_center = [1, 2, 3]", "container_center: expected two numbers (x, y) in mm, got [1, 2, 3]"),
+    ("container_center = ['a', 2]", "container_center: expected two numbers"),
+    ("container_radius = -4", "container_radius: must be a positive length in mm, got -4"),
+    ("rod_length = 0", "rod_length: must be a positive length"),
+    ("voxel_size = [0.4, 0.4]", "voxel_size: expected 1 or 3 values"),
+    ("threshold = 'magic'", "threshold: 'magic' is not one of midpoint, otsu, hysteresis"),
+    ("denoise = -1", "denoise: must be 'auto', true, false or a positive sigma, got -1"),
+    ("flip_z = 'yes'", "flip_z: must be true or false"),
+    ("shape = 'cube'", "shape: 'cube' is not one of cylinder, spherocylinder"),
+])
+def test_scan_spec_options_are_checked_before_any_task(tmp_path, option, expect):
+    from xraypack.sweep import read_scan_spec
+
+    spec = tmp_path / "s.toml"
+    spec.write_text(f'scans = ["*.toml"]\n[segment]\n{option}\n')
+    with pytest.raises(InputError) as err:
+        read_scan_spec(spec)
+    assert str(err.value).startswith(f"sweep spec {spec}: [segment] ") and expect in str(err.value), err.value
+
+
+@pytest.mark.parametrize("args, expect", [
+    (["--scheduler", "not an address"], "--scheduler 'not an address': not a scheduler address"),
+    (["--workers", "0"], "--workers must be >= 1, got 0"),
+    (["--scheduler", "tcp://127.0.0.1:1"], "cannot connect to the scheduler tcp://127.0.0.1:1"),  # nothing listens
+])
+def test_cli_bad_cluster_is_one_line_and_no_folder(tmp_path, capsys, args, expect):
+    from xraypack import cli
+
+    spec = write_spec(tmp_path / "s.toml")
+    assert cli.main(["sweep", str(spec), "-o", str(tmp_path / "out"), *args]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and expect in err[0], err
+    assert not (tmp_path / "out").exists()
+
+
+def test_cli_folder_as_spec_says_so(tmp_path, capsys):
+    from xraypack import cli
+
+    assert cli.main(["sweep", str(tmp_path), "-o", str(tmp_path / "out")]) == 2
+    assert capsys.readouterr().err == f"xraypack sweep: error: sweep spec {tmp_path}: is a folder, expected a TOML file\n"
+
+
+def test_a_full_disk_leaves_neither_summary_nor_failures(tmp_path):
+    """A summary without its failures would read as 'no packing failed'."""
+    from fulldisk import full_disk, left_in
+    from xraypack.sweep import write_summary
+
+    row = {c: 1.0 for c in SUMMARY_COLUMNS} | {"path": "packings/a.csv"}
+    with full_disk(tmp_path) as disk:
+        with pytest.raises(InputError, match="cannot write it"):
+            write_summary([row] * 200, disk / "summary.csv", failures={"a": "InputError: no space"})
+        assert left_in(disk) == []
+    write_summary([row], tmp_path / "summary.csv", failures={"b": "ValueError: x"})
+    assert read_summary(tmp_path / "summary.csv")[0]["alpha"] == "1.0"
+    assert read_summary(tmp_path / "failures.csv") == [{"task": "b", "error": "ValueError: x"}]
+    write_summary([row], tmp_path / "summary.csv")  # a clean rerun removes the old failures
+    assert not (tmp_path / "failures.csv").exists()
 
 
 @pytest.mark.slow

@@ -18,10 +18,10 @@ __all__ = ["Executor", "require_dask"]
 
 def require_dask(what: str) -> None:
     """Raise an InputError naming `what` and how to install Dask when it is missing."""
-    try:
-        import distributed  # noqa: F401
-    except ImportError:
-        raise InputError(f"{what}: needs Dask; install it with pip install 'xraypack[dask]'") from None
+    import importlib.util
+
+    if importlib.util.find_spec("distributed") is None:
+        raise InputError(f"{what}: needs Dask; install it with pip install 'xraypack[dask]'")
 
 
 class _Done:
@@ -74,6 +74,9 @@ class Executor:
                 self.client = Client(scheduler, timeout="10s")
             except (OSError, TimeoutError) as err:
                 raise InputError(f"{what}: cannot connect to the scheduler {scheduler} ({err})") from None
+            except (ValueError, TypeError) as err:  # Dask cannot parse the address
+                raise InputError(f"{what}: {scheduler!r} is not a scheduler address like tcp://HOST:8786 "
+                                 f"({err})") from None
             return
         if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
             raise InputError(f"{what}: must be a positive whole number of processes, got {workers!r}")

@@ -12,6 +12,7 @@ Dask is an optional dependency (``pip install xraypack[dask]``); without it
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import itertools
 import math
@@ -24,7 +25,7 @@ from pathlib import Path
 from typing import Callable
 
 from .errors import InputError
-from .outputs import atomic_file
+from .outputs import atomic_files
 from .parallel import Executor, require_dask
 from .rodtable import read_rod_table
 
@@ -72,13 +73,17 @@ def _as_list(spec: dict, key: str, where: str, kind) -> list:
     for v in vals:
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise InputError(f"{where}: {key!r} value {v!r} is not a number")
-        if kind is int and float(v) != int(v):
-            raise InputError(f"{where}: {key!r} value {v!r} is not a whole number")
+        if kind is int and not isinstance(v, int):
+            # a TOML float (1e30, 20.0) is not an exact integer: 1e30 would become 10^30 + 2^... silently
+            raise InputError(f"{where}: {key!r} value {v!r} is not a whole number; write it as an integer, "
+                             "without a decimal point or exponent")
         out.append(kind(v))
     return out
 
 
 def _load_toml(path: Path, where: str) -> dict:
+    if path.is_dir():
+        raise InputError(f"{where}: is a folder, expected a TOML file")
     if not path.is_file():
         raise InputError(f"{where}: no such file")
     try:
@@ -138,6 +143,8 @@ def read_spec(path) -> list[Packing]:
         raise InputError(f"{where}: alpha must be >= 1 (spheres), got {min(alphas)}")
     if any(n < 1 for n in ns):
         raise InputError(f"{where}: n must be >= 1, got {min(ns)}")
+    if any(s < 0 for s in seeds):
+        raise InputError(f"{where}: seeds must be >= 0, got {min(seeds)}")
     return [Packing(a, n, r, h, s, minimiser, anneal)
             for a, n, r, h, s in itertools.product(alphas, ns, radii, heights, seeds)]
 
@@ -169,6 +176,7 @@ def read_scan_spec(path) -> list[Scan]:
     bad = sorted(set(options) - SEGMENT_OPTIONS)
     if bad:
         raise InputError(f"{where}: unknown segment option {bad[0]!r} (known: {', '.join(sorted(SEGMENT_OPTIONS))})")
+    _check_segment_options(options, where)
     found: list[str] = []
     for pat in pats:
         if not isinstance(pat, str):
@@ -184,6 +192,41 @@ def read_scan_spec(path) -> list[Scan]:
     if dup:
         raise InputError(f"{where}: two scans share the name {dup[0]!r}; their tables would collide")
     return scans
+
+
+def _check_segment_options(options: dict, where: str) -> None:
+    """InputError naming the spec for a [segment] option that every scan would refuse.
+
+    Checked before any task starts; what depends on the scan (``top_cut``
+    above the volume) is still checked by each task.
+    """
+    from .segment.binarise import METHODS
+    from .segment.options import ROD_SHAPES, check_options
+    from .volume import check_voxel_size
+
+    try:
+        if "voxel_size" in options:
+            check_voxel_size(options["voxel_size"], name="voxel_size")
+        if not isinstance(options.get("flip_z", False), bool):
+            raise InputError(f"flip_z: must be true or false, got {options['flip_z']!r}")
+        if options.get("threshold", "midpoint") not in METHODS:
+            raise InputError(f"threshold: {options['threshold']!r} is not one of {', '.join(METHODS)}")
+        denoise = options.get("denoise", "auto")
+        if not (denoise == "auto" or isinstance(denoise, bool)
+                or isinstance(denoise, (int, float)) and math.isfinite(denoise) and denoise > 0):
+            raise InputError(f"denoise: must be 'auto', true, false or a positive sigma, got {denoise!r}")
+        center = options.get("container_center")
+        if center is not None and (not isinstance(center, list)
+                                   or any(isinstance(c, bool) or not isinstance(c, (int, float)) for c in center)):
+            raise InputError(f"container_center: expected two numbers (x, y) in mm, got {center!r}")
+        shape = options.get("shape", "cylinder")
+        if shape not in ROD_SHAPES:
+            raise InputError(f"shape: {shape!r} is not one of {', '.join(ROD_SHAPES)}")
+        check_options((math.inf, 1, 1), (1.0, 1.0, 1.0), shape=shape,
+                      **{k: options.get(k) for k in ("rod_diameter", "rod_length", "top_cut", "container_radius",
+                                                     "container_center")})
+    except InputError as err:
+        raise InputError(f"{where}: [segment] {err}") from None
 
 
 def run_scan(scan: Scan, out_dir) -> dict:
@@ -261,17 +304,45 @@ class SweepResult:
     fit_dir: Path | None = None
 
 
-def write_summary(rows: list[dict], path: Path, columns=SUMMARY_COLUMNS) -> Path:
-    """Write ``summary.csv`` (one row per task, `columns`) atomically, in a fixed order."""
+def write_summary(rows: list[dict], path: Path, columns=SUMMARY_COLUMNS, failures: dict | None = None) -> Path:
+    """Write ``summary.csv`` (one row per task, `columns`) in a fixed order, and ``failures.csv`` beside it.
+
+    Both files are written in full before either is renamed into place
+    (:func:`~xraypack.outputs.atomic_files`): a full disk leaves neither, never
+    a summary without the failures. Without `failures`, an old
+    ``failures.csv`` is removed.
+    """
     rows = sorted(rows, key=lambda r: tuple(str(r[c]) if isinstance(r[c], str) else r[c]
                                             for c in columns[:5]))
-    with atomic_file(path, what="sweep summary") as tmp:
-        with open(tmp, "w", newline="") as fh:
+    paths = [path] + ([path.parent / "failures.csv"] if failures else [])
+    with atomic_files(paths, what=["sweep summary", "sweep failures"][:len(paths)]) as tmps:
+        with open(tmps[0], "w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow(columns)
             for r in rows:
                 w.writerow([repr(r[c]) if isinstance(r[c], float) else r[c] for c in columns])
+        if failures:
+            with open(tmps[1], "w", newline="") as fh:
+                w = csv.writer(fh)
+                w.writerow(("task", "error"))
+                w.writerows(sorted(failures.items()))
+    if not failures:
+        (path.parent / "failures.csv").unlink(missing_ok=True)
     return path
+
+
+def _check_scheduler(scheduler: str | None) -> None:
+    """InputError for a scheduler address that Dask cannot parse (before anything is started)."""
+    if scheduler is None:
+        return
+    try:
+        from distributed.comm import parse_address, parse_host_port
+
+        _, loc = parse_address(scheduler)
+        if "://" not in scheduler or scheduler.startswith(("tcp://", "tls://")):
+            parse_host_port(loc)
+    except (ValueError, TypeError) as err:
+        raise InputError(f"--scheduler {scheduler!r}: not a scheduler address like tcp://HOST:8786 ({err})") from None
 
 
 def run_sweep(spec_path, out_dir, *, workers: int = 2, scheduler: str | None = None,
@@ -316,13 +387,17 @@ def run_sweep(spec_path, out_dir, *, workers: int = 2, scheduler: str | None = N
         require_dask("xraypack sweep")  # before anything is written
         if scheduler is None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
             raise InputError(f"--workers must be >= 1, got {workers}")
-    out_dir.mkdir(parents=True, exist_ok=True)
-    rows = [func(t, out_dir) for t in done]  # reads the finished tables only
+        _check_scheduler(scheduler)
     failures: dict[str, str] = {}
-    say(f"sweep: {len(tasks)} {what}, {len(done)} already complete, {len(todo)} to run")
-    if todo:
-        # Loopback only; one Dask thread per worker (a packing's Numba threads: run_packing).
-        with Executor(workers, scheduler, what="xraypack sweep", serial_one=False) as ex:
+    # Start or reach the cluster before the output folder is made: a scheduler that
+    # cannot be reached leaves nothing behind.
+    with (Executor(workers, scheduler, what="xraypack sweep", serial_one=False) if todo
+          else contextlib.nullcontext()) as ex:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        rows = [func(t, out_dir) for t in done]  # reads the finished tables only
+        say(f"sweep: {len(tasks)} {what}, {len(done)} already complete, {len(todo)} to run")
+        if todo:
+            # Loopback only; one Dask thread per worker (a packing's Numba threads: run_packing).
             share = {} if scans or scheduler else {"threads": max(1, (os.cpu_count() or 1) // workers)}
             calls = [(t, str(out_dir)) for t in todo]
             keys = [f"xraypack-{t.name}" for t in todo]
@@ -335,15 +410,7 @@ def run_sweep(spec_path, out_dir, *, workers: int = 2, scheduler: str | None = N
                     failures[t.name] = "".join(traceback.format_exception_only(type(err), err)).strip()
                     status = f"FAILED ({failures[t.name].splitlines()[-1]})"
                 say(f"sweep: [{k}/{len(todo)}] {t.name}: {status}")
-    summary = write_summary(rows, out_dir / "summary.csv", columns)
-    if failures:
-        with atomic_file(out_dir / "failures.csv", what="sweep failures") as tmp:
-            with open(tmp, "w", newline="") as fh:
-                w = csv.writer(fh)
-                w.writerow(("task", "error"))
-                w.writerows(sorted(failures.items()))
-    elif (out_dir / "failures.csv").exists():
-        (out_dir / "failures.csv").unlink()
+    summary = write_summary(rows, out_dir / "summary.csv", columns, failures)
     result = SweepResult(rows=rows, failures=failures, skipped=len(done),
                          seconds=time.perf_counter() - t0, summary_path=summary)
     if fit and rows and not scans:
