@@ -10,9 +10,11 @@ segment, the distance to the axis convex), so testing the two endpoints is
 exact; each endpoint is one contact, so a rod lying on the floor rests on two.
 
 The gradient with respect to the axis ``u`` is returned projected on the
-tangent plane and divided by ``h``: it is the gradient with respect to the
-displacement of the rod tip, which keeps rotations and translations on one
-scale for every aspect ratio.
+tangent plane and divided by the lever arm ``max(h, a)`` (:func:`lever_arm`):
+it is the gradient with respect to the displacement of the axis end (of a
+point at the radius, for rods shorter than ``alpha = 2``), which keeps
+rotations and translations on one scale, and keeps the rotations of nearly
+spherical rods, whose torques vanish with ``h``, gentle.
 """
 
 from __future__ import annotations
@@ -24,7 +26,18 @@ from numba import njit, prange
 
 from .geometry import closest_approach
 
-__all__ = ["rod_energy", "sphere_energy", "pair_distances"]
+__all__ = ["rod_energy", "sphere_energy", "pair_distances", "lever_arm"]
+
+
+@njit(cache=True, inline="always")
+def lever_arm(h, sigma):
+    """Length that turns a rotation into the displacement of the rotational degrees of freedom.
+
+    The axis half length `h`, but never less than the radius ``sigma / 2``:
+    as a rod shrinks to a sphere its torques vanish with `h`, and a step of
+    the tip of a vanishing segment would turn the axis by many radians.
+    """
+    return max(h, 0.5 * sigma)
 
 
 @njit(cache=True, inline="always")
@@ -131,7 +144,7 @@ def rod_energy(x, u, h, sigma, pi, pj, shift, npairs, walls, R, H, gx, gq, conta
         Whether the cylinder walls (radius `R`, floor at 0, lid at `H`) act.
     gx, gq : (N, 3) ndarray
         Output: gradient with respect to centres, and the tangent-projected
-        axis gradient divided by `h` (left zero when ``h == 0``).
+        axis gradient divided by :func:`lever_arm` (left zero when ``h == 0``).
     contacts : (N,) int64 ndarray
         Output: number of contacts of each rod (pairs and walls).
 
@@ -209,11 +222,11 @@ def rod_energy(x, u, h, sigma, pi, pj, shift, npairs, walls, R, H, gx, gq, conta
                         gu[i, c] += sgn * h * buf[c]
     gq[:] = 0.0
     if h > 0.0:
-        inv_h = 1.0 / h
+        inv_l = 1.0 / lever_arm(h, sigma)
         for i in range(n):
             p = gu[i, 0] * u[i, 0] + gu[i, 1] * u[i, 1] + gu[i, 2] * u[i, 2]
             for c in range(3):
-                gq[i, c] = (gu[i, c] - p * u[i, c]) * inv_h
+                gq[i, c] = (gu[i, c] - p * u[i, c]) * inv_l
     return e_tot, worst
 
 

@@ -19,7 +19,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .energy import rod_energy, sphere_energy
+from .energy import lever_arm, rod_energy, sphere_energy
 from .neighbours import build_pairs, max_tip_displacement
 
 __all__ = ["STATUS", "fire_loop", "cg_loop"]
@@ -47,9 +47,9 @@ def _max_row_norm(a):
 
 
 @njit(cache=True)
-def _retract(u, p, step, h):
-    """u <- normalise(u + step / h * p), in place."""
-    f = step / h
+def _retract(u, p, step, lever):
+    """u <- normalise(u + step / lever * p), in place."""
+    f = step / lever
     for i in range(u.shape[0]):
         vx = u[i, 0] + f * p[i, 0]
         vy = u[i, 1] + f * p[i, 1]
@@ -71,7 +71,7 @@ def _tangent(p, u):
 
 
 @njit(cache=True)
-def _noise(x, gx, gq, rot, length, h):
+def _noise(x, gx, gq, rot, length, lever):
     """Rounding level of the energy (as :func:`sim.minimise._noise`)."""
     scale = length
     sx = 0.0
@@ -84,7 +84,7 @@ def _noise(x, gx, gq, rot, length, h):
             sx += abs(gx[i, c])
             if rot:
                 sq += abs(gq[i, c])
-    return 4.0 * _EPS * (sx * scale + sq * h)
+    return 4.0 * _EPS * (sx * scale + sq * lever)
 
 
 @njit(cache=True)
@@ -207,6 +207,7 @@ def fire_loop(x, u, h, sigma, length, sphere, rot, walls, R, H, periodic, lo, ex
     """
     n = x.shape[0]
     a = 0.5 * sigma
+    lever = lever_arm(h, sigma)
     n_min, f_inc, f_dec, a_start, f_a = 5, 1.1, 0.5, 0.1, 0.99
     gx, gq, contacts, hist, total, piece = _buffers(n, max_iter, extend)
     vx = np.zeros((n, 3))
@@ -251,7 +252,7 @@ def fire_loop(x, u, h, sigma, length, sphere, rot, walls, R, H, periodic, lo, ex
                 for c in range(3):
                     x[i, c] -= 0.5 * dt * vx[i, c]
             if rot:
-                _retract(u, vq, -0.5 * dt, h)
+                _retract(u, vq, -0.5 * dt, lever)
                 vq[:] = 0.0
             vx[:] = 0.0
         for i in range(n):
@@ -287,7 +288,7 @@ def fire_loop(x, u, h, sigma, length, sphere, rot, walls, R, H, periodic, lo, ex
             for c in range(3):
                 x[i, c] += step * vx[i, c]
         if rot:
-            _retract(u, vq, step, h)
+            _retract(u, vq, step, lever)
             _tangent(vq, u)
         e, pi, pj, shift, npairs, ref_h, ref_sigma, b = _evaluate(
             x, u, h, sigma, sphere, walls, R, H, periodic, lo, ext, skin_fraction, pi, pj, shift, npairs,
@@ -303,7 +304,7 @@ def fire_loop(x, u, h, sigma, length, sphere, rot, walls, R, H, periodic, lo, ex
         e_old = e
         hist[k] = e
         k += 1
-        noise = _noise(x, gx, gq, rot, length, h) + 1e-14 * e
+        noise = _noise(x, gx, gq, rot, length, lever) + 1e-14 * e
         stop = _stalled(hist, k, e_rel, e_limit, e_stop, jam_test, noise, n)
         if stop >= 0:
             status = stop
@@ -333,7 +334,7 @@ def _probe(a, x0, u0, px, pq, h, sigma, sphere, rot, walls, R, H, periodic, lo, 
             xt[i, c] = x0[i, c] + a * px[i, c]
     dq = 0.0
     if rot:
-        f = a / h
+        f = a / lever_arm(h, sigma)
         for i in range(n):
             vx = u0[i, 0] + f * pq[i, 0]
             vy = u0[i, 1] + f * pq[i, 1]
@@ -349,7 +350,7 @@ def _probe(a, x0, u0, px, pq, h, sigma, sphere, rot, walls, R, H, periodic, lo, 
         ref_x, ref_u, ref_h, ref_sigma, gx, gq, contacts)
     d = _dot(gx, px)
     if rot:
-        f = a / h
+        f = a / lever_arm(h, sigma)
         for i in range(n):
             vx = u0[i, 0] + f * pq[i, 0]
             vy = u0[i, 1] + f * pq[i, 1]
@@ -661,6 +662,7 @@ def cg_loop(x, u, h, sigma, length, sphere, rot, walls, R, H, periodic, lo, ext,
     (`x`, `u`) are updated in place; returns as :func:`fire_loop`.
     """
     n = x.shape[0]
+    lever = lever_arm(h, sigma)
     gx, gq, contacts, hist, total, piece = _buffers(n, max_iter, extend)
     work = _cg_buffers(n, contacts)
     geo = (h, sigma, sphere, rot, walls, R, H, periodic, lo, ext, skin_fraction)
@@ -693,7 +695,7 @@ def cg_loop(x, u, h, sigma, length, sphere, rot, walls, R, H, periodic, lo, ext,
             status = 1
             break
         a1, a_max = _first_step(pmax, d0, max_step, sigma, have_prev, a_prev, d_prev)
-        noise = _noise(x, gx, gq, rot, length, h) + 1e-14 * e
+        noise = _noise(x, gx, gq, rot, length, lever) + 1e-14 * e
         found, res_e, res_a, nl, ev, bu = _line_search(x, u, px, pq, e, d0, a1, a_max, noise, geo, nl,
                                                        ref_x, ref_u, work)
         evals += ev

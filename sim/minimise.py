@@ -1,8 +1,13 @@
 """Energy minimisers: conjugate gradient (Polak-Ribiere+) and FIRE.
 
-Degrees of freedom are the 3N centres and, for rods, the 2N tip displacements
-tangent to each unit axis (``u -> normalise(u + q / h)``), so one step length
-means the same for translations and rotations at every aspect ratio.
+Degrees of freedom are the 3N centres and, for rods, 2N rotational
+coordinates: the displacement, tangent to each unit axis, of the point at the
+lever arm ``l = max(h, a)`` from the centre (``u -> normalise(u + q / l)``;
+:func:`sim.energy.lever_arm`). For ``alpha >= 2`` that point is the axis end,
+so one step length means the same for translations and rotations; for
+nearly spherical rods the radius keeps a step from turning a vanishing
+segment by many radians, and their rotations (whose torques vanish with
+``h``) from stalling the minimisers.
 
 A minimisation stops (:class:`Tolerances`, status in :class:`MinResult`) when
 
@@ -69,9 +74,9 @@ class MinResult:
         return self.energy / len(self.x)
 
 
-def _retract(u, pq, step, h):
-    """Axes after moving the tips by ``step * pq`` (tangent), renormalised."""
-    v = u + (step / h) * pq
+def _retract(u, pq, step, lever):
+    """Axes after moving the rotational coordinates by ``step * pq`` (tangent), renormalised."""
+    v = u + (step / lever) * pq
     v /= np.linalg.norm(v, axis=1)[:, None]
     return v
 
@@ -134,7 +139,7 @@ class _Line:
             e, gx, gq = s.energy(x, u)
             d = float(np.vdot(gx, self.px))
         else:
-            v = self.u + (a / s.h) * self.pq
+            v = self.u + (a / s.lever) * self.pq
             norm = np.linalg.norm(v, axis=1)
             u = v / norm[:, None]
             e, gx, gq = s.energy(x, u)
@@ -218,7 +223,7 @@ def _noise(scene, x, gx, gq):
     scale = max(float(np.max(np.abs(x))), scene.length)
     n = float(np.abs(gx).sum()) * scale
     if gq is not None:
-        n += float(np.abs(gq).sum()) * scene.h
+        n += float(np.abs(gq).sum()) * scene.lever
     return 4.0 * eps * n
 
 
@@ -409,7 +414,7 @@ def fire_py(scene, x, u, tol: Tolerances | None = None, *, dt0=None, dt_max=None
             # step half back and stop
             x = x - 0.5 * dt * vx
             if rot:
-                u = _retract(u, vq, -0.5 * dt, scene.h)
+                u = _retract(u, vq, -0.5 * dt, scene.lever)
                 vq[:] = 0.0
             vx[:] = 0.0
         vx += dt * fx
@@ -430,7 +435,7 @@ def fire_py(scene, x, u, tol: Tolerances | None = None, *, dt0=None, dt_max=None
             step = scene.a / vmax
         x = x + step * vx
         if rot:
-            u = _retract(u, vq, step, scene.h)
+            u = _retract(u, vq, step, scene.lever)
             vq = _tangent(vq, u)
         e, gx, gq = scene.energy(x, u)
         if callback is not None:

@@ -66,7 +66,7 @@ from scipy.optimize import least_squares
 from xraypack.errors import InputError
 from xraypack.rodtable import RodTable
 
-from .contacts import rigid_core
+from .contacts import balanced_core
 from .energy import pair_distances
 from .minimise import MinResult, Tolerances, minimise
 from .scene import Scene
@@ -81,6 +81,8 @@ _DEBUG = bool(os.environ.get("SIM_DEBUG"))
 # relative distance outside the bracket within which the fitted phi_J is
 # still taken (the fit's own accuracy, measured ~1e-5)
 _FIT_SLACK = 1e-4
+#: share of the rods in the rigid core below which a "jammed" state is doubtful
+CORE_JAMMED = 0.5
 
 # Rough phi_J(alpha) for spherocylinders (literature.md), used only to check
 # up front that the rods will fit and to pick a start size.
@@ -214,6 +216,9 @@ class Options:
         if opt.anneal_amplitude > 1.0 or opt.anneal_step >= 1.0:
             raise InputError(f"jam: anneal_amplitude must be at most 1 diameter and anneal_step below 1, "
                              f"got {opt.anneal_amplitude!r} and {opt.anneal_step!r}")
+        for name in ("phi_tol", "coarse_tol"):
+            if getattr(opt, name) >= 1.0:
+                raise InputError(f"jam: {name} is a relative width and must be below 1, got {getattr(opt, name)!r}")
         if opt.kernel not in ("auto", "segment"):
             raise InputError(f"jam: kernel must be 'auto' or 'segment', got {opt.kernel!r}")
         return opt
@@ -625,6 +630,27 @@ def _final_fit(final, check, lo: _State, hi: _State, phi_bis: float, e_jam: floa
     return phi_j, fit, series
 
 
+def jam_status(fit_status: str, core_share: float) -> str:
+    """``'ok'``, or ``'doubtful: '`` and why: the fit of phi_J failed, or most rods are not held in balance.
+
+    Parameters
+    ----------
+    fit_status : str
+        The fit's status (``'ok ...'``, ``'failed: ...'``, ``'unreliable: ...'``).
+    core_share : float
+        Share of the rods in the rigid core (:func:`sim.contacts.balanced_core`).
+    """
+    why = []
+    if not fit_status.startswith("ok"):
+        verb = "failed" if fit_status.startswith("failed") else "is unreliable"
+        why.append(f"the phi_J fit {verb} (phi_j is the middle of the bracket)")
+    if not core_share >= CORE_JAMMED:
+        share = f"{100 * core_share:.0f} %" if math.isfinite(core_share) else "none"
+        why.append(f"only {share} of the rods are held in force balance, where a jammed packing holds most "
+                   f"(the state may not be jammed, try the cg minimiser or strict verdicts)")
+    return "ok" if not why else "doubtful: " + "; ".join(why)
+
+
 def _metadata(run: _Run, table: RodTable, out: _State, seed, phi_j, phi_bis, fit, rebrackets, seconds):
     """Metadata of the result table: the run's settings, phi_J and the fit, contacts, counters and times."""
     scene, opt, counts, stages = run.scene, run.opt, run.counts, run.stages
@@ -638,7 +664,7 @@ def _metadata(run: _Run, table: RodTable, out: _State, seed, phi_j, phi_bis, fit
         fit_status=fit_status, fit_points=jammed_points, delta=delta,
         energy_amplitude=amp, e_per_n=out.e_per_n, L=scene.length,
         contact_number=z_all, contact_number_pairs=z_pairs, rigid_core=core_share, contact_number_core=z_core,
-        force_balance=balance,
+        force_balance=balance, jam_status=jam_status(fit_status, core_share),
         iterations=counts["iterations"], minimisations=counts["minimisations"], rebrackets=rebrackets,
         verdicts="strict" if opt.strict else "quick", undecided=counts["undecided"],
         anneal=int(opt.anneal), anneal_levels=counts["anneal_levels"], shakes=counts["shakes"],
@@ -701,6 +727,8 @@ def _jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="fir
         warnings.warn("jam: annealing spheres (alpha = 1) can order them past random close packing "
                       "(0.620 -> 0.656 at N = 64; +0.6 % at N = 1024); the result is not the quench's phi_J",
                       UserWarning, stacklevel=3)  # the caller of jam()
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise InputError(f"jam: seed must be a non-negative integer, got {seed!r}")
     rng = np.random.default_rng(seed)
     x, u = _initial_state(scene, rng)
     run = _Run(scene, opt, minimiser, progress)
@@ -716,6 +744,8 @@ def _jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="fir
     run.stages["fit"] = time.perf_counter() - t0
     seconds = time.perf_counter() - t_start
     table = table.with_meta(**_metadata(run, table, hi, seed, phi_j, phi_bis, fit, rebrackets, seconds))
+    if table.meta["jam_status"] != "ok":
+        warnings.warn(f"jam: the result is {table.meta['jam_status']}", UserWarning, stacklevel=3)
     return JamResult(table=table, phi_j=phi_j, delta=fit[1], seconds=seconds, stages=run.stages,
                      series=series, phi_j_bisection=phi_bis)
 
@@ -727,6 +757,14 @@ def jam(alpha, n, **kwargs) -> JamResult:
     numba.set_num_threads(min(int(opt.threads), numba.config.NUMBA_NUM_THREADS))
     try:
         return _jam(alpha, n, **kwargs)
+    except SystemError as err:
+        # Numba's dispatcher hands Ctrl-C in a compiled loop back as a SystemError
+        cause = err
+        while cause is not None and not isinstance(cause, KeyboardInterrupt):
+            cause = cause.__cause__ or cause.__context__
+        if cause is None:
+            raise
+        raise KeyboardInterrupt from None
     finally:
         numba.set_num_threads(before)
 
@@ -820,15 +858,15 @@ def _force_balance(scene: Scene, st: _State) -> float:
 
 def _contact_numbers(scene: Scene, st: _State):
     """Mean pair contacts per rod, mean contacts including walls, and the rigid
-    core (:func:`sim.contacts.rigid_core`): its share of the rods and its contact number."""
+    core (:func:`sim.contacts.balanced_core`): its share of the rods and its contact number."""
     scene.set_phi(st.phi)
     contacts = scene.contacts(st.x, st.u)
     nl = scene.neighbours
     h = 0.0 if scene.sphere_kernel else scene.h
     d = pair_distances(st.x, st.u, h, nl.pi, nl.pj, nl.shift, nl.npairs)
     touch = d < scene.sigma
-    pi, pj = nl.pi[: nl.npairs][touch], nl.pj[: nl.npairs][touch]
-    pairs = np.bincount(pi, minlength=scene.n) + np.bincount(pj, minlength=scene.n)
-    core, z_core = rigid_core(pi, pj, scene.n, need=(6 if scene.rotations else 4), walls=contacts - pairs)
+    core, z_core = balanced_core(st.x, st.u, h, scene.sigma, (nl.pi, nl.pj, nl.shift, nl.npairs),
+                                 walls=None if scene.periodic else (scene.radius, scene.height),
+                                 lever=scene.lever if scene.rotations else None)
     z_pairs = 2.0 * float(np.count_nonzero(touch)) / scene.n
     return z_pairs, float(contacts.sum()) / scene.n, float(core.mean()), z_core

@@ -90,6 +90,11 @@ class Scene:
         self.set_radius(self.rod_radius_for(phi))
 
     @property
+    def lever(self) -> float:
+        """Lever arm of the rotational coordinates: ``max(h, a)`` (:func:`sim.energy.lever_arm`)."""
+        return max(self.h, self.a)
+
+    @property
     def phi(self) -> float:
         return self.phi_for(self.a)
 
@@ -103,7 +108,7 @@ class Scene:
         gx : (N, 3) ndarray
             Gradient with respect to the centres.
         gq : (N, 3) ndarray or None
-            Tangent gradient with respect to the tip displacement (None for spheres).
+            Tangent gradient with respect to the rotational coordinates (:attr:`lever`; None for spheres).
         """
         nl = self.neighbours
         h = 0.0 if self.sphere_kernel else self.h

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 import subprocess
 import sys
 
@@ -89,6 +90,12 @@ def test_annealing_spheres_warns_in_one_line(tmp_path):
     (["--alpha", "x", "--n", "8", "--periodic", "--box", "5"], "alpha"),
     (["--alpha", "2", "--n", "8", "--periodic", "--box", "5", "--anneal", "-2"], "anneal"),
     (["--alpha", "2", "--n", "8", "--periodic", "--box", "5", "--threads", "0"], "threads"),
+    (["--alpha", "2", "--n", "20", "--radius", "3", "--height", "6", "--seed", "-1"], "seed must be a non-negative"),
+    (["--alpha", "2", "--n", "20", "--radius", "3", "--height", "6", "--phi-tol", "2"], "phi_tol is a relative width"),
+    # refused from the estimate, before anything is allocated
+    (["--alpha", "4", "--n", "10000000000", "--radius", "3", "--height", "6"], "needs about"),
+    (["--alpha", "2", "--n", "20", "--radius", "3", "--height", "6", "--max-memory", "1M"], "--max-memory of 1.0 MiB"),
+    (["--alpha", "2", "--n", "20", "--radius", "3", "--height", "6", "--max-memory", "lots"], "not a size"),
 ])
 def test_bad_input_exits_2_without_output(tmp_path, args, message):
     out = tmp_path / "rods.csv"
@@ -98,3 +105,42 @@ def test_bad_input_exits_2_without_output(tmp_path, args, message):
     assert len(p.stderr.strip().splitlines()) == 1
     assert not out.exists()
     assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("where", ["missing/rods.csv", "folder.csv"])
+def test_an_output_that_cannot_be_written_is_refused_before_the_jam(tmp_path, where):
+    (tmp_path / "folder.csv").mkdir()
+    out = tmp_path / where
+    p = _run("--alpha", "2", "--n", "20", "--radius", "3", "--height", "6", "-o", str(out))
+    assert p.returncode == 2
+    # one line and no progress: the jam never started
+    assert len(p.stderr.strip().splitlines()) == 1 and "growth" not in p.stderr
+    assert str(out) in p.stderr
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["folder.csv"]
+
+
+def test_ctrl_c_during_the_jam_is_interrupted_and_130(tmp_path):
+    out = tmp_path / "rods.csv"
+    p = subprocess.Popen([sys.executable, "-m", "xraypack", "simulate", "--alpha", "4", "--n", "60", "--radius", "3",
+                          "--height", "6", "-o", str(out)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True)
+    first = p.stderr.readline()  # the first relaxation has run: the jam is in the compiled loops
+    assert "growth" in first
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130
+    assert err.strip().splitlines()[-1] == "xraypack simulate: interrupted"
+    assert "Traceback" not in err
+    assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.slow
+def test_a_doubtful_jam_warns_on_stderr_and_in_the_table(tmp_path):
+    # FIRE stalls before force balance in this small cylinder: the state written is not jammed
+    out = tmp_path / "rods.csv"
+    p = _run("--alpha", "4", "--n", "60", "--radius", "3", "--height", "6", "--quiet", "-o", str(out))
+    assert p.returncode == 0, p.stderr
+    m = RodTable.read(out).meta
+    assert m["jam_status"].startswith("doubtful")
+    assert f"xraypack simulate: warning: jam: the result is {m['jam_status']}" in p.stderr
+    assert f"jam status    {m['jam_status']}" in p.stdout

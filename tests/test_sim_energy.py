@@ -41,7 +41,7 @@ def _fd_check(sc, x, u, eps=1e-6):
             for t in (t1, np.cross(u[i], t1)):
                 def en(s):
                     uu = u.copy()
-                    uu[i] = _unit(u[i] + s / sc.h * t)  # move the tip by s along t
+                    uu[i] = _unit(u[i] + s / sc.lever * t)  # turn the axis: the lever arm moves by s along t
                     return sc.energy(x.copy(), uu)[0]
                 fd = (en(eps) - en(-eps)) / (2 * eps)
                 worst = max(worst, abs(fd - gq[i] @ t) / scale)

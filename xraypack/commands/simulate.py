@@ -17,7 +17,11 @@ phi_J is bracketed by bisection (jammed: E/N > 1e-16 after relaxation; to
 E/N = A (phi - phi_J)^delta to over-compressed states.
 Lengths are in arbitrary units unless --units is given. Progress (stage,
 phi, E/N) goes to stderr; the summary (L, L/R, L/H, phi_J, delta, contact
-number, run time) to stdout.
+number, rigid core, run time) to stdout. A result that may not be jammed
+(the phi_J fit failed, or most rods are not held in force balance) is flagged
+by a warning on stderr and by jam_status in the table.
+The output and the memory the run needs are checked before the jam; more than
+--max-memory (or than the memory available) is refused.
 
 example: xraypack simulate --alpha 9 --n 256 --radius 3 --height 9 -o rods.csv
 """
@@ -47,6 +51,9 @@ def add_arguments(parser):
     parser.add_argument("--units", default="arbitrary", help="length unit written to the table")
     parser.add_argument("--allow-spanning", action="store_true",
                         help="allow rods as long as the container (skip the fit check)")
+    parser.add_argument("--max-memory", metavar="SIZE", default=None,
+                        help="refuse a run needing more memory than this, e.g. 8G or 500M "
+                             "(default: the memory available now)")
     parser.add_argument("--quiet", action="store_true", help="no progress on stderr")
     parser.add_argument("-o", "--output", required=True, help="rod table to write (CSV)")
 
@@ -65,15 +72,27 @@ def _check_args(args):
     return {"radius": args.radius, "height": args.height}
 
 
+#: memory of a run: a fixed part (compiled kernels, the energy history) and per rod
+#: (its arrays, about 20 listed neighbours and the cell list); measured 1.8 kB per rod at 10^5 rods
+RUN_BYTES, ROD_BYTES = 256 * 2**20, 4096
+
+
 def run(args) -> int:
-    from ..outputs import check_outputs
+    from pathlib import Path
+
+    from ..memory import check_fits, parse_memory
+    from ..outputs import check_outputs, check_parent
 
     geometry = _check_args(args)
     check_outputs({"-o": args.output})
-    import sim  # imported here so that `xraypack --help` stays instant
-
     if not args.output.lower().endswith(".csv"):
         raise InputError(f"-o {args.output}: the rod table must be a .csv file")
+    check_parent(Path(args.output), "-o")
+    max_memory = None if args.max_memory is None else parse_memory(args.max_memory)
+    if args.n > 0:
+        check_fits(f"--n {args.n}", RUN_BYTES + ROD_BYTES * float(args.n), max_memory=max_memory,
+                   hint="use fewer rods")
+    import sim  # imported here so that `xraypack --help` stays instant
 
     def progress(stage, phi, e_per_n):
         sys.stderr.write(f"  {stage:<12} phi = {phi:.8f}   E/N = {e_per_n:.3e}\n")
@@ -107,6 +126,7 @@ def run(args) -> int:
         f"contacts      {m['contact_number']:.3f} per rod ({m['contact_number_pairs']:.3f} between rods)",
         f"rigid core    {100 * m['rigid_core']:.1f} % of the rods, {m['contact_number_core']:.3f} contacts per core rod "
         f"(rattlers removed)",
+        f"jam status    {m['jam_status']}",
         f"verdicts      {m['verdicts']}"
         + (f" (force balance); undecided {m['undecided']} (out of iterations, taken as jammed)"
            if m['verdicts'] == "strict" else ""),
