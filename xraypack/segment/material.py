@@ -1,0 +1,212 @@
+"""The material volume of every rod, from the calibrated grey values (independent of the PSF).
+
+The scanner's blur moves material, it neither creates nor destroys it: the
+integral of the calibrated grey value (air 0, rod 1) over a rod's label grown
+by the blur width is the rod's material volume, whatever the blur. Voxels
+within the width of several labels go to the nearest one (the labels grow
+together, a voxel a step, so neighbours split what lies between them). The
+levels are measured around each rod: the rod level over its label's voxels
+deeper than the width, the air level over the air voxels of its neighbourhood that lie
+farther than the width from any material (and inside the container), so that
+cupping and drift cancel and the noise floor's clipping does too (means, not
+medians).
+
+The blur width comes from the rods' own edges: the calibrated grey value
+against the distance to the binary surface, fitted with the edge of a
+Gaussian PSF, ``g(s) = (1 + erf(s / (sqrt(2) sigma))) / 2``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import ndimage, optimize, special
+
+from .distance import distance_map
+from .markers import FACES
+
+__all__ = ["MIN_WIDTH", "MAX_WIDTH", "PAD", "grown_labels", "material_volumes", "fit_blur", "growth_width",
+           "diameter_from_volume"]
+
+#: Least and largest growth (voxels) of the labels.
+MIN_WIDTH, MAX_WIDTH = 2, 5
+#: Voxels around a rod's box in which its air level is measured.
+PAD = 8
+#: Share of the rod's contrast above which a voxel outside the container is wall (or floor) material.
+WALL_LEVEL = 0.25
+#: Least voxels behind a level (else the global level).
+MIN_VOXELS = 30
+
+
+def growth_width(sigma: float) -> int:
+    """The growth (voxels) that holds a Gaussian PSF's tail: ``3 sigma``, rounded, within the limits."""
+    if not math.isfinite(sigma):
+        return MIN_WIDTH + 1
+    return int(min(max(round(3.0 * sigma + 0.5), MIN_WIDTH), MAX_WIDTH))
+
+
+def grown_labels(labels, width: int, mask=None):
+    """Labels grown into the unlabelled voxels, one face-neighbour step at a time, `width` steps.
+
+    A voxel reached by two labels in the same step takes the larger one. With
+    `mask`, growth stays inside it.
+    """
+    out = labels.copy()
+    for _ in range(width):
+        free = out == 0
+        if mask is not None:
+            free &= mask
+        if not free.any():
+            break
+        grown = ndimage.grey_dilation(out, footprint=FACES)
+        out[free] = grown[free]
+    return out
+
+
+def fit_blur(raw, binary, air: float, rod: float, *, spacing, mask=None, max_voxels: int = 2_000_000) -> dict:
+    """The PSF width (voxels) from the material's edges: ``{'sigma', 'residual', 'n'}``.
+
+    The calibrated grey value of the voxels within 4 voxels of the binary's
+    surface, against their signed distance to it (voxels, positive inside),
+    fitted with a Gaussian's edge; only voxels more than 6 voxels inside
+    `mask` (the container: its wall is no rod edge). NaN when there are too
+    few edge voxels.
+    """
+    inside = distance_map(binary, (1.0, 1.0, 1.0))
+    outside = distance_map(~binary, (1.0, 1.0, 1.0))
+    s = np.where(binary, inside - 0.5, 0.5 - outside)
+    near = np.abs(s) < 4.0
+    if mask is not None:
+        near &= distance_map(mask, (1.0, 1.0, 1.0)) > 6.0
+    idx = np.flatnonzero(near)
+    if idx.size < 200 or not rod > air:
+        return {"sigma": float("nan"), "residual": float("nan"), "n": int(idx.size)}
+    if idx.size > max_voxels:
+        idx = idx[:: idx.size // max_voxels + 1]
+    sv = s.reshape(-1)[idx]
+    g = (raw.reshape(-1)[idx].astype(np.float64) - air) / (rod - air)
+    edges = np.arange(-4.0, 4.01, 0.5)
+    k = np.digitize(sv, edges) - 1
+    ok = (k >= 0) & (k < edges.size - 1)
+    cnt = np.bincount(k[ok], minlength=edges.size - 1)
+    mean = np.bincount(k[ok], weights=g[ok], minlength=edges.size - 1) / np.maximum(cnt, 1)
+    xc = 0.5 * (edges[1:] + edges[:-1])
+    use = cnt > 10
+
+    def model(x, sigma, shift):
+        return 0.5 * (1.0 + special.erf((x - shift) / (math.sqrt(2.0) * max(sigma, 1e-3))))
+
+    try:
+        (sigma, shift), _ = optimize.curve_fit(model, xc[use], mean[use], p0=(1.0, 0.0))
+    except (RuntimeError, ValueError):
+        return {"sigma": float("nan"), "residual": float("nan"), "n": int(idx.size)}
+    resid = float(np.sqrt(np.mean((model(xc[use], sigma, shift) - mean[use]) ** 2)))
+    return {"sigma": float(abs(sigma)), "residual": resid, "n": int(idx.size)}
+
+
+def unclip(raw, sample):
+    """`raw` as float64 with the voxels clipped at the dtype's ends given their expected true value.
+
+    An integer scan clips its noise at the dtype's ends (0 for the air of
+    most uint8 scans): the mean of clipped air is above the air level, and
+    more so than that of a partly filled voxel, so subtracting it loses
+    material at every rod's rim. A voxel at the lower end counts as the
+    mean of the air distribution below it, ``mu - sigma pdf(b) / cdf(b)``
+    with ``b = (lo + 0.5 - mu) / sigma`` (a normal of mean `mu` and width
+    `sigma`, from the median and the upper half of `sample`, the grey
+    values of air far from any material); the upper end likewise for a
+    rod level clipped at the top. Float scans are returned as they are.
+    """
+    out = raw.astype(np.float64)
+    if raw.dtype.kind not in "ui" or sample.size < MIN_VOXELS:
+        return out
+    info = np.iinfo(raw.dtype)
+    lo = float(info.min)
+    if np.count_nonzero(sample == lo) > 1e-3 * sample.size:
+        p50, p84 = np.percentile(sample, [50.0, 84.13])
+        sigma = float(p84 - p50)
+        if sigma > 0 and p50 > lo:
+            b = (lo + 0.5 - p50) / sigma
+            cdf = special.ndtr(b)
+            if cdf > 1e-12:
+                out[raw == lo] = p50 - sigma * math.exp(-0.5 * b * b) / math.sqrt(2.0 * math.pi) / cdf
+    return out
+
+
+def material_volumes(raw, labels, n: int, *, binary, mask, width: int, air: float, rod: float, spacing):
+    """Material volume (mm^3) of labels ``1..n``: calibrated grey summed over each grown label.
+
+    Parameters
+    ----------
+    raw : (nz, ny, nx) ndarray
+        Grey values (not smoothed).
+    labels : (nz, ny, nx) int ndarray
+        The rods' labels.
+    binary : bool ndarray
+        Rod material inside the container (air lies away from it).
+    mask : bool ndarray or None
+        Container interior; outside it is neither air nor rod.
+    width : int
+        Growth of the labels (voxels), the PSF's reach.
+    air, rod : float
+        Grey levels for a slab with too few deep or far voxels to measure its own
+        (a rod with too few of its own takes the slab's).
+    spacing : (dz, dy, dx)
+        Voxel size in mm.
+
+    Returns
+    -------
+    volume : (n,) ndarray
+        NaN for labels with no voxels.
+    """
+    seeds = labels
+    if mask is not None:
+        # the container's wall and floor compete for the voxels between them and the rods
+        seeds = labels.copy()
+        seeds[~mask & (raw > air + WALL_LEVEL * (rod - air))] = n + 1
+    grown = grown_labels(seeds, width)
+    solid = binary if mask is None else binary | ~mask
+    far = distance_map(~solid, (1.0, 1.0, 1.0)) > width + 1.0
+    deep = distance_map(labels > 0, (1.0, 1.0, 1.0)) > max(float(width), 2.0)  # beyond the PSF's reach
+    vvox = float(np.prod(spacing))
+    raw = unclip(raw, raw[far])
+    # the slab's own levels, measured as each rod's are, for rods with too few voxels of their own
+    if np.count_nonzero(deep) >= MIN_VOXELS:
+        rod = float(raw[deep].mean())
+    if np.count_nonzero(far) >= MIN_VOXELS:
+        air = float(raw[far].mean())
+    out = np.full(n, np.nan)
+    for i, sl in enumerate(ndimage.find_objects(grown, max_label=n)):
+        if sl is None:
+            continue
+        box = tuple(slice(max(q.start - PAD, 0), q.stop + PAD) for q in sl)
+        g = raw[box]
+        mine = grown[box] == i + 1
+        core = deep[box] & (labels[box] == i + 1)
+        a = far[box]
+        rod_i = float(g[core].mean()) if np.count_nonzero(core) >= MIN_VOXELS else rod
+        air_i = float(g[a].mean()) if np.count_nonzero(a) >= MIN_VOXELS else air
+        if not rod_i > air_i:
+            rod_i, air_i = rod, air
+        out[i] = (float(g[mine].sum(dtype=np.float64)) - air_i * np.count_nonzero(mine)) / (rod_i - air_i) * vvox
+    return out
+
+
+def diameter_from_volume(volume, length, shape: str):
+    """The diameter of a rod of `length` and material `volume` (cylinder, or spherocylinder with caps).
+
+    A spherocylinder of radius ``a`` and end-to-end length ``L`` holds
+    ``pi a^2 L - 2/3 pi a^3``; solved by Newton's method from the cylinder's ``a``.
+    """
+    volume = np.asarray(volume, dtype=np.float64)
+    length = np.asarray(length, dtype=np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        a = np.sqrt(np.maximum(volume, 0.0) / (np.pi * length))
+        if shape == "spherocylinder":
+            for _ in range(30):
+                f = np.pi * a * a * length - 2.0 / 3.0 * np.pi * a ** 3 - volume
+                df = 2.0 * np.pi * a * length - 2.0 * np.pi * a * a
+                a = np.where(df > 0, a - f / df, a)
+            a = np.minimum(a, 0.5 * length)
+    return 2.0 * a
