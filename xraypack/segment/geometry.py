@@ -336,6 +336,8 @@ class RodGeometry:
         ``|sqrt(2 <r^2>) - a| / a`` on the whole label (0 for a perfect rod).
     edge : (n,) bool
         Touches a face of the volume (the rod may be cut).
+    material : (n,), optional
+        Material volume (mm^3) from the calibrated grey values (:mod:`.material`).
     """
 
     center: np.ndarray
@@ -346,6 +348,7 @@ class RodGeometry:
     fill: np.ndarray
     residual: np.ndarray
     edge: np.ndarray
+    material: np.ndarray | None = None
 
 
 def rod_geometry(labels, n=None, *, spacing=(1.0, 1.0, 1.0), radius_hint=None,

@@ -19,9 +19,10 @@ Gaussian PSF, ``g(s) = (1 + erf(s / (sqrt(2) sigma))) / 2``.
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
-from scipy import ndimage, optimize, special
+from scipy import ndimage, optimize, special, stats
 
 from .distance import distance_map
 from .markers import FACES
@@ -35,6 +36,8 @@ MIN_WIDTH, MAX_WIDTH = 2, 5
 PAD = 8
 #: Share of the rod's contrast above which a voxel outside the container is wall (or floor) material.
 WALL_LEVEL = 0.25
+#: Voxels below a rod's distance ridge that count as its axis (where its level is measured).
+AXIS_BAND = 1.5
 #: Least voxels behind a level (else the global level).
 MIN_VOXELS = 30
 
@@ -64,29 +67,52 @@ def grown_labels(labels, width: int, mask=None):
     return out
 
 
-def fit_blur(raw, binary, air: float, rod: float, *, spacing, mask=None, max_voxels: int = 2_000_000) -> dict:
-    """The PSF width (voxels) from the material's edges: ``{'sigma', 'residual', 'n'}``.
+def cylinder_profile(rho, a, sigma):
+    """Share of a cylinder of radius `a` seen at distance `rho` from its axis through a Gaussian PSF of width `sigma`.
 
-    The calibrated grey value of the voxels within 4 voxels of the binary's
-    surface, against their signed distance to it (voxels, positive inside),
-    fitted with a Gaussian's edge; only voxels more than 6 voxels inside
-    `mask` (the container: its wall is no rod edge). NaN when there are too
-    few edge voxels.
+    The chance that a 2-D normal of width `sigma` about a point at `rho`
+    lands in the disk of radius `a`: ``ncx2.cdf((a/sigma)^2, 2, (rho/sigma)^2)``.
+    """
+    sigma = max(float(sigma), 1e-3)
+    return stats.ncx2.cdf((a / sigma) ** 2, 2, (np.asarray(rho, dtype=np.float64) / sigma) ** 2)
+
+
+def _nan_blur(n):
+    return {"sigma": float("nan"), "radius": float("nan"), "deficit": 1.0, "residual": float("nan"), "n": int(n)}
+
+
+def fit_blur(raw, binary, *, air: float, rod: float, mask=None, max_voxels: int = 2_000_000) -> dict:
+    """The PSF width from the rods' cross-section: ``{'sigma', 'radius', 'deficit', 'residual', 'n'}`` (voxels).
+
+    The grey value of the voxels near the rods against their signed distance
+    ``s`` to the binary's surface (voxels, positive inside) is fitted with the
+    profile of a blurred cylinder (:func:`cylinder_profile`) at ``rho = a_b - s``,
+    ``a_b`` the binary's radius (its distance ridge): the air and rod levels,
+    the true radius and the PSF width are free. Only voxels more than 6 voxels
+    inside `mask` (the container: its wall is no rod). ``deficit`` is the
+    share of the rod's contrast its voxels within :data:`AXIS_BAND` of the
+    distance ridge (the rod's axis) hold, below 1 when the blur reaches the
+    axis of a thin rod. NaN (deficit 1) when there are too few voxels or the fit fails.
     """
     inside = distance_map(binary, (1.0, 1.0, 1.0))
     outside = distance_map(~binary, (1.0, 1.0, 1.0))
     s = np.where(binary, inside - 0.5, 0.5 - outside)
-    near = np.abs(s) < 4.0
+    ridge = binary & (inside >= ndimage.maximum_filter(inside, size=3)) & (inside > 1.0)
+    if np.count_nonzero(ridge) < 20 or not rod > air:
+        return _nan_blur(0)
+    a_b = float(np.median(s[ridge]))
+    near = (s > -3.0) & (s < a_b + 0.5)
     if mask is not None:
         near &= distance_map(mask, (1.0, 1.0, 1.0)) > 6.0
     idx = np.flatnonzero(near)
-    if idx.size < 200 or not rod > air:
-        return {"sigma": float("nan"), "residual": float("nan"), "n": int(idx.size)}
+    if idx.size < 200:
+        return _nan_blur(idx.size)
     if idx.size > max_voxels:
         idx = idx[:: idx.size // max_voxels + 1]
+    far = outside > 4.0 if mask is None else (outside > 4.0) & mask
     sv = s.reshape(-1)[idx]
-    g = (raw.reshape(-1)[idx].astype(np.float64) - air) / (rod - air)
-    edges = np.arange(-4.0, 4.01, 0.5)
+    g = unclip(raw, raw[far]).reshape(-1)[idx]
+    edges = np.arange(-3.0, a_b + 0.51, 0.25)
     k = np.digitize(sv, edges) - 1
     ok = (k >= 0) & (k < edges.size - 1)
     cnt = np.bincount(k[ok], minlength=edges.size - 1)
@@ -94,15 +120,23 @@ def fit_blur(raw, binary, air: float, rod: float, *, spacing, mask=None, max_vox
     xc = 0.5 * (edges[1:] + edges[:-1])
     use = cnt > 10
 
-    def model(x, sigma, shift):
-        return 0.5 * (1.0 + special.erf((x - shift) / (math.sqrt(2.0) * max(sigma, 1e-3))))
+    def model(x, lo, hi, a, sigma, c):
+        return lo + (hi - lo) * cylinder_profile(np.abs(c - x), a, sigma)
 
     try:
-        (sigma, shift), _ = optimize.curve_fit(model, xc[use], mean[use], p0=(1.0, 0.0))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", optimize.OptimizeWarning)
+            # c: the axis' distance from the binary's surface, a little above the digital ridge's
+            (lo, hi, a, sigma, c), _ = optimize.curve_fit(
+                model, xc[use], mean[use], p0=(air, rod, a_b + 0.7, 1.0, a_b + 0.7),
+                bounds=([-np.inf, -np.inf, 0.5, 0.05, a_b], [np.inf, np.inf, 4.0 * a_b + 2.0, 10.0, a_b + 1.5]))
     except (RuntimeError, ValueError):
-        return {"sigma": float("nan"), "residual": float("nan"), "n": int(idx.size)}
-    resid = float(np.sqrt(np.mean((model(xc[use], sigma, shift) - mean[use]) ** 2)))
-    return {"sigma": float(abs(sigma)), "residual": resid, "n": int(idx.size)}
+        return _nan_blur(idx.size)
+    resid = float(np.sqrt(np.mean((model(xc[use], lo, hi, a, sigma, c) - mean[use]) ** 2)) / abs(hi - lo))
+    # as material_volumes picks a rod's axis voxels: within AXIS_BAND of its deepest
+    deep = sv[sv > float(np.percentile(s[ridge], 95)) - AXIS_BAND]
+    deficit = float(np.mean(cylinder_profile(np.abs(c - deep), a, sigma))) if deep.size else 1.0
+    return {"sigma": float(sigma), "radius": float(a), "deficit": deficit, "residual": resid, "n": int(idx.size)}
 
 
 def unclip(raw, sample):
@@ -134,7 +168,8 @@ def unclip(raw, sample):
     return out
 
 
-def material_volumes(raw, labels, n: int, *, binary, mask, width: int, air: float, rod: float, spacing):
+def material_volumes(raw, labels, n: int, *, binary, mask, width: int, air: float, rod: float, spacing,
+                     deficit: float = 1.0):
     """Material volume (mm^3) of labels ``1..n``: calibrated grey summed over each grown label.
 
     Parameters
@@ -150,8 +185,11 @@ def material_volumes(raw, labels, n: int, *, binary, mask, width: int, air: floa
     width : int
         Growth of the labels (voxels), the PSF's reach.
     air, rod : float
-        Grey levels for a slab with too few deep or far voxels to measure its own
+        Grey levels for a slab with too few axis or far voxels to measure its own
         (a rod with too few of its own takes the slab's).
+    deficit : float
+        Share of the rod's contrast on its axis (``fit_blur``'s ``deficit``):
+        the rod level is the axis voxels' mean over it.
     spacing : (dz, dy, dx)
         Voxel size in mm.
 
@@ -168,12 +206,16 @@ def material_volumes(raw, labels, n: int, *, binary, mask, width: int, air: floa
     grown = grown_labels(seeds, width)
     solid = binary if mask is None else binary | ~mask
     far = distance_map(~solid, (1.0, 1.0, 1.0)) > width + 1.0
-    deep = distance_map(labels > 0, (1.0, 1.0, 1.0)) > max(float(width), 2.0)  # beyond the PSF's reach
+    depth = distance_map(labels > 0, (1.0, 1.0, 1.0))
+    # each rod's axis: its voxels within AXIS_BAND of its deepest
+    top = ndimage.maximum(depth, labels, np.arange(n + 1))
+    top[0] = np.inf
+    deep = depth >= np.maximum(np.asarray(top)[labels] - AXIS_BAND, 1.0)
     vvox = float(np.prod(spacing))
     raw = unclip(raw, raw[far])
     # the slab's own levels, measured as each rod's are, for rods with too few voxels of their own
     if np.count_nonzero(deep) >= MIN_VOXELS:
-        rod = float(raw[deep].mean())
+        rod = air + (float(raw[deep].mean()) - air) / deficit
     if np.count_nonzero(far) >= MIN_VOXELS:
         air = float(raw[far].mean())
     out = np.full(n, np.nan)
@@ -185,8 +227,8 @@ def material_volumes(raw, labels, n: int, *, binary, mask, width: int, air: floa
         mine = grown[box] == i + 1
         core = deep[box] & (labels[box] == i + 1)
         a = far[box]
-        rod_i = float(g[core].mean()) if np.count_nonzero(core) >= MIN_VOXELS else rod
         air_i = float(g[a].mean()) if np.count_nonzero(a) >= MIN_VOXELS else air
+        rod_i = air_i + (float(g[core].mean()) - air_i) / deficit if np.count_nonzero(core) >= MIN_VOXELS else rod
         if not rod_i > air_i:
             rod_i, air_i = rod, air
         out[i] = (float(g[mine].sum(dtype=np.float64)) - air_i * np.count_nonzero(mine)) / (rod_i - air_i) * vvox

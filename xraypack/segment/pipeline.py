@@ -34,8 +34,9 @@ from .labelfile import finish_labels, stage_labels, write_labels, zero_labels
 from .options import check_hints, check_options, check_slab_options, volume_input
 from .slabs import RANK_BITS, SlabParams, Slab, concat_rows, layout, slab_task
 from .source import MemmapSlab, PagedVolume, memmap_key, release
+from .material import growth_width
 from .survey import (LENGTH_RECHECK, default_overlap, first_length, global_thresholds, length_from_cores,
-                     length_from_pieces, measure_container, probe_radius, projected_radius)
+                     length_from_pieces, measure_container, probe_blur, probe_radius, projected_radius)
 from .table import QUALITY_FLAGS, summarise, to_table
 from .topcut import apply_top_cut, rod_tops
 
@@ -162,8 +163,12 @@ class _ScanRun:
                                              lambda sigma: self._sample(base, sigma))
         release(self.data)
         self.p = replace(base, sigma=brep.denoise_sigma, threshold=brep.threshold,
-                         core_threshold=brep.core_threshold, contrast=brep.contrast, air=brep.peaks[0])
+                         core_threshold=brep.core_threshold, contrast=brep.contrast, air=brep.peaks[0],
+                         rod_level=brep.peaks[1])
         self.report["binarise"] = brep.as_dict()
+        self.blur = probe_blur(src, self.p)
+        self.p = replace(self.p, growth=growth_width(self.blur["sigma"]), deficit=self.blur["deficit"])
+        self.report["blur"] = {**self.blur, "growth_voxels": self.p.growth}
 
     def _sample(self, base: SlabParams, sigma):
         """The smoothed volume's regular subsample, slab by slab (halo: the kernel's radius)."""
@@ -360,6 +365,7 @@ class _ScanRun:
             "container_radius_from": cont.source.get("radius"), "container_center_from": cont.source.get("center"),
             "floor_from": cont.source.get("floor"), "wall_fit_residual": cont.residual,
             "container_height_from": height_from,
+            "blur_sigma_vox": self.blur["sigma"], "diameter_from": "material volume (calibrated grey values)",
         }
         if not self.single:
             meta.update({"chunk_size": self.cs, "chunk_overlap": self.ov})

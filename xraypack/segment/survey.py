@@ -18,6 +18,7 @@ from ..errors import InputError
 from .binarise import CORE_GREY, BinariseReport, choose_thresholds, measure_noise, midpoint_threshold, sample_voxels
 from .container import find_container
 from .markers import CORE_LEVEL, core_markers, estimate_length, estimate_radius
+from .material import fit_blur
 from .geometry import label_sums
 from .options import Hints, check_hints
 from .repair import RodModel, shape_stats
@@ -25,7 +26,7 @@ from .container import ContainerMask
 from .slabs import Slab, SlabParams
 
 __all__ = ["RADIUS_CROP", "PROBE", "JOINED_SHARE", "LENGTH_RECHECK", "measure_container",
-           "global_thresholds", "probe_radius", "first_length", "default_overlap", "length_from_cores",
+           "global_thresholds", "probe_blur", "probe_radius", "first_length", "default_overlap", "length_from_cores",
            "projected_radius"]
 
 #: Side (voxels) of the central crop the rod radius is measured on.
@@ -93,6 +94,15 @@ def _probe(src, p: SlabParams, side, halo):
     slab = Slab(src[box], 0, 0, box[0].start, p.nz, box=box)
     _, core = slab.binaries(p)
     return slab.distance(p if core.any() else replace(p, core_is_binary=True)), tuple(inner), box
+
+
+def probe_blur(src, p: SlabParams) -> dict:
+    """The PSF width (voxels) from the material edges of the central :data:`PROBE` box (:func:`.material.fit_blur`)."""
+    box = tuple(slice(max(0, (n - PROBE) // 2), max(0, (n - PROBE) // 2) + min(n, PROBE)) for n in src.shape)
+    slab = Slab(src[box], 0, 0, box[0].start, p.nz, box=box)
+    binary, _ = slab.binaries(p)
+    mask = None if p.mask.kind is None else p.mask[box]
+    return fit_blur(slab.raw, binary, air=p.air, rod=p.rod_level, mask=mask)
 
 
 def probe_radius(src, p: SlabParams) -> float:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..rodtable import RodTable, canonical_axes
+from .material import diameter_from_volume
 
 __all__ = ["QUALITY_FLAGS", "to_table", "summarise"]
 
@@ -27,15 +28,20 @@ def to_table(geo, cont, vs, shape, height, report) -> RodTable:
     c = geo.center[idx]
     centers = np.column_stack([c[:, 2] - cont.center[1], c[:, 1] - cont.center[0], c[:, 0] - cont.floor])
     ax = geo.axis[idx][:, ::-1]
-    L, D = geo.length[idx], geo.diameter[idx]
+    L, D_geo = geo.length[idx], geo.diameter[idx]
+    # The diameter phi uses: the one that holds the rod's material volume (PSF-free);
+    # the geometric one (the label's shape) where the material is not known.
+    V = geo.material[idx] if geo.material is not None else np.full(idx.size, np.nan)
+    D = diameter_from_volume(V, L, shape)
+    D = np.where(np.isfinite(D) & (D > 0), D, D_geo)
     # Quality flags against the median rod of the scan.
     Lm = float(np.median(L)) if idx.size else 0.0
-    Dm = float(np.median(D)) if idx.size else 0.0
+    Dm = float(np.median(D_geo)) if idx.size else 0.0
     q = np.zeros(idx.size, dtype=np.int64)
     q |= np.where(geo.edge[idx], QUALITY_FLAGS["edge"], 0)
     q |= np.where(L < 0.8 * Lm, QUALITY_FLAGS["short"], 0)
     q |= np.where(L > 1.2 * Lm, QUALITY_FLAGS["long"], 0)
-    q |= np.where(np.abs(D - Dm) > 0.15 * Dm, QUALITY_FLAGS["diameter"], 0)
+    q |= np.where(np.abs(D_geo - Dm) > 0.15 * Dm, QUALITY_FLAGS["diameter"], 0)
     q |= np.where(np.abs(geo.fill[idx] - 1.0) > 0.25, QUALITY_FLAGS["fill"], 0)
     report["dropped_degenerate"] = int((~ok).sum())
     report["quality_counts"] = {k: int(((q & v) > 0).sum()) for k, v in QUALITY_FLAGS.items()}
@@ -44,7 +50,8 @@ def to_table(geo, cont, vs, shape, height, report) -> RodTable:
         container_radius=cont.radius, container_height=height, source="scan",
         columns={"label": (idx + 1).astype(np.int64), "n_voxels": geo.n_voxels[idx].astype(np.int64),
                  "volume_ratio": geo.fill[idx], "fit_residual": geo.residual[idx],
-                 "edge": geo.edge[idx].astype(np.int64), "quality": q},
+                 "edge": geo.edge[idx].astype(np.int64), "quality": q,
+                 "diameter_geometric": D_geo, "material_volume": V},
     )
 
 
