@@ -50,6 +50,9 @@ def add_arguments(p):
     p.add_argument("--voxel-size", help="MM or Z,Y,X in mm (wins over the file's metadata)")
     p.add_argument("--rod-diameter", type=float, help="rod diameter hint, mm")
     p.add_argument("--rod-length", type=float, help="rod length hint, mm")
+    p.add_argument("--nominal", action="store_true",
+                   help="the --rod-diameter/--rod-length given are the manufactured sizes: the table (and phi) "
+                        "uses them; the measured sizes go to diameter_measured/length_measured")
     p.add_argument("--top-cut", type=float, help="remove every rod reaching above this height (mm above the floor)")
     p.add_argument("--container-radius", type=float, help="inner container radius, mm")
     p.add_argument("--container-center",
@@ -122,7 +125,7 @@ def run(args) -> int:
         if vol.dtype_note:
             sys.stderr.write(f"segment: grey values: {vol.dtype_note}\n")
     res = segment_volume(
-        vol, rod_diameter=args.rod_diameter, rod_length=args.rod_length, top_cut=args.top_cut,
+        vol, rod_diameter=args.rod_diameter, rod_length=args.rod_length, top_cut=args.top_cut, nominal=args.nominal,
         container_radius=args.container_radius, container_center=center, shape=args.shape,
         threshold=args.threshold, denoise=denoise, verbose=args.verbose, bars=bars,
         chunk_size=args.chunk_size, labels=args.labels,
@@ -140,6 +143,10 @@ def run(args) -> int:
     print(f"rod diameter {r.get('rod_diameter_found', float('nan')):.4g} mm, length "
           f"{r.get('rod_length_found', float('nan')):.4g} mm (median of the rods found; hints: "
           f"{r['rod_radius_from']}, {r['rod_length_from']})")
+    b = r.get("blur", {})
+    sizes = ("nominal sizes (--nominal)" if args.nominal else
+             "diameter from each rod's material volume (calibrated grey values)")
+    print(f"blur (PSF sigma) {b.get('sigma', float('nan')):.2f} voxels; {sizes}")
     c = r["container"]
     print(f"container radius {table.container_radius:.4g} mm ({c['radius_from']}), floor from {c['floor_from']}"
           + (f", wall fit residual {c['wall_fit_residual']:.3g} mm" if c["wall_found"] else ""))

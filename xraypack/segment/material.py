@@ -207,13 +207,10 @@ def material_volumes(raw, labels, n: int, *, binary, mask, width: int, air: floa
     solid = binary if mask is None else binary | ~mask
     far = distance_map(~solid, (1.0, 1.0, 1.0)) > width + 1.0
     depth = distance_map(labels > 0, (1.0, 1.0, 1.0))
-    # each rod's axis: its voxels within AXIS_BAND of its deepest
-    top = ndimage.maximum(depth, labels, np.arange(n + 1))
-    top[0] = np.inf
-    deep = depth >= np.maximum(np.asarray(top)[labels] - AXIS_BAND, 1.0)
     vvox = float(np.prod(spacing))
     raw = unclip(raw, raw[far])
-    # the slab's own levels, measured as each rod's are, for rods with too few voxels of their own
+    # the slab's rod level from its deepest voxels, each rod's from its axis (within AXIS_BAND of its deepest)
+    deep = depth >= max(float(depth.max(initial=0.0)) - AXIS_BAND, 1.0)
     if np.count_nonzero(deep) >= MIN_VOXELS:
         rod = air + (float(raw[deep].mean()) - air) / deficit
     if np.count_nonzero(far) >= MIN_VOXELS:
@@ -225,7 +222,9 @@ def material_volumes(raw, labels, n: int, *, binary, mask, width: int, air: floa
         box = tuple(slice(max(q.start - PAD, 0), q.stop + PAD) for q in sl)
         g = raw[box]
         mine = grown[box] == i + 1
-        core = deep[box] & (labels[box] == i + 1)
+        own = labels[box] == i + 1
+        d = depth[box]
+        core = own & (d >= max(float(d[own].max(initial=0.0)) - AXIS_BAND, 1.0))
         a = far[box]
         air_i = float(g[a].mean()) if np.count_nonzero(a) >= MIN_VOXELS else air
         rod_i = air_i + (float(g[core].mean()) - air_i) / deficit if np.count_nonzero(core) >= MIN_VOXELS else rod

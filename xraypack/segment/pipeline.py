@@ -37,7 +37,7 @@ from .source import MemmapSlab, PagedVolume, memmap_key, release
 from .material import growth_width
 from .survey import (LENGTH_RECHECK, default_overlap, first_length, global_thresholds, length_from_cores,
                      length_from_pieces, measure_container, probe_blur, probe_radius, projected_radius)
-from .table import QUALITY_FLAGS, summarise, to_table
+from .table import QUALITY_FLAGS, apply_nominal, summarise, to_table
 from .topcut import apply_top_cut, rod_tops
 
 __all__ = ["SegmentResult", "segment_volume", "QUALITY_FLAGS", "CORE_GREY"]
@@ -109,6 +109,9 @@ class _ScanRun:
         self.clock = clock
         data, self.vs, self.where = volume_input(volume, voxel_size)
         self.shape, self.method, self.denoise = opts["shape"], opts["threshold"], opts["denoise"]
+        self.nominal = bool(opts.get("nominal", False))
+        if self.nominal and opts["rod_diameter"] is None and opts["rod_length"] is None:
+            raise InputError("nominal: needs rod_diameter and/or rod_length (the manufactured sizes)")
         self.hints = check_options(data.shape, self.vs, shape=self.shape, rod_diameter=opts["rod_diameter"],
                                    rod_length=opts["rod_length"], top_cut=opts["top_cut"],
                                    container_radius=opts["container_radius"],
@@ -370,6 +373,10 @@ class _ScanRun:
         if not self.single:
             meta.update({"chunk_size": self.cs, "chunk_overlap": self.ov})
         table.meta.update(meta)
+        if self.nominal:
+            table = apply_nominal(table, diameter=hints.rod_diameter, length=hints.rod_length)
+        else:
+            table.meta["sizes"] = "measured"
         return table
 
 
@@ -377,7 +384,7 @@ def segment_volume(volume, *, rod_diameter=None, rod_length=None, top_cut=None,
                    container_radius=None, container_center=None, voxel_size=None,
                    shape: str = "cylinder", threshold: str = "midpoint", denoise="auto",
                    chunk_size: int | None = None, overlap: int | None = None, workers: int | None = None,
-                   scheduler: str | None = None, labels=None,
+                   scheduler: str | None = None, labels=None, nominal: bool = False,
                    verbose: bool = False, progress=None, bars=False) -> SegmentResult:
     """Reconstruct every rod of a CT volume, in memory or slab by slab.
 
@@ -389,6 +396,12 @@ def segment_volume(volume, *, rod_diameter=None, rod_length=None, top_cut=None,
         one slab at a time when `chunk_size` is given.
     rod_diameter, rod_length : float, optional
         Hints in mm; estimated from the data when not given.
+    nominal : bool, optional
+        The hints are the rods' manufactured sizes: the table's diameters (and
+        the lengths of the rods not cut by the volume's faces) are them, the
+        measured ones kept in ``diameter_measured`` and ``length_measured``
+        (metadata ``sizes``). Without it, the diameter is the one that holds
+        each rod's material volume (:mod:`.material`).
     top_cut : float, optional
         Height (mm above the inner floor): every rod reaching above it is
         removed and ``container_height`` becomes the cut.
@@ -450,7 +463,7 @@ def segment_volume(volume, *, rod_diameter=None, rod_length=None, top_cut=None,
     clock = Clock(verbose, progress, bars)
     opts = dict(rod_diameter=rod_diameter, rod_length=rod_length, top_cut=top_cut,
                 container_radius=container_radius, container_center=container_center, shape=shape,
-                threshold=threshold, denoise=denoise)
+                threshold=threshold, denoise=denoise, nominal=nominal)
     slab_opts = dict(chunk_size=chunk_size, overlap=overlap, workers=workers, scheduler=scheduler, labels=labels)
     run = _ScanRun(volume, voxel_size, opts, slab_opts, clock)
     try:

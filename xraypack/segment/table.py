@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from ..rodtable import RodTable, canonical_axes
 from .material import diameter_from_volume
 
-__all__ = ["QUALITY_FLAGS", "to_table", "summarise"]
+__all__ = ["QUALITY_FLAGS", "to_table", "apply_nominal", "summarise"]
 
 #: Bits of the per-rod ``quality`` column (0 = a whole rod fitting the model).
 QUALITY_FLAGS = {"edge": 1, "short": 2, "long": 4, "diameter": 8, "fill": 16}
@@ -53,6 +55,30 @@ def to_table(geo, cont, vs, shape, height, report) -> RodTable:
                  "edge": geo.edge[idx].astype(np.int64), "quality": q,
                  "diameter_geometric": D_geo, "material_volume": V},
     )
+
+
+def apply_nominal(table: RodTable, *, diameter: float | None, length: float | None) -> RodTable:
+    """The table with the manufactured sizes in place of the measured ones.
+
+    Every rod takes the nominal `diameter`; every rod not cut by a face of the
+    volume (``edge`` 0) the nominal `length`. The measured values stay in the
+    columns ``diameter_measured`` and ``length_measured``; the metadata key
+    ``sizes`` says which sizes the table holds.
+    """
+    cols = dict(table.columns)
+    D, L = table.diameters, table.lengths
+    if diameter is not None:
+        cols["diameter_measured"] = D
+        D = np.full(table.n, float(diameter))
+    if length is not None:
+        cols["length_measured"] = L
+        whole = np.asarray(cols.get("edge", np.zeros(table.n)), dtype=np.int64) == 0
+        L = np.where(whole, float(length), L)
+    said = [k for k, v in (("diameter", diameter), ("length", length)) if v is not None]
+    meta = {**table.meta, "sizes": "nominal " + " and ".join(said) + " (measured ones in *_measured)"}
+    if diameter is not None:
+        meta["diameter_from"] = "nominal"
+    return replace(table, lengths=L, diameters=D, columns=cols, meta=meta)
 
 
 def summarise(table: RodTable, report: dict) -> None:
