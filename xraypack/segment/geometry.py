@@ -338,6 +338,8 @@ class RodGeometry:
         Touches a face of the volume (the rod may be cut).
     material : (n,), optional
         Material volume (mm^3) from the calibrated grey values (:mod:`.material`).
+    material_length : (n,), optional
+        Length (mm) from the material's axial variance less the PSF's (:mod:`.material`).
     """
 
     center: np.ndarray
@@ -349,6 +351,7 @@ class RodGeometry:
     residual: np.ndarray
     edge: np.ndarray
     material: np.ndarray | None = None
+    material_length: np.ndarray | None = None
 
 
 def rod_geometry(labels, n=None, *, spacing=(1.0, 1.0, 1.0), radius_hint=None,

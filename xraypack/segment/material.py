@@ -25,6 +25,7 @@ import numpy as np
 from scipy import ndimage, optimize, special, stats
 
 from .distance import distance_map
+from .geometry import length_from_variance
 from .markers import FACES
 
 __all__ = ["MIN_WIDTH", "MAX_WIDTH", "PAD", "grown_labels", "material_volumes", "fit_blur", "growth_width",
@@ -169,7 +170,7 @@ def unclip(raw, sample):
 
 
 def material_volumes(raw, labels, n: int, *, binary, mask, width: int, air: float, rod: float, spacing,
-                     deficit: float = 1.0):
+                     deficit: float = 1.0, center=None, axis=None):
     """Material volume (mm^3) of labels ``1..n``: calibrated grey summed over each grown label.
 
     Parameters
@@ -193,10 +194,18 @@ def material_volumes(raw, labels, n: int, *, binary, mask, width: int, air: floa
     spacing : (dz, dy, dx)
         Voxel size in mm.
 
+    center, axis : (n, 3) ndarray, optional
+        Each rod's centre (mm, voxel ``k`` centred at ``(k + 1/2) d``) and unit
+        axis, image order: with them, the axial variance of the material too.
+
     Returns
     -------
     volume : (n,) ndarray
         NaN for labels with no voxels.
+    var_axial : (n,) ndarray
+        Only with `center` and `axis`: the variance (mm^2) of the material along
+        the rod's axis. The PSF adds its own variance to it (a convolution adds
+        the variances), and the label's threshold does not enter.
     """
     seeds = labels
     if mask is not None:
@@ -216,6 +225,8 @@ def material_volumes(raw, labels, n: int, *, binary, mask, width: int, air: floa
     if np.count_nonzero(far) >= MIN_VOXELS:
         air = float(raw[far].mean())
     out = np.full(n, np.nan)
+    var = np.full(n, np.nan)
+    sp = np.asarray(spacing, dtype=np.float64)
     for i, sl in enumerate(ndimage.find_objects(grown, max_label=n)):
         if sl is None:
             continue
@@ -231,7 +242,41 @@ def material_volumes(raw, labels, n: int, *, binary, mask, width: int, air: floa
         if not rod_i > air_i:
             rod_i, air_i = rod, air
         out[i] = (float(g[mine].sum(dtype=np.float64)) - air_i * np.count_nonzero(mine)) / (rod_i - air_i) * vvox
-    return out
+        if center is not None:
+            var[i] = _axial_variance(g, mine, box, (air_i, rod_i), center[i], axis[i], sp)
+    return out if center is None else (out, var)
+
+
+def _axial_variance(g, mine, box, levels, c, u, sp):
+    """Variance (mm^2) along `u` of the calibrated material of the voxels `mine` of a box."""
+    kk, jj, ii = np.nonzero(mine)
+    f = (g[kk, jj, ii] - levels[0]) / (levels[1] - levels[0])
+    t = (((kk + box[0].start + 0.5) * sp[0] - c[0]) * u[0] + ((jj + box[1].start + 0.5) * sp[1] - c[1]) * u[1]
+         + ((ii + box[2].start + 0.5) * sp[2] - c[2]) * u[2])
+    w = float(f.sum())
+    if not w > 0:
+        return float("nan")
+    m1 = float(f @ t) / w
+    return float(f @ (t * t)) / w - m1 * m1
+
+
+def material_length(var_axial, axis, diameter, *, blur: float, spacing, shape: str):
+    """Rod lengths (mm) from the material's axial variance, the PSF's own variance taken off.
+
+    A Gaussian PSF of width `blur` voxels adds ``sum_k (blur d_k u_k)^2`` to
+    the variance along the unit axis ``u`` (``d`` the voxel size);
+    the rest is the rod's, ``L^2 / 12`` for a cylinder
+    (:func:`~.geometry.length_from_variance`, with the caps of a
+    spherocylinder of the given `diameter`). NaN where the variance or the
+    blur is not known.
+    """
+    var = np.asarray(var_axial, dtype=np.float64)
+    if not math.isfinite(blur):
+        return np.full(var.shape, np.nan)
+    sp = np.asarray(spacing, dtype=np.float64)
+    psf = (blur ** 2) * ((np.asarray(axis, dtype=np.float64) * sp) ** 2).sum(axis=-1)
+    with np.errstate(invalid="ignore"):
+        return length_from_variance(var - psf, 0.5 * np.asarray(diameter, dtype=np.float64), shape)
 
 
 def diameter_from_volume(volume, length, shape: str):

@@ -170,7 +170,8 @@ class _ScanRun:
                          rod_level=brep.peaks[1])
         self.report["binarise"] = brep.as_dict()
         self.blur = probe_blur(src, self.p)
-        self.p = replace(self.p, growth=growth_width(self.blur["sigma"]), deficit=self.blur["deficit"])
+        self.p = replace(self.p, growth=growth_width(self.blur["sigma"]), deficit=self.blur["deficit"],
+                         blur=self.blur["sigma"])
         self.report["blur"] = {**self.blur, "growth_voxels": self.p.growth}
 
     def _sample(self, base: SlabParams, sigma):

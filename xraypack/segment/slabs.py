@@ -27,7 +27,7 @@ from .distance import distance_map
 from .flood import flood
 from .geometry import RodGeometry, label_sums, moments_from_sums, rod_geometry
 from .markers import core_markers
-from .material import material_volumes
+from .material import material_length, material_volumes
 from .relabel import relabel
 from .repair import RodModel, absorb_fragments, grey_crops, repair_markers, split_overfull
 from .source import MemmapSlab
@@ -65,6 +65,7 @@ class SlabParams:
     rod_level: float = float("nan")    # grey level of the rod material (global)
     growth: int = 3                    # voxels the labels grow by to hold the PSF (material volumes)
     deficit: float = 1.0               # share of the rod contrast on a rod's axis (material volumes)
+    blur: float = float("nan")         # PSF width (voxels), fitted (material lengths)
     core_is_binary: bool = False       # no voxel of the volume reaches the core level
     check_finite: bool = True          # check each slab for NaN (not yet done for the volume)
     radius: float = float("nan")      # core ridge radius a
@@ -267,8 +268,10 @@ class Slab:
         del dist, grey
         if clock is not None:
             clock.lap("geometry", f"{absorbed} fragments absorbed" if absorbed else "")
-        geo.material = material_volumes(self.raw, labels, n, binary=binary, mask=self._mask, width=p.growth,
-                                        air=p.air, rod=p.rod_level, spacing=vs, deficit=p.deficit)
+        geo.material, var = material_volumes(self.raw, labels, n, binary=binary, mask=self._mask, width=p.growth,
+                                             air=p.air, rod=p.rod_level, spacing=vs, deficit=p.deficit,
+                                             center=geo.center, axis=geo.axis)
+        geo.material_length = material_length(var, geo.axis, geo.diameter, blur=p.blur, spacing=vs, shape=p.shape)
         if clock is not None:
             clock.lap("material", f"labels grown by {p.growth} voxels")
         return self._owned_rows(labels, geo, n, p, rrep.as_dict(), n_split, absorbed)
@@ -324,7 +327,8 @@ class Slab:
         center[:, 0] += self.e0 * vs[0]
         rows = {"center": center, "axis": geo.axis[ids], "length": geo.length[ids], "diameter": geo.diameter[ids],
                 "n_voxels": geo.n_voxels[ids], "fill": geo.fill[ids], "residual": geo.residual[ids],
-                "edge": edge[1:][ids], "material": geo.material[ids]}
+                "edge": edge[1:][ids], "material": geo.material[ids],
+                "material_length": geo.material_length[ids]}
         out = {"rows": rows, "cut": int(cut[1:][ids].sum()), "repair": repair, "labels_split": n_split,
                "absorbed": absorbed}
         if self.whole and self.clock is not None:
@@ -355,6 +359,7 @@ def slab_task(source, c0, c1, e0, p: SlabParams, what: tuple, index: int = 0) ->
 
 def concat_rows(parts) -> RodGeometry:
     """The rows of every slab as one :class:`RodGeometry` (slab order)."""
-    keys = ("center", "axis", "length", "diameter", "n_voxels", "fill", "residual", "edge", "material")
+    keys = ("center", "axis", "length", "diameter", "n_voxels", "fill", "residual", "edge", "material",
+            "material_length")
     return RodGeometry(**{k: np.concatenate([q[k] for q in parts]) if parts else np.zeros((0, 3) if k in
                           ("center", "axis") else 0) for k in keys})

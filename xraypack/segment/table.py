@@ -30,19 +30,24 @@ def to_table(geo, cont, vs, shape, height, report) -> RodTable:
     c = geo.center[idx]
     centers = np.column_stack([c[:, 2] - cont.center[1], c[:, 1] - cont.center[0], c[:, 0] - cont.floor])
     ax = geo.axis[idx][:, ::-1]
-    L, D_geo = geo.length[idx], geo.diameter[idx]
+    L_geo, D_geo = geo.length[idx], geo.diameter[idx]
+    # The length: from the material's axial variance (PSF-free), else the label's.
+    L = L_geo
+    if geo.material_length is not None:
+        L_mat = geo.material_length[idx]
+        L = np.where(np.isfinite(L_mat) & (L_mat > 0), L_mat, L_geo)
     # The diameter phi uses: the one that holds the rod's material volume (PSF-free);
     # the geometric one (the label's shape) where the material is not known.
     V = geo.material[idx] if geo.material is not None else np.full(idx.size, np.nan)
     D = diameter_from_volume(V, L, shape)
     D = np.where(np.isfinite(D) & (D > 0), D, D_geo)
     # Quality flags against the median rod of the scan.
-    Lm = float(np.median(L)) if idx.size else 0.0
+    Lm = float(np.median(L_geo)) if idx.size else 0.0
     Dm = float(np.median(D_geo)) if idx.size else 0.0
     q = np.zeros(idx.size, dtype=np.int64)
     q |= np.where(geo.edge[idx], QUALITY_FLAGS["edge"], 0)
-    q |= np.where(L < 0.8 * Lm, QUALITY_FLAGS["short"], 0)
-    q |= np.where(L > 1.2 * Lm, QUALITY_FLAGS["long"], 0)
+    q |= np.where(L_geo < 0.8 * Lm, QUALITY_FLAGS["short"], 0)
+    q |= np.where(L_geo > 1.2 * Lm, QUALITY_FLAGS["long"], 0)
     q |= np.where(np.abs(D_geo - Dm) > 0.15 * Dm, QUALITY_FLAGS["diameter"], 0)
     q |= np.where(np.abs(geo.fill[idx] - 1.0) > 0.25, QUALITY_FLAGS["fill"], 0)
     report["dropped_degenerate"] = int((~ok).sum())
@@ -53,7 +58,7 @@ def to_table(geo, cont, vs, shape, height, report) -> RodTable:
         columns={"label": (idx + 1).astype(np.int64), "n_voxels": geo.n_voxels[idx].astype(np.int64),
                  "volume_ratio": geo.fill[idx], "fit_residual": geo.residual[idx],
                  "edge": geo.edge[idx].astype(np.int64), "quality": q,
-                 "diameter_geometric": D_geo, "material_volume": V},
+                 "length_geometric": L_geo, "diameter_geometric": D_geo, "material_volume": V},
     )
 
 

@@ -1,0 +1,174 @@
+"""phi from a scan against the truth: phi_inf, phi(z), phi(r), S and the diameters.
+
+The true tables of the bundled samples are rendered as CT-like volumes
+(``xraypack.synth.render_ct``: partial volumes, wall and floor, cupping, air
+above zero, uint8 with its clipping) at one setting away from a base scene
+at a time: voxels per diameter 5 to 16, PSF width 0.5 to 2.5 voxels, CNR 2
+to 8, cupping 0 to 0.15, and a box PSF (a 3-voxel uniform filter, not a
+Gaussian) in place of the Gaussian. Each volume is segmented without hints;
+the found table is analysed on the true table's bins and compared with it:
+
+- ``dphi_inf``: phi_inf(found) - phi_inf(true), the rod-table phi;
+- ``dphi_inf_nominal``: the same with the manufactured sizes
+  (``segment.table.apply_nominal``, as ``segment --nominal``);
+- ``dphi_inf_grey``: the grey-value phi_inf of the volume
+  (``xraypack.analyse.greyphi``) minus the true one;
+- ``phi_z_max``, ``phi_r_max``: the largest bin error of phi(z) and phi(r),
+  bins of L/10;
+- ``dS``: S(found) - S(true); ``diam_med_pct``: median effective diameter
+  error; ``recall``, ``precision``; ``blur_fit``: the fitted PSF width;
+- ``wall_vox``, ``floor_vox``: the found inner radius and floor against the
+  truth, voxels.
+
+    nice -n 10 python benchmarks/bench_phi_accuracy.py [--quick]
+
+Appends the rows to ``benchmarks/results/phi_accuracy.csv``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy import ndimage
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path[:0] = [str(ROOT), str(ROOT / "benchmarks")]
+
+from results_csv import record  # noqa: E402
+
+FIGURES = ["table", "vox_per_D", "psf", "blur", "cnr", "cupping", "rods", "found", "recall", "precision",
+           "phi_inf_true", "dphi_inf", "dphi_inf_nominal", "dphi_inf_grey", "phi_z_max", "phi_r_max", "dS",
+           "diam_med_pct", "blur_fit", "wall_vox", "floor_vox", "seconds"]
+
+BASE = dict(table="alpha8_narrow", vpd=8.0, psf="gaussian", blur=0.8, cnr=5.0, cupping=0.1)
+
+
+def cases(quick: bool):
+    """One setting away from the base at a time."""
+    out = [dict(BASE)]
+    steps = [("vpd", [5.0, 16.0]), ("blur", [0.5, 1.5, 2.0, 2.5]), ("cnr", [2.0, 3.0, 8.0]),
+             ("cupping", [0.0, 0.15]), ("psf", ["box"]), ("table", ["alpha4", "alpha16_long"])]
+    if quick:
+        steps = [("blur", [1.5]), ("psf", ["box"])]
+    for key, values in steps:
+        for v in values:
+            out.append({**BASE, key: v})
+    return out
+
+
+def render(truth, c, seed=1):
+    """The CT-like volume of `truth` for case `c` (uint8, air 0.1, wall 3 mm where the sample has one)."""
+    from xraypack.synth.ct import FULL_SCALE, render_ct
+
+    d = float(np.median(truth.diameters))
+    vs = d / c["vpd"]
+    wall = 0.0 if c["table"] == "alpha4" else 3.0
+    common = dict(voxel_size=vs, wall=wall, cupping=c["cupping"], air=0.1, seed=seed)
+    if c["psf"] == "gaussian":
+        return render_ct(truth, blur=c["blur"], cnr=c["cnr"], dtype="uint8", **common).data, vs
+    # a box PSF: render without blur or noise, filter, then the noise and the uint8 levels of render_ct
+    clean = render_ct(truth, dtype="float32", **common).data.astype(np.float64)
+    blurred = ndimage.uniform_filter(clean, size=3)
+    rng = np.random.default_rng(seed)
+    noisy = blurred + rng.normal(0.0, (1.0 - 0.1) / c["cnr"], blurred.shape)
+    return np.clip(np.rint(noisy * FULL_SCALE["uint8"]), 0, 255).astype(np.uint8), vs
+
+
+def _bins(truth_an):
+    o = truth_an.options
+    return dict(bin=truth_an.bin, r_max=o["r_max"], z_range=(o["z_min"], o["z_max"]),
+                bulk_margin=truth_an.bulk_margin)
+
+
+def _max_bin_err(found_p, true_p):
+    a, b = np.asarray(found_p.value, float), np.asarray(true_p.value, float)
+    ok = np.isfinite(a) & np.isfinite(b)
+    return float(np.max(np.abs(a[ok] - b[ok]))) if ok.any() else math.nan
+
+
+def grey_phi_inf(vol, vs, table, an):
+    """The grey-value phi_inf of `vol` on the analyser's bulk region, or NaN when unavailable."""
+    try:
+        from xraypack.analyse import greyphi
+    except ImportError:
+        return math.nan
+    m = table.meta
+    frame = greyphi.frame_from_table(table, vol.shape) if hasattr(greyphi, "frame_from_table") else None
+    if frame is None:
+        return math.nan
+    g = greyphi.grey_profiles(vol, frame, L=an.L, bin=an.bin, r_max=an.options["r_max"],
+                              z_range=(an.options["z_min"], an.options["z_max"]), bulk_margin=an.bulk_margin)
+    del m
+    return float(g.phi_inf)
+
+
+def run_case(c):
+    from xraypack.analyse.analysis import analyse
+    from xraypack.compare import match_rods
+    from xraypack.rodtable import read_rod_table
+    from xraypack.samples import DATA
+    from xraypack.segment import segment_volume
+    from xraypack.segment.table import apply_nominal
+    from xraypack.synth.grid import default_grid
+
+    truth = read_rod_table(DATA / f"{c['table']}.csv")
+    vol, vs = render(truth, c)
+    t0 = time.perf_counter()
+    res = segment_volume(vol, voxel_size=vs, shape=truth.shape)
+    dt = time.perf_counter() - t0
+    found = res.table
+    ta = analyse(truth, n_boot=0)
+    fa = analyse(found, n_boot=0, **_bins(ta))
+    nominal = apply_nominal(found, diameter=float(np.median(truth.diameters)),
+                            length=float(np.median(truth.lengths)))
+    na = analyse(nominal, n_boot=0, **_bins(ta))
+    s = match_rods(truth, found).summary(vs)
+    cont = res.report["container"]
+    true_floor = -default_grid(truth, vs, wall=0.0 if c["table"] == "alpha4" else 3.0).origin[0]
+    try:
+        grey = grey_phi_inf(vol, vs, found, fa) - ta.phi_inf
+    except Exception as exc:  # the grey-value phi is reported, not required, here
+        print(f"  grey phi failed: {exc}", file=sys.stderr)
+        grey = math.nan
+    return {
+        "table": c["table"], "vox_per_D": c["vpd"], "psf": c["psf"], "blur": c["blur"] if c["psf"] == "gaussian"
+        else math.sqrt(8 / 12), "cnr": c["cnr"], "cupping": c["cupping"], "rods": truth.n, "found": found.n,
+        "recall": s["recall"], "precision": s["precision"], "phi_inf_true": ta.phi_inf,
+        "dphi_inf": fa.phi_inf - ta.phi_inf, "dphi_inf_nominal": na.phi_inf - ta.phi_inf, "dphi_inf_grey": grey,
+        "phi_z_max": _max_bin_err(fa.profiles["phi_z"], ta.profiles["phi_z"]),
+        "phi_r_max": _max_bin_err(fa.profiles["phi_r"], ta.profiles["phi_r"]),
+        "dS": fa.S - ta.S, "diam_med_pct": 100 * float(np.median(found.diameters) / np.median(truth.diameters) - 1),
+        "blur_fit": res.report.get("blur", {}).get("sigma", math.nan),
+        "wall_vox": (found.container_radius - truth.container_radius) / vs,
+        "floor_vox": (cont.get("floor", math.nan) - true_floor) / vs,
+        "seconds": dt,
+    }
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="three cases only")
+    args = ap.parse_args(argv)
+    rows = []
+    print(f"{'table':14s} {'vpD':>4s} {'psf':8s} {'blur':>4s} {'cnr':>4s} {'cup':>4s} {'found':>9s} "
+          f"{'dphi':>8s} {'dphi_nom':>8s} {'dphi_grey':>9s} {'phi_z':>6s} {'phi_r':>6s} {'dS':>7s} {'D%':>6s} "
+          f"{'blur_fit':>8s} {'wall':>6s} {'s':>6s}")
+    for c in cases(args.quick):
+        r = run_case(c)
+        rows.append(r)
+        print(f"{r['table']:14s} {r['vox_per_D']:4.0f} {r['psf']:8s} {r['blur']:4.1f} {r['cnr']:4.0f} "
+              f"{r['cupping']:4.2f} {r['found']:4d}/{r['rods']:<4d} {r['dphi_inf']:+8.4f} "
+              f"{r['dphi_inf_nominal']:+8.4f} {r['dphi_inf_grey']:+9.4f} {r['phi_z_max']:6.3f} "
+              f"{r['phi_r_max']:6.3f} {r['dS']:+7.3f} {r['diam_med_pct']:+6.2f} {r['blur_fit']:8.2f} "
+              f"{r['wall_vox']:+6.2f} {r['seconds']:6.1f}", flush=True)
+    record("phi_accuracy", FIGURES, [{**r, "scene": f"{r['table']} vpD {r['vox_per_D']:g} {r['psf']} blur "
+                                      f"{r['blur']:.2g} cnr {r['cnr']:g} cupping {r['cupping']:g}"} for r in rows])
+
+
+if __name__ == "__main__":
+    main()
