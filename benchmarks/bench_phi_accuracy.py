@@ -91,25 +91,20 @@ def _max_bin_err(found_p, true_p):
     return float(np.max(np.abs(a[ok] - b[ok]))) if ok.any() else math.nan
 
 
-def grey_phi_inf(vol, vs, table, an):
-    """The grey-value phi_inf of `vol` on the analyser's bulk region, or NaN when unavailable."""
-    try:
-        from xraypack.analyse import greyphi
-    except ImportError:
-        return math.nan
-    m = table.meta
-    frame = greyphi.frame_from_table(table, vol.shape) if hasattr(greyphi, "frame_from_table") else None
-    if frame is None:
-        return math.nan
+def grey_phi_inf(vol, table, an):
+    """The grey-value phi_inf of `vol` on the analyser's bulk region of `an` (`table` placed by its metadata)."""
+    from xraypack.analyse import greyphi
+
+    frame, _ = greyphi.frame_from_table(table)
     g = greyphi.grey_profiles(vol, frame, L=an.L, bin=an.bin, r_max=an.options["r_max"],
                               z_range=(an.options["z_min"], an.options["z_max"]), bulk_margin=an.bulk_margin)
-    del m
     return float(g.phi_inf)
 
 
 def run_case(c):
     from xraypack.analyse.analysis import analyse
     from xraypack.compare import match_rods
+    from xraypack.frame import grid_meta, voxel_grid
     from xraypack.rodtable import read_rod_table
     from xraypack.samples import DATA
     from xraypack.segment import segment_volume
@@ -121,7 +116,7 @@ def run_case(c):
     t0 = time.perf_counter()
     res = segment_volume(vol, voxel_size=vs, shape=truth.shape)
     dt = time.perf_counter() - t0
-    found = res.table
+    found = res.table.with_meta(**grid_meta(voxel_grid(res)))
     ta = analyse(truth, n_boot=0)
     fa = analyse(found, n_boot=0, **_bins(ta))
     nominal = apply_nominal(found, diameter=float(np.median(truth.diameters)),
@@ -130,11 +125,7 @@ def run_case(c):
     s = match_rods(truth, found).summary(vs)
     cont = res.report["container"]
     true_floor = -default_grid(truth, vs, wall=0.0 if c["table"] == "alpha4" else 3.0).origin[0]
-    try:
-        grey = grey_phi_inf(vol, vs, found, fa) - ta.phi_inf
-    except Exception as exc:  # the grey-value phi is reported, not required, here
-        print(f"  grey phi failed: {exc}", file=sys.stderr)
-        grey = math.nan
+    grey = grey_phi_inf(vol, found, fa) - ta.phi_inf
     return {
         "table": c["table"], "vox_per_D": c["vpd"], "psf": c["psf"], "blur": c["blur"] if c["psf"] == "gaussian"
         else math.sqrt(8 / 12), "cnr": c["cnr"], "cupping": c["cupping"], "rods": truth.n, "found": found.n,

@@ -22,6 +22,8 @@ __all__ = ["outside_rods", "overlapping_pairs", "segment_distances", "check_fram
 FAR = 10.0
 #: Relative overlap (of the sum of the radii) that counts as rods overlapping.
 OVERLAP = 0.05
+#: Voxels a scanned table's rods may overlap by besides (their centres and sizes are measured).
+SCAN_SLACK = 0.5
 #: Largest number of candidate pairs examined for overlaps (memory bound; beyond, they are sampled).
 MAX_PAIRS = 5_000_000
 #: Tables up to this many rods are always checked for overlaps.
@@ -81,7 +83,9 @@ def overlapping_pairs(table: RodTable, *, overlap: float = OVERLAP) -> int:
     The axis segments (the full length for cylinders, the straight part for
     spherocylinders) are compared; a cylinder pair is counted only when
     their axes are that close, so flat ends touching side on are not
-    overlaps. Periodic images are not considered.
+    overlaps. Periodic images are not considered. A scanned table (one with
+    a ``voxel_size`` in its metadata) is measured, not constructed: its rods
+    may overlap by up to :data:`SCAN_SLACK` voxel besides.
     """
     from scipy.spatial import cKDTree
 
@@ -97,7 +101,11 @@ def overlapping_pairs(table: RodTable, *, overlap: float = OVERLAP) -> int:
         return 0
     i, j = pairs[:, 0], pairs[:, 1]
     dist = segment_distances(table.centers[i], table.axes[i], h[i], table.centers[j], table.axes[j], h[j])
-    return int(np.sum(dist < (1.0 - overlap) * (a[i] + a[j])))
+    slack = 0.0
+    if table.source == "scan":
+        vs = np.atleast_1d(np.asarray(table.meta.get("voxel_size", 0.0), dtype=np.float64))
+        slack = SCAN_SLACK * float(vs.max()) if np.isfinite(vs).all() else 0.0
+    return int(np.sum(dist < (1.0 - overlap) * (a[i] + a[j]) - slack))
 
 
 def phi_warnings(a) -> list[str]:

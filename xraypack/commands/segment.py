@@ -49,6 +49,8 @@ def add_arguments(p):
     p.add_argument("--voxel-size", help="MM or Z,Y,X in mm (wins over the file's metadata)")
     p.add_argument("--rod-diameter", type=float, help="rod diameter hint, mm")
     p.add_argument("--rod-length", type=float, help="rod length hint, mm")
+    p.add_argument("--no-grey-check", action="store_true",
+                   help="skip the cross-check of the rods' phi against phi from the grey values alone")
     p.add_argument("--nominal", action="store_true",
                    help="the --rod-diameter/--rod-length given are the manufactured sizes: the table (and phi) "
                         "uses them; the measured sizes go to diameter_measured/length_measured")
@@ -126,7 +128,7 @@ def run(args) -> int:
         if vol.dtype_note:
             log.info(f"segment: grey values: {vol.dtype_note}")
         res = segment_volume(
-            vol, rod_diameter=args.rod_diameter, rod_length=args.rod_length, top_cut=args.top_cut, nominal=args.nominal,
+            vol, rod_diameter=args.rod_diameter, rod_length=args.rod_length, top_cut=args.top_cut, nominal=args.nominal, grey_check=not args.no_grey_check,
             container_radius=args.container_radius, container_center=center, shape=args.shape,
             threshold=args.threshold, denoise=denoise, progress=bars, chunk_size=args.chunk_size,
             labels=args.labels,
@@ -149,6 +151,12 @@ def run(args) -> int:
     sizes = ("nominal sizes (--nominal)" if args.nominal else
              "diameter from each rod's material volume (calibrated grey values)")
     print(f"blur (PSF sigma) {b.get('sigma', float('nan')):.2f} voxels; {sizes}")
+    g = r.get("grey_check", {})
+    if "phi_grey" in g:
+        print(f"phi of the container: {g['phi_table']:.4f} from the rods, {g['phi_grey']:.4f} +- "
+              f"{g['phi_grey_err']:.4f} from the grey values ({'agree' if g['agree'] else 'DISAGREE'})")
+    elif "skipped" in g:
+        print(f"grey-value check skipped: {g['skipped']}")
     c = r["container"]
     print(f"container radius {table.container_radius:.4g} mm ({c['radius_from']}), floor from {c['floor_from']}"
           + (f", wall fit residual {c['wall_fit_residual']:.3g} mm" if c["wall_found"] else ""))

@@ -34,6 +34,7 @@ from .labelfile import finish_labels, stage_labels, write_labels, zero_labels
 from .options import check_hints, check_options, check_slab_options, volume_input
 from .slabs import RANK_BITS, SlabParams, Slab, concat_rows, layout, slab_task
 from .source import MemmapSlab, PagedVolume, memmap_key, release
+from . import greycheck
 from .material import growth_width
 from .survey import (LENGTH_RECHECK, default_overlap, first_length, global_thresholds, length_from_cores,
                      length_from_pieces, measure_container, probe_blur, probe_radius, projected_radius)
@@ -346,6 +347,18 @@ class _ScanRun:
             self.cont.source["radius"] = "extent of the rod material (no wall seen)"
             check_hints(self.hints, self.cont.radius, self.height)
 
+    def grey_check(self, table):
+        """The grey-value phi of the container beside the table's (:func:`.greycheck.grey_check`)."""
+        if not self.single:
+            self.report["grey_check"] = {"skipped": "chunked run (the check calibrates the whole volume at once)"}
+            return table
+        out = greycheck.grey_check(self.data, self.vs, self.cont, self.height, table)
+        self.report["grey_check"] = out
+        if "phi_grey" in out:
+            table = table.with_meta(phi_grey=out["phi_grey"], phi_grey_err=out["phi_grey_err"],
+                                    phi_grey_agrees=out["agree"])
+        return table
+
     def table(self, geo):
         """The rod table with its metadata, after the top cut."""
         cont, vs, report, hints = self.cont, self.vs, self.report, self.hints
@@ -395,7 +408,7 @@ def segment_volume(volume: Volume | np.ndarray | str | os.PathLike, *, rod_diame
                    shape: str = "cylinder", threshold: str = "midpoint", denoise: str | bool | float = "auto",
                    chunk_size: int | None = None, overlap: int | None = None, workers: int | None = None,
                    scheduler: str | None = None, labels: str | os.PathLike | None = None,
-                   nominal: bool = False,
+                   nominal: bool = False, grey_check: bool = False,
                    progress: bool | Callable[[str, float], None] | Bars | None = None,
                    **deprecated) -> SegmentResult:
     """Reconstruct every rod of a CT volume, in memory or slab by slab.
@@ -409,6 +422,12 @@ def segment_volume(volume: Volume | np.ndarray | str | os.PathLike, *, rod_diame
         map is read one slab at a time when `chunk_size` is given.
     rod_diameter, rod_length : float, optional
         Hints in mm; estimated from the data when not given.
+    grey_check : bool, optional
+        Also measure phi of the container from the grey values alone
+        (:mod:`.greycheck`) and compare it with the rod table's:
+        ``report['grey_check']``, the metadata ``phi_grey``/``phi_grey_err``,
+        and a warning (logger ``xraypack``) when they disagree. In-memory runs
+        only (it calibrates the whole volume at once).
     nominal : bool, optional
         The hints are the rods' manufactured sizes: the table's diameters (and
         the lengths of the rods not cut by the volume's faces) are them, the
@@ -497,5 +516,8 @@ def segment_volume(volume: Volume | np.ndarray | str | os.PathLike, *, rod_diame
         run.close()
     table = run.table(geo)
     clock.lap("table", f"{table.n} rods")
+    if grey_check:
+        table = run.grey_check(table)
+        clock.lap("grey check", "agree" if run.report["grey_check"].get("agree") else "")
     run.report["timings"] = dict(clock.timings)
     return SegmentResult(table=table, labels=label_volume, timings=dict(clock.timings), report=run.report)
