@@ -34,9 +34,11 @@ from .labelfile import finish_labels, stage_labels, write_labels, zero_labels
 from .options import check_hints, check_options, check_slab_options, volume_input
 from .slabs import RANK_BITS, SlabParams, Slab, concat_rows, layout, slab_task
 from .source import MemmapSlab, PagedVolume, memmap_key, release
+from . import greycheck
+from .material import growth_width
 from .survey import (LENGTH_RECHECK, default_overlap, first_length, global_thresholds, length_from_cores,
-                     length_from_pieces, measure_container, probe_radius, projected_radius)
-from .table import QUALITY_FLAGS, summarise, to_table
+                     length_from_pieces, measure_container, probe_blur, probe_radius, projected_radius)
+from .table import QUALITY_FLAGS, apply_nominal, summarise, to_table
 from .topcut import apply_top_cut, rod_tops
 
 if TYPE_CHECKING:
@@ -115,6 +117,9 @@ class _ScanRun:
         self.clock = clock
         data, self.vs, self.where = volume_input(volume, voxel_size)
         self.shape, self.method, self.denoise = opts["shape"], opts["threshold"], opts["denoise"]
+        self.nominal = bool(opts.get("nominal", False))
+        if self.nominal and opts["rod_diameter"] is None and opts["rod_length"] is None:
+            raise InputError("nominal: needs rod_diameter and/or rod_length (the manufactured sizes)")
         self.hints = check_options(data.shape, self.vs, shape=self.shape, rod_diameter=opts["rod_diameter"],
                                    rod_length=opts["rod_length"], top_cut=opts["top_cut"],
                                    container_radius=opts["container_radius"],
@@ -169,8 +174,13 @@ class _ScanRun:
                                              lambda sigma: self._sample(base, sigma))
         release(self.data)
         self.p = replace(base, sigma=brep.denoise_sigma, threshold=brep.threshold,
-                         core_threshold=brep.core_threshold, contrast=brep.contrast, air=brep.peaks[0])
+                         core_threshold=brep.core_threshold, contrast=brep.contrast, air=brep.peaks[0],
+                         rod_level=brep.peaks[1])
         self.report["binarise"] = brep.as_dict()
+        self.blur = probe_blur(src, self.p)
+        self.p = replace(self.p, growth=growth_width(self.blur["sigma"]), deficit=self.blur["deficit"],
+                         blur=self.blur["sigma"])
+        self.report["blur"] = {**self.blur, "growth_voxels": self.p.growth}
 
     def _sample(self, base: SlabParams, sigma):
         """The smoothed volume's regular subsample, slab by slab (halo: the kernel's radius)."""
@@ -337,6 +347,18 @@ class _ScanRun:
             self.cont.source["radius"] = "extent of the rod material (no wall seen)"
             check_hints(self.hints, self.cont.radius, self.height)
 
+    def grey_check(self, table):
+        """The grey-value phi of the container beside the table's (:func:`.greycheck.grey_check`)."""
+        if not self.single:
+            self.report["grey_check"] = {"skipped": "chunked run (the check calibrates the whole volume at once)"}
+            return table
+        out = greycheck.grey_check(self.data, self.vs, self.cont, self.height, table)
+        self.report["grey_check"] = out
+        if "phi_grey" in out:
+            table = table.with_meta(phi_grey=out["phi_grey"], phi_grey_err=out["phi_grey_err"],
+                                    phi_grey_agrees=out["agree"])
+        return table
+
     def table(self, geo):
         """The rod table with its metadata, after the top cut."""
         cont, vs, report, hints = self.cont, self.vs, self.report, self.hints
@@ -367,10 +389,15 @@ class _ScanRun:
             "container_radius_from": cont.source.get("radius"), "container_center_from": cont.source.get("center"),
             "floor_from": cont.source.get("floor"), "wall_fit_residual": cont.residual,
             "container_height_from": height_from,
+            "blur_sigma_vox": self.blur["sigma"], "diameter_from": "material volume (calibrated grey values)",
         }
         if not self.single:
             meta.update({"chunk_size": self.cs, "chunk_overlap": self.ov})
         table.meta.update(meta)
+        if self.nominal:
+            table = apply_nominal(table, diameter=hints.rod_diameter, length=hints.rod_length)
+        else:
+            table.meta["sizes"] = "measured"
         return table
 
 
@@ -381,6 +408,7 @@ def segment_volume(volume: Volume | np.ndarray | str | os.PathLike, *, rod_diame
                    shape: str = "cylinder", threshold: str = "midpoint", denoise: str | bool | float = "auto",
                    chunk_size: int | None = None, overlap: int | None = None, workers: int | None = None,
                    scheduler: str | None = None, labels: str | os.PathLike | None = None,
+                   nominal: bool = False, grey_check: bool = False,
                    progress: bool | Callable[[str, float], None] | Bars | None = None,
                    **deprecated) -> SegmentResult:
     """Reconstruct every rod of a CT volume, in memory or slab by slab.
@@ -394,6 +422,18 @@ def segment_volume(volume: Volume | np.ndarray | str | os.PathLike, *, rod_diame
         map is read one slab at a time when `chunk_size` is given.
     rod_diameter, rod_length : float, optional
         Hints in mm; estimated from the data when not given.
+    grey_check : bool, optional
+        Also measure phi of the container from the grey values alone
+        (:mod:`.greycheck`) and compare it with the rod table's:
+        ``report['grey_check']``, the metadata ``phi_grey``/``phi_grey_err``,
+        and a warning (logger ``xraypack``) when they disagree. In-memory runs
+        only (it calibrates the whole volume at once).
+    nominal : bool, optional
+        The hints are the rods' manufactured sizes: the table's diameters (and
+        the lengths of the rods not cut by the volume's faces) are them, the
+        measured ones kept in ``diameter_measured`` and ``length_measured``
+        (metadata ``sizes``). Without it, the diameter is the one that holds
+        each rod's material volume (:mod:`.material`).
     top_cut : float, optional
         Height (mm above the inner floor): every rod reaching above it is
         removed and ``container_height`` becomes the cut.
@@ -461,7 +501,7 @@ def segment_volume(volume: Volume | np.ndarray | str | os.PathLike, *, rod_diame
     clock = clock_for_call(progress, deprecated)
     opts = dict(rod_diameter=rod_diameter, rod_length=rod_length, top_cut=top_cut,
                 container_radius=container_radius, container_center=container_center, shape=shape,
-                threshold=threshold, denoise=denoise)
+                threshold=threshold, denoise=denoise, nominal=nominal)
     slab_opts = dict(chunk_size=chunk_size, overlap=overlap, workers=workers, scheduler=scheduler, labels=labels)
     run = _ScanRun(volume, voxel_size, opts, slab_opts, clock)
     try:
@@ -476,5 +516,8 @@ def segment_volume(volume: Volume | np.ndarray | str | os.PathLike, *, rod_diame
         run.close()
     table = run.table(geo)
     clock.lap("table", f"{table.n} rods")
+    if grey_check:
+        table = run.grey_check(table)
+        clock.lap("grey check", "agree" if run.report["grey_check"].get("agree") else "")
     run.report["timings"] = dict(clock.timings)
     return SegmentResult(table=table, labels=label_volume, timings=dict(clock.timings), report=run.report)

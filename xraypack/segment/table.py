@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from ..rodtable import RodTable, canonical_axes
+from .material import diameter_from_volume
 
-__all__ = ["QUALITY_FLAGS", "to_table", "summarise"]
+__all__ = ["QUALITY_FLAGS", "to_table", "apply_nominal", "summarise"]
 
 #: Bits of the per-rod ``quality`` column (0 = a whole rod fitting the model).
 QUALITY_FLAGS = {"edge": 1, "short": 2, "long": 4, "diameter": 8, "fill": 16}
@@ -27,15 +30,25 @@ def to_table(geo, cont, vs, shape, height, report) -> RodTable:
     c = geo.center[idx]
     centers = np.column_stack([c[:, 2] - cont.center[1], c[:, 1] - cont.center[0], c[:, 0] - cont.floor])
     ax = geo.axis[idx][:, ::-1]
-    L, D = geo.length[idx], geo.diameter[idx]
+    L_geo, D_geo = geo.length[idx], geo.diameter[idx]
+    # The length: from the material's axial variance (PSF-free), else the label's.
+    L = L_geo
+    if geo.material_length is not None:
+        L_mat = geo.material_length[idx]
+        L = np.where(np.isfinite(L_mat) & (L_mat > 0), L_mat, L_geo)
+    # The diameter phi uses: the one that holds the rod's material volume (PSF-free);
+    # the geometric one (the label's shape) where the material is not known.
+    V = geo.material[idx] if geo.material is not None else np.full(idx.size, np.nan)
+    D = diameter_from_volume(V, L, shape)
+    D = np.where(np.isfinite(D) & (D > 0), D, D_geo)
     # Quality flags against the median rod of the scan.
-    Lm = float(np.median(L)) if idx.size else 0.0
-    Dm = float(np.median(D)) if idx.size else 0.0
+    Lm = float(np.median(L_geo)) if idx.size else 0.0
+    Dm = float(np.median(D_geo)) if idx.size else 0.0
     q = np.zeros(idx.size, dtype=np.int64)
     q |= np.where(geo.edge[idx], QUALITY_FLAGS["edge"], 0)
-    q |= np.where(L < 0.8 * Lm, QUALITY_FLAGS["short"], 0)
-    q |= np.where(L > 1.2 * Lm, QUALITY_FLAGS["long"], 0)
-    q |= np.where(np.abs(D - Dm) > 0.15 * Dm, QUALITY_FLAGS["diameter"], 0)
+    q |= np.where(L_geo < 0.8 * Lm, QUALITY_FLAGS["short"], 0)
+    q |= np.where(L_geo > 1.2 * Lm, QUALITY_FLAGS["long"], 0)
+    q |= np.where(np.abs(D_geo - Dm) > 0.15 * Dm, QUALITY_FLAGS["diameter"], 0)
     q |= np.where(np.abs(geo.fill[idx] - 1.0) > 0.25, QUALITY_FLAGS["fill"], 0)
     report["dropped_degenerate"] = int((~ok).sum())
     report["quality_counts"] = {k: int(((q & v) > 0).sum()) for k, v in QUALITY_FLAGS.items()}
@@ -44,8 +57,33 @@ def to_table(geo, cont, vs, shape, height, report) -> RodTable:
         container_radius=cont.radius, container_height=height, source="scan",
         columns={"label": (idx + 1).astype(np.int64), "n_voxels": geo.n_voxels[idx].astype(np.int64),
                  "volume_ratio": geo.fill[idx], "fit_residual": geo.residual[idx],
-                 "edge": geo.edge[idx].astype(np.int64), "quality": q},
+                 "edge": geo.edge[idx].astype(np.int64), "quality": q,
+                 "length_geometric": L_geo, "diameter_geometric": D_geo, "material_volume": V},
     )
+
+
+def apply_nominal(table: RodTable, *, diameter: float | None, length: float | None) -> RodTable:
+    """The table with the manufactured sizes in place of the measured ones.
+
+    Every rod takes the nominal `diameter`; every rod not cut by a face of the
+    volume (``edge`` 0) the nominal `length`. The measured values stay in the
+    columns ``diameter_measured`` and ``length_measured``; the metadata key
+    ``sizes`` says which sizes the table holds.
+    """
+    cols = dict(table.columns)
+    D, L = table.diameters, table.lengths
+    if diameter is not None:
+        cols["diameter_measured"] = D
+        D = np.full(table.n, float(diameter))
+    if length is not None:
+        cols["length_measured"] = L
+        whole = np.asarray(cols.get("edge", np.zeros(table.n)), dtype=np.int64) == 0
+        L = np.where(whole, float(length), L)
+    said = [k for k, v in (("diameter", diameter), ("length", length)) if v is not None]
+    meta = {**table.meta, "sizes": "nominal " + " and ".join(said) + " (measured ones in *_measured)"}
+    if diameter is not None:
+        meta["diameter_from"] = "nominal"
+    return replace(table, lengths=L, diameters=D, columns=cols, meta=meta)
 
 
 def summarise(table: RodTable, report: dict) -> None:

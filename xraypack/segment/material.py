@@ -1,0 +1,298 @@
+"""The material volume of every rod, from the calibrated grey values (independent of the PSF).
+
+The scanner's blur moves material, it neither creates nor destroys it: the
+integral of the calibrated grey value (air 0, rod 1) over a rod's label grown
+by the blur width is the rod's material volume, whatever the blur. Voxels
+within the width of several labels go to the nearest one (the labels grow
+together, a voxel a step, so neighbours split what lies between them). The
+levels are measured around each rod: the rod level over its label's voxels
+deeper than the width, the air level over the air voxels of its neighbourhood that lie
+farther than the width from any material (and inside the container), so that
+cupping and drift cancel and the noise floor's clipping does too (means, not
+medians).
+
+The blur width comes from the rods' own edges: the calibrated grey value
+against the distance to the binary surface, fitted with the edge of a
+Gaussian PSF, ``g(s) = (1 + erf(s / (sqrt(2) sigma))) / 2``.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+from scipy import ndimage, optimize, special, stats
+
+from .distance import distance_map
+from .geometry import length_from_variance
+from .markers import FACES
+
+__all__ = ["MIN_WIDTH", "MAX_WIDTH", "PAD", "grown_labels", "material_volumes", "fit_blur", "growth_width",
+           "diameter_from_volume"]
+
+#: Least and largest growth (voxels) of the labels.
+MIN_WIDTH, MAX_WIDTH = 2, 5
+#: Voxels around a rod's box in which its air level is measured.
+PAD = 8
+#: Share of the rod's contrast above which a voxel outside the container is wall (or floor) material.
+WALL_LEVEL = 0.25
+#: Voxels below a rod's distance ridge that count as its axis (where its level is measured).
+AXIS_BAND = 1.5
+#: Least voxels behind a level (else the global level).
+MIN_VOXELS = 30
+
+
+def growth_width(sigma: float) -> int:
+    """The growth (voxels) that holds a Gaussian PSF's tail: ``3 sigma``, rounded, within the limits."""
+    if not math.isfinite(sigma):
+        return MIN_WIDTH + 1
+    return int(min(max(round(3.0 * sigma + 0.5), MIN_WIDTH), MAX_WIDTH))
+
+
+def grown_labels(labels, width: int, mask=None):
+    """Labels grown into the unlabelled voxels, one face-neighbour step at a time, `width` steps.
+
+    A voxel reached by two labels in the same step takes the larger one. With
+    `mask`, growth stays inside it.
+    """
+    out = labels.copy()
+    for _ in range(width):
+        free = out == 0
+        if mask is not None:
+            free &= mask
+        if not free.any():
+            break
+        grown = ndimage.grey_dilation(out, footprint=FACES)
+        out[free] = grown[free]
+    return out
+
+
+def cylinder_profile(rho, a, sigma):
+    """Share of a cylinder of radius `a` seen at distance `rho` from its axis through a Gaussian PSF of width `sigma`.
+
+    The chance that a 2-D normal of width `sigma` about a point at `rho`
+    lands in the disk of radius `a`: ``ncx2.cdf((a/sigma)^2, 2, (rho/sigma)^2)``.
+    """
+    sigma = max(float(sigma), 1e-3)
+    return stats.ncx2.cdf((a / sigma) ** 2, 2, (np.asarray(rho, dtype=np.float64) / sigma) ** 2)
+
+
+def _nan_blur(n):
+    return {"sigma": float("nan"), "radius": float("nan"), "deficit": 1.0, "residual": float("nan"), "n": int(n)}
+
+
+def fit_blur(raw, binary, *, air: float, rod: float, mask=None, max_voxels: int = 2_000_000) -> dict:
+    """The PSF width from the rods' cross-section: ``{'sigma', 'radius', 'deficit', 'residual', 'n'}`` (voxels).
+
+    The grey value of the voxels near the rods against their signed distance
+    ``s`` to the binary's surface (voxels, positive inside) is fitted with the
+    profile of a blurred cylinder (:func:`cylinder_profile`) at ``rho = a_b - s``,
+    ``a_b`` the binary's radius (its distance ridge): the air and rod levels,
+    the true radius and the PSF width are free. Only voxels more than 6 voxels
+    inside `mask` (the container: its wall is no rod). ``deficit`` is the
+    share of the rod's contrast its voxels within :data:`AXIS_BAND` of the
+    distance ridge (the rod's axis) hold, below 1 when the blur reaches the
+    axis of a thin rod. NaN (deficit 1) when there are too few voxels or the fit fails.
+    """
+    inside = distance_map(binary, (1.0, 1.0, 1.0))
+    outside = distance_map(~binary, (1.0, 1.0, 1.0))
+    s = np.where(binary, inside - 0.5, 0.5 - outside)
+    ridge = binary & (inside >= ndimage.maximum_filter(inside, size=3)) & (inside > 1.0)
+    if np.count_nonzero(ridge) < 20 or not rod > air:
+        return _nan_blur(0)
+    a_b = float(np.median(s[ridge]))
+    near = (s > -3.0) & (s < a_b + 0.5)
+    if mask is not None:
+        near &= distance_map(mask, (1.0, 1.0, 1.0)) > 6.0
+    idx = np.flatnonzero(near)
+    if idx.size < 200:
+        return _nan_blur(idx.size)
+    if idx.size > max_voxels:
+        idx = idx[:: idx.size // max_voxels + 1]
+    far = outside > 4.0 if mask is None else (outside > 4.0) & mask
+    sv = s.reshape(-1)[idx]
+    g = unclip(raw, raw[far]).reshape(-1)[idx]
+    edges = np.arange(-3.0, a_b + 0.51, 0.25)
+    k = np.digitize(sv, edges) - 1
+    ok = (k >= 0) & (k < edges.size - 1)
+    cnt = np.bincount(k[ok], minlength=edges.size - 1)
+    mean = np.bincount(k[ok], weights=g[ok], minlength=edges.size - 1) / np.maximum(cnt, 1)
+    xc = 0.5 * (edges[1:] + edges[:-1])
+    use = cnt > 10
+
+    def model(x, lo, hi, a, sigma, c):
+        return lo + (hi - lo) * cylinder_profile(np.abs(c - x), a, sigma)
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", optimize.OptimizeWarning)
+            # c: the axis' distance from the binary's surface, a little above the digital ridge's
+            (lo, hi, a, sigma, c), _ = optimize.curve_fit(
+                model, xc[use], mean[use], p0=(air, rod, a_b + 0.7, 1.0, a_b + 0.7),
+                bounds=([-np.inf, -np.inf, 0.5, 0.05, a_b], [np.inf, np.inf, 4.0 * a_b + 2.0, 10.0, a_b + 1.5]))
+    except (RuntimeError, ValueError):
+        return _nan_blur(idx.size)
+    resid = float(np.sqrt(np.mean((model(xc[use], lo, hi, a, sigma, c) - mean[use]) ** 2)) / abs(hi - lo))
+    # as material_volumes picks a rod's axis voxels: within AXIS_BAND of its deepest
+    deep = sv[sv > float(np.percentile(s[ridge], 95)) - AXIS_BAND]
+    deficit = float(np.mean(cylinder_profile(np.abs(c - deep), a, sigma))) if deep.size else 1.0
+    return {"sigma": float(sigma), "radius": float(a), "deficit": deficit, "residual": resid, "n": int(idx.size)}
+
+
+def unclip(raw, sample):
+    """`raw` as float64 with the voxels clipped at the dtype's ends given their expected true value.
+
+    An integer scan clips its noise at the dtype's ends (0 for the air of
+    most uint8 scans): the mean of clipped air is above the air level, and
+    more so than that of a partly filled voxel, so subtracting it loses
+    material at every rod's rim. A voxel at the lower end counts as the
+    mean of the air distribution below it, ``mu - sigma pdf(b) / cdf(b)``
+    with ``b = (lo + 0.5 - mu) / sigma`` (a normal of mean `mu` and width
+    `sigma`, from the median and the upper half of `sample`, the grey
+    values of air far from any material); the upper end likewise for a
+    rod level clipped at the top. Float scans are returned as they are.
+    """
+    out = raw.astype(np.float64)
+    if raw.dtype.kind not in "ui" or sample.size < MIN_VOXELS:
+        return out
+    info = np.iinfo(raw.dtype)
+    lo = float(info.min)
+    if np.count_nonzero(sample == lo) > 1e-3 * sample.size:
+        p50, p84 = np.percentile(sample, [50.0, 84.13])
+        sigma = float(p84 - p50)
+        if sigma > 0 and p50 > lo:
+            b = (lo + 0.5 - p50) / sigma
+            cdf = special.ndtr(b)
+            if cdf > 1e-12:
+                out[raw == lo] = p50 - sigma * math.exp(-0.5 * b * b) / math.sqrt(2.0 * math.pi) / cdf
+    return out
+
+
+def material_volumes(raw, labels, n: int, *, binary, mask, width: int, air: float, rod: float, spacing,
+                     deficit: float = 1.0, center=None, axis=None):
+    """Material volume (mm^3) of labels ``1..n``: calibrated grey summed over each grown label.
+
+    Parameters
+    ----------
+    raw : (nz, ny, nx) ndarray
+        Grey values (not smoothed).
+    labels : (nz, ny, nx) int ndarray
+        The rods' labels.
+    binary : bool ndarray
+        Rod material inside the container (air lies away from it).
+    mask : bool ndarray or None
+        Container interior; outside it is neither air nor rod.
+    width : int
+        Growth of the labels (voxels), the PSF's reach.
+    air, rod : float
+        Grey levels for a slab with too few axis or far voxels to measure its own
+        (a rod with too few of its own takes the slab's).
+    deficit : float
+        Share of the rod's contrast on its axis (``fit_blur``'s ``deficit``):
+        the rod level is the axis voxels' mean over it.
+    spacing : (dz, dy, dx)
+        Voxel size in mm.
+
+    center, axis : (n, 3) ndarray, optional
+        Each rod's centre (mm, voxel ``k`` centred at ``(k + 1/2) d``) and unit
+        axis, image order: with them, the axial variance of the material too.
+
+    Returns
+    -------
+    volume : (n,) ndarray
+        NaN for labels with no voxels.
+    var_axial : (n,) ndarray
+        Only with `center` and `axis`: the variance (mm^2) of the material along
+        the rod's axis. The PSF adds its own variance to it (a convolution adds
+        the variances), and the label's threshold does not enter.
+    """
+    seeds = labels
+    if mask is not None:
+        # the container's wall and floor compete for the voxels between them and the rods
+        seeds = labels.copy()
+        seeds[~mask & (raw > air + WALL_LEVEL * (rod - air))] = n + 1
+    grown = grown_labels(seeds, width)
+    solid = binary if mask is None else binary | ~mask
+    far = distance_map(~solid, (1.0, 1.0, 1.0)) > width + 1.0
+    depth = distance_map(labels > 0, (1.0, 1.0, 1.0))
+    vvox = float(np.prod(spacing))
+    raw = unclip(raw, raw[far])
+    # the slab's rod level from its deepest voxels, each rod's from its axis (within AXIS_BAND of its deepest)
+    deep = depth >= max(float(depth.max(initial=0.0)) - AXIS_BAND, 1.0)
+    if np.count_nonzero(deep) >= MIN_VOXELS:
+        rod = air + (float(raw[deep].mean()) - air) / deficit
+    if np.count_nonzero(far) >= MIN_VOXELS:
+        air = float(raw[far].mean())
+    out = np.full(n, np.nan)
+    var = np.full(n, np.nan)
+    sp = np.asarray(spacing, dtype=np.float64)
+    for i, sl in enumerate(ndimage.find_objects(grown, max_label=n)):
+        if sl is None:
+            continue
+        box = tuple(slice(max(q.start - PAD, 0), q.stop + PAD) for q in sl)
+        g = raw[box]
+        mine = grown[box] == i + 1
+        own = labels[box] == i + 1
+        d = depth[box]
+        core = own & (d >= max(float(d[own].max(initial=0.0)) - AXIS_BAND, 1.0))
+        a = far[box]
+        air_i = float(g[a].mean()) if np.count_nonzero(a) >= MIN_VOXELS else air
+        rod_i = air_i + (float(g[core].mean()) - air_i) / deficit if np.count_nonzero(core) >= MIN_VOXELS else rod
+        if not rod_i > air_i:
+            rod_i, air_i = rod, air
+        out[i] = (float(g[mine].sum(dtype=np.float64)) - air_i * np.count_nonzero(mine)) / (rod_i - air_i) * vvox
+        if center is not None:
+            var[i] = _axial_variance(g, mine, box, (air_i, rod_i), center[i], axis[i], sp)
+    return out if center is None else (out, var)
+
+
+def _axial_variance(g, mine, box, levels, c, u, sp):
+    """Variance (mm^2) along `u` of the calibrated material of the voxels `mine` of a box."""
+    kk, jj, ii = np.nonzero(mine)
+    f = (g[kk, jj, ii] - levels[0]) / (levels[1] - levels[0])
+    t = (((kk + box[0].start + 0.5) * sp[0] - c[0]) * u[0] + ((jj + box[1].start + 0.5) * sp[1] - c[1]) * u[1]
+         + ((ii + box[2].start + 0.5) * sp[2] - c[2]) * u[2])
+    w = float(f.sum())
+    if not w > 0:
+        return float("nan")
+    m1 = float(f @ t) / w
+    return float(f @ (t * t)) / w - m1 * m1
+
+
+def material_length(var_axial, axis, diameter, *, blur: float, spacing, shape: str):
+    """Rod lengths (mm) from the material's axial variance, the PSF's own variance taken off.
+
+    A Gaussian PSF of width `blur` voxels adds ``sum_k (blur d_k u_k)^2`` to
+    the variance along the unit axis ``u`` (``d`` the voxel size);
+    the rest is the rod's, ``L^2 / 12`` for a cylinder
+    (:func:`~.geometry.length_from_variance`, with the caps of a
+    spherocylinder of the given `diameter`). NaN where the variance or the
+    blur is not known.
+    """
+    var = np.asarray(var_axial, dtype=np.float64)
+    if not math.isfinite(blur):
+        return np.full(var.shape, np.nan)
+    sp = np.asarray(spacing, dtype=np.float64)
+    psf = (blur ** 2) * ((np.asarray(axis, dtype=np.float64) * sp) ** 2).sum(axis=-1)
+    with np.errstate(invalid="ignore"):
+        return length_from_variance(var - psf, 0.5 * np.asarray(diameter, dtype=np.float64), shape)
+
+
+def diameter_from_volume(volume, length, shape: str):
+    """The diameter of a rod of `length` and material `volume` (cylinder, or spherocylinder with caps).
+
+    A spherocylinder of radius ``a`` and end-to-end length ``L`` holds
+    ``pi a^2 L - 2/3 pi a^3``; solved by Newton's method from the cylinder's ``a``.
+    """
+    volume = np.asarray(volume, dtype=np.float64)
+    length = np.asarray(length, dtype=np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        a = np.sqrt(np.maximum(volume, 0.0) / (np.pi * length))
+        if shape == "spherocylinder":
+            for _ in range(30):
+                f = np.pi * a * a * length - 2.0 / 3.0 * np.pi * a ** 3 - volume
+                df = 2.0 * np.pi * a * length - 2.0 * np.pi * a * a
+                a = np.where(df > 0, a - f / df, a)
+            a = np.minimum(a, 0.5 * length)
+    return 2.0 * a
