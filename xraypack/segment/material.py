@@ -94,6 +94,8 @@ def fit_blur(raw, binary, *, air: float, rod: float, mask=None, max_voxels: int 
     share of the rod's contrast its voxels within :data:`AXIS_BAND` of the
     distance ridge (the rod's axis) hold, below 1 when the blur reaches the
     axis of a thin rod. NaN (deficit 1) when there are too few voxels or the fit fails.
+    Rods lying along the grid's axes are its hard case (their digital distances
+    are quantised): there `sigma` and `deficit` come out up to 15 % low.
     """
     inside = distance_map(binary, (1.0, 1.0, 1.0))
     outside = distance_map(~binary, (1.0, 1.0, 1.0))
