@@ -87,6 +87,8 @@ def _bins(truth_an):
 
 def _max_bin_err(found_p, true_p):
     a, b = np.asarray(found_p.value, float), np.asarray(true_p.value, float)
+    n = min(a.size, b.size)  # the same bins from 0; a found container of another height has more or fewer
+    a, b = a[:n], b[:n]
     ok = np.isfinite(a) & np.isfinite(b)
     return float(np.max(np.abs(a[ok] - b[ok]))) if ok.any() else math.nan
 
