@@ -63,6 +63,9 @@ def add_arguments(p):
                    "a memory-mapped stack is cropped before it is read")
     p.add_argument("--shape", choices=("cylinder", "spherocylinder"), default="cylinder",
                    help="rod model: flat ends (default) or hemispherical caps")
+    p.add_argument("--phase", choices=("bright", "dark", "auto"), default="bright",
+                   help="the rods (objects) are brighter than the matrix around them (default), darker (pores, "
+                   "hollow tubes: the grey values are inverted first), or 'auto': the phase of one thickness")
     p.add_argument("--threshold", choices=("midpoint", "otsu", "hysteresis"), default="midpoint",
                    help="binarisation (default: half way between the two Otsu classes' grey-value peaks)")
     p.add_argument("--denoise", default="auto",
@@ -130,7 +133,7 @@ def run(args) -> int:
         res = segment_volume(
             vol, rod_diameter=args.rod_diameter, rod_length=args.rod_length, top_cut=args.top_cut, nominal=args.nominal, grey_check=not args.no_grey_check,
             container_radius=args.container_radius, container_center=center, shape=args.shape,
-            threshold=args.threshold, denoise=denoise, progress=bars, chunk_size=args.chunk_size,
+            threshold=args.threshold, denoise=denoise, phase=args.phase, progress=bars, chunk_size=args.chunk_size,
             labels=args.labels,
         )
         log.info("segment: total      " + f"{sum(res.timings.values()):7.2f} s")
@@ -160,6 +163,7 @@ def run(args) -> int:
     c = r["container"]
     print(f"container radius {table.container_radius:.4g} mm ({c['radius_from']}), floor from {c['floor_from']}"
           + (f", wall fit residual {c['wall_fit_residual']:.3g} mm" if c["wall_found"] else ""))
+    print(f"phase: {r['phase']} objects ({r['phase_from']})")
     print(f"binarise: {r['binarise']['decision']}")
     if "top_cut_removed" in r:
         print(f"top cut at {args.top_cut:g} mm removed {r['top_cut_removed']} rods")

@@ -31,6 +31,7 @@ from ..rodtable import RodTable
 from .binarise import CORE_GREY
 from .clock import Clock, clock_for_call
 from .labelfile import finish_labels, stage_labels, write_labels, zero_labels
+from .phase import apply_phase
 from .options import check_hints, check_options, check_slab_options, volume_input
 from .slabs import RANK_BITS, SlabParams, Slab, concat_rows, layout, slab_task
 from .source import MemmapSlab, PagedVolume, memmap_key, release
@@ -132,9 +133,12 @@ class _ScanRun:
             data = np.asarray(data) if not isinstance(data, np.ndarray) else data
             if data.dtype.kind == "f" and not np.isfinite(data).all():
                 raise InputError(f"{self.where}: contains NaN or infinite values")
+        # the one place the grey values are inverted: every stage after sees bright objects
+        data, phase, phase_from = apply_phase(data, opts.get("phase", "bright"), in_memory=self.single)
         self.data = data
         self.src = data if self.single else PagedVolume(data)
-        self.report = {"shape": list(data.shape), "voxel_size": list(self.vs), "rod_shape": self.shape}
+        self.report = {"shape": list(data.shape), "voxel_size": list(self.vs), "rod_shape": self.shape,
+                       "phase": phase, "phase_from": phase_from}
         clock.big = int(np.prod(data.shape)) > BIG_VOLUME
         self.executor = Executor(workers, scheduler, what="workers")
         self.passes = _Passes(data, self.executor, clock, self.single)
@@ -390,6 +394,7 @@ class _ScanRun:
             "floor_from": cont.source.get("floor"), "wall_fit_residual": cont.residual,
             "container_height_from": height_from,
             "blur_sigma_vox": self.blur["sigma"], "diameter_from": "material volume (calibrated grey values)",
+            "phase": report["phase"], "phase_from": report["phase_from"],
         }
         if not self.single:
             meta.update({"chunk_size": self.cs, "chunk_overlap": self.ov})
@@ -408,7 +413,7 @@ def segment_volume(volume: Volume | np.ndarray | str | os.PathLike, *, rod_diame
                    shape: str = "cylinder", threshold: str = "midpoint", denoise: str | bool | float = "auto",
                    chunk_size: int | None = None, overlap: int | None = None, workers: int | None = None,
                    scheduler: str | None = None, labels: str | os.PathLike | None = None,
-                   nominal: bool = False, grey_check: bool = False,
+                   nominal: bool = False, grey_check: bool = False, phase: str = "bright",
                    progress: bool | Callable[[str, float], None] | Bars | None = None,
                    **deprecated) -> SegmentResult:
     """Reconstruct every rod of a CT volume, in memory or slab by slab.
@@ -416,7 +421,7 @@ def segment_volume(volume: Volume | np.ndarray | str | os.PathLike, *, rod_diame
     Parameters
     ----------
     volume : path-like, Volume, (nz, ny, nx) ndarray or memory map, or Dask array
-        Grey values, rods brighter than air; slice 0 at the bottom. A path is
+        Grey values, rods brighter than air (see `phase`); slice 0 at the bottom. A path is
         read with :func:`~xraypack.volume.read_volume` (any of its formats;
         `voxel_size`, when given, wins over the file's). A read-only memory
         map is read one slab at a time when `chunk_size` is given.
@@ -446,6 +451,12 @@ def segment_volume(volume: Volume | np.ndarray | str | os.PathLike, *, rod_diame
     voxel_size : float or (dz, dy, dx), optional
         In mm; needed when `volume` is a bare array, else it wins over the
         volume's own.
+    phase : {'bright', 'dark', 'auto'}
+        The objects' phase: brighter than the matrix (default), darker (the
+        grey values are inverted before any stage), or chosen from the
+        thickness of the two phases (:func:`.phase.choose_phase`).
+        ``report['phase']`` and ``report['phase_from']`` (and the metadata)
+        say which and why.
     shape : {'cylinder', 'spherocylinder'}
         Rod model (flat ends as in the experiment, or the simulator's caps).
     threshold : {'midpoint', 'otsu', 'hysteresis'}
@@ -501,7 +512,7 @@ def segment_volume(volume: Volume | np.ndarray | str | os.PathLike, *, rod_diame
     clock = clock_for_call(progress, deprecated)
     opts = dict(rod_diameter=rod_diameter, rod_length=rod_length, top_cut=top_cut,
                 container_radius=container_radius, container_center=container_center, shape=shape,
-                threshold=threshold, denoise=denoise, nominal=nominal)
+                threshold=threshold, denoise=denoise, nominal=nominal, phase=phase)
     slab_opts = dict(chunk_size=chunk_size, overlap=overlap, workers=workers, scheduler=scheduler, labels=labels)
     run = _ScanRun(volume, voxel_size, opts, slab_opts, clock)
     try:
