@@ -165,7 +165,8 @@ class _Demo:
 
         volume = self.ctx["volume"]
         hints = self.ctx.get("segment_hints", {})
-        result = segment_volume(volume, **hints, progress=lambda stage, dt: self.say(f"  segment {stage} {dt:.2f} s"))
+        result = segment_volume(volume, **hints, grey_check=True,
+                                progress=lambda stage, dt: self.say(f"  segment {stage} {dt:.2f} s"))
         table = result.table
         table.write(self.work / "rods.csv")
         cont = result.report.get("container", {})
@@ -176,6 +177,10 @@ class _Demo:
         rec.numbers.update({"rods found": table.n, "phi (rod volume / container volume)": table.packing_fraction(),
                             "container radius (mm)": table.container_radius,
                             "container height (mm)": table.container_height})
+        grey = result.report.get("grey_check", {})
+        if "phi_grey" in grey:
+            rec.numbers["phi from the grey values alone (no segmentation)"] = (
+                f"{grey['phi_grey']:.4f} ± {grey['phi_grey_err']:.4f} ({'agrees' if grey['agree'] else 'DISAGREES'})")
         if table.n:
             import numpy as np
 
