@@ -238,6 +238,12 @@ SPECS = {
          C("phi_j", "phi_J", ".6f"), C("phi_j_reference", "reference"), C("fit_status", "fit"),
          C("delta", None, ".2f"), C("z", None, ".2f"), C("rigid_core_pct", "rigid core %", ".1f"),
          C("seconds", "s", "~", spread=True), C("notes")])),
+    "sim_stiff": ("Simulator: near spheres, narrow and tall cylinders (`bench_sim_stiff.py`)", simple(
+        ["scene", "alpha", "n", "radius", "height", "minimiser", "options"],
+        [C("scene"), C("alpha"), C("n", "N"), C("radius", "R"), C("height", "H"), C("minimiser"),
+         C("phi_j", "phi_J", ".4f"), C("fit_status", "fit"), C("z", None, ".2f"),
+         C("rigid_core_pct", "rigid core %", ".0f"), C("z_core", "z core", ".2f"),
+         C("force_balance", "force balance", ".3g"), C("jam_status", "jam status"), C("seconds", "s", ".0f")])),
     "sim_containers": ("Simulator: containers, phi against L/R + L/H (`bench_sim_containers.py`)", simple(
         ["scene", "alpha", "n", "anneal", "options"],
         [C("scene"), C("alpha"), C("anneal"), C("n", "N"), C("L_over_R_plus_L_over_H", "L/R + L/H", ".3f"),
@@ -264,7 +270,7 @@ SPECS = {
         [C("operation"), C("library"), C("seconds", "s", ".4f", spread=True), C("max_abs_error", "max abs error")])),
 }
 ORDER = ["segment", "chunked", "analyse", "synth_accuracy", "synth_speed", "render", "opencv", "sim_targets",
-         "sim_phi_alpha", "sim_anneal", "sim_verdicts", "sim_scenes", "sim_containers", "sim_layers", "sim_creep",
+         "sim_phi_alpha", "sim_anneal", "sim_verdicts", "sim_scenes", "sim_stiff", "sim_containers", "sim_layers", "sim_creep",
          "sim_cost"]
 
 

@@ -1,0 +1,75 @@
+"""The simulator's stiff corners: nearly spherical rods, and narrow or tall containers.
+
+    nice -n 10 python benchmarks/bench_sim_stiff.py [--cases alpha,containers] [--jobs 1] [--no-record]
+
+- ``alpha``: N = 150 in a cylinder R = 3, H = 6 at alpha = 1, 1.0001, 1.001,
+  1.01 and 1.1: phi_J must leave the sphere value continuously.
+- ``containers``: alpha = 4 with N = 60 in R = 3, H = 6 (with FIRE and with
+  CG), a narrow cylinder (N = 25, R = 1, H = 4) and a tall narrow column
+  (N = 150, R = 1.5, H = 30).
+
+Prints, per run, phi_J, the fit, contacts per rod, the rigid core (share of
+the rods held in force balance, :func:`sim.contacts.balanced_core`), the
+force balance of the state written, ``jam_status`` and the run time, and
+appends the rows to ``benchmarks/results/sim_stiff.csv`` (``results_csv.py``).
+"""
+
+from __future__ import annotations
+
+import argparse
+from concurrent.futures import ProcessPoolExecutor
+
+from bench_sim_common import table
+from results_csv import record
+
+FIGURES = ["alpha", "n", "radius", "height", "minimiser", "phi_j", "phi_j_bisection", "fit_status", "delta",
+           "z", "z_pairs", "rigid_core_pct", "z_core", "force_balance", "jam_status", "L_over_R", "L_over_H",
+           "seconds"]
+#: (scene, alpha, n, R, H, minimiser)
+CASES = {
+    "alpha": [("near spheres", a, 150, 3.0, 6.0, "fire") for a in (1.0, 1.0001, 1.001, 1.01, 1.1)],
+    "containers": [("alpha 4 baseline", 4.0, 60, 3.0, 6.0, "fire"), ("alpha 4 baseline", 4.0, 60, 3.0, 6.0, "cg"),
+                   ("narrow cylinder", 4.0, 25, 1.0, 4.0, "fire"),
+                   ("tall narrow column", 4.0, 150, 1.5, 30.0, "fire")],
+}
+
+
+def one_run(case) -> dict:
+    import warnings
+
+    import sim
+
+    scene, alpha, n, radius, height, minimiser = case
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the doubtful ones are in jam_status
+        r = sim.jam(alpha, n, radius=radius, height=height, seed=0, minimiser=minimiser)
+    m = r.table.meta
+    return dict(scene=scene, alpha=alpha, n=n, radius=radius, height=height, minimiser=minimiser, phi_j=r.phi_j,
+                phi_j_bisection=r.phi_j_bisection, fit_status=m["fit_status"].split(":")[0], delta=r.delta,
+                z=m["contact_number"], z_pairs=m["contact_number_pairs"], rigid_core_pct=100 * m["rigid_core"],
+                z_core=m["contact_number_core"], force_balance=m["force_balance"],
+                jam_status=m["jam_status"].split(":")[0], L_over_R=m["L_over_R"], L_over_H=m["L_over_H"],
+                seconds=r.seconds)
+
+
+def main():
+    p = argparse.ArgumentParser()
+    p.add_argument("--cases", default="alpha,containers", help="comma-separated: " + ", ".join(CASES))
+    p.add_argument("--jobs", type=int, default=1, help="runs in parallel (one process each)")
+    p.add_argument("--no-record", action="store_true", help="print only; do not append to results/sim_stiff.csv")
+    args = p.parse_args()
+    cases = [c for name in args.cases.split(",") for c in CASES[name.strip()]]
+    with ProcessPoolExecutor(max_workers=max(args.jobs, 1)) as pool:
+        rows = list(pool.map(one_run, cases))
+    header = ["scene", "alpha", "N", "R", "H", "minimiser", "phi_J", "fit", "z", "core %", "z core",
+              "force bal.", "jam status", "s"]
+    print(table([[r["scene"], f"{r['alpha']:g}", r["n"], f"{r['radius']:g}", f"{r['height']:g}", r["minimiser"],
+                  f"{r['phi_j']:.4f}", r["fit_status"], f"{r['z']:.2f}", f"{r['rigid_core_pct']:.0f}",
+                  f"{r['z_core']:.2f}", f"{r['force_balance']:.3g}", r["jam_status"], f"{r['seconds']:.0f}"]
+                 for r in rows], header))
+    if not args.no_record:
+        record("sim_stiff", FIGURES, rows)
+
+
+if __name__ == "__main__":
+    main()
