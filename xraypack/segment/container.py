@@ -24,9 +24,10 @@ from scipy import ndimage
 
 from ..errors import InputError
 
-__all__ = ["Container", "ContainerMask", "find_container", "fit_circle"]
+__all__ = ["Container", "ContainerMask", "VERTICAL", "axis_rotation", "find_container", "fit_circle"]
 
-
+#: The axis of an upright container (image order z, y, x).
+VERTICAL = (1.0, 0.0, 0.0)
 
 @dataclass(frozen=True)
 class ContainerMask:
@@ -34,6 +35,9 @@ class ContainerMask:
 
     ``kind`` None: no mask; ``'floor'``: above the floor; ``'full'``: above the
     floor and inside the inner radius. A voxel is inside when its centre is.
+    With a tilted `axis` (unit vector, image order z, y, x) "above the floor"
+    is along the axis and the radius is the distance from it; the axis passes
+    through ``(floor, center)``.
     """
 
     kind: str | None
@@ -42,18 +46,32 @@ class ContainerMask:
     floor: float = 0.0
     center: tuple = (0.0, 0.0)
     radius: float = math.inf
+    axis: tuple = VERTICAL
 
     def __getitem__(self, key):
         key = key if isinstance(key, tuple) else (key,)
         key = key + (slice(None),) * (3 - len(key))
         idx = [np.arange(n)[k] for n, k in zip(self.shape, key)]
         z, y, x = ((np.atleast_1d(i) + 0.5) * d for i, d in zip(idx, self.spacing))
-        m = np.broadcast_to((z > self.floor)[:, None, None], (z.size, y.size, x.size))
-        if self.kind == "full":
-            disk = (y[:, None] - self.center[0]) ** 2 + (x[None, :] - self.center[1]) ** 2 < self.radius ** 2
-            m = m & disk[None]
+        if tuple(self.axis) != VERTICAL:
+            m = self._tilted(z, y, x)
+        else:
+            m = np.broadcast_to((z > self.floor)[:, None, None], (z.size, y.size, x.size))
+            if self.kind == "full":
+                disk = (y[:, None] - self.center[0]) ** 2 + (x[None, :] - self.center[1]) ** 2 < self.radius ** 2
+                m = m & disk[None]
         m = np.ascontiguousarray(m)
         return m.reshape(tuple(i.size for i in idx if np.ndim(i)))
+
+    def _tilted(self, z, y, x):
+        u = np.asarray(self.axis, dtype=np.float64)
+        wz, wy, wx = z[:, None, None] - self.floor, y[None, :, None] - self.center[0], x[None, None, :] - self.center[1]
+        t = wz * u[0] + wy * u[1] + wx * u[2]
+        m = t > 0
+        if self.kind == "full":
+            d2 = (wz - t * u[0]) ** 2 + (wy - t * u[1]) ** 2 + (wx - t * u[2]) ** 2
+            m = m & (d2 < self.radius ** 2)
+        return m
 
 
 @dataclass
@@ -63,17 +81,21 @@ class Container:
     Attributes
     ----------
     center : (cy, cx)
-        Axis position.
+        Where the axis meets the inner floor (the frame's origin), y and x.
     radius : float
         Inner radius.
     floor : float
-        z of the inner floor (0: the bottom of the volume).
+        z of the frame's origin: the axis at the inner floor (0: the bottom of the volume).
     wall_found, floor_found : bool
         Whether the wall and floor were seen in the scan (else: options or defaults).
     residual : float
-        RMS distance (mm) of the wall's inner edge points from the fitted circle.
+        RMS distance (mm) of the wall's inner surface points from the fitted cylinder.
     tilt : float
-        Axis tilt from the vertical, degrees (from the slab centres).
+        Axis tilt from the vertical, degrees.
+    axis : (uz, uy, ux)
+        Unit vector of the axis, image order, pointing up.
+    fits : dict
+        The surface fits' figures (residuals, errors, points used).
     source : dict
         How each of center, radius, floor was obtained.
     """
@@ -86,21 +108,74 @@ class Container:
     residual: float = float("nan")
     tilt: float = 0.0
     source: dict = field(default_factory=dict)
+    axis: tuple = VERTICAL
+    fits: dict = field(default_factory=dict)
+    slabs: np.ndarray | None = field(default=None, repr=False)
+
+    @property
+    def origin(self) -> np.ndarray:
+        """The frame's origin (z, y, x) mm: the axis at the inner floor."""
+        return np.array([self.floor, self.center[0], self.center[1]], dtype=np.float64)
+
+    def rotation(self) -> np.ndarray:
+        """:func:`axis_rotation` of the axis: columns the frame's x, y, z in the volume's (x, y, z)."""
+        return axis_rotation(self.axis)
+
+    def to_frame(self, points_zyx) -> np.ndarray:
+        """Points (..., 3) in volume mm, image order, -> (x, y, z) in the container frame."""
+        w = np.asarray(points_zyx, dtype=np.float64) - self.origin
+        return w[..., ::-1] @ self.rotation()
+
+    def directions_to_frame(self, dirs_zyx) -> np.ndarray:
+        """Directions (..., 3) in image order -> (x, y, z) in the container frame."""
+        return np.asarray(dirs_zyx, dtype=np.float64)[..., ::-1] @ self.rotation()
+
+    def height_below(self, top_z: float) -> float:
+        """Distance along the axis from the origin to the plane ``z = top_z`` (the top of the volume)."""
+        return float((top_z - self.floor) / self.axis[0])
 
     def disk(self, shape, spacing) -> np.ndarray:
-        """(ny, nx) bool: pixel centres inside the inner radius."""
+        """(ny, nx) bool: pixel centres inside the inner radius of an upright axis through `center`."""
         return ContainerMask("full", (1,) + tuple(shape[1:]), spacing, -math.inf, self.center, self.radius)[0]
 
     def interior(self, shape, spacing, kind="full") -> "ContainerMask":
         """The voxels inside the container (above the floor, and inside the wall for ``'full'``)."""
-        return ContainerMask(kind, tuple(shape), tuple(spacing), self.floor, tuple(self.center), self.radius)
+        return ContainerMask(kind, tuple(shape), tuple(spacing), self.floor, tuple(self.center), self.radius,
+                             tuple(self.axis))
+
+    @property
+    def status(self) -> str:
+        """``wall`` (seen), ``option`` (the radius given) or ``not seen``."""
+        if self.source.get("radius") == "option":
+            return "option"
+        return "wall" if self.wall_found else "not seen"
 
     def as_dict(self) -> dict:
         return {
             "center_y": self.center[0], "center_x": self.center[1], "radius": self.radius,
             "floor": self.floor, "wall_found": self.wall_found, "floor_found": self.floor_found,
-            "wall_fit_residual": self.residual, "axis_tilt_deg": self.tilt, **{f"{k}_from": v for k, v in self.source.items()},
+            "status": self.status, "wall_fit_residual": self.residual, "axis_tilt_deg": self.tilt,
+            "axis": [float(v) for v in self.axis], **self.fits,
+            **{f"{k}_from": v for k, v in self.source.items()},
         }
+
+
+def axis_rotation(axis) -> np.ndarray:
+    """The smallest rotation taking the volume's z to `axis` (unit vector, image order z, y, x).
+
+    Returns
+    -------
+    (3, 3) ndarray
+        Columns: the container frame's x, y and z directions in the volume's
+        (x, y, z); the identity for an upright axis.
+    """
+    if tuple(float(v) for v in axis) == VERTICAL:
+        return np.eye(3)
+    u = np.asarray(axis, dtype=np.float64)[::-1]
+    u = u / np.linalg.norm(u)
+    k = np.array([-u[1], u[0], 0.0])  # e_z x u
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + K + K @ K / (1.0 + float(u[2]))
 
 
 def fit_circle(y, x):
@@ -115,12 +190,21 @@ def fit_circle(y, x):
     return cy, cx, r, float(np.sqrt(np.mean(res**2)))
 
 
-def _ring_fit(frac, spacing_yx):
-    """Fit the inner edge of the wall ring in a foreground-fraction image; None if no ring."""
+def _ring_fit(frac, spacing_yx, thin=None):
+    """Fit the wall ring in a foreground-fraction image: ``(cy, cx, r_in, rms, r_out)``, or None if no ring.
+
+    `thin` (bool image, optional): pixels that are wall material on average
+    (the slab's mean grey value above the threshold), where a thin wall's
+    partial voxels keep its fraction below the ring's level.
+    """
     raw = frac
-    # Noise flips a few per cent of the wall voxels: smooth one pixel before thresholding.
+    # Noise flips a few per cent of the wall voxels: smooth one pixel before
+    # thresholding; a thin wall (2-3 voxels), which the smoothing lowers below
+    # the level, counts where the slab's own fraction reaches it.
     frac = ndimage.gaussian_filter(frac, 1.0)
     ring = frac >= 0.75
+    if thin is not None:
+        ring = ring | thin
     if ring.sum() < 50:
         return None
     lab, n = ndimage.label(ring, structure=np.ones((3, 3)))
@@ -149,12 +233,14 @@ def _ring_fit(frac, spacing_yx):
         return None
     py, px = y[pick], x[pick]
     cy, cx, r, rms = fit_circle(py, px)
+    r_out = r
     for _ in range(3):
         res = np.abs(np.hypot(py - cy, px - cx) - r)
         keep = res < max(2.0 * max(dy, dx), 3.0 * 1.4826 * float(np.median(res)))
         if keep.sum() < 30:
             break
         cy, cx, r, rms = fit_circle(py[keep], px[keep])
+        r_out = r
     pix = 0.5 * (dy + dx)
     on_circle = np.abs(np.hypot(py - cy, px - cx) - r) < 2.0 * pix
     if rms > 1.5 * pix or on_circle.mean() < 0.7 or r < 0.25 * min(ny * dy, nx * dx):
@@ -198,7 +284,7 @@ def _ring_fit(frac, spacing_yx):
     inside = rr < 0.85 * r_in
     if not inside.any() or ring[inside].mean() > 0.8:
         return None
-    return cy, cx, r_in, rms
+    return cy, cx, r_in, rms, r_out + 0.5 * pix
 
 
 def _wall_band(data):
@@ -242,17 +328,19 @@ def find_container(data, spacing, threshold, *, radius=None, center=None, n_slab
     fits, band_fits = [], []
     for k0, k1 in zip(bounds[:-1], bounds[1:]):
         frac = np.zeros((ny, nx))
+        gsum = np.zeros((ny, nx))
         # the middle class only while no bright wall has been seen
         bfrac = None if fits else np.zeros((ny, nx))
         for k in range(k0, k1):
             sl = np.asarray(data[k])
             frac += sl > threshold
+            gsum += sl
             if bfrac is not None and (k - k0) % 3 == 0:
                 # every third slice, smoothed over 3 x 3 pixels (a dark wall's contrast to air is small)
                 g = ndimage.uniform_filter(sl.astype(np.float32), 3)
                 bfrac += (g > band[0]) & (g <= band[1])
         frac /= max(k1 - k0, 1)
-        f = _ring_fit(frac, (dy, dx))
+        f = _ring_fit(frac, (dy, dx), thin=gsum / max(k1 - k0, 1) > threshold)
         if f is not None:
             fits.append(((k0 + k1) / 2 * dz,) + f)
         elif bfrac is not None:
@@ -272,7 +360,7 @@ def find_container(data, spacing, threshold, *, radius=None, center=None, n_slab
     c = Container(center=(ny * dy / 2, nx * dx / 2), radius=float("nan"), floor=0.0)
     if wall:
         f = np.array(fits)
-        c.wall_found = True
+        c.wall_found, c.slabs = True, f
         c.center = (float(np.median(f[:, 1])), float(np.median(f[:, 2])))
         c.radius = float(np.median(f[:, 3]))
         c.residual = float(np.sqrt(np.mean(f[:, 4] ** 2)))
@@ -296,55 +384,70 @@ def find_container(data, spacing, threshold, *, radius=None, center=None, n_slab
             raise InputError(f"container_radius: must be a positive number, got {radius!r}")
         c.radius = float(radius)
         source["radius"] = "option"
-    # Floor: foreground fraction per slice inside the wall.
-    r_in = c.radius if math.isfinite(c.radius) else 0.5 * min(ny * dy, nx * dx)
-    probe = Container(center=c.center, radius=0.8 * r_in, floor=0.0)
-    disk = probe.disk(data.shape, spacing)
-    if disk.any():
-        step = max(1, nz // 400)
-        ks = np.arange(0, nz, step)
-        prof = np.empty(ks.size)
-        low = np.empty(ks.size)
-        for i, k in enumerate(ks):
-            v = np.asarray(data[k])[disk]
-            if dark:
-                # the floor is as dark as the wall: the middle class, where a
-                # light smoothing has taken the noise out of it
-                g = ndimage.gaussian_filter(np.asarray(data[k], dtype=np.float32), 1.0)[disk]
-                prof[i] = ((g > band[0]) & (g <= band[1])).mean()
-                # its small contrast to air drowns the 10th percentile in
-                # noise: the floor surface is where this fraction falls half way
-                low[i] = prof[i]
-            else:
-                prof[i] = (v > threshold).mean()
-                low[i] = np.percentile(v, 10)
-        # The floor: a run of solid slices near the bottom (air may lie below it).
-        solid = prof >= 0.85
-        first = int(np.argmax(solid)) if solid.any() else -1
-        # Without a wall in view, only a floor at the bottom of the volume counts
-        # (a layer of rods in contact is solid at its mid-height too).
-        if first > 0 and not c.wall_found:
-            first = -1
-        if 0 <= first < max(1, ks.size // 3) and (prof[first:] < 0.8).any():
-            # Sub-voxel: the 10th percentile of each slice is material on the
-            # floor and air anywhere in the packing (rods lying on the floor
-            # leave gaps): it crosses half way between the two levels where the
-            # blurred floor surface is.
-            n_floor = int(np.argmax(prof[first:] < 0.85))  # solid slices of the floor
-            g_floor = np.median(low[first + n_floor // 4:first + max(1, 3 * n_floor // 4)])  # deep in it
-            above = np.flatnonzero(prof[first:] < 0.8) + first
-            g_pack = np.median(low[above])
-            level = 0.5 * (g_floor + g_pack)
-            # going up from the middle of the floor (its blurred bottom face, on
-            # air, crosses the level too)
-            mid = first + n_floor // 2
-            j = mid + int(np.argmax(low[mid:] < level))
-            if j > mid:
-                g0, g1 = low[j - 1], low[j]
-                t = (g0 - level) / (g0 - g1) if g0 != g1 else 0.5
-                c.floor = float((ks[j - 1] + 0.5 + t * (ks[j] - ks[j - 1])) * dz)
-                c.floor_found = True
-                source["floor"] = "floor"
+    floor = _rough_floor(data, spacing, c, threshold, band if dark else None)
+    if floor is not None:
+        c.floor, c.floor_found = floor[0], True
+        c.fits["floor_bottom"] = floor[1]
+        source["floor"] = "floor"
     source.setdefault("floor", "volume bottom")
     c.source = source
     return c
+
+
+def _rough_floor(data, spacing, c: Container, threshold, band):
+    """``(z of the inner floor, z of the floor's bottom face)`` to a voxel or so, or None.
+
+    A run of solid slices near the bottom inside the wall (or, without a
+    wall, inside the field of view) with the packing above it. Without a wall
+    the run must start at the bottom of the volume or have only air below it:
+    a layer of rods in contact is solid at its mid-height too, but rods lie
+    below it.
+    """
+    nz, ny, nx = data.shape
+    dz, dy, dx = spacing
+    r_in = c.radius if math.isfinite(c.radius) else 0.5 * min(ny * dy, nx * dx)
+    disk = Container(center=c.center, radius=0.8 * r_in, floor=0.0).disk(data.shape, spacing)
+    if not disk.any():
+        return None
+    step = max(1, nz // 400)
+    ks = np.arange(0, nz, step)
+    prof = np.empty(ks.size)
+    low = np.empty(ks.size)
+    for i, k in enumerate(ks):
+        v = np.asarray(data[k])[disk]
+        if band is not None:
+            # the floor is as dark as the wall: the middle class, where a
+            # light smoothing has taken the noise out of it
+            g = ndimage.gaussian_filter(np.asarray(data[k], dtype=np.float32), 1.0)[disk]
+            prof[i] = ((g > band[0]) & (g <= band[1])).mean()
+            # its small contrast to air drowns the 10th percentile in
+            # noise: the floor surface is where this fraction falls half way
+            low[i] = prof[i]
+        else:
+            prof[i] = (v > threshold).mean()
+            low[i] = np.percentile(v, 10)
+    solid = prof >= 0.85
+    first = int(np.argmax(solid)) if solid.any() else -1
+    if first > 0 and not c.wall_found:
+        n_run = int(np.argmax(prof[first:] < 0.85)) if (prof[first:] < 0.85).any() else 0
+        if n_run < 2 or (prof[:first] > 0.15).any():
+            first = -1
+    if not (0 <= first < max(1, ks.size // 3) and (prof[first:] < 0.8).any()):
+        return None
+    # Sub-voxel: the 10th percentile of each slice is material on the floor
+    # and air anywhere in the packing (rods lying on the floor leave gaps): it
+    # crosses half way between the two levels where the blurred floor surface is.
+    n_floor = int(np.argmax(prof[first:] < 0.85))  # solid slices of the floor
+    g_floor = np.median(low[first + n_floor // 4:first + max(1, 3 * n_floor // 4)])  # deep in it
+    above = np.flatnonzero(prof[first:] < 0.8) + first
+    g_pack = np.median(low[above])
+    level = 0.5 * (g_floor + g_pack)
+    # going up from the middle of the floor (its blurred bottom face, on air, crosses the level too)
+    mid = first + n_floor // 2
+    j = mid + int(np.argmax(low[mid:] < level))
+    if j <= mid:
+        return None
+    g0, g1 = low[j - 1], low[j]
+    t = (g0 - level) / (g0 - g1) if g0 != g1 else 0.5
+    bottom = float(ks[first] * dz) if first > 0 else 0.0
+    return float((ks[j - 1] + 0.5 + t * (ks[j] - ks[j - 1])) * dz), bottom

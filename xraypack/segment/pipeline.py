@@ -32,14 +32,14 @@ from .binarise import CORE_GREY
 from .clock import Clock, clock_for_call
 from .labelfile import finish_labels, stage_labels, write_labels, zero_labels
 from .phase import apply_phase
-from .options import check_hints, check_options, check_slab_options, volume_input
+from .options import check_options, check_slab_options, volume_input
 from .slabs import RANK_BITS, SlabParams, Slab, concat_rows, layout, slab_task
 from .source import MemmapSlab, PagedVolume, memmap_key, release
 from . import greycheck
 from .material import growth_width
 from .survey import (LENGTH_RECHECK, default_overlap, first_length, global_thresholds, length_from_cores,
-                     length_from_pieces, measure_container, probe_blur, probe_radius, projected_radius)
-from .table import QUALITY_FLAGS, apply_nominal, summarise, to_table
+                     length_from_pieces, measure_container, probe_blur, probe_radius, refine_frame)
+from .table import QUALITY_FLAGS, apply_nominal, frame_meta, summarise, to_table
 from .topcut import apply_top_cut, rod_tops
 
 if TYPE_CHECKING:
@@ -53,6 +53,8 @@ __all__ = ["SegmentResult", "segment_volume", "QUALITY_FLAGS", "CORE_GREY"]
 
 #: Voxels above which the stages say when they start (verbose).
 BIG_VOLUME = 20_000_000
+#: Axis tilt (degrees) above which the grey-value check (an upright cylinder) is skipped.
+MAX_GREY_TILT = 0.25
 #: Slices of a slab core when slabs are asked for (workers) without a chunk size: at least this.
 MIN_CHUNK = 64
 
@@ -182,7 +184,14 @@ class _ScanRun:
                          rod_level=brep.peaks[1])
         self.report["binarise"] = brep.as_dict()
         self.blur = probe_blur(src, self.p)
-        self.p = replace(self.p, growth=growth_width(self.blur["sigma"]), deficit=self.blur["deficit"],
+        clock.lap("binarise", f"blur (PSF sigma) {self.blur['sigma']:.2f} voxels")
+        clock.begin("container")
+        self.cont, mask, self.height = refine_frame(src, self.vs, self.cont, self.hints, threshold=brep.threshold,
+                                                    sigma_vox=self.blur["sigma"])
+        release(self.data)
+        clock.lap("container", f"surfaces fitted: radius {self.cont.radius:.4g} mm, floor {self.cont.floor:.4g} mm, "
+                  f"axis tilt {self.cont.tilt:.2f} deg")
+        self.p = replace(self.p, mask=mask, growth=growth_width(self.blur["sigma"]), deficit=self.blur["deficit"],
                          blur=self.blur["sigma"])
         self.report["blur"] = {**self.blur, "growth_voxels": self.p.growth}
 
@@ -345,16 +354,14 @@ class _ScanRun:
             self.report["chunks"] = {"chunk_size": self.cs, "overlap": self.ov, "slabs": len(self.slabs),
                                      "workers": self.workers or 1, "cut_rods": int(sum(r["cut"] for r in res))}
             self.clock.lap("geometry")
-        if not math.isfinite(self.cont.radius):
-            extent_yx = tuple(n * d for n, d in zip(self.data.shape[1:], self.vs[1:]))
-            self.cont.radius = projected_radius(self.projection, self.cont, self.vs, extent_yx)
-            self.cont.source["radius"] = "extent of the rod material (no wall seen)"
-            check_hints(self.hints, self.cont.radius, self.height)
 
     def grey_check(self, table):
         """The grey-value phi of the container beside the table's (:func:`.greycheck.grey_check`)."""
-        if not self.single:
-            self.report["grey_check"] = {"skipped": "chunked run (the check calibrates the whole volume at once)"}
+        skip = ("chunked run (the check calibrates the whole volume at once)" if not self.single else
+                "no container wall seen" if not self.cont.wall_found else
+                f"the container is tilted by {self.cont.tilt:.2g} degrees" if self.cont.tilt > MAX_GREY_TILT else None)
+        if skip:
+            self.report["grey_check"] = {"skipped": skip}
             return table
         out = greycheck.grey_check(self.data, self.vs, self.cont, self.height, table)
         self.report["grey_check"] = out
@@ -390,8 +397,7 @@ class _ScanRun:
             "rod_diameter_estimate": report.get("rod_diameter_found", float("nan")),
             "rod_length_estimate": report.get("rod_length_found", float("nan")),
             "threshold": self.brep.threshold, "threshold_method": self.method, "denoise": self.brep.decision,
-            "container_radius_from": cont.source.get("radius"), "container_center_from": cont.source.get("center"),
-            "floor_from": cont.source.get("floor"), "wall_fit_residual": cont.residual,
+            **frame_meta(cont),
             "container_height_from": height_from,
             "blur_sigma_vox": self.blur["sigma"], "diameter_from": "material volume (calibrated grey values)",
             "phase": report["phase"], "phase_from": report["phase_from"],

@@ -17,6 +17,7 @@ import numpy as np
 from ..errors import InputError
 from .binarise import CORE_GREY, BinariseReport, choose_thresholds, measure_noise, midpoint_threshold, sample_voxels
 from .container import find_container
+from .surfaces import refine_container
 from .markers import CORE_LEVEL, core_markers, estimate_length, estimate_radius
 from .material import fit_blur
 from .geometry import label_sums
@@ -25,9 +26,9 @@ from .repair import RodModel, shape_stats
 from .container import ContainerMask
 from .slabs import Slab, SlabParams
 
-__all__ = ["RADIUS_CROP", "PROBE", "JOINED_SHARE", "LENGTH_RECHECK", "measure_container",
-           "global_thresholds", "probe_blur", "probe_radius", "first_length", "default_overlap", "length_from_cores",
-           "projected_radius"]
+__all__ = ["RADIUS_CROP", "PROBE", "JOINED_SHARE", "LENGTH_RECHECK", "FIELD_OF_VIEW", "measure_container",
+           "refine_frame", "field_of_view_radius", "global_thresholds", "probe_blur", "probe_radius", "first_length",
+           "default_overlap", "length_from_cores"]
 
 #: Side (voxels) of the central crop the rod radius is measured on.
 RADIUS_CROP = 160
@@ -35,6 +36,8 @@ RADIUS_CROP = 160
 PROBE = 192
 #: Share of the core volume in joined cores above which the length comes from split cores.
 JOINED_SHARE = 0.05
+#: ``source['radius']`` of a container whose wall is not in view.
+FIELD_OF_VIEW = "field of view (no wall seen)"
 #: Relative difference of the rods' median length from the length used that makes the repair run again.
 LENGTH_RECHECK = 0.03
 
@@ -48,23 +51,56 @@ def measure_container(src, vs, hints: Hints, where: str):
     """``(container, mask, height)``: the container from the whole stack, its interior, the height above the floor.
 
     The wall's surface is where the grey value is half way from air to
-    material. The mask is None when neither wall nor floor is seen and no
-    radius is given; above the floor only when the radius is not known yet.
+    material (:func:`refine_frame` then fits it). The mask is None when
+    neither wall nor floor is seen and no radius is given; above the floor
+    only when no wall is seen: the container radius is then the field of
+    view's (the cylinder inscribed in the scanned region about its middle),
+    said in ``source['radius']``, and cuts nothing.
     """
     noise0 = measure_noise(src, where=where)
     thr0 = midpoint_threshold(sample_voxels(src), noise0.threshold, noise0.sigma)
     cont = find_container(src, vs, thr0, radius=hints.container_radius, center=hints.center_yx)
+    mask, height = _frame_mask(src, vs, cont, hints)
+    return cont, mask, height
+
+
+def _frame_mask(src, vs, cont, hints: Hints):
+    """The interior mask and the height of `cont` (the radius of a field of view set when no wall is seen)."""
     known_radius = math.isfinite(cont.radius)
     kind = None
     if cont.wall_found or cont.floor_found or hints.container_radius is not None:
         kind = "full" if known_radius else "floor"
     mask = cont.interior(src.shape, vs, kind)
-    height = src.shape[0] * vs[0] - cont.floor
+    if not known_radius:
+        cont.radius = field_of_view_radius(src.shape, vs, cont.center)
+        cont.source["radius"] = FIELD_OF_VIEW
+    height = cont.height_below(src.shape[0] * vs[0])
     if hints.top_cut is not None and hints.top_cut > height:
         raise InputError(f"top_cut: {hints.top_cut:g} mm is above the top of the volume ({height:g} mm above the floor)")
-    if known_radius:
+    if known_radius:  # rods may be longer than a field of view
         check_hints(hints, cont.radius, height)
+    return mask, height
+
+
+def refine_frame(src, vs, cont, hints: Hints, *, threshold: float, sigma_vox: float):
+    """``(container, mask, height)`` with the wall, axis and floor fitted to a fraction of a voxel.
+
+    :func:`.surfaces.refine_container` with the PSF width `sigma_vox`
+    (voxels) and the binarisation `threshold`; the mask and height of the
+    refined container.
+    """
+    if cont.source.get("radius") == FIELD_OF_VIEW:
+        cont.radius = float("nan")
+    refine_container(src, vs, cont, threshold=threshold, sigma_vox=sigma_vox)
+    mask, height = _frame_mask(src, vs, cont, hints)
     return cont, mask, height
+
+
+def field_of_view_radius(shape, vs, center) -> float:
+    """Radius (mm) of the largest upright cylinder about `center` (y, x) inside the scanned region."""
+    ny, nx = shape[1:]
+    cy, cx = center
+    return float(min(cy, ny * vs[1] - cy, cx, nx * vs[2] - cx))
 
 
 def global_thresholds(src, mask: ContainerMask, method, denoise, where, run_sample) -> BinariseReport:
@@ -162,9 +198,3 @@ def length_from_pieces(sums, a, vmax):
     _, plen, pwid, _ = shape_stats(sums)
     return estimate_length(plen, pwid, a, CORE_LEVEL, voxel=0.5 * vmax, quantile=85.0)
 
-
-def projected_radius(projection, cont, vs, extent_yx):
-    """Container radius (mm) from the extent of the rod material seen from above (no wall seen)."""
-    jj, ii = np.nonzero(projection)
-    r = np.hypot((jj + 0.5) * vs[1] - cont.center[0], (ii + 0.5) * vs[2] - cont.center[1])
-    return float(r.max() + 0.5 * max(vs[1], vs[2])) if r.size else 0.5 * min(extent_yx)

@@ -9,7 +9,7 @@ import numpy as np
 from ..rodtable import RodTable, canonical_axes
 from .material import diameter_from_volume
 
-__all__ = ["QUALITY_FLAGS", "to_table", "apply_nominal", "summarise"]
+__all__ = ["QUALITY_FLAGS", "to_table", "frame_meta", "apply_nominal", "summarise"]
 
 #: Bits of the per-rod ``quality`` column (0 = a whole rod fitting the model).
 QUALITY_FLAGS = {"edge": 1, "short": 2, "long": 4, "diameter": 8, "fill": 16}
@@ -27,9 +27,9 @@ def to_table(geo, cont, vs, shape, height, report) -> RodTable:
     if shape == "spherocylinder":
         ok &= geo.length >= geo.diameter
     idx = np.flatnonzero(ok)
-    c = geo.center[idx]
-    centers = np.column_stack([c[:, 2] - cont.center[1], c[:, 1] - cont.center[0], c[:, 0] - cont.floor])
-    ax = geo.axis[idx][:, ::-1]
+    # the container frame: origin on the axis at the floor, z along the axis
+    centers = cont.to_frame(geo.center[idx]).reshape(-1, 3)
+    ax = cont.directions_to_frame(geo.axis[idx]).reshape(-1, 3)
     L_geo, D_geo = geo.length[idx], geo.diameter[idx]
     # The length: from the material's axial variance (PSF-free), else the label's.
     L = L_geo
@@ -60,6 +60,20 @@ def to_table(geo, cont, vs, shape, height, report) -> RodTable:
                  "edge": geo.edge[idx].astype(np.int64), "quality": q,
                  "length_geometric": L_geo, "diameter_geometric": D_geo, "material_volume": V},
     )
+
+
+def frame_meta(cont) -> dict:
+    """The rod-table metadata of the container frame: what was seen, where it came from, the fits' residuals."""
+    f = cont.fits
+    meta = {"container": "not seen" if cont.status == "not seen" else "wall" if cont.wall_found else "given",
+            "container_radius_from": cont.source.get("radius"), "container_center_from": cont.source.get("center"),
+            "floor_from": cont.source.get("floor"), "wall_fit_residual": cont.residual,
+            "floor_fit_residual": f.get("floor_fit_residual", float("nan")),
+            "axis_tilt_deg": cont.tilt, "axis_tilt_err_deg": f.get("axis_tilt_err_deg", float("nan")),
+            "axis_fit_residual": f.get("axis_fit_residual", float("nan"))}
+    if cont.source.get("axis"):
+        meta["container_axis_from"] = cont.source["axis"]
+    return meta
 
 
 def apply_nominal(table: RodTable, *, diameter: float | None, length: float | None) -> RodTable:
