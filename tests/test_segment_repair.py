@@ -86,3 +86,34 @@ def test_repair_reports_progress_to_the_end():
     # one step per joined core tried (at least the ones split) and one for the merge
     assert calls[-1][0] == calls[-1][1] >= rep.split + 1
     assert [c[0] for c in calls] == sorted(c[0] for c in calls)
+
+
+def test_collinear_pieces_of_broken_cores_merge_into_one_marker_per_rod():
+    # nine parallel rods (radius 4 voxels, 40 long), each core cut into three pieces by gaps
+    from xraypack.segment.markers import CORE_LEVEL
+    from xraypack.segment.repair import repair_markers
+
+    a, length, pitch = 4.0, 40, 12
+    yy, xx = np.mgrid[:pitch, :pitch] - (pitch - 1) / 2.0
+    disk = a - np.hypot(yy, xx)
+    dist = np.zeros((length + 6, 3 * pitch, 3 * pitch), np.float32)
+    markers = np.zeros(dist.shape, np.int32)
+    label = 0
+    for j in range(3):
+        for i in range(3):
+            box = (slice(3, 3 + length), slice(j * pitch, (j + 1) * pitch), slice(i * pitch, (i + 1) * pitch))
+            dist[box] = np.maximum(disk, 0.0)[None]
+            for lo, hi in ((3, 14 + i), (16 + i, 26 + j), (28 + j, length - 3)):
+                label += 1
+                markers[box][lo:hi][:, disk > CORE_LEVEL * a] = label
+    model = RodModel(radius=a, length=float(length), voxel=1.0)
+    out, m, rep = repair_markers(markers.copy(), label, dist, model, spacing=(1.0, 1.0, 1.0))
+    assert label == 27 and m == 9 and rep.merged == 18
+    for j in range(3):   # one marker per rod column
+        for i in range(3):
+            col = out[:, j * pitch:(j + 1) * pitch, i * pitch:(i + 1) * pitch]
+            assert len(np.unique(col[col > 0])) == 1
+    # rods longer than the view: nothing is merged to a length
+    _, m_inf, _ = repair_markers(markers, label, dist,
+                                 RodModel(radius=a, length=float("inf"), voxel=1.0), spacing=(1.0, 1.0, 1.0))
+    assert m_inf == 27

@@ -149,3 +149,29 @@ def test_top_cut_is_exact_for_shape_and_tilt(rng):
         cut = apply_top_cut(t, 11.0)
         assert cut.n == int((zmax <= 11.0).sum()) and cut.container_height == 11.0
         assert cut.meta["top_cut"] == 11.0
+
+
+def test_rod_length_only_from_cores_whose_two_ends_are_seen():
+    from xraypack.segment.geometry import label_sums
+    from xraypack.segment.survey import ends_seen, length_seen
+
+    a = 2.5 / 0.4   # core radius 2.5 voxels: ridge radius a with the core at 0.6 a
+    lab = np.zeros((60, 40, 40), np.int32)
+    for k, (y, x) in enumerate([(8, 8), (8, 30), (30, 8), (30, 30)]):   # whole cores, 20 voxels long
+        lab[20:40, y - 1:y + 2, x - 1:x + 2] = k + 1
+    for k, y in enumerate((8, 19, 30)):                                 # cut by the bottom face, 12 long
+        lab[0:12, y - 1:y + 2, 18:21] = 5 + k
+    sums = label_sums(lab, 7)
+    seen = ends_seen(sums, a, (1.0, 1.0, 1.0), lab.shape)
+    assert seen.tolist() == [True] * 4 + [False] * 3
+    L, why = length_seen(sums, seen, a, 1.0)
+    assert why is None and L == pytest.approx(20.0 + 2 * 0.6 * a, abs=0.5)   # the core's moment length + its ends
+    # cut cores three times longer than the whole ones: these are pieces, the rods are longer than the view
+    lab[0:58, :, 18:21] = np.where(lab[0:58, :, 18:21] > 4, 0, lab[0:58, :, 18:21])
+    for k, y in enumerate((8, 19, 30)):
+        lab[0:58, y - 1:y + 2, 18:21] = 5 + k
+    sums = label_sums(lab, 7)
+    L, why = length_seen(sums, ends_seen(sums, a, (1.0, 1.0, 1.0), lab.shape), a, 1.0)
+    assert L == np.inf and why.startswith("no rod end seen: 3 of the 3 rod cores cut by the faces")
+    L, why = length_seen(sums, np.zeros(7, bool), a, 1.0)
+    assert L == np.inf and why == "no rod end seen: each of the 7 rod cores is cut by a face of the volume"

@@ -18,6 +18,7 @@ estimated or decided.
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -36,10 +37,13 @@ from .options import check_options, check_slab_options, volume_input
 from .slabs import RANK_BITS, SlabParams, Slab, concat_rows, layout, slab_task
 from .source import MemmapSlab, PagedVolume, memmap_key, release
 from . import greycheck
+from .markers import CORE_LEVEL
 from .material import growth_width
+from .repair import shape_stats
 from .survey import (LENGTH_RECHECK, default_overlap, first_length, global_thresholds, length_from_cores,
-                     length_from_pieces, measure_container, probe_blur, probe_radius, refine_frame)
+                     measure_container, probe_blur, probe_radius, refine_frame)
 from .table import QUALITY_FLAGS, apply_nominal, frame_meta, summarise, to_table
+from .survey import ends_seen, length_seen
 from .topcut import apply_top_cut, rod_tops
 
 if TYPE_CHECKING:
@@ -50,6 +54,8 @@ if TYPE_CHECKING:
     from ..volume import Volume
 
 __all__ = ["SegmentResult", "segment_volume", "QUALITY_FLAGS", "CORE_GREY"]
+
+log = logging.getLogger(__name__)
 
 #: Voxels above which the stages say when they start (verbose).
 BIG_VOLUME = 20_000_000
@@ -242,16 +248,17 @@ class _ScanRun:
             raise InputError(f"{self.where}: no voxel is above the threshold {self.brep.threshold:g} "
                              "inside the container")
         n_core = sum(r["n_core"] for r in res)
+        self.n_binary = int(n_bin)
         fallback = n_core == 0   # no voxel reaches the core level: the cores are the binary's
         self.core_fraction = 1.0 if fallback else n_core / max(float(n_bin), 1.0)
         self.projection = np.logical_or.reduce([r["projection"] for r in res])
         self.p = replace(self.p, core_is_binary=fallback)
-        self.core_sums = np.concatenate([r["core_sums"] for r in res]) if with_cores and not fallback else None
+        self.core_sums = self._gather(res, "core_sums") if with_cores and not fallback else None
         self.clock.lap("binarise", self.brep.decision)
 
     def rod_size(self):
         """The core ridge radius ``self.a`` and the rod length ``self.L`` (hints, or from the cores)."""
-        clock, vs, vmax = self.clock, self.vs, max(self.vs)
+        clock, vs = self.clock, self.vs
         d_hint, l_hint = self.hints.rod_diameter, self.hints.rod_length
         # The core level is relative to the ridge height of the core distance map
         # (the rod radius less the blur's erosion at 3/4 contrast), always measured.
@@ -266,33 +273,53 @@ class _ScanRun:
         self.p = replace(self.p, radius=a)
         clock.lap("distance", f"core fraction {self.core_fraction:.3f}")
         self.L, self.L_from = l_hint, "option"
+        self.L_seen = 0.0   # the longest rod core seen (mm): a lower bound of the rod length
         if l_hint is None:
-            sums = self.core_sums
-            if sums is None:
-                sums = np.concatenate([r["core_sums"] for r in self.passes.run(self.slabs, self.p, ("cores",), "cores")])
-            self.L, joined = length_from_cores(sums, a, vmax)
-            self.L_from = "estimated from the rod cores"
-            clock.lap("markers", f"{len(sums)} cores, core radius {a:.4g} mm, L = {self.L:.4g} mm ({self.L_from})")
-            if joined:
-                # The first guess (from cores, some of them joined) can be far off:
-                # split joined cores on the radius alone, and take the length from the pieces.
-                res = self.passes.run(self.slabs, replace(self.p, length=self.L), ("pieces",), "pieces")
-                self.L = length_from_pieces(np.concatenate([r["piece_sums"] for r in res]), a, vmax)
-                clock.lap("markers", f"L = {self.L:.4g} mm from split cores")
+            self._length_from_cores(a)
         self.core_sums = None
         self.a_full = 0.5 * d_hint if d_hint else a / math.sqrt(max(self.core_fraction, 1e-6))
         self._check_overlap(vs)
+
+    def _gather(self, res, key):
+        """``(sums, z0)``: the moment sums `key` of every slab's result, and the z (mm) of each row's slab."""
+        sums = np.concatenate([r[key] for r in res])
+        z0 = np.concatenate([np.full(len(r[key]), s[2] * self.vs[0]) for r, s in zip(res, self.slabs)])
+        return sums, z0
+
+    def _length_from_cores(self, a):
+        """``self.L`` from the rod cores whose two ends are seen (:func:`.survey.length_seen`); inf when none are."""
+        vs, vmax, clock = self.vs, max(self.vs), self.clock
+        extent = tuple(n * d for n, d in zip(self.data.shape, vs))
+        if self.core_sums is None:
+            self.core_sums = self._gather(self.passes.run(self.slabs, self.p, ("cores",), "cores"), "core_sums")
+        sums, z0 = self.core_sums
+        _, joined = length_from_cores(sums, a, vmax)
+        seen = ends_seen(sums, a, vs, extent, z0)
+        self.L_seen = float(shape_stats(sums)[1].max(initial=0.0) + 2 * CORE_LEVEL * a) if len(sums) else 0.0
+        self.L, why = length_seen(sums, seen, a, vmax)
+        self.L_from = why or "estimated from the rod cores"
+        clock.lap("markers", f"{len(sums)} cores ({int(seen.sum())} whole), core radius {a:.4g} mm, "
+                  f"L = {self.L:.4g} mm ({self.L_from})")
+        if joined and math.isfinite(self.L):
+            # The first guess (from cores, some of them joined) can be far off:
+            # split joined cores on the radius alone, and take the length from the pieces.
+            res = self.passes.run(self.slabs, replace(self.p, length=self.L), ("pieces",), "pieces")
+            sums, z0 = self._gather(res, "piece_sums")
+            self.L, why = length_seen(sums, ends_seen(sums, a, vs, extent, z0), a, vmax, pieces=True)
+            self.L_from = why or self.L_from
+            clock.lap("markers", f"L = {self.L:.4g} mm from split cores" + (f" ({why})" if why else ""))
 
     def _check_overlap(self, vs):
         """A halo of at least half a rod length plus a diameter (else rods would be cut)."""
         if self.single:
             return
-        need = int(math.ceil((0.5 * self.L + 2 * self.a_full) / vs[0]))
+        L = self.L if math.isfinite(self.L) else self.L_seen   # rods longer than the view: the longest seen
+        need = int(math.ceil((0.5 * L + 2 * self.a_full) / vs[0]))
         if self.ov < need:
             if self.overlap is not None:
                 raise InputError(f"overlap: {self.ov} slices is less than half a rod length plus a diameter "
                                  f"({need} slices); rods would be cut")
-            self.ov = default_overlap(self.L, 2 * self.a_full, vs[0])
+            self.ov = default_overlap(L, 2 * self.a_full, vs[0])
             self.cs = max(self.cs, 4 * self.ov) if self.chunk_size is None else self.cs
             self.slabs = layout(self.data.shape[0], self.cs, self.ov)
 
@@ -302,7 +329,7 @@ class _ScanRun:
         if self.labels_path is not None and not self.single:
             self.staged = stage_labels(self.labels_path, shape)
         for attempt in range(2):
-            again = attempt == 0 and self.hints.rod_length is None
+            again = attempt == 0 and self.hints.rod_length is None and math.isfinite(self.L)
             p = replace(self.p, length=self.L, a_full=self.a_full, keep_cores=again,
                         labels_path=None if self.staged is None else str(self.staged[0]),
                         labels_offset=0 if self.staged is None else self.staged[1])
@@ -370,6 +397,28 @@ class _ScanRun:
                                     phi_grey_agrees=out["agree"])
         return table
 
+    def _plausibility(self, table, report):
+        """The shares of the material labelled and dropped, the flagged rods; a warning for each implausible result."""
+        labelled = float(np.sum(table.columns["n_voxels"])) if table.n else 0.0
+        share = labelled / max(self.n_binary, 1)
+        flagged = int(np.count_nonzero(table.columns["quality"])) if table.n else 0
+        big = int(np.argmax(table.columns["n_voxels"])) if table.n else -1
+        biggest = float(table.columns["n_voxels"][big]) / max(labelled, 1.0) if table.n else 0.0
+        report.update({"material_labelled": share, "material_dropped": 1.0 - share, "rods_flagged": flagged,
+                       "largest_rod_share": biggest})
+        warn = []
+        if table.n and biggest > 0.5 and table.columns["quality"][big]:
+            warn.append(f"one object holds {biggest:.0%} of the labelled material ({table.n} rods): the rods were "
+                        "not separated (too few voxels per diameter, or the wrong --phase?)")
+        if share < 0.5:
+            warn.append(f"only {share:.0%} of the material above the threshold is in a rod; the rest was dropped "
+                        "as debris or pieces")
+        if not math.isfinite(self.L):
+            warn.append(f"{self.L_from}; no rod was cut to a length")
+        report["warnings"] = warn
+        for w in warn:
+            log.warning("segment: %s", w)
+
     def table(self, geo):
         """The rod table with its metadata, after the top cut."""
         cont, vs, report, hints = self.cont, self.vs, self.report, self.hints
@@ -385,8 +434,9 @@ class _ScanRun:
             height_from = "top cut"
         report["container_height_from"] = height_from
         report.update({"container": cont.as_dict(), "core_ridge_radius": self.a, "rod_radius_from": self.a_from,
-                       "rod_length_used": self.L, "rod_length_from": self.L_from, "rods": table.n})
+                       "rod_length_used": self.L if math.isfinite(self.L) else None, "rod_length_from": self.L_from, "rods": table.n})
         summarise(table, report)
+        self._plausibility(table, report)
         if hints.top_cut is not None:
             table = apply_top_cut(table, hints.top_cut)
             report["top_cut_removed"] = table.meta["top_cut_removed"]
@@ -401,6 +451,8 @@ class _ScanRun:
             "container_height_from": height_from,
             "blur_sigma_vox": self.blur["sigma"], "diameter_from": "material volume (calibrated grey values)",
             "phase": report["phase"], "phase_from": report["phase_from"],
+            "material_labelled": report["material_labelled"], "material_dropped": report["material_dropped"],
+            "rods_flagged": report["rods_flagged"],
         }
         if not self.single:
             meta.update({"chunk_size": self.cs, "chunk_overlap": self.ov})

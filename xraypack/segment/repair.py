@@ -73,13 +73,19 @@ class RodModel:
         Largest voxel edge (discretisation allowance).
     length_known : bool
         False while `length` is only a first guess: pieces need only be a few
-        radii long, and long cores are not cut along their axis.
+        radii long, and long cores are not cut along their axis. An infinite
+        `length` (rods longer than the view: no rod end seen) is never known:
+        nothing is cut to a length, and fragments join whatever they continue.
     """
 
     radius: float
     length: float
     voxel: float
     length_known: bool = True
+
+    def __post_init__(self):
+        if not math.isfinite(self.length):
+            self.length_known = False
 
     def min_piece(self, level):
         """Shortest core piece kept when a joined core is split."""
@@ -98,8 +104,10 @@ class RodModel:
         return 1.45 * self.core_radius(level) + 0.8 * self.voxel
 
     def core_voxels(self, level, voxel_volume):
+        """Voxels of one rod's core (of a core piece :meth:`min_piece` long when the length is infinite)."""
         rc = max(self.core_radius(level), 0.5 * self.voxel)
-        return np.pi * rc * rc * self.core_length(level) / voxel_volume
+        lc = self.core_length(level) if math.isfinite(self.length) else self.min_piece(level)
+        return np.pi * rc * rc * lc / voxel_volume
 
 
 def grey_crops(data, air: float, mask=None):
@@ -378,6 +386,15 @@ class _UnionFind:
             self.parent[i], i = root, self.parent[i]
         return root
 
+    def roots(self):
+        """The root of every element (pointer jumping, vectorised)."""
+        r = self.parent.copy()
+        while True:
+            up = r[r]
+            if np.array_equal(up, r):
+                return r
+            r = up
+
 
 @dataclass
 class RepairReport:
@@ -474,7 +491,12 @@ def repair_markers(markers, n, distance, model: RodModel, *, spacing, level: flo
 
 
 def _merge_fragments(total, sums, distance, model, spacing, level, rep):
-    """Lookup table old label -> new consecutive label, after merging fragments."""
+    """Lookup table old label -> new consecutive label, after merging fragments.
+
+    The candidate pairs (a short core and any core within ``0.75 L``) come from
+    a k-d tree and are tested all at once (:func:`_fragment_pairs`); only the
+    few that pass are merged one by one, narrowest union first.
+    """
     sums = np.array(sums[:total], dtype=np.float64)
     alive = sums[:, 0] > 0
     lut = np.zeros(total + 1, dtype=np.int32)
@@ -485,38 +507,57 @@ def _merge_fragments(total, sums, distance, model, spacing, level, rep):
     short = alive & (length < 0.8 * lc) & model.length_known
     uf = _UnionFind(total)
     if short.any() and alive.sum() > 1:
-        ids = np.flatnonzero(alive)
-        tree = cKDTree(mom.centroid[ids])
-        pairs = tree.query_pairs(r=0.75 * model.length, output_type="ndarray")
-        pairs = ids[pairs] if len(pairs) else np.zeros((0, 2), dtype=int)
-        pairs = pairs[short[pairs[:, 0]] | short[pairs[:, 1]]]
-        cand = []
-        for i, j in pairs:
-            s = sums[i] + sums[j]
-            _, ln, wd, _ = shape_stats(s[None])
-            if ln[0] <= 1.15 * lc and wd[0] <= MERGE_WIDTH * model.max_width(level):
-                cand.append((wd[0], i, j))
-        cand.sort()
-        group = {i: sums[i].copy() for i in ids}
-        for _, i, j in cand:
+        max_len, max_wid = 1.15 * lc, MERGE_WIDTH * model.max_width(level)
+        group = sums.copy()
+        for i, j in _fragment_pairs(sums, mom.centroid, alive, short, 0.75 * model.length, max_len, max_wid):
             ri, rj = uf.find(i), uf.find(j)
             if ri == rj:
                 continue
             s = group[ri] + group[rj]
             _, ln, wd, _ = shape_stats(s[None])
-            if ln[0] > 1.15 * lc or wd[0] > MERGE_WIDTH * model.max_width(level):
+            if ln[0] > max_len or wd[0] > max_wid:
                 continue
             if not _joined_through_material(mom.centroid[i], mom.centroid[j], distance, spacing, model):
                 continue
             uf.parent[rj] = ri
             group[ri] = s
             rep.merged += 1
-    roots = np.array([uf.find(i) for i in range(total)])
+    roots = uf.roots()
     keep_roots = np.unique(roots[alive])
     new_id = np.zeros(total, dtype=np.int32)
     new_id[keep_roots] = np.arange(1, keep_roots.size + 1, dtype=np.int32)
     lut[1:] = np.where(alive, new_id[roots], 0)
     return lut
+
+
+#: Candidate pairs of fragments tested at once (bounds the memory of the test).
+PAIR_BATCH = 200_000
+
+
+def _fragment_pairs(sums, centroid, alive, short, reach, max_len, max_wid):
+    """Pairs ``(i, j)``, ``i < j``, of a short core and a core within `reach` whose union is one rod's core.
+
+    The union of the two cores' moment sums must be no longer than `max_len`
+    and no wider than `max_wid`; the pairs come sorted by that width (then by
+    ``i``, ``j``), the order in which they are merged. Near-linear: the pairs
+    are the k-d tree neighbours of the short cores, tested in batches.
+    """
+    ids = np.flatnonzero(alive)
+    sid = np.flatnonzero(short)
+    near = cKDTree(centroid[sid]).sparse_distance_matrix(cKDTree(centroid[ids]), reach, output_type="ndarray")
+    a, b = sid[near["i"]], ids[near["j"]]
+    pairs = np.unique(np.column_stack([np.minimum(a, b), np.maximum(a, b)])[a != b], axis=0)
+    keep, widths = [], []
+    for k in range(0, len(pairs), PAIR_BATCH):
+        p = pairs[k:k + PAIR_BATCH]
+        _, ln, wd, _ = shape_stats(sums[p[:, 0]] + sums[p[:, 1]])
+        ok = (ln <= max_len) & (wd <= max_wid)
+        keep.append(p[ok])
+        widths.append(wd[ok])
+    if not keep:
+        return np.zeros((0, 2), dtype=np.int64)
+    p, w = np.concatenate(keep), np.concatenate(widths)
+    return p[np.lexsort((p[:, 1], p[:, 0], w))]
 
 
 def _joined_through_material(c0, c1, distance, spacing, model):
@@ -618,7 +659,7 @@ def absorb_fragments(labels, geo, model: RodModel, *, spacing):
             merged += 1
     if not merged:
         return labels, n, 0, identity
-    roots = np.array([uf.find(i) for i in range(n)])
+    roots = uf.roots()
     keep = np.unique(roots)
     new = np.zeros(n, dtype=np.int32)
     new[keep] = np.arange(1, keep.size + 1, dtype=np.int32)

@@ -28,7 +28,8 @@ from .slabs import Slab, SlabParams
 
 __all__ = ["RADIUS_CROP", "PROBE", "JOINED_SHARE", "LENGTH_RECHECK", "FIELD_OF_VIEW", "measure_container",
            "refine_frame", "field_of_view_radius", "global_thresholds", "probe_blur", "probe_radius", "first_length",
-           "default_overlap", "length_from_cores"]
+           "default_overlap", "length_from_cores", "FACE_MARGIN", "CUT_LONGER",
+           "ends_seen", "length_seen"]
 
 #: Side (voxels) of the central crop the rod radius is measured on.
 RADIUS_CROP = 160
@@ -38,6 +39,10 @@ PROBE = 192
 JOINED_SHARE = 0.05
 #: ``source['radius']`` of a container whose wall is not in view.
 FIELD_OF_VIEW = "field of view (no wall seen)"
+#: Voxels from a face of the volume within which a rod core is cut by it.
+FACE_MARGIN = 1.5
+#: Share of the cut single-rod cores longer than 1.3 L above which the rods are longer than the view.
+CUT_LONGER = 0.1
 #: Relative difference of the rods' median length from the length used that makes the repair run again.
 LENGTH_RECHECK = 0.03
 
@@ -191,6 +196,50 @@ def length_from_cores(sums, a, vmax):
     rough = RodModel(radius=a, length=L, voxel=vmax, length_known=False)
     share = float(sums[cwid > rough.max_width(CORE_LEVEL), 0].sum() / max(sums[:, 0].sum(), 1.0))
     return L, share > JOINED_SHARE
+
+
+def ends_seen(sums, a, vs, extent, z0=0.0) -> np.ndarray:
+    """Rows of core moment sums whose core lies whole inside the volume: both rod ends seen.
+
+    A core's extent along each axis is its centre plus or minus half its length
+    (``sqrt(12 l1)``) along its axis and its radius ``(1 - c) a`` across it;
+    a core reaching within :data:`FACE_MARGIN` voxels of a face of the volume
+    is cut by it. `extent` is the volume's ``(z, y, x)`` size (mm); `z0` the
+    z (mm) of the slab the sums were taken in (a number, or one per row).
+    """
+    if not len(sums):
+        return np.zeros(0, dtype=bool)
+    mom, clen, _, axis = shape_stats(sums)
+    c = mom.centroid.copy()
+    c[:, 0] += z0
+    half = 0.5 * clen[:, None] * np.abs(axis) + (1 - CORE_LEVEL) * a * np.sqrt(np.clip(1 - axis**2, 0.0, 1.0))
+    margin = FACE_MARGIN * np.asarray(vs, dtype=np.float64)
+    inside = (c - half > margin) & (c + half < np.asarray(extent, dtype=np.float64) - margin)
+    return inside.all(axis=1) & (sums[:, 0] > 0)
+
+
+def length_seen(sums, seen, a, vmax, *, pieces: bool = False):
+    """``(L, None)``, or ``(inf, why)`` when no rod end is seen: the rod length from the whole cores.
+
+    `L` is :func:`length_from_cores` (or, with `pieces`, :func:`length_from_pieces`)
+    of the rows `seen` (:func:`ends_seen`) only. The rods are longer than the
+    view (``L`` infinite, with the reason) when no core is whole, or when more
+    than :data:`CUT_LONGER` of the single-rod cores cut by the faces (at least 3)
+    are longer than ``1.3 L`` although a cut core is never longer than its rod:
+    the whole ones are then pieces (fibres broken by noise), not rods.
+    """
+    if not seen.any():
+        return math.inf, f"no rod end seen: each of the {len(sums)} rod cores is cut by a face of the volume"
+    L = length_from_pieces(sums[seen], a, vmax) if pieces else length_from_cores(sums[seen], a, vmax)[0]
+    _, clen, cwid, _ = shape_stats(sums)
+    rc = (1 - CORE_LEVEL) * a + 0.5 * vmax
+    cut = ~seen & (sums[:, 0] > 0) & (cwid <= 1.5 * rc) & (clen > 2 * rc)   # single-rod cores, as estimate_length
+    longer = cut & (clen + 2 * CORE_LEVEL * a > 1.3 * L)
+    n_long, n_cut = int(longer.sum()), int(cut.sum())
+    if n_long >= 3 and n_long > CUT_LONGER * n_cut:
+        return math.inf, (f"no rod end seen: {n_long} of the {n_cut} rod cores cut by the faces of the volume are "
+                          f"longer than 1.3 times the {L:.4g} mm that the {int(seen.sum())} whole ones give")
+    return L, None
 
 
 def length_from_pieces(sums, a, vmax):
