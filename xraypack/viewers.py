@@ -52,7 +52,7 @@ def rod_vectors(table: RodTable, grid: Grid) -> np.ndarray:
     table = table.in_mm()
     half = 0.5 * table.lengths[:, None] * table.axes
     start = grid.to_index(table.centers - half)
-    step = (2.0 * half)[:, ::-1] / np.asarray(grid.voxel_size)
+    step = grid.to_index(table.centers + half) - start   # the grid may be turned against the frame
     return np.stack([start, step], axis=1).reshape(-1, 2, 3)
 
 
@@ -95,6 +95,9 @@ def napari_layers(result: SegmentResult | RodTable, volume: Volume | np.ndarray 
     labels = None if isinstance(result, RodTable) else result.labels
     vs = tuple(float(v) for v in grid.voxel_size)
     common = {"scale": vs}
+    if container_frame and getattr(grid, "rotated", False):
+        raise InputError("container_frame: the container is tilted in the scan, and napari's translate cannot turn "
+                         "the layers into its frame; show them in the scan's voxels (container_frame=False)")
     if container_frame:
         common["translate"] = tuple(float(o + 0.5 * d) for o, d in zip(grid.origin, vs))
     layers = []

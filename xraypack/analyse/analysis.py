@@ -27,6 +27,10 @@ from .uncertainty import DEFAULT_N_BOOT, DEFAULT_SEED, bootstrap, check_n_boot, 
 
 __all__ = ["Analysis", "analyse"]
 
+#: Why a table whose container wall was not seen has no side or nearest-wall layer.
+NO_SIDE_WALL = ("container wall not seen (the scan's field of view lies inside it): no side-wall or "
+                "nearest-wall boundary layer")
+
 
 @dataclass
 class Analysis:
@@ -100,6 +104,15 @@ class Analysis:
         """False for a periodic box: then only phi and S are defined."""
         return not self.table.is_periodic
 
+    @property
+    def has_side_wall(self) -> bool:
+        """False when the table says its container wall was not seen (metadata ``container: not seen``).
+
+        A scan of part of a packing (its field of view inside the container)
+        has a radius but no wall: the side and nearest-wall layers are not measured.
+        """
+        return self.has_walls and str(self.table.meta.get("container", "")).strip() != "not seen"
+
     def summary(self) -> dict:
         """Scalars: rod count, phi, S, phi_inf, boundary-layer values and fit parameters.
 
@@ -118,6 +131,8 @@ class Analysis:
         if not self.has_walls:
             out["note"] = "periodic box: no walls, so no profiles or boundary layers"
             return out
+        if not self.has_side_wall:
+            out["note"] = NO_SIDE_WALL
         out.update({"phi_inf": self.phi_inf, "phi_inf_err": self.phi_inf_err, "bulk_margin": self.bulk_margin,
                     "phi_inf_err_slabs": self.phi_inf_err_slabs,
                     "phi_inf_err_bootstrap": self.phi_inf_err_bootstrap})
@@ -351,6 +366,9 @@ def analyse(table: RodTable, *, bin: float | None = None, r_max: float | None = 
     if "layers" not in c:
         raise InputError("analyse: no rod material in the bulk region, so phi_inf is 0 (is the container right?)")
     a.layers = c["layers"]
+    if not a.has_side_wall:
+        for name in ("side", "nearest"):
+            a.layers.pop(name, None)
     if n_boot:
         _bootstrap_errors(a, slicer, chain_args)
     a.warnings += phi_warnings(a)

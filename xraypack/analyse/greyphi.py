@@ -414,6 +414,11 @@ def frame_from_table(table, *, where: str = "rod table") -> tuple[ContainerFrame
                              "container frame")
     if str(table.units).lower() not in ("mm", "millimetre", "millimeter"):
         raise InputError(f"{where}: units {table.units!r}; a scan's frame needs a table in mm")
+    if "volume_rotation" in meta:
+        rot = _numbers(meta["volume_rotation"], 9, "volume_rotation", where)
+        if not np.allclose(rot, np.eye(3).ravel(), rtol=0, atol=1e-12):
+            raise InputError(f"{where}: its container is tilted in the scan (volume_rotation); the grey-value phi "
+                             "is measured in an upright frame only")
     vs = _numbers(meta["voxel_size"], 3, "voxel_size", where)
     origin = _numbers(meta["volume_origin"], 3, "volume_origin", where)
     shape = None

@@ -182,8 +182,12 @@ def run(args) -> int:
         slabs += f"; bootstrap over rods +- {s['phi_inf_err_bootstrap']:.2g}"
     print(f"phi_inf         {_pm(s['phi_inf'], s['phi_inf_err'])}   "
           f"(farther than {s['bulk_margin']:.4g} {u} from every wall{slabs})")
+    if not a.has_side_wall:
+        print(f"skipped         {s['note']}")
     print(f"{'layer':<8} {'delta_L/L':>20} {'dphi/phi_inf':>20} {'C':>20} {'C_excess':>20}  delta_L from")
     for name in ("side", "bottom", "top", "nearest"):
+        if name not in a.layers:
+            continue
         p = f"{name}_"
         cells = [_pm(s[p + k], s.get(p + k + "_err"), ".4g", ".2g")
                  for k in ("delta_L_over_L", "delta_phi_over_phi_inf", "C", "C_excess")]

@@ -71,7 +71,8 @@ def plot_analysis(a, folder: str | os.PathLike) -> list[Path]:
     _band(ax, p, L)
     ax.step(p.edges / L, np.append(p.value, p.value[-1]), where="post", color="k", lw=1)
     ax.axhline(a.phi_inf, color="0.5", ls="--", lw=1, label=r"$\phi_\infty$")
-    _shade(ax, (R - a.layers["side"].delta_L) / L, R / L, _COLORS["side"], "side layer")
+    if "side" in a.layers:  # none when the wall was not seen
+        _shade(ax, (R - a.layers["side"].delta_L) / L, R / L, _COLORS["side"], "side layer")
     ax.set(xlabel="r / L", ylabel=r"$\phi(r)$",
            title=f"{a.options['z_min'] / L:.2f} L < z < {a.options['z_max'] / L:.2f} L")
     ax.legend(fontsize=8)

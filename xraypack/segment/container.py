@@ -424,7 +424,8 @@ def _rough_floor(data, spacing, c: Container, threshold, band):
             # noise: the floor surface is where this fraction falls half way
             low[i] = prof[i]
         else:
-            prof[i] = (v > threshold).mean()
+            # smoothed over a pixel, so that noise flips no voxel of a solid slice at a low CNR
+            prof[i] = (ndimage.gaussian_filter(np.asarray(data[k], dtype=np.float32), 1.0)[disk] > threshold).mean()
             low[i] = np.percentile(v, 10)
     solid = prof >= 0.85
     first = int(np.argmax(solid)) if solid.any() else -1

@@ -49,6 +49,8 @@ MAX_SLICES = 160
 SLABS = 8
 #: Voxels a tilt must move the container's farthest point by before the frame follows it.
 MIN_TILT_SHIFT = 0.1
+#: Standard errors a tilt must exceed before the frame follows it.
+TILT_SIGMAS = 3.0
 #: Sectors of the floor fit.
 FLOOR_SECTORS = 8
 
@@ -402,9 +404,14 @@ def refine_container(data, spacing, cont: Container, *, threshold: float, sigma_
             cont.tilt = math.degrees(math.acos(min(1.0, abs(float(u[0])))))
             # a tilt that moves no point of the container by a tenth of a voxel stays upright
             size = max(data.shape[0] * spacing[0], cont.radius)
+            err = figures["axis_tilt_err_deg"]
             if math.radians(cont.tilt) * size < MIN_TILT_SHIFT * min(spacing):
                 axis = _Axis(axis.point, VERTICAL)
                 cont.source["axis"] = "upright (the tilt fitted moves the frame by less than a tenth of a voxel)"
+            elif not cont.tilt > TILT_SIGMAS * err:  # NaN error (two slabs): no evidence either
+                axis = _Axis(axis.point, VERTICAL)
+                cont.source["axis"] = (f"upright (the tilt fitted, {cont.tilt:.2g} degrees, is within "
+                                       f"{TILT_SIGMAS:g} standard errors of none)")
             else:
                 cont.axis = tuple(float(v) for v in u)
                 cont.source["axis"] = "wall (fitted surface)"

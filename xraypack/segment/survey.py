@@ -246,4 +246,3 @@ def length_from_pieces(sums, a, vmax):
     """The rod length (mm) from the pieces of split cores: their 85th percentile (whole rods)."""
     _, plen, pwid, _ = shape_stats(sums)
     return estimate_length(plen, pwid, a, CORE_LEVEL, voxel=0.5 * vmax, quantile=85.0)
-

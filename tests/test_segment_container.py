@@ -1,0 +1,150 @@
+"""The container frame against the truth: wall and floor surfaces, thin walls, no wall, a tilted container."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from xraypack.segment.binarise import midpoint_threshold
+from xraypack.segment.container import VERTICAL, find_container
+from xraypack.segment.surfaces import refine_container
+from xraypack.synth import render_ct
+from xraypack.synth.grid import default_grid
+from xraypack.synth.placement import deposit
+
+R, D = 4.0, 0.8
+
+
+def _bed(n=220, seed=2):
+    return deposit(alpha=2, diameter=D, radius=R, height=3.2, n=n, seed=seed)
+
+
+def _frame(table, vs, **kw):
+    """Rendered volume, the found-and-fitted container, and the true floor height (mm from the volume's bottom)."""
+    wall = kw.pop("wall", 1.0)
+    vol = render_ct(table, voxel_size=vs, wall=wall, air=0.1, dtype="uint8", seed=5, **kw)
+    data = np.asarray(vol.data)
+    thr = midpoint_threshold(data)
+    c = find_container(data, (vs,) * 3, thr)
+    c = refine_container(data, (vs,) * 3, c, threshold=thr, sigma_vox=kw.get("blur", 0.8))
+    return c, -default_grid(table, vs, wall=wall).origin[0]
+
+
+@pytest.mark.parametrize("blur,cnr,cupping", [(0.5, 8, 0.0), (2.0, 3, 0.15), (1.2, 5, 0.15)])
+def test_wall_and_floor_within_a_quarter_voxel(blur, cnr, cupping):
+    vs = D / 8  # 8 voxels per diameter
+    table = _bed()
+    c, floor = _frame(table, vs, blur=blur, cnr=cnr, cupping=cupping)
+    assert c.wall_found and c.floor_found
+    assert abs(c.radius - R) < 0.25 * vs
+    assert abs(c.floor - floor) < 0.25 * vs
+    # the axis in the middle of the volume, and the frame upright (a tilt within its error is none)
+    origin = default_grid(table, vs, wall=1.0).origin
+    assert math.hypot(c.center[0] + origin[1], c.center[1] + origin[2]) < 0.25 * vs
+    assert c.axis == VERTICAL
+    # the scatter of the single sector fits about the surfaces: recorded, below a voxel
+    assert 0 < c.fits["wall_fit_residual"] < vs and 0 <= c.fits["floor_fit_residual"] < vs
+
+
+def test_thin_wall_is_found_and_fitted():
+    # a wall 2.5 voxels thick (1.0 mm at 0.4 mm voxels in the sample's scale)
+    vs = D / 8
+    c, floor = _frame(_bed(), vs, wall=2.5 * vs, blur=0.8, cnr=5, cupping=0.15)
+    assert c.wall_found and c.floor_found
+    assert abs(c.radius - R) < 0.25 * vs
+    assert abs(c.floor - floor) < 0.25 * vs
+
+
+def test_no_wall_in_view_gives_no_invented_cylinder():
+    # An interior crop: the floor in view, no wall.
+    from xraypack.analyse.analysis import NO_SIDE_WALL, analyse
+    from xraypack.segment import segment_volume
+
+    vs = D / 8
+    table = _bed()
+    vol = render_ct(table, voxel_size=vs, wall=1.0, air=0.1, blur=0.8, cnr=6, dtype="uint8", seed=5)
+    floor = -default_grid(table, vs, wall=1.0).origin[0]
+    data = np.asarray(vol.data)
+    ny, nx = data.shape[1:]
+    h = int(0.55 * R / vs)  # a square well inside the wall
+    crop = np.ascontiguousarray(data[:, ny // 2 - h:ny // 2 + h, nx // 2 - h:nx // 2 + h])
+    res = segment_volume(crop, voxel_size=vs, rod_diameter=D, grey_check=True)
+    t = res.table
+    assert t.meta["container"] == "not seen"
+    assert t.meta["container_radius_from"] == "field of view (no wall seen)"
+    assert t.container_radius == pytest.approx(h * vs, abs=1e-9)  # the inscribed cylinder
+    assert res.report["container"]["status"] == "not seen"
+    c = res.report["container"]
+    assert c["floor_found"] and abs(c["floor"] - floor) < 0.25 * vs
+    assert res.report["grey_check"] == {"skipped": "no container wall seen"}
+    a = analyse(t, n_boot=0)
+    assert "side" not in a.layers and "nearest" not in a.layers and "bottom" in a.layers
+    assert a.summary()["note"] == NO_SIDE_WALL
+
+
+def _rotate(data, deg, cval):
+    """`data` turned by `deg` about the x axis through its centre (trilinear), and the rotation (z, y, x)."""
+    a = math.radians(deg)
+    rot = np.array([[math.cos(a), -math.sin(a), 0.0], [math.sin(a), math.cos(a), 0.0], [0.0, 0.0, 1.0]])
+    c = (np.array(data.shape) - 1) / 2.0
+    # output voxel o samples the input at rot^T (o - c) + c: the content turns by rot
+    out = ndimage.affine_transform(data, rot.T, offset=c - rot.T @ c, order=1, cval=cval)
+    return out, rot
+
+
+@pytest.fixture(scope="module")
+def tilted_scan():
+    """A bed of rods in a container turned by 3 degrees in the scanner, and the untilted truth."""
+    vs = D / 8
+    table = deposit(alpha=3, diameter=D, radius=R, height=4.0, n=90, seed=3)
+    vol = render_ct(table, voxel_size=vs, wall=1.0, margin=0.6, air=0.1, blur=0.8, cnr=8, dtype="float32", seed=5)
+    data = np.pad(np.asarray(vol.data), ((0, 0), (8, 8), (8, 8)), constant_values=0.1)
+    # the top slices lose part of the wall to the turn: left out
+    return table, np.ascontiguousarray(_rotate(data, 3.0, 0.1)[0][:-6]), vs
+
+
+def test_tilted_container_gives_rods_in_its_frame(tilted_scan):
+    from xraypack.compare import match_rods
+    from xraypack.frame import grid_meta, voxel_grid
+    from xraypack.segment import segment_volume
+
+    table, tilted, vs = tilted_scan
+    res = segment_volume(tilted, voxel_size=vs, rod_diameter=D, rod_length=3 * D)
+    t = res.table
+    # (3.01 on an empty container; the rods against the wall leave a bias of about -0.15 degrees)
+    assert float(t.meta["axis_tilt_deg"]) == pytest.approx(3.0, abs=0.2)
+    assert t.container_radius == pytest.approx(R, abs=0.25 * vs)
+    m = match_rods(table, t).summary(vs)
+    assert m["recall"] == 1.0 and m["precision"] == 1.0
+    # the frame is the untilted container's: centres to a fraction of a voxel, not 3 voxels off
+    assert m["center_median"] < 0.5
+    # and the axes are the container's, not the scanner's (3 degrees off)
+    assert m["axis_median_deg"] < 1.0
+    # the voxel grid carries the rotation: a rod's label centroid maps onto its centre
+    grid = voxel_grid(res)
+    assert grid.rotated
+    k = int(np.argmax(t.columns["n_voxels"]))
+    idx = np.argwhere(res.labels == t.columns["label"][k]).mean(axis=0)
+    assert np.linalg.norm(grid.to_mm(idx) - t.centers[k]) < 0.5 * vs
+    meta = grid_meta(grid)
+    assert len(meta["volume_rotation"]) == 9
+    back = voxel_grid(t.with_meta(**meta, voxel_size=vs))
+    np.testing.assert_allclose(back.to_index(t.centers), grid.to_index(t.centers), atol=1e-9)
+
+
+@pytest.mark.slow
+def test_tilted_container_chunked_run_is_the_same(tilted_scan):
+    from xraypack.segment import segment_volume
+
+    table, tilted, vs = tilted_scan
+    one = segment_volume(tilted, voxel_size=vs, rod_diameter=D, rod_length=3 * D).table
+    ch = segment_volume(tilted, voxel_size=vs, rod_diameter=D, rod_length=3 * D, chunk_size=48).table
+    assert ch.n == one.n and ch.meta["axis_tilt_deg"] == one.meta["axis_tilt_deg"]
+
+    def rows(tab):
+        return tab.centers[np.lexsort(tab.centers.T[::-1])]
+
+    np.testing.assert_allclose(rows(ch), rows(one), atol=1e-9)
