@@ -647,7 +647,7 @@ def jam_status(fit_status: str, core_share: float) -> str:
     if not core_share >= CORE_JAMMED:
         share = f"{100 * core_share:.0f} %" if math.isfinite(core_share) else "none"
         why.append(f"only {share} of the rods are held in force balance, where a jammed packing holds most "
-                   f"(the state may not be jammed, try the cg minimiser or strict verdicts)")
+                   f"(the state may not be jammed: try strict verdicts, or cg if the minimiser was fire)")
     return "ok" if not why else "doubtful: " + "; ".join(why)
 
 
@@ -683,7 +683,7 @@ def _metadata(run: _Run, table: RodTable, out: _State, seed, phi_j, phi_bis, fit
     return meta
 
 
-def _jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="fire",
+def _jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="cg",
          progress=None, units="arbitrary", allow_spanning=False, **tolerances) -> JamResult:
     """Jam N frictionless spherocylinders and return the packing.
 
@@ -700,8 +700,9 @@ def _jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="fir
     seed : int, optional
         Seed of the random start; a run is deterministic for a given seed.
     minimiser : {'cg', 'fire'}, optional
-        FIRE (default) or Polak-Ribiere+ conjugate gradients (the paper's
-        minimiser); both run compiled (:mod:`sim.loops`).
+        Polak-Ribiere+ conjugate gradients (default; the paper's minimiser)
+        or FIRE, which can stall near jamming and call an unjammed state
+        jammed (``docs/simulator.md``); both run compiled (:mod:`sim.loops`).
     progress : callable, optional
         Called as ``progress(stage, phi, e_per_n)`` after each relaxation.
     units : str, optional

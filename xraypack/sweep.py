@@ -52,7 +52,7 @@ class Packing:
     radius: float
     height: float
     seed: int
-    minimiser: str = "fire"
+    minimiser: str = "cg"
     anneal: int = 0
 
     @property
@@ -114,7 +114,7 @@ def read_spec(path) -> list[Packing]:
     ----------
     path : path-like
         TOML with lists ``alpha``, ``radius``, ``height``, ``seeds`` and ``n``
-        (an integer or a list); optionally ``minimiser`` (``'fire'``, the default, or ``'cg'``)
+        (an integer or a list); optionally ``minimiser`` (``'cg'``, the default, or ``'fire'``)
         and ``anneal`` (shakes per level of :func:`sim.jam`'s annealing; 0, the default, is the quench).
 
     Returns
@@ -130,7 +130,7 @@ def read_spec(path) -> list[Packing]:
     radii = _as_list(spec, "radius", where, float)
     heights = _as_list(spec, "height", where, float)
     seeds = _as_list(spec, "seeds", where, int)
-    minimiser = spec.get("minimiser", "fire")
+    minimiser = spec.get("minimiser", "cg")
     if minimiser not in ("cg", "fire"):
         raise InputError(f"{where}: minimiser {minimiser!r} is not 'cg' or 'fire'")
     anneal = spec.get("anneal", 0)

@@ -35,8 +35,9 @@ def add_arguments(parser):
     parser.add_argument("--periodic", action="store_true", help="a periodic cube instead of a cylinder")
     parser.add_argument("--box", type=float, help="side of the periodic cube (with --periodic)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the random start (default 0)")
-    parser.add_argument("--minimiser", choices=("cg", "fire"), default="fire",
-                        help="energy minimiser (default fire; cg is the paper's; both compiled)")
+    parser.add_argument("--minimiser", choices=("cg", "fire"), default="cg",
+                        help="energy minimiser (default cg, conjugate gradients, the paper's; fire is "
+                             "faster but can stall near jamming and call an unjammed state jammed)")
     parser.add_argument("--phi-tol", type=float, default=None,
                         help="relative width of the jamming bracket (default 1e-4; the fit refines it)")
     parser.add_argument("--strict", action="store_true",
