@@ -37,6 +37,7 @@ from .options import check_options, check_slab_options, volume_input
 from .slabs import RANK_BITS, SlabParams, Slab, concat_rows, layout, slab_task
 from .source import MemmapSlab, PagedVolume, memmap_key, release
 from . import greycheck
+from .hintcheck import OUTSIDE_SHARE, check_container_hints, material_outside
 from .markers import CORE_LEVEL
 from .material import growth_width
 from .repair import shape_stats
@@ -133,6 +134,7 @@ class _ScanRun:
                                    rod_length=opts["rod_length"], top_cut=opts["top_cut"],
                                    container_radius=opts["container_radius"],
                                    container_center=opts["container_center"])
+        check_container_hints(data.shape, self.vs, self.hints)
         cs, ov, workers, scheduler = (slab_opts[k] for k in ("chunk_size", "overlap", "workers", "scheduler"))
         self.labels_path = check_slab_options(cs, ov, workers, slab_opts["labels"])
         self.single = cs is None and workers in (None, 1) and scheduler is None
@@ -248,6 +250,13 @@ class _ScanRun:
             raise InputError(f"{self.where}: no voxel is above the threshold {self.brep.threshold:g} "
                              "inside the container")
         n_core = sum(r["n_core"] for r in res)
+        if self.hints.container_radius is not None and self.p.mask.kind == "full" and not self.cont.wall_found:
+            # no wall seen: the rods are the only material above the floor
+            share = material_outside(self.data, self.p.mask, replace(self.p.mask, kind="floor"), self.brep.threshold)
+            self.report["material_outside_given_container"] = share
+            if share > OUTSIDE_SHARE:
+                log.warning("segment: container_radius %g mm leaves %.0f %% of the material above the threshold "
+                            "outside the container", self.hints.container_radius, 100 * share)
         self.n_binary = int(n_bin)
         fallback = n_core == 0   # no voxel reaches the core level: the cores are the binary's
         self.core_fraction = 1.0 if fallback else n_core / max(float(n_bin), 1.0)
