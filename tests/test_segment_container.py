@@ -33,7 +33,7 @@ def _frame(table, vs, **kw):
     return c, -default_grid(table, vs, wall=wall).origin[0]
 
 
-@pytest.mark.parametrize("blur,cnr,cupping", [(0.5, 8, 0.0), (2.0, 3, 0.15), (1.2, 5, 0.15)])
+@pytest.mark.parametrize("blur,cnr,cupping", [(0.5, 8, 0.0), (1.5, 3, 0.15), (2.0, 5, 0.15)])
 def test_wall_and_floor_within_a_quarter_voxel(blur, cnr, cupping):
     vs = D / 8  # 8 voxels per diameter
     table = _bed()

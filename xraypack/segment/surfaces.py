@@ -85,7 +85,7 @@ def _basis(u):
 
 
 def _rod_reach(material, reach_vox):
-    """Voxels within `reach_vox` of `material` (isotropic in voxels)."""
+    """Voxels within `reach_vox` of `material` (a ball, isotropic in voxels; 2-D or 3-D)."""
     if not material.any():
         return material
     return ndimage.distance_transform_edt(~material) <= reach_vox
@@ -102,12 +102,6 @@ def _air_sample(data, spacing, cont, threshold):
         far = ~_rod_reach(ndimage.gaussian_filter(sl.astype(np.float32), 1.0) > threshold, 4.0)
         out.append(sl[disk & far])
     return np.concatenate(out) if out else np.zeros(0, dtype=np.asarray(data[0]).dtype)
-
-
-def _reach_mask(rods, reach_mm, spacing):
-    """Voxels within about `reach_mm` of `rods` (a box of that half-width about each rod voxel)."""
-    size = tuple(2 * int(math.ceil(reach_mm / d)) + 1 for d in spacing[-rods.ndim:])
-    return ndimage.maximum_filter(rods, size=size) if rods.any() else rods
 
 
 def _profiles(data, spacing, axis: _Axis, r_in, r_hi, z_lo, z_hi, threshold, sigma, sample):
@@ -133,7 +127,7 @@ def _profiles(data, spacing, axis: _Axis, r_in, r_hi, z_lo, z_hi, threshold, sig
     sums, cnts, dsum = np.zeros(shape), np.zeros(shape), np.zeros(shape)
     t_sum, n_sum = np.zeros((n_slabs, SECTORS)), np.zeros((n_slabs, SECTORS, 3))
     e1, e2 = _basis(axis.u)
-    reach = 2.0 * sigma + 2.0 * pix
+    reach = 2.0 * sigma + 1.5 * pix
     delta = 1.5 * sigma + pix
     halo = int(math.ceil(reach / dz))
     for g in range(n_slabs):
@@ -155,7 +149,7 @@ def _profiles(data, spacing, axis: _Axis, r_in, r_hi, z_lo, z_hi, threshold, sig
         for kk in range(b1 - b0):
             _, d, _ = axis.coords(np.float64((b0 + kk + 0.5) * dz), y, x)
             rods[kk] &= d < r_in - delta
-        near = _reach_mask(rods, reach, spacing)
+        near = _rod_reach(rods, reach / pix)
         for k in range(c0, c1):
             z = (k + 0.5) * dz
             t, d, n = axis.coords(np.float64(z), y, x)
@@ -360,6 +354,25 @@ def _fit_floor(data, spacing, cont: Container, axis: _Axis, radius, threshold, s
     return float(np.mean(h)), float(np.std(h)), int(h.size)
 
 
+def _rough_wall(cont: Container):
+    """The axis through the slab circles of :func:`.container.find_container` when the surface fit fails.
+
+    ``(axis, radius, figures)`` with the tilt's standard error from the line
+    fit (at least four slabs), or None.
+    """
+    f = cont.slabs
+    if f is None or len(f) < 4 or not np.ptp(f[:, 0]) > 0:
+        return None
+    (sy, cy0), cov_y = np.polyfit(f[:, 0], f[:, 1], 1, cov=True)
+    (sx, cx0), cov_x = np.polyfit(f[:, 0], f[:, 2], 1, cov=True)
+    z = float(np.mean(f[:, 0]))
+    axis = _Axis((z, cy0 + sy * z, cx0 + sx * z), (1.0, sy, sx))
+    err = math.degrees(math.sqrt(0.5 * (cov_y[0, 0] + cov_x[0, 0])))
+    res = np.hypot(f[:, 1] - (cy0 + sy * f[:, 0]), f[:, 2] - (cx0 + sx * f[:, 0]))
+    return axis, cont.radius, {"wall_fit": "slab circles (the surface fit failed)", "wall_fit_residual": cont.residual,
+                               "axis_fit_residual": float(np.sqrt(np.mean(res ** 2))), "axis_tilt_err_deg": err}
+
+
 def refine_container(data, spacing, cont: Container, *, threshold: float, sigma_vox: float) -> Container:
     """The container with its wall, axis and floor fitted to the grey values (in place, and returned).
 
@@ -394,6 +407,8 @@ def refine_container(data, spacing, cont: Container, *, threshold: float, sigma_
             floor=0.0), threshold)
     if cont.wall_found and not given_center:
         wall = _fit_wall(data, spacing, cont, threshold, sigma, sample)
+        if wall is None:
+            wall = _rough_wall(cont)
         if wall is not None:
             axis, r_wall, figures = wall
             cont.fits.update(figures)
