@@ -197,6 +197,10 @@ def test_scan_spec_errors(tmp_path):
     spec.write_text('scans = ["*.toml"]\n[segment]\ncolour = 1\n')
     with pytest.raises(InputError, match="unknown segment option 'colour'"):
         read_scan_spec(spec)
+    # a file no reader opens is named before any task starts (here the spec itself, as a scan)
+    spec.write_text('scans = ["*.toml"]\n')
+    with pytest.raises(InputError, match=r"volume .*s\.toml: not a volume format"):
+        read_scan_spec(spec)
 
 
 @pytest.mark.parametrize("option, expect", [

@@ -187,11 +187,25 @@ def read_scan_spec(path) -> list[Scan]:
             raise InputError(f"{where}: scans entry {pat!r} matches no file or folder")
         found.extend(hits)
     scans = [Scan(f, tuple(sorted(options.items()))) for f in dict.fromkeys(found)]
+    _check_readable([s.volume for s in scans], where)
     names = [s.name for s in scans]
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
         raise InputError(f"{where}: two scans share the name {dup[0]!r}; their tables would collide")
     return scans
+
+
+def _check_readable(paths, where: str) -> None:
+    """InputError naming the spec and the file for a scan no reader opens (headers only, before any task)."""
+    from .readers import open_source
+
+    for f in paths:
+        try:
+            src = open_source(f, f"volume {f}")
+        except InputError as err:
+            raise InputError(f"{where}: {err}") from None
+        if src.close is not None:
+            src.close()
 
 
 def _check_segment_options(options: dict, where: str) -> None:
