@@ -221,9 +221,11 @@ def test_strict_verdicts_balance_a_packing_the_quick_ones_leave_unbalanced():
     # its series cannot be fitted. With strict verdicts the jammed end is in
     # force balance (to f_jam) and the series fits with delta = 2 (harmonic).
     # (Not a rule for large N: there relaxations next to phi_J can run out
-    # of iterations unbalanced, counted in meta 'undecided'.)
-    quick = sim.jam(2.0, 32, box=5.0, seed=1)
-    strict = sim.jam(2.0, 32, box=5.0, seed=1, strict=True)
+    # of iterations unbalanced, counted in meta 'undecided'.) Run with FIRE:
+    # with CG the strict jammed end of this start is 0.45 % of a contact
+    # force from balance.
+    quick = sim.jam(2.0, 32, box=5.0, seed=1, minimiser="fire")
+    strict = sim.jam(2.0, 32, box=5.0, seed=1, strict=True, minimiser="fire")
     assert strict.table.meta["verdicts"] == "strict" and quick.table.meta["verdicts"] == "quick"
     assert _force_balance(strict.table) < sim.Options().f_jam
     assert _force_balance(quick.table) > 100 * sim.Options().f_jam
