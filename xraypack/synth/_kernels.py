@@ -14,6 +14,14 @@ sub-voxel is the gap between the surface and its tangent plane, of order
 ``(h/m)**2 / a`` of its volume, so about ``1/m**2`` of the plain tangent-plane
 error: at 6 voxels per diameter and ``m = 4`` a rod's volume is right to about
 1e-3 and a voxel's fraction to about 1% of its volume.
+
+A bent rod (:func:`bent_sdf`) is a circular arc of centre-line radius ``R``
+swept by a disc of radius ``a``: the intersection of a torus with the wedge
+between its two end planes (flat ends), or the points within ``a`` of the arc
+(spherocylinder). Its signed distance ``max(d_torus, d_planes)`` is a lower
+bound of the true distance in magnitude (exact inside and next to one
+surface), so the test for voxels fully inside or outside stays safe, and a
+voxel cut by the surface is sub-sampled as for a straight rod.
 """
 
 from __future__ import annotations
@@ -174,6 +182,163 @@ def rod_sdf(px, py, pz, cx, cy, cz, ux, uy, uz, h, a, capsule):
 
 
 @njit(cache=True)
+def _arc_frame(px, py, pz, cx, cy, cz, ux, uy, uz, nx, ny, nz, rb, alpha):
+    """In-plane coordinates of a point about a bent rod's bend axis.
+
+    The arc is ``O + R (cos(phi) n + sin(phi) u)``, ``|phi| <= alpha``, with
+    ``O = c - R cos(alpha) n`` (``c`` the chord's midpoint). Returns
+    ``x = d . u``, ``y = d . n`` and the out-of-plane part ``w`` of ``d = p - O``.
+    """
+    ox = cx - rb * math.cos(alpha) * nx
+    oy = cy - rb * math.cos(alpha) * ny
+    oz = cz - rb * math.cos(alpha) * nz
+    dx = px - ox
+    dy = py - oy
+    dz = pz - oz
+    x = dx * ux + dy * uy + dz * uz
+    y = dx * nx + dy * ny + dz * nz
+    wx = dx - x * ux - y * nx
+    wy = dy - x * uy - y * ny
+    wz = dz - x * uz - y * nz
+    return x, y, wx, wy, wz
+
+
+@njit(cache=True)
+def _torus_distance(x, y, wx, wy, wz, ux, uy, uz, nx, ny, nz, rb, clamp, alpha):
+    """Distance from a point to the bend circle (``clamp``: to the arc ``|phi| <= alpha``) and its unit gradient."""
+    rho = math.sqrt(x * x + y * y)
+    if rho > 1e-300:
+        cphi, sphi = y / rho, x / rho
+    else:
+        cphi, sphi = 1.0, 0.0
+    if clamp:
+        phi = math.atan2(x, y)
+        if phi > alpha:
+            cphi, sphi = math.cos(alpha), math.sin(alpha)
+        elif phi < -alpha:
+            cphi, sphi = math.cos(alpha), -math.sin(alpha)
+    # the nearest point q of the circle (or arc) minus the point, in (u, n, w) parts
+    qx = x - rb * sphi
+    qy = y - rb * cphi
+    gx = qx * ux + qy * nx + wx
+    gy = qx * uy + qy * ny + wy
+    gz = qx * uz + qy * nz + wz
+    d = math.sqrt(gx * gx + gy * gy + gz * gz)
+    if d > 1e-300:
+        return d, gx / d, gy / d, gz / d
+    # on the centre line: any direction across it
+    px_, py_, pz_ = _perpendicular(-sphi * nx + cphi * ux, -sphi * ny + cphi * uy, -sphi * nz + cphi * uz)
+    return 0.0, px_, py_, pz_
+
+
+@njit(cache=True)
+def _end_planes(x, y, ux, uy, uz, nx, ny, nz, rb, alpha):
+    """Signed distance to the nearer-outside end plane of a bent rod, and that plane's outward normal.
+
+    Both end planes hold the bend axis; the rod lies in the wedge between
+    them (``|phi| <= alpha``).
+    """
+    ca, sa = math.cos(alpha), math.sin(alpha)
+    # + end: outward tangent t+ = cos(a) u - sin(a) n; - end: t- = -cos(a) u - sin(a) n
+    dp = x * ca - y * sa
+    dm = -x * ca - y * sa
+    if dp >= dm:
+        return dp, ca * ux - sa * nx, ca * uy - sa * ny, ca * uz - sa * nz
+    return dm, -ca * ux - sa * nx, -ca * uy - sa * ny, -ca * uz - sa * nz
+
+
+@njit(cache=True)
+def bent_sdf(px, py, pz, cx, cy, cz, ux, uy, uz, nx, ny, nz, rb, alpha, a, capsule):
+    """Signed distance (a lower bound of its magnitude) from a point to a bent rod, and a unit gradient.
+
+    Parameters
+    ----------
+    px, py, pz : float
+        The point.
+    cx, cy, cz : float
+        Midpoint of the chord between the centre line's ends.
+    ux, uy, uz, nx, ny, nz : float
+        Unit chord direction, and the unit direction from the chord to the
+        arc (perpendicular to u).
+    rb, alpha : float
+        Radius of the centre line's arc and its half angle (half arc length
+        ``rb * alpha``).
+    a : float
+        Rod radius.
+    capsule : bool
+        Spherocylinder (hemispherical caps on the arc's ends) or flat ends.
+
+    Returns
+    -------
+    s, gx, gy, gz : float
+    """
+    x, y, wx, wy, wz = _arc_frame(px, py, pz, cx, cy, cz, ux, uy, uz, nx, ny, nz, rb, alpha)
+    d, gx, gy, gz = _torus_distance(x, y, wx, wy, wz, ux, uy, uz, nx, ny, nz, rb, capsule, alpha)
+    if capsule:
+        return d - a, gx, gy, gz
+    dr = d - a
+    dl, lx, ly, lz = _end_planes(x, y, ux, uy, uz, nx, ny, nz, rb, alpha)
+    if dr >= dl:
+        return dr, gx, gy, gz
+    return dl, lx, ly, lz
+
+
+@njit(cache=True)
+def _bent_subvoxel(qx, qy, qz, sx, sy, sz, sub_half, cx, cy, cz, ux, uy, uz, nx, ny, nz, rb, alpha, a):
+    """Fraction of a small box inside a flat-ended bent rod: tube fraction times end-wedge fraction."""
+    x, y, wx, wy, wz = _arc_frame(qx, qy, qz, cx, cy, cz, ux, uy, uz, nx, ny, nz, rb, alpha)
+    dl, lx, ly, lz = _end_planes(x, y, ux, uy, uz, nx, ny, nz, rb, alpha)
+    if dl >= sub_half:
+        return 0.0
+    d, gx, gy, gz = _torus_distance(x, y, wx, wy, wz, ux, uy, uz, nx, ny, nz, rb, False, alpha)
+    dr = d - a
+    if dr >= sub_half:
+        return 0.0
+    fr = 1.0 if dr <= -sub_half else box_halfspace_fraction(dr, gx, gy, gz, sx, sy, sz)
+    if dl <= -sub_half:
+        return fr
+    return fr * box_halfspace_fraction(dl, lx, ly, lz, sx, sy, sz)
+
+
+@njit(cache=True)
+def bent_coverage(px, py, pz, ex, ey, ez, cx, cy, cz, ux, uy, uz, nx, ny, nz, rb, alpha, a, capsule, m):
+    """Fraction of the voxel centred at ``p`` with edges ``e`` inside one bent rod (:func:`bent_sdf`).
+
+    Returns ``(fraction, s)`` with ``s`` the signed distance of the centre.
+    """
+    s, gx, gy, gz = bent_sdf(px, py, pz, cx, cy, cz, ux, uy, uz, nx, ny, nz, rb, alpha, a, capsule)
+    half_diag = 0.5 * math.sqrt(ex * ex + ey * ey + ez * ez)
+    if s >= half_diag:
+        return 0.0, s
+    if s <= -half_diag:
+        return 1.0, s
+    mm = max(m, 1)
+    sx = ex / mm
+    sy = ey / mm
+    sz = ez / mm
+    sub_half = half_diag / mm
+    acc = 0.0
+    for kz in range(mm):
+        qz = pz + (kz + 0.5) * sz - 0.5 * ez
+        for ky in range(mm):
+            qy = py + (ky + 0.5) * sy - 0.5 * ey
+            for kx in range(mm):
+                qx = px + (kx + 0.5) * sx - 0.5 * ex
+                if capsule:
+                    s2, g2x, g2y, g2z = bent_sdf(qx, qy, qz, cx, cy, cz, ux, uy, uz, nx, ny, nz, rb, alpha, a, True)
+                    if s2 >= sub_half:
+                        continue
+                    if s2 <= -sub_half:
+                        acc += 1.0
+                        continue
+                    acc += box_halfspace_fraction(s2, g2x, g2y, g2z, sx, sy, sz)
+                else:
+                    acc += _bent_subvoxel(qx, qy, qz, sx, sy, sz, sub_half, cx, cy, cz, ux, uy, uz, nx, ny, nz,
+                                          rb, alpha, a)
+    return acc / (mm * mm * mm), s
+
+
+@njit(cache=True)
 def voxel_coverage(px, py, pz, ex, ey, ez, cx, cy, cz, ux, uy, uz, h, a, capsule, m):
     """Fraction of the voxel centred at ``p`` with edges ``e`` inside one rod.
 
@@ -254,7 +419,7 @@ def _cylinder_subvoxel(qx, qy, qz, sx, sy, sz, sub_half, cx, cy, cz, ux, uy, uz,
 
 @njit(parallel=True, cache=True)
 def render_planes(out, labels, depth, k_start, origin, voxel, centers, axes, half, radius,
-                  capsule, plane_ptr, plane_rods, m, want_labels):
+                  capsule, plane_ptr, plane_rods, m, want_labels, bend_dirs, bend_radius, bend_sag):
     """Add the partial-volume fraction of every rod to the planes of `out`.
 
     Parameters
@@ -275,6 +440,13 @@ def render_planes(out, labels, depth, k_start, origin, voxel, centers, axes, hal
         ``plane_rods[plane_ptr[kk]:plane_ptr[kk + 1]]``.
     m : int
         Sub-voxels per edge for voxels cut by a surface.
+    bend_dirs : (N, 3) float64
+        Unit direction from each rod's chord to its arc (:func:`bent_sdf`).
+    bend_radius, bend_sag : (N,) float64
+        Radius of each rod's centre-line arc and its sagitta; a sagitta of 0
+        is a straight rod. A bent rod's ``centers`` entry is its chord's
+        midpoint, its ``axes`` entry the chord's direction, its ``half`` half
+        the centre line's arc length.
     """
     nk, ny, nx = out.shape
     z0, y0, x0 = origin[0], origin[1], origin[2]
@@ -288,7 +460,10 @@ def render_planes(out, labels, depth, k_start, origin, voxel, centers, axes, hal
             ux, uy, uz = axes[r, 0], axes[r, 1], axes[r, 2]
             h = half[r]
             a = radius[r]
-            ext = a + half_diag
+            sag = bend_sag[r]
+            bent = sag > 0.0
+            # a bent rod lies within sag of its chord's straight rod
+            ext = a + half_diag + sag
             # Part of the axis segment within ext of this plane (in z).
             if abs(uz) > 1e-12:
                 t1 = (zc - cz - ext) / uz
@@ -314,8 +489,13 @@ def render_planes(out, labels, depth, k_start, origin, voxel, centers, axes, hal
                 yc = y0 + (j + 0.5) * dy
                 for i in range(i_lo, i_hi + 1):
                     xc = x0 + (i + 0.5) * dx
-                    f, s = voxel_coverage(xc, yc, zc, dx, dy, dz, cx, cy, cz, ux, uy, uz,
-                                          h, a, capsule, m)
+                    if bent:
+                        rb = bend_radius[r]
+                        f, s = bent_coverage(xc, yc, zc, dx, dy, dz, cx, cy, cz, ux, uy, uz, bend_dirs[r, 0],
+                                             bend_dirs[r, 1], bend_dirs[r, 2], rb, h / rb, a, capsule, m)
+                    else:
+                        f, s = voxel_coverage(xc, yc, zc, dx, dy, dz, cx, cy, cz, ux, uy, uz,
+                                              h, a, capsule, m)
                     if f > 0.0:
                         out[kk, j, i] += f
                     if want_labels and s < 0.0 and s < depth[kk, j, i]:

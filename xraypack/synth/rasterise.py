@@ -23,7 +23,7 @@ from . import _kernels
 from .grid import Grid, default_grid, rod_bounds
 
 __all__ = ["render_volume", "resolve_grid", "check_rods", "RodArrays", "render_slab", "label_dtype",
-           "check_grid_memory"]
+           "check_grid_memory", "BentRods", "bend_geometry"]
 
 #: z-planes rendered at a time (bounds the labels' work arrays).
 SLAB = 64
@@ -31,7 +31,13 @@ SLAB = 64
 
 @dataclass
 class RodArrays:
-    """The rods of a table as the kernel's float64 arrays (periodic images included)."""
+    """The rods of a table as the kernel's float64 arrays (periodic images included).
+
+    A bent rod (:func:`bend_geometry`) has its chord's midpoint in `centers`,
+    its chord's direction in `axes`, half its centre line's arc length in
+    `half`, and its arc in `bend_dirs`, `bend_radius` and `bend_sag`
+    (sagitta 0: straight; the default for every rod).
+    """
 
     centers: np.ndarray
     axes: np.ndarray
@@ -41,26 +47,171 @@ class RodArrays:
     z_lo: np.ndarray
     z_hi: np.ndarray
     index: np.ndarray  # row of the table each entry is an image of
+    bend_dirs: np.ndarray | None = None
+    bend_radius: np.ndarray | None = None
+    bend_sag: np.ndarray | None = None
+
+    def __post_init__(self):
+        n = len(self.centers)
+        if self.bend_sag is None:
+            self.bend_sag = np.zeros(n)
+        if self.bend_radius is None:
+            self.bend_radius = np.full(n, np.inf)
+        if self.bend_dirs is None:
+            self.bend_dirs = np.zeros((n, 3))
+        self.bend_dirs = np.ascontiguousarray(self.bend_dirs, dtype=np.float64)
+        self.bend_radius = np.ascontiguousarray(self.bend_radius, dtype=np.float64)
+        self.bend_sag = np.ascontiguousarray(self.bend_sag, dtype=np.float64)
 
     @classmethod
     def from_table(cls, table: RodTable) -> "RodArrays":
         lo, hi = rod_bounds(table)
         centers = table.centers.copy()
         index = np.arange(table.n)
+        bent = bend_geometry(table)
+        if bent is not None:
+            # the bent body lies within its sagitta of the straight rod about its centroid
+            pad = bent.sagitta[:, None]
+            lo, hi = lo - pad, hi + pad
         if table.is_periodic:
             centers, index, lo, hi = _periodic_images(table, lo, hi)
+        extra = {}
+        if bent is not None:
+            centers = centers - bent.offset[index][:, None] * bent.direction[index]
+            extra = dict(bend_dirs=bent.direction[index], bend_radius=bent.radius[index],
+                         bend_sag=bent.sagitta[index])
         return cls(
             centers=np.ascontiguousarray(centers, dtype=np.float64),
             axes=np.ascontiguousarray(table.axes[index], dtype=np.float64),
             half=np.ascontiguousarray(table.segment_half_lengths()[index], dtype=np.float64),
             radius=np.ascontiguousarray(0.5 * table.diameters[index], dtype=np.float64),
             capsule=table.shape == "spherocylinder",
-            z_lo=lo[:, 2].copy(), z_hi=hi[:, 2].copy(), index=index,
+            z_lo=lo[:, 2].copy(), z_hi=hi[:, 2].copy(), index=index, **extra,
         )
 
     @property
     def n(self) -> int:
         return len(self.centers)
+
+
+#: Largest half angle (radians) of a bent rod's centre-line arc: a quarter circle.
+MAX_BEND_ANGLE = 0.5 * np.pi
+
+
+@dataclass
+class BentRods:
+    """The arcs of a table's bent rods, one row per table row (mm).
+
+    Attributes
+    ----------
+    sagitta : (N,) ndarray
+        Largest distance of the centre line from its chord (0: straight).
+    direction : (N, 3) ndarray
+        Unit vector (x, y, z) from the chord's midpoint to the arc's, across the axis.
+    radius : (N,) ndarray
+        Radius of the centre line's arc (inf for a straight rod).
+    half_angle : (N,) ndarray
+        Half the angle the arc turns through.
+    offset : (N,) ndarray
+        Distance along `direction` from the chord's midpoint to the body's centroid.
+    """
+
+    sagitta: np.ndarray
+    direction: np.ndarray
+    radius: np.ndarray
+    half_angle: np.ndarray
+    offset: np.ndarray
+
+    def chord_midpoints(self, table: RodTable) -> np.ndarray:
+        """(N, 3) midpoints of the chords between the centre lines' ends."""
+        return table.centers - self.offset[:, None] * self.direction
+
+    def centre_line(self, table: RodTable, t) -> np.ndarray:
+        """Points of every rod's centre line at fractions `t` (-1 to 1) of its half arc length: (N, len(t), 3)."""
+        t = np.asarray(t, dtype=np.float64).reshape(-1)
+        c = self.chord_midpoints(table)[:, None, :]
+        u, n = table.axes[:, None, :], self.direction[:, None, :]
+        phi = self.half_angle[:, None] * t[None, :]
+        rb = np.where(np.isfinite(self.radius), self.radius, 0.0)[:, None]
+        h = table.segment_half_lengths()[:, None]
+        straight = (self.sagitta == 0)[:, None]
+        along = np.where(straight, h * t[None, :], rb * np.sin(phi))
+        across = np.where(straight, 0.0, rb * (np.cos(phi) - np.cos(self.half_angle)[:, None]))
+        return c + along[..., None] * u + across[..., None] * n
+
+
+def _arc_radius(half_length, sagitta):
+    """The radius ``R`` of an arc of half length ``h`` and sagitta ``s``: ``s = R (1 - cos(h / R))`` (bisection on h / R)."""
+    ratio = sagitta / half_length
+    lo, hi = np.zeros_like(ratio), np.full_like(ratio, MAX_BEND_ANGLE)
+    for _ in range(64):
+        mid = 0.5 * (lo + hi)
+        f = (1.0 - np.cos(mid)) / np.maximum(mid, 1e-300)
+        below = f < ratio
+        lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
+    beta = 0.5 * (lo + hi)
+    return half_length / np.maximum(beta, 1e-300), beta
+
+
+def bend_geometry(table: RodTable) -> BentRods | None:
+    """The arcs of the rods of a table with a ``bend`` column (None without one, or when no rod is bent).
+
+    ``bend`` is the sagitta of each rod's centre line (the arc between the
+    centres of its end faces, or of its caps for a spherocylinder), in the
+    table's units; 0 is a straight rod. Optional ``bend_ux``, ``bend_uy``,
+    ``bend_uz`` give the direction from the chord to the arc (made
+    perpendicular to the axis); without them a fixed perpendicular is used.
+    The table's centre is the centroid of the bent body; ``length`` stays the
+    end-to-end length along the centre line, and a flat bent rod's volume is
+    ``pi a^2 L`` (Pappus).
+
+    Raises
+    ------
+    InputError
+        A negative or non-finite bend, a bend of more than a quarter circle, or
+        a direction along the axis.
+    """
+    if "bend" not in table.columns:
+        return None
+    sag = np.asarray(table.columns["bend"], dtype=np.float64)
+    if not np.all(np.isfinite(sag)) or np.any(sag < 0):
+        i = int(np.flatnonzero(~(np.isfinite(sag) & (sag >= 0)))[0])
+        raise InputError(f"rod table: bend of rod id {int(table.ids[i])} is {sag[i]!r}; "
+                         "must be a sagitta >= 0 in the table's units")
+    if not np.any(sag > 0):
+        return None
+    h = table.segment_half_lengths()
+    a = 0.5 * table.diameters
+    limit = h * (1.0 - np.cos(MAX_BEND_ANGLE)) / MAX_BEND_ANGLE
+    if np.any(sag > limit * (1 + 1e-12)):
+        i = int(np.flatnonzero(sag > limit * (1 + 1e-12))[0])
+        raise InputError(f"rod table: bend of rod id {int(table.ids[i])} is {sag[i]:.4g} {table.units}; "
+                         f"at most {limit[i]:.4g} (a quarter circle of its centre line)")
+    u = table.axes
+    if all(k in table.columns for k in ("bend_ux", "bend_uy", "bend_uz")):
+        d = np.column_stack([np.asarray(table.columns[k], dtype=np.float64) for k in ("bend_ux", "bend_uy", "bend_uz")])
+    else:
+        d = np.where((np.abs(u[:, 0]) < 0.9)[:, None], [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    d = d - np.sum(d * u, axis=1)[:, None] * u
+    norm = np.linalg.norm(d, axis=1)
+    bad = (sag > 0) & ~(norm > 1e-9)
+    if np.any(bad):
+        i = int(np.flatnonzero(bad)[0])
+        raise InputError(f"rod table: bend direction of rod id {int(table.ids[i])} is along its axis or not finite")
+    d = d / np.where(norm > 1e-9, norm, 1.0)[:, None]
+    bent = sag > 0
+    rb, beta = np.full_like(sag, np.inf), np.zeros_like(sag)
+    rb[bent], beta[bent] = _arc_radius(h[bent], sag[bent])
+    offset = np.zeros_like(sag)
+    R, al, aa = rb[bent], beta[bent], a[bent]
+    # the centroid's distance from the bend axis: a torus sector (Pappus), with a spherocylinder's two caps
+    tube = (R + aa * aa / (4 * R)) * np.sin(al) / al
+    if table.shape == "spherocylinder":
+        v_tube, v_caps = np.pi * aa**2 * 2 * R * al, 4.0 / 3.0 * np.pi * aa**3
+        caps = R * np.cos(al) - 3.0 / 8.0 * aa * np.sin(al)
+        tube = (v_tube * tube + v_caps * caps) / (v_tube + v_caps)
+    offset[bent] = tube - R * np.cos(al)
+    return BentRods(sagitta=sag, direction=d, radius=rb, half_angle=beta, offset=offset)
 
 
 def _periodic_images(table: RodTable, lo, hi):
@@ -124,8 +275,12 @@ def check_grid_memory(grid, bytes_per_voxel: int, *, extra: float = 0, max_memor
 
 
 def table_in_mm(table: RodTable) -> RodTable:
-    """The table with lengths in mm (:meth:`xraypack.rodtable.RodTable.in_mm`)."""
-    return table.in_mm()
+    """The table with lengths in mm (:meth:`xraypack.rodtable.RodTable.in_mm`), its ``bend`` column too."""
+    out = table.in_mm()
+    if out is not table and "bend" in table.columns and table.container_radius > 0:
+        scale = out.container_radius / table.container_radius
+        out.columns = {**out.columns, "bend": np.asarray(table.columns["bend"], dtype=np.float64) * scale}
+    return out
 
 
 def check_rods(table: RodTable, grid: Grid | None = None) -> None:
@@ -206,6 +361,7 @@ def render_slab(rods: RodArrays, grid: Grid, k0: int, k1: int, out: np.ndarray, 
         out, lab, depth, k0, np.asarray(grid.origin, dtype=np.float64),
         np.asarray(grid.voxel_size, dtype=np.float64), rods.centers, rods.axes, rods.half,
         rods.radius, rods.capsule, ptr, plane_rods, int(supersample), want,
+        rods.bend_dirs, rods.bend_radius, rods.bend_sag,
     )
     np.minimum(out, 1.0, out=out)
     if want:
@@ -240,6 +396,8 @@ def render_volume(table: RodTable, *, voxel_size, shape=None, origin=None, margi
         (``table.shape``); a periodic box (``meta['geometry'] ==
         'periodic_box'``) is rendered with its periodic images. Lengths in
         another unit than mm are converted (:func:`table_in_mm`).
+        A ``bend`` column (sagitta, with ``bend_ux``, ``bend_uy``,
+        ``bend_uz`` for its direction) renders bent rods (:func:`bend_geometry`).
     voxel_size : float or (dz, dy, dx)
         mm (anisotropic allowed).
     shape : (nz, ny, nx), optional
