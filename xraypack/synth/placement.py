@@ -23,7 +23,7 @@ from numba import njit
 from ..errors import InputError
 from ..rodtable import RodTable
 
-__all__ = ["deposit", "segment_distance"]
+__all__ = ["deposit", "segment_distance", "vary_sizes", "bend_rods"]
 
 
 @njit(cache=True)
@@ -305,3 +305,153 @@ def deposit(*, alpha: float, diameter: float, radius: float, height: float, n: i
                      container_radius=radius, container_height=height, source="synthetic",
                      meta={"placement": "deposition", "seed": int(seed), "alpha": float(alpha)})
     return table.with_meta(phi=table.packing_fraction())
+
+
+@njit(cache=True)
+def _polyline_distance(p: np.ndarray, q: np.ndarray) -> float:
+    """Shortest distance between the polylines through the points `p` (k, 3) and `q` (m, 3)."""
+    best = np.inf
+    for i in range(p.shape[0] - 1):
+        for j in range(q.shape[0] - 1):
+            d = segment_distance(p[i], p[i + 1], q[j], q[j + 1])
+            if d < best:
+                best = d
+    return best
+
+
+def vary_sizes(table: RodTable, *, length_spread: float = 0.05, diameter_spread: float = 0.03,
+               seed: int = 0) -> RodTable:
+    """The rods of `table` with manufactured spreads of length and diameter.
+
+    Each rod keeps its centre and axis; its length becomes
+    ``L (1 - length_spread (1 + U))`` and its diameter
+    ``D (1 - diameter_spread (1 + V))`` with ``U``, ``V`` uniform on
+    [-1, 1]. The sizes are spread by +-`length_spread` and +-`diameter_spread`
+    about their means, ``(1 - length_spread) L`` and ``(1 - diameter_spread) D``;
+    rods only shrink, so a packing without overlaps stays without.
+
+    Parameters
+    ----------
+    table : RodTable
+    length_spread, diameter_spread : float
+        Half widths of the spreads, fractions of the mean (0 to 0.5).
+    seed : int
+
+    Returns
+    -------
+    RodTable
+        The same rods and metadata, with ``length_spread``, ``diameter_spread``
+        and ``spread_seed`` added to it.
+    """
+    for name, v in (("length_spread", length_spread), ("diameter_spread", diameter_spread)):
+        if not (math.isfinite(v) and 0 <= v <= 0.5):
+            raise InputError(f"{name}: must be a fraction from 0 to 0.5, got {v!r}")
+    rng = np.random.default_rng(seed)
+    fl = 1.0 - length_spread * (1.0 + rng.uniform(-1.0, 1.0, table.n))
+    fd = 1.0 - diameter_spread * (1.0 + rng.uniform(-1.0, 1.0, table.n))
+    lengths, diameters = table.lengths * fl, table.diameters * fd
+    if table.shape == "spherocylinder":
+        lengths = np.maximum(lengths, diameters)
+    out = RodTable(centers=table.centers.copy(), axes=table.axes.copy(), lengths=lengths, diameters=diameters,
+                   shape=table.shape, units=table.units, container_radius=table.container_radius,
+                   container_height=table.container_height, source=table.source, ids=table.ids.copy(),
+                   columns={k: v.copy() for k, v in table.columns.items()}, meta=dict(table.meta))
+    return out.with_meta(length_spread=float(length_spread), diameter_spread=float(diameter_spread),
+                         spread_seed=int(seed))
+
+
+def bend_rods(table: RodTable, *, sagitta: tuple[float, float] = (0.02, 0.05), seed: int = 0,
+              tries: int = 32, points: int = 9) -> RodTable:
+    """The rods of `table` bent into circular arcs, where they have room.
+
+    Every rod, in a random order, is given a sagitta drawn uniformly from
+    `sagitta` (fractions of its length) and a random direction across its
+    axis, its centroid kept; the bend is kept when the bent rod comes no
+    closer to any other rod (as it stands then), to the wall or to the floor
+    than before and than touching; otherwise up to `tries` other draws are
+    made, and a rod with no room stays straight. Distances are those of the
+    centre lines (polylines of `points` points) less the radii: exact for
+    spherocylinders, conservative for flat ends.
+
+    Parameters
+    ----------
+    table : RodTable
+        Rods in the container frame (``bend``, ``bend_ux/uy/uz`` columns are replaced).
+    sagitta : (lo, hi)
+        Range of the sagittas, fractions of the rod length.
+    seed, tries, points : int
+
+    Returns
+    -------
+    RodTable
+        With the columns ``bend`` (sagitta, table units; 0 for a straight rod)
+        and ``bend_ux``, ``bend_uy``, ``bend_uz``, and the metadata
+        ``bent_rods`` (how many were bent) and ``bend_sagitta``.
+    """
+    from scipy.spatial import cKDTree
+
+    from .rasterise import bend_geometry
+
+    lo, hi = (float(v) for v in sagitta)
+    if not (0 <= lo <= hi < 0.3):
+        raise InputError(f"sagitta: expected 0 <= lo <= hi < 0.3 (fractions of the length), got {sagitta!r}")
+    rng = np.random.default_rng(seed)
+    n = table.n
+    a = 0.5 * table.diameters
+    sag = np.zeros(n)
+    dirs = np.zeros((n, 3))
+    cols = {k: v for k, v in table.columns.items() if k not in ("bend", "bend_ux", "bend_uy", "bend_uz")}
+
+    def lines(idx, s, d):
+        t = table.subset(np.asarray(idx))
+        t.columns.update({"bend": s, "bend_ux": d[:, 0], "bend_uy": d[:, 1], "bend_uz": d[:, 2]})
+        g = bend_geometry(t)
+        tt = np.linspace(-1.0, 1.0, points)
+        if g is None:
+            h = t.segment_half_lengths()
+            return t.centers[:, None, :] + (h[:, None] * tt[None, :])[..., None] * t.axes[:, None, :]
+        return g.centre_line(t, tt)
+
+    # the polyline's chord error (arc against its chords) counts against the room
+    reach = 0.5 * table.lengths + a + hi * table.lengths
+    tree = cKDTree(table.centers)
+    pairs = tree.query_pairs(2 * float(reach.max()), output_type="ndarray")
+    near = [[] for _ in range(n)]
+    for i, j in pairs:
+        near[i].append(j)
+        near[j].append(i)
+    cur = lines(np.arange(n), sag, dirs)
+    periodic = table.is_periodic
+    R = table.container_radius
+    for i in rng.permutation(n):
+        nb = np.array(near[i], dtype=np.int64)
+        before = [_polyline_distance(cur[i], cur[j]) for j in nb]
+        r0 = float(np.hypot(cur[i][:, 0], cur[i][:, 1]).max())
+        z0 = float(cur[i][:, 2].min())
+        u = table.axes[i]
+        e1 = np.cross(u, [1.0, 0.0, 0.0] if abs(u[0]) < 0.9 else [0.0, 1.0, 0.0])
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(u, e1)
+        for _ in range(tries):
+            s = rng.uniform(lo, hi) * table.lengths[i]
+            ang = rng.uniform(0.0, 2 * np.pi)
+            d = np.cos(ang) * e1 + np.sin(ang) * e2
+            line = lines([i], np.array([s]), d[None])[0]
+            err = (2 * s / (points - 1)) ** 2   # a generous bound of the chords' sagitta
+            ok = True
+            if not periodic:
+                r1 = float(np.hypot(line[:, 0], line[:, 1]).max())
+                ok = r1 + a[i] <= max(R, r0 + a[i]) - err and float(line[:, 2].min()) - a[i] >= min(0.0, z0 - a[i]) + err
+            for j, b in zip(nb, before):
+                if not ok:
+                    break
+                ok = _polyline_distance(line, cur[j]) - err >= min(b, a[i] + a[j])
+            if ok:
+                sag[i], dirs[i], cur[i] = s, d, line
+                break
+    cols.update({"bend": sag, "bend_ux": dirs[:, 0], "bend_uy": dirs[:, 1], "bend_uz": dirs[:, 2]})
+    out = RodTable(centers=table.centers.copy(), axes=table.axes.copy(), lengths=table.lengths.copy(),
+                   diameters=table.diameters.copy(), shape=table.shape, units=table.units,
+                   container_radius=table.container_radius, container_height=table.container_height,
+                   source=table.source, ids=table.ids.copy(), columns=cols, meta=dict(table.meta))
+    return out.with_meta(bent_rods=int(np.count_nonzero(sag)), bend_sagitta=f"{lo:g}-{hi:g} of the length")
