@@ -45,6 +45,35 @@ def test_roundtrip_refuses_a_voxel_size_that_is_not_positive(capsys):
     assert err == ["xraypack roundtrip: error: --voxel-size: must be a positive length in mm, got -1.0"]
 
 
+# ---------------------------------------------------------------- segment
+@pytest.mark.parametrize("option,where,words", [
+    ("--labels", "missing/l.tif", "folder {d}/missing does not exist"),
+    ("--report", "missing/r.json", "folder {d}/missing does not exist"),
+    ("-o", "/proc/r.csv", "cannot create a file in /proc"),
+    ("--labels", "/proc/l.tif", "cannot create a file in /proc"),
+])
+def test_segment_refuses_every_unwritable_output_before_reading_the_volume(tmp_path, monkeypatch, capsys,
+                                                                           option, where, words):
+    if where.startswith("/proc") and not os.path.isdir("/proc/self"):
+        pytest.skip("no /proc")
+    import xraypack.volume
+
+    def never(*args, **kwargs):
+        raise AssertionError("the volume was read before the outputs were checked")
+
+    monkeypatch.setattr(xraypack.volume, "read_volume", never)
+    path = where if where.startswith("/") else str(tmp_path / where)
+    outputs = {"-o": str(tmp_path / "r.csv"), option: path}
+    args = ["segment", str(ROOT / "xraypack" / "data" / "alpha4.tif"), "-q"]
+    for name, value in outputs.items():
+        args += [name, value]
+    assert cli.main(args) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert err == [f"xraypack segment: error: {option} {path}: {words.format(d=tmp_path)}" +
+                   (": No such file or directory" if "/proc" in where else "")]
+    assert list(tmp_path.iterdir()) == []
+
+
 # ---------------------------------------------------------------- any command
 def test_ctrl_c_wrapped_by_a_compiled_loop_is_interrupted_130(monkeypatch, capsys):
     try:

@@ -50,6 +50,14 @@ def check_parent(path: Path, what: str) -> None:
         raise InputError(f"{what} {path}: {parent} is not a folder")
     if not os.access(parent, os.W_OK):
         raise InputError(f"{what} {path}: folder {parent} is not writable")
+    # os.access trusts the mode bits (always writable for root); /proc and the like refuse new files anyway.
+    try:
+        fd, probe = tempfile.mkstemp(prefix=temp_prefix(path), suffix=".part", dir=parent)
+    except OSError as err:
+        raise InputError(f"{what} {path}: cannot create a file in {parent}: {err.strerror or err}") from None
+    os.close(fd)
+    with contextlib.suppress(OSError):
+        os.unlink(probe)
 
 
 def temp_prefix(path: Path) -> str:
@@ -163,8 +171,9 @@ def check_outputs(outputs: dict, inputs: dict | None = None, *, folders: tuple =
 
     Call it before anything is read or computed. An output is refused when it
     is one of the inputs, the same file as another output, exists and is not a
-    regular file (FIFO, device, socket), or is a folder where a file is
-    expected (or, for the options in `folders`, exists and is not a folder).
+    regular file (FIFO, device, socket), is a folder where a file is expected
+    (or, for the options in `folders`, exists and is not a folder), or when its
+    folder is missing or refuses new files.
 
     Parameters
     ----------
@@ -186,6 +195,7 @@ def check_outputs(outputs: dict, inputs: dict | None = None, *, folders: tuple =
                 raise InputError(f"{name} {path}: is a folder, expected a file name")
             if _is_special(path):
                 raise InputError(f"{name} {path}: exists and is not a regular file")
+            check_parent(path, name)
         for what, src in ins:
             if _same(path, src):
                 raise InputError(f"{name} {path}: is {what}; choose another file name")
