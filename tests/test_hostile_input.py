@@ -74,6 +74,25 @@ def test_segment_refuses_every_unwritable_output_before_reading_the_volume(tmp_p
     assert list(tmp_path.iterdir()) == []
 
 
+# ---------------------------------------------------------------- synth
+def test_synth_counts_the_address_space_limit_as_the_memory_there_is(tmp_path):
+    resource = pytest.importorskip("resource")
+    limit = 8 * 2**30
+
+    def cap():
+        resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+
+    # 0.02 mm voxels: a 1881x1954x1954 uint16 grid, 13.4 GiB, more than the limit allows
+    r = subprocess.run([sys.executable, "-m", "xraypack", "synth", str(SAMPLE), "-o", str(tmp_path / "v.tif"),
+                        "--voxel-size", "0.02"], preexec_fn=cap, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2, r.stderr
+    last = r.stderr.strip().splitlines()[-1]
+    assert "Traceback" not in r.stderr and last.startswith("xraypack synth: error: grid of 1881x1954x1954 voxels")
+    have = float(last.split("more than the ")[1].split(" GiB")[0])
+    assert have <= limit / 2**30
+    assert list(tmp_path.iterdir()) == []
+
+
 # ---------------------------------------------------------------- any command
 def test_ctrl_c_wrapped_by_a_compiled_loop_is_interrupted_130(monkeypatch, capsys):
     try:

@@ -200,25 +200,53 @@ def check_ratio(where: str, decoded: int, stored: int, codec: str, what: str = "
                          f"data, more than {codec} can give: damaged or hostile")
 
 
+def _address_space_left() -> int | None:
+    """Bytes this process may still map under its address-space limit (``ulimit -v``); None without one."""
+    try:
+        import resource
+
+        soft = resource.getrlimit(resource.RLIMIT_AS)[0]
+    except (ImportError, OSError, ValueError, AttributeError):  # pragma: no cover
+        return None
+    if soft == resource.RLIM_INFINITY:
+        return None
+    used = 0
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmSize:"):
+                    used = int(line.split()[1]) * 1024
+                    break
+    except (OSError, ValueError, IndexError):
+        pass
+    return max(int(soft) - used, 0)
+
+
 def available_memory() -> int:
     """Bytes of memory available now.
 
     Returns
     -------
     int
-        ``MemAvailable`` of ``/proc/meminfo``; else the physical memory.
+        ``MemAvailable`` of ``/proc/meminfo`` (else the physical memory), or
+        less when the address-space limit (``ulimit -v``) leaves less to map.
     """
+    have = None
     try:
         with open("/proc/meminfo") as f:
             for line in f:
                 if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
+                    have = int(line.split()[1]) * 1024
+                    break
     except (OSError, ValueError, IndexError):
         pass
-    try:
-        return int(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
-    except (ValueError, OSError, AttributeError):  # pragma: no cover
-        return 2**63
+    if have is None:
+        try:
+            have = int(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+        except (ValueError, OSError, AttributeError):  # pragma: no cover
+            have = 2**63
+    left = _address_space_left()
+    return have if left is None else min(have, left)
 
 
 def check_memory(where: str, nbytes: int, hint: str = "crop it (--crop)") -> None:
