@@ -23,6 +23,16 @@ The volume's x-y centre is the container axis and, without a floor, the bottom
 face of slice 0 is the container floor z = 0 (voxel (k, j, i) has its centre at
 z = z0 + (k + 0.5) dz, y = -ny dy / 2 + (j + 0.5) dy, x = -nx dx / 2 + (i + 0.5) dx;
 z0 = 0 without a floor, else -(floor + margin) rounded to whole voxels).
+
+--ct projection simulates the scan instead of drawing the artefacts: line
+integrals through the rods (acrylic) and the container (--wall-material) at
+--angles angles, an 80 kVp tube spectrum or one energy (--spectrum), Poisson
+noise from --photons per detector pixel, detector gain errors (--gain-sigma,
+rings), and filtered back-projection (--filter); beam-hardening cupping and
+streaks follow from the physics. Air and thin acrylic reconstruct to the
+grey levels of --ct image (--air and 1.0). It needs equal x and y voxel sizes
+and takes none of --blur, --noise, --cnr, --noise-model, --rings, --cupping,
+--drift, --wall-level.
 """
 
 
@@ -63,6 +73,24 @@ def add_arguments(parser) -> None:
     parser.add_argument("--max-memory", metavar="SIZE", default=None,
                         help="refuse a volume needing more memory than this, e.g. 8G or 500M "
                              "(default: the memory available now)")
+    ct = parser.add_argument_group("projection CT (--ct projection)")
+    ct.add_argument("--ct", choices=("image", "projection"), default="image",
+                    help="image: partial volumes plus drawn artefacts (default); projection: simulated "
+                         "projections, polychromatic beam, photon noise, filtered back-projection")
+    ct.add_argument("--photons", metavar="N", type=float, default=None,
+                    help="unattenuated photons per detector pixel and projection, e.g. 30 (low dose) or 1e4 "
+                         "(default: no noise)")
+    ct.add_argument("--angles", metavar="N", type=int, default=None,
+                    help="projections over 180 degrees (default pi/2 x the volume's width in voxels)")
+    ct.add_argument("--gain-sigma", metavar="S", type=float, default=None,
+                    help="standard deviation of the detector columns' gains, rings (default 0)")
+    ct.add_argument("--spectrum", metavar="tube|KEV", default=None,
+                    help="tube: 80 kVp, 1 mm Al, 20-80 keV (default); or one energy in keV, 15-100")
+    ct.add_argument("--filter", metavar="NAME", default=None,
+                    choices=("ramp", "shepp-logan", "cosine", "hamming", "hann", "none"),
+                    help="back-projection filter: ramp (default), shepp-logan, cosine, hamming, hann, none")
+    ct.add_argument("--wall-material", choices=("acrylic", "glass"), default=None,
+                    help="container material (default acrylic, like the rods)")
 
 
 def _parse_shape(text):
@@ -77,9 +105,57 @@ def _parse_shape(text):
     return tuple(vals)
 
 
+#: Options of --ct projection only, and their names.
+PROJECTION_ONLY = {"photons": "--photons", "angles": "--angles", "gain_sigma": "--gain-sigma",
+                   "spectrum": "--spectrum", "filter": "--filter", "wall_material": "--wall-material"}
+#: Options of --ct image only: their names and defaults, and why projection CT does without them.
+IMAGE_ONLY = {"blur": ("--blur", 0.0), "noise": ("--noise", 0.0), "cnr": ("--cnr", None),
+              "noise_model": ("--noise-model", "gaussian"), "rings": ("--rings", 0.0),
+              "cupping": ("--cupping", 0.0), "drift": ("--drift", 0.0), "wall_level": ("--wall-level", None)}
+WHY = {"--noise": "the noise comes from --photons", "--cnr": "the noise comes from --photons",
+       "--noise-model": "the noise comes from --photons", "--rings": "rings come from --gain-sigma",
+       "--cupping": "cupping comes from the spectrum", "--wall-level": "the wall's grey follows --wall-material",
+       "--blur": "the reconstruction has its own resolution", "--drift": "it has no intensity drift"}
+
+
+def _check_ct_options(args) -> None:
+    """InputError for an option of the other --ct mode, or a bad projection option."""
+    from ..errors import InputError
+
+    if args.ct == "image":
+        for key, name in PROJECTION_ONLY.items():
+            if getattr(args, key) is not None:
+                raise InputError(f"{name}: only with --ct projection")
+        return
+    for key, (name, default) in IMAGE_ONLY.items():
+        if getattr(args, key) != default:
+            raise InputError(f"{name}: not with --ct projection ({WHY[name]})")
+    if args.photons is not None and not args.photons > 0:
+        raise InputError(f"--photons: must be a positive count, got {args.photons:g}")
+    if args.angles is not None and args.angles < 2:
+        raise InputError(f"--angles: must be at least 2, got {args.angles}")
+    if args.gain_sigma is not None and not 0 <= args.gain_sigma < 1:
+        raise InputError(f"--gain-sigma: must be from 0 to below 1, got {args.gain_sigma:g}")
+    if args.spectrum is not None and args.spectrum.strip().lower() != "tube":
+        try:
+            float(args.spectrum)
+        except ValueError:
+            raise InputError(f"--spectrum: {args.spectrum!r} is not 'tube' or an energy in keV") from None
+
+
 def _render(table, voxel_size, shape, args):
     from ..synth import render_ct
 
+    if args.ct == "projection":
+        from ..synth.projection import render_projection_ct
+
+        return render_projection_ct(
+            table, voxel_size=voxel_size, shape=shape, margin=args.margin, wall=args.wall, floor=args.floor,
+            wall_material=args.wall_material or "acrylic", air=args.air, photons=args.photons,
+            angles=args.angles, gain_sigma=args.gain_sigma or 0.0, spectrum=args.spectrum or "tube",
+            filter_name=None if args.filter == "none" else (args.filter or "ramp"), dtype=args.dtype,
+            seed=args.seed, labels=bool(args.labels), max_memory=args.max_bytes,
+        )
     return render_ct(
         table, voxel_size=voxel_size, shape=shape, margin=args.margin, wall=args.wall, floor=args.floor,
         wall_level=args.wall_level, air=args.air, blur=args.blur, noise=args.noise, cnr=args.cnr,
@@ -101,6 +177,7 @@ def run(args) -> int:
     for what, path in (("-o", args.output), ("--labels", args.labels)):
         if path is not None and not Path(path).resolve().parent.is_dir():
             raise InputError(f"{what} {path}: folder {Path(path).parent} does not exist")
+    _check_ct_options(args)
     voxel_size = parse_voxel_size(args.voxel_size)
     shape = _parse_shape(args.shape) if args.shape else None
     args.max_bytes = None if args.max_memory is None else parse_memory(args.max_memory)
