@@ -14,6 +14,7 @@ does; an empty core says the "jammed" state has no first-order-rigid backbone.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numba import njit
@@ -21,10 +22,14 @@ from scipy.optimize import nnls
 
 from .geometry import closest_approach
 
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
 __all__ = ["rigid_core", "balanced_core"]
 
 
-def rigid_core(pi, pj, n, *, need, walls=None):
+def rigid_core(pi: ArrayLike, pj: ArrayLike, n: int, *, need: int,
+               walls: ArrayLike | None = None) -> tuple[np.ndarray, float]:
     """Rods left after repeatedly removing every rod with fewer than `need` contacts.
 
     Parameters
@@ -45,6 +50,11 @@ def rigid_core(pi, pj, n, *, need, walls=None):
     z_core : float
         Mean contacts per core rod, counting only contacts with the core and
         the walls (NaN for an empty core).
+
+    Raises
+    ------
+    ValueError
+        If `pi` and `pj` differ in shape or `walls` is not of length `n`.
     """
     pi = np.asarray(pi, dtype=np.int64)
     pj = np.asarray(pj, dtype=np.int64)
@@ -155,7 +165,9 @@ def _wrenches(u, rod, s, force, lever):
     return np.hstack([force, g / lever])
 
 
-def balanced_core(x, u, h, sigma, pairs, *, walls=None, lever=None, tol=1e-2):
+def balanced_core(x: np.ndarray, u: np.ndarray, h: float, sigma: float, pairs: tuple, *,
+                  walls: tuple[float, float] | None = None, lever: float | None = None,
+                  tol: float = 1e-2) -> tuple[np.ndarray, float]:
     """Rods that compressive contacts with each other and the walls can hold in force and torque balance.
 
     A rod carries load only if non-negative contact forces on its contacts can

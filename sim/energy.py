@@ -30,12 +30,24 @@ __all__ = ["rod_energy", "sphere_energy", "pair_distances", "lever_arm"]
 
 
 @njit(cache=True, inline="always")
-def lever_arm(h, sigma):
+def lever_arm(h: float, sigma: float) -> float:
     """Length that turns a rotation into the displacement of the rotational degrees of freedom.
 
     The axis half length `h`, but never less than the radius ``sigma / 2``:
     as a rod shrinks to a sphere its torques vanish with `h`, and a step of
     the tip of a vanishing segment would turn the axis by many radians.
+
+    Parameters
+    ----------
+    h : float
+        Axis half length (length units of the scene).
+    sigma : float
+        Rod diameter (same units).
+
+    Returns
+    -------
+    lever : float
+        ``max(h, sigma / 2)``, in the same units.
     """
     return max(h, 0.5 * sigma)
 
@@ -127,7 +139,9 @@ def _pair_geometry(x, u, h, sigma, pi, pj, shift, npairs, d2, s, t):
 
 
 @njit(cache=True)
-def rod_energy(x, u, h, sigma, pi, pj, shift, npairs, walls, R, H, gx, gq, contacts):
+def rod_energy(x: np.ndarray, u: np.ndarray, h: float, sigma: float, pi: np.ndarray, pj: np.ndarray,
+               shift: np.ndarray, npairs: int, walls: bool, R: float, H: float, gx: np.ndarray,
+               gq: np.ndarray, contacts: np.ndarray) -> tuple[float, float]:
     """Energy and gradient of N spherocylinders.
 
     Parameters
@@ -140,8 +154,12 @@ def rod_energy(x, u, h, sigma, pi, pj, shift, npairs, walls, R, H, gx, gq, conta
         Candidate pairs (a neighbour list); the first `npairs` are used.
     shift : (M, 3) ndarray
         Periodic image shift added to ``x[pj] - x[pi]`` (zeros in a cylinder).
+    npairs : int
+        Number of pairs of the list that are used.
     walls : bool
         Whether the cylinder walls (radius `R`, floor at 0, lid at `H`) act.
+    R, H : float
+        Cylinder radius and height (ignored without `walls`).
     gx, gq : (N, 3) ndarray
         Output: gradient with respect to centres, and the tangent-projected
         axis gradient divided by :func:`lever_arm` (left zero when ``h == 0``).
@@ -151,7 +169,7 @@ def rod_energy(x, u, h, sigma, pi, pj, shift, npairs, walls, R, H, gx, gq, conta
     Returns
     -------
     E : float
-        Total energy.
+        Total energy (units of the contact stiffness).
     max_overlap : float
         Largest overlap as a fraction of the diameter (pairs) or radius (walls).
     """
@@ -231,10 +249,40 @@ def rod_energy(x, u, h, sigma, pi, pj, shift, npairs, walls, R, H, gx, gq, conta
 
 
 @njit(cache=True)
-def sphere_energy(x, sigma, pi, pj, shift, npairs, walls, R, H, gx, contacts):
+def sphere_energy(x: np.ndarray, sigma: float, pi: np.ndarray, pj: np.ndarray, shift: np.ndarray,
+                  npairs: int, walls: bool, R: float, H: float, gx: np.ndarray,
+                  contacts: np.ndarray) -> tuple[float, float]:
     """Energy and gradient of N spheres of diameter `sigma` (the alpha = 1 path).
 
     Same potential and arguments as :func:`rod_energy` without axes.
+
+    Parameters
+    ----------
+    x : (N, 3) ndarray
+        Centres.
+    sigma : float
+        Diameter.
+    pi, pj : (M,) int64 ndarray
+        Candidate pairs (a neighbour list); the first `npairs` are used.
+    shift : (M, 3) ndarray
+        Periodic image shift added to ``x[pj] - x[pi]`` (zeros in a cylinder).
+    npairs : int
+        Number of pairs of the list that are used.
+    walls : bool
+        Whether the cylinder walls (radius `R`, floor at 0, lid at `H`) act.
+    R, H : float
+        Cylinder radius and height (ignored without `walls`).
+    gx : (N, 3) ndarray
+        Output: gradient with respect to the centres.
+    contacts : (N,) int64 ndarray
+        Output: number of contacts of each sphere (pairs and walls).
+
+    Returns
+    -------
+    E : float
+        Total energy (units of the contact stiffness).
+    max_overlap : float
+        Largest overlap as a fraction of the diameter (pairs) or radius (walls).
     """
     n = x.shape[0]
     gx[:] = 0.0
@@ -279,8 +327,28 @@ def sphere_energy(x, sigma, pi, pj, shift, npairs, walls, R, H, gx, contacts):
 
 
 @njit(cache=True)
-def pair_distances(x, u, h, pi, pj, shift, npairs):
-    """Axis-segment distance of each listed pair (for checks and contact statistics)."""
+def pair_distances(x: np.ndarray, u: np.ndarray, h: float, pi: np.ndarray, pj: np.ndarray,
+                   shift: np.ndarray, npairs: int) -> np.ndarray:
+    """Axis-segment distance of each listed pair (for checks and contact statistics).
+
+    Parameters
+    ----------
+    x, u : (N, 3) ndarray
+        Centres and unit axes.
+    h : float
+        Axis half length (equal for every rod).
+    pi, pj : (M,) int64 ndarray
+        Candidate pairs; the first `npairs` are used.
+    shift : (M, 3) ndarray
+        Periodic image shift added to ``x[pj] - x[pi]``.
+    npairs : int
+        Number of pairs of the list that are used.
+
+    Returns
+    -------
+    d : (npairs,) ndarray of float64
+        Distance between the axis segments of each pair (length units of `x`).
+    """
     out = np.empty(npairs)
     for k in range(npairs):
         i = pi[k]

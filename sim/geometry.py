@@ -43,7 +43,8 @@ def _point_segment(px, py, pz, cx, cy, cz, ux, uy, uz, h):
 
 
 @njit(cache=True)
-def closest_approach(rx, ry, rz, u1x, u1y, u1z, h1, u2x, u2y, u2z, h2):
+def closest_approach(rx: float, ry: float, rz: float, u1x: float, u1y: float, u1z: float, h1: float,
+                     u2x: float, u2y: float, u2z: float, h2: float) -> tuple[float, float, float]:
     """Closest approach of segment 1 centred at the origin and segment 2 centred at r.
 
     The scalar form of :func:`segment_distance`, for the compiled pair loops.
@@ -128,7 +129,8 @@ def closest_approach(rx, ry, rz, u1x, u1y, u1z, h1, u2x, u2y, u2z, h2):
 
 
 @njit(cache=True)
-def segment_distance(c1, u1, h1, c2, u2, h2):
+def segment_distance(c1: np.ndarray, u1: np.ndarray, h1: float,
+                     c2: np.ndarray, u2: np.ndarray, h2: float) -> tuple[float, float, float]:
     """Closest distance between two segments.
 
     Parameters
@@ -153,15 +155,48 @@ def segment_distance(c1, u1, h1, c2, u2, h2):
 
 
 @njit(cache=True)
-def point_segment_distance(p, c, u, h):
-    """Distance from point `p` to the segment (`c`, `u`, `h`) and the parameter of its foot."""
+def point_segment_distance(p: np.ndarray, c: np.ndarray, u: np.ndarray, h: float) -> tuple[float, float]:
+    """Distance from point `p` to the segment (`c`, `u`, `h`) and the parameter of its foot.
+
+    Parameters
+    ----------
+    p, c : (3,) ndarray
+        The point and the segment centre.
+    u : (3,) ndarray
+        Unit axis of the segment.
+    h : float
+        Half length of the segment (zero for a point).
+
+    Returns
+    -------
+    d : float
+        Distance from `p` to the segment.
+    t : float
+        Parameter of the closest point ``c + t u``, clamped to ``[-h, h]``.
+    """
     d2, t = _point_segment(p[0], p[1], p[2], c[0], c[1], c[2], u[0], u[1], u[2], h)
     return math.sqrt(d2), t
 
 
 @njit(cache=True)
-def segment_distances(c1, u1, h1, c2, u2, h2):
-    """Vectorised :func:`segment_distance` over rows of (M, 3) arrays; returns (M,) distances."""
+def segment_distances(c1: np.ndarray, u1: np.ndarray, h1: np.ndarray,
+                      c2: np.ndarray, u2: np.ndarray, h2: np.ndarray) -> np.ndarray:
+    """Vectorised :func:`segment_distance` over the rows of its arguments.
+
+    Parameters
+    ----------
+    c1, c2 : (M, 3) ndarray
+        Segment centres.
+    u1, u2 : (M, 3) ndarray
+        Unit axes.
+    h1, h2 : (M,) ndarray
+        Half lengths (zero for a point).
+
+    Returns
+    -------
+    d : (M,) ndarray of float64
+        Closest distance of each pair of rows.
+    """
     m = c1.shape[0]
     out = np.empty(m)
     for k in range(m):

@@ -187,9 +187,12 @@ def _evaluate(x, u, h, sigma, sphere, walls, R, H, periodic, lo, ext, skin_fract
 
 
 @njit(cache=True)
-def fire_loop(x, u, h, sigma, length, sphere, rot, walls, R, H, periodic, lo, ext, skin_fraction,
-              pi, pj, shift, npairs, ref_x, ref_u, ref_h, ref_sigma,
-              e_stop, e_rel, f_rel, f_abs, e_limit, max_iter, jam_test, dt0, dt_max, extend=0):
+def fire_loop(x: np.ndarray, u: np.ndarray, h: float, sigma: float, length: float, sphere: bool, rot: bool,
+              walls: bool, R: float, H: float, periodic: bool, lo: np.ndarray, ext: np.ndarray,
+              skin_fraction: float, pi: np.ndarray, pj: np.ndarray, shift: np.ndarray, npairs: int,
+              ref_x: np.ndarray, ref_u: np.ndarray, ref_h: float, ref_sigma: float,
+              e_stop: float, e_rel: float, f_rel: float, f_abs: float, e_limit: float, max_iter: int,
+              jam_test: bool, dt0: float, dt_max: float, extend: int = 0) -> tuple:
     """FIRE from (`x`, `u`) in place; see :func:`sim.minimise.fire`.
 
     At ``max_iter`` a run whose energy fell by more than half over the last
@@ -200,10 +203,63 @@ def fire_loop(x, u, h, sigma, length, sphere, rot, walls, R, H, periodic, lo, ex
     `ref_u`, `ref_h`, `ref_sigma`) is checked at every evaluation and rebuilt
     (reference updated in place) when a tip has moved half the skin.
 
+    Parameters
+    ----------
+    x, u : (N, 3) ndarray of float64
+        Centres and unit axes, updated in place.
+    h, sigma : float
+        Axis half length and diameter (length units of the scene).
+    length : float
+        Length scale of the positions for the rounding level of the energy.
+    sphere : bool
+        Whether the sphere kernel (:func:`sim.energy.sphere_energy`) is used.
+    rot : bool
+        Whether the axes turn (rotational degrees of freedom).
+    walls : bool
+        Whether the cylinder walls (radius `R`, floor at 0, lid at `H`) act.
+    R, H : float
+        Cylinder radius and height.
+    periodic : bool
+        Whether the box is periodic (centres wrapped at each rebuild).
+    lo, ext : (3,) ndarray
+        Lower corner and extent of the periodic box.
+    skin_fraction : float
+        Neighbour-list skin as a fraction of the diameter.
+    pi, pj : (M,) int64 ndarray
+        Neighbour list (buffers; replaced when they grow).
+    shift : (M, 3) ndarray
+        Periodic image shift of each listed pair.
+    npairs : int
+        Number of listed pairs in use.
+    ref_x, ref_u : (N, 3) ndarray
+        Centres and axes at which the list was built (updated in place).
+    ref_h, ref_sigma : float
+        Half length and diameter at which the list was built.
+    e_stop, e_rel, f_rel, f_abs, e_limit : float
+        Stopping rules (:class:`sim.minimise.Tolerances`).
+    max_iter : int
+        Iterations before the ``'max_iter'`` status (or before extending).
+    jam_test : bool
+        Whether the ``'jammed'`` status is tested for.
+    dt0, dt_max : float
+        First and largest time step.
+    extend : int, optional
+        Most extra iterations, in units of `max_iter`.
+
     Returns
     -------
-    tuple
-        ``(status, iterations, evaluations, E, builds, pi, pj, shift, npairs)``.
+    status : int
+        Index into :data:`STATUS`.
+    iterations, evaluations : int
+        Iterations run and energy evaluations made.
+    E : float
+        Final energy.
+    builds : int
+        Neighbour-list rebuilds.
+    pi, pj, shift, npairs
+        The neighbour list at the end.
+    ref_h, ref_sigma : float
+        Half length and diameter at which that list was built.
     """
     n = x.shape[0]
     a = 0.5 * sigma
@@ -652,14 +708,75 @@ def _new_direction(u, gx, gq, gxt, gqt, px, pq, rot, g2, restart):
 
 
 @njit(cache=True)
-def cg_loop(x, u, h, sigma, length, sphere, rot, walls, R, H, periodic, lo, ext, skin_fraction,
-            pi, pj, shift, npairs, ref_x, ref_u, ref_h, ref_sigma,
-            e_stop, e_rel, f_rel, f_abs, e_limit, max_iter, jam_test, max_step, extend=0):
+def cg_loop(x: np.ndarray, u: np.ndarray, h: float, sigma: float, length: float, sphere: bool, rot: bool,
+            walls: bool, R: float, H: float, periodic: bool, lo: np.ndarray, ext: np.ndarray,
+            skin_fraction: float, pi: np.ndarray, pj: np.ndarray, shift: np.ndarray, npairs: int,
+            ref_x: np.ndarray, ref_u: np.ndarray, ref_h: float, ref_sigma: float,
+            e_stop: float, e_rel: float, f_rel: float, f_abs: float, e_limit: float, max_iter: int,
+            jam_test: bool, max_step: float, extend: int = 0) -> tuple:
     """Polak-Ribiere+ CG from (`x`, `u`); the arithmetic of :func:`sim.minimise.cg_py`.
 
     The line search is :func:`sim.minimise._line_search` (weak Wolfe, secant
     with bisection across kinks, energies compared to their rounding).
-    (`x`, `u`) are updated in place; returns as :func:`fire_loop`.
+    (`x`, `u`) are updated in place; the list is checked as in :func:`fire_loop`.
+
+    Parameters
+    ----------
+    x, u : (N, 3) ndarray of float64
+        Centres and unit axes, updated in place.
+    h, sigma : float
+        Axis half length and diameter (length units of the scene).
+    length : float
+        Length scale of the positions for the rounding level of the energy.
+    sphere : bool
+        Whether the sphere kernel (:func:`sim.energy.sphere_energy`) is used.
+    rot : bool
+        Whether the axes turn (rotational degrees of freedom).
+    walls : bool
+        Whether the cylinder walls (radius `R`, floor at 0, lid at `H`) act.
+    R, H : float
+        Cylinder radius and height.
+    periodic : bool
+        Whether the box is periodic (centres wrapped at each rebuild).
+    lo, ext : (3,) ndarray
+        Lower corner and extent of the periodic box.
+    skin_fraction : float
+        Neighbour-list skin as a fraction of the diameter.
+    pi, pj : (M,) int64 ndarray
+        Neighbour list (buffers; replaced when they grow).
+    shift : (M, 3) ndarray
+        Periodic image shift of each listed pair.
+    npairs : int
+        Number of listed pairs in use.
+    ref_x, ref_u : (N, 3) ndarray
+        Centres and axes at which the list was built (updated in place).
+    ref_h, ref_sigma : float
+        Half length and diameter at which the list was built.
+    e_stop, e_rel, f_rel, f_abs, e_limit : float
+        Stopping rules (:class:`sim.minimise.Tolerances`).
+    max_iter : int
+        Iterations before the ``'max_iter'`` status (or before extending).
+    jam_test : bool
+        Whether the ``'jammed'`` status is tested for.
+    max_step : float
+        Largest move of any rod tip in one line-search trial.
+    extend : int, optional
+        Most extra iterations, in units of `max_iter`.
+
+    Returns
+    -------
+    status : int
+        Index into :data:`STATUS`.
+    iterations, evaluations : int
+        Iterations run and energy evaluations made.
+    E : float
+        Final energy.
+    builds : int
+        Neighbour-list rebuilds.
+    pi, pj, shift, npairs
+        The neighbour list at the end.
+    ref_h, ref_sigma : float
+        Half length and diameter at which that list was built.
     """
     n = x.shape[0]
     lever = lever_arm(h, sigma)

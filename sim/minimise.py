@@ -37,10 +37,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
 from .loops import STATUS, cg_loop, fire_loop
+
+if TYPE_CHECKING:
+    from .scene import Scene
 
 __all__ = ["Tolerances", "MinResult", "minimise", "cg", "cg_py", "fire", "fire_py"]
 
@@ -227,12 +231,40 @@ def _noise(scene, x, gx, gq):
     return 4.0 * eps * n
 
 
-def cg(scene, x, u, tol: Tolerances | None = None, *, max_step=None, callback=None, extend=0) -> MinResult:
+def cg(scene: Scene, x: np.ndarray, u: np.ndarray, tol: Tolerances | None = None, *,
+       max_step: float | None = None, callback: Callable[[int, float], None] | None = None,
+       extend: int = 0) -> MinResult:
     """Minimise with Polak-Ribiere+ conjugate gradients (compiled).
 
-    Arguments and return as :func:`cg_py`, the same algorithm as a Python
-    loop (run when a `callback` is given); :func:`sim.loops.cg_loop` runs it
-    compiled, with the neighbour list checked inside.
+    The same algorithm as :func:`cg_py`, a Python loop (run when a
+    `callback` is given); :func:`sim.loops.cg_loop` runs it compiled, with
+    the neighbour list checked inside.
+
+    Parameters
+    ----------
+    scene : sim.scene.Scene
+        The container and the rod size (its neighbour list is updated).
+    x, u : (N, 3) ndarray
+        Start centres and unit axes (not modified).
+    tol : Tolerances, optional
+        Stopping rules (default ``Tolerances()``).
+    max_step : float, optional
+        Largest move of any rod tip in one line-search trial (default: the radius).
+    callback : callable, optional
+        ``callback(iteration, energy)`` after every iteration; runs :func:`cg_py`.
+    extend : int, optional
+        Up to ``extend * max_iter`` more iterations while the energy still
+        halves every ``max_iter / 4`` iterations (:func:`minimise`).
+
+    Returns
+    -------
+    MinResult
+        Final centres and axes, energy, iteration and evaluation counts, status.
+
+    Raises
+    ------
+    ValueError
+        If both `callback` and `extend` are given.
     """
     if callback is not None:
         if extend:
@@ -261,7 +293,8 @@ def _compiled(scene, loop, x, u, tol, *tail) -> MinResult:
     return MinResult(x, u, e, it, ev, STATUS[status])
 
 
-def cg_py(scene, x, u, tol: Tolerances | None = None, *, max_step=None, callback=None) -> MinResult:
+def cg_py(scene: Scene, x: np.ndarray, u: np.ndarray, tol: Tolerances | None = None, *,
+          max_step: float | None = None, callback: Callable[[int, float], None] | None = None) -> MinResult:
     """Minimise with Polak-Ribiere+ conjugate gradients (Python loop; the reference of :func:`cg`).
 
     Parameters
@@ -271,12 +304,16 @@ def cg_py(scene, x, u, tol: Tolerances | None = None, *, max_step=None, callback
     x, u : (N, 3) ndarray
         Start centres and unit axes (not modified).
     tol : Tolerances, optional
+        Stopping rules (default ``Tolerances()``).
     max_step : float, optional
         Largest move of any rod tip in one line-search trial (default: the radius).
+    callback : callable, optional
+        ``callback(iteration, energy)`` after every accepted step.
 
     Returns
     -------
     MinResult
+        Final centres and axes, energy, iteration and evaluation counts, status.
     """
     tol = tol or Tolerances()
     n = scene.n
@@ -357,14 +394,41 @@ def cg_py(scene, x, u, tol: Tolerances | None = None, *, max_step=None, callback
     return MinResult(x, u, e, it, scene.evaluations - ev0, status)
 
 
-def fire(scene, x, u, tol: Tolerances | None = None, *, dt0=None, dt_max=None, callback=None,
-         extend=0) -> MinResult:
+def fire(scene: Scene, x: np.ndarray, u: np.ndarray, tol: Tolerances | None = None, *,
+         dt0: float | None = None, dt_max: float | None = None,
+         callback: Callable[[int, float], None] | None = None, extend: int = 0) -> MinResult:
     """Minimise with FIRE (Bitzek et al. 2006, with the FIRE 2.0 half-step back).
 
     Unit masses for the centres and the tip displacements; time in units of
-    the diameter over the square root of the contact stiffness. Arguments and
-    return as :func:`cg`. The loop runs compiled (:func:`sim.loops.fire_loop`);
-    with a `callback` it runs in Python (:func:`fire_py`, the same algorithm).
+    the diameter over the square root of the contact stiffness. The loop runs
+    compiled (:func:`sim.loops.fire_loop`); with a `callback` it runs in
+    Python (:func:`fire_py`, the same algorithm).
+
+    Parameters
+    ----------
+    scene : sim.scene.Scene
+        The container and the rod size (its neighbour list is updated).
+    x, u : (N, 3) ndarray
+        Start centres and unit axes (not modified).
+    tol : Tolerances, optional
+        Stopping rules (default ``Tolerances()``).
+    dt0, dt_max : float, optional
+        First and largest time step (default 0.05 and 0.25 times the diameter).
+    callback : callable, optional
+        ``callback(iteration, energy)`` after every step; runs :func:`fire_py`.
+    extend : int, optional
+        Up to ``extend * max_iter`` more iterations while the energy still
+        halves every ``max_iter / 4`` iterations (:func:`minimise`).
+
+    Returns
+    -------
+    MinResult
+        Final centres and axes, energy, iteration and evaluation counts, status.
+
+    Raises
+    ------
+    ValueError
+        If both `callback` and `extend` are given.
     """
     if callback is not None:
         if extend:
@@ -376,8 +440,29 @@ def fire(scene, x, u, tol: Tolerances | None = None, *, dt0=None, dt_max=None, c
     return _compiled(scene, fire_loop, x, u, tol, dt, dt_max, int(extend))
 
 
-def fire_py(scene, x, u, tol: Tolerances | None = None, *, dt0=None, dt_max=None, callback=None) -> MinResult:
-    """FIRE as a Python loop (the reference of :func:`fire`; slower)."""
+def fire_py(scene: Scene, x: np.ndarray, u: np.ndarray, tol: Tolerances | None = None, *,
+            dt0: float | None = None, dt_max: float | None = None,
+            callback: Callable[[int, float], None] | None = None) -> MinResult:
+    """FIRE as a Python loop (the reference of :func:`fire`; slower).
+
+    Parameters
+    ----------
+    scene : sim.scene.Scene
+        The container and the rod size.
+    x, u : (N, 3) ndarray
+        Start centres and unit axes (not modified).
+    tol : Tolerances, optional
+        Stopping rules (default ``Tolerances()``).
+    dt0, dt_max : float, optional
+        First and largest time step (default 0.05 and 0.25 times the diameter).
+    callback : callable, optional
+        ``callback(iteration, energy)`` after every step.
+
+    Returns
+    -------
+    MinResult
+        Final centres and axes, energy, iteration and evaluation counts, status.
+    """
     tol = tol or Tolerances()
     n = scene.n
     x = x.copy()
@@ -455,7 +540,8 @@ def fire_py(scene, x, u, tol: Tolerances | None = None, *, dt0=None, dt_max=None
     return MinResult(x, u, e, it, scene.evaluations - ev0, status)
 
 
-def minimise(scene, x, u, tol=None, method="cg", *, extend=0, **kw) -> MinResult:
+def minimise(scene: Scene, x: np.ndarray, u: np.ndarray, tol: Tolerances | None = None, method: str = "cg", *,
+             extend: int = 0, **kw) -> MinResult:
     """Minimise with ``method`` 'cg' or 'fire'.
 
     With ``extend > 0``, a run that reaches ``max_iter`` while its energy is
@@ -465,6 +551,31 @@ def minimise(scene, x, u, tol=None, method="cg", *, extend=0, **kw) -> MinResult
     loops, without a restart): an unjammed state next to jamming can take
     10^5 iterations to lose its last overlaps, and must not look jammed for
     want of time, while a jammed one levels off.
+
+    Parameters
+    ----------
+    scene : sim.scene.Scene
+        The container and the rod size.
+    x, u : (N, 3) ndarray
+        Start centres and unit axes (not modified).
+    tol : Tolerances, optional
+        Stopping rules (default ``Tolerances()``).
+    method : {'cg', 'fire'}
+        The minimiser (:func:`cg` or :func:`fire`).
+    extend : int, optional
+        Most extra iterations, in units of ``max_iter``, of a run still falling.
+    **kw
+        Passed on to :func:`cg` or :func:`fire`.
+
+    Returns
+    -------
+    MinResult
+        Final centres and axes, energy, iteration and evaluation counts, status.
+
+    Raises
+    ------
+    ValueError
+        If `method` is neither 'cg' nor 'fire'.
     """
     if method == "cg":
         return cg(scene, x, u, tol, extend=extend, **kw)

@@ -87,7 +87,8 @@ def _rod_pairs(x, u, h, cut, periodic, ext, nc, head, nxt, ci, rods, rows_j, row
 
 
 @njit(cache=True)
-def build_pairs(x, u, h, cut, periodic, lo, ext, out_i, out_j, out_shift):
+def build_pairs(x: np.ndarray, u: np.ndarray, h: float, cut: float, periodic: bool, lo: np.ndarray,
+                ext: np.ndarray, out_i: np.ndarray, out_j: np.ndarray, out_shift: np.ndarray) -> int:
     """Fill the arrays with pairs (i < j, image) whose segments are closer than `cut`.
 
     Parameters
@@ -176,8 +177,27 @@ def build_pairs(x, u, h, cut, periodic, lo, ext, out_i, out_j, out_shift):
 
 
 @njit(cache=True)
-def max_tip_displacement(x, u, h, x0, u0, h0):
-    """Largest distance any rod endpoint has moved from its reference position."""
+def max_tip_displacement(x: np.ndarray, u: np.ndarray, h: float, x0: np.ndarray, u0: np.ndarray,
+                         h0: float) -> float:
+    """Largest distance any rod endpoint has moved from its reference position.
+
+    Parameters
+    ----------
+    x, u : (N, 3) ndarray
+        Current centres and unit axes.
+    h : float
+        Current axis half length.
+    x0, u0 : (N, 3) ndarray
+        Reference centres and unit axes.
+    h0 : float
+        Reference axis half length.
+
+    Returns
+    -------
+    d : float
+        Largest distance between an endpoint ``x + s h u`` and its reference
+        ``x0 + s h0 u0`` (``s = -1, 1``), in the length units of `x`.
+    """
     n = x.shape[0]
     worst = 0.0
     for i in range(n):

@@ -58,6 +58,7 @@ import sys
 import time
 import warnings
 from dataclasses import dataclass, field, fields
+from typing import TYPE_CHECKING, Callable
 
 import numba
 import numpy as np
@@ -70,6 +71,9 @@ from .contacts import balanced_core
 from .energy import pair_distances
 from .minimise import MinResult, Tolerances, minimise
 from .scene import Scene
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
 __all__ = ["jam", "JamResult", "Options", "phi_estimate", "PROTOCOL"]
 # Version of the protocol, written to the table (``protocol``): 3 carries
@@ -91,7 +95,18 @@ _EST_PHI = np.array([0.64, 0.70, 0.68, 0.60, 0.50, 0.33])
 
 
 def phi_estimate(alpha: float) -> float:
-    """A rough jamming fraction for aspect ratio `alpha` (about 10 % accurate)."""
+    """A rough jamming fraction for aspect ratio `alpha` (about 10 % accurate).
+
+    Parameters
+    ----------
+    alpha : float
+        Aspect ratio ``(l + 2a) / 2a`` (1 for spheres).
+
+    Returns
+    -------
+    phi : float
+        Interpolated literature phi_J, or ``5 / (alpha - 1)`` from ``alpha = 16`` on.
+    """
     if alpha >= 16.0:
         return 5.0 / (alpha - 1.0)
     return float(np.interp(math.log(alpha), np.log(_EST_ALPHA), _EST_PHI))
@@ -343,8 +358,26 @@ class _State:
     e_per_n: float
 
 
-def fit_power_law(phi, e_per_n, phi_guess):
-    """Fit ``E/N = A (phi - phi_J)^delta`` in log space; returns (phi_J, delta, A)."""
+def fit_power_law(phi: ArrayLike, e_per_n: ArrayLike, phi_guess: float) -> tuple[float, float, float]:
+    """Fit ``E/N = A (phi - phi_J)^delta`` in log space.
+
+    Only points with ``E/N > 0`` are fitted; ``delta`` is bounded to
+    ``[0.5, 6]`` and ``phi_J`` to below the smallest fitted phi.
+
+    Parameters
+    ----------
+    phi : (K,) array_like of float
+        Packing fractions of the over-compressed states.
+    e_per_n : (K,) array_like of float
+        Their energies per rod (units of the contact stiffness).
+    phi_guess : float
+        Start value of phi_J.
+
+    Returns
+    -------
+    phi_j, delta, A : float
+        The fitted parameters; all NaN with fewer than 3 positive energies.
+    """
     phi = np.asarray(phi, dtype=float)
     e = np.asarray(e_per_n, dtype=float)
     ok = e > 0
@@ -639,6 +672,12 @@ def jam_status(fit_status: str, core_share: float) -> str:
         The fit's status (``'ok ...'``, ``'failed: ...'``, ``'unreliable: ...'``).
     core_share : float
         Share of the rods in the rigid core (:func:`sim.contacts.balanced_core`).
+
+    Returns
+    -------
+    status : str
+        ``'ok'`` when the fit is ok and at least :data:`CORE_JAMMED` of the
+        rods are in the core, else ``'doubtful: '`` and the reasons.
     """
     why = []
     if not fit_status.startswith("ok"):
@@ -683,44 +722,11 @@ def _metadata(run: _Run, table: RodTable, out: _State, seed, phi_j, phi_bis, fit
     return meta
 
 
-def _jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="cg",
-         progress=None, units="arbitrary", allow_spanning=False, **tolerances) -> JamResult:
-    """Jam N frictionless spherocylinders and return the packing.
-
-    Parameters
-    ----------
-    alpha : float
-        Aspect ratio ``(l + 2a) / 2a`` (1 for spheres).
-    n : int
-        Number of rods.
-    radius, height : float, optional
-        Cylinder radius and height (container frame: axis at x = y = 0, floor at z = 0).
-    box : float, optional
-        Side of a periodic cube, instead of a cylinder.
-    seed : int, optional
-        Seed of the random start; a run is deterministic for a given seed.
-    minimiser : {'cg', 'fire'}, optional
-        Polak-Ribiere+ conjugate gradients (default; the paper's minimiser)
-        or FIRE, which can stall near jamming and call an unjammed state
-        jammed (``docs/simulator.md``); both run compiled (:mod:`sim.loops`).
-    progress : callable, optional
-        Called as ``progress(stage, phi, e_per_n)`` after each relaxation.
-    units : str, optional
-        Length unit written to the table (default 'arbitrary').
-    allow_spanning : bool, optional
-        Skip the check that the rods are shorter than ``min(2R, H)``.
-    **tolerances
-        Fields of :class:`Options` (``e_jam``, ``phi_tol``, ``growth``, ...).
-
-    Returns
-    -------
-    JamResult
-
-    Raises
-    ------
-    InputError
-        Impossible options, or rods that cannot fit the container.
-    """
+def _jam(alpha: float, n: int, *, radius: float | None = None, height: float | None = None,
+         box: float | None = None, seed: int = 0, minimiser: str = "cg",
+         progress: Callable[[str, float, float], None] | None = None, units: str = "arbitrary",
+         allow_spanning: bool = False, **tolerances) -> JamResult:
+    """The body of :func:`jam` (run with Numba's thread count set)."""
     t_start = time.perf_counter()
     opt = Options.from_kwargs(tolerances)
     scene, phi_est = _validate(alpha, n, radius, height, box, minimiser, allow_spanning, opt)
@@ -751,8 +757,45 @@ def _jam(alpha, n, *, radius=None, height=None, box=None, seed=0, minimiser="cg"
                      series=series, phi_j_bisection=phi_bis)
 
 
-@functools.wraps(_jam)
-def jam(alpha, n, **kwargs) -> JamResult:
+@functools.wraps(_jam, assigned=tuple(a for a in functools.WRAPPER_ASSIGNMENTS if a != "__doc__"))
+def jam(alpha: float, n: int, **kwargs) -> JamResult:
+    """Jam N frictionless spherocylinders and return the packing.
+
+    Parameters
+    ----------
+    alpha : float
+        Aspect ratio ``(l + 2a) / 2a`` (1 for spheres).
+    n : int
+        Number of rods.
+    radius, height : float, optional
+        Cylinder radius and height (container frame: axis at x = y = 0, floor at z = 0).
+    box : float, optional
+        Side of a periodic cube, instead of a cylinder.
+    seed : int, optional
+        Seed of the random start; a run is deterministic for a given seed.
+    minimiser : {'cg', 'fire'}, optional
+        Polak-Ribiere+ conjugate gradients (default; the paper's minimiser)
+        or FIRE, which can stall near jamming and call an unjammed state
+        jammed (``docs/simulator.md``); both run compiled (:mod:`sim.loops`).
+    progress : callable, optional
+        Called as ``progress(stage, phi, e_per_n)`` after each relaxation.
+    units : str, optional
+        Length unit written to the table (default 'arbitrary').
+    allow_spanning : bool, optional
+        Skip the check that the rods are shorter than ``min(2R, H)``.
+    **tolerances
+        Fields of :class:`Options` (``e_jam``, ``phi_tol``, ``growth``, ...).
+
+    Returns
+    -------
+    JamResult
+        The jammed packing (lengths in the units of `radius`, `height`, `box`), phi_J and the fit.
+
+    Raises
+    ------
+    InputError
+        Impossible options, or rods that cannot fit the container.
+    """
     opt = Options.from_kwargs({k: v for k, v in kwargs.items() if k in {f.name for f in fields(Options)}})
     before = numba.get_num_threads()
     numba.set_num_threads(min(int(opt.threads), numba.config.NUMBA_NUM_THREADS))
