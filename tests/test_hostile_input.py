@@ -74,6 +74,24 @@ def test_segment_refuses_every_unwritable_output_before_reading_the_volume(tmp_p
     assert list(tmp_path.iterdir()) == []
 
 
+# ---------------------------------------------------------------- simulate
+def test_simulate_on_a_full_disk_is_refused_before_the_jam(tmp_path, monkeypatch, capsys):
+    from fulldisk import full_disk, left_in
+    import sim
+
+    def never(*args, **kwargs):
+        raise AssertionError("the jam ran before the output was checked")
+
+    monkeypatch.setattr(sim, "jam", never)
+    with full_disk(tmp_path) as disk:
+        out = disk / "s.csv"
+        assert cli.main(["simulate", "--alpha", "2", "--n", "20", "--radius", "3", "--height", "6", "--quiet",
+                         "-o", str(out)]) == 2
+        assert capsys.readouterr().err.splitlines() == [
+            f"xraypack simulate: error: -o {out}: cannot write it: No space left on device"]
+        assert left_in(disk) == []
+
+
 # ---------------------------------------------------------------- synth
 def test_synth_counts_the_address_space_limit_as_the_memory_there_is(tmp_path):
     resource = pytest.importorskip("resource")

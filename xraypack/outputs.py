@@ -23,7 +23,7 @@ import socket
 import stat
 import tempfile
 from pathlib import Path
-from typing import Iterator
+from typing import Iterable, Iterator, Sequence
 
 from .errors import InputError
 
@@ -41,8 +41,24 @@ def _umask_mode() -> int:
     return 0o666 & ~mask
 
 
-def check_parent(path: Path, what: str) -> None:
-    """InputError unless the folder of `path` exists (`what` names the output)."""
+def check_parent(path: Path, what: str, *, write: bool = False) -> None:
+    """InputError unless the folder of `path` exists (`what` names the output).
+
+    Parameters
+    ----------
+    path : Path
+        The output file.
+    what : str
+        How the output is named in the message.
+    write : bool, optional
+        Also write one byte to the probe file (a full disk takes an empty
+        file but not its first byte).
+
+    Raises
+    ------
+    InputError
+        If the folder of `path` is missing, not a folder, not writable, or refuses a new file.
+    """
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.exists():
         raise InputError(f"{what} {path}: folder {parent} does not exist")
@@ -55,13 +71,30 @@ def check_parent(path: Path, what: str) -> None:
         fd, probe = tempfile.mkstemp(prefix=temp_prefix(path), suffix=".part", dir=parent)
     except OSError as err:
         raise InputError(f"{what} {path}: cannot create a file in {parent}: {err.strerror or err}") from None
-    os.close(fd)
-    with contextlib.suppress(OSError):
-        os.unlink(probe)
+    try:
+        if write:
+            os.write(fd, b"\0")
+    except OSError as err:
+        raise InputError(f"{what} {path}: cannot write it: {err.strerror or err}") from None
+    finally:
+        os.close(fd)
+        with contextlib.suppress(OSError):
+            os.unlink(probe)
 
 
 def temp_prefix(path: Path) -> str:
-    """The start of this process's temporary names for `path` (``.NAME.HOST-PID-``)."""
+    """The start of this process's temporary names for `path` (``.NAME.HOST-PID-``).
+
+    Parameters
+    ----------
+    path : Path
+        The output file or folder.
+
+    Returns
+    -------
+    str
+        ``.NAME.HOST-PID-`` with this host's name and this process's id.
+    """
     return f".{path.name}.{_HOST}-{os.getpid()}-"
 
 
@@ -78,8 +111,18 @@ def _alive(pid: int) -> bool:
 def remove_stale(path: Path) -> list[Path]:
     """Remove the temporary siblings of `path` left by processes of this host that no longer run.
 
-    Returns the paths removed. Temporaries of running processes, and of other
-    hosts (a shared folder), are left alone.
+    Temporaries of running processes, and of other hosts (a shared folder),
+    are left alone; one that cannot be removed is skipped.
+
+    Parameters
+    ----------
+    path : Path
+        The output file or folder whose temporaries are looked for.
+
+    Returns
+    -------
+    list of Path
+        The temporaries removed.
     """
     path = Path(path)
     pattern = re.compile(re.escape(f".{path.name}.") + r"(?P<host>[A-Za-z0-9_]+)-(?P<pid>\d+)-[^.]+"
@@ -104,7 +147,7 @@ def remove_stale(path: Path) -> list[Path]:
     return removed
 
 
-def write_error(err: BaseException, paths=()) -> bool:
+def write_error(err: BaseException, paths: Iterable[str | os.PathLike] = ()) -> bool:
     """True if `err` is a failed write: no room, a read-only file system, no permission.
 
     ENOSPC, EDQUOT, EROFS and EFBIG always are; EACCES, EPERM, EIO, ENOENT and
@@ -112,6 +155,18 @@ def write_error(err: BaseException, paths=()) -> bool:
     folders being written), so that a missing input stays what it is. numpy's
     ``tofile`` (behind tifffile) reports a short write as a bare
     ``OSError('N requested and M written')``; that counts too.
+
+    Parameters
+    ----------
+    err : BaseException
+        The error raised.
+    paths : iterable of path-like, optional
+        The files or folders being written.
+
+    Returns
+    -------
+    bool
+        Whether `err` is a failed write (broken pipes and interrupts never are).
     """
     if not isinstance(err, OSError) or isinstance(err, (BrokenPipeError, InterruptedError)):
         return False
@@ -135,7 +190,29 @@ def _cannot_write(what: str, path: Path, err: OSError) -> WriteError:
 
 
 def make_temp(path: Path, what: str, *, suffix: str = ".part", folder: bool = False) -> Path:
-    """A new temporary sibling of `path` (file or folder), after removing stale ones of the same target."""
+    """A new temporary sibling of `path` (file or folder), after removing stale ones of the same target.
+
+    Parameters
+    ----------
+    path : Path
+        The final file or folder.
+    what : str
+        How the output is named in the message.
+    suffix : str, optional
+        Ending of the temporary name.
+    folder : bool, optional
+        Make a folder instead of an empty file.
+
+    Returns
+    -------
+    Path
+        The temporary, named ``.NAME.HOST-PID-XXXX<suffix>`` beside `path`.
+
+    Raises
+    ------
+    WriteError
+        If it cannot be created.
+    """
     path = Path(path)
     remove_stale(path)
     parent = path.parent if str(path.parent) else Path(".")
@@ -173,7 +250,7 @@ def check_outputs(outputs: dict, inputs: dict | None = None, *, folders: tuple =
     is one of the inputs, the same file as another output, exists and is not a
     regular file (FIFO, device, socket), is a folder where a file is expected
     (or, for the options in `folders`, exists and is not a folder), or when its
-    folder is missing or refuses new files.
+    folder is missing, refuses new files or has no room for a byte.
 
     Parameters
     ----------
@@ -195,7 +272,7 @@ def check_outputs(outputs: dict, inputs: dict | None = None, *, folders: tuple =
                 raise InputError(f"{name} {path}: is a folder, expected a file name")
             if _is_special(path):
                 raise InputError(f"{name} {path}: exists and is not a regular file")
-            check_parent(path, name)
+            check_parent(path, name, write=True)
         for what, src in ins:
             if _same(path, src):
                 raise InputError(f"{name} {path}: is {what}; choose another file name")
@@ -224,6 +301,11 @@ def atomic_file(path: str | os.PathLike, *, what: str = "output") -> Iterator[Pa
     what : str, optional
         How the file is named in error messages.
 
+    Yields
+    ------
+    Path
+        The temporary file to write, beside `path`.
+
     Raises
     ------
     InputError
@@ -235,7 +317,8 @@ def atomic_file(path: str | os.PathLike, *, what: str = "output") -> Iterator[Pa
 
 
 @contextlib.contextmanager
-def atomic_files(paths, *, what: str = "output") -> Iterator[list[Path]]:
+def atomic_files(paths: Sequence[str | os.PathLike], *,
+                 what: str | Sequence[str] = "output") -> Iterator[list[Path]]:
     """Yield one temporary path per target; when the block succeeds, rename them all.
 
     Nothing is renamed before every file is complete, so an exception (or a
@@ -248,6 +331,16 @@ def atomic_files(paths, *, what: str = "output") -> Iterator[list[Path]]:
         Final file names (different files).
     what : str or sequence of str, optional
         How each file is named in error messages.
+
+    Yields
+    ------
+    list of Path
+        One temporary file per target, in the order of `paths`.
+
+    Raises
+    ------
+    InputError
+        As :func:`atomic_file`, for any of the targets.
     """
     paths = [Path(p) for p in paths]
     whats = [what] * len(paths) if isinstance(what, str) else list(what)
@@ -286,6 +379,24 @@ def atomic_dir(path: str | os.PathLike, *, what: str = "output folder") -> Itera
 
     `path` is created if needed. Files already in `path` that the block does
     not write are left alone; files it writes replace earlier ones.
+
+    Parameters
+    ----------
+    path : path-like
+        The output folder.
+    what : str, optional
+        How the folder is named in error messages.
+
+    Yields
+    ------
+    Path
+        The temporary folder to write into, beside `path`.
+
+    Raises
+    ------
+    InputError
+        If `path` exists and is not a folder, its parent is missing or not
+        writable, or the write fails for want of room or permission.
     """
     path = Path(path)
     if path.exists() and not path.is_dir():
