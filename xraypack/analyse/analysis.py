@@ -24,6 +24,7 @@ from .geometry import DEFAULT_N_ETA, RodSlicer, WeightedSlicer, check_accuracy
 from .profiles import (LAYERS, Profile, S_r, S_wall, S_z, default_bin, default_r_max, default_z_range,
                        nematic, phi_r, phi_wall, phi_z, standard_error)
 from .uncertainty import DEFAULT_N_BOOT, DEFAULT_SEED, bootstrap, check_n_boot, standard_errors
+from .window import Window, WindowSlicer, table_window
 
 __all__ = ["Analysis", "analyse"]
 
@@ -98,6 +99,8 @@ class Analysis:
     seed: int = DEFAULT_SEED
     warnings: list = field(default_factory=list)
     grey: object | None = None
+    window: Window | None = None
+    walls: dict | None = None
 
     @property
     def has_walls(self) -> bool:
@@ -111,6 +114,8 @@ class Analysis:
         A scan of part of a packing (its field of view inside the container)
         has a radius but no wall: the side and nearest-wall layers are not measured.
         """
+        if self.walls is not None:
+            return self.walls["side"]
         return self.has_walls and str(self.table.meta.get("container", "")).strip() != "not seen"
 
     def summary(self) -> dict:
@@ -131,7 +136,15 @@ class Analysis:
         if not self.has_walls:
             out["note"] = "periodic box: no walls, so no profiles or boundary layers"
             return out
-        if not self.has_side_wall:
+        if self.window is not None:
+            out["region"] = self.window.text()
+            out["region_walls"] = ",".join(k for k, v in self.walls.items() if v) or "none"
+            missing = [k for k, v in self.walls.items() if not v]
+            if missing:
+                out["note"] = (f"the region analysed ({self.window.text()}) is not bounded by a seen wall at its "
+                               f"{', '.join(missing)}: no {', '.join(missing)} boundary layer"
+                               + ("" if all(self.walls.values()) else ", no nearest-wall layer"))
+        elif not self.has_side_wall:
             out["note"] = NO_SIDE_WALL
         out.update({"phi_inf": self.phi_inf, "phi_inf_err": self.phi_inf_err, "bulk_margin": self.bulk_margin,
                     "phi_inf_err_slabs": self.phi_inf_err_slabs,
@@ -239,26 +252,79 @@ def _jsonable(d: dict) -> dict:
 
 
 def _phi_chain(table: RodTable, slicer, *, bin: float, r_max: float, z_range, margin: float,
-               fit_range: float | None) -> dict:
+               fit_range: float | None, walls: dict | None = None, window: Window | None = None) -> dict:
     """phi(z), phi(r), phi_inf and the four layers of `table`, from `slicer`'s rod volumes.
 
-    The point estimate runs it on the table's :class:`RodSlicer`; each
+    The point estimate runs it on the table's :class:`RodSlicer` (a
+    :class:`WindowSlicer` when the table's window cuts the container); each
     bootstrap resample on a :class:`WeightedSlicer` of it. Without material in
-    the bulk region it stops after ``phi_inf`` (no ``layers``).
+    the bulk region it stops after ``phi_inf`` (no ``layers``). `walls` (a
+    window's): which of ``side``, ``bottom``, ``top`` bound the region; only
+    their layers are measured (``nearest`` when all three do), and the bulk
+    keeps its margin only at them.
     """
     out = {"phi_z": phi_z(table, bin=bin, r_max=r_max, slicer=slicer),
            "phi_r": phi_r(table, bin=bin, z_range=z_range, slicer=slicer)}
-    out["phi_inf"], out["phi_inf_err_slabs"], out["bulk_margin"] = bulk_phi(table, slicer, margin)
+    if walls is None:
+        out["phi_inf"], out["phi_inf_err_slabs"], out["bulk_margin"] = bulk_phi(table, slicer, margin)
+        names = LAYERS + ("nearest",)
+    else:
+        out["phi_inf"], out["phi_inf_err_slabs"], out["bulk_margin"] = _window_bulk(table, slicer, margin, walls, window)
+        names = tuple(k for k in LAYERS if walls[k]) + (("nearest",) if all(walls.values()) else ())
     if not out["phi_inf"] > 0:
         return out
     out["layers"] = {}
-    for layer in LAYERS + ("nearest",):
+    for layer in names:
         prof = (out["phi_z"] if layer == "bottom" else
                 phi_wall(table, layer, bin=bin, r_max=r_max, z_range=z_range, slicer=slicer))
         prof = Profile(f"phi_{layer}", "d", prof.edges, prof.value, volume=prof.volume)
-        out["layers"][layer] = boundary_layer(table, prof, out["phi_inf"], slicer, fit_range=fit_range,
-                                              r_max=r_max, z_range=z_range)
+        lay = boundary_layer(table, prof, out["phi_inf"], slicer, fit_range=fit_range, r_max=r_max, z_range=z_range)
+        if walls is not None:
+            lay = _window_layer(table, lay, slicer, out["phi_inf"], r_max=r_max, z_range=z_range)
+        out["layers"][layer] = lay
     return out
+
+
+def _window_bulk(table: RodTable, slicer, margin: float, walls: dict,
+                 window: Window) -> tuple[float, float | None, float]:
+    """phi of the window less a shell of `margin` at each wall that bounds it, its slab error, the margin.
+
+    As :func:`~xraypack.analyse.boundary.bulk_phi` (slabs of height L, at
+    least three for an error), with the regions' volumes inside the window.
+    """
+    R, H, L = table.container_radius, table.container_height, table.median_length
+    wz0, wz1 = window.z_range
+    m = min(margin, 0.5 * R, 0.25 * H)
+    rho = R - m if walls["side"] else R
+    z0 = m if walls["bottom"] else max(wz0, 0.0)
+    z1 = H - m if walls["top"] else min(wz1, H)
+    phi = float(slicer.total([rho], [z0], [z1])[0] / slicer.region_volume([rho], [z0], [z1])[0])
+    k = int((z1 - z0) // L)
+    err = None
+    if k >= 3:
+        e = z0 + L * np.arange(k + 1)
+        slabs = slicer.total(np.full(k, rho), e[:-1], e[1:]) / slicer.region_volume(np.full(k, rho), e[:-1], e[1:])
+        err = float(np.std(slabs, ddof=1) / math.sqrt(k))
+    return phi, err, m
+
+
+def _window_layer(table: RodTable, layer, slicer, phi_inf: float, *, r_max: float, z_range) -> object:
+    """`layer` with its mean phi (``delta_phi_over_phi_inf``, ``C``) over the layer region's part in the window."""
+    R, H, L, dL = table.container_radius, table.container_height, table.median_length, layer.delta_L
+    z0, z1 = z_range
+    if layer.name == "bottom":
+        reg = ([r_max], [0.0], [dL])
+    elif layer.name == "top":
+        reg = ([r_max], [H - dL], [H])
+    elif layer.name == "side":
+        reg = ([R - dL, R], [z0, z0], [z1, z1])
+    else:
+        reg = ([R - dL, R], [dL, 0.0], [H - dL, H])
+    v, vol = slicer.total(*reg), slicer.region_volume(*reg)
+    if len(v) == 2:
+        v, vol = v[1:] - v[:1], vol[1:] - vol[:1]
+    dphi = float(v[0] / vol[0] / phi_inf - 1.0) if vol[0] > 0 else math.nan
+    return replace(layer, delta_phi_rel=dphi, C=float(dL / L * dphi))
 
 
 #: The layer values that get bootstrap errors (names as in ``Layer.errors``).
@@ -352,15 +418,32 @@ def analyse(table: RodTable, *, bin: float | None = None, r_max: float | None = 
     frame_warning = check_frame(table)
     if frame_warning:
         a.warnings.append(frame_warning)
-    r_max, z_range, margin = _regions(table, r_max, z_range, bulk_margin)
     check_accuracy(n_eta, n_xi)
-    slicer = RodSlicer(table, n_eta=n_eta, n_xi=n_xi)
+    window = table_window(table)
+    if window is None:
+        r_max, z_range, margin = _regions(table, r_max, z_range, bulk_margin)
+        slicer = RodSlicer(table, n_eta=n_eta, n_xi=n_xi)
+        walls, s_table = None, table
+    else:
+        walls = _window_walls(table, window)
+        r_max, z_range, margin = _regions(table, r_max, z_range, bulk_margin, window=window, walls=walls)
+        slicer = WindowSlicer(table, window, n_eta=n_eta, n_xi=n_xi)
+        # phi and its error over the container's part inside the window; S over the rods centred in it
+        R, H = table.container_radius, table.container_height
+        v_win = float(slicer.region_volume([R], [0.0], [H])[0])
+        a.phi = float(slicer.total([R], [0.0], [H])[0] / v_win)
+        a.phi_err = math.sqrt(table.n * np.var(slicer.volumes - slicer.volumes[0])) / v_win
+        a.window, a.walls = window, walls
+        s_table = table.subset(window.contains(*table.centers.T))
+        if s_table.n == 0:
+            raise InputError(f"analyse: no rod centre lies in the region {window.text()}")
     a.options = {"r_max": r_max, "z_min": z_range[0], "z_max": z_range[1], "n_eta": slicer.n_eta,
                  "n_xi": slicer.n_xi}
-    chain_args = dict(bin=binw, r_max=r_max, z_range=z_range, margin=margin, fit_range=fit_range)
+    chain_args = dict(bin=binw, r_max=r_max, z_range=z_range, margin=margin, fit_range=fit_range, walls=walls,
+                      window=window)
     c = _phi_chain(table, slicer, **chain_args)
-    a.profiles = {"phi_z": c["phi_z"], "phi_r": c["phi_r"], "S_z": S_z(table, bin=binw),
-                  "S_r": S_r(table, bin=binw), "S_wall": S_wall(table, bin=binw)}
+    a.profiles = {"phi_z": c["phi_z"], "phi_r": c["phi_r"], "S_z": S_z(s_table, bin=binw),
+                  "S_r": S_r(s_table, bin=binw), "S_wall": S_wall(s_table, bin=binw)}
     a.phi_inf, a.phi_inf_err_slabs, a.bulk_margin = c["phi_inf"], c["phi_inf_err_slabs"], c["bulk_margin"]
     a.phi_inf_err = a.phi_inf_err_slabs
     if "layers" not in c:
@@ -375,9 +458,41 @@ def analyse(table: RodTable, *, bin: float | None = None, r_max: float | None = 
     return a
 
 
-def _regions(table: RodTable, r_max, z_range, bulk_margin):
-    """The phi(z) radius, the phi(r) heights and the bulk margin, checked (defaults named as such)."""
+def _window_walls(table: RodTable, window: Window) -> dict:
+    """Which walls bound the window's part of the container: ``side``, ``bottom``, ``top`` to True or False.
+
+    The side wall when it was seen (not ``container: not seen``) and the window
+    reaches it; the floor when the window reaches it and it is not the bottom
+    of the volume (``floor_from: volume bottom``); the top (the height phi
+    refers to) when the window reaches it.
+    """
+    R, H = table.container_radius, table.container_height
+    tol = 1e-9 * max(R, H)
+    wz0, wz1 = window.z_range
+    seen = str(table.meta.get("container", "")).strip() != "not seen"
+    return {"side": seen and window.farthest() >= R * (1 - 1e-3),
+            "bottom": wz0 <= tol and str(table.meta.get("floor_from", "")).strip() != "volume bottom",
+            "top": wz1 >= H - tol}
+
+
+def _regions(table: RodTable, r_max, z_range, bulk_margin, *, window: Window | None = None,
+             walls: dict | None = None):
+    """The phi(z) radius, the phi(r) heights and the bulk margin, checked (defaults named as such).
+
+    With a `window`, the defaults keep the margins (0.3 L off the side wall,
+    L/2 off the floor and the top) only at the `walls` that bound it, and
+    the phi(r) heights are those of the window.
+    """
     R, H, L = table.container_radius, table.container_height, table.median_length
+    if window is not None:
+        wz0, wz1 = window.z_range
+        if r_max is None:
+            r_max = default_r_max(table) if walls["side"] else R
+        if z_range is None:
+            z_range = (0.5 * L if walls["bottom"] else max(wz0, 0.0), H - 0.5 * L if walls["top"] else min(wz1, H))
+            if not z_range[0] < z_range[1]:
+                raise InputError(f"the region {window.text()} spans z = {z_range[0]:.4g} to {z_range[1]:.4g} less "
+                                 f"its margins at the walls: no heights left for phi(r); give --z-range")
     if r_max is None:
         r_max = default_r_max(table)
         if not r_max > 0:

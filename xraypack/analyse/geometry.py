@@ -189,6 +189,12 @@ class RodSlicer:
             out += np.bincount(regs, weights=v, minlength=len(rho))
         return out
 
+    @staticmethod
+    def region_volume(rho, z0, z1) -> np.ndarray:
+        """Volume of each region ``{r < rho[k], z0[k] < z < z1[k]}``: ``pi rho^2 (z1 - z0)``."""
+        rho, z0, z1 = (np.asarray(v, dtype=np.float64) for v in (rho, z0, z1))
+        return np.pi * rho**2 * (z1 - z0)
+
     def per_rod(self, rho: float, z0: float, z1: float) -> np.ndarray:
         """Volume of each rod inside one region ``{r < rho, z0 < z < z1}``."""
         rr, zz0, zz1 = (np.array([v], dtype=np.float64) for v in (rho, z0, z1))
@@ -328,6 +334,10 @@ class WeightedSlicer:
     def volumes(self) -> np.ndarray:
         """Volume of each rod times its weight."""
         return self.slicer.volumes * self.weights
+
+    def region_volume(self, rho, z0, z1) -> np.ndarray:
+        """The wrapped slicer's region volumes (its ``region_volume``)."""
+        return self.slicer.region_volume(rho, z0, z1)
 
     def total(self, rho, z0, z1) -> np.ndarray:
         """Weighted rod volume in each region ``{r < rho[k], z0[k] < z < z1[k]}``."""

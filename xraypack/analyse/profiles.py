@@ -142,6 +142,13 @@ def _slicer(table, slicer):
     return slicer if slicer is not None else RodSlicer(table)
 
 
+def _ratio(v, vol) -> np.ndarray:
+    """``v / vol``, nan where a region has no volume (a bin outside the analysed window)."""
+    vol = np.asarray(vol, dtype=np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(vol > 0, np.asarray(v, dtype=np.float64) / np.where(vol > 0, vol, 1.0), np.nan)
+
+
 def _check_walls(table: RodTable, what: str):
     if table.is_periodic:
         raise InputError(f"{what}: a periodic box has no walls; only the global phi and S are defined")
@@ -169,9 +176,10 @@ def phi_z(table: RodTable, *, bin: float | None = None, r_max: float | None = No
     if not 0 < r_max <= table.container_radius:
         raise InputError(f"r_max {r_max!r} must be in (0, R = {table.container_radius!r}]")
     e = bin_edges(table.container_height, bin)
-    vol = math.pi * r_max**2 * np.diff(e)
-    v = _slicer(table, slicer).total(np.full(len(e) - 1, r_max), e[:-1], e[1:])
-    return Profile("phi_z", "z", e, v / vol, volume=vol)
+    sl = _slicer(table, slicer)
+    vol = sl.region_volume(np.full(len(e) - 1, r_max), e[:-1], e[1:])
+    v = sl.total(np.full(len(e) - 1, r_max), e[:-1], e[1:])
+    return Profile("phi_z", "z", e, _ratio(v, vol), volume=vol)
 
 
 def phi_r(table: RodTable, *, bin: float | None = None, z_range: tuple[float, float] | None = None,
@@ -193,9 +201,10 @@ def phi_r(table: RodTable, *, bin: float | None = None, z_range: tuple[float, fl
     if not (0 <= z0 < z1 <= table.container_height):
         raise InputError(f"z_range ({z0!r}, {z1!r}) must satisfy 0 <= z0 < z1 <= H = {table.container_height!r}")
     e = bin_edges(table.container_radius, bin)
-    cum = _slicer(table, slicer).total(e, np.full(len(e), z0), np.full(len(e), z1))
-    vol = math.pi * np.diff(e**2) * (z1 - z0)
-    return Profile("phi_r", "r", e, np.diff(cum) / vol, volume=vol)
+    sl = _slicer(table, slicer)
+    cum = sl.total(e, np.full(len(e), z0), np.full(len(e), z1))
+    vol = np.diff(sl.region_volume(e, np.full(len(e), z0), np.full(len(e), z1)))
+    return Profile("phi_r", "r", e, _ratio(np.diff(cum), vol), volume=vol)
 
 
 def _S_profile(name, coord, x, cos_t, edges):
@@ -279,20 +288,21 @@ def phi_wall(table: RodTable, layer: str, *, bin: float | None = None, r_max: fl
         r_max = default_r_max(table) if r_max is None else float(r_max)
         e = bin_edges(H, bin)
         lo, hi = (e[:-1], e[1:]) if layer == "bottom" else (H - e[1:], H - e[:-1])
-        vol = math.pi * r_max**2 * np.diff(e)
+        vol = sl.region_volume(np.full(len(lo), r_max), lo, hi)
         v = sl.total(np.full(len(lo), r_max), lo, hi)
     elif layer == "side":
         z0, z1 = default_z_range(table) if z_range is None else map(float, z_range)
         e = bin_edges(R, bin)
         rho = R - e
         cum = sl.total(rho, np.full(len(e), z0), np.full(len(e), z1))
-        vol = math.pi * (rho[:-1] ** 2 - rho[1:] ** 2) * (z1 - z0)
+        cvol = sl.region_volume(rho, np.full(len(e), z0), np.full(len(e), z1))
+        vol = cvol[:-1] - cvol[1:]
         v = cum[:-1] - cum[1:]
     elif layer == "nearest":
         e = bin_edges(min(R, 0.5 * H), bin)
         cum = sl.total(R - e, e, H - e)
-        cvol = math.pi * (R - e) ** 2 * (H - 2 * e)
+        cvol = sl.region_volume(R - e, e, H - e)
         v, vol = cum[:-1] - cum[1:], cvol[:-1] - cvol[1:]
     else:
         raise InputError(f"layer must be one of side, bottom, top, nearest; got {layer!r}")
-    return Profile(f"phi_{layer}", "d", e, v / vol, volume=vol)
+    return Profile(f"phi_{layer}", "d", e, _ratio(v, vol), volume=vol)
