@@ -36,6 +36,7 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.optimize import OptimizeWarning, curve_fit
@@ -44,11 +45,31 @@ from ..rodtable import RodTable
 from .geometry import RodSlicer
 from .profiles import Profile, default_r_max, default_z_range
 
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
 __all__ = ["StretchedExp", "Layer", "bulk_phi", "fit_stretched_exp", "boundary_layer", "stretched_exp"]
 
 
-def stretched_exp(d, A, lam, beta):
-    """``1 - A exp(-(d/lam)**beta)``."""
+def stretched_exp(d: ArrayLike, A: float, lam: float, beta: float) -> np.ndarray:
+    """``1 - A exp(-(d/lam)**beta)``.
+
+    Parameters
+    ----------
+    d : array_like of float
+        Distance from the wall (mm).
+    A : float
+        Deficit at the wall (negative for a dense layer).
+    lam : float
+        Decay length (mm).
+    beta : float
+        Stretching exponent.
+
+    Returns
+    -------
+    y : ndarray of float
+        ``phi / phi_inf`` at each `d`, shaped like `d`.
+    """
     return 1.0 - A * np.exp(-((np.asarray(d) / lam) ** beta))
 
 
@@ -127,6 +148,24 @@ def bulk_phi(table: RodTable, slicer: RodSlicer, margin: float) -> tuple[float, 
     over the square root of their number (``None`` with fewer than three):
     a batch-means estimate that keeps the packing's correlations within a
     slab. `slicer` may be a :class:`~xraypack.analyse.geometry.WeightedSlicer`.
+
+    Parameters
+    ----------
+    table : RodTable
+        The packing, with its container.
+    slicer : RodSlicer
+        Rod volumes inside cylinders of the container (:mod:`xraypack.analyse.geometry`).
+    margin : float
+        Wall shell left out (mm); reduced to ``min(margin, R/2, H/4)``.
+
+    Returns
+    -------
+    phi : float
+        Packing fraction of the bulk region.
+    err : float or None
+        Its standard error over slabs of height L (None with fewer than three slabs).
+    margin : float
+        The margin used (mm).
     """
     R, H, L = table.container_radius, table.container_height, table.median_length
     m = min(margin, 0.5 * R, 0.25 * H)
@@ -141,8 +180,26 @@ def bulk_phi(table: RodTable, slicer: RodSlicer, margin: float) -> tuple[float, 
     return phi, err, m
 
 
-def fit_stretched_exp(d, y, *, L: float) -> tuple[StretchedExp | None, str]:
-    """Least-squares fit of :func:`stretched_exp`; ``(None, reason)`` if it fails."""
+def fit_stretched_exp(d: ArrayLike, y: ArrayLike, *, L: float) -> tuple[StretchedExp | None, str]:
+    """Least-squares fit of :func:`stretched_exp`; ``(None, reason)`` if it fails.
+
+    Parameters
+    ----------
+    d : (K,) array_like of float
+        Bin centres, distance from the wall (mm).
+    y : (K,) array_like of float
+        ``phi / phi_inf`` in each bin (non-finite bins are dropped).
+    L : float
+        Rod length (mm), which scales the start value and the bounds of `lam`.
+
+    Returns
+    -------
+    fit : StretchedExp or None
+        The fitted parameters and their standard errors; None when fewer
+        than 4 bins are left, the fit does not converge or its errors are infinite.
+    reason : str
+        Why the fit failed ('' when it did not).
+    """
     d, y = np.asarray(d, float), np.asarray(y, float)
     ok = np.isfinite(y)
     d, y = d[ok], y[ok]
@@ -167,8 +224,35 @@ def fit_stretched_exp(d, y, *, L: float) -> tuple[StretchedExp | None, str]:
 
 def boundary_layer(table: RodTable, profile: Profile, phi_inf: float, slicer: RodSlicer, *,
                    fit_range: float | None = None, default_delta_L: float | None = None,
-                   r_max: float | None = None, z_range=None) -> Layer:
-    """Boundary-layer values of one phi-against-wall-distance profile (see module notes)."""
+                   r_max: float | None = None, z_range: tuple[float, float] | None = None) -> Layer:
+    """Boundary-layer values of one phi-against-wall-distance profile (see module notes).
+
+    Parameters
+    ----------
+    table : RodTable
+        The packing, with its container (mm).
+    profile : Profile
+        phi against distance from the wall; its name ``phi_<layer>`` names the
+        wall (``bottom``, ``top``, ``side`` or ``nearest``).
+    phi_inf : float
+        Bulk packing fraction (:func:`bulk_phi`).
+    slicer : RodSlicer
+        Rod volumes inside cylinders of the container.
+    fit_range : float, optional
+        Bins with centres below this distance are fitted (mm; default 1.5 L).
+    default_delta_L : float, optional
+        Layer thickness when the fit resolves no layer (mm; default L/2).
+    r_max : float, optional
+        Radius of the bottom and top layer regions (mm; default :func:`default_r_max`).
+    z_range : (float, float), optional
+        Heights of the side layer region (mm; default :func:`default_z_range`).
+
+    Returns
+    -------
+    Layer
+        ``phi/phi_inf`` profile, ``delta_L`` and its source, ``delta_phi/phi_inf``,
+        ``C``, ``C_excess`` and the fit.
+    """
     L = table.median_length
     R, H = table.container_radius, table.container_height
     layer = profile.name.removeprefix("phi_")

@@ -10,10 +10,15 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from ..errors import InputError
 from ..rodtable import RodTable
+
+if TYPE_CHECKING:
+    from .analysis import Analysis
 
 __all__ = ["outside_rods", "overlapping_pairs", "segment_distances", "check_frame", "phi_warnings",
            "FAR", "OVERLAP"]
@@ -31,7 +36,20 @@ CHECK_RODS = 100_000
 
 
 def outside_rods(table: RodTable) -> tuple[np.ndarray, np.ndarray]:
-    """Which rod centres lie outside the container, and how far outside (0 inside), in the table's units."""
+    """Which rod centres lie outside the container, and how far outside (0 inside), in the table's units.
+
+    Parameters
+    ----------
+    table : RodTable
+        The rods and their container.
+
+    Returns
+    -------
+    outside : (n,) ndarray of bool
+        Centres more than 1e-9 container sizes outside.
+    distance : (n,) ndarray of float
+        Distance of each centre outside the container (table units; 0 inside).
+    """
     c = table.centers
     r = np.hypot(c[:, 0], c[:, 1])
     d = np.maximum.reduce([r - table.container_radius, -c[:, 2], c[:, 2] - table.container_height,
@@ -41,7 +59,25 @@ def outside_rods(table: RodTable) -> tuple[np.ndarray, np.ndarray]:
 
 
 def check_frame(table: RodTable, where: str = "rod table") -> str | None:
-    """Refuse rods far outside the container; a warning text for those just outside (or None)."""
+    """Refuse rods far outside the container; a warning text for those just outside (or None).
+
+    Parameters
+    ----------
+    table : RodTable
+        The rods and their container (periodic and empty tables are not checked).
+    where : str, optional
+        What the table is, for the messages.
+
+    Returns
+    -------
+    warning : str or None
+        How many centres lie outside the container and how far, or None if none do.
+
+    Raises
+    ------
+    InputError
+        If a centre lies more than :data:`FAR` container sizes outside.
+    """
     if table.is_periodic or table.n == 0:
         return None
     out, d = outside_rods(table)
@@ -59,8 +95,24 @@ def check_frame(table: RodTable, where: str = "rod table") -> str | None:
             "the global phi counts their whole volume, the profiles only the part inside")
 
 
-def segment_distances(p1, u1, h1, p2, u2, h2) -> np.ndarray:
-    """Shortest distance between segments ``p + t u``, ``|t| <= h`` (rows are pairs)."""
+def segment_distances(p1: np.ndarray, u1: np.ndarray, h1: np.ndarray,
+                      p2: np.ndarray, u2: np.ndarray, h2: np.ndarray) -> np.ndarray:
+    """Shortest distance between segments ``p + t u``, ``|t| <= h`` (rows are pairs).
+
+    Parameters
+    ----------
+    p1, p2 : (M, 3) ndarray
+        Segment centres (mm).
+    u1, u2 : (M, 3) ndarray
+        Unit axes.
+    h1, h2 : (M,) ndarray
+        Half lengths (mm).
+
+    Returns
+    -------
+    d : (M,) ndarray of float
+        Distance of each pair of segments (mm).
+    """
     w = p1 - p2
     b = np.einsum("ij,ij->i", u1, u2)
     d = np.einsum("ij,ij->i", u1, w)
@@ -86,6 +138,18 @@ def overlapping_pairs(table: RodTable, *, overlap: float = OVERLAP) -> int:
     overlaps. Periodic images are not considered. A scanned table (one with
     a ``voxel_size`` in its metadata) is measured, not constructed: its rods
     may overlap by up to :data:`SCAN_SLACK` voxel besides.
+
+    Parameters
+    ----------
+    table : RodTable
+        The rods.
+    overlap : float, optional
+        Relative overlap, of the sum of the two radii, that counts.
+
+    Returns
+    -------
+    n : int
+        Number of overlapping pairs (among at most :data:`MAX_PAIRS` sampled candidate pairs).
     """
     from scipy.spatial import cKDTree
 
@@ -108,11 +172,22 @@ def overlapping_pairs(table: RodTable, *, overlap: float = OVERLAP) -> int:
     return int(np.sum(dist < (1.0 - overlap) * (a[i] + a[j]) - slack))
 
 
-def phi_warnings(a) -> list[str]:
+def phi_warnings(a: Analysis) -> list[str]:
     """Warnings of an :class:`~xraypack.analyse.Analysis`: phi above 1 anywhere, overlapping rods.
 
     Overlaps are looked for in tables of up to :data:`CHECK_RODS` rods, and in
     any table whose phi exceeds 1.
+
+    Parameters
+    ----------
+    a : Analysis
+        A finished analysis (its phi, profiles, phi_inf and table).
+
+    Returns
+    -------
+    warnings : list of str
+        One line for phi above 1 (with the overlap count) or for overlapping
+        rods; empty when neither is found.
     """
     worst, where = a.phi, "the container"
     if a.has_walls:

@@ -113,6 +113,23 @@ def read_phi_csv(path: str | os.PathLike) -> list[PhiData]:
     Returns one :class:`PhiData` per distinct ``alpha`` (one in all without
     that column). Unknown columns (a sweep summary's ``seed``, ``path``...)
     are ignored.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The CSV file (``#`` comment lines and blank lines are skipped).
+
+    Returns
+    -------
+    list of PhiData
+        One per distinct ``alpha``, in increasing alpha; lengths as in the file.
+
+    Raises
+    ------
+    InputError
+        If the file is missing or not text, lacks a column, or holds a value
+        that is not a finite number, a non-positive length or error, or a phi
+        outside (0, 1]; the message names the file and the line.
     """
     path = Path(path)
     where = f"fit input {path}"
@@ -207,11 +224,20 @@ def fit_phi(data: PhiData, *, model: str = "both") -> ModelFit:
     Parameters
     ----------
     data : PhiData
+        Packing fractions of several containers of one aspect ratio.
     model : {'both', 'two-step', 'iso'}
+        Which fits to make: eq. (fitting) in two steps, eq. (fittingold), or both.
 
     Returns
     -------
     ModelFit
+        Parameters with standard errors and the fitted lines.
+
+    Raises
+    ------
+    InputError
+        If `model` is unknown, or the data cannot determine a fit (one height
+        for the two-step fit, too few points, one abscissa).
     """
     if model not in MODELS:
         raise InputError(f"model must be one of {', '.join(MODELS)}; got {model!r}")
@@ -283,13 +309,39 @@ def fit_phi(data: PhiData, *, model: str = "both") -> ModelFit:
 
 
 def fit_phi_file(path: str | os.PathLike, *, model: str = "both") -> list[ModelFit]:
-    """Read ``PHI.csv`` and fit every aspect ratio in it."""
+    """Read ``PHI.csv`` and fit every aspect ratio in it.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The CSV file (:func:`read_phi_csv`).
+    model : {'both', 'two-step', 'iso'}, optional
+        Which fits to make (:func:`fit_phi`).
+
+    Returns
+    -------
+    list of ModelFit
+        One per aspect ratio.
+    """
     return [fit_phi(d, model=model) for d in read_phi_csv(path)]
 
 
 # ----------------------------------------------------------------- output
 def fit_rows(fits: list[ModelFit]) -> tuple[list[str], list[list]]:
-    """Header and rows of ``fit.csv``."""
+    """Header and rows of ``fit.csv``.
+
+    Parameters
+    ----------
+    fits : list of ModelFit
+        The fits, one per aspect ratio.
+
+    Returns
+    -------
+    header : list of str
+        ``parameter, value, stderr``, after ``alpha`` when any fit has one.
+    rows : list of list
+        One row per fitted parameter, in the order of :data:`PARAMETERS`.
+    """
     has_alpha = any(f.data.alpha is not None for f in fits)
     head = (["alpha"] if has_alpha else []) + ["parameter", "value", "stderr"]
     rows = []
@@ -302,7 +354,18 @@ def fit_rows(fits: list[ModelFit]) -> tuple[list[str], list[list]]:
 
 
 def format_table(fits: list[ModelFit]) -> str:
-    """A plain-text table of the parameters, for the terminal."""
+    """A plain-text table of the parameters, for the terminal.
+
+    Parameters
+    ----------
+    fits : list of ModelFit
+        The fits, one per aspect ratio.
+
+    Returns
+    -------
+    text : str
+        The rows of :func:`fit_rows`, then the reduced chi^2 and the weighting of each fit.
+    """
     head, rows = fit_rows(fits)
     lines = ["  ".join(f"{h:>14}" for h in head)]
     for r in rows:
@@ -320,7 +383,29 @@ def format_table(fits: list[ModelFit]) -> str:
 
 
 def write_fits(fits: list[ModelFit], folder: str | os.PathLike, *, plots: bool = True) -> Path:
-    """Write ``fit.csv``, ``fit_lines.csv`` and the plots, all or nothing."""
+    """Write ``fit.csv``, ``fit_lines.csv`` and the plots, all or nothing.
+
+    Parameters
+    ----------
+    fits : list of ModelFit
+        The fits, one per aspect ratio.
+    folder : str or os.PathLike
+        Output folder (created if needed; files it does not write are kept).
+    plots : bool, optional
+        Whether the figures of :func:`xraypack.figures.fits.plot_fits` are written.
+
+    Returns
+    -------
+    folder : Path
+        The output folder.
+
+    Raises
+    ------
+    InputError
+        If `folder` exists and is not a folder, or its parent folder is missing or not writable.
+    WriteError
+        If writing fails (nothing is left half-written).
+    """
     folder = Path(folder)
     head, rows = fit_rows(fits)
     with atomic_dir(folder, what="fit output folder") as tmp:

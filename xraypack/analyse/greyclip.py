@@ -26,9 +26,13 @@ from __future__ import annotations
 
 import math
 import warnings
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy import ndimage, optimize, special
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike, DTypeLike
 
 __all__ = ["clip_range", "clipped_fraction", "censored_fit", "declip"]
 
@@ -36,8 +40,19 @@ __all__ = ["clip_range", "clipped_fraction", "censored_fit", "declip"]
 MIN_CLIPPED = 1e-4
 
 
-def clip_range(dtype) -> tuple[float, float] | None:
-    """``(lo, hi)`` of an integer dtype, or ``None`` for floats (never clipped)."""
+def clip_range(dtype: DTypeLike) -> tuple[float, float] | None:
+    """``(lo, hi)`` of an integer dtype, or ``None`` for floats (never clipped).
+
+    Parameters
+    ----------
+    dtype : dtype_like
+        The dtype of the stored grey values.
+
+    Returns
+    -------
+    range : (float, float) or None
+        Smallest and largest value of an integer dtype; None for any other dtype.
+    """
     dt = np.dtype(dtype)
     if not np.issubdtype(dt, np.integer):
         return None
@@ -45,8 +60,22 @@ def clip_range(dtype) -> tuple[float, float] | None:
     return float(info.min), float(info.max)
 
 
-def clipped_fraction(values, rng) -> tuple[float, float]:
-    """Fractions of `values` at the bottom and the top of the range `rng`."""
+def clipped_fraction(values: ArrayLike, rng: tuple[float, float] | None) -> tuple[float, float]:
+    """Fractions of `values` at the bottom and the top of the range `rng`.
+
+    Parameters
+    ----------
+    values : array_like
+        Grey values (any shape).
+    rng : (float, float) or None
+        The dtype's range (:func:`clip_range`); None for unclipped data.
+
+    Returns
+    -------
+    low, high : float
+        Shares of `values` at or below ``rng[0]`` and at or above ``rng[1]``
+        (both 0 for None or no values).
+    """
     v = np.asarray(values)
     if rng is None or not v.size:
         return 0.0, 0.0
@@ -61,11 +90,27 @@ def _logcdf(x):
     return special.log_ndtr(x)
 
 
-def censored_fit(values, X, rng) -> tuple[np.ndarray, float]:
+def censored_fit(values: ArrayLike, X: ArrayLike, rng: tuple[float, float]) -> tuple[np.ndarray, float]:
     """Tobit regression ``values = X @ coef + N(0, s^2)``, censored at the range `rng`.
 
-    Returns ``(coef, s)``: the uncensored level's coefficients and the
-    noise standard deviation (maximum likelihood).
+    Values at or below ``rng[0]`` (above ``rng[1]``) count as censored below
+    ``rng[0] + 1/2`` (above ``rng[1] - 1/2``).
+
+    Parameters
+    ----------
+    values : (K,) array_like
+        Stored grey values.
+    X : (K, P) array_like
+        Design matrix of the uncensored level.
+    rng : (float, float)
+        The dtype's range (:func:`clip_range`).
+
+    Returns
+    -------
+    coef : (P,) ndarray of float64
+        The uncensored level's coefficients (maximum likelihood).
+    s : float
+        The noise standard deviation (grey units).
     """
     y = np.asarray(values, dtype=np.float64)
     X = np.asarray(X, dtype=np.float64)
@@ -109,7 +154,8 @@ def _h(mu, s, c, bound, upper: bool):
     return bound * _ncdf(a) + mu * (1 - _ncdf(a)) + s * np.exp(-0.5 * a * a) / math.sqrt(2 * math.pi)
 
 
-def declip(g, rng, s_lo: float, s_hi: float, *, smoothing: float = 1.0) -> np.ndarray:
+def declip(g: ArrayLike, rng: tuple[float, float], s_lo: float, s_hi: float, *,
+           smoothing: float = 1.0) -> np.ndarray:
     """`g` (float32) plus the expected clipping bias at every voxel's local mean.
 
     Parameters
@@ -122,6 +168,12 @@ def declip(g, rng, s_lo: float, s_hi: float, *, smoothing: float = 1.0) -> np.nd
         Noise standard deviation at the bottom and the top of the range.
     smoothing : float
         Gaussian sigma (voxels) of the local mean.
+
+    Returns
+    -------
+    (nz, ny, nx) ndarray of float32
+        The corrected grey values (a new array); an end whose noise is not
+        positive and finite is left uncorrected.
     """
     lo, hi = rng
     s = ndimage.gaussian_filter(np.asarray(g, dtype=np.float32), smoothing)

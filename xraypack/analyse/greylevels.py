@@ -36,6 +36,7 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy import ndimage
@@ -44,6 +45,9 @@ from scipy.special import erf
 
 from ..errors import InputError
 from .greyclip import MIN_CLIPPED, censored_fit, clip_range, clipped_fraction, declip
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
 __all__ = ["ContainerFrame", "Levels", "LevelFit", "calibrate", "level_basis", "MIN_VOXELS", "REACH_SIGMAS"]
 
@@ -118,8 +122,21 @@ class ContainerFrame:
         return np.hypot(y, x)
 
 
-def level_basis(u, w) -> np.ndarray:
-    """The level polynomial's terms ``1, u, u^2, w, w^2, u w`` (last axis)."""
+def level_basis(u: ArrayLike, w: ArrayLike) -> np.ndarray:
+    """The level polynomial's terms ``1, u, u^2, w, w^2, u w`` (last axis).
+
+    Parameters
+    ----------
+    u : array_like of float
+        ``(r/R)^2`` in the container frame.
+    w : array_like of float
+        ``z/H``; broadcast against `u`.
+
+    Returns
+    -------
+    (..., 6) ndarray of float64
+        The six terms at every point of the broadcast shape.
+    """
     u, w = np.broadcast_arrays(np.asarray(u, dtype=np.float64), np.asarray(w, dtype=np.float64))
     return np.stack([np.ones_like(u), u, u * u, w, w * w, u * w], axis=-1)
 
@@ -277,7 +294,7 @@ def _class_mask(frame, shape, kind, reach, dist_far, rr, zz_lo, zz_hi):
     return (dist_far > reach) & zone_z[:, None, None] & zone_r[None, :, :]
 
 
-def calibrate(data, frame: ContainerFrame, *, where: str = "volume") -> Levels:
+def calibrate(data: ArrayLike, frame: ContainerFrame, *, where: str = "volume") -> Levels:
     """The air and rod levels of a volume as smooth functions of (r, z) (see the module notes).
 
     Parameters
@@ -289,11 +306,18 @@ def calibrate(data, frame: ContainerFrame, *, where: str = "volume") -> Levels:
     where : str
         How the volume is named in error messages.
 
+    Returns
+    -------
+    Levels
+        Air and rod level fits, threshold, smoothing (voxels), PSF sigma and
+        reach (mm), notes, and the grey values corrected for clipping (or None).
+
     Raises
     ------
     InputError
-        No container inside the volume, no contrast, or too few pure voxels
-        of a class (rods too thin for the blur, or no air between them).
+        No container inside the volume, no contrast, too few pure voxels
+        of a class (rods too thin for the blur, or no air between them), too
+        few surface voxels for the blur, or a rod level not above the air level.
     """
     import edt
     from skimage.filters import threshold_otsu

@@ -30,12 +30,21 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..errors import InputError
 from .greylevels import ContainerFrame, Levels, calibrate, level_basis
 from .profiles import Profile, bin_edges
+
+if TYPE_CHECKING:
+    import os
+
+    from numpy.typing import ArrayLike
+
+    from ..rodtable import RodTable
+    from .analysis import Analysis
 
 __all__ = ["ContainerFrame", "GreyPhi", "grey_phi", "grey_profiles", "frame_from_table", "disk_weights",
            "read_scan_for_table", "grey_for_analysis", "disagreement", "BYTES_PER_VOXEL", "DISAGREE_SIGMAS"]
@@ -46,8 +55,23 @@ BYTES_PER_VOXEL = 26
 _SUB = 8
 
 
-def disk_weights(frame: ContainerFrame, shape, rho: float) -> np.ndarray:
-    """Fraction of every voxel column's x-y square inside ``r < rho``, shape ``(ny, nx)``."""
+def disk_weights(frame: ContainerFrame, shape: tuple[int, ...], rho: float) -> np.ndarray:
+    """Fraction of every voxel column's x-y square inside ``r < rho``, shape ``(ny, nx)``.
+
+    Parameters
+    ----------
+    frame : ContainerFrame
+        Voxel size and origin of the volume in the container frame.
+    shape : tuple of int
+        Shape of the volume; its last two entries are ``(ny, nx)``.
+    rho : float
+        Radius of the disk (mm); 0 or less gives zeros, infinity ones.
+
+    Returns
+    -------
+    (ny, nx) ndarray of float64
+        Share of each column's square inside the disk (sub-sampled 8 x 8 where the circle crosses it).
+    """
     ny, nx = shape[-2:]
     _, dy, dx = frame.voxel_size
     y = frame.centres(1, ny)[:, None]
@@ -68,7 +92,22 @@ def disk_weights(frame: ContainerFrame, shape, rho: float) -> np.ndarray:
 
 
 def z_weights(frame: ContainerFrame, nz: int, z0: float, z1: float) -> np.ndarray:
-    """Fraction of every slice's thickness inside ``z0 < z < z1``, shape ``(nz,)``."""
+    """Fraction of every slice's thickness inside ``z0 < z < z1``, shape ``(nz,)``.
+
+    Parameters
+    ----------
+    frame : ContainerFrame
+        Voxel size and origin of the volume in the container frame.
+    nz : int
+        Number of slices.
+    z0, z1 : float
+        Bounds of the slab (mm, container frame).
+
+    Returns
+    -------
+    (nz,) ndarray of float64
+        Share of each slice's thickness inside the slab, in [0, 1].
+    """
     dz = frame.voxel_size[0]
     lo = frame.origin[0] + np.arange(nz) * dz
     return np.clip(np.minimum(lo + dz, z1) - np.maximum(lo, z0), 0.0, None) / dz
@@ -271,8 +310,9 @@ def _frame(container, voxel_size, where) -> ContainerFrame:
     raise InputError(f"{where}: container must be a ContainerFrame or a dict, got {type(container).__name__}")
 
 
-def grey_phi(volume_array, *, voxel_size=None, container, region=None, levels: Levels | None = None,
-             where: str = "volume") -> tuple[float, float, Levels]:
+def grey_phi(volume_array: ArrayLike, *, voxel_size: float | tuple[float, float, float] | None = None,
+             container: ContainerFrame | dict, region: tuple[float, float, float] | None = None,
+             levels: Levels | None = None, where: str = "volume") -> tuple[float, float, Levels]:
     """phi of one region of a scan from its grey values, with its standard error.
 
     Parameters
@@ -300,6 +340,12 @@ def grey_phi(volume_array, *, voxel_size=None, container, region=None, levels: L
         The region's packing fraction and its standard error (1 sigma).
     levels : Levels
         The calibration used.
+
+    Raises
+    ------
+    InputError
+        If the volume is not a finite real 3-D array or does not fit in
+        memory, the container is malformed, or the region is empty or holds no voxel.
     """
     frame = _frame(container, voxel_size, where)
     g = _check_array(volume_array, frame, where)
@@ -315,19 +361,33 @@ def grey_phi(volume_array, *, voxel_size=None, container, region=None, levels: L
     return phi, err, lv
 
 
-def grey_profiles(volume_array, frame: ContainerFrame, *, L: float, bin: float, r_max: float,
+def grey_profiles(volume_array: ArrayLike, frame: ContainerFrame, *, L: float, bin: float, r_max: float,
                   z_range: tuple[float, float], bulk_margin: float, where: str = "volume") -> GreyPhi:
     """phi(z), phi(r), phi_inf and the whole container's phi from grey values, on the analyser's bins.
 
     Parameters
     ----------
     volume_array : (nz, ny, nx) array_like
+        Grey values.
     frame : ContainerFrame
+        Where the container is.
     L, bin, r_max, z_range, bulk_margin
-        As the analyser uses them (:class:`~xraypack.analyse.Analysis`:
+        As the analyser uses them, in mm (:class:`~xraypack.analyse.Analysis`:
         ``L``, ``bin``, ``options['r_max']``, ``options['z_min'], ['z_max']``
         and the margin actually used, ``bulk_margin``).
     where : str
+        How the volume is named in error messages.
+
+    Returns
+    -------
+    GreyPhi
+        phi and phi_inf with their errors, phi_z and phi_r, and the calibration.
+
+    Raises
+    ------
+    InputError
+        If the volume is not a finite real 3-D array, cannot be calibrated
+        (:func:`~xraypack.analyse.greylevels.calibrate`) or holds no voxel of the container.
     """
     g = _check_array(volume_array, frame, where)
     lv = calibrate(g, frame, where=where)
@@ -398,12 +458,33 @@ def _numbers(text, n, what, where):
     return vals
 
 
-def frame_from_table(table, *, where: str = "rod table") -> tuple[ContainerFrame, tuple[int, int, int] | None]:
+def frame_from_table(table: RodTable, *,
+                     where: str = "rod table") -> tuple[ContainerFrame, tuple[int, int, int] | None]:
     """The container frame of the volume a rod table was made from or rendered to, and its shape.
 
     Reads the metadata ``voxel_size`` and ``volume_origin`` (``z0,y0,x0`` mm,
     the outer corner of voxel ``(0, 0, 0)`` in the table's frame), and
     ``volume_shape`` when present (``None`` otherwise).
+
+    Parameters
+    ----------
+    table : RodTable
+        A table in mm with a container.
+    where : str, optional
+        How the table is named in error messages.
+
+    Returns
+    -------
+    frame : ContainerFrame
+        Voxel size, origin, radius and height of the container (mm).
+    shape : (int, int, int) or None
+        The volume's ``(nz, ny, nx)``, when the metadata give it.
+
+    Raises
+    ------
+    InputError
+        If the table is periodic, not in mm, lacks ``voxel_size`` or
+        ``volume_origin``, has a tilted ``volume_rotation`` or malformed values.
     """
     meta = table.meta
     if table.is_periodic:
@@ -430,14 +511,35 @@ def frame_from_table(table, *, where: str = "rod table") -> tuple[ContainerFrame
     return ContainerFrame(tuple(vs), tuple(origin), table.container_radius, table.container_height), shape
 
 
-def read_scan_for_table(table, path, *, where: str | None = None):
+def read_scan_for_table(table: RodTable, path: str | os.PathLike, *,
+                        where: str | None = None) -> tuple[np.ndarray, ContainerFrame]:
     """Read the scan a rod table was made from or rendered to, checked against the table.
 
-    Returns ``(data, frame)``. Refused (:class:`InputError`) when the table
-    has no frame (``voxel_size``, ``volume_origin``) or the volume's shape or
-    voxel size differ from the table's ``volume_shape`` and ``voxel_size``.
     A table with ``flip_z: True`` has its volume read upside down, as the
     segmentation read it.
+
+    Parameters
+    ----------
+    table : RodTable
+        The table, with its frame in the metadata (:func:`frame_from_table`).
+    path : str or os.PathLike
+        The volume (any format of :func:`xraypack.volume.read_volume`).
+    where : str, optional
+        How the volume is named in error messages (default ``volume <path>``).
+
+    Returns
+    -------
+    data : (nz, ny, nx) ndarray
+        The grey values, in the file's dtype.
+    frame : ContainerFrame
+        The container frame of the volume.
+
+    Raises
+    ------
+    InputError
+        If the table has no frame (``voxel_size``, ``volume_origin``), or the
+        volume's shape or voxel size differ from the table's ``volume_shape``
+        and ``voxel_size``.
     """
     from ..volume import read_volume
 
@@ -454,8 +556,30 @@ def read_scan_for_table(table, path, *, where: str | None = None):
     return np.asarray(vol.data), frame
 
 
-def grey_for_analysis(a, data, frame: ContainerFrame, *, where: str = "volume") -> GreyPhi:
-    """:func:`grey_profiles` on the bins, regions and bulk margin of an :class:`~xraypack.analyse.Analysis`."""
+def grey_for_analysis(a: Analysis, data: ArrayLike, frame: ContainerFrame, *, where: str = "volume") -> GreyPhi:
+    """:func:`grey_profiles` on the bins, regions and bulk margin of an :class:`~xraypack.analyse.Analysis`.
+
+    Parameters
+    ----------
+    a : Analysis
+        The rod-table analysis whose bins and regions are used.
+    data : (nz, ny, nx) array_like
+        Grey values.
+    frame : ContainerFrame
+        Where the container is.
+    where : str, optional
+        How the volume is named in error messages.
+
+    Returns
+    -------
+    GreyPhi
+        As :func:`grey_profiles`.
+
+    Raises
+    ------
+    InputError
+        If the analysis is of a periodic box, or as :func:`grey_profiles`.
+    """
     if not a.has_walls:
         raise InputError(f"{where}: a periodic box has no container to measure a grey-value phi in")
     o = a.options
@@ -467,13 +591,24 @@ def grey_for_analysis(a, data, frame: ContainerFrame, *, where: str = "volume") 
 DISAGREE_SIGMAS = 2.0
 
 
-def disagreement(a) -> str | None:
+def disagreement(a: Analysis) -> str | None:
     """One line when the grey-value and rod-table phi_inf differ by more than their combined errors.
 
     The combined error is ``sqrt(err_rods^2 + err_grey^2)`` (each as
     reported beside its phi_inf); the line is given beyond
     :data:`DISAGREE_SIGMAS` of it. It also counts the phi(z) and phi(r)
     bins that differ by more than that many of their combined errors.
+
+    Parameters
+    ----------
+    a : Analysis
+        An analysis with its grey-value phi (``a.grey``).
+
+    Returns
+    -------
+    line : str or None
+        The two phi_inf, their difference and the disagreeing bin counts; None
+        when they agree or either phi_inf (or the grey analysis) is missing.
     """
     g = a.grey
     if g is None or a.phi_inf is None or g.phi_inf is None:

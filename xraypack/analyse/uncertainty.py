@@ -69,8 +69,24 @@ DEFAULT_N_BOOT = 200
 DEFAULT_SEED = 0
 
 
-def check_n_boot(n_boot) -> int:
-    """`n_boot` as an int >= 0 (0: no bootstrap), or :class:`InputError`."""
+def check_n_boot(n_boot: int | float) -> int:
+    """`n_boot` as an int >= 0 (0: no bootstrap), or :class:`InputError`.
+
+    Parameters
+    ----------
+    n_boot : int or float
+        Requested number of bootstrap resamples (a whole number).
+
+    Returns
+    -------
+    n_boot : int
+        The number, 0 or at least 2.
+
+    Raises
+    ------
+    InputError
+        If `n_boot` is a bool, not whole, negative, or 1.
+    """
     if isinstance(n_boot, bool) or not float(n_boot).is_integer() or n_boot < 0:
         raise InputError(f"bootstrap resamples must be a whole number >= 0 (0 for none), got {n_boot!r}")
     n_boot = int(n_boot)
@@ -82,8 +98,19 @@ def check_n_boot(n_boot) -> int:
 def resample_weights(n: int, n_boot: int, seed: int = DEFAULT_SEED) -> Iterator[np.ndarray]:
     """The bootstrap resamples of `n` rods, as counts.
 
-    Yields `n_boot` arrays of shape ``(n,)``: how many times each rod is drawn
-    in ``n`` draws with replacement (they sum to ``n``).
+    Parameters
+    ----------
+    n : int
+        Number of rods.
+    n_boot : int
+        Number of resamples.
+    seed : int, optional
+        Seed of the random draws (the same seed gives the same resamples).
+
+    Yields
+    ------
+    (n,) ndarray of float64
+        How many times each rod is drawn in ``n`` draws with replacement (they sum to ``n``).
     """
     rng = np.random.default_rng(seed)
     for _ in range(n_boot):
@@ -118,7 +145,17 @@ def standard_errors(values: dict[str, np.ndarray]) -> dict[str, np.ndarray | flo
     """The bootstrap standard error of each name: standard deviation over the resamples (``ddof = 1``).
 
     Non-finite resample values are left out; with fewer than two left the
-    error is ``nan``. Scalars come back as floats, arrays as arrays.
+    error is ``nan``.
+
+    Parameters
+    ----------
+    values : dict of str to ndarray
+        Each name's resample values stacked along the first axis (:func:`bootstrap`).
+
+    Returns
+    -------
+    dict of str to float or ndarray
+        Each name's standard error: a float for scalars, an array of the value's shape for arrays.
     """
     out = {}
     for k, v in values.items():
