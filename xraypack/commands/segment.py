@@ -58,6 +58,11 @@ def add_arguments(p):
     p.add_argument("--container-radius", type=float, help="inner container radius, mm")
     p.add_argument("--container-center",
                    help="container axis X,Y in mm from the volume corner (default: found from the wall, or the middle)")
+    p.add_argument("--roi", metavar="REGION",
+                   help="the region phi refers to, mm in the container frame (origin on the axis at the inner "
+                   "floor; with no wall in view, on the vertical through the middle of the volume): "
+                   "'box:X0,X1,Y0,Y1,Z0,Z1' or 'cylinder:CX,CY,R,Z0,Z1' (upright); it must lie in the "
+                   "scanned volume. Written to the table (roi); profiles measures phi over it")
     p.add_argument("--flip-z", action="store_true", help="slice 0 is the top of the container")
     p.add_argument("--crop", help="Z0:Z1,Y0:Y1,X0:X1 voxel ranges to read (e.g. ':,100:500,100:500'); "
                    "a memory-mapped stack is cropped before it is read")
@@ -116,6 +121,11 @@ def run(args) -> int:
     center = _center(args.container_center) if args.container_center else None
     denoise = _denoise(args.denoise)
     crop = _crop(args.crop) if args.crop else None
+    roi = None
+    if args.roi:
+        from ..analyse.window import parse_roi
+
+        roi = parse_roi(args.roi, what="--roi")
     from ..frame import grid_meta, voxel_grid
     from ..logs import log_to_stderr
     from ..progress import Bar, Bars
@@ -134,7 +144,7 @@ def run(args) -> int:
             vol, rod_diameter=args.rod_diameter, rod_length=args.rod_length, top_cut=args.top_cut, nominal=args.nominal, grey_check=not args.no_grey_check,
             container_radius=args.container_radius, container_center=center, shape=args.shape,
             threshold=args.threshold, denoise=denoise, phase=args.phase, progress=bars, chunk_size=args.chunk_size,
-            labels=args.labels,
+            labels=args.labels, roi=roi,
         )
         log.info("segment: total      " + f"{sum(res.timings.values()):7.2f} s")
     table = res.table.with_meta(volume=str(vol.path), voxel_size_from=vol.voxel_size_source,
@@ -163,6 +173,8 @@ def run(args) -> int:
     c = r["container"]
     print(f"container radius {table.container_radius:.4g} mm ({c['radius_from']}), floor from {c['floor_from']}"
           + (f", wall fit residual {c['wall_fit_residual']:.3g} mm" if c["wall_found"] else ""))
+    if roi is not None:
+        print(f"region of interest: {roi.text()} (container frame, mm)")
     print(f"phase: {r['phase']} objects ({r['phase_from']})")
     print(f"binarise: {r['binarise']['decision']}")
     if "top_cut_removed" in r:

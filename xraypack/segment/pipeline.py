@@ -44,6 +44,9 @@ from .repair import shape_stats
 from .survey import (LENGTH_RECHECK, default_overlap, first_length, global_thresholds, length_from_cores,
                      measure_container, probe_blur, probe_radius, refine_frame)
 from .table import QUALITY_FLAGS, apply_nominal, frame_meta, summarise, to_table
+from .roi import ROI_RADIUS, check_roi, roi_radius
+from ..analyse.window import Region, parse_roi
+from ..frame import grid_meta
 from .survey import ends_seen, length_seen
 from .topcut import apply_top_cut, rod_tops
 
@@ -120,6 +123,13 @@ class _Passes:
             self.kept = None
 
 
+def _roi(roi) -> Region | None:
+    """The region of interest of `roi` (text or :class:`~xraypack.analyse.window.Region`), or None."""
+    if roi is None or isinstance(roi, Region):
+        return roi
+    return parse_roi(roi, what="roi")
+
+
 class _ScanRun:
     """The state of one segmentation run between its stages (see :func:`segment_volume`)."""
 
@@ -128,6 +138,7 @@ class _ScanRun:
         data, self.vs, self.where = volume_input(volume, voxel_size)
         self.shape, self.method, self.denoise = opts["shape"], opts["threshold"], opts["denoise"]
         self.nominal = bool(opts.get("nominal", False))
+        self.roi = _roi(opts.get("roi"))
         if self.nominal and opts["rod_diameter"] is None and opts["rod_length"] is None:
             raise InputError("nominal: needs rod_diameter and/or rod_length (the manufactured sizes)")
         self.hints = check_options(data.shape, self.vs, shape=self.shape, rod_diameter=opts["rod_diameter"],
@@ -202,6 +213,15 @@ class _ScanRun:
         self.p = replace(self.p, mask=mask, growth=growth_width(self.blur["sigma"]), deficit=self.blur["deficit"],
                          blur=self.blur["sigma"])
         self.report["blur"] = {**self.blur, "growth_voxels": self.p.growth}
+        if self.roi is not None:
+            check_roi(self.roi, self.grid(), self.cont)
+
+    def grid(self):
+        """The voxel grid in the container frame (:func:`~xraypack.frame.voxel_grid`)."""
+        from ..frame import voxel_grid
+
+        return voxel_grid({"container": self.cont.as_dict(), "shape": list(self.data.shape),
+                           "voxel_size": list(self.vs)})
 
     def _sample(self, base: SlabParams, sigma):
         """The smoothed volume's regular subsample, slab by slab (halo: the kernel's radius)."""
@@ -431,14 +451,21 @@ class _ScanRun:
     def table(self, geo):
         """The rod table with its metadata, after the top cut."""
         cont, vs, report, hints = self.cont, self.vs, self.report, self.hints
-        table = to_table(geo, cont, vs, self.shape, self.height, report)
+        L_model = self.L if math.isfinite(self.L) else None
+        table = to_table(geo, cont, vs, self.shape, self.height, report, rod_length=L_model)
         height_from = "top of the volume"
         if hints.top_cut is None and table.n:
             top = float(rod_tops(table).max())
             if top < self.height - vs[0]:
                 # air above the packing: the height phi refers to is the top of the rod material
                 self.height, height_from = top, "top of the rod material"
-                table = to_table(geo, cont, vs, self.shape, self.height, report)
+                table = to_table(geo, cont, vs, self.shape, self.height, report, rod_length=L_model)
+        grid = self.grid()
+        if self.roi is not None and cont.status == "not seen":
+            # no wall: the container is the upright cylinder about the frame's axis that holds the region
+            cont.radius = roi_radius(self.roi, grid)
+            table = replace(table, container_radius=cont.radius)
+            cont.source["radius"] = ROI_RADIUS
         elif hints.top_cut is not None:
             height_from = "top cut"
         report["container_height_from"] = height_from
@@ -462,7 +489,10 @@ class _ScanRun:
             "phase": report["phase"], "phase_from": report["phase_from"],
             "material_labelled": report["material_labelled"], "material_dropped": report["material_dropped"],
             "rods_flagged": report["rods_flagged"],
+            **grid_meta(grid),
         }
+        if self.roi is not None:
+            meta["roi"] = self.roi.text()
         if not self.single:
             meta.update({"chunk_size": self.cs, "chunk_overlap": self.ov})
         table.meta.update(meta)
@@ -481,6 +511,7 @@ def segment_volume(volume: Volume | np.ndarray | str | os.PathLike, *, rod_diame
                    chunk_size: int | None = None, overlap: int | None = None, workers: int | None = None,
                    scheduler: str | None = None, labels: str | os.PathLike | None = None,
                    nominal: bool = False, grey_check: bool = False, phase: str = "bright",
+                   roi: str | Region | None = None,
                    progress: bool | Callable[[str, float], None] | Bars | None = None,
                    **deprecated) -> SegmentResult:
     """Reconstruct every rod of a CT volume, in memory or slab by slab.
@@ -500,6 +531,16 @@ def segment_volume(volume: Volume | np.ndarray | str | os.PathLike, *, rod_diame
         ``report['grey_check']``, the metadata ``phi_grey``/``phi_grey_err``,
         and a warning (logger ``xraypack``) when they disagree. In-memory runs
         only (it calibrates the whole volume at once).
+    roi : str or Region, optional
+        The region phi refers to, in mm in the container frame (origin on the
+        axis at the inner floor; with no wall in view, on the vertical through
+        the middle of the volume, at the floor, or at the bottom of the volume
+        without one): ``'box:X0,X1,Y0,Y1,Z0,Z1'`` or
+        ``'cylinder:CX,CY,R,Z0,Z1'`` (an upright cylinder). It must lie in the
+        scanned volume and meet the container; it is written to the table
+        (metadata ``roi``), and the analyser measures phi over its part of
+        the container. With no wall seen, ``container_radius`` is that of
+        the upright cylinder about the axis that holds it.
     nominal : bool, optional
         The hints are the rods' manufactured sizes: the table's diameters (and
         the lengths of the rods not cut by the volume's faces) are them, the
@@ -572,14 +613,15 @@ def segment_volume(volume: Volume | np.ndarray | str | os.PathLike, *, rod_diame
     ------
     InputError
         Bad input: not 3-D, NaNs, no contrast, a bad voxel size, a top cut above
-        the volume, rod hints larger than the container, a bad `chunk_size`,
+        the volume, rod hints larger than the container, a malformed or empty
+        `roi` or one outside the volume or the container, a bad `chunk_size`,
         `overlap` or `labels` path, or `workers` without Dask; a path that
         :func:`~xraypack.volume.read_volume` refuses.
     """
     clock = clock_for_call(progress, deprecated)
     opts = dict(rod_diameter=rod_diameter, rod_length=rod_length, top_cut=top_cut,
                 container_radius=container_radius, container_center=container_center, shape=shape,
-                threshold=threshold, denoise=denoise, nominal=nominal, phase=phase)
+                threshold=threshold, denoise=denoise, nominal=nominal, phase=phase, roi=roi)
     slab_opts = dict(chunk_size=chunk_size, overlap=overlap, workers=workers, scheduler=scheduler, labels=labels)
     run = _ScanRun(volume, voxel_size, opts, slab_opts, clock)
     try:

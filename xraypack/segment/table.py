@@ -12,15 +12,24 @@ from .material import diameter_from_volume
 __all__ = ["QUALITY_FLAGS", "to_table", "frame_meta", "apply_nominal", "summarise"]
 
 #: Bits of the per-rod ``quality`` column (0 = a whole rod fitting the model).
-QUALITY_FLAGS = {"edge": 1, "short": 2, "long": 4, "diameter": 8, "fill": 16}
+QUALITY_FLAGS = {"edge": 1, "short": 2, "long": 4, "diameter": 8, "fill": 16, "merged": 32}
+#: Length, over the rod model's, above which a label cut by a face of the volume holds more than one rod.
+MERGED_LENGTH = 1.3
 
 
-def to_table(geo, cont, vs, shape, height, report) -> RodTable:
+def to_table(geo, cont, vs, shape, height, report, *, rod_length: float | None = None) -> RodTable:
     """Rod geometry (image order, volume corner) -> rod table (container frame, x y z).
 
     Rows without a finite, positive length and diameter (and, for
     spherocylinders, shorter than their diameter) are dropped and counted in
     ``report['dropped_degenerate']``; ``report['quality_counts']`` counts the flags.
+
+    A rod cut by a face of the volume (``edge``) is measured from its part
+    seen: its length is at most its label's own (``length_geometric``, the
+    voxels' axial variance), so the material's length never reaches past the
+    data. Such a label longer than :data:`MERGED_LENGTH` times `rod_length`
+    (mm, the rod model's; None when unknown) holds more than one rod, since a
+    cut rod is never longer than a whole one: it gets the ``merged`` bit.
     """
     ok = np.isfinite(geo.length) & np.isfinite(geo.diameter) & (geo.n_voxels > 0)
     ok &= np.isfinite(geo.center).all(axis=1) & (geo.length > 0) & (geo.diameter > 0)
@@ -39,6 +48,9 @@ def to_table(geo, cont, vs, shape, height, report) -> RodTable:
     # The diameter phi uses: the one that holds the rod's material volume (PSF-free);
     # the geometric one (the label's shape) where the material is not known.
     V = geo.material[idx] if geo.material is not None else np.full(idx.size, np.nan)
+    # A rod cut by the volume's faces: no longer than the part of it in the data.
+    cut = geo.edge[idx].astype(bool)
+    L = np.where(cut, np.minimum(L, L_geo), L)
     D = diameter_from_volume(V, L, shape)
     D = np.where(np.isfinite(D) & (D > 0), D, D_geo)
     # Quality flags against the median rod of the scan.
@@ -50,6 +62,8 @@ def to_table(geo, cont, vs, shape, height, report) -> RodTable:
     q |= np.where(L_geo > 1.2 * Lm, QUALITY_FLAGS["long"], 0)
     q |= np.where(np.abs(D_geo - Dm) > 0.15 * Dm, QUALITY_FLAGS["diameter"], 0)
     q |= np.where(np.abs(geo.fill[idx] - 1.0) > 0.25, QUALITY_FLAGS["fill"], 0)
+    if rod_length is not None and np.isfinite(rod_length):
+        q |= np.where(cut & (L_geo > MERGED_LENGTH * rod_length), QUALITY_FLAGS["merged"], 0)
     report["dropped_degenerate"] = int((~ok).sum())
     report["quality_counts"] = {k: int(((q & v) > 0).sum()) for k, v in QUALITY_FLAGS.items()}
     return RodTable(
