@@ -92,6 +92,44 @@ def test_simulate_on_a_full_disk_is_refused_before_the_jam(tmp_path, monkeypatch
         assert left_in(disk) == []
 
 
+# ---------------------------------------------------------------- sweep
+SPEC = "alpha = [2]\nn = [20]\nradius = [3]\nheight = [6]\nseeds = [1]\n"
+
+
+def test_sweep_on_a_full_disk_is_refused_before_any_packing(tmp_path, monkeypatch, capsys):
+    from fulldisk import full_disk, left_in
+    import xraypack.sweep
+
+    def never(*args, **kwargs):
+        raise AssertionError("the sweep started before the output folder was checked")
+
+    monkeypatch.setattr(xraypack.sweep, "run_sweep", never)
+    spec = tmp_path / "s.toml"
+    spec.write_text(SPEC)
+    with full_disk(tmp_path) as disk:
+        out = disk / "sw" / "deeper"  # made with its parents later: the disk itself is probed
+        assert cli.main(["sweep", str(spec), "-o", str(out)]) == 2
+        assert capsys.readouterr().err.splitlines() == [
+            f"xraypack sweep: error: -o {out}: cannot write it: No space left on device"]
+        assert left_in(disk) == []
+
+
+def test_sweep_names_the_scheduler_it_cannot_reach_once(tmp_path, monkeypatch, capsys):
+    distributed = pytest.importorskip("distributed")
+
+    def unreachable(address, **kwargs):
+        raise OSError(f"Timed out trying to connect to {address} after 10 s")
+
+    monkeypatch.setattr(distributed, "Client", unreachable)
+    spec = tmp_path / "s.toml"
+    spec.write_text(SPEC)
+    assert cli.main(["sweep", str(spec), "-o", str(tmp_path / "sw"), "--scheduler", "tcp://127.0.0.1:1"]) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        "xraypack sweep: error: --scheduler: cannot connect to the scheduler tcp://127.0.0.1:1 "
+        "(Timed out trying to connect to tcp://127.0.0.1:1 after 10 s)"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.toml"]
+
+
 # ---------------------------------------------------------------- synth
 def test_synth_counts_the_address_space_limit_as_the_memory_there_is(tmp_path):
     resource = pytest.importorskip("resource")

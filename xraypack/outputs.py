@@ -64,13 +64,18 @@ def check_parent(path: Path, what: str, *, write: bool = False) -> None:
         raise InputError(f"{what} {path}: folder {parent} does not exist")
     if not parent.is_dir():
         raise InputError(f"{what} {path}: {parent} is not a folder")
-    if not os.access(parent, os.W_OK):
-        raise InputError(f"{what} {path}: folder {parent} is not writable")
+    _probe(parent, path, what, write=write)
+
+
+def _probe(folder: Path, path: Path, what: str, *, write: bool) -> None:
+    """InputError (naming `what` `path`) unless `folder` takes a new file, and with `write` its first byte."""
+    if not os.access(folder, os.W_OK):
+        raise InputError(f"{what} {path}: folder {folder} is not writable")
     # os.access trusts the mode bits (always writable for root); /proc and the like refuse new files anyway.
     try:
-        fd, probe = tempfile.mkstemp(prefix=temp_prefix(path), suffix=".part", dir=parent)
+        fd, probe = tempfile.mkstemp(prefix=temp_prefix(path), suffix=".part", dir=folder)
     except OSError as err:
-        raise InputError(f"{what} {path}: cannot create a file in {parent}: {err.strerror or err}") from None
+        raise InputError(f"{what} {path}: cannot create a file in {folder}: {err.strerror or err}") from None
     try:
         if write:
             os.write(fd, b"\0")
@@ -80,6 +85,34 @@ def check_parent(path: Path, what: str, *, write: bool = False) -> None:
         os.close(fd)
         with contextlib.suppress(OSError):
             os.unlink(probe)
+
+
+def check_folder(path: str | os.PathLike, what: str) -> None:
+    """InputError unless the output folder `path` can take a file with one byte in it.
+
+    A folder that does not exist yet is made later with its parents; the
+    nearest folder above it that exists is probed instead.
+
+    Parameters
+    ----------
+    path : path-like
+        The output folder.
+    what : str
+        How the output is named in the message.
+
+    Raises
+    ------
+    InputError
+        If `path` or the nearest existing path above it is not a folder, or
+        that folder refuses a new file or its first byte (a full disk).
+    """
+    path = Path(path)
+    base = path.absolute()
+    while not base.exists() and base.parent != base:
+        base = base.parent
+    if not base.is_dir():
+        raise InputError(f"{what} {path}: {base} is not a folder")
+    _probe(base, path, what, write=True)
 
 
 def temp_prefix(path: Path) -> str:

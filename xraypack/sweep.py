@@ -22,7 +22,7 @@ import tomllib
 import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Sequence
 
 from .errors import InputError
 from .outputs import atomic_files
@@ -101,13 +101,29 @@ def _load_spec(path: Path, where: str, keys: set, kind: str) -> dict:
     return spec
 
 
-def is_scan_spec(path) -> bool:
-    """True when the spec lists scans to segment rather than packings to jam."""
+def is_scan_spec(path: str | os.PathLike) -> bool:
+    """True when the spec lists scans to segment rather than packings to jam.
+
+    Parameters
+    ----------
+    path : path-like
+        The TOML sweep spec.
+
+    Returns
+    -------
+    bool
+        Whether the spec has a ``scans`` key.
+
+    Raises
+    ------
+    InputError
+        If `path` is a folder, missing, or not valid TOML.
+    """
     path = Path(path)
     return "scans" in _load_toml(path, f"sweep spec {path}")
 
 
-def read_spec(path) -> list[Packing]:
+def read_spec(path: str | os.PathLike) -> list[Packing]:
     """Read a sweep spec and expand it into packings.
 
     Parameters
@@ -121,6 +137,12 @@ def read_spec(path) -> list[Packing]:
     -------
     list of Packing
         Every combination, in a fixed order.
+
+    Raises
+    ------
+    InputError
+        If the file is not valid TOML, has an unknown key, or a value of the
+        wrong type or out of range (the message names the spec and the key).
     """
     path = Path(path)
     where = f"sweep spec {path}"
@@ -162,8 +184,28 @@ class Scan:
         return p.stem if p.is_file() else p.name
 
 
-def read_scan_spec(path) -> list[Scan]:
-    """Read a scan sweep spec: ``scans`` (paths or globs, relative to the spec) and ``[segment]``."""
+def read_scan_spec(path: str | os.PathLike) -> list[Scan]:
+    """Read a scan sweep spec: ``scans`` (paths or globs, relative to the spec) and ``[segment]``.
+
+    Every scan is opened (headers only) and the ``[segment]`` options are
+    checked before any task starts.
+
+    Parameters
+    ----------
+    path : path-like
+        The TOML sweep spec.
+
+    Returns
+    -------
+    list of Scan
+        One per distinct matched file or folder, in sorted order within each entry.
+
+    Raises
+    ------
+    InputError
+        An unknown key or segment option, an entry matching nothing, a file
+        no reader opens, an option every scan would refuse, or two scans of one name.
+    """
     import glob
 
     path = Path(path)
@@ -243,8 +285,21 @@ def _check_segment_options(options: dict, where: str) -> None:
         raise InputError(f"{where}: [segment] {err}") from None
 
 
-def run_scan(scan: Scan, out_dir) -> dict:
-    """Segment one scan unless its rod table is already on disk; return its summary row."""
+def run_scan(scan: Scan, out_dir: str | os.PathLike) -> dict:
+    """Segment one scan unless its rod table is already on disk; return its summary row.
+
+    Parameters
+    ----------
+    scan : Scan
+        The volume and its segment options.
+    out_dir : path-like
+        The sweep's output folder; the table goes to ``scans/<name>.csv``.
+
+    Returns
+    -------
+    dict
+        The row of :data:`SCAN_SUMMARY_COLUMNS`: lengths in mm, time in s.
+    """
     import time as _time
 
     from .segment import segment_volume
@@ -287,12 +342,26 @@ def _summary_row(p: Packing, path: Path, out_dir: Path) -> dict:
     }
 
 
-def run_packing(p: Packing, out_dir, *, threads: int | None = None) -> dict:
+def run_packing(p: Packing, out_dir: str | os.PathLike, *, threads: int | None = None) -> dict:
     """Jam one packing unless its rod table is already on disk; return its summary row.
 
     The rod table is written atomically, so a table that exists is complete.
     `threads` are the Numba threads of the jam (one by default; a local
     cluster gives each of its workers an equal share of the cores).
+
+    Parameters
+    ----------
+    p : Packing
+        The arguments of :func:`sim.jam`.
+    out_dir : path-like
+        The sweep's output folder; the table goes to ``packings/<name>.csv``.
+    threads : int, optional
+        Numba threads of the jam (default 1).
+
+    Returns
+    -------
+    dict
+        The row of :data:`SUMMARY_COLUMNS` (lengths in the simulation's units, time in s).
     """
     out_dir = Path(out_dir)
     path = out_dir / "packings" / f"{p.name}.csv"
@@ -318,13 +387,35 @@ class SweepResult:
     fit_dir: Path | None = None
 
 
-def write_summary(rows: list[dict], path: Path, columns=SUMMARY_COLUMNS, failures: dict | None = None) -> Path:
+def write_summary(rows: list[dict], path: Path, columns: Sequence[str] = SUMMARY_COLUMNS,
+                  failures: dict | None = None) -> Path:
     """Write ``summary.csv`` (one row per task, `columns`) in a fixed order, and ``failures.csv`` beside it.
 
     Both files are written in full before either is renamed into place
     (:func:`~xraypack.outputs.atomic_files`): a full disk leaves neither, never
     a summary without the failures. Without `failures`, an old
     ``failures.csv`` is removed.
+
+    Parameters
+    ----------
+    rows : list of dict
+        One row per finished task, keyed by `columns`; sorted by their first five.
+    path : Path
+        The summary file.
+    columns : sequence of str, optional
+        The columns, in order (floats are written with ``repr``).
+    failures : dict, optional
+        Task name -> error text of the failed tasks.
+
+    Returns
+    -------
+    Path
+        `path`.
+
+    Raises
+    ------
+    InputError
+        If either file cannot be written (neither is then replaced).
     """
     rows = sorted(rows, key=lambda r: tuple(str(r[c]) if isinstance(r[c], str) else r[c]
                                             for c in columns[:5]))
@@ -359,7 +450,8 @@ def _check_scheduler(scheduler: str | None) -> None:
         raise InputError(f"--scheduler {scheduler!r}: not a scheduler address like tcp://HOST:8786 ({err})") from None
 
 
-def run_sweep(spec_path, out_dir, *, workers: int = 2, scheduler: str | None = None,
+def run_sweep(spec_path: str | os.PathLike, out_dir: str | os.PathLike, *, workers: int = 2,
+              scheduler: str | None = None,
               fit: bool = True, progress: Callable[[str], None] | None = None) -> SweepResult:
     """Run every task of a sweep spec on Dask and write ``out_dir/summary.csv``.
 
@@ -384,6 +476,18 @@ def run_sweep(spec_path, out_dir, *, workers: int = 2, scheduler: str | None = N
         Fit the summary of packings at the end.
     progress : callable, optional
         Called with one line of progress text at a time.
+
+    Returns
+    -------
+    SweepResult
+        The summary rows, the failed tasks and their errors, the tasks already
+        done, the run time (s), and the paths of the summary and the fits.
+
+    Raises
+    ------
+    InputError
+        A bad spec, output folder, worker count or scheduler address, or
+        Dask missing when tasks remain to run.
     """
     t0 = time.perf_counter()
     say = progress or (lambda s: None)
@@ -398,14 +502,14 @@ def run_sweep(spec_path, out_dir, *, workers: int = 2, scheduler: str | None = N
     done = [t for t in tasks if (out_dir / folder / f"{t.name}.csv").exists()]
     todo = [t for t in tasks if t not in done]
     if todo:
-        require_dask("xraypack sweep")  # before anything is written
+        require_dask("a sweep")  # before anything is written
         if scheduler is None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
             raise InputError(f"--workers must be >= 1, got {workers}")
         _check_scheduler(scheduler)
     failures: dict[str, str] = {}
     # Start or reach the cluster before the output folder is made: a scheduler that
     # cannot be reached leaves nothing behind.
-    with (Executor(workers, scheduler, what="xraypack sweep", serial_one=False) if todo
+    with (Executor(workers, scheduler, what="--scheduler" if scheduler else "--workers", serial_one=False) if todo
           else contextlib.nullcontext()) as ex:
         out_dir.mkdir(parents=True, exist_ok=True)
         rows = [func(t, out_dir) for t in done]  # reads the finished tables only

@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import sys
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import argparse
 
 HELP = "many packings (or scans) as Dask tasks; DIR/summary.csv"
 DESCRIPTION = """\
@@ -38,7 +42,14 @@ container_radius,container_height,rod_length,rod_diameter,seconds,path.
 """
 
 
-def add_arguments(p):
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Add the arguments of ``xraypack sweep`` to `p`.
+
+    Parameters
+    ----------
+    p : argparse.ArgumentParser
+        The command's parser.
+    """
     p.add_argument("spec", metavar="SPEC.toml", help="the sweep spec")
     p.add_argument("-o", "--output", metavar="DIR", required=True, help="output folder")
     p.add_argument("--workers", type=int, default=2, help="local Dask workers (default 2)")
@@ -46,11 +57,29 @@ def add_arguments(p):
     p.add_argument("--no-fit", action="store_true", help="do not fit the summary at the end")
 
 
-def run(args) -> int:
-    from ..outputs import check_outputs
+def run(args: argparse.Namespace) -> int:
+    """Run ``xraypack sweep``: every packing of the spec, then ``summary.csv`` and the fit.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The arguments of :func:`add_arguments`.
+
+    Returns
+    -------
+    int
+        Exit status: 0, or 1 if any packing failed.
+
+    Raises
+    ------
+    InputError
+        If the spec or the output folder is unusable.
+    """
+    from ..outputs import check_folder, check_outputs
     from ..sweep import run_sweep
 
     check_outputs({"-o": args.output}, {"the sweep spec": args.spec}, folders=("-o",))
+    check_folder(args.output, "-o")  # a full disk is found before hours of jams, not after
 
     result = run_sweep(args.spec, args.output, workers=args.workers, scheduler=args.scheduler,
                        fit=not args.no_fit, progress=lambda s: print(s, file=sys.stderr, flush=True))
