@@ -28,6 +28,8 @@ __all__ = ["Container", "ContainerMask", "VERTICAL", "axis_rotation", "find_cont
 
 #: The axis of an upright container (image order z, y, x).
 VERTICAL = (1.0, 0.0, 0.0)
+#: Of the wall ring's 180 sectors, the fewest that must be seen (half the circle).
+MIN_ARC_SECTORS = 90
 
 @dataclass(frozen=True)
 class ContainerMask:
@@ -229,7 +231,13 @@ def _ring_fit(frac, spacing_yx, thin=None):
     first = np.ones(order.size, dtype=bool)
     first[1:] = sector[order][1:] != sector[order][:-1]
     pick = order[first]
-    if pick.size < 120:  # the ring must close around the axis
+    # The ring must close around the axis, but for the sectors outside the
+    # view (a container partly outside the field of view): two thirds of the
+    # sectors in view, and at least half the circle.
+    t = (np.arange(180) + 0.5) / 180 * 2 * np.pi - np.pi
+    sy, sx = cy + r * np.sin(t), cx + r * np.cos(t)
+    in_view = int(np.count_nonzero((sy > 0) & (sy < ny * dy) & (sx > 0) & (sx < nx * dx)))
+    if pick.size < max(MIN_ARC_SECTORS, 2 * in_view / 3):
         return None
     py, px = y[pick], x[pick]
     cy, cx, r, rms = fit_circle(py, px)
