@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import sys
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import argparse
 
 HELP = "fit the boundary-layer model phi(R, H) to packing fractions"
 DESCRIPTION = """\
@@ -36,7 +40,14 @@ example:
 """
 
 
-def add_arguments(parser) -> None:
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the arguments of ``xraypack fit`` to `parser`.
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        The command's parser.
+    """
     parser.add_argument("table", metavar="PHI.csv", help="packing fractions: columns L,R,H,phi[,phi_std or phi_err][,alpha]")
     parser.add_argument("-o", "--output", metavar="DIR", required=True, help="output folder (created if needed)")
     parser.add_argument("--model", choices=("both", "two-step", "iso"), default="both",
@@ -44,7 +55,24 @@ def add_arguments(parser) -> None:
     parser.add_argument("--no-plots", action="store_true", help="write the CSV files only")
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
+    """Run ``xraypack fit``: fit the model to ``PHI.csv`` and write ``fit.csv``, ``fit_lines.csv`` and the plots.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The arguments of :func:`add_arguments`.
+
+    Returns
+    -------
+    int
+        Exit status 0.
+
+    Raises
+    ------
+    InputError
+        If the input table or the output folder is unusable, or the data cannot determine a fit.
+    """
     from ..analyse.fits import fit_phi_file, format_table, write_fits
     from .profiles import check_output_folder
 

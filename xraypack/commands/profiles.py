@@ -3,6 +3,11 @@
 from __future__ import annotations
 
 import sys
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import argparse
+    import os
 
 HELP = "phi(z), phi(r), S(z), S(r) and boundary layers of a rod table"
 DESCRIPTION = """\
@@ -66,7 +71,14 @@ def _pair(text: str) -> tuple[float, float]:
     return a, b
 
 
-def add_arguments(parser) -> None:
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the arguments of ``xraypack profiles`` to `parser`.
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        The command's parser.
+    """
     parser.add_argument("rods", metavar="RODS.csv", help="rod table (format: docs/rod-table.md)")
     parser.add_argument("-o", "--output", metavar="DIR", required=True, help="output folder (created if needed)")
     parser.add_argument("--bin", type=float, metavar="MM", help="bin width in the table's units (default L/10)")
@@ -89,8 +101,22 @@ def add_arguments(parser) -> None:
     parser.add_argument("--no-plots", action="store_true", help="write the CSV and JSON files only")
 
 
-def check_output_folder(path, what: str) -> None:
-    """Fail early, before any computation, if `path` cannot become an output folder."""
+def check_output_folder(path: str | os.PathLike, what: str) -> None:
+    """Fail early, before any computation, if `path` cannot become an output folder.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The output folder (it may not exist yet).
+    what : str
+        How the folder is named in the message.
+
+    Raises
+    ------
+    InputError
+        If `path` exists and is not a folder, its parent is not an existing
+        folder, or the folder that would hold it is not writable.
+    """
     import os
     from pathlib import Path
 
@@ -130,7 +156,24 @@ def _print_bins(a) -> None:
             print(f"  {x:8.4g}  {_pm(v, e, '.5g'):>22}{tail}")
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
+    """Run ``xraypack profiles``: analyse a rod table, write the outputs and print the figures.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The arguments of :func:`add_arguments`.
+
+    Returns
+    -------
+    int
+        Exit status 0.
+
+    Raises
+    ------
+    InputError
+        If an option, the rod table, the volume or the output folder is unusable.
+    """
     import warnings
 
     from ..analyse import analyse

@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import sys
+from typing import TYPE_CHECKING
 
 from ..errors import InputError
+
+if TYPE_CHECKING:
+    import argparse
 
 HELP = "draw the rods of a rod table in 3D, off screen, to PNG (or write them as a .vtp/.vtk mesh)"
 DESCRIPTION = """Draw every rod of a rod table in 3D (cylinders, or capsules for
@@ -36,7 +40,14 @@ def _size(text: str) -> tuple[int, int]:
     return w, h
 
 
-def add_arguments(parser) -> None:
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the arguments of ``xraypack render`` to `parser`.
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        The command's parser.
+    """
     parser.add_argument("rods", help="rod table (CSV)")
     parser.add_argument("-o", "--output", help="PNG file to write, or a .vtp/.vtk mesh (required unless --show)")
     parser.add_argument("--color-by", default="uz",
@@ -54,7 +65,24 @@ def add_arguments(parser) -> None:
                              "(default: the memory available now)")
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
+    """Run ``xraypack render``: draw the rods to a PNG file, save them as a mesh, or show them.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The arguments of :func:`add_arguments`.
+
+    Returns
+    -------
+    int
+        Exit status: 0, or 3 when no OpenGL rendering is available.
+
+    Raises
+    ------
+    InputError
+        If no output is given, its suffix is not .png, .vtp or .vtk, or an option or the rod table is unusable.
+    """
     from .. import render
     from ..memory import parse_memory
     from ..rodtable import read_rod_table

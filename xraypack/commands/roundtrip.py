@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import argparse
+
 HELP = "match two rod tables one to one; print recall, precision, errors"
 DESCRIPTION = """Match the rods of FOUND.csv to those of TRUTH.csv one to one (Hungarian
 assignment on centre distance, pairs closer than the gate, default L/4 of the
@@ -9,7 +14,14 @@ true median length) and print recall, precision and the centre, axis, length
 and diameter errors (median and 95th percentile)."""
 
 
-def add_arguments(p):
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Add the arguments of ``xraypack roundtrip`` to `p`.
+
+    Parameters
+    ----------
+    p : argparse.ArgumentParser
+        The command's parser.
+    """
     p.add_argument("truth", help="true rod table")
     p.add_argument("found", help="found rod table (e.g. from xraypack segment)")
     p.add_argument("--gate", type=float, help="largest centre distance of a pair (default L/4)")
@@ -17,7 +29,24 @@ def add_arguments(p):
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
+    """Run ``xraypack roundtrip``: match the found rods to the true ones and print the summary.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The arguments of :func:`add_arguments`.
+
+    Returns
+    -------
+    int
+        Exit status 0.
+
+    Raises
+    ------
+    InputError
+        If ``--voxel-size`` is not a positive length, or a rod table is unusable.
+    """
     import json
     import math
 

@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import sys
+from typing import TYPE_CHECKING
 
 from ..errors import InputError
+
+if TYPE_CHECKING:
+    import argparse
 
 HELP = "jam N spherocylinders in a cylinder or a periodic box"
 DESCRIPTION = """\
@@ -27,7 +31,14 @@ example: xraypack simulate --alpha 9 --n 256 --radius 3 --height 9 -o rods.csv
 """
 
 
-def add_arguments(parser):
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the arguments of ``xraypack simulate`` to `parser`.
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        The command's parser.
+    """
     parser.add_argument("--alpha", type=float, required=True, help="aspect ratio (l + 2a) / 2a, 1 for spheres")
     parser.add_argument("--n", type=int, required=True, help="number of rods")
     parser.add_argument("--radius", type=float, help="cylinder radius R")
@@ -78,7 +89,24 @@ def _check_args(args):
 RUN_BYTES, ROD_BYTES = 256 * 2**20, 4096
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
+    """Run ``xraypack simulate``: jam the rods, write the rod table and print its figures.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The arguments of :func:`add_arguments`.
+
+    Returns
+    -------
+    int
+        Exit status 0.
+
+    Raises
+    ------
+    InputError
+        If the geometry options conflict, the output is not a writable .csv file, the run would not fit in memory, or :func:`sim.jam` refuses the options.
+    """
     from pathlib import Path
 
     from ..memory import check_fits, parse_memory
