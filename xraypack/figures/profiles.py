@@ -59,8 +59,10 @@ def plot_analysis(a, folder: str | os.PathLike) -> list[Path]:
     _band(ax, p, L)
     ax.step(p.edges / L, np.append(p.value, p.value[-1]), where="post", color="k", lw=1)
     ax.axhline(a.phi_inf, color="0.5", ls="--", lw=1, label=r"$\phi_\infty$")
-    _shade(ax, 0, a.layers["bottom"].delta_L / L, _COLORS["bottom"], "bottom layer")
-    _shade(ax, (H - a.layers["top"].delta_L) / L, H / L, _COLORS["top"], "top layer")
+    if "bottom" in a.layers:  # none when a region of interest does not reach the floor
+        _shade(ax, 0, a.layers["bottom"].delta_L / L, _COLORS["bottom"], "bottom layer")
+    if "top" in a.layers:
+        _shade(ax, (H - a.layers["top"].delta_L) / L, H / L, _COLORS["top"], "top layer")
     ax.set(xlabel="z / L", ylabel=r"$\phi(z)$", title=f"r < {a.options['r_max'] / L:.2f} L")
     ax.legend(fontsize=8)
     out.append(folder / "phi_z.png")
@@ -103,8 +105,9 @@ def plot_analysis(a, folder: str | os.PathLike) -> list[Path]:
             ax.plot(dd / L, layer.fit(dd), "-", color=_COLORS[name], lw=1)
     ax.axhline(1, color="0.5", ls="--", lw=1)
     ax.set(xlabel="distance to the wall d / L", ylabel=r"$\phi / \phi_\infty$", ylim=(0, 1.6),
-           xlim=(0, min(2.0, max(l.profile.edges[-1] for l in a.layers.values()) / L)))
-    ax.legend(fontsize=8)
+           xlim=(0, min(2.0, max((l.profile.edges[-1] for l in a.layers.values()), default=2.0 * L) / L)))
+    if a.layers:  # none when no wall bounds a region of interest
+        ax.legend(fontsize=8)
     out.append(folder / "phi_wall.png")
     _save(fig, out[-1])
     return out
