@@ -53,7 +53,7 @@ def interior(bed):
     return crop, segment_volume(crop, voxel_size=VS, rod_diameter=D, roi=roi)
 
 
-def test_roi_box_gives_phi_of_the_box(bed, interior):
+def test_roi_box_gives_phi_of_the_box(bed, interior, tmp_path):
     from xraypack.analyse import analyse
 
     table = bed[0]
@@ -64,7 +64,10 @@ def test_roi_box_gives_phi_of_the_box(bed, interior):
     assert t.container_radius == pytest.approx(math.hypot(1.6, 1.8), abs=1e-6)
     assert t.meta["container_radius_from"] == "region of interest (no wall seen)"
     a = analyse(t, n_boot=0)
-    assert not a.layers and a.phi_inf == pytest.approx(a.phi)
+    assert not a.layers and a.phi_inf == pytest.approx(a.phi) and a.bulk_margin == 0
+    assert a.summary()["region_walls"] == "none" and not any("outside the container" in w for w in a.warnings)
+    a.write(tmp_path / "profiles")   # the plots without any layer
+    assert (tmp_path / "profiles" / "phi_wall.png").exists()
     # the truth: Monte Carlo points in the box against the true rods (sigma 0.0011)
     rng = np.random.default_rng(1)
     lo, hi = np.array(BOX[0::2]), np.array(BOX[1::2])

@@ -305,7 +305,7 @@ def _window_bulk(table: RodTable, slicer, margin: float, walls: dict,
         e = z0 + L * np.arange(k + 1)
         slabs = slicer.total(np.full(k, rho), e[:-1], e[1:]) / slicer.region_volume(np.full(k, rho), e[:-1], e[1:])
         err = float(np.std(slabs, ddof=1) / math.sqrt(k))
-    return phi, err, m
+    return phi, err, m if any(walls.values()) else 0.0
 
 
 def _window_layer(table: RodTable, layer, slicer, phi_inf: float, *, r_max: float, z_range) -> object:
@@ -416,10 +416,10 @@ def analyse(table: RodTable, *, bin: float | None = None, r_max: float | None = 
         a.n_boot = 0  # phi and S have exact errors: nothing to resample
         return a
     frame_warning = check_frame(table)
-    if frame_warning:
+    window = table_window(table)
+    if frame_warning and window is None:  # in a window, rods beyond it are expected: only their part inside counts
         a.warnings.append(frame_warning)
     check_accuracy(n_eta, n_xi)
-    window = table_window(table)
     if window is None:
         r_max, z_range, margin = _regions(table, r_max, z_range, bulk_margin)
         slicer = RodSlicer(table, n_eta=n_eta, n_xi=n_xi)
