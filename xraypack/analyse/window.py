@@ -135,6 +135,17 @@ def _segment_distance(c, p0, p1) -> np.ndarray:
 def parse_roi(text: str, *, what: str = "--roi") -> Region:
     """A region of interest from its text (:data:`ROI_SYNTAX`).
 
+    Parameters
+    ----------
+    text : str
+        ``box:X0,X1,Y0,Y1,Z0,Z1`` or ``cylinder:CX,CY,R,Z0,Z1`` (mm).
+    what : str, optional
+        The name errors give the input (``--roi``, a metadata key).
+
+    Returns
+    -------
+    Region
+
     Raises
     ------
     InputError
@@ -255,7 +266,19 @@ class Window:
 
 
 def scanned_box(table: RodTable) -> Region | None:
-    """The scanned volume as a box in the table's frame; None without the metadata or for a turned grid."""
+    """The scanned volume as a box in the table's frame.
+
+    Parameters
+    ----------
+    table : RodTable
+        With ``volume_shape``, ``volume_origin`` and ``voxel_size``.
+
+    Returns
+    -------
+    Region or None
+        None without that metadata, or for a grid turned against the frame
+        (``volume_rotation``).
+    """
     if not all(k in table.meta for k in ("volume_shape", "volume_origin", "voxel_size")):
         return None
     from ..frame import voxel_grid
@@ -268,7 +291,18 @@ def scanned_box(table: RodTable) -> Region | None:
 
 
 def table_window(table: RodTable) -> Window | None:
-    """The window of a rod table (module notes), or None when it holds the container's region.
+    """The window of a rod table (module notes).
+
+    Parameters
+    ----------
+    table : RodTable
+
+    Returns
+    -------
+    Window or None
+        None when the table has no region of interest and no scanned volume,
+        or when the window holds the container's region ``{r < R, 0 < z < H}``
+        (a periodic box: always).
 
     Raises
     ------
@@ -296,11 +330,26 @@ def table_window(table: RodTable) -> Window | None:
 
 
 def rod_points(table: RodTable, idx) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Points spread evenly through the bodies of rods `idx`: ``(xyz (P, 3), weight (P,), rod (P,))``.
+    """Points spread evenly through the bodies of some rods.
 
     Each point stands for an equal share of its rod's volume: a
     low-discrepancy sequence through the body (cylinders, and the body of a
     spherocylinder) and equal-volume shells of each cap.
+
+    Parameters
+    ----------
+    table : RodTable
+    idx : (M,) int array_like
+        The rods.
+
+    Returns
+    -------
+    xyz : (P, 3) ndarray
+        The points, in the table's frame.
+    weight : (P,) ndarray
+        The volume each stands for.
+    rod : (P,) int ndarray
+        The rod (of `idx`) each belongs to.
     """
     idx = np.asarray(idx, dtype=np.int64)
     if not idx.size:

@@ -8,11 +8,16 @@ parses it); once the frame is known it must lie inside the scanned volume
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..errors import InputError
 from ..analyse.window import Region, Window
+
+if TYPE_CHECKING:
+    from ..frame import FrameGrid
+    from .container import Container
 
 __all__ = ["ROI_RADIUS", "check_roi", "roi_radius"]
 
@@ -22,7 +27,7 @@ ROI_RADIUS = "region of interest (no wall seen)"
 FACE_SLACK = 0.5
 
 
-def check_roi(roi: Region, grid, cont) -> None:
+def check_roi(roi: Region, grid: FrameGrid, cont: Container) -> None:
     """Refuse a region reaching out of the scanned volume, or missing the container.
 
     Parameters
@@ -57,8 +62,20 @@ def check_roi(roi: Region, grid, cont) -> None:
                              "above the floor)")
 
 
-def roi_radius(roi: Region, grid) -> float:
-    """Radius (mm) of the upright cylinder about the frame's axis that holds the region inside the scanned volume."""
+def roi_radius(roi: Region, grid: FrameGrid) -> float:
+    """The radius of the upright cylinder about the frame's axis that holds the region inside the scanned volume.
+
+    Parameters
+    ----------
+    roi : Region
+    grid : FrameGrid
+        The voxels in the container frame (an upright grid's box clips the region).
+
+    Returns
+    -------
+    float
+        mm.
+    """
     parts = [roi]
     if not grid.rotated:
         (z0, y0, x0), (nz, ny, nx), (dz, dy, dx) = grid.origin, grid.shape, grid.voxel_size

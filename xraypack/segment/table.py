@@ -30,6 +30,28 @@ def to_table(geo, cont, vs, shape, height, report, *, rod_length: float | None =
     data. Such a label longer than :data:`MERGED_LENGTH` times `rod_length`
     (mm, the rod model's; None when unknown) holds more than one rod, since a
     cut rod is never longer than a whole one: it gets the ``merged`` bit.
+
+    Parameters
+    ----------
+    geo : rod geometry rows
+        ``center``, ``axis``, ``length``, ``diameter``, ``n_voxels``, ``fill``,
+        ``residual``, ``edge``, ``material``, ``material_length`` (volume mm,
+        image order).
+    cont : Container
+        The container frame.
+    vs : (dz, dy, dx)
+        Voxel size, mm.
+    shape : {'cylinder', 'spherocylinder'}
+    height : float
+        ``container_height``, mm.
+    report : dict
+        Filled with ``dropped_degenerate`` and ``quality_counts``.
+    rod_length : float, optional
+        The rod model's length, mm.
+
+    Returns
+    -------
+    RodTable
     """
     ok = np.isfinite(geo.length) & np.isfinite(geo.diameter) & (geo.n_voxels > 0)
     ok &= np.isfinite(geo.center).all(axis=1) & (geo.length > 0) & (geo.diameter > 0)
