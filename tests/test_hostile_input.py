@@ -74,6 +74,19 @@ def test_segment_refuses_every_unwritable_output_before_reading_the_volume(tmp_p
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.parametrize("command", ["segment", "synth"])
+@pytest.mark.parametrize("size,shown", [("1e-300", "1e-300"), ("0.4,0.4,5e3", "5000")])
+def test_a_voxel_size_no_scanner_has_is_refused_naming_the_option(tmp_path, capsys, command, size, shown):
+    # 1e-300 mm made every volume in mm underflow to 0: "no rod material found" named neither file nor option
+    src = ROOT / "xraypack" / "data" / ("alpha4.tif" if command == "segment" else "alpha4.csv")
+    out = tmp_path / ("r.csv" if command == "segment" else "v.tif")
+    assert cli.main([command, str(src), "-o", str(out), "--voxel-size", size]) == 2
+    assert capsys.readouterr().err.splitlines() == [
+        f"xraypack {command}: error: --voxel-size: {shown} mm is outside 1e-06 to 1000 mm (1 nm to 1 m); "
+        "the size is in mm"]
+    assert list(tmp_path.iterdir()) == []
+
+
 # ---------------------------------------------------------------- simulate
 def test_simulate_on_a_full_disk_is_refused_before_the_jam(tmp_path, monkeypatch, capsys):
     from fulldisk import full_disk, left_in

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -19,6 +20,12 @@ from .outputs import atomic_files
 from .readers import open_source
 from .readers import common as readers_common
 from .readers.common import ACCEPTED_DTYPES, UNIT_TO_MM, LazyStack, PageStore, check_grey_shape, check_memory
+
+if TYPE_CHECKING:
+    import os
+    from collections.abc import Callable, Sequence
+
+    from numpy.typing import ArrayLike
 
 __all__ = ["Volume", "read_volume", "write_volume", "write_volumes", "check_voxel_size", "parse_voxel_size",
            "UNIT_TO_MM", "ACCEPTED_DTYPES"]
@@ -64,7 +71,7 @@ class Volume:
         return tuple(n * d for n, d in zip(self.data.shape, self.voxel_size))
 
 
-def check_voxel_size(value, *, name: str = "voxel_size") -> tuple[float, float, float]:
+def check_voxel_size(value: float | Sequence[float], *, name: str = "voxel_size") -> tuple[float, float, float]:
     """Validate a voxel size and return it as ``(dz, dy, dx)``.
 
     Parameters
@@ -73,6 +80,11 @@ def check_voxel_size(value, *, name: str = "voxel_size") -> tuple[float, float, 
         Isotropic size, or ``(dz, dy, dx)``.
     name : str
         How the argument is named in the error message.
+
+    Returns
+    -------
+    (dz, dy, dx) : tuple of float
+        The voxel size in mm.
 
     Raises
     ------
@@ -93,12 +105,39 @@ def check_voxel_size(value, *, name: str = "voxel_size") -> tuple[float, float, 
 
 
 def parse_voxel_size(text: str) -> tuple[float, float, float]:
-    """Parse the command-line form ``MM`` or ``Z,Y,X``."""
+    """Parse the command-line form ``MM`` or ``Z,Y,X``.
+
+    Parameters
+    ----------
+    text : str
+        One size, or three separated by commas (mm).
+
+    Returns
+    -------
+    (dz, dy, dx) : tuple of float
+        The voxel size in mm.
+
+    Raises
+    ------
+    InputError
+        If it is not one or three finite positive numbers, or one lies outside
+        1e-6 to 1000 mm (1 nm to 1 m: no scanner's voxel, and below it lengths
+        and volumes in mm underflow).
+    """
     try:
         vals = [float(v) for v in str(text).split(",")]
     except ValueError:
         raise InputError(f"--voxel-size: {text!r} is not a number or Z,Y,X") from None
-    return check_voxel_size(vals, name="--voxel-size")
+    sizes = check_voxel_size(vals, name="--voxel-size")
+    for v in sizes:
+        if not VOXEL_SIZE_RANGE[0] <= v <= VOXEL_SIZE_RANGE[1]:
+            raise InputError(f"--voxel-size: {v:g} mm is outside {VOXEL_SIZE_RANGE[0]:g} to "
+                             f"{VOXEL_SIZE_RANGE[1]:g} mm (1 nm to 1 m); the size is in mm")
+    return sizes
+
+
+#: The voxel sizes (mm) ``--voxel-size`` accepts.
+VOXEL_SIZE_RANGE = (1e-6, 1e3)
 
 
 def _resolve_crop(crop, shape, where):
@@ -141,8 +180,9 @@ def _check_finite(data, where, step=32):
             raise InputError(f"{where}: float volume contains NaN or infinite values")
 
 
-def read_volume(path, *, voxel_size=None, flip_z: bool = False, mmap: bool = True, crop=None,
-                progress=None, dataset=None) -> Volume:
+def read_volume(path: str | os.PathLike, *, voxel_size: float | Sequence[float] | None = None,
+                flip_z: bool = False, mmap: bool = True, crop: Sequence[slice] | None = None,
+                progress: Callable[[int, int], None] | None = None, dataset: str | None = None) -> Volume:
     """Read a CT volume from any of the formats of :mod:`xraypack.readers`.
 
     Parameters
@@ -254,22 +294,36 @@ def _imwrite(tmp, data, vs, compress):
     )
 
 
-def write_volume(path, data, *, voxel_size, compress: bool = False) -> Path:
+def write_volume(path: str | os.PathLike, data: ArrayLike, *, voxel_size: float | Sequence[float],
+                 compress: bool = False) -> Path:
     """Write a 3-D stack as an ImageJ TIFF with its voxel size in mm.
 
     Parameters
     ----------
     path : path-like
+        The TIFF file; written atomically.
     data : ndarray (nz, ny, nx) of uint8, uint16 or float32
+        The grey values.
     voxel_size : float or (dz, dy, dx)
         In mm; stored as ImageJ ``spacing`` and resolution tags with unit mm.
     compress : bool, optional
         zlib compression (smaller file, but it cannot be memory-mapped).
+
+    Returns
+    -------
+    Path
+        `path`.
+
+    Raises
+    ------
+    InputError
+        Data not 3-D or of another dtype, a bad voxel size, or a file that cannot be written.
     """
     return write_volumes({path: data}, voxel_size=voxel_size, compress=compress)[0]
 
 
-def write_volumes(volumes: dict, *, voxel_size, compress: bool = False, what="volume") -> list[Path]:
+def write_volumes(volumes: dict, *, voxel_size: float | Sequence[float], compress: bool = False,
+                  what: str | Sequence[str] = "volume") -> list[Path]:
     """Write several stacks of one voxel size all or nothing (:func:`xraypack.outputs.atomic_files`).
 
     Every file is written in full before any is renamed into place, so a
@@ -283,6 +337,16 @@ def write_volumes(volumes: dict, *, voxel_size, compress: bool = False, what="vo
         As in :func:`write_volume`.
     what : str or sequence of str, optional
         How each file is named in error messages.
+
+    Returns
+    -------
+    list of Path
+        The files written, in the order of `volumes`.
+
+    Raises
+    ------
+    InputError
+        As :func:`write_volume`, for any of the files (then none is new).
     """
     vs = check_voxel_size(voxel_size)
     items = [(Path(p), _checked(p, d)) for p, d in volumes.items()]
