@@ -127,6 +127,19 @@ def test_sweep_on_a_full_disk_is_refused_before_any_packing(tmp_path, monkeypatc
         assert left_in(disk) == []
 
 
+def test_sweep_rerun_over_a_table_cut_short_says_to_delete_it(tmp_path, capsys):
+    spec = tmp_path / "s.toml"
+    spec.write_text(SPEC)
+    table = tmp_path / "sw" / "packings" / "alpha2_n20_R3_H6_seed1.csv"
+    table.parent.mkdir(parents=True)
+    table.write_bytes(SAMPLE.read_bytes()[:3000])  # a finished table cut in the middle of a row
+    assert cli.main(["sweep", str(spec), "-o", str(tmp_path / "sw")]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith(f"xraypack sweep: error: rod table {table}: line ")
+    assert err[0].endswith("; delete it to run that packing again")
+    assert table.stat().st_size == 3000
+
+
 def test_sweep_names_the_scheduler_it_cannot_reach_once(tmp_path, monkeypatch, capsys):
     distributed = pytest.importorskip("distributed")
 

@@ -512,7 +512,12 @@ def run_sweep(spec_path: str | os.PathLike, out_dir: str | os.PathLike, *, worke
     with (Executor(workers, scheduler, what="--scheduler" if scheduler else "--workers", serial_one=False) if todo
           else contextlib.nullcontext()) as ex:
         out_dir.mkdir(parents=True, exist_ok=True)
-        rows = [func(t, out_dir) for t in done]  # reads the finished tables only
+        rows = []
+        for t in done:  # reads the finished tables only
+            try:
+                rows.append(func(t, out_dir))
+            except InputError as err:  # a table cut short by a kill or a full disk, or edited by hand
+                raise InputError(f"{err}; delete it to run that {what[:-1]} again") from None
         say(f"sweep: {len(tasks)} {what}, {len(done)} already complete, {len(todo)} to run")
         if todo:
             # Loopback only; one Dask thread per worker (a packing's Numba threads: run_packing).
