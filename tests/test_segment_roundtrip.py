@@ -274,4 +274,12 @@ def test_bundled_sample_volumes(name):
         assert s["length_median_rel"] < 0.02, s
     else:
         assert s["axis_median_deg"] < 1.0 and s["length_median_rel"] < 0.01, s
-    assert res.table.container_radius == pytest.approx(truth.container_radius, rel=0.02)
+    if name == "ALPHA4":
+        # rendered without a wall: no container is invented; the radius is the
+        # field of view's (the inscribed cylinder of the volume's x-y extent)
+        assert res.table.meta["container"] == "not seen"
+        ny, nx = vol.shape[1:]
+        assert res.table.container_radius == pytest.approx(0.5 * min(ny, nx) * vol.voxel_size[1], abs=1e-9)
+    else:
+        assert res.table.meta["container"] != "not seen"
+        assert res.table.container_radius == pytest.approx(truth.container_radius, abs=0.3 * min(vol.voxel_size))

@@ -337,13 +337,14 @@ def find_container(data, spacing, threshold, *, radius=None, center=None, n_slab
     for k0, k1 in zip(bounds[:-1], bounds[1:]):
         frac = np.zeros((ny, nx))
         gsum = np.zeros((ny, nx))
-        # the middle class only while no bright wall has been seen
-        bfrac = None if fits else np.zeros((ny, nx))
+        # the middle class in every slab: one bright ring (a layer of rods
+        # against the wall) must not hide a darker wall in the others
+        bfrac = np.zeros((ny, nx))
         for k in range(k0, k1):
             sl = np.asarray(data[k])
             frac += sl > threshold
             gsum += sl
-            if bfrac is not None and (k - k0) % 3 == 0:
+            if (k - k0) % 3 == 0:
                 # every third slice, smoothed over 3 x 3 pixels (a dark wall's contrast to air is small)
                 g = ndimage.uniform_filter(sl.astype(np.float32), 3)
                 bfrac += (g > band[0]) & (g <= band[1])
@@ -351,7 +352,7 @@ def find_container(data, spacing, threshold, *, radius=None, center=None, n_slab
         f = _ring_fit(frac, (dy, dx), thin=gsum / max(k1 - k0, 1) > threshold)
         if f is not None:
             fits.append(((k0 + k1) / 2 * dz,) + f)
-        elif bfrac is not None:
+        else:
             # scaled to the wall's plateau (noise keeps it below 1)
             top = float(np.percentile(bfrac, 99.5))
             f = _ring_fit(np.minimum(bfrac / top, 1.0), (dy, dx)) if top > 0 else None
