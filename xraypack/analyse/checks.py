@@ -10,15 +10,10 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 
 from ..errors import InputError
 from ..rodtable import RodTable
-
-if TYPE_CHECKING:
-    from .analysis import Analysis
 
 __all__ = ["outside_rods", "overlapping_pairs", "segment_distances", "check_frame", "phi_warnings",
            "FAR", "OVERLAP"]
@@ -172,7 +167,7 @@ def overlapping_pairs(table: RodTable, *, overlap: float = OVERLAP) -> int:
     return int(np.sum(dist < (1.0 - overlap) * (a[i] + a[j]) - slack))
 
 
-def phi_warnings(a: Analysis) -> list[str]:
+def phi_warnings(a) -> list[str]:
     """Warnings of an :class:`~xraypack.analyse.Analysis`: phi above 1 anywhere, overlapping rods.
 
     Overlaps are looked for in tables of up to :data:`CHECK_RODS` rods, and in
