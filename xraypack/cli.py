@@ -61,7 +61,19 @@ def _top_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the command line; returns the exit status."""
+    """Run the command line; returns the exit status.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments after ``xraypack`` (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        The command's status; 2 for an :class:`InputError` or an output that
+        cannot be written, 130 on Ctrl-C, 141 when stdout's reader has gone.
+    """
     argv = list(sys.argv[1:] if argv is None else argv)
     top = _top_parser()
     if not argv or argv[0] in ("-h", "--help"):

@@ -29,9 +29,14 @@ import time
 import traceback
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from .outputs import WriteError, atomic_dir
 from .report import Section, Table, write_report
+
+if TYPE_CHECKING:
+    import os
+    from collections.abc import Callable
 
 __all__ = ["run_demo", "DemoResult", "DemoIncomplete", "StageUnavailable", "STAGES"]
 
@@ -374,7 +379,8 @@ class _Demo:
         return write_report(self.work, title="xraypack demo report", sections=list(records.values()), intro=intro)
 
 
-def run_demo(out_dir="demo_out", *, progress=_stderr_progress, render: bool = True) -> DemoResult:
+def run_demo(out_dir: str | os.PathLike = "demo_out", *, progress: Callable[[str], None] | None = _stderr_progress,
+             render: bool = True) -> DemoResult:
     """Run the main job on the bundled sample volume and write ``out_dir/report.html``.
 
     Parameters
@@ -389,11 +395,14 @@ def run_demo(out_dir="demo_out", *, progress=_stderr_progress, render: bool = Tr
     Returns
     -------
     DemoResult
+        The output folder, the report's path, each stage's record and the run time (s).
 
     Raises
     ------
     DemoIncomplete
         After writing the report, when a stage was not available or failed.
+    InputError
+        If `out_dir` exists and is not a folder, or cannot be written.
     """
     final = Path(out_dir)
     t0 = time.perf_counter()

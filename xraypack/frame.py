@@ -188,6 +188,7 @@ def grid_meta(grid: Grid) -> dict:
     Parameters
     ----------
     grid : Grid or FrameGrid
+        The voxel grid of a volume in the container frame.
 
     Returns
     -------

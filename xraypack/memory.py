@@ -18,10 +18,22 @@ __all__ = ["parse_memory", "memory_limit", "check_fits"]
 _UNITS = {"": 1, "b": 1, "k": 2**10, "m": 2**20, "g": 2**30, "t": 2**40}
 
 
-def parse_memory(text, *, option: str = "--max-memory") -> int:
+def parse_memory(text: str | int | float, *, option: str = "--max-memory") -> int:
     """Bytes of a size written as ``N``, ``N B``, ``NK``, ``NM``, ``NG`` or ``NT`` (powers of 1024).
 
     ``KiB``/``KB`` and the like are accepted; case does not matter.
+
+    Parameters
+    ----------
+    text : str or number
+        The size (a number is read as its text).
+    option : str, optional
+        The option named in the message.
+
+    Returns
+    -------
+    int
+        The size in bytes, rounded down.
 
     Raises
     ------
@@ -38,7 +50,20 @@ def parse_memory(text, *, option: str = "--max-memory") -> int:
 
 
 def memory_limit(max_memory: int | None = None) -> tuple[int, str]:
-    """The byte limit and how it is named: `max_memory` if given, else the memory available now."""
+    """The byte limit and how it is named: `max_memory` if given, else the memory available now.
+
+    Parameters
+    ----------
+    max_memory : int, optional
+        A limit in bytes (the ``--max-memory`` of a command).
+
+    Returns
+    -------
+    limit : int
+        The limit in bytes.
+    named : str
+        How the limit is named in messages.
+    """
     if max_memory is not None:
         return int(max_memory), f"the --max-memory of {human_bytes(max_memory)}"
     have = available_memory()
@@ -58,6 +83,11 @@ def check_fits(where: str, need: float, *, max_memory: int | None = None, hint: 
         The limit instead of the memory available.
     hint : str, optional
         What to change, appended after a semicolon.
+
+    Raises
+    ------
+    InputError
+        If `need` exceeds the limit.
     """
     limit, named = memory_limit(max_memory)
     if need > limit:

@@ -17,7 +17,18 @@ __all__ = ["Executor", "require_dask"]
 
 
 def require_dask(what: str) -> None:
-    """Raise an InputError naming `what` and how to install Dask when it is missing."""
+    """Raise an InputError naming `what` and how to install Dask when it is missing.
+
+    Parameters
+    ----------
+    what : str
+        What needs Dask, named in the message.
+
+    Raises
+    ------
+    InputError
+        If the ``distributed`` package is not installed.
+    """
     import importlib.util
 
     if importlib.util.find_spec("distributed") is None:

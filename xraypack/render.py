@@ -31,11 +31,19 @@ import re
 import subprocess
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .errors import InputError
 from .outputs import atomic_file
+
+if TYPE_CHECKING:
+    from collections.abc import Sequence
+
+    from numpy.typing import ArrayLike
+
+    from .rodtable import RodTable
 
 __all__ = [
     "rods_mesh", "save_rods_mesh", "MESH_SUFFIXES", "plot_rods", "render_png", "labels_mesh", "plot_labels", "render_labels_png",
@@ -116,6 +124,7 @@ def probe_rendering(*, timeout: float = 60.0, refresh: bool = False, env: dict |
     Returns
     -------
     ok : bool
+        Whether the child rendered.
     message : str
         The render window class on success, else why it failed and what to install.
     """
@@ -175,6 +184,7 @@ def glyph_template(shape: str, resolution: int) -> dict:
     Parameters
     ----------
     shape : {'cylinder', 'spherocylinder'}
+        The rod shape.
     resolution : int
         Points around the circumference (>= 3).
 
@@ -235,7 +245,25 @@ def glyph_template(shape: str, resolution: int) -> dict:
 
 
 def glyph_size(shape: str, resolution: int) -> tuple[int, int]:
-    """Points and cell-array entries of one :func:`glyph_template`, computed without building it."""
+    """Points and cell-array entries of one :func:`glyph_template`, computed without building it.
+
+    Parameters
+    ----------
+    shape : {'cylinder', 'spherocylinder'}
+        The rod shape (anything else counts as a cylinder).
+    resolution : int
+        Points around the circumference.
+
+    Returns
+    -------
+    points, entries : int
+        Points of the glyph and entries of its flat VTK cell array.
+
+    Raises
+    ------
+    InputError
+        If `resolution` is below 3 or above :data:`MAX_RESOLUTION`.
+    """
     n = int(resolution)
     if n < 3:
         raise InputError(f"resolution: must be at least 3 points around a rod, got {resolution!r}")
@@ -249,7 +277,27 @@ def glyph_size(shape: str, resolution: int) -> tuple[int, int]:
 
 
 def mesh_bytes(shape: str, resolution: int, n_rods: int) -> float:
-    """Estimated peak memory of drawing `n_rods` rods at `resolution` (:data:`BYTES_PER_POINT`)."""
+    """Estimated peak memory of drawing `n_rods` rods at `resolution` (:data:`BYTES_PER_POINT`).
+
+    Parameters
+    ----------
+    shape : {'cylinder', 'spherocylinder'}
+        The rod shape.
+    resolution : int
+        Points around each rod.
+    n_rods : int
+        Number of rods.
+
+    Returns
+    -------
+    float
+        Bytes: the mesh, its VTK copy and the OpenGL buffers together.
+
+    Raises
+    ------
+    InputError
+        As :func:`glyph_size`.
+    """
     points, entries = glyph_size(shape, resolution)
     return float(n_rods) * (points * BYTES_PER_POINT + entries * BYTES_PER_ENTRY)
 
@@ -287,17 +335,29 @@ def _perpendicular_frames(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def auto_resolution(n_rods: int) -> int:
-    """Points around each rod by default: 16 up to 10000 rods, 8 beyond (a rod is a few pixels wide then)."""
+    """Points around each rod by default: 16 up to 10000 rods, 8 beyond (a rod is a few pixels wide then).
+
+    Parameters
+    ----------
+    n_rods : int
+        Number of rods drawn.
+
+    Returns
+    -------
+    int
+        16 or 8.
+    """
     return 16 if n_rods <= 10000 else 8
 
 
-def rods_mesh(table, *, resolution: int | None = None, color_by: str = "uz",
+def rods_mesh(table: RodTable, *, resolution: int | None = None, color_by: str = "uz",
               max_memory: int | None = None) -> "pv.PolyData":
     """All rods of a table as one surface mesh.
 
     Parameters
     ----------
     table : RodTable
+        The rods (lengths in the table's units).
     resolution : int, optional
         Points around each rod's circumference (default :func:`auto_resolution`).
     max_memory : int, optional
@@ -367,7 +427,8 @@ def rods_mesh(table, *, resolution: int | None = None, color_by: str = "uz",
 MESH_SUFFIXES = (".vtp", ".vtk")
 
 
-def save_rods_mesh(table, path, *, resolution: int | None = None, max_memory: int | None = None) -> Path:
+def save_rods_mesh(table: RodTable, path: str | os.PathLike, *, resolution: int | None = None,
+                   max_memory: int | None = None) -> Path:
     """Write all rods as one PolyData (``.vtp`` or ``.vtk``) for ParaView or PyVista.
 
     Needs no OpenGL. Besides the geometry of :func:`rods_mesh`, every cell
@@ -378,6 +439,7 @@ def save_rods_mesh(table, path, *, resolution: int | None = None, max_memory: in
     Parameters
     ----------
     table : RodTable
+        The rods.
     path : path-like
         Ends in ``.vtp`` or ``.vtk``; written atomically.
     resolution : int, optional
@@ -388,6 +450,13 @@ def save_rods_mesh(table, path, *, resolution: int | None = None, max_memory: in
     Returns
     -------
     Path
+        `path`.
+
+    Raises
+    ------
+    InputError
+        If `path` does not end in ``.vtp`` or ``.vtk``, as :func:`rods_mesh`,
+        or if the file cannot be written.
     """
     path = Path(path)
     if path.suffix.lower() not in MESH_SUFFIXES:
@@ -504,14 +573,22 @@ def _drop_far(table, bounds):
     return table.subset(near)
 
 
-def set_camera(plotter: "pv.Plotter", bounds, camera: str = "oblique") -> None:
+def set_camera(plotter: "pv.Plotter", bounds: Sequence[float], camera: str = "oblique") -> None:
     """Point the camera at the centre of `bounds` from a preset direction and fit the view.
 
     Parameters
     ----------
     plotter : pyvista.Plotter
+        The plotter whose camera is set.
     bounds : (xmin, xmax, ymin, ymax, zmin, zmax)
+        The scene's box (mm, or the table's units).
     camera : {'oblique', 'top', 'side'}
+        The preset of :data:`CAMERAS`.
+
+    Raises
+    ------
+    InputError
+        If `camera` is not a preset.
     """
     if camera not in CAMERAS:
         raise InputError(f"camera: unknown preset {camera!r} (choose one of {', '.join(CAMERAS)})")
@@ -524,8 +601,8 @@ def set_camera(plotter: "pv.Plotter", bounds, camera: str = "oblique") -> None:
     plotter.reset_camera(bounds=tuple(b))
 
 
-def plot_rods(table, *, color_by: str = "uz", camera: str = "oblique", cutaway: bool = False,
-              container: bool = True, window_size=(800, 800), off_screen: bool = True,
+def plot_rods(table: RodTable, *, color_by: str = "uz", camera: str = "oblique", cutaway: bool = False,
+              container: bool = True, window_size: tuple[int, int] = (800, 800), off_screen: bool = True,
               resolution: int | None = None, scalar_bar: bool = True,
               max_memory: int | None = None) -> "pv.Plotter":
     """A plotter with the rods of a table (one mesh) and the container.
@@ -533,6 +610,7 @@ def plot_rods(table, *, color_by: str = "uz", camera: str = "oblique", cutaway: 
     Parameters
     ----------
     table : RodTable
+        The rods and their container.
     color_by : str, optional
         ``'uz'``, ``'direction'``, ``'height'``, ``'label'``, ``'none'`` or a
         per-rod column name (see the module docstring).
@@ -557,6 +635,12 @@ def plot_rods(table, *, color_by: str = "uz", camera: str = "oblique", cutaway: 
     Returns
     -------
     pyvista.Plotter
+        The plotter, camera set; not yet shown.
+
+    Raises
+    ------
+    InputError
+        An unknown `color_by` or `camera`, a bad `window_size`, or as :func:`rods_mesh`.
 
     Notes
     -----
@@ -609,12 +693,13 @@ def _save_png(plotter: "pv.Plotter", path) -> Path:
     return path
 
 
-def render_png(table, path, **kwargs) -> Path:
+def render_png(table: RodTable, path: str | os.PathLike, **kwargs) -> Path:
     """Render the rods of a table off screen to a PNG file (written atomically).
 
     Parameters
     ----------
     table : RodTable
+        The rods and their container.
     path : path-like
         A ``.png`` file name.
     **kwargs
@@ -623,11 +708,14 @@ def render_png(table, path, **kwargs) -> Path:
     Returns
     -------
     Path
+        `path`.
 
     Raises
     ------
     RenderingUnavailable
         When a subprocess probe shows that off-screen rendering would crash.
+    InputError
+        If `path` is not a ``.png`` name, or as :func:`plot_rods`.
     """
     kwargs["off_screen"] = True
     require_rendering()
@@ -671,7 +759,9 @@ def _label_image(labels, voxel_size, origin_mm, region_mm):
     return image
 
 
-def labels_mesh(labels, voxel_size, *, origin_mm=(0.0, 0.0, 0.0), region_mm=None, select=None,
+def labels_mesh(labels: ArrayLike, voxel_size: float | tuple[float, float, float], *,
+                origin_mm: tuple[float, float, float] = (0.0, 0.0, 0.0),
+                region_mm: Sequence[Sequence[float]] | None = None, select: Sequence[int] | None = None,
                 smoothing: bool = True) -> "pv.PolyData":
     """Surfaces of the segmented objects of a label volume, in mm.
 
@@ -699,6 +789,12 @@ def labels_mesh(labels, voxel_size, *, origin_mm=(0.0, 0.0, 0.0), region_mm=None
     -------
     pyvista.PolyData
         Cell data ``'label'``: the label each polygon bounds.
+
+    Raises
+    ------
+    InputError
+        Labels that are not a 3-D integer volume, a bad voxel size, origin
+        or region, or a region without labelled voxels.
     """
     image = _label_image(labels, voxel_size, origin_mm, region_mm)
     if not np.any(image.point_data["labels"]):
@@ -710,9 +806,38 @@ def labels_mesh(labels, voxel_size, *, origin_mm=(0.0, 0.0, 0.0), region_mm=None
     return surf
 
 
-def plot_labels(labels, voxel_size, *, origin_mm=(0.0, 0.0, 0.0), region_mm=None, select=None,
-                camera: str = "oblique", window_size=(800, 800), off_screen: bool = True) -> "pv.Plotter":
-    """A plotter with the label surfaces of :func:`labels_mesh`, one colour per label."""
+def plot_labels(labels: ArrayLike, voxel_size: float | tuple[float, float, float], *,
+                origin_mm: tuple[float, float, float] = (0.0, 0.0, 0.0),
+                region_mm: Sequence[Sequence[float]] | None = None, select: Sequence[int] | None = None,
+                camera: str = "oblique", window_size: tuple[int, int] = (800, 800),
+                off_screen: bool = True) -> "pv.Plotter":
+    """A plotter with the label surfaces of :func:`labels_mesh`, one colour per label.
+
+    Parameters
+    ----------
+    labels : (nz, ny, nx) array of int
+        0 is background.
+    voxel_size : float or (dz, dy, dx)
+        In mm.
+    origin_mm, region_mm, select
+        As in :func:`labels_mesh`.
+    camera : {'oblique', 'top', 'side'}, optional
+        Camera preset.
+    window_size : (int, int), optional
+        Width and height in pixels.
+    off_screen : bool, optional
+        False opens an interactive window on ``plotter.show()`` (needs a display).
+
+    Returns
+    -------
+    pyvista.Plotter
+        The plotter, camera set on the surfaces; not yet shown.
+
+    Raises
+    ------
+    InputError
+        As :func:`labels_mesh`, or an unknown `camera`.
+    """
     surf = labels_mesh(labels, voxel_size, origin_mm=origin_mm, region_mm=region_mm, select=select)
     plotter = _new_plotter(off_screen, window_size)
     surf.cell_data["rgb"] = _label_rgb(surf.cell_data["label"])
@@ -721,8 +846,33 @@ def plot_labels(labels, voxel_size, *, origin_mm=(0.0, 0.0, 0.0), region_mm=None
     return plotter
 
 
-def render_labels_png(labels, voxel_size, path, **kwargs) -> Path:
-    """Render the label surfaces of :func:`plot_labels` off screen to a PNG file."""
+def render_labels_png(labels: ArrayLike, voxel_size: float | tuple[float, float, float],
+                      path: str | os.PathLike, **kwargs) -> Path:
+    """Render the label surfaces of :func:`plot_labels` off screen to a PNG file.
+
+    Parameters
+    ----------
+    labels : (nz, ny, nx) array of int
+        0 is background.
+    voxel_size : float or (dz, dy, dx)
+        In mm.
+    path : path-like
+        A ``.png`` file name; written atomically.
+    **kwargs
+        Options of :func:`plot_labels` (``off_screen`` is forced on).
+
+    Returns
+    -------
+    Path
+        `path`.
+
+    Raises
+    ------
+    RenderingUnavailable
+        When a subprocess probe shows that off-screen rendering would crash.
+    InputError
+        If `path` is not a ``.png`` name, or as :func:`plot_labels`.
+    """
     kwargs["off_screen"] = True
     require_rendering()
     plotter = plot_labels(labels, voxel_size, **kwargs)

@@ -23,9 +23,13 @@ import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from .errors import InputError
 from .outputs import atomic_file
+
+if TYPE_CHECKING:
+    from collections.abc import Iterable
 
 __all__ = ["Section", "Table", "write_report", "format_number"]
 
@@ -91,10 +95,21 @@ class Section:
     error: str | None = None
 
 
-def format_number(value) -> str:
+def format_number(value: object) -> str:
     """Numbers as they appear in the report: 4 significant digits, ints exact, ``v ± s`` pairs.
 
     A pair is a value and its standard error; the error gets 2 significant digits.
+
+    Parameters
+    ----------
+    value : object
+        A number, a ``(value, error)`` pair, or anything else (shown as ``str``).
+
+    Returns
+    -------
+    str
+        The text: ints exact, floats to 4 significant digits (exponent form
+        from 1e5 and below 1e-3), NaN as ``n/a``.
     """
     if isinstance(value, (tuple, list)) and len(value) == 2:
         err = value[1]
@@ -158,7 +173,8 @@ pre { background: #f4f4f4; padding: 0.6em; overflow-x: auto; }
 """
 
 
-def write_report(directory, *, title: str, sections, intro: str = "") -> Path:
+def write_report(directory: str | os.PathLike, *, title: str, sections: Iterable[Section],
+                 intro: str = "") -> Path:
     """Write ``DIRECTORY/report.html`` (atomically).
 
     Parameters
@@ -166,7 +182,9 @@ def write_report(directory, *, title: str, sections, intro: str = "") -> Path:
     directory : path-like
         Existing folder holding the figures and files the sections name.
     title : str
+        The page's heading.
     sections : sequence of Section
+        The sections, in order.
     intro : str, optional
         A paragraph under the title.
 
@@ -174,6 +192,12 @@ def write_report(directory, *, title: str, sections, intro: str = "") -> Path:
     -------
     Path
         The report file.
+
+    Raises
+    ------
+    InputError
+        If `directory` does not exist, a section is not a :class:`Section`,
+        or the report cannot be written.
     """
     directory = Path(directory)
     if not directory.is_dir():

@@ -90,8 +90,11 @@ def check_rows(centers: np.ndarray, axes: np.ndarray, lengths: np.ndarray, diame
     Parameters
     ----------
     centers, axes : (N, 3) ndarray
+        Rod centres (table units) and axes (any non-zero length).
     lengths, diameters : (N,) ndarray
+        Rod lengths and diameters (table units).
     shape : {'cylinder', 'spherocylinder'}
+        The rod shape (a spherocylinder may not be shorter than its diameter).
     where : str
         How the table is named in the message.
     rows : sequence of str, optional
@@ -571,6 +574,7 @@ def read_rod_table(path: str | os.PathLike) -> RodTable:
     Returns
     -------
     RodTable
+        The rods, container and metadata of the file (lengths in its ``units``).
 
     Raises
     ------

@@ -84,7 +84,23 @@ DEMO = SAMPLES["alpha8_narrow"]
 
 
 def sample(name: str) -> Sample:
-    """The sample called `name`; InputError naming the choices if there is none."""
+    """The sample called `name`; InputError naming the choices if there is none.
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`SAMPLES`.
+
+    Returns
+    -------
+    Sample
+        Paths of its volume, true rod table and label volume, and its description.
+
+    Raises
+    ------
+    InputError
+        If there is no sample of that name.
+    """
     from .errors import InputError
 
     try:

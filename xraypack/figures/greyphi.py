@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+
+if TYPE_CHECKING:
+    import os
 
 __all__ = ["plot_grey"]
 
@@ -21,7 +25,7 @@ def _steps(ax, p, L, color, label):
         ax.fill_between(p.edges / L, lo, hi, step="post", color=color, alpha=0.2, lw=0)
 
 
-def plot_grey(a, folder) -> list[Path]:
+def plot_grey(a, folder: str | os.PathLike) -> list[Path]:
     """Write ``phi_z_grey.png`` and ``phi_r_grey.png``: both phi profiles, +- 1 standard error shaded.
 
     Parameters
@@ -30,6 +34,11 @@ def plot_grey(a, folder) -> list[Path]:
         With ``a.grey`` set.
     folder : path-like
         Existing folder to write into.
+
+    Returns
+    -------
+    list of Path
+        The two files written.
     """
     folder = Path(folder)
     out = []

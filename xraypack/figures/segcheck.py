@@ -63,7 +63,9 @@ def slice_segments(table: RodTable, plane: str, value: float) -> tuple[np.ndarra
     Parameters
     ----------
     table : RodTable
+        The rods, in the container frame (mm).
     plane : {'xy', 'xz', 'yz'}
+        The slice's plane.
     value : float
         Position of the slice along its normal (z for ``'xy'``), in mm.
 
@@ -217,11 +219,14 @@ def segmentation_check_figure(volume_data: np.ndarray, labels: np.ndarray | None
         Where the xz and yz slices cut (default: through the container axis,
         or the middle of the volume when the axis is outside it).
     title : str, optional
+        Heading of the figure.
     dpi : int, optional
+        Resolution of the PNG (dots per inch).
 
     Returns
     -------
     Path
+        `path`.
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 

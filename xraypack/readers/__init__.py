@@ -77,6 +77,7 @@ def open_source(path: str | os.PathLike, where: str, *, dataset: str | None = No
     Returns
     -------
     Source
+        Shape, dtype, voxel size (mm, or None) and how to read the data.
 
     Raises
     ------

@@ -88,6 +88,7 @@ def read_slices(folder: Path, where: str) -> Source:
     Returns
     -------
     Source
+        Shape ``(files, ny, nx)``, dtype and voxel size of the stack, read one file per slice.
 
     Raises
     ------

@@ -58,6 +58,7 @@ def quiet_tifffile() -> Iterator[None]:
     Yields
     ------
     None
+        Nothing; the block runs with the ``tifffile`` logger silenced.
     """
     log = logging.getLogger("tifffile")
     level = log.level
@@ -81,6 +82,7 @@ def decode_error(where: str, err: Exception) -> InputError:
     Returns
     -------
     InputError
+        ``<where>: not a readable TIFF (<reason>)``, to be raised.
     """
     text = " ".join(str(err).split()) or type(err).__name__
     return InputError(f"{where}: not a readable TIFF ({text})")
@@ -102,6 +104,7 @@ def check_tiff_pages(tif: tifffile.TiffFile, where: str, size: int) -> None:
     Parameters
     ----------
     tif : tifffile.TiffFile
+        The open file.
     where : str
         Names the file in errors.
     size : int
@@ -223,6 +226,7 @@ def tiff_voxel_size(tif: tifffile.TiffFile) -> tuple[tuple | None, str]:
     Parameters
     ----------
     tif : tifffile.TiffFile
+        The open file.
 
     Returns
     -------

@@ -23,10 +23,12 @@ def is_zarr(path: Path) -> bool:
     Parameters
     ----------
     path : Path
+        A folder (or anything else: then False).
 
     Returns
     -------
     bool
+        Whether it ends in ``.zarr`` or holds ``zarr.json``, ``.zarray`` or ``.zgroup``.
     """
     return path.is_dir() and (path.suffix.lower() == ".zarr" or any(
         (path / m).exists() for m in ("zarr.json", ".zarray", ".zgroup")))
