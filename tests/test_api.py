@@ -158,3 +158,86 @@ def test_docs_example_runs():
     assert r.returncode == 0, r.stderr
     assert "196 rods found, 196 true" in r.stdout  # the alpha = 4 sample has 196 rods
     assert "segment: table" in r.stderr  # the stage lines, through logging
+
+
+#: Modules whose public functions carry numpydoc Parameters and Returns (or Yields) sections.
+DOCUMENTED_MODULES = (
+    "sim/__init__.py", "sim/contacts.py", "sim/energy.py", "sim/geometry.py", "sim/loops.py",
+    "sim/minimise.py", "sim/neighbours.py", "sim/protocol.py", "sim/scene.py",
+    "xraypack/analyse/boundary.py", "xraypack/analyse/checks.py", "xraypack/analyse/fits.py",
+    "xraypack/analyse/greyclip.py", "xraypack/analyse/greylevels.py", "xraypack/analyse/greyphi.py",
+    "xraypack/analyse/uncertainty.py",
+    "xraypack/commands/demo.py", "xraypack/commands/fit.py", "xraypack/commands/render.py",
+    "xraypack/commands/roundtrip.py", "xraypack/commands/simulate.py", "xraypack/commands/sweep.py",
+    "xraypack/commands/profiles.py",
+    "xraypack/cli.py", "xraypack/demo.py", "xraypack/figures/__init__.py", "xraypack/figures/fits.py",
+    "xraypack/figures/greyphi.py", "xraypack/figures/profiles.py", "xraypack/figures/segcheck.py",
+    "xraypack/memory.py", "xraypack/outputs.py", "xraypack/parallel.py", "xraypack/render.py",
+    "xraypack/report.py", "xraypack/samples.py", "xraypack/sweep.py", "xraypack/volume.py",
+    "xraypack/viewers.py", "xraypack/frame.py", "xraypack/logs.py", "xraypack/rodtable.py",
+    "xraypack/readers/__init__.py", "xraypack/readers/common.py", "xraypack/readers/hdf5.py",
+    "xraypack/readers/metaimage.py", "xraypack/readers/npy.py", "xraypack/readers/nrrd.py",
+    "xraypack/readers/slices.py", "xraypack/readers/tiff.py", "xraypack/readers/zarrstore.py",
+)
+
+
+def _own_nodes(func):
+    """The nodes of `func`'s body, without those of functions, lambdas and classes defined inside it."""
+    import ast
+
+    todo = list(ast.iter_child_nodes(func))
+    while todo:
+        node = todo.pop()
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda, ast.ClassDef)):
+            continue
+        yield node
+        todo.extend(ast.iter_child_nodes(node))
+
+
+def _numpydoc_problems(source: str) -> list[str]:
+    """What the public module-level functions of `source` lack: Parameters, Returns/Yields, a parameter."""
+    import ast
+    import re
+
+    def section(doc, name):
+        m = re.search(rf"^{name}\n-{{{len(name)}}}\n(.*?)(?=^\S[^\n]*\n-{{3,}}\n|\Z)", doc, re.M | re.S)
+        return None if m is None else m.group(1)
+
+    problems = []
+    for node in ast.parse(source).body:
+        if not isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) or node.name.startswith("_"):
+            continue
+        doc = ast.get_docstring(node) or ""
+        a = node.args
+        names = [x.arg for x in a.posonlyargs + a.args + a.kwonlyargs if x.arg not in ("self", "cls")]
+        star = [x.arg for x in (a.vararg, a.kwarg) if x is not None]
+        params = section(doc, "Parameters")
+        if (names or star) and params is None:
+            problems.append(f"{node.name}: no Parameters section")
+        for name in names:
+            if params is not None and not re.search(rf"^(\w+, )*{name}(, \w+)*( :|$)", params, re.M):
+                problems.append(f"{node.name}: parameter {name} not in Parameters")
+        own = list(_own_nodes(node))
+        gives = any(isinstance(n, ast.Return) and n.value is not None
+                    and not (isinstance(n.value, ast.Constant) and n.value.value is None) for n in own)
+        gives |= any(isinstance(n, (ast.Yield, ast.YieldFrom)) for n in own)
+        if gives and section(doc, "Returns") is None and section(doc, "Yields") is None:
+            problems.append(f"{node.name}: returns a value but has no Returns or Yields section")
+    return problems
+
+
+def test_the_numpydoc_check_finds_what_is_missing():
+    bad = ('def f(x, *, y=1):\n    """F.\n\n    Parameters\n    ----------\n    x : int\n        X.\n    """\n'
+           '    return x + y\n\n'
+           'def g():\n    """G."""\n    yield 1\n\n'
+           'def h(z):\n    """H."""\n    def inner():\n        return 1\n\n'
+           'def _private(w):\n    return w\n')
+    assert _numpydoc_problems(bad) == ["f: parameter y not in Parameters",
+                                       "f: returns a value but has no Returns or Yields section",
+                                       "g: returns a value but has no Returns or Yields section",
+                                       "h: no Parameters section"]
+
+
+@pytest.mark.parametrize("path", DOCUMENTED_MODULES)
+def test_public_functions_have_numpydoc_parameters_and_returns(path):
+    assert _numpydoc_problems((ROOT / path).read_text()) == []
