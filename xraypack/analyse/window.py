@@ -43,6 +43,8 @@ POINTS_BODY = 2048
 #: The step of the R3 sequence: powers of 1 / g, g = 1.22074408460... the real root of g^4 = g + 1.
 _G3 = 1.2207440846057596
 R3_STEP = np.array([1 / _G3, 1 / _G3 ** 2, 1 / _G3 ** 3])
+#: Rods whose points are made at once.
+POINT_BATCH = 256
 #: Relative tolerance of "the window holds the container".
 TOL = 1e-9
 
@@ -456,13 +458,16 @@ class WindowSlicer:
         self.n_eta = self.inner.n_eta if self.inner is not None else (DEFAULT_N_ETA if n_eta is None else n_eta)
         self.n_xi = self.inner.n_xi if self.inner is not None else n_xi
         self._cut = np.flatnonzero(self.cut)
-        xyz, w, rod = rod_points(table, self._cut)
-        keep = window.contains(xyz[:, 0], xyz[:, 1], xyz[:, 2])
-        self._r = np.hypot(xyz[keep, 0], xyz[keep, 1])
-        self._z = np.ascontiguousarray(xyz[keep, 2])
-        self._w = w[keep]
-        col = np.searchsorted(self._cut, rod[keep])
-        self._col = col.astype(np.int64)
+        r, z, wt, col = [np.zeros(0)], [np.zeros(0)], [np.zeros(0)], [np.zeros(0, dtype=np.int64)]
+        for start in range(0, self._cut.size, POINT_BATCH):   # bounded memory: the points inside are kept
+            xyz, w, rod = rod_points(table, self._cut[start:start + POINT_BATCH])
+            keep = window.contains(xyz[:, 0], xyz[:, 1], xyz[:, 2])
+            r.append(np.hypot(xyz[keep, 0], xyz[keep, 1]))
+            z.append(xyz[keep, 2])
+            wt.append(w[keep])
+            col.append(np.searchsorted(self._cut, rod[keep]).astype(np.int64))
+        self._r, self._z, self._w = (np.ascontiguousarray(np.concatenate(v)) for v in (r, z, wt))
+        self._col = np.concatenate(col)
         self._n = n
         self.volumes = np.zeros(n)
         if self.inner is not None:
