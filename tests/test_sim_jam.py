@@ -260,11 +260,12 @@ def test_annealing_shakes_a_quenched_packing_denser():
 def test_annealing_in_a_cylinder_keeps_the_rods_inside():
     # Shakes push tips through the wall; the relaxed, jammed end is inside
     # again. In this small cylinder (alpha = 4, N = 96, H = 2R) the quench
-    # jams at 0.523 and annealing gives 0.552.
+    # jams at 0.554 and annealing gives 0.559 (conjugate gradients; FIRE's
+    # quench stalled at 0.523, a false jam, which made annealing look larger).
     quench = sim.jam(4.0, 96, radius=1.0, height=2.0, seed=0)
     anneal = sim.jam(4.0, 96, radius=1.0, height=2.0, seed=0, anneal=3)
     assert anneal.table.meta["anneal_levels"] >= 1
-    assert anneal.phi_j > 1.02 * quench.phi_j
+    assert anneal.phi_j > 1.005 * quench.phi_j
     assert anneal.table.meta["phi"] == pytest.approx(anneal.table.packing_fraction(), rel=1e-12)
     assert _max_overlap(anneal.table) < OVERLAP_TOL
     assert _max_wall_overlap(anneal.table) < OVERLAP_TOL

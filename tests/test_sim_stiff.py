@@ -92,9 +92,10 @@ def test_jam_status_names_each_doubt():
 
 
 def test_a_run_cut_short_says_it_is_doubtful():
-    # relaxations of 60 iterations cannot converge: no over-compressed state counts for the fit
+    # relaxations of 20 iterations cannot converge (conjugate gradients relax these
+    # 8 spheres in about 60): no over-compressed state counts for the fit
     with pytest.warns(UserWarning, match="doubtful: the phi_J fit failed"):
-        r = sim.jam(1.0, 8, radius=1.0, height=2.0, seed=0, max_iter=60, extend=0)
+        r = sim.jam(1.0, 8, radius=1.0, height=2.0, seed=0, max_iter=20, extend=0)
     m = r.table.meta
     assert m["jam_status"].startswith("doubtful") and m["fit_status"].startswith("failed")
     assert r.phi_j == r.phi_j_bisection
