@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError
+from .axisfit import AXIS_FIT_BELOW, refine_axes
 from .binarise import SAMPLE, apply_thresholds, smooth
 from .container import ContainerMask
 from .distance import distance_map
@@ -266,6 +267,11 @@ class Slab:
             clock.begin("geometry")
         geo, labels, n, n_split, absorbed = self._geometry(labels, n, seed_sums, dist, grey, model, p)
         del dist, grey
+        # at a few voxels per diameter, the axes from the grey values nearest each rod's axis (:mod:`.axisfit`)
+        if 2 * p.a_full < AXIS_FIT_BELOW * max(vs):
+            _, geo.axis = refine_axes(self.raw, geo.center, geo.axis, geo.length, spacing=vs, air=p.air,
+                                      rod=p.rod_level, radius=p.a_full, shape=p.shape, mask=self._mask,
+                                      valid=geo.n_voxels > 0)
         if clock is not None:
             clock.lap("geometry", f"{absorbed} fragments absorbed" if absorbed else "")
         geo.material, var = material_volumes(self.raw, labels, n, binary=binary, mask=self._mask, width=p.growth,
