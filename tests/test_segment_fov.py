@@ -122,9 +122,11 @@ def test_container_partly_outside_the_view(bed):
     # the volume's x face 0.7 R from the axis: a quarter of the inner circle outside the view
     i0 = int(round(cx - 0.7 * R / VS))
     crop = np.ascontiguousarray(data[:, :, i0:])
-    res = segment_volume(crop, voxel_size=VS, rod_diameter=D)
+    res = segment_volume(crop, voxel_size=VS, rod_diameter=D, grey_check=True)
     c = res.report["container"]
     assert c["wall_found"]
+    # the grey-value check of the whole container cannot be made from part of it
+    assert res.report["grey_check"] == {"skipped": "the container reaches beyond the scanned volume"}
     assert abs(c["radius"] - R) < 0.5 * VS
     assert math.hypot(c["center_y"] - cy * VS, c["center_x"] - (cx - i0) * VS) < 0.5 * VS
     # phi refers to the container's part in the view: the side layer is measured over the arc seen

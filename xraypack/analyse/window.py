@@ -32,7 +32,7 @@ from ..errors import InputError
 from ..rodtable import RodTable
 from .geometry import RodSlicer
 
-__all__ = ["Region", "Window", "WindowSlicer", "parse_roi", "table_window", "rod_points", "ROI_SYNTAX"]
+__all__ = ["Region", "Window", "WindowSlicer", "parse_roi", "scanned_box", "table_window", "rod_points", "ROI_SYNTAX"]
 
 #: How a region of interest is written (``--roi``, metadata ``roi``).
 ROI_SYNTAX = "box:X0,X1,Y0,Y1,Z0,Z1 or cylinder:CX,CY,R,Z0,Z1 (mm)"

@@ -40,12 +40,13 @@ from . import greycheck
 from .hintcheck import OUTSIDE_SHARE, check_container_hints, material_outside
 from .markers import CORE_LEVEL
 from .material import growth_width
+from .orient import along_halo
 from .repair import shape_stats
 from .survey import (LENGTH_RECHECK, default_overlap, first_length, global_thresholds, length_from_cores,
                      measure_container, probe_blur, probe_radius, refine_frame)
 from .table import QUALITY_FLAGS, apply_nominal, frame_meta, summarise, to_table
 from .roi import ROI_RADIUS, check_roi, roi_radius
-from ..analyse.window import Region, parse_roi
+from ..analyse.window import Region, Window, parse_roi, scanned_box
 from ..frame import grid_meta
 from .survey import ends_seen, length_seen
 from .topcut import apply_top_cut, rod_tops
@@ -195,10 +196,11 @@ class _ScanRun:
         base = SlabParams(nz=self.data.shape[0], spacing=self.vs, mask=mask, method=self.method, sigma=0.0,
                           threshold=0.0, core_threshold=0.0, contrast=0.0, air=0.0, shape=self.shape,
                           check_finite=not self.single)
+        self.base = base
         self.brep = brep = global_thresholds(src, mask, self.method, self.denoise, self.where,
-                                             lambda sigma: self._sample(base, sigma))
+                                             lambda sigma: self._sample(base, sigma, along=self.denoise == "along"))
         release(self.data)
-        self.p = replace(base, sigma=brep.denoise_sigma, threshold=brep.threshold,
+        self.p = replace(base, sigma=brep.denoise_sigma, along=brep.along, threshold=brep.threshold,
                          core_threshold=brep.core_threshold, contrast=brep.contrast, air=brep.peaks[0],
                          rod_level=brep.peaks[1])
         self.report["binarise"] = brep.as_dict()
@@ -223,12 +225,12 @@ class _ScanRun:
         return voxel_grid({"container": self.cont.as_dict(), "shape": list(self.data.shape),
                            "voxel_size": list(self.vs)})
 
-    def _sample(self, base: SlabParams, sigma):
-        """The smoothed volume's regular subsample, slab by slab (halo: the kernel's radius)."""
-        halo = int(4.0 * sigma + 0.5) + 1
+    def _sample(self, base: SlabParams, sigma, *, along=False):
+        """The smoothed volume's regular subsample, slab by slab (halo: the smoothing's reach)."""
+        halo = int(4.0 * sigma + 0.5) + 1 + (along_halo() if along else 0)
         nz = self.data.shape[0]
         slabs = layout(nz, None if self.single else max(self.chunk_size or MIN_CHUNK, 2 * halo), halo)
-        parts = self.passes.run(slabs, replace(base, sigma=sigma), ("sample",), "sample")
+        parts = self.passes.run(slabs, replace(base, sigma=sigma, along=along), ("sample",), "sample")
         return np.concatenate([q["sample"] for q in parts])
 
     # ---------------------------------------------------------------- slabs
@@ -308,6 +310,35 @@ class _ScanRun:
         self.core_sums = None
         self.a_full = 0.5 * d_hint if d_hint else a / math.sqrt(max(self.core_fraction, 1e-6))
         self._check_overlap(vs)
+
+    def smooth_along_fibres(self) -> bool:
+        """With ``denoise='auto'``, rods longer than the view in a noisy scan: smooth along them instead.
+
+        A Gaussian that denoises fibres a few voxels across, packed side by
+        side, also joins and breaks them (a fibre composite at CNR 5 gave
+        pieces of median aspect 2); the line average along each voxel's local
+        axis (:func:`.orient.smooth_along`) keeps them apart. The thresholds,
+        the counts and the rod size are measured again on it. Returns True when
+        it switched.
+        """
+        if self.denoise != "auto" or self.brep.denoise_sigma <= 0 or math.isfinite(self.L):
+            return False
+        cnr = self.brep.cnr
+        self.passes.close()   # the kept slab's images were made with the Gaussian
+        self.brep = brep = global_thresholds(self.src, self.base.mask, self.method, "along", self.where,
+                                             lambda sigma: self._sample(self.base, sigma, along=True))
+        release(self.data)
+        brep.decision = (f"denoised along the objects' axes: measured CNR {cnr:.1f} and no rod end seen "
+                         "(fibres; a Gaussian would join and break them)")
+        self.p = replace(self.p, sigma=brep.denoise_sigma, along=True, threshold=brep.threshold, core_threshold=brep.core_threshold,
+                         contrast=brep.contrast, air=brep.peaks[0], rod_level=brep.peaks[1], core_is_binary=False)
+        self.report["binarise"] = brep.as_dict()
+        if not self.single and self.ov < along_halo() + 4:
+            self.ov = along_halo() + 4
+            self.slabs = layout(self.data.shape[0], max(self.cs, 2 * self.ov), self.ov)
+        self.a = None if self.hints.rod_diameter is None else self.a
+        self.clock.lap("binarise", brep.decision)
+        return True
 
     def _gather(self, res, key):
         """``(sums, z0)``: the moment sums `key` of every slab's result, and the z (mm) of each row's slab."""
@@ -413,9 +444,12 @@ class _ScanRun:
 
     def grey_check(self, table):
         """The grey-value phi of the container beside the table's (:func:`.greycheck.grey_check`)."""
+        box = scanned_box(table)
         skip = ("chunked run (the check calibrates the whole volume at once)" if not self.single else
                 "no container wall seen" if not self.cont.wall_found else
-                f"the container is tilted by {self.cont.tilt:.2g} degrees" if self.cont.tilt > MAX_GREY_TILT else None)
+                f"the container is tilted by {self.cont.tilt:.2g} degrees" if self.cont.tilt > MAX_GREY_TILT else
+                "the container reaches beyond the scanned volume" if box is not None and not Window((box,)).holds(
+                    table.container_radius, table.container_height) else None)
         if skip:
             self.report["grey_check"] = {"skipped": skip}
             return table
@@ -569,8 +603,10 @@ def segment_volume(volume: Volume | np.ndarray | str | os.PathLike, *, rod_diame
         Rod model (flat ends as in the experiment, or the simulator's caps).
     threshold : {'midpoint', 'otsu', 'hysteresis'}
         See :func:`.binarise.binarise`.
-    denoise : 'auto', bool or float
-        See :func:`.binarise.binarise`.
+    denoise : 'auto', 'along', bool or float
+        See :func:`.binarise.binarise`. With ``'auto'``, a noisy scan in which
+        no rod end is seen (fibres) is smoothed along the objects' axes
+        (``'along'``) instead of by a Gaussian.
     chunk_size : int, optional
         Segment z-slabs with cores of this many slices (each with a halo of
         `overlap` slices above and below), holding one slab in memory at a
@@ -629,6 +665,9 @@ def segment_volume(volume: Volume | np.ndarray | str | os.PathLike, *, rod_diame
         run.plan()
         run.count()
         run.rod_size()
+        if run.smooth_along_fibres():
+            run.count()
+            run.rod_size()
         geo, res = run.rods()
         run.counts(res)
         label_volume = run.label_volume(res)
