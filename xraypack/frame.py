@@ -37,8 +37,6 @@ from .synth.grid import Grid
 if TYPE_CHECKING:
     from numpy.typing import ArrayLike
 
-    from .segment.pipeline import SegmentResult
-
 __all__ = ["FrameGrid", "voxel_grid", "grid_meta"]
 
 IDENTITY = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
@@ -139,7 +137,7 @@ def _from_report(report: dict) -> FrameGrid:
     return FrameGrid(shape=shape, voxel_size=vs, origin=tuple(corner[::-1]), rotation=tuple(map(tuple, r.T)))
 
 
-def voxel_grid(source: SegmentResult | RodTable | dict) -> FrameGrid:
+def voxel_grid(source: object) -> FrameGrid:
     """The voxel grid of a segmented volume in the container frame of its rod table.
 
     Parameters

@@ -57,28 +57,93 @@ SLAB = 48
 TRUNCATE = 4.0
 
 
-def _nonneg(name, value):
+def nonneg(name: str, value) -> float:
+    """`value` as a float, refused (one line naming `name`) unless finite and >= 0.
+
+    Parameters
+    ----------
+    name : str
+        The option's name, for the message.
+    value : float-like
+        The value given.
+
+    Returns
+    -------
+    float
+
+    Raises
+    ------
+    InputError
+        Not a number, not finite, or negative.
+    """
     v = float(value)
     if not (math.isfinite(v) and v >= 0):
         raise InputError(f"{name}: must be a number >= 0, got {value!r}")
     return v
 
 
-def _finite(name, value):
+def finite(name: str, value) -> float:
+    """`value` as a float, refused (one line naming `name`) unless finite.
+
+    Parameters
+    ----------
+    name : str
+        The option's name, for the message.
+    value : float-like
+        The value given.
+
+    Returns
+    -------
+    float
+
+    Raises
+    ------
+    InputError
+        Not a number, or not finite.
+    """
     v = float(value)
     if not math.isfinite(v):
         raise InputError(f"{name}: must be a finite number, got {value!r}")
     return v
 
 
-def _plane_overlap(grid: Grid, lo: float, hi: float) -> np.ndarray:
-    """Fraction of each z-plane's thickness inside lo <= z <= hi."""
+def plane_overlap(grid: Grid, lo: float, hi: float) -> np.ndarray:
+    """Fraction of each z-plane's thickness inside ``lo <= z <= hi``.
+
+    Parameters
+    ----------
+    grid : Grid
+        The voxel grid (mm).
+    lo, hi : float
+        The slab's bottom and top, mm in the grid's frame.
+
+    Returns
+    -------
+    (nz,) float ndarray
+        Between 0 and 1.
+    """
     dz = grid.voxel_size[0]
     zlo = grid.origin[0] + np.arange(grid.shape[0]) * dz
     return np.clip((np.minimum(zlo + dz, hi) - np.maximum(zlo, lo)) / dz, 0.0, 1.0)
 
 
-def _seed_entropy(seed):
+def seed_entropy(seed) -> int:
+    """The entropy of a random generator: `seed`, or fresh entropy when it is None.
+
+    Parameters
+    ----------
+    seed : int or None
+        A non-negative integer.
+
+    Returns
+    -------
+    int
+
+    Raises
+    ------
+    InputError
+        `seed` negative, fractional or not a number.
+    """
     if seed is None:
         return np.random.SeedSequence().entropy
     try:
@@ -173,7 +238,7 @@ def render_ct(table: RodTable, *, voxel_size, shape=None, origin=None, margin=No
                            cupping=cupping, drift=drift, rod_level=rod_level, air=air, wall_level=wall_level,
                            cnr=cnr, noise=noise, full_scale=full_scale)
     wall, floor = levels.wall, levels.floor
-    entropy = _seed_entropy(seed)
+    entropy = seed_entropy(seed)
 
     check_rods(table)
     table = table_in_mm(table)
@@ -220,26 +285,26 @@ def _check_levels(*, dtype, noise_model, wall, floor, blur, rings, cupping, drif
         raise InputError(f"dtype: {dtype!r} is not one of {', '.join(DTYPES)}")
     if noise_model not in ("gaussian", "poisson"):
         raise InputError(f"noise_model: {noise_model!r} is not 'gaussian' or 'poisson'")
-    wall = _nonneg("wall", wall)
-    floor = wall if floor is None else _nonneg("floor", floor)
-    rod_level = _finite("rod_level", rod_level)
-    air = _finite("air", air)
-    wall_level = rod_level if wall_level is None else _finite("wall_level", wall_level)
+    wall = nonneg("wall", wall)
+    floor = wall if floor is None else nonneg("floor", floor)
+    rod_level = finite("rod_level", rod_level)
+    air = finite("air", air)
+    wall_level = rod_level if wall_level is None else finite("wall_level", wall_level)
     if cnr is not None:
-        cnr = _nonneg("cnr", cnr)
+        cnr = nonneg("cnr", cnr)
         if cnr == 0 or rod_level == air:
             raise InputError(f"cnr: needs a positive value and rod_level != air, got cnr={cnr!r}")
         sigma = abs(rod_level - air) / cnr
     else:
-        sigma = _nonneg("noise", noise)
+        sigma = nonneg("noise", noise)
     if noise_model == "poisson" and sigma > 0 and rod_level <= 0:
         raise InputError("noise_model: poisson noise needs rod_level > 0")
-    scale = FULL_SCALE[dtype] if full_scale is None else _nonneg("full_scale", full_scale)
+    scale = FULL_SCALE[dtype] if full_scale is None else nonneg("full_scale", full_scale)
     if scale == 0:
         raise InputError("full_scale: must be positive")
-    return _Levels(dtype=dtype, noise_model=noise_model, wall=wall, floor=floor, blur=_nonneg("blur", blur),
-                   rings=_nonneg("rings", rings), cupping=_nonneg("cupping", cupping),
-                   drift=_finite("drift", drift), rod_level=rod_level, air=air, wall_level=wall_level,
+    return _Levels(dtype=dtype, noise_model=noise_model, wall=wall, floor=floor, blur=nonneg("blur", blur),
+                   rings=nonneg("rings", rings), cupping=nonneg("cupping", cupping),
+                   drift=finite("drift", drift), rod_level=rod_level, air=air, wall_level=wall_level,
                    sigma=sigma, scale=scale)
 
 
@@ -256,8 +321,8 @@ def _scanner_factors(table, grid, lv: _Levels, n_rings, entropy, supersample) ->
         disk_in = _kernels.disk_image(ny, nx, grid.origin[1], grid.origin[2], dy, dx,
                                       table.container_radius, supersample)
         z_top = grid.origin[0] + nz * dz
-        f["wall_z"] = (_plane_overlap(grid, 0.0, z_top) if lv.wall > 0 else np.zeros(nz)).astype(np.float32)
-        f["floor_z"] = (_plane_overlap(grid, -lv.floor, 0.0) if lv.floor > 0 else np.zeros(nz)).astype(np.float32)
+        f["wall_z"] = (plane_overlap(grid, 0.0, z_top) if lv.wall > 0 else np.zeros(nz)).astype(np.float32)
+        f["floor_z"] = (plane_overlap(grid, -lv.floor, 0.0) if lv.floor > 0 else np.zeros(nz)).astype(np.float32)
         f["annulus"] = (disk_out - disk_in).astype(np.float32)
         f["disk_out"] = disk_out.astype(np.float32)
     f["cup"] = (1.0 + lv.cupping * (np.hypot(x, y) / r_out) ** 2).astype(np.float32) if lv.cupping > 0 else None

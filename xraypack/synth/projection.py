@@ -54,7 +54,7 @@ from ..errors import InputError
 from ..rodtable import RodTable
 from ..volume import Volume
 from . import _kernels
-from .ct import DTYPES, FULL_SCALE, _finite, _nonneg, _plane_overlap, _seed_entropy
+from .ct import DTYPES, FULL_SCALE, finite, nonneg, plane_overlap, seed_entropy
 from .grid import Grid, rod_bounds
 from .rasterise import (RodArrays, check_grid_memory, check_rods, check_supersample, label_dtype, render_slab,
                         resolve_grid, table_in_mm)
@@ -139,7 +139,7 @@ def _check_options(*, photons, angles, gain_sigma, spectrum, filter_name, oversa
     if dtype not in DTYPES:
         raise InputError(f"dtype: {dtype!r} is not one of {', '.join(DTYPES)}")
     if photons is not None:
-        p = _finite("photons", photons)
+        p = finite("photons", photons)
         if p <= 0:
             raise InputError(f"photons: must be a positive count per detector pixel, got {photons!r}")
         photons = p
@@ -147,7 +147,7 @@ def _check_options(*, photons, angles, gain_sigma, spectrum, filter_name, oversa
         if not (isinstance(angles, (int, np.integer)) and not isinstance(angles, bool) and angles >= 2):
             raise InputError(f"angles: must be an integer >= 2, got {angles!r}")
         angles = int(angles)
-    gain_sigma = _nonneg("gain_sigma", gain_sigma)
+    gain_sigma = nonneg("gain_sigma", gain_sigma)
     if gain_sigma >= 1:
         raise InputError(f"gain_sigma: must be below 1 (a fractional gain spread), got {gain_sigma!r}")
     if filter_name not in FILTERS:
@@ -156,9 +156,9 @@ def _check_options(*, photons, angles, gain_sigma, spectrum, filter_name, oversa
         raise InputError(f"oversample: must be an odd integer from 1 to 9, got {oversample!r}")
     if wall_material not in WALL_MATERIALS:
         raise InputError(f"wall_material: {wall_material!r} is not one of {', '.join(WALL_MATERIALS)}")
-    rod_level = _finite("rod_level", rod_level)
-    air = _finite("air", air)
-    scale = FULL_SCALE[dtype] if full_scale is None else _nonneg("full_scale", full_scale)
+    rod_level = finite("rod_level", rod_level)
+    air = finite("air", air)
+    scale = FULL_SCALE[dtype] if full_scale is None else nonneg("full_scale", full_scale)
     if scale == 0:
         raise InputError("full_scale: must be positive")
     energies, weights = _check_spectrum(spectrum)
@@ -269,9 +269,9 @@ def render_projection_ct(table: RodTable, *, voxel_size, shape=None, origin=None
         photons=photons, angles=angles, gain_sigma=gain_sigma, spectrum=spectrum, filter_name=filter_name,
         oversample=oversample, wall_material=wall_material, dtype=dtype, rod_level=rod_level, air=air,
         full_scale=full_scale)
-    wall = _nonneg("wall", wall)
-    floor = wall if floor is None else _nonneg("floor", floor)
-    entropy = _seed_entropy(seed)
+    wall = nonneg("wall", wall)
+    floor = wall if floor is None else nonneg("floor", floor)
+    entropy = seed_entropy(seed)
     check_rods(table)
     table = table_in_mm(table)
     if table.is_periodic and (wall > 0 or floor > 0):
@@ -345,8 +345,8 @@ def _wall_factors(table, grid: Grid, fine: Grid, wall: float, floor: float, supe
                                   supersample)
     z_top = grid.origin[0] + nz * grid.voxel_size[0]
     return {"annulus": (disk_out - disk_in).astype(np.float32), "disk_out": disk_out.astype(np.float32),
-            "wall_z": (_plane_overlap(grid, 0.0, z_top) if wall > 0 else np.zeros(nz)).astype(np.float32),
-            "floor_z": (_plane_overlap(grid, -floor, 0.0) if floor > 0 else np.zeros(nz)).astype(np.float32)}
+            "wall_z": (plane_overlap(grid, 0.0, z_top) if wall > 0 else np.zeros(nz)).astype(np.float32),
+            "floor_z": (plane_overlap(grid, -floor, 0.0) if floor > 0 else np.zeros(nz)).astype(np.float32)}
 
 
 def _square(plane: np.ndarray, geo: dict) -> np.ndarray:
