@@ -68,6 +68,12 @@ BIG_VOLUME = 20_000_000
 MAX_GREY_TILT = 0.25
 #: Slices of a slab core when slabs are asked for (workers) without a chunk size: at least this.
 MIN_CHUNK = 64
+#: Voxels per rod diameter below which the rod cores cannot keep touching rods apart (warned of):
+#: a jammed packing gives recall 0.99 at 6 and 0.49 at 5 (benchmarks/results/segment_real_rods.csv).
+MIN_VOXELS_PER_DIAMETER = 6.0
+#: The rod diameter of the distance ridges (voxels) below which the same is warned of (they read
+#: 0.93-0.99 of the true diameter: 5.9 at 6 voxels per diameter, 4.7-4.8 at 4.5-5).
+MIN_RIDGE_VOXELS = 5.5
 
 
 @dataclass
@@ -478,9 +484,46 @@ class _ScanRun:
                         "as debris or pieces")
         if not math.isfinite(self.L):
             warn.append(f"{self.L_from}; no rod was cut to a length")
+        res = self._resolution(table, biggest)
+        report["resolution"] = res
+        if not res["enough"]:
+            warn.insert(0, res["reason"])
         report["warnings"] = warn
         for w in warn:
             log.warning("segment: %s", w)
+
+    def _resolution(self, table, biggest) -> dict:
+        """Voxels per rod diameter against ``MIN_VOXELS_PER_DIAMETER`` (and the distance ridges' against ``MIN_RIDGE_VOXELS``).
+
+        The diameter is the hint's, else the median of the rods found (not
+        judged when one object holds most of the material: its diameter is not
+        a rod's, and that has a warning of its own). Rods joined in pairs read
+        wide, so the rod radius of the distance ridges (``a_full``, which
+        joined rods do not widen) is judged too.
+        """
+        vmax = max(self.vs)
+        if self.hints.rod_diameter is not None:
+            d, d_from = self.hints.rod_diameter, "rod_diameter option"
+        else:
+            whole = table.columns["edge"] == 0 if table.n and "edge" in table.columns else np.ones(table.n, bool)
+            sel = table.diameters[whole] if whole.any() else table.diameters
+            d, d_from = (float(np.median(sel)) if table.n else float("nan")), "median of the rods found"
+        vpd, ridge = d / vmax, 2 * self.a_full / vmax
+        out = {"voxels_per_diameter": vpd, "from": d_from, "limit": MIN_VOXELS_PER_DIAMETER,
+               "ridge_voxels_per_diameter": ridge, "ridge_limit": MIN_RIDGE_VOXELS, "enough": True, "reason": ""}
+        judged = d_from == "rod_diameter option" or biggest <= 0.5
+        thin = ("" if not (judged and math.isfinite(vpd) and vpd < MIN_VOXELS_PER_DIAMETER) else
+                f"the rods are {vpd:.1f} voxels across (diameter {d:.4g} mm, {d_from}; voxel {vmax:.4g} mm), below "
+                f"the {MIN_VOXELS_PER_DIAMETER:g} voxels per diameter the segmentation needs")
+        if not thin and d_from != "rod_diameter option" and ridge < MIN_RIDGE_VOXELS:
+            thin = (f"the distance ridges give rods {ridge:.1f} voxels across (voxel {vmax:.4g} mm), below the "
+                    f"{MIN_RIDGE_VOXELS:g} voxels that 6 voxels per diameter give")
+        if thin:
+            out["enough"] = False
+            out["reason"] = (f"{thin}: the distance ridges (rod cores {self.a / vmax:.1f} voxels in radius) are too "
+                             "thin to keep touching rods apart, so rods may be joined, broken or missed; scan with "
+                             "smaller voxels")
+        return out
 
     def table(self, geo):
         """The rod table with its metadata, after the top cut."""
@@ -523,6 +566,7 @@ class _ScanRun:
             "phase": report["phase"], "phase_from": report["phase_from"],
             "material_labelled": report["material_labelled"], "material_dropped": report["material_dropped"],
             "rods_flagged": report["rods_flagged"],
+            "voxels_per_diameter": report["resolution"]["voxels_per_diameter"],
             **grid_meta(grid),
         }
         if self.roi is not None:
