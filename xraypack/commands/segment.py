@@ -74,7 +74,9 @@ def add_arguments(p):
     p.add_argument("--threshold", choices=("midpoint", "otsu", "hysteresis"), default="midpoint",
                    help="binarisation (default: half way between the two Otsu classes' grey-value peaks)")
     p.add_argument("--denoise", default="auto",
-                   help="'auto' (only when the measured noise needs it), 'off', or a Gaussian sigma in voxels")
+                   help="'auto' (only when the measured noise needs it: a Gaussian, or for rods longer than the "
+                   "view a line average along them), 'along' (that line average, for fibres), 'off', or a "
+                   "Gaussian sigma in voxels")
     p.add_argument("--labels", help="also write the label volume (TIFF)")
     p.add_argument("--chunk-size", type=int, help="segment z-slabs of this many slices (plus one rod length "
                    "above and below), for stacks larger than memory")
@@ -90,14 +92,14 @@ def _denoise(text):
     from ..errors import InputError
 
     t = str(text).strip().lower()
-    if t == "auto":
-        return "auto"
+    if t in ("auto", "along"):
+        return t
     if t in ("off", "no", "none", "0", "false"):
         return False
     try:
         s = float(t)
     except ValueError:
-        raise InputError(f"--denoise: {text!r} is not 'auto', 'off' or a sigma in voxels") from None
+        raise InputError(f"--denoise: {text!r} is not 'auto', 'along', 'off' or a sigma in voxels") from None
     if not s > 0:
         raise InputError(f"--denoise: sigma must be positive, got {text!r}")
     return s

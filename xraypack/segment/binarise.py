@@ -15,6 +15,7 @@ import numpy as np
 from scipy import ndimage, special
 
 from ..errors import InputError
+from .orient import AFTER_SIGMA, REACH, along_noise_factor, smooth_along
 
 __all__ = ["NoiseEstimate", "measure_noise", "binarise", "BinariseReport", "sample_voxels", "midpoint_threshold",
            "smooth", "otsu_threshold", "CORE_GREY", "METHODS",
@@ -222,6 +223,7 @@ class BinariseReport:
     cnr: float
     denoise_sigma: float
     decision: str
+    along: bool = False                # smoothed along the local axes (:mod:`.orient`), not by a Gaussian
     core_threshold: float = float("nan")
     peaks: tuple = (float("nan"), float("nan"))
 
@@ -234,10 +236,16 @@ def denoise_decision(noise: "NoiseEstimate", denoise="auto", core_level: float |
 
     ``'auto'`` smooths only when noise would flip more than :data:`MAX_FLIP` of
     the voxels at the midpoint or at `core_level`, whichever is nearer a class;
-    ``False``/``None``/0 never; a number is that sigma.
+    ``False``/``None``/0 never; a number is that sigma; ``'along'`` smooths
+    along the local axes of the objects (:func:`.orient.smooth_along`), then
+    by a Gaussian of :data:`.orient.AFTER_SIGMA`.
     """
     sigma = 0.0
-    if denoise == "auto":
+    if denoise == "along":
+        sigma = AFTER_SIGMA
+        decision = (f"denoised along the objects' axes (measured CNR {noise.cnr:.1f}): each voxel averaged "
+                    f"over {2 * REACH + 1} voxels of its local axis, then a Gaussian of sigma {sigma:.2f} voxel")
+    elif denoise == "auto":
         # Every threshold used must be safe from noise: the midpoint, and the
         # core level (nearer the material peak, so it needs a higher CNR).
         levels = [0.5] + ([core_level] if core_level is not None else [])
@@ -261,14 +269,18 @@ def denoise_decision(noise: "NoiseEstimate", denoise="auto", core_level: float |
     return sigma, decision
 
 
-def threshold_from_sample(values, otsu: float, noise: "NoiseEstimate", sigma: float, method: str):
+def threshold_from_sample(values, otsu: float, noise: "NoiseEstimate", sigma: float, method: str, *,
+                          along: bool = False):
     """The threshold of `method` and the two class peaks, from a grey-value sample.
 
-    `otsu` is Otsu's threshold of `values`; `sigma` the smoothing (voxels, 0 for
-    none) the sample went through, which leaves ``noise.sigma`` reduced as white
-    noise through a Gaussian. Returns ``(threshold, (air_peak, rod_peak))``.
+    `otsu` is Otsu's threshold of `values`; `sigma` the Gaussian smoothing
+    (voxels, 0 for none) the sample went through, which leaves ``noise.sigma``
+    reduced as white noise through a Gaussian; `along`, after the line average
+    of :func:`.orient.smooth_along`. Returns ``(threshold, (air_peak, rod_peak))``.
     """
     noise_left = noise.sigma / ((4 * math.pi) ** 0.75 * sigma**1.5) if sigma > 0 else noise.sigma
+    if along:
+        noise_left /= along_noise_factor()
     peaks = class_peaks(values, otsu, noise_left)
     thr = otsu if method == "otsu" else 0.5 * (peaks[0] + peaks[1])
     return thr, peaks
@@ -298,16 +310,19 @@ def choose_thresholds(data, mask=None, *, method: str = "midpoint", denoise="aut
         raise InputError(f"threshold: {method!r} is not 'midpoint', 'otsu' or 'hysteresis'")
     noise = measure_noise(data, mask, where=where)
     sigma, decision = denoise_decision(noise, denoise, core_level)
-    if sigma > 0:
-        values = (smoothed_sample(sigma) if smoothed_sample is not None
-                  else sample_voxels(smooth(data, sigma), mask))
+    along = denoise == "along"
+    if sigma > 0 or along:
+        if smoothed_sample is not None:
+            values = smoothed_sample(sigma)
+        else:
+            values = sample_voxels(smooth(smooth_along(data) if along else data, sigma), mask)
         thr = otsu_threshold(values)
     else:
         values = sample_voxels(data, mask)
         thr = noise.threshold
-    thr, peaks = threshold_from_sample(values, thr, noise, sigma, method)
+    thr, peaks = threshold_from_sample(values, thr, noise, sigma, method, along=along)
     rep = BinariseReport(threshold=thr, method=method, noise_sigma=noise.sigma, contrast=noise.contrast,
-                         cnr=noise.cnr, denoise_sigma=sigma, decision=decision,
+                         cnr=noise.cnr, denoise_sigma=sigma, decision=decision, along=along,
                          peaks=(float(peaks[0]), float(peaks[1])))
     if core_level is not None:
         rep.core_threshold = float(peaks[0] + core_level * (peaks[1] - peaks[0]))
@@ -349,10 +364,11 @@ def binarise(data, mask=None, *, method: str = "midpoint", denoise="auto", where
         threshold itself; ``'hysteresis'``: between the thresholds a quarter
         of the contrast below and above the midpoint (a voxel above the low one
         counts when it is connected to one above the high one).
-    denoise : 'auto', bool or float
+    denoise : 'auto', 'along', bool or float
         ``'auto'``: Gaussian smoothing only when the measured noise would flip
         more than :data:`MAX_FLIP` of the voxels; ``False``: never; a float: that
-        smoothing sigma in voxels.
+        smoothing sigma in voxels; ``'along'``: averaged along the objects'
+        local axes (:func:`.orient.smooth_along`, for fibres).
     core_level : float, optional
         Also return the *core* binary: voxels above ``air + core_level *
         (material - air)`` (class peaks). Blur fills the wedge between touching
@@ -371,7 +387,8 @@ def binarise(data, mask=None, *, method: str = "midpoint", denoise="auto", where
     smoothed = {}
 
     def smoothed_sample(sigma):
-        smoothed["work"] = smooth(data, sigma, progress=None if progress is None else lambda k, n: progress(k, n + 1))
+        prog = None if progress is None else (lambda k, n: progress(k, n + 1))
+        smoothed["work"] = smooth(smooth_along(data) if denoise == "along" else data, sigma, progress=prog)
         return sample_voxels(smoothed["work"], mask)
 
     rep = choose_thresholds(data, mask, method=method, denoise=denoise, where=where, core_level=core_level,

@@ -23,6 +23,7 @@ import numpy as np
 from ..errors import InputError
 from .axisfit import AXIS_FIT_BELOW, refine_axes
 from .binarise import SAMPLE, apply_thresholds, smooth
+from .orient import smooth_along
 from .container import ContainerMask
 from .distance import distance_map
 from .flood import flood
@@ -67,6 +68,7 @@ class SlabParams:
     growth: int = 3                    # voxels the labels grow by to hold the PSF (material volumes)
     deficit: float = 1.0               # share of the rod contrast on a rod's axis (material volumes)
     blur: float = float("nan")         # PSF width (voxels), fitted (material lengths)
+    along: bool = False                # smoothed along the local axes (orient.smooth_along) before `sigma`
     core_is_binary: bool = False       # no voxel of the volume reaches the core level
     check_finite: bool = True          # check each slab for NaN (not yet done for the volume)
     radius: float = float("nan")      # core ridge radius a
@@ -123,10 +125,11 @@ class Slab:
     def work(self, p: SlabParams):
         """Grey values, smoothed when the global measurements chose denoising."""
         if self._work is None:
-            if p.sigma > 0:
+            if p.sigma > 0 or p.along:
                 bar = self._bar("binarise")
                 prog = None if bar is None else (lambda k, n: bar(k, n + 1))
-                self._work = smooth(self.raw, p.sigma, progress=prog)
+                raw = smooth_along(self.raw) if p.along else self.raw
+                self._work = smooth(raw, p.sigma, progress=prog) if p.sigma > 0 else raw
                 if bar is not None:
                     bar.close()
             else:

@@ -230,7 +230,12 @@ def length_seen(sums, seen, a, vmax, *, pieces: bool = False):
     """
     if not seen.any():
         return math.inf, f"no rod end seen: each of the {len(sums)} rod cores is cut by a face of the volume"
-    L = length_from_pieces(sums[seen], a, vmax) if pieces else length_from_cores(sums[seen], a, vmax)[0]
+    try:
+        L = length_from_pieces(sums[seen], a, vmax) if pieces else length_from_cores(sums[seen], a, vmax)[0]
+    except InputError:
+        # the whole cores are crumbs (none has one rod's shape): no rod end is seen either
+        return math.inf, (f"no rod end seen: none of the {int(seen.sum())} rod cores inside the volume has a rod's "
+                          f"shape, the other {len(sums) - int(seen.sum())} are cut by its faces")
     _, clen, cwid, _ = shape_stats(sums)
     rc = (1 - CORE_LEVEL) * a + 0.5 * vmax
     cut = ~seen & (sums[:, 0] > 0) & (cwid <= 1.5 * rc) & (clen > 2 * rc)   # single-rod cores, as estimate_length

@@ -1,0 +1,130 @@
+"""Smoothing along the local axis of long objects (fibres, rods longer than the view).
+
+A Gaussian removes noise by averaging across a fibre as much as along it, so
+fibres a few voxels across, packed side by side, blur into one another and
+break into short pieces at the threshold. Along a fibre the grey values do not
+change: averaging each voxel with its neighbours on the fibre's own axis removes
+the noise and keeps the gaps between fibres. The axis is the direction of least
+grey-value change, the eigenvector of the smallest eigenvalue of the structure
+tensor (gradients at :data:`GRADIENT_SIGMA`, averaged over :data:`WINDOW_SIGMA`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import ndimage
+
+__all__ = ["smooth_along", "local_axes", "along_halo", "along_noise_factor", "GRADIENT_SIGMA", "WINDOW_SIGMA",
+           "REACH", "AFTER_SIGMA"]
+
+#: Gaussian scale (voxels) of the gradients of the structure tensor.
+GRADIENT_SIGMA = 1.0
+#: Gaussian window (voxels) the gradient products are averaged over.
+WINDOW_SIGMA = 3.0
+#: Half-length (voxels) of the line each voxel is averaged along.
+REACH = 8
+#: Gaussian (voxels) after the line average: what noise the line leaves, across the fibre.
+AFTER_SIGMA = 0.7
+#: z-slices of the axes solved at a time (bounds the eigen-solver's memory).
+BLOCK = 8
+
+
+def along_halo() -> int:
+    """Slices a slab needs beyond its own for :func:`smooth_along` to match the whole volume's.
+
+    Returns
+    -------
+    int
+        The reach of the line average plus the Gaussians' radii (truncated at 4 sigma).
+    """
+    return REACH + int(math.ceil(4.0 * (GRADIENT_SIGMA + WINDOW_SIGMA))) + 1
+
+
+def along_noise_factor() -> float:
+    """Factor by which :func:`smooth_along` divides white noise (the line average's samples).
+
+    Returns
+    -------
+    float
+        ``sqrt(2 REACH + 1)``: each output voxel is the mean of that many samples,
+        one voxel apart (a lower bound: interpolation averages a little more).
+    """
+    return math.sqrt(2 * REACH + 1)
+
+
+def local_axes(data, *, z0: int = 0, z1: int | None = None, gradient_sigma: float = GRADIENT_SIGMA,
+               window_sigma: float = WINDOW_SIGMA) -> np.ndarray:
+    """Unit vectors (z, y, x) of least grey-value change, for the slices ``z0:z1``.
+
+    Parameters
+    ----------
+    data : (nz, ny, nx) array_like
+        Grey values.
+    z0, z1 : int
+        The slices whose axes are returned (default: all).
+    gradient_sigma, window_sigma : float
+        Scales (voxels) of the structure tensor.
+
+    Returns
+    -------
+    (z1 - z0, ny, nx, 3) float32 ndarray
+        The axes, in voxel index order (z, y, x), sign arbitrary.
+    """
+    img = np.asarray(data, dtype=np.float32)
+    z1 = img.shape[0] if z1 is None else z1
+    grads = [ndimage.gaussian_filter(img, gradient_sigma, order=tuple(int(i == k) for i in range(3)))
+             for k in range(3)]
+    tensor = np.empty((z1 - z0,) + img.shape[1:] + (3, 3), dtype=np.float32)
+    for i in range(3):
+        for j in range(i, 3):
+            t = ndimage.gaussian_filter(grads[i] * grads[j], window_sigma)[z0:z1]
+            tensor[..., i, j] = t
+            tensor[..., j, i] = t
+    del grads
+    out = np.empty((z1 - z0,) + img.shape[1:] + (3,), dtype=np.float32)
+    for k in range(0, z1 - z0, BLOCK):
+        _, vec = np.linalg.eigh(tensor[k:k + BLOCK])
+        out[k:k + BLOCK] = vec[..., :, 0]
+    return out
+
+
+def smooth_along(data, *, reach: int = REACH, progress=None) -> np.ndarray:
+    """Each voxel averaged over ``2 reach + 1`` points, one voxel apart, on its local axis.
+
+    Parameters
+    ----------
+    data : (nz, ny, nx) array_like
+        Grey values (any real dtype).
+    reach : int
+        Half-length of the line, voxels.
+    progress : callable, optional
+        Called as ``progress(done, total)`` after each block of slices.
+
+    Returns
+    -------
+    (nz, ny, nx) float32 ndarray
+        The smoothed grey values (linear interpolation, reflected at the faces).
+    """
+    img = np.asarray(data, dtype=np.float32)
+    nz = img.shape[0]
+    out = np.empty(img.shape, dtype=np.float32)
+    step = max(BLOCK, 32)
+    total = -(-nz // step)
+    for b, z0 in enumerate(range(0, nz, step)):
+        z1 = min(z0 + step, nz)
+        # the structure tensor of a block needs the Gaussians' reach around it
+        h = int(math.ceil(4.0 * (GRADIENT_SIGMA + WINDOW_SIGMA))) + 1
+        e0, e1 = max(z0 - h, 0), min(z1 + h, nz)
+        axes = np.moveaxis(local_axes(img[e0:e1], z0=z0 - e0, z1=z1 - e0), -1, 0)
+        grid = np.indices((z1 - z0,) + img.shape[1:], dtype=np.float32)
+        grid[0] += z0
+        acc = img[z0:z1].copy()
+        for k in range(1, reach + 1):
+            for sign in (1.0, -1.0):
+                acc += ndimage.map_coordinates(img, grid + (sign * k) * axes, order=1, mode="reflect")
+        out[z0:z1] = acc / (2 * reach + 1)
+        if progress is not None:
+            progress(b + 1, total)
+    return out
