@@ -191,6 +191,15 @@ SPECS = {
          C("length_med_pct", "length med %", ".2f"), C("diam_bias_pct", "diam. bias %", "+.1f"),
          C("seconds", "s", ".2f", spread=True), C("cpu_s", "CPU s", ".1f", spread=True),
          C("peak_GiB", "peak GiB", ".2f"), C("options")])),
+    "segment_real_rods": ("Segmentation of spread and bent rods, and at low resolution (`bench_segment_real_rods.py`)",
+                          simple(["scene", "vox_per_D", "options", "machine"],
+                                 [C("scene"), C("vox_per_D", "vox/D", ".0f"), C("rods"), C("bent"), C("found"),
+                                  C("recall", None, ".3f"), C("precision", None, ".3f"),
+                                  C("centre_med_vox", "centre med (vox)", ".3f"),
+                                  C("axis_med_deg", "axis med (deg)", ".3f"), C("axis_p95_deg", "axis p95", ".2f"),
+                                  C("length_med_pct", "length med %", ".2f"), C("diam_med_pct", "diam. med %", ".2f"),
+                                  C("dphi_inf", "dphi_inf", "+.4f"), C("dphi_inf_rods", "dphi_inf (true container)", "+.4f"),
+                                  C("seconds", "s", ".1f", spread=True), C("notes")])),
     "chunked": ("Chunked segmentation (`bench_segment_chunked.py`)", simple(
         ["scene", "method", "options", "machine"],
         [C("scene"), C("method"), C("shape"), C("mvoxels", "Mvox", ".1f"), C("seconds", "s", ".1f", spread=True),
@@ -269,7 +278,7 @@ SPECS = {
         ["scene", "options", "operation", "library", "machine"],
         [C("operation"), C("library"), C("seconds", "s", ".4f", spread=True), C("max_abs_error", "max abs error")])),
 }
-ORDER = ["segment", "chunked", "analyse", "synth_accuracy", "synth_speed", "render", "opencv", "sim_targets",
+ORDER = ["segment", "segment_real_rods", "chunked", "analyse", "synth_accuracy", "synth_speed", "render", "opencv", "sim_targets",
          "sim_phi_alpha", "sim_anneal", "sim_verdicts", "sim_scenes", "sim_stiff", "sim_containers", "sim_layers", "sim_creep",
          "sim_cost"]
 
