@@ -119,11 +119,16 @@ def test_an_output_that_cannot_be_written_is_refused_before_the_jam(tmp_path, wh
     assert sorted(x.name for x in tmp_path.iterdir()) == ["folder.csv"]
 
 
+def _default_sigint():
+    # a shell's background job starts with SIGINT ignored, and Python keeps an inherited ignore
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_ctrl_c_during_the_jam_is_interrupted_and_130(tmp_path):
     out = tmp_path / "rods.csv"
     p = subprocess.Popen([sys.executable, "-m", "xraypack", "simulate", "--alpha", "4", "--n", "60", "--radius", "3",
                           "--height", "6", "-o", str(out)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                         text=True)
+                         text=True, preexec_fn=_default_sigint)
     first = p.stderr.readline()  # the first relaxation has run: the jam is in the compiled loops
     assert "growth" in first
     p.send_signal(signal.SIGINT)
