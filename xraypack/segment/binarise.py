@@ -10,12 +10,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy import ndimage, special
 
 from ..errors import InputError
 from .orient import AFTER_SIGMA, REACH, along_noise_factor, smooth_along
+
+if TYPE_CHECKING:
+    from collections.abc import Callable
+
+    from numpy.typing import ArrayLike
 
 __all__ = ["NoiseEstimate", "measure_noise", "binarise", "BinariseReport", "sample_voxels", "midpoint_threshold",
            "smooth", "otsu_threshold", "CORE_GREY", "METHODS",
@@ -31,8 +37,24 @@ SAMPLE = 4_000_000
 CORE_GREY = 0.75
 
 
-def sample_voxels(data, mask=None, n: int = SAMPLE):
-    """A regular subsample of ``data`` (inside ``mask``) as float64, for statistics."""
+def sample_voxels(data: ArrayLike, mask: ArrayLike | None = None, n: int = SAMPLE) -> np.ndarray:
+    """A regular subsample of ``data`` (inside ``mask``) as float64, for statistics.
+
+    Parameters
+    ----------
+    data : (nz, ny, nx) array_like
+        Grey values (or a paged view of them).
+    mask : (nz, ny, nx) bool array_like, optional
+        Keep only the sampled voxels where it is true.
+    n : int
+        About how many voxels to sample: every ``round((data.size / n) ** (1/3))``-th
+        voxel along each axis.
+
+    Returns
+    -------
+    (m,) float64 ndarray
+        The sampled grey values, flattened.
+    """
     step = max(1, int(round((data.size / n) ** (1 / 3))))
     sub = np.asarray(data[::step, ::step, ::step], dtype=np.float64)
     if mask is not None:
@@ -77,7 +99,8 @@ class NoiseEstimate:
         return float(0.5 * special.erfc(margin / math.sqrt(2)))
 
 
-def smooth(data, sigma: float, *, threads: int | None = None, progress=None) -> np.ndarray:
+def smooth(data: ArrayLike, sigma: float, *, threads: int | None = None,
+           progress: Callable[[int, int], None] | None = None) -> np.ndarray:
     """Gaussian smoothing as float32, in z-slabs on threads.
 
     Bitwise equal to ``ndimage.gaussian_filter(np.asarray(data, np.float32), sigma)``
@@ -88,12 +111,17 @@ def smooth(data, sigma: float, *, threads: int | None = None, progress=None) -> 
     Parameters
     ----------
     data : (nz, ny, nx) array_like
+        Grey values.
     sigma : float
         Standard deviation in voxels.
     threads : int, optional
         Default: the CPUs available to this process.
     progress : callable, optional
         Called as ``progress(done, total)`` after each slab (from this thread).
+
+    Returns
+    -------
+    (nz, ny, nx) float32 ndarray
     """
     from concurrent.futures import ThreadPoolExecutor
 
@@ -125,8 +153,19 @@ def smooth(data, sigma: float, *, threads: int | None = None, progress=None) -> 
     return out
 
 
-def otsu_threshold(values) -> float:
-    """Otsu's threshold of a grey-value sample."""
+def otsu_threshold(values: ArrayLike) -> float:
+    """Otsu's threshold of a grey-value sample.
+
+    Parameters
+    ----------
+    values : array_like
+        Grey values.
+
+    Returns
+    -------
+    float
+        Grey value (:func:`skimage.filters.threshold_otsu`).
+    """
     from skimage.filters import threshold_otsu
 
     return float(threshold_otsu(values))
@@ -140,25 +179,49 @@ def _class_peak(values, bins: int = 128) -> float:
     return float(0.5 * (edges[k] + edges[k + 1]))
 
 
-def midpoint_threshold(values, otsu: float | None = None, noise: float = 0.0) -> float:
+def midpoint_threshold(values: np.ndarray, otsu: float | None = None, noise: float = 0.0) -> float:
     """Half way between the air and material levels of :func:`class_peaks`.
 
     On a blurred edge the material surface is where the grey value is half way
     between air and material; Otsu's threshold itself moves towards the
     smaller class (measured: rod diameters +2.7 % at 18 % material, blur 1.5
     voxels), the levels do not.
+
+    Parameters
+    ----------
+    values, otsu, noise
+        As in :func:`class_peaks`.
+
+    Returns
+    -------
+    float
+        Grey value.
     """
     p0, p1 = class_peaks(values, otsu, noise)
     return 0.5 * (p0 + p1)
 
 
-def class_peaks(values, otsu: float | None = None, noise: float = 0.0):
+def class_peaks(values: np.ndarray, otsu: float | None = None, noise: float = 0.0) -> tuple[float, float]:
     """Grey levels ``(air, material)`` of the two Otsu classes.
 
     Air: the histogram peak of the lower class. Material: the larger of the
     upper class's peak and its 99th percentile less ``2.33 noise`` (the
     plateau, when small or blurred rods never fill a voxel with material, or
     when the tail of the air class swamps the material's peak).
+
+    Parameters
+    ----------
+    values : (m,) ndarray
+        Grey-value sample.
+    otsu : float, optional
+        Otsu's threshold of `values` (computed when not given).
+    noise : float
+        Noise standard deviation left in `values` (grey values).
+
+    Returns
+    -------
+    air, material : float
+        Grey values; both the threshold when a class is empty.
     """
     t = otsu_threshold(values) if otsu is None else otsu
     lo, hi = values[values <= t], values[values > t]
@@ -168,7 +231,7 @@ def class_peaks(values, otsu: float | None = None, noise: float = 0.0):
     return _class_peak(lo), max(_class_peak(hi), top)
 
 
-def measure_noise(data, mask=None, *, where: str = "volume") -> NoiseEstimate:
+def measure_noise(data: ArrayLike, mask: ArrayLike | None = None, *, where: str = "volume") -> NoiseEstimate:
     """Noise, contrast and Otsu threshold of a volume.
 
     The noise is the robust (MAD) spread of the difference between each voxel
@@ -176,10 +239,25 @@ def measure_noise(data, mask=None, *, where: str = "volume") -> NoiseEstimate:
     (``sqrt(1 + 1/6)``) and taken on the voxels of each Otsu class away from
     edges, so that smooth grey-value ramps (blur) do not count as noise.
 
+    Parameters
+    ----------
+    data : (nz, ny, nx) array_like
+        Grey values (or a paged view of them).
+    mask : (nz, ny, nx) bool array_like, optional
+        Container interior.
+    where : str
+        What the volume is, for the messages.
+
+    Returns
+    -------
+    NoiseEstimate
+        Sigma 0 (CNR inf) when fewer than 100 voxels are away from edges.
+
     Raises
     ------
     InputError
-        If the volume (inside the mask) has a single grey value.
+        If no voxel is inside the mask, or the volume (inside the mask) has a
+        single grey value.
     """
     values = sample_voxels(data, mask)
     if values.size == 0:
@@ -216,6 +294,28 @@ def measure_noise(data, mask=None, *, where: str = "volume") -> NoiseEstimate:
 
 @dataclass
 class BinariseReport:
+    """What :func:`binarise` measured and decided.
+
+    Attributes
+    ----------
+    threshold : float
+        Grey value of the rod/air threshold (of the smoothed volume).
+    method : str
+        One of :data:`METHODS`.
+    noise_sigma, contrast, cnr : float
+        As in :class:`NoiseEstimate` (of the unsmoothed volume).
+    denoise_sigma : float
+        Gaussian smoothing, voxels (0 for none).
+    decision : str
+        One line: whether and why the volume was smoothed.
+    along : bool
+        Smoothed along the local axes (:mod:`.orient`), not by a Gaussian alone.
+    core_threshold : float
+        Grey value of the core binary (nan without a core level).
+    peaks : tuple of float
+        ``(air, material)`` grey levels (:func:`class_peaks`).
+    """
+
     threshold: float
     method: str
     noise_sigma: float
@@ -228,10 +328,12 @@ class BinariseReport:
     peaks: tuple = (float("nan"), float("nan"))
 
     def as_dict(self) -> dict:
+        """The fields as a dict (a copy)."""
         return dict(self.__dict__)
 
 
-def denoise_decision(noise: "NoiseEstimate", denoise="auto", core_level: float | None = None):
+def denoise_decision(noise: NoiseEstimate, denoise: str | bool | float | None = "auto",
+                     core_level: float | None = None) -> tuple[float, str]:
     """Gaussian sigma (voxels, 0 for none) and a one-line reason, from the measured noise.
 
     ``'auto'`` smooths only when noise would flip more than :data:`MAX_FLIP` of
@@ -239,6 +341,22 @@ def denoise_decision(noise: "NoiseEstimate", denoise="auto", core_level: float |
     ``False``/``None``/0 never; a number is that sigma; ``'along'`` smooths
     along the local axes of the objects (:func:`.orient.smooth_along`), then
     by a Gaussian of :data:`.orient.AFTER_SIGMA`.
+
+    Parameters
+    ----------
+    noise : NoiseEstimate
+        Of the unsmoothed volume.
+    denoise : 'auto', 'along', bool, float or None
+        As in :func:`binarise`.
+    core_level : float, optional
+        Level of the core binary (fraction of the contrast).
+
+    Returns
+    -------
+    sigma : float
+        Gaussian sigma, voxels (0 for none).
+    decision : str
+        One line.
     """
     sigma = 0.0
     if denoise == "along":
@@ -269,14 +387,35 @@ def denoise_decision(noise: "NoiseEstimate", denoise="auto", core_level: float |
     return sigma, decision
 
 
-def threshold_from_sample(values, otsu: float, noise: "NoiseEstimate", sigma: float, method: str, *,
-                          along: bool = False):
+def threshold_from_sample(values: np.ndarray, otsu: float, noise: NoiseEstimate, sigma: float, method: str, *,
+                          along: bool = False) -> tuple[float, tuple[float, float]]:
     """The threshold of `method` and the two class peaks, from a grey-value sample.
 
     `otsu` is Otsu's threshold of `values`; `sigma` the Gaussian smoothing
     (voxels, 0 for none) the sample went through, which leaves ``noise.sigma``
     reduced as white noise through a Gaussian; `along`, after the line average
-    of :func:`.orient.smooth_along`. Returns ``(threshold, (air_peak, rod_peak))``.
+    of :func:`.orient.smooth_along`.
+
+    Parameters
+    ----------
+    values : (m,) ndarray
+        Grey-value sample (of the smoothed volume).
+    otsu : float
+        Otsu's threshold of `values`.
+    noise : NoiseEstimate
+        Of the unsmoothed volume.
+    sigma : float
+        Gaussian smoothing of the sample, voxels.
+    method : str
+        ``'otsu'``: the threshold is `otsu`; otherwise the midpoint of the peaks.
+    along : bool
+        The sample was also averaged along the local axes.
+
+    Returns
+    -------
+    threshold : float
+    peaks : (float, float)
+        ``(air_peak, rod_peak)`` grey values.
     """
     noise_left = noise.sigma / ((4 * math.pi) ** 0.75 * sigma**1.5) if sigma > 0 else noise.sigma
     if along:
@@ -290,8 +429,10 @@ def threshold_from_sample(values, otsu: float, noise: "NoiseEstimate", sigma: fl
 METHODS = ("midpoint", "otsu", "hysteresis")
 
 
-def choose_thresholds(data, mask=None, *, method: str = "midpoint", denoise="auto", where: str = "volume",
-                      core_level: float | None = CORE_GREY, smoothed_sample=None) -> BinariseReport:
+def choose_thresholds(data: ArrayLike, mask: ArrayLike | None = None, *, method: str = "midpoint",
+                      denoise: str | bool | float | None = "auto", where: str = "volume",
+                      core_level: float | None = CORE_GREY,
+                      smoothed_sample: Callable[[float], np.ndarray] | None = None) -> BinariseReport:
     """The noise, the denoising and the thresholds of a volume (see :func:`binarise`).
 
     Parameters
@@ -305,6 +446,15 @@ def choose_thresholds(data, mask=None, *, method: str = "midpoint", denoise="aut
     smoothed_sample : callable, optional
         ``smoothed_sample(sigma)``: the regular subsample (:func:`sample_voxels`)
         of the volume smoothed with `sigma`; default: smooth the whole volume.
+
+    Returns
+    -------
+    BinariseReport
+
+    Raises
+    ------
+    InputError
+        For an unknown `method`, or as :func:`measure_noise`.
     """
     if method not in METHODS:
         raise InputError(f"threshold: {method!r} is not 'midpoint', 'otsu' or 'hysteresis'")
@@ -329,11 +479,32 @@ def choose_thresholds(data, mask=None, *, method: str = "midpoint", denoise="aut
     return rep
 
 
-def apply_thresholds(work, *, method, threshold, core_threshold, contrast, mask=None):
+def apply_thresholds(work: ArrayLike, *, method: str, threshold: float, core_threshold: float, contrast: float,
+                     mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """``(binary, core)``: rod material of smoothed grey values, and the part above the core level.
 
     ``'hysteresis'`` keeps a voxel above ``threshold - contrast / 4`` when it is
     connected to one above ``threshold + contrast / 4``. Outside `mask` is background.
+
+    Parameters
+    ----------
+    work : (nz, ny, nx) array_like
+        Grey values (smoothed as decided).
+    method : str
+        One of :data:`METHODS`.
+    threshold, core_threshold : float
+        Grey values (:class:`BinariseReport`).
+    contrast : float
+        Material minus air grey value.
+    mask : (nz, ny, nx) bool ndarray, optional
+        Container interior.
+
+    Returns
+    -------
+    binary : (nz, ny, nx) bool ndarray
+        Rod material.
+    core : (nz, ny, nx) bool ndarray
+        The voxels of `binary` above `core_threshold`.
     """
     if method != "hysteresis":
         binary = np.asarray(work > threshold)
@@ -348,8 +519,10 @@ def apply_thresholds(work, *, method, threshold, core_threshold, contrast, mask=
     return binary, core
 
 
-def binarise(data, mask=None, *, method: str = "midpoint", denoise="auto", where: str = "volume",
-             core_level: float | None = None, progress=None):
+def binarise(data: ArrayLike, mask: np.ndarray | None = None, *, method: str = "midpoint",
+             denoise: str | bool | float | None = "auto", where: str = "volume", core_level: float | None = None,
+             progress: Callable[[int, int], None] | None = None
+             ) -> tuple[np.ndarray, BinariseReport] | tuple[np.ndarray, np.ndarray, BinariseReport]:
     """Rod material as a boolean volume.
 
     Parameters
@@ -377,12 +550,21 @@ def binarise(data, mask=None, *, method: str = "midpoint", denoise="auto", where
     progress : callable, optional
         Called as ``progress(done, total)``: per slab of the smoothing (when
         there is one), then once when the thresholds are applied.
+    where : str
+        What the volume is, for the messages.
 
     Returns
     -------
-    binary : bool ndarray
-    core : bool ndarray, only with `core_level`
+    binary : (nz, ny, nx) bool ndarray
+    core : (nz, ny, nx) bool ndarray, only with `core_level`
+        `binary` itself when no voxel reaches the core level.
     report : BinariseReport
+
+    Raises
+    ------
+    InputError
+        When no voxel inside the container is above the threshold, or as
+        :func:`choose_thresholds`.
     """
     smoothed = {}
 

@@ -18,11 +18,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy import ndimage
 
 from ..errors import InputError
+
+if TYPE_CHECKING:
+    from collections.abc import Sequence
+
+    from numpy.typing import ArrayLike
 
 __all__ = ["Container", "ContainerMask", "VERTICAL", "axis_rotation", "find_container", "fit_circle"]
 
@@ -40,6 +46,25 @@ class ContainerMask:
     With a tilted `axis` (unit vector, image order z, y, x) "above the floor"
     is along the axis and the radius is the distance from it; the axis passes
     through ``(floor, center)``.
+
+    Indexing (``mask[k0:k1]``, ``mask[k]``, ...) gives the bool ndarray of
+    that block.
+
+    Parameters
+    ----------
+    kind : {None, 'floor', 'full'}
+    shape : tuple of int
+        ``(nz, ny, nx)`` voxels of the whole volume.
+    spacing : tuple of float
+        ``(dz, dy, dx)`` mm.
+    floor : float
+        z (mm, volume corner at 0) where the axis meets the floor.
+    center : tuple of float
+        ``(cy, cx)`` mm: the axis at the floor.
+    radius : float
+        Inner radius, mm.
+    axis : tuple of float
+        Unit vector, image order, pointing up.
     """
 
     kind: str | None
@@ -162,8 +187,13 @@ class Container:
         }
 
 
-def axis_rotation(axis) -> np.ndarray:
+def axis_rotation(axis: Sequence[float]) -> np.ndarray:
     """The smallest rotation taking the volume's z to `axis` (unit vector, image order z, y, x).
+
+    Parameters
+    ----------
+    axis : (3,) sequence of float
+        ``(uz, uy, ux)``, normalised here.
 
     Returns
     -------
@@ -180,8 +210,21 @@ def axis_rotation(axis) -> np.ndarray:
     return np.eye(3) + K + K @ K / (1.0 + float(u[2]))
 
 
-def fit_circle(y, x):
-    """Least-squares circle through points: ``(cy, cx, r, rms residual)`` (Kasa fit)."""
+def fit_circle(y: ArrayLike, x: ArrayLike) -> tuple[float, float, float, float]:
+    """Least-squares circle through points (Kasa fit).
+
+    Parameters
+    ----------
+    y, x : (n,) array_like
+        The points' coordinates (any one unit, e.g. mm).
+
+    Returns
+    -------
+    cy, cx, r : float
+        Centre and radius, in the unit of the points.
+    rms : float
+        RMS distance of the points from the circle, same unit.
+    """
     y = np.asarray(y, dtype=np.float64)
     x = np.asarray(x, dtype=np.float64)
     A = np.column_stack([2 * y, 2 * x, np.ones_like(x)])
@@ -309,24 +352,34 @@ def _wall_band(data):
     return float(lo), float(hi)
 
 
-def find_container(data, spacing, threshold, *, radius=None, center=None, n_slabs: int = 8) -> Container:
+def find_container(data: ArrayLike, spacing: Sequence[float], threshold: float, *, radius: float | None = None,
+                   center: Sequence[float] | None = None, n_slabs: int = 8) -> Container:
     """Find (or take) the container axis, inner radius and floor.
 
     Parameters
     ----------
-    data : (nz, ny, nx) ndarray
-    spacing : (dz, dy, dx) mm
+    data : (nz, ny, nx) array_like
+        Grey values (or a paged view of them).
+    spacing : (dz, dy, dx) sequence of float
+        Voxel size, mm.
     threshold : float
         Grey value separating material from air.
     radius : float, optional
         Inner radius (mm), wins over the scan.
     center : (cy, cx), optional
         Axis position (mm from the volume corner, image order), wins over the scan.
+    n_slabs : int
+        Slabs of slices whose wall rings are fitted (at most ``nz // 8``, at least 1).
 
     Returns
     -------
     Container
         With ``radius`` NaN when neither given nor seen (the caller estimates it).
+
+    Raises
+    ------
+    InputError
+        When `center` is not two finite numbers or `radius` not a positive number.
     """
     nz, ny, nx = data.shape
     dz, dy, dx = spacing

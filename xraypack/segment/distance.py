@@ -17,27 +17,41 @@ from __future__ import annotations
 
 import math
 import os
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from collections.abc import Callable, Sequence
+
+    from numpy.typing import ArrayLike
 
 __all__ = ["distance_map", "available_threads"]
 
 
 def available_threads() -> int:
-    """CPUs this process may run on (its affinity mask, else the CPU count)."""
+    """CPUs this process may run on (its affinity mask, else the CPU count).
+
+    Returns
+    -------
+    int
+        At least 1.
+    """
     if hasattr(os, "sched_getaffinity"):
         return len(os.sched_getaffinity(0))
     return os.cpu_count() or 1
 
 
-def distance_map(binary, spacing, *, threads: int | None = None, progress=None,
-                 slab: int = 64) -> np.ndarray:
+def distance_map(binary: ArrayLike, spacing: Sequence[float], *, threads: int | None = None,
+                 progress: Callable[[int, int], None] | None = None, slab: int = 64) -> np.ndarray:
     """Distance (mm, float32) from every foreground voxel to the nearest background voxel.
 
     Parameters
     ----------
-    binary : (nz, ny, nx) bool ndarray
-    spacing : (dz, dy, dx) mm
+    binary : (nz, ny, nx) bool array_like
+        Foreground (material).
+    spacing : (dz, dy, dx) sequence of float
+        Voxel size, mm.
     threads : int, optional
         Default: the number of CPUs available to this process.
     progress : callable, optional
@@ -45,6 +59,11 @@ def distance_map(binary, spacing, *, threads: int | None = None, progress=None,
         slices (the transform then runs slab by slab; same distances).
     slab : int, optional
         Slices per slab when `progress` is given.
+
+    Returns
+    -------
+    (nz, ny, nx) float32 ndarray
+        mm; 0 on the background (all 0 without foreground).
     """
     import edt
 

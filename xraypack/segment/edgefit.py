@@ -11,8 +11,15 @@ bounded Levenberg-Marquardt search.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from scipy import special
+
+if TYPE_CHECKING:
+    from collections.abc import Sequence
+
+    from numpy.typing import ArrayLike
 
 __all__ = ["EdgeFit", "fit_steps", "fit_steps_batch"]
 
@@ -28,9 +35,14 @@ class EdgeFit:
         Grey level before, between and after the steps.
     residual : float
         RMS of the profile about the model over the contrast of the first step.
+
+    Parameters
+    ----------
+    edges, levels, residual
+        As the attributes (converted to float64).
     """
 
-    def __init__(self, edges, levels, residual):
+    def __init__(self, edges: ArrayLike, levels: ArrayLike, residual: float) -> None:
         self.edges = np.asarray(edges, dtype=np.float64)
         self.levels = np.asarray(levels, dtype=np.float64)
         self.residual = float(residual)
@@ -89,7 +101,8 @@ def _descend(f, e, lo, hi, scale, iters: int = 40):
     return e
 
 
-def fit_steps_batch(x, Y, W, guesses, sigma, *, slope: bool = False, reach: float | None = None):
+def fit_steps_batch(x: ArrayLike, Y: ArrayLike, W: ArrayLike, guesses: ArrayLike, sigma: float, *,
+                    slope: bool = False, reach: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`fit_steps` of many profiles on one grid `x` at once.
 
     Parameters
@@ -135,7 +148,8 @@ def fit_steps_batch(x, Y, W, guesses, sigma, *, slope: bool = False, reach: floa
     return e, levels, rms
 
 
-def fit_steps(x, y, guesses, sigma, *, weights=None, slope: bool = False, reach: float | None = None):
+def fit_steps(x: ArrayLike, y: ArrayLike, guesses: Sequence[float], sigma: float, *,
+              weights: ArrayLike | None = None, slope: bool = False, reach: float | None = None) -> EdgeFit | None:
     """Least-squares steps through a profile.
 
     Parameters

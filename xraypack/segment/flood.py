@@ -21,8 +21,13 @@ seven times smaller (239 x 239 x 376).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numba
 import numpy as np
+
+if TYPE_CHECKING:
+    from collections.abc import Callable
 
 __all__ = ["flood"]
 
@@ -142,7 +147,8 @@ def _drain(state, pool, link, hb, hp, tb, tp, used, cl, stop):
     return used, popped
 
 
-def flood(markers, mask, distance, *, levels: int = 1024, out=None, progress=None):
+def flood(markers: np.ndarray, mask: np.ndarray, distance: np.ndarray, *, levels: int = 1024,
+          out: np.ndarray | None = None, progress: Callable[[int, int], None] | None = None) -> np.ndarray:
     """Grow labelled markers over a mask in order of decreasing distance.
 
     Parameters
@@ -166,6 +172,12 @@ def flood(markers, mask, distance, *, levels: int = 1024, out=None, progress=Non
     -------
     (nz, ny, nx) int32 ndarray
         Every mask voxel connected to a marker carries its label; others 0.
+
+    Raises
+    ------
+    ValueError
+        When the shapes differ, `out` is not a C-contiguous int32 array of
+        that shape, or a marker is negative.
     """
     if markers.shape != mask.shape or markers.shape != distance.shape:
         raise ValueError(

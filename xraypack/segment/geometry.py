@@ -19,9 +19,15 @@ with neighbours and widens the sectors they lie in.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numba
 import numpy as np
+
+if TYPE_CHECKING:
+    from collections.abc import Sequence
+
+    from numpy.typing import ArrayLike
 
 __all__ = ["LabelMoments", "label_sums", "moments_from_sums", "label_moments", "RodGeometry", "rod_geometry", "length_from_variance",
            "touches_edge"]
@@ -48,8 +54,16 @@ class LabelMoments:
     centroid: np.ndarray
     cov: np.ndarray
 
-    def principal(self):
-        """Eigenvalues (descending) and the principal axis (unit, ``(z, y, x)``) of each label."""
+    def principal(self) -> tuple[np.ndarray, np.ndarray]:
+        """Eigenvalues (descending) and the principal axis (unit, ``(z, y, x)``) of each label.
+
+        Returns
+        -------
+        eigenvalues : (n, 3) ndarray
+            Of `cov`, mm^2, descending.
+        axis : (n, 3) ndarray
+            Unit eigenvector of the largest eigenvalue, ``(z, y, x)``.
+        """
         w, v = np.linalg.eigh(self.cov)
         return w[:, ::-1], v[:, :, 2]
 
@@ -219,7 +233,8 @@ def _sums(labels, n, spacing, cen=None, ax=None, r2max=None):
                         np.ascontiguousarray(r2max, dtype=np.float64), trim, _chunks())[1:]
 
 
-def label_sums(labels, n=None, *, spacing=(1.0, 1.0, 1.0)) -> np.ndarray:
+def label_sums(labels: np.ndarray, n: int | None = None, *,
+               spacing: Sequence[float] = (1.0, 1.0, 1.0)) -> np.ndarray:
     """Raw moment sums of labels ``1..n``: shape ``(n, 10)``.
 
     Columns: count, sum z, y, x, sum zz, yy, xx, zy, zx, yx (voxel centres, mm).
@@ -234,14 +249,30 @@ def label_sums(labels, n=None, *, spacing=(1.0, 1.0, 1.0)) -> np.ndarray:
         Highest label (default ``labels.max()``).
     spacing : (dz, dy, dx)
         Voxel size in mm.
+
+    Returns
+    -------
+    (n, 10) float64 ndarray
+        Row ``i`` for label ``i + 1``; counts in voxels, sums in mm and mm^2.
     """
     if n is None:
         n = int(labels.max()) if labels.size else 0
     return _sums(labels, n, spacing)
 
 
-def moments_from_sums(sums) -> LabelMoments:
-    """:class:`LabelMoments` from rows of :func:`label_sums`."""
+def moments_from_sums(sums: ArrayLike) -> LabelMoments:
+    """:class:`LabelMoments` from rows of :func:`label_sums`.
+
+    Parameters
+    ----------
+    sums : (n, 10) or (10,) array_like
+        Rows of :func:`label_sums` (or sums of rows, for unions of labels).
+
+    Returns
+    -------
+    LabelMoments
+        Rows with count 0 get a NaN centroid and a zero covariance.
+    """
     sums = np.atleast_2d(sums)
     cnt = sums[:, 0]
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -260,16 +291,24 @@ def moments_from_sums(sums) -> LabelMoments:
     return LabelMoments(count=cnt, centroid=mean, cov=cov)
 
 
-def label_moments(labels, n=None, *, spacing=(1.0, 1.0, 1.0)) -> LabelMoments:
+def label_moments(labels: np.ndarray, n: int | None = None, *,
+                  spacing: Sequence[float] = (1.0, 1.0, 1.0)) -> LabelMoments:
     """Moments of every label of a label volume at once.
 
-    Parameters are those of :func:`label_sums`. Labels with no voxel get
-    count 0 and a NaN centroid.
+    Parameters
+    ----------
+    labels, n, spacing
+        As in :func:`label_sums`.
+
+    Returns
+    -------
+    LabelMoments
+        Labels with no voxel get count 0 and a NaN centroid.
     """
     return moments_from_sums(label_sums(labels, n, spacing=spacing))
 
 
-def length_from_variance(var_axial, radius, shape: str = "cylinder"):
+def length_from_variance(var_axial: ArrayLike, radius: ArrayLike, shape: str = "cylinder") -> np.ndarray:
     """End-to-end length of a solid rod from its axial variance.
 
     Parameters
@@ -277,14 +316,15 @@ def length_from_variance(var_axial, radius, shape: str = "cylinder"):
     var_axial : array_like
         Variance of the position along the axis, mm^2.
     radius : array_like
-        Rod radius ``a``.
+        Rod radius ``a``, mm (broadcast to `var_axial`).
     shape : {'cylinder', 'spherocylinder'}
         Cylinder: ``L = sqrt(12 var)``. Spherocylinder (core ``l``, caps of
         radius ``a``): the exact moment ratio, inverted by Newton iteration.
 
     Returns
     -------
-    ndarray
+    float64 ndarray
+        Length ``L``, mm, of the shape of `var_axial`.
     """
     var = np.asarray(var_axial, dtype=np.float64)
     a = np.broadcast_to(np.asarray(radius, dtype=np.float64), var.shape)
@@ -308,8 +348,21 @@ def length_from_variance(var_axial, radius, shape: str = "cylinder"):
     return l + 2.0 * a
 
 
-def touches_edge(labels, n) -> np.ndarray:
-    """Boolean per label ``1..n``: has a voxel on one of the six faces of the volume."""
+def touches_edge(labels: np.ndarray, n: int) -> np.ndarray:
+    """Boolean per label ``1..n``: has a voxel on one of the six faces of the volume.
+
+    Parameters
+    ----------
+    labels : (nz, ny, nx) int ndarray
+        0 is background.
+    n : int
+        Highest label (no label may exceed it).
+
+    Returns
+    -------
+    (n,) bool ndarray
+        Entry ``i`` for label ``i + 1``.
+    """
     faces = [labels[0], labels[-1], labels[:, 0], labels[:, -1], labels[:, :, 0], labels[:, :, -1]]
     hit = np.zeros(n + 1, dtype=bool)
     for f in faces:
@@ -354,8 +407,9 @@ class RodGeometry:
     material_length: np.ndarray | None = None
 
 
-def rod_geometry(labels, n=None, *, spacing=(1.0, 1.0, 1.0), radius_hint=None,
-                 shape: str = "cylinder", init=None) -> RodGeometry:
+def rod_geometry(labels: np.ndarray, n: int | None = None, *, spacing: Sequence[float] = (1.0, 1.0, 1.0),
+                 radius_hint: float | None = None, shape: str = "cylinder",
+                 init: LabelMoments | None = None) -> RodGeometry:
     """Centre, axis, length and diameter of every label, as rods.
 
     A first pass gives each label's centroid and principal axis; two more keep
@@ -368,16 +422,20 @@ def rod_geometry(labels, n=None, *, spacing=(1.0, 1.0, 1.0), radius_hint=None,
     Parameters
     ----------
     labels : (nz, ny, nx) int ndarray
+        0 is background; labels ``1..n``.
     n : int, optional
-        Highest label.
-    spacing : (dz, dy, dx) mm
+        Highest label (default ``labels.max()``).
+    spacing : (dz, dy, dx) sequence of float
+        Voxel size, mm.
     radius_hint : float, optional
         Expected rod radius in mm, for the trimming; default: from the first pass.
     shape : {'cylinder', 'spherocylinder'}
+        Rod end shape, for the length (:func:`length_from_variance`) and the fill.
     init : LabelMoments, optional
         Moments of the markers the labels were flooded from (rod cores): their
         centroid and axis replace the first two passes, so that voxels flooded
-        in from a neighbour never bias the starting axis.
+        in from a neighbour never bias the starting axis (used only with
+        `radius_hint`).
 
     Returns
     -------

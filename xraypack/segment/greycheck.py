@@ -15,8 +15,17 @@ from __future__ import annotations
 
 import logging
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from collections.abc import Sequence
+
+    from numpy.typing import ArrayLike
+
+    from ..rodtable import RodTable
+    from .container import Container
 
 __all__ = ["AGREE_SIGMAS", "GREY_SYSTEMATIC", "grey_check"]
 
@@ -36,14 +45,15 @@ def _table_phi(table) -> tuple[float, float]:
     return phi, float(math.sqrt(table.n * np.var(table.volumes())) / table.container_volume)
 
 
-def grey_check(data, voxel_size, container, height: float, table) -> dict:
+def grey_check(data: ArrayLike, voxel_size: Sequence[float], container: Container, height: float,
+               table: RodTable) -> dict:
     """Grey-value and rod-table phi of the container interior, and whether they agree.
 
     Parameters
     ----------
     data : (nz, ny, nx) array_like
         The scan's grey values.
-    voxel_size : (dz, dy, dx)
+    voxel_size : (dz, dy, dx) sequence of float
         mm.
     container : Container
         As found (:mod:`.container`): axis, inner radius and floor, mm from the

@@ -10,20 +10,38 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .slabs import RANK_BITS
 from .source import release
 
+if TYPE_CHECKING:
+    from collections.abc import Sequence
+
 __all__ = ["stage_labels", "zero_labels", "finish_labels", "write_labels"]
 
 
-def stage_labels(path: Path, shape):
-    """A zeroed int32 .npy next to `path` for the slabs to write into: ``(file, data offset)``.
+def stage_labels(path: Path, shape: tuple[int, int, int]) -> tuple[Path, int]:
+    """A zeroed int32 .npy next to `path` for the slabs to write into.
 
     Staged files of the same target left by killed runs are removed first
     (:func:`xraypack.outputs.make_temp`).
+
+    Parameters
+    ----------
+    path : Path
+        The label volume to be written.
+    shape : (nz, ny, nx) tuple of int
+        Voxels.
+
+    Returns
+    -------
+    file : Path
+        The staged ``.npy``.
+    offset : int
+        Byte offset of its data (for :class:`numpy.memmap`).
     """
     from ..outputs import make_temp
 
@@ -34,8 +52,16 @@ def stage_labels(path: Path, shape):
     return Path(tmp), offset
 
 
-def zero_labels(staged, shape):
-    """Clear the staged label volume (for a second pass)."""
+def zero_labels(staged: tuple[Path, int], shape: tuple[int, int, int]) -> None:
+    """Clear the staged label volume (for a second pass).
+
+    Parameters
+    ----------
+    staged : (Path, int)
+        From :func:`stage_labels`.
+    shape : (nz, ny, nx) tuple of int
+        As given to :func:`stage_labels`.
+    """
     m = np.memmap(staged[0], dtype=np.int32, mode="r+", offset=staged[1], shape=shape)
     for k in range(0, shape[0], 64):
         m[k:k + 64] = 0
@@ -43,13 +69,34 @@ def zero_labels(staged, shape):
     del m
 
 
-def label_dtype(n):
-    """The TIFF dtype that holds labels up to `n` exactly."""
+def label_dtype(n: int) -> type[np.generic]:
+    """The TIFF dtype that holds labels up to `n` exactly.
+
+    Parameters
+    ----------
+    n : int
+        Highest label.
+
+    Returns
+    -------
+    type
+        :class:`numpy.uint16` below 65536, else :class:`numpy.float32` (exact to 2**24).
+    """
     return np.uint16 if n < 65536 else np.float32
 
 
-def write_labels(path: Path, labels, vs):
-    """An in-memory label volume to `path` (``.npy`` int32, or a zlib ImageJ TIFF)."""
+def write_labels(path: Path, labels: np.ndarray, vs: Sequence[float]) -> None:
+    """An in-memory label volume to `path` (``.npy`` int32, or a zlib ImageJ TIFF).
+
+    Parameters
+    ----------
+    path : Path
+        ``.npy``, or a TIFF (dtype :func:`label_dtype`); written atomically.
+    labels : (nz, ny, nx) int ndarray
+        0 is background.
+    vs : (dz, dy, dx) sequence of float
+        Voxel size, mm (the TIFF's resolution and spacing).
+    """
     from ..outputs import atomic_file
     from ..volume import write_volume
 
@@ -62,8 +109,30 @@ def write_labels(path: Path, labels, vs):
     write_volume(path, labels.astype(label_dtype(n)), voxel_size=vs, compress=True)
 
 
-def finish_labels(staged, path: Path, shape, counts, vs):
-    """Staged ``(slab, rank)`` labels -> consecutive rod labels, written to `path`; a read-only map."""
+def finish_labels(staged: tuple[Path, int], path: Path, shape: tuple[int, int, int], counts: Sequence[int],
+                  vs: Sequence[float]) -> np.ndarray:
+    """Staged ``(slab, rank)`` labels -> consecutive rod labels, written to `path`.
+
+    A staged label ``(slab << RANK_BITS) | rank`` becomes ``sum(counts[:slab]) + rank``.
+
+    Parameters
+    ----------
+    staged : (Path, int)
+        From :func:`stage_labels`; moved to `path` (``.npy``) or removed (TIFF).
+    path : Path
+        ``.npy`` (int32, renumbered in place) or a TIFF (dtype :func:`label_dtype`).
+    shape : (nz, ny, nx) tuple of int
+        Voxels.
+    counts : sequence of int
+        Rods owned by each slab, in slab order.
+    vs : (dz, dy, dx) sequence of float
+        Voxel size, mm (the TIFF's resolution and spacing).
+
+    Returns
+    -------
+    (nz, ny, nx) ndarray
+        A read-only memory map of the file written.
+    """
     first = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
     n = int(sum(counts))
     m = np.memmap(staged[0], dtype=np.int32, mode="r+", offset=staged[1], shape=shape)

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy import ndimage, optimize, special, stats
@@ -27,6 +28,11 @@ from scipy import ndimage, optimize, special, stats
 from .distance import distance_map
 from .geometry import length_from_variance
 from .markers import FACES
+
+if TYPE_CHECKING:
+    from collections.abc import Sequence
+
+    from numpy.typing import ArrayLike
 
 __all__ = ["MIN_WIDTH", "MAX_WIDTH", "PAD", "grown_labels", "material_volumes", "fit_blur", "growth_width",
            "diameter_from_volume"]
@@ -44,17 +50,43 @@ MIN_VOXELS = 30
 
 
 def growth_width(sigma: float) -> int:
-    """The growth (voxels) that holds a Gaussian PSF's tail: ``3 sigma``, rounded, within the limits."""
+    """The growth (voxels) that holds a Gaussian PSF's tail: ``3 sigma``, rounded, within the limits.
+
+    Parameters
+    ----------
+    sigma : float
+        PSF width, voxels (NaN when unknown).
+
+    Returns
+    -------
+    int
+        ``round(3 sigma + 0.5)`` clipped to ``[MIN_WIDTH, MAX_WIDTH]``;
+        ``MIN_WIDTH + 1`` for a non-finite `sigma`.
+    """
     if not math.isfinite(sigma):
         return MIN_WIDTH + 1
     return int(min(max(round(3.0 * sigma + 0.5), MIN_WIDTH), MAX_WIDTH))
 
 
-def grown_labels(labels, width: int, mask=None):
+def grown_labels(labels: np.ndarray, width: int, mask: np.ndarray | None = None) -> np.ndarray:
     """Labels grown into the unlabelled voxels, one face-neighbour step at a time, `width` steps.
 
     A voxel reached by two labels in the same step takes the larger one. With
     `mask`, growth stays inside it.
+
+    Parameters
+    ----------
+    labels : (nz, ny, nx) int ndarray
+        0 is unlabelled; not modified.
+    width : int
+        Steps, voxels.
+    mask : (nz, ny, nx) bool ndarray, optional
+        Where labels may grow.
+
+    Returns
+    -------
+    (nz, ny, nx) ndarray
+        Of the dtype of `labels`.
     """
     out = labels.copy()
     for _ in range(width):
@@ -68,11 +100,25 @@ def grown_labels(labels, width: int, mask=None):
     return out
 
 
-def cylinder_profile(rho, a, sigma):
+def cylinder_profile(rho: ArrayLike, a: float, sigma: float) -> np.ndarray:
     """Share of a cylinder of radius `a` seen at distance `rho` from its axis through a Gaussian PSF of width `sigma`.
 
     The chance that a 2-D normal of width `sigma` about a point at `rho`
     lands in the disk of radius `a`: ``ncx2.cdf((a/sigma)^2, 2, (rho/sigma)^2)``.
+
+    Parameters
+    ----------
+    rho : array_like
+        Distance from the axis (one unit throughout, e.g. voxels).
+    a : float
+        Cylinder radius.
+    sigma : float
+        PSF width (at least 1e-3).
+
+    Returns
+    -------
+    float64 ndarray
+        In [0, 1], of the shape of `rho`.
     """
     sigma = max(float(sigma), 1e-3)
     return stats.ncx2.cdf((a / sigma) ** 2, 2, (np.asarray(rho, dtype=np.float64) / sigma) ** 2)
@@ -82,7 +128,8 @@ def _nan_blur(n):
     return {"sigma": float("nan"), "radius": float("nan"), "deficit": 1.0, "residual": float("nan"), "n": int(n)}
 
 
-def fit_blur(raw, binary, *, air: float, rod: float, mask=None, max_voxels: int = 2_000_000) -> dict:
+def fit_blur(raw: np.ndarray, binary: np.ndarray, *, air: float, rod: float, mask: np.ndarray | None = None,
+             max_voxels: int = 2_000_000) -> dict:
     """The PSF width from the rods' cross-section: ``{'sigma', 'radius', 'deficit', 'residual', 'n'}`` (voxels).
 
     The grey value of the voxels near the rods against their signed distance
@@ -96,6 +143,26 @@ def fit_blur(raw, binary, *, air: float, rod: float, mask=None, max_voxels: int 
     axis of a thin rod. NaN (deficit 1) when there are too few voxels or the fit fails.
     Rods lying along the grid's axes are its hard case (their digital distances
     are quantised): there `sigma` and `deficit` come out up to 15 % low.
+
+    Parameters
+    ----------
+    raw : (nz, ny, nx) ndarray
+        Grey values (not smoothed).
+    binary : (nz, ny, nx) bool ndarray
+        Rod material.
+    air, rod : float
+        Grey levels, the fit's start.
+    mask : (nz, ny, nx) bool ndarray, optional
+        Container interior.
+    max_voxels : int
+        Voxels fitted at most (a regular subsample beyond).
+
+    Returns
+    -------
+    dict
+        ``sigma`` (PSF width, voxels), ``radius`` (true rod radius, voxels),
+        ``deficit`` (in (0, 1]), ``residual`` (RMS over the contrast) and
+        ``n`` (voxels used).
     """
     inside = distance_map(binary, (1.0, 1.0, 1.0))
     outside = distance_map(~binary, (1.0, 1.0, 1.0))
@@ -142,7 +209,7 @@ def fit_blur(raw, binary, *, air: float, rod: float, mask=None, max_voxels: int 
     return {"sigma": float(sigma), "radius": float(a), "deficit": deficit, "residual": resid, "n": int(idx.size)}
 
 
-def unclip(raw, sample):
+def unclip(raw: np.ndarray, sample: np.ndarray) -> np.ndarray:
     """`raw` as float64 with the voxels clipped at the dtype's ends given their expected true value.
 
     An integer scan clips its noise at the dtype's ends (0 for the air of
@@ -154,6 +221,19 @@ def unclip(raw, sample):
     `sigma`, from the median and the upper half of `sample`, the grey
     values of air far from any material); the upper end likewise for a
     rod level clipped at the top. Float scans are returned as they are.
+
+    Parameters
+    ----------
+    raw : ndarray
+        Grey values.
+    sample : (m,) ndarray
+        Grey values of air far from any material (fewer than
+        :data:`MIN_VOXELS`: nothing is changed).
+
+    Returns
+    -------
+    float64 ndarray
+        Of the shape of `raw` (a copy).
     """
     out = raw.astype(np.float64)
     if raw.dtype.kind not in "ui" or sample.size < MIN_VOXELS:
@@ -171,8 +251,10 @@ def unclip(raw, sample):
     return out
 
 
-def material_volumes(raw, labels, n: int, *, binary, mask, width: int, air: float, rod: float, spacing,
-                     deficit: float = 1.0, center=None, axis=None):
+def material_volumes(raw: np.ndarray, labels: np.ndarray, n: int, *, binary: np.ndarray, mask: np.ndarray | None,
+                     width: int, air: float, rod: float, spacing: Sequence[float], deficit: float = 1.0,
+                     center: np.ndarray | None = None,
+                     axis: np.ndarray | None = None) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """Material volume (mm^3) of labels ``1..n``: calibrated grey summed over each grown label.
 
     Parameters
@@ -181,6 +263,8 @@ def material_volumes(raw, labels, n: int, *, binary, mask, width: int, air: floa
         Grey values (not smoothed).
     labels : (nz, ny, nx) int ndarray
         The rods' labels.
+    n : int
+        Highest label.
     binary : bool ndarray
         Rod material inside the container (air lies away from it).
     mask : bool ndarray or None
@@ -195,7 +279,6 @@ def material_volumes(raw, labels, n: int, *, binary, mask, width: int, air: floa
         the rod level is the axis voxels' mean over it.
     spacing : (dz, dy, dx)
         Voxel size in mm.
-
     center, axis : (n, 3) ndarray, optional
         Each rod's centre (mm, voxel ``k`` centred at ``(k + 1/2) d``) and unit
         axis, image order: with them, the axial variance of the material too.
@@ -262,7 +345,8 @@ def _axial_variance(g, mine, box, levels, c, u, sp):
     return float(f @ (t * t)) / w - m1 * m1
 
 
-def material_length(var_axial, axis, diameter, *, blur: float, spacing, shape: str):
+def material_length(var_axial: ArrayLike, axis: ArrayLike, diameter: ArrayLike, *, blur: float,
+                    spacing: Sequence[float], shape: str) -> np.ndarray:
     """Rod lengths (mm) from the material's axial variance, the PSF's own variance taken off.
 
     A Gaussian PSF of width `blur` voxels adds ``sum_k (blur d_k u_k)^2`` to
@@ -271,6 +355,25 @@ def material_length(var_axial, axis, diameter, *, blur: float, spacing, shape: s
     (:func:`~.geometry.length_from_variance`, with the caps of a
     spherocylinder of the given `diameter`). NaN where the variance or the
     blur is not known.
+
+    Parameters
+    ----------
+    var_axial : (n,) array_like
+        Material variance along each axis, mm^2 (:func:`material_volumes`).
+    axis : (n, 3) array_like
+        Unit axes, image order.
+    diameter : (n,) array_like
+        mm.
+    blur : float
+        PSF width, voxels.
+    spacing : (dz, dy, dx) sequence of float
+        Voxel size, mm.
+    shape : {'cylinder', 'spherocylinder'}
+
+    Returns
+    -------
+    (n,) float64 ndarray
+        mm.
     """
     var = np.asarray(var_axial, dtype=np.float64)
     if not math.isfinite(blur):
@@ -281,11 +384,24 @@ def material_length(var_axial, axis, diameter, *, blur: float, spacing, shape: s
         return length_from_variance(var - psf, 0.5 * np.asarray(diameter, dtype=np.float64), shape)
 
 
-def diameter_from_volume(volume, length, shape: str):
+def diameter_from_volume(volume: ArrayLike, length: ArrayLike, shape: str) -> np.ndarray:
     """The diameter of a rod of `length` and material `volume` (cylinder, or spherocylinder with caps).
 
     A spherocylinder of radius ``a`` and end-to-end length ``L`` holds
     ``pi a^2 L - 2/3 pi a^3``; solved by Newton's method from the cylinder's ``a``.
+
+    Parameters
+    ----------
+    volume : array_like
+        mm^3 (negative counts as 0).
+    length : array_like
+        End-to-end length, mm.
+    shape : {'cylinder', 'spherocylinder'}
+
+    Returns
+    -------
+    float64 ndarray
+        mm; a spherocylinder's at most `length`.
     """
     volume = np.asarray(volume, dtype=np.float64)
     length = np.asarray(length, dtype=np.float64)

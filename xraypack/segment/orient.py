@@ -12,9 +12,15 @@ tensor (gradients at :data:`GRADIENT_SIGMA`, averaged over :data:`WINDOW_SIGMA`)
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy import ndimage
+
+if TYPE_CHECKING:
+    from collections.abc import Callable
+
+    from numpy.typing import ArrayLike
 
 __all__ = ["smooth_along", "local_axes", "along_halo", "along_noise_factor", "GRADIENT_SIGMA", "WINDOW_SIGMA",
            "REACH", "AFTER_SIGMA"]
@@ -54,7 +60,7 @@ def along_noise_factor() -> float:
     return math.sqrt(2 * REACH + 1)
 
 
-def local_axes(data, *, z0: int = 0, z1: int | None = None, gradient_sigma: float = GRADIENT_SIGMA,
+def local_axes(data: ArrayLike, *, z0: int = 0, z1: int | None = None, gradient_sigma: float = GRADIENT_SIGMA,
                window_sigma: float = WINDOW_SIGMA) -> np.ndarray:
     """Unit vectors (z, y, x) of least grey-value change, for the slices ``z0:z1``.
 
@@ -90,7 +96,8 @@ def local_axes(data, *, z0: int = 0, z1: int | None = None, gradient_sigma: floa
     return out
 
 
-def smooth_along(data, *, reach: int = REACH, progress=None) -> np.ndarray:
+def smooth_along(data: ArrayLike, *, reach: int = REACH,
+                 progress: Callable[[int, int], None] | None = None) -> np.ndarray:
     """Each voxel averaged over ``2 reach + 1`` points, one voxel apart, on its local axis.
 
     Parameters

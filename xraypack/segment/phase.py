@@ -14,10 +14,15 @@ when neither spreads clearly less, the objects are taken as bright.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from scipy import ndimage
 
 from ..errors import InputError
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
 __all__ = ["PHASES", "PHASE_BOX", "PHASE_MARGIN", "InvertedVolume", "invert_grey", "ridge_spread",
            "choose_phase", "apply_phase"]
@@ -30,11 +35,26 @@ PHASE_BOX = 128
 PHASE_MARGIN = 0.75
 
 
-def invert_grey(a: np.ndarray) -> np.ndarray:
+def invert_grey(a: ArrayLike) -> np.ndarray:
     """Grey values reversed in the same dtype, exactly and without overflow.
 
     Unsigned integers ``max - v``, signed integers ``-1 - v`` (bitwise not),
     floats ``-v``: a one-to-one, order-reversing map of every stored value.
+
+    Parameters
+    ----------
+    a : array_like
+        Grey values, integer or float.
+
+    Returns
+    -------
+    ndarray
+        Same shape and dtype.
+
+    Raises
+    ------
+    InputError
+        For any other dtype (bool, complex, ...).
     """
     a = np.asarray(a)
     if a.dtype.kind == "u":
@@ -51,9 +71,14 @@ class InvertedVolume:
 
     Slicing reads the parent's slices and inverts them; nothing is held whole,
     so a memory map or a Dask array stays larger-than-memory.
+
+    Parameters
+    ----------
+    data : (nz, ny, nx) array_like
+        The parent: ndarray, memory map, lazy stack or Dask array (sliced, never copied whole).
     """
 
-    def __init__(self, data):
+    def __init__(self, data: ArrayLike) -> None:
         self.data = data
         self.shape = tuple(data.shape)
         self.dtype = np.dtype(data.dtype)
@@ -75,6 +100,18 @@ def ridge_spread(binary: np.ndarray) -> tuple[float, float]:
     Ridges are the voxels whose distance to the background is a maximum of
     their 3 x 3 x 3 neighbourhood; `spread` is their interquartile range over
     their median (nan without ridges).
+
+    Parameters
+    ----------
+    binary : (nz, ny, nx) bool ndarray
+        One phase (beyond the faces counts as that phase).
+
+    Returns
+    -------
+    median : float
+        Voxels (nan with fewer than 10 ridge voxels).
+    spread : float
+        Dimensionless (nan likewise).
     """
     import edt
 
@@ -86,12 +123,25 @@ def ridge_spread(binary: np.ndarray) -> tuple[float, float]:
     return float(q2), float((q3 - q1) / q2)
 
 
-def choose_phase(data, *, box: int = PHASE_BOX) -> tuple[str, str]:
+def choose_phase(data: ArrayLike, *, box: int = PHASE_BOX) -> tuple[str, str]:
     """``(phase, why)``: the objects' phase of a volume, from a central box (see the module).
 
     The box is smoothed (Gaussian, one voxel) against noise and split at
     Otsu's threshold; the phase whose distance ridges spread less than
     :data:`PHASE_MARGIN` of the other's is the objects'.
+
+    Parameters
+    ----------
+    data : (nz, ny, nx) array_like
+        Grey values (sliced; only the box is read).
+    box : int
+        Side of the central box, voxels.
+
+    Returns
+    -------
+    phase : {'bright', 'dark'}
+    why : str
+        One line, with the two spreads.
     """
     from .binarise import otsu_threshold
 
@@ -109,16 +159,26 @@ def choose_phase(data, *, box: int = PHASE_BOX) -> tuple[str, str]:
     return "bright", f"auto: neither phase is clearly of one thickness ({said}); bright assumed"
 
 
-def apply_phase(data, phase: str, *, in_memory: bool):
+def apply_phase(data: ArrayLike, phase: str, *, in_memory: bool) -> tuple[ArrayLike, str, str]:
     """``(data, phase, phase_from)``: the grey values with the objects bright, and what was decided.
 
     Parameters
     ----------
     data : ndarray, memory map, lazy stack or Dask array
+        Grey values.
     phase : {'bright', 'dark', 'auto'}
+        The objects' phase; ``'auto'``: :func:`choose_phase`.
     in_memory : bool
         Invert into a new ndarray (a run in memory); else return an
         :class:`InvertedVolume` read slab by slab.
+
+    Returns
+    -------
+    data : ndarray, InvertedVolume or the input
+        The input itself for bright objects.
+    phase : {'bright', 'dark'}
+    phase_from : str
+        ``'option'``, or the one-line reason of :func:`choose_phase`.
 
     Raises
     ------

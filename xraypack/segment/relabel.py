@@ -28,7 +28,7 @@ def _relabel(labels, lut, out, bad):
                     out[k, j, i] = lut[v]
 
 
-def relabel(labels, lut, *, out=None) -> np.ndarray:
+def relabel(labels: np.ndarray, lut: np.ndarray, *, out: np.ndarray | None = None) -> np.ndarray:
     """``lut[labels]`` as an int32 array (new, or `out`).
 
     Parameters
@@ -40,6 +40,12 @@ def relabel(labels, lut, *, out=None) -> np.ndarray:
     out : (nz, ny, nx) int32 C-contiguous ndarray, optional
         Where to write the result; may be `labels` itself (each voxel is read
         before it is written).
+
+    Returns
+    -------
+    (nz, ny, nx) int32 ndarray
+        `out` when given. Labels that are not a 3-D integer array go through
+        ``lut[labels]`` (NumPy's indexing, its shape and errors).
 
     Raises
     ------

@@ -9,8 +9,12 @@ a memory-mapped file travels to a worker as its file name and offsets
 from __future__ import annotations
 
 import mmap
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
 __all__ = ["RELEASE_BYTES", "release", "PagedVolume", "MemmapSlab", "memmap_key"]
 
@@ -18,8 +22,15 @@ __all__ = ["RELEASE_BYTES", "release", "PagedVolume", "MemmapSlab", "memmap_key"
 RELEASE_BYTES = 256 * 2**20
 
 
-def release(data) -> None:
-    """Hand the pages of a read-only memory map back to the OS (they stay in the page cache)."""
+def release(data: object) -> None:
+    """Hand the pages of a read-only memory map back to the OS (they stay in the page cache).
+
+    Parameters
+    ----------
+    data : object
+        A :class:`numpy.memmap` (or a view with its ``_mmap``); anything else
+        is left alone, as are maps the OS refuses to advise.
+    """
     mm = getattr(data, "_mmap", None)
     if isinstance(mm, mmap.mmap) and hasattr(mm, "madvise"):
         try:
@@ -34,9 +45,14 @@ class PagedVolume:
     Pages of a memory map are released every :data:`RELEASE_BYTES`, so that a
     pass over the whole stack (the container, the sample) does not leave it
     resident in this process.
+
+    Parameters
+    ----------
+    data : (nz, ny, nx) array_like
+        Memory map, Dask array or ndarray (``shape``, ``dtype`` and slicing).
     """
 
-    def __init__(self, data):
+    def __init__(self, data: ArrayLike) -> None:
         self.data = data
         self.shape = tuple(data.shape)
         self.dtype = data.dtype
@@ -52,8 +68,19 @@ class PagedVolume:
             self._read = 0
         return out
 
-    def slab(self, e0, e1):
-        """Slices ``e0:e1`` as an ndarray; the map's pages are released after."""
+    def slab(self, e0: int, e1: int) -> np.ndarray:
+        """Slices ``e0:e1`` as an ndarray; the map's pages are released after.
+
+        Parameters
+        ----------
+        e0, e1 : int
+            First and one-past-last slice.
+
+        Returns
+        -------
+        (e1 - e0, ny, nx) ndarray
+            A copy, in the volume's dtype.
+        """
         out = self[e0:e1]
         release(self.data)
         self._read = 0
@@ -61,23 +88,51 @@ class PagedVolume:
 
 
 class MemmapSlab:
-    """A slab of a memory-mapped volume, reopened where it is read (picklable, tiny)."""
+    """A slab of a memory-mapped volume, reopened where it is read (picklable, tiny).
 
-    def __init__(self, root: np.memmap, key, e0, e1):
+    Parameters
+    ----------
+    root : numpy.memmap
+        The whole file's map (its file name, offset, dtype and shape are kept).
+    key : tuple of slice
+        ``root[key]`` is the volume (:func:`memmap_key`).
+    e0, e1 : int
+        Slices ``e0:e1`` of that volume.
+    """
+
+    def __init__(self, root: np.memmap, key: tuple[slice, ...], e0: int, e1: int) -> None:
         self.filename, self.offset = root.filename, root.offset
         self.dtype, self.shape, self.key = root.dtype, root.shape, key
         self.e0, self.e1 = e0, e1
 
-    def read(self):
-        """The slab's grey values as an ndarray."""
+    def read(self) -> np.ndarray:
+        """The slab's grey values as an ndarray.
+
+        Returns
+        -------
+        (e1 - e0, ny, nx) ndarray
+            A copy, in the file's dtype.
+        """
         m = np.memmap(self.filename, dtype=self.dtype, mode="r", offset=self.offset, shape=self.shape)
         out = np.array(m[self.key][self.e0:self.e1])
         del m
         return out
 
 
-def memmap_key(a):
-    """``(root memmap, key)`` with ``root[key]`` the same view as ``a``; None if not such a view."""
+def memmap_key(a: np.ndarray) -> tuple[np.memmap, tuple[slice, ...]] | None:
+    """``(root memmap, key)`` with ``root[key]`` the same view as ``a``; None if not such a view.
+
+    Parameters
+    ----------
+    a : ndarray
+        Possibly a strided view of a C-contiguous, file-backed memory map of
+        the same number of dimensions.
+
+    Returns
+    -------
+    (numpy.memmap, tuple of slice) or None
+        The root map and the slices (one per axis) that give `a` again.
+    """
     root = a
     while isinstance(root.base, np.ndarray):
         root = root.base

@@ -29,6 +29,7 @@ axis, and the spread of the sectors' floor heights.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy import ndimage
@@ -36,6 +37,11 @@ from scipy import ndimage
 from .container import VERTICAL, Container, fit_circle
 from .edgefit import fit_steps, fit_steps_batch
 from .material import unclip
+
+if TYPE_CHECKING:
+    from collections.abc import Sequence
+
+    from numpy.typing import ArrayLike
 
 __all__ = ["refine_container", "SECTORS", "BIN"]
 
@@ -373,13 +379,16 @@ def _rough_wall(cont: Container):
                                "axis_fit_residual": float(np.sqrt(np.mean(res ** 2))), "axis_tilt_err_deg": err}
 
 
-def refine_container(data, spacing, cont: Container, *, threshold: float, sigma_vox: float) -> Container:
+def refine_container(data: ArrayLike, spacing: Sequence[float], cont: Container, *, threshold: float,
+                     sigma_vox: float) -> Container:
     """The container with its wall, axis and floor fitted to the grey values (in place, and returned).
 
     Parameters
     ----------
     data : (nz, ny, nx) array_like
-    spacing : (dz, dy, dx) mm
+        Grey values (or a paged view of them).
+    spacing : (dz, dy, dx) sequence of float
+        Voxel size, mm.
     cont : Container
         As :func:`.container.find_container` found it (a wall's slab fits, a rough floor).
     threshold : float

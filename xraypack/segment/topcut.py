@@ -20,7 +20,18 @@ __all__ = ["rod_tops", "apply_top_cut"]
 
 
 def rod_tops(table: RodTable) -> np.ndarray:
-    """Height of the highest point of every rod."""
+    """Height of the highest point of every rod.
+
+    Parameters
+    ----------
+    table : RodTable
+        Rods in the container frame, mm.
+
+    Returns
+    -------
+    (n,) float64 ndarray
+        z of each rod's highest point, mm (container frame).
+    """
     h = table.segment_half_lengths()
     a = 0.5 * table.diameters
     uz = np.abs(table.axes[:, 2])
@@ -31,6 +42,19 @@ def rod_tops(table: RodTable) -> np.ndarray:
 
 def apply_top_cut(table: RodTable, cut: float) -> RodTable:
     """Drop every rod reaching above ``cut``; ``container_height = cut``.
+
+    Parameters
+    ----------
+    table : RodTable
+        Rods in the container frame, mm (not modified).
+    cut : float
+        Cut height, mm above the floor.
+
+    Returns
+    -------
+    RodTable
+        The rods whose top (:func:`rod_tops`) is at most `cut`; its meta
+        gains ``top_cut`` and ``top_cut_removed``.
 
     Raises
     ------
