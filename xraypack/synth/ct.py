@@ -33,7 +33,9 @@ not depend on the slab size.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import SupportsFloat
 
 import numpy as np
 from scipy import ndimage
@@ -57,7 +59,7 @@ SLAB = 48
 TRUNCATE = 4.0
 
 
-def nonneg(name: str, value) -> float:
+def nonneg(name: str, value: SupportsFloat | str) -> float:
     """`value` as a float, refused (one line naming `name`) unless finite and >= 0.
 
     Parameters
@@ -82,7 +84,7 @@ def nonneg(name: str, value) -> float:
     return v
 
 
-def finite(name: str, value) -> float:
+def finite(name: str, value: SupportsFloat | str) -> float:
     """`value` as a float, refused (one line naming `name`) unless finite.
 
     Parameters
@@ -127,7 +129,7 @@ def plane_overlap(grid: Grid, lo: float, hi: float) -> np.ndarray:
     return np.clip((np.minimum(zlo + dz, hi) - np.maximum(zlo, lo)) / dz, 0.0, 1.0)
 
 
-def seed_entropy(seed) -> int:
+def seed_entropy(seed: int | None) -> int:
     """The entropy of a random generator: `seed`, or fresh entropy when it is None.
 
     Parameters
@@ -138,6 +140,7 @@ def seed_entropy(seed) -> int:
     Returns
     -------
     int
+        `seed` itself, or :class:`numpy.random.SeedSequence`'s fresh entropy.
 
     Raises
     ------
@@ -169,18 +172,20 @@ def _ring_image(grid: Grid, n_rings: int, amplitude: float, r_out: float, entrop
     return img
 
 
-def render_ct(table: RodTable, *, voxel_size, shape=None, origin=None, margin=None,
+def render_ct(table: RodTable, *, voxel_size: float | Sequence[float], shape: Sequence[int] | None = None,
+              origin: Sequence[float] | None = None, margin: float | None = None,
               wall: float = 0.0, floor: float | None = None, wall_level: float | None = None,
               rod_level: float = 1.0, air: float = 0.0, blur: float = 0.0, noise: float = 0.0,
               cnr: float | None = None, noise_model: str = "gaussian", rings: float = 0.0,
               n_rings: int = 12, cupping: float = 0.0, drift: float = 0.0, dtype: str = "uint16",
               full_scale: float | None = None, seed: int | None = None, labels: bool = False,
-              supersample: int | None = None, max_memory: int | None = None):
+              supersample: int | None = None, max_memory: int | None = None) -> Volume | tuple[Volume, np.ndarray]:
     """A CT-like grey-value volume of a rod table.
 
     Parameters
     ----------
     table : RodTable
+        Rods in the container frame (as :func:`~xraypack.synth.render_volume` takes them).
     voxel_size : float or (dz, dy, dx)
         mm.
     shape, origin, margin
@@ -203,6 +208,8 @@ def render_ct(table: RodTable, *, voxel_size, shape=None, origin=None, margin=No
     noise_model : {'gaussian', 'poisson'}
     rings : float, optional
         Largest ring-artefact amplitude (grey units); `n_rings` rings.
+    n_rings : int, optional
+        Rings around the axis, radii uniform within the outer wall radius.
     cupping : float, optional
         Fractional brightening of material at the outer wall radius.
     drift : float, optional
@@ -224,8 +231,10 @@ def render_ct(table: RodTable, *, voxel_size, shape=None, origin=None, margin=No
     Returns
     -------
     volume : Volume
-        With ``voxel_size``; write it with :func:`xraypack.volume.write_volume`.
-    labels : ndarray, only if `labels`
+        With ``voxel_size``; data ``(nz, ny, nx)`` of `dtype`; write it with
+        :func:`xraypack.volume.write_volume`.
+    labels : (nz, ny, nx) ndarray, only if `labels`
+        Rod ``i`` of the table is label ``i + 1``, 0 elsewhere.
 
     Raises
     ------

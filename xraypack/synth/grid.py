@@ -41,9 +41,18 @@ class Grid:
 
     Attributes
     ----------
-    shape : (nz, ny, nx)
-    voxel_size : (dz, dy, dx) in mm
-    origin : (z0, y0, x0) in mm, the outer corner of voxel (0, 0, 0)
+    shape : (nz, ny, nx) tuple of int
+        Voxels.
+    voxel_size : (dz, dy, dx) tuple of float
+        mm (checked by :func:`xraypack.volume.check_voxel_size`).
+    origin : (z0, y0, x0) tuple of float
+        mm, the outer corner of voxel (0, 0, 0).
+
+    Raises
+    ------
+    InputError
+        A shape not of three positive counts, an origin not of three finite
+        numbers, or a bad voxel size.
     """
 
     shape: tuple[int, int, int]

@@ -47,8 +47,10 @@ what the table covers.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import InputError
 from ..rodtable import RodTable
@@ -94,6 +96,20 @@ def spectrum_bins(kvp: float = TUBE_KVP, filter_al_mm: float = FILTER_AL_MM) -> 
     ``(kvp - E) / E``, integrated over each 10 keV bin from 20 keV to `kvp`,
     times the transmission of `filter_al_mm` of aluminium at the bin centre;
     normalised to a sum of 1.
+
+    Parameters
+    ----------
+    kvp : float
+        Tube voltage, kV (the highest photon energy, keV).
+    filter_al_mm : float
+        Aluminium filter thickness, mm.
+
+    Returns
+    -------
+    centres : (n,) float64 ndarray
+        keV.
+    fractions : (n,) float64 ndarray
+        Photon fractions, summing to 1.
     """
     edges = np.arange(20.0, kvp + 1e-9, 10.0)
     a, b = edges[:-1], edges[1:]
@@ -103,8 +119,21 @@ def spectrum_bins(kvp: float = TUBE_KVP, filter_al_mm: float = FILTER_AL_MM) -> 
     return centres, n / n.sum()
 
 
-def mu_linear(material: str, kev) -> np.ndarray:
-    """Linear attenuation coefficient (1/mm) of `material` at `kev`, log-log interpolated in :data:`MU_RHO`."""
+def mu_linear(material: str, kev: ArrayLike) -> np.ndarray:
+    """Linear attenuation coefficient (1/mm) of `material` at `kev`, log-log interpolated in :data:`MU_RHO`.
+
+    Parameters
+    ----------
+    material : {'acrylic', 'glass', 'aluminium'}
+        A key of :data:`MU_RHO` (another raises KeyError).
+    kev : array_like
+        Photon energies, keV (held at the table's ends outside 15-100 keV).
+
+    Returns
+    -------
+    float64 ndarray
+        1/mm, of the shape of `kev`.
+    """
     e = np.asarray(kev, dtype=float)
     mr = np.exp(np.interp(np.log(e), np.log(TABLE_KEV), np.log(MU_RHO[material])))
     return mr * DENSITY[material] / 10.0  # cm^2/g * g/cm^3 = 1/cm -> 1/mm
@@ -204,18 +233,22 @@ def _work_bytes(grid: Grid, geo: dict, n_angles: int, labels: bool, has_wall: bo
     return float(b)
 
 
-def render_projection_ct(table: RodTable, *, voxel_size, shape=None, origin=None, margin=None,
+def render_projection_ct(table: RodTable, *, voxel_size: float | Sequence[float],
+                         shape: Sequence[int] | None = None, origin: Sequence[float] | None = None,
+                         margin: float | None = None,
                          wall: float = 0.0, floor: float | None = None, wall_material: str = "acrylic",
                          rod_level: float = 1.0, air: float = 0.0, photons: float | None = None,
-                         angles: int | None = None, gain_sigma: float = 0.0, spectrum="tube",
+                         angles: int | None = None, gain_sigma: float = 0.0, spectrum: str | float = "tube",
                          filter_name: str | None = "ramp", oversample: int = 3, dtype: str = "uint16",
                          full_scale: float | None = None, seed: int | None = None, labels: bool = False,
-                         supersample: int | None = None, max_memory: int | None = None):
+                         supersample: int | None = None,
+                         max_memory: int | None = None) -> Volume | tuple[Volume, np.ndarray]:
     """A CT volume of a rod table reconstructed from simulated projections.
 
     Parameters
     ----------
     table : RodTable
+        Rods in the container frame (as :func:`~xraypack.synth.render_volume` takes them).
     voxel_size : float or (dz, dy, dx)
         mm; ``dy == dx``.
     shape, origin, margin, wall, floor
@@ -256,7 +289,9 @@ def render_projection_ct(table: RodTable, *, voxel_size, shape=None, origin=None
     Returns
     -------
     volume : Volume
-    labels : ndarray, only if `labels`
+        With ``voxel_size``; data ``(nz, ny, nx)`` of `dtype`.
+    labels : (nz, ny, nx) ndarray, only if `labels`
+        Rod ``i`` of the table is label ``i + 1``, 0 elsewhere.
 
     Raises
     ------
