@@ -36,7 +36,9 @@ class Match:
     length_error, diameter_error : (m,) float
         Relative errors ``found / true - 1``.
     n_truth, n_found : int
+        Rods in the two tables.
     gate : float
+        Largest centre distance of a pair, table units.
     """
 
     truth_index: np.ndarray
@@ -51,6 +53,7 @@ class Match:
 
     @property
     def n_matched(self) -> int:
+        """Matched pairs."""
         return int(self.truth_index.size)
 
     @property
@@ -105,14 +108,21 @@ def match_rods(truth: RodTable, found: RodTable, *, gate: float | None = None) -
     Parameters
     ----------
     truth, found : RodTable
-        In the same frame and units.
+        In the same frame; tables of different units are both converted to mm.
     gate : float, optional
-        Largest centre distance of a pair; default ``L / 4`` with ``L`` the true
-        median length.
+        Largest centre distance of a pair (table units); default ``L / 4``
+        with ``L`` the true median length (1 for an empty true table).
 
     Returns
     -------
     Match
+        Pairs chosen to minimise the summed centre distance
+        (:func:`scipy.optimize.linear_sum_assignment`), each within `gate`.
+
+    Raises
+    ------
+    InputError
+        If `gate` is not a positive finite distance.
     """
     if truth.units != found.units:
         # Compare in mm: known length units are converted, a non-length unit

@@ -5,6 +5,10 @@ from __future__ import annotations
 import sys
 import warnings
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import argparse
 
 HELP = "render a rod table into a CT-like volume (the inverse of segment)"
 DESCRIPTION = """\
@@ -36,7 +40,14 @@ and takes none of --blur, --noise, --cnr, --noise-model, --rings, --cupping,
 """
 
 
-def add_arguments(parser) -> None:
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add the arguments of ``xraypack synth`` to `parser`.
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        The command's parser.
+    """
     parser.add_argument("rods", metavar="RODS.csv", help="rod table")
     parser.add_argument("-o", "--output", metavar="VOLUME.tif", required=True, help="volume to write")
     parser.add_argument("--voxel-size", metavar="MM", required=True,
@@ -164,7 +175,29 @@ def _render(table, voxel_size, shape, args):
     )
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
+    """Run ``xraypack synth``: render the rod table and write the volume (and the labels).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The arguments of :func:`add_arguments`.
+
+    Returns
+    -------
+    int
+        Exit status 0.
+
+    Raises
+    ------
+    InputError
+        An output that cannot be written safely (the rod table itself, a
+        folder, a missing or full folder: :func:`~xraypack.outputs.check_outputs`),
+        an option of the other ``--ct`` mode or out of range, a bad ``--shape``,
+        ``--voxel-size`` or ``--max-memory``, more than 65534 rods with
+        ``--labels``, or an unusable rod table or rendering (as
+        :func:`~xraypack.synth.render_ct`).
+    """
     import numpy as np
 
     from ..errors import InputError

@@ -13,11 +13,16 @@ import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
 from ..errors import InputError
+
+if TYPE_CHECKING:
+    from collections.abc import Sequence
+
+    from numpy.typing import DTypeLike
 
 __all__ = [
     "UNIT_TO_MM", "ACCEPTED_DTYPES", "Source", "LazyStack", "unit_to_mm", "natural_key", "check_dtype",
@@ -174,6 +179,11 @@ def check_stored(where: str, claimed: int, offset: int, size: int, what: str = "
         Bytes in the file.
     what : str
         What makes the claim.
+
+    Raises
+    ------
+    InputError
+        If `offset` is negative or the file ends before ``offset + claimed``.
     """
     if offset < 0 or offset + claimed > size:
         have = max(size - offset, 0)
@@ -194,6 +204,11 @@ def check_ratio(where: str, decoded: int, stored: int, codec: str, what: str = "
         ``'gzip'``, ``'zlib'``, ...; no codec gives more than ``MAX_RATIO`` : 1.
     what : str
         What makes the claim.
+
+    Raises
+    ------
+    InputError
+        If `decoded` exceeds ``MAX_RATIO`` times `stored` (at least 1 byte).
     """
     if decoded > MAX_RATIO * max(stored, 1):
         raise InputError(f"{where}: {what} claims {human_bytes(decoded)} from {human_bytes(stored)} of {codec} "
@@ -257,8 +272,14 @@ def check_memory(where: str, nbytes: int, hint: str = "crop it (--crop)") -> Non
     where : str
         Names the file in errors.
     nbytes : int
+        Bytes the read needs.
     hint : str
         What to do instead, for the message.
+
+    Raises
+    ------
+    InputError
+        If `nbytes` exceeds :func:`available_memory`.
     """
     have = available_memory()
     if nbytes > have:
@@ -396,6 +417,29 @@ class Source:
     is set. `seekable` pages are read as cheaply at any slice (TIFF pages,
     slice files), so a volume larger than memory is read on demand through a
     :class:`PageStore`; a compressed stream is not.
+
+    Attributes
+    ----------
+    shape : (nz, ny, nx) tuple of int
+        Voxels, in the stored order.
+    dtype : numpy.dtype
+        The grey values' dtype once read.
+    format : str
+        The format's name, for messages and reports.
+    voxel_size : (dz, dy, dx) tuple of float or None
+        mm, from the metadata.
+    array : object
+        ndarray, memory map or :class:`LazyStack`; or None.
+    pages : callable or None
+        ``pages(z0, z1)`` -> ``(z1 - z0, ny, nx)`` ndarray.
+    note : str or None
+        What the reader did or assumed, for the report.
+    close : callable or None
+        Closes the file once the data is read (left open for a lazy read).
+    no_voxel_size : str
+        Why the metadata gives no voxel size, for the message.
+    seekable : bool
+        `pages` reads any slice as cheaply as the first.
     """
 
     shape: tuple
@@ -415,9 +459,20 @@ class PageStore:
 
     Indexed by three slices with positive steps; only the slices the key
     covers are read, a few at a time.
+
+    Parameters
+    ----------
+    pages : callable
+        ``pages(z0, z1)`` -> ``(z1 - z0, ny, nx)`` ndarray of slices ``z0:z1``.
+    shape : (nz, ny, nx) sequence of int
+        Voxels.
+    dtype : dtype-like
+        Of the slices.
+    step : int
+        Slices read per call of `pages`.
     """
 
-    def __init__(self, pages: Callable, shape, dtype, step: int = 16):
+    def __init__(self, pages: Callable, shape: Sequence[int], dtype: DTypeLike, step: int = 16) -> None:
         self.pages, self.shape, self.dtype, self.step = pages, tuple(shape), np.dtype(dtype), step
 
     def __getitem__(self, key):
