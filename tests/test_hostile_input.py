@@ -11,6 +11,7 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from conftest import ROOT
@@ -85,6 +86,55 @@ def test_a_voxel_size_no_scanner_has_is_refused_naming_the_option(tmp_path, caps
         f"xraypack {command}: error: --voxel-size: {shown} mm is outside 1e-06 to 1000 mm (1 nm to 1 m); "
         "the size is in mm"]
     assert list(tmp_path.iterdir()) == []
+
+
+# ---------------------------------------------------------------- profiles
+def test_profiles_names_the_file_of_a_rod_far_outside(tmp_path, capsys):
+    from dataclasses import replace
+
+    from xraypack.rodtable import read_rod_table
+
+    t = read_rod_table(SAMPLE)
+    c = t.centers.copy()
+    c[5, 0] = 1e300
+    path = replace(t, centers=c).write(tmp_path / "far.csv")
+    assert cli.main(["profiles", str(path), "-o", str(tmp_path / "p"), "--bootstrap", "0"]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith(
+        f"xraypack profiles: error: rod table {path}: 1 of 196 rod centres lie more than 10 container sizes"), err
+    assert not (tmp_path / "p").exists()
+
+
+@pytest.mark.parametrize("option,value,words", [
+    ("--bulk-margin", "-5", "--bulk-margin: -5 is not a length >= 0"),
+    ("--z-range", "0,50", "--z-range: (0, 50) must satisfy 0 <= z0 < z1 <= H = 37.5755"),
+    ("--bin", "-1", "--bin: must be a positive length, got -1.0"),
+])
+def test_profiles_names_the_option_it_refuses(tmp_path, capsys, option, value, words):
+    assert cli.main(["profiles", str(SAMPLE), "-o", str(tmp_path / "p"), "--bootstrap", "0", option, value]) == 2
+    assert capsys.readouterr().err.splitlines() == [f"xraypack profiles: error: {words}" + (
+        " (the bulk margin: the shell left out at every wall)" if option == "--bulk-margin" else "")]
+    assert not (tmp_path / "p").exists()
+
+
+def test_profiles_of_a_region_bounded_by_no_wall_says_so(tmp_path, capsys):
+    from xraypack.rodtable import read_rod_table
+
+    t = read_rod_table(SAMPLE).with_meta(roi="box:-8,8,-8,8,8,28", container="not seen", floor_from="volume bottom")
+    path = t.write(tmp_path / "roi.csv")
+    assert cli.main(["profiles", str(path), "-o", str(tmp_path / "p"), "--bootstrap", "0", "--no-plots"]) == 0
+    out = capsys.readouterr().out
+    line = next(x for x in out.splitlines() if x.startswith("phi_inf"))
+    assert "farther than" not in out and "not bounded by a seen wall at its side, bottom, top" in line
+    # the truth: Monte Carlo points in the box against the rods (flat cylinders; sigma 0.0011)
+    lo, hi = np.array([-8.0, -8.0, 8.0]), np.array([8.0, 8.0, 28.0])
+    pts = np.random.default_rng(3).uniform(lo, hi, size=(200_000, 3))
+    hit = np.zeros(len(pts), bool)
+    for c, u, L, d in zip(t.centers, t.axes, t.lengths, t.diameters):
+        w = pts - c
+        s = w @ u
+        hit |= (np.abs(s) <= 0.5 * L) & (np.einsum("ij,ij->i", w, w) - s * s <= 0.25 * d * d)
+    assert abs(float(line.split()[1]) - hit.mean()) < 0.005
 
 
 # ---------------------------------------------------------------- simulate

@@ -362,7 +362,7 @@ def _bootstrap_errors(a: Analysis, slicer: RodSlicer, chain_args: dict) -> None:
 def analyse(table: RodTable, *, bin: float | None = None, r_max: float | None = None,
             z_range: tuple[float, float] | None = None, bulk_margin: float | None = None,
             fit_range: float | None = None, n_eta: int = DEFAULT_N_ETA, n_xi: int | None = None,
-            n_boot: int = DEFAULT_N_BOOT, seed: int = DEFAULT_SEED) -> Analysis:
+            n_boot: int = DEFAULT_N_BOOT, seed: int = DEFAULT_SEED, where: str = "rod table") -> Analysis:
     """All profiles, boundary layers and scalars of a rod table, with their standard errors.
 
     Parameters
@@ -390,6 +390,10 @@ def analyse(table: RodTable, *, bin: float | None = None, r_max: float | None = 
     seed : int, optional
         Seed of the resamples (default 0): the same seed and table give the
         same errors.
+    where : str, optional
+        What the table is, for the messages (its file, say). The messages
+        about an option start with its keyword (``bin:``,
+        ``z_range:``, ``bulk_margin:``).
 
     Returns
     -------
@@ -405,7 +409,7 @@ def analyse(table: RodTable, *, bin: float | None = None, r_max: float | None = 
     s_rod = nematic(table.axes[:, 2])
     binw = default_bin(table) if bin is None else float(bin)
     if not (math.isfinite(binw) and binw > 0):
-        raise InputError(f"bin must be a positive length, got {bin!r}")
+        raise InputError(f"bin: must be a positive length, got {bin!r}")
     vols = table.volumes()
     # Global phi = sum of the rod volumes over the container's: over draws of N rods its
     # variance is N var(volume) / V^2 exactly (the bootstrap's limit; 0 for equal rods).
@@ -415,8 +419,8 @@ def analyse(table: RodTable, *, bin: float | None = None, r_max: float | None = 
     if table.is_periodic:
         a.n_boot = 0  # phi and S have exact errors: nothing to resample
         return a
-    frame_warning = check_frame(table)
-    window = table_window(table)
+    frame_warning = check_frame(table, where)
+    window = table_window(table, where=where)
     if frame_warning and window is None:  # in a window, rods beyond it are expected: only their part inside counts
         a.warnings.append(frame_warning)
     check_accuracy(n_eta, n_xi)
@@ -510,8 +514,9 @@ def _regions(table: RodTable, r_max, z_range, bulk_margin, *, window: Window | N
                              "give --z-range")
     z_range = tuple(float(v) for v in z_range)
     if not (0 <= z_range[0] < z_range[1] <= H):
-        raise InputError(f"z_range ({z_range[0]:g}, {z_range[1]:g}) must satisfy 0 <= z0 < z1 <= H = {H:.6g}")
+        raise InputError(f"z_range: ({z_range[0]:g}, {z_range[1]:g}) must satisfy 0 <= z0 < z1 <= H = {H:.6g}")
     margin = 0.5 * L if bulk_margin is None else float(bulk_margin)
     if not (math.isfinite(margin) and margin >= 0):
-        raise InputError(f"bulk margin must be a length >= 0 (the shell left out at every wall), got {margin:g}")
+        raise InputError(f"bulk_margin: {margin:g} is not a length >= 0 (the bulk margin: the shell left out at "
+                         "every wall)")
     return r_max, z_range, margin

@@ -292,12 +292,14 @@ def scanned_box(table: RodTable) -> Region | None:
     return Region("box", (x0, x0 + nx * dx, y0, y0 + ny * dy, z0, z0 + nz * dz))
 
 
-def table_window(table: RodTable) -> Window | None:
+def table_window(table: RodTable, *, where: str = "rod table") -> Window | None:
     """The window of a rod table (module notes).
 
     Parameters
     ----------
     table : RodTable
+    where : str, optional
+        What the table is, for the messages.
 
     Returns
     -------
@@ -315,7 +317,7 @@ def table_window(table: RodTable) -> Window | None:
         return None
     parts = []
     if table.meta.get("roi") not in (None, "", "none"):
-        parts.append(parse_roi(table.meta["roi"], what="rod table: metadata roi"))
+        parts.append(parse_roi(table.meta["roi"], what=f"{where}: metadata roi"))
     box = scanned_box(table)
     if box is not None:
         parts.append(box)
@@ -326,7 +328,7 @@ def table_window(table: RodTable) -> Window | None:
     if w.holds(R, H):
         return None
     if not float(w.volume([R], [0.0], [H])[0]) > 0:
-        raise InputError(f"rod table: the region {w.text()} holds no part of the container "
+        raise InputError(f"{where}: the region {w.text()} holds no part of the container "
                          f"(r < {R:g}, 0 < z < {H:g})")
     return w
 

@@ -135,6 +135,17 @@ def check_output_folder(path: str | os.PathLike, what: str) -> None:
         raise InputError(f"{what} {path}: folder {target} is not writable")
 
 
+#: The analyser's keywords and the options that give them.
+OPTIONS = {"bin": "--bin", "z_range": "--z-range", "bulk_margin": "--bulk-margin"}
+
+
+def _named(err: Exception) -> str:
+    """The message of an analyser error, with the keyword it starts with replaced by its option."""
+    text = str(err)
+    key, sep, rest = text.partition(":")
+    return f"{OPTIONS[key]}:{rest}" if sep and key in OPTIONS else text
+
+
 def _pm(value, err, fmt: str = ".6g", efmt: str = ".2g") -> str:
     """``value +- err``, or the value alone when the error is unknown."""
     import math
@@ -179,7 +190,7 @@ def run(args: argparse.Namespace) -> int:
     from ..analyse import analyse
     from ..analyse.geometry import DEFAULT_N_ETA, check_accuracy
     from ..analyse.greylevels import REACH_SIGMAS
-    from ..analyse.greyphi import disagreement, grey_for_analysis, read_scan_for_table
+    from ..analyse.greyphi import grey_for_analysis, read_scan_for_table
     from ..analyse.uncertainty import DEFAULT_N_BOOT, DEFAULT_SEED
     from ..errors import InputError
     from ..rodtable import read_rod_table
@@ -196,9 +207,12 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--accuracy {args.accuracy}: {err}") from None
     table = read_rod_table(args.rods)
     scan = read_scan_for_table(table, args.volume) if args.volume is not None else None
-    a = analyse(table, bin=args.bin, r_max=args.r_max, z_range=args.z_range, bulk_margin=args.bulk_margin,
-                n_eta=n_eta, n_boot=DEFAULT_N_BOOT if args.bootstrap is None else args.bootstrap,
-                seed=DEFAULT_SEED if args.seed is None else args.seed)
+    try:
+        a = analyse(table, bin=args.bin, r_max=args.r_max, z_range=args.z_range, bulk_margin=args.bulk_margin,
+                    n_eta=n_eta, n_boot=DEFAULT_N_BOOT if args.bootstrap is None else args.bootstrap,
+                    seed=DEFAULT_SEED if args.seed is None else args.seed, where=f"rod table {args.rods}")
+    except InputError as err:
+        raise InputError(_named(err)) from None
     if scan is not None:
         a.grey = grey_for_analysis(a, *scan, where=f"volume {args.volume}")
     a.write(args.output, plots=not args.no_plots)
@@ -223,6 +237,10 @@ def run(args: argparse.Namespace) -> int:
     slabs = "" if s["phi_inf_err_slabs"] is None else "; error: scatter over slabs of height L"
     if s.get("phi_inf_err_bootstrap") is not None:
         slabs += f"; bootstrap over rods +- {s['phi_inf_err_bootstrap']:.2g}"
+    if a.window is not None and not any(a.walls.values()):
+        # no wall bounds the region: phi_inf is phi of the whole region, no shell left out
+        print(f"phi_inf         {_pm(s['phi_inf'], s['phi_inf_err'])}   (over the whole region: {s['note']}{slabs})")
+        return _tail(a, args, table)
     print(f"phi_inf         {_pm(s['phi_inf'], s['phi_inf_err'])}   "
           f"(farther than {s['bulk_margin']:.4g} {u} from every wall{slabs})")
     if not a.has_side_wall:
@@ -235,6 +253,13 @@ def run(args: argparse.Namespace) -> int:
         cells = [_pm(s[p + k], s.get(p + k + "_err"), ".4g", ".2g")
                  for k in ("delta_L_over_L", "delta_phi_over_phi_inf", "C", "C_excess")]
         print(f"{name:<8} " + " ".join(f"{c:>20}" for c in cells) + f"  {s[p + 'delta_L_from']}")
+    return _tail(a, args, table)
+
+
+def _tail(a, args, table) -> int:
+    """The grey-value lines, the bins (``--print-bins``) and the closing line on stderr."""
+    from ..analyse.greyphi import disagreement
+
     if a.grey is not None:
         g = a.grey
         slabs = "" if g.phi_inf_err_slabs is None else f"; slab scatter +- {g.phi_inf_err_slabs:.2g}"
