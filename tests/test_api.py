@@ -178,6 +178,14 @@ DOCUMENTED_MODULES = (
     "xraypack/readers/__init__.py", "xraypack/readers/common.py", "xraypack/readers/hdf5.py",
     "xraypack/readers/metaimage.py", "xraypack/readers/npy.py", "xraypack/readers/nrrd.py",
     "xraypack/readers/slices.py", "xraypack/readers/tiff.py", "xraypack/readers/zarrstore.py",
+    "xraypack/compare.py", "xraypack/commands/synth.py",
+    "xraypack/segment/binarise.py", "xraypack/segment/clock.py", "xraypack/segment/container.py",
+    "xraypack/segment/distance.py", "xraypack/segment/edgefit.py", "xraypack/segment/flood.py",
+    "xraypack/segment/geometry.py", "xraypack/segment/greycheck.py", "xraypack/segment/labelfile.py",
+    "xraypack/segment/material.py", "xraypack/segment/orient.py", "xraypack/segment/phase.py",
+    "xraypack/segment/relabel.py", "xraypack/segment/roi.py", "xraypack/segment/source.py",
+    "xraypack/segment/surfaces.py", "xraypack/segment/topcut.py",
+    "xraypack/synth/__init__.py", "xraypack/synth/ct.py", "xraypack/synth/grid.py", "xraypack/synth/projection.py",
 )
 
 
