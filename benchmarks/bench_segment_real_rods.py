@@ -7,8 +7,8 @@ Scenes, all from the bundled jammed packing ``xraypack/data/alpha4.csv``
 - ``spread``: lengths spread by +-5 % and diameters by +-3 % about their means
   (``xraypack.synth.placement.vary_sizes``: rods only shrink, 0.95 L and 0.97 D on average);
 - ``bent``: every rod 0.95 L and 0.97 D (identical), bent by a sagitta of 2-5 % of L
-  where it has room (``bend_rods``: about 165 of 196);
-- ``spread_bent``: the spread rods, bent the same way.
+  where it has room (``bend_rods``: 189 of 196);
+- ``spread_bent``: the spread rods, bent the same way (165 of 196).
 
 Each is rendered as ``benchmarks/bench_phi_accuracy.py`` renders its base scene
 (``render_ct``: uint8, air 0.1, cupping 0.1, CNR 5, a Gaussian PSF of 0.8 voxel)
@@ -84,7 +84,7 @@ def run_case(name: str, vpd: float) -> dict:
     c = {**BASE, "table": "alpha4", "vpd": vpd}
     # render() sizes the voxel from the median diameter: keep it at the nominal rods' 3.2 mm
     vs = D_NOMINAL / vpd
-    vol, _ = render(truth.with_meta(), {**c, "vpd": float(np.median(truth.diameters)) / vs})
+    vol, _ = render(truth, {**c, "vpd": float(np.median(truth.diameters)) / vs})
     caught: list[str] = []
 
     class Keep(logging.Handler):
