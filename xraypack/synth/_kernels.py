@@ -43,6 +43,20 @@ def box_halfspace_fraction(s, n0, n1, n2, e0, e1, e2):
     The box has edge lengths ``(e0, e1, e2)`` and is centred at a point whose
     signed distance to the plane is ``s`` (positive outside); ``n`` is the unit
     normal pointing outwards. Exact (piecewise cubic in ``s``).
+
+    Parameters
+    ----------
+    s : float
+        Signed distance of the box centre to the plane.
+    n0, n1, n2 : float
+        Unit outward normal.
+    e0, e1, e2 : float
+        Box edges along the same axes.
+
+    Returns
+    -------
+    float
+        0 to 1.
     """
     a0 = abs(n0) * e0
     a1 = abs(n1) * e1
@@ -304,7 +318,19 @@ def _bent_subvoxel(qx, qy, qz, sx, sy, sz, sub_half, cx, cy, cz, ux, uy, uz, nx,
 def bent_coverage(px, py, pz, ex, ey, ez, cx, cy, cz, ux, uy, uz, nx, ny, nz, rb, alpha, a, capsule, m):
     """Fraction of the voxel centred at ``p`` with edges ``e`` inside one bent rod (:func:`bent_sdf`).
 
-    Returns ``(fraction, s)`` with ``s`` the signed distance of the centre.
+    Parameters
+    ----------
+    px, py, pz, ex, ey, ez : float
+        Voxel centre and edges.
+    cx, cy, cz, ux, uy, uz, nx, ny, nz, rb, alpha, a, capsule
+        The bent rod, as for :func:`bent_sdf`.
+    m : int
+        Sub-voxels per edge for a voxel cut by the surface.
+
+    Returns
+    -------
+    fraction, s : float
+        The fraction and the signed distance of the centre.
     """
     s, gx, gy, gz = bent_sdf(px, py, pz, cx, cy, cz, ux, uy, uz, nx, ny, nz, rb, alpha, a, capsule)
     half_diag = 0.5 * math.sqrt(ex * ex + ey * ey + ez * ez)
@@ -342,7 +368,19 @@ def bent_coverage(px, py, pz, ex, ey, ez, cx, cy, cz, ux, uy, uz, nx, ny, nz, rb
 def voxel_coverage(px, py, pz, ex, ey, ez, cx, cy, cz, ux, uy, uz, h, a, capsule, m):
     """Fraction of the voxel centred at ``p`` with edges ``e`` inside one rod.
 
-    Returns ``(fraction, s)`` with ``s`` the signed distance of the centre.
+    Parameters
+    ----------
+    px, py, pz, ex, ey, ez : float
+        Voxel centre and edges.
+    cx, cy, cz, ux, uy, uz, h, a, capsule
+        The rod, as for :func:`rod_sdf`.
+    m : int
+        Sub-voxels per edge for a voxel cut by the surface.
+
+    Returns
+    -------
+    fraction, s : float
+        The fraction and the signed distance of the centre.
     """
     s, gx, gy, gz = rod_sdf(px, py, pz, cx, cy, cz, ux, uy, uz, h, a, capsule)
     half_diag = 0.5 * math.sqrt(ex * ex + ey * ey + ez * ez)
@@ -429,6 +467,9 @@ def render_planes(out, labels, depth, k_start, origin, voxel, centers, axes, hal
     labels : (nk, ny, nx) int32, or (1, 1, 1) when `want_labels` is False
         Set to ``rod + 1`` where the voxel centre is inside the rod and deeper
         (more negative distance) than any rod seen before; `depth` keeps that depth.
+    depth : float32, the shape of `labels`
+    k_start : int
+        Index of the first plane of `out` in the volume.
     origin, voxel : (3,) float64
         ``(z0, y0, x0)`` corner of voxel (0, 0, 0) and ``(dz, dy, dx)``.
     centers, axes : (N, 3) float64, (x, y, z) order
@@ -440,6 +481,7 @@ def render_planes(out, labels, depth, k_start, origin, voxel, centers, axes, hal
         ``plane_rods[plane_ptr[kk]:plane_ptr[kk + 1]]``.
     m : int
         Sub-voxels per edge for voxels cut by a surface.
+    want_labels : bool
     bend_dirs : (N, 3) float64
         Unit direction from each rod's chord to its arc (:func:`bent_sdf`).
     bend_radius, bend_sag : (N,) float64
@@ -508,6 +550,20 @@ def disk_image(ny, nx, y0, x0, dy, dx, rho, m):
     """(ny, nx) image of the area fraction of each pixel inside the disk r <= rho.
 
     A pixel's fraction is its voxel's coverage by an endless vertical cylinder.
+
+    Parameters
+    ----------
+    ny, nx : int
+    y0, x0, dy, dx : float
+        Corner of pixel (0, 0) and pixel edges.
+    rho : float
+        Disk radius.
+    m : int
+        Sub-pixels per edge.
+
+    Returns
+    -------
+    (ny, nx) float64 ndarray
     """
     img = np.zeros((ny, nx), dtype=np.float64)
     ez = min(dx, dy)

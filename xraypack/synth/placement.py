@@ -262,6 +262,8 @@ def deposit(*, alpha: float, diameter: float, radius: float, height: float, n: i
     tilt : float
         Trial orientations have ``cos(theta) = U**tilt`` (U uniform): 1 is
         isotropic, larger is more horizontal.
+    max_fail : int
+        Rods in a row that find no place before the filling stops.
     settle : int
         Random downhill moves (small shifts and tilts that keep every rod
         apart) of each rod after it lands: lets it slide off the rods it hit.
@@ -342,6 +344,11 @@ def vary_sizes(table: RodTable, *, length_spread: float = 0.05, diameter_spread:
     RodTable
         The same rods and metadata, with ``length_spread``, ``diameter_spread``
         and ``spread_seed`` added to it.
+
+    Raises
+    ------
+    InputError
+        A spread outside 0 to 0.5.
     """
     for name, v in (("length_spread", length_spread), ("diameter_spread", diameter_spread)):
         if not (math.isfinite(v) and 0 <= v <= 0.5):
@@ -387,6 +394,11 @@ def bend_rods(table: RodTable, *, sagitta: tuple[float, float] = (0.02, 0.05), s
         With the columns ``bend`` (sagitta, table units; 0 for a straight rod)
         and ``bend_ux``, ``bend_uy``, ``bend_uz``, and the metadata
         ``bent_rods`` (how many were bent) and ``bend_sagitta``.
+
+    Raises
+    ------
+    InputError
+        `sagitta` not within 0 to 0.3.
     """
     from scipy.spatial import cKDTree
 

@@ -123,11 +123,34 @@ class BentRods:
     offset: np.ndarray
 
     def chord_midpoints(self, table: RodTable) -> np.ndarray:
-        """(N, 3) midpoints of the chords between the centre lines' ends."""
+        """(N, 3) midpoints of the chords between the centre lines' ends.
+
+        Parameters
+        ----------
+        table : RodTable
+            The table these arcs are of.
+
+        Returns
+        -------
+        (N, 3) ndarray
+        """
         return table.centers - self.offset[:, None] * self.direction
 
     def centre_line(self, table: RodTable, t) -> np.ndarray:
-        """Points of every rod's centre line at fractions `t` (-1 to 1) of its half arc length: (N, len(t), 3)."""
+        """Points of every rod's centre line at fractions `t` (-1 to 1) of its half arc length.
+
+        Parameters
+        ----------
+        table : RodTable
+            The table these arcs are of.
+        t : array_like
+            Fractions of the half arc length from the middle, -1 to 1.
+
+        Returns
+        -------
+        (N, len(t), 3) ndarray
+            x, y, z.
+        """
         t = np.asarray(t, dtype=np.float64).reshape(-1)
         c = self.chord_midpoints(table)[:, None, :]
         u, n = table.axes[:, None, :], self.direction[:, None, :]
@@ -164,6 +187,14 @@ def bend_geometry(table: RodTable) -> BentRods | None:
     The table's centre is the centroid of the bent body; ``length`` stays the
     end-to-end length along the centre line, and a flat bent rod's volume is
     ``pi a^2 L`` (Pappus).
+
+    Parameters
+    ----------
+    table : RodTable
+
+    Returns
+    -------
+    BentRods or None
 
     Raises
     ------
@@ -244,6 +275,24 @@ def check_supersample(supersample, table: RodTable | None = None, voxel_size=Non
     rendered volume is then right to about 1e-3 (1.3e-3 at 4 voxels per
     diameter) and every voxel's fraction to about 1% of its volume
     (``benchmarks/results/synth_accuracy.csv``, ``docs/performance.md``).
+
+    Parameters
+    ----------
+    supersample : int or None
+        The count asked for; None for the automatic one.
+    table : RodTable, optional
+        The rods (their thinnest diameter), for the automatic count.
+    voxel_size : float or (dz, dy, dx), optional
+        mm, for the automatic count.
+
+    Returns
+    -------
+    int
+
+    Raises
+    ------
+    InputError
+        `supersample` not an integer from 1 to 16.
     """
     if supersample is None:
         if table is None or table.n == 0:
@@ -256,7 +305,16 @@ def check_supersample(supersample, table: RodTable | None = None, voxel_size=Non
 
 
 def label_dtype(n_rods: int):
-    """uint16 for up to 65535 rods, else uint32 (label 0 is background)."""
+    """uint16 for up to 65535 rods, else uint32 (label 0 is background).
+
+    Parameters
+    ----------
+    n_rods : int
+
+    Returns
+    -------
+    numpy dtype class
+    """
     return np.uint16 if n_rods < 65535 else np.uint32
 
 
@@ -265,6 +323,20 @@ def check_grid_memory(grid, bytes_per_voxel: int, *, extra: float = 0, max_memor
 
     The limit is `max_memory` bytes, or the memory available now
     (:func:`xraypack.memory.check_fits`).
+
+    Parameters
+    ----------
+    grid : Grid
+    bytes_per_voxel : int
+        Bytes of the volumes per voxel.
+    extra : float
+        Further bytes needed.
+    max_memory : int, optional
+
+    Raises
+    ------
+    InputError
+        The volumes would not fit.
     """
     from ..memory import check_fits
 
@@ -275,7 +347,16 @@ def check_grid_memory(grid, bytes_per_voxel: int, *, extra: float = 0, max_memor
 
 
 def table_in_mm(table: RodTable) -> RodTable:
-    """The table with lengths in mm (:meth:`xraypack.rodtable.RodTable.in_mm`), its ``bend`` column too."""
+    """The table with lengths in mm (:meth:`xraypack.rodtable.RodTable.in_mm`), its ``bend`` column too.
+
+    Parameters
+    ----------
+    table : RodTable
+
+    Returns
+    -------
+    RodTable
+    """
     out = table.in_mm()
     if out is not table and "bend" in table.columns and table.container_radius > 0:
         scale = out.container_radius / table.container_radius
@@ -290,6 +371,16 @@ def check_rods(table: RodTable, grid: Grid | None = None) -> None:
     the container (``r <= R``, ``0 <= z``; a periodic box is not checked),
     which catches tables in another frame (a corner origin, voxel units).
     With `grid`: every rod must lie inside the volume (to half a voxel).
+
+    Parameters
+    ----------
+    table : RodTable
+    grid : Grid, optional
+
+    Raises
+    ------
+    InputError
+        No rods, a centre outside the container, or a rod outside the grid.
     """
     if table.n == 0:
         raise InputError("rod table: has no rods to render")
@@ -348,6 +439,18 @@ def render_slab(rods: RodArrays, grid: Grid, k0: int, k1: int, out: np.ndarray, 
     Adds each rod's fraction and clips the sum at 1 (overlapping rods do not
     make denser material). With `labels` (same shape, integer), sets the label
     ``table row + 1`` of the deepest rod containing each voxel centre.
+
+    Parameters
+    ----------
+    rods : RodArrays
+    grid : Grid
+    k0, k1 : int
+        The planes.
+    out : (k1 - k0, ny, nx) float32 ndarray
+        Fractions are added, then clipped at 1.
+    labels : (k1 - k0, ny, nx) int ndarray, optional
+    supersample : int
+        Sub-voxels per edge in voxels cut by a surface.
     """
     ptr, plane_rods = _plane_lists(rods, grid, k0, k1)
     want = labels is not None
@@ -372,7 +475,32 @@ def render_slab(rods: RodArrays, grid: Grid, k0: int, k1: int, out: np.ndarray, 
 
 def resolve_grid(table: RodTable, voxel_size, shape=None, origin=None, *, margin=None,
                  wall: float = 0.0, floor: float | None = None) -> Grid:
-    """The grid asked for: `shape` and `origin` if given, else :func:`default_grid`'s."""
+    """The grid asked for: `shape` and `origin` if given, else :func:`default_grid`'s.
+
+    Parameters
+    ----------
+    table : RodTable
+    voxel_size : float or (dz, dy, dx)
+        mm.
+    shape : (nz, ny, nx), optional
+    origin : (z0, y0, x0), optional
+        mm; default with `shape`: the axis at the x-y centre, the floor at z 0.
+    margin : float, optional
+        mm of air around the container (default grid).
+    wall : float
+        Wall thickness, mm (default grid).
+    floor : float, optional
+        Floor thickness, mm (default grid).
+
+    Returns
+    -------
+    Grid
+
+    Raises
+    ------
+    InputError
+        A bad voxel size, or `origin` without `shape`.
+    """
     vs = check_voxel_size(voxel_size, name="voxel_size")
     if shape is None and origin is None:
         return default_grid(table, vs, margin=margin, wall=wall, floor=floor)
