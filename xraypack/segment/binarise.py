@@ -542,6 +542,8 @@ def binarise(data: ArrayLike, mask: np.ndarray | None = None, *, method: str = "
         more than :data:`MAX_FLIP` of the voxels; ``False``: never; a float: that
         smoothing sigma in voxels; ``'along'``: averaged along the objects'
         local axes (:func:`.orient.smooth_along`, for fibres).
+    where : str
+        What the volume is, for the messages.
     core_level : float, optional
         Also return the *core* binary: voxels above ``air + core_level *
         (material - air)`` (class peaks). Blur fills the wedge between touching
@@ -550,8 +552,6 @@ def binarise(data: ArrayLike, mask: np.ndarray | None = None, *, method: str = "
     progress : callable, optional
         Called as ``progress(done, total)``: per slab of the smoothing (when
         there is one), then once when the thresholds are applied.
-    where : str
-        What the volume is, for the messages.
 
     Returns
     -------
