@@ -12,6 +12,19 @@ mm. Rod dimensions and the container radius are hints; without them they are
 estimated from the data and the estimate is reported."""
 
 
+#: segment_volume's keywords and the options that give them (its messages start with the keyword).
+OPTIONS = {"container_center": "--container-center", "container_radius": "--container-radius",
+           "rod_diameter": "--rod-diameter", "rod_length": "--rod-length", "top_cut": "--top-cut",
+           "chunk_size": "--chunk-size", "roi": "--roi", "nominal": "--nominal"}
+
+
+def _named(err: Exception) -> str:
+    """The message of `err`, with the keyword it starts with replaced by its option."""
+    text = str(err)
+    key, sep, rest = text.partition(":")
+    return f"{OPTIONS[key]}:{rest}" if sep and key in OPTIONS else text
+
+
 def _center(text):
     from ..errors import InputError
 
@@ -142,12 +155,18 @@ def run(args) -> int:
                  f"{vol.voxel_size} mm ({vol.voxel_size_source})")
         if vol.dtype_note:
             log.info(f"segment: grey values: {vol.dtype_note}")
-        res = segment_volume(
-            vol, rod_diameter=args.rod_diameter, rod_length=args.rod_length, top_cut=args.top_cut, nominal=args.nominal, grey_check=not args.no_grey_check,
-            container_radius=args.container_radius, container_center=center, shape=args.shape,
-            threshold=args.threshold, denoise=denoise, phase=args.phase, progress=bars, chunk_size=args.chunk_size,
-            labels=args.labels, roi=roi,
-        )
+        from ..errors import InputError
+
+        try:
+            res = segment_volume(
+                vol, rod_diameter=args.rod_diameter, rod_length=args.rod_length, top_cut=args.top_cut,
+                nominal=args.nominal, grey_check=not args.no_grey_check,
+                container_radius=args.container_radius, container_center=center, shape=args.shape,
+                threshold=args.threshold, denoise=denoise, phase=args.phase, progress=bars,
+                chunk_size=args.chunk_size, labels=args.labels, roi=roi,
+            )
+        except InputError as err:
+            raise InputError(_named(err)) from None
         log.info("segment: total      " + f"{sum(res.timings.values()):7.2f} s")
     table = res.table.with_meta(volume=str(vol.path), voxel_size_from=vol.voxel_size_source,
                                 flip_z=bool(args.flip_z), **grid_meta(voxel_grid(res)))
@@ -165,7 +184,9 @@ def run(args) -> int:
     b = r.get("blur", {})
     sizes = ("nominal sizes (--nominal)" if args.nominal else
              "diameter from each rod's material volume (calibrated grey values)")
-    print(f"blur (PSF sigma) {b.get('sigma', float('nan')):.2f} voxels; {sizes}")
+    sigma = b.get("sigma", float("nan"))
+    blur = (f"{sigma:.2f} voxels" if sigma == sigma else f"not measured ({b.get('why', 'no fit')})")
+    print(f"blur (PSF sigma) {blur}; {sizes}")
     g = r.get("grey_check", {})
     if "phi_grey" in g:
         print(f"phi of the container: {g['phi_table']:.4f} from the rods, {g['phi_grey']:.4f} +- "

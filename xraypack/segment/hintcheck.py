@@ -5,7 +5,10 @@
   times the footprint's width is refused (a typing slip, not a region of
   interest of a larger container).
 - A `--container-radius` that leaves more than :data:`OUTSIDE_SHARE` of the
-  material above the threshold outside it is warned of, with the share.
+  material above the threshold outside it is warned of, with the share
+  (:func:`warn_outside`); so is a `--container-center` with no wall seen, whose
+  container is the field of view's cylinder about it (:func:`.table.to_table`
+  leaves the rods centred outside it out of the table).
 - A rod length hint shorter than the rod diameter hint gives discs, not rods:
   warned of (refused for spherocylinders, whose length holds both caps).
 """
@@ -19,7 +22,8 @@ import numpy as np
 
 from ..errors import InputError
 
-__all__ = ["MAX_RADIUS_VIEWS", "OUTSIDE_SHARE", "check_container_hints", "material_outside"]
+__all__ = ["MAX_RADIUS_VIEWS", "OUTSIDE_SHARE", "check_container_hints", "material_outside", "percent",
+           "warn_outside"]
 
 #: Largest given container radius, in widths of the volume's footprint.
 MAX_RADIUS_VIEWS = 10.0
@@ -63,3 +67,18 @@ def material_outside(data, mask, region, threshold: float, *, n: int = 2_000_000
     inside = np.asarray(mask[sl], dtype=bool)
     total = int(np.count_nonzero(sub))
     return float(np.count_nonzero(sub & ~inside)) / total if total else 0.0
+
+
+def percent(share: float) -> str:
+    """`share` (0 to 1) as a percentage of 3 digits that reads 0 or 100 only when it is."""
+    text = f"{100 * share:.3g} %"
+    if 0 < share < 1 and text in ("0 %", "100 %"):
+        return "less than 0.1 %" if share < 0.5 else "more than 99.9 %"
+    return text
+
+
+def warn_outside(radius: float, share: float) -> None:
+    """Warn when a given container `radius` (mm) leaves more than :data:`OUTSIDE_SHARE` of the material outside."""
+    if share > OUTSIDE_SHARE:
+        log.warning("segment: container_radius %g mm leaves %s of the material above the threshold outside the "
+                    "container (%s inside it)", radius, percent(share), percent(1 - share))

@@ -37,7 +37,7 @@ from .options import check_options, check_slab_options, volume_input
 from .slabs import RANK_BITS, SlabParams, Slab, concat_rows, layout, slab_task
 from .source import MemmapSlab, PagedVolume, memmap_key, release
 from . import greycheck
-from .hintcheck import OUTSIDE_SHARE, check_container_hints, material_outside
+from .hintcheck import check_container_hints, material_outside, warn_outside
 from .markers import CORE_LEVEL
 from .material import growth_width
 from .orient import along_halo
@@ -282,9 +282,7 @@ class _ScanRun:
             # no wall seen: the rods are the only material above the floor
             share = material_outside(self.data, self.p.mask, replace(self.p.mask, kind="floor"), self.brep.threshold)
             self.report["material_outside_given_container"] = share
-            if share > OUTSIDE_SHARE:
-                log.warning("segment: container_radius %g mm leaves %.0f %% of the material above the threshold "
-                            "outside the container", self.hints.container_radius, 100 * share)
+            warn_outside(self.hints.container_radius, share)
         self.n_binary = int(n_bin)
         fallback = n_core == 0   # no voxel reaches the core level: the cores are the binary's
         self.core_fraction = 1.0 if fallback else n_core / max(float(n_bin), 1.0)
@@ -469,7 +467,8 @@ class _ScanRun:
     def _plausibility(self, table, report):
         """The shares of the material labelled and dropped, the flagged rods; a warning for each implausible result."""
         labelled = float(np.sum(table.columns["n_voxels"])) if table.n else 0.0
-        share = labelled / max(self.n_binary, 1)
+        # of the material above the threshold not in the rods left out as outside the container
+        share = labelled / max(self.n_binary - report.get("dropped_outside_voxels", 0), 1)
         flagged = int(np.count_nonzero(table.columns["quality"])) if table.n else 0
         big = int(np.argmax(table.columns["n_voxels"])) if table.n else -1
         biggest = float(table.columns["n_voxels"][big]) / max(labelled, 1.0) if table.n else 0.0
@@ -529,14 +528,16 @@ class _ScanRun:
         """The rod table with its metadata, after the top cut."""
         cont, vs, report, hints = self.cont, self.vs, self.report, self.hints
         L_model = self.L if math.isfinite(self.L) else None
-        table = to_table(geo, cont, vs, self.shape, self.height, report, rod_length=L_model)
+        table = to_table(geo, cont, vs, self.shape, self.height, report, rod_length=L_model,
+                         keep_outside=self.roi is not None)
         height_from = "top of the volume"
         if hints.top_cut is None and table.n:
             top = float(rod_tops(table).max())
             if top < self.height - vs[0]:
                 # air above the packing: the height phi refers to is the top of the rod material
                 self.height, height_from = top, "top of the rod material"
-                table = to_table(geo, cont, vs, self.shape, self.height, report, rod_length=L_model)
+                table = to_table(geo, cont, vs, self.shape, self.height, report, rod_length=L_model,
+                                 keep_outside=self.roi is not None)
         grid = self.grid()
         if self.roi is not None and cont.status == "not seen":
             # no wall: the container is the upright cylinder about the frame's axis that holds the region

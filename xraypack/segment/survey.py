@@ -21,6 +21,7 @@ from .surfaces import refine_container
 from .markers import CORE_LEVEL, core_markers, estimate_length, estimate_radius
 from .material import fit_blur
 from .geometry import label_sums
+from .hintcheck import material_outside
 from .options import Hints, check_hints
 from .repair import RodModel, shape_stats
 from .container import ContainerMask
@@ -60,12 +61,18 @@ def measure_container(src, vs, hints: Hints, where: str):
     neither wall nor floor is seen and no radius is given; above the floor
     only when no wall is seen: the container radius is then the field of
     view's (the cylinder inscribed in the scanned region about its middle),
-    said in ``source['radius']``, and cuts nothing.
+    said in ``source['radius']``, and cuts nothing. About a given axis
+    (``hints.center_yx``) that cylinder may hold little of the material: the
+    share above the first threshold outside it is ``cont.fits['material_outside']``
+    (:func:`.hintcheck.material_outside`; :func:`.table.to_table` warns of it).
     """
     noise0 = measure_noise(src, where=where)
     thr0 = midpoint_threshold(sample_voxels(src), noise0.threshold, noise0.sigma)
     cont = find_container(src, vs, thr0, radius=hints.container_radius, center=hints.center_yx)
     mask, height = _frame_mask(src, vs, cont, hints)
+    if cont.source.get("radius") == FIELD_OF_VIEW and hints.center_yx is not None:
+        cont.fits["material_outside"] = material_outside(src, cont.interior(src.shape, vs, "full"),
+                                                         cont.interior(src.shape, vs, "floor"), thr0)
     return cont, mask, height
 
 
@@ -79,6 +86,13 @@ def _frame_mask(src, vs, cont, hints: Hints):
     if not known_radius:
         cont.radius = field_of_view_radius(src.shape, vs, cont.center)
         cont.source["radius"] = FIELD_OF_VIEW
+        if cont.radius < max(vs[1:]):
+            cy, cx = cont.center
+            ny, nx = src.shape[1] * vs[1], src.shape[2] * vs[2]
+            raise InputError(f"container_center: ({cx:g}, {cy:g}) mm (x, y) is {max(cont.radius, 0.0):.3g} mm from "
+                             f"the edge of the volume (x 0 to {nx:.4g} mm, y 0 to {ny:.4g} mm): with no wall seen "
+                             "the container is the upright cylinder about it inside the volume, and that leaves no "
+                             "room (less than a voxel); give a container radius too")
     height = cont.height_below(src.shape[0] * vs[0])
     if hints.top_cut is not None and hints.top_cut > height:
         raise InputError(f"top_cut: {hints.top_cut:g} mm is above the top of the volume ({height:g} mm above the floor)")
@@ -114,8 +128,15 @@ def global_thresholds(src, mask: ContainerMask, method, denoise, where, run_samp
     With denoising, the subsample of the smoothed volume comes from
     ``run_sample(sigma)`` (slab by slab).
     """
-    return choose_thresholds(src, None if mask.kind is None else mask, method=method, denoise=denoise, where=where,
+    brep = choose_thresholds(src, None if mask.kind is None else mask, method=method, denoise=denoise, where=where,
                              core_level=CORE_GREY, smoothed_sample=run_sample)
+    if not math.isfinite(brep.cnr):
+        # measure_noise found too few voxels away from edges: the noise is not known, not 0
+        why = ("the noise could not be measured: fewer than 100 voxels away from the material's edges"
+               + ("" if mask.kind is None else " inside the container") + " in the slices it is measured on")
+        brep.decision = (brep.decision.replace("measured CNR inf is enough", why)
+                         .replace("(measured CNR inf)", f"({why})"))
+    return brep
 
 
 def _probe(src, p: SlabParams, side, halo):
@@ -138,12 +159,31 @@ def _probe(src, p: SlabParams, side, halo):
 
 
 def probe_blur(src, p: SlabParams) -> dict:
-    """The PSF width (voxels) from the material edges of the central :data:`PROBE` box (:func:`.material.fit_blur`)."""
+    """The PSF width (voxels) from the material edges of the central :data:`PROBE` box (:func:`.material.fit_blur`).
+
+    When it cannot be measured (NaN), ``'why'`` says why.
+    """
     box = tuple(slice(max(0, (n - PROBE) // 2), max(0, (n - PROBE) // 2) + min(n, PROBE)) for n in src.shape)
     slab = Slab(src[box], 0, 0, box[0].start, p.nz, box=box)
     binary, _ = slab.binaries(p)
     mask = None if p.mask.kind is None else p.mask[box]
-    return fit_blur(slab.raw, binary, air=p.air, rod=p.rod_level, mask=mask)
+    out = fit_blur(slab.raw, binary, air=p.air, rod=p.rod_level, mask=mask)
+    if not math.isfinite(out["sigma"]):
+        out["why"] = _blur_why(mask, out["n"])
+    return out
+
+
+def _blur_why(mask, n: int) -> str:
+    """Why :func:`.material.fit_blur` gave no PSF width on the probe (`n` the voxels it had)."""
+    from scipy import ndimage
+
+    inside = "" if mask is None else " more than 6 voxels inside the container"
+    if mask is not None and not (ndimage.distance_transform_edt(mask) > 6.0).any():
+        return f"no voxel of the central box (at most {PROBE} voxels a side) lies more than 6 voxels inside the container"
+    if n < 200:
+        return (f"{n} voxels near the rods' surfaces{inside} in the central box (at most {PROBE} voxels a side), "
+                "fewer than 200")
+    return f"the edge profile of the {n} voxels near the rods' surfaces could not be fitted"
 
 
 def probe_radius(src, p: SlabParams) -> float:

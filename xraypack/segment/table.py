@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import logging
 from dataclasses import replace
 
 import numpy as np
 
 from ..rodtable import RodTable, canonical_axes
+from .hintcheck import OUTSIDE_SHARE, percent
 from .material import diameter_from_volume
+from .survey import FIELD_OF_VIEW
 
 __all__ = ["QUALITY_FLAGS", "to_table", "frame_meta", "apply_nominal", "summarise"]
 
@@ -16,13 +19,23 @@ QUALITY_FLAGS = {"edge": 1, "short": 2, "long": 4, "diameter": 8, "fill": 16, "m
 #: Length, over the rod model's, above which a label cut by a face of the volume holds more than one rod.
 MERGED_LENGTH = 1.3
 
+log = logging.getLogger(__name__)
 
-def to_table(geo, cont, vs, shape, height, report, *, rod_length: float | None = None) -> RodTable:
+
+def to_table(geo, cont, vs, shape, height, report, *, rod_length: float | None = None,
+             keep_outside: bool = False) -> RodTable:
     """Rod geometry (image order, volume corner) -> rod table (container frame, x y z).
 
     Rows without a finite, positive length and diameter (and, for
     spherocylinders, shorter than their diameter) are dropped and counted in
     ``report['dropped_degenerate']``; ``report['quality_counts']`` counts the flags.
+
+    A container about a given axis with no wall seen is the field of view's
+    cylinder about it (:data:`.survey.FIELD_OF_VIEW`): the rods whose centres
+    lie outside it are dropped too (unless `keep_outside`), counted in
+    ``report['dropped_outside_container']`` (their voxels in
+    ``report['dropped_outside_voxels']``), and warned of with that count and
+    the share of the material outside (``cont.fits['material_outside']``).
 
     A rod cut by a face of the volume (``edge``) is measured from its part
     seen: its length is at most its label's own (``length_geometric``, the
@@ -48,6 +61,9 @@ def to_table(geo, cont, vs, shape, height, report, *, rod_length: float | None =
         Filled with ``dropped_degenerate`` and ``quality_counts``.
     rod_length : float, optional
         The rod model's length, mm.
+    keep_outside : bool
+        Keep the rods centred outside a field of view's cylinder (a region of
+        interest gives the container).
 
     Returns
     -------
@@ -57,6 +73,9 @@ def to_table(geo, cont, vs, shape, height, report, *, rod_length: float | None =
     ok &= np.isfinite(geo.center).all(axis=1) & (geo.length > 0) & (geo.diameter > 0)
     if shape == "spherocylinder":
         ok &= geo.length >= geo.diameter
+    outside = _outside_view(geo, cont, ok, report) if not keep_outside else np.zeros_like(ok)
+    degenerate = int((~ok).sum())
+    ok &= ~outside
     idx = np.flatnonzero(ok)
     # the container frame: origin on the axis at the floor, z along the axis
     centers = cont.to_frame(geo.center[idx]).reshape(-1, 3)
@@ -86,7 +105,7 @@ def to_table(geo, cont, vs, shape, height, report, *, rod_length: float | None =
     q |= np.where(np.abs(geo.fill[idx] - 1.0) > 0.25, QUALITY_FLAGS["fill"], 0)
     if rod_length is not None and np.isfinite(rod_length):
         q |= np.where(cut & (L_geo > MERGED_LENGTH * rod_length), QUALITY_FLAGS["merged"], 0)
-    report["dropped_degenerate"] = int((~ok).sum())
+    report["dropped_degenerate"] = degenerate
     report["quality_counts"] = {k: int(((q & v) > 0).sum()) for k, v in QUALITY_FLAGS.items()}
     return RodTable(
         centers=centers, axes=ax, lengths=L, diameters=D, shape=shape,
@@ -96,6 +115,27 @@ def to_table(geo, cont, vs, shape, height, report, *, rod_length: float | None =
                  "edge": geo.edge[idx].astype(np.int64), "quality": q,
                  "length_geometric": L_geo, "diameter_geometric": D_geo, "material_volume": V},
     )
+
+
+def _outside_view(geo, cont, ok, report) -> np.ndarray:
+    """Rows of `ok` centred outside the field of view's cylinder about a given axis (all False otherwise)."""
+    out = np.zeros_like(ok)
+    if cont.source.get("radius") != FIELD_OF_VIEW or cont.source.get("center") != "option":
+        return out
+    c = cont.to_frame(np.where(ok[:, None], geo.center, 0.0)).reshape(-1, 3)
+    out = ok & (np.hypot(c[:, 0], c[:, 1]) > cont.radius)
+    n_out, n = int(out.sum()), int(ok.sum())
+    share = float(cont.fits.get("material_outside", 0.0))
+    if report.get("dropped_outside_container") != n_out and (n_out or share > OUTSIDE_SHARE):
+        # once: the table is made again when the height changes
+        cy, cx = cont.center
+        log.warning("segment: container_center (%g, %g) mm with no wall seen: the container is the field of view's "
+                    "cylinder about it (radius %.4g mm), %s of the material above the threshold lies outside it, "
+                    "and the %d of %d rods centred outside it are left out of the table (give container_radius "
+                    "to keep them)", cx, cy, cont.radius, percent(share), n_out, n)
+    report["dropped_outside_container"] = n_out
+    report["dropped_outside_voxels"] = int(geo.n_voxels[out].sum())
+    return out
 
 
 def frame_meta(cont) -> dict:
