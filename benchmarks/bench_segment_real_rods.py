@@ -8,7 +8,10 @@ Scenes, all from the bundled jammed packing ``xraypack/data/alpha4.csv``
   (``xraypack.synth.placement.vary_sizes``: rods only shrink, 0.95 L and 0.97 D on average);
 - ``bent``: every rod 0.95 L and 0.97 D (identical), bent by a sagitta of 2-5 % of L
   where it has room (``bend_rods``: 189 of 196);
-- ``spread_bent``: the spread rods, bent the same way (165 of 196).
+- ``spread_bent``: the spread rods, bent the same way (165 of 196);
+- ``layered_blur1.5``: the layered packing of ``benchmarks/bench_segment.py``
+  (205 rods of 25.6 x 3.2 mm) at a blur of 1.5 voxels and CNR 4, as there
+  (its ``dense_ds3`` case at 5.3 voxels per diameter gave one label).
 
 Each is rendered as ``benchmarks/bench_phi_accuracy.py`` renders its base scene
 (``render_ct``: uint8, air 0.1, cupping 0.1, CNR 5, a Gaussian PSF of 0.8 voxel)
@@ -36,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path[:0] = [str(ROOT), str(ROOT / "benchmarks")]
+sys.path[:0] = [str(ROOT), str(ROOT / "benchmarks"), str(ROOT / "tests")]
 
 from results_csv import record  # noqa: E402
 
@@ -45,8 +48,9 @@ FIGURES = ["vox_per_D", "rods", "bent", "found", "recall", "precision", "centre_
            "warnings", "seconds"]
 
 D_NOMINAL = 3.2  # mm, the alpha4 sample's rods
-SCENES = ("identical", "spread", "bent", "spread_bent")
-ALL = [(s, v) for v in (8.0, 16.0) for s in SCENES] + [("identical", 6.0), ("identical", 5.0)]
+SCENES = ("identical", "spread", "bent", "spread_bent", "layered_blur1.5")
+ALL = [(s, v) for v in (8.0, 16.0) for s in SCENES[:4]] + [("identical", 6.0), ("identical", 5.0),
+                                                          ("layered_blur1.5", 8.0), ("layered_blur1.5", 16 / 3)]
 QUICK = [("identical", 8.0), ("spread", 8.0), ("bent", 8.0), ("identical", 6.0)]
 
 
@@ -56,6 +60,10 @@ def scene(name: str):
     from xraypack.samples import DATA
     from xraypack.synth.placement import bend_rods, vary_sizes
 
+    if name == "layered_blur1.5":
+        from test_segment_scenes import layered
+
+        return layered(radius=22.4, height=75.2, diameter=3.2, length=25.6, seed=1)
     base = read_rod_table(DATA / "alpha4.csv")
     if name == "identical":
         return base
@@ -84,7 +92,16 @@ def run_case(name: str, vpd: float) -> dict:
     c = {**BASE, "table": "alpha4", "vpd": vpd}
     # render() sizes the voxel from the median diameter: keep it at the nominal rods' 3.2 mm
     vs = D_NOMINAL / vpd
-    vol, _ = render(truth, {**c, "vpd": float(np.median(truth.diameters)) / vs})
+    if name == "layered_blur1.5":
+        from test_segment_scenes import ct
+
+        from xraypack.synth import render_volume
+
+        n = int(np.ceil(2 * truth.container_radius / vs)) + 4
+        shape = (int(np.ceil(truth.container_height / vs - 1e-9)), n, n)
+        vol = ct(render_volume(truth, voxel_size=vs, shape=shape).data, blur=1.5, cnr=4.0, seed=0)
+    else:
+        vol, _ = render(truth, {**c, "vpd": float(np.median(truth.diameters)) / vs})
     caught: list[str] = []
 
     class Keep(logging.Handler):
