@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import errno
 import os
+import re
 import subprocess
 import sys
 
@@ -135,6 +136,74 @@ def test_profiles_of_a_region_bounded_by_no_wall_says_so(tmp_path, capsys):
         s = w @ u
         hit |= (np.abs(s) <= 0.5 * L) & (np.einsum("ij,ij->i", w, w) - s * s <= 0.25 * d * d)
     assert abs(float(line.split()[1]) - hit.mean()) < 0.005
+
+
+VOLUME = ROOT / "xraypack" / "data" / "alpha4.tif"   # SAMPLE rendered: axis at (20.4, 20.4) mm, no wall
+
+
+def _true_share_outside(axis_xy, radius):
+    """Share of the true rods' material (Monte Carlo points in the volume) outside a cylinder about `axis_xy` (volume mm)."""
+    from xraypack.rodtable import read_rod_table
+
+    t = read_rod_table(SAMPLE)
+    pts = np.random.default_rng(0).uniform([-20.4, -20.4, 0.0], [20.4, 20.4, 38.4], size=(300_000, 3))
+    hit = np.zeros(len(pts), bool)
+    for c, u, L, d in zip(t.centers, t.axes, t.lengths, t.diameters):
+        w = pts - c
+        s = w @ u
+        hit |= (np.abs(s) <= 0.5 * L) & (np.einsum("ij,ij->i", w, w) - s * s <= 0.25 * d * d)
+    out = np.hypot(pts[:, 0] + 20.4 - axis_xy[0], pts[:, 1] + 20.4 - axis_xy[1]) > radius
+    return t, float(np.count_nonzero(hit & out) / np.count_nonzero(hit))
+
+
+def test_segment_refuses_a_centre_that_leaves_the_container_no_room(tmp_path, capsys):
+    # y = 0 is the volume's face: the cylinder about the axis inside the view has radius 0
+    assert cli.main(["segment", str(VOLUME), "-o", str(tmp_path / "r.csv"), "-q", "--container-center", "30,0"]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith(
+        "xraypack segment: error: --container-center: (30, 0) mm (x, y) is 0 mm from the edge of the volume"), err
+    assert "leaves no room" in err[0]
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_segment_about_an_off_centre_axis_leaves_out_the_rods_outside(tmp_path, capsys):
+    import json
+
+    from xraypack.rodtable import read_rod_table
+
+    out, rep = tmp_path / "r.csv", tmp_path / "r.json"
+    assert cli.main(["segment", str(VOLUME), "-o", str(out), "-q", "--container-center", "35,20.4",
+                     "--report", str(rep)]) == 0
+    err = capsys.readouterr().err
+    t = read_rod_table(out)
+    R = 40.8 - 35.0   # the field of view's radius about the axis
+    truth, share = _true_share_outside((35.0, 20.4), R)
+    inside = int(np.count_nonzero(np.hypot(truth.centers[:, 0] + 20.4 - 35.0, truth.centers[:, 1]) <= R))
+    assert t.container_radius == pytest.approx(R) and abs(t.n - inside) <= 1
+    assert np.all(np.hypot(t.centers[:, 0], t.centers[:, 1]) <= R)
+    r = json.loads(rep.read_text())
+    assert r["dropped_outside_container"] == 196 - t.n
+    assert abs(r["container"]["material_outside"] - share) < 0.02
+    assert f"the {196 - t.n} of 196 rods centred outside it are left out" in err
+    assert f"{100 * r['container']['material_outside']:.3g} % of the material" in err
+    assert "in a rod; the rest was dropped" not in err
+
+
+def test_segment_in_a_thin_given_container_measures_what_it_says(tmp_path, capsys):
+    import json
+
+    rep = tmp_path / "r.json"
+    assert cli.main(["segment", str(VOLUME), "-o", str(tmp_path / "r.csv"), "-q", "--container-radius", "1",
+                     "--report", str(rep)]) == 0
+    cap = capsys.readouterr()
+    share = json.loads(rep.read_text())["material_outside_given_container"]
+    _, truth = _true_share_outside((20.4, 20.4), 1.0)   # 0.996: 0.4 % of the material lies inside
+    assert abs(share - truth) < 0.002
+    assert f"leaves {100 * share:.3g} % of the material" in cap.err and "100 %" not in cap.err
+    blur = next(x for x in cap.out.splitlines() if x.startswith("blur"))
+    assert blur.startswith("blur (PSF sigma) not measured (no voxel of the central box")
+    assert "the noise could not be measured" in cap.out
+    assert not re.search(r"\b(nan|inf)\b", cap.out), cap.out
 
 
 # ---------------------------------------------------------------- simulate
