@@ -151,6 +151,8 @@ def refine_axes(raw, center, axis, length, *, spacing, air: float, rod: float, r
     half = np.where(ok, half, 0.0)
     reach = radius + REACH_VOXELS * float(sp.max())
     data = np.ascontiguousarray(raw)
+    if not data.dtype.isnative:   # e.g. a zarr store's big-endian uint16: Numba takes native order only
+        data = data.astype(data.dtype.newbyteorder("="))
     use_mask = mask is not None
     m = np.ascontiguousarray(mask, dtype=np.bool_) if use_mask else np.ones((1, 1, 1), dtype=np.bool_)
     expected = math.pi * radius * radius * 2 * float(np.median(half[ok])) / float(np.prod(sp))
