@@ -84,16 +84,19 @@ def _witnesses(x, u, h, sigma, pi, pj, shift, npairs, walls, R, H):
 
     Returns
     -------
-    rows : (M, 6) ndarray
-        ``(i, j, s, t, k, closest)``: rods (``j = -1`` for a wall), the
-        parameters of the point on each axis, the pair's list index, and 1
-        for the closest approach (or a wall contact).
+    rows : (M, 7) ndarray
+        ``(i, j, s, t, k, closest, force)``: rods (``j = -1`` for a wall), the
+        parameters of the point on each axis, the pair's list index, 1 for
+        the closest approach (or a wall contact), and the magnitude of the
+        contact's force in the state, ``-dE/dd`` (``(1 - d/sigma) / sigma``
+        for a pair, ``(1 - w/a) / a`` for a wall; 0 on the other points of a
+        line contact, which carry the same force).
     normals : (M, 3) ndarray
         Unit normal from rod i towards j (for a wall: from the wall into the rod, negated).
     """
     m = 0
     cap = 5 * npairs + 6 * x.shape[0] + 1
-    rows = np.empty((cap, 6))
+    rows = np.empty((cap, 7))
     normals = np.empty((cap, 3))
     s2 = sigma * sigma
     a = 0.5 * sigma
@@ -106,6 +109,7 @@ def _witnesses(x, u, h, sigma, pi, pj, shift, npairs, walls, R, H):
         d2, s0, t0 = closest_approach(rx, ry, rz, u[i, 0], u[i, 1], u[i, 2], h, u[j, 0], u[j, 1], u[j, 2], h)
         if d2 >= s2:
             continue
+        force = (1.0 - math.sqrt(d2) / sigma) / sigma
         for c in range(5):
             if c == 0:
                 s, t = s0, t0
@@ -125,6 +129,7 @@ def _witnesses(x, u, h, sigma, pi, pj, shift, npairs, walls, R, H):
                 continue
             rows[m, 0], rows[m, 1], rows[m, 2], rows[m, 3], rows[m, 4] = i, j, s, t, k
             rows[m, 5] = 1.0 if c == 0 else 0.0
+            rows[m, 6] = force if c == 0 else 0.0
             normals[m, 0], normals[m, 1], normals[m, 2] = ex / d, ey / d, ez / d
             m += 1
     if walls:
@@ -138,13 +143,17 @@ def _witnesses(x, u, h, sigma, pi, pj, shift, npairs, walls, R, H):
                 rho = math.sqrt(px * px + py * py)
                 for wall in range(3):
                     if wall == 0:
-                        hit, nx, ny, nz = R - rho < a and rho > 0.0, px / max(rho, 1e-300), py / max(rho, 1e-300), 0.0
+                        gap, nx, ny, nz = R - rho, px / max(rho, 1e-300), py / max(rho, 1e-300), 0.0
+                        hit = gap < a and rho > 0.0
                     elif wall == 1:
-                        hit, nx, ny, nz = pz < a, 0.0, 0.0, -1.0
+                        gap, nx, ny, nz = pz, 0.0, 0.0, -1.0
+                        hit = gap < a
                     else:
-                        hit, nx, ny, nz = H - pz < a, 0.0, 0.0, 1.0
+                        gap, nx, ny, nz = H - pz, 0.0, 0.0, 1.0
+                        hit = gap < a
                     if hit:
                         rows[m, 0], rows[m, 1], rows[m, 2], rows[m, 3], rows[m, 4], rows[m, 5] = i, -1, s, 0, -1, 1
+                        rows[m, 6] = (1.0 - gap / a) / a
                         normals[m, 0], normals[m, 1], normals[m, 2] = nx, ny, nz
                         m += 1
     return rows[:m], normals[:m]
@@ -171,13 +180,18 @@ def balanced_core(x: np.ndarray, u: np.ndarray, h: float, sigma: float, pairs: t
     """Rods that compressive contacts with each other and the walls can hold in force and torque balance.
 
     A rod carries load only if non-negative contact forces on its contacts can
-    balance: zero lies in the convex hull of its contact wrenches (checked by
-    non-negative least squares, to `tol` of a unit contact force). Rods that
-    cannot are rattlers; removing them can leave their partners unbalanced in
-    turn, and what is left after removing them again and again is the core.
-    Unlike counting contacts (:func:`rigid_core`), this holds for hypostatic
-    packings, where rods are held with fewer contacts than degrees of
-    freedom plus one (near spheres, whose torques vanish).
+    balance it: zero lies near the convex hull of its unit contact wrenches
+    (non-negative least squares). The test is made at the state's own force
+    scale: a rod is balanced when forces summing to its load (the forces of
+    its contacts in the state) leave a net force below `tol` of the mean load
+    of a rod, and a rod whose load is below `tol` of that mean is a rattler
+    (its forces are at the level of the residual forces of a relaxed state).
+    Rods that cannot be balanced are rattlers; removing them can leave their
+    partners unbalanced in turn, and what is left after removing them again
+    and again is the core. Unlike counting contacts (:func:`rigid_core`),
+    this holds for hypostatic packings, where rods are held with fewer
+    contacts than degrees of freedom plus one (near spheres, whose torques
+    vanish).
 
     Parameters
     ----------
@@ -193,7 +207,8 @@ def balanced_core(x: np.ndarray, u: np.ndarray, h: float, sigma: float, pairs: t
         Lever arm of the rotational coordinates (:func:`sim.energy.lever_arm`);
         None for spheres (forces only).
     tol : float, optional
-        Largest distance of zero from the hull of unit contact wrenches.
+        Largest net force and smallest load of a balanced rod, over the mean
+        load of a rod with contacts.
 
     Returns
     -------
@@ -218,6 +233,10 @@ def balanced_core(x: np.ndarray, u: np.ndarray, h: float, sigma: float, pairs: t
     w = _wrenches(u, rod, param, np.concatenate([-normals, normals[~wall]]), lever)
     other = np.concatenate([np.where(wall, -1, j), i[~wall]])
     closest = np.concatenate([rows[:, 5], rows[~wall, 5]]) > 0
+    force = np.concatenate([rows[:, 6], rows[~wall, 6]])
+    load = np.bincount(rod, weights=force, minlength=n)
+    # the state's force scale: the mean load of a rod with contacts
+    resolution = tol * float(load[load > 0].mean()) if np.any(load > 0) else math.inf
     order = np.argsort(rod, kind="stable")
     bounds = np.searchsorted(rod[order], np.arange(n + 1))
     core = np.ones(n, dtype=bool)
@@ -226,7 +245,8 @@ def balanced_core(x: np.ndarray, u: np.ndarray, h: float, sigma: float, pairs: t
         for r in np.flatnonzero(core):
             sel = order[bounds[r]:bounds[r + 1]]
             sel = sel[(other[sel] < 0) | core[np.maximum(other[sel], 0)]]
-            stay[r] = len(sel) > 0 and _balances(w[sel], tol)
+            held = float(force[sel].sum())
+            stay[r] = held >= resolution and _hull_distance(w[sel]) * held <= resolution
         if np.array_equal(stay, core):
             break
         core = stay
@@ -235,9 +255,9 @@ def balanced_core(x: np.ndarray, u: np.ndarray, h: float, sigma: float, pairs: t
     return core, (float(z[core].mean()) if core.any() else float("nan"))
 
 
-def _balances(w, tol):
-    """True if zero is within `tol` of the convex hull of the rows of `w` (non-negative least squares)."""
+def _hull_distance(w):
+    """Distance of zero from the convex hull of the rows of `w` (non-negative least squares; weights summing to 1)."""
     a = np.vstack([w.T, np.ones(len(w))])
     b = np.zeros(a.shape[0])
     b[-1] = 1.0
-    return nnls(a, b)[1] <= tol
+    return nnls(a, b)[1]

@@ -46,7 +46,9 @@ This is annealed jamming (a tapped packing), not the jamming point of the
 quench: it is denser, by an amount measured in ``bench_sim_anneal.py``.
 
 The state returned is the jammed end of the bracket: overlaps of order
-``sqrt(e_jam)`` of the diameter.
+``sqrt(e_jam)`` of the diameter. A copy of it is relaxed once more, by
+conjugate gradients to force balance (``recheck``): a state that loses its
+energy there was not jammed, and ``jam_status`` says so.
 """
 
 from __future__ import annotations
@@ -57,7 +59,7 @@ import os
 import sys
 import time
 import warnings
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from typing import TYPE_CHECKING, Callable
 
 import numba
@@ -87,6 +89,9 @@ _DEBUG = bool(os.environ.get("SIM_DEBUG"))
 _FIT_SLACK = 1e-4
 #: share of the rods in the rigid core below which a "jammed" state is doubtful
 CORE_JAMMED = 0.5
+#: share of its energy below which the state written, relaxed again, counts as unjammed: jammed
+#: states of CG keep 20-60 % of it, slowly unjamming ones (and FIRE's stalled ones) lose 99.99 % or all
+RECHECK_KEEPS = 1e-2
 
 # Rough phi_J(alpha) for spherocylinders (literature.md), used only to check
 # up front that the rods will fit and to pick a start size.
@@ -273,7 +278,8 @@ class JamResult:
     seconds : float
         Wall time.
     stages : dict
-        Seconds per stage: 'growth', 'anneal' (with annealing), 'bisection', 'compression', 'fit'.
+        Seconds per stage: 'growth', 'anneal' (with annealing), 'bisection', 'compression', 'fit',
+        'recheck' (the state written relaxed again, :meth:`_Run.recheck`).
     series : (K, 2) ndarray
         The over-compressed ``(phi, E/N)`` points (the fit uses those whose
         relaxation stopped on a rule, not on ``max_iter``; meta ``fit_points``).
@@ -432,8 +438,9 @@ class _Run:
     def __init__(self, scene: Scene, opt: Options, minimiser: str, progress):
         self.scene, self.opt, self.minimiser, self.progress = scene, opt, minimiser, progress
         self.stages = {"growth": 0.0, **({"anneal": 0.0} if opt.anneal else {}), "bisection": 0.0,
-                       "compression": 0.0, "fit": 0.0}
-        self.counts = {"iterations": 0, "minimisations": 0, "undecided": 0, "anneal_levels": 0, "shakes": 0}
+                       "compression": 0.0, "fit": 0.0, "recheck": 0.0}
+        self.counts = {"iterations": 0, "minimisations": 0, "undecided": 0, "anneal_levels": 0, "shakes": 0,
+                       "iterations_recheck": 0}
         # growth only looks for a jammed state to bracket from: the quick
         # verdicts (an extrapolated or levelled-off decrease) are enough, since a
         # false "jammed" there only makes the bracket too wide; every verdict of
@@ -501,6 +508,30 @@ class _Run:
                 break
         self.stages["compression"] += time.perf_counter() - t0
         return np.array(points), relaxed, res
+
+    def recheck(self, st: _State) -> float:
+        """E/N of `st` relaxed again at its phi by CG to force balance (a copy; its time is stage 'recheck').
+
+        The quick verdicts can call a slowly relaxing state jammed; relaxed
+        on, such a state loses its energy (150 rods of alpha 4 in R 3, H 6:
+        E/N 4.6e-11 to 1.9e-15). A jammed one keeps most of it.
+        """
+        t0 = time.perf_counter()
+        opt = self.opt
+        self.scene.set_phi(st.phi)
+        # quick or strict, the budget of a quick relaxation: max_iter, extended while the energy halves
+        tol = replace(self.balanced, max_iter=int(opt.max_iter))
+        res = minimise(self.scene, st.x, st.u, tol, method="cg", extend=int(opt.extend))
+        self.counts["iterations_recheck"] += res.iterations
+        if not math.isfinite(res.energy):
+            raise RuntimeError("sim: energy became non-finite")
+        if self.progress is not None:
+            self.progress("recheck", st.phi, res.e_per_n)
+        if _DEBUG:
+            print(f"    [recheck] phi={st.phi:.8f} E/N {st.e_per_n:.3e} -> {res.e_per_n:.3e} {res.status} "
+                  f"it={res.iterations}", file=sys.stderr)
+        self.stages["recheck"] += time.perf_counter() - t0
+        return res.e_per_n
 
     def grow_on(self, res):
         """From an unjammed state, grow in doubling steps until jammed; the new bracket ``(lo, hi)``."""
@@ -663,8 +694,8 @@ def _final_fit(final, check, lo: _State, hi: _State, phi_bis: float, e_jam: floa
     return phi_j, fit, series
 
 
-def jam_status(fit_status: str, core_share: float) -> str:
-    """``'ok'``, or ``'doubtful: '`` and why: the fit of phi_J failed, or most rods are not held in balance.
+def jam_status(fit_status: str, core_share: float, *, unjams: bool = False) -> str:
+    """``'ok'``, or ``'doubtful: '`` and why: the phi_J fit failed, the state unjams, or few rods are balanced.
 
     Parameters
     ----------
@@ -672,17 +703,25 @@ def jam_status(fit_status: str, core_share: float) -> str:
         The fit's status (``'ok ...'``, ``'failed: ...'``, ``'unreliable: ...'``).
     core_share : float
         Share of the rods in the rigid core (:func:`sim.contacts.balanced_core`).
+    unjams : bool, optional
+        Whether the state written lost its energy (below ``e_jam``, or
+        below :data:`RECHECK_KEEPS` of it) when relaxed again by conjugate
+        gradients to force balance (meta ``e_per_n_recheck``).
 
     Returns
     -------
     status : str
-        ``'ok'`` when the fit is ok and at least :data:`CORE_JAMMED` of the
-        rods are in the core, else ``'doubtful: '`` and the reasons.
+        ``'ok'`` when the fit is ok, the state stays jammed and at least
+        :data:`CORE_JAMMED` of the rods are in the core, else ``'doubtful: '``
+        and the reasons.
     """
     why = []
     if not fit_status.startswith("ok"):
         verb = "failed" if fit_status.startswith("failed") else "is unreliable"
         why.append(f"the phi_J fit {verb} (phi_j is the middle of the bracket)")
+    if unjams:
+        why.append("the state written loses its energy when relaxed again (it is not jammed: phi_j may be low; "
+                   "try strict verdicts)")
     if not core_share >= CORE_JAMMED:
         share = f"{100 * core_share:.0f} %" if math.isfinite(core_share) else "none"
         why.append(f"only {share} of the rods are held in force balance, where a jammed packing holds most "
@@ -690,7 +729,8 @@ def jam_status(fit_status: str, core_share: float) -> str:
     return "ok" if not why else "doubtful: " + "; ".join(why)
 
 
-def _metadata(run: _Run, table: RodTable, out: _State, seed, phi_j, phi_bis, fit, rebrackets, seconds):
+def _metadata(run: _Run, table: RodTable, out: _State, seed, phi_j, phi_bis, fit, rebrackets, seconds,
+              e_recheck: float):
     """Metadata of the result table: the run's settings, phi_J and the fit, contacts, counters and times."""
     scene, opt, counts, stages = run.scene, run.opt, run.counts, run.stages
     phi_fit, delta, amp, jammed_points, fit_status = fit
@@ -703,14 +743,16 @@ def _metadata(run: _Run, table: RodTable, out: _State, seed, phi_j, phi_bis, fit
         fit_status=fit_status, fit_points=jammed_points, delta=delta,
         energy_amplitude=amp, e_per_n=out.e_per_n, L=scene.length,
         contact_number=z_all, contact_number_pairs=z_pairs, rigid_core=core_share, contact_number_core=z_core,
-        force_balance=balance, jam_status=jam_status(fit_status, core_share),
+        force_balance=balance, e_per_n_recheck=e_recheck, iterations_recheck=counts["iterations_recheck"],
+        jam_status=jam_status(fit_status, core_share,
+                              unjams=e_recheck < max(opt.e_jam, RECHECK_KEEPS * out.e_per_n)),
         iterations=counts["iterations"], minimisations=counts["minimisations"], rebrackets=rebrackets,
         verdicts="strict" if opt.strict else "quick", undecided=counts["undecided"],
         anneal=int(opt.anneal), anneal_levels=counts["anneal_levels"], shakes=counts["shakes"],
         force_evaluations=scene.evaluations, neighbour_builds=scene.neighbours.builds,
         seconds=round(seconds, 3),
         seconds_growth=round(stages["growth"], 3), seconds_bisection=round(stages["bisection"], 3),
-        seconds_compression=round(stages["compression"], 3),
+        seconds_compression=round(stages["compression"], 3), seconds_recheck=round(stages["recheck"], 3),
     )
     if opt.anneal:
         meta.update(anneal_amplitude=float(opt.anneal_amplitude), anneal_step=float(opt.anneal_step),
@@ -749,8 +791,9 @@ def _jam(alpha: float, n: int, *, radius: float | None = None, height: float | N
     phi_j, fit, series = _final_fit(final, check, lo, hi, phi_bis, opt.e_jam)
     table = _table(scene, hi, opt, units)
     run.stages["fit"] = time.perf_counter() - t0
+    e_recheck = run.recheck(hi)
     seconds = time.perf_counter() - t_start
-    table = table.with_meta(**_metadata(run, table, hi, seed, phi_j, phi_bis, fit, rebrackets, seconds))
+    table = table.with_meta(**_metadata(run, table, hi, seed, phi_j, phi_bis, fit, rebrackets, seconds, e_recheck))
     if table.meta["jam_status"] != "ok":
         warnings.warn(f"jam: the result is {table.meta['jam_status']}", UserWarning, stacklevel=3)
     return JamResult(table=table, phi_j=phi_j, delta=fit[1], seconds=seconds, stages=run.stages,

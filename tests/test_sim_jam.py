@@ -129,7 +129,7 @@ def test_jammed_packing_is_valid(alpha, n, geom):
     assert t.meta["fit_status"].startswith("ok")
     assert res.delta == pytest.approx(2.0, abs=0.35)
     assert np.all(np.diff(res.series[:, 1]) > 0)
-    assert set(res.stages) == {"growth", "bisection", "compression", "fit"}
+    assert set(res.stages) == {"growth", "bisection", "compression", "fit", "recheck"}
     assert res.seconds >= sum(res.stages.values()) * 0.99
 
 

@@ -89,6 +89,38 @@ def test_jam_status_names_each_doubt():
     both = jam_status("unreliable: delta at its bound", float("nan"))
     assert both.startswith("doubtful: the phi_J fit is unreliable") and both.count(";") == 1
     assert "only none of the rods" in both
+    assert jam_status("ok", 1.0, unjams=True).startswith("doubtful: the state written loses its energy")
+
+
+def _core_share(table, scale: float = 1.0) -> float:
+    """Rigid-core share of the rods of a cylinder table, with every rod scaled by `scale` about its centre."""
+    alpha = table.lengths[0] / table.diameters[0]
+    sc = Scene(table.n, alpha, radius=table.container_radius, height=table.container_height)
+    sc.set_radius(0.5 * scale * table.diameters[0])
+    x, u = table.centers.copy(), table.axes.copy()
+    sc.energy(x, u)
+    nl = sc.neighbours
+    core, _ = balanced_core(x, u, sc.h, sc.sigma, (nl.pi, nl.pj, nl.shift, nl.npairs),
+                            walls=(sc.radius, sc.height), lever=sc.lever)
+    return float(core.mean())
+
+
+def test_a_quick_jam_in_a_cylinder_is_held_and_the_same_rods_shrunk_by_1_percent_are_not():
+    # The quick verdicts end on a state balanced to about 1 % of each rod's load (median 0.9 %), and a
+    # lightly loaded rod (3 % of the mean load) to 22 % of its own. Judged against its own load it was a
+    # rattler, and its removal emptied the core by the cascade: 0 %, doubtful, for a jammed packing
+    # (strict verdicts: the same phi_J, 98 %). At the state's force scale it is balanced.
+    r = sim.jam(4.0, 60, radius=2.0, height=4.0, seed=0)
+    m = r.table.meta
+    assert m["verdicts"] == "quick" and m["minimiser"] == "cg"
+    assert m["rigid_core"] > 0.7 and m["jam_status"] == "ok"
+    assert m["rigid_core"] == pytest.approx(_core_share(r.table))
+    # relaxed again by CG to force balance, it keeps its energy: jammed
+    assert m["e_per_n_recheck"] > 0.1 * m["e_per_n"]
+    # shrunk by 1 %, every contact opens (the overlaps were ~1e-6 diameters): nothing is held
+    shrunk = _core_share(r.table, 0.99)
+    assert shrunk == 0.0
+    assert jam_status(m["fit_status"], shrunk).startswith("doubtful: only 0 % of the rods")
 
 
 def test_a_run_cut_short_says_it_is_doubtful():
