@@ -70,7 +70,18 @@ def material_outside(data, mask, region, threshold: float, *, n: int = 2_000_000
 
 
 def percent(share: float) -> str:
-    """`share` (0 to 1) as a percentage of 3 digits that reads 0 or 100 only when it is."""
+    """`share` as a percentage of 3 digits that reads 0 or 100 only when it is.
+
+    Parameters
+    ----------
+    share : float
+        0 to 1.
+
+    Returns
+    -------
+    str
+        E.g. ``'99.7 %'``, ``'more than 99.9 %'``.
+    """
     text = f"{100 * share:.3g} %"
     if 0 < share < 1 and text in ("0 %", "100 %"):
         return "less than 0.1 %" if share < 0.5 else "more than 99.9 %"
@@ -78,7 +89,15 @@ def percent(share: float) -> str:
 
 
 def warn_outside(radius: float, share: float) -> None:
-    """Warn when a given container `radius` (mm) leaves more than :data:`OUTSIDE_SHARE` of the material outside."""
+    """Warn when a given container radius leaves more than :data:`OUTSIDE_SHARE` of the material outside.
+
+    Parameters
+    ----------
+    radius : float
+        The given radius, mm.
+    share : float
+        Share of the material above the threshold outside it (:func:`material_outside`).
+    """
     if share > OUTSIDE_SHARE:
         log.warning("segment: container_radius %g mm leaves %s of the material above the threshold outside the "
                     "container (%s inside it)", radius, percent(share), percent(1 - share))
