@@ -178,9 +178,11 @@ def run(args) -> int:
     table.write(out)
     r = res.report
     print(f"{table.n} rods written to {out}")
-    print(f"rod diameter {r.get('rod_diameter_found', float('nan')):.4g} mm, length "
-          f"{r.get('rod_length_found', float('nan')):.4g} mm (median of the rods found; hints: "
-          f"{r['rod_radius_from']}, {r['rod_length_from']})")
+    if "rod_diameter_found" in r:
+        print(f"rod diameter {r['rod_diameter_found']:.4g} mm, length {r['rod_length_found']:.4g} mm (median of "
+              f"the rods found; hints: {r['rod_radius_from']}, {r['rod_length_from']})")
+    else:
+        print("rod diameter and length: no rod found to measure them on")
     b = r.get("blur", {})
     sizes = ("nominal sizes (--nominal)" if args.nominal else
              "diameter from each rod's material volume (calibrated grey values)")
