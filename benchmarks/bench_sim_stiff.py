@@ -12,6 +12,11 @@
   periodic cube), each result relaxed again by CG (steps of at most 0.01
   diameter) at its own phi: a jammed state keeps its energy (``e_cg_relaxed``
   near ``e_per_n``), an unjammed one loses it by orders of magnitude.
+- ``verdicts``: conjugate gradients with quick and with strict verdicts on
+  150 rods of alpha 1.0001 and of alpha 4 in R = 3, H = 6 and 60 rods of
+  alpha 4 in R = 2, H = 4: the rigid core and ``jam_status`` of each, and
+  the E/N of the state written when the run relaxes it again
+  (``e_per_n_recheck``; a jammed state keeps most of its energy).
 
 Prints, per run, phi_J, the fit, contacts per rod, the rigid core (share of
 the rods held in force balance, :func:`sim.contacts.balanced_core`), the
@@ -29,8 +34,9 @@ from results_csv import record
 
 FIGURES = ["alpha", "n", "radius", "height", "minimiser", "phi_j", "phi_j_bisection", "fit_status", "delta",
            "z", "z_pairs", "rigid_core_pct", "z_core", "force_balance", "jam_status", "L_over_R", "L_over_H",
-           "seconds", "box", "e_per_n", "e_cg_relaxed", "cg_max_move", "force_evaluations"]
-#: (scene, alpha, n, R, H, minimiser)
+           "seconds", "box", "e_per_n", "e_cg_relaxed", "cg_max_move", "force_evaluations", "verdicts",
+           "e_per_n_recheck", "seconds_recheck"]
+#: (scene, alpha, n, R, H, minimiser[, strict])
 CASES = {
     "alpha": [("near spheres", a, 150, 3.0, 6.0, "fire") for a in (1.0, 1.0001, 1.001, 1.01, 1.1)],
     "containers": [("alpha 4 baseline", 4.0, 60, 3.0, 6.0, "fire"), ("alpha 4 baseline", 4.0, 60, 3.0, 6.0, "cg"),
@@ -40,6 +46,11 @@ CASES = {
     "minimiser": [(scene, alpha, n, r, h, m) for scene, alpha, n, r, h in
                   [("alpha 4 baseline", 4.0, 60, 3.0, 6.0), ("alpha 2 cylinder", 2.0, 60, 3.0, 6.0),
                    ("periodic alpha 1.5", 1.5, 100, None, 5.0)] for m in ("fire", "cg")],
+    "verdicts": [(f"{scene}, {'strict' if strict else 'quick'} verdicts", alpha, n, r, h, "cg", strict)
+                 for scene, alpha, n, r, h in [("near spheres", 1.0001, 150, 3.0, 6.0),
+                                               ("alpha 4, 150 rods", 4.0, 150, 3.0, 6.0),
+                                               ("alpha 4, 60 rods", 4.0, 60, 2.0, 4.0)]
+                 for strict in (False, True)],
 }
 
 
@@ -66,11 +77,11 @@ def one_run(case) -> dict:
 
     import sim
 
-    scene, alpha, n, radius, height, minimiser = case
+    scene, alpha, n, radius, height, minimiser, *strict = case
     geometry = dict(box=height) if radius is None else dict(radius=radius, height=height)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the doubtful ones are in jam_status
-        r = sim.jam(alpha, n, seed=0, minimiser=minimiser, **geometry)
+        r = sim.jam(alpha, n, seed=0, minimiser=minimiser, strict=bool(strict and strict[0]), **geometry)
     m = r.table.meta
     again = relaxed_again(r, alpha, n, geometry) if scene in {c[0] for c in CASES["minimiser"]} else ("", "")
     if radius is None:
@@ -81,7 +92,8 @@ def one_run(case) -> dict:
                 z_core=m["contact_number_core"], force_balance=m["force_balance"],
                 jam_status=m["jam_status"].split(":")[0], L_over_R=m.get("L_over_R", ""),
                 L_over_H=m.get("L_over_H", ""), seconds=r.seconds, e_per_n=m["e_per_n"], e_cg_relaxed=again[0],
-                cg_max_move=again[1], force_evaluations=m["force_evaluations"])
+                cg_max_move=again[1], force_evaluations=m["force_evaluations"], verdicts=m["verdicts"],
+                e_per_n_recheck=m["e_per_n_recheck"], seconds_recheck=m["seconds_recheck"])
 
 
 def main():
@@ -94,12 +106,13 @@ def main():
     with ProcessPoolExecutor(max_workers=max(args.jobs, 1)) as pool:
         rows = list(pool.map(one_run, cases))
     header = ["scene", "alpha", "N", "R", "H", "minimiser", "phi_J", "fit", "z", "core %", "z core",
-              "force bal.", "jam status", "E/N", "E/N CG again", "moved", "s"]
+              "force bal.", "jam status", "E/N", "E/N CG again", "moved", "E/N recheck", "s"]
     print(table([[r["scene"], f"{r['alpha']:g}", r["n"], r["radius"], r["height"] or r["box"], r["minimiser"],
                   f"{r['phi_j']:.4f}", r["fit_status"], f"{r['z']:.2f}", f"{r['rigid_core_pct']:.0f}",
                   f"{r['z_core']:.2f}", f"{r['force_balance']:.3g}", r["jam_status"], f"{r['e_per_n']:.2g}",
                   "" if r["e_cg_relaxed"] == "" else f"{r['e_cg_relaxed']:.2g}",
-                  "" if r["cg_max_move"] == "" else f"{r['cg_max_move']:.4f}", f"{r['seconds']:.0f}"]
+                  "" if r["cg_max_move"] == "" else f"{r['cg_max_move']:.4f}", f"{r['e_per_n_recheck']:.2g}",
+                  f"{r['seconds']:.0f}"]
                  for r in rows], header))
     if not args.no_record:
         record("sim_stiff", FIGURES, rows, extend=True)
