@@ -148,3 +148,35 @@ def test_tilted_container_chunked_run_is_the_same(tilted_scan):
         return tab.centers[np.lexsort(tab.centers.T[::-1])]
 
     np.testing.assert_allclose(rows(ch), rows(one), atol=1e-9)
+
+
+def test_rods_lying_on_the_floor_are_not_pulled_into_it():
+    # The PSF spreads the floor and the wall into the interior; their blurred image is taken out
+    # before binarising (segment/containerblur.py). Rods lying flat on the floor came out a third
+    # of a voxel low (their labels took the blur-filled wedge under them).
+    from xraypack.compare import match_rods
+    from xraypack.rodtable import RodTable
+    from xraypack.segment import segment_volume
+
+    a, L, R = 1.6, 12.8, 12.0
+    # three lying flat on the floor, two standing against the wall, one in the bulk above
+    centres = [(0.0, -5.0, a), (0.0, 0.0, a), (0.0, 5.0, a)]
+    axes = [(1.0, 0.0, 0.0)] * 3
+    for phi in (0.3, 2.4):
+        centres.append(((R - a) * math.cos(phi), (R - a) * math.sin(phi), 10.0))
+        axes.append((0.0, 0.0, 1.0))
+    centres.append((0.0, -2.0, 12.0))
+    axes.append((1.0, 0.0, 0.0))
+    n = len(centres)
+    truth = RodTable(centers=np.array(centres), axes=np.array(axes), lengths=np.full(n, L), diameters=np.full(n, 2 * a),
+                     shape="cylinder", container_radius=R, container_height=18.0, source="synthetic")
+    vs = 2 * a / 8
+    vol = render_ct(truth, voxel_size=vs, wall=1.6, blur=0.8, cnr=8.0, air=0.1, dtype="uint8", seed=3)
+    res = segment_volume(vol, shape="cylinder")
+    assert res.report["container_image"]["taken_out"]
+    m = match_rods(truth, res.table)
+    assert m.n_matched == n
+    found = res.table.centers[m.found_index]
+    on_floor = np.arange(3)
+    dz = (found[on_floor, 2] - truth.centers[m.truth_index[on_floor], 2]) / vs
+    assert np.abs(dz).max() < 0.2, dz   # without the container's image taken out: 0.34 to 0.79 voxel low

@@ -41,6 +41,7 @@ from .hintcheck import check_container_hints, material_outside, warn_outside
 from .markers import CORE_LEVEL
 from .material import growth_width
 from .orient import along_halo
+from .containerblur import container_level
 from .repair import shape_stats
 from .survey import (LENGTH_RECHECK, default_overlap, first_length, global_thresholds, length_from_cores,
                      measure_container, probe_blur, probe_radius, refine_frame)
@@ -221,8 +222,24 @@ class _ScanRun:
         self.p = replace(self.p, mask=mask, growth=growth_width(self.blur["sigma"]), deficit=self.blur["deficit"],
                          blur=self.blur["sigma"])
         self.report["blur"] = {**self.blur, "growth_voxels": self.p.growth}
+        self._container_image()
         if self.roi is not None:
             check_roi(self.roi, self.grid(), self.cont)
+
+    def _container_image(self):
+        """The container's grey level and PSF width, so that its blurred image is taken out before binarising."""
+        cont, p = self.cont, self.p
+        wall = cont.wall_found and cont.source.get("radius") != "option"
+        floor = cont.floor_found
+        if p.mask.kind is None or not (wall or floor) or not math.isfinite(self.blur["sigma"]):
+            self.report["container_image"] = {"taken_out": False}
+            return
+        sigma = math.hypot(self.blur["sigma"], p.sigma) * min(self.vs)   # the PSF and the denoising's Gaussian
+        level = container_level(self.src, p.mask, sigma=sigma, wall=wall, floor=floor, threshold=p.threshold)
+        release(self.data)
+        self.p = replace(p, container_level=level, container_sigma=sigma, container_wall=wall, container_floor=floor)
+        self.report["container_image"] = {"taken_out": math.isfinite(level), "level": level,
+                                          "sigma_vox": sigma / min(self.vs), "wall": wall, "floor": floor}
 
     def grid(self):
         """The voxel grid in the container frame (:func:`~xraypack.frame.voxel_grid`)."""

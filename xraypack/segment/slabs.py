@@ -18,6 +18,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
 import numpy as np
 
 from ..errors import InputError
@@ -25,6 +27,7 @@ from .axisfit import AXIS_FIT_BELOW, refine_axes
 from .binarise import SAMPLE, apply_thresholds, smooth
 from .orient import smooth_along
 from .container import ContainerMask
+from .containerblur import container_image
 from .distance import distance_map
 from .flood import flood
 from .geometry import RodGeometry, label_sums, moments_from_sums, rod_geometry
@@ -69,6 +72,10 @@ class SlabParams:
     deficit: float = 1.0               # share of the rod contrast on a rod's axis (material volumes)
     blur: float = float("nan")         # PSF width (voxels), fitted (material lengths)
     along: bool = False                # smoothed along the local axes (orient.smooth_along) before `sigma`
+    container_level: float = float("nan")  # grey of the container material: its blurred image is taken out
+    container_sigma: float = float("nan")  # PSF width (mm) of the smoothed grey values, for that image
+    container_wall: bool = False       # the wall's surface was fitted (its image is taken out)
+    container_floor: bool = False      # the floor's surface was fitted
     core_is_binary: bool = False       # no voxel of the volume reaches the core level
     check_finite: bool = True          # check each slab for NaN (not yet done for the volume)
     radius: float = float("nan")      # core ridge radius a
@@ -156,6 +163,11 @@ class Slab:
             work = self.work(p)
             if p.mask.kind is not None:
                 self._mask = p.mask[self.box]
+                if math.isfinite(p.container_level):
+                    # the container's blurred image out: rods next to it binarise as in the interior
+                    c = container_image(p.mask, self.box, sigma=p.container_sigma, wall=p.container_wall,
+                                        floor=p.container_floor)
+                    work = np.asarray(work, dtype=np.float32) - np.float32(p.container_level - p.air) * c
             self._binary, self._core = apply_thresholds(work, method=p.method, threshold=p.threshold,
                                                         core_threshold=p.core_threshold, contrast=p.contrast,
                                                         mask=self._mask)
