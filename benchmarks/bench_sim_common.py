@@ -14,7 +14,7 @@ sys.path.insert(0, str(ROOT))
 OUT = ROOT / "benchmarks" / "out"
 OUT.mkdir(parents=True, exist_ok=True)
 
-#: Bulk phi_J of spherocylinders, /work/shared/data/literature.md and the bulk targets.
+#: Bulk phi_J of spherocylinders, docs/literature.md and the bulk targets.
 LITERATURE = {
     1.0: "0.639 +- 0.001 (O'Hern 2003, recalled); target 0.639 +- 0.006",
     1.25: "",

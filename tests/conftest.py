@@ -9,19 +9,11 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 #: The bundled sample volumes and true rod tables (package data; named in xraypack.samples).
 SAMPLE_VOLUMES = ROOT / "xraypack" / "data"
-def _shared_real_data() -> Path:
-    """``shared/data/real`` beside the checkout (CI), or beside any folder above it."""
-    for folder in ROOT.parents:
-        candidate = folder / "shared" / "data" / "real"
-        if candidate.is_dir():
-            return candidate
-    return ROOT.parent / "shared" / "data" / "real"
-
-
-#: Real CT volumes from public repositories (no ground truth), see ../shared/data/README.md.
-SHARED_DATA = _shared_real_data()
-PCL_FIBRES = SHARED_DATA / "pcl-fibre-scaffold-128.tif"
-NERVE_TUBES = SHARED_DATA / "nerve-tubes-128.tif"
+#: Crops of real CT volumes from public repositories (no ground truth): tests/data/real/README.md.
+REAL_DATA = ROOT / "tests" / "data" / "real"
+PCL_FIBRES = REAL_DATA / "quanfima-pcl-fibres-96.tif"
+NERVE_TUBES = REAL_DATA / "qim3d-nerve-tubes-64.tif"
+FIBRE_COMPOSITE = REAL_DATA / "qim3d-fibres-64.tif"
 
 
 @pytest.fixture

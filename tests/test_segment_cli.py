@@ -12,10 +12,6 @@ from pathlib import Path
 
 from conftest import NERVE_TUBES, PCL_FIBRES, ROOT
 
-# conftest resolves the shared data next to the repository; in a worktree it is /work/shared.
-_SHARED = Path("/work/shared/data/real")
-PCL_FIBRES = PCL_FIBRES if PCL_FIBRES.exists() else _SHARED / PCL_FIBRES.name
-NERVE_TUBES = NERVE_TUBES if NERVE_TUBES.exists() else _SHARED / NERVE_TUBES.name
 from xraypack.rodtable import RodTable, read_rod_table
 from xraypack.volume import write_volume
 
@@ -121,8 +117,10 @@ def test_crop_option_reads_part_of_the_volume(tmp_path):
     assert t.meta["container_height_from"] == "top of the rod material"
 
 
-def test_real_tube_scan_finishes(tmp_path):
+def test_real_tube_scan_is_dark_tubes_in_a_bright_matrix(tmp_path):
+    # hollow tubes in a bright matrix: the objects are the dark phase
     out = tmp_path / "tubes.csv"
-    r = cli("segment", NERVE_TUBES, "-o", out, "--voxel-size", "0.01")
+    r = cli("segment", NERVE_TUBES, "-o", out, "--voxel-size", "0.01", "--phase", "auto")
     assert r.returncode == 0, r.stderr
     assert "rods written" in r.stdout
+    assert read_rod_table(out).meta["phase"] == "dark"

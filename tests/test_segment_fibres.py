@@ -1,7 +1,5 @@
 """Fibres: objects longer than the view, smoothed along their own axes (segment/orient.py)."""
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 from scipy import ndimage
@@ -11,8 +9,7 @@ from xraypack.segment import segment_volume
 from xraypack.segment.orient import REACH, local_axes, smooth_along
 from xraypack.synth.ct import render_ct
 
-#: A 64^3 crop of a real fibre composite (tests/data/real/README.md).
-FIBRES_64 = Path(__file__).parent / "data" / "real" / "qim3d-fibres-64.tif"
+from conftest import FIBRE_COMPOSITE
 
 
 def _oblique_fibre(n=40, radius=3.0):
@@ -87,7 +84,7 @@ def test_fibres_longer_than_the_view_come_out_whole(cnr, denoise):
 def test_a_real_fibre_composite_is_not_cut_into_pieces():
     from xraypack.volume import read_volume
 
-    vol = read_volume(FIBRES_64, voxel_size=1.0)
+    vol = read_volume(FIBRE_COMPOSITE, voxel_size=1.0)
     res = segment_volume(vol)
     t = res.table
     assert t.meta["container"] == "not seen"
