@@ -89,9 +89,6 @@ _DEBUG = bool(os.environ.get("SIM_DEBUG"))
 _FIT_SLACK = 1e-4
 #: share of the rods in the rigid core below which a "jammed" state is doubtful
 CORE_JAMMED = 0.5
-#: share of its energy below which the state written, relaxed again, counts as unjammed: jammed
-#: states of CG keep 20-60 % of it, slowly unjamming ones (and FIRE's stalled ones) lose 99.99 % or all
-RECHECK_KEEPS = 1e-2
 
 # Rough phi_J(alpha) for spherocylinders (literature.md), used only to check
 # up front that the rods will fit and to pick a start size.
@@ -512,9 +509,10 @@ class _Run:
     def recheck(self, st: _State) -> float:
         """E/N of `st` relaxed again at its phi by CG to force balance (a copy; its time is stage 'recheck').
 
-        The quick verdicts can call a slowly relaxing state jammed; relaxed
-        on, such a state loses its energy (150 rods of alpha 4 in R 3, H 6:
-        E/N 4.6e-11 to 1.9e-15). A jammed one keeps most of it.
+        FIRE can stall on an unjammed state and the quick verdicts can call
+        a slowly relaxing one jammed; relaxed again by CG such a state loses
+        its energy (60 rods of alpha 4 in R 3, H 6 jammed by FIRE: E/N
+        8.7e-10 to 8.8e-17, below ``e_jam``).
         """
         t0 = time.perf_counter()
         opt = self.opt
@@ -704,9 +702,8 @@ def jam_status(fit_status: str, core_share: float, *, unjams: bool = False) -> s
     core_share : float
         Share of the rods in the rigid core (:func:`sim.contacts.balanced_core`).
     unjams : bool, optional
-        Whether the state written lost its energy (below ``e_jam``, or
-        below :data:`RECHECK_KEEPS` of it) when relaxed again by conjugate
-        gradients to force balance (meta ``e_per_n_recheck``).
+        Whether the state written, relaxed again by conjugate gradients to
+        force balance, fell below ``E/N = e_jam`` (meta ``e_per_n_recheck``).
 
     Returns
     -------
@@ -744,8 +741,7 @@ def _metadata(run: _Run, table: RodTable, out: _State, seed, phi_j, phi_bis, fit
         energy_amplitude=amp, e_per_n=out.e_per_n, L=scene.length,
         contact_number=z_all, contact_number_pairs=z_pairs, rigid_core=core_share, contact_number_core=z_core,
         force_balance=balance, e_per_n_recheck=e_recheck, iterations_recheck=counts["iterations_recheck"],
-        jam_status=jam_status(fit_status, core_share,
-                              unjams=e_recheck < max(opt.e_jam, RECHECK_KEEPS * out.e_per_n)),
+        jam_status=jam_status(fit_status, core_share, unjams=e_recheck < opt.e_jam),
         iterations=counts["iterations"], minimisations=counts["minimisations"], rebrackets=rebrackets,
         verdicts="strict" if opt.strict else "quick", undecided=counts["undecided"],
         anneal=int(opt.anneal), anneal_levels=counts["anneal_levels"], shakes=counts["shakes"],

@@ -141,12 +141,12 @@ def test_ctrl_c_during_the_jam_is_interrupted_and_130(tmp_path):
 
 @pytest.mark.slow
 def test_a_doubtful_jam_warns_on_stderr_and_in_the_table(tmp_path):
-    # the quick verdicts call a slowly relaxing state of this start jammed: relaxed again by CG,
-    # its E/N falls from 4.6e-11 to 1.9e-15 (strict verdicts jam it 0.5 % higher)
+    # FIRE stalls before force balance in this small cylinder: the state written is not jammed
     out = tmp_path / "rods.csv"
-    p = _run("--alpha", "4", "--n", "150", "--radius", "3", "--height", "6", "--quiet", "-o", str(out))
+    p = _run("--alpha", "4", "--n", "60", "--radius", "3", "--height", "6", "--minimiser", "fire", "--quiet",
+             "-o", str(out))
     assert p.returncode == 0, p.stderr
     m = RodTable.read(out).meta
-    assert m["jam_status"].startswith("doubtful: the state written loses its energy")
+    assert m["jam_status"].startswith("doubtful") and "loses its energy" in m["jam_status"]
     assert f"xraypack simulate: warning: jam: the result is {m['jam_status']}" in p.stderr
     assert f"jam status    {m['jam_status']}" in p.stdout

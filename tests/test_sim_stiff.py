@@ -11,6 +11,7 @@ import pytest
 import sim
 from sim.contacts import _witnesses, balanced_core
 from sim.energy import lever_arm
+from sim.minimise import Tolerances, cg
 from sim.protocol import jam_status
 from sim.scene import Scene
 
@@ -115,8 +116,8 @@ def test_a_quick_jam_in_a_cylinder_is_held_and_the_same_rods_shrunk_by_1_percent
     assert m["verdicts"] == "quick" and m["minimiser"] == "cg"
     assert m["rigid_core"] > 0.7 and m["jam_status"] == "ok"
     assert m["rigid_core"] == pytest.approx(_core_share(r.table))
-    # relaxed again by CG to force balance, it keeps its energy: jammed
-    assert m["e_per_n_recheck"] > 0.1 * m["e_per_n"]
+    # relaxed again by CG to force balance, it stays jammed
+    assert m["e_per_n_recheck"] >= sim.Options().e_jam
     # shrunk by 1 %, every contact opens (the overlaps were ~1e-6 diameters): nothing is held
     shrunk = _core_share(r.table, 0.99)
     assert shrunk == 0.0
@@ -155,3 +156,20 @@ def test_near_spheres_jam_at_the_sphere_fraction_in_the_audited_container(alpha)
         rods = sim.jam(alpha, 150, radius=3.0, height=6.0, seed=0)
     assert abs(rods.phi_j - spheres.phi_j) < 0.01
     assert rods.table.meta["rigid_core"] > 0.8
+
+
+@pytest.mark.slow
+def test_a_stalled_fire_jam_loses_its_energy_when_relaxed_again():
+    # FIRE stalls on this start before force balance and calls the state jammed; conjugate
+    # gradients at the same phi take its energy below e_jam: it was not jammed
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = sim.jam(4.0, 60, radius=3.0, height=6.0, seed=0, minimiser="fire")
+    m, t = r.table.meta, r.table
+    e_jam = sim.Options().e_jam
+    assert m["e_per_n"] >= e_jam and m["e_per_n_recheck"] < e_jam
+    assert m["jam_status"].startswith("doubtful") and "loses its energy when relaxed again" in m["jam_status"]
+    sc = Scene(60, 4.0, radius=3.0, height=6.0)
+    sc.set_radius(0.5 * t.diameters[0])
+    res = cg(sc, t.centers, t.axes, Tolerances(e_stop=e_jam, jam_test=False, max_iter=20000))
+    assert res.e_per_n < e_jam
