@@ -515,11 +515,15 @@ class _Run:
         8.7e-10 to 8.8e-17, below ``e_jam``).
         """
         t0 = time.perf_counter()
-        opt = self.opt
-        self.scene.set_phi(st.phi)
+        opt, sc = self.opt, self.scene
+        # a scene of its own (a new neighbour list): the outcome depends on the state alone (CG near
+        # jamming is sensitive to the order of the pair sums), not on the run's history
+        fresh = Scene(sc.n, sc.alpha, **(dict(box=sc.box) if sc.periodic else dict(radius=sc.radius, height=sc.height)),
+                      skin=opt.skin, sphere_kernel=sc.sphere_kernel)
+        fresh.set_phi(st.phi)
         # quick or strict, the budget of a quick relaxation: max_iter, extended while the energy halves
         tol = replace(self.balanced, max_iter=int(opt.max_iter))
-        res = minimise(self.scene, st.x, st.u, tol, method="cg", extend=int(opt.extend))
+        res = minimise(fresh, st.x, st.u, tol, method="cg", extend=int(opt.extend))
         self.counts["iterations_recheck"] += res.iterations
         if not math.isfinite(res.energy):
             raise RuntimeError("sim: energy became non-finite")
