@@ -97,7 +97,12 @@ def grey_phi_inf(vol, table, an):
     """The grey-value phi_inf of `vol` on the analyser's bulk region of `an` (`table` placed by its metadata)."""
     from xraypack.analyse import greyphi
 
-    frame, _ = greyphi.frame_from_table(table)
+    from xraypack.errors import InputError
+
+    try:
+        frame, _ = greyphi.frame_from_table(table)
+    except InputError:   # a tilt was fitted: the grey-value phi is measured upright only
+        return math.nan
     g = greyphi.grey_profiles(vol, frame, L=an.L, bin=an.bin, r_max=an.options["r_max"],
                               z_range=(an.options["z_min"], an.options["z_max"]), bulk_margin=an.bulk_margin)
     return float(g.phi_inf)
