@@ -103,8 +103,10 @@ def _moments(raw, mask, use_mask, air, rod, sp, centers, axes, half, reach, ptr,
     return out
 
 
-def refine_axes(raw, center, axis, length, *, spacing, air: float, rod: float, radius: float,
-                shape: str = "cylinder", mask=None, valid=None, rounds: int = 2):
+def refine_axes(raw: np.ndarray, center: np.ndarray, axis: np.ndarray, length: np.ndarray, *,
+                spacing: tuple[float, float, float], air: float, rod: float, radius: float,
+                shape: str = "cylinder", mask: np.ndarray | None = None, valid: np.ndarray | None = None,
+                rounds: int = 2) -> tuple[np.ndarray, np.ndarray]:
     """Grey-weighted centres and axes of rods, each from the voxels nearer its axis than any other's.
 
     Parameters
@@ -116,20 +118,24 @@ def refine_axes(raw, center, axis, length, *, spacing, air: float, rod: float, r
     length : (n,) ndarray
         End-to-end lengths, mm.
     spacing : (dz, dy, dx)
+        Voxel size, mm.
     air, rod : float
-        Grey levels of air and rod material.
+        Grey levels of air and rod material (nothing is refined unless ``rod > air``).
     radius : float
         Rod radius ``a``, mm.
     shape : {'cylinder', 'spherocylinder'}
-    mask : bool ndarray, optional
+        Rod model (a spherocylinder's axis segment is ``length - 2 a`` long).
+    mask : (nz, ny, nx) bool ndarray, optional
         Container interior (voxels outside are left out).
     valid : (n,) bool, optional
-        Rods to refine (default: those with a finite centre, axis and length).
+        Rods to refine (default: those with a finite centre, axis and length);
+        rods no longer than ``4 a`` are never refined.
     rounds : int
+        Rounds of refinement (each with the neighbours of the round before).
 
     Returns
     -------
-    center, axis : (n, 3) ndarray
+    center, axis : (n, 3) float64 ndarray
         Refined where the grey-weighted moments hold at least half a rod's
         worth of material and turn the axis by at most ``MAX_TURN_DEG``; the
         given ones elsewhere.

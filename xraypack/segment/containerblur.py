@@ -19,11 +19,15 @@ into the interior), which holds where the radius is many PSF widths.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy import special
 
 from .container import VERTICAL, ContainerMask
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
 
 __all__ = ["container_image", "container_level", "MIN_LEVEL_VOXELS"]
 
@@ -69,7 +73,7 @@ def container_image(mask: ContainerMask, box: tuple, *, sigma: float, wall: bool
     return out.astype(np.float32)
 
 
-def container_level(src, mask: ContainerMask, *, sigma: float, wall: bool, floor: bool, threshold: float,
+def container_level(src: ArrayLike, mask: ContainerMask, *, sigma: float, wall: bool, floor: bool, threshold: float,
                     slices: int = 24) -> float:
     """The container material's grey value: the median deep inside its floor and wall.
 

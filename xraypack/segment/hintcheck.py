@@ -17,10 +17,17 @@ from __future__ import annotations
 
 import logging
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..errors import InputError
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+    from .container import ContainerMask
+    from .options import Hints
 
 __all__ = ["MAX_RADIUS_VIEWS", "OUTSIDE_SHARE", "check_container_hints", "material_outside", "percent",
            "warn_outside"]
@@ -33,8 +40,25 @@ OUTSIDE_SHARE = 0.1
 log = logging.getLogger(__name__)
 
 
-def check_container_hints(shape_zyx, vs, hints) -> None:
-    """InputError when the given container misses the volume; a warning for a disc-like rod hint."""
+def check_container_hints(shape_zyx: tuple[int, int, int], vs: tuple[float, float, float], hints: Hints) -> None:
+    """InputError when the given container misses the volume; a warning for a disc-like rod hint.
+
+    Parameters
+    ----------
+    shape_zyx : (nz, ny, nx)
+        Shape of the volume, in voxels.
+    vs : (dz, dy, dx)
+        Voxel size, in mm.
+    hints : Hints
+        The user's hints, in mm (centre as ``(y, x)``, volume corner at 0).
+
+    Raises
+    ------
+    InputError
+        When `container_radius` exceeds :data:`MAX_RADIUS_VIEWS` times the
+        footprint's diagonal, or the container given by `container_center`
+        (and `container_radius`) lies outside the footprint.
+    """
     ny, nx = shape_zyx[1] * vs[1], shape_zyx[2] * vs[2]
     width = math.hypot(ny, nx)
     r = hints.container_radius
@@ -55,11 +79,29 @@ def check_container_hints(shape_zyx, vs, hints) -> None:
                     "discs of that length", L, d)
 
 
-def material_outside(data, mask, region, threshold: float, *, n: int = 2_000_000) -> float:
+def material_outside(data: ArrayLike, mask: ContainerMask | np.ndarray, region: ContainerMask | np.ndarray,
+                     threshold: float, *, n: int = 2_000_000) -> float:
     """Share of the voxels of `region` above `threshold` that lie outside `mask` (a regular subsample).
 
     `mask` and `region` are :class:`~.container.ContainerMask` (or boolean
     arrays): the container interior, and where material counts (above the floor).
+
+    Parameters
+    ----------
+    data : (nz, ny, nx) array_like
+        Grey values.
+    mask, region : ContainerMask or (nz, ny, nx) bool ndarray
+        The container interior, and where material counts.
+    threshold : float
+        Grey value between air and material.
+    n : int
+        About how many voxels to sample (every ``step``-th along each axis,
+        ``step = round((size / n)^(1/3))``).
+
+    Returns
+    -------
+    float
+        0 to 1; 0 when no sampled voxel of `region` is above `threshold`.
     """
     step = max(1, int(round((data.size / n) ** (1 / 3))))
     sl = (slice(None, None, step),) * 3

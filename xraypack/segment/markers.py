@@ -26,25 +26,56 @@ CORE_LEVEL = 0.6
 FACES = ndimage.generate_binary_structure(3, 1)
 
 
-def core_markers(distance, radius: float, *, level: float = CORE_LEVEL):
+def core_markers(distance: np.ndarray, radius: float, *,
+                 level: float = CORE_LEVEL) -> tuple[np.ndarray, int]:
     """Label the cores ``distance > level * radius`` (face connectivity).
+
+    Parameters
+    ----------
+    distance : (nz, ny, nx) float ndarray
+        Distance to the background, in mm.
+    radius : float
+        Rod radius, in mm.
+    level : float
+        Core threshold as a fraction of `radius`.
 
     Returns
     -------
     labels : (nz, ny, nx) int32 ndarray
+        Core labels 1..n, 0 elsewhere.
     n : int
+        Number of cores.
     """
     labels = np.zeros(distance.shape, dtype=np.int32)
     n = ndimage.label(distance > level * radius, structure=FACES, output=labels)
     return labels, int(n)
 
 
-def estimate_radius(distance, *, crop: int = 160) -> float:
+def estimate_radius(distance: np.ndarray, *, crop: int = 160) -> float:
     """Rod radius (mm) from the distance map: the most common value on its ridges.
 
     Ridge voxels are local maxima of the distance in their 3 x 3 x 3
     neighbourhood; along each rod's axis their value is the radius. Measured on
-    a central crop of at most ``crop`` voxels a side.
+    a central crop of at most ``crop`` voxels a side (the whole map when the
+    crop holds no material).
+
+    Parameters
+    ----------
+    distance : (nz, ny, nx) float array_like
+        Distance to the background, in mm.
+    crop : int
+        Side of the central crop, in voxels.
+
+    Returns
+    -------
+    float
+        Centre of the fullest of 64 histogram bins of the ridge values at or
+        above half their 99.5th percentile, in mm.
+
+    Raises
+    ------
+    InputError
+        When `distance` holds no material (no positive value).
     """
     sl = tuple(slice(max(0, (s - crop) // 2), max(0, (s - crop) // 2) + min(s, crop)) for s in distance.shape)
     d = np.asarray(distance[sl], dtype=np.float32)
@@ -63,14 +94,39 @@ def estimate_radius(distance, *, crop: int = 160) -> float:
     return float(0.5 * (edges[k] + edges[k + 1]))
 
 
-def estimate_length(core_length, core_width, radius: float, level: float = CORE_LEVEL,
-                    voxel: float = 0.0, quantile: float = 50.0) -> float:
+def estimate_length(core_length: np.ndarray, core_width: np.ndarray, radius: float,
+                    level: float = CORE_LEVEL, voxel: float = 0.0, quantile: float = 50.0) -> float:
     """Rod length (mm) from core extents: a quantile over cores as thin as a single rod's.
 
     A single rod's core has length ``L - 2 c a`` and mean squared radius
     ``((1 - c) a)^2 / 2``; cores much wider are joined rods and are left out.
     With pieces of split cores, some are parts of rods (a rod broken where
     noise dims its axis): a high `quantile` then finds the whole rods.
+
+    Parameters
+    ----------
+    core_length, core_width : (n,) float ndarray
+        Length and width of each core, in mm (cores with width at most
+        ``1.5 rc`` and length over ``2 rc``, ``rc = (1 - level) radius + voxel``,
+        count as single rods; all cores of positive length when there are none).
+    radius : float
+        Rod radius, in mm.
+    level : float
+        Core threshold as a fraction of `radius`.
+    voxel : float
+        Allowance added to the core radius, in mm.
+    quantile : float
+        Percentile (0 to 100) of the single cores' lengths.
+
+    Returns
+    -------
+    float
+        The `quantile` of the single cores' lengths plus ``2 level radius``, in mm.
+
+    Raises
+    ------
+    InputError
+        When no core has a positive length.
     """
     rc = (1 - level) * radius + voxel
     single = (core_width <= 1.5 * rc) & (core_length > 2 * rc)

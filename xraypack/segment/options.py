@@ -33,8 +33,26 @@ class Hints:
     center_yx: tuple | None
 
 
-def positive(value, name):
-    """`value` as a positive finite float (None stays None); InputError naming `name` otherwise."""
+def positive(value: object, name: str) -> float | None:
+    """`value` as a positive finite float (None stays None); InputError naming `name` otherwise.
+
+    Parameters
+    ----------
+    value : float, str or None
+        A length in mm, or anything ``float`` takes.
+    name : str
+        Names the input in errors.
+
+    Returns
+    -------
+    float or None
+        The value in mm; None for None.
+
+    Raises
+    ------
+    InputError
+        When `value` is not a number, or not finite and positive.
+    """
     if value is None:
         return None
     try:
@@ -84,9 +102,36 @@ def volume_input(volume: Volume | np.ndarray | str | os.PathLike,
     return data, vs, where
 
 
-def check_options(shape_zyx, vs, *, shape, rod_diameter, rod_length, top_cut, container_radius,
-                  container_center) -> Hints:
-    """Validated hints; InputError naming the bad one."""
+def check_options(shape_zyx: tuple[float, ...], vs: tuple[float, float, float], *, shape: str,
+                  rod_diameter: float | None, rod_length: float | None, top_cut: float | None,
+                  container_radius: float | None, container_center: object) -> Hints:
+    """Validated hints; InputError naming the bad one.
+
+    Parameters
+    ----------
+    shape_zyx : (nz, ny, nx)
+        Shape of the volume, in voxels.
+    vs : (dz, dy, dx)
+        Voxel size, in mm.
+    shape : {'cylinder', 'spherocylinder'}
+        Rod model.
+    rod_diameter, rod_length, top_cut, container_radius : float or None
+        Hints in mm; None to find them from the data.
+    container_center : (x, y) or None
+        Container axis, in mm.
+
+    Returns
+    -------
+    Hints
+        The hints as floats in mm, the centre as ``(y, x)``.
+
+    Raises
+    ------
+    InputError
+        When `shape` is unknown, a length is not positive, `top_cut` is above
+        the volume, a spherocylinder's `rod_length` is below `rod_diameter`, or
+        `container_center` is not two finite numbers.
+    """
     if shape not in ROD_SHAPES:
         raise InputError(f"shape: {shape!r} is not 'cylinder' or 'spherocylinder'")
     d_hint = positive(rod_diameter, "rod_diameter")
@@ -107,8 +152,22 @@ def check_options(shape_zyx, vs, *, shape, rod_diameter, rod_length, top_cut, co
     return Hints(d_hint, l_hint, cut, r_hint, center_yx)
 
 
-def check_hints(hints: Hints, radius, height) -> None:
-    """InputError when a rod hint does not fit in a container of `radius` and `height` (mm)."""
+def check_hints(hints: Hints, radius: float, height: float) -> None:
+    """InputError when a rod hint does not fit in a container of `radius` and `height` (mm).
+
+    Parameters
+    ----------
+    hints : Hints
+        The user's hints, in mm.
+    radius, height : float
+        Container radius and height, in mm.
+
+    Raises
+    ------
+    InputError
+        When ``rod_diameter >= 2 radius`` or `rod_length` exceeds the
+        container's diagonal ``hypot(2 radius, height)``.
+    """
     d, L = hints.rod_diameter, hints.rod_length
     if d is not None and d >= 2 * radius:
         raise InputError(f"rod_diameter: {d:g} mm does not fit in the container (diameter {2 * radius:g} mm)")
@@ -118,8 +177,31 @@ def check_hints(hints: Hints, radius, height) -> None:
                          f"(radius {radius:g} mm, height {height:g} mm)")
 
 
-def check_slab_options(chunk_size, overlap, workers, labels):
-    """Validated ``chunk_size``, ``overlap``, ``workers`` and the label volume's path (or None)."""
+def check_slab_options(chunk_size: int | None, overlap: int | None, workers: int | None,
+                       labels: str | os.PathLike | None) -> Path | None:
+    """Validated ``chunk_size``, ``overlap``, ``workers`` and the label volume's path (or None).
+
+    Parameters
+    ----------
+    chunk_size, overlap : int or None
+        Slab height and overlap, in slices (`overlap` may be 0).
+    workers : int or None
+        Number of processes.
+    labels : path-like or None
+        Where to write the label volume.
+
+    Returns
+    -------
+    Path or None
+        `labels` as a Path; None for None.
+
+    Raises
+    ------
+    InputError
+        When a count is not a whole number (or is below 1; below 0 for
+        `overlap`), or `labels` does not end in .npy, .tif or .tiff or its
+        folder does not exist.
+    """
     for name, v in (("chunk_size", chunk_size), ("overlap", overlap), ("workers", workers)):
         least = 0 if name == "overlap" else 1
         if v is not None and (isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < least):

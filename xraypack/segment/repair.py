@@ -30,7 +30,9 @@ bounding box); the checks themselves are vectorised over all cores.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy import ndimage
@@ -40,6 +42,11 @@ from .flood import flood
 from .geometry import label_sums, moments_from_sums
 from .markers import CORE_LEVEL, FACES
 from .relabel import relabel
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+    from .geometry import LabelMoments, RodGeometry
 
 __all__ = ["RodModel", "shape_stats", "grey_crops", "repair_markers", "split_overfull", "absorb_fragments"]
 
@@ -110,13 +117,30 @@ class RodModel:
         return np.pi * rc * rc * lc / voxel_volume
 
 
-def grey_crops(data, air: float, mask=None):
+def grey_crops(data: ArrayLike, air: float,
+               mask: ArrayLike | None = None) -> Callable[[tuple[slice, ...]], np.ndarray]:
     """``crop(slices)``: grey values of a crop smoothed (GREY_SMOOTH), air 0 and rod 1.
 
     `air` is the air level of the volume (its lower class peak). The rod level
     is the 99th percentile of the smoothed crop: at a few voxels per diameter
     the blurred rods never reach a plateau that the histogram peak would show.
     Outside `mask` (the container) the grey value is 0.
+
+    Parameters
+    ----------
+    data : (nz, ny, nx) array_like
+        Grey values.
+    air : float
+        Grey level of air.
+    mask : (nz, ny, nx) bool array_like, optional
+        Container interior.
+
+    Returns
+    -------
+    callable
+        ``crop(slices) -> float32 ndarray`` of the crop's shape (smoothed over
+        a margin of ``ceil(3 GREY_SMOOTH)`` voxels around it; left unscaled when
+        its 99th percentile is not above `air`).
     """
     pad = int(math.ceil(3 * GREY_SMOOTH))
 
@@ -139,8 +163,23 @@ def _grow(sl):
     return tuple(slice(max(q.start - 1, 0), q.stop + 1) for q in sl)
 
 
-def shape_stats(sums):
-    """Core length ``sqrt(12 l1)`` and width ``sqrt(2 (l2 + l3))`` and axis per row."""
+def shape_stats(sums: np.ndarray) -> tuple[LabelMoments, np.ndarray, np.ndarray, np.ndarray]:
+    """Core length ``sqrt(12 l1)`` and width ``sqrt(2 (l2 + l3))`` and axis per row.
+
+    Parameters
+    ----------
+    sums : (n, 10) float ndarray
+        Moment sums (:func:`.geometry.label_sums`).
+
+    Returns
+    -------
+    moments : LabelMoments
+        :func:`.geometry.moments_from_sums` of `sums`.
+    length, width : (n,) float ndarray
+        mm, from the covariance's eigenvalues ``l1 >= l2 >= l3``.
+    axis : (n, 3) float ndarray
+        Principal axis per row, image order (z, y, x).
+    """
     mom = moments_from_sums(sums)
     w, v = np.linalg.eigh(mom.cov)
     length = np.sqrt(12.0 * np.maximum(w[:, 2], 0.0))
@@ -398,6 +437,8 @@ class _UnionFind:
 
 @dataclass
 class RepairReport:
+    """Counts of :func:`repair_markers`: cores in, debris removed, cores split (into pieces), merges, markers out."""
+
     cores: int = 0
     debris: int = 0
     split: int = 0
@@ -406,12 +447,15 @@ class RepairReport:
     markers: int = 0
     notes: list = field(default_factory=list)
 
-    def as_dict(self):
+    def as_dict(self) -> dict:
+        """The counts (every field but ``notes``)."""
         return {k: v for k, v in self.__dict__.items() if k != "notes"}
 
 
-def repair_markers(markers, n, distance, model: RodModel, *, spacing, level: float = CORE_LEVEL,
-                   grey=None, progress=None):
+def repair_markers(markers: np.ndarray, n: int, distance: np.ndarray, model: RodModel, *,
+                   spacing: tuple[float, float, float], level: float = CORE_LEVEL,
+                   grey: Callable[[tuple[slice, ...]], np.ndarray] | None = None,
+                   progress: Callable[[int, int], object] | None = None) -> tuple[np.ndarray, int, RepairReport]:
     """Debris out, joined cores split, collinear fragments merged.
 
     Parameters
@@ -419,10 +463,13 @@ def repair_markers(markers, n, distance, model: RodModel, *, spacing, level: flo
     markers : (nz, ny, nx) int32 ndarray
         Core labels ``1..n`` (modified in place and returned).
     n : int
+        Number of cores.
     distance : (nz, ny, nx) float ndarray
         Distance to the background, mm.
     model : RodModel
-    spacing : (dz, dy, dx) mm
+        The rod's radius and length, mm.
+    spacing : (dz, dy, dx)
+        Voxel size, mm.
     level : float
         Core level the markers were made at.
     grey : callable, optional
@@ -434,9 +481,12 @@ def repair_markers(markers, n, distance, model: RodModel, *, spacing, level: flo
 
     Returns
     -------
-    markers : int32 ndarray, labels ``1..m``
+    markers : (nz, ny, nx) int32 ndarray
+        Labels ``1..m`` (`markers` itself when it is C-contiguous int32).
     m : int
+        Number of markers.
     report : RepairReport
+        The counts.
     """
     rep = RepairReport(cores=n)
     vv = float(np.prod(spacing))
@@ -572,7 +622,8 @@ def _joined_through_material(c0, c1, distance, spacing, model):
     return bool(d.min() > 0.4 * model.radius)
 
 
-def absorb_fragments(labels, geo, model: RodModel, *, spacing):
+def absorb_fragments(labels: np.ndarray, geo: RodGeometry, model: RodModel, *,
+                     spacing: tuple[float, float, float]) -> tuple[np.ndarray, int, int, np.ndarray]:
     """Merge flooded fragments of one rod: labels much shorter than a rod, or
     filling less than half of one (a sliver split off lengthwise), join the
     touching label they continue.
@@ -584,10 +635,27 @@ def absorb_fragments(labels, geo, model: RodModel, *, spacing):
     than ``SLIVER_FILL`` of its cylinder joins the label it shares most faces with. ``geo`` is the
     :class:`~.geometry.RodGeometry` of `labels` (image order, mm).
 
+    Parameters
+    ----------
+    labels : (nz, ny, nx) int32 ndarray
+        Flooded labels ``1..n``.
+    geo : RodGeometry
+        Their geometry (image order, mm).
+    model : RodModel
+        The rod's radius and length, mm.
+    spacing : (dz, dy, dx)
+        Voxel size, mm.
+
     Returns
     -------
-    labels : int32 ndarray (relabelled ``1..m``), m : int, merged : int
-    mapping : int32 ndarray, old label -> new label (0 -> 0)
+    labels : (nz, ny, nx) int32 ndarray
+        Relabelled ``1..m`` (`labels` itself when nothing merged).
+    m : int
+        Number of labels.
+    merged : int
+        Fragments merged.
+    mapping : (n + 1,) int32 ndarray
+        Old label -> new label (0 -> 0).
     """
     n = len(geo.length)
     identity = np.arange(n + 1, dtype=np.int32)
@@ -667,7 +735,10 @@ def absorb_fragments(labels, geo, model: RodModel, *, spacing):
     return relabel(labels, mapping), int(keep.size), merged, mapping
 
 
-def split_overfull(labels, geo, distance, model: RodModel, *, spacing, level: float = CORE_LEVEL, grey=None):
+def split_overfull(labels: np.ndarray, geo: RodGeometry, distance: np.ndarray, model: RodModel, *,
+                   spacing: tuple[float, float, float], level: float = CORE_LEVEL,
+                   grey: Callable[[tuple[slice, ...]], np.ndarray] | None = None
+                   ) -> tuple[np.ndarray | None, int, int]:
     """Markers for a second flood, with the cores of labels holding several rods split.
 
     A flooded label filling more than 1.4 rods' volume (``geo.fill``) or longer
@@ -677,16 +748,19 @@ def split_overfull(labels, geo, distance, model: RodModel, *, spacing, level: fl
 
     Parameters
     ----------
-    labels : int32 ndarray
-        Flooded labels ``1..n``; ``geo`` their :class:`~.geometry.RodGeometry`.
+    labels : (nz, ny, nx) int32 ndarray
+        Flooded labels ``1..n``.
+    geo : RodGeometry
+        Their geometry (image order, mm).
     distance, model, spacing, level, grey
         As for :func:`repair_markers`.
 
     Returns
     -------
     markers : int32 ndarray or None
-        Labels ``1..m`` of the rod cores; None when no label is overfull.
+        Labels ``1..m`` of the rod cores; None when no label is split.
     m : int
+        Number of markers (`n` when None).
     split : int
         Labels split.
     """

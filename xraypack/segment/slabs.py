@@ -44,8 +44,23 @@ __all__ = ["RANK_BITS", "SlabParams", "Slab", "layout", "slab_task", "owned", "c
 RANK_BITS = 20
 
 
-def layout(nz, chunk_size, overlap):
-    """Slabs as ``(core start, core stop, slab start, slab stop)`` slices; None: one slab."""
+def layout(nz: int, chunk_size: int | None, overlap: int) -> list[tuple[int, int, int, int]]:
+    """Slabs as ``(core start, core stop, slab start, slab stop)`` slices; None: one slab.
+
+    Parameters
+    ----------
+    nz : int
+        Slices of the volume.
+    chunk_size : int or None
+        Slices of each core (the last may be shorter); None: one slab, the whole volume.
+    overlap : int
+        Halo slices above and below each core (clipped at the volume's ends).
+
+    Returns
+    -------
+    list of (int, int, int, int)
+        Per slab, in z order.
+    """
     if chunk_size is None:
         return [(0, nz, 0, nz)]
     starts = range(0, nz, chunk_size)
@@ -87,13 +102,41 @@ class SlabParams:
 
 
 def sample_step(p: SlabParams) -> int:
-    """Stride of the regular grey-value subsample (as :func:`.binarise.sample_voxels`)."""
+    """Stride of the regular grey-value subsample (as :func:`.binarise.sample_voxels`).
+
+    Parameters
+    ----------
+    p : SlabParams
+        The global measurements (the volume's shape).
+
+    Returns
+    -------
+    int
+        Voxels between samples along each axis: ``round((size / SAMPLE)^(1/3))``, at least 1.
+    """
     size = p.nz * p.mask.shape[1] * p.mask.shape[2]
     return max(1, int(round((size / SAMPLE) ** (1 / 3))))
 
 
-def owned(center_z, e0, c0, c1, dz):
-    """Rows whose centroid (slab coordinates, mm) lies in the core slices ``c0..c1``."""
+def owned(center_z: np.ndarray, e0: int, c0: int, c1: int, dz: float) -> np.ndarray:
+    """Rows whose centroid (slab coordinates, mm) lies in the core slices ``c0..c1``.
+
+    Parameters
+    ----------
+    center_z : (n,) float ndarray
+        Centroids' z in the slab, mm.
+    e0 : int
+        The slab's first slice in the volume.
+    c0, c1 : int
+        Core slices ``c0..c1`` (stop excluded) in the volume.
+    dz : float
+        Slice spacing, mm.
+
+    Returns
+    -------
+    (n,) bool ndarray
+        True where the centroid is finite and in ``[c0 dz, c1 dz)`` of the volume.
+    """
     z = center_z + e0 * dz
     return np.isfinite(z) & (z >= c0 * dz) & (z < c1 * dz)
 
@@ -372,14 +415,51 @@ class Slab:
         del m
 
 
-def slab_task(source, c0, c1, e0, p: SlabParams, what: tuple, index: int = 0) -> dict:
-    """Run the passes `what` on a slab read from `source` (a :class:`.source.MemmapSlab` or an array)."""
+def slab_task(source: MemmapSlab | np.ndarray, c0: int, c1: int, e0: int, p: SlabParams, what: tuple,
+              index: int = 0) -> dict:
+    """Run the passes `what` on a slab read from `source` (a :class:`.source.MemmapSlab` or an array).
+
+    Parameters
+    ----------
+    source : MemmapSlab or (nz, ny, nx) array_like
+        Grey values of the slab (core and halo).
+    c0, c1, e0 : int
+        Core slices ``c0..c1`` and the slab's first slice `e0`, in the volume.
+    p : SlabParams
+        The global measurements.
+    what : tuple of str
+        Passes: ``'sample'``, ``'stats'``, ``'radius'``, ``'cores'``, ``'pieces'``, ``'rods'``.
+    index : int
+        The slab's rank (for staged labels and errors).
+
+    Returns
+    -------
+    dict
+        The results of :meth:`Slab.run` (owned parts only).
+
+    Raises
+    ------
+    InputError
+        When the slab holds NaN or infinite values (and ``p.check_finite``),
+        or too many rods for its staged labels.
+    """
     raw = source.read() if isinstance(source, MemmapSlab) else np.asarray(source)
     return Slab(raw, c0, c1, e0, p.nz, index=index).run(p, what)
 
 
-def concat_rows(parts) -> RodGeometry:
-    """The rows of every slab as one :class:`RodGeometry` (slab order)."""
+def concat_rows(parts: list[dict]) -> RodGeometry:
+    """The rows of every slab as one :class:`RodGeometry` (slab order).
+
+    Parameters
+    ----------
+    parts : list of dict
+        The ``'rows'`` of each slab's :meth:`Slab.run`.
+
+    Returns
+    -------
+    RodGeometry
+        Volume coordinates, mm, image order; empty when `parts` is.
+    """
     keys = ("center", "axis", "length", "diameter", "n_voxels", "fill", "residual", "edge", "material",
             "material_length")
     return RodGeometry(**{k: np.concatenate([q[k] for q in parts]) if parts else np.zeros((0, 3) if k in

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -26,6 +27,12 @@ from .options import Hints, check_hints
 from .repair import RodModel, shape_stats
 from .container import ContainerMask
 from .slabs import Slab, SlabParams
+
+if TYPE_CHECKING:
+    from collections.abc import Callable
+
+    from .container import Container
+    from .source import PagedVolume
 
 __all__ = ["RADIUS_CROP", "PROBE", "JOINED_SHARE", "LENGTH_RECHECK", "FIELD_OF_VIEW", "measure_container",
            "refine_frame", "field_of_view_radius", "global_thresholds", "probe_blur", "probe_radius", "first_length",
@@ -48,12 +55,26 @@ CUT_LONGER = 0.1
 LENGTH_RECHECK = 0.03
 
 
-def default_overlap(length, diameter, voxel_z) -> int:
-    """Halo (slices) above and below each slab core: one rod length plus a diameter plus 4 voxels."""
+def default_overlap(length: float, diameter: float, voxel_z: float) -> int:
+    """Halo (slices) above and below each slab core: one rod length plus a diameter plus 4 voxels.
+
+    Parameters
+    ----------
+    length, diameter : float
+        Rod length and diameter, mm.
+    voxel_z : float
+        Slice spacing, mm.
+
+    Returns
+    -------
+    int
+        ``ceil((length + diameter) / voxel_z) + 4`` slices.
+    """
     return int(math.ceil((length + diameter) / voxel_z)) + 4
 
 
-def measure_container(src, vs, hints: Hints, where: str):
+def measure_container(src: np.ndarray | PagedVolume, vs: tuple[float, float, float], hints: Hints,
+                      where: str) -> tuple[Container, ContainerMask | None, float]:
     """``(container, mask, height)``: the container from the whole stack, its interior, the height above the floor.
 
     The wall's surface is where the grey value is half way from air to
@@ -65,6 +86,34 @@ def measure_container(src, vs, hints: Hints, where: str):
     (``hints.center_yx``) that cylinder may hold little of the material: the
     share above the first threshold outside it is ``cont.fits['material_outside']``
     (:func:`.hintcheck.material_outside`; :func:`.table.to_table` warns of it).
+
+    Parameters
+    ----------
+    src : (nz, ny, nx) ndarray or PagedVolume
+        Grey values.
+    vs : (dz, dy, dx)
+        Voxel size, mm.
+    hints : Hints
+        The user's hints, mm.
+    where : str
+        Names the volume in errors.
+
+    Returns
+    -------
+    container : Container
+        Volume frame, mm.
+    mask : ContainerMask or None
+        The interior.
+    height : float
+        Height of the volume's top above the floor, mm.
+
+    Raises
+    ------
+    InputError
+        When the noise cannot be measured (:func:`.binarise.measure_noise`),
+        a given centre leaves no room for a field of view's cylinder, `top_cut`
+        is above the volume's top, or a rod hint does not fit in the
+        container (:func:`.options.check_hints`).
     """
     noise0 = measure_noise(src, where=where)
     thr0 = midpoint_threshold(sample_voxels(src), noise0.threshold, noise0.sigma)
@@ -101,12 +150,42 @@ def _frame_mask(src, vs, cont, hints: Hints):
     return mask, height
 
 
-def refine_frame(src, vs, cont, hints: Hints, *, threshold: float, sigma_vox: float):
+def refine_frame(src: np.ndarray | PagedVolume, vs: tuple[float, float, float], cont: Container, hints: Hints, *,
+                 threshold: float, sigma_vox: float) -> tuple[Container, ContainerMask | None, float]:
     """``(container, mask, height)`` with the wall, axis and floor fitted to a fraction of a voxel.
 
     :func:`.surfaces.refine_container` with the PSF width `sigma_vox`
     (voxels) and the binarisation `threshold`; the mask and height of the
     refined container.
+
+    Parameters
+    ----------
+    src : (nz, ny, nx) ndarray or PagedVolume
+        Grey values.
+    vs : (dz, dy, dx)
+        Voxel size, mm.
+    cont : Container
+        The container of :func:`measure_container`; refined in place.
+    hints : Hints
+        The user's hints, mm.
+    threshold : float
+        Grey value between air and material.
+    sigma_vox : float
+        PSF standard deviation, voxels.
+
+    Returns
+    -------
+    container : Container
+        `cont`, refined.
+    mask : ContainerMask or None
+        The interior.
+    height : float
+        Height of the volume's top above the floor, mm.
+
+    Raises
+    ------
+    InputError
+        As :func:`measure_container` for the refined container.
     """
     if cont.source.get("radius") == FIELD_OF_VIEW:
         cont.radius = float("nan")
@@ -115,18 +194,58 @@ def refine_frame(src, vs, cont, hints: Hints, *, threshold: float, sigma_vox: fl
     return cont, mask, height
 
 
-def field_of_view_radius(shape, vs, center) -> float:
-    """Radius (mm) of the largest upright cylinder about `center` (y, x) inside the scanned region."""
+def field_of_view_radius(shape: tuple[int, int, int], vs: tuple[float, float, float],
+                         center: tuple[float, float]) -> float:
+    """Radius (mm) of the largest upright cylinder about `center` (y, x) inside the scanned region.
+
+    Parameters
+    ----------
+    shape : (nz, ny, nx)
+        Shape of the volume, voxels.
+    vs : (dz, dy, dx)
+        Voxel size, mm.
+    center : (y, x)
+        Cylinder axis, mm (volume corner at 0).
+
+    Returns
+    -------
+    float
+        Distance from `center` to the nearest side of the footprint, mm
+        (negative when `center` lies outside it).
+    """
     ny, nx = shape[1:]
     cy, cx = center
     return float(min(cy, ny * vs[1] - cy, cx, nx * vs[2] - cx))
 
 
-def global_thresholds(src, mask: ContainerMask, method, denoise, where, run_sample) -> BinariseReport:
+def global_thresholds(src: np.ndarray | PagedVolume, mask: ContainerMask, method: str,
+                      denoise: str | bool | float | None, where: str,
+                      run_sample: Callable[[float], np.ndarray]) -> BinariseReport:
     """The thresholds of :func:`.binarise.binarise` for the whole volume.
 
     With denoising, the subsample of the smoothed volume comes from
     ``run_sample(sigma)`` (slab by slab).
+
+    Parameters
+    ----------
+    src : (nz, ny, nx) ndarray or PagedVolume
+        Grey values.
+    mask : ContainerMask
+        The container interior (``kind`` None: the whole volume).
+    method, denoise, where
+        As in :func:`.binarise.binarise`.
+    run_sample : callable
+        ``run_sample(sigma)``: the regular subsample of the volume smoothed with `sigma` (voxels).
+
+    Returns
+    -------
+    BinariseReport
+        With the reason in ``decision`` when the noise could not be measured (CNR inf).
+
+    Raises
+    ------
+    InputError
+        As :func:`.binarise.choose_thresholds`.
     """
     brep = choose_thresholds(src, None if mask.kind is None else mask, method=method, denoise=denoise, where=where,
                              core_level=CORE_GREY, smoothed_sample=run_sample)
@@ -158,10 +277,22 @@ def _probe(src, p: SlabParams, side, halo):
     return slab.distance(p if core.any() else replace(p, core_is_binary=True)), tuple(inner), box
 
 
-def probe_blur(src, p: SlabParams) -> dict:
+def probe_blur(src: np.ndarray | PagedVolume, p: SlabParams) -> dict:
     """The PSF width (voxels) from the material edges of the central :data:`PROBE` box (:func:`.material.fit_blur`).
 
     When it cannot be measured (NaN), ``'why'`` says why.
+
+    Parameters
+    ----------
+    src : (nz, ny, nx) ndarray or PagedVolume
+        Grey values.
+    p : SlabParams
+        The global measurements (thresholds, air and rod grey levels, mask).
+
+    Returns
+    -------
+    dict
+        As :func:`.material.fit_blur` (``sigma`` in voxels), plus ``why`` when ``sigma`` is NaN.
     """
     box = tuple(slice(max(0, (n - PROBE) // 2), max(0, (n - PROBE) // 2) + min(n, PROBE)) for n in src.shape)
     slab = Slab(src[box], 0, 0, box[0].start, p.nz, box=box)
@@ -186,11 +317,28 @@ def _blur_why(mask, n: int) -> str:
     return f"the edge profile of the {n} voxels near the rods' surfaces could not be fitted"
 
 
-def probe_radius(src, p: SlabParams) -> float:
+def probe_radius(src: np.ndarray | PagedVolume, p: SlabParams) -> float:
     """Core ridge radius (mm) from the exact distance map of the central :data:`RADIUS_CROP` box.
 
     The box's halo doubles until the deepest distance inside is less than half
     of it, so that the box's faces do not change the distances inside.
+
+    Parameters
+    ----------
+    src : (nz, ny, nx) ndarray or PagedVolume
+        Grey values.
+    p : SlabParams
+        The global measurements.
+
+    Returns
+    -------
+    float
+        :func:`.markers.estimate_radius` of the box's inner distances, mm.
+
+    Raises
+    ------
+    InputError
+        When the box holds no rod material (or as :meth:`.slabs.Slab.binaries`).
     """
     halo = 16
     while True:
@@ -201,8 +349,31 @@ def probe_radius(src, p: SlabParams) -> float:
     return estimate_radius(dist[inner], crop=RADIUS_CROP)
 
 
-def first_length(src, p: SlabParams, a, vs):
-    """A first rod length (mm) for the halo: cores of a central probe not cut by its faces."""
+def first_length(src: np.ndarray | PagedVolume, p: SlabParams, a: float, vs: tuple[float, float, float]) -> float:
+    """A first rod length (mm) for the halo: cores of a central probe not cut by its faces.
+
+    Parameters
+    ----------
+    src : (nz, ny, nx) ndarray or PagedVolume
+        Grey values.
+    p : SlabParams
+        The global measurements.
+    a : float
+        Core ridge radius, mm.
+    vs : (dz, dy, dx)
+        Voxel size, mm.
+
+    Returns
+    -------
+    float
+        :func:`.markers.estimate_length` of the uncut cores, mm; ``PROBE``
+        voxels (the largest spacing) when every core is cut.
+
+    Raises
+    ------
+    InputError
+        When the probe holds no rod core.
+    """
     dist, _, box = _probe(src, p, PROBE, 0)
     markers, n = core_markers(dist, a)
     del dist
@@ -222,12 +393,33 @@ def first_length(src, p: SlabParams, a, vs):
     return estimate_length(clen[whole], cwid[whole], a, CORE_LEVEL, voxel=0.5 * max(vs))
 
 
-def length_from_cores(sums, a, vmax):
+def length_from_cores(sums: np.ndarray, a: float, vmax: float) -> tuple[float, bool]:
     """``(L, joined)``: the rod length (mm) from the cores' moment sums, and whether joined cores matter.
 
     `joined` is True when more than :data:`JOINED_SHARE` of the core volume
     lies in cores wider than one rod's (a few big ones matter, crumbs do not):
     the length should then come from the cores split on the radius alone.
+
+    Parameters
+    ----------
+    sums : (n, 10) float ndarray
+        Core moment sums (:func:`.geometry.label_sums`).
+    a : float
+        Core ridge radius, mm.
+    vmax : float
+        Largest voxel spacing, mm.
+
+    Returns
+    -------
+    L : float
+        Rod length, mm.
+    joined : bool
+        Whether joined cores hold more than :data:`JOINED_SHARE` of the core volume.
+
+    Raises
+    ------
+    InputError
+        When no core has a positive length.
     """
     _, clen, cwid, _ = shape_stats(sums)
     L = estimate_length(clen, cwid, a, CORE_LEVEL, voxel=0.5 * vmax)
@@ -238,7 +430,8 @@ def length_from_cores(sums, a, vmax):
     return L, share > JOINED_SHARE
 
 
-def ends_seen(sums, a, vs, extent, z0=0.0) -> np.ndarray:
+def ends_seen(sums: np.ndarray, a: float, vs: tuple[float, float, float], extent: tuple[float, float, float],
+              z0: float | np.ndarray = 0.0) -> np.ndarray:
     """Rows of core moment sums whose core lies whole inside the volume: both rod ends seen.
 
     A core's extent along each axis is its centre plus or minus half its length
@@ -246,6 +439,24 @@ def ends_seen(sums, a, vs, extent, z0=0.0) -> np.ndarray:
     a core reaching within :data:`FACE_MARGIN` voxels of a face of the volume
     is cut by it. `extent` is the volume's ``(z, y, x)`` size (mm); `z0` the
     z (mm) of the slab the sums were taken in (a number, or one per row).
+
+    Parameters
+    ----------
+    sums : (n, 10) float ndarray
+        Core moment sums (:func:`.geometry.label_sums`).
+    a : float
+        Core ridge radius, mm.
+    vs : (dz, dy, dx)
+        Voxel size, mm.
+    extent : (z, y, x)
+        Size of the volume, mm.
+    z0 : float or (n,) float ndarray
+        z of the slab the sums were taken in, mm.
+
+    Returns
+    -------
+    (n,) bool ndarray
+        True for non-empty cores whole inside the volume.
     """
     if not len(sums):
         return np.zeros(0, dtype=bool)
@@ -258,7 +469,8 @@ def ends_seen(sums, a, vs, extent, z0=0.0) -> np.ndarray:
     return inside.all(axis=1) & (sums[:, 0] > 0)
 
 
-def length_seen(sums, seen, a, vmax, *, pieces: bool = False):
+def length_seen(sums: np.ndarray, seen: np.ndarray, a: float, vmax: float, *,
+                pieces: bool = False) -> tuple[float, str | None]:
     """``(L, None)``, or ``(inf, why)`` when no rod end is seen: the rod length from the whole cores.
 
     `L` is :func:`length_from_cores` (or, with `pieces`, :func:`length_from_pieces`)
@@ -267,6 +479,26 @@ def length_seen(sums, seen, a, vmax, *, pieces: bool = False):
     than :data:`CUT_LONGER` of the single-rod cores cut by the faces (at least 3)
     are longer than ``1.3 L`` although a cut core is never longer than its rod:
     the whole ones are then pieces (fibres broken by noise), not rods.
+
+    Parameters
+    ----------
+    sums : (n, 10) float ndarray
+        Core moment sums (:func:`.geometry.label_sums`).
+    seen : (n,) bool ndarray
+        Cores whole inside the volume (:func:`ends_seen`).
+    a : float
+        Core ridge radius, mm.
+    vmax : float
+        Largest voxel spacing, mm.
+    pieces : bool
+        The sums are of cores split on the radius alone.
+
+    Returns
+    -------
+    L : float
+        Rod length, mm; inf when no rod end is seen.
+    why : str or None
+        Why `L` is inf; None otherwise.
     """
     if not seen.any():
         return math.inf, f"no rod end seen: each of the {len(sums)} rod cores is cut by a face of the volume"
@@ -287,7 +519,27 @@ def length_seen(sums, seen, a, vmax, *, pieces: bool = False):
     return L, None
 
 
-def length_from_pieces(sums, a, vmax):
-    """The rod length (mm) from the pieces of split cores: their 85th percentile (whole rods)."""
+def length_from_pieces(sums: np.ndarray, a: float, vmax: float) -> float:
+    """The rod length (mm) from the pieces of split cores: their 85th percentile (whole rods).
+
+    Parameters
+    ----------
+    sums : (n, 10) float ndarray
+        Moment sums of the pieces (:func:`.geometry.label_sums`).
+    a : float
+        Core ridge radius, mm.
+    vmax : float
+        Largest voxel spacing, mm.
+
+    Returns
+    -------
+    float
+        Rod length, mm.
+
+    Raises
+    ------
+    InputError
+        When no piece has a positive length.
+    """
     _, plen, pwid, _ = shape_stats(sums)
     return estimate_length(plen, pwid, a, CORE_LEVEL, voxel=0.5 * vmax, quantile=85.0)

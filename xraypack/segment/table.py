@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -11,6 +12,10 @@ from ..rodtable import RodTable, canonical_axes
 from .hintcheck import OUTSIDE_SHARE, percent
 from .material import diameter_from_volume
 from .survey import FIELD_OF_VIEW
+
+if TYPE_CHECKING:
+    from .container import Container
+    from .geometry import RodGeometry
 
 __all__ = ["QUALITY_FLAGS", "to_table", "frame_meta", "apply_nominal", "summarise"]
 
@@ -22,7 +27,8 @@ MERGED_LENGTH = 1.3
 log = logging.getLogger(__name__)
 
 
-def to_table(geo, cont, vs, shape, height, report, *, rod_length: float | None = None,
+def to_table(geo: RodGeometry, cont: Container, vs: tuple[float, float, float], shape: str, height: float,
+             report: dict, *, rod_length: float | None = None,
              keep_outside: bool = False) -> RodTable:
     """Rod geometry (image order, volume corner) -> rod table (container frame, x y z).
 
@@ -46,7 +52,7 @@ def to_table(geo, cont, vs, shape, height, report, *, rod_length: float | None =
 
     Parameters
     ----------
-    geo : rod geometry rows
+    geo : RodGeometry
         ``center``, ``axis``, ``length``, ``diameter``, ``n_voxels``, ``fill``,
         ``residual``, ``edge``, ``material``, ``material_length`` (volume mm,
         image order).
@@ -55,10 +61,12 @@ def to_table(geo, cont, vs, shape, height, report, *, rod_length: float | None =
     vs : (dz, dy, dx)
         Voxel size, mm.
     shape : {'cylinder', 'spherocylinder'}
+        Rod model.
     height : float
         ``container_height``, mm.
     report : dict
-        Filled with ``dropped_degenerate`` and ``quality_counts``.
+        Filled with ``dropped_degenerate`` and ``quality_counts`` (and, about a
+        given axis, ``dropped_outside_container`` and ``dropped_outside_voxels``).
     rod_length : float, optional
         The rod model's length, mm.
     keep_outside : bool
@@ -68,6 +76,7 @@ def to_table(geo, cont, vs, shape, height, report, *, rod_length: float | None =
     Returns
     -------
     RodTable
+        Container frame, mm, x y z; column ``label`` is the row's label in the geometry.
     """
     ok = np.isfinite(geo.length) & np.isfinite(geo.diameter) & (geo.n_voxels > 0)
     ok &= np.isfinite(geo.center).all(axis=1) & (geo.length > 0) & (geo.diameter > 0)
@@ -138,8 +147,21 @@ def _outside_view(geo, cont, ok, report) -> np.ndarray:
     return out
 
 
-def frame_meta(cont) -> dict:
-    """The rod-table metadata of the container frame: what was seen, where it came from, the fits' residuals."""
+def frame_meta(cont: Container) -> dict:
+    """The rod-table metadata of the container frame: what was seen, where it came from, the fits' residuals.
+
+    Parameters
+    ----------
+    cont : Container
+        The container frame.
+
+    Returns
+    -------
+    dict
+        ``container`` ('not seen', 'wall' or 'given'), the ``*_from`` sources,
+        the fits' residuals (mm) and the axis tilt and its error (degrees);
+        ``container_axis_from`` only when the axis has a source.
+    """
     f = cont.fits
     meta = {"container": "not seen" if cont.status == "not seen" else "wall" if cont.wall_found else "given",
             "container_radius_from": cont.source.get("radius"), "container_center_from": cont.source.get("center"),
@@ -159,6 +181,18 @@ def apply_nominal(table: RodTable, *, diameter: float | None, length: float | No
     volume (``edge`` 0) the nominal `length`. The measured values stay in the
     columns ``diameter_measured`` and ``length_measured``; the metadata key
     ``sizes`` says which sizes the table holds.
+
+    Parameters
+    ----------
+    table : RodTable
+        The measured table.
+    diameter, length : float or None
+        Nominal sizes, mm; None keeps the measured one.
+
+    Returns
+    -------
+    RodTable
+        A new table; `table` is not changed.
     """
     cols = dict(table.columns)
     D, L = table.diameters, table.lengths
@@ -181,6 +215,15 @@ def summarise(table: RodTable, report: dict) -> None:
 
     The dominant axis is the principal axis of the length-weighted order
     tensor; ``S_vertical`` is the mean of ``P2(uz)``.
+
+    Parameters
+    ----------
+    table : RodTable
+        The rod table (nothing is written when it has no rows).
+    report : dict
+        Gains ``rod_length_found``, ``rod_diameter_found`` (medians, mm),
+        ``dominant_axis`` (unit vector, x y z), ``dominant_order`` (largest
+        eigenvalue ``l`` as ``1.5 l - 0.5``) and ``S_vertical``.
     """
     if not table.n:
         return
