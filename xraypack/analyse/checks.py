@@ -167,7 +167,7 @@ def overlapping_pairs(table: RodTable, *, overlap: float = OVERLAP) -> int:
     return int(np.sum(dist < (1.0 - overlap) * (a[i] + a[j]) - slack))
 
 
-def phi_warnings(a) -> list[str]:
+def phi_warnings(a: object) -> list[str]:
     """Warnings of an :class:`~xraypack.analyse.Analysis`: phi above 1 anywhere, overlapping rods.
 
     Overlaps are looked for in tables of up to :data:`CHECK_RODS` rods, and in

@@ -76,6 +76,18 @@ def accuracy_memory(n_eta: int, n_xi: int) -> int:
     eigenvalue problem (about three such float64 arrays), and each chunk of
     ``(rod, region)`` pairs holds its planes (four float64 arrays of
     ``_CHUNK x 11 x ceil(n_eta / 2)``, or ``_CHUNK x n_eta``).
+
+    Parameters
+    ----------
+    n_eta : int
+        Planes across each rod.
+    n_xi : int
+        Gauss nodes per panel of a section.
+
+    Returns
+    -------
+    int
+        Bytes.
     """
     split = max(3, -(-int(n_eta) // 2))
     nodes = 3 * 8 * max(split, int(n_xi)) ** 2
@@ -83,8 +95,22 @@ def accuracy_memory(n_eta: int, n_xi: int) -> int:
     return nodes + planes
 
 
-def check_accuracy(n_eta, n_xi=None) -> None:
-    """Refuse accuracy knobs that are not whole numbers >= 1, or need more memory than is available."""
+def check_accuracy(n_eta: int, n_xi: int | None = None) -> None:
+    """Refuse accuracy knobs that are not whole numbers >= 1, or need more memory than is available.
+
+    Parameters
+    ----------
+    n_eta : int
+        Planes across each rod.
+    n_xi : int, optional
+        Gauss nodes per panel of a section (default: the larger of the shapes' defaults).
+
+    Raises
+    ------
+    InputError
+        When a knob is not a whole number >= 1, or :func:`accuracy_memory`
+        exceeds the available memory.
+    """
     from ..readers.common import available_memory, human_bytes
 
     n_eta = _positive_int("n_eta (--accuracy, planes across each rod)", n_eta)

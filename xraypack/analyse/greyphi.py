@@ -555,7 +555,7 @@ def read_scan_for_table(table: RodTable, path: str | os.PathLike, *,
     return np.asarray(vol.data), frame
 
 
-def grey_for_analysis(a, data: ArrayLike, frame: ContainerFrame, *, where: str = "volume") -> GreyPhi:
+def grey_for_analysis(a: object, data: ArrayLike, frame: ContainerFrame, *, where: str = "volume") -> GreyPhi:
     """:func:`grey_profiles` on the bins, regions and bulk margin of an :class:`~xraypack.analyse.Analysis`.
 
     Parameters
@@ -590,7 +590,7 @@ def grey_for_analysis(a, data: ArrayLike, frame: ContainerFrame, *, where: str =
 DISAGREE_SIGMAS = 2.0
 
 
-def disagreement(a) -> str | None:
+def disagreement(a: object) -> str | None:
     """One line when the grey-value and rod-table phi_inf differ by more than their combined errors.
 
     The combined error is ``sqrt(err_rods^2 + err_grey^2)`` (each as

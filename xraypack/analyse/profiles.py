@@ -74,23 +74,75 @@ class Profile:
 
 
 def default_bin(table: RodTable) -> float:
-    """L/10, L the median rod length."""
+    """L/10, L the median rod length.
+
+    Parameters
+    ----------
+    table : RodTable
+        The rods.
+
+    Returns
+    -------
+    float
+        Bin width, table units.
+    """
     return table.median_length / 10.0
 
 
 def default_r_max(table: RodTable) -> float:
-    """``R - 0.3 L``: the radial limit of the phi(z) region."""
+    """``R - 0.3 L``: the radial limit of the phi(z) region.
+
+    Parameters
+    ----------
+    table : RodTable
+        The rods (``R`` its container radius, ``L`` the median rod length).
+
+    Returns
+    -------
+    float
+        Table units.
+    """
     return table.container_radius - 0.3 * table.median_length
 
 
 def default_z_range(table: RodTable) -> tuple[float, float]:
-    """``(L/2, H - L/2)``: the height limits of the phi(r) region."""
+    """``(L/2, H - L/2)``: the height limits of the phi(r) region.
+
+    Parameters
+    ----------
+    table : RodTable
+        The rods (``H`` its container height, ``L`` the median rod length).
+
+    Returns
+    -------
+    (float, float)
+        Above the floor, table units.
+    """
     L = table.median_length
     return 0.5 * L, table.container_height - 0.5 * L
 
 
 def bin_edges(extent: float, width: float) -> np.ndarray:
-    """Edges ``0, w, 2w, ...`` with the last bin cut at `extent`."""
+    """Edges ``0, w, 2w, ...`` with the last bin cut at `extent`.
+
+    Parameters
+    ----------
+    extent : float
+        End of the range (any unit: the edges are in it).
+    width : float
+        Bin width, in the unit of `extent`.
+
+    Returns
+    -------
+    (K+1,) float64 ndarray
+        ``K = ceil(extent / width)`` bins, in the unit of `extent`.
+
+    Raises
+    ------
+    InputError
+        When `width` or `extent` is not a positive finite number, or they give
+        more than 100 000 bins.
+    """
     if not (math.isfinite(width) and width > 0):
         raise InputError(f"bin width must be a positive number, got {width!r}")
     if not (math.isfinite(extent) and extent > 0):
@@ -101,16 +153,37 @@ def bin_edges(extent: float, width: float) -> np.ndarray:
     return np.append(width * np.arange(k), extent)
 
 
-def nematic(cos_theta) -> np.ndarray:
-    """``(3 cos^2 theta - 1) / 2`` for each rod."""
+def nematic(cos_theta: float | np.ndarray) -> np.ndarray:
+    """``(3 cos^2 theta - 1) / 2`` for each rod.
+
+    Parameters
+    ----------
+    cos_theta : float or (n,) array_like
+        Cosine of each rod's angle to the director.
+
+    Returns
+    -------
+    (n,) float64 ndarray
+        -1/2 to 1.
+    """
     c = np.asarray(cos_theta, dtype=np.float64)
     return 1.5 * c * c - 0.5
 
 
-def standard_error(values) -> float:
+def standard_error(values: np.ndarray) -> float:
     """Standard error of the mean of `values`: ``std(ddof=1) / sqrt(n)``, ``nan`` for ``n < 2``.
 
     One sigma for independent draws; exactly 0 when all values are equal.
+
+    Parameters
+    ----------
+    values : (n,) array_like
+        The draws.
+
+    Returns
+    -------
+    float
+        In the units of `values`.
     """
     v = np.asarray(values, dtype=np.float64)
     if v.size < 2:
@@ -163,12 +236,24 @@ def phi_z(table: RodTable, *, bin: float | None = None, r_max: float | None = No
     Parameters
     ----------
     table : RodTable
+        The rods, in a container.
     bin : float, optional
-        Slab height (default L/10).
+        Slab height, table units (default L/10).
     r_max : float, optional
-        Radial limit of the region (default ``R - 0.3 L``).
+        Radial limit of the region, table units (default ``R - 0.3 L``).
     slicer : RodSlicer, optional
         A slicer of `table` (reuse it, or set its accuracy).
+
+    Returns
+    -------
+    Profile
+        ``'phi_z'`` on ``z`` bins over the container height, with ``volume``
+        (table units cubed); nan where a bin's region has no volume.
+
+    Raises
+    ------
+    InputError
+        For a periodic table, one with no rods, `r_max` outside ``(0, R]``, or a bad `bin`.
     """
     _check_walls(table, "phi(z)")
     bin = default_bin(table) if bin is None else float(bin)
@@ -189,11 +274,25 @@ def phi_r(table: RodTable, *, bin: float | None = None, z_range: tuple[float, fl
     Parameters
     ----------
     table : RodTable
+        The rods, in a container.
     bin : float, optional
-        Annulus width (default L/10).
+        Annulus width, table units (default L/10).
     z_range : (float, float), optional
-        Height limits of the region (default ``(L/2, H - L/2)``).
+        Height limits of the region, table units (default ``(L/2, H - L/2)``).
     slicer : RodSlicer, optional
+        A slicer of `table` (reuse it, or set its accuracy).
+
+    Returns
+    -------
+    Profile
+        ``'phi_r'`` on ``r`` bins over the container radius, with ``volume``
+        (table units cubed); nan where a bin's region has no volume.
+
+    Raises
+    ------
+    InputError
+        For a periodic table, one with no rods, `z_range` outside
+        ``0 <= z0 < z1 <= H``, or a bad `bin`.
     """
     _check_walls(table, "phi(r)")
     bin = default_bin(table) if bin is None else float(bin)
@@ -217,6 +316,23 @@ def S_z(table: RodTable, *, bin: float | None = None) -> Profile:
 
     ``err`` is the standard error of each slab's mean (bin statistics, see
     the module notes).
+
+    Parameters
+    ----------
+    table : RodTable
+        The rods, in a container.
+    bin : float, optional
+        Slab height, table units (default L/10).
+
+    Returns
+    -------
+    Profile
+        ``'S_z'`` on ``z`` bins over the container height, with ``n`` and ``err``.
+
+    Raises
+    ------
+    InputError
+        For a periodic table, one with no rods, or a bad `bin`.
     """
     _check_walls(table, "S(z)")
     bin = default_bin(table) if bin is None else float(bin)
@@ -228,6 +344,23 @@ def S_r(table: RodTable, *, bin: float | None = None) -> Profile:
     """Nematic order against the vertical, over rods whose centre is in each annulus.
 
     ``err`` as for :func:`S_z`.
+
+    Parameters
+    ----------
+    table : RodTable
+        The rods, in a container.
+    bin : float, optional
+        Annulus width, table units (default L/10).
+
+    Returns
+    -------
+    Profile
+        ``'S_r'`` on ``r`` bins over the container radius, with ``n`` and ``err``.
+
+    Raises
+    ------
+    InputError
+        For a periodic table, one with no rods, or a bad `bin`.
     """
     _check_walls(table, "S(r)")
     bin = default_bin(table) if bin is None else float(bin)
@@ -237,7 +370,19 @@ def S_r(table: RodTable, *, bin: float | None = None) -> Profile:
 
 
 def wall_distances(table: RodTable) -> dict[str, np.ndarray]:
-    """Distance of each rod centre to the side wall, the floor and the top."""
+    """Distance of each rod centre to the side wall, the floor and the top.
+
+    Parameters
+    ----------
+    table : RodTable
+        The rods, in a container.
+
+    Returns
+    -------
+    dict of str to (n,) float64 ndarray
+        ``'side'`` (``R - r``), ``'bottom'`` (``z``), ``'top'`` (``H - z``), table units;
+        negative for a centre outside the container.
+    """
     r = np.hypot(table.centers[:, 0], table.centers[:, 1])
     z = table.centers[:, 2]
     return {"side": table.container_radius - r, "bottom": z, "top": table.container_height - z}
@@ -250,6 +395,23 @@ def S_wall(table: RodTable, *, bin: float | None = None) -> Profile:
     the normal ``n`` (radial at the centre, or vertical) and
     ``S = <(3 (u.n)^2 - 1)/2>`` per bin of distance: ``-1/2`` for rods lying
     along the wall, ``1`` for rods pointing at it.
+
+    Parameters
+    ----------
+    table : RodTable
+        The rods, in a container.
+    bin : float, optional
+        Bin width of the distance, table units (default L/10), over ``min(R, H/2)``.
+
+    Returns
+    -------
+    Profile
+        ``'S_wall'`` on ``d`` bins, with ``n`` and ``err``.
+
+    Raises
+    ------
+    InputError
+        For a periodic table, one with no rods, or a bad `bin`.
     """
     _check_walls(table, "S(wall)")
     bin = default_bin(table) if bin is None else float(bin)
@@ -273,12 +435,24 @@ def phi_wall(table: RodTable, layer: str, *, bin: float | None = None, r_max: fl
     Parameters
     ----------
     table : RodTable
+        The rods, in a container.
     layer : {'side', 'bottom', 'top', 'nearest'}
         ``side``: ``d = R - r`` over `z_range` (as phi(r)); ``bottom``: ``d = z``
         and ``top``: ``d = H - z``, over ``r < r_max`` (as phi(z));
         ``nearest``: ``d = min(R - r, z, H - z)``, the whole container.
     bin, r_max, z_range, slicer
-        As for :func:`phi_z` and :func:`phi_r`.
+        As for :func:`phi_z` and :func:`phi_r` (table units).
+
+    Returns
+    -------
+    Profile
+        ``'phi_<layer>'`` on ``d`` bins, with ``volume`` (table units cubed); nan where a
+        bin's region has no volume.
+
+    Raises
+    ------
+    InputError
+        For a periodic table, one with no rods, an unknown `layer`, or a bad `bin`.
     """
     _check_walls(table, f"phi({layer})")
     bin = default_bin(table) if bin is None else float(bin)

@@ -333,7 +333,7 @@ def table_window(table: RodTable, *, where: str = "rod table") -> Window | None:
     return w
 
 
-def rod_points(table: RodTable, idx) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def rod_points(table: RodTable, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Points spread evenly through the bodies of some rods.
 
     Each point stands for an equal share of its rod's volume: a
@@ -343,15 +343,16 @@ def rod_points(table: RodTable, idx) -> tuple[np.ndarray, np.ndarray, np.ndarray
     Parameters
     ----------
     table : RodTable
-    idx : (M,) int array_like
         The rods.
+    idx : (M,) int array_like
+        Rows of `table` to spread points through.
 
     Returns
     -------
-    xyz : (P, 3) ndarray
-        The points, in the table's frame.
-    weight : (P,) ndarray
-        The volume each stands for.
+    xyz : (P, 3) float64 ndarray
+        The points, in the table's frame and units.
+    weight : (P,) float64 ndarray
+        The volume each stands for, table units cubed.
     rod : (P,) int ndarray
         The rod (of `idx`) each belongs to.
     """
