@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import json
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import argparse
 
 HELP = "reconstruct every rod of a CT volume; write the rod table"
 DESCRIPTION = """Reconstruct every rod of a CT volume (TIFF, OME-TIFF, MetaImage, NRRD, .npy,
@@ -52,7 +56,14 @@ def _crop(text):
     return tuple(out)
 
 
-def add_arguments(p):
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Add the arguments of ``xraypack segment`` to `p`.
+
+    Parameters
+    ----------
+    p : argparse.ArgumentParser
+        The command's parser.
+    """
     p.add_argument("volume", help="volume: TIFF (ImageJ, OME), MetaImage .mhd/.mha, NRRD, .npy, HDF5/NeXus, "
                    "zarr/OME-Zarr, or a folder of TIFF/PNG/BMP slices")
     p.add_argument("--dataset", metavar="PATH",
@@ -118,7 +129,31 @@ def _denoise(text):
     return s
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
+    """Run ``xraypack segment``: read the volume, segment it, write the rod table and print a summary.
+
+    The outputs and the options are checked before anything is read or
+    written; the label volume (``--labels``) and the report (``--report``)
+    are written only when asked for.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The arguments of :func:`add_arguments`.
+
+    Returns
+    -------
+    int
+        Exit status 0.
+
+    Raises
+    ------
+    InputError
+        If an output is unusable, an option is malformed (``--container-center``,
+        ``--crop``, ``--denoise``, ``--roi``, ``--voxel-size``), the volume
+        cannot be read, or the segmentation refuses its input (the message
+        names the option).
+    """
     import logging
 
     # tifffile logs its own warning for unreadable files; ours is the one-line error.
