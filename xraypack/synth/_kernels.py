@@ -37,7 +37,7 @@ _DEGENERATE = 1e-4
 
 
 @njit(cache=True)
-def box_halfspace_fraction(s, n0, n1, n2, e0, e1, e2):
+def box_halfspace_fraction(s: float, n0: float, n1: float, n2: float, e0: float, e1: float, e2: float) -> float:
     """Fraction of a box inside the half-space ``n . (x - centre) <= -s``.
 
     The box has edge lengths ``(e0, e1, e2)`` and is centred at a point whose
@@ -47,11 +47,11 @@ def box_halfspace_fraction(s, n0, n1, n2, e0, e1, e2):
     Parameters
     ----------
     s : float
-        Signed distance of the box centre to the plane.
+        Signed distance of the box centre to the plane, mm.
     n0, n1, n2 : float
         Unit outward normal.
     e0, e1, e2 : float
-        Box edges along the same axes.
+        Box edges along the same axes, mm.
 
     Returns
     -------
@@ -135,27 +135,28 @@ def _perpendicular(ux, uy, uz):
 
 
 @njit(cache=True)
-def rod_sdf(px, py, pz, cx, cy, cz, ux, uy, uz, h, a, capsule):
+def rod_sdf(px: float, py: float, pz: float, cx: float, cy: float, cz: float, ux: float, uy: float, uz: float,
+            h: float, a: float, capsule: bool) -> tuple[float, float, float, float]:
     """Signed distance from a point to a rod, and its gradient (outward normal).
 
     Parameters
     ----------
     px, py, pz : float
-        The point.
+        The point, mm.
     cx, cy, cz, ux, uy, uz : float
-        Rod centre and unit axis.
+        Rod centre (mm) and unit axis.
     h : float
-        Half length of the axis segment (``L/2`` for a flat-ended cylinder,
+        Half length of the axis segment, mm (``L/2`` for a flat-ended cylinder,
         ``L/2 - a`` for a spherocylinder).
     a : float
-        Radius.
+        Radius, mm.
     capsule : bool
         Spherocylinder (True) or flat-ended cylinder (False).
 
     Returns
     -------
     s, gx, gy, gz : float
-        Exact Euclidean signed distance (negative inside) and unit gradient.
+        Exact Euclidean signed distance (mm, negative inside) and unit gradient.
     """
     dx = px - cx
     dy = py - cy
@@ -262,29 +263,33 @@ def _end_planes(x, y, ux, uy, uz, nx, ny, nz, rb, alpha):
 
 
 @njit(cache=True)
-def bent_sdf(px, py, pz, cx, cy, cz, ux, uy, uz, nx, ny, nz, rb, alpha, a, capsule):
+def bent_sdf(px: float, py: float, pz: float, cx: float, cy: float, cz: float, ux: float, uy: float, uz: float,
+             nx: float, ny: float, nz: float, rb: float, alpha: float, a: float,
+             capsule: bool) -> tuple[float, float, float, float]:
     """Signed distance (a lower bound of its magnitude) from a point to a bent rod, and a unit gradient.
 
     Parameters
     ----------
     px, py, pz : float
-        The point.
+        The point, mm.
     cx, cy, cz : float
-        Midpoint of the chord between the centre line's ends.
+        Midpoint of the chord between the centre line's ends, mm.
     ux, uy, uz, nx, ny, nz : float
         Unit chord direction, and the unit direction from the chord to the
         arc (perpendicular to u).
     rb, alpha : float
-        Radius of the centre line's arc and its half angle (half arc length
-        ``rb * alpha``).
+        Radius of the centre line's arc (mm) and its half angle (radians; half
+        arc length ``rb * alpha``).
     a : float
-        Rod radius.
+        Rod radius, mm.
     capsule : bool
         Spherocylinder (hemispherical caps on the arc's ends) or flat ends.
 
     Returns
     -------
     s, gx, gy, gz : float
+        Signed distance (mm, negative inside; ``max(d_torus, d_planes)`` for
+        flat ends) and the unit gradient of the surface it is measured to.
     """
     x, y, wx, wy, wz = _arc_frame(px, py, pz, cx, cy, cz, ux, uy, uz, nx, ny, nz, rb, alpha)
     d, gx, gy, gz = _torus_distance(x, y, wx, wy, wz, ux, uy, uz, nx, ny, nz, rb, capsule, alpha)
@@ -315,13 +320,15 @@ def _bent_subvoxel(qx, qy, qz, sx, sy, sz, sub_half, cx, cy, cz, ux, uy, uz, nx,
 
 
 @njit(cache=True)
-def bent_coverage(px, py, pz, ex, ey, ez, cx, cy, cz, ux, uy, uz, nx, ny, nz, rb, alpha, a, capsule, m):
+def bent_coverage(px: float, py: float, pz: float, ex: float, ey: float, ez: float, cx: float, cy: float,
+                  cz: float, ux: float, uy: float, uz: float, nx: float, ny: float, nz: float, rb: float,
+                  alpha: float, a: float, capsule: bool, m: int) -> tuple[float, float]:
     """Fraction of the voxel centred at ``p`` with edges ``e`` inside one bent rod (:func:`bent_sdf`).
 
     Parameters
     ----------
     px, py, pz, ex, ey, ez : float
-        Voxel centre and edges.
+        Voxel centre and edges, mm.
     cx, cy, cz, ux, uy, uz, nx, ny, nz, rb, alpha, a, capsule
         The bent rod, as for :func:`bent_sdf`.
     m : int
@@ -330,7 +337,7 @@ def bent_coverage(px, py, pz, ex, ey, ez, cx, cy, cz, ux, uy, uz, nx, ny, nz, rb
     Returns
     -------
     fraction, s : float
-        The fraction and the signed distance of the centre.
+        The fraction (0 to 1) and the signed distance of the centre (mm).
     """
     s, gx, gy, gz = bent_sdf(px, py, pz, cx, cy, cz, ux, uy, uz, nx, ny, nz, rb, alpha, a, capsule)
     half_diag = 0.5 * math.sqrt(ex * ex + ey * ey + ez * ez)
@@ -365,13 +372,15 @@ def bent_coverage(px, py, pz, ex, ey, ez, cx, cy, cz, ux, uy, uz, nx, ny, nz, rb
 
 
 @njit(cache=True)
-def voxel_coverage(px, py, pz, ex, ey, ez, cx, cy, cz, ux, uy, uz, h, a, capsule, m):
+def voxel_coverage(px: float, py: float, pz: float, ex: float, ey: float, ez: float, cx: float, cy: float,
+                   cz: float, ux: float, uy: float, uz: float, h: float, a: float, capsule: bool,
+                   m: int) -> tuple[float, float]:
     """Fraction of the voxel centred at ``p`` with edges ``e`` inside one rod.
 
     Parameters
     ----------
     px, py, pz, ex, ey, ez : float
-        Voxel centre and edges.
+        Voxel centre and edges, mm.
     cx, cy, cz, ux, uy, uz, h, a, capsule
         The rod, as for :func:`rod_sdf`.
     m : int
@@ -380,7 +389,7 @@ def voxel_coverage(px, py, pz, ex, ey, ez, cx, cy, cz, ux, uy, uz, h, a, capsule
     Returns
     -------
     fraction, s : float
-        The fraction and the signed distance of the centre.
+        The fraction (0 to 1) and the signed distance of the centre (mm).
     """
     s, gx, gy, gz = rod_sdf(px, py, pz, cx, cy, cz, ux, uy, uz, h, a, capsule)
     half_diag = 0.5 * math.sqrt(ex * ex + ey * ey + ez * ez)
@@ -456,8 +465,10 @@ def _cylinder_subvoxel(qx, qy, qz, sx, sy, sz, sub_half, cx, cy, cz, ux, uy, uz,
 
 
 @njit(parallel=True, cache=True)
-def render_planes(out, labels, depth, k_start, origin, voxel, centers, axes, half, radius,
-                  capsule, plane_ptr, plane_rods, m, want_labels, bend_dirs, bend_radius, bend_sag):
+def render_planes(out: np.ndarray, labels: np.ndarray, depth: np.ndarray, k_start: int, origin: np.ndarray,
+                  voxel: np.ndarray, centers: np.ndarray, axes: np.ndarray, half: np.ndarray, radius: np.ndarray,
+                  capsule: bool, plane_ptr: np.ndarray, plane_rods: np.ndarray, m: int, want_labels: bool,
+                  bend_dirs: np.ndarray, bend_radius: np.ndarray, bend_sag: np.ndarray) -> None:
     """Add the partial-volume fraction of every rod to the planes of `out`.
 
     Parameters
@@ -467,25 +478,29 @@ def render_planes(out, labels, depth, k_start, origin, voxel, centers, axes, hal
     labels : (nk, ny, nx) int32, or (1, 1, 1) when `want_labels` is False
         Set to ``rod + 1`` where the voxel centre is inside the rod and deeper
         (more negative distance) than any rod seen before; `depth` keeps that depth.
-    depth : float32, the shape of `labels`
+    depth : float32 ndarray, the shape of `labels`
+        Signed distance (mm) of the deepest rod at each voxel centre so far.
     k_start : int
         Index of the first plane of `out` in the volume.
     origin, voxel : (3,) float64
-        ``(z0, y0, x0)`` corner of voxel (0, 0, 0) and ``(dz, dy, dx)``.
+        ``(z0, y0, x0)`` corner of voxel (0, 0, 0) and ``(dz, dy, dx)``, mm.
     centers, axes : (N, 3) float64, (x, y, z) order
+        Rod centres (mm) and unit axes.
     half, radius : (N,) float64
-        Segment half length and radius of every rod.
+        Segment half length and radius of every rod, mm.
     capsule : bool
+        Spherocylinders (True) or flat-ended cylinders.
     plane_ptr, plane_rods : int64 arrays
         CSR list of the rods that may touch each plane ``kk`` of `out`:
         ``plane_rods[plane_ptr[kk]:plane_ptr[kk + 1]]``.
     m : int
         Sub-voxels per edge for voxels cut by a surface.
     want_labels : bool
+        Write `labels` and `depth`.
     bend_dirs : (N, 3) float64
         Unit direction from each rod's chord to its arc (:func:`bent_sdf`).
     bend_radius, bend_sag : (N,) float64
-        Radius of each rod's centre-line arc and its sagitta; a sagitta of 0
+        Radius of each rod's centre-line arc and its sagitta, mm; a sagitta of 0
         is a straight rod. A bent rod's ``centers`` entry is its chord's
         midpoint, its ``axes`` entry the chord's direction, its ``half`` half
         the centre line's arc length.
@@ -546,7 +561,7 @@ def render_planes(out, labels, depth, k_start, origin, voxel, centers, axes, hal
 
 
 @njit(parallel=True, cache=True)
-def disk_image(ny, nx, y0, x0, dy, dx, rho, m):
+def disk_image(ny: int, nx: int, y0: float, x0: float, dy: float, dx: float, rho: float, m: int) -> np.ndarray:
     """(ny, nx) image of the area fraction of each pixel inside the disk r <= rho.
 
     A pixel's fraction is its voxel's coverage by an endless vertical cylinder.
@@ -554,16 +569,18 @@ def disk_image(ny, nx, y0, x0, dy, dx, rho, m):
     Parameters
     ----------
     ny, nx : int
+        Image shape, pixels.
     y0, x0, dy, dx : float
-        Corner of pixel (0, 0) and pixel edges.
+        Corner of pixel (0, 0) and pixel edges, mm (the disk is centred at 0).
     rho : float
-        Disk radius.
+        Disk radius, mm.
     m : int
         Sub-pixels per edge.
 
     Returns
     -------
     (ny, nx) float64 ndarray
+        0 to 1.
     """
     img = np.zeros((ny, nx), dtype=np.float64)
     ez = min(dx, dy)

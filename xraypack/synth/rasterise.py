@@ -267,7 +267,8 @@ def _periodic_images(table: RodTable, lo, hi):
 SUB_PER_DIAMETER = 24
 
 
-def check_supersample(supersample, table: RodTable | None = None, voxel_size=None) -> int:
+def check_supersample(supersample: int | None, table: RodTable | None = None,
+                      voxel_size: float | tuple[float, float, float] | None = None) -> int:
     """The sub-voxel count per edge, validated (1 to 16); None -> automatic.
 
     Automatic: ``ceil(24 / (voxels per diameter))``, at most 4, for the thinnest
@@ -288,11 +289,12 @@ def check_supersample(supersample, table: RodTable | None = None, voxel_size=Non
     Returns
     -------
     int
+        Sub-voxels per edge, 1 to 16 (4 when automatic without rods).
 
     Raises
     ------
     InputError
-        `supersample` not an integer from 1 to 16.
+        `supersample` not an integer from 1 to 16, or a bad `voxel_size` for the automatic count.
     """
     if supersample is None:
         if table is None or table.n == 0:
@@ -318,7 +320,7 @@ def label_dtype(n_rods: int):
     return np.uint16 if n_rods < 65535 else np.uint32
 
 
-def check_grid_memory(grid, bytes_per_voxel: int, *, extra: float = 0, max_memory: int | None = None) -> None:
+def check_grid_memory(grid: Grid, bytes_per_voxel: int, *, extra: float = 0, max_memory: int | None = None) -> None:
     """InputError before allocating when the grid's volumes (and `extra` bytes) would not fit.
 
     The limit is `max_memory` bytes, or the memory available now
@@ -327,11 +329,13 @@ def check_grid_memory(grid, bytes_per_voxel: int, *, extra: float = 0, max_memor
     Parameters
     ----------
     grid : Grid
+        The voxel grid.
     bytes_per_voxel : int
         Bytes of the volumes per voxel.
     extra : float
         Further bytes needed.
     max_memory : int, optional
+        Bytes the volumes may take (default: the memory available now).
 
     Raises
     ------
@@ -473,16 +477,19 @@ def render_slab(rods: RodArrays, grid: Grid, k0: int, k1: int, out: np.ndarray, 
         labels[...] = rows[lab]
 
 
-def resolve_grid(table: RodTable, voxel_size, shape=None, origin=None, *, margin=None,
-                 wall: float = 0.0, floor: float | None = None) -> Grid:
+def resolve_grid(table: RodTable, voxel_size: float | tuple[float, float, float],
+                 shape: tuple[int, int, int] | None = None, origin: tuple[float, float, float] | None = None, *,
+                 margin: float | None = None, wall: float = 0.0, floor: float | None = None) -> Grid:
     """The grid asked for: `shape` and `origin` if given, else :func:`default_grid`'s.
 
     Parameters
     ----------
     table : RodTable
+        The rods, mm (for the default grid).
     voxel_size : float or (dz, dy, dx)
         mm.
     shape : (nz, ny, nx), optional
+        Voxels.
     origin : (z0, y0, x0), optional
         mm; default with `shape`: the axis at the x-y centre, the floor at z 0.
     margin : float, optional
@@ -495,6 +502,7 @@ def resolve_grid(table: RodTable, voxel_size, shape=None, origin=None, *, margin
     Returns
     -------
     Grid
+        Shape (voxels), voxel size and origin (mm).
 
     Raises
     ------
@@ -513,8 +521,10 @@ def resolve_grid(table: RodTable, voxel_size, shape=None, origin=None, *, margin
     return Grid(shape, vs, origin)
 
 
-def render_volume(table: RodTable, *, voxel_size, shape=None, origin=None, margin=None,
-                  labels: bool = False, supersample: int | None = None, max_memory: int | None = None):
+def render_volume(table: RodTable, *, voxel_size: float | tuple[float, float, float],
+                  shape: tuple[int, int, int] | None = None, origin: tuple[float, float, float] | None = None,
+                  margin: float | None = None, labels: bool = False, supersample: int | None = None,
+                  max_memory: int | None = None) -> Volume | tuple[Volume, np.ndarray]:
     """Partial-volume fraction of rod material in every voxel.
 
     Parameters
