@@ -25,7 +25,7 @@ def _steps(ax, p, L, color, label):
         ax.fill_between(p.edges / L, lo, hi, step="post", color=color, alpha=0.2, lw=0)
 
 
-def plot_grey(a, folder: str | os.PathLike) -> list[Path]:
+def plot_grey(a: object, folder: str | os.PathLike) -> list[Path]:
     """Write ``phi_z_grey.png`` and ``phi_r_grey.png``: both phi profiles, +- 1 standard error shaded.
 
     Parameters

@@ -35,7 +35,7 @@ def _save(fig, path: Path) -> None:
     plt.close(fig)
 
 
-def plot_analysis(a, folder: str | os.PathLike) -> list[Path]:
+def plot_analysis(a: object, folder: str | os.PathLike) -> list[Path]:
     """Write ``phi_z.png``, ``phi_r.png``, ``S_z.png``, ``S_r.png``, ``S_wall.png``, ``phi_wall.png``.
 
     Parameters
