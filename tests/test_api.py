@@ -166,10 +166,11 @@ DOCUMENTED_MODULES = (
     "sim/minimise.py", "sim/neighbours.py", "sim/protocol.py", "sim/scene.py",
     "xraypack/analyse/boundary.py", "xraypack/analyse/checks.py", "xraypack/analyse/fits.py",
     "xraypack/analyse/greyclip.py", "xraypack/analyse/greylevels.py", "xraypack/analyse/greyphi.py",
-    "xraypack/analyse/uncertainty.py",
+    "xraypack/analyse/uncertainty.py", "xraypack/analyse/profiles.py", "xraypack/analyse/geometry.py",
+    "xraypack/analyse/window.py",
     "xraypack/commands/demo.py", "xraypack/commands/fit.py", "xraypack/commands/render.py",
     "xraypack/commands/roundtrip.py", "xraypack/commands/simulate.py", "xraypack/commands/sweep.py",
-    "xraypack/commands/profiles.py",
+    "xraypack/commands/profiles.py", "xraypack/commands/segment.py",
     "xraypack/cli.py", "xraypack/demo.py", "xraypack/figures/__init__.py", "xraypack/figures/fits.py",
     "xraypack/figures/greyphi.py", "xraypack/figures/profiles.py", "xraypack/figures/segcheck.py",
     "xraypack/memory.py", "xraypack/outputs.py", "xraypack/parallel.py", "xraypack/render.py",
@@ -185,7 +186,11 @@ DOCUMENTED_MODULES = (
     "xraypack/segment/material.py", "xraypack/segment/orient.py", "xraypack/segment/phase.py",
     "xraypack/segment/relabel.py", "xraypack/segment/roi.py", "xraypack/segment/source.py",
     "xraypack/segment/surfaces.py", "xraypack/segment/topcut.py",
+    "xraypack/segment/markers.py", "xraypack/segment/options.py", "xraypack/segment/repair.py",
+    "xraypack/segment/slabs.py", "xraypack/segment/survey.py", "xraypack/segment/table.py",
+    "xraypack/segment/hintcheck.py", "xraypack/segment/axisfit.py", "xraypack/segment/containerblur.py",
     "xraypack/synth/__init__.py", "xraypack/synth/ct.py", "xraypack/synth/grid.py", "xraypack/synth/projection.py",
+    "xraypack/synth/_kernels.py", "xraypack/synth/rasterise.py",
 )
 
 
