@@ -82,3 +82,14 @@ def test_bad_input(tmp_path):
     with pytest.raises(InputError, match="sections"):
         write_report(tmp_path, title="t", sections=[{"title": "x"}])
     assert list(tmp_path.iterdir()) == []
+
+
+def test_errors_below_rounding_and_errors_that_dwarf_the_value():
+    from xraypack.report import error_text, format_number
+
+    # a layer width held fixed: its bootstrap spread is rounding noise
+    assert format_number((0.456, 7e-17)) == "0.456 ± 0"
+    # a fit the data do not determine (the error 1e5 times the value)
+    assert format_number((1.606, 1.3e5)) == "1.606 (not constrained)"
+    assert format_number((0.4063, 0.037)) == "0.4063 ± 0.037"
+    assert error_text(0.5, 0.27) == "0.27" and error_text(0.5, float("nan")) is None

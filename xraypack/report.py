@@ -31,7 +31,7 @@ from .outputs import atomic_file
 if TYPE_CHECKING:
     from collections.abc import Iterable
 
-__all__ = ["Section", "Table", "write_report", "format_number"]
+__all__ = ["Section", "Table", "write_report", "format_number", "error_text", "UNCONSTRAINED"]
 
 
 @dataclass
@@ -95,6 +95,39 @@ class Section:
     error: str | None = None
 
 
+#: A standard error this many times the value (and above 1) says the value is not constrained.
+UNCONSTRAINED = 100.0
+
+
+def error_text(value: float, err: float, efmt: str = ".2g") -> str | None:
+    """The text of a standard error beside `value`: ``0`` below rounding, a note when it dwarfs the value.
+
+    Parameters
+    ----------
+    value : float
+        The value the error belongs to.
+    err : float
+        Its standard error (1 sigma).
+    efmt : str
+        Format of the error.
+
+    Returns
+    -------
+    str or None
+        None when `err` is not finite (unknown); ``'0'`` when it is below
+        1e-9 of the value (a value held fixed, with rounding noise); ``'(not
+        constrained)'`` when it exceeds :data:`UNCONSTRAINED` times the value
+        and 1 (a fit the data do not determine); else the formatted error.
+    """
+    if err is None or not math.isfinite(err):
+        return None
+    if abs(err) <= 1e-9 * abs(value):
+        return "0"
+    if abs(err) > max(UNCONSTRAINED * abs(value), 1.0):
+        return "(not constrained)"
+    return f"{err:{efmt}}"
+
+
 def format_number(value: object) -> str:
     """Numbers as they appear in the report: 4 significant digits, ints exact, ``v ± s`` pairs.
 
@@ -113,8 +146,9 @@ def format_number(value: object) -> str:
     """
     if isinstance(value, (tuple, list)) and len(value) == 2:
         err = value[1]
-        if isinstance(err, float) and math.isfinite(err):
-            return f"{format_number(value[0])} ± {err:.2g}"
+        if isinstance(err, float) and math.isfinite(err) and isinstance(value[0], (int, float)):
+            text = error_text(float(value[0]), err)
+            return f"{format_number(value[0])} {text}" if text.startswith("(") else f"{format_number(value[0])} ± {text}"
         return f"{format_number(value[0])} ± {format_number(err)}"
     if isinstance(value, bool) or value is None:
         return str(value)

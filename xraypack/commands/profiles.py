@@ -147,13 +147,14 @@ def _named(err: Exception) -> str:
 
 
 def _pm(value, err, fmt: str = ".6g", efmt: str = ".2g") -> str:
-    """``value +- err``, or the value alone when the error is unknown."""
-    import math
+    """``value +- err``, or the value alone when the error is unknown (:func:`~xraypack.report.error_text`)."""
+    from ..report import error_text
 
     text = f"{value:{fmt}}"
-    if err is None or not math.isfinite(err):
+    e = None if err is None else error_text(float(value), float(err), efmt)
+    if e is None:
         return text
-    return f"{text} +- {err:{efmt}}"
+    return f"{text} {e}" if e.startswith("(") else f"{text} +- {e}"
 
 
 def _print_bins(a) -> None:
