@@ -63,3 +63,28 @@ def test_empty_and_bad_gate():
     with pytest.raises(InputError):
         match_rods(t, t, gate=0)
     assert "recall" in format_summary(match_rods(t, t).summary(0.1))
+
+
+def test_matching_is_the_global_assignment_and_scales_with_the_rods():
+    # The pairs are solved group by group (rods linked by pairs within the gate); the result
+    # must be the dense global assignment's: as many pairs, the same summed distance.
+    from scipy.optimize import linear_sum_assignment
+
+    from xraypack.compare import _assign
+
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        n, m = rng.integers(1, 40, size=2)
+        tc, fc, gate = rng.uniform(0, 4, (n, 3)), rng.uniform(0, 4, (m, 3)), rng.uniform(0.3, 1.5)
+        d = np.linalg.norm(tc[:, None] - fc[None], axis=2)
+        cost = np.where(d <= gate, d, 1e6 * gate)
+        r, c = linear_sum_assignment(cost)
+        ok = cost[r, c] <= gate
+        ti, fi = _assign(tc, fc, gate)
+        assert len(ti) == ok.sum() and len(set(ti)) == len(ti) and len(set(fi)) == len(fi)
+        assert d[ti, fi].sum() == pytest.approx(d[r[ok], c[ok]].sum(), abs=1e-9)
+    # 60 000 rods: a dense cost matrix would take 80 GiB
+    tc = rng.uniform(0, 100, (60_000, 3))
+    ti, fi = _assign(tc, tc + rng.normal(0, 0.02, tc.shape), 0.5)
+    o = np.argsort(ti)
+    assert len(ti) == 60_000 and np.array_equal(ti[o], fi[o])   # each rod with its own perturbed copy

@@ -102,6 +102,48 @@ class Match:
         return out
 
 
+def _assign(tc: np.ndarray, fc: np.ndarray, gate: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(truth rows, found rows)`` of the one-to-one pairs within `gate` of least summed distance.
+
+    Only pairs within the gate can match, so the assignment splits into the
+    connected groups of rods linked by such pairs (in a packing most are one
+    rod and its match); each group is solved densely with
+    :func:`scipy.optimize.linear_sum_assignment`, most pairs first, then the
+    least distance. Memory and time grow with the rods, not their square.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    nt, nf = len(tc), len(fc)
+    pairs = cKDTree(tc).sparse_distance_matrix(cKDTree(fc), gate, output_type="ndarray")
+    if not len(pairs):
+        return np.zeros(0, int), np.zeros(0, int)
+    i, j, d = pairs["i"].astype(np.int64), pairs["j"].astype(np.int64), pairs["v"]
+    graph = coo_matrix((np.ones(len(i)), (i, nt + j)), shape=(nt + nf, nt + nf))
+    _, comp = connected_components(graph, directed=False)
+    group = comp[i]
+    order = np.argsort(group, kind="stable")
+    i, j, d, group = i[order], j[order], d[order], group[order]
+    starts = np.flatnonzero(np.r_[True, group[1:] != group[:-1]])
+    ends = np.r_[starts[1:], len(group)]
+    big = 1e6 * gate
+    ti, fi = [], []
+    for a, b in zip(starts, ends):
+        if b - a == 1:   # one candidate pair: it is the match
+            ti.append(i[a:b])
+            fi.append(j[a:b])
+            continue
+        rows, ri = np.unique(i[a:b], return_inverse=True)
+        cols, ci = np.unique(j[a:b], return_inverse=True)
+        cost = np.full((rows.size, cols.size), big)
+        cost[ri, ci] = d[a:b]
+        r, c = linear_sum_assignment(cost)
+        ok = cost[r, c] <= gate
+        ti.append(rows[r[ok]])
+        fi.append(cols[c[ok]])
+    return np.concatenate(ti), np.concatenate(fi)
+
+
 def match_rods(truth: RodTable, found: RodTable, *, gate: float | None = None) -> Match:
     """Pair true and found rods one to one by centre distance.
 
@@ -132,21 +174,7 @@ def match_rods(truth: RodTable, found: RodTable, *, gate: float | None = None) -
         gate = 0.25 * truth.median_length if truth.n else 1.0
     if not (np.isfinite(gate) and gate > 0):
         raise InputError(f"gate: must be a positive distance, got {gate!r}")
-    ti = fi = np.zeros(0, dtype=int)
-    if truth.n and found.n:
-        # Only pairs within the gate can match: a sparse cost, solved densely
-        # on the rods that have any candidate.
-        tree = cKDTree(found.centers)
-        cand = tree.query_ball_point(truth.centers, r=gate)
-        rows = np.flatnonzero([len(c) > 0 for c in cand])
-        cols = np.unique(np.concatenate([cand[r] for r in rows])) if rows.size else np.zeros(0, int)
-        if rows.size:
-            d = np.linalg.norm(truth.centers[rows][:, None] - found.centers[cols][None], axis=2)
-            big = 1e6 * gate
-            cost = np.where(d <= gate, d, big)
-            r, c = linear_sum_assignment(cost)
-            ok = cost[r, c] <= gate
-            ti, fi = rows[r[ok]], cols[c[ok]]
+    ti, fi = _assign(truth.centers, found.centers, gate) if truth.n and found.n else (np.zeros(0, int),) * 2
     dc = np.linalg.norm(truth.centers[ti] - found.centers[fi], axis=1)
     dot = np.abs(np.sum(truth.axes[ti] * found.axes[fi], axis=1))
     ang = np.degrees(np.arccos(np.clip(dot, 0.0, 1.0)))
