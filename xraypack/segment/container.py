@@ -91,14 +91,37 @@ class ContainerMask:
         return m.reshape(tuple(i.size for i in idx if np.ndim(i)))
 
     def _tilted(self, z, y, x):
+        t, d2 = self._axial(z, y, x)
+        m = t > 0
+        if self.kind == "full":
+            m = m & (d2 < self.radius ** 2)
+        return m
+
+    def _axial(self, z, y, x):
+        """Height above the floor along the axis and squared distance from it, at voxel centres (z, y, x) mm."""
         u = np.asarray(self.axis, dtype=np.float64)
         wz, wy, wx = z[:, None, None] - self.floor, y[None, :, None] - self.center[0], x[None, None, :] - self.center[1]
         t = wz * u[0] + wy * u[1] + wx * u[2]
-        m = t > 0
-        if self.kind == "full":
-            d2 = (wz - t * u[0]) ** 2 + (wy - t * u[1]) ** 2 + (wx - t * u[2]) ** 2
-            m = m & (d2 < self.radius ** 2)
-        return m
+        d2 = (wz - t * u[0]) ** 2 + (wy - t * u[1]) ** 2 + (wx - t * u[2]) ** 2
+        return t, d2
+
+    def axial(self, box: tuple) -> tuple[np.ndarray, np.ndarray]:
+        """Height above the floor (along the axis) and distance from the axis of a block's voxel centres.
+
+        Parameters
+        ----------
+        box : tuple of slice
+            The block, ``(slice(k0, k1),)`` or a slice per axis.
+
+        Returns
+        -------
+        t, d : (nz, ny, nx) float64 ndarray
+            mm.
+        """
+        box = tuple(box) + (slice(None),) * (3 - len(box))
+        idx = [np.arange(n)[k] for n, k in zip(self.shape, box)]
+        t, d2 = self._axial(*((i + 0.5) * d for i, d in zip(idx, self.spacing)))
+        return t, np.sqrt(np.maximum(d2, 0.0))
 
 
 @dataclass

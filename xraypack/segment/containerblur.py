@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy import special
 
-from .container import VERTICAL, ContainerMask
+from .container import ContainerMask
 
 if TYPE_CHECKING:
     from numpy.typing import ArrayLike
@@ -56,18 +56,12 @@ def container_image(mask: ContainerMask, box: tuple, *, sigma: float, wall: bool
     (nz, ny, nx) float32 ndarray
         Between 0 (interior, far from both) and 1 (inside the floor or the wall).
     """
-    box = tuple(box) + (slice(None),) * (3 - len(box))
-    idx = [np.arange(n)[k] for n, k in zip(mask.shape, box)]
-    z, y, x = ((i + 0.5) * d for i, d in zip(idx, mask.spacing))
-    u = np.asarray(mask.axis if mask.axis is not None else VERTICAL, dtype=np.float64)
-    wz, wy, wx = z[:, None, None] - mask.floor, y[None, :, None] - mask.center[0], x[None, None, :] - mask.center[1]
-    t = wz * u[0] + wy * u[1] + wx * u[2]        # height above the floor plane along the axis
+    t, d = mask.axial(box)                       # height above the floor plane, distance from the axis
     s = 1.0 / (math.sqrt(2.0) * sigma)
-    out = np.zeros((z.size, y.size, x.size), dtype=np.float64)
+    out = np.zeros(t.shape, dtype=np.float64)
     if floor:
         out += 0.5 * special.erfc(t * s)
     if wall and math.isfinite(mask.radius):
-        d = np.sqrt(np.maximum((wz - t * u[0]) ** 2 + (wy - t * u[1]) ** 2 + (wx - t * u[2]) ** 2, 0.0))
         w = 0.5 * special.erfc((mask.radius - d) * s)
         out = out + w - out * w
     return out.astype(np.float32)

@@ -33,6 +33,8 @@ WINDOW_SIGMA = 3.0
 REACH = 8
 #: Gaussian (voxels) after the line average: what noise the line leaves, across the fibre.
 AFTER_SIGMA = 0.7
+#: Slices the structure tensor's two Gaussians reach (truncated at 4 sigma).
+TENSOR_HALO = int(math.ceil(4.0 * (GRADIENT_SIGMA + WINDOW_SIGMA))) + 1
 #: z-slices of the axes solved at a time (bounds the eigen-solver's memory).
 BLOCK = 8
 
@@ -45,7 +47,7 @@ def along_halo() -> int:
     int
         The reach of the line average plus the Gaussians' radii (truncated at 4 sigma).
     """
-    return REACH + int(math.ceil(4.0 * (GRADIENT_SIGMA + WINDOW_SIGMA))) + 1
+    return REACH + TENSOR_HALO
 
 
 def along_noise_factor() -> float:
@@ -122,8 +124,7 @@ def smooth_along(data: ArrayLike, *, reach: int = REACH,
     for b, z0 in enumerate(range(0, nz, step)):
         z1 = min(z0 + step, nz)
         # the structure tensor of a block needs the Gaussians' reach around it
-        h = int(math.ceil(4.0 * (GRADIENT_SIGMA + WINDOW_SIGMA))) + 1
-        e0, e1 = max(z0 - h, 0), min(z1 + h, nz)
+        e0, e1 = max(z0 - TENSOR_HALO, 0), min(z1 + TENSOR_HALO, nz)
         axes = np.moveaxis(local_axes(img[e0:e1], z0=z0 - e0, z1=z1 - e0), -1, 0)
         grid = np.indices((z1 - z0,) + img.shape[1:], dtype=np.float32)
         grid[0] += z0
