@@ -24,7 +24,7 @@ def run(*args):
                           capture_output=True, text=True, timeout=300)
 
 
-def one_line_error(p, *words):
+def assert_one_line_error(p, *words):
     assert p.returncode == 2, p.stderr
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in p.stderr, p.stderr
@@ -87,7 +87,7 @@ def test_a_rod_far_away_is_refused(sample, tmp_path):
     with pytest.raises(InputError, match="1 of 196 rod centres lie more than 10 container sizes"):
         analyse(replace(sample, centers=c), n_boot=0)
     p = run("profiles", replace(sample, centers=c).write(tmp_path / "far.csv"), "-o", tmp_path / "p")
-    one_line_error(p, "container sizes")
+    assert_one_line_error(p, "container sizes")
     assert not (tmp_path / "p").exists()
 
 
@@ -99,7 +99,7 @@ def test_a_rod_far_away_is_refused(sample, tmp_path):
 ])
 def test_impossible_options_are_one_line_exit_2(tmp_path, opt, words):
     p = run("profiles", SAMPLE, "-o", tmp_path / "p", "--no-plots", *opt)
-    one_line_error(p, *words)
+    assert_one_line_error(p, *words)
     assert not (tmp_path / "p").exists()
 
 
@@ -114,7 +114,7 @@ def test_a_narrow_container_names_its_radius_not_an_option(tmp_path):
                  diameters=[3.2] * 2, shape="cylinder", container_radius=3.0, container_height=40.0,
                  source="synthetic")
     p = run("profiles", t.write(tmp_path / "narrow.csv"), "-o", tmp_path / "p", "--no-plots")
-    one_line_error(p, "container radius R = 3", "0.3 L = 3.84", "--r-max")
+    assert_one_line_error(p, "container radius R = 3", "0.3 L = 3.84", "--r-max")
     assert "r_max -" not in p.stderr
 
 
@@ -122,12 +122,12 @@ def test_fit_refuses_phi_outside_0_1_naming_the_file_line(tmp_path):
     f = tmp_path / "phi.csv"
     f.write_text("# packings\nL,R,H,phi\n1,3,9,0.5\n1,4,9,0.5\n1,5,9,0.5\n1,3,12,0.5\n1,4,12,2.5\n1,5,12,0.4\n")
     p = run("fit", f, "-o", tmp_path / "f")
-    one_line_error(p, "line 7", "phi 2.5", "(0, 1]")
+    assert_one_line_error(p, "line 7", "phi 2.5", "(0, 1]")
     f.write_text("L,R,H,phi\n1,3,9,-0.5\n")
-    one_line_error(run("fit", f, "-o", tmp_path / "f"), "line 2", "phi -0.5")
+    assert_one_line_error(run("fit", f, "-o", tmp_path / "f"), "line 2", "phi -0.5")
     assert not (tmp_path / "f").exists()
 
 
 def test_fit_of_a_folder_says_folder(tmp_path):
     (tmp_path / "adir").mkdir()
-    one_line_error(run("fit", tmp_path / "adir", "-o", tmp_path / "f"), "is a folder")
+    assert_one_line_error(run("fit", tmp_path / "adir", "-o", tmp_path / "f"), "is a folder")

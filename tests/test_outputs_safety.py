@@ -46,7 +46,7 @@ def _snapshot(folder):
     return {p.name: (p.read_bytes() if p.is_file() else None) for p in sorted(folder.iterdir())}
 
 
-def _refused(work, args, option, words):
+def _assert_refused(work, args, option, words):
     before = _snapshot(work)
     r = cli(work, *args)
     assert r.returncode == 2, (r.returncode, r.stdout, r.stderr)
@@ -73,13 +73,13 @@ def _refused(work, args, option, words):
     (["segment", "v.tif", "-o", ".", "-q"], "-o", "is a folder, expected a file name"),
 ])
 def test_output_is_an_input_or_another_output(work, args, option, words):
-    _refused(work, args, option, words)
+    _assert_refused(work, args, option, words)
 
 
 def test_symlink_to_the_input_counts_as_the_input(work):
     os.symlink(work / "v.tif", work / "link.tif")
-    _refused(work, ["segment", "v.tif", "-o", "link.tif", "-q"], "-o", "is the input volume")
-    _refused(work, ["segment", "link.tif", "-o", str(work / "v.tif"), "-q"], "-o", "is the input volume")
+    _assert_refused(work, ["segment", "v.tif", "-o", "link.tif", "-q"], "-o", "is the input volume")
+    _assert_refused(work, ["segment", "link.tif", "-o", str(work / "v.tif"), "-q"], "-o", "is the input volume")
 
 
 @needs_fifo
@@ -96,7 +96,7 @@ def test_symlink_to_the_input_counts_as_the_input(work):
 def test_fifo_output_is_refused(work, args, option):
     os.mkfifo(work / "p")
     words = "is not a folder" if args[0] == "profiles" else "exists and is not a regular file"
-    _refused(work, args, option, words)
+    _assert_refused(work, args, option, words)
     assert not (work / "p").is_file()
 
 
@@ -109,7 +109,7 @@ def test_fifo_output_is_refused(work, args, option):
 ])
 def test_device_output_is_refused(work, args, option):
     before = os.stat("/dev/full")
-    _refused(work, args, option, "exists and is not a regular file")
+    _assert_refused(work, args, option, "exists and is not a regular file")
     after = os.stat("/dev/full")
     assert after.st_rdev == before.st_rdev and after.st_ino == before.st_ino
 
