@@ -47,6 +47,7 @@ from .survey import (LENGTH_RECHECK, default_overlap, first_length, global_thres
                      measure_container, probe_blur, probe_radius, refine_frame)
 from .table import QUALITY_FLAGS, apply_nominal, frame_meta, summarise, to_table
 from .roi import ROI_RADIUS, check_roi, roi_radius
+from .shells import shell_voids
 from ..analyse.window import Region, Window, parse_roi, scanned_box
 from ..frame import grid_meta
 from .survey import ends_seen, length_seen
@@ -75,6 +76,9 @@ MIN_VOXELS_PER_DIAMETER = 6.0
 #: The rod diameter of the distance ridges (voxels) below which the same is warned of (they read
 #: 0.93-0.99 of the true diameter: 5.9 at 6 voxels per diameter, 4.7-4.8 at 4.5-5).
 MIN_RIDGE_VOXELS = 5.5
+#: Share of the labelled material in objects around voids (:mod:`.shells`) from which the objects
+#: are warned of as tiles of shells: 0 in every solid packing measured, 0.20 on the real nerve tubes.
+MIN_SHELL_SHARE = 0.05
 
 
 @dataclass
@@ -172,6 +176,7 @@ class _ScanRun:
         self.executor = Executor(workers, scheduler, what="workers")
         self.passes = _Passes(data, self.executor, clock, self.single)
         self.staged = None
+        self.labels = None
 
     def close(self):
         self.passes.close()
@@ -441,12 +446,14 @@ class _ScanRun:
             labels = res[0]["labels"]
             if self.labels_path is not None:
                 write_labels(self.labels_path, labels, self.vs)
+            self.labels = labels
             return labels
         if self.staged is None:
             return None
         counts = [len(r["rows"]["length"]) for r in res]
         labels = finish_labels(self.staged, self.labels_path, self.data.shape, counts, self.vs)
         self.staged = None
+        self.labels = labels
         return labels
 
     def counts(self, res):
@@ -504,9 +511,27 @@ class _ScanRun:
         report["resolution"] = res
         if not res["enough"]:
             warn.insert(0, res["reason"])
+        shells = self._shells(res)
+        if shells is not None and shells["material_share"] >= MIN_SHELL_SHARE:
+            other = "dark" if report["phase"] == "bright" else "bright"
+            m = shells["hollow_bodies"]
+            warn.append(f"{shells['objects']} objects tile the shells of {m} hollow {'body' if m == 1 else 'bodies'} "
+                        f"({shells['material_share']:.0%} of the labelled material encloses voids at least "
+                        f"{shells['min_radius']:g} rod radii wide): hollow tubes or a wall, not solid rods? "
+                        f"try --phase {other}")
         report["warnings"] = warn
         for w in warn:
             log.warning("segment: %s", w)
+
+    def _shells(self, res) -> dict | None:
+        """``report['shells']``: the voids the labelled objects enclose (:func:`.shells.shell_voids`); None without labels."""
+        d = res["voxels_per_diameter"] * max(self.vs)
+        if self.labels is None or not (math.isfinite(d) and d > 0):
+            self.report["shells"] = {"skipped": "no label volume" if self.labels is None else "no rod diameter"}
+            return None
+        out = shell_voids(self.labels, voxel_size=self.vs, rod_radius=0.5 * d)
+        self.report["shells"] = out
+        return out
 
     def _resolution(self, table, biggest) -> dict:
         """Voxels per rod diameter against ``MIN_VOXELS_PER_DIAMETER`` (and the distance ridges' against ``MIN_RIDGE_VOXELS``).
@@ -585,6 +610,7 @@ class _ScanRun:
             "material_labelled": report["material_labelled"], "material_dropped": report["material_dropped"],
             "rods_flagged": report["rods_flagged"],
             "voxels_per_diameter": report["resolution"]["voxels_per_diameter"],
+            "material_on_shells": report["shells"].get("material_share", float("nan")),
             **grid_meta(grid),
         }
         if self.roi is not None:
