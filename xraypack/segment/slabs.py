@@ -392,7 +392,7 @@ class Slab:
         rows = {"center": center, "axis": geo.axis[ids], "length": geo.length[ids], "diameter": geo.diameter[ids],
                 "n_voxels": geo.n_voxels[ids], "fill": geo.fill[ids], "residual": geo.residual[ids],
                 "edge": edge[1:][ids], "material": geo.material[ids],
-                "material_length": geo.material_length[ids]}
+                "material_length": geo.material_length[ids], "bend": geo.bend[ids], "bend_dir": geo.bend_dir[ids]}
         out = {"rows": rows, "cut": int(cut[1:][ids].sum()), "repair": repair, "labels_split": n_split,
                "absorbed": absorbed}
         if self.whole and self.clock is not None:
@@ -461,6 +461,6 @@ def concat_rows(parts: list[dict]) -> RodGeometry:
         Volume coordinates, mm, image order; empty when `parts` is.
     """
     keys = ("center", "axis", "length", "diameter", "n_voxels", "fill", "residual", "edge", "material",
-            "material_length")
+            "material_length", "bend", "bend_dir")
     return RodGeometry(**{k: np.concatenate([q[k] for q in parts]) if parts else np.zeros((0, 3) if k in
-                          ("center", "axis") else 0) for k in keys})
+                          ("center", "axis", "bend_dir") else 0) for k in keys})

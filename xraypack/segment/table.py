@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..rodtable import RodTable, canonical_axes
+from .geometry import _max_sagitta, arc_length
 from .hintcheck import OUTSIDE_SHARE, percent
 from .material import diameter_from_volume
 from .survey import FIELD_OF_VIEW
@@ -42,6 +43,11 @@ def to_table(geo: RodGeometry, cont: Container, vs: tuple[float, float, float], 
     ``report['dropped_outside_container']`` (their voxels in
     ``report['dropped_outside_voxels']``), and warned of with that count and
     the share of the material outside (``cont.fits['material_outside']``).
+
+    A bent rod (``geo.bend`` > 0) gets its sagitta in ``bend`` and the
+    direction from its chord to its arc in ``bend_ux``, ``bend_uy``,
+    ``bend_uz`` (0 for a straight rod), as :func:`xraypack.synth.rasterise.bend_geometry`
+    reads them, and its length along its centre line.
 
     A rod cut by a face of the volume (``edge``) is measured from its part
     seen: its length is at most its label's own (``length_geometric``, the
@@ -90,10 +96,12 @@ def to_table(geo: RodGeometry, cont: Container, vs: tuple[float, float, float], 
     centers = cont.to_frame(geo.center[idx]).reshape(-1, 3)
     ax = cont.directions_to_frame(geo.axis[idx]).reshape(-1, 3)
     L_geo, D_geo = geo.length[idx], geo.diameter[idx]
-    # The length: from the material's axial variance (PSF-free), else the label's.
+    sag = geo.bend[idx] if geo.bend is not None else np.zeros(idx.size)
+    # The length: from the material's axial variance (PSF-free; along the centre
+    # line of a bent rod, :func:`.geometry.arc_length`), else the label's.
     L = L_geo
     if geo.material_length is not None:
-        L_mat = geo.material_length[idx]
+        L_mat = arc_length(geo.material_length[idx], 0.5 * D_geo, sag, shape)
         L = np.where(np.isfinite(L_mat) & (L_mat > 0), L_mat, L_geo)
     # The diameter phi uses: the one that holds the rod's material volume (PSF-free);
     # the geometric one (the label's shape) where the material is not known.
@@ -103,6 +111,15 @@ def to_table(geo: RodGeometry, cont: Container, vs: tuple[float, float, float], 
     L = np.where(cut, np.minimum(L, L_geo), L)
     D = diameter_from_volume(V, L, shape)
     D = np.where(np.isfinite(D) & (D > 0), D, D_geo)
+    # The bend: sagitta (at most a quarter circle of the centre line) and its direction across the axis.
+    sag = np.minimum(sag, _max_sagitta(L, 0.5 * D, shape))
+    bdir = np.zeros((idx.size, 3))
+    if geo.bend_dir is not None and np.any(sag > 0):
+        bdir = cont.directions_to_frame(geo.bend_dir[idx]).reshape(-1, 3)
+        bdir -= np.sum(bdir * ax, axis=1, keepdims=True) * ax
+        norm = np.linalg.norm(bdir, axis=1, keepdims=True)
+        sag = np.where(norm[:, 0] > 1e-9, sag, 0.0)
+        bdir = np.where((sag > 0)[:, None], bdir / np.where(norm > 1e-9, norm, 1.0), 0.0)
     # Quality flags against the median rod of the scan.
     Lm = float(np.median(L_geo)) if idx.size else 0.0
     Dm = float(np.median(D_geo)) if idx.size else 0.0
@@ -122,7 +139,8 @@ def to_table(geo: RodGeometry, cont: Container, vs: tuple[float, float, float], 
         columns={"label": (idx + 1).astype(np.int64), "n_voxels": geo.n_voxels[idx].astype(np.int64),
                  "volume_ratio": geo.fill[idx], "fit_residual": geo.residual[idx],
                  "edge": geo.edge[idx].astype(np.int64), "quality": q,
-                 "length_geometric": L_geo, "diameter_geometric": D_geo, "material_volume": V},
+                 "length_geometric": L_geo, "diameter_geometric": D_geo, "material_volume": V,
+                 "bend": sag, "bend_ux": bdir[:, 0], "bend_uy": bdir[:, 1], "bend_uz": bdir[:, 2]},
     )
 
 
