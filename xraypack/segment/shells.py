@@ -41,10 +41,12 @@ from ..errors import InputError
 if TYPE_CHECKING:
     from collections.abc import Sequence
 
-__all__ = ["MIN_VOID_RADIUS", "MAX_VOID_AREA", "MIN_VOID_LENGTH", "SHELL_VOXELS", "shell_voids"]
+__all__ = ["MIN_VOID_RADIUS", "MAX_VOID_AREA", "MAX_VOID_RADIUS", "MIN_VOID_LENGTH", "SHELL_VOXELS", "shell_voids"]
 
 #: A void's inscribed radius is at least this many rod radii.
 MIN_VOID_RADIUS = 1.5
+#: ... and at most this many (wider: the space a ring of rods lining a container wall encloses).
+MAX_VOID_RADIUS = 4.0
 #: A void's area is at most this many times the disk of its inscribed radius (round).
 MAX_VOID_AREA = 2.5
 #: A void runs through the slices over at least this many rod radii.
@@ -79,8 +81,8 @@ def _sampled(labels, steps: Sequence[int]) -> tuple[list[np.ndarray], np.ndarray
     return [zs, ys, xs], counts
 
 
-def _holes(lab: np.ndarray, r_min: float, max_area: float) -> list:
-    """The round holes of inscribed radius >= `r_min` (voxels) of the slices ``lab[k]``.
+def _holes(lab: np.ndarray, r_min: float, r_max: float, max_area: float) -> list:
+    """The round holes of inscribed radius `r_min` to `r_max` (voxels) of the slices ``lab[k]``.
 
     Each as ``[objects around it, inscribed radius (voxels), slice, void]``:
     the holes of consecutive slices that overlap have one ``void`` number.
@@ -104,11 +106,11 @@ def _holes(lab: np.ndarray, r_min: float, max_area: float) -> list:
         y, x = slice(y.start - 1, y.stop + 1), slice(x.start - 1, x.stop + 1)
         box = holes[s.start, y, x] == k
         radius = float(ndimage.distance_transform_edt(box).max())
-        if radius < r_min or area[k] > max_area * math.pi * radius * radius:
+        if not r_min <= radius <= r_max or area[k] > max_area * math.pi * radius * radius:
             continue
+        iy, ix = np.argwhere(box)[0]
         names = np.unique(lab[s.start, y, x][ndimage.binary_dilation(box, _RING) & ~box])
         kept[s.start, y, x] |= box
-        iy, ix = np.argwhere(box)[0]
         out.append([names[names > 0], radius, s.start, (s.start, y.start + iy, x.start + ix)])
     voids, _ = ndimage.label(kept)   # face-connected: the holes of consecutive slices that overlap
     for h in out:
@@ -118,7 +120,8 @@ def _holes(lab: np.ndarray, r_min: float, max_area: float) -> list:
 
 def shell_voids(labels: np.ndarray, *, voxel_size: float | Sequence[float], rod_radius: float,
                 min_radius: float = MIN_VOID_RADIUS, max_area: float = MAX_VOID_AREA,
-                min_length: float = MIN_VOID_LENGTH, max_voxels: int = SHELL_VOXELS) -> dict:
+                max_radius: float = MAX_VOID_RADIUS, min_length: float = MIN_VOID_LENGTH,
+                max_voxels: int = SHELL_VOXELS) -> dict:
     """The voids the labelled objects enclose, and the objects that tile their shells.
 
     Parameters
@@ -131,6 +134,9 @@ def shell_voids(labels: np.ndarray, *, voxel_size: float | Sequence[float], rod_
         The objects' radius (mm): the unit of `min_radius` and `min_length`.
     min_radius : float, optional
         A void's inscribed radius, at least, in rod radii.
+    max_radius : float, optional
+        A void's inscribed radius, at most, in rod radii (wider: the space a
+        ring of rods lining a container wall encloses).
     max_area : float, optional
         A void's area in a slice, at most, over the disk of its inscribed radius.
     min_length : float, optional
@@ -166,7 +172,8 @@ def shell_voids(labels: np.ndarray, *, voxel_size: float | Sequence[float], rod_
     for axis, lab in enumerate(stacks):
         plane = max(v for i, v in enumerate(vs) if i != axis)
         chains: dict[int, list] = {}
-        for names, radius, k, void in _holes(lab, min_radius * rod_radius / plane, max_area):
+        r_vox = rod_radius / plane
+        for names, radius, k, void in _holes(lab, min_radius * r_vox, max_radius * r_vox, max_area):
             chains.setdefault(void, []).append((names, radius * plane, k))
         for holes in chains.values():
             ks = [h[2] for h in holes]
@@ -196,4 +203,4 @@ def shell_voids(labels: np.ndarray, *, voxel_size: float | Sequence[float], rod_
             "void_radius": float(np.median([v[1] for v in voids])) if voids else float("nan"),
             "void_length": float(np.median([v[2] for v in voids])) if voids else float("nan"),
             "steps": steps, "min_radius": float(min_radius), "max_area": float(max_area),
-            "min_length": float(min_length)}
+            "min_length": float(min_length), "max_radius": float(max_radius)}
