@@ -514,8 +514,9 @@ class _ScanRun:
         shells = self._shells(res)
         if shells is not None and shells["material_share"] >= MIN_SHELL_SHARE:
             other = "dark" if report["phase"] == "bright" else "bright"
-            m = shells["hollow_bodies"]
-            warn.append(f"{shells['objects']} objects tile the shells of {m} hollow {'body' if m == 1 else 'bodies'} "
+            n, m = shells["objects"], shells["hollow_bodies"]
+            warn.append(f"{n} {'object tiles' if n == 1 else 'objects tile'} the shells of {m} hollow "
+                        f"{'body' if m == 1 else 'bodies'} "
                         f"({shells['material_share']:.0%} of the labelled material encloses voids at least "
                         f"{shells['min_radius']:g} rod radii wide): hollow tubes or a wall, not solid rods? "
                         f"try --phase {other}")
@@ -524,12 +525,16 @@ class _ScanRun:
             log.warning("segment: %s", w)
 
     def _shells(self, res) -> dict | None:
-        """``report['shells']``: the voids the labelled objects enclose (:func:`.shells.shell_voids`); None without labels."""
-        d = res["voxels_per_diameter"] * max(self.vs)
-        if self.labels is None or not (math.isfinite(d) and d > 0):
+        """``report['shells']``: the voids the labelled objects enclose (:func:`.shells.shell_voids`); None without labels.
+
+        The unit is the rod radius, or the distance ridges' when smaller (a
+        hollow tube taken whole reads as wide as its material, not its wall).
+        """
+        r = min(0.5 * res["voxels_per_diameter"] * max(self.vs), self.a_full)
+        if self.labels is None or not (math.isfinite(r) and r > 0):
             self.report["shells"] = {"skipped": "no label volume" if self.labels is None else "no rod diameter"}
             return None
-        out = shell_voids(self.labels, voxel_size=self.vs, rod_radius=0.5 * d)
+        out = shell_voids(self.labels, voxel_size=self.vs, rod_radius=float(r))
         self.report["shells"] = out
         return out
 
