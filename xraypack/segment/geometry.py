@@ -133,12 +133,26 @@ def _sums_kernel(labels, n, dz, dy, dx, cen, ax, r2max, trim, chunks):
     return out
 
 
+@numba.njit(cache=True, inline="always")
+def _touches_other(labels, k, j, i, lab):
+    """A face neighbour of voxel ``(k, j, i)`` holds a label other than `lab` (not background)."""
+    nz, ny, nx = labels.shape
+    for dk, dj, di in ((1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1)):
+        kk, jj, ii = k + dk, j + dj, i + di
+        if 0 <= kk < nz and 0 <= jj < ny and 0 <= ii < nx:
+            o = labels[kk, jj, ii]
+            if o > 0 and o != lab:
+                return True
+    return False
+
+
 @numba.njit(parallel=True, cache=True)
 def _profile_kernel(labels, n, dz, dy, dx, cen, ax, e1, e2, coef, r2near, r2core, half_mid, nsec, r2bend, half_bend,
-                    nbin, smooth, chunks):
+                    nbin, r2own, smooth, chunks):
     """Per label: [n_mid, sum r2 mid, n_all, sum r2 all, n_core, sum t core, sum t^2 core], per label and
     angular sector about the centre line (basis e1, e2): [n_mid, sum r2 mid], and per label and bin along
-    the centre line: [n, sum s, sum p1, sum p2] of the voxels within sqrt(r2bend) of it.
+    the centre line: [n, sum s, sum p1, sum p2] of the voxels within sqrt(r2bend) of it, less those
+    farther than sqrt(r2own) that touch another label (the blur-filled wedges along contacts).
 
     The centre line of label ``q`` is ``p1 = c0 + c1 s + c2 s^2``, ``p2 = c3 + c4 s + c5 s^2``
     (``coef[q]``; ``s`` along `ax` from `cen`, ``p1, p2`` along `e1`, `e2`); ``r2`` is the squared
@@ -212,6 +226,8 @@ def _profile_kernel(labels, n, dz, dy, dx, cen, ax, e1, e2, coef, r2near, r2core
                         o[6] += wc * t * t
                     hb = half_bend[q]
                     if r2 <= r2bend[q] and abs(sig) < hb:
+                        if r2 > r2own[q] and _touches_other(labels, k, j, i, lab):
+                            continue
                         b = min(nbin - 1, int((sig + hb) * (nbin / (2.0 * hb))))
                         ob = bins[c, lab, b]
                         ob[0] += 1.0
@@ -240,6 +256,12 @@ BEND_SIGNIFICANCE = 3.0
 BEND_FLOOR = 0.15
 #: Radius (over ``a``) of the smooth weight of a bent flat-ended rod's core, for its length.
 BEND_CORE = 0.7
+#: The bend fit takes the voxels within this many ``a`` of the centre line (a bent rod's
+#: cross-section lies off its straight axis) ...
+BEND_NEAR = 1.3
+#: ... less those farther than this many ``a`` that touch another label (the blur-filled
+#: wedges along the contacts with neighbours).
+BEND_CONTACT = 1.0
 #: Largest half angle (radians) of a centre line's arc: a quarter circle, as the renderer's.
 MAX_BEND_ANGLE = 0.5 * np.pi
 
@@ -656,8 +678,9 @@ def rod_geometry(labels: np.ndarray, n: int | None = None, *, spacing: Sequence[
     and give the centre and axis; a last pass measures, about that axis, the
     axial variance (length, :func:`length_from_variance`), the mean squared
     distance from the axis on the middle half of the rod (diameter) and the
-    bend: a quadratic fitted to the centroids of the voxels within ``0.9 a``
-    of the axis in :data:`BEND_BINS` bins along it. A bend whose curvature
+    bend: a quadratic fitted to the centroids of the voxels within
+    :data:`BEND_NEAR` ``a`` of the axis (less those beyond :data:`BEND_CONTACT`
+    ``a`` that touch another label) in :data:`BEND_BINS` bins along it. A bend whose curvature
     exceeds :data:`BEND_SIGNIFICANCE` standard errors (from the bins' scatter
     about the fit) and whose sagitta exceeds :data:`BEND_FLOOR` voxel is kept:
     the pass is made again about the fitted centre line, which gives the
@@ -733,8 +756,8 @@ def rod_geometry(labels: np.ndarray, n: int | None = None, *, spacing: Sequence[
     # Last pass, about the final axis: axial variance (r < a / 2 for flat
     # ends, r < 1.3 a for round ones) for the length, <r^2> on the middle half
     # for the diameter, <r^2> of all voxels, and the centroids of the voxels
-    # within 0.9 a of it in bins along it, for the bend. A rod found bent has
-    # the pass again about its fitted centre line (:func:`_bend_fit`).
+    # within BEND_NEAR a of it (less the contacts' wedges) in bins along it, for
+    # the bend. A rod found bent has the pass again about its fitted centre line.
     half = 0.5 * np.sqrt(12.0 * np.maximum(m3.principal()[0][:, 0], 0.0))
     # (r < a / 2 for flat ends: blur rounds the rims of flat ends, not their centres)
     core = 0.5 if shape == "cylinder" else 1.3
@@ -744,25 +767,24 @@ def rod_geometry(labels: np.ndarray, n: int | None = None, *, spacing: Sequence[
     lab = np.ascontiguousarray(labels)
     half_bins = np.ascontiguousarray(np.where(np.isfinite(half), half, 0.0))
 
-    def profile(coef, near, core):
+    def profile(coef, core):
         return _profile_kernel(lab, int(n), float(spacing[0]), float(spacing[1]), float(spacing[2]), c3f, axis3f,
                                e1, e2, np.ascontiguousarray(coef), (1.3 * a_trim) ** 2, (core * a_trim) ** 2,
-                               0.5 * half, SECTORS, (near * a_trim) ** 2, half_bins, BEND_BINS, shape == "cylinder",
-                               _chunks())
+                               0.5 * half, SECTORS, (BEND_NEAR * a_trim) ** 2, half_bins, BEND_BINS,
+                               (BEND_CONTACT * a_trim) ** 2, shape == "cylinder", _chunks())
 
     floor = BEND_FLOOR * float(max(spacing))
-    # about the straight axis: the voxels within 1.3 a (a bent rod's offset from its axis), the end bins
-    # left out (a bent rod's end faces are tilted to the axis, and their slices lean to the arc's outside)
-    acc, sec, bins = profile(np.zeros((n, 6)), 1.3, core)
+    # about the straight axis, the end bins left out (a bent rod's end faces are tilted
+    # to its axis, and their slices lean to the outside of the arc)
+    acc, sec, bins = profile(np.zeros((n, 6)), core)
     coef, kappa, se, _ = _bend_fit(bins[1:], half_bins, ends=False)
     arc_half = half_bins - (a_trim if shape == "spherocylinder" else 0.0)
     bent = _bent(kappa, se, half_bins, arc_half, floor)
     if bent.any():
-        # about the fitted centre line: within 0.9 a, every bin (the slices are across the centre line);
+        # about the fitted centre line, every bin (its slices are across the centre line);
         # a flat-ended rod's length from its core weighted smoothly out to BEND_CORE a
         rows = np.flatnonzero(bent) + 1
-        acc2, sec2, bins2 = profile(np.where(bent[:, None], coef, 0.0), 0.9,
-                                    BEND_CORE if shape == "cylinder" else core)
+        acc2, sec2, bins2 = profile(np.where(bent[:, None], coef, 0.0), BEND_CORE if shape == "cylinder" else core)
         acc[rows], sec[rows], bins[rows] = acc2[rows], sec2[rows], bins2[rows]
         coef2, kappa2, se2, _ = _bend_fit(bins[1:], half_bins)
         coef[bent], kappa[bent], se[bent] = coef2[bent], kappa2[bent], se2[bent]
