@@ -21,7 +21,12 @@ recall, precision, the centre error (voxels), the axis error (degrees), the
 median |length| and |diameter| errors (%), phi_inf(found) - phi_inf(true)
 (analysed on the true table's bins; ``dphi_inf_rods`` with the found rods in
 the true container, so that the container's estimate is left out), and the
-warnings the run gave.
+warnings the run gave. The bends: the median signed length error of all rods
+and of the bent ones (``length_bias_pct``, ``length_bias_bent_pct``), the rods
+found bent and the straight ones among them, the median and 95th percentile of
+|sagitta found - true| (voxels, every matched rod) and the median angle between
+the bend directions; ``geometry_s`` is the geometry stage's wall time (the
+bend's fit is in it).
 
     nice -n 10 python benchmarks/bench_segment_real_rods.py [--quick] [--cases identical:8,bent:16]
 
@@ -45,7 +50,8 @@ from results_csv import record  # noqa: E402
 
 FIGURES = ["vox_per_D", "rods", "bent", "found", "recall", "precision", "centre_med_vox", "axis_med_deg",
            "axis_p95_deg", "length_med_pct", "diam_med_pct", "dphi_inf", "dphi_inf_rods", "flagged", "rod_length_used",
-           "warnings", "seconds"]
+           "warnings", "seconds", "length_bias_pct", "length_bias_bent_pct", "bent_found", "straight_bent",
+           "bend_err_med_vox", "bend_err_p95_vox", "bend_dir_med_deg", "geometry_s"]
 
 D_NOMINAL = 3.2  # mm, the alpha4 sample's rods
 SCENES = ("identical", "spread", "bent", "spread_bent", "layered_blur1.5")
@@ -117,7 +123,8 @@ def run_case(name: str, vpd: float) -> dict:
     finally:
         logging.getLogger("xraypack").removeHandler(h)
     found = res.table.with_meta(**grid_meta(voxel_grid(res)))
-    s = match_rods(truth, found).summary(vs)
+    m = match_rods(truth, found)
+    s = m.summary(vs)
     ta = analyse(truth, n_boot=0)
     dphi = dphi_rods = float("nan")
     if found.n:
@@ -129,13 +136,50 @@ def run_case(name: str, vpd: float) -> dict:
         except Exception as err:  # noqa: BLE001 - a failed segmentation is a row, not a crash
             caught.append(f"analyse: {err}")
     bent = int(np.count_nonzero(truth.columns.get("bend", np.zeros(truth.n))))
-    return {"scene": name, "vox_per_D": vpd, "rods": truth.n, "bent": bent, "found": found.n,
+    bend = _bend_errors(truth, found, m, vs)
+    return {**bend, "length_bias_pct": 100 * s["length_bias_rel"], "geometry_s": _geometry_seconds(res),
+            "scene": name, "vox_per_D": vpd, "rods": truth.n, "bent": bent, "found": found.n,
             "recall": s["recall"], "precision": s["precision"], "centre_med_vox": s.get("center_median_vox"),
             "axis_med_deg": s["axis_median_deg"], "axis_p95_deg": s["axis_p95_deg"],
             "length_med_pct": 100 * s["length_median_rel"], "diam_med_pct": 100 * s["diameter_median_rel"],
             "dphi_inf": dphi, "dphi_inf_rods": dphi_rods, "flagged": res.report.get("rods_flagged"),
             "rod_length_used": res.report.get("rod_length_used"),
             "warnings": " / ".join(caught), "seconds": dt}
+
+
+def _bend_errors(truth, found, m, vs: float) -> dict:
+    """The bends found against the true ones, over the matched rods.
+
+    ``length_bias_bent_pct``: median signed length error of the bent rods;
+    ``bent_found``: matched rods found bent; ``straight_bent``: true straight
+    rods found bent; ``bend_err_*_vox``: |sagitta found - true| (voxels) over
+    every matched rod; ``bend_dir_med_deg``: median angle between the bend
+    directions of the rods bent in both tables.
+    """
+    t_sag = np.asarray(truth.columns.get("bend", np.zeros(truth.n)), dtype=float)[m.truth_index]
+    f_sag = np.asarray(found.columns.get("bend", np.zeros(found.n)), dtype=float)[m.found_index]
+    out = {"bent_found": int(np.count_nonzero(f_sag)), "straight_bent": int(np.count_nonzero(f_sag[t_sag == 0]))}
+    err = np.abs(f_sag - t_sag) / vs
+    out["bend_err_med_vox"] = float(np.median(err)) if err.size else float("nan")
+    out["bend_err_p95_vox"] = float(np.percentile(err, 95)) if err.size else float("nan")
+    bent = t_sag > 0
+    out["length_bias_bent_pct"] = 100 * float(np.median(m.length_error[bent])) if bent.any() else float("nan")
+    both = bent & (f_sag > 0)
+    out["bend_dir_med_deg"] = float("nan")
+    if both.any() and all(k in truth.columns for k in ("bend_ux", "bend_uy", "bend_uz")):
+        td = np.column_stack([truth.columns[k] for k in ("bend_ux", "bend_uy", "bend_uz")])[m.truth_index[both]]
+        fd = np.column_stack([found.columns[k] for k in ("bend_ux", "bend_uy", "bend_uz")])[m.found_index[both]]
+        # the true direction made perpendicular to the true axis, as the renderer takes it
+        u = truth.axes[m.truth_index[both]]
+        td = td - np.sum(td * u, axis=1, keepdims=True) * u
+        td /= np.linalg.norm(td, axis=1, keepdims=True)
+        out["bend_dir_med_deg"] = float(np.median(np.degrees(np.arccos(np.clip(np.sum(td * fd, axis=1), -1, 1)))))
+    return out
+
+
+def _geometry_seconds(res) -> float:
+    """Wall time of the segmentation's geometry stage (s; NaN when not timed)."""
+    return float(res.timings.get("geometry", float("nan")))
 
 
 def main(argv=None):
@@ -147,14 +191,18 @@ def main(argv=None):
     if args.cases:
         todo = [(p.split(":")[0], float(p.split(":")[1])) for p in args.cases.split(",")]
     print(f"{'scene':12s} {'vpD':>4s} {'found':>9s} {'recall':>6s} {'prec':>6s} {'centre':>6s} {'axis':>6s} "
-          f"{'ax95':>6s} {'L%':>5s} {'D%':>5s} {'dphi':>8s} {'dphi_r':>8s} {'flag':>4s} {'s':>5s}  warnings")
+          f"{'ax95':>6s} {'L%':>5s} {'D%':>5s} {'dphi':>8s} {'dphi_r':>8s} {'flag':>4s} {'s':>5s} {'Lbias':>6s} "
+          f"{'Lb_bent':>7s} {'bent':>7s} {'bend_err':>8s} {'p95':>5s} {'dir':>5s}  warnings")
     for name, vpd in todo:
         r = run_case(name, vpd)
         print(f"{r['scene']:12s} {r['vox_per_D']:4.1f} {r['found']:4d}/{r['rods']:<4d} {r['recall']:6.3f} "
               f"{r['precision']:6.3f} {r['centre_med_vox'] or float('nan'):6.3f} {r['axis_med_deg']:6.3f} "
               f"{r['axis_p95_deg']:6.2f} {r['length_med_pct']:5.2f} {r['diam_med_pct']:5.2f} {r['dphi_inf']:+8.4f} {r['dphi_inf_rods']:+8.4f} "
-              f"{r['flagged'] or 0:4d} {r['seconds']:5.1f}  {r['warnings']}", flush=True)
-        record("segment_real_rods", FIGURES, [r], options=" ".join(argv if argv is not None else sys.argv[1:]))
+              f"{r['flagged'] or 0:4d} {r['seconds']:5.1f} {r['length_bias_pct']:+6.2f} {r['length_bias_bent_pct']:+7.2f} "
+              f"{r['bent_found']:3d}/{r['bent']:<3d} {r['bend_err_med_vox']:8.3f} {r['bend_err_p95_vox']:5.2f} "
+              f"{r['bend_dir_med_deg']:5.1f}  {r['warnings']}", flush=True)
+        record("segment_real_rods", FIGURES, [r], options=" ".join(argv if argv is not None else sys.argv[1:]),
+               extend=True)
 
 
 if __name__ == "__main__":
