@@ -10,12 +10,12 @@ next slices along the tube.
 The holes between solid rods are narrow (three touching disks of radius r
 leave one of inscribed radius 0.15 r, a ring of six one of r), and the rare
 wider one is closed only where the rods of its ring touch, a slice or two:
-in the jammed sample packings (alpha 1 to 16, 8 and 12.8 voxels per
-diameter) the widest holes had inscribed radii of 1.5 to 2.0 r and each was
-a single slice; the chains of holes through consecutive slices were at most
-0.5 r long. A lumen runs along its tube (the tubes of the real nerve-tube
-crop: 2.3 r wide over 1.15 r where the crop closes the ring; whole tubes:
-over their length).
+in the jammed packings of ``benchmarks/bench_segment_shells.py`` (alpha 1
+to 16, rods at the wall, 8 and 12.8 voxels per diameter) the widest holes
+had inscribed radii up to 2.6 r, and the runs of holes 1.5 r wide through
+consecutive slices were at most 0.54 r long. A lumen runs along its tube
+(the real nerve-tube crop: 2.4 r wide over 1.23 r, where the crop closes
+its ring; whole tubes: over their length).
 
 :func:`shell_voids` keeps, in the slices along each of the three axes, the
 holes whose inscribed radius (the largest distance from the material inside
@@ -153,7 +153,8 @@ def shell_voids(labels: np.ndarray, *, voxel_size: float | Sequence[float], rod_
         ``labels_per_void`` (median), ``material_share`` (the share of the
         labelled voxels in those objects), ``void_radius`` and
         ``void_length`` (medians, mm), ``steps`` (the slice step along z, y,
-        x) and the criteria ``min_radius``, ``max_area``, ``min_length``.
+        x), the unit ``rod_radius`` (mm) and the criteria ``min_radius``,
+        ``max_radius``, ``max_area``, ``min_length``.
 
     Raises
     ------
@@ -202,5 +203,5 @@ def shell_voids(labels: np.ndarray, *, voxel_size: float | Sequence[float], rod_
             "material_share": share,
             "void_radius": float(np.median([v[1] for v in voids])) if voids else float("nan"),
             "void_length": float(np.median([v[2] for v in voids])) if voids else float("nan"),
-            "steps": steps, "min_radius": float(min_radius), "max_area": float(max_area),
+            "steps": steps, "rod_radius": float(rod_radius), "min_radius": float(min_radius), "max_area": float(max_area),
             "min_length": float(min_length), "max_radius": float(max_radius)}
