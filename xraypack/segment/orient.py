@@ -22,8 +22,8 @@ if TYPE_CHECKING:
 
     from numpy.typing import ArrayLike
 
-__all__ = ["smooth_along", "local_axes", "along_halo", "along_noise_factor", "GRADIENT_SIGMA", "WINDOW_SIGMA",
-           "REACH", "AFTER_SIGMA"]
+__all__ = ["smooth_along", "local_axes", "axis_ridges", "along_halo", "along_noise_factor", "GRADIENT_SIGMA",
+           "WINDOW_SIGMA", "REACH", "AFTER_SIGMA", "RIDGE_DIRECTIONS"]
 
 #: Gaussian scale (voxels) of the gradients of the structure tensor.
 GRADIENT_SIGMA = 1.0
@@ -37,6 +37,9 @@ AFTER_SIGMA = 0.7
 TENSOR_HALO = int(math.ceil(4.0 * (GRADIENT_SIGMA + WINDOW_SIGMA))) + 1
 #: z-slices of the axes solved at a time (bounds the eigen-solver's memory).
 BLOCK = 8
+#: Directions across the local axis (evenly spread over a half turn) along which a voxel of
+#: :func:`axis_ridges` is at least as bright as its neighbours on both sides.
+RIDGE_DIRECTIONS = 4
 
 
 def along_halo() -> int:
@@ -96,6 +99,70 @@ def local_axes(data: ArrayLike, *, z0: int = 0, z1: int | None = None, gradient_
         _, vec = np.linalg.eigh(tensor[k:k + BLOCK])
         out[k:k + BLOCK] = vec[..., :, 0]
     return out
+
+
+def _across(axes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors ``(3, ...)`` perpendicular to `axes` ``(3, ...)`` and to each other."""
+    ref = np.zeros_like(axes)
+    least = np.argmin(np.abs(axes), axis=0)
+    for d in range(3):
+        ref[d] = least == d
+    e1 = np.cross(axes, ref, axis=0)
+    e1 /= np.linalg.norm(e1, axis=0, keepdims=True)
+    return e1, np.cross(axes, e1, axis=0)
+
+
+def axis_ridges(smoothed: ArrayLike, material: ArrayLike, *,
+                progress: Callable[[int, int], None] | None = None) -> tuple[np.ndarray, int]:
+    """Markers on the objects' own axes: the voxels of `material` brightest across their local axis.
+
+    A voxel is on an axis when it is at least as bright as its neighbours one
+    voxel away on both sides in each of :data:`RIDGE_DIRECTIONS` directions
+    perpendicular to its local axis (:func:`local_axes` of `smoothed`; linear
+    interpolation, the nearest face voxel beyond a face). Along a fibre the
+    smoothed grey values change little, so each fibre's axis voxels make one
+    line from face to face, even where its contrast is too faint for the core
+    level; the dark seam between touching fibres keeps their lines apart.
+
+    Parameters
+    ----------
+    smoothed : (nz, ny, nx) array_like
+        Grey values smoothed along the objects (:func:`smooth_along`), bright objects.
+    material : (nz, ny, nx) bool array_like
+        The objects' material (the binary at the threshold).
+    progress : callable, optional
+        Called as ``progress(done, total)`` after each block of slices.
+
+    Returns
+    -------
+    labels : (nz, ny, nx) int32 ndarray
+        The axis lines ``1..n`` (26-connected), 0 elsewhere.
+    n : int
+        Number of lines.
+    """
+    img = np.asarray(smoothed, dtype=np.float32)
+    ridge = np.array(material, dtype=bool)
+    nz = img.shape[0]
+    step = max(BLOCK, 32)
+    total = -(-nz // step)
+    turns = np.arange(RIDGE_DIRECTIONS) * (np.pi / RIDGE_DIRECTIONS)
+    for b, z0 in enumerate(range(0, nz, step)):
+        z1 = min(z0 + step, nz)
+        e0, e1 = max(z0 - TENSOR_HALO, 0), min(z1 + TENSOR_HALO, nz)
+        axes = np.moveaxis(local_axes(img[e0:e1], z0=z0 - e0, z1=z1 - e0), -1, 0)
+        u, v = _across(axes)
+        grid = np.indices((z1 - z0,) + img.shape[1:], dtype=np.float32)
+        grid[0] += z0
+        here, keep = img[z0:z1], ridge[z0:z1]
+        for t in turns:
+            d = np.float32(np.cos(t)) * u + np.float32(np.sin(t)) * v
+            for sign in (1.0, -1.0):
+                keep &= here >= ndimage.map_coordinates(img, grid + np.float32(sign) * d, order=1, mode="nearest")
+        if progress is not None:
+            progress(b + 1, total)
+    labels = np.zeros(img.shape, dtype=np.int32)
+    n = ndimage.label(ridge, structure=np.ones((3, 3, 3), dtype=bool), output=labels)
+    return labels, int(n)
 
 
 def smooth_along(data: ArrayLike, *, reach: int = REACH,

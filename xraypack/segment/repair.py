@@ -17,7 +17,8 @@ rod of radius ``a`` and length ``L`` (radius ``(1 - c) a``, length
    regrown voxels far from their piece's axis line (a rod none of whose
    pieces survived) are split again into markers of their own;
 3. **merge** collinear, adjacent fragments whose union is no longer than one
-   rod's core, joined through rod material;
+   rod's core, joined through rod material; with rods longer than the view
+   (fibres, no rod length), pieces end to end on one axis, however long;
 
 then the repaired markers are flooded (:func:`.flood.flood`),
 :func:`split_overfull` splits the cores of labels still holding several rods
@@ -66,6 +67,14 @@ FAR = 1.75
 SLIVER_FILL = 0.4
 #: Smoothing (voxels) of the grey values used for splitting.
 GREY_SMOOTH = 1.2
+#: Rods longer than the view (fibres): the farthest apart (core ridge radii, plus a voxel)
+#: the facing ends of two pieces of one fibre's marker are joined, ...
+END_GAP = 8.0
+#: ... the largest angle (degrees) between their axes, ...
+END_ANGLE = 15.0
+#: ... and the farthest each end lies from the other piece's axis line, in core radii plus a
+#: voxel (a neighbour side by side or staggered is a fibre's width off it).
+END_OFFSET = 1.5
 
 
 @dataclass
@@ -455,7 +464,8 @@ class RepairReport:
 def repair_markers(markers: np.ndarray, n: int, distance: np.ndarray, model: RodModel, *,
                    spacing: tuple[float, float, float], level: float = CORE_LEVEL,
                    grey: Callable[[tuple[slice, ...]], np.ndarray] | None = None,
-                   progress: Callable[[int, int], object] | None = None) -> tuple[np.ndarray, int, RepairReport]:
+                   progress: Callable[[int, int], object] | None = None,
+                   material: np.ndarray | None = None) -> tuple[np.ndarray, int, RepairReport]:
     """Debris out, joined cores split, collinear fragments merged.
 
     Parameters
@@ -478,6 +488,10 @@ def repair_markers(markers: np.ndarray, n: int, distance: np.ndarray, model: Rod
     progress : callable, optional
         Called as ``progress(done, total)``: one step per joined core split,
         and one for the merging of fragments (``done == total`` at the end).
+    material : (nz, ny, nx) bool ndarray, optional
+        Rod material (the binary the markers are flooded over): the gap
+        between two pieces of a fibre joined end to end must lie in it (else
+        in the cores, ``distance > 0.4 radius``).
 
     Returns
     -------
@@ -530,7 +544,7 @@ def repair_markers(markers: np.ndarray, n: int, distance: np.ndarray, model: Rod
     sums[np.flatnonzero(debris)] = 0
     if progress is not None:
         progress(steps - 1, steps)
-    merged_lut = _merge_fragments(total, sums, distance, model, spacing, level, rep)
+    merged_lut = _merge_fragments(total, sums, distance, model, spacing, level, rep, material)
     # one pass over the volume for both lookups (debris out, merges)
     in_place = markers.dtype == np.int32 and markers.flags.c_contiguous
     markers = relabel(markers, merged_lut[lut], out=markers if in_place else None)
@@ -540,12 +554,14 @@ def repair_markers(markers: np.ndarray, n: int, distance: np.ndarray, model: Rod
     return markers, rep.markers, rep
 
 
-def _merge_fragments(total, sums, distance, model, spacing, level, rep):
+def _merge_fragments(total, sums, distance, model, spacing, level, rep, material=None):
     """Lookup table old label -> new consecutive label, after merging fragments.
 
     The candidate pairs (a short core and any core within ``0.75 L``) come from
     a k-d tree and are tested all at once (:func:`_fragment_pairs`); only the
-    few that pass are merged one by one, narrowest union first.
+    few that pass are merged one by one, narrowest union first. With rods
+    longer than the view (an infinite length) no core is short of a rod:
+    pieces of one fibre end to end are joined instead (:func:`_join_ends`).
     """
     sums = np.array(sums[:total], dtype=np.float64)
     alive = sums[:, 0] > 0
@@ -572,12 +588,73 @@ def _merge_fragments(total, sums, distance, model, spacing, level, rep):
             uf.parent[rj] = ri
             group[ri] = s
             rep.merged += 1
+    if not math.isfinite(model.length) and alive.sum() > 1:
+        _join_ends(sums, mom.centroid, length, axis, alive, distance, spacing, model, level, uf, rep, material)
     roots = uf.roots()
     keep_roots = np.unique(roots[alive])
     new_id = np.zeros(total, dtype=np.int32)
     new_id[keep_roots] = np.arange(1, keep_roots.size + 1, dtype=np.int32)
     lut[1:] = np.where(alive, new_id[roots], 0)
     return lut
+
+
+def _join_ends(sums, centroid, length, axis, alive, distance, spacing, model, level, uf, rep, material=None):
+    """Join (in `uf`) the pieces of one fibre's marker that lie end to end on one axis.
+
+    With rods longer than the view no length bounds a union: two pieces are
+    one fibre's when an end of each (centroid +- half the core length along
+    its axis) lies within ``END_GAP`` core radii plus a voxel of the other's,
+    their axes agree within ``END_ANGLE`` degrees, each end lies on the other
+    piece's axis line (within ``END_OFFSET`` core radii plus a voxel: a
+    neighbour side by side or staggered is a fibre's width off it), their union is no wider
+    than ``MERGE_WIDTH`` single cores, and the straight gap between the two
+    ends is rod material (`material`, else the cores). Narrowest union first.
+    """
+    ids = np.flatnonzero(alive)
+    half = 0.5 * length[ids, None] * axis[ids]
+    ends = np.concatenate([centroid[ids] + half, centroid[ids] - half])
+    owner = np.concatenate([ids, ids])
+    pairs = cKDTree(ends).query_pairs(END_GAP * model.radius + model.voxel, output_type="ndarray")
+    pairs = pairs[owner[pairs[:, 0]] != owner[pairs[:, 1]]]
+    if not len(pairs):
+        return
+    a, b = owner[pairs[:, 0]], owner[pairs[:, 1]]
+    ea, eb = ends[pairs[:, 0]], ends[pairs[:, 1]]
+    tol = END_OFFSET * (model.core_radius(level) + model.voxel)
+    on_axis = np.ones(len(pairs), dtype=bool)
+    for i, e in ((a, eb), (b, ea)):
+        rel = e - centroid[i]
+        s = np.einsum("ij,ij->i", rel, axis[i])
+        on_axis &= np.linalg.norm(rel - s[:, None] * axis[i], axis=1) <= tol
+    max_wid = MERGE_WIDTH * model.max_width(level)
+    _, _, wd, _ = shape_stats(sums[a] + sums[b])
+    cos = np.abs(np.einsum("ij,ij->i", axis[a], axis[b]))
+    ok = np.flatnonzero(on_axis & (cos >= math.cos(math.radians(END_ANGLE))) & (wd <= max_wid))
+    group = sums.copy()
+    for k in ok[np.argsort(wd[ok], kind="stable")]:
+        ri, rj = uf.find(a[k]), uf.find(b[k])
+        if ri == rj:
+            continue
+        s = group[ri] + group[rj]
+        if shape_stats(s[None])[2][0] > max_wid:
+            continue
+        if material is not None:
+            if not _line_in(material, ea[k], eb[k], spacing):
+                continue
+        elif not _joined_through_material(ea[k], eb[k], distance, spacing, model):
+            continue
+        uf.parent[rj] = ri
+        group[ri] = s
+        rep.merged += 1
+
+
+def _line_in(mask, c0, c1, spacing):
+    """True if every voxel on the straight line between two points (mm) is in `mask`."""
+    sp = np.asarray(spacing)
+    n = int(np.ceil(np.linalg.norm((c1 - c0) / sp))) + 2
+    pts = c0[None] + np.linspace(0.0, 1.0, n)[:, None] * (c1 - c0)[None]
+    idx = np.clip(np.floor(pts / sp).astype(int), 0, np.array(mask.shape) - 1)
+    return bool(mask[idx[:, 0], idx[:, 1], idx[:, 2]].all())
 
 
 #: Candidate pairs of fragments tested at once (bounds the memory of the test).

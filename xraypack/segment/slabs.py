@@ -25,7 +25,7 @@ import numpy as np
 from ..errors import InputError
 from .axisfit import AXIS_FIT_BELOW, refine_axes
 from .binarise import SAMPLE, apply_thresholds, smooth
-from .orient import smooth_along
+from .orient import axis_ridges, smooth_along
 from .container import ContainerMask
 from .containerblur import container_image
 from .distance import distance_map
@@ -214,7 +214,8 @@ class Slab:
             self._binary, self._core = apply_thresholds(work, method=p.method, threshold=p.threshold,
                                                         core_threshold=p.core_threshold, contrast=p.contrast,
                                                         mask=self._mask)
-            self._work = None
+            if not p.along:
+                self._work = None   # smoothed along the fibres: kept for their axis markers (cores)
         return self._binary, self._core
 
     def distance(self, p: SlabParams):
@@ -233,13 +234,22 @@ class Slab:
     def cores(self, p: SlabParams, *, use: str = "copy"):
         """``(markers, n)``: the rod cores at the radius ``p.radius``.
 
+        Rods longer than the view smoothed along their axes (``p.along``, ``p.length``
+        infinite: fibres) get markers on their own axes instead
+        (:func:`.orient.axis_ridges`): their cores at a few voxels across break
+        where the contrast fades and join their neighbours'.
         `use` ``'read'``: the kept cores themselves, not to be changed;
         ``'copy'``: a copy to change (the cores are kept for a later pass);
         ``'take'``: the cores themselves to change, forgotten here.
         """
-        if self._cores is None or self._cores[0] != p.radius:
-            markers, n = core_markers(self.distance(p), p.radius)
-            self._cores = (p.radius, markers, n)
+        fibres = p.along and math.isinf(p.length)
+        if self._cores is None or self._cores[0] != (p.radius, fibres):
+            if fibres:
+                binary, _ = self.binaries(p)
+                markers, n = axis_ridges(self.work(p), binary)
+            else:
+                markers, n = core_markers(self.distance(p), p.radius)
+            self._cores = ((p.radius, fibres), markers, n)
         _, markers, n = self._cores
         if use == "take":
             self._cores = None
@@ -309,7 +319,8 @@ class Slab:
         if clock is not None:
             clock.begin("repair")
         bar = self._bar("repair")
-        markers, n, rrep = repair_markers(markers, n_cores, dist, model, spacing=vs, grey=grey, progress=bar)
+        markers, n, rrep = repair_markers(markers, n_cores, dist, model, spacing=vs, grey=grey, progress=bar,
+                                          material=binary)
         if clock is not None:
             bar.close()
             clock.lap("repair", f"{rrep.debris} debris, {rrep.split} split into {rrep.pieces}, "
