@@ -19,8 +19,9 @@ its ring; whole tubes: over their length).
 
 :func:`shell_voids` keeps, in the slices along each of the three axes, the
 holes whose inscribed radius (the largest distance from the material inside
-them) is at least :data:`MIN_VOID_RADIUS` rod radii and whose area is at
-most :data:`MAX_VOID_AREA` times the disk of that radius (round: a tube
+them) is :data:`MIN_VOID_RADIUS` to :data:`MAX_VOID_RADIUS` rod radii (wider:
+the space a ring of rods lining a container wall encloses) and whose area
+is at most :data:`MAX_VOID_AREA` times the disk of that radius (round: a tube
 tilted by up to 54.7 degrees from one of the axes shows an ellipse of axis
 ratio at most 1.73 in that axis's slices); the holes of consecutive slices
 that overlap are one *void*, kept when it runs through at least two slices
