@@ -13,7 +13,10 @@ a spherocylinder's caps change the axial variance (:func:`length_from_variance`)
 Diameters are measured on the middle half of each rod, where both shapes have
 the full circular cross-section, per angular sector about the axis: the 25th
 percentile of the sectors' radii, as blur fills the wedges along the contacts
-with neighbours and widens the sectors they lie in.
+with neighbours and widens the sectors they lie in. A bent rod's centre line
+is a quadratic fitted to the centroids of its voxels in bins along its axis
+(:func:`rod_geometry`); its length is along that line (:func:`arc_length` for
+a length from the variance along the chord).
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ if TYPE_CHECKING:
     from numpy.typing import ArrayLike
 
 __all__ = ["LabelMoments", "label_sums", "moments_from_sums", "label_moments", "RodGeometry", "rod_geometry", "length_from_variance",
-           "touches_edge"]
+           "touches_edge", "axial_variance", "arc_length", "max_sagitta"]
 
 #: Slab thickness (slices) for accumulating sums; bounds the temporary memory.
 SLAB = 32
@@ -517,7 +520,7 @@ def arc_length(length: ArrayLike, radius: ArrayLike, sagitta: ArrayLike, shape: 
     var = axial_variance(L0b, ab, shape)
     L = L0b.copy()
     for _ in range(30):
-        v = axial_variance(L, ab, shape, sagitta=np.minimum(sb, 0.99 * _max_sagitta(L, ab, shape)))
+        v = axial_variance(L, ab, shape, sagitta=np.minimum(sb, 0.99 * max_sagitta(L, ab, shape)))
         L_new = L * np.sqrt(var / np.maximum(v, 1e-300))
         done = np.all(np.abs(L_new - L) <= 1e-10 * L)
         L = L_new
@@ -527,8 +530,23 @@ def arc_length(length: ArrayLike, radius: ArrayLike, sagitta: ArrayLike, shape: 
     return out
 
 
-def _max_sagitta(length, radius, shape):
-    """The largest sagitta of a centre line (a quarter circle each side of its middle)."""
+def max_sagitta(length: ArrayLike, radius: ArrayLike, shape: str = "cylinder") -> np.ndarray:
+    """The largest sagitta of a rod's centre line: an arc turning a quarter circle each side of its middle.
+
+    Parameters
+    ----------
+    length : array_like
+        End-to-end length along the centre line, mm.
+    radius : array_like
+        Rod radius, mm (a spherocylinder's centre line is ``length - 2 radius``).
+    shape : {'cylinder', 'spherocylinder'}
+
+    Returns
+    -------
+    float64 ndarray
+        mm (:data:`MAX_BEND_ANGLE`, as :func:`xraypack.synth.rasterise.bend_geometry` allows).
+    """
+    length, radius = np.asarray(length, dtype=np.float64), np.asarray(radius, dtype=np.float64)
     l = length - 2.0 * radius if shape == "spherocylinder" else length
     return 0.5 * np.maximum(l, 0.0) * (1.0 - np.cos(MAX_BEND_ANGLE)) / MAX_BEND_ANGLE
 

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..rodtable import RodTable, canonical_axes
-from .geometry import _max_sagitta, arc_length
+from .geometry import arc_length, max_sagitta
 from .hintcheck import OUTSIDE_SHARE, percent
 from .material import diameter_from_volume
 from .survey import FIELD_OF_VIEW
@@ -112,7 +112,7 @@ def to_table(geo: RodGeometry, cont: Container, vs: tuple[float, float, float], 
     D = diameter_from_volume(V, L, shape)
     D = np.where(np.isfinite(D) & (D > 0), D, D_geo)
     # The bend: sagitta (at most a quarter circle of the centre line) and its direction across the axis.
-    sag = np.minimum(sag, _max_sagitta(L, 0.5 * D, shape))
+    sag = np.minimum(sag, max_sagitta(L, 0.5 * D, shape))
     bdir = np.zeros((idx.size, 3))
     if geo.bend_dir is not None and np.any(sag > 0):
         bdir = cont.directions_to_frame(geo.bend_dir[idx]).reshape(-1, 3)
