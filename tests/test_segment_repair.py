@@ -113,7 +113,11 @@ def test_collinear_pieces_of_broken_cores_merge_into_one_marker_per_rod():
         for i in range(3):
             col = out[:, j * pitch:(j + 1) * pitch, i * pitch:(i + 1) * pitch]
             assert len(np.unique(col[col > 0])) == 1
-    # rods longer than the view: nothing is merged to a length
-    _, m_inf, _ = repair_markers(markers, label, dist,
-                                 RodModel(radius=a, length=float("inf"), voxel=1.0), spacing=(1.0, 1.0, 1.0))
-    assert m_inf == 27
+    # rods longer than the view: no length bounds a union, the pieces end to end on one axis join
+    out_inf, m_inf, rep_inf = repair_markers(markers, label, dist, RodModel(radius=a, length=float("inf"), voxel=1.0),
+                                             spacing=(1.0, 1.0, 1.0))
+    assert m_inf == 9 and rep_inf.merged == 18
+    for j in range(3):
+        for i in range(3):
+            col = out_inf[:, j * pitch:(j + 1) * pitch, i * pitch:(i + 1) * pitch]
+            assert len(np.unique(col[col > 0])) == 1

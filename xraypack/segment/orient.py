@@ -23,7 +23,7 @@ if TYPE_CHECKING:
     from numpy.typing import ArrayLike
 
 __all__ = ["smooth_along", "local_axes", "axis_ridges", "along_halo", "along_noise_factor", "GRADIENT_SIGMA",
-           "WINDOW_SIGMA", "REACH", "AFTER_SIGMA", "RIDGE_DIRECTIONS"]
+           "WINDOW_SIGMA", "REACH", "AFTER_SIGMA", "RIDGE_DIRECTIONS", "RIDGE_BELOW"]
 
 #: Gaussian scale (voxels) of the gradients of the structure tensor.
 GRADIENT_SIGMA = 1.0
@@ -40,6 +40,10 @@ BLOCK = 8
 #: Directions across the local axis (evenly spread over a half turn) along which a voxel of
 #: :func:`axis_ridges` is at least as bright as its neighbours on both sides.
 RIDGE_DIRECTIONS = 4
+#: Core ridge radius (voxels) below which fibres are marked by their axis lines (:func:`axis_ridges`):
+#: their cores (distance over 0.6 of it, under 1.2 voxels) are then the whole 3/4-contrast binary,
+#: which no distance level can split or shape.
+RIDGE_BELOW = 2.0
 
 
 def along_halo() -> int:

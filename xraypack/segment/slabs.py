@@ -25,7 +25,7 @@ import numpy as np
 from ..errors import InputError
 from .axisfit import AXIS_FIT_BELOW, refine_axes
 from .binarise import SAMPLE, apply_thresholds, smooth
-from .orient import axis_ridges, smooth_along
+from .orient import RIDGE_BELOW, axis_ridges, smooth_along
 from .container import ContainerMask
 from .containerblur import container_image
 from .distance import distance_map
@@ -235,14 +235,15 @@ class Slab:
         """``(markers, n)``: the rod cores at the radius ``p.radius``.
 
         Rods longer than the view smoothed along their axes (``p.along``, ``p.length``
-        infinite: fibres) get markers on their own axes instead
-        (:func:`.orient.axis_ridges`): their cores at a few voxels across break
-        where the contrast fades and join their neighbours'.
+        infinite: fibres) with a core radius under ``RIDGE_BELOW`` voxels get
+        markers on their own axes instead (:func:`.orient.axis_ridges`): their
+        cores at a few voxels across break where the contrast fades and join
+        their neighbours'.
         `use` ``'read'``: the kept cores themselves, not to be changed;
         ``'copy'``: a copy to change (the cores are kept for a later pass);
         ``'take'``: the cores themselves to change, forgotten here.
         """
-        fibres = p.along and math.isinf(p.length)
+        fibres = p.along and math.isinf(p.length) and p.radius < RIDGE_BELOW * max(p.spacing)
         if self._cores is None or self._cores[0] != (p.radius, fibres):
             if fibres:
                 binary, _ = self.binaries(p)
