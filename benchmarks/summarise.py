@@ -199,6 +199,10 @@ SPECS = {
                                   C("axis_med_deg", "axis med (deg)", ".3f"), C("axis_p95_deg", "axis p95", ".2f"),
                                   C("length_med_pct", "length med %", ".2f"), C("diam_med_pct", "diam. med %", ".2f"),
                                   C("dphi_inf", "dphi_inf", "+.4f"), C("dphi_inf_rods", "dphi_inf (true container)", "+.4f"),
+                                  C("length_bias_bent_pct", "length bias of the bent %", "+.2f"),
+                                  C("bent_found", "found bent"), C("straight_bent", "straight found bent"),
+                                  C("bend_err_med_vox", "sagitta err. med (vox)", ".3f"),
+                                  C("bend_err_p95_vox", "sagitta err. p95", ".2f"),
                                   C("seconds", "s", ".1f", spread=True), C("notes")])),
     "chunked": ("Chunked segmentation (`bench_segment_chunked.py`)", simple(
         ["scene", "method", "options", "machine"],
