@@ -9,6 +9,9 @@ noisy scan in which no rod end is seen is smoothed along the objects' axes),
   CNR 3, 4 and 6: the truth is the fibre table, every fibre one object 48
   voxels long (``matched``: fibres with a found object on their line, within
   a voxel and 3 degrees, at least 0.9 of the view long);
+- the same ply whose fibres fade (each keeps 0.4 of its contrast over two
+  4-voxel stretches at random places, as a real composite's fibres do) at
+  CNR 4 and 6: a fibre's core breaks there, its axis line does not;
 - the real fibre composite crop of the tests (``tests/data/real/qim3d-fibres-64.tif``)
   and, with ``--volume``, any other scan (e.g. the whole 150^3 volume of the
   qim3d 1.5.3 wheel): no truth per fibre; the fibres are continuous, so the
@@ -72,7 +75,7 @@ def _row(scene, denoise, table, seconds, **extra):
 def main():
     import logging
 
-    from test_segment_fibres import _fibre_ply
+    from test_segment_fibres import _faint_ply, _fibre_ply
     from xraypack.volume import read_volume
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -87,6 +90,13 @@ def main():
             t, s = _run(data, 1.0, denoise)
             rows.append(_row("synthetic ply, 4 vox fibres 1 vox apart, 40x48x48", denoise, t, s, cnr=cnr,
                              fibres=truth.n, matched=_matched(truth, t, 48.0)))
+            print(rows[-1])
+    for cnr in (4.0, 6.0):
+        truth, data = _faint_ply(cnr=cnr, seed=1)
+        for denoise in ("auto", "along", 1.0):
+            t, s = _run(data, 1.0, denoise)
+            rows.append(_row("synthetic ply fading over two 4-vox stretches per fibre (0.4 contrast), 40x48x48",
+                             denoise, t, s, cnr=cnr, fibres=truth.n, matched=_matched(truth, t, 48.0)))
             print(rows[-1])
     scans = [(REAL_CROP, 1.0, "qim3d fibre composite, 64^3 crop")]
     if args.volume is not None:

@@ -281,6 +281,11 @@ SPECS = {
     "opencv": ("OpenCV against the code's own operations (`bench_opencv.py`)", simple(
         ["scene", "options", "operation", "library", "machine"],
         [C("operation"), C("library"), C("seconds", "s", ".4f", spread=True), C("max_abs_error", "max abs error")])),
+    "fibres": ("Fibres longer than the view (`bench_fibres.py`)", simple(
+        ["scene", "denoise", "cnr", "machine"],
+        [C("scene"), C("denoise"), C("cnr"), C("fibres"), C("objects"), C("matched"),
+         C("median_aspect", "median aspect"), C("median_length_by_material", "median length by material (vox)"),
+         C("seconds", "s", "~", spread=True), C("notes")])),
 }
 ORDER = ["segment", "segment_real_rods", "chunked", "analyse", "synth_accuracy", "synth_speed", "render", "opencv", "sim_targets",
          "sim_phi_alpha", "sim_anneal", "sim_verdicts", "sim_scenes", "sim_stiff", "sim_containers", "sim_layers", "sim_creep",
