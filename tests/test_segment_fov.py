@@ -145,7 +145,7 @@ def test_a_cut_label_longer_than_a_rod_is_flagged_merged():
     geo = SimpleNamespace(center=np.array([[1.0, 1.0, 1.0]] * 3), axis=np.array([[0.0, 0.0, 1.0]] * 3),
                           length=np.array([2.0, 5.0, 5.0]), diameter=np.full(3, 0.5), n_voxels=np.full(3, 100),
                           fill=np.ones(3), residual=np.zeros(3), edge=np.array([True, True, False]),
-                          material=None, material_length=None)
+                          material=None, material_length=None, bend=None, bend_dir=None)
     cont = Container(center=(1.0, 1.0), radius=3.0, floor=0.0)
     q = to_table(geo, cont, (0.1,) * 3, "cylinder", 4.0, {}, rod_length=L).columns["quality"]
     merged = (q & QUALITY_FLAGS["merged"]) > 0
