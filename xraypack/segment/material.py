@@ -35,7 +35,7 @@ if TYPE_CHECKING:
     from numpy.typing import ArrayLike
 
 __all__ = ["MIN_WIDTH", "MAX_WIDTH", "PAD", "grown_labels", "material_volumes", "fit_blur", "growth_width",
-           "diameter_from_volume"]
+           "diameter_from_volume", "core_deficits"]
 
 #: Least and largest growth (voxels) of the labels.
 MIN_WIDTH, MAX_WIDTH = 2, 5
@@ -253,8 +253,9 @@ def unclip(raw: np.ndarray, sample: np.ndarray) -> np.ndarray:
 
 def material_volumes(raw: np.ndarray, labels: np.ndarray, n: int, *, binary: np.ndarray, mask: np.ndarray | None,
                      width: int, air: float, rod: float, spacing: Sequence[float], deficit: float = 1.0,
-                     center: np.ndarray | None = None,
-                     axis: np.ndarray | None = None) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+                     center: np.ndarray | None = None, axis: np.ndarray | None = None,
+                     model: np.ndarray | None = None,
+                     mid_half: np.ndarray | None = None) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """Material volume (mm^3) of labels ``1..n``: calibrated grey summed over each grown label.
 
     Parameters
@@ -282,6 +283,15 @@ def material_volumes(raw: np.ndarray, labels: np.ndarray, n: int, *, binary: np.
     center, axis : (n, 3) ndarray, optional
         Each rod's centre (mm, voxel ``k`` centred at ``(k + 1/2) d``) and unit
         axis, image order: with them, the axial variance of the material too.
+    model : (nz, ny, nx) ndarray, optional
+        The found rods imaged through the fitted PSF
+        (:func:`.forward.rods_model`): each rod's deficit is its mean over
+        the rod's axis voxels (:func:`core_deficits`), in place of
+        `deficit`.
+    mid_half : (n,) ndarray, optional
+        With `model`, `center` and `axis`: half the length (mm) of each rod's
+        middle section, where its level and deficit are read (the model's
+        ends lie where the found lengths put them).
 
     Returns
     -------
@@ -306,30 +316,53 @@ def material_volumes(raw: np.ndarray, labels: np.ndarray, n: int, *, binary: np.
     # the slab's rod level from its deepest voxels, each rod's from its axis (within AXIS_BAND of its deepest)
     deep = depth >= max(float(depth.max(initial=0.0)) - AXIS_BAND, 1.0)
     if np.count_nonzero(deep) >= MIN_VOXELS:
-        rod = air + (float(raw[deep].mean()) - air) / deficit
+        rod = air + (float(raw[deep].mean()) - air) / (deficit if model is None else float(model[deep].mean()))
     if np.count_nonzero(far) >= MIN_VOXELS:
         air = float(raw[far].mean())
     out = np.full(n, np.nan)
     var = np.full(n, np.nan)
     sp = np.asarray(spacing, dtype=np.float64)
-    for i, sl in enumerate(ndimage.find_objects(grown, max_label=n)):
-        if sl is None:
+    objects = ndimage.find_objects(grown, max_label=n)
+    boxes = [None if sl is None else tuple(slice(max(q.start - PAD, 0), q.stop + PAD) for q in sl) for sl in objects]
+    cores = [None if box is None else (box, _core(labels[box] == i + 1, depth[box])) for i, box in enumerate(boxes)]
+    if model is not None and center is not None and mid_half is not None:
+        # the model's rods end where the found lengths do: the axis voxels of the middle sections only
+        cores = [c if c is None else (c[0], _middle(c[1], c[0], center[i], axis[i], mid_half[i], sp))
+                 for i, c in enumerate(cores)]
+    deficits = np.full(n, deficit) if model is None else core_deficits(model, cores)
+    for i, box in enumerate(boxes):
+        if box is None:
             continue
-        box = tuple(slice(max(q.start - PAD, 0), q.stop + PAD) for q in sl)
         g = raw[box]
         mine = grown[box] == i + 1
-        own = labels[box] == i + 1
-        d = depth[box]
-        core = own & (d >= max(float(d[own].max(initial=0.0)) - AXIS_BAND, 1.0))
+        core = cores[i][1]
         a = far[box]
         air_i = float(g[a].mean()) if np.count_nonzero(a) >= MIN_VOXELS else air
-        rod_i = air_i + (float(g[core].mean()) - air_i) / deficit if np.count_nonzero(core) >= MIN_VOXELS else rod
+        rod_i = air_i + (float(g[core].mean()) - air_i) / deficits[i] if np.count_nonzero(core) >= MIN_VOXELS else rod
         if not rod_i > air_i:
             rod_i, air_i = rod, air
         out[i] = (float(g[mine].sum(dtype=np.float64)) - air_i * np.count_nonzero(mine)) / (rod_i - air_i) * vvox
         if center is not None:
             var[i] = _axial_variance(g, mine, box, (air_i, rod_i), center[i], axis[i], sp)
     return out if center is None else (out, var)
+
+
+def _middle(core: np.ndarray, box: tuple, c: np.ndarray, u: np.ndarray, half: float, sp: np.ndarray) -> np.ndarray:
+    """The voxels of `core` (a mask in `box`) within `half` (mm) of the centre `c` along `u`; all if fewer than MIN_VOXELS."""
+    kk, jj, ii = np.nonzero(core)
+    t = (((kk + box[0].start + 0.5) * sp[0] - c[0]) * u[0] + ((jj + box[1].start + 0.5) * sp[1] - c[1]) * u[1]
+         + ((ii + box[2].start + 0.5) * sp[2] - c[2]) * u[2])
+    inner = np.abs(t) < half
+    if np.count_nonzero(inner) < MIN_VOXELS:
+        return core
+    out = np.zeros_like(core)
+    out[kk[inner], jj[inner], ii[inner]] = True
+    return out
+
+
+def _core(own: np.ndarray, depth: np.ndarray) -> np.ndarray:
+    """A rod's axis voxels: those of its label `own` within :data:`AXIS_BAND` of its deepest (`depth`)."""
+    return own & (depth >= max(float(depth[own].max(initial=0.0)) - AXIS_BAND, 1.0))
 
 
 def _axial_variance(g, mine, box, levels, c, u, sp):
@@ -414,3 +447,34 @@ def diameter_from_volume(volume: ArrayLike, length: ArrayLike, shape: str) -> np
                 a = np.where(df > 0, a - f / df, a)
             a = np.minimum(a, 0.5 * length)
     return 2.0 * a
+
+
+def core_deficits(model: np.ndarray, cores: list) -> np.ndarray:
+    """Each rod's deficit: the blurred model's mean over its core voxels, outliers set to the median.
+
+    Parameters
+    ----------
+    model : (nz, ny, nx) ndarray
+        The found rods through the fitted PSF (:func:`.forward.rods_model`).
+    cores : list of (box, mask) or None
+        Each rod's core voxels (a box of slices and a mask in it); None for a
+        rod without.
+
+    Returns
+    -------
+    (n,) ndarray
+        In (0, 1]; NaN for a rod without core voxels. A rod whose model
+        misses its own core (joined, broken or bent rods) by more than three
+        robust widths of the rest takes the median.
+    """
+    out = np.full(len(cores), np.nan)
+    for i, c in enumerate(cores):
+        if c is not None and c[1].any():
+            out[i] = float(np.mean(model[c[0]][c[1]]))
+    ok = np.isfinite(out)
+    if ok.sum() >= 5:
+        med = float(np.median(out[ok]))
+        mad = 1.4826 * float(np.median(np.abs(out[ok] - med)))
+        out[ok & (np.abs(out - med) > 3.0 * max(mad, 0.005))] = med
+    return np.clip(out, 0.05, 1.0)
+

@@ -456,6 +456,17 @@ class _ScanRun:
         self.labels = labels
         return labels
 
+    def _forward(self, res):
+        """The PSF width that images the found rods into the scan and their registration (:mod:`.forward`), over the slabs."""
+        fits = [r["psf"] for r in res if math.isfinite(r["psf"]["sigma"])]
+        n_fit = sum(f["n"] for f in fits)
+        moved = sum(f["moved"] for f in fits)
+        self.report["forward"] = {
+            "sigma_vox": sum(f["sigma"] * f["n"] for f in fits) / n_fit if n_fit else math.nan,
+            "voxels": n_fit, "rods_fitted": sum(f["rods"] for f in fits), "rods_registered": moved,
+            "shift_median_vox": (sum(f["shift_median_vox"] * f["moved"] for f in fits) / moved if moved
+                                 else math.nan)}
+
     def counts(self, res):
         """Repair and geometry counts of every slab into the report."""
         rrep = {}
@@ -465,6 +476,7 @@ class _ScanRun:
         self.report["repair"] = rrep
         self.report["labels_split"] = int(sum(r["labels_split"] for r in res))
         self.report["fragments_absorbed"] = int(sum(r["absorbed"] for r in res))
+        self._forward(res)
         if not self.single:
             self.report["chunks"] = {"chunk_size": self.cs, "overlap": self.ov, "slabs": len(self.slabs),
                                      "workers": self.workers or 1, "cut_rods": int(sum(r["cut"] for r in res))}
@@ -610,7 +622,9 @@ class _ScanRun:
             "threshold": self.brep.threshold, "threshold_method": self.method, "denoise": self.brep.decision,
             **frame_meta(cont),
             "container_height_from": height_from,
-            "blur_sigma_vox": self.blur["sigma"], "diameter_from": "material volume (calibrated grey values)",
+            "blur_sigma_vox": self.blur["sigma"],
+            "blur_sigma_rods_vox": report.get("forward", {}).get("sigma_vox", float("nan")),
+            "diameter_from": "material volume (calibrated grey values)",
             "phase": report["phase"], "phase_from": report["phase_from"],
             "material_labelled": report["material_labelled"], "material_dropped": report["material_dropped"],
             "rods_flagged": report["rods_flagged"],

@@ -32,7 +32,8 @@ from .distance import distance_map
 from .flood import flood
 from .geometry import RodGeometry, label_sums, moments_from_sums, rod_geometry
 from .markers import core_markers
-from .material import material_length, material_volumes
+from .forward import forward_fit, mid_section, rods_model
+from .material import diameter_from_volume, material_length, material_volumes
 from .relabel import relabel
 from .repair import RodModel, absorb_fragments, grey_crops, repair_markers, split_overfull
 from .source import MemmapSlab
@@ -344,13 +345,47 @@ class Slab:
                                       valid=geo.n_voxels > 0)
         if clock is not None:
             clock.lap("geometry", f"{absorbed} fragments absorbed" if absorbed else "")
-        geo.material, var = material_volumes(self.raw, labels, n, binary=binary, mask=self._mask, width=p.growth,
-                                             air=p.air, rod=p.rod_level, spacing=vs, deficit=p.deficit,
-                                             center=geo.center, axis=geo.axis)
-        geo.material_length = material_length(var, geo.axis, geo.diameter, blur=p.blur, spacing=vs, shape=p.shape)
+        # the found rods imaged again: registered to the grey values, the PSF fitted to them, each rod's axis
+        # deficit from their image (:mod:`.forward`)
+        capsule = p.shape == "spherocylinder"
+        wall = self._container_share(p)
+        raw = self.raw if wall is None else self.raw - np.float32(p.rod_level - p.air) * wall
+        fwd = forward_fit(raw, labels, geo.center, geo.axis, geo.length, geo.diameter,
+                          spacing=vs, mask=self._mask, capsule=capsule, start=p.blur, width=p.growth,
+                          fixed=None if geo.bend is None else geo.bend > 0)
+        geo.center = fwd.pop("center")
+        sigma = fwd["sigma"]
+        blur = sigma if math.isfinite(sigma) else p.blur
+        kw = dict(binary=binary, mask=self._mask, width=p.growth, air=p.air, rod=p.rod_level, spacing=vs,
+                  deficit=p.deficit, center=geo.center, axis=geo.axis,
+                  mid_half=mid_section(geo.length, geo.diameter, sigma, max(vs)))
+        d = geo.diameter
+        for _ in range(2 if math.isfinite(sigma) else 1):
+            # the second pass with the model's rods as wide as their material: the labels' widths (the
+            # threshold cuts into a blurred edge) no longer set the deficits
+            model = (rods_model(geo.center, geo.axis, geo.length, d, shape=self.raw.shape, spacing=vs,
+                                capsule=capsule, sigma=sigma) if math.isfinite(sigma) else None)
+            if model is not None and wall is not None:
+                model += wall   # the container's blur on the axes of the rods next to it
+            geo.material, var = material_volumes(self.raw, labels, n, model=model, **kw)
+            del model
+            L = material_length(var, geo.axis, geo.diameter, blur=blur, spacing=vs, shape=p.shape)
+            d = diameter_from_volume(geo.material, np.where(np.isfinite(L) & (L > 0), L, geo.length), p.shape)
+            d = np.where(np.isfinite(d) & (d > 0), d, geo.diameter)
+        del raw, wall
+        geo.material_length = material_length(var, geo.axis, geo.diameter, blur=blur, spacing=vs, shape=p.shape)
         if clock is not None:
             clock.lap("material", f"labels grown by {p.growth} voxels")
-        return self._owned_rows(labels, geo, n, p, rrep.as_dict(), n_split, absorbed)
+        out = self._owned_rows(labels, geo, n, p, rrep.as_dict(), n_split, absorbed)
+        out["psf"] = fwd
+        return out
+
+    def _container_share(self, p: SlabParams):
+        """The container's blurred image in rod contrasts (as taken out before binarising), or None."""
+        if p.mask.kind is None or not math.isfinite(p.container_level) or not p.rod_level > p.air:
+            return None
+        c = container_image(p.mask, self.box, sigma=p.container_sigma, wall=p.container_wall, floor=p.container_floor)
+        return np.float32((p.container_level - p.air) / (p.rod_level - p.air)) * c
 
     def _geometry(self, labels, n, seed_sums, dist, grey, model, p: SlabParams):
         """Geometry from the flooded labels; labels holding several rods split, fragments absorbed."""

@@ -1,0 +1,394 @@
+"""The found rods imaged again: their registration, the PSF width and each rod's axis deficit.
+
+A thin rod's axis voxels never reach the pure rod level once the blur
+reaches them, and in a packing its neighbours' blur adds to them. Both are
+in the image of the found rods themselves: their partial volumes
+(:mod:`xraypack.synth.rasterise`, the renderer of the synthetic volumes)
+through a Gaussian PSF. The model is fitted to the grey values over the
+rods' middle sections (the ends are where the found lengths err), with
+levels linear in the model and smooth across the slab (so cupping and drift
+do not enter), leaving out the worst-fitting fifth of the rods and, in a
+scan clipped at its lowest grey value, the voxels the model puts within
+two noise widths of it:
+
+1. the PSF width at the labels' rods;
+2. each rod moved across its axis (Gauss-Newton on its own voxels, the
+   model's gradient as the Jacobian), twice: the labels' centres err by a
+   fifth of a voxel at a blur of 1.5 voxels, which the PSF width would
+   otherwise absorb (a tilt fitted the same way made the axes of short rods
+   at 6 voxels per diameter worse, so the axes stay the labels');
+3. the PSF width again, at the registered rods.
+
+Each rod's deficit is then the model's mean over the voxels its rod level is
+read from (:func:`.material.core_deficits`).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import numpy as np
+from scipy import ndimage, optimize
+
+from ..synth.grid import Grid
+from .distance import distance_map
+from .material import grown_labels
+from ..synth.rasterise import RodArrays, render_slab
+
+if TYPE_CHECKING:
+    from collections.abc import Sequence
+
+__all__ = ["mid_section", "rods_image", "rods_model", "fit_psf", "register_rods", "forward_fit",
+           "MID_MARGIN", "DROP_SHARE", "MAX_FIT_VOXELS", "SIGMA_BOUNDS", "MAX_SHIFT", "CLIP_NOISE"]
+
+#: Voxels kept clear of each rod's ends in the PSF fit (the found lengths err there).
+MID_MARGIN = 3.0
+#: Share of the rods, the worst fitting, left out of the PSF fit (joined, broken or bent rods).
+DROP_SHARE = 0.2
+#: Voxels fitted at most (a regular subsample beyond).
+MAX_FIT_VOXELS = 400_000
+#: Range of PSF widths searched, voxels.
+SIGMA_BOUNDS = (0.3, 4.0)
+#: Largest move (voxels) of a rod's registration; a larger one is not made.
+MAX_SHIFT = 1.5
+#: Noise widths above a clipped scan's lowest grey value below which the model's voxels are not fitted.
+CLIP_NOISE = 2.0
+#: Voxels beyond the PSF's reach from the container's inner surface before a voxel is fitted.
+WALL_CLEARANCE = 2.0
+#: Share of a rod's voxels outside the fitted region above which it is not moved.
+MAX_UNSEEN = 0.05
+#: Least voxels of a rod's middle section that move it.
+MIN_ROD_VOXELS = 50
+
+
+def rods_image(center: np.ndarray, axis: np.ndarray, length: np.ndarray, diameter: np.ndarray, *,
+               shape: Sequence[int], spacing: Sequence[float], capsule: bool) -> np.ndarray:
+    """Partial volume of the rods in every voxel of a box (float32, overlaps clipped at 1).
+
+    Parameters
+    ----------
+    center : (n, 3) ndarray
+        Centres, mm, image order ``(z, y, x)``, voxel ``k`` centred at ``(k + 1/2) d``.
+    axis : (n, 3) ndarray
+        Unit axes, image order.
+    length, diameter : (n,) ndarray
+        End-to-end lengths and diameters, mm; rods with a non-finite or
+        non-positive one are left out.
+    shape : (nz, ny, nx)
+        The box.
+    spacing : (dz, dy, dx)
+        Voxel size, mm.
+    capsule : bool
+        Spherocylinders (else flat-ended cylinders).
+
+    Returns
+    -------
+    (nz, ny, nx) float32 ndarray
+    """
+    shape = tuple(int(s) for s in shape)
+    out = np.zeros(shape, dtype=np.float32)
+    ok = (np.isfinite(center).all(axis=1) & np.isfinite(axis).all(axis=1) & np.isfinite(length)
+          & np.isfinite(diameter) & (length > 0) & (diameter > 0))
+    if not ok.any():
+        return out
+    c, u = center[ok][:, ::-1].astype(np.float64), axis[ok][:, ::-1].astype(np.float64)
+    a, L = 0.5 * diameter[ok].astype(np.float64), length[ok].astype(np.float64)
+    half = np.maximum(0.5 * L - a, 0.0) if capsule else 0.5 * L
+    reach = a + half * np.abs(u[:, 2])
+    rods = RodArrays(centers=np.ascontiguousarray(c), axes=np.ascontiguousarray(u), half=half, radius=a,
+                     capsule=bool(capsule), z_lo=c[:, 2] - reach, z_hi=c[:, 2] + reach,
+                     index=np.arange(c.shape[0]))
+    grid = Grid(shape=shape, voxel_size=tuple(float(s) for s in spacing), origin=(0.0, 0.0, 0.0))
+    render_slab(rods, grid, 0, shape[0], out, supersample=4)
+    return out
+
+
+def mid_section(length: np.ndarray, diameter: np.ndarray, blur: float, voxel: float) -> np.ndarray:
+    """Half the length (mm) of each rod's middle section: its half length less its radius and the PSF's reach.
+
+    Parameters
+    ----------
+    length, diameter : (n,) ndarray
+        mm.
+    blur : float
+        PSF width, voxels (NaN: one voxel).
+    voxel : float
+        Largest voxel edge, mm.
+
+    Returns
+    -------
+    (n,) ndarray
+        mm (zero or negative where the rod has no middle section).
+    """
+    reach = 3.0 * (blur if math.isfinite(blur) else 1.0) * voxel
+    return 0.5 * np.asarray(length, dtype=np.float64) - 0.5 * np.asarray(diameter, dtype=np.float64) - reach
+
+
+def rods_model(center: np.ndarray, axis: np.ndarray, length: np.ndarray, diameter: np.ndarray, *,
+               shape: Sequence[int], spacing: Sequence[float], capsule: bool, sigma: float) -> np.ndarray:
+    """:func:`rods_image` through a Gaussian PSF of width `sigma` (voxels).
+
+    Parameters
+    ----------
+    center, axis, length, diameter, shape, spacing, capsule
+        As :func:`rods_image`.
+    sigma : float
+        PSF width, voxels.
+
+    Returns
+    -------
+    (nz, ny, nx) float32 ndarray
+    """
+    image = rods_image(center, axis, length, diameter, shape=shape, spacing=spacing, capsule=capsule)
+    return ndimage.gaussian_filter(image, sigma)
+
+
+def _basis(idx: np.ndarray, shape) -> np.ndarray:
+    """Smooth level basis at flat indices `idx`: 1, z, y, x, y^2, x^2 (box coordinates in [-1, 1])."""
+    k, j, i = np.unravel_index(idx, shape)
+    z, y, x = ((q / max(n - 1, 1)) * 2.0 - 1.0 for q, n in zip((k, j, i), shape))
+    return np.stack([np.ones(idx.size), z, y, x, y * y, x * x], axis=1)
+
+
+def _clip_floor(raw: np.ndarray) -> float:
+    """The scan's lowest grey value when a share of its voxels (1 in 1000) sits on it (clipped), else -inf."""
+    sample = raw.reshape(-1)[:: max(raw.size // 1_000_000, 1)]
+    lo = float(sample.min(initial=0.0))
+    return lo if np.count_nonzero(sample == lo) > 1e-3 * sample.size else -math.inf
+
+
+class _Voxels:
+    """The voxels a fit uses: flat indices, their rod, grey value and level basis, and which are kept."""
+
+    def __init__(self, raw, grown, center, axis, length, spacing, where):
+        lab = grown.reshape(-1)
+        idx = np.flatnonzero(where.reshape(-1) & (lab > 0))
+        if idx.size > MAX_FIT_VOXELS:
+            idx = idx[:: idx.size // MAX_FIT_VOXELS + 1]
+        rod = lab[idx].astype(np.int64) - 1
+        sp = np.asarray(spacing, dtype=np.float64)
+        pos = (np.stack(np.unravel_index(idx, raw.shape), axis=1) + 0.5) * sp
+        t = np.einsum("ij,ij->i", pos - center[rod], axis[rod])
+        mid = np.abs(t) < 0.5 * length[rod] - MID_MARGIN * float(sp.max())
+        self.idx, self.rod, self.n_rods = idx[mid], rod[mid], len(length)
+        self.y = raw.reshape(-1)[self.idx].astype(np.float64)
+        self.B = _basis(self.idx, raw.shape)
+        self.keep = np.ones(self.idx.size, dtype=bool)
+        self.floor = _clip_floor(raw)
+
+    def solve(self, model: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(prediction, coef)``: the levels fitted to the kept voxels for the blurred `model`."""
+        m = model.reshape(-1)[self.idx].astype(np.float64)
+        A = np.concatenate([self.B, self.B * m[:, None]], axis=1)
+        Ak = A[self.keep]
+        # normal equations (12 unknowns): a fraction of lstsq's time on these sizes
+        coef = np.linalg.lstsq(Ak.T @ Ak, Ak.T @ self.y[self.keep], rcond=None)[0]
+        return A @ coef, coef
+
+    def select(self, model: np.ndarray) -> None:
+        """Keep all but the worst-fitting rods and the voxels the model puts near a clipped floor."""
+        self.keep[:] = True
+        pred, _ = self.solve(model)
+        res = pred - self.y
+        noise = float(np.sqrt(np.mean(res * res)))
+        cnt = np.bincount(self.rod, minlength=self.n_rods)
+        msr = np.bincount(self.rod, res * res, minlength=self.n_rods) / np.maximum(cnt, 1)
+        keep = pred > self.floor + CLIP_NOISE * noise
+        if np.count_nonzero(cnt) >= 5:
+            keep &= ~(msr > np.quantile(msr[cnt > 0], 1.0 - DROP_SHARE))[self.rod]
+        self.keep = keep
+
+
+def fit_psf(raw: np.ndarray, image: np.ndarray, vox: _Voxels, *, start: float) -> dict:
+    """The Gaussian PSF width that images the found rods (`image`) into the grey values of `vox` best.
+
+    Parameters
+    ----------
+    raw : (nz, ny, nx) ndarray
+        Grey values.
+    image : (nz, ny, nx) ndarray
+        The rods' partial volumes (:func:`rods_image`).
+    vox : _Voxels
+        The voxels fitted.
+    start : float
+        PSF width (voxels) at which the rods and voxels fitted are chosen.
+
+    Returns
+    -------
+    dict
+        ``sigma`` (voxels, NaN when too few voxels), ``n`` (voxels fitted),
+        ``rods`` (rods fitted), ``rms`` (residual over the contrast).
+    """
+    img = np.asarray(image, dtype=np.float32)
+    vox.select(ndimage.gaussian_filter(img, start if math.isfinite(start) else 1.0))
+    if np.count_nonzero(vox.keep) < 1000:
+        return {"sigma": math.nan, "n": int(np.count_nonzero(vox.keep)), "rods": 0, "rms": math.nan}
+
+    def mse(sigma):
+        pred, _ = vox.solve(ndimage.gaussian_filter(img, sigma))
+        return float(np.mean((pred - vox.y)[vox.keep] ** 2))
+
+    best = optimize.minimize_scalar(mse, bounds=SIGMA_BOUNDS, method="bounded", options={"xatol": 0.01})
+    pred, coef = vox.solve(ndimage.gaussian_filter(img, best.x))
+    contrast = float(np.mean(vox.B[vox.keep] @ coef[6:]))
+    rms = float(np.sqrt(np.mean((pred - vox.y)[vox.keep] ** 2))) / abs(contrast) if contrast else math.nan
+    return {"sigma": float(best.x), "n": int(np.count_nonzero(vox.keep)),
+            "rods": int(np.count_nonzero(np.bincount(vox.rod[vox.keep], minlength=vox.n_rods))), "rms": rms}
+
+
+def _across(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors across the unit axis `u`."""
+    e1 = np.cross(u, [1.0, 0.0, 0.0] if abs(u[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(u, e1)
+
+
+def register_rods(raw: np.ndarray, model: np.ndarray, grown: np.ndarray, coef: np.ndarray, center: np.ndarray,
+                  axis: np.ndarray, length: np.ndarray, *, spacing: Sequence[float], where: np.ndarray,
+                  floor: float, noise: float,
+                  fixed: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Each rod moved across its axis so that the blurred `model` fits its own voxels best.
+
+    One Gauss-Newton step per rod: the residual of its middle section's
+    voxels (its label `grown`, inside `where`) against ``lo + c * model``
+    (levels `coef` on :func:`_basis`), with the model's gradient along the
+    two directions across the axis as the Jacobian. Moves over
+    :data:`MAX_SHIFT` voxels are not made, and rods with more than
+    :data:`MAX_UNSEEN` of their voxels outside `where` (next to the wall or
+    the floor) are not moved.
+
+    Parameters
+    ----------
+    raw, model : (nz, ny, nx) ndarray
+        Grey values and the found rods through the PSF.
+    grown : (nz, ny, nx) int ndarray
+        Each voxel's rod, ``1..n``.
+    coef : (12,) ndarray
+        The levels (:meth:`_Voxels.solve`).
+    center, axis, length : ndarray
+        The rods (mm, image order).
+    spacing : (dz, dy, dx)
+        Voxel size, mm.
+    where : (nz, ny, nx) bool ndarray
+        Voxels that may be fitted.
+    floor, noise : float
+        A clipped scan's lowest grey value (-inf if not clipped) and the
+        noise width: voxels predicted within :data:`CLIP_NOISE` widths of it are left out.
+    fixed : (n,) bool ndarray, optional
+        Rods left where they are.
+
+    Returns
+    -------
+    center : (n, 3) ndarray
+        The registered centres.
+    moved : (n,) bool ndarray
+    """
+    sp = np.asarray(spacing, dtype=np.float64)
+    center = center.copy()
+    moved = np.zeros(len(length), dtype=bool)
+    for i, sl in enumerate(ndimage.find_objects(grown, max_label=len(length))):
+        if sl is None or not np.isfinite(center[i]).all() or (fixed is not None and fixed[i]):
+            continue
+        own = grown[sl] == i + 1
+        mine = own & where[sl]
+        if np.count_nonzero(mine) < (1.0 - MAX_UNSEEN) * np.count_nonzero(own):
+            continue   # next to the wall or the floor: one side of the rod is not fitted, its centre stays
+        kk, jj, ii = np.nonzero(mine)
+        pos = (np.stack([kk + sl[0].start, jj + sl[1].start, ii + sl[2].start], axis=1) + 0.5) * sp
+        u = axis[i]
+        t = (pos - center[i]) @ u
+        mid = np.abs(t) < 0.5 * length[i] - MID_MARGIN * float(sp.max())
+        if np.count_nonzero(mid) < MIN_ROD_VOXELS:
+            continue
+        flat = np.ravel_multi_index((kk[mid] + sl[0].start, jj[mid] + sl[1].start, ii[mid] + sl[2].start), raw.shape)
+        B = _basis(flat, raw.shape)
+        m_box = np.asarray(model[sl], dtype=np.float64)
+        m = m_box[kk[mid], jj[mid], ii[mid]]
+        c = B @ coef[6:]
+        pred = B @ coef[:6] + c * m
+        use = pred > floor + CLIP_NOISE * noise
+        if np.count_nonzero(use) < MIN_ROD_VOXELS:
+            continue
+        grad = np.stack([g[kk[mid], jj[mid], ii[mid]] / d for g, d in zip(np.gradient(m_box), sp)], axis=1)
+        grad *= c[:, None]
+        e1, e2 = _across(u)
+        # moving the rod by d moves its image: the model changes by -grad . d
+        J = -np.stack([grad @ e1, grad @ e2], axis=1)[use]
+        r = raw.reshape(-1)[flat[use]].astype(np.float64) - pred[use]
+        step, *_ = np.linalg.lstsq(J, r, rcond=None)
+        shift = step[0] * e1 + step[1] * e2
+        if not (np.all(np.isfinite(step)) and np.linalg.norm(shift / sp) <= MAX_SHIFT):
+            continue
+        center[i] = center[i] + shift
+        moved[i] = True
+    return center, moved
+
+
+def forward_fit(raw: np.ndarray, labels: np.ndarray, center: np.ndarray, axis: np.ndarray, length: np.ndarray,
+                diameter: np.ndarray, *, spacing: Sequence[float], mask: np.ndarray | None, capsule: bool,
+                start: float, width: int, rounds: int = 2, fixed: np.ndarray | None = None) -> dict:
+    """Register the found rods' centres to the grey values and fit the PSF width to them (the module's steps 1-3).
+
+    Parameters
+    ----------
+    raw : (nz, ny, nx) ndarray
+        Grey values.
+    labels : (nz, ny, nx) int ndarray
+        The rods' labels ``1..n``.
+    center, axis, length, diameter : ndarray
+        The rods, rows ``label - 1`` (mm, image order; geometric diameters).
+    spacing : (dz, dy, dx)
+        Voxel size, mm.
+    mask : (nz, ny, nx) bool ndarray or None
+        Container interior.
+    capsule : bool
+        Spherocylinders.
+    start : float
+        PSF width of the edge fit, voxels.
+    width : int
+        Growth of the labels (the PSF's reach), voxels.
+    rounds : int
+        Registration rounds.
+    fixed : (n,) bool ndarray, optional
+        Rods not moved (bent ones: the model's rods are straight).
+
+    Returns
+    -------
+    dict
+        ``center`` (registered), ``sigma`` (voxels; NaN when the
+        fit had too few voxels, and then the rods are as given), ``n``,
+        ``rods``, ``rms`` (:func:`fit_psf`), ``moved`` (rods registered),
+        ``shift_median_vox`` (the registered rods' median move).
+    """
+    grown = grown_labels(labels, width)
+    # voxels clear of the container's wall and floor by the PSF's reach (their image is not modelled)
+    where = (np.ones(raw.shape, dtype=bool) if mask is None
+             else distance_map(np.asarray(mask, dtype=bool), (1.0, 1.0, 1.0)) > width + WALL_CLEARANCE)
+    vox = _Voxels(raw, grown, center, axis, length, spacing, where)
+    out = {"center": center, "moved": 0, "shift_median_vox": math.nan}
+    shape = raw.shape
+    fit = fit_psf(raw, rods_image(center, axis, length, diameter, shape=shape, spacing=spacing, capsule=capsule),
+                  vox, start=start)
+    if not math.isfinite(fit["sigma"]):
+        return {**out, **fit}
+    c = center
+    moved = np.zeros(len(length), dtype=bool)
+    for _ in range(rounds):
+        model = rods_model(c, axis, length, diameter, shape=shape, spacing=spacing, capsule=capsule, sigma=fit["sigma"])
+        pred, coef = vox.solve(model)
+        noise = float(np.sqrt(np.mean((pred - vox.y)[vox.keep] ** 2)))
+        c, m = register_rods(raw, model, grown, coef, c, axis, length, spacing=spacing, where=where,
+                             floor=vox.floor, noise=noise, fixed=fixed)
+        moved |= m
+        del model
+    fit = fit_psf(raw, rods_image(c, axis, length, diameter, shape=shape, spacing=spacing, capsule=capsule), vox,
+                  start=fit["sigma"])
+    sp = np.asarray(spacing, dtype=np.float64)
+    d = (c - center) / sp
+    d -= np.einsum("ij,ij->i", d, axis)[:, None] * axis
+    shift = np.linalg.norm(d, axis=1)
+    if not math.isfinite(fit["sigma"]):
+        return {**out, **fit}
+    return {**fit, "center": c, "moved": int(moved.sum()),
+            "shift_median_vox": float(np.median(shift[moved])) if moved.any() else 0.0}
