@@ -16,7 +16,10 @@ the found table is analysed on the true table's bins and compared with it:
 - ``phi_z_max``, ``phi_r_max``: the largest bin error of phi(z) and phi(r),
   bins of L/10;
 - ``dS``: S(found) - S(true); ``diam_med_pct``: median effective diameter
-  error; ``recall``, ``precision``; ``blur_fit``: the fitted PSF width;
+  error; ``recall``, ``precision``; ``blur_fit``: the PSF width fitted on the
+  central box, ``blur_rods`` the one that images the found rods best
+  (``segment.forward``); ``axis_med_deg``, ``center_med_vox``: the median axis
+  and centre errors of the matched rods;
 - ``wall_vox``, ``floor_vox``: the found inner radius and floor against the
   truth, voxels.
 
@@ -43,7 +46,8 @@ from results_csv import record  # noqa: E402
 
 FIGURES = ["table", "vox_per_D", "psf", "blur", "cnr", "cupping", "rods", "found", "recall", "precision",
            "phi_inf_true", "dphi_inf", "dphi_inf_nominal", "dphi_inf_grey", "phi_z_max", "phi_r_max", "dS",
-           "diam_med_pct", "blur_fit", "wall_vox", "floor_vox", "seconds"]
+           "diam_med_pct", "blur_fit", "blur_rods", "axis_med_deg", "center_med_vox", "wall_vox", "floor_vox",
+           "seconds"]
 
 BASE = dict(table="alpha8_narrow", vpd=8.0, psf="gaussian", blur=0.8, cnr=5.0, cupping=0.1)
 
@@ -142,6 +146,8 @@ def run_case(c):
         "phi_r_max": _max_bin_err(fa.profiles["phi_r"], ta.profiles["phi_r"]),
         "dS": fa.S - ta.S, "diam_med_pct": 100 * float(np.median(found.diameters) / np.median(truth.diameters) - 1),
         "blur_fit": res.report.get("blur", {}).get("sigma", math.nan),
+        "blur_rods": res.report.get("forward", {}).get("sigma_vox", math.nan),
+        "axis_med_deg": s["axis_median_deg"], "center_med_vox": s["center_median_vox"],
         "wall_vox": (found.container_radius - truth.container_radius) / vs,
         "floor_vox": (cont.get("floor", math.nan) - true_floor) / vs,
         "seconds": dt,
