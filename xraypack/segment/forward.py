@@ -47,14 +47,17 @@ MID_MARGIN = 3.0
 #: Share of the rods, the worst fitting, left out of the PSF fit (joined, broken or bent rods).
 DROP_SHARE = 0.2
 #: Voxels fitted at most (a regular subsample beyond).
-MAX_FIT_VOXELS = 400_000
-#: Range of PSF widths searched, voxels.
+MAX_FIT_VOXELS = 200_000
+#: Sub-voxels per edge of the model's partial volumes (the PSF smooths what finer ones would add).
+SUPERSAMPLE = 2
+#: Range of PSF widths searched, voxels; a second fit searches within a factor BRACKET of the first.
+BRACKET = 1.3
 SIGMA_BOUNDS = (0.3, 4.0)
 #: Largest move (voxels) of a rod's registration; a larger one is not made.
 MAX_SHIFT = 1.5
 #: Noise widths above a clipped scan's lowest grey value below which the model's voxels are not fitted.
 CLIP_NOISE = 2.0
-#: Voxels beyond the PSF's reach from the container's inner surface before a voxel is fitted.
+#: Voxels from the container's inner surface within which a rod's voxels keep it from being moved.
 WALL_CLEARANCE = 2.0
 #: Share of a rod's voxels outside the fitted region above which it is not moved.
 MAX_UNSEEN = 0.05
@@ -100,7 +103,7 @@ def rods_image(center: np.ndarray, axis: np.ndarray, length: np.ndarray, diamete
                      capsule=bool(capsule), z_lo=c[:, 2] - reach, z_hi=c[:, 2] + reach,
                      index=np.arange(c.shape[0]))
     grid = Grid(shape=shape, voxel_size=tuple(float(s) for s in spacing), origin=(0.0, 0.0, 0.0))
-    render_slab(rods, grid, 0, shape[0], out, supersample=4)
+    render_slab(rods, grid, 0, shape[0], out, supersample=SUPERSAMPLE)
     return out
 
 
@@ -200,7 +203,7 @@ class _Voxels:
         self.keep = keep
 
 
-def fit_psf(raw: np.ndarray, image: np.ndarray, vox: _Voxels, *, start: float) -> dict:
+def fit_psf(raw: np.ndarray, image: np.ndarray, vox: _Voxels, *, start: float, narrow: bool = False) -> dict:
     """The Gaussian PSF width that images the found rods (`image`) into the grey values of `vox` best.
 
     Parameters
@@ -213,6 +216,9 @@ def fit_psf(raw: np.ndarray, image: np.ndarray, vox: _Voxels, *, start: float) -
         The voxels fitted.
     start : float
         PSF width (voxels) at which the rods and voxels fitted are chosen.
+    narrow : bool
+        Search within a factor :data:`BRACKET` of `start` (else all of
+        :data:`SIGMA_BOUNDS`).
 
     Returns
     -------
@@ -229,7 +235,10 @@ def fit_psf(raw: np.ndarray, image: np.ndarray, vox: _Voxels, *, start: float) -
         pred, _ = vox.solve(ndimage.gaussian_filter(img, sigma))
         return float(np.mean((pred - vox.y)[vox.keep] ** 2))
 
-    best = optimize.minimize_scalar(mse, bounds=SIGMA_BOUNDS, method="bounded", options={"xatol": 0.01})
+    lo, hi = SIGMA_BOUNDS
+    if math.isfinite(start) and narrow:
+        lo, hi = max(lo, start / BRACKET), min(hi, start * BRACKET)
+    best = optimize.minimize_scalar(mse, bounds=(lo, hi), method="bounded", options={"xatol": 0.01})
     pred, coef = vox.solve(ndimage.gaussian_filter(img, best.x))
     contrast = float(np.mean(vox.B[vox.keep] @ coef[6:]))
     rms = float(np.sqrt(np.mean((pred - vox.y)[vox.keep] ** 2))) / abs(contrast) if contrast else math.nan
@@ -246,7 +255,7 @@ def _across(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def register_rods(raw: np.ndarray, model: np.ndarray, grown: np.ndarray, coef: np.ndarray, center: np.ndarray,
                   axis: np.ndarray, length: np.ndarray, *, spacing: Sequence[float], where: np.ndarray,
-                  floor: float, noise: float,
+                  clear: np.ndarray | None, floor: float, noise: float,
                   fixed: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Each rod moved across its axis so that the blurred `model` fits its own voxels best.
 
@@ -255,8 +264,8 @@ def register_rods(raw: np.ndarray, model: np.ndarray, grown: np.ndarray, coef: n
     (levels `coef` on :func:`_basis`), with the model's gradient along the
     two directions across the axis as the Jacobian. Moves over
     :data:`MAX_SHIFT` voxels are not made, and rods with more than
-    :data:`MAX_UNSEEN` of their voxels outside `where` (next to the wall or
-    the floor) are not moved.
+    :data:`MAX_UNSEEN` of their voxels outside `clear` (at the wall or the
+    floor) are not moved.
 
     Parameters
     ----------
@@ -272,6 +281,9 @@ def register_rods(raw: np.ndarray, model: np.ndarray, grown: np.ndarray, coef: n
         Voxel size, mm.
     where : (nz, ny, nx) bool ndarray
         Voxels that may be fitted.
+    clear : (nz, ny, nx) bool ndarray or None
+        Voxels clear of the container: a rod with more than
+        :data:`MAX_UNSEEN` of its voxels outside is not moved.
     floor, noise : float
         A clipped scan's lowest grey value (-inf if not clipped) and the
         noise width: voxels predicted within :data:`CLIP_NOISE` widths of it are left out.
@@ -292,8 +304,8 @@ def register_rods(raw: np.ndarray, model: np.ndarray, grown: np.ndarray, coef: n
             continue
         own = grown[sl] == i + 1
         mine = own & where[sl]
-        if np.count_nonzero(mine) < (1.0 - MAX_UNSEEN) * np.count_nonzero(own):
-            continue   # next to the wall or the floor: one side of the rod is not fitted, its centre stays
+        if clear is not None and np.count_nonzero(own & clear[sl]) < (1.0 - MAX_UNSEEN) * np.count_nonzero(own):
+            continue   # at the wall or the floor: its centre stays the label's
         kk, jj, ii = np.nonzero(mine)
         pos = (np.stack([kk + sl[0].start, jj + sl[1].start, ii + sl[2].start], axis=1) + 0.5) * sp
         u = axis[i]
@@ -327,7 +339,7 @@ def register_rods(raw: np.ndarray, model: np.ndarray, grown: np.ndarray, coef: n
 
 def forward_fit(raw: np.ndarray, labels: np.ndarray, center: np.ndarray, axis: np.ndarray, length: np.ndarray,
                 diameter: np.ndarray, *, spacing: Sequence[float], mask: np.ndarray | None, capsule: bool,
-                start: float, width: int, rounds: int = 2, fixed: np.ndarray | None = None) -> dict:
+                start: float, width: int, rounds: int = 1, fixed: np.ndarray | None = None) -> dict:
     """Register the found rods' centres to the grey values and fit the PSF width to them (the module's steps 1-3).
 
     Parameters
@@ -356,39 +368,43 @@ def forward_fit(raw: np.ndarray, labels: np.ndarray, center: np.ndarray, axis: n
     Returns
     -------
     dict
-        ``center`` (registered), ``sigma`` (voxels; NaN when the
+        ``center`` (registered), ``image`` (their partial volumes, None
+        when the width could not be fitted), ``sigma`` (voxels; NaN when the
         fit had too few voxels, and then the rods are as given), ``n``,
         ``rods``, ``rms`` (:func:`fit_psf`), ``moved`` (rods registered),
         ``shift_median_vox`` (the registered rods' median move).
     """
     grown = grown_labels(labels, width)
-    # voxels clear of the container's wall and floor by the PSF's reach (their image is not modelled)
-    where = (np.ones(raw.shape, dtype=bool) if mask is None
-             else distance_map(np.asarray(mask, dtype=bool), (1.0, 1.0, 1.0)) > width + WALL_CLEARANCE)
+    # the container's image is out of `raw` (or there is none): its interior is fitted up to the wall, but rods
+    # within WALL_CLEARANCE of it are not moved (the container image's own errors would move them)
+    where = np.ones(raw.shape, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+    clear = None if mask is None else distance_map(where, (1.0, 1.0, 1.0)) > WALL_CLEARANCE
     vox = _Voxels(raw, grown, center, axis, length, spacing, where)
-    out = {"center": center, "moved": 0, "shift_median_vox": math.nan}
+    out = {"center": center, "moved": 0, "shift_median_vox": math.nan, "image": None}
     shape = raw.shape
-    fit = fit_psf(raw, rods_image(center, axis, length, diameter, shape=shape, spacing=spacing, capsule=capsule),
-                  vox, start=start)
+    image = rods_image(center, axis, length, diameter, shape=shape, spacing=spacing, capsule=capsule)
+    fit = fit_psf(raw, image, vox, start=start)
     if not math.isfinite(fit["sigma"]):
         return {**out, **fit}
     c = center
     moved = np.zeros(len(length), dtype=bool)
-    for _ in range(rounds):
-        model = rods_model(c, axis, length, diameter, shape=shape, spacing=spacing, capsule=capsule, sigma=fit["sigma"])
+    for k in range(rounds):
+        if k:
+            image = rods_image(c, axis, length, diameter, shape=shape, spacing=spacing, capsule=capsule)
+        model = ndimage.gaussian_filter(image, fit["sigma"])
         pred, coef = vox.solve(model)
         noise = float(np.sqrt(np.mean((pred - vox.y)[vox.keep] ** 2)))
         c, m = register_rods(raw, model, grown, coef, c, axis, length, spacing=spacing, where=where,
-                             floor=vox.floor, noise=noise, fixed=fixed)
+                             clear=clear, floor=vox.floor, noise=noise, fixed=fixed)
         moved |= m
         del model
-    fit = fit_psf(raw, rods_image(c, axis, length, diameter, shape=shape, spacing=spacing, capsule=capsule), vox,
-                  start=fit["sigma"])
+    image = rods_image(c, axis, length, diameter, shape=shape, spacing=spacing, capsule=capsule)
+    fit = fit_psf(raw, image, vox, start=fit["sigma"], narrow=True)
+    if not math.isfinite(fit["sigma"]):
+        return {**out, **fit}
     sp = np.asarray(spacing, dtype=np.float64)
     d = (c - center) / sp
     d -= np.einsum("ij,ij->i", d, axis)[:, None] * axis
     shift = np.linalg.norm(d, axis=1)
-    if not math.isfinite(fit["sigma"]):
-        return {**out, **fit}
-    return {**fit, "center": c, "moved": int(moved.sum()),
+    return {**fit, "center": c, "image": image, "moved": int(moved.sum()),
             "shift_median_vox": float(np.median(shift[moved])) if moved.any() else 0.0}

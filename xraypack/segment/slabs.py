@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import math
 
 import numpy as np
+from scipy import ndimage
 
 from ..errors import InputError
 from .axisfit import AXIS_FIT_BELOW, refine_axes
@@ -32,7 +33,7 @@ from .distance import distance_map
 from .flood import flood
 from .geometry import RodGeometry, label_sums, moments_from_sums, rod_geometry
 from .markers import core_markers
-from .forward import forward_fit, mid_section, rods_model
+from .forward import forward_fit, mid_section, rods_image
 from .material import diameter_from_volume, material_length, material_volumes
 from .relabel import relabel
 from .repair import RodModel, absorb_fragments, grey_crops, repair_markers, split_overfull
@@ -164,7 +165,7 @@ class Slab:
         self.e1 = e0 + raw.shape[0]
         self.box = (slice(self.e0, self.e1),) if box is None else box
         self.whole = c0 == 0 and c1 == nz   # the only slab: its core is the volume
-        self._work = self._binary = self._core = self._dist = self._mask = None
+        self._work = self._binary = self._core = self._dist = self._mask = self._cimg = None
         self._cores = None        # (radius, markers, count): the pristine rod cores
         self._checked = False
 
@@ -209,8 +210,8 @@ class Slab:
                 self._mask = p.mask[self.box]
                 if math.isfinite(p.container_level):
                     # the container's blurred image out: rods next to it binarise as in the interior
-                    c = container_image(p.mask, self.box, sigma=p.container_sigma, wall=p.container_wall,
-                                        floor=p.container_floor)
+                    self._cimg = c = container_image(p.mask, self.box, sigma=p.container_sigma,
+                                                     wall=p.container_wall, floor=p.container_floor)
                     work = np.asarray(work, dtype=np.float32) - np.float32(p.container_level - p.air) * c
             self._binary, self._core = apply_thresholds(work, method=p.method, threshold=p.threshold,
                                                         core_threshold=p.core_threshold, contrast=p.contrast,
@@ -270,7 +271,7 @@ class Slab:
 
     def release(self):
         """Forget every image (the slab's memory goes back)."""
-        self._work = self._binary = self._core = self._dist = self._mask = self._cores = None
+        self._work = self._binary = self._core = self._dist = self._mask = self._cores = self._cimg = None
 
     # ---------------------------------------------------------------- passes
 
@@ -349,7 +350,7 @@ class Slab:
         # deficit from their image (:mod:`.forward`)
         capsule = p.shape == "spherocylinder"
         wall = self._container_share(p)
-        raw = self.raw if wall is None else self.raw - np.float32(p.rod_level - p.air) * wall
+        raw = self.raw if wall is None else self.raw - np.float32(p.rod_level - p.air) * wall   # container out
         fwd = forward_fit(raw, labels, geo.center, geo.axis, geo.length, geo.diameter,
                           spacing=vs, mask=self._mask, capsule=capsule, start=p.blur, width=p.growth,
                           fixed=None if geo.bend is None else geo.bend > 0)
@@ -359,12 +360,14 @@ class Slab:
         kw = dict(binary=binary, mask=self._mask, width=p.growth, air=p.air, rod=p.rod_level, spacing=vs,
                   deficit=p.deficit, center=geo.center, axis=geo.axis,
                   mid_half=mid_section(geo.length, geo.diameter, sigma, max(vs)))
-        d = geo.diameter
-        for _ in range(2 if math.isfinite(sigma) else 1):
+        image = fwd.pop("image")
+        for k in range(2 if image is not None else 1):
             # the second pass with the model's rods as wide as their material: the labels' widths (the
             # threshold cuts into a blurred edge) no longer set the deficits
-            model = (rods_model(geo.center, geo.axis, geo.length, d, shape=self.raw.shape, spacing=vs,
-                                capsule=capsule, sigma=sigma) if math.isfinite(sigma) else None)
+            if k:
+                image = rods_image(geo.center, geo.axis, geo.length, d, shape=self.raw.shape, spacing=vs,
+                                   capsule=capsule)
+            model = None if image is None else ndimage.gaussian_filter(image, sigma)
             if model is not None and wall is not None:
                 model += wall   # the container's blur on the axes of the rods next to it
             geo.material, var = material_volumes(self.raw, labels, n, model=model, **kw)
@@ -372,7 +375,7 @@ class Slab:
             L = material_length(var, geo.axis, geo.diameter, blur=blur, spacing=vs, shape=p.shape)
             d = diameter_from_volume(geo.material, np.where(np.isfinite(L) & (L > 0), L, geo.length), p.shape)
             d = np.where(np.isfinite(d) & (d > 0), d, geo.diameter)
-        del raw, wall
+        del raw, wall, image
         geo.material_length = material_length(var, geo.axis, geo.diameter, blur=blur, spacing=vs, shape=p.shape)
         if clock is not None:
             clock.lap("material", f"labels grown by {p.growth} voxels")
@@ -384,7 +387,11 @@ class Slab:
         """The container's blurred image in rod contrasts (as taken out before binarising), or None."""
         if p.mask.kind is None or not math.isfinite(p.container_level) or not p.rod_level > p.air:
             return None
-        c = container_image(p.mask, self.box, sigma=p.container_sigma, wall=p.container_wall, floor=p.container_floor)
+        c = self._cimg
+        if c is None:
+            c = container_image(p.mask, self.box, sigma=p.container_sigma, wall=p.container_wall,
+                                floor=p.container_floor)
+        self._cimg = None
         return np.float32((p.container_level - p.air) / (p.rod_level - p.air)) * c
 
     def _geometry(self, labels, n, seed_sums, dist, grey, model, p: SlabParams):
