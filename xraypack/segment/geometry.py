@@ -685,6 +685,30 @@ class RodGeometry:
     bend_dir: np.ndarray | None = None
 
 
+def _last_moments(acc: np.ndarray, perp: np.ndarray, var_axis: np.ndarray):
+    """``(a, r2_all, var_s, count)`` from the last pass' sums (`perp`, `var_axis`: the first moments' fallbacks)."""
+    acc = acc.T
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r2_mid = acc[1, 1:] / acc[0, 1:]
+        r2_all = acc[3, 1:] / acc[2, 1:]
+        var_s = acc[6, 1:] / acc[4, 1:] - (acc[5, 1:] / acc[4, 1:]) ** 2
+    r2_mid = np.where(acc[0, 1:] > 0, r2_mid, perp)
+    var_s = np.where(acc[4, 1:] > 0, var_s, var_axis)
+    return np.sqrt(2.0 * np.maximum(r2_mid, 0.0)), r2_all, var_s, acc[2, 1:].copy()
+
+
+def _sector_radius(sec: np.ndarray, a: np.ndarray) -> np.ndarray:
+    """The diameter's radius: a low percentile over angular sectors of ``sqrt(2 <r^2>)`` (`a` where a sector is empty).
+
+    Blur-filled wedges along the contacts with neighbours widen the sectors
+    they lie in (the fill and the length keep the all-round radius `a`).
+    """
+    with np.errstate(invalid="ignore", divide="ignore"):
+        a_sec = np.sqrt(2.0 * sec[1:, :, 1] / sec[1:, :, 0])
+    full = (sec[1:, :, 0] >= 4).all(axis=1)
+    return np.where(full, np.percentile(np.where(np.isfinite(a_sec), a_sec, 0.0), SECTOR_QUANTILE, axis=1), a)
+
+
 def rod_geometry(labels: np.ndarray, n: int | None = None, *, spacing: Sequence[float] = (1.0, 1.0, 1.0),
                  radius_hint: float | None = None, shape: str = "cylinder",
                  init: LabelMoments | None = None) -> RodGeometry:
@@ -806,23 +830,9 @@ def rod_geometry(labels: np.ndarray, n: int | None = None, *, spacing: Sequence[
         acc[rows], sec[rows], bins[rows] = acc2[rows], sec2[rows], bins2[rows]
         coef2, kappa2, se2, _ = _bend_fit(bins[1:], half_bins)
         coef[bent], kappa[bent], se[bent] = coef2[bent], kappa2[bent], se2[bent]
-    acc = acc.T
-    with np.errstate(invalid="ignore", divide="ignore"):
-        r2_mid = acc[1, 1:] / acc[0, 1:]
-        r2_all = acc[3, 1:] / acc[2, 1:]
-        var_s = acc[6, 1:] / acc[4, 1:] - (acc[5, 1:] / acc[4, 1:]) ** 2
-    if count is None:
-        count = acc[2, 1:].copy()
-    r2_mid = np.where(acc[0, 1:] > 0, r2_mid, perp)
-    var_s = np.where(acc[4, 1:] > 0, var_s, w[:, 0])
-    a = np.sqrt(2.0 * np.maximum(r2_mid, 0.0))
-    # The diameter: a low percentile over angular sectors of sqrt(2 <r^2>), since
-    # blur-filled wedges along the contacts with neighbours widen the sectors
-    # they lie in (the fill and the length keep the all-round radius `a`).
-    with np.errstate(invalid="ignore", divide="ignore"):
-        a_sec = np.sqrt(2.0 * sec[1:, :, 1] / sec[1:, :, 0])
-    full = (sec[1:, :, 0] >= 4).all(axis=1)
-    a_diam = np.where(full, np.percentile(np.where(np.isfinite(a_sec), a_sec, 0.0), SECTOR_QUANTILE, axis=1), a)
+    a, r2_all, var_s, counted = _last_moments(acc, perp, w[:, 0])
+    count = counted if count is None else count
+    a_diam = _sector_radius(sec, a)
     length = length_from_variance(var_s, a, shape)
     arc_half = 0.5 * length - (a if shape == "spherocylinder" else 0.0)
     bent &= _bent(kappa, se, half_bins, arc_half, floor)
