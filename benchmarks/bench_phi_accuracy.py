@@ -170,8 +170,10 @@ def main(argv=None):
               f"{r['dphi_inf_nominal']:+8.4f} {r['dphi_inf_grey']:+9.4f} {r['phi_z_max']:6.3f} "
               f"{r['phi_r_max']:6.3f} {r['dS']:+7.3f} {r['diam_med_pct']:+6.2f} {r['blur_fit']:8.2f} "
               f"{r['wall_vox']:+6.2f} {r['seconds']:6.1f}", flush=True)
-    record("phi_accuracy", FIGURES, [{**r, "scene": f"{r['table']} vpD {r['vox_per_D']:g} {r['psf']} blur "
-                                      f"{r['blur']:.2g} cnr {r['cnr']:g} cupping {r['cupping']:g}"} for r in rows])
+    scenes = [{**r, "scene": f"{r['table']} vpD {r['vox_per_D']:g} {r['psf']} blur {r['blur']:.2g} cnr {r['cnr']:g} "
+                              f"cupping {r['cupping']:g}"} for r in rows]
+    # extend: the rows before the forward model have no blur_rods, axis or centre columns
+    record("phi_accuracy", FIGURES, scenes, extend=True)
 
 
 if __name__ == "__main__":
