@@ -48,13 +48,15 @@ MID_MARGIN = 3.0
 DROP_SHARE = 0.2
 #: Voxels fitted at most (a regular subsample beyond).
 MAX_FIT_VOXELS = 200_000
+#: Side (voxels) of the central box of a slab the PSF width is fitted on.
+FIT_BOX = 128
 #: Sub-voxels per edge of the model's partial volumes (the PSF smooths what finer ones would add).
 SUPERSAMPLE = 2
 #: Range of PSF widths searched, voxels; a second fit searches within a factor BRACKET of the first.
 BRACKET = 1.3
 SIGMA_BOUNDS = (0.3, 4.0)
 #: Largest move (voxels) of a rod's registration; a larger one is not made.
-MAX_SHIFT = 1.5
+MAX_SHIFT = 0.75
 #: Noise widths above a clipped scan's lowest grey value below which the model's voxels are not fitted.
 CLIP_NOISE = 2.0
 #: Voxels from the container's inner surface within which a rod's voxels keep it from being moved.
@@ -154,6 +156,14 @@ def _basis(idx: np.ndarray, shape) -> np.ndarray:
     return np.stack([np.ones(idx.size), z, y, x, y * y, x * x], axis=1)
 
 
+def _grey(raw: np.ndarray, idx: np.ndarray, background: tuple | None) -> np.ndarray:
+    """Grey values at flat indices `idx`, less ``scale * image`` of a `background` ``(image, scale)``."""
+    g = raw.reshape(-1)[idx].astype(np.float64)
+    if background is not None:
+        g -= background[1] * background[0].reshape(-1)[idx].astype(np.float64)
+    return g
+
+
 def _clip_floor(raw: np.ndarray) -> float:
     """The scan's lowest grey value when a share of its voxels (1 in 1000) sits on it (clipped), else -inf."""
     sample = raw.reshape(-1)[:: max(raw.size // 1_000_000, 1)]
@@ -164,9 +174,16 @@ def _clip_floor(raw: np.ndarray) -> float:
 class _Voxels:
     """The voxels a fit uses: flat indices, their rod, grey value and level basis, and which are kept."""
 
-    def __init__(self, raw, grown, center, axis, length, spacing, where):
+    def __init__(self, raw, grown, center, axis, length, spacing, where, background=None):
         lab = grown.reshape(-1)
-        idx = np.flatnonzero(where.reshape(-1) & (lab > 0))
+        # the width from a central box (FIT_BOX a side); its model is filtered with a margin of the widest kernel
+        central = tuple(slice(max(0, (n - FIT_BOX) // 2), max(0, (n - FIT_BOX) // 2) + min(n, FIT_BOX))
+                        for n in raw.shape)
+        inside = np.zeros(raw.shape, dtype=bool)
+        inside[central] = True
+        margin = int(math.ceil(4.0 * SIGMA_BOUNDS[1]))   # scipy's Gaussian reaches 4 sigma
+        self.box = tuple(slice(max(0, c.start - margin), min(n, c.stop + margin)) for c, n in zip(central, raw.shape))
+        idx = np.flatnonzero(where.reshape(-1) & (lab > 0) & inside.reshape(-1))
         if idx.size > MAX_FIT_VOXELS:
             idx = idx[:: idx.size // MAX_FIT_VOXELS + 1]
         rod = lab[idx].astype(np.int64) - 1
@@ -175,14 +192,17 @@ class _Voxels:
         t = np.einsum("ij,ij->i", pos - center[rod], axis[rod])
         mid = np.abs(t) < 0.5 * length[rod] - MID_MARGIN * float(sp.max())
         self.idx, self.rod, self.n_rods = idx[mid], rod[mid], len(length)
-        self.y = raw.reshape(-1)[self.idx].astype(np.float64)
+        k = np.unravel_index(self.idx, raw.shape)
+        self.lidx = np.ravel_multi_index(tuple(q - b.start for q, b in zip(k, self.box)),
+                                         tuple(b.stop - b.start for b in self.box))
+        self.y = _grey(raw, self.idx, background)
         self.B = _basis(self.idx, raw.shape)
         self.keep = np.ones(self.idx.size, dtype=bool)
         self.floor = _clip_floor(raw)
 
-    def solve(self, model: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(prediction, coef)``: the levels fitted to the kept voxels for the blurred `model`."""
-        m = model.reshape(-1)[self.idx].astype(np.float64)
+    def solve(self, model: np.ndarray, *, local: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """``(prediction, coef)``: the levels fitted to the kept voxels for the blurred `model` (of `box` if `local`)."""
+        m = model.reshape(-1)[self.lidx if local else self.idx].astype(np.float64)
         A = np.concatenate([self.B, self.B * m[:, None]], axis=1)
         Ak = A[self.keep]
         # normal equations (12 unknowns): a fraction of lstsq's time on these sizes
@@ -190,9 +210,9 @@ class _Voxels:
         return A @ coef, coef
 
     def select(self, model: np.ndarray) -> None:
-        """Keep all but the worst-fitting rods and the voxels the model puts near a clipped floor."""
+        """Keep all but the worst-fitting rods and the voxels the model (of `box`) puts near a clipped floor."""
         self.keep[:] = True
-        pred, _ = self.solve(model)
+        pred, _ = self.solve(model, local=True)
         res = pred - self.y
         noise = float(np.sqrt(np.mean(res * res)))
         cnt = np.bincount(self.rod, minlength=self.n_rods)
@@ -226,20 +246,20 @@ def fit_psf(raw: np.ndarray, image: np.ndarray, vox: _Voxels, *, start: float, n
         ``sigma`` (voxels, NaN when too few voxels), ``n`` (voxels fitted),
         ``rods`` (rods fitted), ``rms`` (residual over the contrast).
     """
-    img = np.asarray(image, dtype=np.float32)
+    img = np.asarray(image[vox.box], dtype=np.float32)
     vox.select(ndimage.gaussian_filter(img, start if math.isfinite(start) else 1.0))
     if np.count_nonzero(vox.keep) < 1000:
         return {"sigma": math.nan, "n": int(np.count_nonzero(vox.keep)), "rods": 0, "rms": math.nan}
 
     def mse(sigma):
-        pred, _ = vox.solve(ndimage.gaussian_filter(img, sigma))
+        pred, _ = vox.solve(ndimage.gaussian_filter(img, sigma), local=True)
         return float(np.mean((pred - vox.y)[vox.keep] ** 2))
 
     lo, hi = SIGMA_BOUNDS
     if math.isfinite(start) and narrow:
         lo, hi = max(lo, start / BRACKET), min(hi, start * BRACKET)
     best = optimize.minimize_scalar(mse, bounds=(lo, hi), method="bounded", options={"xatol": 0.01})
-    pred, coef = vox.solve(ndimage.gaussian_filter(img, best.x))
+    pred, coef = vox.solve(ndimage.gaussian_filter(img, best.x), local=True)
     contrast = float(np.mean(vox.B[vox.keep] @ coef[6:]))
     rms = float(np.sqrt(np.mean((pred - vox.y)[vox.keep] ** 2))) / abs(contrast) if contrast else math.nan
     return {"sigma": float(best.x), "n": int(np.count_nonzero(vox.keep)),
@@ -255,8 +275,8 @@ def _across(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def register_rods(raw: np.ndarray, model: np.ndarray, grown: np.ndarray, coef: np.ndarray, center: np.ndarray,
                   axis: np.ndarray, length: np.ndarray, *, spacing: Sequence[float], where: np.ndarray,
-                  clear: np.ndarray | None, floor: float, noise: float,
-                  fixed: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+                  clear: np.ndarray | None, floor: float, noise: float, fixed: np.ndarray | None = None,
+                  background: tuple | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Each rod moved across its axis so that the blurred `model` fits its own voxels best.
 
     One Gauss-Newton step per rod: the residual of its middle section's
@@ -289,6 +309,8 @@ def register_rods(raw: np.ndarray, model: np.ndarray, grown: np.ndarray, coef: n
         noise width: voxels predicted within :data:`CLIP_NOISE` widths of it are left out.
     fixed : (n,) bool ndarray, optional
         Rods left where they are.
+    background : (image, scale), optional
+        Taken from the grey values first (``scale * image``: the container's blurred image).
 
     Returns
     -------
@@ -327,7 +349,7 @@ def register_rods(raw: np.ndarray, model: np.ndarray, grown: np.ndarray, coef: n
         e1, e2 = _across(u)
         # moving the rod by d moves its image: the model changes by -grad . d
         J = -np.stack([grad @ e1, grad @ e2], axis=1)[use]
-        r = raw.reshape(-1)[flat[use]].astype(np.float64) - pred[use]
+        r = _grey(raw, flat[use], background) - pred[use]
         step, *_ = np.linalg.lstsq(J, r, rcond=None)
         shift = step[0] * e1 + step[1] * e2
         if not (np.all(np.isfinite(step)) and np.linalg.norm(shift / sp) <= MAX_SHIFT):
@@ -339,7 +361,8 @@ def register_rods(raw: np.ndarray, model: np.ndarray, grown: np.ndarray, coef: n
 
 def forward_fit(raw: np.ndarray, labels: np.ndarray, center: np.ndarray, axis: np.ndarray, length: np.ndarray,
                 diameter: np.ndarray, *, spacing: Sequence[float], mask: np.ndarray | None, capsule: bool,
-                start: float, width: int, rounds: int = 1, fixed: np.ndarray | None = None) -> dict:
+                start: float, width: int, rounds: int = 1, fixed: np.ndarray | None = None,
+                background: tuple | None = None) -> dict:
     """Register the found rods' centres to the grey values and fit the PSF width to them (the module's steps 1-3).
 
     Parameters
@@ -364,6 +387,9 @@ def forward_fit(raw: np.ndarray, labels: np.ndarray, center: np.ndarray, axis: n
         Registration rounds.
     fixed : (n,) bool ndarray, optional
         Rods not moved (bent ones: the model's rods are straight).
+    background : (image, scale), optional
+        Grey values that are not the rods' (the container's blurred image
+        times its contrast), taken out of `raw` where it is read.
 
     Returns
     -------
@@ -375,11 +401,11 @@ def forward_fit(raw: np.ndarray, labels: np.ndarray, center: np.ndarray, axis: n
         ``shift_median_vox`` (the registered rods' median move).
     """
     grown = grown_labels(labels, width)
-    # the container's image is out of `raw` (or there is none): its interior is fitted up to the wall, but rods
+    # the container's image out of `raw` (`background`, or there is none): its interior is fitted up to the wall, but rods
     # within WALL_CLEARANCE of it are not moved (the container image's own errors would move them)
     where = np.ones(raw.shape, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
     clear = None if mask is None else distance_map(where, (1.0, 1.0, 1.0)) > WALL_CLEARANCE
-    vox = _Voxels(raw, grown, center, axis, length, spacing, where)
+    vox = _Voxels(raw, grown, center, axis, length, spacing, where, background)
     out = {"center": center, "moved": 0, "shift_median_vox": math.nan, "image": None}
     shape = raw.shape
     image = rods_image(center, axis, length, diameter, shape=shape, spacing=spacing, capsule=capsule)
@@ -395,7 +421,7 @@ def forward_fit(raw: np.ndarray, labels: np.ndarray, center: np.ndarray, axis: n
         pred, coef = vox.solve(model)
         noise = float(np.sqrt(np.mean((pred - vox.y)[vox.keep] ** 2)))
         c, m = register_rods(raw, model, grown, coef, c, axis, length, spacing=spacing, where=where,
-                             clear=clear, floor=vox.floor, noise=noise, fixed=fixed)
+                             clear=clear, floor=vox.floor, noise=noise, fixed=fixed, background=background)
         moved |= m
         del model
     image = rods_image(c, axis, length, diameter, shape=shape, spacing=spacing, capsule=capsule)

@@ -45,6 +45,8 @@ PAD = 8
 WALL_LEVEL = 0.25
 #: Voxels below a rod's distance ridge that count as its axis (where its level is measured).
 AXIS_BAND = 1.5
+#: Least model deficit taken as a rod's (below it the model has no rod there).
+MIN_DEFICIT = 0.3
 #: Least voxels behind a level (else the global level).
 MIN_VOXELS = 30
 
@@ -316,7 +318,9 @@ def material_volumes(raw: np.ndarray, labels: np.ndarray, n: int, *, binary: np.
     # the slab's rod level from its deepest voxels, each rod's from its axis (within AXIS_BAND of its deepest)
     deep = depth >= max(float(depth.max(initial=0.0)) - AXIS_BAND, 1.0)
     if np.count_nonzero(deep) >= MIN_VOXELS:
-        rod = air + (float(raw[deep].mean()) - air) / (deficit if model is None else float(model[deep].mean()))
+        d_deep = deficit if model is None else float(model[deep].mean())
+        # a model that misses the deepest voxels (no rod imaged there) leaves the probe's deficit
+        rod = air + (float(raw[deep].mean()) - air) / (d_deep if d_deep > MIN_DEFICIT else deficit)
     if np.count_nonzero(far) >= MIN_VOXELS:
         air = float(raw[far].mean())
     out = np.full(n, np.nan)

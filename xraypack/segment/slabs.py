@@ -350,10 +350,10 @@ class Slab:
         # deficit from their image (:mod:`.forward`)
         capsule = p.shape == "spherocylinder"
         wall = self._container_share(p)
-        raw = self.raw if wall is None else self.raw - np.float32(p.rod_level - p.air) * wall   # container out
-        fwd = forward_fit(raw, labels, geo.center, geo.axis, geo.length, geo.diameter,
+        fwd = forward_fit(self.raw, labels, geo.center, geo.axis, geo.length, geo.diameter,
                           spacing=vs, mask=self._mask, capsule=capsule, start=p.blur, width=p.growth,
-                          fixed=None if geo.bend is None else geo.bend > 0)
+                          fixed=None if geo.bend is None else geo.bend > 0,
+                          background=None if wall is None else (wall, p.rod_level - p.air))
         geo.center = fwd.pop("center")
         sigma = fwd["sigma"]
         blur = sigma if math.isfinite(sigma) else p.blur
@@ -367,7 +367,9 @@ class Slab:
             if k:
                 image = rods_image(geo.center, geo.axis, geo.length, d, shape=self.raw.shape, spacing=vs,
                                    capsule=capsule)
-            model = None if image is None else ndimage.gaussian_filter(image, sigma)
+            model = image
+            if model is not None:
+                ndimage.gaussian_filter(image, sigma, output=model)   # in place: one slab-sized array
             if model is not None and wall is not None:
                 model += wall   # the container's blur on the axes of the rods next to it
             geo.material, var = material_volumes(self.raw, labels, n, model=model, **kw)
@@ -375,7 +377,7 @@ class Slab:
             L = material_length(var, geo.axis, geo.diameter, blur=blur, spacing=vs, shape=p.shape)
             d = diameter_from_volume(geo.material, np.where(np.isfinite(L) & (L > 0), L, geo.length), p.shape)
             d = np.where(np.isfinite(d) & (d > 0), d, geo.diameter)
-        del raw, wall, image
+        del wall, image
         geo.material_length = material_length(var, geo.axis, geo.diameter, blur=blur, spacing=vs, shape=p.shape)
         if clock is not None:
             clock.lap("material", f"labels grown by {p.growth} voxels")
