@@ -209,21 +209,23 @@ class _Voxels:
         coef = np.linalg.lstsq(Ak.T @ Ak, Ak.T @ self.y[self.keep], rcond=None)[0]
         return A @ coef, coef
 
-    def select(self, model: np.ndarray) -> None:
-        """Keep all but the worst-fitting rods and the voxels the model (of `box`) puts near a clipped floor."""
-        self.keep[:] = True
+    def select(self, model: np.ndarray, rods: np.ndarray | None = None) -> None:
+        """Keep all but the worst-fitting rods (and those not in `rods`) and the voxels the model (of `box`) puts near a clipped floor."""
+        self.keep[:] = True if rods is None else rods[self.rod]
         pred, _ = self.solve(model, local=True)
         res = pred - self.y
         noise = float(np.sqrt(np.mean(res * res)))
         cnt = np.bincount(self.rod, minlength=self.n_rods)
         msr = np.bincount(self.rod, res * res, minlength=self.n_rods) / np.maximum(cnt, 1)
-        keep = pred > self.floor + CLIP_NOISE * noise
+        keep = (pred > self.floor + CLIP_NOISE * noise) & self.keep
+        cnt = np.bincount(self.rod[keep], minlength=self.n_rods)
         if np.count_nonzero(cnt) >= 5:
             keep &= ~(msr > np.quantile(msr[cnt > 0], 1.0 - DROP_SHARE))[self.rod]
         self.keep = keep
 
 
-def fit_psf(raw: np.ndarray, image: np.ndarray, vox: _Voxels, *, start: float, narrow: bool = False) -> dict:
+def fit_psf(raw: np.ndarray, image: np.ndarray, vox: _Voxels, *, start: float, narrow: bool = False,
+            rods: np.ndarray | None = None) -> dict:
     """The Gaussian PSF width that images the found rods (`image`) into the grey values of `vox` best.
 
     Parameters
@@ -239,6 +241,8 @@ def fit_psf(raw: np.ndarray, image: np.ndarray, vox: _Voxels, *, start: float, n
     narrow : bool
         Search within a factor :data:`BRACKET` of `start` (else all of
         :data:`SIGMA_BOUNDS`).
+    rods : (n,) bool ndarray, optional
+        The rods fitted (all by default).
 
     Returns
     -------
@@ -247,7 +251,7 @@ def fit_psf(raw: np.ndarray, image: np.ndarray, vox: _Voxels, *, start: float, n
         ``rods`` (rods fitted), ``rms`` (residual over the contrast).
     """
     img = np.asarray(image[vox.box], dtype=np.float32)
-    vox.select(ndimage.gaussian_filter(img, start if math.isfinite(start) else 1.0))
+    vox.select(ndimage.gaussian_filter(img, start if math.isfinite(start) else 1.0), rods)
     if np.count_nonzero(vox.keep) < 1000:
         return {"sigma": math.nan, "n": int(np.count_nonzero(vox.keep)), "rods": 0, "rms": math.nan}
 
@@ -425,7 +429,8 @@ def forward_fit(raw: np.ndarray, labels: np.ndarray, center: np.ndarray, axis: n
         moved |= m
         del model
     image = rods_image(c, axis, length, diameter, shape=shape, spacing=spacing, capsule=capsule)
-    fit = fit_psf(raw, image, vox, start=fit["sigma"], narrow=True)
+    # the width again on the registered rods only (the others keep their labels' errors), when they are enough
+    fit = fit_psf(raw, image, vox, start=fit["sigma"], narrow=True, rods=moved if moved.sum() >= 20 else None)
     if not math.isfinite(fit["sigma"]):
         return {**out, **fit}
     sp = np.asarray(spacing, dtype=np.float64)
