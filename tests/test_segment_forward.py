@@ -112,3 +112,14 @@ def test_a_clipped_scan_keeps_the_psf_width():
     out = forward_fit(clipped, lut[labels], center, axis, length, diameter, spacing=(VS,) * 3, mask=None,
                       capsule=False, start=1.0, width=5)
     assert out["sigma"] == pytest.approx(1.5, rel=0.04)
+
+
+@pytest.mark.parametrize("mu", [-2.0, 3.0, 20.0])
+def test_a_clipped_voxel_is_given_the_mean_below_the_clip_of_its_own_expected_value(mu):
+    """Against draws: the values of a normal that an integer scan rounds to its lowest grey value, 0."""
+    from xraypack.segment.material import clipped_mean
+
+    rng = np.random.default_rng(5)
+    x = rng.normal(mu, 8.0, 2_000_000)
+    below = x[np.rint(x) <= 0]
+    assert float(clipped_mean(np.float64(mu), 0.0, 8.0)) == pytest.approx(below.mean(), abs=0.05)

@@ -35,7 +35,7 @@ if TYPE_CHECKING:
     from numpy.typing import ArrayLike
 
 __all__ = ["MIN_WIDTH", "MAX_WIDTH", "PAD", "grown_labels", "material_volumes", "fit_blur", "growth_width",
-           "diameter_from_volume", "core_deficits"]
+           "diameter_from_volume", "core_deficits", "clip_stats", "clipped_mean"]
 
 #: Least and largest growth (voxels) of the labels.
 MIN_WIDTH, MAX_WIDTH = 2, 5
@@ -238,19 +238,47 @@ def unclip(raw: np.ndarray, sample: np.ndarray) -> np.ndarray:
         Of the shape of `raw` (a copy).
     """
     out = raw.astype(np.float64)
-    if raw.dtype.kind not in "ui" or sample.size < MIN_VOXELS:
-        return out
-    info = np.iinfo(raw.dtype)
-    lo = float(info.min)
-    if np.count_nonzero(sample == lo) > 1e-3 * sample.size:
-        p50, p84 = np.percentile(sample, [50.0, 84.13])
-        sigma = float(p84 - p50)
-        if sigma > 0 and p50 > lo:
-            b = (lo + 0.5 - p50) / sigma
-            cdf = special.ndtr(b)
-            if cdf > 1e-12:
-                out[raw == lo] = p50 - sigma * math.exp(-0.5 * b * b) / math.sqrt(2.0 * math.pi) / cdf
+    clip = clip_stats(raw, sample)
+    if clip is not None:
+        lo, p50, sigma = clip
+        out[raw == lo] = clipped_mean(np.float64(p50), lo, sigma)
     return out
+
+
+def clip_stats(raw: np.ndarray, sample: np.ndarray) -> tuple[float, float, float] | None:
+    """``(lo, air, sigma)`` of an integer scan that clips its air noise at its lowest value `lo`, else None.
+
+    `air` and `sigma` are the median and the 84th-50th percentile spread of
+    `sample` (air far from any material), as :func:`unclip` uses them.
+
+    Parameters
+    ----------
+    raw : ndarray
+        Grey values.
+    sample : (m,) ndarray
+        Grey values of air far from any material.
+
+    Returns
+    -------
+    tuple of float or None
+    """
+    if raw.dtype.kind not in "ui" or sample.size < MIN_VOXELS:
+        return None
+    lo = float(np.iinfo(raw.dtype).min)
+    if not np.count_nonzero(sample == lo) > 1e-3 * sample.size:
+        return None
+    p50, p84 = np.percentile(sample, [50.0, 84.13])
+    sigma = float(p84 - p50)
+    if not (sigma > 0 and p50 > lo):
+        return None
+    return lo, float(p50), sigma
+
+
+def clipped_mean(mu: np.ndarray, lo: float, sigma: float) -> np.ndarray:
+    """The mean of a normal of mean `mu` and width `sigma` below ``lo + 1/2``: a voxel clipped at `lo`."""
+    b = (lo + 0.5 - np.asarray(mu, dtype=np.float64)) / sigma
+    cdf = np.maximum(special.ndtr(b), 1e-300)
+    return mu - sigma * np.exp(-0.5 * b * b) / math.sqrt(2.0 * math.pi) / cdf
 
 
 def material_volumes(raw: np.ndarray, labels: np.ndarray, n: int, *, binary: np.ndarray, mask: np.ndarray | None,
@@ -314,6 +342,7 @@ def material_volumes(raw: np.ndarray, labels: np.ndarray, n: int, *, binary: np.
     far = distance_map(~solid, (1.0, 1.0, 1.0)) > width + 1.0
     depth = distance_map(labels > 0, (1.0, 1.0, 1.0))
     vvox = float(np.prod(spacing))
+    raw_in, clip = raw, clip_stats(raw, raw[far])
     raw = unclip(raw, raw[far])
     # the slab's rod level from its deepest voxels, each rod's from its axis (within AXIS_BAND of its deepest)
     deep = depth >= max(float(depth.max(initial=0.0)) - AXIS_BAND, 1.0)
@@ -323,6 +352,12 @@ def material_volumes(raw: np.ndarray, labels: np.ndarray, n: int, *, binary: np.
         rod = air + (float(raw[deep].mean()) - air) / (d_deep if d_deep > MIN_DEFICIT else deficit)
     if np.count_nonzero(far) >= MIN_VOXELS:
         air = float(raw[far].mean())
+    if model is not None and clip is not None and rod > air:
+        # with the rods' image, each clipped voxel is given the mean below the clip of its own expected
+        # grey value (a rim voxel's is above the air's, which unclip gave it)
+        lo = clip[0]
+        low = raw_in == lo
+        raw[low] = clipped_mean(air + (rod - air) * np.asarray(model[low], dtype=np.float64), lo, clip[2])
     out = np.full(n, np.nan)
     var = np.full(n, np.nan)
     sp = np.asarray(spacing, dtype=np.float64)
