@@ -275,7 +275,22 @@ def clip_stats(raw: np.ndarray, sample: np.ndarray) -> tuple[float, float, float
 
 
 def clipped_mean(mu: np.ndarray, lo: float, sigma: float) -> np.ndarray:
-    """The mean of a normal of mean `mu` and width `sigma` below ``lo + 1/2``: a voxel clipped at `lo`."""
+    """The mean of a normal of mean `mu` and width `sigma` below ``lo + 1/2``: a voxel clipped at `lo`.
+
+    Parameters
+    ----------
+    mu : array_like
+        Expected grey values.
+    lo : float
+        The grey value the scan clips at.
+    sigma : float
+        Noise width.
+
+    Returns
+    -------
+    ndarray
+        ``mu - sigma pdf(b) / cdf(b)``, ``b = (lo + 1/2 - mu) / sigma``.
+    """
     b = (lo + 0.5 - np.asarray(mu, dtype=np.float64)) / sigma
     cdf = np.maximum(special.ndtr(b), 1e-300)
     return mu - sigma * np.exp(-0.5 * b * b) / math.sqrt(2.0 * math.pi) / cdf
