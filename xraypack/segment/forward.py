@@ -164,6 +164,11 @@ def _grey(raw: np.ndarray, idx: np.ndarray, background: tuple | None) -> np.ndar
     return g
 
 
+def _in_middle(t: np.ndarray, length, sp: np.ndarray) -> np.ndarray:
+    """Voxels at axial coordinate `t` (mm) more than :data:`MID_MARGIN` voxels from their rod's ends."""
+    return np.abs(t) < 0.5 * length - MID_MARGIN * float(sp.max())
+
+
 def _clip_floor(raw: np.ndarray) -> float:
     """The scan's lowest grey value when a share of its voxels (1 in 1000) sits on it (clipped), else -inf."""
     sample = raw.reshape(-1)[:: max(raw.size // 1_000_000, 1)]
@@ -190,7 +195,7 @@ class _Voxels:
         sp = np.asarray(spacing, dtype=np.float64)
         pos = (np.stack(np.unravel_index(idx, raw.shape), axis=1) + 0.5) * sp
         t = np.einsum("ij,ij->i", pos - center[rod], axis[rod])
-        mid = np.abs(t) < 0.5 * length[rod] - MID_MARGIN * float(sp.max())
+        mid = _in_middle(t, length[rod], sp)
         self.idx, self.rod, self.n_rods = idx[mid], rod[mid], len(length)
         k = np.unravel_index(self.idx, raw.shape)
         self.lidx = np.ravel_multi_index(tuple(q - b.start for q, b in zip(k, self.box)),
@@ -336,7 +341,7 @@ def register_rods(raw: np.ndarray, model: np.ndarray, grown: np.ndarray, coef: n
         pos = (np.stack([kk + sl[0].start, jj + sl[1].start, ii + sl[2].start], axis=1) + 0.5) * sp
         u = axis[i]
         t = (pos - center[i]) @ u
-        mid = np.abs(t) < 0.5 * length[i] - MID_MARGIN * float(sp.max())
+        mid = _in_middle(t, length[i], sp)
         if np.count_nonzero(mid) < MIN_ROD_VOXELS:
             continue
         flat = np.ravel_multi_index((kk[mid] + sl[0].start, jj[mid] + sl[1].start, ii[mid] + sl[2].start), raw.shape)

@@ -357,8 +357,12 @@ def material_volumes(raw: np.ndarray, labels: np.ndarray, n: int, *, binary: np.
     far = distance_map(~solid, (1.0, 1.0, 1.0)) > width + 1.0
     depth = distance_map(labels > 0, (1.0, 1.0, 1.0))
     vvox = float(np.prod(spacing))
-    raw_in, clip = raw, clip_stats(raw, raw[far])
-    raw = unclip(raw, raw[far])
+    # as unclip, keeping the clipped voxels for the model's expected values below
+    clip = clip_stats(raw, raw[far])
+    low = None if clip is None else raw == clip[0]
+    raw = raw.astype(np.float64)
+    if clip is not None:
+        raw[low] = clipped_mean(np.float64(clip[1]), clip[0], clip[2])
     # the slab's rod level from its deepest voxels, each rod's from its axis (within AXIS_BAND of its deepest)
     deep = depth >= max(float(depth.max(initial=0.0)) - AXIS_BAND, 1.0)
     if np.count_nonzero(deep) >= MIN_VOXELS:
@@ -370,9 +374,7 @@ def material_volumes(raw: np.ndarray, labels: np.ndarray, n: int, *, binary: np.
     if model is not None and clip is not None and rod > air:
         # with the rods' image, each clipped voxel is given the mean below the clip of its own expected
         # grey value (a rim voxel's is above the air's, which unclip gave it)
-        lo = clip[0]
-        low = raw_in == lo
-        raw[low] = clipped_mean(air + (rod - air) * np.asarray(model[low], dtype=np.float64), lo, clip[2])
+        raw[low] = clipped_mean(air + (rod - air) * np.asarray(model[low], dtype=np.float64), clip[0], clip[2])
     out = np.full(n, np.nan)
     var = np.full(n, np.nan)
     sp = np.asarray(spacing, dtype=np.float64)

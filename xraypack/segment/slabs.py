@@ -374,11 +374,11 @@ class Slab:
                 model += wall   # the container's blur on the axes of the rods next to it
             geo.material, var = material_volumes(self.raw, labels, n, model=model, **kw)
             del model
-            L = material_length(var, geo.axis, geo.diameter, blur=blur, spacing=vs, shape=p.shape)
+            geo.material_length = material_length(var, geo.axis, geo.diameter, blur=blur, spacing=vs, shape=p.shape)
+            L = geo.material_length
             d = diameter_from_volume(geo.material, np.where(np.isfinite(L) & (L > 0), L, geo.length), p.shape)
             d = np.where(np.isfinite(d) & (d > 0), d, geo.diameter)
         del wall, image
-        geo.material_length = material_length(var, geo.axis, geo.diameter, blur=blur, spacing=vs, shape=p.shape)
         if clock is not None:
             clock.lap("material", f"labels grown by {p.growth} voxels")
         out = self._owned_rows(labels, geo, n, p, rrep.as_dict(), n_split, absorbed)
