@@ -2,7 +2,8 @@
 
 Truths: a rod's volume pi a^2 L; the axis of a long blurred cylinder holds
 ``1 - exp(-a^2 / 2 sigma^2)`` of its contrast; rods rendered by the synth
-renderer with a known PSF, moved and tilted by known amounts before the fit.
+renderer with a known PSF, moved by known amounts or given wrong diameters
+before the fit.
 """
 
 from __future__ import annotations
@@ -95,6 +96,21 @@ def test_registration_and_psf_width_from_moved_rods(blur):
     after = np.linalg.norm(err - (err * axis).sum(1)[:, None] * axis, axis=1) / VS
     assert before.min() > 0.29
     assert after.max() < 0.06
+
+
+@pytest.mark.parametrize("wrong", [0.97, 1.03])
+def test_the_width_and_the_diameters_scale_are_fitted_together(wrong):
+    """Labels' diameters 3 % off: the scale fitted brings them back within 1 %, the width within 3 % (at 1.5)."""
+    center, axis, length, diameter = _rods()
+    raw = _volume(center, axis, length, diameter, blur=1.5, cnr=20.0, seed=4)
+    labels = render_volume(RodTable(centers=center[:, ::-1], axes=axis[:, ::-1], lengths=length,
+                                    diameters=diameter, shape="cylinder", container_radius=100.0,
+                                    container_height=100.0, source="synthetic"),
+                           voxel_size=VS, shape=SHAPE, origin=(0.0, 0.0, 0.0), labels=True)[1].astype(np.int32)
+    out = forward_fit(raw, labels, center, axis, length, wrong * diameter, spacing=(VS,) * 3, mask=None,
+                      capsule=False, start=1.0, width=5)
+    assert wrong * out["scale"] == pytest.approx(1.0, abs=0.01)
+    assert out["sigma"] == pytest.approx(1.5, rel=0.03)
 
 
 def test_a_clipped_scan_keeps_the_psf_width():

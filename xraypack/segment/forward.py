@@ -7,17 +7,19 @@ in the image of the found rods themselves: their partial volumes
 through a Gaussian PSF. The model is fitted to the grey values over the
 rods' middle sections (the ends are where the found lengths err), with
 levels linear in the model and smooth across the slab (so cupping and drift
-do not enter), leaving out the worst-fitting fifth of the rods and, in a
+do not enter), leaving out the worst-fitting rods and, in a
 scan clipped at its lowest grey value, the voxels the model puts within
 two noise widths of it:
 
-1. the PSF width at the labels' rods;
+1. the PSF width at the labels' rods, with a common scale of their
+   diameters (the two trade off), on the best-fitting 30 % of the rods (the
+   others' errors dilute the fitted contrast and pull the width low);
 2. each rod moved across its axis (Gauss-Newton on its own voxels, the
    model's gradient as the Jacobian), twice: the labels' centres err by a
    fifth of a voxel at a blur of 1.5 voxels, which the PSF width would
    otherwise absorb (a tilt fitted the same way made the axes of short rods
    at 6 voxels per diameter worse, so the axes stay the labels');
-3. the PSF width again, at the registered rods.
+3. the PSF width and the diameters' scale again, at the registered rods.
 
 Each rod's deficit is then the model's mean over the voxels its rod level is
 read from (:func:`.material.core_deficits`).
@@ -40,12 +42,14 @@ if TYPE_CHECKING:
     from collections.abc import Sequence
 
 __all__ = ["mid_section", "rods_image", "rods_model", "fit_psf", "register_rods", "forward_fit",
-           "MID_MARGIN", "DROP_SHARE", "MAX_FIT_VOXELS", "SIGMA_BOUNDS", "MAX_SHIFT", "CLIP_NOISE"]
+           "MID_MARGIN", "DROP_SHARE", "MAX_FIT_VOXELS", "SIGMA_BOUNDS", "WIDEN", "MAX_SHIFT", "CLIP_NOISE"]
 
 #: Voxels kept clear of each rod's ends in the PSF fit (the found lengths err there).
 MID_MARGIN = 3.0
-#: Share of the rods, the worst fitting, left out of the PSF fit (joined, broken or bent rods).
-DROP_SHARE = 0.2
+#: Share of the rods, the worst fitting, left out of the PSF fit. The labels' errors (centres, axes, lengths,
+#: diameters) dilute the fitted contrast, and the width follows it low: at a blur of 1.5 voxels all rods read
+#: 1.38 where their true sizes read 1.50, the best-fitting 30 % 1.49.
+DROP_SHARE = 0.7
 #: Voxels fitted at most (a regular subsample beyond).
 MAX_FIT_VOXELS = 200_000
 #: Side (voxels) of the central box of a slab the PSF width is fitted on.
@@ -55,6 +59,10 @@ SUPERSAMPLE = 2
 #: Range of PSF widths searched, voxels; a second fit searches within a factor BRACKET of the first.
 BRACKET = 1.3
 SIGMA_BOUNDS = (0.3, 4.0)
+#: Relative widening of the rods' image whose weight gives their diameter scale (linear over a few per cent).
+WIDEN = 0.04
+#: Diameter scales kept (outside, the labels' diameters stay).
+SCALE_BOUNDS = (0.85, 1.15)
 #: Largest move (voxels) of a rod's registration; a larger one is not made.
 MAX_SHIFT = 0.75
 #: Noise widths above a clipped scan's lowest grey value below which the model's voxels are not fitted.
@@ -205,10 +213,18 @@ class _Voxels:
         self.keep = np.ones(self.idx.size, dtype=bool)
         self.floor = _clip_floor(raw)
 
-    def solve(self, model: np.ndarray, *, local: bool = False) -> tuple[np.ndarray, np.ndarray]:
-        """``(prediction, coef)``: the levels fitted to the kept voxels for the blurred `model` (of `box` if `local`)."""
+    def solve(self, model: np.ndarray, *, local: bool = False,
+              wider: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``(prediction, coef)``: the levels fitted to the kept voxels for the blurred `model` (of `box` if `local`).
+
+        With `wider` (of `box`: the blurred change of the model when its rods
+        are :data:`WIDEN` wider), its weight is a 13th coefficient.
+        """
         m = model.reshape(-1)[self.lidx if local else self.idx].astype(np.float64)
-        A = np.concatenate([self.B, self.B * m[:, None]], axis=1)
+        cols = [self.B, self.B * m[:, None]]
+        if wider is not None:
+            cols.append(wider.reshape(-1)[self.lidx].astype(np.float64)[:, None])
+        A = np.concatenate(cols, axis=1)
         Ak = A[self.keep]
         # normal equations (12 unknowns): a fraction of lstsq's time on these sizes
         coef = np.linalg.lstsq(Ak.T @ Ak, Ak.T @ self.y[self.keep], rcond=None)[0]
@@ -230,7 +246,7 @@ class _Voxels:
 
 
 def fit_psf(raw: np.ndarray, image: np.ndarray, vox: _Voxels, *, start: float, narrow: bool = False,
-            rods: np.ndarray | None = None) -> dict:
+            rods: np.ndarray | None = None, wide: np.ndarray | None = None) -> dict:
     """The Gaussian PSF width that images the found rods (`image`) into the grey values of `vox` best.
 
     Parameters
@@ -248,31 +264,55 @@ def fit_psf(raw: np.ndarray, image: np.ndarray, vox: _Voxels, *, start: float, n
         :data:`SIGMA_BOUNDS`).
     rods : (n,) bool ndarray, optional
         The rods fitted (all by default).
+    wide : ndarray, optional
+        The rods' partial volumes over ``vox.box`` with diameters
+        :data:`WIDEN` larger: the diameter scale is then fitted with the
+        width (the two trade off: rods 1 % too wide read the width 2 % low
+        at 1.5 voxels).
 
     Returns
     -------
     dict
-        ``sigma`` (voxels, NaN when too few voxels), ``n`` (voxels fitted),
-        ``rods`` (rods fitted), ``rms`` (residual over the contrast).
+        ``sigma`` (voxels, NaN when too few voxels), ``scale`` (the
+        diameters' factor the grey values ask for; 1 without `wide` or
+        outside :data:`SCALE_BOUNDS`), ``n`` (voxels fitted), ``rods`` (rods
+        fitted), ``rms`` (residual over the contrast).
     """
     img = np.asarray(image[vox.box], dtype=np.float32)
     vox.select(ndimage.gaussian_filter(img, start if math.isfinite(start) else 1.0), rods)
     if np.count_nonzero(vox.keep) < 1000:
-        return {"sigma": math.nan, "n": int(np.count_nonzero(vox.keep)), "rods": 0, "rms": math.nan}
+        return {"sigma": math.nan, "scale": 1.0, "n": int(np.count_nonzero(vox.keep)), "rods": 0, "rms": math.nan}
+    change = None if wide is None else np.asarray(wide, dtype=np.float32) - img
+
+    def levels(sigma):
+        wider = None if change is None else ndimage.gaussian_filter(change, sigma)
+        return vox.solve(ndimage.gaussian_filter(img, sigma), local=True, wider=wider)
 
     def mse(sigma):
-        pred, _ = vox.solve(ndimage.gaussian_filter(img, sigma), local=True)
+        pred, _ = levels(sigma)
         return float(np.mean((pred - vox.y)[vox.keep] ** 2))
 
     lo, hi = SIGMA_BOUNDS
     if math.isfinite(start) and narrow:
         lo, hi = max(lo, start / BRACKET), min(hi, start * BRACKET)
     best = optimize.minimize_scalar(mse, bounds=(lo, hi), method="bounded", options={"xatol": 0.01})
-    pred, coef = vox.solve(ndimage.gaussian_filter(img, best.x), local=True)
-    contrast = float(np.mean(vox.B[vox.keep] @ coef[6:]))
+    pred, coef = levels(best.x)
+    contrast = float(np.mean(vox.B[vox.keep] @ coef[6:12]))
     rms = float(np.sqrt(np.mean((pred - vox.y)[vox.keep] ** 2))) / abs(contrast) if contrast else math.nan
-    return {"sigma": float(best.x), "n": int(np.count_nonzero(vox.keep)),
+    scale = 1.0 + WIDEN * float(coef[12]) / contrast if change is not None and contrast else 1.0
+    if not (math.isfinite(scale) and SCALE_BOUNDS[0] <= scale <= SCALE_BOUNDS[1]):
+        scale = 1.0
+    return {"sigma": float(best.x), "scale": scale, "n": int(np.count_nonzero(vox.keep)),
             "rods": int(np.count_nonzero(np.bincount(vox.rod[vox.keep], minlength=vox.n_rods))), "rms": rms}
+
+
+def box_image(vox: _Voxels, center: np.ndarray, axis: np.ndarray, length: np.ndarray, diameter: np.ndarray, *,
+              spacing: Sequence[float], capsule: bool) -> np.ndarray:
+    """:func:`rods_image` over the fitted box ``vox.box`` only."""
+    sp = np.asarray(spacing, dtype=np.float64)
+    origin = np.array([b.start for b in vox.box], dtype=np.float64) * sp
+    return rods_image(center - origin, axis, length, diameter, shape=[b.stop - b.start for b in vox.box],
+                      spacing=spacing, capsule=capsule)
 
 
 def _across(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -406,8 +446,10 @@ def forward_fit(raw: np.ndarray, labels: np.ndarray, center: np.ndarray, axis: n
         ``center`` (registered), ``image`` (their partial volumes, None
         when the width could not be fitted), ``sigma`` (voxels; NaN when the
         fit had too few voxels, and then the rods are as given), ``n``,
-        ``rods``, ``rms`` (:func:`fit_psf`), ``moved`` (rods registered),
-        ``shift_median_vox`` (the registered rods' median move).
+        ``rods``, ``rms`` (:func:`fit_psf`), ``scale`` (the diameters'
+        factor fitted with the width: `image` has the rods so scaled),
+        ``moved`` (rods registered), ``shift_median_vox`` (the registered
+        rods' median move).
     """
     grown = grown_labels(labels, width)
     # the container's image out of `raw` (`background`, or there is none): its interior is fitted up to the wall, but rods
@@ -417,15 +459,24 @@ def forward_fit(raw: np.ndarray, labels: np.ndarray, center: np.ndarray, axis: n
     vox = _Voxels(raw, grown, center, axis, length, spacing, where, background)
     out = {"center": center, "moved": 0, "shift_median_vox": math.nan, "image": None}
     shape = raw.shape
-    image = rods_image(center, axis, length, diameter, shape=shape, spacing=spacing, capsule=capsule)
-    fit = fit_psf(raw, image, vox, start=start)
+    kw = dict(spacing=spacing, capsule=capsule)
+
+    def wide(c, d):
+        return box_image(vox, c, axis, length, d * (1.0 + WIDEN), **kw)
+
+    image = rods_image(center, axis, length, diameter, shape=shape, **kw)
+    fit = fit_psf(raw, image, vox, start=start, wide=wide(center, diameter))
     if not math.isfinite(fit["sigma"]):
         return {**out, **fit}
+    # the width and the diameters' scale fitted together: the labels' diameters (a threshold's cut into a blurred
+    # edge) would otherwise set the width
+    scale = fit["scale"]
+    diameter = diameter * scale
     c = center
     moved = np.zeros(len(length), dtype=bool)
     for k in range(rounds):
-        if k:
-            image = rods_image(c, axis, length, diameter, shape=shape, spacing=spacing, capsule=capsule)
+        if k or scale != 1.0:
+            image = rods_image(c, axis, length, diameter, shape=shape, **kw)
         model = ndimage.gaussian_filter(image, fit["sigma"])
         pred, coef = vox.solve(model)
         noise = float(np.sqrt(np.mean((pred - vox.y)[vox.keep] ** 2)))
@@ -433,11 +484,15 @@ def forward_fit(raw: np.ndarray, labels: np.ndarray, center: np.ndarray, axis: n
                              clear=clear, floor=vox.floor, noise=noise, fixed=fixed, background=background)
         moved |= m
         del model
-    image = rods_image(c, axis, length, diameter, shape=shape, spacing=spacing, capsule=capsule)
+    image = rods_image(c, axis, length, diameter, shape=shape, **kw)
     # the width again on the registered rods only (the others keep their labels' errors), when they are enough
-    fit = fit_psf(raw, image, vox, start=fit["sigma"], narrow=True, rods=moved if moved.sum() >= 20 else None)
+    fit = fit_psf(raw, image, vox, start=fit["sigma"], narrow=True, rods=moved if moved.sum() >= 20 else None,
+                  wide=wide(c, diameter))
     if not math.isfinite(fit["sigma"]):
         return {**out, **fit}
+    if fit["scale"] != 1.0:
+        image = rods_image(c, axis, length, diameter * fit["scale"], shape=shape, **kw)
+    fit["scale"] *= scale
     sp = np.asarray(spacing, dtype=np.float64)
     d = (c - center) / sp
     d -= np.einsum("ij,ij->i", d, axis)[:, None] * axis

@@ -463,6 +463,7 @@ class _ScanRun:
         moved = sum(f["moved"] for f in fits)
         self.report["forward"] = {
             "sigma_vox": sum(f["sigma"] * f["n"] for f in fits) / n_fit if n_fit else math.nan,
+            "diameter_scale": sum(f["scale"] * f["n"] for f in fits) / n_fit if n_fit else math.nan,
             "voxels": n_fit, "rods_fitted": sum(f["rods"] for f in fits), "rods_registered": moved,
             "shift_median_vox": (sum(f["shift_median_vox"] * f["moved"] for f in fits) / moved if moved
                                  else math.nan)}

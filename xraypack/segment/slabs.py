@@ -357,6 +357,9 @@ class Slab:
         geo.center = fwd.pop("center")
         sigma = fwd["sigma"]
         blur = sigma if math.isfinite(sigma) else p.blur
+        if wall is not None and math.isfinite(sigma):
+            # the container's image at the width fitted to the rods (the edge fit's is low at a wide blur)
+            wall = self._container_share(p, sigma=sigma * min(vs))
         kw = dict(binary=binary, mask=self._mask, width=p.growth, air=p.air, rod=p.rod_level, spacing=vs,
                   deficit=p.deficit, center=geo.center, axis=geo.axis,
                   mid_half=mid_section(geo.length, geo.diameter, sigma, max(vs)))
@@ -385,14 +388,15 @@ class Slab:
         out["psf"] = fwd
         return out
 
-    def _container_share(self, p: SlabParams):
-        """The container's blurred image in rod contrasts (as taken out before binarising), or None."""
+    def _container_share(self, p: SlabParams, sigma: float | None = None):
+        """The container's blurred image in rod contrasts (as taken out before binarising, or through a PSF of
+        `sigma` mm), or None."""
         if p.mask.kind is None or not math.isfinite(p.container_level) or not p.rod_level > p.air:
             return None
-        c = self._cimg
+        c = self._cimg if sigma is None else None
         if c is None:
-            c = container_image(p.mask, self.box, sigma=p.container_sigma, wall=p.container_wall,
-                                floor=p.container_floor)
+            c = container_image(p.mask, self.box, sigma=p.container_sigma if sigma is None else sigma,
+                                wall=p.container_wall, floor=p.container_floor)
         self._cimg = None
         return np.float32((p.container_level - p.air) / (p.rod_level - p.air)) * c
 
