@@ -23,7 +23,7 @@ if TYPE_CHECKING:
 
     from numpy.typing import ArrayLike
 
-__all__ = ["NoiseEstimate", "measure_noise", "binarise", "BinariseReport", "sample_voxels", "midpoint_threshold",
+__all__ = ["NoiseEstimate", "FlatNoise", "flat_noise", "measure_noise", "binarise", "BinariseReport", "sample_voxels", "midpoint_threshold",
            "smooth", "otsu_threshold", "CORE_GREY", "METHODS",
            "choose_thresholds", "apply_thresholds"]
 
@@ -35,6 +35,18 @@ TARGET_CNR = 14.0
 SAMPLE = 4_000_000
 #: Grey level (fraction of the air-to-rod contrast) of the core binary the markers come from.
 CORE_GREY = 0.75
+#: Gaussian (voxels) that finds the flat regions, where single voxels show the whole noise.
+FLAT_SIGMA = 1.5
+#: A voxel is flat when its neighbourhood (smoothed by :data:`FLAT_SIGMA`) is this share of the contrast off the midpoint.
+FLAT_MARGIN = 0.35
+#: In-plane Gaussian (voxels) of the local class level a flat voxel's deviation is taken from (cupping, drift).
+LEVEL_SIGMA = 10.0
+#: Largest lag (voxels, per axis) of the measured noise autocorrelation.
+MAX_LAG = 3
+#: Largest in-plane side (voxels) of the central window the flat regions are taken from.
+FLAT_WINDOW = 320
+#: Fewest flat voxels of each class for a flat-region measurement.
+FLAT_MIN = 100
 
 
 def sample_voxels(data: ArrayLike, mask: ArrayLike | None = None, n: int = SAMPLE) -> np.ndarray:
@@ -69,19 +81,38 @@ class NoiseEstimate:
     Attributes
     ----------
     sigma : float
-        Noise standard deviation (grey values).
+        Noise standard deviation of one voxel (grey values).
     contrast : float
-        Difference of the mean grey values of the two Otsu classes.
+        Material minus air grey value.
     cnr : float
         ``contrast / sigma`` (inf for a noise-free volume).
     threshold : float
         Otsu threshold of the sample.
+    source : str
+        ``'residual'``: `sigma` from the 6-neighbour residual and `contrast`
+        the difference of the Otsu class means; ``'flat'``: both from the flat
+        regions (:func:`flat_noise`), which gave the lower CNR.
+    sigma_residual : float
+        The 6-neighbour residual's sigma (nan when not measured).
+    flat : FlatNoise or None
+        The flat-region measurement (None when too few voxels are flat).
     """
 
     sigma: float
     contrast: float
     cnr: float
     threshold: float
+    source: str = "residual"
+    sigma_residual: float = float("nan")
+    flat: FlatNoise | None = None
+
+    def correlation(self, s: float) -> float:
+        """Noise left by a Gaussian of sigma `s` (voxels) over white noise's of the same `sigma`.
+
+        1 for white noise (and without a flat-region measurement); above 1
+        when neighbouring voxels share their noise.
+        """
+        return 1.0 if self.flat is None else self.flat.correlation(s)
 
     @property
     def flip_fraction(self) -> float:
@@ -231,13 +262,162 @@ def class_peaks(values: np.ndarray, otsu: float | None = None, noise: float = 0.
     return _class_peak(lo), max(_class_peak(hi), top)
 
 
+def _kernel_autocorrelation(s: float, lag: int) -> np.ndarray:
+    """``sum_i g[i] g[i + d]`` of scipy's 1-D Gaussian of sigma `s` (truncate 4), for ``d = -lag..lag``."""
+    if s <= 0:
+        out = np.zeros(2 * lag + 1)
+        out[lag] = 1.0
+        return out
+    r = int(4.0 * s + 0.5)
+    g = np.exp(-0.5 * (np.arange(-r, r + 1) / s) ** 2)
+    g /= g.sum()
+    a = np.correlate(g, g, "full")
+    c = a.size // 2
+    a = np.pad(a, lag)
+    return a[c:c + 2 * lag + 1]
+
+
+@dataclass
+class FlatNoise:
+    """Noise of single voxels in the flat regions of a volume (:func:`flat_noise`).
+
+    Attributes
+    ----------
+    sigma : float
+        RMS deviation of a flat voxel from its class's local level (grey values).
+    contrast : float
+        Mean grey value of the flat material voxels minus that of the flat air voxels.
+    counts : tuple of int
+        Flat ``(air, material)`` voxels.
+    rho : (2L+1, 2L+1, 2L+1) ndarray
+        Autocorrelation of the deviations at lags ``-L..L`` (z, y, x), 1 at the centre.
+    """
+
+    sigma: float
+    contrast: float
+    counts: tuple
+    rho: np.ndarray
+
+    @property
+    def cnr(self) -> float:
+        """``contrast / sigma`` (inf without noise)."""
+        return self.contrast / self.sigma if self.sigma > 0 else math.inf
+
+    def correlation(self, s: float) -> float:
+        """Noise left by a Gaussian of sigma `s` over what white noise of the same sigma keeps.
+
+        ``sqrt(sum rho(d) A(d) / A(0))`` over the measured lags, ``A`` the
+        autocorrelation of the discrete Gaussian: 1 for white noise, above 1
+        for positively correlated noise (lags beyond :data:`MAX_LAG` are not
+        counted). The level subtraction makes white noise read a few per cent
+        under 1.
+        """
+        lag = self.rho.shape[0] // 2
+        a = _kernel_autocorrelation(s, lag)
+        a3 = a[:, None, None] * a[None, :, None] * a[None, None, :]
+        return math.sqrt(max(float(np.sum(self.rho * a3)), 0.0) / float(a3[lag, lag, lag]))
+
+
+def flat_noise(data: ArrayLike, mask: ArrayLike | None = None) -> FlatNoise | None:
+    """Single-voxel noise, contrast and noise autocorrelation in the flat regions of a few central slabs.
+
+    The 6-neighbour residual of :func:`measure_noise` reads correlated noise
+    (neighbours sharing it) too low, and so does its edge test on noise that
+    is large or clipped at the ends of the grey range. Here a voxel is flat
+    when its neighbourhood, smoothed by :data:`FLAT_SIGMA` without the voxel
+    itself, lies beyond :data:`FLAT_MARGIN` of the contrast from the midpoint
+    of the smoothed class peaks (:func:`class_peaks`); its deviation from the
+    in-plane local level of its class's flat voxels (a Gaussian of
+    :data:`LEVEL_SIGMA`, again without the voxel) is its noise. The
+    autocorrelation of the deviations over the pairs of flat voxels
+    (lags up to :data:`MAX_LAG`) says how much of it a Gaussian removes.
+
+    Parameters
+    ----------
+    data : (nz, ny, nx) array_like
+        Grey values (or a paged view of them).
+    mask : (nz, ny, nx) bool array_like, optional
+        Container interior.
+
+    Returns
+    -------
+    FlatNoise or None
+        None when fewer than :data:`FLAT_MIN` voxels of either class are flat.
+    """
+    nz, ny, nx = data.shape
+    lag = MAX_LAG
+    hr = int(3.0 * FLAT_SIGMA + 0.5)
+    half = hr + lag
+    y0, x0 = max(0, (ny - FLAT_WINDOW) // 2), max(0, (nx - FLAT_WINDOW) // 2)
+    win = (slice(y0, y0 + FLAT_WINDOW), slice(x0, x0 + FLAT_WINDOW))
+    if nz >= 2 * half + 1:
+        picks = sorted({max(half, min(nz - 1 - half, int(f * nz))) for f in (0.25, 0.5, 0.75)})
+        blocks = [(k - half, k + half + 1) for k in picks]
+    else:
+        blocks = [(0, nz)]
+    k1 = np.exp(-0.5 * (np.arange(-hr, hr + 1) / FLAT_SIGMA) ** 2)
+    g0 = float((k1[hr] / k1.sum()) ** 3)       # the voxel's own weight in the 3-D Gaussian
+    parts = []
+    for b0, b1 in blocks:
+        blk = np.asarray(data[(slice(b0, b1),) + win], dtype=np.float32)
+        i0, i1 = (half - lag, half + lag + 1) if b1 - b0 > 2 * half else (0, b1 - b0)
+        raw = blk[i0:i1].astype(np.float64)
+        near = (ndimage.gaussian_filter(blk, FLAT_SIGMA, truncate=3.0)[i0:i1] - g0 * raw) / (1.0 - g0)
+        inside = (np.ones(raw.shape, dtype=bool) if mask is None
+                  else np.asarray(mask[(slice(b0 + i0, b0 + i1),) + win], dtype=bool))
+        parts.append((raw, near, inside))
+    air, mat = class_peaks(np.concatenate([near[inside] for _, near, inside in parts]))
+    if not mat > air:
+        return None
+    mid, con = 0.5 * (air + mat), mat - air
+    g_own = 1.0 / (2.0 * math.pi * LEVEL_SIGMA**2)   # the voxel's own weight in the 2-D level Gaussian
+    lv = (0.0, LEVEL_SIGMA, LEVEL_SIGMA)
+    levels, num, den = ([], []), 0.0, 0.0
+    for raw, near, inside in parts:
+        dev = np.zeros_like(raw)
+        flat = np.zeros(raw.shape, dtype=bool)
+        for cls, sel in enumerate((inside & (near < mid - FLAT_MARGIN * con),
+                                   inside & (near > mid + FLAT_MARGIN * con))):
+            w = sel.astype(np.float64)
+            tot = ndimage.gaussian_filter(raw * w, lv, truncate=3.0) - g_own * raw * w
+            cnt = ndimage.gaussian_filter(w, lv, truncate=3.0) - g_own * w
+            ok = sel & (cnt > 1e-3)
+            dev[ok] = raw[ok] - tot[ok] / cnt[ok]
+            flat |= ok
+            levels[cls].append(raw[ok])
+        # autocovariance over pairs of flat voxels (FFT, zero-padded by the largest lag)
+        shp = [n + lag for n in raw.shape]
+        axes = (0, 1, 2)
+        f = np.fft.rfftn(dev * flat, shp, axes=axes)
+        fm = np.fft.rfftn(flat.astype(np.float64), shp, axes=axes)
+        idx = np.r_[0:lag + 1, -lag:0]
+        pick = np.ix_(idx, idx, idx)
+        num = num + np.fft.irfftn(f * np.conj(f), shp, axes=axes)[pick]
+        den = den + np.rint(np.fft.irfftn(fm * np.conj(fm), shp, axes=axes)[pick])
+    lo, hi = np.concatenate(levels[0]), np.concatenate(levels[1])
+    if lo.size < FLAT_MIN or hi.size < FLAT_MIN:
+        return None
+    cov = np.fft.fftshift(num / np.maximum(den, 1.0))
+    var = float(cov[lag, lag, lag])
+    if var > 0:
+        rho = cov / var
+    else:
+        rho = np.zeros(cov.shape)
+        rho[lag, lag, lag] = 1.0
+    return FlatNoise(sigma=math.sqrt(max(var, 0.0)), contrast=float(hi.mean() - lo.mean()),
+                     counts=(int(lo.size), int(hi.size)), rho=rho)
+
+
 def measure_noise(data: ArrayLike, mask: ArrayLike | None = None, *, where: str = "volume") -> NoiseEstimate:
     """Noise, contrast and Otsu threshold of a volume.
 
     The noise is the robust (MAD) spread of the difference between each voxel
     and the mean of its 6 face neighbours, scaled to one voxel's noise
     (``sqrt(1 + 1/6)``) and taken on the voxels of each Otsu class away from
-    edges, so that smooth grey-value ramps (blur) do not count as noise.
+    edges, so that smooth grey-value ramps (blur) do not count as noise; the
+    contrast is the difference of the Otsu class means. When the flat regions
+    (:func:`flat_noise`) give a lower CNR (correlated noise, or noise so large
+    that the classes overlap and clip), their sigma and contrast are taken.
 
     Parameters
     ----------
@@ -289,7 +469,11 @@ def measure_noise(data: ArrayLike, mask: ArrayLike | None = None, *, where: str 
     else:
         sigma = float(1.4826 * np.median(np.abs(r - np.median(r))) / math.sqrt(1 + 1 / 6))
     cnr = contrast / sigma if sigma > 0 else math.inf
-    return NoiseEstimate(sigma=sigma, contrast=contrast, cnr=cnr, threshold=thr)
+    flat = flat_noise(data, mask) if nz >= 3 else None
+    if flat is not None and flat.cnr < cnr:
+        return NoiseEstimate(sigma=flat.sigma, contrast=flat.contrast, cnr=flat.cnr, threshold=thr, source="flat",
+                             sigma_residual=sigma, flat=flat)
+    return NoiseEstimate(sigma=sigma, contrast=contrast, cnr=cnr, threshold=thr, sigma_residual=sigma, flat=flat)
 
 
 @dataclass
@@ -314,6 +498,15 @@ class BinariseReport:
         Grey value of the core binary (nan without a core level).
     peaks : tuple of float
         ``(air, material)`` grey levels (:func:`class_peaks`).
+    noise_from : str
+        ``'residual'`` or ``'flat'`` (:attr:`NoiseEstimate.source`).
+    noise_sigma_residual : float
+        The 6-neighbour residual's sigma (grey values).
+    noise_sigma_flat : float
+        Single-voxel sigma in the flat regions (nan when too few voxels are flat).
+    noise_correlation : float
+        Noise left by a Gaussian of sigma 1 voxel over what white noise of the
+        same sigma keeps (:meth:`FlatNoise.correlation`; 1 white, nan unmeasured).
     """
 
     threshold: float
@@ -326,6 +519,10 @@ class BinariseReport:
     along: bool = False                # smoothed along the local axes (:mod:`.orient`), not by a Gaussian
     core_threshold: float = float("nan")
     peaks: tuple = (float("nan"), float("nan"))
+    noise_from: str = "residual"
+    noise_sigma_residual: float = float("nan")
+    noise_sigma_flat: float = float("nan")
+    noise_correlation: float = float("nan")
 
     def as_dict(self) -> dict:
         """The fields as a dict (a copy)."""
@@ -374,17 +571,30 @@ def denoise_decision(noise: NoiseEstimate, denoise: str | bool | float | None = 
             need = max(TARGET_CNR, float(special.erfcinv(2 * MAX_FLIP)) * math.sqrt(2) / min(level, 1 - level))
             # 3-D Gaussian of sigma s divides white noise by (4 pi)^(3/4) s^(3/2).
             s = (need / noise.cnr / (4 * math.pi) ** 0.75) ** (2 / 3)
+            if noise.source == "flat":
+                # correlated noise: a Gaussian leaves correlation(s) times more (never taken as less)
+                grid = np.arange(0.7, 3.0 + 1e-9, 0.05)
+                ok = [g for g in grid if g >= s * max(1.0, noise.correlation(g)) ** (2 / 3)]
+                s = max(s, ok[0] if ok else 3.0)
             sigma = float(min(max(s, 0.7), 3.0))
-            decision = (f"denoised: measured CNR {noise.cnr:.1f} would misclassify "
+            decision = (f"denoised: measured CNR {noise.cnr:.1f}{_flat_note(noise)} would misclassify "
                         f"{flip:.1e} of voxels at the {level:g} level; Gaussian sigma {sigma:.2f} voxel")
         else:
-            decision = f"not denoised: measured CNR {noise.cnr:.1f} is enough"
+            decision = f"not denoised: measured CNR {noise.cnr:.1f}{_flat_note(noise)} is enough"
     elif denoise is False or denoise is None or denoise == 0:
         decision = "not denoised (option)"
     else:
         sigma = float(denoise)
         decision = f"denoised (option): Gaussian sigma {sigma:.2f} voxel"
     return sigma, decision
+
+
+def _flat_note(noise: NoiseEstimate) -> str:
+    """`` (flat regions; ...)`` when the flat regions gave the CNR, else empty."""
+    if noise.source != "flat" or not math.isfinite(noise.sigma_residual) or noise.sigma_residual <= 0:
+        return ""
+    return (f" (single voxels in flat regions; the neighbour residual reads sigma {noise.sigma_residual:.3g}, "
+            f"{noise.sigma / noise.sigma_residual:.2f}x less, noise correlation {noise.correlation(1.0):.2f})")
 
 
 def threshold_from_sample(values: np.ndarray, otsu: float, noise: NoiseEstimate, sigma: float, method: str, *,
@@ -473,7 +683,10 @@ def choose_thresholds(data: ArrayLike, mask: ArrayLike | None = None, *, method:
     thr, peaks = threshold_from_sample(values, thr, noise, sigma, method, along=along)
     rep = BinariseReport(threshold=thr, method=method, noise_sigma=noise.sigma, contrast=noise.contrast,
                          cnr=noise.cnr, denoise_sigma=sigma, decision=decision, along=along,
-                         peaks=(float(peaks[0]), float(peaks[1])))
+                         peaks=(float(peaks[0]), float(peaks[1])), noise_from=noise.source,
+                         noise_sigma_residual=noise.sigma_residual,
+                         noise_sigma_flat=math.nan if noise.flat is None else noise.flat.sigma,
+                         noise_correlation=math.nan if noise.flat is None else noise.flat.correlation(1.0))
     if core_level is not None:
         rep.core_threshold = float(peaks[0] + core_level * (peaks[1] - peaks[0]))
     return rep
