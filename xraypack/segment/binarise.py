@@ -356,13 +356,18 @@ def flat_noise(data: ArrayLike, mask: ArrayLike | None = None) -> FlatNoise | No
     else:
         blocks = [(0, nz)]
     k1 = np.exp(-0.5 * (np.arange(-hr, hr + 1) / FLAT_SIGMA) ** 2)
-    g0 = float((k1[hr] / k1.sum()) ** 3)       # the voxel's own weight in the 3-D Gaussian
+    k1 /= k1.sum()
+    inner = k1[hr - 1:hr + 2]                  # the weights of the voxel's 3 x 3 x 3 cube
+    g0 = float(inner.sum() ** 3)
     parts = []
     for b0, b1 in blocks:
         blk = np.asarray(data[(slice(b0, b1),) + win], dtype=np.float32)
         i0, i1 = (half - lag, half + lag + 1) if b1 - b0 > 2 * half else (0, b1 - b0)
         raw = blk[i0:i1].astype(np.float64)
-        near = (ndimage.gaussian_filter(blk, FLAT_SIGMA, truncate=3.0)[i0:i1] - g0 * raw) / (1.0 - g0)
+        cube = blk
+        for ax in range(3):
+            cube = ndimage.correlate1d(cube, inner, axis=ax, mode="reflect")
+        near = (ndimage.gaussian_filter(blk, FLAT_SIGMA, truncate=3.0)[i0:i1] - cube[i0:i1]) / (1.0 - g0)
         inside = (np.ones(raw.shape, dtype=bool) if mask is None
                   else np.asarray(mask[(slice(b0 + i0, b0 + i1),) + win], dtype=bool))
         parts.append((raw, near, inside))
