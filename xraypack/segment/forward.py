@@ -42,14 +42,17 @@ if TYPE_CHECKING:
     from collections.abc import Sequence
 
 __all__ = ["mid_section", "rods_image", "rods_model", "fit_psf", "register_rods", "forward_fit",
-           "MID_MARGIN", "DROP_SHARE", "MAX_FIT_VOXELS", "SIGMA_BOUNDS", "WIDEN", "MAX_SHIFT", "CLIP_NOISE"]
+           "MID_MARGIN", "KEEP_SHARE", "MIN_KEPT", "DROP_SHARE", "MAX_FIT_VOXELS", "SIGMA_BOUNDS", "WIDEN", "MAX_SHIFT", "CLIP_NOISE"]
 
 #: Voxels kept clear of each rod's ends in the PSF fit (the found lengths err there).
 MID_MARGIN = 3.0
-#: Share of the rods, the worst fitting, left out of the PSF fit. The labels' errors (centres, axes, lengths,
+#: Share of the rods, the best fitting, the PSF width is fitted on. The labels' errors (centres, axes, lengths,
 #: diameters) dilute the fitted contrast, and the width follows it low: at a blur of 1.5 voxels all rods read
 #: 1.38 where their true sizes read 1.50, the best-fitting 30 % 1.49.
-DROP_SHARE = 0.7
+KEEP_SHARE = 0.3
+#: Least rods kept in the PSF fit; but the worst-fitting fifth (DROP_SHARE: joined, broken or bent rods) never.
+MIN_KEPT = 20
+DROP_SHARE = 0.2
 #: Voxels fitted at most (a regular subsample beyond).
 MAX_FIT_VOXELS = 200_000
 #: Side (voxels) of the central box of a slab the PSF width is fitted on.
@@ -241,7 +244,9 @@ class _Voxels:
         keep = (pred > self.floor + CLIP_NOISE * noise) & self.keep
         cnt = np.bincount(self.rod[keep], minlength=self.n_rods)
         if np.count_nonzero(cnt) >= 5:
-            keep &= ~(msr > np.quantile(msr[cnt > 0], 1.0 - DROP_SHARE))[self.rod]
+            present = msr[cnt > 0]
+            kept = min(max(KEEP_SHARE * present.size, MIN_KEPT), (1.0 - DROP_SHARE) * present.size)
+            keep &= ~(msr > np.quantile(present, kept / present.size))[self.rod]
         self.keep = keep
 
 

@@ -43,6 +43,8 @@ MIN_WIDTH, MAX_WIDTH = 2, 5
 PAD = 8
 #: Share of the rod's contrast above which a voxel outside the container is wall (or floor) material.
 WALL_LEVEL = 0.25
+#: Container image (rod contrasts) below which a voxel's material is all the rods'.
+SHARE_FLOOR = 1e-4
 #: Voxels below a rod's distance ridge that count as its axis (where its level is measured).
 AXIS_BAND = 1.5
 #: Least model deficit taken as a rod's (below it the model has no rod there).
@@ -299,7 +301,7 @@ def clipped_mean(mu: np.ndarray, lo: float, sigma: float) -> np.ndarray:
 def material_volumes(raw: np.ndarray, labels: np.ndarray, n: int, *, binary: np.ndarray, mask: np.ndarray | None,
                      width: int, air: float, rod: float, spacing: Sequence[float], deficit: float = 1.0,
                      center: np.ndarray | None = None, axis: np.ndarray | None = None,
-                     model: np.ndarray | None = None,
+                     model: np.ndarray | None = None, container: np.ndarray | None = None,
                      mid_half: np.ndarray | None = None) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """Material volume (mm^3) of labels ``1..n``: calibrated grey summed over each grown label.
 
@@ -333,6 +335,12 @@ def material_volumes(raw: np.ndarray, labels: np.ndarray, n: int, *, binary: np.
         (:func:`.forward.rods_model`): each rod's deficit is its mean over
         the rod's axis voxels (:func:`core_deficits`), in place of
         `deficit`.
+    container : (nz, ny, nx) ndarray, optional
+        With `model`: the container's blurred image in rod contrasts. The
+        deficits and expected grey values then hold it, and each voxel's
+        material is split between the rods and the container in proportion
+        to their images: a rod's blur carried into the floor or wall stays
+        its own, the container's carried to the rod does not.
     mid_half : (n,) ndarray, optional
         With `model`, `center` and `axis`: half the length (mm) of each rod's
         middle section, where its level and deficit are read (the model's
@@ -348,11 +356,17 @@ def material_volumes(raw: np.ndarray, labels: np.ndarray, n: int, *, binary: np.
         the variances), and the label's threshold does not enter.
     """
     seeds = labels
-    if mask is not None:
+    split = model is not None and container is not None
+    if mask is not None and not split:
         # the container's wall and floor compete for the voxels between them and the rods
         seeds = labels.copy()
         seeds[~mask & (raw > air + WALL_LEVEL * (rod - air))] = n + 1
     grown = grown_labels(seeds, width)
+    share = None
+    if split:
+        # the rods' share of each voxel's material, by their image and the container's
+        share = np.ones(raw.shape, dtype=np.float32)
+        np.divide(model, model + container, out=share, where=container > SHARE_FLOOR)
     solid = binary if mask is None else binary | ~mask
     far = distance_map(~solid, (1.0, 1.0, 1.0)) > width + 1.0
     depth = distance_map(labels > 0, (1.0, 1.0, 1.0))
@@ -366,7 +380,8 @@ def material_volumes(raw: np.ndarray, labels: np.ndarray, n: int, *, binary: np.
     # the slab's rod level from its deepest voxels, each rod's from its axis (within AXIS_BAND of its deepest)
     deep = depth >= max(float(depth.max(initial=0.0)) - AXIS_BAND, 1.0)
     if np.count_nonzero(deep) >= MIN_VOXELS:
-        d_deep = deficit if model is None else float(model[deep].mean())
+        d_deep = deficit if model is None else float(model[deep].mean()) + (
+            float(container[deep].mean()) if split else 0.0)
         # a model that misses the deepest voxels (no rod imaged there) leaves the probe's deficit
         rod = air + (float(raw[deep].mean()) - air) / (d_deep if d_deep > MIN_DEFICIT else deficit)
     if np.count_nonzero(far) >= MIN_VOXELS:
@@ -374,7 +389,10 @@ def material_volumes(raw: np.ndarray, labels: np.ndarray, n: int, *, binary: np.
     if model is not None and clip is not None and rod > air:
         # with the rods' image, each clipped voxel is given the mean below the clip of its own expected
         # grey value (a rim voxel's is above the air's, which unclip gave it)
-        raw[low] = clipped_mean(air + (rod - air) * np.asarray(model[low], dtype=np.float64), clip[0], clip[2])
+        expected = np.asarray(model[low], dtype=np.float64)
+        if split:
+            expected += container[low]
+        raw[low] = clipped_mean(air + (rod - air) * expected, clip[0], clip[2])
     out = np.full(n, np.nan)
     var = np.full(n, np.nan)
     sp = np.asarray(spacing, dtype=np.float64)
@@ -385,7 +403,7 @@ def material_volumes(raw: np.ndarray, labels: np.ndarray, n: int, *, binary: np.
         # the model's rods end where the found lengths do: the axis voxels of the middle sections only
         cores = [c if c is None else (c[0], _middle(c[1], c[0], center[i], axis[i], mid_half[i], sp))
                  for i, c in enumerate(cores)]
-    deficits = np.full(n, deficit) if model is None else core_deficits(model, cores)
+    deficits = np.full(n, deficit) if model is None else core_deficits(model, cores, container if split else None)
     for i, box in enumerate(boxes):
         if box is None:
             continue
@@ -397,6 +415,8 @@ def material_volumes(raw: np.ndarray, labels: np.ndarray, n: int, *, binary: np.
         rod_i = air_i + (float(g[core].mean()) - air_i) / deficits[i] if np.count_nonzero(core) >= MIN_VOXELS else rod
         if not rod_i > air_i:
             rod_i, air_i = rod, air
+        if share is not None:
+            g = air_i + (g - air_i) * share[box]
         out[i] = (float(g[mine].sum(dtype=np.float64)) - air_i * np.count_nonzero(mine)) / (rod_i - air_i) * vvox
         if center is not None:
             var[i] = _axial_variance(g, mine, box, (air_i, rod_i), center[i], axis[i], sp)
@@ -505,7 +525,7 @@ def diameter_from_volume(volume: ArrayLike, length: ArrayLike, shape: str) -> np
     return 2.0 * a
 
 
-def core_deficits(model: np.ndarray, cores: list) -> np.ndarray:
+def core_deficits(model: np.ndarray, cores: list, container: np.ndarray | None = None) -> np.ndarray:
     """Each rod's deficit: the blurred model's mean over its core voxels, outliers set to the median.
 
     Parameters
@@ -515,6 +535,8 @@ def core_deficits(model: np.ndarray, cores: list) -> np.ndarray:
     cores : list of (box, mask) or None
         Each rod's core voxels (a box of slices and a mask in it); None for a
         rod without.
+    container : (nz, ny, nx) ndarray, optional
+        The container's blurred image in rod contrasts, added to `model`.
 
     Returns
     -------
@@ -527,6 +549,8 @@ def core_deficits(model: np.ndarray, cores: list) -> np.ndarray:
     for i, c in enumerate(cores):
         if c is not None and c[1].any():
             out[i] = float(np.mean(model[c[0]][c[1]]))
+            if container is not None:
+                out[i] += float(np.mean(container[c[0]][c[1]]))
     ok = np.isfinite(out)
     if ok.sum() >= 5:
         med = float(np.median(out[ok]))

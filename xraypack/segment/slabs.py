@@ -373,9 +373,8 @@ class Slab:
             model = image
             if model is not None:
                 ndimage.gaussian_filter(image, sigma, output=model)   # in place: one slab-sized array
-            if model is not None and wall is not None:
-                model += wall   # the container's blur on the axes of the rods next to it
-            geo.material, var = material_volumes(self.raw, labels, n, model=model, **kw)
+            # the container's blur on the axes of the rods next to it, and its share of their voxels
+            geo.material, var = material_volumes(self.raw, labels, n, model=model, container=wall, **kw)
             del model
             geo.material_length = material_length(var, geo.axis, geo.diameter, blur=blur, spacing=vs, shape=p.shape)
             L = geo.material_length
