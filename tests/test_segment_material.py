@@ -202,3 +202,43 @@ def test_cylinder_profile_matches_a_rendered_disk():
         # the voxel average adds 1/12 of a voxel^2 of variance
         want = cylinder_profile(r.flat[k], a, math.hypot(sigma, math.sqrt(1 / 12)))
         assert img.flat[k] == pytest.approx(want, abs=0.02)
+
+
+@pytest.mark.parametrize("split", [True, False])
+def test_a_rod_lying_on_the_floor_keeps_the_blur_it_carries_into_it(split):
+    """A rod of D 8 voxels on a floor, blur 0.8: its volume pi a^2 L within 0.6 % when the material is split by
+    the rods' and the floor's images (-0.5 %; -0.3 % for the same rod 1.5 voxels above the floor); the floor
+    taking part as a label, the rod loses the blur it carries below the floor (-1.9 %)."""
+    from scipy import special
+
+    from xraypack.rodtable import RodTable
+    from xraypack.segment.forward import rods_model
+    from xraypack.segment.material import material_volumes
+    from xraypack.synth.ct import render_ct
+    from xraypack.synth.rasterise import render_volume
+
+    vs, blur, D, L = 0.1, 0.8, 0.8, 4.0
+    shape, origin = (24, 40, 56), (-1.0, -2.0, -2.8)          # the floor top (z = 0) on a voxel face
+    table = RodTable(centers=[[0.0, 0.0, 0.4]], axes=[[1.0, 0.0, 0.0]], lengths=[L], diameters=[D],
+                     shape="cylinder", container_radius=50.0, container_height=2.0, source="synthetic")
+    raw = render_ct(table, voxel_size=vs, shape=shape, origin=origin, wall=1.0, blur=blur, air=0.1,
+                    dtype="float32").data.astype(np.float64)
+    labels = render_volume(table, voxel_size=vs, shape=shape, origin=origin, labels=True)[1].astype(np.int32)
+    z = (np.arange(shape[0]) + 0.5) * vs + origin[0]
+    mask = np.broadcast_to((z > 0)[:, None, None], shape)
+    # image order, volume corner at 0
+    center = np.array([[0.4 - origin[0], 0.0 - origin[1], 0.0 - origin[2]]])
+    axis = np.array([[0.0, 0.0, 1.0]])
+    model = rods_model(center, axis, np.array([L]), np.array([D]), shape=shape, spacing=(vs,) * 3,
+                       capsule=False, sigma=blur)
+    s_eff = math.hypot(blur, 1 / math.sqrt(12)) * vs             # the floor's partial volumes add a voxel's box
+    floor = np.broadcast_to((0.5 * special.erfc(z / (math.sqrt(2) * s_eff)))[:, None, None], shape)
+    floor = np.ascontiguousarray(floor, dtype=np.float32)       # wall level = rod level: one rod contrast
+    vol, _ = material_volumes(raw, labels, 1, binary=(raw > 0.55) & mask, mask=mask, width=3, air=0.1, rod=1.0,
+                              spacing=(vs,) * 3, center=center, axis=axis, model=model,
+                              container=floor if split else None, mid_half=np.array([1.2]))
+    truth = math.pi * (D / 2) ** 2 * L
+    if split:
+        assert vol[0] == pytest.approx(truth, rel=0.006)
+    else:
+        assert vol[0] < 0.99 * truth
