@@ -47,6 +47,12 @@ MAX_LAG = 3
 FLAT_WINDOW = 320
 #: Fewest flat voxels of each class for a flat-region measurement.
 FLAT_MIN = 100
+#: Passes that take the class levels again from the flat voxels' means.
+FLAT_PASSES = 3
+#: Largest noise correlation (:meth:`FlatNoise.correlation` at 1 voxel; white noise blurred
+#: by 0.75 voxel reads 3) taken as noise: above it the flat regions' spread is grey-value
+#: texture that a Gaussian of a few voxels does not remove (a real scan of nerve tubes: 4.8).
+FLAT_MAX_CORRELATION = 3.0
 
 
 def sample_voxels(data: ArrayLike, mask: ArrayLike | None = None, n: int = SAMPLE) -> np.ndarray:
@@ -371,7 +377,19 @@ def flat_noise(data: ArrayLike, mask: ArrayLike | None = None) -> FlatNoise | No
         inside = (np.ones(raw.shape, dtype=bool) if mask is None
                   else np.asarray(mask[(slice(b0 + i0, b0 + i1),) + win], dtype=bool))
         parts.append((raw, near, inside))
-    air, mat = class_peaks(np.concatenate([near[inside] for _, near, inside in parts]))
+    nears = np.concatenate([near[inside] for _, near, inside in parts])
+    raws = np.concatenate([raw[inside] for raw, _, inside in parts])
+    air, mat = class_peaks(nears)
+    for _ in range(FLAT_PASSES):
+        # the levels again, as the means of the flat voxels: a tight packing
+        # smooths its narrow gaps above the air level, and the first peaks with them
+        if not mat > air:
+            return None
+        mid, con = 0.5 * (air + mat), mat - air
+        lo, hi = nears < mid - FLAT_MARGIN * con, nears > mid + FLAT_MARGIN * con
+        if lo.sum() < FLAT_MIN or hi.sum() < FLAT_MIN:
+            return None
+        air, mat = float(raws[lo].mean()), float(raws[hi].mean())
     if not mat > air:
         return None
     mid, con = 0.5 * (air + mat), mat - air
@@ -422,7 +440,8 @@ def measure_noise(data: ArrayLike, mask: ArrayLike | None = None, *, where: str 
     edges, so that smooth grey-value ramps (blur) do not count as noise; the
     contrast is the difference of the Otsu class means. When the flat regions
     (:func:`flat_noise`) give a lower CNR (correlated noise, or noise so large
-    that the classes overlap and clip), their sigma and contrast are taken.
+    that the classes overlap and clip), their sigma and contrast are taken,
+    unless their noise correlation is over :data:`FLAT_MAX_CORRELATION`.
 
     Parameters
     ----------
@@ -475,7 +494,7 @@ def measure_noise(data: ArrayLike, mask: ArrayLike | None = None, *, where: str 
         sigma = float(1.4826 * np.median(np.abs(r - np.median(r))) / math.sqrt(1 + 1 / 6))
     cnr = contrast / sigma if sigma > 0 else math.inf
     flat = flat_noise(data, mask) if nz >= 3 else None
-    if flat is not None and flat.cnr < cnr:
+    if flat is not None and flat.cnr < cnr and flat.correlation(1.0) <= FLAT_MAX_CORRELATION:
         return NoiseEstimate(sigma=flat.sigma, contrast=flat.contrast, cnr=flat.cnr, threshold=thr, source="flat",
                              sigma_residual=sigma, flat=flat)
     return NoiseEstimate(sigma=sigma, contrast=contrast, cnr=cnr, threshold=thr, sigma_residual=sigma, flat=flat)
