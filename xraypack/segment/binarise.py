@@ -45,8 +45,9 @@ LEVEL_SIGMA = 10.0
 MAX_LAG = 3
 #: Largest in-plane side (voxels) of the central window the flat regions are taken from.
 FLAT_WINDOW = 320
-#: Fewest flat voxels of each class for a flat-region measurement.
+#: Fewest flat voxels of each class for a flat-region measurement, and their least share of the voxels looked at.
 FLAT_MIN = 100
+FLAT_MIN_SHARE = 0.01
 #: Passes that take the class levels again from the flat voxels' means.
 FLAT_PASSES = 3
 #: Largest noise correlation (:meth:`FlatNoise.correlation` at 1 voxel; white noise blurred
@@ -348,7 +349,9 @@ def flat_noise(data: ArrayLike, mask: ArrayLike | None = None) -> FlatNoise | No
     Returns
     -------
     FlatNoise or None
-        None when fewer than :data:`FLAT_MIN` voxels of either class are flat.
+        None when fewer than :data:`FLAT_MIN` voxels of either class, or under
+        :data:`FLAT_MIN_SHARE` of the voxels looked at, are flat (fibres a few
+        voxels across leave no flat matrix).
     """
     nz, ny, nx = data.shape
     lag = MAX_LAG
@@ -379,6 +382,7 @@ def flat_noise(data: ArrayLike, mask: ArrayLike | None = None) -> FlatNoise | No
         parts.append((raw, near, inside))
     nears = np.concatenate([near[inside] for _, near, inside in parts])
     raws = np.concatenate([raw[inside] for raw, _, inside in parts])
+    least = max(FLAT_MIN, int(FLAT_MIN_SHARE * nears.size))
     air, mat = class_peaks(nears)
     for _ in range(FLAT_PASSES):
         # the levels again, as the means of the flat voxels: a tight packing
@@ -387,7 +391,7 @@ def flat_noise(data: ArrayLike, mask: ArrayLike | None = None) -> FlatNoise | No
             return None
         mid, con = 0.5 * (air + mat), mat - air
         lo, hi = nears < mid - FLAT_MARGIN * con, nears > mid + FLAT_MARGIN * con
-        if lo.sum() < FLAT_MIN or hi.sum() < FLAT_MIN:
+        if lo.sum() < least or hi.sum() < least:
             return None
         air, mat = float(raws[lo].mean()), float(raws[hi].mean())
     if not mat > air:
@@ -418,7 +422,7 @@ def flat_noise(data: ArrayLike, mask: ArrayLike | None = None) -> FlatNoise | No
         num = num + np.fft.irfftn(f * np.conj(f), shp, axes=axes)[pick]
         den = den + np.rint(np.fft.irfftn(fm * np.conj(fm), shp, axes=axes)[pick])
     lo, hi = np.concatenate(levels[0]), np.concatenate(levels[1])
-    if lo.size < FLAT_MIN or hi.size < FLAT_MIN:
+    if lo.size < least or hi.size < least:
         return None
     cov = np.fft.fftshift(num / np.maximum(den, 1.0))
     var = float(cov[lag, lag, lag])
