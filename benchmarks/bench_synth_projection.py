@@ -18,6 +18,10 @@ and compared with the true table:
   (medians over the matched rods; bias signed, med of the absolute error);
 - ``dphi_inf``: phi_inf(found) - phi_inf(true) on the true table's bins, as
   in ``bench_phi_accuracy.py``;
+- ``cnr_read``, ``noise_from``, ``denoise_sigma``: the CNR the segmentation
+  measured, from the ``residual`` (6-neighbour) or the ``flat`` regions'
+  single voxels, and the Gaussian ``denoise auto`` chose (voxels; the
+  report's ``binarise``);
 - ``render_s``, ``segment_s``: wall times.
 
     nice -n 10 python benchmarks/bench_synth_projection.py [--photons 1e4 30 ...]
@@ -41,7 +45,7 @@ from results_csv import record  # noqa: E402
 
 FIGURES = ["table", "vox_per_D", "ct", "photons", "angles", "cnr", "rod_grey", "rods", "found", "recall",
            "precision", "axis_med_deg", "length_bias_pct", "length_med_pct", "diam_bias_pct", "phi_inf_true",
-           "dphi_inf", "render_s", "segment_s"]
+           "dphi_inf", "cnr_read", "noise_from", "denoise_sigma", "render_s", "segment_s"]
 
 TABLE, VPD, AIR = "alpha4", 8.0, 0.1
 
@@ -90,6 +94,7 @@ def run_case(ct, photons):
     res = segment_volume(vol.data, voxel_size=vs, shape=truth.shape)
     t_seg = time.perf_counter() - t0
     found = res.table.with_meta(**grid_meta(voxel_grid(res)))
+    brep = res.report["binarise"]
     s = match_rods(truth, found).summary(vs)
     ta = analyse(truth, n_boot=0)
     try:
@@ -104,6 +109,7 @@ def run_case(ct, photons):
             "precision": s["precision"], "axis_med_deg": s["axis_median_deg"],
             "length_bias_pct": 100 * s["length_bias_rel"], "length_med_pct": 100 * s["length_median_rel"],
             "diam_bias_pct": 100 * s["diameter_bias_rel"], "phi_inf_true": ta.phi_inf, "dphi_inf": dphi,
+            "cnr_read": brep["cnr"], "noise_from": brep.get("noise_from", ""), "denoise_sigma": brep["denoise_sigma"],
             "render_s": t_render, "segment_s": t_seg, "_nx": nx}
 
 
@@ -115,7 +121,8 @@ def main(argv=None):
     args = ap.parse_args(argv)
     cases = [("projection", p) for p in args.photons] + ([] if args.no_image else [("image", None)])
     print(f"{'ct':10s} {'photons':>8s} {'cnr':>6s} {'rod':>5s} {'found':>9s} {'recall':>6s} {'prec':>6s} "
-          f"{'axis':>6s} {'L bias%':>7s} {'L med%':>6s} {'D bias%':>7s} {'dphi':>8s} {'render':>6s} {'seg':>6s}")
+          f"{'axis':>6s} {'L bias%':>7s} {'L med%':>6s} {'D bias%':>7s} {'dphi':>8s} {'read':>5s} {'from':>8s} "
+          f"{'sigma':>5s} {'render':>6s} {'seg':>6s}")
     rows = []
     for ct, photons in cases:
         r = run_case(ct, photons)
@@ -124,10 +131,12 @@ def main(argv=None):
         print(f"{ct:10s} {photons if photons else 0:8.0f} {r['cnr']:6.2f} {r['rod_grey']:5.3f} "
               f"{r['found']:4d}/{r['rods']:<4d} {r['recall']:6.3f} {r['precision']:6.3f} {r['axis_med_deg']:6.2f} "
               f"{r['length_bias_pct']:+7.1f} {r['length_med_pct']:6.1f} {r['diam_bias_pct']:+7.2f} "
-              f"{r['dphi_inf']:+8.4f} {r['render_s']:6.1f} {r['segment_s']:6.1f}", flush=True)
+              f"{r['dphi_inf']:+8.4f} {r['cnr_read']:5.2f} {r['noise_from']:>8s} {r['denoise_sigma']:5.2f} "
+              f"{r['render_s']:6.1f} {r['segment_s']:6.1f}", flush=True)
     record("synth_projection", FIGURES,
            [{**r, "scene": f"{TABLE} vpD {VPD:g} {r['ct']} "
-             + (f"photons {r['photons']:g}" if r["ct"] == "projection" else "cnr 5 blur 0.8")} for r in rows])
+             + (f"photons {r['photons']:g}" if r["ct"] == "projection" else "cnr 5 blur 0.8")} for r in rows],
+           extend=True)
 
 
 if __name__ == "__main__":
