@@ -23,8 +23,8 @@ if TYPE_CHECKING:
 
     from numpy.typing import ArrayLike
 
-__all__ = ["NoiseEstimate", "FlatNoise", "flat_noise", "measure_noise", "binarise", "BinariseReport", "sample_voxels", "midpoint_threshold",
-           "smooth", "otsu_threshold", "CORE_GREY", "METHODS",
+__all__ = ["NoiseEstimate", "FlatNoise", "flat_noise", "measure_noise", "binarise", "BinariseReport", "sample_voxels",
+           "midpoint_threshold", "smooth", "otsu_threshold", "CORE_GREY", "METHODS",
            "choose_thresholds", "apply_thresholds"]
 
 #: Largest acceptable fraction of voxels put on the wrong side of the threshold by noise.
@@ -37,7 +37,7 @@ SAMPLE = 4_000_000
 CORE_GREY = 0.75
 #: Gaussian (voxels) that finds the flat regions, where single voxels show the whole noise.
 FLAT_SIGMA = 1.5
-#: A voxel is flat when its neighbourhood (smoothed by :data:`FLAT_SIGMA`) is this share of the contrast off the midpoint.
+#: A voxel is flat when its neighbourhood (:data:`FLAT_SIGMA`) is this share of the contrast off the midpoint.
 FLAT_MARGIN = 0.35
 #: In-plane Gaussian (voxels) of the local class level a flat voxel's deviation is taken from (cupping, drift).
 LEVEL_SIGMA = 10.0
@@ -51,8 +51,8 @@ FLAT_MIN_SHARE = 0.01
 #: Passes that take the class levels again from the flat voxels' means.
 FLAT_PASSES = 3
 #: Largest noise correlation (:meth:`FlatNoise.correlation` at 1 voxel; white noise blurred
-#: by 0.75 voxel reads 3) taken as noise: above it the flat regions' spread is grey-value
-#: texture that a Gaussian of a few voxels does not remove (a real scan of nerve tubes: 4.8).
+#: by 0.7 voxel reads 2.7, by 1 voxel 3.6) taken as noise: above it the flat regions' spread is
+#: taken as grey-value texture (a real scan of nerve tubes: 4.8) and the residual is kept.
 FLAT_MAX_CORRELATION = 3.0
 
 
@@ -98,7 +98,8 @@ class NoiseEstimate:
     source : str
         ``'residual'``: `sigma` from the 6-neighbour residual and `contrast`
         the difference of the Otsu class means; ``'flat'``: both from the flat
-        regions (:func:`flat_noise`), which gave the lower CNR.
+        regions (:func:`flat_noise`), which gave the lower CNR with a noise
+        correlation up to :data:`FLAT_MAX_CORRELATION`.
     sigma_residual : float
         The 6-neighbour residual's sigma (nan when not measured).
     flat : FlatNoise or None
@@ -331,13 +332,16 @@ def flat_noise(data: ArrayLike, mask: ArrayLike | None = None) -> FlatNoise | No
     The 6-neighbour residual of :func:`measure_noise` reads correlated noise
     (neighbours sharing it) too low, and so does its edge test on noise that
     is large or clipped at the ends of the grey range. Here a voxel is flat
-    when its neighbourhood, smoothed by :data:`FLAT_SIGMA` without the voxel
-    itself, lies beyond :data:`FLAT_MARGIN` of the contrast from the midpoint
-    of the smoothed class peaks (:func:`class_peaks`); its deviation from the
-    in-plane local level of its class's flat voxels (a Gaussian of
-    :data:`LEVEL_SIGMA`, again without the voxel) is its noise. The
-    autocorrelation of the deviations over the pairs of flat voxels
-    (lags up to :data:`MAX_LAG`) says how much of it a Gaussian removes.
+    when its neighbourhood (a Gaussian of :data:`FLAT_SIGMA` without the
+    voxel's own 3 x 3 x 3 cube, which shares its noise) lies
+    :data:`FLAT_MARGIN` of the contrast or more from the midpoint of the class
+    levels: the neighbourhoods' class peaks (:func:`class_peaks`), then
+    :data:`FLAT_PASSES` times the means of the flat voxels. A flat voxel's
+    deviation from the in-plane local level of its class's flat voxels (a
+    Gaussian of :data:`LEVEL_SIGMA`, without the voxel) is its noise. The
+    autocorrelation of the deviations over the pairs of flat voxels (lags up
+    to :data:`MAX_LAG`) says how much of it a Gaussian removes. The slabs are
+    :data:`FLAT_WINDOW` voxels across at most, about the centre.
 
     Parameters
     ----------
