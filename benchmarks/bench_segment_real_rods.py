@@ -9,6 +9,7 @@ Scenes, all from the bundled jammed packing ``xraypack/data/alpha4.csv``
 - ``bent``: every rod 0.95 L and 0.97 D (identical), bent by a sagitta of 2-5 % of L
   where it has room (``bend_rods``: 189 of 196);
 - ``spread_bent``: the spread rods, bent the same way (165 of 196);
+- ``spread_wide``: lengths spread by +-25 % (hand-cut rods; 0.75 L on average), diameters by +-3 %;
 - ``layered_blur1.5``: the layered packing of ``benchmarks/bench_segment.py``
   (205 rods of 25.6 x 3.2 mm) at a blur of 1.5 voxels and CNR 4, as there
   (its ``dense_ds3`` case at 5.3 voxels per diameter gave one label).
@@ -54,9 +55,10 @@ FIGURES = ["vox_per_D", "rods", "bent", "found", "recall", "precision", "centre_
            "bend_err_med_vox", "bend_err_p95_vox", "bend_dir_med_deg", "geometry_s"]
 
 D_NOMINAL = 3.2  # mm, the alpha4 sample's rods
-SCENES = ("identical", "spread", "bent", "spread_bent", "layered_blur1.5")
+SCENES = ("identical", "spread", "bent", "spread_bent", "layered_blur1.5", "spread_wide")
 ALL = [(s, v) for v in (8.0, 16.0) for s in SCENES[:4]] + [("identical", 6.0), ("identical", 5.0),
-                                                          ("layered_blur1.5", 8.0), ("layered_blur1.5", 16 / 3)]
+                                                          ("layered_blur1.5", 8.0), ("layered_blur1.5", 16 / 3),
+                                                          ("spread_wide", 8.0)]
 QUICK = [("identical", 8.0), ("spread", 8.0), ("bent", 8.0), ("identical", 6.0)]
 
 
@@ -75,6 +77,8 @@ def scene(name: str):
         return base
     if name == "spread":
         return vary_sizes(base, length_spread=0.05, diameter_spread=0.03, seed=1)
+    if name == "spread_wide":
+        return vary_sizes(base, length_spread=0.25, diameter_spread=0.03, seed=1)
     if name == "bent":
         # identical rods of the spread scene's mean sizes (the room to bend)
         same = replace(base, lengths=0.95 * base.lengths, diameters=0.97 * base.diameters)

@@ -56,14 +56,39 @@ def test_a_bent_rod_has_the_volume_of_its_arc_and_its_centre_line_on_the_arc():
     assert cy == pytest.approx(0.05, abs=0.01)
 
 
-def test_rods_spread_in_length_and_diameter_are_all_found():
-    truth = vary_sizes(read_rod_table(DATA / "alpha4.csv"), length_spread=0.05, diameter_spread=0.03, seed=2)
+@pytest.mark.parametrize("length_spread", [0.05, 0.25])
+def test_rods_spread_in_length_and_diameter_are_all_found(length_spread):
+    """+-5 % (manufactured) and +-25 % (hand-cut: the longest rods 1.33 times the mean, whose cores a fixed
+    tolerance of 1.3 core lengths split) are all found, and none of the wider spread is flagged short or long."""
+    truth = vary_sizes(read_rod_table(DATA / "alpha4.csv"), length_spread=length_spread, diameter_spread=0.03,
+                       seed=2)
     vs = 0.4   # 8 voxels per nominal diameter
     vol = render_ct(truth, voxel_size=vs, blur=0.8, cnr=5.0, cupping=0.1, air=0.1, dtype="uint8", seed=1)
     res = segment_volume(vol, shape=truth.shape)
     s = match_rods(truth, res.table).summary(vs)
     assert s["recall"] >= 0.97 and s["precision"] >= 0.97, s
     assert s["length_median_rel"] < 0.02 and s["axis_median_deg"] < 0.5, s
+    if length_spread == 0.25:
+        assert s["recall"] == 1.0 and s["precision"] == 1.0, s
+        counts = res.report["quality_counts"]
+        assert counts["short"] + counts["long"] <= 3, counts
+
+
+def test_the_repair_tolerance_learns_the_spread_of_the_cores():
+    """Uniform core lengths of half width w read the spread 1.4826 w / 2; the split bound widens past them."""
+    from xraypack.segment.markers import core_length_spread
+    from xraypack.segment.repair import MAX_LONGER, SPLIT_LONGER, RodModel
+
+    rng = np.random.default_rng(3)
+    w, a = 0.25, 1.6
+    clen = 8.0 * (1.0 + rng.uniform(-w, w, 3000))
+    cwid = np.full(3000, 0.5 * a)                        # single rods' width
+    s = core_length_spread(clen, cwid, a)
+    assert s == pytest.approx(1.4826 * w / 2, rel=0.05)
+    model = RodModel(radius=a, length=10.0, voxel=0.4, spread=s)
+    assert model.longer * np.median(clen) > clen.max()
+    assert RodModel(radius=a, length=10.0, voxel=0.4).longer == SPLIT_LONGER
+    assert RodModel(radius=a, length=10.0, voxel=0.4, spread=1.0).longer == MAX_LONGER
 
 
 def _bundle(vpd, seed=0):
@@ -103,3 +128,26 @@ def test_rods_eight_voxels_across_are_not_warned_of(caplog):
         res = segment_volume(img, voxel_size=vs)
     assert res.report["resolution"]["enough"] and not _warned(caplog)
     assert match_rods(table, res.table).recall == 1.0
+
+
+def test_the_flags_bounds_learn_the_spread_of_the_rods():
+    """Uniform lengths of half width w read the spread 1.4826 w / 2 (their MAD is w / 2); no whole rod of the
+    spread is flagged, twice a length is; rods of one size keep the one-size bounds and flag halves."""
+    from xraypack.segment.table import LONG, SHORT, size_tolerances
+
+    rng = np.random.default_rng(5)
+    w = 0.25
+    length = 10.0 * (1.0 + rng.uniform(-w, w, 4000))
+    diameter = 3.2 * (1.0 + rng.normal(0.0, 0.005, 4000))
+    tol = size_tolerances(length, diameter, np.ones(4000, bool))
+    assert tol["length_spread"] == pytest.approx(1.4826 * w / 2, rel=0.05)
+    m = np.median(length)
+    assert tol["short_below"] * m < length.min() and tol["long_above"] * m > length.max()
+    assert tol["long_above"] < 2.0
+    assert tol["diameter_beyond"] == 0.15            # 0.5 % of spread: the one-size bound
+    # one size, measured to 1 %, a tenth broken in halves: the bounds stay, the halves lie below them
+    one = 10.0 * (1.0 + rng.normal(0.0, 0.01, 1000))
+    one[:100] *= 0.5
+    tol = size_tolerances(one, diameter[:1000], np.ones(1000, bool))
+    assert (tol["short_below"], tol["long_above"]) == (SHORT, LONG)
+    assert np.all(one[:100] < tol["short_below"] * np.median(one))

@@ -18,10 +18,12 @@ from scipy import ndimage
 
 from ..errors import InputError
 
-__all__ = ["CORE_LEVEL", "FACES", "core_markers", "estimate_radius", "estimate_length"]
+__all__ = ["CORE_LEVEL", "FACES", "core_markers", "estimate_radius", "estimate_length", "core_length_spread"]
 
 #: Core threshold as a fraction of the rod radius.
 CORE_LEVEL = 0.6
+#: Fewest single cores the spread of the core lengths is measured on.
+MIN_SPREAD_CORES = 20
 #: Face connectivity (6 neighbours) of cores and their pieces.
 FACES = ndimage.generate_binary_structure(3, 1)
 
@@ -128,10 +130,36 @@ def estimate_length(core_length: np.ndarray, core_width: np.ndarray, radius: flo
     InputError
         When no core has a positive length.
     """
-    rc = (1 - level) * radius + voxel
-    single = (core_width <= 1.5 * rc) & (core_length > 2 * rc)
+    single = _single_cores(core_length, core_width, radius, level, voxel)
     if not single.any():
         single = core_length > 0
     if not single.any():
         raise InputError("volume: no rod cores found to estimate the rod length from")
     return float(np.percentile(core_length[single], quantile) + 2 * level * radius)
+
+
+def _single_cores(core_length, core_width, radius, level, voxel) -> np.ndarray:
+    """Cores as thin as a single rod's and longer than two core radii (:func:`estimate_length`)."""
+    rc = (1 - level) * radius + voxel
+    return (core_width <= 1.5 * rc) & (core_length > 2 * rc)
+
+
+def core_length_spread(core_length: np.ndarray, core_width: np.ndarray, radius: float,
+                       level: float = CORE_LEVEL, voxel: float = 0.0) -> float:
+    """Relative spread of the single rods' core lengths: 1.4826 times their median absolute deviation over the median.
+
+    Parameters
+    ----------
+    core_length, core_width, radius, level, voxel
+        As :func:`estimate_length`.
+
+    Returns
+    -------
+    float
+        0 with fewer than :data:`MIN_SPREAD_CORES` single cores.
+    """
+    x = core_length[_single_cores(core_length, core_width, radius, level, voxel)]
+    if x.size < MIN_SPREAD_CORES:
+        return 0.0
+    m = float(np.median(x))
+    return 1.4826 * float(np.median(np.abs(x - m))) / m if m > 0 else 0.0

@@ -38,7 +38,7 @@ from .slabs import RANK_BITS, SlabParams, Slab, concat_rows, layout, slab_task
 from .source import MemmapSlab, PagedVolume, memmap_key, release
 from . import greycheck
 from .hintcheck import check_container_hints, material_outside, warn_outside
-from .markers import CORE_LEVEL
+from .markers import CORE_LEVEL, core_length_spread
 from .material import growth_width
 from .orient import along_halo
 from .containerblur import container_level
@@ -331,6 +331,7 @@ class _ScanRun:
         clock.lap("distance", f"core fraction {self.core_fraction:.3f}")
         self.L, self.L_from = l_hint, "option"
         self.L_seen = 0.0   # the longest rod core seen (mm): a lower bound of the rod length
+        self.spread = 0.0   # relative spread of the whole cores' lengths (the repair's tolerance)
         if l_hint is None:
             self._length_from_cores(a)
         self.core_sums = None
@@ -384,8 +385,11 @@ class _ScanRun:
         self.L_seen = float(shape_stats(sums)[1].max(initial=0.0) + 2 * CORE_LEVEL * a) if len(sums) else 0.0
         self.L, why = length_seen(sums, seen, a, vmax)
         self.L_from = why or "estimated from the rod cores"
+        _, clen, cwid, _ = shape_stats(sums[seen])
+        self.spread = core_length_spread(clen, cwid, a, CORE_LEVEL, voxel=0.5 * vmax)
+        self.report["core_length_spread"] = self.spread
         clock.lap("markers", f"{len(sums)} cores ({int(seen.sum())} whole), core radius {a:.4g} mm, "
-                  f"L = {self.L:.4g} mm ({self.L_from})")
+                  f"L = {self.L:.4g} mm ({self.L_from}), core lengths spread {100 * self.spread:.1f} %")
         if joined and math.isfinite(self.L):
             # The first guess (from cores, some of them joined) can be far off:
             # split joined cores on the radius alone, and take the length from the pieces.
@@ -416,7 +420,7 @@ class _ScanRun:
             self.staged = stage_labels(self.labels_path, shape)
         for attempt in range(2):
             again = attempt == 0 and self.hints.rod_length is None and math.isfinite(self.L)
-            p = replace(self.p, length=self.L, a_full=self.a_full, keep_cores=again,
+            p = replace(self.p, length=self.L, length_spread=self.spread, a_full=self.a_full, keep_cores=again,
                         labels_path=None if self.staged is None else str(self.staged[0]),
                         labels_offset=0 if self.staged is None else self.staged[1])
             res = self.passes.run(self.slabs, p, ("rods",), "rods")
@@ -629,6 +633,8 @@ class _ScanRun:
             "phase": report["phase"], "phase_from": report["phase_from"],
             "material_labelled": report["material_labelled"], "material_dropped": report["material_dropped"],
             "rods_flagged": report["rods_flagged"],
+            "length_spread": report.get("size_tolerances", {}).get("length_spread", float("nan")),
+            "diameter_spread": report.get("size_tolerances", {}).get("diameter_spread", float("nan")),
             "voxels_per_diameter": report["resolution"]["voxels_per_diameter"],
             "material_on_shells": report["shells"].get("material_share", float("nan")),
             **grid_meta(grid),

@@ -77,6 +77,14 @@ END_ANGLE = 15.0
 END_OFFSET = 1.5
 
 
+#: Core lengths (of one rod's) above which a core holds more than one rod, for rods of one length.
+SPLIT_LONGER = 1.3
+#: Robust standard deviations of the cores' length spread a core may exceed the median by and be one rod.
+SPREAD_SIGMAS = 3.0
+#: Most core lengths one rod's core may have however the lengths spread (two rods end to end have over 2).
+MAX_LONGER = 1.7
+
+
 @dataclass
 class RodModel:
     """The rod a marker should be the core of (mm).
@@ -92,12 +100,24 @@ class RodModel:
         radii long, and long cores are not cut along their axis. An infinite
         `length` (rods longer than the view: no rod end seen) is never known:
         nothing is cut to a length, and fragments join whatever they continue.
+    spread : float
+        Relative spread (robust standard deviation over the median) of the
+        scan's whole rod cores' lengths: with rods cut to lengths spread
+        widely, a core is too long only beyond :attr:`longer` core lengths.
     """
 
     radius: float
     length: float
     voxel: float
     length_known: bool = True
+    spread: float = 0.0
+
+    @property
+    def longer(self) -> float:
+        """Core lengths (of :meth:`core_length`) above which a core holds more than one rod: :data:`SPLIT_LONGER`,
+        widened to :data:`SPREAD_SIGMAS` of the cores' spread (at most :data:`MAX_LONGER`)."""
+        s = self.spread if math.isfinite(self.spread) else 0.0
+        return min(max(SPLIT_LONGER, 1.0 + SPREAD_SIGMAS * s), MAX_LONGER)
 
     def __post_init__(self):
         if not math.isfinite(self.length):
@@ -255,7 +275,7 @@ def _split(comp, dist, grey, origin, level, model, spacing, vv, grey_level=0.0, 
         return []
     _, length, width, axis = shape_stats(sums[None])
     length, width, axis = float(length[0]), float(width[0]), axis[0]
-    too_long = model.length_known and length > 1.3 * model.core_length(level)
+    too_long = model.length_known and length > model.longer * model.core_length(level)
     if width <= model.max_width(level) and not too_long:
         return [np.nonzero(comp)]
     if grey is not None:
@@ -509,7 +529,7 @@ def repair_markers(markers: np.ndarray, n: int, distance: np.ndarray, model: Rod
     count = sums[:, 0]
     debris = count < 0.08 * model.core_voxels(level, vv)
     rep.debris = int(debris.sum())
-    too_long = (length > 1.3 * model.core_length(level)) if model.length_known else np.zeros(n, bool)
+    too_long = (length > model.longer * model.core_length(level)) if model.length_known else np.zeros(n, bool)
     joined = ~debris & ((width > model.max_width(level)) | too_long)
     lut = np.arange(n + 1, dtype=np.int32)
     lut[1:][debris] = 0
@@ -842,7 +862,7 @@ def split_overfull(labels: np.ndarray, geo: RodGeometry, distance: np.ndarray, m
         Labels split.
     """
     n = len(geo.length)
-    bad = (geo.n_voxels > 0) & ((geo.fill > 1.4) | (model.length_known & (geo.length > 1.3 * model.length)))
+    bad = (geo.n_voxels > 0) & ((geo.fill > 1.4) | (model.length_known & (geo.length > model.longer * model.length)))
     if not bad.any():
         return None, n, 0
     vv = float(np.prod(spacing))

@@ -97,6 +97,7 @@ class SlabParams:
     check_finite: bool = True          # check each slab for NaN (not yet done for the volume)
     radius: float = float("nan")      # core ridge radius a
     length: float = float("nan")      # rod length L
+    length_spread: float = 0.0        # relative spread of the whole cores' lengths (the repair's tolerance)
     a_full: float = float("nan")      # rod radius for the geometry's trimming
     keep_cores: bool = True            # the rods pass may run again on the same cores
     labels_path: str | None = None
@@ -315,7 +316,7 @@ class Slab:
     def rods(self, p: SlabParams) -> dict:
         """Repair, flood and geometry; the owned rods as rows of :class:`RodGeometry`."""
         vs, clock = p.spacing, self.clock
-        model = RodModel(radius=p.radius, length=p.length, voxel=max(vs))
+        model = RodModel(radius=p.radius, length=p.length, voxel=max(vs), spread=p.length_spread)
         markers, n_cores = self.cores(p, use="copy" if p.keep_cores else "take")
         binary, _ = self.binaries(p)
         dist, grey = self.distance(p), self.grey(p)

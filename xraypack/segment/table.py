@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import replace
 from typing import TYPE_CHECKING
 
@@ -18,12 +19,60 @@ if TYPE_CHECKING:
     from .container import Container
     from .geometry import RodGeometry
 
-__all__ = ["QUALITY_FLAGS", "to_table", "frame_meta", "apply_nominal", "summarise"]
+__all__ = ["QUALITY_FLAGS", "to_table", "frame_meta", "apply_nominal", "summarise", "size_tolerances"]
 
 #: Bits of the per-rod ``quality`` column (0 = a whole rod fitting the model).
 QUALITY_FLAGS = {"edge": 1, "short": 2, "long": 4, "diameter": 8, "fill": 16, "merged": 32}
 #: Length, over the rod model's, above which a label cut by a face of the volume holds more than one rod.
 MERGED_LENGTH = 1.3
+#: The ``short``/``long`` flags' bounds on a rod's length over the median, and the ``diameter`` flag's relative
+#: difference, for rods of one size; a wider spread of the scan's rods widens them (:func:`size_tolerances`).
+SHORT, LONG, DIAMETER_TOL = 0.8, 1.2, 0.15
+#: Robust standard deviations of the rods' spread of sizes the flags' bounds keep clear of.
+SPREAD_SIGMAS = 3.0
+#: Fewest whole rods the spread is measured on (else the one-size bounds).
+MIN_SPREAD_RODS = 20
+
+
+def size_tolerances(length: np.ndarray, diameter: np.ndarray, whole: np.ndarray) -> dict:
+    """The quality flags' bounds, learned from the spread of the rods' sizes.
+
+    The spread is the robust relative standard deviation (1.4826 times the
+    median absolute deviation, over the median) of the lengths and diameters
+    of the rods not cut by the volume's faces: manufactured or hand-cut rods
+    spread by a few to tens of per cent, and a rod within
+    :data:`SPREAD_SIGMAS` of it is not flagged. Broken and joined rods (half
+    and twice a length) lie beyond that unless the rods themselves spread as
+    far; the one-size bounds :data:`SHORT`, :data:`LONG`,
+    :data:`DIAMETER_TOL` are never narrowed.
+
+    Parameters
+    ----------
+    length, diameter : (n,) ndarray
+        The labels' sizes, mm.
+    whole : (n,) bool ndarray
+        Rods not cut by a face of the volume.
+
+    Returns
+    -------
+    dict
+        ``length_spread``, ``diameter_spread`` (NaN with fewer than
+        :data:`MIN_SPREAD_RODS` whole rods), ``short_below``, ``long_above``
+        (over the median length) and ``diameter_beyond`` (relative).
+    """
+    def spread(x):
+        x = x[whole & np.isfinite(x) & (x > 0)]
+        if x.size < MIN_SPREAD_RODS:
+            return math.nan
+        m = float(np.median(x))
+        return 1.4826 * float(np.median(np.abs(x - m))) / m
+
+    sl, sd = spread(np.asarray(length, float)), spread(np.asarray(diameter, float))
+    wl = SPREAD_SIGMAS * sl if math.isfinite(sl) else 0.0
+    wd = SPREAD_SIGMAS * sd if math.isfinite(sd) else 0.0
+    return {"length_spread": sl, "diameter_spread": sd, "short_below": min(SHORT, max(1.0 - wl, 0.0)),
+            "long_above": max(LONG, 1.0 + wl), "diameter_beyond": max(DIAMETER_TOL, wd)}
+
 
 log = logging.getLogger(__name__)
 
@@ -120,14 +169,16 @@ def to_table(geo: RodGeometry, cont: Container, vs: tuple[float, float, float], 
         norm = np.linalg.norm(bdir, axis=1, keepdims=True)
         sag = np.where(norm[:, 0] > 1e-9, sag, 0.0)
         bdir = np.where((sag > 0)[:, None], bdir / np.where(norm > 1e-9, norm, 1.0), 0.0)
-    # Quality flags against the median rod of the scan.
+    # Quality flags against the median rod of the scan, as far as its rods' sizes spread.
     Lm = float(np.median(L_geo)) if idx.size else 0.0
     Dm = float(np.median(D_geo)) if idx.size else 0.0
+    tol = size_tolerances(L_geo, D_geo, ~cut)
+    report["size_tolerances"] = tol
     q = np.zeros(idx.size, dtype=np.int64)
     q |= np.where(geo.edge[idx], QUALITY_FLAGS["edge"], 0)
-    q |= np.where(L_geo < 0.8 * Lm, QUALITY_FLAGS["short"], 0)
-    q |= np.where(L_geo > 1.2 * Lm, QUALITY_FLAGS["long"], 0)
-    q |= np.where(np.abs(D_geo - Dm) > 0.15 * Dm, QUALITY_FLAGS["diameter"], 0)
+    q |= np.where(L_geo < tol["short_below"] * Lm, QUALITY_FLAGS["short"], 0)
+    q |= np.where(L_geo > tol["long_above"] * Lm, QUALITY_FLAGS["long"], 0)
+    q |= np.where(np.abs(D_geo - Dm) > tol["diameter_beyond"] * Dm, QUALITY_FLAGS["diameter"], 0)
     q |= np.where(np.abs(geo.fill[idx] - 1.0) > 0.25, QUALITY_FLAGS["fill"], 0)
     if rod_length is not None and np.isfinite(rod_length):
         q |= np.where(cut & (L_geo > MERGED_LENGTH * rod_length), QUALITY_FLAGS["merged"], 0)
