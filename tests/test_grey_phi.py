@@ -18,6 +18,7 @@ from xraypack.analyse.greyphi import (ContainerFrame, disk_weights, frame_from_t
                                       read_scan_for_table)
 from xraypack.errors import InputError
 from xraypack.rodtable import read_rod_table
+from xraypack.samples import DATA
 from xraypack.synth import default_grid, deposit, render_ct
 
 
@@ -146,3 +147,25 @@ def test_profiles_volume_columns_and_the_disagreement_line(tmp_path):
     assert p.returncode == 0, p.stderr
     lines = [ln for ln in p.stderr.splitlines() if "differ by" in ln]
     assert len(lines) == 1 and "grey-value phi_inf" in lines[0]
+
+
+def test_rods_too_thin_for_the_blur_are_said_to_bias_the_grey_phi():
+    """The axis of a blurred cylinder holds 1 - exp(-a^2 / 2 s^2) of its contrast (s^2 = sigma^2 + 1/12): at 8
+    voxels per diameter a blur of 0.8 voxel leaves pure rod (1 - 1e-5), 1.5 does not (0.968)."""
+    from xraypack.analyse.greyphi import PURE_AXIS_SHARE, thin_rods, thin_rods_of_table
+
+    assert thin_rods(diameter_vox=8.0, sigma_vox=0.8) is None
+    line = thin_rods(diameter_vox=8.0, sigma_vox=1.5)
+    assert line is not None and "96.76 %" in line
+    # the bound: a / s = sqrt(-2 ln(1 - PURE_AXIS_SHARE))
+    s = 4.0 / math.sqrt(-2.0 * math.log(1.0 - PURE_AXIS_SHARE))
+    sigma = math.sqrt(s * s - 1.0 / 12.0)
+    assert thin_rods(diameter_vox=8.0, sigma_vox=0.99 * sigma) is None
+    assert thin_rods(diameter_vox=8.0, sigma_vox=1.01 * sigma) is not None
+    assert thin_rods(diameter_vox=8.0, sigma_vox=math.nan) is None
+    # from a found table's metadata: the rods' median diameter over the voxel, the rods' PSF width
+    t = read_rod_table(DATA / "alpha8_narrow.csv")
+    vs = float(np.median(t.diameters)) / 8.0
+    assert thin_rods_of_table(t.with_meta(voxel_size=vs, blur_sigma_rods_vox=1.5)) is not None
+    assert thin_rods_of_table(t.with_meta(voxel_size=vs, blur_sigma_rods_vox=0.8)) is None
+    assert thin_rods_of_table(t) is None                 # no voxel size: nothing to say

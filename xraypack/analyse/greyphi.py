@@ -46,7 +46,8 @@ if TYPE_CHECKING:
     from ..rodtable import RodTable
 
 __all__ = ["ContainerFrame", "GreyPhi", "grey_phi", "grey_profiles", "frame_from_table", "disk_weights",
-           "read_scan_for_table", "grey_for_analysis", "disagreement", "BYTES_PER_VOXEL", "DISAGREE_SIGMAS"]
+           "read_scan_for_table", "grey_for_analysis", "disagreement", "thin_rods", "thin_rods_of_table",
+           "BYTES_PER_VOXEL", "DISAGREE_SIGMAS", "PURE_AXIS_SHARE"]
 
 #: Working memory of the calibration per voxel (float32 copies, distance maps, masks).
 BYTES_PER_VOXEL = 26
@@ -588,6 +589,55 @@ def grey_for_analysis(a: object, data: ArrayLike, frame: ContainerFrame, *, wher
 
 #: Combined standard errors beyond which the grey-value and rod-table phi_inf are said to disagree.
 DISAGREE_SIGMAS = 2.0
+#: Share of a rod's contrast on its axis below which no voxel holds pure rod (the grey-value rod level reads low).
+PURE_AXIS_SHARE = 0.999
+
+
+def thin_rods(*, diameter_vox: float, sigma_vox: float) -> str | None:
+    """One line when the rods are too thin for the blur to leave a voxel of pure rod, else None.
+
+    A long cylinder of radius ``a`` through a Gaussian PSF of width ``s``
+    (the PSF and a voxel's box, ``s^2 = sigma^2 + 1/12``) holds
+    ``1 - exp(-a^2 / 2 s^2)`` of its contrast on its axis; below
+    :data:`PURE_AXIS_SHARE` the voxels the calibration takes as pure rod are
+    not, its rod level reads low and the grey-value phi high (+0.01 at 8
+    voxels per diameter and a blur of 1.2 voxels, +0.08 at 1.5).
+
+    Parameters
+    ----------
+    diameter_vox, sigma_vox : float
+        The rods' diameter and the PSF width, voxels (NaN: nothing is said).
+
+    Returns
+    -------
+    str or None
+    """
+    if not (math.isfinite(diameter_vox) and math.isfinite(sigma_vox) and diameter_vox > 0 and sigma_vox > 0):
+        return None
+    share = 1.0 - math.exp(-(0.5 * diameter_vox) ** 2 / (2.0 * (sigma_vox ** 2 + 1.0 / 12.0)))
+    if share >= PURE_AXIS_SHARE:
+        return None
+    return (f"the rods ({diameter_vox:.3g} voxels across) are too thin for the blur (PSF sigma {sigma_vox:.3g} "
+            f"voxels) to leave a voxel of pure rod: their axes hold {100 * share:.2f} % of the contrast, so the "
+            f"grey-value rod level reads low and its phi high")
+
+
+def thin_rods_of_table(table: RodTable) -> str | None:
+    """:func:`thin_rods` from a found table's metadata (``voxel_size``, ``blur_sigma_rods_vox`` or
+    ``blur_sigma_vox``) and its median diameter; None for a table without them."""
+    meta = table.meta
+    sigma = meta.get("blur_sigma_rods_vox", math.nan)
+    try:
+        sigma = float(sigma)
+        if not math.isfinite(sigma):
+            sigma = float(meta.get("blur_sigma_vox", math.nan))
+        vs = np.asarray(meta.get("voxel_size", math.nan), dtype=np.float64).reshape(-1)
+        vmax = float(vs.max())
+    except (TypeError, ValueError):
+        return None
+    if not table.n or not (math.isfinite(vmax) and vmax > 0):
+        return None
+    return thin_rods(diameter_vox=float(np.median(table.diameters)) / vmax, sigma_vox=sigma)
 
 
 def disagreement(a: object) -> str | None:

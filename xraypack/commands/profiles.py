@@ -191,7 +191,7 @@ def run(args: argparse.Namespace) -> int:
     from ..analyse import analyse
     from ..analyse.geometry import DEFAULT_N_ETA, check_accuracy
     from ..analyse.greylevels import REACH_SIGMAS
-    from ..analyse.greyphi import grey_for_analysis, read_scan_for_table
+    from ..analyse.greyphi import grey_for_analysis, read_scan_for_table, thin_rods_of_table
     from ..analyse.uncertainty import DEFAULT_N_BOOT, DEFAULT_SEED
     from ..errors import InputError
     from ..rodtable import read_rod_table
@@ -219,7 +219,10 @@ def run(args: argparse.Namespace) -> int:
     a.write(args.output, plots=not args.no_plots)
     for w in a.warnings:
         warnings.warn(w, stacklevel=1)
-    if a.grey is not None and a.grey.levels.reach_factor < REACH_SIGMAS[0]:
+    thin = thin_rods_of_table(table) if a.grey is not None else None
+    if thin:
+        warnings.warn(f"grey-value phi: {thin} (docs/analysis.md)", stacklevel=1)
+    elif a.grey is not None and a.grey.levels.reach_factor < REACH_SIGMAS[0]:
         warnings.warn(f"grey-value phi: pure rod and air voxels were found only {a.grey.levels.reach_factor:g} PSF "
                       "widths from the other material (the blur is wide for the rods), so the rod level is low "
                       "and the grey-value phi biased high (docs/analysis.md)", stacklevel=1)

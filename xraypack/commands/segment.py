@@ -226,8 +226,11 @@ def run(args: argparse.Namespace) -> int:
     print(f"blur (PSF sigma) {blur}; {sizes}")
     g = r.get("grey_check", {})
     if "phi_grey" in g:
+        verdict = "agree" if g["agree"] else "DISAGREE"
+        if "grey_biased" in g:
+            verdict += "; the grey values' phi reads high: rods too thin for the blur"
         print(f"phi of the container: {g['phi_table']:.4f} from the rods, {g['phi_grey']:.4f} +- "
-              f"{g['phi_grey_err']:.4f} from the grey values ({'agree' if g['agree'] else 'DISAGREE'})")
+              f"{g['phi_grey_err']:.4f} from the grey values ({verdict})")
     elif "skipped" in g:
         print(f"grey-value check skipped: {g['skipped']}")
     c = r["container"]

@@ -67,10 +67,12 @@ def grey_check(data: ArrayLike, voxel_size: Sequence[float], container: Containe
     -------
     dict
         ``phi_grey``, ``phi_grey_err``, ``phi_table``, ``phi_table_err``,
-        ``agree`` (bool) and, when they do not, ``why``; or ``skipped`` with
-        the reason.
+        ``agree`` (bool) and, when they do not, ``why``; ``grey_biased`` (a
+        line) when the rods are too thin for the blur to give the grey values'
+        rod level (:func:`~xraypack.analyse.greyphi.thin_rods`); or
+        ``skipped`` with the reason.
     """
-    from ..analyse.greyphi import grey_phi
+    from ..analyse.greyphi import grey_phi, thin_rods_of_table
     from ..errors import InputError
 
     if not (math.isfinite(container.radius) and height > 0):
@@ -85,9 +87,15 @@ def grey_check(data: ArrayLike, voxel_size: Sequence[float], container: Containe
     out = {"phi_grey": phi_g, "phi_grey_err": err_g, "phi_table": phi_t, "phi_table_err": err_t}
     tol = AGREE_SIGMAS * math.hypot(err_g, err_t if math.isfinite(err_t) else 0.0, GREY_SYSTEMATIC)
     out["agree"] = bool(abs(phi_g - phi_t) <= tol)
+    thin = thin_rods_of_table(table)
+    if thin:
+        # the grey-value phi reads high here: a difference says nothing about the table
+        out["grey_biased"] = thin
+        log.warning("segment: grey-value check: %s", thin)
     if not out["agree"]:
         out["why"] = (f"phi of the container from the grey values {phi_g:.4f} +- {err_g:.4f}, from the rods "
                       f"{phi_t:.4f} +- {err_t:.4f}: they differ by more than {AGREE_SIGMAS:g} standard errors "
-                      f"(the grey values' systematic {GREY_SYSTEMATIC:g} included)")
+                      f"(the grey values' systematic {GREY_SYSTEMATIC:g} included)"
+                      + ("; the grey-value phi is biased high (rods too thin for the blur)" if thin else ""))
         log.warning("segment: %s", out["why"])
     return out
