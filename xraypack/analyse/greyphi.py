@@ -623,8 +623,19 @@ def thin_rods(*, diameter_vox: float, sigma_vox: float) -> str | None:
 
 
 def thin_rods_of_table(table: RodTable) -> str | None:
-    """:func:`thin_rods` from a found table's metadata (``voxel_size``, ``blur_sigma_rods_vox`` or
-    ``blur_sigma_vox``) and its median diameter; None for a table without them."""
+    """:func:`thin_rods` from a found table's metadata and its median diameter.
+
+    Parameters
+    ----------
+    table : RodTable
+        A found table: its ``voxel_size`` and ``blur_sigma_rods_vox`` (or
+        ``blur_sigma_vox``) metadata are used.
+
+    Returns
+    -------
+    str or None
+        The line of :func:`thin_rods`; None for a table without the metadata.
+    """
     meta = table.meta
     sigma = meta.get("blur_sigma_rods_vox", math.nan)
     try:
