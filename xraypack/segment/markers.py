@@ -13,12 +13,15 @@ wedges are emptier still), and :mod:`.repair` splits the cores that still join.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy import ndimage
 
 from ..errors import InputError
 
-__all__ = ["CORE_LEVEL", "FACES", "core_markers", "estimate_radius", "estimate_length", "core_length_spread"]
+__all__ = ["CORE_LEVEL", "FACES", "core_markers", "estimate_radius", "estimate_length", "core_length_spread",
+           "relative_spread"]
 
 #: Core threshold as a fraction of the rod radius.
 CORE_LEVEL = 0.6
@@ -158,8 +161,28 @@ def core_length_spread(core_length: np.ndarray, core_width: np.ndarray, radius: 
     float
         0 with fewer than :data:`MIN_SPREAD_CORES` single cores.
     """
-    x = core_length[_single_cores(core_length, core_width, radius, level, voxel)]
-    if x.size < MIN_SPREAD_CORES:
-        return 0.0
+    s = relative_spread(core_length[_single_cores(core_length, core_width, radius, level, voxel)])
+    return s if math.isfinite(s) else 0.0
+
+
+def relative_spread(values: np.ndarray, *, least: int = MIN_SPREAD_CORES) -> float:
+    """Robust relative standard deviation of the finite positive `values`: 1.4826 times their median absolute
+    deviation over their median.
+
+    Parameters
+    ----------
+    values : (n,) ndarray
+    least : int
+        Fewest values the spread is measured on.
+
+    Returns
+    -------
+    float
+        NaN with fewer than `least` values.
+    """
+    x = np.asarray(values, dtype=np.float64)
+    x = x[np.isfinite(x) & (x > 0)]
+    if x.size < least:
+        return math.nan
     m = float(np.median(x))
-    return 1.4826 * float(np.median(np.abs(x - m))) / m if m > 0 else 0.0
+    return 1.4826 * float(np.median(np.abs(x - m))) / m

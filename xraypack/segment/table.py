@@ -12,6 +12,7 @@ import numpy as np
 from ..rodtable import RodTable, canonical_axes
 from .geometry import arc_length, max_sagitta
 from .hintcheck import OUTSIDE_SHARE, percent
+from .markers import relative_spread
 from .material import diameter_from_volume
 from .survey import FIELD_OF_VIEW
 
@@ -37,8 +38,8 @@ MIN_SPREAD_RODS = 20
 def size_tolerances(length: np.ndarray, diameter: np.ndarray, whole: np.ndarray) -> dict:
     """The quality flags' bounds, learned from the spread of the rods' sizes.
 
-    The spread is the robust relative standard deviation (1.4826 times the
-    median absolute deviation, over the median) of the lengths and diameters
+    The spread is the robust relative standard deviation
+    (:func:`.markers.relative_spread`) of the lengths and diameters
     of the rods not cut by the volume's faces: manufactured or hand-cut rods
     spread by a few to tens of per cent, and a rod within
     :data:`SPREAD_SIGMAS` of it is not flagged. Broken and joined rods (half
@@ -60,14 +61,8 @@ def size_tolerances(length: np.ndarray, diameter: np.ndarray, whole: np.ndarray)
         :data:`MIN_SPREAD_RODS` whole rods), ``short_below``, ``long_above``
         (over the median length) and ``diameter_beyond`` (relative).
     """
-    def spread(x):
-        x = x[whole & np.isfinite(x) & (x > 0)]
-        if x.size < MIN_SPREAD_RODS:
-            return math.nan
-        m = float(np.median(x))
-        return 1.4826 * float(np.median(np.abs(x - m))) / m
-
-    sl, sd = spread(np.asarray(length, float)), spread(np.asarray(diameter, float))
+    sl = relative_spread(np.asarray(length, float)[whole], least=MIN_SPREAD_RODS)
+    sd = relative_spread(np.asarray(diameter, float)[whole], least=MIN_SPREAD_RODS)
     wl = SPREAD_SIGMAS * sl if math.isfinite(sl) else 0.0
     wd = SPREAD_SIGMAS * sd if math.isfinite(sd) else 0.0
     return {"length_spread": sl, "diameter_spread": sd, "short_below": min(SHORT, max(1.0 - wl, 0.0)),
