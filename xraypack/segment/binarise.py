@@ -270,15 +270,21 @@ def class_peaks(values: np.ndarray, otsu: float | None = None, noise: float = 0.
     return _class_peak(lo), max(_class_peak(hi), top)
 
 
+def _gaussian_kernel(s: float, truncate: float) -> np.ndarray:
+    """scipy's 1-D Gaussian kernel of sigma `s` (``ndimage.gaussian_filter1d`` of a unit impulse)."""
+    r = int(truncate * s + 0.5)
+    impulse = np.zeros(2 * r + 1)
+    impulse[r] = 1.0
+    return ndimage.gaussian_filter1d(impulse, s, truncate=truncate, mode="constant")
+
+
 def _kernel_autocorrelation(s: float, lag: int) -> np.ndarray:
     """``sum_i g[i] g[i + d]`` of scipy's 1-D Gaussian of sigma `s` (truncate 4), for ``d = -lag..lag``."""
     if s <= 0:
         out = np.zeros(2 * lag + 1)
         out[lag] = 1.0
         return out
-    r = int(4.0 * s + 0.5)
-    g = np.exp(-0.5 * (np.arange(-r, r + 1) / s) ** 2)
-    g /= g.sum()
+    g = _gaussian_kernel(s, 4.0)
     a = np.correlate(g, g, "full")
     c = a.size // 2
     a = np.pad(a, lag)
@@ -368,8 +374,7 @@ def flat_noise(data: ArrayLike, mask: ArrayLike | None = None) -> FlatNoise | No
         blocks = [(k - half, k + half + 1) for k in picks]
     else:
         blocks = [(0, nz)]
-    k1 = np.exp(-0.5 * (np.arange(-hr, hr + 1) / FLAT_SIGMA) ** 2)
-    k1 /= k1.sum()
+    k1 = _gaussian_kernel(FLAT_SIGMA, 3.0)
     inner = k1[hr - 1:hr + 2]                  # the weights of the voxel's 3 x 3 x 3 cube
     g0 = float(inner.sum() ** 3)
     parts = []
