@@ -154,15 +154,27 @@ def run_case(c):
     }
 
 
+def _case(spec: str) -> dict:
+    """The base case with one setting changed (``'blur=2'``), or the base itself (``'base'``)."""
+    if spec == "base":
+        return dict(BASE)
+    key, _, value = spec.partition("=")
+    if key not in BASE or not value:
+        raise SystemExit(f"--case: {spec!r} is not KEY=VALUE with KEY one of {', '.join(BASE)}")
+    return {**BASE, key: value if isinstance(BASE[key], str) else float(value)}
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="three cases only")
+    ap.add_argument("--case", action="append", metavar="KEY=VALUE", default=[],
+                    help="only the base case changed in one setting, e.g. blur=2 (repeatable; 'base' for the base)")
     args = ap.parse_args(argv)
     rows = []
     print(f"{'table':14s} {'vpD':>4s} {'psf':8s} {'blur':>4s} {'cnr':>4s} {'cup':>4s} {'found':>9s} "
           f"{'dphi':>8s} {'dphi_nom':>8s} {'dphi_grey':>9s} {'phi_z':>6s} {'phi_r':>6s} {'dS':>7s} {'D%':>6s} "
           f"{'blur_fit':>8s} {'wall':>6s} {'s':>6s}")
-    for c in cases(args.quick):
+    for c in (cases(args.quick) if not args.case else [_case(spec) for spec in args.case]):
         r = run_case(c)
         rows.append(r)
         print(f"{r['table']:14s} {r['vox_per_D']:4.0f} {r['psf']:8s} {r['blur']:4.1f} {r['cnr']:4.0f} "

@@ -29,7 +29,7 @@ import numpy as np
 from ..errors import InputError
 from ..parallel import Executor
 from ..rodtable import RodTable
-from .binarise import CORE_GREY
+from .binarise import CORE_GREY, class_peaks
 from .clock import Clock, clock_for_call
 from .labelfile import finish_labels, stage_labels, write_labels, zero_labels
 from .phase import apply_phase
@@ -48,6 +48,7 @@ from .survey import (LENGTH_RECHECK, default_overlap, first_length, global_thres
 from .table import QUALITY_FLAGS, apply_nominal, frame_meta, summarise, to_table
 from .roi import ROI_RADIUS, check_roi, roi_radius
 from .shells import shell_voids
+from .sharpen import noise_gain, reach, sharpen_plan
 from ..analyse.window import Region, Window, parse_roi, scanned_box
 from ..frame import grid_meta
 from .survey import ends_seen, length_seen
@@ -228,6 +229,7 @@ class _ScanRun:
                          blur=self.blur["sigma"])
         self.report["blur"] = {**self.blur, "growth_voxels": self.p.growth}
         self._container_image()
+        self._sharpen()
         if self.roi is not None:
             check_roi(self.roi, self.grid(), self.cont)
 
@@ -246,6 +248,26 @@ class _ScanRun:
         self.report["container_image"] = {"taken_out": math.isfinite(level), "level": level,
                                           "sigma_vox": sigma / min(self.vs), "wall": wall, "floor": floor}
 
+    def _sharpen(self):
+        """Cores from sharpened grey values when the blur fills the wedges between touching rods (:mod:`.sharpen`)."""
+        p, blur = self.p, self.blur
+        # fibres smoothed along their axes keep their markers on the axis ridges (.orient)
+        plan = None if p.along else sharpen_plan(blur["sigma"], blur.get("radius", math.nan), smoothing=p.sigma)
+        if plan is None:
+            self.report["sharpen"] = {"sharpened": False}
+            return
+        sharp = replace(p, sharpen=plan)
+        values = self._sample(sharp, p.sigma, sharpened=True)
+        left = self.brep.noise_sigma * noise_gain(*plan, smoothed=p.sigma)
+        if p.sigma > 0:
+            left /= (4 * math.pi) ** 0.75 * p.sigma**1.5
+        air, rod = class_peaks(values, noise=left)
+        self.p = replace(sharp, sharp_core_threshold=float(air + CORE_GREY * (rod - air)))
+        self.report["sharpen"] = {"sharpened": True, "sigma_vox": plan[0], "target_vox": plan[1],
+                                  "core_threshold": self.p.sharp_core_threshold, "levels": [air, rod]}
+        self.clock.lap("binarise", f"cores from grey values sharpened from a PSF width of {plan[0]:.2f} to "
+                       f"{plan[1]:.2f} voxels (the blur fills the wedges between touching rods)")
+
     def grid(self):
         """The voxel grid in the container frame (:func:`~xraypack.frame.voxel_grid`)."""
         from ..frame import voxel_grid
@@ -253,12 +275,13 @@ class _ScanRun:
         return voxel_grid({"container": self.cont.as_dict(), "shape": list(self.data.shape),
                            "voxel_size": list(self.vs)})
 
-    def _sample(self, base: SlabParams, sigma, *, along=False):
-        """The smoothed volume's regular subsample, slab by slab (halo: the smoothing's reach)."""
-        halo = int(4.0 * sigma + 0.5) + 1 + (along_halo() if along else 0)
+    def _sample(self, base: SlabParams, sigma, *, along=False, sharpened=False):
+        """The smoothed (or `sharpened`) volume's regular subsample, slab by slab (halo: the filters' reach)."""
+        halo = int(4.0 * sigma + 0.5) + 1 + (along_halo() if along else 0) + (reach(base.sharpen[0]) if sharpened else 0)
         nz = self.data.shape[0]
         slabs = layout(nz, None if self.single else max(self.chunk_size or MIN_CHUNK, 2 * halo), halo)
-        parts = self.passes.run(slabs, replace(base, sigma=sigma, along=along), ("sample",), "sample")
+        parts = self.passes.run(slabs, replace(base, sigma=sigma, along=along),
+                                ("sharp_sample" if sharpened else "sample",), "sample")
         return np.concatenate([q["sample"] for q in parts])
 
     # ---------------------------------------------------------------- slabs

@@ -30,6 +30,7 @@ from .orient import RIDGE_BELOW, axis_ridges, smooth_along
 from .container import ContainerMask
 from .containerblur import container_image
 from .distance import distance_map
+from .sharpen import sharpen
 from .flood import flood
 from .geometry import RodGeometry, label_sums, moments_from_sums, rod_geometry
 from .markers import core_markers
@@ -94,6 +95,8 @@ class SlabParams:
     container_wall: bool = False       # the wall's surface was fitted (its image is taken out)
     container_floor: bool = False      # the floor's surface was fitted
     core_is_binary: bool = False       # no voxel of the volume reaches the core level
+    sharpen: tuple | None = None       # (width, target) in voxels: the cores from sharpened grey values (.sharpen)
+    sharp_core_threshold: float = float("nan")  # the core level of the sharpened grey values
     check_finite: bool = True          # check each slab for NaN (not yet done for the volume)
     radius: float = float("nan")      # core ridge radius a
     length: float = float("nan")      # rod length L
@@ -189,9 +192,11 @@ class Slab:
                 self._work = self.raw
         return self._work
 
-    def sample(self, p: SlabParams):
-        """The smoothed grey values of the volume's regular subsample inside this core (float64)."""
+    def sample(self, p: SlabParams, *, sharpened: bool = False):
+        """The smoothed (or `sharpened`) grey values of the volume's regular subsample inside this core (float64)."""
         work = self.work(p)
+        if sharpened:
+            work = sharpen(self._container_out(work, p), *p.sharpen)
         step = sample_step(p)
         k = np.arange(((self.c0 + step - 1) // step) * step, self.c1, step)
         vals = work[k - self.e0, ::step, ::step]
@@ -206,20 +211,26 @@ class Slab:
             if p.check_finite and not self._checked and raw.dtype.kind == "f" and not np.isfinite(raw).all():
                 raise InputError(f"volume: contains NaN or infinite values (slices {self.e0}..{self.e1})")
             self._checked = True
-            work = self.work(p)
-            if p.mask.kind is not None:
-                self._mask = p.mask[self.box]
-                if math.isfinite(p.container_level):
-                    # the container's blurred image out: rods next to it binarise as in the interior
-                    self._cimg = c = container_image(p.mask, self.box, sigma=p.container_sigma,
-                                                     wall=p.container_wall, floor=p.container_floor)
-                    work = np.asarray(work, dtype=np.float32) - np.float32(p.container_level - p.air) * c
+            work = self._container_out(self.work(p), p)
             self._binary, self._core = apply_thresholds(work, method=p.method, threshold=p.threshold,
                                                         core_threshold=p.core_threshold, contrast=p.contrast,
                                                         mask=self._mask)
+            if p.sharpen is not None:
+                # blur filling the wedges between touching rods: the cores from sharpened grey values
+                self._core = (sharpen(work, *p.sharpen) > p.sharp_core_threshold) & self._binary
             if not p.along:
                 self._work = None   # smoothed along the fibres: kept for their axis markers (cores)
         return self._binary, self._core
+
+    def _container_out(self, work, p: SlabParams):
+        """`work` less the container's blurred image (rods next to it binarise as in the interior)."""
+        if p.mask.kind is not None:
+            self._mask = p.mask[self.box]
+            if math.isfinite(p.container_level):
+                self._cimg = c = container_image(p.mask, self.box, sigma=p.container_sigma,
+                                                 wall=p.container_wall, floor=p.container_floor)
+                work = np.asarray(work, dtype=np.float32) - np.float32(p.container_level - p.air) * c
+        return work
 
     def distance(self, p: SlabParams):
         """Distance map (mm) of the core binary (of the binary where no voxel reaches the core level)."""
@@ -281,6 +292,8 @@ class Slab:
         out = {}
         if "sample" in what:
             out["sample"] = self.sample(p)
+        if "sharp_sample" in what:
+            out["sample"] = self.sample(p, sharpened=True)
         if "stats" in what:
             binary, core = self.binaries(p)
             cs = slice(self.c0 - self.e0, self.c1 - self.e0)
