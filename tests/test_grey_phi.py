@@ -101,11 +101,21 @@ def test_censored_fit_recovers_a_clipped_normal():
     assert s == pytest.approx(20.0, rel=0.01)
 
 
-def test_declip_restores_the_mean_of_clipped_air():
+def test_declip_restores_the_mean_of_clipped_air_and_of_a_blurred_edge():
+    from scipy.special import ndtr
+
     rng = np.random.default_rng(2)
     for mu in (15.0, 40.0):
         g = np.clip(np.rint(mu + 22.5 * rng.standard_normal((30, 50, 50))), 0, 255).astype(np.uint8)
-        assert abs(declip(g, (0.0, 255.0), 22.5, 22.5, smoothing=0.7).mean() - mu) < 0.15
+        assert abs(declip(g, (0.0, 255.0)).mean() - mu) < 0.15
+    # air 15 and material 150 across a plane blurred by 1 voxel, noise 27 (CNR 5): a third of the air is clipped
+    x = np.arange(64) - 31.5
+    level = np.broadcast_to(15.0 + 135.0 * ndtr(x / 1.0), (40, 64, 64))
+    noisy = np.rint(level + 27.0 * rng.standard_normal(level.shape))
+    g = np.clip(noisy, 0, 255).astype(np.uint8)
+    assert g.mean() - noisy.mean() > 2.0  # the stored mean is biased by the clipping
+    # against the same noise unclipped (its own mean is 0.07 from the level's)
+    assert abs(declip(g, (0.0, 255.0)).mean() - noisy.mean()) < 0.05
 
 
 def test_a_table_without_a_frame_or_with_another_shape_is_refused(tmp_path):

@@ -44,7 +44,7 @@ from scipy.optimize import OptimizeWarning, curve_fit
 from scipy.special import erf
 
 from ..errors import InputError
-from .greyclip import MIN_CLIPPED, censored_fit, clip_range, clipped_fraction, declip
+from .greyclip import MIN_CLIPPED, clip_range, clipped_fraction, declip
 
 if TYPE_CHECKING:
     from numpy.typing import ArrayLike
@@ -59,10 +59,8 @@ REACH_SIGMAS = (3.5, 3.0, 2.5, 2.0)
 TARGET_CNR = 8.0
 #: Voxels sampled for the threshold and the PSF fit, and per class for the level fits.
 SAMPLE = 1_000_000
-#: Voxels per class in the censored fits of the noise.
+#: Voxels per class sampled for their clipped share.
 CENSORED_SAMPLE = 200_000
-#: Gaussian sigma (voxels) of the local means the clipping correction is evaluated at.
-DECLIP_SMOOTHING = 0.7
 
 
 @dataclass(frozen=True)
@@ -370,7 +368,7 @@ def calibrate(data: ArrayLike, frame: ContainerFrame, *, where: str = "volume") 
     if factor != REACH_SIGMAS[0]:
         notes.append(f"reach lowered to {factor:g} sigma (few pure voxels)")
     del d_in, d_out
-    declipped = _declip(g, frame, rr, zc, {"air": air_mask, "rod": rod_mask}, max(smoothing, DECLIP_SMOOTHING), notes)
+    declipped = _declip(g, {"air": air_mask, "rod": rod_mask}, notes)
     src = g if declipped is None else declipped
     fits = {}
     for what, mask in (("air", air_mask), ("rod", rod_mask)):
@@ -392,23 +390,20 @@ def calibrate(data: ArrayLike, frame: ContainerFrame, *, where: str = "volume") 
                   declipped)
 
 
-def _declip(g, frame, rr, zc, masks, smoothing, notes):
+def _declip(g, masks, notes):
     """The volume corrected for clipping at its dtype's range, or None when no class is clipped."""
     rng = clip_range(g.dtype)
     if rng is None:
         return None
-    noise, clipped = {}, False
+    shares = {}
     for what, mask in masks.items():
         k, j, i = np.nonzero(mask)
         take = _sample_index(len(k), CENSORED_SAMPLE)
-        k, j, i = k[take], j[take], i[take]
-        vals = g[k, j, i].astype(np.float64)
-        f_lo, f_hi = clipped_fraction(vals, rng)
-        clipped |= max(f_lo, f_hi) > MIN_CLIPPED
-        u, w = _uw(frame, rr[j, i], zc[k])
-        noise[what] = censored_fit(vals, level_basis(u, w), rng)[1]
-    if not clipped:
+        shares[what] = clipped_fraction(g[k[take], j[take], i[take]], rng)
+    if max(max(f) for f in shares.values()) <= MIN_CLIPPED:
         return None
-    notes.append(f"grey values clipped at the dtype's range {rng[0]:g}..{rng[1]:g}: corrected with the noise "
-                 f"{noise['air']:.3g} (air), {noise['rod']:.3g} (rod)")
-    return declip(g, rng, noise["air"], noise["rod"], smoothing=smoothing)
+    notes.append(f"grey values clipped at the dtype's range {rng[0]:g}..{rng[1]:g} "
+                 f"({100 * shares['air'][0]:.3g} % of the air voxels at the bottom, {100 * shares['rod'][1]:.3g} % "
+                 f"of the rod voxels at the top): each clipped voxel given the mean beyond the clip of its "
+                 f"group's censored normal")
+    return declip(g, rng)
