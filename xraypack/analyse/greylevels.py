@@ -25,7 +25,9 @@ Method (:func:`calibrate`):
    means of the class voxels; outside the span of r and z of its voxels a
    level is held at its value at the edge of the span, not extrapolated.
 5. An integer volume whose noise is clipped at the dtype's range is first
-   corrected (:mod:`xraypack.analyse.greyclip`).
+   corrected (:mod:`xraypack.analyse.greyclip`): each clipped voxel is given
+   the mean beyond the clip of a censored normal fitted to the voxels whose
+   neighbours have the same mean grey value.
 
 Distances are in mm (anisotropic voxels are fine); ``r`` and ``z`` are those
 of the container frame (:class:`ContainerFrame`).
