@@ -242,14 +242,16 @@ def declip(g: ArrayLike, rng: tuple[float, float], *, smoothing: float | None = 
     k1 = ndimage.gaussian_filter1d(np.eye(1, 41, 20)[0], smoothing)
     w0 = np.float32(float(k1[20]) ** 3)
     nb = ndimage.gaussian_filter(out, smoothing)
-    nb -= w0 * out
-    nb /= np.float32(1.0 - w0)
+    slab = max(1, SLAB_VOXELS // max(1, out[0].size))
+    for k0 in range(0, out.shape[0], slab):
+        part = nb[k0:k0 + slab]
+        part -= w0 * out[k0:k0 + slab]
+        part /= np.float32(1.0 - w0)
     flat = nb.reshape(-1)
     sample = flat[:: max(1, flat.size // SAMPLE)]
     edges = np.unique(np.quantile(sample, np.linspace(0.0, 1.0, groups + 1)[1:-1]))
     ng = edges.size + 1
     stats = np.zeros((5, ng))
-    slab = max(1, SLAB_VOXELS // max(1, out[0].size))
     for k0 in range(0, out.shape[0], slab):
         y = out[k0:k0 + slab].reshape(-1)
         grp = np.searchsorted(edges, nb[k0:k0 + slab].reshape(-1))
