@@ -34,6 +34,16 @@ REACH_VOXELS = 1.5
 #: A refined axis turned further than this (degrees) from the label's is not taken (a label not one rod).
 MAX_TURN_DEG = 10.0
 
+#: Rounds and Gauss-Newton steps per rod of :func:`fit_axes`.
+FIT_ROUNDS = 3
+FIT_ITERS = 2
+#: Reach of the fitted voxels beyond the rod's surface, in PSF widths.
+FIT_REACH = 3.0
+#: Largest relative change of a rod's length or diameter in :func:`fit_axes` (more: the fit is not taken).
+FIT_SIZE_CHANGE = 0.2
+#: Step of the blurred disk's table, in PSF widths.
+PROFILE_STEP = 0.01
+
 
 @njit(cache=True)
 def _seg_dist2(pz, py, px, c, u, h):
@@ -196,3 +206,335 @@ def refine_axes(raw: np.ndarray, center: np.ndarray, axis: np.ndarray, length: n
     turned = np.abs(np.sum(axis * u0, axis=1)) < cos_max
     center[turned], axis[turned] = c0[turned], u0[turned]
     return center, axis
+
+
+# --- the axes fitted to the grey values through the rods' blurred image --------------------------------------------
+
+@njit(cache=True)
+def _profile(x, al, tab, x_step, al0, al_step):
+    """Blurred disk ``f`` and its derivatives in ``x = rho / s`` and ``al = a / s``, interpolated from `tab`."""
+    nx = tab.shape[2]
+    na = tab.shape[1]
+    fx = x / x_step
+    if fx >= nx - 1:
+        return 0.0, 0.0, 0.0
+    fa = (al - al0) / al_step
+    if fa < 0.0:
+        fa = 0.0
+    elif fa > na - 1.000001:
+        fa = na - 1.000001
+    i = int(fx)
+    j = int(fa)
+    wx = fx - i
+    wa = fa - j
+    w00, w01, w10, w11 = (1.0 - wx) * (1.0 - wa), wx * (1.0 - wa), (1.0 - wx) * wa, wx * wa
+    f = tab[0, j, i] * w00 + tab[0, j, i + 1] * w01 + tab[0, j + 1, i] * w10 + tab[0, j + 1, i + 1] * w11
+    fr = tab[1, j, i] * w00 + tab[1, j, i + 1] * w01 + tab[1, j + 1, i] * w10 + tab[1, j + 1, i + 1] * w11
+    fa = tab[2, j, i] * w00 + tab[2, j, i + 1] * w01 + tab[2, j + 1, i] * w10 + tab[2, j + 1, i + 1] * w11
+    return f, fr, fa
+
+
+@njit(cache=True)
+def _rod_value(pz, py, px, c, u, h, a, s, capsule, tab, x_step, al0, al_step, grad, out):
+    """One rod's blurred image at a point; with `grad`, also its gradient (out[1:4]) and d/dh, d/da (out[4:6])."""
+    dz, dy, dx = pz - c[0], py - c[1], px - c[2]
+    t = dz * u[0] + dy * u[1] + dx * u[2]
+    if capsule:
+        tc = t
+        if tc > h:
+            tc = h
+        elif tc < -h:
+            tc = -h
+    else:
+        tc = t
+    qz, qy, qx = dz - tc * u[0], dy - tc * u[1], dx - tc * u[2]
+    rho = math.sqrt(qz * qz + qy * qy + qx * qx)
+    f, fx, fa = _profile(rho / s, a / s, tab, x_step, al0, al_step)
+    if capsule:
+        g, gt, gh = 1.0, 0.0, 0.0
+    else:
+        r2s = 1.0 / (math.sqrt(2.0) * s)
+        g = 0.5 * (math.erf((h - t) * r2s) + math.erf((h + t) * r2s))
+        pa = math.exp(-0.5 * ((h - t) / s) ** 2) / (math.sqrt(2.0 * math.pi) * s)
+        pb = math.exp(-0.5 * ((h + t) / s) ** 2) / (math.sqrt(2.0 * math.pi) * s)
+        gt = pb - pa
+        gh = pa + pb
+    out[0] = f * g
+    if not grad:
+        return
+    dr = fx / s * g
+    if rho > 1e-12:
+        out[1], out[2], out[3] = dr * qz / rho, dr * qy / rho, dr * qx / rho
+    else:
+        out[1], out[2], out[3] = 0.0, 0.0, 0.0
+    out[4] = f * gh
+    if capsule and abs(t) > h and rho > 1e-12:
+        # the segment's end moves along the axis: rho changes by -sign(t) u . q / rho
+        out[4] = -fx / s * math.copysign(1.0, t) * (qz * u[0] + qy * u[1] + qx * u[2]) / rho
+    out[1] += f * gt * u[0]
+    out[2] += f * gt * u[1]
+    out[3] += f * gt * u[2]
+    out[5] = fa / s * g
+
+
+@njit(cache=True)
+def _across_nb(u):
+    """Two unit vectors across the unit axis `u`."""
+    if abs(u[0]) < 0.9:
+        w0, w1, w2 = 1.0, 0.0, 0.0
+    else:
+        w0, w1, w2 = 0.0, 1.0, 0.0
+    e1 = np.array([u[1] * w2 - u[2] * w1, u[2] * w0 - u[0] * w2, u[0] * w1 - u[1] * w0])
+    e1 /= math.sqrt(e1[0] ** 2 + e1[1] ** 2 + e1[2] ** 2)
+    e2 = np.array([u[1] * e1[2] - u[2] * e1[1], u[2] * e1[0] - u[0] * e1[2], u[0] * e1[1] - u[1] * e1[0]])
+    return e1, e2
+
+
+@njit(parallel=True, cache=True)
+def _fit_round(raw, mask, use_mask, bg, use_bg, air, rod, sp, centers, axes, half, radius, s, capsule, tab, x_step,
+               al0, al_step, reach_s, ptr, nb, fit, iters):
+    """One round: each rod's pose, length and radius fitted (Gauss-Newton) with its neighbours' images fixed."""
+    n = centers.shape[0]
+    nz, ny, nx = raw.shape
+    oc = centers.copy()
+    ou = axes.copy()
+    oh = half.copy()
+    oa = radius.copy()
+    status = np.zeros(n, np.int64)
+    for i in prange(n):
+        if not fit[i]:
+            continue
+        c = centers[i].copy()
+        u = axes[i].copy()
+        h = half[i]
+        a = radius[i]
+        lo_lv = air
+        con = rod - air
+        val = np.empty(6)
+        nv = np.empty(6)
+        ok = True
+        # the neighbours whose image reaches this rod's voxels (distance of points along the two axes)
+        near = np.empty(ptr[i + 1] - ptr[i], np.int64)
+        n_near = 0
+        for q in range(ptr[i], ptr[i + 1]):
+            o = nb[q]
+            lim = radius[o] + a + 2.0 * (reach_s * s + radius[o]) + radius[i]
+            dmin = 1e300
+            for w in range(-8, 9):
+                tw = h * w / 8.0
+                dmin = min(dmin, _seg_dist2(c[0] + tw * u[0], c[1] + tw * u[1], c[2] + tw * u[2], centers[o], axes[o],
+                                            half[o]))
+            if dmin < lim * lim:
+                near[n_near] = o
+                n_near += 1
+        for it in range(iters):
+            reach = a + reach_s * s
+            e1, e2 = _across_nb(u)
+            ext = h + (a if capsule else 0.0)
+            lo = np.empty(3, np.int64)
+            hi = np.empty(3, np.int64)
+            dims = (nz, ny, nx)
+            for d in range(3):
+                e = ext * abs(u[d]) + reach
+                lo[d] = max(0, int(math.floor((c[d] - e) / sp[d] - 0.5)))
+                hi[d] = min(dims[d] - 1, int(math.ceil((c[d] + e) / sp[d] - 0.5)))
+            A = np.zeros((9, 9))
+            b = np.zeros(9)
+            J = np.empty(9)
+            cnt = 0
+            for k in range(lo[0], hi[0] + 1):
+                pz = (k + 0.5) * sp[0]
+                for j in range(lo[1], hi[1] + 1):
+                    py = (j + 0.5) * sp[1]
+                    for m in range(lo[2], hi[2] + 1):
+                        if use_mask and not mask[k, j, m]:
+                            continue
+                        px = (m + 0.5) * sp[2]
+                        if _seg_dist2(pz, py, px, c, u, h) >= reach * reach:
+                            continue
+                        _rod_value(pz, py, px, c, u, h, a, s, capsule, tab, x_step, al0, al_step, True, val)
+                        model = val[0]
+                        for q in range(n_near):
+                            o = near[q]
+                            ro = radius[o] + reach_s * s
+                            if _seg_dist2(pz, py, px, centers[o], axes[o], half[o] + (0.0 if capsule else ro)) >= ro * ro:
+                                continue
+                            _rod_value(pz, py, px, centers[o], axes[o], half[o], radius[o], s, capsule, tab,
+                                       x_step, al0, al_step, False, nv)
+                            model += nv[0]
+                        y = float(raw[k, j, m])
+                        if use_bg:
+                            y -= bg[k, j, m]
+                        r = y - lo_lv - con * model
+                        dz, dy, dx = pz - c[0], py - c[1], px - c[2]
+                        t = dz * u[0] + dy * u[1] + dx * u[2]
+                        s1 = dz * e1[0] + dy * e1[1] + dx * e1[2]
+                        s2 = dz * e2[0] + dy * e2[1] + dx * e2[2]
+                        ge1 = val[1] * e1[0] + val[2] * e1[1] + val[3] * e1[2]
+                        ge2 = val[1] * e2[0] + val[2] * e2[1] + val[3] * e2[2]
+                        gu = val[1] * u[0] + val[2] * u[1] + val[3] * u[2]
+                        # a displacement field d moves the image by -grad . d
+                        J[0] = -con * (t * ge1 - s1 * gu)     # tilt towards e1
+                        J[1] = -con * (t * ge2 - s2 * gu)     # tilt towards e2
+                        J[2] = -con * ge1                    # shifts
+                        J[3] = -con * ge2
+                        J[4] = -con * gu
+                        J[5] = con * val[4]                  # half length
+                        J[6] = con * val[5]                  # radius
+                        J[7] = 1.0                           # levels
+                        J[8] = model
+                        for p in range(9):
+                            b[p] += J[p] * r
+                            for q in range(p, 9):
+                                A[p, q] += J[p] * J[q]
+                        cnt += 1
+            if cnt < 50:
+                ok = False
+                break
+            for p in range(9):
+                for q in range(p):
+                    A[p, q] = A[q, p]
+            for p in range(9):
+                A[p, p] *= 1.0 + 1e-6
+                A[p, p] += 1e-12
+            step = np.linalg.solve(A, b)
+            if not np.all(np.isfinite(step)) or abs(step[0]) > 0.1 or abs(step[1]) > 0.1:
+                ok = False
+                break
+            u = u + step[0] * e1 + step[1] * e2
+            u /= math.sqrt(u[0] ** 2 + u[1] ** 2 + u[2] ** 2)
+            c = c + step[2] * e1 + step[3] * e2 + step[4] * u
+            h += step[5]
+            a += step[6]
+            lo_lv += step[7]
+            con += step[8]
+            if not (h > 0 and a > 0 and con > 0):
+                ok = False
+                break
+        if ok:
+            oc[i] = c
+            ou[i] = u
+            oh[i] = h
+            oa[i] = a
+            status[i] = 1
+    return oc, ou, oh, oa, status
+
+
+def _profile_table(s: float, a_lo: float, a_hi: float) -> tuple[np.ndarray, float, float, float]:
+    """The blurred disk of radius ``a`` at distance ``rho`` (both over `s`), with its two derivatives: ``(3, na, nx)``."""
+    from scipy import special, stats
+
+    x_step, al_step = PROFILE_STEP, PROFILE_STEP * 2
+    al0 = a_lo / s
+    al = al0 + al_step * np.arange(int(math.ceil((a_hi / s - al0) / al_step)) + 2)
+    x = x_step * np.arange(int(math.ceil((al[-1] + 8.0) / x_step)) + 2)
+    A, X = np.meshgrid(al, x, indexing="ij")
+    f = stats.ncx2.cdf(A * A, 2, X * X)
+    gauss = np.exp(-0.5 * (X - A) ** 2)
+    fx = -A * special.i1e(A * X) * gauss
+    fa = A * special.i0e(A * X) * gauss
+    tab = np.stack([f, fx, fa]).astype(np.float64)
+    tab[:, :, -1] = 0.0
+    return np.ascontiguousarray(tab), x_step, float(al0), al_step
+
+
+def fit_axes(raw: np.ndarray, center: np.ndarray, axis: np.ndarray, length: np.ndarray, diameter: np.ndarray, *,
+             spacing: tuple[float, float, float], sigma: float, air: float, rod: float, shape: str = "cylinder",
+             mask: np.ndarray | None = None, background: np.ndarray | None = None, valid: np.ndarray | None = None,
+             rounds: int = FIT_ROUNDS, iters: int = FIT_ITERS) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rods fitted to the grey values through their blurred image, each with its neighbours' images.
+
+    Parameters
+    ----------
+    raw : (nz, ny, nx) ndarray
+        Grey values.
+    center, axis : (n, 3) ndarray
+        Image order (z, y, x), mm (voxel ``k`` centred at ``(k + 1/2) d``); the starting rods.
+    length, diameter : (n,) ndarray
+        End-to-end lengths and diameters, mm.
+    spacing : (dz, dy, dx)
+        Voxel size, mm.
+    sigma : float
+        Width of the Gaussian PSF, voxels (as :func:`.forward.fit_psf` fits it
+        to partial volumes).
+    air, rod : float
+        Grey levels of air and rod material (the start of each rod's local levels).
+    shape : {'cylinder', 'spherocylinder'}
+        Rod model.
+    mask : (nz, ny, nx) bool ndarray, optional
+        Container interior (voxels outside are left out).
+    background : (nz, ny, nx) ndarray, optional
+        Grey values that are not the rods' (the container's image), taken
+        out of `raw`.
+    valid : (n,) bool, optional
+        Rods fitted (default: those with finite values); the others are
+        their neighbours' neighbours as given.
+    rounds, iters : int
+        Rounds (each with the neighbours of the round before) and
+        Gauss-Newton steps per rod in a round.
+
+    Returns
+    -------
+    center, axis : (n, 3) float64 ndarray
+        Fitted where the fit converged, turned the axis by at most
+        ``MAX_TURN_DEG`` and kept the length and diameter within
+        ``FIT_SIZE_CHANGE`` of the given ones; the given ones elsewhere.
+    fitted : (n,) bool ndarray
+    """
+    center = np.array(center, dtype=np.float64)
+    axis = np.array(axis, dtype=np.float64)
+    length = np.asarray(length, dtype=np.float64)
+    diameter = np.asarray(diameter, dtype=np.float64)
+    n = len(center)
+    fitted = np.zeros(n, dtype=bool)
+    sp = np.asarray(spacing, dtype=np.float64)
+    known = (np.isfinite(center).all(axis=1) & np.isfinite(axis).all(axis=1) & np.isfinite(length)
+             & np.isfinite(diameter) & (diameter > 0) & (length > 2 * diameter))
+    ok = known if valid is None else known & np.asarray(valid, dtype=bool)
+    if not ok.any() or not (rod > air) or not (math.isfinite(sigma) and sigma > 0):
+        return center, axis, fitted
+    capsule = shape == "spherocylinder"
+    # the PSF fitted to partial volumes: the voxel's box adds its variance
+    s = math.sqrt(sigma * sigma + 1.0 / 12.0) * float(sp.max())
+    a = 0.5 * np.where(known, diameter, 0.0)
+    half = np.where(known, 0.5 * length - (a if capsule else 0.0), 0.0)
+    tab, x_step, al0, al_step = _profile_table(s, (1 - 2 * FIT_SIZE_CHANGE) * float(a[known].min()),
+                                               (1 + 2 * FIT_SIZE_CHANGE) * float(a[known].max()))
+    data = np.ascontiguousarray(raw)
+    if not data.dtype.isnative:
+        data = data.astype(data.dtype.newbyteorder("="))
+    use_mask = mask is not None
+    m = np.ascontiguousarray(mask, dtype=np.bool_) if use_mask else np.ones((1, 1, 1), dtype=np.bool_)
+    use_bg = background is not None
+    bg = np.ascontiguousarray(background, dtype=np.float32) if use_bg else np.zeros((1, 1, 1), dtype=np.float32)
+    reach_s = FIT_REACH
+    safe_c = np.where(known[:, None], center, 0.0)
+    safe_u = np.where(known[:, None], axis, np.array([1.0, 0.0, 0.0]))
+    c, u, h, r = safe_c.copy(), safe_u.copy(), half.copy(), a.copy()
+    tree = cKDTree(safe_c)
+    reach = float(a.max()) + reach_s * s
+    pairs = tree.query_pairs(2.0 * float(half.max()) + 2.0 * reach + 2.0 * float(a.max()), output_type="ndarray")
+    pairs = pairs[known[pairs[:, 0]] & known[pairs[:, 1]]] if len(pairs) else np.zeros((0, 2), dtype=np.int64)
+    both = np.concatenate([pairs, pairs[:, ::-1]]) if len(pairs) else np.zeros((0, 2), dtype=np.int64)
+    both = both[np.argsort(both[:, 0], kind="stable")] if len(both) else both
+    ptr = np.zeros(n + 1, dtype=np.int64)
+    if len(both):
+        np.cumsum(np.bincount(both[:, 0], minlength=n), out=ptr[1:])
+    nb = np.ascontiguousarray(both[:, 1], dtype=np.int64)
+    cos_max = math.cos(math.radians(MAX_TURN_DEG))
+    for _ in range(rounds):
+        c2, u2, h2, r2, st = _fit_round(data, m, use_mask, bg, use_bg, float(air), float(rod), sp, c, u, h, r, s,
+                                        capsule, tab, x_step, al0, al_step, reach_s, ptr, nb, ok, iters)
+        good = (st > 0) & (np.abs(np.sum(u2 * safe_u, axis=1)) >= cos_max) \
+            & (np.abs(r2 / np.where(a > 0, a, 1.0) - 1.0) <= FIT_SIZE_CHANGE) \
+            & (np.abs((h2 - h) / np.maximum(half, 1e-12)) <= FIT_SIZE_CHANGE)
+        c = np.where(good[:, None], c2, c)
+        u = np.where(good[:, None], u2, u)
+        h = np.where(good, h2, h)
+        r = np.where(good, r2, r)
+        fitted |= good
+    fitted &= ok & (np.abs(np.sum(u * safe_u, axis=1)) >= cos_max)
+    u *= np.where(np.sum(u * safe_u, axis=1) < 0, -1.0, 1.0)[:, None]
+    center = np.where(fitted[:, None], c, center)
+    axis = np.where(fitted[:, None], u, axis)
+    return center, axis, fitted

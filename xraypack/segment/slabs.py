@@ -24,7 +24,7 @@ import numpy as np
 from scipy import ndimage
 
 from ..errors import InputError
-from .axisfit import AXIS_FIT_BELOW, refine_axes
+from .axisfit import AXIS_FIT_BELOW, fit_axes, refine_axes
 from .binarise import SAMPLE, apply_thresholds, smooth
 from .orient import RIDGE_BELOW, axis_ridges, smooth_along
 from .container import ContainerMask
@@ -361,6 +361,12 @@ class Slab:
         if wall is not None and math.isfinite(sigma):
             # the container's image at the width fitted to the rods (the edge fit's is low at a wide blur)
             wall = self._container_share(p, sigma=sigma * min(vs))
+        if 2 * p.a_full < AXIS_FIT_BELOW * max(vs):
+            # the axes fitted to the grey values through the rods' blurred image, the neighbours' included
+            _, geo.axis, _ = fit_axes(self.raw, geo.center, geo.axis, geo.length, geo.diameter * fwd["scale"],
+                                      spacing=vs, sigma=sigma, air=p.air, rod=p.rod_level, shape=p.shape,
+                                      mask=self._mask, valid=geo.n_voxels > 0,
+                                      background=None if wall is None else (p.rod_level - p.air) * wall)
         kw = dict(binary=binary, mask=self._mask, width=p.growth, air=p.air, rod=p.rod_level, spacing=vs,
                   deficit=p.deficit, center=geo.center, axis=geo.axis,
                   mid_half=mid_section(geo.length, geo.diameter, sigma, max(vs)))
