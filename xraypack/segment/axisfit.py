@@ -35,14 +35,14 @@ REACH_VOXELS = 1.5
 MAX_TURN_DEG = 10.0
 
 #: Rounds and Gauss-Newton steps per rod of :func:`fit_axes`.
-FIT_ROUNDS = 3
-FIT_ITERS = 2
+FIT_ROUNDS = 4
+FIT_ITERS = 1
 #: Reach of the fitted voxels beyond the rod's surface, in PSF widths.
 FIT_REACH = 3.0
 #: Largest relative change of a rod's length or diameter in :func:`fit_axes` (more: the fit is not taken).
 FIT_SIZE_CHANGE = 0.2
 #: Step of the blurred disk's table, in PSF widths.
-PROFILE_STEP = 0.01
+PROFILE_STEP = 0.02
 
 
 @njit(cache=True)
@@ -318,7 +318,7 @@ def _fit_round(raw, mask, use_mask, bg, use_bg, air, rod, sp, centers, axes, hal
         n_near = 0
         for q in range(ptr[i], ptr[i + 1]):
             o = nb[q]
-            lim = radius[o] + a + 2.0 * (reach_s * s + radius[o]) + radius[i]
+            lim = radius[o] + a + 2.0 * reach_s * s + h / 8.0   # the points lie h / 8 apart
             dmin = 1e300
             for w in range(-8, 9):
                 tw = h * w / 8.0
@@ -346,7 +346,23 @@ def _fit_round(raw, mask, use_mask, bg, use_bg, air, rod, sp, centers, axes, hal
                 pz = (k + 0.5) * sp[0]
                 for j in range(lo[1], hi[1] + 1):
                     py = (j + 0.5) * sp[1]
-                    for m in range(lo[2], hi[2] + 1):
+                    # the x range within reach of the axis line: |w + x v|^2 < reach^2 with v = e_x - u_x u
+                    wz, wy = pz - c[0], py - c[1]
+                    tw = wz * u[0] + wy * u[1] - c[2] * u[2]
+                    w0, w1, w2 = wz - tw * u[0], wy - tw * u[1], -c[2] - tw * u[2]
+                    v0, v1, v2 = -u[2] * u[0], -u[2] * u[1], 1.0 - u[2] * u[2]
+                    qa = v0 * v0 + v1 * v1 + v2 * v2
+                    qb = w0 * v0 + w1 * v1 + w2 * v2
+                    qc = w0 * w0 + w1 * w1 + w2 * w2 - reach * reach
+                    m0, m1 = lo[2], hi[2]
+                    if qa > 1e-12:
+                        disc = qb * qb - qa * qc
+                        if disc <= 0.0:
+                            continue
+                        root = math.sqrt(disc)
+                        m0 = max(m0, int(math.floor(((-qb - root) / qa) / sp[2] - 0.5)))
+                        m1 = min(m1, int(math.ceil(((-qb + root) / qa) / sp[2] - 0.5)))
+                    for m in range(m0, m1 + 1):
                         if use_mask and not mask[k, j, m]:
                             continue
                         px = (m + 0.5) * sp[2]
@@ -424,7 +440,7 @@ def _profile_table(s: float, a_lo: float, a_hi: float) -> tuple[np.ndarray, floa
     """The blurred disk of radius ``a`` at distance ``rho`` (both over `s`), with its two derivatives: ``(3, na, nx)``."""
     from scipy import special, stats
 
-    x_step, al_step = PROFILE_STEP, PROFILE_STEP * 2
+    x_step, al_step = PROFILE_STEP, PROFILE_STEP * 2.5
     al0 = a_lo / s
     al = al0 + al_step * np.arange(int(math.ceil((a_hi / s - al0) / al_step)) + 2)
     x = x_step * np.arange(int(math.ceil((al[-1] + 8.0) / x_step)) + 2)
@@ -498,8 +514,8 @@ def fit_axes(raw: np.ndarray, center: np.ndarray, axis: np.ndarray, length: np.n
     s = math.sqrt(sigma * sigma + 1.0 / 12.0) * float(sp.max())
     a = 0.5 * np.where(known, diameter, 0.0)
     half = np.where(known, 0.5 * length - (a if capsule else 0.0), 0.0)
-    tab, x_step, al0, al_step = _profile_table(s, (1 - 2 * FIT_SIZE_CHANGE) * float(a[known].min()),
-                                               (1 + 2 * FIT_SIZE_CHANGE) * float(a[known].max()))
+    tab, x_step, al0, al_step = _profile_table(s, (1 - FIT_SIZE_CHANGE) * float(a[known].min()),
+                                               (1 + FIT_SIZE_CHANGE) * float(a[known].max()))
     data = np.ascontiguousarray(raw)
     if not data.dtype.isnative:
         data = data.astype(data.dtype.newbyteorder("="))
