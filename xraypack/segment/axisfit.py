@@ -23,7 +23,8 @@ import numpy as np
 from numba import njit, prange
 from scipy.spatial import cKDTree
 
-__all__ = ["refine_axes", "REACH_VOXELS", "MAX_TURN_DEG", "AXIS_FIT_BELOW"]
+__all__ = ["refine_axes", "fit_axes", "REACH_VOXELS", "MAX_TURN_DEG", "AXIS_FIT_BELOW", "FIT_ROUNDS", "FIT_ITERS",
+           "FIT_REACH", "FIT_SIZE_CHANGE"]
 
 #: Voxels per rod diameter below which the pipeline takes these axes (above it the label's are as good:
 #: 0.17 degree at 16 voxels per diameter).
@@ -437,15 +438,21 @@ def _fit_round(raw, mask, use_mask, bg, use_bg, air, rod, sp, centers, axes, hal
 
 
 def _profile_table(s: float, a_lo: float, a_hi: float) -> tuple[np.ndarray, float, float, float]:
-    """The blurred disk of radius ``a`` at distance ``rho`` (both over `s`), with its two derivatives: ``(3, na, nx)``."""
-    from scipy import special, stats
+    """The blurred disk (:func:`.material.cylinder_profile`) and its derivatives in ``rho / s`` and ``a / s``.
+
+    Rows over ``a / s`` from ``a_lo / s`` and columns over ``rho / s`` from 0,
+    as ``(tab, x_step, al0, al_step)`` with ``tab`` of shape ``(3, na, nx)``.
+    """
+    from scipy import special
+
+    from .material import cylinder_profile
 
     x_step, al_step = PROFILE_STEP, PROFILE_STEP * 2.5
     al0 = a_lo / s
     al = al0 + al_step * np.arange(int(math.ceil((a_hi / s - al0) / al_step)) + 2)
     x = x_step * np.arange(int(math.ceil((al[-1] + 8.0) / x_step)) + 2)
     A, X = np.meshgrid(al, x, indexing="ij")
-    f = stats.ncx2.cdf(A * A, 2, X * X)
+    f = cylinder_profile(X, A, 1.0)
     gauss = np.exp(-0.5 * (X - A) ** 2)
     fx = -A * special.i1e(A * X) * gauss
     fa = A * special.i0e(A * X) * gauss
