@@ -39,7 +39,7 @@ MAX_TURN_DEG = 10.0
 FIT_ROUNDS = 4
 FIT_ITERS = 1
 #: Reach of the fitted voxels beyond the rod's surface, in PSF widths.
-FIT_REACH = 3.0
+FIT_REACH = 2.0
 #: Largest relative change of a rod's length or diameter in :func:`fit_axes` (more: the fit is not taken).
 FIT_SIZE_CHANGE = 0.2
 #: Step of the blurred disk's table, in PSF widths.
