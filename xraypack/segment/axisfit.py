@@ -1,18 +1,27 @@
-"""Rod axes and centres from the grey values around each rod, not from its label's voxels.
+"""Rod axes from the grey values around each rod, not from its label's voxels.
 
 A label's principal axis is biased by where the flood drew its boundary
 against touching rods, and trimming it to a cylinder about its own axis does
 not correct that (a cylinder about an axis has that axis). At a few voxels per
-diameter the error is about a degree. Here every voxel within ``reach`` of a
-rod's axis segment (its radius plus the PSF's reach) that lies nearer that
-axis than any other rod's is that rod's, weighted by its calibrated grey value
-(air 0, rod 1): the grey-weighted centroid and principal axis of those voxels
-replace the label's, in two rounds (each rod's neighbours as found in the
-round before). Partial voxels count by their material and the noise averages
-out, so the axis comes from the rod's whole surface. The pipeline takes only
-the axes, below ``AXIS_FIT_BELOW`` voxels per diameter (the centres stay the
-labels': an error in the air level moves a centroid of a region cut by its
-neighbours, not its axis).
+diameter the error is about a degree. Two steps, below ``AXIS_FIT_BELOW``
+voxels per diameter:
+
+- :func:`refine_axes`: every voxel within ``reach`` of a rod's axis segment
+  (its radius plus the PSF's reach) that lies nearer that axis than any other
+  rod's is that rod's, weighted by its calibrated grey value (air 0, rod 1):
+  the grey-weighted principal axis of those voxels replaces the label's, in
+  two rounds (each rod's neighbours as found in the round before). The
+  region is still drawn about the axis it starts from, and a neighbour's
+  blur or end on one side of it tilts the moments.
+- :func:`fit_axes`, once the PSF width is known (:mod:`.forward`): each rod's
+  blurred image, analytic (a flat-ended cylinder through a Gaussian PSF is
+  the blurred disk across its axis times two error functions along it), is
+  fitted by Gauss-Newton steps to the grey values within ``FIT_REACH`` PSF
+  widths of its surface, its neighbours' images added: two tilt angles,
+  three shifts, length, diameter and local levels, in ``FIT_ROUNDS`` rounds.
+
+The pipeline takes only the axes (the centres are registered by
+:mod:`.forward`, the lengths and diameters come from the material).
 """
 
 from __future__ import annotations

@@ -17,8 +17,9 @@ two noise widths of it:
 2. each rod moved across its axis (Gauss-Newton on its own voxels, the
    model's gradient as the Jacobian), twice: the labels' centres err by a
    fifth of a voxel at a blur of 1.5 voxels, which the PSF width would
-   otherwise absorb (a tilt fitted the same way made the axes of short rods
-   at 6 voxels per diameter worse, so the axes stay the labels');
+   otherwise absorb (a tilt fitted the same way, on the middle sections,
+   made the axes of short rods at 6 voxels per diameter worse: the axes are
+   fitted over the rods' whole length by :func:`.axisfit.fit_axes`);
 3. the PSF width and the diameters' scale again, at the registered rods.
 
 Each rod's deficit is then the model's mean over the voxels its rod level is
