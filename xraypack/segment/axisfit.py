@@ -499,8 +499,8 @@ def fit_axes(raw: np.ndarray, center: np.ndarray, axis: np.ndarray, length: np.n
         Grey values that are not the rods' (the container's image), taken
         out of `raw`.
     valid : (n,) bool, optional
-        Rods fitted (default: those with finite values); the others are
-        their neighbours' neighbours as given.
+        Rods fitted (default: those with finite values); the others enter
+        their neighbours' images as given.
     rounds, iters : int
         Rounds (each with the neighbours of the round before) and
         Gauss-Newton steps per rod in a round.
