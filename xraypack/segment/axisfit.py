@@ -300,12 +300,117 @@ def _across_nb(u):
     return e1, e2
 
 
+@njit(cache=True)
+def _near_rods(i, c, u, h, a, centers, axes, half, radius, reach, ptr, nb):
+    """The neighbours of rod `i` whose image (reaching `reach` past their surface) reaches its voxels."""
+    near = np.empty(ptr[i + 1] - ptr[i], np.int64)
+    n_near = 0
+    for q in range(ptr[i], ptr[i + 1]):
+        o = nb[q]
+        lim = radius[o] + a + 2.0 * reach + h / 8.0   # distance of points along the two axes, h / 8 apart
+        dmin = 1e300
+        for w in range(-8, 9):
+            tw = h * w / 8.0
+            dmin = min(dmin, _seg_dist2(c[0] + tw * u[0], c[1] + tw * u[1], c[2] + tw * u[2], centers[o], axes[o],
+                                        half[o]))
+        if dmin < lim * lim:
+            near[n_near] = o
+            n_near += 1
+    return near[:n_near]
+
+
+@njit(cache=True)
+def _normal_equations(raw, mask, use_mask, bg, use_bg, sp, c, u, h, a, lo_lv, con, s, capsule, tab, x_step, al0,
+                      al_step, reach_s, near, centers, axes, half, radius):
+    """Gauss-Newton's ``(A, b, voxels)`` of one rod's pose, length, radius and levels over the voxels within reach."""
+    nz, ny, nx = raw.shape
+    val = np.empty(6)
+    nv = np.empty(6)
+    n_near = near.shape[0]
+    reach = a + reach_s * s
+    e1, e2 = _across_nb(u)
+    ext = h + (a if capsule else 0.0)
+    lo = np.empty(3, np.int64)
+    hi = np.empty(3, np.int64)
+    dims = (nz, ny, nx)
+    for d in range(3):
+        e = ext * abs(u[d]) + reach
+        lo[d] = max(0, int(math.floor((c[d] - e) / sp[d] - 0.5)))
+        hi[d] = min(dims[d] - 1, int(math.ceil((c[d] + e) / sp[d] - 0.5)))
+    A = np.zeros((9, 9))
+    b = np.zeros(9)
+    J = np.empty(9)
+    cnt = 0
+    for k in range(lo[0], hi[0] + 1):
+        pz = (k + 0.5) * sp[0]
+        for j in range(lo[1], hi[1] + 1):
+            py = (j + 0.5) * sp[1]
+            # the x range within reach of the axis line: |w + x v|^2 < reach^2 with v = e_x - u_x u
+            wz, wy = pz - c[0], py - c[1]
+            tw = wz * u[0] + wy * u[1] - c[2] * u[2]
+            w0, w1, w2 = wz - tw * u[0], wy - tw * u[1], -c[2] - tw * u[2]
+            v0, v1, v2 = -u[2] * u[0], -u[2] * u[1], 1.0 - u[2] * u[2]
+            qa = v0 * v0 + v1 * v1 + v2 * v2
+            qb = w0 * v0 + w1 * v1 + w2 * v2
+            qc = w0 * w0 + w1 * w1 + w2 * w2 - reach * reach
+            m0, m1 = lo[2], hi[2]
+            if qa > 1e-12:
+                disc = qb * qb - qa * qc
+                if disc <= 0.0:
+                    continue
+                root = math.sqrt(disc)
+                m0 = max(m0, int(math.floor(((-qb - root) / qa) / sp[2] - 0.5)))
+                m1 = min(m1, int(math.ceil(((-qb + root) / qa) / sp[2] - 0.5)))
+            for m in range(m0, m1 + 1):
+                if use_mask and not mask[k, j, m]:
+                    continue
+                px = (m + 0.5) * sp[2]
+                if _seg_dist2(pz, py, px, c, u, h) >= reach * reach:
+                    continue
+                _rod_value(pz, py, px, c, u, h, a, s, capsule, tab, x_step, al0, al_step, True, val)
+                model = val[0]
+                for q in range(n_near):
+                    o = near[q]
+                    ro = radius[o] + reach_s * s
+                    if _seg_dist2(pz, py, px, centers[o], axes[o], half[o] + (0.0 if capsule else ro)) >= ro * ro:
+                        continue
+                    _rod_value(pz, py, px, centers[o], axes[o], half[o], radius[o], s, capsule, tab,
+                               x_step, al0, al_step, False, nv)
+                    model += nv[0]
+                y = float(raw[k, j, m])
+                if use_bg:
+                    y -= bg[k, j, m]
+                r = y - lo_lv - con * model
+                dz, dy, dx = pz - c[0], py - c[1], px - c[2]
+                t = dz * u[0] + dy * u[1] + dx * u[2]
+                s1 = dz * e1[0] + dy * e1[1] + dx * e1[2]
+                s2 = dz * e2[0] + dy * e2[1] + dx * e2[2]
+                ge1 = val[1] * e1[0] + val[2] * e1[1] + val[3] * e1[2]
+                ge2 = val[1] * e2[0] + val[2] * e2[1] + val[3] * e2[2]
+                gu = val[1] * u[0] + val[2] * u[1] + val[3] * u[2]
+                # a displacement field d moves the image by -grad . d
+                J[0] = -con * (t * ge1 - s1 * gu)     # tilt towards e1
+                J[1] = -con * (t * ge2 - s2 * gu)     # tilt towards e2
+                J[2] = -con * ge1                    # shifts
+                J[3] = -con * ge2
+                J[4] = -con * gu
+                J[5] = con * val[4]                  # half length
+                J[6] = con * val[5]                  # radius
+                J[7] = 1.0                           # levels
+                J[8] = model
+                for p in range(9):
+                    b[p] += J[p] * r
+                    for q in range(p, 9):
+                        A[p, q] += J[p] * J[q]
+                cnt += 1
+    return A, b, cnt
+
+
 @njit(parallel=True, cache=True)
 def _fit_round(raw, mask, use_mask, bg, use_bg, air, rod, sp, centers, axes, half, radius, s, capsule, tab, x_step,
                al0, al_step, reach_s, ptr, nb, fit, iters):
     """One round: each rod's pose, length and radius fitted (Gauss-Newton) with its neighbours' images fixed."""
     n = centers.shape[0]
-    nz, ny, nx = raw.shape
     oc = centers.copy()
     ou = axes.copy()
     oh = half.copy()
@@ -320,100 +425,12 @@ def _fit_round(raw, mask, use_mask, bg, use_bg, air, rod, sp, centers, axes, hal
         a = radius[i]
         lo_lv = air
         con = rod - air
-        val = np.empty(6)
-        nv = np.empty(6)
         ok = True
-        # the neighbours whose image reaches this rod's voxels (distance of points along the two axes)
-        near = np.empty(ptr[i + 1] - ptr[i], np.int64)
-        n_near = 0
-        for q in range(ptr[i], ptr[i + 1]):
-            o = nb[q]
-            lim = radius[o] + a + 2.0 * reach_s * s + h / 8.0   # the points lie h / 8 apart
-            dmin = 1e300
-            for w in range(-8, 9):
-                tw = h * w / 8.0
-                dmin = min(dmin, _seg_dist2(c[0] + tw * u[0], c[1] + tw * u[1], c[2] + tw * u[2], centers[o], axes[o],
-                                            half[o]))
-            if dmin < lim * lim:
-                near[n_near] = o
-                n_near += 1
+        near = _near_rods(i, c, u, h, a, centers, axes, half, radius, reach_s * s, ptr, nb)
         for it in range(iters):
-            reach = a + reach_s * s
+            A, b, cnt = _normal_equations(raw, mask, use_mask, bg, use_bg, sp, c, u, h, a, lo_lv, con, s, capsule, tab,
+                                          x_step, al0, al_step, reach_s, near, centers, axes, half, radius)
             e1, e2 = _across_nb(u)
-            ext = h + (a if capsule else 0.0)
-            lo = np.empty(3, np.int64)
-            hi = np.empty(3, np.int64)
-            dims = (nz, ny, nx)
-            for d in range(3):
-                e = ext * abs(u[d]) + reach
-                lo[d] = max(0, int(math.floor((c[d] - e) / sp[d] - 0.5)))
-                hi[d] = min(dims[d] - 1, int(math.ceil((c[d] + e) / sp[d] - 0.5)))
-            A = np.zeros((9, 9))
-            b = np.zeros(9)
-            J = np.empty(9)
-            cnt = 0
-            for k in range(lo[0], hi[0] + 1):
-                pz = (k + 0.5) * sp[0]
-                for j in range(lo[1], hi[1] + 1):
-                    py = (j + 0.5) * sp[1]
-                    # the x range within reach of the axis line: |w + x v|^2 < reach^2 with v = e_x - u_x u
-                    wz, wy = pz - c[0], py - c[1]
-                    tw = wz * u[0] + wy * u[1] - c[2] * u[2]
-                    w0, w1, w2 = wz - tw * u[0], wy - tw * u[1], -c[2] - tw * u[2]
-                    v0, v1, v2 = -u[2] * u[0], -u[2] * u[1], 1.0 - u[2] * u[2]
-                    qa = v0 * v0 + v1 * v1 + v2 * v2
-                    qb = w0 * v0 + w1 * v1 + w2 * v2
-                    qc = w0 * w0 + w1 * w1 + w2 * w2 - reach * reach
-                    m0, m1 = lo[2], hi[2]
-                    if qa > 1e-12:
-                        disc = qb * qb - qa * qc
-                        if disc <= 0.0:
-                            continue
-                        root = math.sqrt(disc)
-                        m0 = max(m0, int(math.floor(((-qb - root) / qa) / sp[2] - 0.5)))
-                        m1 = min(m1, int(math.ceil(((-qb + root) / qa) / sp[2] - 0.5)))
-                    for m in range(m0, m1 + 1):
-                        if use_mask and not mask[k, j, m]:
-                            continue
-                        px = (m + 0.5) * sp[2]
-                        if _seg_dist2(pz, py, px, c, u, h) >= reach * reach:
-                            continue
-                        _rod_value(pz, py, px, c, u, h, a, s, capsule, tab, x_step, al0, al_step, True, val)
-                        model = val[0]
-                        for q in range(n_near):
-                            o = near[q]
-                            ro = radius[o] + reach_s * s
-                            if _seg_dist2(pz, py, px, centers[o], axes[o], half[o] + (0.0 if capsule else ro)) >= ro * ro:
-                                continue
-                            _rod_value(pz, py, px, centers[o], axes[o], half[o], radius[o], s, capsule, tab,
-                                       x_step, al0, al_step, False, nv)
-                            model += nv[0]
-                        y = float(raw[k, j, m])
-                        if use_bg:
-                            y -= bg[k, j, m]
-                        r = y - lo_lv - con * model
-                        dz, dy, dx = pz - c[0], py - c[1], px - c[2]
-                        t = dz * u[0] + dy * u[1] + dx * u[2]
-                        s1 = dz * e1[0] + dy * e1[1] + dx * e1[2]
-                        s2 = dz * e2[0] + dy * e2[1] + dx * e2[2]
-                        ge1 = val[1] * e1[0] + val[2] * e1[1] + val[3] * e1[2]
-                        ge2 = val[1] * e2[0] + val[2] * e2[1] + val[3] * e2[2]
-                        gu = val[1] * u[0] + val[2] * u[1] + val[3] * u[2]
-                        # a displacement field d moves the image by -grad . d
-                        J[0] = -con * (t * ge1 - s1 * gu)     # tilt towards e1
-                        J[1] = -con * (t * ge2 - s2 * gu)     # tilt towards e2
-                        J[2] = -con * ge1                    # shifts
-                        J[3] = -con * ge2
-                        J[4] = -con * gu
-                        J[5] = con * val[4]                  # half length
-                        J[6] = con * val[5]                  # radius
-                        J[7] = 1.0                           # levels
-                        J[8] = model
-                        for p in range(9):
-                            b[p] += J[p] * r
-                            for q in range(p, 9):
-                                A[p, q] += J[p] * J[q]
-                        cnt += 1
             if cnt < 50:
                 ok = False
                 break
