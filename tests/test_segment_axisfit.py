@@ -51,7 +51,7 @@ def test_the_axis_of_a_rod_touched_near_its_end_at_6_voxels_per_diameter():
                     dtype="float32").data
     start = np.array([_turned(u, 1.5, k) for k, u in enumerate(axis)])
     shifted = center + 0.05 * np.cross(axis, [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
-    _, found, fitted = fit_axes(raw, shifted, start, np.full(2, 0.97 * L), np.full(2, 1.03 * D),
+    _, found, _, _, fitted = fit_axes(raw, shifted, start, np.full(2, 0.97 * L), np.full(2, 1.03 * D),
                                 spacing=(VS,) * 3, sigma=BLUR, air=0.1, rod=1.0)
     err = np.degrees(np.arccos(np.clip(np.abs(np.sum(found * axis, axis=1)), 0.0, 1.0)))
     assert fitted.all()

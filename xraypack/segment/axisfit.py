@@ -528,6 +528,8 @@ def fit_axes(raw: np.ndarray, center: np.ndarray, axis: np.ndarray, length: np.n
         Fitted where the fit converged, turned the axis by at most
         ``MAX_TURN_DEG`` and kept the length and diameter within
         ``FIT_SIZE_CHANGE`` of the given ones; the given ones elsewhere.
+    length, diameter : (n,) float64 ndarray
+        Likewise (mm): the sizes of the rods' fitted images.
     fitted : (n,) bool ndarray
     """
     center = np.array(center, dtype=np.float64)
@@ -541,7 +543,7 @@ def fit_axes(raw: np.ndarray, center: np.ndarray, axis: np.ndarray, length: np.n
              & np.isfinite(diameter) & (diameter > 0) & (length > 2 * diameter))
     ok = known if valid is None else known & np.asarray(valid, dtype=bool)
     if not ok.any() or not (rod > air) or not (math.isfinite(sigma) and sigma > 0):
-        return center, axis, fitted
+        return center, axis, length.copy(), diameter.copy(), fitted
     capsule = shape == "spherocylinder"
     # the PSF fitted to partial volumes: the voxel's box adds its variance
     s = math.sqrt(sigma * sigma + 1.0 / 12.0) * float(sp.max())
@@ -586,4 +588,5 @@ def fit_axes(raw: np.ndarray, center: np.ndarray, axis: np.ndarray, length: np.n
     u *= np.where(np.sum(u * safe_u, axis=1) < 0, -1.0, 1.0)[:, None]
     center = np.where(fitted[:, None], c, center)
     axis = np.where(fitted[:, None], u, axis)
-    return center, axis, fitted
+    length = np.where(fitted, 2.0 * (h + (r if capsule else 0.0)), length)
+    return center, axis, length, np.where(fitted, 2.0 * r, diameter), fitted

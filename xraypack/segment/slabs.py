@@ -363,7 +363,7 @@ class Slab:
         # the found rods imaged again: registered to the grey values, the PSF fitted to them, each rod's axis
         # deficit from their image (:mod:`.forward`)
         capsule = p.shape == "spherocylinder"
-        wall = self._container_share(p)
+        wall = wall0 = self._container_share(p)
         fwd = forward_fit(self.raw, labels, geo.center, geo.axis, geo.length, geo.diameter,
                           spacing=vs, mask=self._mask, capsule=capsule, start=p.blur, width=p.growth,
                           fixed=None if geo.bend is None else geo.bend > 0,
@@ -376,10 +376,23 @@ class Slab:
             wall = self._container_share(p, sigma=sigma * min(vs))
         if 2 * p.a_full < AXIS_FIT_BELOW * max(vs):
             # the axes fitted to the grey values through the rods' blurred image, the neighbours' included
-            _, geo.axis, _ = fit_axes(self.raw, geo.center, geo.axis, geo.length, geo.diameter * fwd["scale"],
-                                      spacing=vs, sigma=sigma, air=p.air, rod=p.rod_level, shape=p.shape,
-                                      mask=self._mask, valid=geo.n_voxels > 0,
-                                      background=None if wall is None else (p.rod_level - p.air) * wall)
+            fc, geo.axis, fl, fd, fitted = fit_axes(
+                self.raw, geo.center, geo.axis, geo.length, geo.diameter * fwd["scale"], spacing=vs, sigma=sigma,
+                air=p.air, rod=p.rod_level, shape=p.shape, mask=self._mask, valid=geo.n_voxels > 0,
+                background=None if wall is None else (p.rod_level - p.air) * wall)
+            if fitted.any() and math.isfinite(sigma):
+                # the width fitted again to the rods as their images fit: the labels' scatter of diameters (4 %)
+                # and lengths (7 %) at a blur of 2 voxels took it 1.99 -> 1.82 for 2.0, and 1.91 after this
+                again = forward_fit(self.raw, labels, fc, geo.axis, fl, fd / fwd["scale"], spacing=vs,
+                                    mask=self._mask, capsule=capsule, start=sigma, width=p.growth,
+                                    fixed=None if geo.bend is None else geo.bend > 0,
+                                    background=None if wall0 is None else (wall0, p.rod_level - p.air))
+                if math.isfinite(again["sigma"]):
+                    fwd.update(again)
+                    geo.center = fwd.pop("center")
+                    sigma = blur = again["sigma"]
+                    if wall is not None:
+                        wall = self._container_share(p, sigma=sigma * min(vs))
         kw = dict(binary=binary, mask=self._mask, width=p.growth, air=p.air, rod=p.rod_level, spacing=vs,
                   deficit=p.deficit, center=geo.center, axis=geo.axis,
                   mid_half=mid_section(geo.length, geo.diameter, sigma, max(vs)))
