@@ -43,6 +43,8 @@ from .source import MemmapSlab
 __all__ = ["RANK_BITS", "SlabParams", "Slab", "layout", "slab_task", "owned", "concat_rows",
            "sample_step"]
 
+#: Fewest rods fitted through their images (whole, not cut by a face) for the PSF width to be fitted again to them.
+MIN_REFIT = 20
 #: Bits of a staged label given to the rank of a rod within its slab (the rest: the slab).
 RANK_BITS = 20
 
@@ -380,10 +382,15 @@ class Slab:
                 self.raw, geo.center, geo.axis, geo.length, geo.diameter * fwd["scale"], spacing=vs, sigma=sigma,
                 air=p.air, rod=p.rod_level, shape=p.shape, mask=self._mask, valid=geo.n_voxels > 0,
                 background=None if wall is None else (p.rod_level - p.air) * wall)
-            if fitted.any() and math.isfinite(sigma):
+            # rods cut by the volume's faces keep their labels' sizes and centres (their images go on past the data)
+            use = fitted & ~np.asarray(geo.edge, dtype=bool)
+            if np.count_nonzero(use) >= MIN_REFIT and math.isfinite(sigma):
                 # the width fitted again to the rods as their images fit: the labels' scatter of diameters (4 %)
                 # and lengths (7 %) at a blur of 2 voxels took it 1.99 -> 1.82 for 2.0, and 1.91 after this
-                again = forward_fit(self.raw, labels, fc, geo.axis, fl, fd / fwd["scale"], spacing=vs,
+                fc = np.where(use[:, None], fc, geo.center)
+                fl = np.where(use, fl, geo.length)
+                fd = np.where(use, fd / fwd["scale"], geo.diameter)
+                again = forward_fit(self.raw, labels, fc, geo.axis, fl, fd, spacing=vs,
                                     mask=self._mask, capsule=capsule, start=sigma, width=p.growth,
                                     fixed=None if geo.bend is None else geo.bend > 0,
                                     background=None if wall0 is None else (wall0, p.rod_level - p.air))
