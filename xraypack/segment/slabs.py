@@ -43,8 +43,6 @@ from .source import MemmapSlab
 __all__ = ["RANK_BITS", "SlabParams", "Slab", "layout", "slab_task", "owned", "concat_rows",
            "sample_step"]
 
-#: Fewest rods fitted through their images (whole, not cut by a face) for the PSF width to be fitted again to them.
-MIN_REFIT = 20
 #: Bits of a staged label given to the rank of a rod within its slab (the rest: the slab).
 RANK_BITS = 20
 
@@ -383,8 +381,8 @@ class Slab:
                 air=p.air, rod=p.rod_level, shape=p.shape, mask=self._mask, valid=geo.n_voxels > 0,
                 background=None if wall is None else (p.rod_level - p.air) * wall)
             # rods cut by the volume's faces keep their labels' sizes and centres (their images go on past the data)
-            use = fitted & ~np.asarray(geo.edge, dtype=bool)
-            if np.count_nonzero(use) >= MIN_REFIT and math.isfinite(sigma):
+            use = fitted & ~self._faces(labels, n, p)[0][1:]
+            if use.any() and math.isfinite(sigma):
                 # the width fitted again to the rods as their images fit: the labels' scatter of diameters (4 %)
                 # and lengths (7 %) at a blur of 2 voxels took it 1.99 -> 1.82 for 2.0, and 1.91 after this
                 fc = np.where(use[:, None], fc, geo.center)
@@ -470,11 +468,11 @@ class Slab:
             bar.close()
         return geo, labels, n, n_split, absorbed
 
-    def _owned_rows(self, labels, geo, n, p: SlabParams, repair, n_split, absorbed) -> dict:
-        """The owned rods (volume coordinates), their staged labels, and the slab's counts."""
-        vs = p.spacing
-        ids = np.flatnonzero(self.own(geo.center[:, 0], vs[0]))
-        # Faces: the slab's y and x faces are the volume's; its z faces only at the ends.
+    def _faces(self, labels, n, p: SlabParams) -> tuple[np.ndarray, np.ndarray]:
+        """``(edge, cut)`` per label ``0..n``: on a face of the volume, and on an inner face of the slab.
+
+        The slab's y and x faces are the volume's; its z faces only at the volume's ends.
+        """
         real = [labels[:, 0], labels[:, -1], labels[:, :, 0], labels[:, :, -1]]
         inner = []
         (real if self.e0 == 0 else inner).append(labels[0])
@@ -484,6 +482,13 @@ class Slab:
             edge[np.unique(f)] = True
         for f in inner:
             cut[np.unique(f)] = True
+        return edge, cut
+
+    def _owned_rows(self, labels, geo, n, p: SlabParams, repair, n_split, absorbed) -> dict:
+        """The owned rods (volume coordinates), their staged labels, and the slab's counts."""
+        vs = p.spacing
+        ids = np.flatnonzero(self.own(geo.center[:, 0], vs[0]))
+        edge, cut = self._faces(labels, n, p)
         if ids.size >= 2**RANK_BITS and not self.whole:
             raise InputError(f"chunk_size: slab {self.index} holds {ids.size} rods; use a smaller chunk size")
         center = geo.center[ids].copy()
