@@ -67,6 +67,19 @@ def _seg_dist2(pz, py, px, c, u, h):
     return qz * qz + qy * qy + qx * qx
 
 
+@njit(cache=True)
+def _voxel_box(c, u, h, reach, sp, nz, ny, nx):
+    """``(lo, hi)``: the inclusive voxel index box of the points within `reach` of the segment ``c +- h u`` (mm)."""
+    lo = np.empty(3, np.int64)
+    hi = np.empty(3, np.int64)
+    dims = (nz, ny, nx)
+    for d in range(3):
+        e = h * abs(u[d]) + reach
+        lo[d] = max(0, int(math.floor((c[d] - e) / sp[d] - 0.5)))
+        hi[d] = min(dims[d] - 1, int(math.ceil((c[d] + e) / sp[d] - 0.5)))
+    return lo, hi
+
+
 @njit(parallel=True, cache=True)
 def _moments(raw, mask, use_mask, air, rod, sp, centers, axes, half, reach, ptr, nb, valid):
     """Per rod: [w, w z, w y, w x, w zz, w yy, w xx, w zy, w zx, w yx] over the voxels nearest its axis."""
@@ -81,13 +94,7 @@ def _moments(raw, mask, use_mask, air, rod, sp, centers, axes, half, reach, ptr,
         c = centers[i]
         u = axes[i]
         h = half[i]
-        lo = np.empty(3, np.int64)
-        hi = np.empty(3, np.int64)
-        dims = (nz, ny, nx)
-        for d in range(3):
-            e = h * abs(u[d]) + reach
-            lo[d] = max(0, int(math.floor((c[d] - e) / sp[d] - 0.5)))
-            hi[d] = min(dims[d] - 1, int(math.ceil((c[d] + e) / sp[d] - 0.5)))
+        lo, hi = _voxel_box(c, u, h, reach, sp, nz, ny, nx)
         acc = np.zeros(10)
         for k in range(lo[0], hi[0] + 1):
             pz = (k + 0.5) * sp[0]
@@ -330,13 +337,7 @@ def _normal_equations(raw, mask, use_mask, bg, use_bg, sp, c, u, h, a, lo_lv, co
     reach = a + reach_s * s
     e1, e2 = _across_nb(u)
     ext = h + (a if capsule else 0.0)
-    lo = np.empty(3, np.int64)
-    hi = np.empty(3, np.int64)
-    dims = (nz, ny, nx)
-    for d in range(3):
-        e = ext * abs(u[d]) + reach
-        lo[d] = max(0, int(math.floor((c[d] - e) / sp[d] - 0.5)))
-        hi[d] = min(dims[d] - 1, int(math.ceil((c[d] + e) / sp[d] - 0.5)))
+    lo, hi = _voxel_box(c, u, ext, reach, sp, nz, ny, nx)
     A = np.zeros((9, 9))
     b = np.zeros(9)
     J = np.empty(9)
