@@ -559,7 +559,9 @@ class _ScanRun:
                         f"{'body' if m == 1 else 'bodies'} "
                         f"({shells['material_share']:.0%} of the labelled material encloses voids at least "
                         f"{shells['min_radius']:g} rod radii wide): hollow tubes or a wall, not solid rods? "
-                        f"try --phase {other}")
+                        f"try --phase {other}" + ("" if res["enough"] else
+                                                  "; below the resolution limit the rings of touching solid rods "
+                                                  "close over such voids too"))
         report["warnings"] = warn
         for w in warn:
             log.warning("segment: %s", w)
