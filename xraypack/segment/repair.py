@@ -65,7 +65,8 @@ FAR = 1.75
 #: Fill (label volume over pi a^2 L) below which a flooded label is a sliver
 #: of a rod, not a rod (whole and cut rods fill 0.6 or more at 8 voxels per D).
 SLIVER_FILL = 0.4
-#: Smoothing (voxels) of the grey values used for splitting.
+#: Smoothing (voxels) of the grey values used for splitting, when the scan was not denoised (a denoised scan's
+#: are its denoised values averaged along the rods' local axes, :meth:`.slabs.Slab.grey`).
 GREY_SMOOTH = 1.2
 #: Rods longer than the view (fibres): the farthest apart (core ridge radii, plus a voxel)
 #: the facing ends of two pieces of one fibre's marker are joined, ...
@@ -146,9 +147,9 @@ class RodModel:
         return np.pi * rc * rc * lc / voxel_volume
 
 
-def grey_crops(data: ArrayLike, air: float,
-               mask: ArrayLike | None = None) -> Callable[[tuple[slice, ...]], np.ndarray]:
-    """``crop(slices)``: grey values of a crop smoothed (GREY_SMOOTH), air 0 and rod 1.
+def grey_crops(data: ArrayLike | Callable[[], ArrayLike], air: float, mask: ArrayLike | None = None, *,
+               smoothing: float = GREY_SMOOTH) -> Callable[[tuple[slice, ...]], np.ndarray]:
+    """``crop(slices)``: grey values of a crop smoothed (`smoothing`), air 0 and rod 1.
 
     `air` is the air level of the volume (its lower class peak). The rod level
     is the 99th percentile of the smoothed crop: at a few voxels per diameter
@@ -157,25 +158,34 @@ def grey_crops(data: ArrayLike, air: float,
 
     Parameters
     ----------
-    data : (nz, ny, nx) array_like
-        Grey values.
+    data : (nz, ny, nx) array_like, or a callable returning one
+        Grey values; a callable is called once, at the first crop (values
+        costly to make are made only when a core is split).
     air : float
         Grey level of air.
     mask : (nz, ny, nx) bool array_like, optional
         Container interior.
+    smoothing : float
+        Gaussian sigma (voxels) of each crop; 0 for none.
 
     Returns
     -------
     callable
         ``crop(slices) -> float32 ndarray`` of the crop's shape (smoothed over
-        a margin of ``ceil(3 GREY_SMOOTH)`` voxels around it; left unscaled when
+        a margin of ``ceil(3 smoothing)`` voxels around it; left unscaled when
         its 99th percentile is not above `air`).
     """
-    pad = int(math.ceil(3 * GREY_SMOOTH))
+    pad = int(math.ceil(3 * smoothing))
+    source = [data]
 
     def crop(sl):
-        big = tuple(slice(max(q.start - pad, 0), min(q.stop + pad, n)) for q, n in zip(sl, data.shape))
-        g = ndimage.gaussian_filter(np.asarray(data[big], dtype=np.float32), GREY_SMOOTH)
+        if callable(source[0]):
+            source[0] = source[0]()
+        vals = source[0]
+        big = tuple(slice(max(q.start - pad, 0), min(q.stop + pad, n)) for q, n in zip(sl, vals.shape))
+        g = np.asarray(vals[big], dtype=np.float32)
+        if smoothing > 0:
+            g = ndimage.gaussian_filter(g, smoothing)
         inner = tuple(slice(q.start - b.start, q.stop - b.start) for q, b in zip(sl, big))
         g = g[inner]
         rod = float(np.percentile(g, 99))

@@ -171,6 +171,7 @@ class Slab:
         self.whole = c0 == 0 and c1 == nz   # the only slab: its core is the volume
         self._work = self._binary = self._core = self._dist = self._mask = self._cimg = None
         self._cores = None        # (radius, markers, count): the pristine rod cores
+        self._grey = None         # (sigma, values): the repair's grey values of a denoised scan
         self._checked = False
 
     # ---------------------------------------------------------------- images
@@ -271,9 +272,26 @@ class Slab:
         return (markers.copy() if use == "copy" else markers), n
 
     def grey(self, p: SlabParams):
-        """The repair's grey-value crops of this slab."""
+        """The repair's grey-value crops of this slab.
+
+        Of a denoised scan (Gaussian ``p.sigma``), the denoised values averaged
+        along the rods' local axes (:func:`.orient.smooth_along`), unsmoothed
+        after: the crops' own Gaussian of the raw values (:data:`.repair.GREY_SMOOTH`)
+        left so much noise at a CNR of 1.2 that the grey levels split joined
+        cores across the rods (projection CT at 30 photons per pixel: 42 of
+        204 labels held under 85 % of one rod's voxels; 10 of 196 with these).
+        Made at the first crop only.
+        """
         self.binaries(p)
+        if p.sigma > 0 and not p.along:
+            return grey_crops(lambda: self._along(p), p.air, self._mask, smoothing=0.0)
         return grey_crops(self.raw, p.air, self._mask)
+
+    def _along(self, p: SlabParams):
+        """The denoised grey values averaged along the local axes (kept: the repair may run more than once)."""
+        if self._grey is None or self._grey[0] != p.sigma:
+            self._grey = (p.sigma, smooth_along(smooth(self.raw, p.sigma)))
+        return self._grey[1]
 
     def own(self, center_z, dz):
         """Rows (labels ``1..n`` less one) this slab owns, from their centroids' z (slab coordinates)."""
@@ -284,6 +302,7 @@ class Slab:
     def release(self):
         """Forget every image (the slab's memory goes back)."""
         self._work = self._binary = self._core = self._dist = self._mask = self._cores = self._cimg = None
+        self._grey = None
 
     # ---------------------------------------------------------------- passes
 
