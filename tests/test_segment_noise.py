@@ -67,3 +67,28 @@ def test_white_noise_reads_the_same_both_ways():
     # CNR 2.5: white noise's Gaussian for a smoothed CNR of 14.88 (the core level's)
     s, _ = denoise_decision(est, "auto", CORE_GREY)
     assert s == pytest.approx((14.88 / 2.5 / (4 * math.pi) ** 0.75) ** (2 / 3), abs=0.05)
+
+
+def _short_rods(cnr, shape=(40, 72, 72)):
+    """Nine rods along z (radius 6 voxels, 28 long, grey 1 in air 0) plus white noise of sigma ``1 / cnr``."""
+    img = np.zeros(shape, np.float32)
+    yy, xx = np.mgrid[:shape[1], :shape[2]]
+    for cy in range(12, shape[1], 24):
+        for cx in range(12, shape[2], 24):
+            img[6:34, (yy - cy) ** 2 + (xx - cx) ** 2 < 36] = 1.0
+    return img + np.random.default_rng(0).normal(0.0, 1.0 / cnr, shape).astype(np.float32)
+
+
+@pytest.mark.parametrize("cnr", [0.8, 4.0])
+def test_noise_below_the_limit_is_warned(cnr):
+    from xraypack.segment import segment_volume
+    from xraypack.segment.pipeline import MIN_CNR
+
+    rep = segment_volume(_short_rods(cnr), voxel_size=0.1).report
+    lim = rep["noise_limit"]
+    assert lim["cnr"] == pytest.approx(cnr, rel=0.1)   # the CNR built in
+    low = [w for w in rep["warnings"] if "contrast-to-noise ratio" in w]
+    assert lim["enough"] == (cnr >= MIN_CNR)
+    assert len(low) == (cnr < MIN_CNR)
+    if low:
+        assert f"{lim['cnr']:.2f}" in low[0] and "more dose" in low[0]

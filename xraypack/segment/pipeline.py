@@ -77,6 +77,12 @@ MIN_VOXELS_PER_DIAMETER = 6.0
 #: The rod diameter of the distance ridges (voxels) below which the same is warned of (they read
 #: 0.93-0.99 of the true diameter: 5.9 at 6 voxels per diameter, 4.7-4.8 at 4.5-5).
 MIN_RIDGE_VOXELS = 5.5
+#: Measured contrast-to-noise ratio (before denoising) below which rods come out joined and broken (warned of):
+#: alpha4 by projection CT at 8 voxels per diameter gave recall 0.92, precision 0.89 at a measured CNR of 0.90
+#: (20 photons per pixel), 0.995 and 0.995 at 1.18 (30 photons; benchmarks/results/synth_projection.csv).
+MIN_CNR = 1.0
+#: How each noise measurement (``report['binarise']['noise_from']``) is named in the warnings.
+NOISE_FROM = {"flat": "noise of single voxels in flat regions", "residual": "noise of the 6-neighbour residual"}
 #: Share of the labelled material in objects around voids (:mod:`.shells`) from which the objects
 #: are warned of as tiles of shells: 0 in every solid packing measured, 0.20 on the real nerve tubes.
 MIN_SHELL_SHARE = 0.05
@@ -547,6 +553,10 @@ class _ScanRun:
                         "as debris or pieces")
         if not math.isfinite(self.L):
             warn.append(f"{self.L_from}; no rod was cut to a length")
+        noise = self._noise_limit(table)
+        report["noise_limit"] = noise
+        if not noise["enough"]:
+            warn.insert(0, noise["reason"])
         res = self._resolution(table, biggest)
         report["resolution"] = res
         if not res["enough"]:
@@ -576,6 +586,26 @@ class _ScanRun:
             return None
         out = shell_voids(self.labels, voxel_size=self.vs, rod_radius=float(r))
         self.report["shells"] = out
+        return out
+
+    def _noise_limit(self, table) -> dict:
+        """The measured CNR (before denoising) against ``MIN_CNR``, and the rods the rod model flags.
+
+        Returns ``cnr``, ``noise_from``, ``limit``, ``enough``, ``rods_off_model`` (rods not cut by the
+        volume's faces flagged ``short``, ``long`` or ``fill``) and ``reason`` (empty when enough).
+        """
+        cnr, where = float(self.brep.cnr), self.brep.noise_from
+        q = table.columns["quality"] if table.n else np.zeros(0, dtype=np.int64)
+        off = (q & (QUALITY_FLAGS["short"] | QUALITY_FLAGS["long"] | QUALITY_FLAGS["fill"])) > 0
+        off &= (q & QUALITY_FLAGS["edge"]) == 0
+        out = {"cnr": cnr, "noise_from": where, "limit": MIN_CNR, "enough": True,
+               "rods_off_model": int(off.sum()), "reason": ""}
+        if math.isfinite(cnr) and cnr < MIN_CNR:
+            out["enough"] = False
+            out["reason"] = (f"the measured contrast-to-noise ratio {cnr:.2f} (before denoising; {NOISE_FROM.get(where, where)}) is "
+                             f"below {MIN_CNR:g}: at this noise rod cores join and break, so rods may be merged, "
+                             f"cut in pieces or missed ({int(off.sum())} of {table.n} rods are off the rod model's "
+                             "length or fill); scan with more dose (photons per pixel) or longer exposure")
         return out
 
     def _resolution(self, table, biggest) -> dict:
