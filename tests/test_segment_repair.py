@@ -121,3 +121,24 @@ def test_collinear_pieces_of_broken_cores_merge_into_one_marker_per_rod():
         for i in range(3):
             col = out_inf[:, j * pitch:(j + 1) * pitch, i * pitch:(i + 1) * pitch]
             assert len(np.unique(col[col > 0])) == 1
+
+
+def test_grey_crops_of_values_made_on_demand_are_taken_as_they_are():
+    from xraypack.segment.repair import grey_crops
+
+    ramp = np.arange(10 * 12 * 14, dtype=np.float32).reshape(10, 12, 14)
+    calls = []
+
+    def make():
+        calls.append(1)
+        return ramp
+
+    crop = grey_crops(make, 5.0, smoothing=0.0)
+    assert not calls                                     # nothing made before a crop is asked for
+    sl = (slice(2, 6), slice(3, 9), slice(1, 13))
+    got = crop(sl)
+    part = ramp[sl]
+    # air 0 and the crop's 99th percentile 1, no smoothing
+    assert np.allclose(got, (part - 5.0) / (np.percentile(part, 99) - 5.0), atol=1e-6)
+    crop(sl)
+    assert len(calls) == 1
