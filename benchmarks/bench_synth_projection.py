@@ -22,9 +22,13 @@ and compared with the true table:
   measured, from the ``residual`` (6-neighbour) or the ``flat`` regions'
   single voxels, and the Gaussian ``denoise auto`` chose (voxels; the
   report's ``binarise``);
+- ``noise_warned``: whether the segmentation warned that the measured CNR is
+  below its limit (``report['noise_limit']``), and ``rods_off_model`` the
+  rods it flagged ``short``, ``long`` or ``fill`` (not cut by the faces);
 - ``render_s``, ``segment_s``: wall times.
 
     nice -n 10 python benchmarks/bench_synth_projection.py [--photons 1e4 30 ...]
+    nice -n 10 python benchmarks/bench_synth_projection.py --photons 20 30 60 120 450 900 --no-image   # the dose curve
 
 Appends the rows to ``benchmarks/results/synth_projection.csv``.
 """
@@ -45,7 +49,8 @@ from results_csv import record  # noqa: E402
 
 FIGURES = ["table", "vox_per_D", "ct", "photons", "angles", "cnr", "rod_grey", "rods", "found", "recall",
            "precision", "axis_med_deg", "length_bias_pct", "length_med_pct", "diam_bias_pct", "phi_inf_true",
-           "dphi_inf", "cnr_read", "noise_from", "denoise_sigma", "render_s", "segment_s"]
+           "dphi_inf", "cnr_read", "noise_from", "denoise_sigma", "noise_warned", "rods_off_model", "render_s",
+           "segment_s"]
 
 TABLE, VPD, AIR = "alpha4", 8.0, 0.1
 
@@ -110,7 +115,8 @@ def run_case(ct, photons):
             "length_bias_pct": 100 * s["length_bias_rel"], "length_med_pct": 100 * s["length_median_rel"],
             "diam_bias_pct": 100 * s["diameter_bias_rel"], "phi_inf_true": ta.phi_inf, "dphi_inf": dphi,
             "cnr_read": brep["cnr"], "noise_from": brep.get("noise_from", ""), "denoise_sigma": brep["denoise_sigma"],
-            "render_s": t_render, "segment_s": t_seg, "_nx": nx}
+            "noise_warned": not res.report["noise_limit"]["enough"],
+            "rods_off_model": res.report["noise_limit"]["rods_off_model"], "render_s": t_render, "segment_s": t_seg, "_nx": nx}
 
 
 def main(argv=None):
@@ -132,7 +138,7 @@ def main(argv=None):
               f"{r['found']:4d}/{r['rods']:<4d} {r['recall']:6.3f} {r['precision']:6.3f} {r['axis_med_deg']:6.2f} "
               f"{r['length_bias_pct']:+7.1f} {r['length_med_pct']:6.1f} {r['diam_bias_pct']:+7.2f} "
               f"{r['dphi_inf']:+8.4f} {r['cnr_read']:5.2f} {r['noise_from']:>8s} {r['denoise_sigma']:5.2f} "
-              f"{r['render_s']:6.1f} {r['segment_s']:6.1f}", flush=True)
+              f"{r['render_s']:6.1f} {r['segment_s']:6.1f}" + ("  (CNR warned)" if r["noise_warned"] else ""), flush=True)
     record("synth_projection", FIGURES,
            [{**r, "scene": f"{TABLE} vpD {VPD:g} {r['ct']} "
              + (f"photons {r['photons']:g}" if r["ct"] == "projection" else "cnr 5 blur 0.8")} for r in rows],
