@@ -142,3 +142,14 @@ def test_grey_crops_of_values_made_on_demand_are_taken_as_they_are():
     assert np.allclose(got, (part - 5.0) / (np.percentile(part, 99) - 5.0), atol=1e-6)
     crop(sl)
     assert len(calls) == 1
+
+
+def test_split_grey_switches_where_the_crops_gaussian_leaves_too_much_noise():
+    from xraypack.segment.repair import GREY_MIN_CNR, GREY_SMOOTH, split_grey_along
+
+    white = np.random.default_rng(0).standard_normal((64, 64, 64))
+    gain = 1.0 / ndimage.gaussian_filter(white, GREY_SMOOTH)[8:-8, 8:-8, 8:-8].std()   # measured, about 9.3
+    edge = GREY_MIN_CNR / gain
+    assert split_grey_along(0.97 * edge, 1.0)
+    assert not split_grey_along(1.03 * edge, 1.0)
+    assert not split_grey_along(0.5 * edge, 0.0)   # not denoised: the raw values

@@ -42,7 +42,7 @@ from .markers import CORE_LEVEL, core_length_spread
 from .material import growth_width
 from .orient import along_halo
 from .containerblur import container_level
-from .repair import shape_stats
+from .repair import GREY_SMOOTH, shape_stats, split_grey_along
 from .survey import (LENGTH_RECHECK, default_overlap, first_length, global_thresholds, length_from_cores,
                      measure_container, probe_blur, probe_radius, refine_frame)
 from .table import QUALITY_FLAGS, apply_nominal, frame_meta, summarise, to_table
@@ -223,6 +223,10 @@ class _ScanRun:
                          core_threshold=brep.core_threshold, contrast=brep.contrast, air=brep.peaks[0],
                          rod_level=brep.peaks[1])
         self.report["binarise"] = brep.as_dict()
+        along = split_grey_along(brep.cnr, brep.denoise_sigma) and not brep.along
+        self.p = replace(self.p, grey_along=along)
+        self.report["split_grey"] = ("denoised values averaged along the rods' local axes" if along else
+                                     f"raw values through a Gaussian of {GREY_SMOOTH:g} voxels")
         self.blur = probe_blur(src, self.p)
         clock.lap("binarise", f"blur (PSF sigma) {self.blur['sigma']:.2f} voxels")
         clock.begin("container")

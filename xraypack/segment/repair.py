@@ -49,7 +49,8 @@ if TYPE_CHECKING:
 
     from .geometry import LabelMoments, RodGeometry
 
-__all__ = ["RodModel", "shape_stats", "grey_crops", "repair_markers", "split_overfull", "absorb_fragments"]
+__all__ = ["RodModel", "shape_stats", "grey_crops", "split_grey_along", "repair_markers", "split_overfull",
+           "absorb_fragments"]
 
 #: Core levels tried, in turn, when splitting a joined core.
 SPLIT_LEVELS = (0.68, 0.76, 0.84)
@@ -65,9 +66,11 @@ FAR = 1.75
 #: Fill (label volume over pi a^2 L) below which a flooded label is a sliver
 #: of a rod, not a rod (whole and cut rods fill 0.6 or more at 8 voxels per D).
 SLIVER_FILL = 0.4
-#: Smoothing (voxels) of the grey values used for splitting, when the scan was not denoised (a denoised scan's
-#: are its denoised values averaged along the rods' local axes, :meth:`.slabs.Slab.grey`).
+#: Smoothing (voxels) of the grey values used for splitting, unless :func:`split_grey_along`.
 GREY_SMOOTH = 1.2
+#: Contrast-to-noise ratio below which :data:`GREY_SMOOTH` leaves too much noise for the grey levels
+#: (steps of 0.04 to 0.05 of the contrast): noise of a 25th of the contrast.
+GREY_MIN_CNR = 25.0
 #: Rods longer than the view (fibres): the farthest apart (core ridge radii, plus a voxel)
 #: the facing ends of two pieces of one fibre's marker are joined, ...
 END_GAP = 8.0
@@ -195,6 +198,30 @@ def grey_crops(data: ArrayLike | Callable[[], ArrayLike], air: float, mask: Arra
         return g
 
     return crop
+
+
+def split_grey_along(cnr: float, sigma: float) -> bool:
+    """Whether the split's grey values are the denoised ones averaged along the rods' local axes.
+
+    The crops' Gaussian of :data:`GREY_SMOOTH` divides white noise by
+    ``(4 pi)^(3/4) GREY_SMOOTH^(3/2)`` (9.3); when that leaves a CNR below
+    :data:`GREY_MIN_CNR` (a scan's measured CNR below 2.7) and the scan was
+    denoised (Gaussian `sigma`), the denoised values averaged along the rods
+    (:func:`.orient.smooth_along`) are used instead (:meth:`.slabs.Slab.grey`).
+
+    Parameters
+    ----------
+    cnr : float
+        The scan's measured CNR (before denoising).
+    sigma : float
+        The denoising's Gaussian, voxels (0 for none).
+
+    Returns
+    -------
+    bool
+    """
+    left = cnr * (4 * math.pi) ** 0.75 * GREY_SMOOTH**1.5
+    return sigma > 0 and math.isfinite(cnr) and left < GREY_MIN_CNR
 
 
 def _grow(sl):

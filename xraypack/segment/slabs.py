@@ -96,6 +96,7 @@ class SlabParams:
     container_floor: bool = False      # the floor's surface was fitted
     core_is_binary: bool = False       # no voxel of the volume reaches the core level
     sharpen: tuple | None = None       # (width, target) in voxels: the cores from sharpened grey values (.sharpen)
+    grey_along: bool = False           # the split's grey values averaged along the rods (.repair.split_grey_along)
     sharp_core_threshold: float = float("nan")  # the core level of the sharpened grey values
     check_finite: bool = True          # check each slab for NaN (not yet done for the volume)
     radius: float = float("nan")      # core ridge radius a
@@ -274,16 +275,17 @@ class Slab:
     def grey(self, p: SlabParams):
         """The repair's grey-value crops of this slab.
 
-        Of a denoised scan (Gaussian ``p.sigma``), the denoised values averaged
-        along the rods' local axes (:func:`.orient.smooth_along`), unsmoothed
-        after: the crops' own Gaussian of the raw values (:data:`.repair.GREY_SMOOTH`)
-        left so much noise at a CNR of 1.2 that the grey levels split joined
-        cores across the rods (projection CT at 30 photons per pixel: 42 of
-        204 labels held under 85 % of one rod's voxels; 10 of 196 with these).
-        Made at the first crop only.
+        Of a noisy denoised scan (``p.grey_along``, :func:`.repair.split_grey_along`),
+        the denoised values averaged along the rods' local axes
+        (:func:`.orient.smooth_along`), unsmoothed after: the crops' own
+        Gaussian of the raw values (:data:`.repair.GREY_SMOOTH`) left so much
+        noise at a CNR of 1.2 that the grey levels split joined cores across
+        the rods (projection CT at 30 photons per pixel: 42 of 204 labels held
+        under 85 % of one rod's voxels; 10 of 196 with these). Made at the
+        first crop only.
         """
         self.binaries(p)
-        if p.sigma > 0 and not p.along:
+        if p.grey_along and p.sigma > 0 and not p.along:
             return grey_crops(lambda: self._along(p), p.air, self._mask, smoothing=0.0)
         return grey_crops(self.raw, p.air, self._mask)
 
