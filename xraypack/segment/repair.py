@@ -49,7 +49,8 @@ if TYPE_CHECKING:
 
     from .geometry import LabelMoments, RodGeometry
 
-__all__ = ["RodModel", "shape_stats", "grey_crops", "repair_markers", "split_overfull", "absorb_fragments"]
+__all__ = ["RodModel", "shape_stats", "grey_crops", "split_grey_along", "repair_markers", "split_overfull",
+           "absorb_fragments"]
 
 #: Core levels tried, in turn, when splitting a joined core.
 SPLIT_LEVELS = (0.68, 0.76, 0.84)
@@ -65,8 +66,11 @@ FAR = 1.75
 #: Fill (label volume over pi a^2 L) below which a flooded label is a sliver
 #: of a rod, not a rod (whole and cut rods fill 0.6 or more at 8 voxels per D).
 SLIVER_FILL = 0.4
-#: Smoothing (voxels) of the grey values used for splitting.
+#: Smoothing (voxels) of the grey values used for splitting, unless :func:`split_grey_along`.
 GREY_SMOOTH = 1.2
+#: Contrast-to-noise ratio below which :data:`GREY_SMOOTH` leaves too much noise for the grey levels
+#: (steps of 0.04 to 0.05 of the contrast): noise of a 25th of the contrast.
+GREY_MIN_CNR = 25.0
 #: Rods longer than the view (fibres): the farthest apart (core ridge radii, plus a voxel)
 #: the facing ends of two pieces of one fibre's marker are joined, ...
 END_GAP = 8.0
@@ -146,9 +150,9 @@ class RodModel:
         return np.pi * rc * rc * lc / voxel_volume
 
 
-def grey_crops(data: ArrayLike, air: float,
-               mask: ArrayLike | None = None) -> Callable[[tuple[slice, ...]], np.ndarray]:
-    """``crop(slices)``: grey values of a crop smoothed (GREY_SMOOTH), air 0 and rod 1.
+def grey_crops(data: ArrayLike | Callable[[], ArrayLike], air: float, mask: ArrayLike | None = None, *,
+               smoothing: float = GREY_SMOOTH) -> Callable[[tuple[slice, ...]], np.ndarray]:
+    """``crop(slices)``: grey values of a crop smoothed (`smoothing`), air 0 and rod 1.
 
     `air` is the air level of the volume (its lower class peak). The rod level
     is the 99th percentile of the smoothed crop: at a few voxels per diameter
@@ -157,25 +161,34 @@ def grey_crops(data: ArrayLike, air: float,
 
     Parameters
     ----------
-    data : (nz, ny, nx) array_like
-        Grey values.
+    data : (nz, ny, nx) array_like, or a callable returning one
+        Grey values; a callable is called once, at the first crop (values
+        costly to make are made only when a core is split).
     air : float
         Grey level of air.
     mask : (nz, ny, nx) bool array_like, optional
         Container interior.
+    smoothing : float
+        Gaussian sigma (voxels) of each crop; 0 for none.
 
     Returns
     -------
     callable
         ``crop(slices) -> float32 ndarray`` of the crop's shape (smoothed over
-        a margin of ``ceil(3 GREY_SMOOTH)`` voxels around it; left unscaled when
+        a margin of ``ceil(3 smoothing)`` voxels around it; left unscaled when
         its 99th percentile is not above `air`).
     """
-    pad = int(math.ceil(3 * GREY_SMOOTH))
+    pad = int(math.ceil(3 * smoothing))
+    source = [data]
 
     def crop(sl):
-        big = tuple(slice(max(q.start - pad, 0), min(q.stop + pad, n)) for q, n in zip(sl, data.shape))
-        g = ndimage.gaussian_filter(np.asarray(data[big], dtype=np.float32), GREY_SMOOTH)
+        if callable(source[0]):
+            source[0] = source[0]()
+        vals = source[0]
+        big = tuple(slice(max(q.start - pad, 0), min(q.stop + pad, n)) for q, n in zip(sl, vals.shape))
+        g = np.asarray(vals[big], dtype=np.float32)
+        if smoothing > 0:
+            g = ndimage.gaussian_filter(g, smoothing)
         inner = tuple(slice(q.start - b.start, q.stop - b.start) for q, b in zip(sl, big))
         g = g[inner]
         rod = float(np.percentile(g, 99))
@@ -185,6 +198,30 @@ def grey_crops(data: ArrayLike, air: float,
         return g
 
     return crop
+
+
+def split_grey_along(cnr: float, sigma: float) -> bool:
+    """Whether the split's grey values are the denoised ones averaged along the rods' local axes.
+
+    The crops' Gaussian of :data:`GREY_SMOOTH` divides white noise by
+    ``(4 pi)^(3/4) GREY_SMOOTH^(3/2)`` (9.3); when that leaves a CNR below
+    :data:`GREY_MIN_CNR` (a scan's measured CNR below 2.7) and the scan was
+    denoised (Gaussian `sigma`), the denoised values averaged along the rods
+    (:func:`.orient.smooth_along`) are used instead (:meth:`.slabs.Slab.grey`).
+
+    Parameters
+    ----------
+    cnr : float
+        The scan's measured CNR (before denoising).
+    sigma : float
+        The denoising's Gaussian, voxels (0 for none).
+
+    Returns
+    -------
+    bool
+    """
+    left = cnr * (4 * math.pi) ** 0.75 * GREY_SMOOTH**1.5
+    return sigma > 0 and math.isfinite(cnr) and left < GREY_MIN_CNR
 
 
 def _grow(sl):
