@@ -14,7 +14,9 @@ the found table is analysed on the true table's bins and compared with it:
 - ``dphi_inf_grey``: the grey-value phi_inf of the volume
   (``xraypack.analyse.greyphi``) minus the true one;
 - ``phi_z_max``, ``phi_r_max``: the largest bin error of phi(z) and phi(r),
-  bins of L/10;
+  bins of L/10; ``phi_z_worst_mm``, ``phi_r_worst_mm``: where that bin is (its
+  centre: mm above the floor, mm from the axis; the last phi(r) bin is the
+  part of a bin left at the wall);
 - ``dS``: S(found) - S(true); ``diam_med_pct``: median effective diameter
   error; ``recall``, ``precision``; ``blur_fit``: the PSF width fitted on the
   central box, ``blur_rods`` the one that images the found rods best
@@ -23,7 +25,7 @@ the found table is analysed on the true table's bins and compared with it:
 - ``wall_vox``, ``floor_vox``: the found inner radius and floor against the
   truth, voxels.
 
-    nice -n 10 python benchmarks/bench_phi_accuracy.py [--quick]
+    nice -n 10 python benchmarks/bench_phi_accuracy.py [--quick] [--case blur=2] [--tables DIR]
 
 Appends the rows to ``benchmarks/results/phi_accuracy.csv``.
 """
@@ -45,7 +47,8 @@ sys.path[:0] = [str(ROOT), str(ROOT / "benchmarks")]
 from results_csv import record  # noqa: E402
 
 FIGURES = ["table", "vox_per_D", "psf", "blur", "cnr", "cupping", "rods", "found", "recall", "precision",
-           "phi_inf_true", "dphi_inf", "dphi_inf_nominal", "dphi_inf_grey", "phi_z_max", "phi_r_max", "dS",
+           "phi_inf_true", "dphi_inf", "dphi_inf_nominal", "dphi_inf_grey", "phi_z_max", "phi_r_max", "phi_z_worst_mm",
+           "phi_r_worst_mm", "dS",
            "diam_med_pct", "blur_fit", "blur_rods", "axis_med_deg", "center_med_vox", "wall_vox", "floor_vox",
            "seconds"]
 
@@ -89,12 +92,16 @@ def _bins(truth_an):
                 bulk_margin=truth_an.bulk_margin)
 
 
-def _max_bin_err(found_p, true_p):
+def _worst_bin(found_p, true_p) -> tuple[float, float]:
+    """``(error, centre)``: the largest bin error of a profile against the true one, and that bin's centre (mm)."""
     a, b = np.asarray(found_p.value, float), np.asarray(true_p.value, float)
     n = min(a.size, b.size)  # the same bins from 0; a found container of another height has more or fewer
-    a, b = a[:n], b[:n]
-    ok = np.isfinite(a) & np.isfinite(b)
-    return float(np.max(np.abs(a[ok] - b[ok]))) if ok.any() else math.nan
+    err = np.abs(a[:n] - b[:n])
+    err[~np.isfinite(err)] = -1.0
+    if not n or err.max() < 0:
+        return math.nan, math.nan
+    k = int(np.argmax(err))
+    return float(err[k]), float(np.asarray(true_p.centers, float)[k])
 
 
 def grey_phi_inf(vol, table, an):
@@ -112,7 +119,7 @@ def grey_phi_inf(vol, table, an):
     return float(g.phi_inf)
 
 
-def run_case(c):
+def run_case(c, tables: Path | None = None):
     from xraypack.analyse.analysis import analyse
     from xraypack.compare import match_rods
     from xraypack.frame import grid_meta, voxel_grid
@@ -137,13 +144,17 @@ def run_case(c):
     cont = res.report["container"]
     true_floor = -default_grid(truth, vs, wall=0.0 if c["table"] == "alpha4" else 3.0).origin[0]
     grey = grey_phi_inf(vol, found, fa) - ta.phi_inf
+    if tables is not None:
+        tables.mkdir(parents=True, exist_ok=True)
+        found.write(tables / (_scene(c).replace(" ", "_") + "_found.csv"))
+    z_max, z_at = _worst_bin(fa.profiles["phi_z"], ta.profiles["phi_z"])
+    r_max, r_at = _worst_bin(fa.profiles["phi_r"], ta.profiles["phi_r"])
     return {
         "table": c["table"], "vox_per_D": c["vpd"], "psf": c["psf"], "blur": c["blur"] if c["psf"] == "gaussian"
         else math.sqrt(8 / 12), "cnr": c["cnr"], "cupping": c["cupping"], "rods": truth.n, "found": found.n,
         "recall": s["recall"], "precision": s["precision"], "phi_inf_true": ta.phi_inf,
         "dphi_inf": fa.phi_inf - ta.phi_inf, "dphi_inf_nominal": na.phi_inf - ta.phi_inf, "dphi_inf_grey": grey,
-        "phi_z_max": _max_bin_err(fa.profiles["phi_z"], ta.profiles["phi_z"]),
-        "phi_r_max": _max_bin_err(fa.profiles["phi_r"], ta.profiles["phi_r"]),
+        "phi_z_max": z_max, "phi_r_max": r_max, "phi_z_worst_mm": z_at, "phi_r_worst_mm": r_at,
         "dS": fa.S - ta.S, "diam_med_pct": 100 * float(np.median(found.diameters) / np.median(truth.diameters) - 1),
         "blur_fit": res.report.get("blur", {}).get("sigma", math.nan),
         "blur_rods": res.report.get("forward", {}).get("sigma_vox", math.nan),
@@ -152,6 +163,12 @@ def run_case(c):
         "floor_vox": (cont.get("floor", math.nan) - true_floor) / vs,
         "seconds": dt,
     }
+
+
+def _scene(c: dict) -> str:
+    """The scene's name in the CSV (``alpha8_narrow vpD 8 gaussian blur 2 cnr 5 cupping 0.1``)."""
+    blur = c["blur"] if c["psf"] == "gaussian" else math.sqrt(8 / 12)
+    return f"{c['table']} vpD {c['vpd']:g} {c['psf']} blur {blur:.2g} cnr {c['cnr']:g} cupping {c['cupping']:g}"
 
 
 def _case(spec: str) -> dict:
@@ -169,21 +186,23 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="three cases only")
     ap.add_argument("--case", action="append", metavar="KEY=VALUE", default=[],
                     help="only the base case changed in one setting, e.g. blur=2 (repeatable; 'base' for the base)")
+    ap.add_argument("--tables", type=Path, metavar="DIR",
+                    help="also write each scene's found table to DIR (the true ones are the bundled samples)")
     args = ap.parse_args(argv)
     rows = []
     print(f"{'table':14s} {'vpD':>4s} {'psf':8s} {'blur':>4s} {'cnr':>4s} {'cup':>4s} {'found':>9s} "
           f"{'dphi':>8s} {'dphi_nom':>8s} {'dphi_grey':>9s} {'phi_z':>6s} {'phi_r':>6s} {'dS':>7s} {'D%':>6s} "
-          f"{'blur_fit':>8s} {'wall':>6s} {'s':>6s}")
-    for c in (cases(args.quick) if not args.case else [_case(spec) for spec in args.case]):
-        r = run_case(c)
+          f"{'blur_fit':>8s} {'wall':>6s} {'s':>6s}  worst phi(z), phi(r) bins at (mm)")
+    cs = cases(args.quick) if not args.case else [_case(spec) for spec in args.case]
+    for c in cs:
+        r = run_case(c, args.tables)
         rows.append(r)
         print(f"{r['table']:14s} {r['vox_per_D']:4.0f} {r['psf']:8s} {r['blur']:4.1f} {r['cnr']:4.0f} "
               f"{r['cupping']:4.2f} {r['found']:4d}/{r['rods']:<4d} {r['dphi_inf']:+8.4f} "
               f"{r['dphi_inf_nominal']:+8.4f} {r['dphi_inf_grey']:+9.4f} {r['phi_z_max']:6.3f} "
               f"{r['phi_r_max']:6.3f} {r['dS']:+7.3f} {r['diam_med_pct']:+6.2f} {r['blur_fit']:8.2f} "
-              f"{r['wall_vox']:+6.2f} {r['seconds']:6.1f}", flush=True)
-    scenes = [{**r, "scene": f"{r['table']} vpD {r['vox_per_D']:g} {r['psf']} blur {r['blur']:.2g} cnr {r['cnr']:g} "
-                              f"cupping {r['cupping']:g}"} for r in rows]
+              f"{r['wall_vox']:+6.2f} {r['seconds']:6.1f}  {r['phi_z_worst_mm']:.1f}, {r['phi_r_worst_mm']:.1f}", flush=True)
+    scenes = [{**r, "scene": _scene(c)} for r, c in zip(rows, cs)]
     # extend: the rows before the forward model have no blur_rods, axis or centre columns
     record("phi_accuracy", FIGURES, scenes, extend=True)
 
