@@ -63,8 +63,10 @@ MERGE_WIDTH = 1.3
 #: are another rod's.
 FAR = 1.75
 #: Fill (label volume over pi a^2 L) below which a flooded label is a sliver
-#: of a rod, not a rod (whole and cut rods fill 0.6 or more at 8 voxels per D).
-SLIVER_FILL = 0.4
+#: of a rod, not a rod: whole rods fill 0.92 or more at 8 voxels per D and a
+#: blur up to 1.5 voxels; at a blur of 2 the slivers cut off lengthwise along a
+#: neighbour fill 0.45-0.57 (0.4 left five of them as rods).
+SLIVER_FILL = 0.6
 #: Smoothing (voxels) of the grey values used for splitting.
 GREY_SMOOTH = 1.2
 #: Rods longer than the view (fibres): the farthest apart (core ridge radii, plus a voxel)
