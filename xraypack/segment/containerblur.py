@@ -13,7 +13,13 @@ from the container.
 The floor is the half-space below the fitted floor plane (normal: the axis),
 the wall the outside of the fitted inner cylinder; each is blurred as a
 half-space (``0.5 erfc(d / (sqrt(2) sigma))`` of the signed distance ``d``
-into the interior), which holds where the radius is many PSF widths.
+into the interior), which holds where the radius is many PSF widths. Their
+contrasts are the ones the surface fits give the steps at the inner faces
+(:func:`.surfaces.refine_container`); :func:`container_level`, the median
+deep inside the material, is for a container whose faces were not fitted:
+a wall or floor of a few PSF widths has no voxel that deep but near its
+outer face, and the level read there fell from 151 at a blur of 0.8 voxel to
+127 at 1.5 and 106 at 2 (the wall's inner face: 160).
 """
 
 from __future__ import annotations
@@ -37,7 +43,8 @@ MIN_LEVEL_VOXELS = 200
 DEEP = 0.999
 
 
-def container_image(mask: ContainerMask, box: tuple, *, sigma: float, wall: bool, floor: bool) -> np.ndarray:
+def container_image(mask: ContainerMask, box: tuple, *, sigma: float, wall: bool, floor: bool,
+                    wall_weight: float = 1.0) -> np.ndarray:
     """Fraction of container material the PSF puts at each voxel centre of a block.
 
     Parameters
@@ -50,11 +57,15 @@ def container_image(mask: ContainerMask, box: tuple, *, sigma: float, wall: bool
         PSF standard deviation, mm (of the grey values the image is taken from).
     wall, floor : bool
         Which surfaces were seen (the others are left out).
+    wall_weight : float
+        The wall's contrast over the floor's (cupping makes a wall brighter
+        than the floor's middle): the wall's share is weighted by it.
 
     Returns
     -------
     (nz, ny, nx) float32 ndarray
-        Between 0 (interior, far from both) and 1 (inside the floor or the wall).
+        Between 0 (interior, far from both) and 1 (inside the floor), and
+        `wall_weight` inside the wall.
     """
     t, d = mask.axial(box)                       # height above the floor plane, distance from the axis
     s = 1.0 / (math.sqrt(2.0) * sigma)
@@ -63,7 +74,7 @@ def container_image(mask: ContainerMask, box: tuple, *, sigma: float, wall: bool
         out += 0.5 * special.erfc(t * s)
     if wall and math.isfinite(mask.radius):
         w = 0.5 * special.erfc((mask.radius - d) * s)
-        out = out + w - out * w
+        out = out + wall_weight * w * (1.0 - out)
     return out.astype(np.float32)
 
 

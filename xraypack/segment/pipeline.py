@@ -242,11 +242,25 @@ class _ScanRun:
             self.report["container_image"] = {"taken_out": False}
             return
         sigma = math.hypot(self.blur["sigma"], p.sigma) * min(self.vs)   # the PSF and the denoising's Gaussian
-        level = container_level(self.src, p.mask, sigma=sigma, wall=wall, floor=floor, threshold=p.threshold)
-        release(self.data)
-        self.p = replace(p, container_level=level, container_sigma=sigma, container_wall=wall, container_floor=floor)
-        self.report["container_image"] = {"taken_out": math.isfinite(level), "level": level,
-                                          "sigma_vox": sigma / min(self.vs), "wall": wall, "floor": floor}
+        # the contrasts the surface fits give the faces' steps; the median deep inside the material without them
+        c_wall = float(cont.fits.get("wall_contrast", math.nan)) if wall else math.nan
+        c_floor = float(cont.fits.get("floor_contrast", math.nan)) if floor else math.nan
+        weight, level_from = 1.0, "surface fits"
+        if math.isfinite(c_floor) and c_floor > 0:
+            level = p.air + c_floor
+            if math.isfinite(c_wall) and c_wall > 0:
+                weight = c_wall / c_floor
+        elif math.isfinite(c_wall) and c_wall > 0:
+            level = p.air + c_wall
+        else:
+            level = container_level(self.src, p.mask, sigma=sigma, wall=wall, floor=floor, threshold=p.threshold)
+            level_from = "deep inside the material"
+            release(self.data)
+        self.p = replace(p, container_level=level, container_sigma=sigma, container_wall=wall, container_floor=floor,
+                         container_wall_weight=weight)
+        self.report["container_image"] = {"taken_out": math.isfinite(level), "level": level, "level_from": level_from,
+                                          "wall_weight": weight, "sigma_vox": sigma / min(self.vs), "wall": wall,
+                                          "floor": floor}
 
     def _sharpen(self):
         """Cores from sharpened grey values when the blur fills the wedges between touching rods (:mod:`.sharpen`)."""

@@ -92,6 +92,7 @@ class SlabParams:
     along: bool = False                # smoothed along the local axes (orient.smooth_along) before `sigma`
     container_level: float = float("nan")  # grey of the container material: its blurred image is taken out
     container_sigma: float = float("nan")  # PSF width (mm) of the smoothed grey values, for that image
+    container_wall_weight: float = 1.0     # the wall's contrast over the floor's in that image
     container_wall: bool = False       # the wall's surface was fitted (its image is taken out)
     container_floor: bool = False      # the floor's surface was fitted
     core_is_binary: bool = False       # no voxel of the volume reaches the core level
@@ -228,7 +229,8 @@ class Slab:
             self._mask = p.mask[self.box]
             if math.isfinite(p.container_level):
                 self._cimg = c = container_image(p.mask, self.box, sigma=p.container_sigma,
-                                                 wall=p.container_wall, floor=p.container_floor)
+                                                 wall=p.container_wall, floor=p.container_floor,
+                                                 wall_weight=p.container_wall_weight)
                 work = np.asarray(work, dtype=np.float32) - np.float32(p.container_level - p.air) * c
         return work
 
@@ -433,7 +435,7 @@ class Slab:
         c = self._cimg if sigma is None else None
         if c is None:
             c = container_image(p.mask, self.box, sigma=p.container_sigma if sigma is None else sigma,
-                                wall=p.container_wall, floor=p.container_floor)
+                                wall=p.container_wall, floor=p.container_floor, wall_weight=p.container_wall_weight)
         self._cimg = None
         return np.float32((p.container_level - p.air) / (p.rod_level - p.air)) * c
 

@@ -198,11 +198,12 @@ def _wall_points(prof, axis: _Axis, r_in, r_out, sigma, pix, thin):
     W = np.where(ok[idx], np.sqrt(C[idx]), 0.0)
     edges, levels, rms = fit_steps_batch(dc[idx], Y, W, guesses, sigma, slope=True, reach=max(3.0 * sigma, 3.0 * pix))
     good = np.isfinite(rms) & (rms <= 0.5) & (levels[:, 1] > levels[:, 0])
+    contrast = float(np.median(levels[good, 1] - levels[good, 0])) if good.any() else math.nan
     idx, edges = idx[good], edges[good, 0]
     t_mean = t_sum.reshape(P)[idx] / C[idx].sum(axis=1)
     n_unit = n_sum.reshape(P, 3)[idx] / nn[idx, None]
     pts = axis.point + t_mean[:, None] * axis.u + edges[:, None] * n_unit
-    return pts, idx // SECTORS
+    return pts, idx // SECTORS, contrast
 
 
 def _cylinder(pts, slab, axis: _Axis, pix):
@@ -281,7 +282,7 @@ def _fit_wall(data, spacing, cont: Container, threshold, sigma, sample):
         prof = _profiles(data, spacing, axis, r_in, r_hi, z_lo, nz * dz, threshold, sigma, sample)
         if prof is None:
             return out
-        pts, slab = _wall_points(prof, axis, r_in, r_out, sigma, pix, thin)
+        pts, slab, contrast = _wall_points(prof, axis, r_in, r_out, sigma, pix, thin)
         if len(pts) < 12:
             return out
         cyl = _cylinder(pts, slab, axis, pix)
@@ -291,7 +292,7 @@ def _fit_wall(data, spacing, cont: Container, threshold, sigma, sample):
         r_in = r_fit
         out = (axis, r_fit + sigma ** 2 / (2.0 * r_fit),
                {"wall_points": n, "wall_fit_residual": rms, "axis_fit_residual": axis_rms,
-                "axis_tilt_err_deg": tilt_err})
+                "axis_tilt_err_deg": tilt_err, "wall_contrast": contrast})
     return out
 
 
@@ -339,7 +340,7 @@ def _fit_floor(data, spacing, cont: Container, axis: _Axis, radius, threshold, s
     tc = np.bincount(key, weights=tt, minlength=FLOOR_SECTORS * nb).reshape(FLOOR_SECTORS, nb) / np.maximum(cnts, 1)
     t_bot = t_top - (z_top - z_bot) / axis.u[0]
     guesses = [t_bot, t_top] if thin else [t_top]
-    heights = []
+    heights, contrasts = [], []
     for k in range(FLOOR_SECTORS):
         ok = cnts[k] >= 3
         if ok.sum() < 8:
@@ -352,12 +353,13 @@ def _fit_floor(data, spacing, cont: Container, axis: _Axis, radius, threshold, s
         # the top face: material below, air above
         if fit.levels[-1] < fit.levels[-2]:
             heights.append(top)
+            contrasts.append(fit.levels[-2] - fit.levels[-1])
     if len(heights) < max(3, FLOOR_SECTORS // 2):
         return None
     h = np.array(heights)
     med = float(np.median(h))
     h = h[np.abs(h - med) < max(0.5 * dz, 3.0 * 1.4826 * float(np.median(np.abs(h - med))))]
-    return float(np.mean(h)), float(np.std(h)), int(h.size)
+    return float(np.mean(h)), float(np.std(h)), int(h.size), float(np.median(contrasts))
 
 
 def _rough_wall(cont: Container):
@@ -400,7 +402,10 @@ def refine_container(data: ArrayLike, spacing: Sequence[float], cont: Container,
     -------
     Container
         Options (a given radius or centre) are kept; the figures of the fits
-        are in ``cont.fits``.
+        are in ``cont.fits``, with the container material's contrast over the
+        air next to it as the steps fit it (``wall_contrast``, the median of
+        the wall's profiles, at its inner face; ``floor_contrast``, of the
+        floor's sectors).
     """
     pix = min(spacing[1:])
     sigma = (sigma_vox if math.isfinite(sigma_vox) and sigma_vox > 0 else 1.0) * min(spacing)
@@ -443,9 +448,9 @@ def refine_container(data: ArrayLike, spacing: Sequence[float], cont: Container,
         probe_r = radius if math.isfinite(radius) else 0.5 * min(data.shape[1] * spacing[1], data.shape[2] * spacing[2])
         floor = _fit_floor(data, spacing, cont, axis, probe_r, threshold, sigma, sample)
         if floor is not None:
-            t_floor, rms, n = floor
+            t_floor, rms, n, contrast = floor
             o = axis.point + t_floor * axis.u
-            cont.fits.update({"floor_fit_residual": rms, "floor_sectors": n})
+            cont.fits.update({"floor_fit_residual": rms, "floor_sectors": n, "floor_contrast": contrast})
             cont.floor = float(o[0])
             if not given_center:
                 cont.center = (float(o[1]), float(o[2]))
