@@ -376,6 +376,7 @@ class Slab:
         if wall is not None and math.isfinite(sigma):
             # the container's image at the width fitted to the rods (the edge fit's is low at a wide blur)
             wall = self._container_share(p, sigma=sigma * min(vs))
+        sized = False   # the model's rods at the sizes their images fit (fit_axes)
         if 2 * p.a_full < AXIS_FIT_BELOW * max(vs):
             # the axes fitted to the grey values through the rods' blurred image, the neighbours' included
             fc, geo.axis, fl, fd, fitted = fit_axes(
@@ -395,6 +396,7 @@ class Slab:
                                     fixed=None if geo.bend is None else geo.bend > 0,
                                     background=None if wall0 is None else (wall0, p.rod_level - p.air))
                 if math.isfinite(again["sigma"]):
+                    sized = True
                     fwd.update(again)
                     geo.center = fwd.pop("center")
                     sigma = blur = again["sigma"]
@@ -404,9 +406,11 @@ class Slab:
                   deficit=p.deficit, center=geo.center, axis=geo.axis,
                   mid_half=mid_section(geo.length, geo.diameter, sigma, max(vs)))
         image = fwd.pop("image")
-        for k in range(2 if image is not None else 1):
-            # the second pass with the model's rods as wide as their material: the labels' widths (the
-            # threshold cuts into a blurred edge) no longer set the deficits
+        # the second pass with the model's rods as wide as their material: the labels' widths (the threshold cuts
+        # into a blurred edge) no longer set the deficits. Rods imaged at the sizes their images fit need none: a
+        # material diameter fed back comes back with about 0.63 of its error (the deficits follow the model's
+        # diameters), so at a blur of 1.5 voxels the second pass took phi_inf from +0.0020 to +0.0040
+        for k in range(1 if image is None or sized else 2):
             if k:
                 image = rods_image(geo.center, geo.axis, geo.length, d, shape=self.raw.shape, spacing=vs,
                                    capsule=capsule)
