@@ -12,6 +12,7 @@ from xraypack.segment.binarise import midpoint_threshold
 from xraypack.segment.container import VERTICAL, find_container
 from xraypack.segment.surfaces import refine_container
 from xraypack.synth import render_ct
+from xraypack.synth.ct import FULL_SCALE
 from xraypack.synth.grid import default_grid
 from xraypack.synth.placement import deposit
 
@@ -47,6 +48,11 @@ def test_wall_and_floor_within_a_quarter_voxel(blur, cnr, cupping):
     assert c.axis == VERTICAL
     # the scatter of the single sector fits about the surfaces: recorded, below a voxel
     assert 0 < c.fits["wall_fit_residual"] < vs and 0 <= c.fits["floor_fit_residual"] < vs
+    if cupping == 0:
+        # the container's contrast as its faces' steps give it: the rendered one (material 1, air 0.1, uint8 at 150)
+        contrast = (1.0 - 0.1) * FULL_SCALE["uint8"]
+        assert c.fits["wall_contrast"] == pytest.approx(contrast, rel=0.02)
+        assert c.fits["floor_contrast"] == pytest.approx(contrast, rel=0.02)
 
 
 def test_thin_wall_is_found_and_fitted():
