@@ -92,6 +92,7 @@ class SlabParams:
     along: bool = False                # smoothed along the local axes (orient.smooth_along) before `sigma`
     container_level: float = float("nan")  # grey of the container material: its blurred image is taken out
     container_sigma: float = float("nan")  # PSF width (mm) of the smoothed grey values, for that image
+    container_wall_weight: float = 1.0     # the wall's contrast over the floor's in that image
     container_wall: bool = False       # the wall's surface was fitted (its image is taken out)
     container_floor: bool = False      # the floor's surface was fitted
     core_is_binary: bool = False       # no voxel of the volume reaches the core level
@@ -230,7 +231,8 @@ class Slab:
             self._mask = p.mask[self.box]
             if math.isfinite(p.container_level):
                 self._cimg = c = container_image(p.mask, self.box, sigma=p.container_sigma,
-                                                 wall=p.container_wall, floor=p.container_floor)
+                                                 wall=p.container_wall, floor=p.container_floor,
+                                                 wall_weight=p.container_wall_weight)
                 work = np.asarray(work, dtype=np.float32) - np.float32(p.container_level - p.air) * c
         return work
 
@@ -395,6 +397,7 @@ class Slab:
         if wall is not None and math.isfinite(sigma):
             # the container's image at the width fitted to the rods (the edge fit's is low at a wide blur)
             wall = self._container_share(p, sigma=sigma * min(vs))
+        sized = False   # the model's rods at the sizes their images fit (fit_axes)
         if 2 * p.a_full < AXIS_FIT_BELOW * max(vs):
             # the axes fitted to the grey values through the rods' blurred image, the neighbours' included
             fc, geo.axis, fl, fd, fitted = fit_axes(
@@ -414,6 +417,7 @@ class Slab:
                                     fixed=None if geo.bend is None else geo.bend > 0,
                                     background=None if wall0 is None else (wall0, p.rod_level - p.air))
                 if math.isfinite(again["sigma"]):
+                    sized = True
                     fwd.update(again)
                     geo.center = fwd.pop("center")
                     sigma = blur = again["sigma"]
@@ -423,9 +427,11 @@ class Slab:
                   deficit=p.deficit, center=geo.center, axis=geo.axis,
                   mid_half=mid_section(geo.length, geo.diameter, sigma, max(vs)))
         image = fwd.pop("image")
-        for k in range(2 if image is not None else 1):
-            # the second pass with the model's rods as wide as their material: the labels' widths (the
-            # threshold cuts into a blurred edge) no longer set the deficits
+        # the second pass with the model's rods as wide as their material: the labels' widths (the threshold cuts
+        # into a blurred edge) no longer set the deficits. Rods imaged at the sizes their images fit need none: a
+        # material diameter fed back comes back with about 0.63 of its error (the deficits follow the model's
+        # diameters), so at a blur of 1.5 voxels the second pass took phi_inf from +0.0020 to +0.0040
+        for k in range(1 if image is None or sized else 2):
             if k:
                 image = rods_image(geo.center, geo.axis, geo.length, d, shape=self.raw.shape, spacing=vs,
                                    capsule=capsule)
@@ -454,7 +460,7 @@ class Slab:
         c = self._cimg if sigma is None else None
         if c is None:
             c = container_image(p.mask, self.box, sigma=p.container_sigma if sigma is None else sigma,
-                                wall=p.container_wall, floor=p.container_floor)
+                                wall=p.container_wall, floor=p.container_floor, wall_weight=p.container_wall_weight)
         self._cimg = None
         return np.float32((p.container_level - p.air) / (p.rod_level - p.air)) * c
 
