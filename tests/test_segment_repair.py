@@ -69,6 +69,24 @@ def test_a_sliver_joins_the_rod_it_shares_most_faces_with():
     assert len({mapping[1], mapping[2], mapping[3]}) == 3
 
 
+def test_the_tip_of_a_rod_reaching_into_the_view_is_not_a_sliver():
+    # rod 2 crosses the volume's x face at 45 degrees, 1 mm of its end inside, touching
+    # rod 1: its oblique cut fills about half of its cylinder, as a sliver would
+    a = np.radians(45)
+    u = np.array([np.cos(a), np.sin(a), 0.0])
+    t = RodTable(centers=np.array([[1.0 + D / 2 + 0.05, 12.0, 8.0], np.array([1.0, 12.0, 8.0]) - u * L / 2]),
+                 axes=np.array([[0.0, 1.0, 0.0], u]), lengths=np.full(2, L), diameters=np.full(2, D),
+                 shape="cylinder", container_radius=40.0, container_height=16.0, source="synthetic")
+    frac, truth = render_volume(t, voxel_size=VS, shape=(40, 100, 120), origin=(0.0, -10.0, -30.0), labels=True)
+    x0 = 75  # the view starts at x = 0
+    labels = (np.asarray(truth) * (np.asarray(frac.data) > 0.5)).astype(np.int32)[:, :, x0:]
+    geo = rod_geometry(labels, 2, spacing=(VS,) * 3, radius_hint=D / 2)
+    assert geo.edge[1] and not geo.edge[0] and 0.4 < geo.fill[1] < 0.6
+    out, m, merged, mapping = absorb_fragments(labels, geo, RodModel(radius=D / 2, length=L, voxel=VS),
+                                               spacing=(VS,) * 3)
+    assert m == 2 and mapping[1] != mapping[2]
+
+
 def test_repair_reports_progress_to_the_end():
     # the three touching rods give one joined core at the core level: one split step
     # plus the merge step, and the last report is complete

@@ -68,6 +68,9 @@ FAR = 1.75
 #: blur up to 1.5 voxels; at a blur of 2 the slivers cut off lengthwise along a
 #: neighbour fill 0.45-0.57 (0.4 left five of them as rods).
 SLIVER_FILL = 0.6
+#: ... and for a label cut by the volume's faces, whose cut may be oblique (the tip of a rod
+#: reaching into the view: 138 voxels filling 0.4-0.6 of their cylinder in ``bench_fov.py``).
+SLIVER_FILL_CUT = 0.4
 #: Smoothing (voxels) of the grey values used for splitting, unless :func:`split_grey_along`.
 GREY_SMOOTH = 1.2
 #: Contrast-to-noise ratio below which :data:`GREY_SMOOTH` leaves too much noise for the grey levels
@@ -768,7 +771,8 @@ def absorb_fragments(labels: np.ndarray, geo: RodGeometry, model: RodModel, *,
     axis line (of the longer of the two) passes within one radius of the other's
     centre and with which it spans at most 1.15 L along that axis; the closest
     such neighbour wins, the smallest fragments go first. A sliver filling less
-    than ``SLIVER_FILL`` of its cylinder joins the label it shares most faces with. ``geo`` is the
+    than ``SLIVER_FILL`` of its cylinder (``SLIVER_FILL_CUT`` when cut by the
+    volume's faces) joins the label it shares most faces with. ``geo`` is the
     :class:`~.geometry.RodGeometry` of `labels` (image order, mm).
 
     Parameters
@@ -848,7 +852,7 @@ def absorb_fragments(labels: np.ndarray, geo: RodGeometry, model: RodModel, *,
                 perp = perp + model.radius
             if fits and perp < best_d:
                 best, best_d, best_span = (root, other), perp, span
-        if best_span is None and geo.fill[i] < SLIVER_FILL and cand.size:
+        if best_span is None and geo.fill[i] < (SLIVER_FILL_CUT if geo.edge[i] else SLIVER_FILL) and cand.size:
             # a thin sliver of a rod (no rod fills so little of its own cylinder)
             # joins the label it shares the most faces with
             j = int(cand[np.argmax(contact)])
