@@ -369,36 +369,50 @@ def material_volumes(raw: np.ndarray, labels: np.ndarray, n: int, *, binary: np.
         np.divide(model, model + container, out=share, where=container > SHARE_FLOOR)
     solid = binary if mask is None else binary | ~mask
     far = distance_map(~solid, (1.0, 1.0, 1.0)) > width + 1.0
+    del solid
     depth = distance_map(labels > 0, (1.0, 1.0, 1.0))
     vvox = float(np.prod(spacing))
-    # as unclip, keeping the clipped voxels for the model's expected values below
+    # as unclip, box by box (a float64 copy of the slab would be 8 bytes a voxel): the clipped voxels first
+    # count as the mean of clipped air, then as the mean below the clip of the model's expected grey value
     clip = clip_stats(raw, raw[far])
-    low = None if clip is None else raw == clip[0]
-    raw = raw.astype(np.float64)
-    if clip is not None:
-        raw[low] = clipped_mean(np.float64(clip[1]), clip[0], clip[2])
+    floor = None if clip is None else clipped_mean(np.float64(clip[1]), clip[0], clip[2])
+
+    def unclipped(sel, levels=None):
+        """``raw[sel]`` as float64, its clipped voxels given their mean (from the model with `levels`)."""
+        r = raw[sel]
+        g = r.astype(np.float64)
+        if clip is not None:
+            low = r == clip[0]
+            if levels is None:
+                g[low] = floor
+            else:
+                expected = np.asarray(model[sel][low], dtype=np.float64)
+                if split:
+                    expected += container[sel][low]
+                g[low] = clipped_mean(levels[0] + (levels[1] - levels[0]) * expected, clip[0], clip[2])
+        return g
+
     # the slab's rod level from its deepest voxels, each rod's from its axis (within AXIS_BAND of its deepest)
     deep = depth >= max(float(depth.max(initial=0.0)) - AXIS_BAND, 1.0)
     if np.count_nonzero(deep) >= MIN_VOXELS:
         d_deep = deficit if model is None else float(model[deep].mean()) + (
             float(container[deep].mean()) if split else 0.0)
         # a model that misses the deepest voxels (no rod imaged there) leaves the probe's deficit
-        rod = air + (float(raw[deep].mean()) - air) / (d_deep if d_deep > MIN_DEFICIT else deficit)
+        rod = air + (float(unclipped(deep).mean()) - air) / (d_deep if d_deep > MIN_DEFICIT else deficit)
+    del deep
     if np.count_nonzero(far) >= MIN_VOXELS:
-        air = float(raw[far].mean())
-    if model is not None and clip is not None and rod > air:
-        # with the rods' image, each clipped voxel is given the mean below the clip of its own expected
-        # grey value (a rim voxel's is above the air's, which unclip gave it)
-        expected = np.asarray(model[low], dtype=np.float64)
-        if split:
-            expected += container[low]
-        raw[low] = clipped_mean(air + (rod - air) * expected, clip[0], clip[2])
+        air = float(unclipped(far).mean())
+    # with the rods' image, each clipped voxel is given the mean below the clip of its own expected
+    # grey value (a rim voxel's is above the air's, which unclip gave it)
+    levels = (air, rod) if model is not None and clip is not None and rod > air else None
     out = np.full(n, np.nan)
     var = np.full(n, np.nan)
     sp = np.asarray(spacing, dtype=np.float64)
     objects = ndimage.find_objects(grown, max_label=n)
     boxes = [None if sl is None else tuple(slice(max(q.start - PAD, 0), q.stop + PAD) for q in sl) for sl in objects]
+    # each rod's axis voxels as indices in its box (masks of the boxes of long rods add up to bytes per voxel)
     cores = [None if box is None else (box, _core(labels[box] == i + 1, depth[box])) for i, box in enumerate(boxes)]
+    del depth
     if model is not None and center is not None and mid_half is not None:
         # the model's rods end where the found lengths do: the axis voxels of the middle sections only
         cores = [c if c is None else (c[0], _middle(c[1], c[0], center[i], axis[i], mid_half[i], sp))
@@ -407,12 +421,12 @@ def material_volumes(raw: np.ndarray, labels: np.ndarray, n: int, *, binary: np.
     for i, box in enumerate(boxes):
         if box is None:
             continue
-        g = raw[box]
+        g = unclipped(box, levels)
         mine = grown[box] == i + 1
         core = cores[i][1]
         a = far[box]
         air_i = float(g[a].mean()) if np.count_nonzero(a) >= MIN_VOXELS else air
-        rod_i = air_i + (float(g[core].mean()) - air_i) / deficits[i] if np.count_nonzero(core) >= MIN_VOXELS else rod
+        rod_i = air_i + (float(g[core].mean()) - air_i) / deficits[i] if core[0].size >= MIN_VOXELS else rod
         if not rod_i > air_i:
             rod_i, air_i = rod, air
         if share is not None:
@@ -423,22 +437,21 @@ def material_volumes(raw: np.ndarray, labels: np.ndarray, n: int, *, binary: np.
     return out if center is None else (out, var)
 
 
-def _middle(core: np.ndarray, box: tuple, c: np.ndarray, u: np.ndarray, half: float, sp: np.ndarray) -> np.ndarray:
-    """The voxels of `core` (a mask in `box`) within `half` (mm) of the centre `c` along `u`; all if fewer than MIN_VOXELS."""
-    kk, jj, ii = np.nonzero(core)
+def _middle(core: tuple, box: tuple, c: np.ndarray, u: np.ndarray, half: float, sp: np.ndarray) -> tuple:
+    """The voxels of `core` (indices in `box`) within `half` (mm) of the centre `c` along `u`; all if fewer than MIN_VOXELS."""
+    kk, jj, ii = core
     t = (((kk + box[0].start + 0.5) * sp[0] - c[0]) * u[0] + ((jj + box[1].start + 0.5) * sp[1] - c[1]) * u[1]
          + ((ii + box[2].start + 0.5) * sp[2] - c[2]) * u[2])
     inner = np.abs(t) < half
     if np.count_nonzero(inner) < MIN_VOXELS:
         return core
-    out = np.zeros_like(core)
-    out[kk[inner], jj[inner], ii[inner]] = True
-    return out
+    return kk[inner], jj[inner], ii[inner]
 
 
-def _core(own: np.ndarray, depth: np.ndarray) -> np.ndarray:
-    """A rod's axis voxels: those of its label `own` within :data:`AXIS_BAND` of its deepest (`depth`)."""
-    return own & (depth >= max(float(depth[own].max(initial=0.0)) - AXIS_BAND, 1.0))
+def _core(own: np.ndarray, depth: np.ndarray) -> tuple:
+    """A rod's axis voxels as indices (raster order): those of its label `own` within :data:`AXIS_BAND` of its deepest
+    (`depth`)."""
+    return np.nonzero(own & (depth >= max(float(depth[own].max(initial=0.0)) - AXIS_BAND, 1.0)))
 
 
 def _axial_variance(g, mine, box, levels, c, u, sp):
@@ -533,8 +546,8 @@ def core_deficits(model: np.ndarray, cores: list, container: np.ndarray | None =
     model : (nz, ny, nx) ndarray
         The found rods through the fitted PSF (:func:`.forward.rods_model`).
     cores : list of (box, mask) or None
-        Each rod's core voxels (a box of slices and a mask in it); None for a
-        rod without.
+        Each rod's core voxels: a box of slices and a mask in it, or the
+        tuple of their indices there; None for a rod without.
     container : (nz, ny, nx) ndarray, optional
         The container's blurred image in rod contrasts, added to `model`.
 
@@ -547,8 +560,9 @@ def core_deficits(model: np.ndarray, cores: list, container: np.ndarray | None =
     """
     out = np.full(len(cores), np.nan)
     for i, c in enumerate(cores):
-        if c is not None and c[1].any():
-            out[i] = float(np.mean(model[c[0]][c[1]]))
+        v = None if c is None else model[c[0]][c[1]]
+        if v is not None and v.size:
+            out[i] = float(np.mean(v))
             if container is not None:
                 out[i] += float(np.mean(container[c[0]][c[1]]))
     ok = np.isfinite(out)
