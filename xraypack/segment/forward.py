@@ -196,11 +196,13 @@ class _Voxels:
         # the width from a central box (FIT_BOX a side); its model is filtered with a margin of the widest kernel
         central = tuple(slice(max(0, (n - FIT_BOX) // 2), max(0, (n - FIT_BOX) // 2) + min(n, FIT_BOX))
                         for n in raw.shape)
-        inside = np.zeros(raw.shape, dtype=bool)
-        inside[central] = True
         margin = int(math.ceil(4.0 * SIGMA_BOUNDS[1]))   # scipy's Gaussian reaches 4 sigma
         self.box = tuple(slice(max(0, c.start - margin), min(n, c.stop + margin)) for c, n in zip(central, raw.shape))
-        idx = np.flatnonzero(where.reshape(-1) & (lab > 0) & inside.reshape(-1))
+        # the labelled voxels of the central box (raster order), as flat indices of the slab
+        sub = grown[central] > 0
+        if where is not None:
+            sub &= where[central]
+        idx = np.ravel_multi_index(tuple(q + b.start for q, b in zip(np.nonzero(sub), central)), raw.shape)
         if idx.size > MAX_FIT_VOXELS:
             idx = idx[:: idx.size // MAX_FIT_VOXELS + 1]
         rod = lab[idx].astype(np.int64) - 1
@@ -354,8 +356,8 @@ def register_rods(raw: np.ndarray, model: np.ndarray, grown: np.ndarray, coef: n
         The rods (mm, image order).
     spacing : (dz, dy, dx)
         Voxel size, mm.
-    where : (nz, ny, nx) bool ndarray
-        Voxels that may be fitted.
+    where : (nz, ny, nx) bool ndarray or None
+        Voxels that may be fitted (None: all).
     clear : (nz, ny, nx) bool ndarray or None
         Voxels clear of the container: a rod with more than
         :data:`MAX_UNSEEN` of its voxels outside is not moved.
@@ -380,7 +382,7 @@ def register_rods(raw: np.ndarray, model: np.ndarray, grown: np.ndarray, coef: n
         if sl is None or not np.isfinite(center[i]).all() or (fixed is not None and fixed[i]):
             continue
         own = grown[sl] == i + 1
-        mine = own & where[sl]
+        mine = own if where is None else own & where[sl]
         if clear is not None and np.count_nonzero(own & clear[sl]) < (1.0 - MAX_UNSEEN) * np.count_nonzero(own):
             continue   # at the wall or the floor: its centre stays the label's
         kk, jj, ii = np.nonzero(mine)
@@ -460,7 +462,7 @@ def forward_fit(raw: np.ndarray, labels: np.ndarray, center: np.ndarray, axis: n
     grown = grown_labels(labels, width)
     # the container's image out of `raw` (`background`, or there is none): its interior is fitted up to the wall, but rods
     # within WALL_CLEARANCE of it are not moved (the container image's own errors would move them)
-    where = np.ones(raw.shape, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+    where = None if mask is None else np.asarray(mask, dtype=bool)
     clear = None if mask is None else distance_map(where, (1.0, 1.0, 1.0)) > WALL_CLEARANCE
     vox = _Voxels(raw, grown, center, axis, length, spacing, where, background)
     out = {"center": center, "moved": 0, "shift_median_vox": math.nan, "image": None}
@@ -482,14 +484,17 @@ def forward_fit(raw: np.ndarray, labels: np.ndarray, center: np.ndarray, axis: n
     moved = np.zeros(len(length), dtype=bool)
     for k in range(rounds):
         if k or scale != 1.0:
+            image = None   # one slab-sized image at a time
             image = rods_image(c, axis, length, diameter, shape=shape, **kw)
-        model = ndimage.gaussian_filter(image, fit["sigma"])
+        model = ndimage.gaussian_filter(image, fit["sigma"], output=image)   # in place: drawn again below
+        image = None
         pred, coef = vox.solve(model)
         noise = float(np.sqrt(np.mean((pred - vox.y)[vox.keep] ** 2)))
         c, m = register_rods(raw, model, grown, coef, c, axis, length, spacing=spacing, where=where,
                              clear=clear, floor=vox.floor, noise=noise, fixed=fixed, background=background)
         moved |= m
         del model
+    image = None
     image = rods_image(c, axis, length, diameter, shape=shape, **kw)
     # the width again on the registered rods only (the others keep their labels' errors), when they are enough
     fit = fit_psf(raw, image, vox, start=fit["sigma"], narrow=True, rods=moved if moved.sum() >= 20 else None,
@@ -497,6 +502,7 @@ def forward_fit(raw: np.ndarray, labels: np.ndarray, center: np.ndarray, axis: n
     if not math.isfinite(fit["sigma"]):
         return {**out, **fit}
     if fit["scale"] != 1.0:
+        image = None
         image = rods_image(c, axis, length, diameter * fit["scale"], shape=shape, **kw)
     fit["scale"] *= scale
     sp = np.asarray(spacing, dtype=np.float64)

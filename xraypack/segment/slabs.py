@@ -353,6 +353,8 @@ class Slab:
             clock.begin("geometry")
         geo, labels, n, n_split, absorbed = self._geometry(labels, n, seed_sums, dist, grey, model, p)
         del dist, grey
+        if not p.keep_cores:
+            self._dist = None   # no pass follows on these cores: 4 bytes a voxel back for the fits below
         # at a few voxels per diameter, the axes from the grey values nearest each rod's axis (:mod:`.axisfit`)
         if 2 * p.a_full < AXIS_FIT_BELOW * max(vs):
             _, geo.axis = refine_axes(self.raw, geo.center, geo.axis, geo.length, spacing=vs, air=p.air,
