@@ -93,14 +93,16 @@ def grown_labels(labels: np.ndarray, width: int, mask: np.ndarray | None = None)
         Of the dtype of `labels`.
     """
     out = labels.copy()
+    grown = np.empty_like(out)   # one buffer for every step
+    free = np.empty(out.shape, dtype=bool)
     for _ in range(width):
-        free = out == 0
+        np.equal(out, 0, out=free)
         if mask is not None:
             free &= mask
         if not free.any():
             break
-        grown = ndimage.grey_dilation(out, footprint=FACES)
-        out[free] = grown[free]
+        ndimage.grey_dilation(out, footprint=FACES, output=grown)
+        np.copyto(out, grown, where=free)
     return out
 
 
@@ -355,18 +357,9 @@ def material_volumes(raw: np.ndarray, labels: np.ndarray, n: int, *, binary: np.
         the rod's axis. The PSF adds its own variance to it (a convolution adds
         the variances), and the label's threshold does not enter.
     """
-    seeds = labels
     split = model is not None and container is not None
-    if mask is not None and not split:
-        # the container's wall and floor compete for the voxels between them and the rods
-        seeds = labels.copy()
-        seeds[~mask & (raw > air + WALL_LEVEL * (rod - air))] = n + 1
-    grown = grown_labels(seeds, width)
-    share = None
-    if split:
-        # the rods' share of each voxel's material, by their image and the container's
-        share = np.ones(raw.shape, dtype=np.float32)
-        np.divide(model, model + container, out=share, where=container > SHARE_FLOOR)
+    wall_grey = air + WALL_LEVEL * (rod - air)   # the given levels, before this slab's own
+    # far, the axis voxels and the levels first, then the grown labels: fewer slab-sized arrays at a time
     solid = binary if mask is None else binary | ~mask
     far = distance_map(~solid, (1.0, 1.0, 1.0)) > width + 1.0
     del solid
@@ -405,14 +398,31 @@ def material_volumes(raw: np.ndarray, labels: np.ndarray, n: int, *, binary: np.
     # with the rods' image, each clipped voxel is given the mean below the clip of its own expected
     # grey value (a rim voxel's is above the air's, which unclip gave it)
     levels = (air, rod) if model is not None and clip is not None and rod > air else None
+    # each rod's axis voxels as indices in the slab (masks of the boxes of long rods add up to bytes per voxel)
+    axes = [None if sl is None else tuple(q + b.start for q, b in zip(_core(labels[sl] == i + 1, depth[sl]), sl))
+            for i, sl in enumerate(ndimage.find_objects(labels, max_label=n))]
+    del depth
+    seeds = labels
+    if mask is not None and not split:
+        # the container's wall and floor compete for the voxels between them and the rods
+        seeds = labels.copy()
+        seeds[~mask & (raw > wall_grey)] = n + 1
+    grown = grown_labels(seeds, width)
+    del seeds
+    share = None
+    if split:
+        # the rods' share of each voxel's material, by their image and the container's
+        share = np.ones(raw.shape, dtype=np.float32)
+        np.divide(model, model + container, out=share, where=container > SHARE_FLOOR)
     out = np.full(n, np.nan)
     var = np.full(n, np.nan)
     sp = np.asarray(spacing, dtype=np.float64)
     objects = ndimage.find_objects(grown, max_label=n)
     boxes = [None if sl is None else tuple(slice(max(q.start - PAD, 0), q.stop + PAD) for q in sl) for sl in objects]
-    # each rod's axis voxels as indices in its box (masks of the boxes of long rods add up to bytes per voxel)
-    cores = [None if box is None else (box, _core(labels[box] == i + 1, depth[box])) for i, box in enumerate(boxes)]
-    del depth
+    # a rod's label lies in its grown label: its axis voxels as indices in the box of that
+    cores = [None if box is None else (box, tuple(q - b.start for q, b in zip(axes[i], box)))
+             for i, box in enumerate(boxes)]
+    del axes
     if model is not None and center is not None and mid_half is not None:
         # the model's rods end where the found lengths do: the axis voxels of the middle sections only
         cores = [c if c is None else (c[0], _middle(c[1], c[0], center[i], axis[i], mid_half[i], sp))
