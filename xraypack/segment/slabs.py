@@ -396,8 +396,9 @@ class Slab:
                                     background=None if wall0 is None else (wall0, p.rod_level - p.air))
                 if math.isfinite(again["sigma"]):
                     fwd.update(again)
+                    del again   # its image is fwd's now: one reference, freed when the image is drawn again below
                     geo.center = fwd.pop("center")
-                    sigma = blur = again["sigma"]
+                    sigma = blur = fwd["sigma"]
                     if wall is not None:
                         wall = self._container_share(p, sigma=sigma * min(vs))
         kw = dict(binary=binary, mask=self._mask, width=p.growth, air=p.air, rod=p.rod_level, spacing=vs,
@@ -408,6 +409,7 @@ class Slab:
             # the second pass with the model's rods as wide as their material: the labels' widths (the
             # threshold cuts into a blurred edge) no longer set the deficits
             if k:
+                image = None   # one slab-sized image at a time
                 image = rods_image(geo.center, geo.axis, geo.length, d, shape=self.raw.shape, spacing=vs,
                                    capsule=capsule)
             model = image
