@@ -242,3 +242,11 @@ def test_a_rod_lying_on_the_floor_keeps_the_blur_it_carries_into_it(split):
         assert vol[0] == pytest.approx(truth, rel=0.006)
     else:
         assert vol[0] < 0.99 * truth
+
+
+def test_pairwise_sum_in_blocks_is_numpys_sum(monkeypatch):
+    import xraypack.segment.material as material
+
+    monkeypatch.setattr(material, "SUM_BLOCK", 1000)
+    a = np.random.default_rng(3).random(123_457) * 1e3
+    assert material._pairwise_sum(lambda lo, hi: a[lo:hi], a.size) == float(np.sum(a))

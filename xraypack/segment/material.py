@@ -30,7 +30,7 @@ from .geometry import length_from_variance
 from .markers import FACES
 
 if TYPE_CHECKING:
-    from collections.abc import Sequence
+    from collections.abc import Callable, Sequence
 
     from numpy.typing import ArrayLike
 
@@ -51,6 +51,8 @@ AXIS_BAND = 1.5
 MIN_DEFICIT = 0.3
 #: Least voxels behind a level (else the global level).
 MIN_VOXELS = 30
+#: Grey values made float64 at a time for a slab-wide mean (:func:`_pairwise_sum`).
+SUM_BLOCK = 2**20
 
 
 def growth_width(sigma: float) -> int:
@@ -370,9 +372,9 @@ def material_volumes(raw: np.ndarray, labels: np.ndarray, n: int, *, binary: np.
     clip = clip_stats(raw, raw[far])
     floor = None if clip is None else clipped_mean(np.float64(clip[1]), clip[0], clip[2])
 
-    def unclipped(sel, levels=None):
-        """``raw[sel]`` as float64, its clipped voxels given their mean (from the model with `levels`)."""
-        r = raw[sel]
+    def unclipped(sel, levels=None, *, source=raw):
+        """``source[sel]`` as float64, its clipped voxels given their mean (from the model with `levels`)."""
+        r = source[sel]
         g = r.astype(np.float64)
         if clip is not None:
             low = r == clip[0]
@@ -385,16 +387,21 @@ def material_volumes(raw: np.ndarray, labels: np.ndarray, n: int, *, binary: np.
                 g[low] = clipped_mean(levels[0] + (levels[1] - levels[0]) * expected, clip[0], clip[2])
         return g
 
+    def mean_unclipped(sel):
+        """``unclipped(sel).mean()``, a block of it at a time."""
+        r = raw[sel]
+        return _pairwise_sum(lambda lo, hi: unclipped(slice(lo, hi), source=r), r.size) / r.size
+
     # the slab's rod level from its deepest voxels, each rod's from its axis (within AXIS_BAND of its deepest)
     deep = depth >= max(float(depth.max(initial=0.0)) - AXIS_BAND, 1.0)
     if np.count_nonzero(deep) >= MIN_VOXELS:
         d_deep = deficit if model is None else float(model[deep].mean()) + (
             float(container[deep].mean()) if split else 0.0)
         # a model that misses the deepest voxels (no rod imaged there) leaves the probe's deficit
-        rod = air + (float(unclipped(deep).mean()) - air) / (d_deep if d_deep > MIN_DEFICIT else deficit)
+        rod = air + (mean_unclipped(deep) - air) / (d_deep if d_deep > MIN_DEFICIT else deficit)
     del deep
     if np.count_nonzero(far) >= MIN_VOXELS:
-        air = float(unclipped(far).mean())
+        air = mean_unclipped(far)
     # with the rods' image, each clipped voxel is given the mean below the clip of its own expected
     # grey value (a rim voxel's is above the air's, which unclip gave it)
     levels = (air, rod) if model is not None and clip is not None and rod > air else None
@@ -445,6 +452,21 @@ def material_volumes(raw: np.ndarray, labels: np.ndarray, n: int, *, binary: np.
         if center is not None:
             var[i] = _axial_variance(g, mine, box, (air_i, rod_i), center[i], axis[i], sp)
     return out if center is None else (out, var)
+
+
+def _pairwise_sum(values: Callable[[int, int], np.ndarray], n: int) -> float:
+    """The sum of ``values(0, n)`` as numpy sums a float64 array (pairwise), :data:`SUM_BLOCK` values at a time.
+
+    numpy halves a sum of more than 128 values (the first half a multiple
+    of 8) and adds the halves' sums; so does this down to blocks of at most
+    :data:`SUM_BLOCK`, each summed by numpy: the same additions in the same
+    order, without the whole array.
+    """
+    if n <= SUM_BLOCK:
+        return float(np.add.reduce(values(0, n)))
+    half = n // 2
+    half -= half % 8
+    return _pairwise_sum(values, half) + _pairwise_sum(lambda lo, hi: values(half + lo, half + hi), n - half)
 
 
 def _middle(core: tuple, box: tuple, c: np.ndarray, u: np.ndarray, half: float, sp: np.ndarray) -> tuple:
