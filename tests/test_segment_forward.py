@@ -96,6 +96,9 @@ def test_registration_and_psf_width_from_moved_rods(blur):
     after = np.linalg.norm(err - (err * axis).sum(1)[:, None] * axis, axis=1) / VS
     assert before.min() > 0.29
     assert after.max() < 0.06
+    # the rods the image was drawn from draw it again (a caller may let it go and draw it when needed)
+    again = rods_image(*out["drawn"], shape=SHAPE, spacing=(VS,) * 3, capsule=False)
+    assert np.array_equal(again, out["image"])
 
 
 @pytest.mark.parametrize("wrong", [0.97, 1.03])

@@ -457,7 +457,8 @@ def forward_fit(raw: np.ndarray, labels: np.ndarray, center: np.ndarray, axis: n
         ``rods``, ``rms`` (:func:`fit_psf`), ``scale`` (the diameters'
         factor fitted with the width: `image` has the rods so scaled),
         ``moved`` (rods registered), ``shift_median_vox`` (the registered
-        rods' median move).
+        rods' median move), ``drawn`` (with `image`: the centres, axes,
+        lengths and diameters :func:`rods_image` drew it from).
     """
     grown = grown_labels(labels, width)
     # the container's image out of `raw` (`background`, or there is none): its interior is fitted up to the wall, but rods
@@ -503,11 +504,13 @@ def forward_fit(raw: np.ndarray, labels: np.ndarray, center: np.ndarray, axis: n
         return {**out, **fit}
     if fit["scale"] != 1.0:
         image = None
-        image = rods_image(c, axis, length, diameter * fit["scale"], shape=shape, **kw)
+        diameter = diameter * fit["scale"]
+        image = rods_image(c, axis, length, diameter, shape=shape, **kw)
     fit["scale"] *= scale
     sp = np.asarray(spacing, dtype=np.float64)
     d = (c - center) / sp
     d -= np.einsum("ij,ij->i", d, axis)[:, None] * axis
     shift = np.linalg.norm(d, axis=1)
-    return {**fit, "center": c, "image": image, "moved": int(moved.sum()),
+    drawn = tuple(np.array(q, copy=True) for q in (c, axis, length, diameter))
+    return {**fit, "center": c, "image": image, "drawn": drawn, "moved": int(moved.sum()),
             "shift_median_vox": float(np.median(shift[moved])) if moved.any() else 0.0}

@@ -22,12 +22,12 @@ import math
 import warnings
 from typing import TYPE_CHECKING
 
+import numba
 import numpy as np
 from scipy import ndimage, optimize, special, stats
 
 from .distance import distance_map
 from .geometry import length_from_variance
-from .markers import FACES
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Sequence
@@ -78,12 +78,13 @@ def grown_labels(labels: np.ndarray, width: int, mask: np.ndarray | None = None)
     """Labels grown into the unlabelled voxels, one face-neighbour step at a time, `width` steps.
 
     A voxel reached by two labels in the same step takes the larger one. With
-    `mask`, growth stays inside it.
+    `mask`, growth stays inside it. The steps run in place on the copy, with
+    two slices of the step before kept (one slab-sized array).
 
     Parameters
     ----------
     labels : (nz, ny, nx) int ndarray
-        0 is unlabelled; not modified.
+        0 is unlabelled, none negative; not modified.
     width : int
         Steps, voxels.
     mask : (nz, ny, nx) bool ndarray, optional
@@ -94,18 +95,47 @@ def grown_labels(labels: np.ndarray, width: int, mask: np.ndarray | None = None)
     (nz, ny, nx) ndarray
         Of the dtype of `labels`.
     """
-    out = labels.copy()
-    grown = np.empty_like(out)   # one buffer for every step
-    free = np.empty(out.shape, dtype=bool)
-    for _ in range(width):
-        np.equal(out, 0, out=free)
-        if mask is not None:
-            free &= mask
-        if not free.any():
-            break
-        ndimage.grey_dilation(out, footprint=FACES, output=grown)
-        np.copyto(out, grown, where=free)
+    out = np.ascontiguousarray(labels).copy()
+    if out.size == 0 or width < 1:
+        return out
+    m = np.ones((1, 1, 1), dtype=bool) if mask is None else np.ascontiguousarray(mask, dtype=bool)
+    _grow(out, int(width), m, mask is not None)
     return out
+
+
+@numba.njit(cache=True)
+def _grow(out, width, mask, masked):
+    """`width` steps of :func:`grown_labels` on `out`, in place (each step reads the labels of the one before)."""
+    nz, ny, nx = out.shape
+    below = np.empty((ny, nx), dtype=out.dtype)   # slice k - 1 before this step
+    here = np.empty((ny, nx), dtype=out.dtype)    # slice k before this step
+    for _ in range(width):
+        changed = False
+        for k in range(nz):
+            here[:, :] = out[k]
+            for j in range(ny):
+                for i in range(nx):
+                    if here[j, i] != 0 or (masked and not mask[k, j, i]):
+                        continue
+                    v = 0
+                    if k > 0 and below[j, i] > v:
+                        v = below[j, i]
+                    if k < nz - 1 and out[k + 1, j, i] > v:
+                        v = out[k + 1, j, i]
+                    if j > 0 and here[j - 1, i] > v:
+                        v = here[j - 1, i]
+                    if j < ny - 1 and here[j + 1, i] > v:
+                        v = here[j + 1, i]
+                    if i > 0 and here[j, i - 1] > v:
+                        v = here[j, i - 1]
+                    if i < nx - 1 and here[j, i + 1] > v:
+                        v = here[j, i + 1]
+                    if v != 0:
+                        out[k, j, i] = v
+                        changed = True
+            below, here = here, below
+        if not changed:
+            break
 
 
 def cylinder_profile(rho: ArrayLike, a: float, sigma: float) -> np.ndarray:
@@ -470,7 +500,8 @@ def _pairwise_sum(values: Callable[[int, int], np.ndarray], n: int) -> float:
 
 
 def _middle(core: tuple, box: tuple, c: np.ndarray, u: np.ndarray, half: float, sp: np.ndarray) -> tuple:
-    """The voxels of `core` (indices in `box`) within `half` (mm) of the centre `c` along `u`; all if fewer than MIN_VOXELS."""
+    """The voxels of `core` (indices in `box`) within `half` (mm) of the centre `c` along `u`; all if fewer than
+    MIN_VOXELS."""
     kk, jj, ii = core
     t = (((kk + box[0].start + 0.5) * sp[0] - c[0]) * u[0] + ((jj + box[1].start + 0.5) * sp[1] - c[1]) * u[1]
          + ((ii + box[2].start + 0.5) * sp[2] - c[2]) * u[2])

@@ -371,6 +371,7 @@ class Slab:
                           fixed=None if geo.bend is None else geo.bend > 0,
                           background=None if wall is None else (wall, p.rod_level - p.air))
         geo.center = fwd.pop("center")
+        drawn = fwd.pop("drawn", None)
         sigma = fwd["sigma"]
         blur = sigma if math.isfinite(sigma) else p.blur
         if wall is not None and math.isfinite(sigma):
@@ -390,10 +391,12 @@ class Slab:
                 fc = np.where(use[:, None], fc, geo.center)
                 fl = np.where(use, fl, geo.length)
                 fd = np.where(use, fd / fwd["scale"], geo.diameter)
+                fwd["image"] = None   # drawn again if this fit fails: one slab-sized rod image in it
                 again = forward_fit(self.raw, labels, fc, geo.axis, fl, fd, spacing=vs,
                                     mask=self._mask, capsule=capsule, start=sigma, width=p.growth,
                                     fixed=None if geo.bend is None else geo.bend > 0,
                                     background=None if wall0 is None else (wall0, p.rod_level - p.air))
+                again.pop("drawn", None)
                 if math.isfinite(again["sigma"]):
                     fwd.update(again)
                     del again   # its image is fwd's now: one reference, freed when the image is drawn again below
@@ -401,6 +404,8 @@ class Slab:
                     sigma = blur = fwd["sigma"]
                     if wall is not None:
                         wall = self._container_share(p, sigma=sigma * min(vs))
+                else:
+                    fwd["image"] = rods_image(*drawn, shape=self.raw.shape, spacing=vs, capsule=capsule)
         kw = dict(binary=binary, mask=self._mask, width=p.growth, air=p.air, rod=p.rod_level, spacing=vs,
                   deficit=p.deficit, center=geo.center, axis=geo.axis,
                   mid_half=mid_section(geo.length, geo.diameter, sigma, max(vs)))
