@@ -7,7 +7,8 @@ segmented from its memory map by z-slabs of ``--chunk-size`` slices in a fresh
 process. Every stage of the slab chain (the functions :mod:`xraypack.segment.slabs`
 calls) is timed and its peak resident memory read from ``/proc/self/status``
 (``VmHWM``, reset before the stage through ``/proc/self/clear_refs``); the
-bytes per slab voxel are the run's peak over the largest slab's voxels.
+bytes per slab voxel are the run's peak over the largest slab's voxels (``added``: less the
+resident set before the run, the imported libraries).
 ``--tables`` also writes the rod table to compare runs.
 
     nice -n 10 python benchmarks/bench_segment_memory.py [--tiles 2 --tiles-z 1 --chunk-size 250]
@@ -33,7 +34,7 @@ OUT = ROOT / "benchmarks" / "out"
 from results_csv import record  # noqa: E402
 
 FIGURES = ["shape", "slab_mvoxels", "slabs", "rods", "seconds", "peak_rss_MiB", "bytes_per_slab_voxel",
-           "peak_stage", "stages"]
+           "start_rss_MiB", "added_bytes_per_slab_voxel", "peak_stage", "stages"]
 
 CHILD = r"""
 import functools, json, sys, time
@@ -78,13 +79,14 @@ import xraypack.segment.pipeline as P
 P.slab_task = S.slab_task
 
 vol = read_volume({path!r})
+start = status("VmRSS")
 t0 = time.perf_counter()
 res = segment_volume(vol, rod_length={length!r}, rod_diameter={diameter!r}, chunk_size={chunk!r})
 dt = time.perf_counter() - t0
 if {table!r}:
     res.table.write({table!r})
 peak = max(top[0], status("VmHWM"))
-print(json.dumps(dict(seconds=dt, peak=peak, rods=res.table.n, stages=stages,
+print(json.dumps(dict(seconds=dt, peak=peak, start=start, rods=res.table.n, stages=stages,
                       slabs=res.report.get("chunks", {{}}).get("slabs", 1),
                       overlap=res.report.get("chunks", {{}}).get("overlap", 0))))
 """
@@ -134,9 +136,11 @@ def main():
                     f"D {D / VS:.0f}, L {L / VS:.0f} voxels, blur 1, CNR 5, uint8)",
            "shape": "x".join(map(str, shape)), "slab_mvoxels": slab_vox / 1e6, "slabs": r["slabs"], "rods": r["rods"],
            "seconds": r["seconds"], "peak_rss_MiB": r["peak"] / 2**20, "bytes_per_slab_voxel": r["peak"] / slab_vox,
+           "start_rss_MiB": r["start"] / 2**20, "added_bytes_per_slab_voxel": (r["peak"] - r["start"]) / slab_vox,
            "peak_stage": worst, "stages": text}
     print(json.dumps(row, indent=1), f"\n(child {time.perf_counter() - t0:.0f} s)", flush=True)
-    record("segment_memory", FIGURES, [row])
+    record("segment_memory", FIGURES, [row], extend=True,
+           options=f"--tiles {args.tiles} --tiles-z {args.tiles_z} --chunk-size {args.chunk_size}")
 
 
 if __name__ == "__main__":
