@@ -16,7 +16,8 @@ default 4 halos, ``segment_volume``'s own default). The block (``--scene``):
   (4 x 4 x 5 tiles: 1000 x 800 x 800). Its halo is 140 slices, so a slab of
   ``segment_volume``'s default chunk (4 halos, 560 slices) would hold up to 840
   slices; the default chunk here is 250 slices (slabs of at most 530 slices of
-  800^2 voxels: a 15.1 GiB peak, about 48 bytes per slab voxel).
+  800^2 voxels: a 15.1 GiB peak in the row of 2026-12-17; the bytes per slab
+  voxel now: ``docs/segmentation.md``, the chunk-size rule).
 
 The true table is the block's rods shifted into every tile; ``recall`` and
 ``precision`` come from :func:`xraypack.compare.match_rods`.
