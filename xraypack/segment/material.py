@@ -22,15 +22,15 @@ import math
 import warnings
 from typing import TYPE_CHECKING
 
+import numba
 import numpy as np
 from scipy import ndimage, optimize, special, stats
 
 from .distance import distance_map
 from .geometry import length_from_variance
-from .markers import FACES
 
 if TYPE_CHECKING:
-    from collections.abc import Sequence
+    from collections.abc import Callable, Sequence
 
     from numpy.typing import ArrayLike
 
@@ -51,6 +51,8 @@ AXIS_BAND = 1.5
 MIN_DEFICIT = 0.3
 #: Least voxels behind a level (else the global level).
 MIN_VOXELS = 30
+#: Grey values made float64 at a time for a slab-wide mean (:func:`_pairwise_sum`).
+SUM_BLOCK = 2**20
 
 
 def growth_width(sigma: float) -> int:
@@ -76,12 +78,13 @@ def grown_labels(labels: np.ndarray, width: int, mask: np.ndarray | None = None)
     """Labels grown into the unlabelled voxels, one face-neighbour step at a time, `width` steps.
 
     A voxel reached by two labels in the same step takes the larger one. With
-    `mask`, growth stays inside it.
+    `mask`, growth stays inside it. The steps run in place on the copy, with
+    two slices of the step before kept (one slab-sized array).
 
     Parameters
     ----------
     labels : (nz, ny, nx) int ndarray
-        0 is unlabelled; not modified.
+        0 is unlabelled, none negative; not modified.
     width : int
         Steps, voxels.
     mask : (nz, ny, nx) bool ndarray, optional
@@ -92,16 +95,47 @@ def grown_labels(labels: np.ndarray, width: int, mask: np.ndarray | None = None)
     (nz, ny, nx) ndarray
         Of the dtype of `labels`.
     """
-    out = labels.copy()
-    for _ in range(width):
-        free = out == 0
-        if mask is not None:
-            free &= mask
-        if not free.any():
-            break
-        grown = ndimage.grey_dilation(out, footprint=FACES)
-        out[free] = grown[free]
+    out = np.ascontiguousarray(labels).copy()
+    if out.size == 0 or width < 1:
+        return out
+    m = np.ones((1, 1, 1), dtype=bool) if mask is None else np.ascontiguousarray(mask, dtype=bool)
+    _grow(out, int(width), m, mask is not None)
     return out
+
+
+@numba.njit(cache=True)
+def _grow(out, width, mask, masked):
+    """`width` steps of :func:`grown_labels` on `out`, in place (each step reads the labels of the one before)."""
+    nz, ny, nx = out.shape
+    below = np.empty((ny, nx), dtype=out.dtype)   # slice k - 1 before this step
+    here = np.empty((ny, nx), dtype=out.dtype)    # slice k before this step
+    for _ in range(width):
+        changed = False
+        for k in range(nz):
+            here[:, :] = out[k]
+            for j in range(ny):
+                for i in range(nx):
+                    if here[j, i] != 0 or (masked and not mask[k, j, i]):
+                        continue
+                    v = 0
+                    if k > 0 and below[j, i] > v:
+                        v = below[j, i]
+                    if k < nz - 1 and out[k + 1, j, i] > v:
+                        v = out[k + 1, j, i]
+                    if j > 0 and here[j - 1, i] > v:
+                        v = here[j - 1, i]
+                    if j < ny - 1 and here[j + 1, i] > v:
+                        v = here[j + 1, i]
+                    if i > 0 and here[j, i - 1] > v:
+                        v = here[j, i - 1]
+                    if i < nx - 1 and here[j, i + 1] > v:
+                        v = here[j, i + 1]
+                    if v != 0:
+                        out[k, j, i] = v
+                        changed = True
+            below, here = here, below
+        if not changed:
+            break
 
 
 def cylinder_profile(rho: ArrayLike, a: float, sigma: float) -> np.ndarray:
@@ -355,50 +389,77 @@ def material_volumes(raw: np.ndarray, labels: np.ndarray, n: int, *, binary: np.
         the rod's axis. The PSF adds its own variance to it (a convolution adds
         the variances), and the label's threshold does not enter.
     """
-    seeds = labels
     split = model is not None and container is not None
-    if mask is not None and not split:
-        # the container's wall and floor compete for the voxels between them and the rods
-        seeds = labels.copy()
-        seeds[~mask & (raw > air + WALL_LEVEL * (rod - air))] = n + 1
-    grown = grown_labels(seeds, width)
-    share = None
-    if split:
-        # the rods' share of each voxel's material, by their image and the container's
-        share = np.ones(raw.shape, dtype=np.float32)
-        np.divide(model, model + container, out=share, where=container > SHARE_FLOOR)
+    wall_grey = air + WALL_LEVEL * (rod - air)   # the given levels, before this slab's own
+    # far, the axis voxels and the levels first, then the grown labels: fewer slab-sized arrays at a time
     solid = binary if mask is None else binary | ~mask
     far = distance_map(~solid, (1.0, 1.0, 1.0)) > width + 1.0
+    del solid
     depth = distance_map(labels > 0, (1.0, 1.0, 1.0))
     vvox = float(np.prod(spacing))
-    # as unclip, keeping the clipped voxels for the model's expected values below
+    # as unclip, box by box (a float64 copy of the slab would be 8 bytes a voxel): the clipped voxels first
+    # count as the mean of clipped air, then as the mean below the clip of the model's expected grey value
     clip = clip_stats(raw, raw[far])
-    low = None if clip is None else raw == clip[0]
-    raw = raw.astype(np.float64)
-    if clip is not None:
-        raw[low] = clipped_mean(np.float64(clip[1]), clip[0], clip[2])
+    floor = None if clip is None else clipped_mean(np.float64(clip[1]), clip[0], clip[2])
+
+    def unclipped(sel, levels=None, *, source=raw):
+        """``source[sel]`` as float64, its clipped voxels given their mean (from the model with `levels`)."""
+        r = source[sel]
+        g = r.astype(np.float64)
+        if clip is not None:
+            low = r == clip[0]
+            if levels is None:
+                g[low] = floor
+            else:
+                expected = np.asarray(model[sel][low], dtype=np.float64)
+                if split:
+                    expected += container[sel][low]
+                g[low] = clipped_mean(levels[0] + (levels[1] - levels[0]) * expected, clip[0], clip[2])
+        return g
+
+    def mean_unclipped(sel):
+        """``unclipped(sel).mean()``, a block of it at a time."""
+        r = raw[sel]
+        return _pairwise_sum(lambda lo, hi: unclipped(slice(lo, hi), source=r), r.size) / r.size
+
     # the slab's rod level from its deepest voxels, each rod's from its axis (within AXIS_BAND of its deepest)
     deep = depth >= max(float(depth.max(initial=0.0)) - AXIS_BAND, 1.0)
     if np.count_nonzero(deep) >= MIN_VOXELS:
         d_deep = deficit if model is None else float(model[deep].mean()) + (
             float(container[deep].mean()) if split else 0.0)
         # a model that misses the deepest voxels (no rod imaged there) leaves the probe's deficit
-        rod = air + (float(raw[deep].mean()) - air) / (d_deep if d_deep > MIN_DEFICIT else deficit)
+        rod = air + (mean_unclipped(deep) - air) / (d_deep if d_deep > MIN_DEFICIT else deficit)
+    del deep
     if np.count_nonzero(far) >= MIN_VOXELS:
-        air = float(raw[far].mean())
-    if model is not None and clip is not None and rod > air:
-        # with the rods' image, each clipped voxel is given the mean below the clip of its own expected
-        # grey value (a rim voxel's is above the air's, which unclip gave it)
-        expected = np.asarray(model[low], dtype=np.float64)
-        if split:
-            expected += container[low]
-        raw[low] = clipped_mean(air + (rod - air) * expected, clip[0], clip[2])
+        air = mean_unclipped(far)
+    # with the rods' image, each clipped voxel is given the mean below the clip of its own expected
+    # grey value (a rim voxel's is above the air's, which unclip gave it)
+    levels = (air, rod) if model is not None and clip is not None and rod > air else None
+    # each rod's axis voxels as indices in the slab (masks of the boxes of long rods add up to bytes per voxel)
+    axes = [None if sl is None else tuple(q + b.start for q, b in zip(_core(labels[sl] == i + 1, depth[sl]), sl))
+            for i, sl in enumerate(ndimage.find_objects(labels, max_label=n))]
+    del depth
+    seeds = labels
+    if mask is not None and not split:
+        # the container's wall and floor compete for the voxels between them and the rods
+        seeds = labels.copy()
+        seeds[~mask & (raw > wall_grey)] = n + 1
+    grown = grown_labels(seeds, width)
+    del seeds
+    share = None
+    if split:
+        # the rods' share of each voxel's material, by their image and the container's
+        share = np.ones(raw.shape, dtype=np.float32)
+        np.divide(model, model + container, out=share, where=container > SHARE_FLOOR)
     out = np.full(n, np.nan)
     var = np.full(n, np.nan)
     sp = np.asarray(spacing, dtype=np.float64)
     objects = ndimage.find_objects(grown, max_label=n)
     boxes = [None if sl is None else tuple(slice(max(q.start - PAD, 0), q.stop + PAD) for q in sl) for sl in objects]
-    cores = [None if box is None else (box, _core(labels[box] == i + 1, depth[box])) for i, box in enumerate(boxes)]
+    # a rod's label lies in its grown label: its axis voxels as indices in the box of that
+    cores = [None if box is None else (box, tuple(q - b.start for q, b in zip(axes[i], box)))
+             for i, box in enumerate(boxes)]
+    del axes
     if model is not None and center is not None and mid_half is not None:
         # the model's rods end where the found lengths do: the axis voxels of the middle sections only
         cores = [c if c is None else (c[0], _middle(c[1], c[0], center[i], axis[i], mid_half[i], sp))
@@ -407,12 +468,12 @@ def material_volumes(raw: np.ndarray, labels: np.ndarray, n: int, *, binary: np.
     for i, box in enumerate(boxes):
         if box is None:
             continue
-        g = raw[box]
+        g = unclipped(box, levels)
         mine = grown[box] == i + 1
         core = cores[i][1]
         a = far[box]
         air_i = float(g[a].mean()) if np.count_nonzero(a) >= MIN_VOXELS else air
-        rod_i = air_i + (float(g[core].mean()) - air_i) / deficits[i] if np.count_nonzero(core) >= MIN_VOXELS else rod
+        rod_i = air_i + (float(g[core].mean()) - air_i) / deficits[i] if core[0].size >= MIN_VOXELS else rod
         if not rod_i > air_i:
             rod_i, air_i = rod, air
         if share is not None:
@@ -423,22 +484,37 @@ def material_volumes(raw: np.ndarray, labels: np.ndarray, n: int, *, binary: np.
     return out if center is None else (out, var)
 
 
-def _middle(core: np.ndarray, box: tuple, c: np.ndarray, u: np.ndarray, half: float, sp: np.ndarray) -> np.ndarray:
-    """The voxels of `core` (a mask in `box`) within `half` (mm) of the centre `c` along `u`; all if fewer than MIN_VOXELS."""
-    kk, jj, ii = np.nonzero(core)
+def _pairwise_sum(values: Callable[[int, int], np.ndarray], n: int) -> float:
+    """The sum of ``values(0, n)`` as numpy sums a float64 array (pairwise), :data:`SUM_BLOCK` values at a time.
+
+    numpy halves a sum of more than 128 values (the first half a multiple
+    of 8) and adds the halves' sums; so does this down to blocks of at most
+    :data:`SUM_BLOCK`, each summed by numpy: the same additions in the same
+    order, without the whole array.
+    """
+    if n <= SUM_BLOCK:
+        return float(np.add.reduce(values(0, n)))
+    half = n // 2
+    half -= half % 8
+    return _pairwise_sum(values, half) + _pairwise_sum(lambda lo, hi: values(half + lo, half + hi), n - half)
+
+
+def _middle(core: tuple, box: tuple, c: np.ndarray, u: np.ndarray, half: float, sp: np.ndarray) -> tuple:
+    """The voxels of `core` (indices in `box`) within `half` (mm) of the centre `c` along `u`; all if fewer than
+    MIN_VOXELS."""
+    kk, jj, ii = core
     t = (((kk + box[0].start + 0.5) * sp[0] - c[0]) * u[0] + ((jj + box[1].start + 0.5) * sp[1] - c[1]) * u[1]
          + ((ii + box[2].start + 0.5) * sp[2] - c[2]) * u[2])
     inner = np.abs(t) < half
     if np.count_nonzero(inner) < MIN_VOXELS:
         return core
-    out = np.zeros_like(core)
-    out[kk[inner], jj[inner], ii[inner]] = True
-    return out
+    return kk[inner], jj[inner], ii[inner]
 
 
-def _core(own: np.ndarray, depth: np.ndarray) -> np.ndarray:
-    """A rod's axis voxels: those of its label `own` within :data:`AXIS_BAND` of its deepest (`depth`)."""
-    return own & (depth >= max(float(depth[own].max(initial=0.0)) - AXIS_BAND, 1.0))
+def _core(own: np.ndarray, depth: np.ndarray) -> tuple:
+    """A rod's axis voxels as indices (raster order): those of its label `own` within :data:`AXIS_BAND` of its deepest
+    (`depth`)."""
+    return np.nonzero(own & (depth >= max(float(depth[own].max(initial=0.0)) - AXIS_BAND, 1.0)))
 
 
 def _axial_variance(g, mine, box, levels, c, u, sp):
@@ -533,8 +609,8 @@ def core_deficits(model: np.ndarray, cores: list, container: np.ndarray | None =
     model : (nz, ny, nx) ndarray
         The found rods through the fitted PSF (:func:`.forward.rods_model`).
     cores : list of (box, mask) or None
-        Each rod's core voxels (a box of slices and a mask in it); None for a
-        rod without.
+        Each rod's core voxels: a box of slices and a mask in it, or the
+        tuple of their indices there; None for a rod without.
     container : (nz, ny, nx) ndarray, optional
         The container's blurred image in rod contrasts, added to `model`.
 
@@ -547,8 +623,9 @@ def core_deficits(model: np.ndarray, cores: list, container: np.ndarray | None =
     """
     out = np.full(len(cores), np.nan)
     for i, c in enumerate(cores):
-        if c is not None and c[1].any():
-            out[i] = float(np.mean(model[c[0]][c[1]]))
+        v = None if c is None else model[c[0]][c[1]]
+        if v is not None and v.size:
+            out[i] = float(np.mean(v))
             if container is not None:
                 out[i] += float(np.mean(container[c[0]][c[1]]))
     ok = np.isfinite(out)

@@ -376,6 +376,8 @@ class Slab:
             clock.begin("geometry")
         geo, labels, n, n_split, absorbed = self._geometry(labels, n, seed_sums, dist, grey, model, p)
         del dist, grey
+        if not p.keep_cores:
+            self._dist = None   # no pass follows on these cores: 4 bytes a voxel back for the fits below
         # at a few voxels per diameter, the axes from the grey values nearest each rod's axis (:mod:`.axisfit`)
         if 2 * p.a_full < AXIS_FIT_BELOW * max(vs):
             _, geo.axis = refine_axes(self.raw, geo.center, geo.axis, geo.length, spacing=vs, air=p.air,
@@ -392,6 +394,7 @@ class Slab:
                           fixed=None if geo.bend is None else geo.bend > 0,
                           background=None if wall is None else (wall, p.rod_level - p.air))
         geo.center = fwd.pop("center")
+        drawn = fwd.pop("drawn", None)
         sigma = fwd["sigma"]
         blur = sigma if math.isfinite(sigma) else p.blur
         if wall is not None and math.isfinite(sigma):
@@ -412,17 +415,22 @@ class Slab:
                 fc = np.where(use[:, None], fc, geo.center)
                 fl = np.where(use, fl, geo.length)
                 fd = np.where(use, fd / fwd["scale"], geo.diameter)
+                fwd["image"] = None   # drawn again if this fit fails: one slab-sized rod image in it
                 again = forward_fit(self.raw, labels, fc, geo.axis, fl, fd, spacing=vs,
                                     mask=self._mask, capsule=capsule, start=sigma, width=p.growth,
                                     fixed=None if geo.bend is None else geo.bend > 0,
                                     background=None if wall0 is None else (wall0, p.rod_level - p.air))
+                again.pop("drawn", None)
                 if math.isfinite(again["sigma"]):
                     sized = True
                     fwd.update(again)
+                    del again   # its image is fwd's now: one reference, freed when the image is drawn again below
                     geo.center = fwd.pop("center")
-                    sigma = blur = again["sigma"]
+                    sigma = blur = fwd["sigma"]
                     if wall is not None:
                         wall = self._container_share(p, sigma=sigma * min(vs))
+                else:
+                    fwd["image"] = rods_image(*drawn, shape=self.raw.shape, spacing=vs, capsule=capsule)
         kw = dict(binary=binary, mask=self._mask, width=p.growth, air=p.air, rod=p.rod_level, spacing=vs,
                   deficit=p.deficit, center=geo.center, axis=geo.axis,
                   mid_half=mid_section(geo.length, geo.diameter, sigma, max(vs)))
@@ -433,6 +441,7 @@ class Slab:
         # diameters), so at a blur of 1.5 voxels the second pass took phi_inf from +0.0020 to +0.0040
         for k in range(1 if image is None or sized else 2):
             if k:
+                image = None   # one slab-sized image at a time
                 image = rods_image(geo.center, geo.axis, geo.length, d, shape=self.raw.shape, spacing=vs,
                                    capsule=capsule)
             model = image
