@@ -23,7 +23,8 @@ if TYPE_CHECKING:
 
     from numpy.typing import ArrayLike
 
-__all__ = ["NoiseEstimate", "FlatNoise", "flat_noise", "measure_noise", "binarise", "BinariseReport", "sample_voxels",
+__all__ = ["gaussian_noise_factor", "NoiseEstimate", "FlatNoise", "flat_noise", "measure_noise", "binarise",
+           "BinariseReport", "sample_voxels",
            "midpoint_threshold", "smooth", "otsu_threshold", "CORE_GREY", "METHODS",
            "choose_thresholds", "apply_thresholds"]
 
@@ -54,6 +55,14 @@ FLAT_PASSES = 3
 #: by 0.7 voxel reads 2.7, by 1 voxel 3.6) taken as noise: above it the flat regions' spread is
 #: taken as grey-value texture (a real scan of nerve tubes: 4.8) and the residual is kept.
 FLAT_MAX_CORRELATION = 3.0
+
+
+def gaussian_noise_factor(sigma: float) -> float:
+    """How much a 3-D Gaussian of `sigma` voxels divides white noise's standard deviation.
+
+    ``(4 pi)^(3/4) sigma^(3/2)``; 1 for ``sigma <= 0`` (no smoothing).
+    """
+    return (4 * math.pi) ** 0.75 * sigma**1.5 if sigma > 0 else 1.0
 
 
 def sample_voxels(data: ArrayLike, mask: ArrayLike | None = None, n: int = SAMPLE) -> np.ndarray:
@@ -606,8 +615,8 @@ def denoise_decision(noise: NoiseEstimate, denoise: str | bool | float | None = 
         if flip > MAX_FLIP:
             # Aim at the CNR that keeps that level's flips below MAX_FLIP, at least TARGET_CNR.
             need = max(TARGET_CNR, float(special.erfcinv(2 * MAX_FLIP)) * math.sqrt(2) / min(level, 1 - level))
-            # 3-D Gaussian of sigma s divides white noise by (4 pi)^(3/4) s^(3/2).
-            s = (need / noise.cnr / (4 * math.pi) ** 0.75) ** (2 / 3)
+            # the Gaussian s whose gaussian_noise_factor(s) is need / cnr
+            s = (need / noise.cnr / gaussian_noise_factor(1.0)) ** (2 / 3)
             if noise.source == "flat":
                 # correlated noise: a Gaussian leaves correlation(s) times more (never taken as less)
                 grid = np.arange(0.7, 3.0 + 1e-9, 0.05)
@@ -664,7 +673,7 @@ def threshold_from_sample(values: np.ndarray, otsu: float, noise: NoiseEstimate,
     peaks : (float, float)
         ``(air_peak, rod_peak)`` grey values.
     """
-    noise_left = noise.sigma / ((4 * math.pi) ** 0.75 * sigma**1.5) if sigma > 0 else noise.sigma
+    noise_left = noise.sigma / gaussian_noise_factor(sigma)
     if along:
         noise_left /= along_noise_factor()
     peaks = class_peaks(values, otsu, noise_left)

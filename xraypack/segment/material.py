@@ -608,9 +608,9 @@ def core_deficits(model: np.ndarray, cores: list, container: np.ndarray | None =
     ----------
     model : (nz, ny, nx) ndarray
         The found rods through the fitted PSF (:func:`.forward.rods_model`).
-    cores : list of (box, mask) or None
-        Each rod's core voxels: a box of slices and a mask in it, or the
-        tuple of their indices there; None for a rod without.
+    cores : list of (box, indices) or None
+        Each rod's core voxels: a box of slices and the tuple of their
+        indices there; None for a rod without.
     container : (nz, ny, nx) ndarray, optional
         The container's blurred image in rod contrasts, added to `model`.
 

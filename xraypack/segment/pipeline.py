@@ -29,7 +29,7 @@ import numpy as np
 from ..errors import InputError
 from ..parallel import Executor
 from ..rodtable import RodTable
-from .binarise import CORE_GREY, class_peaks
+from .binarise import CORE_GREY, class_peaks, gaussian_noise_factor
 from .clock import Clock, clock_for_call
 from .labelfile import finish_labels, stage_labels, write_labels, zero_labels
 from .phase import apply_phase
@@ -282,9 +282,7 @@ class _ScanRun:
             return
         sharp = replace(p, sharpen=plan)
         values = self._sample(sharp, p.sigma, sharpened=True)
-        left = self.brep.noise_sigma * noise_gain(*plan, smoothed=p.sigma)
-        if p.sigma > 0:
-            left /= (4 * math.pi) ** 0.75 * p.sigma**1.5
+        left = self.brep.noise_sigma * noise_gain(*plan, smoothed=p.sigma) / gaussian_noise_factor(p.sigma)
         air, rod = class_peaks(values, noise=left)
         self.p = replace(sharp, sharp_core_threshold=float(air + CORE_GREY * (rod - air)))
         self.report["sharpen"] = {"sharpened": True, "sigma_vox": plan[0], "target_vox": plan[1],

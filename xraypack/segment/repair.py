@@ -39,6 +39,7 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
+from .binarise import gaussian_noise_factor
 from .flood import flood
 from .geometry import label_sums, moments_from_sums
 from .markers import CORE_LEVEL, FACES
@@ -225,7 +226,7 @@ def split_grey_along(cnr: float, sigma: float) -> bool:
     -------
     bool
     """
-    left = cnr * (4 * math.pi) ** 0.75 * GREY_SMOOTH**1.5
+    left = cnr * gaussian_noise_factor(GREY_SMOOTH)
     return sigma > 0 and math.isfinite(cnr) and left < GREY_MIN_CNR
 
 
