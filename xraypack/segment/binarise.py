@@ -60,7 +60,15 @@ FLAT_MAX_CORRELATION = 3.0
 def gaussian_noise_factor(sigma: float) -> float:
     """How much a 3-D Gaussian of `sigma` voxels divides white noise's standard deviation.
 
-    ``(4 pi)^(3/4) sigma^(3/2)``; 1 for ``sigma <= 0`` (no smoothing).
+    Parameters
+    ----------
+    sigma : float
+        Gaussian width, voxels; 0 or less for no smoothing.
+
+    Returns
+    -------
+    float
+        ``(4 pi)^(3/4) sigma^(3/2)``, or 1 without smoothing.
     """
     return (4 * math.pi) ** 0.75 * sigma**1.5 if sigma > 0 else 1.0
 
