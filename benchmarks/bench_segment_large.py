@@ -13,11 +13,12 @@ default 4 halos, ``segment_volume``'s own default). The block (``--scene``):
   (10 x 10 x 12 tiles: 960^3);
 - ``long``: the bundled ``alpha16_long`` sample's jammed packing (106 rods,
   alpha 16, touching) scaled to D = 8 voxels, L = 128 voxels, in 200^3 voxels
-  (4 x 4 x 5 tiles: 1000 x 800 x 800). Its halo is 140 slices, so a slab of
-  ``segment_volume``'s default chunk (4 halos, 560 slices) would hold up to 840
-  slices; the default chunk here is 250 slices (slabs of at most 530 slices of
-  800^2 voxels: a 15.1 GiB peak in the row of 2026-12-17; the bytes per slab
-  voxel now: ``docs/segmentation.md``, the chunk-size rule).
+  (4 x 4 x 5 tiles: 1000 x 800 x 800; ``--tiles 5 --tiles-z 5``: 1000^3).
+  Its halo is 140 slices, so a slab of ``segment_volume``'s default chunk (4
+  halos, 560 slices) would hold up to 840 slices; the default chunk here is
+  250 slices (slabs of at most 530 slices: of 1000^2 voxels, an 11.0 GiB peak
+  in the row of 2026-12-18, about 30 bytes a slab voxel as in
+  ``docs/segmentation.md``'s chunk-size rule).
 
 The true table is the block's rods shifted into every tile; ``recall`` and
 ``precision`` come from :func:`xraypack.compare.match_rods`.
