@@ -250,3 +250,38 @@ def test_pairwise_sum_in_blocks_is_numpys_sum(monkeypatch):
     monkeypatch.setattr(material, "SUM_BLOCK", 1000)
     a = np.random.default_rng(3).random(123_457) * 1e3
     assert material._pairwise_sum(lambda lo, hi: a[lo:hi], a.size) == float(np.sum(a))
+
+
+def test_contrast_field_recovers_cupping_from_noisy_rods_and_leaves_out_hollow_ones():
+    """Rods' own contrasts scattered by 4 % about a cupped field (1 + 0.1 r^2 / R^2, off centre, drifting 3 % in z),
+    and 5 % of them read 30 % low (hollow, or joined): the field is the true one to 0.5 % rms (the noise of six
+    terms fitted to 400 rods is 0.4 %), 1.5 % at worst."""
+    from xraypack.segment.material import contrast_field
+
+    rng = np.random.default_rng(7)
+    n, extent = 400, np.array([40.0, 30.0, 30.0])
+    center = rng.random((n, 3)) * extent
+    r2 = (center[:, 1] - 14.0) ** 2 + (center[:, 2] - 16.5) ** 2
+    true = 120.0 * (1 + 0.1 * r2 / 15.0**2) * (1 + 0.03 * (center[:, 0] / 40.0 - 0.5))
+    weight = rng.integers(150, 400, n).astype(float)
+    own = true * (1 + rng.normal(0.0, 0.04 * np.sqrt(250.0 / weight)))
+    bad = rng.random(n) < 0.05
+    own[bad] *= 0.7
+    own[:10] = np.nan                                  # rods with too few axis voxels take the field too
+    field = contrast_field(own, weight, center, extent=extent, fallback=np.full(n, 100.0))
+    err = field / true - 1
+    assert np.sqrt(np.mean(err**2)) < 0.005 and np.max(np.abs(err)) < 0.015
+    assert np.std(own[~bad & np.isfinite(own)] / true[~bad & np.isfinite(own)] - 1) > 0.03   # the scatter was there
+
+
+def test_contrast_field_of_few_rods_is_one_level_or_their_own():
+    from xraypack.segment.material import contrast_field
+
+    center = np.array([[1.0, 2.0, 3.0], [5.0, 2.0, 1.0], [3.0, 3.0, 3.0], [2.0, 1.0, 4.0], [4.0, 4.0, 4.0],
+                       [1.0, 1.0, 1.0]])
+    own = np.array([100.0, 102.0, 98.0, 101.0, 99.0, np.nan])
+    weight = np.array([200.0, 200.0, 200.0, 200.0, 200.0, 0.0])
+    field = contrast_field(own, weight, center, extent=(6.0, 6.0, 6.0), fallback=np.full(6, 50.0))
+    assert field == pytest.approx(np.full(6, 100.0))   # six rods: one level, the mean, for the one without too
+    three = contrast_field(own[:3], weight[:3], center[:3], extent=(6.0, 6.0, 6.0), fallback=np.full(3, 50.0))
+    assert three == pytest.approx(own[:3])               # too few for a level: each keeps its own

@@ -35,7 +35,7 @@ if TYPE_CHECKING:
     from numpy.typing import ArrayLike
 
 __all__ = ["MIN_WIDTH", "MAX_WIDTH", "PAD", "grown_labels", "material_volumes", "fit_blur", "growth_width",
-           "diameter_from_volume", "core_deficits", "clip_stats", "clipped_mean"]
+           "diameter_from_volume", "core_deficits", "contrast_field", "clip_stats", "clipped_mean"]
 
 #: Least and largest growth (voxels) of the labels.
 MIN_WIDTH, MAX_WIDTH = 2, 5
@@ -51,6 +51,10 @@ AXIS_BAND = 1.5
 MIN_DEFICIT = 0.3
 #: Least voxels behind a level (else the global level).
 MIN_VOXELS = 30
+#: Rods with their own contrast below which the contrast field is one level (and below MIN_LEVEL_RODS, each rod's own).
+MIN_FIELD_RODS, MIN_LEVEL_RODS = 30, 5
+#: Robust widths (MAD) beyond which a rod's own contrast is left out of the field; the least width (relative).
+TRIM_WIDTHS, MIN_SPREAD = 3.0, 0.005
 #: Grey values made float64 at a time for a slab-wide mean (:func:`_pairwise_sum`).
 SUM_BLOCK = 2**20
 
@@ -451,7 +455,6 @@ def material_volumes(raw: np.ndarray, labels: np.ndarray, n: int, *, binary: np.
         # the rods' share of each voxel's material, by their image and the container's
         share = np.ones(raw.shape, dtype=np.float32)
         np.divide(model, model + container, out=share, where=container > SHARE_FLOOR)
-    out = np.full(n, np.nan)
     var = np.full(n, np.nan)
     sp = np.asarray(spacing, dtype=np.float64)
     objects = ndimage.find_objects(grown, max_label=n)
@@ -465,6 +468,10 @@ def material_volumes(raw: np.ndarray, labels: np.ndarray, n: int, *, binary: np.
         cores = [c if c is None else (c[0], _middle(c[1], c[0], center[i], axis[i], mid_half[i], sp))
                  for i, c in enumerate(cores)]
     deficits = np.full(n, deficit) if model is None else core_deficits(model, cores, container if split else None)
+    air_i = np.full(n, np.nan)
+    contrast = np.full(n, np.nan)   # each rod's own, NaN where it has too few axis voxels to read one
+    weight = np.zeros(n)
+    excess = np.full(n, np.nan)     # the calibrated grey summed over the grown label, less its air
     for i, box in enumerate(boxes):
         if box is None:
             continue
@@ -472,16 +479,81 @@ def material_volumes(raw: np.ndarray, labels: np.ndarray, n: int, *, binary: np.
         mine = grown[box] == i + 1
         core = cores[i][1]
         a = far[box]
-        air_i = float(g[a].mean()) if np.count_nonzero(a) >= MIN_VOXELS else air
-        rod_i = air_i + (float(g[core].mean()) - air_i) / deficits[i] if core[0].size >= MIN_VOXELS else rod
-        if not rod_i > air_i:
-            rod_i, air_i = rod, air
+        air_i[i] = float(g[a].mean()) if np.count_nonzero(a) >= MIN_VOXELS else air
+        rod_i = air_i[i] + (float(g[core].mean()) - air_i[i]) / deficits[i] if core[0].size >= MIN_VOXELS else rod
+        if not rod_i > air_i[i]:
+            rod_i, air_i[i] = rod, air
+        elif core[0].size >= MIN_VOXELS:
+            contrast[i], weight[i] = rod_i - air_i[i], core[0].size
         if share is not None:
-            g = air_i + (g - air_i) * share[box]
-        out[i] = (float(g[mine].sum(dtype=np.float64)) - air_i * np.count_nonzero(mine)) / (rod_i - air_i) * vvox
+            g = air_i[i] + (g - air_i[i]) * share[box]
+        excess[i] = float(g[mine].sum(dtype=np.float64)) - air_i[i] * np.count_nonzero(mine)
         if center is not None:
-            var[i] = _axial_variance(g, mine, box, (air_i, rod_i), center[i], axis[i], sp)
+            var[i] = _axial_variance(g, mine, box, (air_i[i], rod_i), center[i], axis[i], sp)   # free of the contrast
+    if center is not None:
+        contrast = contrast_field(contrast, weight, center, extent=np.asarray(raw.shape) * sp, fallback=rod - air_i)
+    else:
+        contrast = np.where(np.isfinite(contrast), contrast, rod - air_i)
+    out = excess / contrast * vvox
     return out if center is None else (out, var)
+
+
+def contrast_field(contrast: np.ndarray, weight: np.ndarray, center: np.ndarray, *, extent: Sequence[float],
+                   fallback: np.ndarray) -> np.ndarray:
+    """Each rod's contrast (rod level less air) from a smooth field fitted to all the rods' own.
+
+    A rod's own contrast, read from its few hundred axis voxels through its
+    model deficit, scatters by several per cent at a blur of 2 voxels (the
+    noise, and its deficit's error), and a rod's material goes as its
+    inverse. The contrast is the material's and the scanner's: smooth across
+    the slab (cupping, drift). The field is ``1, z, y, x, y^2, x^2`` over the
+    slab, fitted by least squares weighted by the axis voxels, rods beyond
+    :data:`TRIM_WIDTHS` robust widths left out (three rounds): cupping about
+    any axis parallel to z and a linear drift are in it. With fewer than
+    :data:`MIN_FIELD_RODS` rods it is one level, their trimmed weighted mean; with
+    fewer than :data:`MIN_LEVEL_RODS`, each rod keeps its own.
+
+    Parameters
+    ----------
+    contrast : (n,) ndarray
+        Each rod's own contrast, NaN where it has none.
+    weight : (n,) ndarray
+        Its axis voxels (the inverse of its variance, up to a factor).
+    center : (n, 3) ndarray
+        Rod centres, mm, image order, in the slab.
+    extent : (3,) sequence of float
+        The slab's size, mm (image order).
+    fallback : (n,) ndarray
+        The contrast of a rod without its own when there is no field.
+
+    Returns
+    -------
+    (n,) ndarray
+        The contrast of each rod (NaN only where `fallback` is NaN and no
+        field was fitted).
+    """
+    contrast = np.asarray(contrast, dtype=np.float64)
+    own = np.isfinite(contrast) & (np.asarray(weight) > 0) & np.isfinite(center).all(axis=1)
+    if np.count_nonzero(own) < MIN_LEVEL_RODS:
+        return np.where(np.isfinite(contrast), contrast, fallback)
+    q = np.nan_to_num(center / np.asarray(extent, dtype=np.float64)) * 2.0 - 1.0
+    z, y, x = q.T
+    basis = np.stack([np.ones(len(q)), z, y, x, y * y, x * x], axis=1)
+    if np.count_nonzero(own) < MIN_FIELD_RODS:
+        basis = basis[:, :1]
+    keep = own.copy()
+    for _ in range(3):
+        w = np.sqrt(weight[keep])
+        coef = np.linalg.lstsq(basis[keep] * w[:, None], contrast[keep] * w, rcond=None)[0]
+        field = basis @ coef
+        rel = contrast / field - 1.0
+        spread = max(1.4826 * float(np.median(np.abs(rel[keep]))), MIN_SPREAD)
+        nxt = own & (np.abs(rel) <= TRIM_WIDTHS * spread)
+        if np.count_nonzero(nxt) < MIN_LEVEL_RODS or np.array_equal(nxt, keep):
+            break
+        keep = nxt
+    ok = np.isfinite(field) & (field > 0)
+    return np.where(ok, field, np.where(np.isfinite(contrast), contrast, fallback))
 
 
 def _pairwise_sum(values: Callable[[int, int], np.ndarray], n: int) -> float:

@@ -401,6 +401,7 @@ class Slab:
             # the container's image at the width fitted to the rods (the edge fit's is low at a wide blur)
             wall = self._container_share(p, sigma=sigma * min(vs))
         sized = False   # the model's rods at the sizes their images fit (fit_axes)
+        fitted_length = None
         if 2 * p.a_full < AXIS_FIT_BELOW * max(vs):
             # the axes fitted to the grey values through the rods' blurred image, the neighbours' included
             fc, geo.axis, fl, fd, fitted = fit_axes(
@@ -423,6 +424,10 @@ class Slab:
                 again.pop("drawn", None)
                 if math.isfinite(again["sigma"]):
                     sized = True
+                    # the lengths their images fit, of the straight rods: the material's axial variance reads 1 %
+                    # short at a blur of 2 voxels (scatter 1.5 %, these 0.35 %), and phi(z) at the floor and top with it
+                    straight = np.ones(n, dtype=bool) if geo.bend is None else ~(geo.bend > 0)
+                    fitted_length = np.where(use & straight, fl, np.nan)
                     fwd.update(again)
                     del again   # its image is fwd's now: one reference, freed when the image is drawn again below
                     geo.center = fwd.pop("center")
@@ -451,6 +456,8 @@ class Slab:
             geo.material, var = material_volumes(self.raw, labels, n, model=model, container=wall, **kw)
             del model
             geo.material_length = material_length(var, geo.axis, geo.diameter, blur=blur, spacing=vs, shape=p.shape)
+            if fitted_length is not None:
+                geo.material_length = np.where(np.isfinite(fitted_length), fitted_length, geo.material_length)
             L = geo.material_length
             d = diameter_from_volume(geo.material, np.where(np.isfinite(L) & (L > 0), L, geo.length), p.shape)
             d = np.where(np.isfinite(d) & (d > 0), d, geo.diameter)
