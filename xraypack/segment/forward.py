@@ -36,7 +36,7 @@ from scipy import ndimage, optimize
 
 from ..synth.grid import Grid
 from .distance import distance_map
-from .material import grown_labels
+from .material import grown_labels, slab_basis
 from ..synth.rasterise import RodArrays, render_slab
 
 if TYPE_CHECKING:
@@ -164,8 +164,7 @@ def rods_model(center: np.ndarray, axis: np.ndarray, length: np.ndarray, diamete
 def _basis(idx: np.ndarray, shape) -> np.ndarray:
     """Smooth level basis at flat indices `idx`: 1, z, y, x, y^2, x^2 (box coordinates in [-1, 1])."""
     k, j, i = np.unravel_index(idx, shape)
-    z, y, x = ((q / max(n - 1, 1)) * 2.0 - 1.0 for q, n in zip((k, j, i), shape))
-    return np.stack([np.ones(idx.size), z, y, x, y * y, x * x], axis=1)
+    return slab_basis(*((q / max(n - 1, 1)) * 2.0 - 1.0 for q, n in zip((k, j, i), shape)))
 
 
 def _grey(raw: np.ndarray, idx: np.ndarray, background: tuple | None) -> np.ndarray:

@@ -35,7 +35,7 @@ if TYPE_CHECKING:
     from numpy.typing import ArrayLike
 
 __all__ = ["MIN_WIDTH", "MAX_WIDTH", "PAD", "grown_labels", "material_volumes", "fit_blur", "growth_width",
-           "diameter_from_volume", "core_deficits", "contrast_field", "clip_stats", "clipped_mean"]
+           "diameter_from_volume", "core_deficits", "slab_basis", "contrast_field", "clip_stats", "clipped_mean"]
 
 #: Least and largest growth (voxels) of the labels.
 MIN_WIDTH, MAX_WIDTH = 2, 5
@@ -498,6 +498,24 @@ def material_volumes(raw: np.ndarray, labels: np.ndarray, n: int, *, binary: np.
     return out if center is None else (out, var)
 
 
+def slab_basis(z: ArrayLike, y: ArrayLike, x: ArrayLike) -> np.ndarray:
+    """The smooth level terms over a slab, ``1, z, y, x, y^2, x^2`` (coordinates in [-1, 1]).
+
+    Cupping about any axis parallel to z, and a linear drift, are in them.
+
+    Parameters
+    ----------
+    z, y, x : (m,) array_like
+        Positions in the slab scaled to [-1, 1].
+
+    Returns
+    -------
+    (m, 6) float64 ndarray
+    """
+    z, y, x = (np.asarray(q, dtype=np.float64) for q in (z, y, x))
+    return np.stack([np.ones(z.shape), z, y, x, y * y, x * x], axis=1)
+
+
 def contrast_field(contrast: np.ndarray, weight: np.ndarray, center: np.ndarray, *, extent: Sequence[float],
                    fallback: np.ndarray) -> np.ndarray:
     """Each rod's contrast (rod level less air) from a smooth field fitted to all the rods' own.
@@ -506,8 +524,8 @@ def contrast_field(contrast: np.ndarray, weight: np.ndarray, center: np.ndarray,
     model deficit, scatters by several per cent at a blur of 2 voxels (the
     noise, and its deficit's error), and a rod's material goes as its
     inverse. The contrast is the material's and the scanner's: smooth across
-    the slab (cupping, drift). The field is ``1, z, y, x, y^2, x^2`` over the
-    slab, fitted by least squares weighted by the axis voxels, rods beyond
+    the slab (cupping, drift). The field is :func:`slab_basis` (the forward
+    fit's levels), fitted by least squares weighted by the axis voxels, rods beyond
     :data:`TRIM_WIDTHS` robust widths left out (three rounds): cupping about
     any axis parallel to z and a linear drift are in it. With fewer than
     :data:`MIN_FIELD_RODS` rods it is one level, their trimmed weighted mean; with
@@ -537,8 +555,7 @@ def contrast_field(contrast: np.ndarray, weight: np.ndarray, center: np.ndarray,
     if np.count_nonzero(own) < MIN_LEVEL_RODS:
         return np.where(np.isfinite(contrast), contrast, fallback)
     q = np.nan_to_num(center / np.asarray(extent, dtype=np.float64)) * 2.0 - 1.0
-    z, y, x = q.T
-    basis = np.stack([np.ones(len(q)), z, y, x, y * y, x * x], axis=1)
+    basis = slab_basis(*q.T)
     if np.count_nonzero(own) < MIN_FIELD_RODS:
         basis = basis[:, :1]
     keep = own.copy()
