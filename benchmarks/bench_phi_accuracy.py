@@ -23,9 +23,13 @@ the found table is analysed on the true table's bins and compared with it:
   (``segment.forward``); ``axis_med_deg``, ``center_med_vox``: the median axis
   and centre errors of the matched rods;
 - ``wall_vox``, ``floor_vox``: the found inner radius and floor against the
-  truth, voxels.
+  truth, voxels;
+- ``noise_seed``: the noise draw. Every scene is rendered with
+  ``--seeds`` draws of its noise (1, 2, ...), one row each: near the edge
+  of the range (a blur of 2 voxels) one draw can land inside a target that
+  the next misses, so a figure is the range over the draws, not one draw.
 
-    nice -n 10 python benchmarks/bench_phi_accuracy.py [--quick] [--case blur=2] [--tables DIR]
+    nice -n 10 python benchmarks/bench_phi_accuracy.py [--quick] [--case blur=2] [--seeds 3] [--tables DIR]
 
 Appends the rows to ``benchmarks/results/phi_accuracy.csv``.
 """
@@ -46,7 +50,7 @@ sys.path[:0] = [str(ROOT), str(ROOT / "benchmarks")]
 
 from results_csv import record  # noqa: E402
 
-FIGURES = ["table", "vox_per_D", "psf", "blur", "cnr", "cupping", "rods", "found", "recall", "precision",
+FIGURES = ["table", "vox_per_D", "psf", "blur", "cnr", "cupping", "noise_seed", "rods", "found", "recall", "precision",
            "phi_inf_true", "dphi_inf", "dphi_inf_nominal", "dphi_inf_grey", "phi_z_max", "phi_r_max", "phi_z_worst_mm",
            "phi_r_worst_mm", "dS",
            "diam_med_pct", "blur_fit", "blur_rods", "axis_med_deg", "center_med_vox", "wall_vox", "floor_vox",
@@ -119,7 +123,7 @@ def grey_phi_inf(vol, table, an):
     return float(g.phi_inf)
 
 
-def run_case(c, tables: Path | None = None):
+def run_case(c, tables: Path | None = None, seed: int = 1):
     from xraypack.analyse.analysis import analyse
     from xraypack.compare import match_rods
     from xraypack.frame import grid_meta, voxel_grid
@@ -130,7 +134,7 @@ def run_case(c, tables: Path | None = None):
     from xraypack.synth.grid import default_grid
 
     truth = read_rod_table(DATA / f"{c['table']}.csv")
-    vol, vs = render(truth, c)
+    vol, vs = render(truth, c, seed=seed)
     t0 = time.perf_counter()
     res = segment_volume(vol, voxel_size=vs, shape=truth.shape)
     dt = time.perf_counter() - t0
@@ -146,12 +150,12 @@ def run_case(c, tables: Path | None = None):
     grey = grey_phi_inf(vol, found, fa) - ta.phi_inf
     if tables is not None:
         tables.mkdir(parents=True, exist_ok=True)
-        found.write(tables / (_scene(c).replace(" ", "_") + "_found.csv"))
+        found.write(tables / (_scene(c).replace(" ", "_") + f"_seed{seed}_found.csv"))
     z_max, z_at = _worst_bin(fa.profiles["phi_z"], ta.profiles["phi_z"])
     r_max, r_at = _worst_bin(fa.profiles["phi_r"], ta.profiles["phi_r"])
     return {
         "table": c["table"], "vox_per_D": c["vpd"], "psf": c["psf"], "blur": c["blur"] if c["psf"] == "gaussian"
-        else math.sqrt(8 / 12), "cnr": c["cnr"], "cupping": c["cupping"], "rods": truth.n, "found": found.n,
+        else math.sqrt(8 / 12), "cnr": c["cnr"], "cupping": c["cupping"], "noise_seed": seed, "rods": truth.n, "found": found.n,
         "recall": s["recall"], "precision": s["precision"], "phi_inf_true": ta.phi_inf,
         "dphi_inf": fa.phi_inf - ta.phi_inf, "dphi_inf_nominal": na.phi_inf - ta.phi_inf, "dphi_inf_grey": grey,
         "phi_z_max": z_max, "phi_r_max": r_max, "phi_z_worst_mm": z_at, "phi_r_worst_mm": r_at,
@@ -188,22 +192,33 @@ def main(argv=None):
                     help="only the base case changed in one setting, e.g. blur=2 (repeatable; 'base' for the base)")
     ap.add_argument("--tables", type=Path, metavar="DIR",
                     help="also write each scene's found table to DIR (the true ones are the bundled samples)")
+    ap.add_argument("--seeds", type=int, default=3, metavar="N",
+                    help="noise draws per scene (1, 2, ..., N; default 3)")
     args = ap.parse_args(argv)
-    rows = []
-    print(f"{'table':14s} {'vpD':>4s} {'psf':8s} {'blur':>4s} {'cnr':>4s} {'cup':>4s} {'found':>9s} "
+    if args.seeds < 1:
+        ap.error(f"--seeds: {args.seeds} is not a positive number of noise draws")
+    rows, scenes = [], []
+    print(f"{'table':14s} {'vpD':>4s} {'psf':8s} {'blur':>4s} {'cnr':>4s} {'cup':>4s} {'seed':>4s} {'found':>9s} "
           f"{'dphi':>8s} {'dphi_nom':>8s} {'dphi_grey':>9s} {'phi_z':>6s} {'phi_r':>6s} {'dS':>7s} {'D%':>6s} "
           f"{'blur_fit':>8s} {'wall':>6s} {'s':>6s}  worst phi(z), phi(r) bins at (mm)")
     cs = cases(args.quick) if not args.case else [_case(spec) for spec in args.case]
     for c in cs:
-        r = run_case(c, args.tables)
-        rows.append(r)
-        print(f"{r['table']:14s} {r['vox_per_D']:4.0f} {r['psf']:8s} {r['blur']:4.1f} {r['cnr']:4.0f} "
-              f"{r['cupping']:4.2f} {r['found']:4d}/{r['rods']:<4d} {r['dphi_inf']:+8.4f} "
-              f"{r['dphi_inf_nominal']:+8.4f} {r['dphi_inf_grey']:+9.4f} {r['phi_z_max']:6.3f} "
-              f"{r['phi_r_max']:6.3f} {r['dS']:+7.3f} {r['diam_med_pct']:+6.2f} {r['blur_fit']:8.2f} "
-              f"{r['wall_vox']:+6.2f} {r['seconds']:6.1f}  {r['phi_z_worst_mm']:.1f}, {r['phi_r_worst_mm']:.1f}", flush=True)
-    scenes = [{**r, "scene": _scene(c)} for r, c in zip(rows, cs)]
-    # extend: the rows before the forward model have no blur_rods, axis or centre columns
+        draws = []
+        for seed in range(1, args.seeds + 1):
+            r = run_case(c, args.tables, seed)
+            draws.append(r)
+            scenes.append({**r, "scene": _scene(c)})
+            print(f"{r['table']:14s} {r['vox_per_D']:4.0f} {r['psf']:8s} {r['blur']:4.1f} {r['cnr']:4.0f} "
+                  f"{r['cupping']:4.2f} {seed:4d} {r['found']:4d}/{r['rods']:<4d} {r['dphi_inf']:+8.4f} "
+                  f"{r['dphi_inf_nominal']:+8.4f} {r['dphi_inf_grey']:+9.4f} {r['phi_z_max']:6.3f} "
+                  f"{r['phi_r_max']:6.3f} {r['dS']:+7.3f} {r['diam_med_pct']:+6.2f} {r['blur_fit']:8.2f} "
+                  f"{r['wall_vox']:+6.2f} {r['seconds']:6.1f}  {r['phi_z_worst_mm']:.1f}, {r['phi_r_worst_mm']:.1f}",
+                  flush=True)
+        if len(draws) > 1:
+            d = [r["dphi_inf"] for r in draws]
+            print(f"{'':14s} dphi_inf over {len(d)} draws: {min(d):+.4f} to {max(d):+.4f}", flush=True)
+        rows += draws
+    # extend: the rows before the forward model have no blur_rods, axis or centre columns, before the draws no seed
     record("phi_accuracy", FIGURES, scenes, extend=True)
 
 
