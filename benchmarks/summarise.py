@@ -182,6 +182,40 @@ def synth_accuracy_summary(rows):
     return "\n".join(out)
 
 
+def phi_accuracy_summary(rows):
+    """Per scene, the range of each figure over its noise draws (the latest row of each draw, latest machine)."""
+    out = ["Each figure is the range over the scene's noise draws (`noise_seed`; rows without one are draw 1); "
+           "phi_z, phi_r: the largest bin error of any draw; wall, floor: the largest |error| (voxels).", "",
+           "| scene | draws | found | dphi_inf | nominal | grey | phi_z | phi_r | D % | blur (rods) | wall | floor "
+           "| s | date | machine |", "|" + " --- |" * 15]
+    for scene in dict.fromkeys(r["scene"] for r in rows):
+        mine = [r for r in rows if r["scene"] == scene]
+        machine = max(mine, key=lambda r: r.get("date", ""))["machine"]
+        draws = [r for r, _ in latest([r for r in mine if r["machine"] == machine], ["noise_seed"])]
+        draws = [r for r, _ in latest([{**r, "noise_seed": r.get("noise_seed") or "1"} for r in draws], ["noise_seed"])]
+
+        def rng(col, f, how="span"):
+            xs = [num(r.get(col)) for r in draws]
+            xs = [x for x in xs if x is not None and not math.isnan(x)]
+            if not xs:
+                return "-"
+            if how == "max":
+                return fmt(str(max(xs)), f)
+            if how == "absmax":
+                return fmt(str(max(abs(x) for x in xs)), f)
+            lo, hi = fmt(str(min(xs)), f), fmt(str(max(xs)), f)
+            return lo if lo == hi else f"{lo} to {hi}"
+
+        last = max(draws, key=lambda r: r.get("date", ""))
+        out.append("| " + " | ".join([
+            scene, str(len(draws)), f"{rng('found', '.0f')} of {_g(last, 'rods')}", rng("dphi_inf", "+.4f"),
+            rng("dphi_inf_nominal", "+.4f"), rng("dphi_inf_grey", "+.4f"), rng("phi_z_max", ".3f", "max"),
+            rng("phi_r_max", ".3f", "max"), rng("diam_med_pct", "+.2f"), rng("blur_rods", ".2f"),
+            rng("wall_vox", ".2f", "absmax"), rng("floor_vox", ".2f", "absmax"), rng("seconds", ".0f", "max"),
+            last.get("date", "")[:10], short_machine(machine)]) + " |")
+    return "\n".join(out)
+
+
 SPECS = {
     "segment": ("Segmentation (`bench_segment.py`)", simple(
         ["scene", "options", "vox_per_D", "machine"],
@@ -210,6 +244,7 @@ SPECS = {
          C("traced_MiB", "traced MiB", ".0f"), C("peak_rss_MiB", "peak RSS MiB", ".0f"), C("rods"),
          C("slabs"), C("same_rods", "same rods"), C("max_center_diff_vox", "max centre diff (vox)")])),
     "analyse": ("Analyser: rod volume in a region (`bench_analyse_accuracy.py`)", analyse_summary),
+    "phi_accuracy": ("phi from a scan against the truth (`bench_phi_accuracy.py`)", phi_accuracy_summary),
     "synth_accuracy": ("Synthetic volumes: accuracy (`bench_synth.py`)", synth_accuracy_summary),
     "synth_speed": ("Synthetic volumes: `render_ct` time and memory (`bench_synth.py`)", simple(
         ["scene", "options", "rods", "voxel_mm", "machine"],
