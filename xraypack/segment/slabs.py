@@ -38,6 +38,7 @@ from .forward import forward_fit, mid_section, rods_image
 from .material import diameter_from_volume, material_length, material_volumes
 from .relabel import relabel
 from .repair import RodModel, absorb_fragments, grey_crops, repair_markers, split_overfull
+from .junctions import JUNCTION_ROUNDS, return_junction_voxels
 from .source import MemmapSlab
 
 __all__ = ["RANK_BITS", "SlabParams", "Slab", "layout", "slab_task", "owned", "concat_rows",
@@ -384,7 +385,10 @@ class Slab:
                                       rod=p.rod_level, radius=p.a_full, shape=p.shape, mask=self._mask,
                                       valid=geo.n_voxels > 0)
         if clock is not None:
-            clock.lap("geometry", f"{absorbed} fragments absorbed" if absorbed else "")
+            done = [f"{absorbed} fragments absorbed"] if absorbed else []
+            if self.junction_voxels:
+                done.append(f"{self.junction_voxels} voxels of junctions given back to the rods they continue")
+            clock.lap("geometry", ", ".join(done))
         # the found rods imaged again: registered to the grey values, the PSF fitted to them, each rod's axis
         # deficit from their image (:mod:`.forward`)
         capsule = p.shape == "spherocylinder"
@@ -481,7 +485,7 @@ class Slab:
         return np.float32((p.container_level - p.air) / (p.rod_level - p.air)) * c
 
     def _geometry(self, labels, n, seed_sums, dist, grey, model, p: SlabParams):
-        """Geometry from the flooded labels; labels holding several rods split, fragments absorbed."""
+        """Geometry from the flooded labels; labels holding several rods split, fragments absorbed, junctions given back."""
         vs = p.spacing
         bar = self._bar("geometry", 3)  # geometry, fragments, geometry of the merged rods
         geo = rod_geometry(labels, n, spacing=vs, radius_hint=p.a_full, shape=p.shape,
@@ -496,20 +500,41 @@ class Slab:
                                init=moments_from_sums(seed_sums))
         if bar is not None:
             bar.update()
-        labels, n_merged, absorbed, mapping = absorb_fragments(labels, geo, model, spacing=vs)
+        labels, geo, n, seed_sums, absorbed = self._absorb(labels, geo, n, seed_sums, model, p)
+        self.junction_voxels = 0
+        for _ in range(JUNCTION_ROUNDS):
+            # a junction's voxels back with the short rods they continue (emptied labels dropped); a junction
+            # whose neighbour was one itself is seen in the next round
+            labels, n_kept, moved, kept = return_junction_voxels(labels, geo, model, spacing=vs)
+            if not moved:
+                break
+            self.junction_voxels += moved
+            sums = np.zeros((n_kept, seed_sums.shape[1]))
+            np.add.at(sums, kept[1:][kept[1:] > 0] - 1, seed_sums[kept[1:] > 0])
+            seed_sums, n = sums, n_kept
+            geo = rod_geometry(labels, n, spacing=vs, radius_hint=p.a_full, shape=p.shape,
+                               init=moments_from_sums(seed_sums))
+        if self.junction_voxels:
+            # what is left of a junction is a fragment
+            labels, geo, n, seed_sums, more = self._absorb(labels, geo, n, seed_sums, model, p)
+            absorbed += more
         if bar is not None:
-            bar.update()
+            bar.update(2)
+            bar.close()
+        return geo, labels, n, n_split, absorbed
+
+    @staticmethod
+    def _absorb(labels, geo, n, seed_sums, model, p: SlabParams):
+        """:func:`.repair.absorb_fragments` and the merged rods' geometry: ``(labels, geo, n, seed_sums, absorbed)``."""
+        labels, n_merged, absorbed, mapping = absorb_fragments(labels, geo, model, spacing=p.spacing)
         if absorbed:
             # moment sums are additive: the merged rods' markers are the sums of theirs
             merged = np.zeros((n_merged, seed_sums.shape[1]))
             np.add.at(merged, mapping[1:] - 1, seed_sums)
-            n = n_merged
-            geo = rod_geometry(labels, n, spacing=vs, radius_hint=p.a_full, shape=p.shape,
-                               init=moments_from_sums(merged))
-        if bar is not None:
-            bar.update()
-            bar.close()
-        return geo, labels, n, n_split, absorbed
+            seed_sums, n = merged, n_merged
+            geo = rod_geometry(labels, n, spacing=p.spacing, radius_hint=p.a_full, shape=p.shape,
+                               init=moments_from_sums(seed_sums))
+        return labels, geo, n, seed_sums, absorbed
 
     def _faces(self, labels, n, p: SlabParams) -> tuple[np.ndarray, np.ndarray]:
         """``(edge, cut)`` per label ``0..n``: on a face of the volume, and on an inner face of the slab.
