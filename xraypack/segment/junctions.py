@@ -11,7 +11,9 @@ Each voxel of such a label goes back to a touching short label whose rod it
 continues: it lies within that label's radius of its axis line and within
 one rod length of either of its ends. What no short neighbour
 claims stays; a remnant then joins as a fragment
-(:func:`.repair.absorb_fragments`).
+(:func:`.repair.absorb_fragments`). Below
+:data:`~.repair.MIN_VOXELS_PER_DIAMETER` nothing is given back: whole rods'
+labels lie as far off their cylinders there.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ from scipy import ndimage
 from .geometry import RodGeometry
 from .markers import FACES
 from .relabel import relabel
-from .repair import RodModel
+from .repair import MIN_VOXELS_PER_DIAMETER, OVERFULL, RodModel
 
 __all__ = ["return_junction_voxels", "JUNCTION_RESIDUAL", "JUNCTION_ROUNDS", "SHORT"]
 
@@ -71,11 +73,16 @@ def return_junction_voxels(labels: np.ndarray, geo: RodGeometry, model: RodModel
     L = float(model.length)
     if not (model.length_known and math.isfinite(L) and L > 0) or n < 2:
         return labels, n, 0, identity
+    present = geo.n_voxels > 0
+    if not present.any() or float(np.median(geo.diameter[present])) < MIN_VOXELS_PER_DIAMETER * float(np.max(spacing)):
+        # coarser, whole rods' labels lie off their cylinders as far as a junction's (residuals 0.4-0.7 at 5 voxels
+        # per D) and a neighbour's axis line takes the end of a rod lying across it
+        return labels, n, 0, identity
     spread = model.spread if math.isfinite(model.spread) else 0.0
     short_len = min(SHORT, 1.0 - 3.0 * spread) * L
-    present = geo.n_voxels > 0
     straight = np.ones(n, bool) if geo.bend is None else ~(geo.bend > 0)
-    bad = present & ~geo.edge & (geo.residual > JUNCTION_RESIDUAL)
+    # several whole rods in one label are split_overfull's (or, where it failed, no junction's)
+    bad = present & ~geo.edge & (geo.residual > JUNCTION_RESIDUAL) & (geo.fill <= OVERFULL)
     short = present & straight & ~geo.edge & (geo.residual <= JUNCTION_RESIDUAL) & (geo.length < short_len)
     if not bad.any() or not short.any():
         return labels, n, 0, identity

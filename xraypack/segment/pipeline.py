@@ -42,7 +42,7 @@ from .markers import CORE_LEVEL, core_length_spread
 from .material import growth_width
 from .orient import along_halo
 from .containerblur import container_level
-from .repair import GREY_SMOOTH, shape_stats, split_grey_along
+from .repair import GREY_SMOOTH, MIN_VOXELS_PER_DIAMETER, shape_stats, split_grey_along
 from .survey import (LENGTH_RECHECK, default_overlap, first_length, global_thresholds, length_from_cores,
                      measure_container, probe_blur, probe_radius, refine_frame)
 from .table import QUALITY_FLAGS, apply_nominal, frame_meta, summarise, to_table
@@ -71,9 +71,6 @@ BIG_VOLUME = 20_000_000
 MAX_GREY_TILT = 0.25
 #: Slices of a slab core when slabs are asked for (workers) without a chunk size: at least this.
 MIN_CHUNK = 64
-#: Voxels per rod diameter below which the rod cores cannot keep touching rods apart (warned of):
-#: a jammed packing gives recall 0.99 at 6 and 0.49 at 5 (benchmarks/results/segment_real_rods.csv).
-MIN_VOXELS_PER_DIAMETER = 6.0
 #: The rod diameter of the distance ridges (voxels) below which the same is warned of (they read
 #: 0.93-0.99 of the true diameter: 5.9 at 6 voxels per diameter, 4.7-4.8 at 4.5-5).
 MIN_RIDGE_VOXELS = 5.5
@@ -526,6 +523,7 @@ class _ScanRun:
         self.report["repair"] = rrep
         self.report["labels_split"] = int(sum(r["labels_split"] for r in res))
         self.report["fragments_absorbed"] = int(sum(r["absorbed"] for r in res))
+        self.report["junction_voxels_returned"] = int(sum(r["junction_voxels"] for r in res))
         self._forward(res)
         if not self.single:
             self.report["chunks"] = {"chunk_size": self.cs, "overlap": self.ov, "slabs": len(self.slabs),

@@ -72,6 +72,11 @@ SLIVER_FILL = 0.6
 #: ... and for a label cut by the volume's faces, whose cut may be oblique (the tip of a rod
 #: reaching into the view: 138 voxels filling 0.4-0.6 of their cylinder in ``bench_fov.py``).
 SLIVER_FILL_CUT = 0.4
+#: Voxels per rod diameter below which the rod cores cannot keep touching rods apart (warned of):
+#: a jammed packing gives recall 0.99 at 6 and 0.49 at 5 (benchmarks/results/segment_real_rods.csv).
+MIN_VOXELS_PER_DIAMETER = 6.0
+#: Share of its own cylinder above which a flooded label holds several rods (:func:`split_overfull`).
+OVERFULL = 1.4
 #: Smoothing (voxels) of the grey values used for splitting, unless :func:`split_grey_along`.
 GREY_SMOOTH = 1.2
 #: Contrast-to-noise ratio below which :data:`GREY_SMOOTH` leaves too much noise for the grey levels
@@ -882,7 +887,7 @@ def split_overfull(labels: np.ndarray, geo: RodGeometry, distance: np.ndarray, m
                    ) -> tuple[np.ndarray | None, int, int]:
     """Markers for a second flood, with the cores of labels holding several rods split.
 
-    A flooded label filling more than 1.4 rods' volume (``geo.fill``) or longer
+    A flooded label filling more than :data:`OVERFULL` rods' volume (``geo.fill``) or longer
     than 1.3 L holds rods whose pieces did not survive the split of their
     joined core; alone in its bounding box, its core splits cleanly
     (:func:`_split_core`). Every other label keeps its core as its marker.
@@ -906,7 +911,7 @@ def split_overfull(labels: np.ndarray, geo: RodGeometry, distance: np.ndarray, m
         Labels split.
     """
     n = len(geo.length)
-    bad = (geo.n_voxels > 0) & ((geo.fill > 1.4) | (model.length_known & (geo.length > model.longer * model.length)))
+    bad = (geo.n_voxels > 0) & ((geo.fill > OVERFULL) | (model.length_known & (geo.length > model.longer * model.length)))
     if not bad.any():
         return None, n, 0
     vv = float(np.prod(spacing))

@@ -168,6 +168,7 @@ class Slab:
     """
 
     def __init__(self, raw, c0, c1, e0, nz, *, index=0, clock=None, box=None):
+        self.junction_voxels = 0   # voxels of junction labels given back (:func:`.junctions.return_junction_voxels`)
         self.raw, self.c0, self.c1, self.e0, self.index, self.clock = raw, c0, c1, e0, index, clock
         self.e1 = e0 + raw.shape[0]
         self.box = (slice(self.e0, self.e1),) if box is None else box
@@ -566,7 +567,7 @@ class Slab:
                 "edge": edge[1:][ids], "material": geo.material[ids],
                 "material_length": geo.material_length[ids], "bend": geo.bend[ids], "bend_dir": geo.bend_dir[ids]}
         out = {"rows": rows, "cut": int(cut[1:][ids].sum()), "repair": repair, "labels_split": n_split,
-               "absorbed": absorbed}
+               "absorbed": absorbed, "junction_voxels": self.junction_voxels}
         if self.whole and self.clock is not None:
             out["labels"] = labels   # one slab in this process: the labels are the volume's
         elif p.labels_path is not None:
