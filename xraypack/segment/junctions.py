@@ -89,6 +89,7 @@ def return_junction_voxels(labels: np.ndarray, geo: RodGeometry, model: RodModel
     sp = np.asarray(spacing, dtype=np.float64)
     tol = RADIUS_TOL * float(sp.max())
     objects = ndimage.find_objects(labels, max_label=n)
+    count = geo.n_voxels.astype(np.int64)   # kept up to date: the emptied labels without a pass over the slab
     moved = 0
     for i in np.flatnonzero(bad):
         sl = objects[i]
@@ -120,11 +121,11 @@ def return_junction_voxels(labels: np.ndarray, geo: RodGeometry, model: RodModel
             continue
         crop[tuple(q[took] for q in idx)] = owner[took] + 1
         moved += int(took.sum())
+        count[i] -= int(took.sum())
+        np.add.at(count, owner[took], 1)
     if not moved:
         return labels, n, 0, identity
-    kept = np.zeros(n + 1, bool)
-    kept[np.unique(labels)] = True
-    kept[0] = False
+    kept = np.concatenate([[False], count > 0])
     mapping = np.zeros(n + 1, dtype=np.int32)
     mapping[kept] = np.arange(1, int(kept.sum()) + 1, dtype=np.int32)
     if kept[1:].all():
