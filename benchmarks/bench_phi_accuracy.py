@@ -197,7 +197,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if args.seeds < 1:
         ap.error(f"--seeds: {args.seeds} is not a positive number of noise draws")
-    rows, scenes = [], []
+    scenes = []
     print(f"{'table':14s} {'vpD':>4s} {'psf':8s} {'blur':>4s} {'cnr':>4s} {'cup':>4s} {'seed':>4s} {'found':>9s} "
           f"{'dphi':>8s} {'dphi_nom':>8s} {'dphi_grey':>9s} {'phi_z':>6s} {'phi_r':>6s} {'dS':>7s} {'D%':>6s} "
           f"{'blur_fit':>8s} {'wall':>6s} {'s':>6s}  worst phi(z), phi(r) bins at (mm)")
@@ -217,7 +217,6 @@ def main(argv=None):
         if len(draws) > 1:
             d = [r["dphi_inf"] for r in draws]
             print(f"{'':14s} dphi_inf over {len(d)} draws: {min(d):+.4f} to {max(d):+.4f}", flush=True)
-        rows += draws
     # extend: the rows before the forward model have no blur_rods, axis or centre columns, before the draws no seed
     record("phi_accuracy", FIGURES, scenes, extend=True)
 

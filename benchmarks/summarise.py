@@ -191,8 +191,8 @@ def phi_accuracy_summary(rows):
     for scene in dict.fromkeys(r["scene"] for r in rows):
         mine = [r for r in rows if r["scene"] == scene]
         machine = max(mine, key=lambda r: r.get("date", ""))["machine"]
-        draws = [r for r, _ in latest([r for r in mine if r["machine"] == machine], ["noise_seed"])]
-        draws = [r for r, _ in latest([{**r, "noise_seed": r.get("noise_seed") or "1"} for r in draws], ["noise_seed"])]
+        draws = [r for r, _ in latest([{**r, "noise_seed": r.get("noise_seed") or "1"} for r in mine
+                                       if r["machine"] == machine], ["noise_seed"])]
 
         def rng(col, f, how="span"):
             xs = [num(r.get(col)) for r in draws]

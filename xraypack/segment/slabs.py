@@ -150,6 +150,17 @@ def owned(center_z: np.ndarray, e0: int, c0: int, c1: int, dz: float) -> np.ndar
     return np.isfinite(z) & (z >= c0 * dz) & (z < c1 * dz)
 
 
+def _mapped_sums(sums: np.ndarray, mapping: np.ndarray, m: int) -> np.ndarray:
+    """Markers' moment sums of labels ``1..n`` carried to labels ``1..m`` by `mapping` (old -> new, 0 dropped).
+
+    Moment sums are additive: merged labels' sums are the sums of theirs.
+    """
+    new = mapping[1:]
+    out = np.zeros((m, sums.shape[1]))
+    np.add.at(out, new[new > 0] - 1, sums[new > 0])
+    return out
+
+
 class Slab:
     """One z-slab and the images of the chain, each made on first use.
 
@@ -510,9 +521,7 @@ class Slab:
             if not moved:
                 break
             self.junction_voxels += moved
-            sums = np.zeros((n_kept, seed_sums.shape[1]))
-            np.add.at(sums, kept[1:][kept[1:] > 0] - 1, seed_sums[kept[1:] > 0])
-            seed_sums, n = sums, n_kept
+            seed_sums, n = _mapped_sums(seed_sums, kept, n_kept), n_kept
             geo = rod_geometry(labels, n, spacing=vs, radius_hint=p.a_full, shape=p.shape,
                                init=moments_from_sums(seed_sums))
         if self.junction_voxels:
@@ -529,10 +538,7 @@ class Slab:
         """:func:`.repair.absorb_fragments` and the merged rods' geometry: ``(labels, geo, n, seed_sums, absorbed)``."""
         labels, n_merged, absorbed, mapping = absorb_fragments(labels, geo, model, spacing=p.spacing)
         if absorbed:
-            # moment sums are additive: the merged rods' markers are the sums of theirs
-            merged = np.zeros((n_merged, seed_sums.shape[1]))
-            np.add.at(merged, mapping[1:] - 1, seed_sums)
-            seed_sums, n = merged, n_merged
+            seed_sums, n = _mapped_sums(seed_sums, mapping, n_merged), n_merged
             geo = rod_geometry(labels, n, spacing=p.spacing, radius_hint=p.a_full, shape=p.shape,
                                init=moments_from_sums(seed_sums))
         return labels, geo, n, seed_sums, absorbed
