@@ -1,4 +1,4 @@
-"""Rod-model repair of flooded labels: overfull labels split, slivers absorbed."""
+"""Rod-model repair of flooded labels: overfull labels split, slivers and lengthwise halves absorbed."""
 
 from __future__ import annotations
 
@@ -67,6 +67,59 @@ def test_a_sliver_joins_the_rod_it_shares_most_faces_with():
     out, m, merged, mapping = absorb_fragments(labels, geo, model, spacing=(VS,) * 3)
     assert m == 3 and mapping[4] == mapping[1]
     assert len({mapping[1], mapping[2], mapping[3]}) == 3
+
+
+def _five_rods():
+    # the three rods of _scene and two lone parallel rods below them: the labels' median diameter is a whole rod's
+    t60 = np.radians(60)
+    u60 = np.array([np.cos(t60), np.sin(t60), 0.0])
+    c = np.array([[0.0, 0.0, 8.0], [0.0, 0.0, 8.0 + D], [0.0, 0.0, 8.0 + D], [0.0, -12.0, 8.0 - D],
+                  [0.0, 12.0, 8.0 - D]])
+    c[2, :2] = c[1, :2] + D * np.array([-np.sin(t60), np.cos(t60)])
+    u = np.array([[1.0, 0.0, 0.0], u60, u60, [1.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    t = RodTable(centers=c, axes=u, lengths=np.full(5, L), diameters=np.full(5, D), shape="cylinder",
+                 container_radius=20.0, container_height=16.0, source="synthetic")
+    frac, truth = render_volume(t, voxel_size=VS, shape=(40, 90, 90), labels=True)
+    binary = ndimage.gaussian_filter(np.asarray(frac.data, np.float32), 1.5) > 0.5
+    return np.asarray(truth).astype(np.int32) * binary
+
+
+def _halve(labels, k, new):
+    """Label `k` cut lengthwise by the vertical plane through its axis; one half becomes label `new`."""
+    idx = np.argwhere(labels == k).astype(float)
+    ctr = idx.mean(axis=0)
+    axis = np.linalg.eigh(np.cov((idx - ctr).T))[1][:, -1]
+    across = np.cross(axis, [1.0, 0.0, 0.0])   # horizontal (image order z, y, x), across the axis
+    labels[tuple(idx[(idx - ctr) @ across > 0].astype(int).T)] = new
+
+
+def test_the_two_lengthwise_halves_of_one_rod_join():
+    # rod 1 (label 2) cut along its axis: two labels of its full length, filling 0.75 of their own cylinders
+    # (neither short nor a sliver), of about half its diameter, side by side
+    labels = _five_rods()
+    _halve(labels, 2, 6)
+    geo = rod_geometry(labels, 6, spacing=(VS,) * 3, radius_hint=D / 2)
+    assert np.all(geo.length[[1, 5]] > 0.9 * L) and np.all(geo.fill[[1, 5]] > 0.6)
+    assert np.all(geo.diameter[[1, 5]] < 0.7 * np.median(geo.diameter))
+    out, m, merged, mapping = absorb_fragments(labels, geo, RodModel(radius=D / 2, length=L, voxel=VS),
+                                               spacing=(VS,) * 3)
+    assert m == 5 and mapping[6] == mapping[2]
+    assert len({int(mapping[k]) for k in (1, 2, 3, 4, 5)}) == 5
+
+
+def test_half_a_rod_beside_its_parallel_neighbour_stays_a_rod_of_its_own():
+    # rod 2 (label 3) touches rod 1 along its length; with either half of it gone, what is left is a thin label
+    # of a rod's length beside a parallel rod: their union is wider than one rod, so they stay apart
+    for gone in (3, 6):
+        labels = _five_rods()
+        _halve(labels, 3, 6)
+        labels[labels == gone] = 0
+        labels[labels == 6] = 3
+        geo = rod_geometry(labels, 5, spacing=(VS,) * 3, radius_hint=D / 2)
+        assert geo.diameter[2] < 0.7 * np.median(geo.diameter)
+        out, m, merged, mapping = absorb_fragments(labels, geo, RodModel(radius=D / 2, length=L, voxel=VS),
+                                                   spacing=(VS,) * 3)
+        assert m == 5 and merged == 0
 
 
 def test_the_tip_of_a_rod_reaching_into_the_view_is_not_a_sliver():

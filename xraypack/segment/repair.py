@@ -72,6 +72,10 @@ SLIVER_FILL = 0.6
 #: ... and for a label cut by the volume's faces, whose cut may be oblique (the tip of a rod
 #: reaching into the view: 138 voxels filling 0.4-0.6 of their cylinder in ``bench_fov.py``).
 SLIVER_FILL_CUT = 0.4
+#: Share of the labels' median diameter below which a label of a rod's length is a lengthwise half of one: at a
+#: blur of 2 voxels (8 voxels per D) the core of one rod split lengthwise gives two labels of 0.56-0.79 of it, side
+#: by side with their axes 1.4 mm apart (for D 3.2); whole rods' diameters scatter by 4 %.
+THIN_DIAMETER = 0.85
 #: Voxels per rod diameter below which the rod cores cannot keep touching rods apart (warned of):
 #: a jammed packing gives recall 0.99 at 6 and 0.49 at 5 (benchmarks/results/segment_real_rods.csv).
 MIN_VOXELS_PER_DIAMETER = 6.0
@@ -769,9 +773,10 @@ def _joined_through_material(c0, c1, distance, spacing, model):
 
 def absorb_fragments(labels: np.ndarray, geo: RodGeometry, model: RodModel, *,
                      spacing: tuple[float, float, float]) -> tuple[np.ndarray, int, int, np.ndarray]:
-    """Merge flooded fragments of one rod: labels much shorter than a rod, or
-    filling less than half of one (a sliver split off lengthwise), join the
-    touching label they continue.
+    """Merge flooded fragments of one rod: labels much shorter than a rod,
+    filling less than half of one (a sliver split off lengthwise), or thinner
+    than :data:`THIN_DIAMETER` of the labels' median (a lengthwise half) join
+    the touching label they continue.
 
     A fragment joins the touching neighbour (itself a fragment or not) whose
     axis line (of the longer of the two) passes within one radius of the other's
@@ -806,7 +811,10 @@ def absorb_fragments(labels: np.ndarray, geo: RodGeometry, model: RodModel, *,
     n = len(geo.length)
     identity = np.arange(n + 1, dtype=np.int32)
     present = geo.n_voxels > 0
-    frag = present & ((geo.length < 0.7 * model.length) | (geo.fill < 0.5))
+    thin = np.zeros(n, dtype=bool)
+    if present.any():
+        thin = present & ~geo.edge & (geo.diameter < THIN_DIAMETER * float(np.median(geo.diameter[present])))
+    frag = present & ((geo.length < 0.7 * model.length) | (geo.fill < 0.5) | thin)
     short = np.flatnonzero(frag)
     if short.size == 0:
         return labels, n, 0, identity
