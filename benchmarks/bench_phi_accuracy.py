@@ -109,7 +109,7 @@ def _worst_bin(found_p, true_p) -> tuple[float, float]:
 
 
 def grey_phi_inf(vol, table, an):
-    """The grey-value phi_inf of `vol` on the analyser's bulk region of `an` (`table` placed by its metadata)."""
+    """The grey-value phi_inf of `vol` on the bulk region of `an` (`table`: the found rods, placed by their metadata)."""
     from xraypack.analyse import greyphi
 
     from xraypack.errors import InputError
@@ -119,7 +119,8 @@ def grey_phi_inf(vol, table, an):
     except InputError:   # a tilt was fitted: the grey-value phi is measured upright only
         return math.nan
     g = greyphi.grey_profiles(vol, frame, L=an.L, bin=an.bin, r_max=an.options["r_max"],
-                              z_range=(an.options["z_min"], an.options["z_max"]), bulk_margin=an.bulk_margin)
+                              z_range=(an.options["z_min"], an.options["z_max"]), bulk_margin=an.bulk_margin,
+                              table=table)
     return float(g.phi_inf)
 
 

@@ -179,3 +179,39 @@ def test_rods_too_thin_for_the_blur_are_said_to_bias_the_grey_phi():
     assert thin_rods_of_table(t.with_meta(voxel_size=vs, blur_sigma_rods_vox=1.5)) is not None
     assert thin_rods_of_table(t.with_meta(voxel_size=vs, blur_sigma_rods_vox=0.8)) is None
     assert thin_rods_of_table(t) is None                 # no voxel size: nothing to say
+
+
+@pytest.fixture(scope="module")
+def thin_scene():
+    """Rods 8 voxels across through a blur of 2 voxels (their axes hold 86 % of the contrast), float32, CNR 8."""
+    t = deposit(alpha=3, diameter=2.0, radius=9.0, height=12.0, seed=3, settle=20)
+    vol = render_ct(t, voxel_size=0.25, seed=2, wall=2.5, blur=2.0, cnr=8.0, air=0.1, cupping=0.1, dtype="float32")
+    grid = default_grid(t, 0.25, wall=2.5)
+    frame = ContainerFrame(vol.voxel_size, grid.origin, t.container_radius, t.container_height)
+    return t, np.asarray(vol.data), frame
+
+
+def test_rods_too_thin_for_the_blur_are_read_through_their_image(thin_scene):
+    from xraypack.analyse.greyphi import rods_share
+
+    t, data, frame = thin_scene
+    truth = t.packing_fraction()
+    # read as they are, the rod voxels are not pure rod: the rod level is low and phi high
+    plain, _, _ = grey_phi(data, container=frame)
+    assert plain - truth > 0.02
+    # through the rods' image at their PSF width (the metadata a found table carries)
+    found = t.with_meta(voxel_size=0.25, blur_sigma_rods_vox=2.0)
+    phi, err, levels = grey_phi(data, container=frame, table=found)
+    assert abs(phi - truth) < 0.003 and 0 < err < 0.003
+    assert any("rods' image" in n for n in levels.notes)
+    # at the rods' centres the share is a long cylinder's axis through the Gaussian and the voxel's box
+    # (s^2 = sigma^2 + 1/12): 1 - exp(-a^2 / 2 s^2) = 0.859 for a = 4 voxels, plus what touching neighbours add
+    share = rods_share(found, frame, data.shape)
+    z0, y0, x0 = frame.origin
+    k = np.floor((t.centers[:, ::-1] - np.array([z0, y0, x0])) / 0.25).astype(int)
+    at_centres = share[k[:, 0], k[:, 1], k[:, 2]]
+    lone = 1.0 - math.exp(-16.0 / (2.0 * (4.0 + 1.0 / 12.0)))
+    assert np.median(at_centres) == pytest.approx(lone, abs=0.02) and at_centres.min() > lone - 0.03
+    # rods the blur leaves pure, and a table without the PSF width, are read as they are
+    assert rods_share(t.with_meta(voxel_size=0.25, blur_sigma_rods_vox=0.8), frame, data.shape) is None
+    assert rods_share(t, frame, data.shape) is None

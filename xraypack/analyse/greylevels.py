@@ -15,10 +15,15 @@ Method (:func:`calibrate`):
 2. The PSF width ``sigma`` (mm) is fitted to the mean raw grey value against
    the signed distance to the binary's surface (an error function).
 3. Rod voxels: material farther than ``reach = max(1 voxel, 3.5 sigma)``
-   from any air voxel; air voxels: farther than `reach` from any material,
-   the wall and the floor, and from the faces of the volume. Where a class
+   from any air voxel; air voxels: farther than `reach` from any material.
+   Both lie farther than `reach` from the wall, the floor and the faces of
+   the volume (the wall's blur brightens the rods beside it: at a blur of
+   1.5 voxels those voxels took the grey-value phi 0.06 high). Where a class
    has fewer than :data:`MIN_VOXELS`, the reach is lowered down to
-   ``2 sigma`` (``Levels.reach_factor`` says how far).
+   ``2 sigma`` (``Levels.reach_factor`` says how far). Rods too thin for the
+   blur have no pure voxel; given the share of the rod contrast each voxel
+   holds (``rod_share``: the found rods' image), each rod voxel is read as
+   the level it implies.
 4. Each level is a least-squares polynomial of ``u = (r/R)^2`` and
    ``w = z/H``: ``1, u, u^2, w, w^2, u w`` (cupping is quadratic in r, drift
    linear in z, and a drift times a cupping gives ``u w``), fitted to the
@@ -51,12 +56,15 @@ from .greyclip import MIN_CLIPPED, clip_range, clipped_fraction, declip
 if TYPE_CHECKING:
     from numpy.typing import ArrayLike
 
-__all__ = ["ContainerFrame", "Levels", "LevelFit", "calibrate", "level_basis", "MIN_VOXELS", "REACH_SIGMAS"]
+__all__ = ["ContainerFrame", "Levels", "LevelFit", "calibrate", "level_basis", "MIN_VOXELS", "REACH_SIGMAS",
+           "MIN_ROD_SHARE"]
 
 #: Fewest voxels of a class (air, rod) the levels are fitted to.
 MIN_VOXELS = 2000
 #: The reach, in PSF standard deviations, beyond which a voxel counts as pure (then lowered to 2).
 REACH_SIGMAS = (3.5, 3.0, 2.5, 2.0)
+#: Least share of a pure rod's contrast at which a rod voxel is read through the rods' image (``rod_share``).
+MIN_ROD_SHARE = 0.5
 #: Contrast-to-noise ratio the binary is smoothed to.
 TARGET_CNR = 8.0
 #: Voxels sampled for the threshold and the PSF fit, and per class for the level fits.
@@ -288,13 +296,14 @@ def _class_mask(frame, shape, kind, reach, dist_far, rr, zz_lo, zz_hi):
     zone_z = (zc > zz_lo) & (zc < zz_hi)
     zone_z[: face[0]] = False
     zone_z[shape[0] - face[0]:] = False
-    zone_r = rr < (frame.radius - (reach if kind == "air" else 0.0))
+    zone_r = rr < frame.radius - reach
     zone_r[: face[1]] = zone_r[shape[1] - face[1]:] = False
     zone_r[:, : face[2]] = zone_r[:, shape[2] - face[2]:] = False
     return (dist_far > reach) & zone_z[:, None, None] & zone_r[None, :, :]
 
 
-def calibrate(data: ArrayLike, frame: ContainerFrame, *, where: str = "volume") -> Levels:
+def calibrate(data: ArrayLike, frame: ContainerFrame, *, where: str = "volume",
+              rod_share: np.ndarray | None = None) -> Levels:
     """The air and rod levels of a volume as smooth functions of (r, z) (see the module notes).
 
     Parameters
@@ -305,6 +314,12 @@ def calibrate(data: ArrayLike, frame: ContainerFrame, *, where: str = "volume") 
         Where the container is.
     where : str
         How the volume is named in error messages.
+    rod_share : (nz, ny, nx) ndarray, optional
+        The share of a pure rod's contrast each voxel holds (the rods' partial
+        volumes through the PSF): with it, each rod voxel's value ``g`` is read as
+        the level ``a + (g - a) / share`` (``a`` the air level there), for rods
+        too thin for the blur to leave a voxel of pure rod. Voxels of a share
+        below :data:`MIN_ROD_SHARE` are left out.
 
     Returns
     -------
@@ -357,7 +372,7 @@ def calibrate(data: ArrayLike, frame: ContainerFrame, *, where: str = "volume") 
     notes = []
     for factor in REACH_SIGMAS:
         reach = max(min(vs), factor * sigma)
-        rod_mask = _class_mask(frame, shape, "rod", reach + half, d_in, rr, 0.0, frame.height) & binary
+        rod_mask = _class_mask(frame, shape, "rod", reach + half, d_in, rr, reach, frame.height) & binary
         air_mask = _class_mask(frame, shape, "air", reach + half, d_out, rr, reach, math.inf) & ~binary
         n_rod, n_air = int(rod_mask.sum()), int(air_mask.sum())
         if n_rod >= MIN_VOXELS and n_air >= MIN_VOXELS:
@@ -379,6 +394,12 @@ def calibrate(data: ArrayLike, frame: ContainerFrame, *, where: str = "volume") 
         k, j, i = k[take], j[take], i[take]
         vals = src[k, j, i].astype(np.float64)
         u, w = _uw(frame, rr[j, i], zc[k])
+        if what == "rod" and rod_share is not None:
+            share = np.asarray(rod_share[k, j, i], dtype=np.float64)
+            ok = share >= MIN_ROD_SHARE
+            k, j, i, u, w, share = k[ok], j[ok], i[ok], u[ok], w[ok], share[ok]
+            air = fits["air"](u, w)
+            vals = air + (vals[ok] - air) / share
         first = _fit_level(vals, u, w, 1.0, what, where)
         resid = np.zeros(shape, dtype=np.float32)
         resid[k, j, i] = vals - first(u, w)
@@ -386,6 +407,8 @@ def calibrate(data: ArrayLike, frame: ContainerFrame, *, where: str = "volume") 
         sub[k, j, i] = True
         fits[what] = _fit_level(vals, u, w, _inflation(resid, sub), what, where)
         del resid, sub
+    if rod_share is not None:
+        notes.append("rod level read through the rods' image (rods too thin for the blur)")
     if not np.all(fits["rod"].coef[:1] > fits["air"].coef[:1]):
         raise InputError(f"{where}: the rod level is not above the air level; is the material darker than air?")
     return Levels(frame, fits["air"], fits["rod"], threshold, smoothing, sigma, reach, reach / sigma, notes,

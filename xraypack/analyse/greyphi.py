@@ -46,7 +46,7 @@ if TYPE_CHECKING:
     from ..rodtable import RodTable
 
 __all__ = ["ContainerFrame", "GreyPhi", "grey_phi", "grey_profiles", "frame_from_table", "disk_weights",
-           "read_scan_for_table", "grey_for_analysis", "disagreement", "thin_rods", "thin_rods_of_table",
+           "read_scan_for_table", "grey_for_analysis", "disagreement", "thin_rods", "thin_rods_of_table", "rods_share",
            "BYTES_PER_VOXEL", "DISAGREE_SIGMAS", "PURE_AXIS_SHARE"]
 
 #: Working memory of the calibration per voxel (float32 copies, distance maps, masks).
@@ -312,7 +312,8 @@ def _frame(container, voxel_size, where) -> ContainerFrame:
 
 def grey_phi(volume_array: ArrayLike, *, voxel_size: float | tuple[float, float, float] | None = None,
              container: ContainerFrame | dict, region: tuple[float, float, float] | None = None,
-             levels: Levels | None = None, where: str = "volume") -> tuple[float, float, Levels]:
+             levels: Levels | None = None, table: RodTable | None = None,
+             where: str = "volume") -> tuple[float, float, Levels]:
     """phi of one region of a scan from its grey values, with its standard error.
 
     Parameters
@@ -331,6 +332,10 @@ def grey_phi(volume_array: ArrayLike, *, voxel_size: float | tuple[float, float,
         interior ``(R, 0, H)``).
     levels : Levels, optional
         A calibration of this volume to reuse (default: :func:`calibrate` it).
+    table : RodTable, optional
+        The rods found in this volume, in the container frame: when they are
+        too thin for the blur (:func:`thin_rods_of_table`), the rod level is
+        read through their image (:func:`rods_share`).
     where : str
         How the volume is named in error messages.
 
@@ -349,7 +354,7 @@ def grey_phi(volume_array: ArrayLike, *, voxel_size: float | tuple[float, float,
     """
     frame = _frame(container, voxel_size, where)
     g = _check_array(volume_array, frame, where)
-    lv = calibrate(g, frame, where=where) if levels is None else levels
+    lv = calibrate(g, frame, where=where, rod_share=rods_share(table, frame, g.shape)) if levels is None else levels
     rho, z0, z1 = (frame.radius, 0.0, frame.height) if region is None else map(float, region)
     if not (rho > 0 and z0 < z1):
         raise InputError(f"{where}: region (rho, z0, z1) = {(rho, z0, z1)!r} is empty")
@@ -362,7 +367,8 @@ def grey_phi(volume_array: ArrayLike, *, voxel_size: float | tuple[float, float,
 
 
 def grey_profiles(volume_array: ArrayLike, frame: ContainerFrame, *, L: float, bin: float, r_max: float,
-                  z_range: tuple[float, float], bulk_margin: float, where: str = "volume") -> GreyPhi:
+                  z_range: tuple[float, float], bulk_margin: float, table: RodTable | None = None,
+                  where: str = "volume") -> GreyPhi:
     """phi(z), phi(r), phi_inf and the whole container's phi from grey values, on the analyser's bins.
 
     Parameters
@@ -375,6 +381,8 @@ def grey_profiles(volume_array: ArrayLike, frame: ContainerFrame, *, L: float, b
         As the analyser uses them, in mm (:class:`~xraypack.analyse.Analysis`:
         ``L``, ``bin``, ``options['r_max']``, ``options['z_min'], ['z_max']``
         and the margin actually used, ``bulk_margin``).
+    table : RodTable, optional
+        The rods found in this volume: as :func:`grey_phi`.
     where : str
         How the volume is named in error messages.
 
@@ -390,7 +398,7 @@ def grey_profiles(volume_array: ArrayLike, frame: ContainerFrame, *, L: float, b
         (:func:`~xraypack.analyse.greylevels.calibrate`) or holds no voxel of the container.
     """
     g = _check_array(volume_array, frame, where)
-    lv = calibrate(g, frame, where=where)
+    lv = calibrate(g, frame, where=where, rod_share=rods_share(table, frame, g.shape))
     R, H = frame.radius, frame.height
     m = bulk_margin
     z0, z1 = z_range
@@ -556,7 +564,8 @@ def read_scan_for_table(table: RodTable, path: str | os.PathLike, *,
     return np.asarray(vol.data), frame
 
 
-def grey_for_analysis(a: object, data: ArrayLike, frame: ContainerFrame, *, where: str = "volume") -> GreyPhi:
+def grey_for_analysis(a: object, data: ArrayLike, frame: ContainerFrame, *, table: RodTable | None = None,
+                      where: str = "volume") -> GreyPhi:
     """:func:`grey_profiles` on the bins, regions and bulk margin of an :class:`~xraypack.analyse.Analysis`.
 
     Parameters
@@ -567,6 +576,8 @@ def grey_for_analysis(a: object, data: ArrayLike, frame: ContainerFrame, *, wher
         Grey values.
     frame : ContainerFrame
         Where the container is.
+    table : RodTable, optional
+        The rods found in this volume: as :func:`grey_phi`.
     where : str, optional
         How the volume is named in error messages.
 
@@ -584,12 +595,12 @@ def grey_for_analysis(a: object, data: ArrayLike, frame: ContainerFrame, *, wher
         raise InputError(f"{where}: a periodic box has no container to measure a grey-value phi in")
     o = a.options
     return grey_profiles(data, frame, L=a.L, bin=a.bin, r_max=o["r_max"], z_range=(o["z_min"], o["z_max"]),
-                         bulk_margin=a.bulk_margin, where=where)
+                         bulk_margin=a.bulk_margin, table=table, where=where)
 
 
 #: Combined standard errors beyond which the grey-value and rod-table phi_inf are said to disagree.
 DISAGREE_SIGMAS = 2.0
-#: Share of a rod's contrast on its axis below which no voxel holds pure rod (the grey-value rod level reads low).
+#: Share of a rod's contrast on its axis below which no voxel holds pure rod (:func:`rods_share` is then used).
 PURE_AXIS_SHARE = 0.999
 
 
@@ -600,8 +611,10 @@ def thin_rods(*, diameter_vox: float, sigma_vox: float) -> str | None:
     (the PSF and a voxel's box, ``s^2 = sigma^2 + 1/12``) holds
     ``1 - exp(-a^2 / 2 s^2)`` of its contrast on its axis; below
     :data:`PURE_AXIS_SHARE` the voxels the calibration takes as pure rod are
-    not, its rod level reads low and the grey-value phi high (+0.01 at 8
-    voxels per diameter and a blur of 1.2 voxels, +0.08 at 1.5).
+    not: read as they are, its rod level is low and the grey-value phi high
+    (+0.03 at 8 voxels per diameter and a blur of 1.5 voxels, +0.09 at 2), so
+    with a found table they are read through the rods' image
+    (:func:`rods_share`).
 
     Parameters
     ----------
@@ -618,8 +631,63 @@ def thin_rods(*, diameter_vox: float, sigma_vox: float) -> str | None:
     if share >= PURE_AXIS_SHARE:
         return None
     return (f"the rods ({diameter_vox:.3g} voxels across) are too thin for the blur (PSF sigma {sigma_vox:.3g} "
-            f"voxels) to leave a voxel of pure rod: their axes hold {100 * share:.2f} % of the contrast, so the "
-            f"grey-value rod level reads low and its phi high")
+            f"voxels) to leave a voxel of pure rod (their axes hold {100 * share:.2f} % of the contrast)")
+
+
+def _rods_sigma_vox(table: RodTable) -> tuple[float, float]:
+    """``(sigma, vmax)``: the PSF width (voxels) a found table's metadata give and its largest voxel edge (mm); NaNs."""
+    meta = table.meta
+    try:
+        sigma = float(meta.get("blur_sigma_rods_vox", math.nan))
+        if not math.isfinite(sigma):
+            sigma = float(meta.get("blur_sigma_vox", math.nan))
+        vmax = float(np.asarray(meta.get("voxel_size", math.nan), dtype=np.float64).reshape(-1).max())
+    except (TypeError, ValueError):
+        return math.nan, math.nan
+    return sigma, vmax
+
+
+def rods_share(table: RodTable | None, frame: ContainerFrame, shape: tuple[int, ...]) -> np.ndarray | None:
+    """The share of a pure rod's contrast in each voxel: the found rods' partial volumes through their PSF.
+
+    Only for rods too thin for the blur (:func:`thin_rods_of_table`): their
+    axes never reach the rod level, and the calibration reads each rod voxel
+    through this share (:func:`~xraypack.analyse.greylevels.calibrate`). The
+    rods are drawn as :func:`xraypack.synth.render_volume` draws them and
+    blurred by a Gaussian of the table's ``blur_sigma_rods_vox`` (the width
+    fitted to the rods' own image). The grey-value phi then takes its rod
+    level from the rods found: it still checks how much material lies where,
+    not the level.
+
+    Parameters
+    ----------
+    table : RodTable or None
+        The rods found in the volume, in the container frame of `frame`.
+    frame : ContainerFrame
+        Where the volume's voxels are.
+    shape : (nz, ny, nx)
+        The volume's shape.
+
+    Returns
+    -------
+    (nz, ny, nx) float32 ndarray or None
+        None without a table, for rods the blur leaves a pure voxel, or a
+        table without the PSF width.
+    """
+    if table is None or not table.n or thin_rods_of_table(table) is None:
+        return None
+    from scipy import ndimage
+
+    from ..synth.grid import Grid
+    from ..synth.rasterise import SLAB, RodArrays, render_slab, table_in_mm
+
+    sigma, vmax = _rods_sigma_vox(table)
+    grid = Grid(shape=tuple(int(n) for n in shape), voxel_size=frame.voxel_size, origin=frame.origin)
+    rods = RodArrays.from_table(table_in_mm(table))
+    out = np.zeros(grid.shape, dtype=np.float32)
+    for k0 in range(0, grid.shape[0], SLAB):
+        render_slab(rods, grid, k0, min(k0 + SLAB, grid.shape[0]), out[k0:k0 + SLAB], supersample=2)
+    return ndimage.gaussian_filter(out, [sigma * vmax / d for d in frame.voxel_size], output=out)
 
 
 def thin_rods_of_table(table: RodTable) -> str | None:
@@ -636,16 +704,7 @@ def thin_rods_of_table(table: RodTable) -> str | None:
     str or None
         The line of :func:`thin_rods`; None for a table without the metadata.
     """
-    meta = table.meta
-    sigma = meta.get("blur_sigma_rods_vox", math.nan)
-    try:
-        sigma = float(sigma)
-        if not math.isfinite(sigma):
-            sigma = float(meta.get("blur_sigma_vox", math.nan))
-        vs = np.asarray(meta.get("voxel_size", math.nan), dtype=np.float64).reshape(-1)
-        vmax = float(vs.max())
-    except (TypeError, ValueError):
-        return None
+    sigma, vmax = _rods_sigma_vox(table)
     if not table.n or not (math.isfinite(vmax) and vmax > 0):
         return None
     return thin_rods(diameter_vox=float(np.median(table.diameters)) / vmax, sigma_vox=sigma)

@@ -215,13 +215,15 @@ def run(args: argparse.Namespace) -> int:
     except InputError as err:
         raise InputError(_named(err)) from None
     if scan is not None:
-        a.grey = grey_for_analysis(a, *scan, where=f"volume {args.volume}")
+        a.grey = grey_for_analysis(a, *scan, table=table, where=f"volume {args.volume}")
     a.write(args.output, plots=not args.no_plots)
     for w in a.warnings:
         warnings.warn(w, stacklevel=1)
     thin = thin_rods_of_table(table) if a.grey is not None else None
     if thin:
-        warnings.warn(f"grey-value phi: {thin} (docs/analysis.md)", stacklevel=1)
+        warnings.warn(f"grey-value phi: {thin}: its rod level is read through the rods' image (their PSF width "
+                      "blur_sigma_rods_vox), so it checks where the material lies, not the rod level "
+                      "(docs/analysis.md)", stacklevel=1)
     elif a.grey is not None and a.grey.levels.reach_factor < REACH_SIGMAS[0]:
         warnings.warn(f"grey-value phi: pure rod and air voxels were found only {a.grey.levels.reach_factor:g} PSF "
                       "widths from the other material (the blur is wide for the rods), so the rod level is low "

@@ -227,8 +227,8 @@ def run(args: argparse.Namespace) -> int:
     g = r.get("grey_check", {})
     if "phi_grey" in g:
         verdict = "agree" if g["agree"] else "DISAGREE"
-        if "grey_biased" in g:
-            verdict += "; the grey values' phi reads high: rods too thin for the blur"
+        if "rod_level_from_rods" in g:
+            verdict += "; rods too thin for the blur: the grey values' rod level is read through the rods' image"
         print(f"phi of the container: {g['phi_table']:.4f} from the rods, {g['phi_grey']:.4f} +- "
               f"{g['phi_grey_err']:.4f} from the grey values ({verdict})")
     elif "skipped" in g:

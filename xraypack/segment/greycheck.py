@@ -67,9 +67,10 @@ def grey_check(data: ArrayLike, voxel_size: Sequence[float], container: Containe
     -------
     dict
         ``phi_grey``, ``phi_grey_err``, ``phi_table``, ``phi_table_err``,
-        ``agree`` (bool) and, when they do not, ``why``; ``grey_biased`` (a
-        line) when the rods are too thin for the blur to give the grey values'
-        rod level (:func:`~xraypack.analyse.greyphi.thin_rods`); or
+        ``agree`` (bool) and, when they do not, ``why``; ``rod_level_from_rods``
+        (a line) when the rods are too thin for the blur to leave a voxel of
+        pure rod (:func:`~xraypack.analyse.greyphi.thin_rods`), so that the
+        grey values' rod level is read through the found rods' image; or
         ``skipped`` with the reason.
     """
     from ..analyse.greyphi import grey_phi, thin_rods_of_table
@@ -80,7 +81,7 @@ def grey_check(data: ArrayLike, voxel_size: Sequence[float], container: Containe
     try:
         phi_g, err_g, _ = grey_phi(data, voxel_size=voxel_size, container={
             "center_yx": tuple(container.center), "floor": container.floor, "radius": container.radius,
-            "height": height})
+            "height": height}, table=table)
     except InputError as exc:
         return {"skipped": str(exc)}
     phi_t, err_t = _table_phi(table)
@@ -89,13 +90,15 @@ def grey_check(data: ArrayLike, voxel_size: Sequence[float], container: Containe
     out["agree"] = bool(abs(phi_g - phi_t) <= tol)
     thin = thin_rods_of_table(table)
     if thin:
-        # the grey-value phi reads high here: a difference says nothing about the table
-        out["grey_biased"] = thin
-        log.warning("segment: grey-value check: %s", thin)
+        # the rod level then comes from the rods found: the check tests where the material lies, not the level
+        out["rod_level_from_rods"] = thin
+        log.warning("segment: grey-value check: %s; its rod level is read through the rods' image, so it checks "
+                    "where the material lies, not the rod level", thin)
     if not out["agree"]:
         out["why"] = (f"phi of the container from the grey values {phi_g:.4f} +- {err_g:.4f}, from the rods "
                       f"{phi_t:.4f} +- {err_t:.4f}: they differ by more than {AGREE_SIGMAS:g} standard errors "
                       f"(the grey values' systematic {GREY_SYSTEMATIC:g} included)"
-                      + ("; the grey-value phi is biased high (rods too thin for the blur)" if thin else ""))
+                      + ("; the grey values' rod level is read through the rods' image (rods too thin for the "
+                         "blur)" if thin else ""))
         log.warning("segment: %s", out["why"])
     return out
