@@ -122,6 +122,23 @@ def test_half_a_rod_beside_its_parallel_neighbour_stays_a_rod_of_its_own():
         assert m == 5 and merged == 0
 
 
+def test_a_rod_flooded_as_a_hollow_shell_does_not_join_its_neighbour():
+    # rod 2 (label 3) keeps only its voxels beyond 0.6 of its radius: 0.65 of its voxels, filling 0.46 of its
+    # cylinder (a sliver's fill), along its parallel neighbour rod 1; the two would hold 1.6 rods' voxels
+    labels = _five_rods()
+    idx = np.argwhere(labels == 3).astype(float)
+    ctr = idx.mean(axis=0)
+    axis = np.linalg.eigh(np.cov((idx - ctr).T))[1][:, -1]
+    d = idx - ctr
+    rho = np.linalg.norm(d - np.outer(d @ axis, axis), axis=1) * VS
+    labels[tuple(idx[rho < 0.6 * D / 2].astype(int).T)] = 0
+    geo = rod_geometry(labels, 5, spacing=(VS,) * 3, radius_hint=D / 2)
+    assert geo.fill[2] < 0.5 and geo.n_voxels[2] > 0.6 * np.median(geo.n_voxels)
+    out, m, merged, mapping = absorb_fragments(labels, geo, RodModel(radius=D / 2, length=L, voxel=VS),
+                                               spacing=(VS,) * 3)
+    assert m == 5 and merged == 0
+
+
 def test_the_tip_of_a_rod_reaching_into_the_view_is_not_a_sliver():
     # rod 2 crosses the volume's x face at 45 degrees, 1 mm of its end inside, touching
     # rod 1: its oblique cut fills about half of its cylinder, as a sliver would

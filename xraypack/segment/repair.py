@@ -783,7 +783,8 @@ def absorb_fragments(labels: np.ndarray, geo: RodGeometry, model: RodModel, *,
     centre and with which it spans at most 1.15 L along that axis; the closest
     such neighbour wins, the smallest fragments go first. A sliver filling less
     than ``SLIVER_FILL`` of its cylinder (``SLIVER_FILL_CUT`` when cut by the
-    volume's faces) joins the label it shares most faces with. ``geo`` is the
+    volume's faces) joins the label it shares most faces with, unless the two
+    hold more than ``OVERFULL`` times a typical label's voxels. ``geo`` is the
     :class:`~.geometry.RodGeometry` of `labels` (image order, mm).
 
     Parameters
@@ -824,6 +825,7 @@ def absorb_fragments(labels: np.ndarray, geo: RodGeometry, model: RodModel, *,
     sums = label_sums(labels, n, spacing=spacing)
     _, slen, swid, _ = shape_stats(np.where(present[:, None], sums, 1.0))
     typ_len, typ_wid = float(np.median(slen[present])), float(np.median(swid[present]))
+    typ_count = float(np.median(sums[present & ~frag, 0])) if (present & ~frag).any() else math.inf
     group = sums.copy()
     uf = _UnionFind(n)
     # span of each group along its root's axis, from centres +- half lengths
@@ -871,7 +873,9 @@ def absorb_fragments(labels: np.ndarray, geo: RodGeometry, model: RodModel, *,
             # joins the label it shares the most faces with
             j = int(cand[np.argmax(contact)])
             rj = uf.find(j)
-            if rj != ri:
+            # ... unless the two hold more than a rod's material: half a rod flooded lengthwise along its
+            # neighbour (at a blur of 2 voxels: 0.45 of its cylinder, the union 1.9 rods' volume)
+            if rj != ri and group[ri, 0] + group[rj, 0] <= OVERFULL * typ_count:
                 best, best_span = (rj, ri), (lo[rj], hi[rj])
         if best_span is not None:
             root, other = best
