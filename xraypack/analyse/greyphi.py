@@ -49,8 +49,9 @@ __all__ = ["ContainerFrame", "GreyPhi", "grey_phi", "grey_profiles", "frame_from
            "read_scan_for_table", "grey_for_analysis", "disagreement", "thin_rods", "thin_rods_of_table", "rods_share",
            "BYTES_PER_VOXEL", "DISAGREE_SIGMAS", "PURE_AXIS_SHARE"]
 
-#: Working memory of the calibration per voxel (float32 copies, distance maps, masks).
-BYTES_PER_VOXEL = 26
+#: Working memory of the calibration per voxel (float32 copies, distance maps, masks; 4 of them the rods' image of
+#: :func:`rods_share`, for rods too thin for the blur).
+BYTES_PER_VOXEL = 30
 #: Sub-samples per voxel edge where a circle crosses a voxel column.
 _SUB = 8
 
