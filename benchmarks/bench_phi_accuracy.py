@@ -12,7 +12,9 @@ the found table is analysed on the true table's bins and compared with it:
 - ``dphi_inf_nominal``: the same with the manufactured sizes
   (``segment.table.apply_nominal``, as ``segment --nominal``);
 - ``dphi_inf_grey``: the grey-value phi_inf of the volume
-  (``xraypack.analyse.greyphi``) minus the true one;
+  (``xraypack.analyse.greyphi``, given the found table as ``profiles
+  --volume`` is: rods too thin for the blur are read through its image)
+  minus the true one;
 - ``phi_z_max``, ``phi_r_max``: the largest bin error of phi(z) and phi(r),
   bins of L/10; ``phi_z_worst_mm``, ``phi_r_worst_mm``: where that bin is (its
   centre: mm above the floor, mm from the axis; the last phi(r) bin is the
