@@ -24,9 +24,8 @@ import numpy as np
 from scipy import ndimage
 
 from .geometry import RodGeometry
-from .markers import FACES
 from .relabel import relabel
-from .repair import MIN_VOXELS_PER_DIAMETER, OVERFULL, RodModel
+from .repair import MIN_VOXELS_PER_DIAMETER, OVERFULL, RodModel, touching_labels
 
 __all__ = ["return_junction_voxels", "JUNCTION_RESIDUAL", "JUNCTION_ROUNDS", "SHORT"]
 
@@ -95,12 +94,8 @@ def return_junction_voxels(labels: np.ndarray, geo: RodGeometry, model: RodModel
         sl = objects[i]
         if sl is None:
             continue
-        sl = tuple(slice(max(s.start - 1, 0), s.stop + 1) for s in sl)
-        crop = labels[sl]
-        me = crop == i + 1
-        shell = ndimage.binary_dilation(me, structure=FACES) & ~me
-        cand = np.unique(crop[shell])
-        cand = [int(j) - 1 for j in cand if j > 0 and j != i + 1 and short[int(j) - 1]]
+        sl, crop, me, cand, _ = touching_labels(labels, sl, i + 1)
+        cand = [int(j) - 1 for j in cand if short[int(j) - 1]]
         if not cand:
             continue
         idx = np.nonzero(me)

@@ -51,7 +51,7 @@ if TYPE_CHECKING:
     from .geometry import LabelMoments, RodGeometry
 
 __all__ = ["RodModel", "shape_stats", "grey_crops", "split_grey_along", "repair_markers", "split_overfull",
-           "absorb_fragments"]
+           "absorb_fragments", "touching_labels"]
 
 #: Core levels tried, in turn, when splitting a joined core.
 SPLIT_LEVELS = (0.68, 0.76, 0.84)
@@ -242,6 +242,31 @@ def split_grey_along(cnr: float, sigma: float) -> bool:
 def _grow(sl):
     """A bounding box one voxel larger on every side (clipped below at 0; slicing clips above)."""
     return tuple(slice(max(q.start - 1, 0), q.stop + 1) for q in sl)
+
+
+def touching_labels(labels: np.ndarray, box: tuple, label: int) -> tuple:
+    """The labels sharing a face with `label`, from its bounding box `box` (``find_objects``).
+
+    Returns
+    -------
+    sl : tuple of slice
+        `box` grown by a voxel.
+    crop : ndarray
+        ``labels[sl]`` (a view: writing to it relabels `labels`).
+    me : bool ndarray
+        ``crop == label``.
+    others : (k,) ndarray
+        The touching labels (``1..n``, not `label`).
+    contact : (k,) ndarray
+        Faces each shares with `label`.
+    """
+    sl = _grow(box)
+    crop = labels[sl]
+    me = crop == label
+    shell = ndimage.binary_dilation(me, structure=FACES) & ~me
+    others, contact = np.unique(crop[shell], return_counts=True)
+    keep = (others > 0) & (others != label)
+    return sl, crop, me, others[keep], contact[keep]
 
 
 def shape_stats(sums: np.ndarray) -> tuple[LabelMoments, np.ndarray, np.ndarray, np.ndarray]:
@@ -836,13 +861,8 @@ def absorb_fragments(labels: np.ndarray, geo: RodGeometry, model: RodModel, *,
         sl = objects[i]
         if sl is None:
             continue
-        sl = _grow(sl)
-        crop = labels[sl]
-        me = crop == i + 1
-        shell = ndimage.binary_dilation(me, structure=FACES) & ~me
-        cand, contact = np.unique(crop[shell], return_counts=True)
-        keep = (cand > 0) & (cand != i + 1)
-        cand, contact = cand[keep] - 1, contact[keep]
+        cand, contact = touching_labels(labels, sl, i + 1)[3:]
+        cand = cand - 1
         ri = uf.find(i)
         best, best_d, best_span = -1, np.inf, None
         for j in cand:
