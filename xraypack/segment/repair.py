@@ -247,6 +247,15 @@ def _grow(sl):
 def touching_labels(labels: np.ndarray, box: tuple, label: int) -> tuple:
     """The labels sharing a face with `label`, from its bounding box `box` (``find_objects``).
 
+    Parameters
+    ----------
+    labels : (nz, ny, nx) int ndarray
+        Labels ``1..n``.
+    box : tuple of slice
+        The bounding box of `label` in `labels`.
+    label : int
+        The label whose neighbours are wanted.
+
     Returns
     -------
     sl : tuple of slice
