@@ -11,6 +11,9 @@ warning, hollow bodies must warn.
   voxels per diameter (0.3 mm wall, blur 0.8 voxel, CNR 6, uint8);
 - **deposited**: ``xraypack.synth.deposit`` beds (loose, alpha 1 to 16), the same
   rendering;
+- **blurred**: the ``alpha8_narrow`` sample at 8 voxels per diameter through a
+  PSF of 1.5 and 2 voxels (CNR 5, cupping 0.1, uint8, three noise draws;
+  ``--quick``: blur 2, one draw), the scenes of ``bench_phi_accuracy.py``;
 - **tubes**: CT-like phantoms of hollow cylinders (blur 0.8 voxel, CNR 6):
   walls 4.5 voxels thick about lumens 5.5 voxels in radius, three apart or
   touching (segmented as wedges), and walls 6 voxels about lumens 6 voxels
@@ -25,7 +28,8 @@ measure's ``voids``, ``hollow_bodies``, ``objects``, ``labels_per_void``,
 radii), ``warned``; the margins: ``widest_hole_r`` (the widest round hole of
 the labels in any slice, 0.8 to 4 rod radii, however short) and
 ``longest_wide_r`` (the longest run of holes at least 1.5 rod radii wide
-through consecutive slices, rod radii; ``MIN_VOID_LENGTH`` is 0.75); and
+through consecutive slices, rod radii; a void must run ``MIN_VOID_LENGTH``
+= 0.75 rod radii plus ``BLUR_BRIDGE`` = 1.5 PSF widths); and
 ``segment_seconds``, ``shells_seconds`` (the measure alone).
 
     nice -n 10 python benchmarks/bench_segment_shells.py [--quick]
@@ -105,6 +109,22 @@ def render(table):
     return render_ct(table, voxel_size=VS, wall=0.3, blur=0.8, cnr=6.0, air=0.1, dtype="uint8", seed=2)
 
 
+def blurred(quick: bool) -> list[dict]:
+    """The alpha8_narrow sample at 8 voxels per diameter through a wide PSF, a row per blur and noise draw."""
+    from xraypack.rodtable import read_rod_table
+    from xraypack.synth import render_ct
+
+    truth = read_rod_table(DATA / "alpha8_narrow.csv")
+    vs = float(np.median(truth.diameters)) / 8
+    rows = []
+    for blur in (2.0,) if quick else (1.5, 2.0):
+        for seed in (1,) if quick else (1, 2, 3):
+            vol = render_ct(truth, voxel_size=vs, wall=3.0, blur=blur, cnr=5.0, cupping=0.1, air=0.1, dtype="uint8",
+                            seed=seed)
+            rows.append(measure(f"blurred alpha8_narrow blur {blur:g} seed {seed}", vol, False, shape=truth.shape))
+    return rows
+
+
 def jammed(alpha, radius, height, phi):
     """sim.jam spherocylinders scaled to D = 1 mm (``n`` from a guess of phi)."""
     import sim
@@ -165,6 +185,7 @@ def main():
         t = deposit(alpha=alpha, diameter=d, radius=radius, height=height, shape=shape, seed=1, trials=16,
                     max_fail=200)
         rows.append(measure(f"deposited alpha {alpha}", render(t), False, shape=shape))
+    rows += blurred(args.quick)
     for case, (centres, r_out, r_in) in TUBES.items():
         tubes = [((0, *c), (1.0, 0.15 * (i == 2), 0.1 * (i == 2))) for i, c in enumerate(centres)]
         rows.append(measure(case, tube_scan((40, 64, 64), tubes, r_out=r_out, r_in=r_in), True, voxel_size=0.1))

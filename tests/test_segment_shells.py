@@ -61,6 +61,30 @@ def test_tubes_cut_into_wedges_enclose_their_lumens_and_solid_rods_do_not(tmp_pa
         shell_voids(lab, voxel_size=VS, rod_radius=0.0)
 
 
+def test_a_void_must_run_further_the_wider_the_blur():
+    # lumens 6 slices (0.6 mm) long; the unit 0.25 mm: 0.75 rod radii (0.19 mm) plus 1.5 PSF widths
+    lab = _tiled_tubes((6, 64, 64), [(16, 16), (16, 40), (44, 26)], r_out=10, r_in=5, wedges=12)
+    assert shell_voids(lab, voxel_size=VS, rod_radius=2.5 * VS)["voids"] == 3
+    kept = shell_voids(lab, voxel_size=VS, rod_radius=2.5 * VS, blur=0.25)   # 0.5625 mm at least
+    assert kept["voids"] == 3 and kept["min_length_mm"] == pytest.approx(0.75 * 0.25 + 1.5 * 0.25)
+    assert shell_voids(lab, voxel_size=VS, rod_radius=2.5 * VS, blur=0.3)["voids"] == 0   # 0.6375 mm
+    with pytest.raises(InputError, match="blur"):
+        shell_voids(lab, voxel_size=VS, rod_radius=2.5 * VS, blur=-0.1)
+
+
+@pytest.mark.slow
+def test_solid_rods_blurred_by_two_voxels_give_no_shell_warning():
+    # at 8 voxels per diameter a PSF of 2 voxels closed rings of touching rods over 1.2-1.6 mm (0.8-1.2 rod radii)
+    from xraypack.synth.ct import render_ct
+
+    truth = read_rod_table(SAMPLE_VOLUMES / "alpha8_narrow.csv")
+    vs = float(np.median(truth.diameters)) / 8
+    vol = render_ct(truth, blur=2.0, cnr=5, dtype="uint8", voxel_size=vs, wall=3.0, cupping=0.1, air=0.1, seed=1)
+    res = segment_volume(vol.data, voxel_size=vs, shape=truth.shape)
+    assert res.report["shells"]["voids"] == 0
+    assert not [w for w in res.report["warnings"] if "shells" in w]
+
+
 @pytest.mark.parametrize("name", ["alpha4", "alpha8_narrow", "alpha16_long", "spheres"])
 def test_the_true_rods_of_the_sample_packings_enclose_no_void(name):
     import tifffile

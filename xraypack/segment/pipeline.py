@@ -594,13 +594,17 @@ class _ScanRun:
         """``report['shells']``: the voids the labelled objects enclose (:func:`.shells.shell_voids`); None without labels.
 
         The unit is the rod radius, or the distance ridges' when smaller (a
-        hollow tube taken whole reads as wide as its material, not its wall).
+        hollow tube taken whole reads as wide as its material, not its wall);
+        the runs a void must make grow with the PSF width.
         """
         r = min(0.5 * res["voxels_per_diameter"] * max(self.vs), self.a_full)
         if self.labels is None or not (math.isfinite(r) and r > 0):
             self.report["shells"] = {"skipped": "no label volume" if self.labels is None else "no rod diameter"}
             return None
-        out = shell_voids(self.labels, voxel_size=self.vs, rod_radius=float(r))
+        # the edge fit's PSF width (the rods' is fitted to rods, which the tiles of a shell are not)
+        sigma = float(self.blur.get("sigma", math.nan))
+        blur = sigma * min(self.vs) if math.isfinite(sigma) and sigma > 0 else 0.0
+        out = shell_voids(self.labels, voxel_size=self.vs, rod_radius=float(r), blur=float(blur))
         self.report["shells"] = out
         return out
 

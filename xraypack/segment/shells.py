@@ -25,8 +25,15 @@ is at most :data:`MAX_VOID_AREA` times the disk of that radius (round: a tube
 tilted by up to 54.7 degrees from one of the axes shows an ellipse of axis
 ratio at most 1.73 in that axis's slices); the holes of consecutive slices
 that overlap are one *void*, kept when it runs through at least two slices
-and :data:`MIN_VOID_LENGTH` rod radii. The objects next to a void tile its
-shell; voids that share an object are one hollow body.
+and :data:`MIN_VOID_LENGTH` rod radii plus :data:`BLUR_BRIDGE` PSF widths.
+The objects next to a void tile its shell; voids that share an object are
+one hollow body.
+
+The blur bridges the narrow gaps between neighbouring rods in the binary,
+so a ring of rods closes over a longer run the wider the PSF: at 8 voxels
+per diameter and a blur of 1.5 and 2 voxels (``benchmarks/bench_phi_accuracy.py``'s
+scenes, three noise draws) the runs reached 0.8 to 1.2 rod radii (1.2 to
+1.6 mm), where 0.75 rod radii alone took them for lumens.
 """
 
 from __future__ import annotations
@@ -42,7 +49,8 @@ from ..errors import InputError
 if TYPE_CHECKING:
     from collections.abc import Sequence
 
-__all__ = ["MIN_VOID_RADIUS", "MAX_VOID_AREA", "MAX_VOID_RADIUS", "MIN_VOID_LENGTH", "SHELL_VOXELS", "shell_voids"]
+__all__ = ["MIN_VOID_RADIUS", "MAX_VOID_AREA", "MAX_VOID_RADIUS", "MIN_VOID_LENGTH", "BLUR_BRIDGE", "SHELL_VOXELS",
+           "shell_voids"]
 
 #: A void's inscribed radius is at least this many rod radii.
 MIN_VOID_RADIUS = 1.5
@@ -50,8 +58,10 @@ MIN_VOID_RADIUS = 1.5
 MAX_VOID_RADIUS = 4.0
 #: A void's area is at most this many times the disk of its inscribed radius (round).
 MAX_VOID_AREA = 2.5
-#: A void runs through the slices over at least this many rod radii.
+#: A void runs through the slices over at least this many rod radii ...
 MIN_VOID_LENGTH = 0.75
+#: ... plus this many PSF widths (the blur's bridges between neighbouring rods close their rings over longer runs).
+BLUR_BRIDGE = 1.5
 #: Voxels of the slices looked at along each axis, at most (every k-th slice beyond).
 SHELL_VOXELS = 8_000_000
 #: Slices read at once from the label volume (a memory map is never read whole).
@@ -122,7 +132,7 @@ def _holes(lab: np.ndarray, r_min: float, r_max: float, max_area: float) -> list
 def shell_voids(labels: np.ndarray, *, voxel_size: float | Sequence[float], rod_radius: float,
                 min_radius: float = MIN_VOID_RADIUS, max_area: float = MAX_VOID_AREA,
                 max_radius: float = MAX_VOID_RADIUS, min_length: float = MIN_VOID_LENGTH,
-                max_voxels: int = SHELL_VOXELS) -> dict:
+                blur: float = 0.0, max_voxels: int = SHELL_VOXELS) -> dict:
     """The voids the labelled objects enclose, and the objects that tile their shells.
 
     Parameters
@@ -141,7 +151,11 @@ def shell_voids(labels: np.ndarray, *, voxel_size: float | Sequence[float], rod_
     max_area : float, optional
         A void's area in a slice, at most, over the disk of its inscribed radius.
     min_length : float, optional
-        The length a void runs through consecutive slices, at least, in rod radii.
+        The length a void runs through consecutive slices, at least, in rod
+        radii, before the blur's allowance.
+    blur : float, optional
+        The scan's PSF width (standard deviation, mm): a void runs
+        ``BLUR_BRIDGE * blur`` further than `min_length` at least.
     max_voxels : int, optional
         Voxels of the slices looked at along each axis, at most (every
         k-th slice beyond: ``steps``).
@@ -155,17 +169,22 @@ def shell_voids(labels: np.ndarray, *, voxel_size: float | Sequence[float], rod_
         labelled voxels in those objects), ``void_radius`` and
         ``void_length`` (medians, mm), ``steps`` (the slice step along z, y,
         x), the unit ``rod_radius`` (mm) and the criteria ``min_radius``,
-        ``max_radius``, ``max_area``, ``min_length``.
+        ``max_radius``, ``max_area``, ``min_length`` and ``min_length_mm``
+        (with the blur's allowance).
 
     Raises
     ------
     InputError
-        `labels` not 3-D, or `rod_radius` not a positive number.
+        `labels` not 3-D, `rod_radius` not a positive number, or `blur`
+        negative or not finite.
     """
     if np.ndim(labels) != 3:
         raise InputError(f"labels: must be 3-D, got shape {np.shape(labels)}")
     if not (isinstance(rod_radius, (int, float)) and math.isfinite(rod_radius) and rod_radius > 0):
         raise InputError(f"rod_radius: must be a positive number of mm, got {rod_radius!r}")
+    if not (isinstance(blur, (int, float)) and math.isfinite(blur) and blur >= 0):
+        raise InputError(f"blur: must be a PSF width of 0 mm or more, got {blur!r}")
+    min_mm = min_length * rod_radius + BLUR_BRIDGE * blur
     vs = (float(voxel_size),) * 3 if np.ndim(voxel_size) == 0 else tuple(float(v) for v in voxel_size)
     size = int(np.prod(labels.shape))
     steps = [max(1, math.ceil(size / max(int(max_voxels), 1))) if n > 1 else 1 for n in labels.shape]
@@ -180,7 +199,7 @@ def shell_voids(labels: np.ndarray, *, voxel_size: float | Sequence[float], rod_
         for holes in chains.values():
             ks = [h[2] for h in holes]
             length = ((max(ks) - min(ks)) * steps[axis] + 1) * vs[axis]
-            if max(ks) > min(ks) and length >= min_length * rod_radius:
+            if max(ks) > min(ks) and length >= min_mm:
                 voids.append((np.unique(np.concatenate([h[0] for h in holes])),
                               float(np.median([h[1] for h in holes])), length))
     parent = list(range(len(voids)))
@@ -205,4 +224,4 @@ def shell_voids(labels: np.ndarray, *, voxel_size: float | Sequence[float], rod_
             "void_radius": float(np.median([v[1] for v in voids])) if voids else float("nan"),
             "void_length": float(np.median([v[2] for v in voids])) if voids else float("nan"),
             "steps": steps, "rod_radius": float(rod_radius), "min_radius": float(min_radius), "max_area": float(max_area),
-            "min_length": float(min_length), "max_radius": float(max_radius)}
+            "min_length": float(min_length), "min_length_mm": float(min_mm), "max_radius": float(max_radius)}
