@@ -83,6 +83,8 @@ def test_solid_rods_blurred_by_two_voxels_give_no_shell_warning():
     res = segment_volume(vol.data, voxel_size=vs, shape=truth.shape)
     assert res.report["shells"]["voids"] == 0
     assert not [w for w in res.report["warnings"] if "shells" in w]
+    # the blur that did it is warned of: 2 voxels of 8 per diameter, above 0.21 (read 0.23-0.25)
+    assert 0.21 < res.report["blur_limit"]["blur_per_diameter"] <= 0.25 + 0.01
 
 
 @pytest.mark.parametrize("name", ["alpha4", "alpha8_narrow", "alpha16_long", "spheres"])

@@ -83,6 +83,14 @@ NOISE_FROM = {"flat": "noise of single voxels in flat regions", "residual": "noi
 #: Share of the labelled material in objects around voids (:mod:`.shells`) from which the objects
 #: are warned of as tiles of shells: 0 in every solid packing measured, 0.20 on the real nerve tubes.
 MIN_SHELL_SHARE = 0.05
+#: PSF width over the rod diameter above which the rods' sizes and phi are warned of as uncertain. On the
+#: alpha8_narrow sample at 8 voxels per diameter (benchmarks/bench_phi_accuracy.py, three noise draws): a blur
+#: of 1.5 voxels read 0.18 (phi_inf within 0.001 of the truth), of 2 voxels 0.24-0.25 (phi_inf -0.0015 to
+#: +0.0096, diameters up to 2 % large), of 2.5 voxels 0.34 (diameters 21 % small, phi_inf 0.15 low).
+MAX_BLUR_PER_DIAMETER = 0.21
+#: The rods' PSF width stands for the scan's when within this factor of the edge fit's (the real nerve-tube crop's
+#: matrix, not rods, fitted 4.0 voxels, the end of the range, for the edge fit's 1.2).
+RODS_BLUR_RATIO = 1.5
 
 
 @dataclass
@@ -575,6 +583,10 @@ class _ScanRun:
         report["resolution"] = res
         if not res["enough"]:
             warn.insert(0, res["reason"])
+        wide = self._blur_limit(res)
+        report["blur_limit"] = wide
+        if not wide["enough"]:
+            warn.insert(0, wide["reason"])
         shells = self._shells(res)
         if shells is not None and shells["material_share"] >= MIN_SHELL_SHARE:
             other = "dark" if report["phase"] == "bright" else "bright"
@@ -659,6 +671,32 @@ class _ScanRun:
             out["reason"] = (f"{thin}: the distance ridges (rod cores {self.a / vmax:.1f} voxels in radius) are too "
                              "thin to keep touching rods apart, so rods may be joined, broken or missed; scan with "
                              "smaller voxels")
+        return out
+
+    def _blur_limit(self, res) -> dict:
+        """The PSF width over the rod diameter (`res`: :meth:`_resolution`'s) against ``MAX_BLUR_PER_DIAMETER``.
+
+        The width is the wider of the rods' (:mod:`.forward`) and the edge
+        fit's when they agree within ``RODS_BLUR_RATIO`` (both read a wide blur
+        low: 1.96 and 1.56 voxels for 2, 1.78 and 2.0 for 2.5), else the edge
+        fit's (objects that are not rods, such as a porous matrix, fit the
+        rods' model at the end of its range).
+        """
+        edge = float((getattr(self, "blur", None) or {}).get("sigma", math.nan))
+        rods = float(self.report.get("forward", {}).get("sigma_vox", math.nan))
+        sigma = max(rods, edge) if math.isfinite(rods) and math.isfinite(edge) and edge > 0 and \
+            1.0 / RODS_BLUR_RATIO <= rods / edge <= RODS_BLUR_RATIO else edge
+        vpd = res["voxels_per_diameter"]
+        ratio = sigma / vpd if math.isfinite(sigma) and vpd > 0 else math.nan
+        out = {"sigma_vox": sigma, "voxels_per_diameter": vpd, "blur_per_diameter": ratio,
+               "limit": MAX_BLUR_PER_DIAMETER, "enough": True, "reason": ""}
+        if math.isfinite(ratio) and ratio > MAX_BLUR_PER_DIAMETER:
+            out["enough"] = False
+            out["reason"] = (f"the PSF is {sigma:.2f} voxels wide, {ratio:.2f} of the rod diameter ({vpd:.1f} voxels, "
+                             f"{res['from']}), above {MAX_BLUR_PER_DIAMETER:g}: the rods' blurred images overlap so "
+                             "far that their diameters and phi are uncertain (synthetic scans at 0.25: phi_inf off "
+                             "by up to 0.01, diameters by 2 %; at 0.34: diameters 21 % small, phi_inf 0.15 low); "
+                             "scan sharper or with smaller voxels")
         return out
 
     def table(self, geo):
