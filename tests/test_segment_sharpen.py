@@ -15,7 +15,7 @@ from xraypack.compare import match_rods
 from xraypack.rodtable import read_rod_table
 from xraypack.samples import DATA
 from xraypack.segment import segment_volume
-from xraypack.segment.sharpen import FULL_AXIS, MARGIN, SHARPEN_ABOVE, TARGET, noise_gain, sharpen, sharpen_plan
+from xraypack.segment.sharpen import MARGIN, SHARPEN_ABOVE, TARGET, noise_gain, sharpen, sharpen_plan
 from xraypack.synth.ct import render_ct
 
 
@@ -43,27 +43,6 @@ def test_the_plan_sharpens_only_past_its_share_of_the_radius():
     width, target = sharpen_plan(1.05 * edge, a)
     assert width == pytest.approx(MARGIN * 1.05 * edge) and target == pytest.approx(TARGET * a)
     assert sharpen_plan(math.nan, a) is None
-    # rod axes at their full level: no blur to sharpen, whatever the radius
-    assert sharpen_plan(1.05 * edge, a, deficit=FULL_AXIS) is None
-    assert sharpen_plan(1.05 * edge, a, deficit=0.95) is not None
-
-
-def test_a_sphere_jam_whose_axes_keep_their_level_is_not_sharpened():
-    # 97 jammed spheres of D = 1 mm at 8 voxels per diameter, blur 0.8: the probe reads a cylinder's radius of
-    # 2.3 voxels for 4, and sharpened cores joined every sphere into one object
-    import sim
-    from xraypack.rodtable import RodTable
-
-    t = sim.jam(1.0, 97, radius=3.0, height=3.0, seed=5).table
-    s = 1.0 / float(np.median(t.diameters))
-    t = RodTable(centers=t.centers * s, axes=t.axes, lengths=t.lengths * s, diameters=t.diameters * s,
-                 shape="spherocylinder", container_radius=t.container_radius * s,
-                 container_height=t.container_height * s, source="synthetic", units="mm")
-    vol = render_ct(t, voxel_size=0.125, wall=0.3, blur=0.8, cnr=6.0, air=0.1, dtype="uint8", seed=2)
-    res = segment_volume(vol, shape="spherocylinder")
-    assert res.report["blur"]["deficit"] >= FULL_AXIS and not res.report["sharpen"]["sharpened"]
-    m = match_rods(t, res.table)
-    assert m.recall >= 0.97 and m.precision >= 0.97
 
 
 @pytest.mark.slow

@@ -281,8 +281,7 @@ class _ScanRun:
         """Cores from sharpened grey values when the blur fills the wedges between touching rods (:mod:`.sharpen`)."""
         p, blur = self.p, self.blur
         # fibres smoothed along their axes keep their markers on the axis ridges (.orient)
-        plan = None if p.along else sharpen_plan(blur["sigma"], blur.get("radius", math.nan), smoothing=p.sigma,
-                                                 deficit=blur.get("deficit", math.nan))
+        plan = None if p.along else sharpen_plan(blur["sigma"], blur.get("radius", math.nan), smoothing=p.sigma)
         if plan is None:
             self.report["sharpen"] = {"sharpened": False}
             return

@@ -24,17 +24,10 @@ import math
 import numpy as np
 import scipy.fft
 
-__all__ = ["SHARPEN_ABOVE", "FULL_AXIS", "TARGET", "MARGIN", "BALANCE", "sharpen_plan", "sharpen", "reach",
-           "noise_gain"]
+__all__ = ["SHARPEN_ABOVE", "TARGET", "MARGIN", "BALANCE", "sharpen_plan", "sharpen", "reach", "noise_gain"]
 
 #: PSF width over rod radius above which the cores come from sharpened grey values.
 SHARPEN_ABOVE = 0.45
-#: Share of the contrast the rods' axes hold (the blur probe's ``deficit``) from which the blur is not wide against
-#: them whatever the radius the probe fits: spheres and short rods read a cylinder's radius small (a jam of alpha 1
-#: at 8 voxels per diameter: 2.3 voxels for 4, axes at 1.0), and deconvolving such a scan broke every core (one
-#: object for 97 spheres). Sharpened scenes read 0.76 (5 voxels per diameter) to 0.95 (blur 1.5); the samples
-#: 0.998-1.0.
-FULL_AXIS = 0.99
 #: Width (over the rod radius) the grey values are sharpened to.
 TARGET = 0.3
 #: Factor on the measured PSF width. In a dense packing the touching neighbours make the edge
@@ -46,8 +39,7 @@ MARGIN = 1.4
 BALANCE = 0.01
 
 
-def sharpen_plan(psf: float, radius: float, *, smoothing: float = 0.0,
-                 deficit: float = math.nan) -> tuple[float, float] | None:
+def sharpen_plan(psf: float, radius: float, *, smoothing: float = 0.0) -> tuple[float, float] | None:
     """``(width, target)`` in voxels when the blur needs the cores sharpened, else None.
 
     Parameters
@@ -59,21 +51,15 @@ def sharpen_plan(psf: float, radius: float, *, smoothing: float = 0.0,
         Rod radius, in voxels.
     smoothing : float
         Width of the denoising's Gaussian, in voxels.
-    deficit : float, optional
-        Share of the contrast on the rods' axes (:func:`.material.fit_blur`'s
-        ``deficit``): from :data:`FULL_AXIS` the blur leaves the axes their
-        full level and nothing is sharpened.
 
     Returns
     -------
     tuple of float or None
         ``width = hypot(MARGIN psf, smoothing)`` and ``TARGET radius``; None
-        when `psf` or `radius` is not finite and positive, when
-        ``width <= SHARPEN_ABOVE radius``, or when ``deficit >= FULL_AXIS``.
+        when `psf` or `radius` is not finite and positive, or when
+        ``width <= SHARPEN_ABOVE radius``.
     """
     if not (math.isfinite(psf) and math.isfinite(radius) and psf > 0 and radius > 0):
-        return None
-    if math.isfinite(deficit) and deficit >= FULL_AXIS:
         return None
     width = math.hypot(MARGIN * psf, smoothing)
     if width <= SHARPEN_ABOVE * radius:
