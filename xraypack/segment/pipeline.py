@@ -85,7 +85,7 @@ NOISE_FROM = {"flat": "noise of single voxels in flat regions", "residual": "noi
 MIN_SHELL_SHARE = 0.05
 #: PSF width over the rod diameter above which the rods' sizes and phi are warned of as uncertain. On the
 #: alpha8_narrow sample at 8 voxels per diameter (benchmarks/bench_phi_accuracy.py, three noise draws): a blur
-#: of 1.5 voxels read 0.18 (phi_inf within 0.001 of the truth), of 2 voxels 0.24-0.25 (phi_inf -0.0015 to
+#: of 1.5 voxels read 0.18 (phi_inf within 0.001 of the truth), of 2 voxels 0.23-0.25 (phi_inf -0.0015 to
 #: +0.0096, diameters up to 2 % large), of 2.5 voxels 0.34 (diameters 21 % small, phi_inf 0.15 low).
 MAX_BLUR_PER_DIAMETER = 0.21
 #: The rods' PSF width stands for the scan's when within this factor of the edge fit's (the real nerve-tube crop's
