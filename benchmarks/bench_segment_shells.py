@@ -111,17 +111,18 @@ def render(table):
 
 def blurred(quick: bool) -> list[dict]:
     """The alpha8_narrow sample at 8 voxels per diameter through a wide PSF, a row per blur and noise draw."""
+    from bench_phi_accuracy import BASE
+    from bench_phi_accuracy import render as render_scene
+
     from xraypack.rodtable import read_rod_table
-    from xraypack.synth import render_ct
 
     truth = read_rod_table(DATA / "alpha8_narrow.csv")
-    vs = float(np.median(truth.diameters)) / 8
     rows = []
     for blur in (2.0,) if quick else (1.5, 2.0):
         for seed in (1,) if quick else (1, 2, 3):
-            vol = render_ct(truth, voxel_size=vs, wall=3.0, blur=blur, cnr=5.0, cupping=0.1, air=0.1, dtype="uint8",
-                            seed=seed)
-            rows.append(measure(f"blurred alpha8_narrow blur {blur:g} seed {seed}", vol, False, shape=truth.shape))
+            vol, vs = render_scene(truth, {**BASE, "blur": blur}, seed=seed)
+            rows.append(measure(f"blurred alpha8_narrow blur {blur:g} seed {seed}", vol, False, voxel_size=vs,
+                                shape=truth.shape))
     return rows
 
 

@@ -682,7 +682,7 @@ class _ScanRun:
         fit's (objects that are not rods, such as a porous matrix, fit the
         rods' model at the end of its range).
         """
-        edge = float((getattr(self, "blur", None) or {}).get("sigma", math.nan))
+        edge = float(self.blur.get("sigma", math.nan))
         rods = float(self.report.get("forward", {}).get("sigma_vox", math.nan))
         sigma = max(rods, edge) if math.isfinite(rods) and math.isfinite(edge) and edge > 0 and \
             1.0 / RODS_BLUR_RATIO <= rods / edge <= RODS_BLUR_RATIO else edge
