@@ -186,3 +186,52 @@ def test_rods_lying_on_the_floor_are_not_pulled_into_it():
     on_floor = np.arange(3)
     dz = (found[on_floor, 2] - truth.centers[m.truth_index[on_floor], 2]) / vs
     assert np.abs(dz).max() < 0.2, dz   # without the container's image taken out: 0.34 to 0.79 voxel low
+
+
+def _jammed_spheres():
+    """sim.jam spheres (D 1 mm) in a container 6 diameters wide and 3 high: 97 of them."""
+    import sim
+    from xraypack.rodtable import RodTable
+
+    t = sim.jam(1.0, 97, radius=3.0, height=3.0, seed=5).table
+    s = 1.0 / float(np.median(t.diameters))
+    return RodTable(centers=t.centers * s, axes=t.axes, lengths=t.lengths * s, diameters=t.diameters * s,
+                    shape="spherocylinder", container_radius=t.container_radius * s,
+                    container_height=t.container_height * s, source="synthetic", units="mm")
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_dense_spheres_in_a_small_container_do_not_hide_its_wall():
+    """Spheres as wide as a slab of slices is thick fill most of its pixel columns.
+
+    The wall ring is then looked for in thicker slabs, its inner edge from the
+    dip the spheres leave against it; found, the spheres are all found too.
+    """
+    from xraypack.compare import match_rods
+    from xraypack.segment import segment_volume
+
+    truth = _jammed_spheres()
+    vs = 0.125  # 8 voxels per diameter; a wall of 2.4 voxels
+    vol = render_ct(truth, voxel_size=vs, wall=0.3, blur=0.8, cnr=6.0, air=0.1, dtype="uint8", seed=2)
+    res = segment_volume(vol, voxel_size=vs, shape="spherocylinder")
+    assert res.report["container"]["status"] == "wall"
+    assert abs(res.table.container_radius - truth.container_radius) < 0.25 * vs
+    s = match_rods(truth, res.table).summary(vs)
+    assert s["recall"] == 1.0 and s["precision"] == 1.0, s
+
+
+def test_spheres_sample_at_8_voxels_per_diameter_finds_its_wall():
+    """The bundled spheres' table through a thick wall at 8 voxels per diameter (the sample has 12.8)."""
+    from xraypack.compare import match_rods
+    from xraypack.rodtable import read_rod_table
+    from xraypack.samples import DATA
+    from xraypack.segment import segment_volume
+
+    truth = read_rod_table(DATA / "spheres.csv")
+    vs = float(np.median(truth.diameters)) / 8
+    vol = render_ct(truth, voxel_size=vs, wall=1.5, blur=0.8, cnr=5.0, air=0.1, dtype="uint8", seed=1)
+    res = segment_volume(vol, voxel_size=vs, shape=truth.shape)
+    assert res.report["container"]["status"] == "wall"
+    assert abs(res.table.container_radius - truth.container_radius) < 0.25 * vs
+    s = match_rods(truth, res.table).summary(vs)
+    assert s["recall"] >= 0.99 and s["precision"] >= 0.99, s

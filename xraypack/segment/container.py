@@ -36,6 +36,8 @@ __all__ = ["Container", "ContainerMask", "VERTICAL", "axis_rotation", "find_cont
 VERTICAL = (1.0, 0.0, 0.0)
 #: Of the wall ring's 180 sectors, the fewest that must be seen (half the circle).
 MIN_ARC_SECTORS = 90
+#: Pixels inside the wall's plateau in which a dense packing's dip against the wall is looked for.
+DIP_REACH = 4.0
 
 @dataclass(frozen=True)
 class ContainerMask:
@@ -342,6 +344,11 @@ def _ring_fit(frac, spacing_yx, thin=None):
     top = float(np.max(prof)) if prof.size else 0.0
     k_top = int(np.argmax(prof)) if prof.size else 0
     inner = float(np.median(prof[: max(k_top // 2, 1)])) if prof.size else 0.0
+    if top - inner < 0.3 and k_top > 0:
+        # a dense packing in a small container (rods against the wall fill
+        # most columns): the level of the dip the rods leave against the
+        # wall's inner face, within DIP_REACH pixels of the plateau
+        inner = float(np.min(prof[max(k_top - round(DIP_REACH * pix / step), 0):k_top]))
     if top - inner < 0.3:
         return None
     level = 0.5 * (inner + top)
@@ -353,10 +360,16 @@ def _ring_fit(frac, spacing_yx, thin=None):
     f0, f1 = prof[k - 1], prof[k]
     r_in = float(centres[k - 1] + (level - f0) / (f1 - f0) * step) if f1 != f0 else float(centres[k])
     # A slab in the floor is foreground everywhere inside; a packing is not,
-    # even of vertical rods that fill a pixel through the whole slab (at most
-    # the packing fraction, < 0.75, of the pixels).
+    # even of vertical rods that fill a pixel through the whole slab: its
+    # foreground share is the packing fraction, < 0.75 (a dense packing's
+    # pixels are foreground in most of a thin slab's slices).
     inside = rr < 0.85 * r_in
-    if not inside.any() or ring[inside].mean() > 0.8:
+    if not inside.any() or raw[inside].mean() > 0.8:
+        return None
+    # Outside a wall lies air (or the edge of the view), not a brighter
+    # phase: a matrix round dark rods (the other phase) rings them too.
+    outside = rr > r_out + 2.0 * pix
+    if outside.any() and ring[outside].mean() > 0.5:
         return None
     return cy, cx, r_in, rms, r_out + 0.5 * pix
 
@@ -373,6 +386,57 @@ def _wall_band(data):
     except ValueError:  # fewer than three grey values
         return math.inf, math.inf
     return float(lo), float(hi)
+
+
+def _slab_sums(data, bounds, threshold, band) -> list:
+    """Per slab of slices ``bounds[i]:bounds[i+1]``: ``(k0, k1, foreground count, grey sum, middle-class count)``.
+
+    The middle class (a darker wall) is counted on every third slice,
+    smoothed over 3 x 3 pixels (a dark wall's contrast to air is small).
+    """
+    ny, nx = data.shape[1:]
+    out = []
+    for k0, k1 in zip(bounds[:-1], bounds[1:]):
+        # kept for every slab until the rings are fitted: counts and float32 sums
+        frac, bfrac = np.zeros((ny, nx), np.int32), np.zeros((ny, nx), np.int32)
+        gsum = np.zeros((ny, nx), np.float32)
+        for k in range(k0, k1):
+            sl = np.asarray(data[k])
+            frac += sl > threshold
+            gsum += sl.astype(np.float32)
+            if (k - k0) % 3 == 0:
+                g = ndimage.uniform_filter(sl.astype(np.float32), 3)
+                bfrac += (g > band[0]) & (g <= band[1])
+        out.append((int(k0), int(k1), frac, gsum, bfrac))
+    return out
+
+
+def _merge_pairs(slabs: list) -> list:
+    """The slabs of :func:`_slab_sums` joined two by two (an odd last one kept)."""
+    out = []
+    for i in range(0, len(slabs), 2):
+        pair = slabs[i:i + 2]
+        out.append((pair[0][0], pair[-1][1]) + tuple(sum(p[j] for p in pair) for j in (2, 3, 4)))
+    return out
+
+
+def _slab_rings(slabs: list, spacing_yx, dz: float, threshold: float) -> tuple[list, list]:
+    """Ring fits ``(z, cy, cx, r_in, rms, r_out)`` of each slab: of the bright wall, and of the middle class where none."""
+    fits, band_fits = [], []
+    for k0, k1, count, gsum, bcount in slabs:
+        n = max(k1 - k0, 1)
+        f = _ring_fit(count / n, spacing_yx, thin=gsum / n > threshold)
+        if f is not None:
+            fits.append(((k0 + k1) / 2 * dz,) + f)
+            continue
+        # the middle class in every slab: one bright ring (a layer of rods
+        # against the wall) must not hide a darker wall in the others;
+        # scaled to the wall's plateau (noise keeps it below 1)
+        top = float(np.percentile(bcount, 99.5))
+        f = _ring_fit(np.minimum(bcount / top, 1.0), spacing_yx) if top > 0 else None
+        if f is not None:
+            band_fits.append(((k0 + k1) / 2 * dz,) + f)
+    return fits, band_fits
 
 
 def find_container(data: ArrayLike, spacing: Sequence[float], threshold: float, *, radius: float | None = None,
@@ -392,7 +456,8 @@ def find_container(data: ArrayLike, spacing: Sequence[float], threshold: float, 
     center : (cy, cx), optional
         Axis position (mm from the volume corner, image order), wins over the scan.
     n_slabs : int
-        Slabs of slices whose wall rings are fitted (at most ``nz // 8``, at least 1).
+        Slabs of slices whose wall rings are fitted (at most ``nz // 8``, at least 1); joined
+        two by two while fewer than half of them show a ring.
 
     Returns
     -------
@@ -407,38 +472,20 @@ def find_container(data: ArrayLike, spacing: Sequence[float], threshold: float, 
     nz, ny, nx = data.shape
     dz, dy, dx = spacing
     n_slabs = max(1, min(n_slabs, nz // 8))
-    bounds = np.linspace(0, nz, n_slabs + 1).astype(int)
     band = _wall_band(data)
-    fits, band_fits = [], []
-    for k0, k1 in zip(bounds[:-1], bounds[1:]):
-        frac = np.zeros((ny, nx))
-        gsum = np.zeros((ny, nx))
-        # the middle class in every slab: one bright ring (a layer of rods
-        # against the wall) must not hide a darker wall in the others
-        bfrac = np.zeros((ny, nx))
-        for k in range(k0, k1):
-            sl = np.asarray(data[k])
-            frac += sl > threshold
-            gsum += sl
-            if (k - k0) % 3 == 0:
-                # every third slice, smoothed over 3 x 3 pixels (a dark wall's contrast to air is small)
-                g = ndimage.uniform_filter(sl.astype(np.float32), 3)
-                bfrac += (g > band[0]) & (g <= band[1])
-        frac /= max(k1 - k0, 1)
-        f = _ring_fit(frac, (dy, dx), thin=gsum / max(k1 - k0, 1) > threshold)
-        if f is not None:
-            fits.append(((k0 + k1) / 2 * dz,) + f)
-        else:
-            # scaled to the wall's plateau (noise keeps it below 1)
-            top = float(np.percentile(bfrac, 99.5))
-            f = _ring_fit(np.minimum(bfrac / top, 1.0), (dy, dx)) if top > 0 else None
-            if f is not None:
-                band_fits.append(((k0 + k1) / 2 * dz,) + f)
-    # Slabs inside the floor are foreground everywhere: no ring there.
-    wall = len(fits) >= max(1, n_slabs // 2)
-    # A wall darker than the rods (between air and rod grey) is a ring of the
-    # middle class instead.
-    dark = not wall and len(band_fits) >= max(1, n_slabs // 2)
+    slabs = _slab_sums(data, np.linspace(0, nz, n_slabs + 1).astype(int), threshold, band)
+    while True:
+        fits, band_fits = _slab_rings(slabs, (dy, dx), dz, threshold)
+        # Slabs inside the floor are foreground everywhere: no ring there.
+        wall = len(fits) >= max(1, len(slabs) // 2)
+        # A wall darker than the rods (between air and rod grey) is a ring of the
+        # middle class instead.
+        dark = not wall and len(band_fits) >= max(1, len(slabs) // 2)
+        if wall or dark or len(slabs) == 1:
+            break
+        # Rods as wide as a slab is thick fill their pixels in most of its
+        # slices and hide the ring (spheres in a small container): thicker slabs.
+        slabs = _merge_pairs(slabs)
     if dark:
         fits, wall = band_fits, True
     source = {}

@@ -191,7 +191,7 @@ def _wall_points(prof, axis: _Axis, r_in, r_out, sigma, pix, thin):
     use &= nn > 0
     idx = np.flatnonzero(use)
     if not idx.size:
-        return np.zeros((0, 3)), np.zeros(0, dtype=int)
+        return np.zeros((0, 3)), np.zeros(0, dtype=int), math.nan
     guesses = np.tile([r_in, r_out] if thin else [r_in], (idx.size, 1))
     with np.errstate(invalid="ignore", divide="ignore"):
         Y = np.where(ok[idx], S[idx] / np.maximum(C[idx], 1), 0.0)
