@@ -111,11 +111,12 @@ def test_memmap_views_are_reopened_not_copied(tmp_path, rng):
     assert memmap_key(np.array(vol.data)) is None
 
 
-@pytest.mark.parametrize("path", [SAMPLE_ALPHA4, SAMPLE_SPHERES], ids=["alpha4", "spheres"])
-def test_sample_volumes_match_in_memory(path):
+@pytest.mark.parametrize("path,shape", [(SAMPLE_ALPHA4, "cylinder"), (SAMPLE_SPHERES, "spherocylinder")],
+                         ids=["alpha4", "spheres"])
+def test_sample_volumes_match_in_memory(path, shape):
     vol = read_volume(path)
-    ref = segment_volume(vol)
-    got = segment_volume(vol, chunk_size=32)
+    ref = segment_volume(vol, shape=shape)
+    got = segment_volume(vol, chunk_size=32, shape=shape)
     assert got.report["chunks"]["slabs"] >= 3
     same_rods(ref, got, vol.voxel_size[0])
     # the same global decisions (this guards against the two drifting apart)

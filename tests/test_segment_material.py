@@ -63,6 +63,16 @@ def test_diameter_from_volume_inverts_the_rod_volumes():
     assert diameter_from_volume(sph, L, "spherocylinder") == pytest.approx(2 * a, rel=1e-9)
 
 
+def test_a_spherocylinder_read_shorter_than_its_material_is_a_sphere():
+    """More material than the sphere of diameter L holds: the sphere that holds it (not capped at L)."""
+    D = 3.2
+    sphere = math.pi * D ** 3 / 6
+    for L in (D, 0.95 * D, 0.5 * D):
+        assert diameter_from_volume(sphere, L, "spherocylinder") == pytest.approx(D, rel=1e-9)
+    # less material than the sphere of diameter L: the spherocylinder of that length
+    assert diameter_from_volume(0.9 * sphere, D, "spherocylinder") < D
+
+
 def test_growth_width_holds_three_sigma():
     assert growth_width(0.5) == 2
     assert growth_width(0.8) == 3

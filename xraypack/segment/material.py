@@ -663,6 +663,10 @@ def diameter_from_volume(volume: ArrayLike, length: ArrayLike, shape: str) -> np
 
     A spherocylinder of radius ``a`` and end-to-end length ``L`` holds
     ``pi a^2 L - 2/3 pi a^3``; solved by Newton's method from the cylinder's ``a``.
+    It is at least as long as it is wide: more material than the sphere of
+    diameter ``L`` makes it a sphere, of the diameter that holds the material
+    (its length is then short, as a sphere's axial variance in noise reads
+    about half the time; the caller takes ``max(L, D)``).
 
     Parameters
     ----------
@@ -675,7 +679,7 @@ def diameter_from_volume(volume: ArrayLike, length: ArrayLike, shape: str) -> np
     Returns
     -------
     float64 ndarray
-        mm; a spherocylinder's at most `length`.
+        mm; a spherocylinder's at most `length` unless the material is more than its sphere's.
     """
     volume = np.asarray(volume, dtype=np.float64)
     length = np.asarray(length, dtype=np.float64)
@@ -686,7 +690,8 @@ def diameter_from_volume(volume: ArrayLike, length: ArrayLike, shape: str) -> np
                 f = np.pi * a * a * length - 2.0 / 3.0 * np.pi * a ** 3 - volume
                 df = 2.0 * np.pi * a * length - 2.0 * np.pi * a * a
                 a = np.where(df > 0, a - f / df, a)
-            a = np.minimum(a, 0.5 * length)
+            sphere = np.cbrt(0.75 * np.maximum(volume, 0.0) / np.pi)
+            a = np.where(sphere > 0.5 * length, sphere, np.minimum(a, 0.5 * length))
     return 2.0 * a
 
 

@@ -47,6 +47,7 @@ from .survey import (LENGTH_RECHECK, default_overlap, first_length, global_thres
                      measure_container, probe_blur, probe_radius, refine_frame)
 from .table import QUALITY_FLAGS, apply_nominal, frame_meta, summarise, to_table
 from .roi import ROI_RADIUS, check_roi, roi_radius
+from .shapecheck import shape_check
 from .shells import shell_voids
 from .sharpen import noise_gain, reach, sharpen_plan
 from ..analyse.window import Region, Window, parse_roi, scanned_box
@@ -575,6 +576,10 @@ class _ScanRun:
                         "as debris or pieces")
         if not math.isfinite(self.L):
             warn.append(f"{self.L_from}; no rod was cut to a length")
+        model = shape_check(table, self.shape)
+        report["shape_check"] = model
+        if model["reason"]:
+            warn.append(model["reason"])
         noise = self._noise_limit(table)
         report["noise_limit"] = noise
         if not noise["enough"]:

@@ -155,6 +155,8 @@ def to_table(geo: RodGeometry, cont: Container, vs: tuple[float, float, float], 
     L = np.where(cut, np.minimum(L, L_geo), L)
     D = diameter_from_volume(V, L, shape)
     D = np.where(np.isfinite(D) & (D > 0), D, D_geo)
+    if shape == "spherocylinder":
+        L = np.maximum(L, D)   # a sphere's material read longer than its axial variance
     # The bend: sagitta (at most a quarter circle of the centre line) and its direction across the axis.
     sag = np.minimum(sag, max_sagitta(L, 0.5 * D, shape))
     bdir = np.zeros((idx.size, 3))
