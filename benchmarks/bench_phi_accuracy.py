@@ -120,9 +120,12 @@ def grey_phi_inf(vol, table, an):
         frame, _ = greyphi.frame_from_table(table)
     except InputError:   # a tilt was fitted: the grey-value phi is measured upright only
         return math.nan
-    g = greyphi.grey_profiles(vol, frame, L=an.L, bin=an.bin, r_max=an.options["r_max"],
-                              z_range=(an.options["z_min"], an.options["z_max"]), bulk_margin=an.bulk_margin,
-                              table=table)
+    try:
+        g = greyphi.grey_profiles(vol, frame, L=an.L, bin=an.bin, r_max=an.options["r_max"],
+                                  z_range=(an.options["z_min"], an.options["z_max"]), bulk_margin=an.bulk_margin,
+                                  table=table)
+    except InputError:   # too few air or rod voxels far enough from the other material to calibrate
+        return math.nan
     return float(g.phi_inf)
 
 

@@ -221,7 +221,10 @@ def test_dense_spheres_in_a_small_container_do_not_hide_its_wall():
 
 
 def test_spheres_sample_at_8_voxels_per_diameter_finds_its_wall():
-    """The bundled spheres' table through a thick wall at 8 voxels per diameter (the sample has 12.8)."""
+    """The bundled spheres' table through a thick wall at 8 voxels per diameter (the sample has 12.8).
+
+    Found, all of them; too small, and warned of (no voxel of the interior is pure air).
+    """
     from xraypack.compare import match_rods
     from xraypack.rodtable import read_rod_table
     from xraypack.samples import DATA
@@ -235,3 +238,7 @@ def test_spheres_sample_at_8_voxels_per_diameter_finds_its_wall():
     assert abs(res.table.container_radius - truth.container_radius) < 0.25 * vs
     s = match_rods(truth, res.table).summary(vs)
     assert s["recall"] >= 0.99 and s["precision"] >= 0.99, s
+    # its pores are narrower than the blur: no pure air inside, the sizes come out small, and that is said
+    assert np.median(res.table.diameters) < 0.95 * np.median(truth.diameters)
+    assert res.report["binarise"]["material_ratio"] < 0.7
+    assert any("do not hold the material" in w for w in res.report["warnings"])

@@ -92,3 +92,17 @@ def test_noise_below_the_limit_is_warned(cnr):
     assert len(low) == (cnr < MIN_CNR)
     if low:
         assert f"{lim['cnr']:.2f}" in low[0] and "more dose" in low[0]
+
+
+def test_material_ratio_is_one_for_pure_levels_and_falls_when_the_air_level_is_mixed():
+    from xraypack.segment.binarise import material_ratio
+
+    rng = np.random.default_rng(0)
+    values = np.where(rng.random(100_000) < 0.4, 150.0, 20.0)   # 40 % material, two pure levels
+    assert material_ratio(values, 85.0, (20.0, 150.0)) == pytest.approx(1.0, abs=1e-12)
+    # blurred: the levels mixed evenly about the threshold keep the mean (and so the ratio)
+    mixed = np.concatenate([values, np.full(1000, 85.0 - 10.0), np.full(1000, 85.0 + 10.0)])
+    assert material_ratio(mixed, 85.0, (20.0, 150.0)) == pytest.approx(1.0, abs=0.02)
+    # an air level read from mixed voxels (no pure air): the mean holds a small share of the material
+    assert material_ratio(values, 110.0, (70.0, 150.0)) < 0.7
+    assert math.isnan(material_ratio(values, 85.0, (150.0, 20.0)))

@@ -45,6 +45,9 @@ def test_spheres_sample_segmented_as_cylinders_is_warned_of_and_as_spheres_holds
     assert any("--shape spherocylinder" in w for w in wrong.report["warnings"])
     res = segment_volume(vol, shape="spherocylinder")
     assert res.report["shape_check"]["reason"] == ""
+    # 12.8 voxels per diameter: pure air between the spheres, the grey levels hold the material
+    assert res.report["binarise"]["material_ratio"] == pytest.approx(1.0, abs=0.1)
+    assert not any("do not hold the material" in w for w in res.report["warnings"])
     m = match_rods(truth, res.table)
     found, true = res.table.volumes()[m.found_index], truth.volumes()[m.truth_index]
     assert found.sum() / true.sum() == pytest.approx(1.0, abs=0.005)

@@ -26,7 +26,7 @@ if TYPE_CHECKING:
 __all__ = ["gaussian_noise_factor", "NoiseEstimate", "FlatNoise", "flat_noise", "measure_noise", "binarise",
            "BinariseReport", "sample_voxels",
            "midpoint_threshold", "smooth", "otsu_threshold", "CORE_GREY", "METHODS",
-           "choose_thresholds", "apply_thresholds"]
+           "choose_thresholds", "apply_thresholds", "material_ratio", "MIN_MATERIAL_RATIO"]
 
 #: Largest acceptable fraction of voxels put on the wrong side of the threshold by noise.
 MAX_FLIP = 1e-4
@@ -561,6 +561,10 @@ class BinariseReport:
     noise_correlation : float
         Noise left by a Gaussian of sigma 1 voxel over what white noise of the
         same sigma keeps (:meth:`FlatNoise.correlation`; 1 white, nan unmeasured).
+    material_ratio : float
+        The sample's material by its mean grey value between the two levels
+        over its share above the threshold (:func:`material_ratio`): 1 to
+        within about 0.1 when the air level is pure air's.
     """
 
     threshold: float
@@ -577,6 +581,7 @@ class BinariseReport:
     noise_sigma_residual: float = float("nan")
     noise_sigma_flat: float = float("nan")
     noise_correlation: float = float("nan")
+    material_ratio: float = float("nan")
 
     def as_dict(self) -> dict:
         """The fields as a dict (a copy)."""
@@ -743,7 +748,45 @@ def choose_thresholds(data: ArrayLike, mask: ArrayLike | None = None, *, method:
                          noise_correlation=math.nan if noise.flat is None else noise.flat.correlation(1.0))
     if core_level is not None:
         rep.core_threshold = float(peaks[0] + core_level * (peaks[1] - peaks[0]))
+    rep.material_ratio = material_ratio(values, thr, peaks)
     return rep
+
+
+#: :func:`material_ratio` below which the air level is not pure air's (warned of): 0.99-1.13 on the bundled
+#: samples and the phi benchmark's scenes within its targets; 0.31 for the spheres' table at 8 voxels per
+#: diameter (whose pores are narrower than the blur), 0.05 at a blur of 2.5 voxels.
+MIN_MATERIAL_RATIO = 0.7
+
+
+def material_ratio(values: np.ndarray, threshold: float, peaks: tuple[float, float]) -> float:
+    """The material of a grey-value sample by its mean over its share above `threshold`.
+
+    A blur moves material but keeps the mean grey value, so ``(mean - air) /
+    (material - air)`` is the sample's material fraction whatever the blur;
+    the share above the midpoint threshold is nearly the same (within about
+    10 %). When no voxel of the sample is pure air (pores narrower than the
+    blur), the air peak is that of the mixed voxels: it lies high, the mean
+    reads little material and the ratio falls far below 1.
+
+    Parameters
+    ----------
+    values : (m,) ndarray
+        Grey-value sample (of the smoothed volume: the mean is kept).
+    threshold : float
+        The rod/air threshold.
+    peaks : (float, float)
+        ``(air, material)`` grey levels.
+
+    Returns
+    -------
+    float
+        NaN when the levels are not ordered or nothing is above the threshold.
+    """
+    air, mat = float(peaks[0]), float(peaks[1])
+    above = float(np.mean(values > threshold)) if values.size else 0.0
+    if not (mat > air and above > 0):
+        return float("nan")
+    return float((np.mean(values, dtype=np.float64) - air) / (mat - air) / above)
 
 
 def apply_thresholds(work: ArrayLike, *, method: str, threshold: float, core_threshold: float, contrast: float,

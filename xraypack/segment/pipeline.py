@@ -29,7 +29,7 @@ import numpy as np
 from ..errors import InputError
 from ..parallel import Executor
 from ..rodtable import RodTable
-from .binarise import CORE_GREY, class_peaks, gaussian_noise_factor
+from .binarise import CORE_GREY, MIN_MATERIAL_RATIO, class_peaks, gaussian_noise_factor
 from .clock import Clock, clock_for_call
 from .labelfile import finish_labels, stage_labels, write_labels, zero_labels
 from .phase import apply_phase
@@ -576,6 +576,14 @@ class _ScanRun:
                         "as debris or pieces")
         if not math.isfinite(self.L):
             warn.append(f"{self.L_from}; no rod was cut to a length")
+        ratio = float(self.brep.material_ratio)
+        if ratio < MIN_MATERIAL_RATIO:
+            air, rod = self.brep.peaks
+            warn.insert(0, f"the grey levels do not hold the material: the mean grey value reads {ratio:.2f} of the "
+                        f"material above the threshold (air level {air:.4g}, material {rod:.4g}; 1 to within 0.1 "
+                        "when the air level is pure air's): no voxel of the interior is pure air (pores narrower "
+                        "than the blur: small spheres, a wide PSF), so the threshold lies high and the rods' sizes "
+                        "and phi come out small; scan with smaller voxels or a sharper PSF")
         model = shape_check(table, self.shape)
         report["shape_check"] = model
         if model["reason"]:
