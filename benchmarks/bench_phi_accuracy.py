@@ -65,7 +65,7 @@ def cases(quick: bool):
     """One setting away from the base at a time."""
     out = [dict(BASE)]
     steps = [("vpd", [5.0, 16.0]), ("blur", [0.5, 1.5, 2.0, 2.5]), ("cnr", [2.0, 3.0, 8.0]),
-             ("cupping", [0.0, 0.15]), ("psf", ["box"]), ("table", ["alpha4", "alpha16_long"])]
+             ("cupping", [0.0, 0.15]), ("psf", ["box"]), ("table", ["alpha4", "alpha16_long", "spheres"])]
     if quick:
         steps = [("blur", [1.5]), ("psf", ["box"])]
     for key, values in steps:
