@@ -57,5 +57,5 @@ def shape_check(table: RodTable, shape: str) -> dict:
                          f"diameter {out['median_aspect']:.2f}; the widest {out['largest_diameter']:.4g} mm): a "
                          "cylinder's length is read from its material's spread along its axis, which a sphere's "
                          "makes short, and its diameter then holds the material; spheres? give --shape "
-                         "spherocylinder")
+                         "spherocylinder (pieces of rods are flagged short in the table's quality)")
     return out
