@@ -15,7 +15,6 @@ from __future__ import annotations
 import numpy as np
 
 from ..rodtable import RodTable
-from .table import QUALITY_FLAGS
 
 __all__ = ["SHORT_ASPECT", "MAX_SHORT_SHARE", "shape_check"]
 
@@ -43,9 +42,9 @@ def shape_check(table: RodTable, shape: str) -> dict:
         ``L < SHORT_ASPECT D``), ``median_aspect``, ``largest_diameter`` (mm)
         and ``reason`` (empty unless the cylinder model is wrong for them).
     """
-    whole = np.ones(table.n, dtype=bool)
-    if table.n and "quality" in table.columns:
-        whole = (np.asarray(table.columns["quality"]) & QUALITY_FLAGS["edge"]) == 0
+    # as the resolution check picks them: the table's edge column
+    whole = (np.asarray(table.columns["edge"]) == 0 if table.n and "edge" in table.columns
+             else np.ones(table.n, dtype=bool))
     L, D = table.lengths[whole], table.diameters[whole]
     aspect = L / np.where(D > 0, D, np.nan)
     short = int(np.count_nonzero(aspect < SHORT_ASPECT))
