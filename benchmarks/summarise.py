@@ -245,6 +245,11 @@ SPECS = {
          C("slabs"), C("same_rods", "same rods"), C("max_center_diff_vox", "max centre diff (vox)")])),
     "analyse": ("Analyser: rod volume in a region (`bench_analyse_accuracy.py`)", analyse_summary),
     "phi_accuracy": ("phi from a scan against the truth (`bench_phi_accuracy.py`)", phi_accuracy_summary),
+    "phi_bound": ("What the voxels allow: the Cramer-Rao bound of the contrast and phi_inf (`bench_phi_bound.py`)", simple(
+        ["scene", "machine"],
+        [C("vox_per_D", "vox/D", ".0f"), C("blur"), C("cnr"), C("sd_contrast_pct", "sd contrast %", ".3f"),
+         C("sd_diameter_pct", "sd D %", ".3f"), C("sd_sigma_vox", "sd width (vox)", ".4f"),
+         C("sd_phi_inf", "sd phi_inf", ".4f"), C("sd_contrast_sigma_known_pct", "sd contrast, width known %", ".3f")])),
     "synth_accuracy": ("Synthetic volumes: accuracy (`bench_synth.py`)", synth_accuracy_summary),
     "synth_speed": ("Synthetic volumes: `render_ct` time and memory (`bench_synth.py`)", simple(
         ["scene", "options", "rods", "voxel_mm", "machine"],

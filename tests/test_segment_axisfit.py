@@ -51,8 +51,36 @@ def test_the_axis_of_a_rod_touched_near_its_end_at_6_voxels_per_diameter():
                     dtype="float32").data
     start = np.array([_turned(u, 1.5, k) for k, u in enumerate(axis)])
     shifted = center + 0.05 * np.cross(axis, [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
-    _, found, _, _, fitted = fit_axes(raw, shifted, start, np.full(2, 0.97 * L), np.full(2, 1.03 * D),
-                                spacing=(VS,) * 3, sigma=BLUR, air=0.1, rod=1.0)
+    fit = fit_axes(raw, shifted, start, np.full(2, 0.97 * L), np.full(2, 1.03 * D),
+                   spacing=(VS,) * 3, sigma=BLUR, air=0.1, rod=1.0)
+    found, fitted = fit.axis, fit.fitted
     err = np.degrees(np.arccos(np.clip(np.abs(np.sum(found * axis, axis=1)), 0.0, 1.0)))
     assert fitted.all()
     assert err.max() < 0.1, err
+
+
+def test_the_diameters_standard_error_is_its_scatter_over_noise_draws():
+    """One rod at 8 voxels per diameter, a blur of 2 voxels, CNR 4: the fitted diameter's standard error
+    against the standard deviation of the fitted diameters over 24 noise draws.
+
+    The standard error is that of a fit with the rod's levels free (0.0143 mm; the Cramer-Rao bound from the
+    renderer's own derivatives is 0.016 mm); the fit starts each round from the given levels and its
+    diameters scatter less (0.0099 mm). The error must not fall short of the scatter (the pooling would take
+    noise for a spread of sizes), nor exceed it by more than 2."""
+    vs, d, length = 0.1, 0.8, 3.2
+    center = np.array([[2.4, 2.4, 2.4]])
+    axis = np.array([[0.8, 0.6, 0.0]])
+    table = RodTable(centers=center[:, ::-1], axes=axis[:, ::-1], lengths=[length], diameters=[d],
+                     shape="cylinder", container_radius=100.0, container_height=100.0, source="synthetic")
+    found, errors = [], []
+    for seed in range(24):
+        raw = render_ct(table, voxel_size=vs, shape=(48, 48, 48), origin=(0.0, 0.0, 0.0), blur=2.0, cnr=4.0,
+                        air=0.1, dtype="float32", seed=seed).data
+        fit = fit_axes(raw, center, axis, np.array([length]), np.array([1.03 * d]), spacing=(vs,) * 3, sigma=2.0,
+                       air=0.1, rod=1.0)
+        assert fit.fitted[0]
+        found.append(fit.diameter[0])
+        errors.append(fit.diameter_se[0])
+    scatter = float(np.std(found, ddof=1))
+    assert 0.9 < float(np.median(errors)) / scatter < 2.0, (np.median(errors), scatter)
+    assert abs(np.mean(found) - d) < 3 * scatter / np.sqrt(len(found)) + 0.005 * d

@@ -15,7 +15,7 @@ import pytest
 from scipy import ndimage
 
 from xraypack.rodtable import RodTable
-from xraypack.segment.forward import forward_fit, rods_image, rods_model
+from xraypack.segment.forward import forward_fit, pooled_diameters, rods_image, rods_model
 from xraypack.segment.material import core_deficits
 from xraypack.synth.ct import render_ct
 from xraypack.synth.rasterise import render_volume
@@ -142,3 +142,36 @@ def test_a_clipped_voxel_is_given_the_mean_below_the_clip_of_its_own_expected_va
     x = rng.normal(mu, 8.0, 2_000_000)
     below = x[np.rint(x) <= 0]
     assert float(clipped_mean(np.float64(mu), 0.0, 8.0)) == pytest.approx(below.mean(), abs=0.05)
+
+
+def test_rods_of_one_size_are_pooled_to_it():
+    """Diameters of one true size with errors se: the pooled ones err by far less than se."""
+    rng = np.random.default_rng(3)
+    se = np.full(200, 0.03)
+    d = 1.0 + rng.normal(0.0, 0.03, se.size)
+    pooled, info = pooled_diameters(d, se)
+    assert np.sqrt(np.mean((pooled - 1.0) ** 2)) < 0.3 * 0.03
+    assert info["tau"] < 0.01   # the spread left over the errors: about none
+    assert info["error"] == pytest.approx(0.03)
+
+
+def test_a_mixture_of_sizes_keeps_each_rods_own():
+    """Rods of 1.0 and 1.3 mm, fitted to 0.01 mm: each keeps its own diameter (the spread is real)."""
+    rng = np.random.default_rng(4)
+    true = np.repeat([1.0, 1.3], 100)
+    d = true + rng.normal(0.0, 0.01, true.size)
+    pooled, info = pooled_diameters(d, np.full(true.size, 0.01))
+    assert np.max(np.abs(pooled - d)) < 0.01
+    assert info["tau"] > 0.1
+
+
+def test_too_few_or_unfitted_rods_are_not_pooled():
+    d = np.array([1.0, 1.1, 0.9, 1.05, np.nan])
+    pooled, info = pooled_diameters(d, np.full(5, 0.05))
+    np.testing.assert_array_equal(pooled, d)
+    assert math.isnan(info["tau"])
+    d = np.linspace(0.9, 1.1, 30)
+    se = np.full(30, 0.05)
+    se[0] = np.nan   # not fitted: kept as it is
+    pooled, _ = pooled_diameters(d, se)
+    assert pooled[0] == d[0] and np.ptp(pooled[1:]) < np.ptp(d[1:])

@@ -27,12 +27,13 @@ The pipeline takes only the axes (the centres are registered by
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
 from scipy.spatial import cKDTree
 
-__all__ = ["refine_axes", "fit_axes", "REACH_VOXELS", "MAX_TURN_DEG", "AXIS_FIT_BELOW", "FIT_ROUNDS", "FIT_ITERS",
+__all__ = ["refine_axes", "fit_axes", "RodFit", "REACH_VOXELS", "MAX_TURN_DEG", "AXIS_FIT_BELOW", "FIT_ROUNDS", "FIT_ITERS",
            "FIT_REACH", "FIT_SIZE_CHANGE"]
 
 #: Voxels per rod diameter below which the pipeline takes these axes (above it the label's are as good:
@@ -329,7 +330,8 @@ def _near_rods(i, c, u, h, a, centers, axes, half, radius, reach, ptr, nb):
 @njit(cache=True)
 def _normal_equations(raw, mask, use_mask, bg, use_bg, sp, c, u, h, a, lo_lv, con, s, capsule, tab, x_step, al0,
                       al_step, reach_s, near, centers, axes, half, radius):
-    """Gauss-Newton's ``(A, b, voxels)`` of one rod's pose, length, radius and levels over the voxels within reach."""
+    """Gauss-Newton's ``(A, b, voxels, squared residual)`` of one rod's pose, length, radius and levels over the voxels
+    within reach."""
     nz, ny, nx = raw.shape
     val = np.empty(6)
     nv = np.empty(6)
@@ -342,6 +344,7 @@ def _normal_equations(raw, mask, use_mask, bg, use_bg, sp, c, u, h, a, lo_lv, co
     b = np.zeros(9)
     J = np.empty(9)
     cnt = 0
+    rr = 0.0
     for k in range(lo[0], hi[0] + 1):
         pz = (k + 0.5) * sp[0]
         for j in range(lo[1], hi[1] + 1):
@@ -403,8 +406,9 @@ def _normal_equations(raw, mask, use_mask, bg, use_bg, sp, c, u, h, a, lo_lv, co
                     b[p] += J[p] * r
                     for q in range(p, 9):
                         A[p, q] += J[p] * J[q]
+                rr += r * r
                 cnt += 1
-    return A, b, cnt
+    return A, b, cnt, rr
 
 
 @njit(parallel=True, cache=True)
@@ -417,6 +421,7 @@ def _fit_round(raw, mask, use_mask, bg, use_bg, air, rod, sp, centers, axes, hal
     oh = half.copy()
     oa = radius.copy()
     status = np.zeros(n, np.int64)
+    se_a = np.full(n, np.nan)
     for i in prange(n):
         if not fit[i]:
             continue
@@ -429,7 +434,7 @@ def _fit_round(raw, mask, use_mask, bg, use_bg, air, rod, sp, centers, axes, hal
         ok = True
         near = _near_rods(i, c, u, h, a, centers, axes, half, radius, reach_s * s, ptr, nb)
         for it in range(iters):
-            A, b, cnt = _normal_equations(raw, mask, use_mask, bg, use_bg, sp, c, u, h, a, lo_lv, con, s, capsule, tab,
+            A, b, cnt, rr = _normal_equations(raw, mask, use_mask, bg, use_bg, sp, c, u, h, a, lo_lv, con, s, capsule, tab,
                                           x_step, al0, al_step, reach_s, near, centers, axes, half, radius)
             e1, e2 = _across_nb(u)
             if cnt < 50:
@@ -442,6 +447,8 @@ def _fit_round(raw, mask, use_mask, bg, use_bg, air, rod, sp, centers, axes, hal
                 A[p, p] *= 1.0 + 1e-6
                 A[p, p] += 1e-12
             step = np.linalg.solve(A, b)
+            # the radius's standard error: the residual variance times its diagonal element of A^-1
+            var_a = rr / max(cnt - 9, 1) * np.linalg.solve(A, np.eye(9)[6])[6]
             if not np.all(np.isfinite(step)) or abs(step[0]) > 0.1 or abs(step[1]) > 0.1:
                 ok = False
                 break
@@ -461,7 +468,8 @@ def _fit_round(raw, mask, use_mask, bg, use_bg, air, rod, sp, centers, axes, hal
             oh[i] = h
             oa[i] = a
             status[i] = 1
-    return oc, ou, oh, oa, status
+            se_a[i] = math.sqrt(var_a) if var_a > 0 else np.nan
+    return oc, ou, oh, oa, status, se_a
 
 
 def _profile_table(s: float, a_lo: float, a_hi: float) -> tuple[np.ndarray, float, float, float]:
@@ -488,10 +496,36 @@ def _profile_table(s: float, a_lo: float, a_hi: float) -> tuple[np.ndarray, floa
     return np.ascontiguousarray(tab), x_step, float(al0), al_step
 
 
+class RodFit(NamedTuple):
+    """Rods fitted by :func:`fit_axes` (image order, mm).
+
+    Attributes
+    ----------
+    center, axis : (n, 3) float64 ndarray
+        Fitted where the fit converged, turned the axis by at most
+        ``MAX_TURN_DEG`` and kept the length and diameter within
+        ``FIT_SIZE_CHANGE`` of the given ones; the given ones elsewhere.
+    length, diameter : (n,) float64 ndarray
+        Likewise: the sizes of the rods' fitted images.
+    fitted : (n,) bool ndarray
+    diameter_se : (n,) float64 ndarray
+        The fitted diameter's standard error (from the last Gauss-Newton
+        step's normal equations and residual, the voxels' noise taken as
+        independent); NaN where not fitted.
+    """
+
+    center: np.ndarray
+    axis: np.ndarray
+    length: np.ndarray
+    diameter: np.ndarray
+    fitted: np.ndarray
+    diameter_se: np.ndarray
+
+
 def fit_axes(raw: np.ndarray, center: np.ndarray, axis: np.ndarray, length: np.ndarray, diameter: np.ndarray, *,
              spacing: tuple[float, float, float], sigma: float, air: float, rod: float, shape: str = "cylinder",
              mask: np.ndarray | None = None, background: np.ndarray | None = None, valid: np.ndarray | None = None,
-             rounds: int = FIT_ROUNDS, iters: int = FIT_ITERS) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+             rounds: int = FIT_ROUNDS, iters: int = FIT_ITERS) -> RodFit:
     """Rods fitted to the grey values through their blurred image, each with its neighbours' images.
 
     Parameters
@@ -525,13 +559,7 @@ def fit_axes(raw: np.ndarray, center: np.ndarray, axis: np.ndarray, length: np.n
 
     Returns
     -------
-    center, axis : (n, 3) float64 ndarray
-        Fitted where the fit converged, turned the axis by at most
-        ``MAX_TURN_DEG`` and kept the length and diameter within
-        ``FIT_SIZE_CHANGE`` of the given ones; the given ones elsewhere.
-    length, diameter : (n,) float64 ndarray
-        Likewise (mm): the sizes of the rods' fitted images.
-    fitted : (n,) bool ndarray
+    RodFit
     """
     center = np.array(center, dtype=np.float64)
     axis = np.array(axis, dtype=np.float64)
@@ -544,7 +572,7 @@ def fit_axes(raw: np.ndarray, center: np.ndarray, axis: np.ndarray, length: np.n
              & np.isfinite(diameter) & (diameter > 0) & (length > 2 * diameter))
     ok = known if valid is None else known & np.asarray(valid, dtype=bool)
     if not ok.any() or not (rod > air) or not (math.isfinite(sigma) and sigma > 0):
-        return center, axis, length.copy(), diameter.copy(), fitted
+        return RodFit(center, axis, length.copy(), diameter.copy(), fitted, np.full(n, np.nan))
     capsule = shape == "spherocylinder"
     # the PSF fitted to partial volumes: the voxel's box adds its variance
     s = math.sqrt(sigma * sigma + 1.0 / 12.0) * float(sp.max())
@@ -574,8 +602,9 @@ def fit_axes(raw: np.ndarray, center: np.ndarray, axis: np.ndarray, length: np.n
         np.cumsum(np.bincount(both[:, 0], minlength=n), out=ptr[1:])
     nb = np.ascontiguousarray(both[:, 1], dtype=np.int64)
     cos_max = math.cos(math.radians(MAX_TURN_DEG))
+    se = np.full(n, np.nan)
     for _ in range(rounds):
-        c2, u2, h2, r2, st = _fit_round(data, m, use_mask, bg, use_bg, float(air), float(rod), sp, c, u, h, r, s,
+        c2, u2, h2, r2, st, se2 = _fit_round(data, m, use_mask, bg, use_bg, float(air), float(rod), sp, c, u, h, r, s,
                                         capsule, tab, x_step, al0, al_step, reach_s, ptr, nb, ok, iters)
         good = (st > 0) & (np.abs(np.sum(u2 * safe_u, axis=1)) >= cos_max) \
             & (np.abs(r2 / np.where(a > 0, a, 1.0) - 1.0) <= FIT_SIZE_CHANGE) \
@@ -584,10 +613,11 @@ def fit_axes(raw: np.ndarray, center: np.ndarray, axis: np.ndarray, length: np.n
         u = np.where(good[:, None], u2, u)
         h = np.where(good, h2, h)
         r = np.where(good, r2, r)
+        se = np.where(good, se2, se)
         fitted |= good
     fitted &= ok & (np.abs(np.sum(u * safe_u, axis=1)) >= cos_max)
     u *= np.where(np.sum(u * safe_u, axis=1) < 0, -1.0, 1.0)[:, None]
     center = np.where(fitted[:, None], c, center)
     axis = np.where(fitted[:, None], u, axis)
     length = np.where(fitted, 2.0 * (h + (r if capsule else 0.0)), length)
-    return center, axis, length, np.where(fitted, 2.0 * r, diameter), fitted
+    return RodFit(center, axis, length, np.where(fitted, 2.0 * r, diameter), fitted, np.where(fitted, 2.0 * se, np.nan))

@@ -42,7 +42,7 @@ from ..synth.rasterise import RodArrays, render_slab
 if TYPE_CHECKING:
     from collections.abc import Sequence
 
-__all__ = ["mid_section", "rods_image", "rods_model", "fit_psf", "register_rods", "forward_fit",
+__all__ = ["pooled_diameters", "mid_section", "rods_image", "rods_model", "fit_psf", "register_rods", "forward_fit",
            "MID_MARGIN", "KEEP_SHARE", "MIN_KEPT", "DROP_SHARE", "MAX_FIT_VOXELS", "SIGMA_BOUNDS", "WIDEN", "MAX_SHIFT", "CLIP_NOISE"]
 
 #: Voxels kept clear of each rod's ends in the PSF fit (the found lengths err there).
@@ -77,6 +77,8 @@ WALL_CLEARANCE = 2.0
 MAX_UNSEEN = 0.05
 #: Least voxels of a rod's middle section that move it.
 MIN_ROD_VOXELS = 50
+#: Least fitted rods whose diameters are pooled (:func:`pooled_diameters`).
+MIN_POOLED = 10
 
 
 def rods_image(center: np.ndarray, axis: np.ndarray, length: np.ndarray, diameter: np.ndarray, *,
@@ -119,6 +121,45 @@ def rods_image(center: np.ndarray, axis: np.ndarray, length: np.ndarray, diamete
     grid = Grid(shape=shape, voxel_size=tuple(float(s) for s in spacing), origin=(0.0, 0.0, 0.0))
     render_slab(rods, grid, 0, shape[0], out, supersample=SUPERSAMPLE)
     return out
+
+
+def pooled_diameters(diameter: np.ndarray, se: np.ndarray) -> tuple[np.ndarray, dict]:
+    """The rods' diameters drawn towards their common size by as much as their own errors ask (empirical Bayes).
+
+    A rod's diameter fitted to its own blurred image errs by several per cent
+    at a blur of half its radius (it trades off with the rod's contrast), and
+    a model of rods that scatter so images the PSF too narrow (the errors of
+    both sides do not cancel). The spread of the diameters over their own
+    errors is their true spread ``tau``: each rod's diameter is moved towards
+    the median by the share ``se^2 / (se^2 + tau^2)`` (all the way for rods
+    of one size, hardly at all for a mixture of sizes far apart).
+
+    Parameters
+    ----------
+    diameter, se : (n,) ndarray
+        The fitted diameters and their standard errors (NaN: not fitted; kept).
+
+    Returns
+    -------
+    diameter : (n,) ndarray
+    info : dict
+        ``median``, ``spread`` (robust, of the fitted ones), ``error``
+        (their median standard error) and ``tau`` (the true spread), mm;
+        NaN with fewer than :data:`MIN_POOLED` fitted rods (then nothing is moved).
+    """
+    d = np.asarray(diameter, dtype=np.float64)
+    se = np.asarray(se, dtype=np.float64)
+    ok = np.isfinite(d) & np.isfinite(se) & (se > 0)
+    info = dict.fromkeys(("median", "spread", "error", "tau"), math.nan)
+    if np.count_nonzero(ok) < MIN_POOLED:
+        return d.copy(), info
+    med = float(np.median(d[ok]))
+    spread = 1.4826 * float(np.median(np.abs(d[ok] - med)))
+    error = float(np.median(se[ok]))
+    tau2 = max(spread * spread - error * error, 0.0)
+    w = np.where(ok, tau2 / (tau2 + np.where(ok, se, 1.0) ** 2), 1.0)
+    info.update(median=med, spread=spread, error=error, tau=math.sqrt(tau2))
+    return med + w * (d - med), info
 
 
 def mid_section(length: np.ndarray, diameter: np.ndarray, blur: float, voxel: float) -> np.ndarray:

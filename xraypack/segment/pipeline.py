@@ -522,6 +522,12 @@ class _ScanRun:
             "voxels": n_fit, "rods_fitted": sum(f["rods"] for f in fits), "rods_registered": moved,
             "shift_median_vox": (sum(f["shift_median_vox"] * f["moved"] for f in fits) / moved if moved
                                  else math.nan)}
+        pools = [(f["pooled"], f["rods"]) for f in fits if math.isfinite(f.get("pooled", {}).get("tau", math.nan))]
+        if pools:
+            # the model's diameters pooled (forward.pooled_diameters): their own errors and true spread, mm
+            w = sum(k for _, k in pools) or 1
+            self.report["forward"].update(
+                {f"diameter_{key}_mm": sum(q[key] * k for q, k in pools) / w for key in ("error", "tau")})
 
     def counts(self, res):
         """Repair and geometry counts of every slab into the report."""

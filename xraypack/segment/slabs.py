@@ -34,7 +34,7 @@ from .sharpen import sharpen
 from .flood import flood
 from .geometry import RodGeometry, label_sums, moments_from_sums, rod_geometry
 from .markers import core_markers
-from .forward import forward_fit, mid_section, rods_image
+from .forward import forward_fit, mid_section, pooled_diameters, rods_image
 from .material import diameter_from_volume, material_length, material_volumes
 from .relabel import relabel
 from .repair import RodModel, absorb_fragments, grey_crops, repair_markers, split_overfull
@@ -420,38 +420,17 @@ class Slab:
         fitted_length = None
         if 2 * p.a_full < AXIS_FIT_BELOW * max(vs):
             # the axes fitted to the grey values through the rods' blurred image, the neighbours' included
-            fc, geo.axis, fl, fd, fitted = fit_axes(
+            rfit = fit_axes(
                 self.raw, geo.center, geo.axis, geo.length, geo.diameter * fwd["scale"], spacing=vs, sigma=sigma,
                 air=p.air, rod=p.rod_level, shape=p.shape, mask=self._mask, valid=geo.n_voxels > 0,
                 background=None if wall is None else (p.rod_level - p.air) * wall)
-            # rods cut by the volume's faces keep their labels' sizes and centres (their images go on past the data)
-            use = fitted & ~self._faces(labels, n, p)[0][1:]
-            if use.any() and math.isfinite(sigma):
-                # the width fitted again to the rods as their images fit: the labels' scatter of diameters (4 %)
-                # and lengths (7 %) at a blur of 2 voxels took it 1.99 -> 1.82 for 2.0, and 1.91 after this
-                fc = np.where(use[:, None], fc, geo.center)
-                fl = np.where(use, fl, geo.length)
-                fd = np.where(use, fd / fwd["scale"], geo.diameter)
-                fwd["image"] = None   # drawn again if this fit fails: one slab-sized rod image in it
-                again = forward_fit(self.raw, labels, fc, geo.axis, fl, fd, spacing=vs,
-                                    mask=self._mask, capsule=capsule, start=sigma, width=p.growth,
-                                    fixed=None if geo.bend is None else geo.bend > 0,
-                                    background=None if wall0 is None else (wall0, p.rod_level - p.air))
-                again.pop("drawn", None)
-                if math.isfinite(again["sigma"]):
-                    sized = True
-                    # the lengths their images fit, of the straight rods: the material's axial variance reads 1 %
-                    # short at a blur of 2 voxels (scatter 1.5 %, these 0.35 %), and phi(z) at the floor and top with it
-                    straight = np.ones(n, dtype=bool) if geo.bend is None else ~(geo.bend > 0)
-                    fitted_length = np.where(use & straight, fl, np.nan)
-                    fwd.update(again)
-                    del again   # its image is fwd's now: one reference, freed when the image is drawn again below
-                    geo.center = fwd.pop("center")
-                    sigma = blur = fwd["sigma"]
-                    if wall is not None:
-                        wall = self._container_share(p, sigma=sigma * min(vs))
-                else:
-                    fwd["image"] = rods_image(*drawn, shape=self.raw.shape, spacing=vs, capsule=capsule)
+            geo.axis = rfit.axis
+            fitted_length = self._refit_sized(p, labels, n, geo, fwd, rfit, wall0, capsule, sigma, drawn)
+            if fitted_length is not None:
+                sized = True
+                sigma = blur = fwd["sigma"]
+                if wall is not None:
+                    wall = self._container_share(p, sigma=sigma * min(vs))
         kw = dict(binary=binary, mask=self._mask, width=p.growth, air=p.air, rod=p.rod_level, spacing=vs,
                   deficit=p.deficit, center=geo.center, axis=geo.axis,
                   mid_half=mid_section(geo.length, geo.diameter, sigma, max(vs)))
@@ -483,6 +462,42 @@ class Slab:
         out = self._owned_rows(labels, geo, n, p, rrep.as_dict(), n_split, absorbed)
         out["psf"] = fwd
         return out
+
+    def _refit_sized(self, p: SlabParams, labels, n, geo, fwd: dict, rfit, wall, capsule: bool, sigma: float,
+                     drawn) -> np.ndarray | None:
+        """The width, scale and registration fitted again (into `fwd` and ``geo.center``) to the rods at the sizes
+        their images fit (`rfit`, :func:`.axisfit.fit_axes`); the straight rods' fitted lengths (NaN for the others),
+        or None where this fit could not be made (``fwd['image']`` then drawn again from `drawn` if it was let go)."""
+        vs = p.spacing
+        fc, _, fl, fd, fitted = rfit[:5]
+        # rods cut by the volume's faces keep their labels' sizes and centres (their images go on past the data)
+        use = fitted & ~self._faces(labels, n, p)[0][1:]
+        if not (use.any() and math.isfinite(sigma)):
+            return None
+        # the width fitted again to the rods as their images fit: the labels' scatter of diameters (4 %)
+        # and lengths (7 %) at a blur of 2 voxels took it 1.99 -> 1.82 for 2.0, and 1.91 after this
+        fc = np.where(use[:, None], fc, geo.center)
+        fl = np.where(use, fl, geo.length)
+        fd = np.where(use, fd / fwd["scale"], geo.diameter)
+        # the model's diameters towards their common size as far as their errors ask: a rod's own is a few
+        # per cent off at a blur of 2 voxels, and the model's scatter took the width 2.0 -> 1.91-1.94
+        pooled, pool = pooled_diameters(np.where(use, fd, np.nan), rfit.diameter_se / fwd["scale"])
+        fd = np.where(use, pooled, fd)
+        fwd["image"] = None   # drawn again if this fit fails: one slab-sized rod image in it
+        again = forward_fit(self.raw, labels, fc, geo.axis, fl, fd, spacing=vs, mask=self._mask, capsule=capsule,
+                            start=sigma, width=p.growth, fixed=None if geo.bend is None else geo.bend > 0,
+                            background=None if wall is None else (wall, p.rod_level - p.air))
+        again.pop("drawn", None)
+        if not math.isfinite(again["sigma"]):
+            fwd["image"] = rods_image(*drawn, shape=self.raw.shape, spacing=vs, capsule=capsule)
+            return None
+        # the lengths their images fit, of the straight rods: the material's axial variance reads 1 %
+        # short at a blur of 2 voxels (scatter 1.5 %, these 0.35 %), and phi(z) at the floor and top with it
+        straight = np.ones(n, dtype=bool) if geo.bend is None else ~(geo.bend > 0)
+        fwd.update(again, pooled=pool)
+        del again   # its image is fwd's now: one reference, freed when the image is drawn again
+        geo.center = fwd.pop("center")
+        return np.where(use & straight, fl, np.nan)
 
     def _container_share(self, p: SlabParams, sigma: float | None = None):
         """The container's blurred image in rod contrasts (as taken out before binarising, or through a PSF of
