@@ -5,11 +5,14 @@ The true tables of the bundled samples are rendered as CT-like volumes
 above zero, uint8 with its clipping) at one setting away from a base scene
 at a time: voxels per diameter 5 to 16, PSF width 0.5 to 2.5 voxels, CNR 2
 to 8, cupping 0 to 0.15, and a box PSF (a 3-voxel uniform filter, not a
-Gaussian) in place of the Gaussian. Each volume is segmented without hints;
-the found table is analysed on the true table's bins and compared with it:
+Gaussian) in place of the Gaussian, and the other samples (with a mixture of
+two sizes: the base sample with about half its rods 0.8 times as thick; the
+voxels per diameter are the thicker rods'). Each volume is segmented without
+hints; the found table is analysed on the true table's bins and compared
+with it:
 
 - ``dphi_inf``: phi_inf(found) - phi_inf(true), the rod-table phi;
-- ``dphi_inf_nominal``: the same with the manufactured sizes
+- ``dphi_inf_nominal``: the same with the manufactured sizes (none for the mixture)
   (``segment.table.apply_nominal``, as ``segment --nominal``);
 - ``dphi_inf_grey``: the grey-value phi_inf of the volume
   (``xraypack.analyse.greyphi``, given the found table as ``profiles
@@ -19,8 +22,8 @@ the found table is analysed on the true table's bins and compared with it:
   bins of L/10; ``phi_z_worst_mm``, ``phi_r_worst_mm``: where that bin is (its
   centre: mm above the floor, mm from the axis; the last phi(r) bin is the
   part of a bin left at the wall);
-- ``dS``: S(found) - S(true); ``diam_med_pct``: median effective diameter
-  error; ``recall``, ``precision``; ``blur_fit``: the PSF width fitted on the
+- ``dS``: S(found) - S(true); ``diam_med_pct``: the median effective
+  diameter error of the matched rods (found over true); ``recall``, ``precision``; ``blur_fit``: the PSF width fitted on the
   central box, ``blur_rods`` the one that images the found rods best
   (``segment.forward``); ``axis_med_deg``, ``center_med_vox``: the median axis
   and centre errors of the matched rods;
@@ -59,13 +62,29 @@ FIGURES = ["table", "vox_per_D", "psf", "blur", "cnr", "cupping", "noise_seed", 
            "seconds"]
 
 BASE = dict(table="alpha8_narrow", vpd=8.0, psf="gaussian", blur=0.8, cnr=5.0, cupping=0.1)
+#: A mixture of two sizes: the base sample with about half its rods (drawn with seed 0) 0.8 times as thick.
+MIXED = "alpha8_two_sizes"
+
+
+def true_table(name: str):
+    """The bundled sample `name`, or :data:`MIXED` made from the base sample."""
+    from xraypack.rodtable import RodTable, read_rod_table
+    from xraypack.samples import DATA
+
+    if name != MIXED:
+        return read_rod_table(DATA / f"{name}.csv")
+    t = read_rod_table(DATA / f"{BASE['table']}.csv")
+    thin = np.random.default_rng(0).random(t.n) < 0.5
+    return RodTable(centers=t.centers, axes=t.axes, lengths=t.lengths, diameters=np.where(thin, 0.8, 1.0) * t.diameters,
+                    shape=t.shape, container_radius=t.container_radius, container_height=t.container_height,
+                    source=t.source, meta=dict(t.meta))
 
 
 def cases(quick: bool):
     """One setting away from the base at a time."""
     out = [dict(BASE)]
     steps = [("vpd", [5.0, 16.0]), ("blur", [0.5, 1.5, 2.0, 2.5]), ("cnr", [2.0, 3.0, 8.0]),
-             ("cupping", [0.0, 0.15]), ("psf", ["box"]), ("table", ["alpha4", "alpha16_long", "spheres"])]
+             ("cupping", [0.0, 0.15]), ("psf", ["box"]), ("table", ["alpha4", "alpha16_long", "spheres", MIXED])]
     if quick:
         steps = [("blur", [1.5]), ("psf", ["box"])]
     for key, values in steps:
@@ -78,7 +97,7 @@ def render(truth, c, seed=1):
     """The CT-like volume of `truth` for case `c` (uint8, air 0.1, wall 3 mm where the sample has one)."""
     from xraypack.synth.ct import FULL_SCALE, render_ct
 
-    d = float(np.median(truth.diameters))
+    d = float(np.max(truth.diameters))   # voxels per diameter of the thickest rods (of a mixture)
     vs = d / c["vpd"]
     wall = 0.0 if c["table"] == "alpha4" else 3.0
     common = dict(voxel_size=vs, wall=wall, cupping=c["cupping"], air=0.1, seed=seed)
@@ -133,13 +152,11 @@ def run_case(c, tables: Path | None = None, seed: int = 1):
     from xraypack.analyse.analysis import analyse
     from xraypack.compare import match_rods
     from xraypack.frame import grid_meta, voxel_grid
-    from xraypack.rodtable import read_rod_table
-    from xraypack.samples import DATA
     from xraypack.segment import segment_volume
     from xraypack.segment.table import apply_nominal
     from xraypack.synth.grid import default_grid
 
-    truth = read_rod_table(DATA / f"{c['table']}.csv")
+    truth = true_table(c["table"])
     vol, vs = render(truth, c, seed=seed)
     t0 = time.perf_counter()
     res = segment_volume(vol, voxel_size=vs, shape=truth.shape)
@@ -149,8 +166,11 @@ def run_case(c, tables: Path | None = None, seed: int = 1):
     fa = analyse(found, n_boot=0, **_bins(ta))
     nominal = apply_nominal(found, diameter=float(np.median(truth.diameters)),
                             length=float(np.median(truth.lengths)))
-    na = analyse(nominal, n_boot=0, **_bins(ta))
-    s = match_rods(truth, found).summary(vs)
+    # one manufactured size: none for a mixture
+    na_phi = analyse(nominal, n_boot=0, **_bins(ta)).phi_inf if np.ptp(truth.diameters) == 0 else math.nan
+    match = match_rods(truth, found)
+    s = match.summary(vs)
+    ratio = found.diameters[match.found_index] / truth.diameters[match.truth_index]
     cont = res.report["container"]
     true_floor = -default_grid(truth, vs, wall=0.0 if c["table"] == "alpha4" else 3.0).origin[0]
     grey = grey_phi_inf(vol, found, fa) - ta.phi_inf
@@ -163,9 +183,9 @@ def run_case(c, tables: Path | None = None, seed: int = 1):
         "table": c["table"], "vox_per_D": c["vpd"], "psf": c["psf"], "blur": c["blur"] if c["psf"] == "gaussian"
         else math.sqrt(8 / 12), "cnr": c["cnr"], "cupping": c["cupping"], "noise_seed": seed, "rods": truth.n, "found": found.n,
         "recall": s["recall"], "precision": s["precision"], "phi_inf_true": ta.phi_inf,
-        "dphi_inf": fa.phi_inf - ta.phi_inf, "dphi_inf_nominal": na.phi_inf - ta.phi_inf, "dphi_inf_grey": grey,
+        "dphi_inf": fa.phi_inf - ta.phi_inf, "dphi_inf_nominal": na_phi - ta.phi_inf, "dphi_inf_grey": grey,
         "phi_z_max": z_max, "phi_r_max": r_max, "phi_z_worst_mm": z_at, "phi_r_worst_mm": r_at,
-        "dS": fa.S - ta.S, "diam_med_pct": 100 * float(np.median(found.diameters) / np.median(truth.diameters) - 1),
+        "dS": fa.S - ta.S, "diam_med_pct": 100 * (float(np.median(ratio)) - 1) if ratio.size else math.nan,
         "blur_fit": res.report.get("blur", {}).get("sigma", math.nan),
         "blur_rods": res.report.get("forward", {}).get("sigma_vox", math.nan),
         "axis_med_deg": s["axis_median_deg"], "center_med_vox": s["center_median_vox"],

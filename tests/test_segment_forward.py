@@ -155,14 +155,21 @@ def test_rods_of_one_size_are_pooled_to_it():
     assert info["error"] == pytest.approx(0.03)
 
 
-def test_a_mixture_of_sizes_keeps_each_rods_own():
-    """Rods of 1.0 and 1.3 mm, fitted to 0.01 mm: each keeps its own diameter (the spread is real)."""
+@pytest.mark.parametrize("minority", [100, 20, 5])
+def test_a_mixture_of_sizes_is_pooled_size_by_size(minority):
+    """100 rods of 1.0 mm and 100, 20 or 5 of 1.3 mm, fitted to 0.01 mm: each size is pooled to its own (the
+    robust spread of all of them reads about the errors alone with 20), and 5 rods, too few, keep their own."""
     rng = np.random.default_rng(4)
-    true = np.repeat([1.0, 1.3], 100)
+    true = np.repeat([1.0, 1.3], [100, minority])
     d = true + rng.normal(0.0, 0.01, true.size)
     pooled, info = pooled_diameters(d, np.full(true.size, 0.01))
-    assert np.max(np.abs(pooled - d)) < 0.01
-    assert info["tau"] > 0.1
+    big = true > 1.1
+    for size in (big, ~big):
+        assert np.sqrt(np.mean((pooled[size] - true[size]) ** 2)) < (0.5 if size.sum() >= 10 else 1.01) * 0.01
+    assert info["sizes"] == (2 if minority >= 10 else 1)
+    assert info["median"] == pytest.approx(1.0, abs=0.005) and info["tau"] < 0.01
+    if minority < 10:
+        np.testing.assert_array_equal(pooled[big], d[big])
 
 
 def test_too_few_or_unfitted_rods_are_not_pooled():

@@ -42,7 +42,7 @@ from ..synth.rasterise import RodArrays, render_slab
 if TYPE_CHECKING:
     from collections.abc import Sequence
 
-__all__ = ["pooled_diameters", "mid_section", "rods_image", "rods_model", "fit_psf", "register_rods", "forward_fit",
+__all__ = ["pooled_diameters", "MIN_POOLED", "OWN_SIZE", "mid_section", "rods_image", "rods_model", "fit_psf", "register_rods", "forward_fit",
            "MID_MARGIN", "KEEP_SHARE", "MIN_KEPT", "DROP_SHARE", "MAX_FIT_VOXELS", "SIGMA_BOUNDS", "WIDEN", "MAX_SHIFT", "CLIP_NOISE"]
 
 #: Voxels kept clear of each rod's ends in the PSF fit (the found lengths err there).
@@ -77,8 +77,12 @@ WALL_CLEARANCE = 2.0
 MAX_UNSEEN = 0.05
 #: Least voxels of a rod's middle section that move it.
 MIN_ROD_VOXELS = 50
-#: Least fitted rods whose diameters are pooled (:func:`pooled_diameters`).
+#: Least fitted rods whose diameters are pooled (:func:`pooled_diameters`), and the deviation from their median
+#: (in their error and true spread) beyond which a rod is of another size and keeps its own.
 MIN_POOLED = 10
+OWN_SIZE = 3.0
+#: Times a size's rods are chosen again with their own median and spread.
+SIZE_ROUNDS = 3
 
 
 def rods_image(center: np.ndarray, axis: np.ndarray, length: np.ndarray, diameter: np.ndarray, *,
@@ -123,16 +127,44 @@ def rods_image(center: np.ndarray, axis: np.ndarray, length: np.ndarray, diamete
     return out
 
 
+def _one_size(d: np.ndarray, se2: np.ndarray, among: np.ndarray) -> tuple[np.ndarray, dict]:
+    """The rods of `among` of the size most of them have: ``(group, info)``.
+
+    The group starts as the densest window of ``OWN_SIZE`` errors either side (a median of a mixture can lie between
+    its sizes), and is chosen again with its own median and spread :data:`SIZE_ROUNDS` times.
+    """
+    x = np.sort(d[among])
+    reach = OWN_SIZE * float(np.sqrt(np.median(se2[among])))
+    count = np.searchsorted(x, x + reach, side="right") - np.searchsorted(x, x - reach, side="left")
+    centre = x[int(np.argmax(count))]
+    group = among & (np.abs(d - centre) <= reach)
+    for _ in range(SIZE_ROUNDS):
+        med = float(np.median(d[group]))
+        spread = 1.4826 * float(np.median(np.abs(d[group] - med)))
+        error = float(np.sqrt(np.median(se2[group])))
+        tau2 = max(spread * spread - error * error, 0.0)
+        # a rod further from the median than OWN_SIZE of its error and the spread is of another size
+        group = among & (np.abs(d - med) <= OWN_SIZE * np.sqrt(se2 + tau2))
+        if np.count_nonzero(group) < MIN_POOLED:
+            break
+    return group, {"median": med, "spread": spread, "error": error, "tau": math.sqrt(tau2)}
+
+
 def pooled_diameters(diameter: np.ndarray, se: np.ndarray) -> tuple[np.ndarray, dict]:
     """The rods' diameters drawn towards their common size by as much as their own errors ask (empirical Bayes).
 
-    A rod's diameter fitted to its own blurred image errs by several per cent
+    A rod's diameter fitted to its own blurred image errs by about a per cent
     at a blur of half its radius (it trades off with the rod's contrast), and
     a model of rods that scatter so images the PSF too narrow (the errors of
-    both sides do not cancel). The spread of the diameters over their own
-    errors is their true spread ``tau``: each rod's diameter is moved towards
-    the median by the share ``se^2 / (se^2 + tau^2)`` (all the way for rods
-    of one size, hardly at all for a mixture of sizes far apart).
+    both sides do not cancel). The rods of one size are those within
+    :data:`OWN_SIZE` times ``sqrt(se^2 + tau^2)`` of their median (from the
+    densest window of the diameters), where
+    ``tau``, the spread of their diameters over their errors, is their true
+    spread (found again on the rods so kept, :data:`SIZE_ROUNDS` times):
+    each of them is moved towards the median by the share
+    ``se^2 / (se^2 + tau^2)`` (all the way for rods of one size). The
+    others are sorted the same way among themselves (a mixture of sizes),
+    and a size held by fewer than :data:`MIN_POOLED` rods keeps its own.
 
     Parameters
     ----------
@@ -143,23 +175,31 @@ def pooled_diameters(diameter: np.ndarray, se: np.ndarray) -> tuple[np.ndarray, 
     -------
     diameter : (n,) ndarray
     info : dict
-        ``median``, ``spread`` (robust, of the fitted ones), ``error``
-        (their median standard error) and ``tau`` (the true spread), mm;
-        NaN with fewer than :data:`MIN_POOLED` fitted rods (then nothing is moved).
+        Of the size most rods have: ``median``, ``spread`` (robust),
+        ``error`` (the median standard error) and ``tau`` (the true spread),
+        mm, NaN with no size of :data:`MIN_POOLED` rods; ``sizes``, the
+        sizes pooled.
     """
     d = np.asarray(diameter, dtype=np.float64)
     se = np.asarray(se, dtype=np.float64)
     ok = np.isfinite(d) & np.isfinite(se) & (se > 0)
-    info = dict.fromkeys(("median", "spread", "error", "tau"), math.nan)
-    if np.count_nonzero(ok) < MIN_POOLED:
-        return d.copy(), info
-    med = float(np.median(d[ok]))
-    spread = 1.4826 * float(np.median(np.abs(d[ok] - med)))
-    error = float(np.median(se[ok]))
-    tau2 = max(spread * spread - error * error, 0.0)
-    w = np.where(ok, tau2 / (tau2 + np.where(ok, se, 1.0) ** 2), 1.0)
-    info.update(median=med, spread=spread, error=error, tau=math.sqrt(tau2))
-    return med + w * (d - med), info
+    se2 = np.where(ok, se, 1.0) ** 2
+    out = d.copy()
+    info = {**dict.fromkeys(("median", "spread", "error", "tau"), math.nan), "sizes": 0}
+    left, most = ok.copy(), 0
+    while np.count_nonzero(left) >= MIN_POOLED:
+        group, size = _one_size(d, se2, left)
+        k = np.count_nonzero(group)
+        if k < MIN_POOLED:
+            break
+        tau2 = size["tau"] ** 2
+        out[group] = size["median"] + tau2 / (tau2 + se2[group]) * (d[group] - size["median"])
+        left &= ~group
+        info["sizes"] += 1
+        if k > most:
+            most = k
+            info.update(size)
+    return out, info
 
 
 def mid_section(length: np.ndarray, diameter: np.ndarray, blur: float, voxel: float) -> np.ndarray:

@@ -527,7 +527,8 @@ class _ScanRun:
             # the model's diameters pooled (forward.pooled_diameters): their own errors and true spread, mm
             w = sum(k for _, k in pools) or 1
             self.report["forward"].update(
-                {f"diameter_{key}_mm": sum(q[key] * k for q, k in pools) / w for key in ("error", "tau")})
+                {f"diameter_{key}_mm": sum(q[key] * k for q, k in pools) / w for key in ("error", "tau")},
+                diameter_sizes=max(q["sizes"] for q, _ in pools))
 
     def counts(self, res):
         """Repair and geometry counts of every slab into the report."""
