@@ -23,7 +23,8 @@ with it:
   centre: mm above the floor, mm from the axis; the last phi(r) bin is the
   part of a bin left at the wall);
 - ``dS``: S(found) - S(true); ``diam_med_pct``: the median effective
-  diameter error of the matched rods (found over true); ``recall``, ``precision``; ``blur_fit``: the PSF width fitted on the
+  diameter error of the matched rods (found over true); ``recall``,
+  ``precision``; ``blur_fit``: the PSF width fitted on the
   central box, ``blur_rods`` the one that images the found rods best
   (``segment.forward``); ``axis_med_deg``, ``center_med_vox``: the median axis
   and centre errors of the matched rods;

@@ -106,7 +106,8 @@ def main(argv=None):
     for vpd, blur, cnr in SCENES:
         slices = truth.n * float(np.median(truth.lengths)) / (d / vpd)
         b = bound(vpd, blur, cnr, slices=slices)
-        row = {"scene": f"alpha8_narrow vpD {vpd:g} blur {blur:g} cnr {cnr:g}", "vox_per_D": vpd, "blur": blur, "cnr": cnr, "rods": truth.n, "phi_inf_true": phi,
+        row = {"scene": f"alpha8_narrow vpD {vpd:g} blur {blur:g} cnr {cnr:g}", "vox_per_D": vpd, "blur": blur,
+               "cnr": cnr, "rods": truth.n, "phi_inf_true": phi,
                "sd_contrast_pct": 100 * b["sd_contrast"], "sd_diameter_pct": 100 * b["sd_diameter"],
                "sd_sigma_vox": b["sd_sigma_vox"], "sd_phi_inf": phi * b["sd_contrast"],
                "sd_contrast_sigma_known_pct": 100 * b["sd_contrast_known"]}

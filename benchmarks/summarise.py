@@ -245,7 +245,8 @@ SPECS = {
          C("slabs"), C("same_rods", "same rods"), C("max_center_diff_vox", "max centre diff (vox)")])),
     "analyse": ("Analyser: rod volume in a region (`bench_analyse_accuracy.py`)", analyse_summary),
     "phi_accuracy": ("phi from a scan against the truth (`bench_phi_accuracy.py`)", phi_accuracy_summary),
-    "phi_bound": ("What the voxels allow: the Cramer-Rao bound of the contrast and phi_inf (`bench_phi_bound.py`)", simple(
+    "phi_bound": ("What the voxels allow: the Cramer-Rao bound of the contrast and phi_inf (`bench_phi_bound.py`)",
+                  simple(
         ["scene", "machine"],
         [C("vox_per_D", "vox/D", ".0f"), C("blur"), C("cnr"), C("sd_contrast_pct", "sd contrast %", ".3f"),
          C("sd_diameter_pct", "sd D %", ".3f"), C("sd_sigma_vox", "sd width (vox)", ".4f"),

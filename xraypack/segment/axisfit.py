@@ -33,8 +33,8 @@ import numpy as np
 from numba import njit, prange
 from scipy.spatial import cKDTree
 
-__all__ = ["refine_axes", "fit_axes", "RodFit", "REACH_VOXELS", "MAX_TURN_DEG", "AXIS_FIT_BELOW", "FIT_ROUNDS", "FIT_ITERS",
-           "FIT_REACH", "FIT_SIZE_CHANGE"]
+__all__ = ["refine_axes", "fit_axes", "RodFit", "REACH_VOXELS", "MAX_TURN_DEG", "AXIS_FIT_BELOW", "FIT_ROUNDS",
+           "FIT_ITERS", "FIT_REACH", "FIT_SIZE_CHANGE"]
 
 #: Voxels per rod diameter below which the pipeline takes these axes (above it the label's are as good:
 #: 0.17 degree at 16 voxels per diameter).
@@ -434,8 +434,8 @@ def _fit_round(raw, mask, use_mask, bg, use_bg, air, rod, sp, centers, axes, hal
         ok = True
         near = _near_rods(i, c, u, h, a, centers, axes, half, radius, reach_s * s, ptr, nb)
         for it in range(iters):
-            A, b, cnt, rr = _normal_equations(raw, mask, use_mask, bg, use_bg, sp, c, u, h, a, lo_lv, con, s, capsule, tab,
-                                          x_step, al0, al_step, reach_s, near, centers, axes, half, radius)
+            A, b, cnt, rr = _normal_equations(raw, mask, use_mask, bg, use_bg, sp, c, u, h, a, lo_lv, con, s, capsule,
+                                              tab, x_step, al0, al_step, reach_s, near, centers, axes, half, radius)
             e1, e2 = _across_nb(u)
             if cnt < 50:
                 ok = False
@@ -604,8 +604,8 @@ def fit_axes(raw: np.ndarray, center: np.ndarray, axis: np.ndarray, length: np.n
     cos_max = math.cos(math.radians(MAX_TURN_DEG))
     se = np.full(n, np.nan)
     for _ in range(rounds):
-        c2, u2, h2, r2, st, se2 = _fit_round(data, m, use_mask, bg, use_bg, float(air), float(rod), sp, c, u, h, r, s,
-                                        capsule, tab, x_step, al0, al_step, reach_s, ptr, nb, ok, iters)
+        c2, u2, h2, r2, st, se2 = _fit_round(data, m, use_mask, bg, use_bg, float(air), float(rod), sp, c, u, h, r,
+                                             s, capsule, tab, x_step, al0, al_step, reach_s, ptr, nb, ok, iters)
         good = (st > 0) & (np.abs(np.sum(u2 * safe_u, axis=1)) >= cos_max) \
             & (np.abs(r2 / np.where(a > 0, a, 1.0) - 1.0) <= FIT_SIZE_CHANGE) \
             & (np.abs((h2 - h) / np.maximum(half, 1e-12)) <= FIT_SIZE_CHANGE)

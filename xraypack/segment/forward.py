@@ -42,7 +42,8 @@ from ..synth.rasterise import RodArrays, render_slab
 if TYPE_CHECKING:
     from collections.abc import Sequence
 
-__all__ = ["pooled_diameters", "MIN_POOLED", "OWN_SIZE", "mid_section", "rods_image", "rods_model", "fit_psf", "register_rods", "forward_fit",
+__all__ = ["pooled_diameters", "MIN_POOLED", "OWN_SIZE", "mid_section", "rods_image", "rods_model", "fit_psf",
+           "register_rods", "forward_fit",
            "MID_MARGIN", "KEEP_SHARE", "MIN_KEPT", "DROP_SHARE", "MAX_FIT_VOXELS", "SIGMA_BOUNDS", "WIDEN", "MAX_SHIFT", "CLIP_NOISE"]
 
 #: Voxels kept clear of each rod's ends in the PSF fit (the found lengths err there).
