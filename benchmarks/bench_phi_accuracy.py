@@ -98,7 +98,8 @@ def render(truth, c, seed=1):
     """The CT-like volume of `truth` for case `c` (uint8, air 0.1, wall 3 mm where the sample has one)."""
     from xraypack.synth.ct import FULL_SCALE, render_ct
 
-    d = float(np.max(truth.diameters))   # voxels per diameter of the thickest rods (of a mixture)
+    # voxels per diameter of the median rod; of a mixture of sizes, of the thickest
+    d = float(np.max(truth.diameters) if c["table"] == MIXED else np.median(truth.diameters))
     vs = d / c["vpd"]
     wall = 0.0 if c["table"] == "alpha4" else 3.0
     common = dict(voxel_size=vs, wall=wall, cupping=c["cupping"], air=0.1, seed=seed)

@@ -86,8 +86,8 @@ NOISE_FROM = {"flat": "noise of single voxels in flat regions", "residual": "noi
 MIN_SHELL_SHARE = 0.05
 #: PSF width over the rod diameter above which the rods' sizes and phi are warned of as uncertain. On the
 #: alpha8_narrow sample at 8 voxels per diameter (benchmarks/bench_phi_accuracy.py, three noise draws): a blur
-#: of 1.5 voxels read 0.18 (phi_inf within 0.001 of the truth), of 2 voxels 0.23-0.25 (phi_inf off by up to
-#: 0.016, diameters up to 2.3 % large), of 2.5 voxels 0.34 (diameters 21 % small, phi_inf 0.15 low).
+#: of 1.5 voxels read 0.18 (phi_inf within 0.002 of the truth), of 2 voxels 0.23-0.25 (phi_inf off by up to
+#: 0.007, diameters up to 1.2 % large), of 2.5 voxels 0.34 (diameters 21 % small, phi_inf 0.15 low).
 MAX_BLUR_PER_DIAMETER = 0.21
 #: The rods' PSF width stands for the scan's when within this factor of the edge fit's (the real nerve-tube crop's
 #: matrix, not rods, fitted 4.0 voxels, the end of the range, for the edge fit's 1.2).
@@ -715,7 +715,7 @@ class _ScanRun:
             out["reason"] = (f"the PSF is {sigma:.2f} voxels wide, {ratio:.2f} of the rod diameter ({vpd:.1f} voxels, "
                              f"{res['from']}), above {MAX_BLUR_PER_DIAMETER:g}: the rods' blurred images overlap so "
                              "far that their diameters and phi are uncertain (synthetic scans at 0.25: phi_inf off "
-                             "by up to 0.016, diameters by 2.3 %; at 0.34: diameters 21 % small, phi_inf 0.15 low); "
+                             "by up to 0.007, diameters by 1.2 %; at 0.34: diameters 21 % small, phi_inf 0.15 low); "
                              "scan sharper or with smaller voxels")
         return out
 
