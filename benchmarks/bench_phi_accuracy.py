@@ -7,7 +7,7 @@ at a time: voxels per diameter 5 to 16, PSF width 0.5 to 2.5 voxels, CNR 2
 to 8, cupping 0 to 0.15, and a box PSF (a 3-voxel uniform filter, not a
 Gaussian) in place of the Gaussian, and the other samples (with a mixture of
 two sizes: the base sample with about half its rods 0.8 times as thick; the
-voxels per diameter are the thicker rods'). Each volume is segmented without
+voxels per diameter are those of the thickest rods). Each volume is segmented without
 hints; the found table is analysed on the true table's bins and compared
 with it:
 
@@ -94,13 +94,14 @@ def cases(quick: bool):
     return out
 
 
-def render(truth, c, seed=1):
-    """The CT-like volume of `truth` for case `c` (uint8, air 0.1, wall 3 mm where the sample has one)."""
+def render(truth, c, seed=1, *, voxel=None):
+    """The CT-like volume of `truth` for case `c` (uint8, air 0.1, wall 3 mm where the sample has one), and its voxel.
+
+    The voxel is `voxel` (mm), by default the thickest rods' diameter over ``c['vpd']`` (a mixture's thicker size).
+    """
     from xraypack.synth.ct import FULL_SCALE, render_ct
 
-    # voxels per diameter of the median rod; of a mixture of sizes, of the thickest
-    d = float(np.max(truth.diameters) if c["table"] == MIXED else np.median(truth.diameters))
-    vs = d / c["vpd"]
+    vs = float(np.max(truth.diameters)) / c["vpd"] if voxel is None else float(voxel)
     wall = 0.0 if c["table"] == "alpha4" else 3.0
     common = dict(voxel_size=vs, wall=wall, cupping=c["cupping"], air=0.1, seed=seed)
     if c["psf"] == "gaussian":

@@ -75,14 +75,11 @@ def bound(vpd: float, blur: float, cnr: float, *, slices: float) -> dict:
     base = _rod_image(vpd, blur, side=side)
     y, x = (np.mgrid[0:side, 0:side] + 0.5 - 0.5 * side) * vs
     near = np.hypot(y - 0.013 * vs, x - 0.029 * vs) < 0.5 + 3.0 * blur * vs
-    cols = []
-    for kw in (dict(diameter=1.0 + STEP), dict(rod=1.0 + STEP), None):
-        if kw is None:
-            hi, lo = _rod_image(vpd, blur * (1 + STEP), side=side), _rod_image(vpd, blur * (1 - STEP), side=side)
-            cols.append(((hi - lo) / (2 * STEP * blur))[near])
-        else:
-            cols.append(((_rod_image(vpd, blur, side=side, **kw) - base) / STEP)[near])
-    J = np.stack(cols, axis=1)
+    d_diameter = (_rod_image(vpd, blur, side=side, diameter=1.0 + STEP) - base) / STEP
+    d_rod = (_rod_image(vpd, blur, side=side, rod=1.0 + STEP) - base) / STEP
+    d_sigma = (_rod_image(vpd, blur * (1 + STEP), side=side)
+               - _rod_image(vpd, blur * (1 - STEP), side=side)) / (2 * STEP * blur)
+    J = np.stack([d_diameter[near], d_rod[near], d_sigma[near]], axis=1)
     noise = (1.0 - AIR) / cnr
     fisher = J.T @ J / noise ** 2 * slices
     cov = np.linalg.inv(fisher)

@@ -100,7 +100,7 @@ def run_case(name: str, vpd: float) -> dict:
 
     truth = scene(name)
     c = {**BASE, "table": "alpha4", "vpd": vpd}
-    # render() sizes the voxel from the median diameter: keep it at the nominal rods' 3.2 mm
+    # the voxel of the nominal rods' 3.2 mm (the scenes' rods are smaller and spread)
     vs = D_NOMINAL / vpd
     if name == "layered_blur1.5":
         from test_segment_scenes import ct
@@ -111,7 +111,7 @@ def run_case(name: str, vpd: float) -> dict:
         shape = (int(np.ceil(truth.container_height / vs - 1e-9)), n, n)
         vol = ct(render_volume(truth, voxel_size=vs, shape=shape).data, blur=1.5, cnr=4.0, seed=0)
     else:
-        vol, _ = render(truth, {**c, "vpd": float(np.median(truth.diameters)) / vs})
+        vol, _ = render(truth, c, voxel=vs)
     caught: list[str] = []
 
     class Keep(logging.Handler):

@@ -432,6 +432,7 @@ def _fit_round(raw, mask, use_mask, bg, use_bg, air, rod, sp, centers, axes, hal
         lo_lv = air
         con = rod - air
         ok = True
+        var_a = 0.0
         near = _near_rods(i, c, u, h, a, centers, axes, half, radius, reach_s * s, ptr, nb)
         for it in range(iters):
             A, b, cnt, rr = _normal_equations(raw, mask, use_mask, bg, use_bg, sp, c, u, h, a, lo_lv, con, s, capsule,
@@ -447,8 +448,9 @@ def _fit_round(raw, mask, use_mask, bg, use_bg, air, rod, sp, centers, axes, hal
                 A[p, p] *= 1.0 + 1e-6
                 A[p, p] += 1e-12
             step = np.linalg.solve(A, b)
-            # the radius's standard error: the residual variance times its diagonal element of A^-1
-            var_a = rr / max(cnt - 9, 1) * np.linalg.solve(A, np.eye(9)[6])[6]
+            if it == iters - 1:
+                # the radius's standard error: the residual variance times its diagonal element of A^-1
+                var_a = rr / max(cnt - 9, 1) * np.linalg.solve(A, np.eye(9)[6])[6]
             if not np.all(np.isfinite(step)) or abs(step[0]) > 0.1 or abs(step[1]) > 0.1:
                 ok = False
                 break
