@@ -242,3 +242,50 @@ def test_spheres_sample_at_8_voxels_per_diameter_finds_its_wall():
     assert np.median(res.table.diameters) < 0.95 * np.median(truth.diameters)
     assert res.report["binarise"]["material_ratio"] < 0.7
     assert any("do not hold the material" in w for w in res.report["warnings"])
+
+
+@pytest.mark.parametrize("blur", [1.5, 2.0])
+def test_container_faces_fitted_at_the_rods_width_recover_their_contrast_and_place(blur):
+    """A wall and floor (2 mm, of the rod material: contrast 0.9 over air 0.1) rendered with exact partial volumes
+    through a PSF of `blur` voxels, handed to the fit with the radius 0.3 voxel too large, the floor 0.2 voxel too
+    low and the contrasts 8 % low (as the surface fits give them at a blur of 2 voxels): the contrasts come back
+    within 2 % of 0.9, and the faces move by the errors made to within 0.05 voxel of the fit handed the true
+    faces (whose own shifts, within 0.1 voxel, hold the wall's curvature); the rod inside, under its own image,
+    is left out, and the image is the container's grey above the air."""
+    from xraypack.rodtable import RodTable
+    from xraypack.segment.container import ContainerMask
+    from xraypack.segment.containerblur import fit_container_image
+    from xraypack.segment.forward import rods_model
+    from xraypack.synth.grid import default_grid
+
+    vs, R, wall = 0.25, 10.0, 2.0
+    truth = RodTable(centers=[[0.0, 0.0, 2.5]], axes=[[1.0, 0.0, 0.0]], lengths=[4.0], diameters=[2.0],
+                     shape="cylinder", container_radius=R, container_height=4.0, source="synthetic")
+    corner = np.asarray(default_grid(truth, vs, wall=wall).origin, dtype=float)   # table frame -> corner at 0
+    raw = render_ct(truth, voxel_size=vs, wall=wall, blur=blur, cnr=20.0, air=0.1, dtype="float32",
+                    seed=4).data.astype(np.float64)
+    rods = rods_model(np.array([[2.5, 0.0, 0.0]]) - corner, np.array([[0.0, 0.0, 1.0]]), np.array([4.0]),
+                      np.array([2.0]), shape=raw.shape, spacing=(vs,) * 3, capsule=False, sigma=blur)
+    sigma = math.hypot(blur, math.sqrt(1 / 12)) * vs                 # the partial volumes add a voxel's box
+
+    def fit(d_radius, d_floor):
+        mask = ContainerMask("full", raw.shape, (vs,) * 3, floor=-corner[0] + d_floor * vs,
+                             center=(-corner[1], -corner[2]), radius=R + d_radius * vs)
+        return fit_container_image(raw, rods, mask, (slice(None),) * 3, sigma=sigma, wall=True, floor=True,
+                                   levels=(0.83, 0.83))
+
+    _, right = fit(0.0, 0.0)
+    image, info = fit(0.3, -0.2)
+    assert info["floor_fitted"] and info["wall_fitted"]
+    assert info["air"] == pytest.approx(0.1, abs=0.005)
+    assert abs(right["wall_shift_vox"]) < 0.1 and abs(right["floor_shift_vox"]) < 0.1
+    assert info["wall_contrast"] == pytest.approx(0.9, rel=0.02)
+    assert info["floor_contrast"] == pytest.approx(0.9, rel=0.02)
+    assert info["wall_shift_vox"] - right["wall_shift_vox"] == pytest.approx(-0.3, abs=0.05)
+    assert info["floor_shift_vox"] - right["floor_shift_vox"] == pytest.approx(0.2, abs=0.05)
+    # at mid height, deep in the wall: its contrast; on the axis: none
+    k = int(round((2.0 - corner[0]) / vs))
+    j = int(round(-corner[1] / vs))
+    i = int(round((R + 1.0 - corner[2]) / vs))
+    assert image[k, j, i] == pytest.approx(info["wall_contrast"], rel=0.02)
+    assert image[k, j, j] == pytest.approx(0.0, abs=1e-3)

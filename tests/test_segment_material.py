@@ -214,11 +214,12 @@ def test_cylinder_profile_matches_a_rendered_disk():
         assert img.flat[k] == pytest.approx(want, abs=0.02)
 
 
-@pytest.mark.parametrize("split", [True, False])
-def test_a_rod_lying_on_the_floor_keeps_the_blur_it_carries_into_it(split):
+@pytest.mark.parametrize("split, given_rod", [(True, 1.0), (True, 0.75), (False, 1.0)])
+def test_a_rod_lying_on_the_floor_keeps_the_blur_it_carries_into_it(split, given_rod):
     """A rod of D 8 voxels on a floor, blur 0.8: its volume pi a^2 L within 0.6 % when the material is split by
-    the rods' and the floor's images (-0.5 %; -0.3 % for the same rod 1.5 voxels above the floor); the floor
-    taking part as a label, the rod loses the blur it carries below the floor (-1.9 %)."""
+    the rod's and the floor's grey values (-0.5 %; -0.3 % for the same rod 1.5 voxels above the floor), also when
+    the rod level given is a histogram's peak below the rod material (0.75 for 1: the rod's contrast is solved
+    for); the floor taking part as a label, the rod loses the blur it carries below the floor (-1.9 %)."""
     from scipy import special
 
     from xraypack.rodtable import RodTable
@@ -244,9 +245,10 @@ def test_a_rod_lying_on_the_floor_keeps_the_blur_it_carries_into_it(split):
     s_eff = math.hypot(blur, 1 / math.sqrt(12)) * vs             # the floor's partial volumes add a voxel's box
     floor = np.broadcast_to((0.5 * special.erfc(z / (math.sqrt(2) * s_eff)))[:, None, None], shape)
     floor = np.ascontiguousarray(floor, dtype=np.float32)       # wall level = rod level: one rod contrast
-    vol, _ = material_volumes(raw, labels, 1, binary=(raw > 0.55) & mask, mask=mask, width=3, air=0.1, rod=1.0,
-                              spacing=(vs,) * 3, center=center, axis=axis, model=model,
-                              container=floor if split else None, mid_half=np.array([1.2]))
+    # the container's grey values above the air: wall level = rod level, contrast 0.9
+    vol, _ = material_volumes(raw, labels, 1, binary=(raw > 0.55) & mask, mask=mask, width=3, air=0.1,
+                              rod=given_rod, spacing=(vs,) * 3, center=center, axis=axis, model=model,
+                              container=0.9 * floor if split else None, mid_half=np.array([1.2]))
     truth = math.pi * (D / 2) ** 2 * L
     if split:
         assert vol[0] == pytest.approx(truth, rel=0.006)

@@ -35,12 +35,29 @@ from .container import ContainerMask
 if TYPE_CHECKING:
     from numpy.typing import ArrayLike
 
-__all__ = ["container_image", "container_level", "MIN_LEVEL_VOXELS"]
+__all__ = ["container_image", "container_level", "fit_container_image", "MIN_LEVEL_VOXELS", "MIN_FIT_VOXELS",
+           "ROD_FREE", "AIR_FREE", "FIT_FROM", "MAX_SHIFT", "MAX_CHANGE"]
 
 #: Fewest voxels deep inside the container material its grey level is measured on.
 MIN_LEVEL_VOXELS = 200
 #: Share of container material (of the blurred image) above which a voxel is inside it for the level.
 DEEP = 0.999
+#: Fewest voxels a face's contrast and shift are fitted on (:func:`fit_container_image`).
+MIN_FIT_VOXELS = 2000
+#: Rods' image (rod contrasts) below which a voxel is the container's and the air's only.
+ROD_FREE = 0.01
+#: Rods' and container's images below which an interior voxel is air (the level the faces' steps rise from).
+AIR_FREE = 1e-3
+#: Container image (a share of its material) from which voxels are fitted: clear of a clipped air level.
+FIT_FROM = 0.3
+#: Reach of the fitted voxels beyond a face into its material, PSF widths (the outer faces stay out of it).
+FIT_REACH = 1.0
+#: Largest shift (voxels) of a face the fit may make, and largest change of its contrast (relative).
+MAX_SHIFT, MAX_CHANGE = 1.0, 0.3
+#: Voxels a fit uses at most (evenly spaced among those that qualify).
+MAX_VOXELS = 1_000_000
+#: Gauss-Newton steps of the faces' shifts.
+GAUSS_NEWTON = 3
 
 
 def container_image(mask: ContainerMask, box: tuple, *, sigma: float, wall: bool, floor: bool,
@@ -115,3 +132,144 @@ def container_level(src: ArrayLike, mask: ContainerMask, *, sigma: float, wall: 
         values.append(g[deep])
     v = np.concatenate(values) if values else np.zeros(0)
     return float(np.median(v)) if v.size >= MIN_LEVEL_VOXELS else math.nan
+
+
+def _faces(t: np.ndarray, d: np.ndarray, radius: float, s: float, shift: tuple[float, float],
+           wall: bool, floor: bool, derivatives: bool = False) -> tuple[np.ndarray, ...]:
+    """The floor's and the wall's images (the wall's without the floor's part), and with `derivatives` their
+    changes per mm of shift (the floor up, the wall out)."""
+    zero = np.zeros(t.shape)
+    u = (t - shift[0]) * s
+    f = 0.5 * special.erfc(u) if floor else zero
+    if wall and math.isfinite(radius):
+        v = (radius + shift[1] - d) * s
+        w = 0.5 * special.erfc(v) * (1.0 - f)
+    else:
+        v, w = None, zero
+    if not derivatives:
+        return f, w
+    df = s / math.sqrt(math.pi) * np.exp(-u * u) if floor else zero
+    dw = zero if v is None else -s / math.sqrt(math.pi) * np.exp(-v * v) * (1.0 - f)
+    return f, w, df, dw
+
+
+def _fit_faces(y: np.ndarray, cols: list, faces: list, air: float) -> dict:
+    """Least squares of `y` less `air` (with a constant when `air` is NaN) on each face's image and derivative, the
+    worst residuals left out: ``{face: (contrast, shift mm)}``."""
+    free = not math.isfinite(air)
+    y = y if free else y - air
+    A = np.stack(([np.ones(y.size)] if free else []) + cols, axis=1)
+    keep = np.ones(y.size, dtype=bool)
+    for _ in range(3):   # a rod the model missed, an artefact
+        coef = np.linalg.lstsq(A[keep], y[keep], rcond=None)[0]
+        res = y - A @ coef
+        spread = 1.4826 * float(np.median(np.abs(res[keep])))
+        keep = np.abs(res) <= 3.0 * max(spread, 1e-12)
+    out = {}
+    for k, name in enumerate(faces):
+        contrast, moved = float(coef[free + 2 * k]), float(coef[free + 1 + 2 * k])
+        out[name] = (contrast, moved / contrast if contrast > 0 else math.inf)
+    return out
+
+
+def fit_container_image(raw: np.ndarray, rods: np.ndarray, mask: ContainerMask, box: tuple, *, sigma: float,
+                        wall: bool, floor: bool, levels: tuple[float, float]) -> tuple[np.ndarray, dict]:
+    """The container's blurred image in grey values above the air, its faces' contrasts and shifts fitted to the scan.
+
+    The surface fits (:func:`.surfaces.refine_container`) fit the faces'
+    steps at the edge fit's PSF width, which is low at a wide blur (1.56 for 2
+    voxels): there they read the contrasts 5-9 % low and the wall 0.1 voxel
+    out, and the rods next to the container took its material. Here, at the
+    width fitted to the rods, the grey values of the voxels clear of the
+    rods (their image below :data:`ROD_FREE`), within :data:`FIT_REACH`
+    widths of a face and at least :data:`FIT_FROM` of the container's
+    material, are fitted by least squares with each face's contrast and its
+    shift along its normal (linear in the face's image and its derivative,
+    :data:`GAUSS_NEWTON` steps), above the air level: the median of the
+    interior voxels clear of both images (:data:`AIR_FREE`; with too few, a
+    level fitted with them, which trades off with the contrasts and shifts:
+    the shifts came out 0.1 voxel short of 0.2-0.3).
+
+    Parameters
+    ----------
+    raw : (nz, ny, nx) ndarray
+        Grey values of the block.
+    rods : (nz, ny, nx) ndarray
+        The rods' blurred image (rod contrasts) over the block.
+    mask : ContainerMask
+        The fitted container.
+    box : tuple of slice
+        The block in the volume.
+    sigma : float
+        PSF width, mm.
+    wall, floor : bool
+        The faces seen.
+    levels : (floor, wall) float
+        The faces' contrasts from the surface fits, kept for a face the fit
+        cannot make (fewer than :data:`MIN_FIT_VOXELS` voxels, a contrast
+        changed by more than :data:`MAX_CHANGE`, or a shift beyond
+        :data:`MAX_SHIFT` voxels).
+
+    Returns
+    -------
+    image : (nz, ny, nx) float32 ndarray
+    info : dict
+        ``floor_contrast``, ``wall_contrast``, ``floor_shift_vox``,
+        ``wall_shift_vox``, ``floor_fitted``, ``wall_fitted``, ``voxels``,
+        ``air`` (NaN when fitted with the faces).
+    """
+    t, d = mask.axial(box)
+    s = 1.0 / (math.sqrt(2.0) * sigma)
+    pix = min(mask.spacing)
+    reach = FIT_REACH * sigma
+    f, w = _faces(t, d, mask.radius, s, (0.0, 0.0), wall, floor)
+    f += w
+    del w
+    rods = np.asarray(rods)
+    # the air level: the median (robust to a clipped noise floor) of the interior voxels clear of rods and container
+    sample = np.asarray(raw)[(f < AIR_FREE) & (rods < AIR_FREE) & mask[box]]
+    air = float(np.median(sample)) if sample.size >= MIN_FIT_VOXELS else math.nan
+    del sample
+    use = (f >= FIT_FROM) & (rods < ROD_FREE) & (t > -reach)
+    if wall and math.isfinite(mask.radius):
+        use &= d < mask.radius + reach
+    idx = np.flatnonzero(use)
+    del use, f
+    if idx.size > MAX_VOXELS:
+        idx = idx[:: idx.size // MAX_VOXELS + 1]
+    tp, dp = t.reshape(-1)[idx], d.reshape(-1)[idx]
+    y = np.asarray(raw).reshape(-1)[idx].astype(np.float64)
+    fp, wp = _faces(tp, dp, mask.radius, s, (0.0, 0.0), wall, floor)
+    faces = [name for name, img, seen in (("floor", fp, floor), ("wall", wp, wall))
+             if seen and np.count_nonzero(img > 0.5 * FIT_FROM) >= MIN_FIT_VOXELS]
+    moved = {"floor": 0.0, "wall": 0.0}
+    fitted = {}
+    for _ in range(GAUSS_NEWTON if faces else 0):
+        # the faces' images and their derivatives at the shifts so far: a Gauss-Newton step
+        fp, wp, dfp, dwp = _faces(tp, dp, mask.radius, s, (moved["floor"], moved["wall"]), wall, floor,
+                                  derivatives=True)
+        parts = {"floor": (fp, dfp), "wall": (wp, dwp)}
+        fitted = _fit_faces(y, [q for name in faces for q in parts[name]], faces, air)
+        if not all(math.isfinite(fitted[name][1]) for name in faces):
+            break
+        for name in faces:
+            moved[name] += fitted[name][1]
+    info = {"voxels": int(idx.size), "air": air}
+    contrast = {"floor": float(levels[0]), "wall": float(levels[1])}
+    shift = {"floor": 0.0, "wall": 0.0}
+    for name in ("floor", "wall"):
+        c, delta = fitted.get(name, (math.nan, math.nan))
+        given = contrast[name]
+        ok = (c > 0 and math.isfinite(delta) and abs(moved[name]) <= MAX_SHIFT * pix
+              and not (math.isfinite(given) and abs(c / given - 1.0) > MAX_CHANGE))
+        if ok:
+            contrast[name], shift[name] = c, moved[name]
+        info.update({f"{name}_fitted": bool(ok), f"{name}_contrast": contrast[name],
+                     f"{name}_shift_vox": shift[name] / pix})
+    f, w = _faces(t, d, mask.radius, s, (shift["floor"], shift["wall"]), wall, floor)
+    del t, d
+    image = np.zeros(f.shape, dtype=np.float32)
+    for name, img, seen in (("floor", f, floor), ("wall", w, wall)):
+        if seen and math.isfinite(contrast[name]):
+            image += np.float32(contrast[name]) * img.astype(np.float32)
+    return image, info

@@ -43,7 +43,7 @@ MIN_WIDTH, MAX_WIDTH = 2, 5
 PAD = 8
 #: Share of the rod's contrast above which a voxel outside the container is wall (or floor) material.
 WALL_LEVEL = 0.25
-#: Container image (rod contrasts) below which a voxel's material is all the rods'.
+#: Container image (in the rod's contrasts) below which a voxel's material is all the rods'.
 SHARE_FLOOR = 1e-4
 #: Voxels below a rod's distance ridge that count as its axis (where its level is measured).
 AXIS_BAND = 1.5
@@ -374,11 +374,17 @@ def material_volumes(raw: np.ndarray, labels: np.ndarray, n: int, *, binary: np.
         the rod's axis voxels (:func:`core_deficits`), in place of
         `deficit`.
     container : (nz, ny, nx) ndarray, optional
-        With `model`: the container's blurred image in rod contrasts. The
+        With `model`: the container's blurred image in grey values above the
+        air (its contrast times its blurred share of each voxel). The
         deficits and expected grey values then hold it, and each voxel's
         material is split between the rods and the container in proportion
-        to their images: a rod's blur carried into the floor or wall stays
-        its own, the container's carried to the rod does not.
+        to their grey values (a rod's image times its contrast): a rod's
+        blur carried into the floor or wall stays its own, the container's
+        carried to the rod does not. The rods' contrast is solved for with
+        the container's part of their deepest voxels taken out (the levels
+        read off the histogram sit below the rod material once the blur
+        reaches the rods' axes: 0.73 of it at 2 voxels and 8 voxels per
+        diameter, which made the container's share a third too large).
     mid_half : (n,) ndarray, optional
         With `model`, `center` and `axis`: half the length (mm) of each rod's
         middle section, where its level and deficit are read (the model's
@@ -415,10 +421,10 @@ def material_volumes(raw: np.ndarray, labels: np.ndarray, n: int, *, binary: np.
             if levels is None:
                 g[low] = floor
             else:
-                expected = np.asarray(model[sel][low], dtype=np.float64)
+                expected = levels[0] + (levels[1] - levels[0]) * np.asarray(model[sel][low], dtype=np.float64)
                 if split:
                     expected += container[sel][low]
-                g[low] = clipped_mean(levels[0] + (levels[1] - levels[0]) * expected, clip[0], clip[2])
+                g[low] = clipped_mean(expected, clip[0], clip[2])
         return g
 
     def mean_unclipped(sel):
@@ -429,10 +435,10 @@ def material_volumes(raw: np.ndarray, labels: np.ndarray, n: int, *, binary: np.
     # the slab's rod level from its deepest voxels, each rod's from its axis (within AXIS_BAND of its deepest)
     deep = depth >= max(float(depth.max(initial=0.0)) - AXIS_BAND, 1.0)
     if np.count_nonzero(deep) >= MIN_VOXELS:
-        d_deep = deficit if model is None else float(model[deep].mean()) + (
-            float(container[deep].mean()) if split else 0.0)
+        excess_deep = mean_unclipped(deep) - air - (float(container[deep].mean()) if split else 0.0)
+        d_deep = deficit if model is None else float(model[deep].mean())
         # a model that misses the deepest voxels (no rod imaged there) leaves the probe's deficit
-        rod = air + (mean_unclipped(deep) - air) / (d_deep if d_deep > MIN_DEFICIT else deficit)
+        rod = air + excess_deep / (d_deep if d_deep > MIN_DEFICIT else deficit)
     del deep
     if np.count_nonzero(far) >= MIN_VOXELS:
         air = mean_unclipped(far)
@@ -450,11 +456,6 @@ def material_volumes(raw: np.ndarray, labels: np.ndarray, n: int, *, binary: np.
         seeds[~mask & (raw > wall_grey)] = n + 1
     grown = grown_labels(seeds, width)
     del seeds
-    share = None
-    if split:
-        # the rods' share of each voxel's material, by their image and the container's
-        share = np.ones(raw.shape, dtype=np.float32)
-        np.divide(model, model + container, out=share, where=container > SHARE_FLOOR)
     var = np.full(n, np.nan)
     sp = np.asarray(spacing, dtype=np.float64)
     objects = ndimage.find_objects(grown, max_label=n)
@@ -467,7 +468,8 @@ def material_volumes(raw: np.ndarray, labels: np.ndarray, n: int, *, binary: np.
         # the model's rods end where the found lengths do: the axis voxels of the middle sections only
         cores = [c if c is None else (c[0], _middle(c[1], c[0], center[i], axis[i], mid_half[i], sp))
                  for i, c in enumerate(cores)]
-    deficits = np.full(n, deficit) if model is None else core_deficits(model, cores, container if split else None)
+    deficits = np.full(n, deficit) if model is None else core_deficits(
+        model, cores, container if split else None, contrast=rod - air)
     air_i = np.full(n, np.nan)
     contrast = np.full(n, np.nan)   # each rod's own, NaN where it has too few axis voxels to read one
     weight = np.zeros(n)
@@ -485,8 +487,13 @@ def material_volumes(raw: np.ndarray, labels: np.ndarray, n: int, *, binary: np.
             rod_i, air_i[i] = rod, air
         elif core[0].size >= MIN_VOXELS:
             contrast[i], weight[i] = rod_i - air_i[i], core[0].size
-        if share is not None:
-            g = air_i[i] + (g - air_i[i]) * share[box]
+        if split:
+            # the rod's share of each voxel's material, by its grey value (image times contrast) and the container's
+            rods = (rod_i - air_i[i]) * model[box][mine]
+            wall = container[box][mine]
+            share = np.ones(rods.shape)
+            np.divide(rods, rods + wall, out=share, where=wall > SHARE_FLOOR * (rod_i - air_i[i]))
+            g[mine] = air_i[i] + (g[mine] - air_i[i]) * share
         excess[i] = float(g[mine].sum(dtype=np.float64)) - air_i[i] * np.count_nonzero(mine)
         if center is not None:
             var[i] = _axial_variance(g, mine, box, (air_i[i], rod_i), center[i], axis[i], sp)   # free of the contrast
@@ -695,7 +702,8 @@ def diameter_from_volume(volume: ArrayLike, length: ArrayLike, shape: str) -> np
     return 2.0 * a
 
 
-def core_deficits(model: np.ndarray, cores: list, container: np.ndarray | None = None) -> np.ndarray:
+def core_deficits(model: np.ndarray, cores: list, container: np.ndarray | None = None, *,
+                  contrast: float = 1.0) -> np.ndarray:
     """Each rod's deficit: the blurred model's mean over its core voxels, outliers set to the median.
 
     Parameters
@@ -706,7 +714,10 @@ def core_deficits(model: np.ndarray, cores: list, container: np.ndarray | None =
         Each rod's core voxels: a box of slices and the tuple of their
         indices there; None for a rod without.
     container : (nz, ny, nx) ndarray, optional
-        The container's blurred image in rod contrasts, added to `model`.
+        The container's blurred image in grey values above the air: over
+        `contrast` (the rods'), added to `model`.
+    contrast : float
+        The rods' contrast (rod level less air).
 
     Returns
     -------
@@ -721,7 +732,7 @@ def core_deficits(model: np.ndarray, cores: list, container: np.ndarray | None =
         if v is not None and v.size:
             out[i] = float(np.mean(v))
             if container is not None:
-                out[i] += float(np.mean(container[c[0]][c[1]]))
+                out[i] += float(np.mean(container[c[0]][c[1]])) / contrast
     ok = np.isfinite(out)
     if ok.sum() >= 5:
         med = float(np.median(out[ok]))

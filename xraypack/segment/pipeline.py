@@ -522,6 +522,15 @@ class _ScanRun:
             "voxels": n_fit, "rods_fitted": sum(f["rods"] for f in fits), "rods_registered": moved,
             "shift_median_vox": (sum(f["shift_median_vox"] * f["moved"] for f in fits) / moved if moved
                                  else math.nan)}
+        faces = [(f["container"], f["container"]["voxels"]) for f in fits if "container" in f]
+        if faces and "container_image" in self.report:
+            # the faces' contrasts and shifts fitted at the rods' width (containerblur.fit_container_image)
+            w = sum(k for _, k in faces) or 1
+            self.report["container_image"].update(
+                {f"fitted_{key}": sum(q[key] * k for q, k in faces) / w
+                 for key in ("floor_contrast", "wall_contrast", "floor_shift_vox", "wall_shift_vox")},
+                fitted_voxels=sum(k for _, k in faces),
+                fitted_faces=sorted({name for q, _ in faces for name in ("floor", "wall") if q[f"{name}_fitted"]}))
         pools = [(f["pooled"], f["rods"]) for f in fits if math.isfinite(f.get("pooled", {}).get("tau", math.nan))]
         if pools:
             # the model's diameters pooled (forward.pooled_diameters): their own errors and true spread, mm

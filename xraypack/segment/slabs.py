@@ -28,7 +28,7 @@ from .axisfit import AXIS_FIT_BELOW, fit_axes, refine_axes
 from .binarise import SAMPLE, apply_thresholds, smooth
 from .orient import RIDGE_BELOW, axis_ridges, smooth_along
 from .container import ContainerMask
-from .containerblur import container_image
+from .containerblur import container_image, fit_container_image
 from .distance import distance_map
 from .sharpen import sharpen
 from .flood import flood
@@ -408,7 +408,7 @@ class Slab:
         fwd = forward_fit(self.raw, labels, geo.center, geo.axis, geo.length, geo.diameter,
                           spacing=vs, mask=self._mask, capsule=capsule, start=p.blur, width=p.growth,
                           fixed=None if geo.bend is None else geo.bend > 0,
-                          background=None if wall is None else (wall, p.rod_level - p.air))
+                          background=None if wall is None else (wall, 1.0))
         geo.center = fwd.pop("center")
         drawn = fwd.pop("drawn", None)
         sigma = fwd["sigma"]
@@ -423,14 +423,13 @@ class Slab:
             rfit = fit_axes(
                 self.raw, geo.center, geo.axis, geo.length, geo.diameter * fwd["scale"], spacing=vs, sigma=sigma,
                 air=p.air, rod=p.rod_level, shape=p.shape, mask=self._mask, valid=geo.n_voxels > 0,
-                background=None if wall is None else (p.rod_level - p.air) * wall)
+                background=wall)
             geo.axis = rfit.axis
             fitted_length = self._refit_sized(p, labels, n, geo, fwd, rfit, wall0, capsule, sigma, drawn)
             if fitted_length is not None:
                 sized = True
                 sigma = blur = fwd["sigma"]
-                if wall is not None:
-                    wall = self._container_share(p, sigma=sigma * min(vs))
+        has_container, wall = wall is not None, None   # fitted again to the grey values with the rods' image, below
         kw = dict(binary=binary, mask=self._mask, width=p.growth, air=p.air, rod=p.rod_level, spacing=vs,
                   deficit=p.deficit, center=geo.center, axis=geo.axis,
                   mid_half=mid_section(geo.length, geo.diameter, sigma, max(vs)))
@@ -448,8 +447,10 @@ class Slab:
             if model is not None:
                 ndimage.gaussian_filter(image, sigma, output=model)   # in place: one slab-sized array
             # the container's blur on the axes of the rods next to it, and its share of their voxels
+            wall = None if model is None or not has_container else self._container_fit(p, model, sigma, fwd)
             geo.material, var = material_volumes(self.raw, labels, n, model=model, container=wall, **kw)
             del model
+            wall = None
             geo.material_length = material_length(var, geo.axis, geo.diameter, blur=blur, spacing=vs, shape=p.shape)
             if fitted_length is not None:
                 geo.material_length = np.where(np.isfinite(fitted_length), fitted_length, geo.material_length)
@@ -486,7 +487,7 @@ class Slab:
         fwd["image"] = None   # drawn again if this fit fails: one slab-sized rod image in it
         again = forward_fit(self.raw, labels, fc, geo.axis, fl, fd, spacing=vs, mask=self._mask, capsule=capsule,
                             start=sigma, width=p.growth, fixed=None if geo.bend is None else geo.bend > 0,
-                            background=None if wall is None else (wall, p.rod_level - p.air))
+                            background=None if wall is None else (wall, 1.0))
         again.pop("drawn", None)
         if not math.isfinite(again["sigma"]):
             fwd["image"] = rods_image(*drawn, shape=self.raw.shape, spacing=vs, capsule=capsule)
@@ -500,8 +501,8 @@ class Slab:
         return np.where(use & straight, fl, np.nan)
 
     def _container_share(self, p: SlabParams, sigma: float | None = None):
-        """The container's blurred image in rod contrasts (as taken out before binarising, or through a PSF of
-        `sigma` mm), or None."""
+        """The container's blurred image in grey values above the air (as taken out before binarising, or through a
+        PSF of `sigma` mm), or None."""
         if p.mask.kind is None or not math.isfinite(p.container_level) or not p.rod_level > p.air:
             return None
         c = self._cimg if sigma is None else None
@@ -509,7 +510,17 @@ class Slab:
             c = container_image(p.mask, self.box, sigma=p.container_sigma if sigma is None else sigma,
                                 wall=p.container_wall, floor=p.container_floor, wall_weight=p.container_wall_weight)
         self._cimg = None
-        return np.float32((p.container_level - p.air) / (p.rod_level - p.air)) * c
+        return np.float32(p.container_level - p.air) * c
+
+    def _container_fit(self, p: SlabParams, model: np.ndarray, sigma: float, fwd: dict) -> np.ndarray:
+        """The container's blurred image in grey values above the air, its faces' contrasts and shifts fitted to the
+        grey values clear of the rods (`model`, through a PSF of `sigma` voxels); the fit into ``fwd['container']``."""
+        given = p.container_level - p.air
+        image, info = fit_container_image(self.raw, model, p.mask, self.box, sigma=sigma * min(p.spacing),
+                                          wall=p.container_wall, floor=p.container_floor,
+                                          levels=(given, given * p.container_wall_weight))
+        fwd["container"] = info
+        return image
 
     def _geometry(self, labels, n, seed_sums, dist, grey, model, p: SlabParams):
         """Geometry from the flooded labels; labels holding several rods split, fragments absorbed, junctions given back."""
