@@ -85,14 +85,10 @@ def container_image(mask: ContainerMask, box: tuple, *, sigma: float, wall: bool
         `wall_weight` inside the wall.
     """
     t, d = mask.axial(box)                       # height above the floor plane, distance from the axis
-    s = 1.0 / (math.sqrt(2.0) * sigma)
-    out = np.zeros(t.shape, dtype=np.float64)
-    if floor:
-        out += 0.5 * special.erfc(t * s)
-    if wall and math.isfinite(mask.radius):
-        w = 0.5 * special.erfc((mask.radius - d) * s)
-        out = out + wall_weight * w * (1.0 - out)
-    return out.astype(np.float32)
+    f, w = _faces(t, d, mask.radius, 1.0 / (math.sqrt(2.0) * sigma), (0.0, 0.0), wall, floor)
+    del t, d
+    f += wall_weight * w
+    return f.astype(np.float32)
 
 
 def container_level(src: ArrayLike, mask: ContainerMask, *, sigma: float, wall: bool, floor: bool, threshold: float,
