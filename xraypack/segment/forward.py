@@ -32,10 +32,11 @@ import math
 from typing import TYPE_CHECKING
 
 import numpy as np
+import scipy.fft
 from scipy import ndimage, optimize
 
 from ..synth.grid import Grid
-from .distance import distance_map
+from .distance import available_threads, distance_map
 from .material import grown_labels, slab_basis
 from ..synth.rasterise import RodArrays, render_slab
 
@@ -279,6 +280,8 @@ class _Voxels:
                         for n in raw.shape)
         margin = int(math.ceil(4.0 * SIGMA_BOUNDS[1]))   # scipy's Gaussian reaches 4 sigma
         self.box = tuple(slice(max(0, c.start - margin), min(n, c.stop + margin)) for c, n in zip(central, raw.shape))
+        # reflected planes where the box meets the slab's faces, so that every central voxel has the margin
+        self.pad = tuple((margin - (c.start - b.start), margin - (b.stop - c.stop)) for c, b in zip(central, self.box))
         # the labelled voxels of the central box (raster order), as flat indices of the slab
         sub = grown[central] > 0
         if where is not None:
@@ -334,18 +337,35 @@ class _Voxels:
         self.keep = keep
 
 
-def fit_psf(raw: np.ndarray, image: np.ndarray, vox: _Voxels, *, start: float, narrow: bool = False,
+class _Blurred:
+    """A box's image through a Gaussian PSF of any width, from one Fourier transform of it.
+
+    The transform is periodic: the box's margin (``_Voxels.box``) holds the wrap, and
+    `pad` planes reflected at the slab's faces (scipy's ``reflect``) give it there.
+    """
+
+    def __init__(self, image: np.ndarray, pad: tuple):
+        a = np.pad(np.asarray(image, dtype=np.float32), pad, mode="symmetric")
+        self.shape, self.crop = a.shape, tuple(slice(lo, n - hi) for (lo, hi), n in zip(pad, a.shape))
+        self.workers = available_threads()
+        self.f = scipy.fft.rfftn(a, workers=self.workers)
+
+    def __call__(self, sigma: float) -> np.ndarray:
+        """The box's image through a PSF of `sigma` voxels (float32, the box's shape)."""
+        f = ndimage.fourier_gaussian(self.f, sigma, n=self.shape[-1])
+        return scipy.fft.irfftn(f, s=self.shape, workers=self.workers)[self.crop]
+
+
+def fit_psf(image: np.ndarray, vox: _Voxels, *, start: float, narrow: bool = False,
             rods: np.ndarray | None = None, wide: np.ndarray | None = None) -> dict:
     """The Gaussian PSF width that images the found rods (`image`) into the grey values of `vox` best.
 
     Parameters
     ----------
-    raw : (nz, ny, nx) ndarray
-        Grey values.
-    image : (nz, ny, nx) ndarray
-        The rods' partial volumes (:func:`rods_image`).
+    image : ndarray
+        The rods' partial volumes over ``vox.box`` (:func:`box_image`).
     vox : _Voxels
-        The voxels fitted.
+        The voxels fitted (their grey values).
     start : float
         PSF width (voxels) at which the rods and voxels fitted are chosen.
     narrow : bool
@@ -367,15 +387,15 @@ def fit_psf(raw: np.ndarray, image: np.ndarray, vox: _Voxels, *, start: float, n
         outside :data:`SCALE_BOUNDS`), ``n`` (voxels fitted), ``rods`` (rods
         fitted), ``rms`` (residual over the contrast).
     """
-    img = np.asarray(image[vox.box], dtype=np.float32)
-    vox.select(ndimage.gaussian_filter(img, start if math.isfinite(start) else 1.0), rods)
+    img = _Blurred(image, vox.pad)
+    vox.select(img(start if math.isfinite(start) else 1.0), rods)
     if np.count_nonzero(vox.keep) < 1000:
         return {"sigma": math.nan, "scale": 1.0, "n": int(np.count_nonzero(vox.keep)), "rods": 0, "rms": math.nan}
-    change = None if wide is None else np.asarray(wide, dtype=np.float32) - img
+    change = None if wide is None else _Blurred(np.asarray(wide, dtype=np.float32) - np.asarray(image, np.float32),
+                                                vox.pad)
 
     def levels(sigma):
-        wider = None if change is None else ndimage.gaussian_filter(change, sigma)
-        return vox.solve(ndimage.gaussian_filter(img, sigma), local=True, wider=wider)
+        return vox.solve(img(sigma), local=True, wider=None if change is None else change(sigma))
 
     def mse(sigma):
         pred, _ = levels(sigma)
@@ -554,8 +574,10 @@ def forward_fit(raw: np.ndarray, labels: np.ndarray, center: np.ndarray, axis: n
     def wide(c, d):
         return box_image(vox, c, axis, length, d * (1.0 + WIDEN), **kw)
 
-    image = rods_image(center, axis, length, diameter, shape=shape, **kw)
-    fit = fit_psf(raw, image, vox, start=start, wide=wide(center, diameter))
+    def boxed(c, d):
+        return box_image(vox, c, axis, length, d, **kw)
+
+    fit = fit_psf(boxed(center, diameter), vox, start=start, wide=wide(center, diameter))
     if not math.isfinite(fit["sigma"]):
         return {**out, **fit}
     # the width and the diameters' scale fitted together: the labels' diameters (a threshold's cut into a blurred
@@ -564,11 +586,9 @@ def forward_fit(raw: np.ndarray, labels: np.ndarray, center: np.ndarray, axis: n
     diameter = diameter * scale
     c = center
     moved = np.zeros(len(length), dtype=bool)
-    for k in range(rounds):
-        if k or scale != 1.0:
-            image = None   # one slab-sized image at a time
-            image = rods_image(c, axis, length, diameter, shape=shape, **kw)
-        model = ndimage.gaussian_filter(image, fit["sigma"], output=image)   # in place: drawn again below
+    for _ in range(rounds):
+        image = rods_image(c, axis, length, diameter, shape=shape, **kw)
+        model = ndimage.gaussian_filter(image, fit["sigma"], output=image)   # in place: one slab-sized array
         image = None
         pred, coef = vox.solve(model)
         noise = float(np.sqrt(np.mean((pred - vox.y)[vox.keep] ** 2)))
@@ -576,17 +596,13 @@ def forward_fit(raw: np.ndarray, labels: np.ndarray, center: np.ndarray, axis: n
                              clear=clear, floor=vox.floor, noise=noise, fixed=fixed, background=background)
         moved |= m
         del model
-    image = None
-    image = rods_image(c, axis, length, diameter, shape=shape, **kw)
     # the width again on the registered rods only (the others keep their labels' errors), when they are enough
-    fit = fit_psf(raw, image, vox, start=fit["sigma"], narrow=True, rods=moved if moved.sum() >= 20 else None,
-                  wide=wide(c, diameter))
+    fit = fit_psf(boxed(c, diameter), vox, start=fit["sigma"], narrow=True,
+                  rods=moved if moved.sum() >= 20 else None, wide=wide(c, diameter))
     if not math.isfinite(fit["sigma"]):
         return {**out, **fit}
-    if fit["scale"] != 1.0:
-        image = None
-        diameter = diameter * fit["scale"]
-        image = rods_image(c, axis, length, diameter, shape=shape, **kw)
+    diameter = diameter * fit["scale"]
+    image = rods_image(c, axis, length, diameter, shape=shape, **kw)
     fit["scale"] *= scale
     sp = np.asarray(spacing, dtype=np.float64)
     d = (c - center) / sp

@@ -544,7 +544,20 @@ def render_planes(out: np.ndarray, labels: np.ndarray, depth: np.ndarray, k_star
             j_hi = min(ny - 1, int(math.floor((yhi - y0) / dy - 0.5)))
             for j in range(j_lo, j_hi + 1):
                 yc = y0 + (j + 0.5) * dy
-                for i in range(i_lo, i_hi + 1):
+                # the part of that within ext of this row (in y) too: a voxel beyond it is beyond ext of the rod
+                if abs(uy) > 1e-12:
+                    s1 = (yc - cy - ext) / uy
+                    s2 = (yc - cy + ext) / uy
+                    rlo = max(min(s1, s2), tlo)
+                    rhi = min(max(s1, s2), thi)
+                    if rlo > rhi:
+                        continue
+                else:
+                    rlo = tlo
+                    rhi = thi
+                row_lo = max(i_lo, int(math.ceil((cx + min(rlo * ux, rhi * ux) - ext - x0) / dx - 0.5)))
+                row_hi = min(i_hi, int(math.floor((cx + max(rlo * ux, rhi * ux) + ext - x0) / dx - 0.5)))
+                for i in range(row_lo, row_hi + 1):
                     xc = x0 + (i + 0.5) * dx
                     if bent:
                         rb = bend_radius[r]
