@@ -93,37 +93,48 @@ class ContainerMask:
         return m.reshape(tuple(i.size for i in idx if np.ndim(i)))
 
     def _tilted(self, z, y, x):
-        t, d2 = self._axial(z, y, x)
+        t, d2 = self._axial(z[:, None, None], y[None, :, None], x[None, None, :])
         m = t > 0
         if self.kind == "full":
             m = m & (d2 < self.radius ** 2)
         return m
 
     def _axial(self, z, y, x):
-        """Height above the floor along the axis and squared distance from it, at voxel centres (z, y, x) mm."""
+        """Height above the floor along the axis and squared distance from it, at points (z, y, x) mm (broadcast)."""
         u = np.asarray(self.axis, dtype=np.float64)
-        wz, wy, wx = z[:, None, None] - self.floor, y[None, :, None] - self.center[0], x[None, None, :] - self.center[1]
+        wz, wy, wx = z - self.floor, y - self.center[0], x - self.center[1]
         t = wz * u[0] + wy * u[1] + wx * u[2]
         d2 = (wz - t * u[0]) ** 2 + (wy - t * u[1]) ** 2 + (wx - t * u[2]) ** 2
         return t, d2
 
-    def axial(self, box: tuple) -> tuple[np.ndarray, np.ndarray]:
-        """Height above the floor (along the axis) and distance from the axis of a block's voxel centres.
+    def axial_at(self, box: tuple, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Height above the floor (along the axis) and distance from the axis of some voxel centres of a block.
 
         Parameters
         ----------
         box : tuple of slice
-            The block, ``(slice(k0, k1),)`` or a slice per axis.
+            The block, ``(slice(k0, k1),)`` or a slice per axis (steps of 1).
+        idx : (m,) int ndarray
+            Flat indices of the voxels in the block.
 
         Returns
         -------
-        t, d : (nz, ny, nx) float64 ndarray
+        t, d : (m,) float64 ndarray
             mm.
         """
-        box = tuple(box) + (slice(None),) * (3 - len(box))
-        idx = [np.arange(n)[k] for n, k in zip(self.shape, box)]
-        t, d2 = self._axial(*((i + 0.5) * d for i, d in zip(idx, self.spacing)))
+        starts, shape = block(self.shape, box)
+        pos = np.unravel_index(idx, shape)
+        t, d2 = self._axial(*((q + k0 + 0.5) * d for q, k0, d in zip(pos, starts, self.spacing)))
         return t, np.sqrt(np.maximum(d2, 0.0))
+
+
+def block(shape: Sequence[int], box: tuple) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """The first voxel and the shape of a block ``box`` (slices of steps 1, missing axes whole) of a volume."""
+    box = tuple(box) + (slice(None),) * (3 - len(box))
+    bounds = [sl.indices(n) for sl, n in zip(box, shape)]
+    if any(step != 1 for _, _, step in bounds):
+        raise ValueError(f"block: slices of step 1 only, not {box}")
+    return tuple(lo for lo, _, _ in bounds), tuple(max(hi - lo, 0) for lo, hi, _ in bounds)
 
 
 @dataclass

@@ -27,10 +27,12 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
+import numba
 import numpy as np
+from numba import prange
 from scipy import special
 
-from .container import ContainerMask
+from .container import ContainerMask, block
 
 if TYPE_CHECKING:
     from numpy.typing import ArrayLike
@@ -84,11 +86,7 @@ def container_image(mask: ContainerMask, box: tuple, *, sigma: float, wall: bool
         Between 0 (interior, far from both) and 1 (inside the floor), and
         `wall_weight` inside the wall.
     """
-    t, d = mask.axial(box)                       # height above the floor plane, distance from the axis
-    f, w = _faces(t, d, mask.radius, 1.0 / (math.sqrt(2.0) * sigma), (0.0, 0.0), wall, floor)
-    del t, d
-    f += wall_weight * w
-    return f.astype(np.float32)
+    return _faces_image(mask, box, 1.0 / (math.sqrt(2.0) * sigma), (0.0, 0.0), (1.0, wall_weight), wall, floor)
 
 
 def container_level(src: ArrayLike, mask: ContainerMask, *, sigma: float, wall: bool, floor: bool, threshold: float,
@@ -147,6 +145,62 @@ def _faces(t: np.ndarray, d: np.ndarray, radius: float, s: float, shift: tuple[f
     df = s / math.sqrt(math.pi) * np.exp(-u * u) if floor else zero
     dw = zero if v is None else -s / math.sqrt(math.pi) * np.exp(-v * v) * (1.0 - f)
     return f, w, df, dw
+
+
+def _faces_image(mask: ContainerMask, box: tuple, s: float, shift: tuple[float, float],
+                 contrast: tuple[float, float], wall: bool, floor: bool, beyond: float = math.inf) -> np.ndarray:
+    """The floor's and the wall's images (as :func:`_faces`) over a block, weighted by their `contrast` and added
+    (float32; one pass over the voxels, no slab-sized float64 arrays); -1 at the voxels more than `beyond` (mm)
+    below the floor plane or outside the wall."""
+    starts, shape = block(mask.shape, box)
+    out = np.empty(shape, dtype=np.float32)
+    _faces_kernel(out, np.asarray(starts, dtype=np.float64), np.asarray(mask.spacing, dtype=np.float64),
+                  float(mask.floor), float(mask.center[0]), float(mask.center[1]),
+                  np.asarray(mask.axis, dtype=np.float64), float(mask.radius), float(s), float(shift[0]),
+                  float(shift[1]), float(contrast[0]), float(contrast[1]), bool(floor),
+                  bool(wall and math.isfinite(mask.radius)), float(beyond))
+    return out
+
+
+#: Argument of erfc beyond which a face's image is 0 or 1 (erfc(8) / 2 = 6e-30).
+ERFC_REACH = 8.0
+
+
+@numba.njit(cache=True)
+def _step(v):
+    """``0.5 erfc(v)``, with 0 and 1 beyond :data:`ERFC_REACH`."""
+    if v >= ERFC_REACH:
+        return 0.0
+    if v <= -ERFC_REACH:
+        return 1.0
+    return 0.5 * math.erfc(v)
+
+
+@numba.njit(parallel=True, cache=True)
+def _faces_kernel(out, starts, spacing, floor_z, cy, cx, u, radius, s, shift_floor, shift_wall, c_floor, c_wall,
+                  floor, wall, beyond):
+    """:func:`_faces_image` into `out` (the block's voxel ``(0, 0, 0)`` is the volume's ``starts``)."""
+    nz, ny, nx = out.shape
+    for k in prange(nz):
+        wz = (starts[0] + k + 0.5) * spacing[0] - floor_z
+        for j in range(ny):
+            wy = (starts[1] + j + 0.5) * spacing[1] - cy
+            for i in range(nx):
+                wx = (starts[2] + i + 0.5) * spacing[2] - cx
+                t = wz * u[0] + wy * u[1] + wx * u[2]
+                if not t > -beyond:
+                    out[k, j, i] = -1.0
+                    continue
+                f = _step((t - shift_floor) * s) if floor else 0.0
+                w = 0.0
+                if wall:
+                    a, b, c = wz - t * u[0], wy - t * u[1], wx - t * u[2]
+                    d = math.sqrt(max(a * a + b * b + c * c, 0.0))
+                    if not d < radius + beyond:
+                        out[k, j, i] = -1.0
+                        continue
+                    w = _step((radius + shift_wall - d) * s) * (1.0 - f)
+                out[k, j, i] = c_floor * f + c_wall * w
 
 
 def _fit_faces(y: np.ndarray, cols: list, faces: list, air: float) -> dict:
@@ -214,26 +268,21 @@ def fit_container_image(raw: np.ndarray, rods: np.ndarray, mask: ContainerMask, 
         ``wall_shift_vox``, ``floor_fitted``, ``wall_fitted``, ``voxels``,
         ``air`` (NaN when fitted with the faces).
     """
-    t, d = mask.axial(box)
     s = 1.0 / (math.sqrt(2.0) * sigma)
     pix = min(mask.spacing)
     reach = FIT_REACH * sigma
-    f, w = _faces(t, d, mask.radius, s, (0.0, 0.0), wall, floor)
-    f += w
-    del w
+    # -1 beyond the reach into the faces' material (the outer faces stay out of the fit): neither air nor fitted
+    both = _faces_image(mask, box, s, (0.0, 0.0), (1.0, 1.0), wall, floor, beyond=reach)
     rods = np.asarray(rods)
     # the air level: the median (robust to a clipped noise floor) of the interior voxels clear of rods and container
-    sample = np.asarray(raw)[(f < AIR_FREE) & (rods < AIR_FREE) & mask[box]]
+    sample = np.asarray(raw)[(both < AIR_FREE) & (rods < AIR_FREE) & mask[box]]
     air = float(np.median(sample)) if sample.size >= MIN_FIT_VOXELS else math.nan
     del sample
-    use = (f >= FIT_FROM) & (rods < ROD_FREE) & (t > -reach)
-    if wall and math.isfinite(mask.radius):
-        use &= d < mask.radius + reach
-    idx = np.flatnonzero(use)
-    del use, f
+    idx = np.flatnonzero((both >= FIT_FROM) & (rods < ROD_FREE))
+    del both
     if idx.size > MAX_VOXELS:
         idx = idx[:: idx.size // MAX_VOXELS + 1]
-    tp, dp = t.reshape(-1)[idx], d.reshape(-1)[idx]
+    tp, dp = mask.axial_at(box, idx)   # height above the floor plane, distance from the axis
     y = np.asarray(raw).reshape(-1)[idx].astype(np.float64)
     fp, wp = _faces(tp, dp, mask.radius, s, (0.0, 0.0), wall, floor)
     faces = [name for name, img, seen in (("floor", fp, floor), ("wall", wp, wall))
@@ -262,10 +311,6 @@ def fit_container_image(raw: np.ndarray, rods: np.ndarray, mask: ContainerMask, 
             contrast[name], shift[name] = c, moved[name]
         info.update({f"{name}_fitted": bool(ok), f"{name}_contrast": contrast[name],
                      f"{name}_shift_vox": shift[name] / pix})
-    f, w = _faces(t, d, mask.radius, s, (shift["floor"], shift["wall"]), wall, floor)
-    del t, d
-    image = np.zeros(f.shape, dtype=np.float32)
-    for name, img, seen in (("floor", f, floor), ("wall", w, wall)):
-        if seen and math.isfinite(contrast[name]):
-            image += np.float32(contrast[name]) * img.astype(np.float32)
-    return image, info
+    weight = tuple(contrast[name] if seen and math.isfinite(contrast[name]) else 0.0
+                   for name, seen in (("floor", floor), ("wall", wall)))
+    return _faces_image(mask, box, s, (shift["floor"], shift["wall"]), weight, wall, floor), info

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numba
 import numpy as np
@@ -34,7 +34,7 @@ if TYPE_CHECKING:
 
     from numpy.typing import ArrayLike
 
-__all__ = ["MIN_WIDTH", "MAX_WIDTH", "PAD", "grown_labels", "material_volumes", "fit_blur", "growth_width",
+__all__ = ["MIN_WIDTH", "MAX_WIDTH", "PAD", "grown_labels", "material_volumes", "material_voxels", "MaterialVoxels", "wall_voxels", "fit_blur", "growth_width",
            "diameter_from_volume", "core_deficits", "slab_basis", "contrast_field", "clip_stats", "clipped_mean"]
 
 #: Least and largest growth (voxels) of the labels.
@@ -336,11 +336,80 @@ def clipped_mean(mu: np.ndarray, lo: float, sigma: float) -> np.ndarray:
     return mu - sigma * np.exp(-0.5 * b * b) / math.sqrt(2.0 * math.pi) / cdf
 
 
+class MaterialVoxels(NamedTuple):
+    """The voxels :func:`material_volumes` reads, from the labels alone (the same for any model of the rods)."""
+
+    #: Air farther than the growth from any material and inside the container (bool, the slab's shape).
+    far: np.ndarray
+    #: Indices of the slab's deepest labelled voxels (within :data:`AXIS_BAND` of the deepest).
+    deep: tuple
+    #: The labels grown by the width (the container's wall and floor, label ``n + 1``, grown with them if seeded).
+    grown: np.ndarray
+    #: Each rod's grown label's box, :data:`PAD` voxels wider (None for a label without voxels).
+    boxes: list
+    #: Each rod's axis voxels, ``(box, indices in the box)`` (None for a label without voxels).
+    cores: list
+
+
+def wall_voxels(raw: np.ndarray, mask: np.ndarray, *, air: float, rod: float) -> np.ndarray:
+    """The container's wall and floor material: outside the interior `mask`, above :data:`WALL_LEVEL` of the contrast."""
+    return ~mask & (raw > air + WALL_LEVEL * (rod - air))
+
+
+def material_voxels(labels: np.ndarray, n: int, *, binary: np.ndarray, mask: np.ndarray | None, width: int,
+                    spacing: Sequence[float], walls: np.ndarray | None = None, center: np.ndarray | None = None,
+                    axis: np.ndarray | None = None, mid_half: np.ndarray | None = None) -> MaterialVoxels:
+    """The voxels each rod's material and levels are read from (:func:`material_volumes`).
+
+    Parameters
+    ----------
+    labels, n, binary, mask, width, spacing
+        As :func:`material_volumes`.
+    walls : bool ndarray, optional
+        Voxels of the container's wall and floor, which then compete with
+        the rods for the voxels between them (grown as label ``n + 1``).
+    center, axis, mid_half : ndarray, optional
+        With all three, each rod's axis voxels are those of its middle section.
+
+    Returns
+    -------
+    MaterialVoxels
+    """
+    # far, then the axis voxels, then the grown labels: fewer slab-sized arrays at a time
+    solid = binary if mask is None else binary | ~mask
+    far = distance_map(~solid, (1.0, 1.0, 1.0)) > width + 1.0
+    del solid
+    depth = distance_map(labels > 0, (1.0, 1.0, 1.0))
+    deep = np.nonzero(depth >= max(float(depth.max(initial=0.0)) - AXIS_BAND, 1.0))
+    # each rod's axis voxels as indices in the slab (masks of the boxes of long rods add up to bytes per voxel)
+    axes = [None if sl is None else tuple(q + b.start for q, b in zip(_core(labels[sl] == i + 1, depth[sl]), sl))
+            for i, sl in enumerate(ndimage.find_objects(labels, max_label=n))]
+    del depth
+    seeds = labels
+    if walls is not None:
+        seeds = labels.copy()
+        seeds[walls] = n + 1
+    grown = grown_labels(seeds, width)
+    del seeds
+    boxes = [None if sl is None else tuple(slice(max(q.start - PAD, 0), q.stop + PAD) for q in sl)
+             for sl in ndimage.find_objects(grown, max_label=n)]
+    # a rod's label lies in its grown label: its axis voxels as indices in the box of that
+    cores = [None if box is None else (box, tuple(q - b.start for q, b in zip(axes[i], box)))
+             for i, box in enumerate(boxes)]
+    if center is not None and axis is not None and mid_half is not None:
+        # the model's rods end where the found lengths do: the axis voxels of the middle sections only
+        sp = np.asarray(spacing, dtype=np.float64)
+        cores = [c if c is None else (c[0], _middle(c[1], c[0], center[i], axis[i], mid_half[i], sp))
+                 for i, c in enumerate(cores)]
+    return MaterialVoxels(far, deep, grown, boxes, cores)
+
+
 def material_volumes(raw: np.ndarray, labels: np.ndarray, n: int, *, binary: np.ndarray, mask: np.ndarray | None,
                      width: int, air: float, rod: float, spacing: Sequence[float], deficit: float = 1.0,
                      center: np.ndarray | None = None, axis: np.ndarray | None = None,
                      model: np.ndarray | None = None, container: np.ndarray | None = None,
-                     mid_half: np.ndarray | None = None) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+                     mid_half: np.ndarray | None = None,
+                     voxels: MaterialVoxels | None = None) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """Material volume (mm^3) of labels ``1..n``: calibrated grey summed over each grown label.
 
     Parameters
@@ -389,6 +458,9 @@ def material_volumes(raw: np.ndarray, labels: np.ndarray, n: int, *, binary: np.
         With `model`, `center` and `axis`: half the length (mm) of each rod's
         middle section, where its level and deficit are read (the model's
         ends lie where the found lengths put them).
+    voxels : MaterialVoxels, optional
+        The voxels read (:func:`material_voxels` of the same labels and
+        options): for a second pass over the same labels with another model.
 
     Returns
     -------
@@ -400,12 +472,11 @@ def material_volumes(raw: np.ndarray, labels: np.ndarray, n: int, *, binary: np.
         the variances), and the label's threshold does not enter.
     """
     split = model is not None and container is not None
-    wall_grey = air + WALL_LEVEL * (rod - air)   # the given levels, before this slab's own
-    # far, the axis voxels and the levels first, then the grown labels: fewer slab-sized arrays at a time
-    solid = binary if mask is None else binary | ~mask
-    far = distance_map(~solid, (1.0, 1.0, 1.0)) > width + 1.0
-    del solid
-    depth = distance_map(labels > 0, (1.0, 1.0, 1.0))
+    if voxels is None:
+        voxels = material_voxels(labels, n, binary=binary, mask=mask, width=width, spacing=spacing,
+                                 walls=None if mask is None or split else wall_voxels(raw, mask, air=air, rod=rod),
+                                 center=center if model is not None else None, axis=axis, mid_half=mid_half)
+    far, deep, grown, boxes, cores = voxels
     vvox = float(np.prod(spacing))
     # as unclip, box by box (a float64 copy of the slab would be 8 bytes a voxel): the clipped voxels first
     # count as the mean of clipped air, then as the mean below the clip of the model's expected grey value
@@ -432,42 +503,19 @@ def material_volumes(raw: np.ndarray, labels: np.ndarray, n: int, *, binary: np.
         r = raw[sel]
         return _pairwise_sum(lambda lo, hi: unclipped(slice(lo, hi), source=r), r.size) / r.size
 
-    # the slab's rod level from its deepest voxels, each rod's from its axis (within AXIS_BAND of its deepest)
-    deep = depth >= max(float(depth.max(initial=0.0)) - AXIS_BAND, 1.0)
-    if np.count_nonzero(deep) >= MIN_VOXELS:
+    # the slab's rod level from its deepest voxels
+    if deep[0].size >= MIN_VOXELS:
         excess_deep = mean_unclipped(deep) - air - (float(container[deep].mean()) if split else 0.0)
         d_deep = deficit if model is None else float(model[deep].mean())
         # a model that misses the deepest voxels (no rod imaged there) leaves the probe's deficit
         rod = air + excess_deep / (d_deep if d_deep > MIN_DEFICIT else deficit)
-    del deep
     if np.count_nonzero(far) >= MIN_VOXELS:
         air = mean_unclipped(far)
     # with the rods' image, each clipped voxel is given the mean below the clip of its own expected
     # grey value (a rim voxel's is above the air's, which unclip gave it)
     levels = (air, rod) if model is not None and clip is not None and rod > air else None
-    # each rod's axis voxels as indices in the slab (masks of the boxes of long rods add up to bytes per voxel)
-    axes = [None if sl is None else tuple(q + b.start for q, b in zip(_core(labels[sl] == i + 1, depth[sl]), sl))
-            for i, sl in enumerate(ndimage.find_objects(labels, max_label=n))]
-    del depth
-    seeds = labels
-    if mask is not None and not split:
-        # the container's wall and floor compete for the voxels between them and the rods
-        seeds = labels.copy()
-        seeds[~mask & (raw > wall_grey)] = n + 1
-    grown = grown_labels(seeds, width)
-    del seeds
     var = np.full(n, np.nan)
     sp = np.asarray(spacing, dtype=np.float64)
-    objects = ndimage.find_objects(grown, max_label=n)
-    boxes = [None if sl is None else tuple(slice(max(q.start - PAD, 0), q.stop + PAD) for q in sl) for sl in objects]
-    # a rod's label lies in its grown label: its axis voxels as indices in the box of that
-    cores = [None if box is None else (box, tuple(q - b.start for q, b in zip(axes[i], box)))
-             for i, box in enumerate(boxes)]
-    del axes
-    if model is not None and center is not None and mid_half is not None:
-        # the model's rods end where the found lengths do: the axis voxels of the middle sections only
-        cores = [c if c is None else (c[0], _middle(c[1], c[0], center[i], axis[i], mid_half[i], sp))
-                 for i, c in enumerate(cores)]
     deficits = np.full(n, deficit) if model is None else core_deficits(
         model, cores, container if split else None, contrast=rod - air)
     air_i = np.full(n, np.nan)

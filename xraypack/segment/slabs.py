@@ -35,7 +35,7 @@ from .flood import flood
 from .geometry import RodGeometry, label_sums, moments_from_sums, rod_geometry
 from .markers import core_markers
 from .forward import forward_fit, mid_section, pooled_diameters, rods_image
-from .material import diameter_from_volume, material_length, material_volumes
+from .material import diameter_from_volume, material_length, material_volumes, material_voxels, wall_voxels
 from .relabel import relabel
 from .repair import RodModel, absorb_fragments, grey_crops, repair_markers, split_overfull
 from .junctions import JUNCTION_ROUNDS, return_junction_voxels
@@ -438,7 +438,14 @@ class Slab:
         # into a blurred edge) no longer set the deficits. Rods imaged at the sizes their images fit need none: a
         # material diameter fed back comes back with about 0.63 of its error (the deficits follow the model's
         # diameters), so at a blur of 1.5 voxels the second pass took phi_inf from +0.0020 to +0.0040
-        for k in range(1 if image is None or sized else 2):
+        passes = 1 if image is None or sized else 2
+        if passes == 2:
+            # the voxels read, from the labels alone: the same for both passes
+            kw["voxels"] = material_voxels(labels, n, binary=binary, mask=self._mask, width=p.growth, spacing=vs,
+                                           walls=None if self._mask is None or has_container else
+                                           wall_voxels(self.raw, self._mask, air=p.air, rod=p.rod_level),
+                                           center=geo.center, axis=geo.axis, mid_half=kw["mid_half"])
+        for k in range(passes):
             if k:
                 image = None   # one slab-sized image at a time
                 image = rods_image(geo.center, geo.axis, geo.length, d, shape=self.raw.shape, spacing=vs,
@@ -458,6 +465,7 @@ class Slab:
             d = diameter_from_volume(geo.material, np.where(np.isfinite(L) & (L > 0), L, geo.length), p.shape)
             d = np.where(np.isfinite(d) & (d > 0), d, geo.diameter)
         del wall, image
+        kw = None
         if clock is not None:
             clock.lap("material", f"labels grown by {p.growth} voxels")
         out = self._owned_rows(labels, geo, n, p, rrep.as_dict(), n_split, absorbed)
