@@ -35,6 +35,7 @@ import numpy as np
 from scipy import ndimage
 
 from .container import VERTICAL, Container, fit_circle
+from .distance import distance_map
 from .edgefit import fit_steps, fit_steps_batch
 from .material import unclip
 
@@ -94,7 +95,8 @@ def _rod_reach(material, reach_vox):
     """Voxels within `reach_vox` of `material` (a ball, isotropic in voxels; 2-D or 3-D)."""
     if not material.any():
         return material
-    return ndimage.distance_transform_edt(~material) <= reach_vox
+    gap = ~(material if material.ndim == 3 else material[None])   # a plane as a block one slice deep
+    return (distance_map(gap, (1.0, 1.0, 1.0)) <= reach_vox).reshape(material.shape)
 
 
 def _air_sample(data, spacing, cont, threshold):
