@@ -297,3 +297,19 @@ def test_contrast_field_of_few_rods_is_one_level_or_their_own():
     assert field == pytest.approx(np.full(6, 100.0))   # six rods: one level, the mean, for the one without too
     three = contrast_field(own[:3], weight[:3], center[:3], extent=(6.0, 6.0, 6.0), fallback=np.full(3, 50.0))
     assert three == pytest.approx(own[:3])               # too few for a level: each keeps its own
+
+
+def test_the_slab_rod_level_is_read_above_the_far_air_not_the_given_one():
+    """A block whose deep voxels read 0.8 of the contrast (deficit 0.8) sets the slab's rod level; a cube of 27
+    voxels, too few axis voxels to read its own, takes it: its volume is 27 voxels exactly when the level is read
+    above the far air (0.1), 2.5 % more when above the given air (a histogram's peak, 0.2)."""
+    from xraypack.segment.material import material_volumes
+
+    vs, air, contrast = 0.1, 0.1, 1.0
+    raw = np.full((40, 40, 70), air)
+    labels = np.zeros(raw.shape, dtype=np.int32)
+    raw[10:30, 10:30, 10:30], labels[10:30, 10:30, 10:30] = air + 0.8 * contrast, 1
+    raw[18:21, 18:21, 50:53], labels[18:21, 18:21, 50:53] = air + contrast, 2
+    vol = material_volumes(raw, labels, 2, binary=labels > 0, mask=None, width=2, air=air + 0.1 * contrast,
+                           rod=air + contrast, spacing=(vs,) * 3, deficit=0.8)
+    assert vol[1] == pytest.approx(27 * vs**3, rel=1e-9)

@@ -503,14 +503,16 @@ def material_volumes(raw: np.ndarray, labels: np.ndarray, n: int, *, binary: np.
         r = raw[sel]
         return _pairwise_sum(lambda lo, hi: unclipped(slice(lo, hi), source=r), r.size) / r.size
 
-    # the slab's rod level from its deepest voxels
+    # the slab's air level from its far air, then its rod level from its deepest voxels above that air (above
+    # the given air, a histogram's peak that sits above the far air's in a clipped scan, the rod level came out
+    # low by the difference times 1 / deficit - 1)
+    if np.count_nonzero(far) >= MIN_VOXELS:
+        air = mean_unclipped(far)
     if deep[0].size >= MIN_VOXELS:
         excess_deep = mean_unclipped(deep) - air - (float(container[deep].mean()) if split else 0.0)
         d_deep = deficit if model is None else float(model[deep].mean())
         # a model that misses the deepest voxels (no rod imaged there) leaves the probe's deficit
         rod = air + excess_deep / (d_deep if d_deep > MIN_DEFICIT else deficit)
-    if np.count_nonzero(far) >= MIN_VOXELS:
-        air = mean_unclipped(far)
     # with the rods' image, each clipped voxel is given the mean below the clip of its own expected
     # grey value (a rim voxel's is above the air's, which unclip gave it)
     levels = (air, rod) if model is not None and clip is not None and rod > air else None
