@@ -289,3 +289,31 @@ def test_container_faces_fitted_at_the_rods_width_recover_their_contrast_and_pla
     i = int(round((R + 1.0 - corner[2]) / vs))
     assert image[k, j, i] == pytest.approx(info["wall_contrast"], rel=0.02)
     assert image[k, j, j] == pytest.approx(0.0, abs=1e-3)
+
+
+def test_container_image_of_a_block_is_the_half_spaces_through_the_psf():
+    """The container's blurred image over a block of a volume (a tilted axis, the block off the volume's corner) is
+    0.5 erfc of each voxel centre's height above the floor plane and of its depth into the wall, in mm over
+    sqrt(2) sigma, the wall's share weighted and less the floor's: within 1e-6 of that sum made with numpy."""
+    from scipy import special
+
+    from xraypack.segment.container import ContainerMask
+    from xraypack.segment.containerblur import container_image
+
+    u = np.array([0.96, 0.2, -0.195])
+    u /= np.linalg.norm(u)
+    mask = ContainerMask("full", (40, 50, 60), (0.3, 0.25, 0.25), floor=2.0, center=(6.1, 7.4), radius=5.0,
+                         axis=tuple(u))
+    box = (slice(3, 31), slice(5, 45), slice(10, 52))
+    sigma, weight = 0.4, 1.3
+    img = container_image(mask, box, sigma=sigma, wall=True, floor=True, wall_weight=weight)
+    k, j, i = np.meshgrid(*(np.arange(b.start, b.stop) for b in box), indexing="ij")
+    w = np.stack([(k + 0.5) * 0.3 - 2.0, (j + 0.5) * 0.25 - 6.1, (i + 0.5) * 0.25 - 7.4], axis=-1)
+    t = w @ u
+    d = np.linalg.norm(w - t[..., None] * u, axis=-1)
+    s = 1.0 / (np.sqrt(2.0) * sigma)
+    f = 0.5 * special.erfc(t * s)
+    expected = f + weight * 0.5 * special.erfc((5.0 - d) * s) * (1.0 - f)
+    assert img.shape == expected.shape
+    assert np.abs(img - expected).max() < 1e-6
+    assert expected.min() < 1e-3 and expected.max() > 1.0   # interior, floor and wall all in the block
