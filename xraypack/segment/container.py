@@ -129,7 +129,20 @@ class ContainerMask:
 
 
 def block(shape: Sequence[int], box: tuple) -> tuple[tuple[int, ...], tuple[int, ...]]:
-    """The first voxel and the shape of a block ``box`` (slices of steps 1, missing axes whole) of a volume."""
+    """The first voxel and the shape of a block of a volume.
+
+    Parameters
+    ----------
+    shape : (nz, ny, nx)
+        The volume.
+    box : tuple of slice
+        The block, a slice (of step 1) per axis; missing axes are whole.
+
+    Returns
+    -------
+    starts, shape : tuple of int
+        The block's first voxel in the volume, and its shape.
+    """
     box = tuple(box) + (slice(None),) * (3 - len(box))
     bounds = [sl.indices(n) for sl, n in zip(box, shape)]
     if any(step != 1 for _, _, step in bounds):

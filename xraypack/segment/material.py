@@ -352,7 +352,21 @@ class MaterialVoxels(NamedTuple):
 
 
 def wall_voxels(raw: np.ndarray, mask: np.ndarray, *, air: float, rod: float) -> np.ndarray:
-    """The container's wall and floor material: outside the interior `mask`, above :data:`WALL_LEVEL` of the contrast."""
+    """The container's wall and floor material: outside the interior, above :data:`WALL_LEVEL` of the contrast.
+
+    Parameters
+    ----------
+    raw : (nz, ny, nx) ndarray
+        Grey values.
+    mask : (nz, ny, nx) bool ndarray
+        Container interior.
+    air, rod : float
+        Grey levels of air and rod material.
+
+    Returns
+    -------
+    (nz, ny, nx) bool ndarray
+    """
     return ~mask & (raw > air + WALL_LEVEL * (rod - air))
 
 
