@@ -30,7 +30,6 @@ from typing import TYPE_CHECKING
 import numba
 import numpy as np
 from numba import prange
-from scipy import special
 
 from .container import ContainerMask, block
 
@@ -130,21 +129,12 @@ def container_level(src: ArrayLike, mask: ContainerMask, *, sigma: float, wall: 
 
 def _faces(t: np.ndarray, d: np.ndarray, radius: float, s: float, shift: tuple[float, float],
            wall: bool, floor: bool, derivatives: bool = False) -> tuple[np.ndarray, ...]:
-    """The floor's and the wall's images (the wall's without the floor's part), and with `derivatives` their
-    changes per mm of shift (the floor up, the wall out)."""
-    zero = np.zeros(t.shape)
-    u = (t - shift[0]) * s
-    f = 0.5 * special.erfc(u) if floor else zero
-    if wall and math.isfinite(radius):
-        v = (radius + shift[1] - d) * s
-        w = 0.5 * special.erfc(v) * (1.0 - f)
-    else:
-        v, w = None, zero
-    if not derivatives:
-        return f, w
-    df = s / math.sqrt(math.pi) * np.exp(-u * u) if floor else zero
-    dw = zero if v is None else -s / math.sqrt(math.pi) * np.exp(-v * v) * (1.0 - f)
-    return f, w, df, dw
+    """The floor's and the wall's images (the wall's without the floor's part) at points of height `t` and distance
+    `d` (mm), and with `derivatives` their changes per mm of shift (the floor up, the wall out)."""
+    out = np.empty((4, np.size(t)))
+    _faces_at_points(out, np.ravel(t).astype(np.float64), np.ravel(d).astype(np.float64), float(radius), float(s),
+                     float(shift[0]), float(shift[1]), bool(floor), bool(wall and math.isfinite(radius)))
+    return tuple(out[:4 if derivatives else 2])
 
 
 def _faces_image(mask: ContainerMask, box: tuple, s: float, shift: tuple[float, float],
@@ -176,6 +166,26 @@ def _step(v):
     return 0.5 * math.erfc(v)
 
 
+@numba.njit(cache=True)
+def _face_pair(t, d, radius, s, shift_floor, shift_wall, floor, wall):
+    """The floor's and the wall's images (the wall's less the floor's part) at height `t` and distance `d` (mm)."""
+    f = _step((t - shift_floor) * s) if floor else 0.0
+    w = _step((radius + shift_wall - d) * s) * (1.0 - f) if wall else 0.0
+    return f, w
+
+
+@numba.njit(parallel=True, cache=True)
+def _faces_at_points(out, t, d, radius, s, shift_floor, shift_wall, floor, wall):
+    """:func:`_faces` into the rows of `out`: the two images and their changes per mm of shift."""
+    c = s / math.sqrt(math.pi)
+    for m in prange(t.size):
+        f, w = _face_pair(t[m], d[m], radius, s, shift_floor, shift_wall, floor, wall)
+        u, v = (t[m] - shift_floor) * s, (radius + shift_wall - d[m]) * s
+        out[0, m], out[1, m] = f, w
+        out[2, m] = c * math.exp(-u * u) if floor else 0.0
+        out[3, m] = -c * math.exp(-v * v) * (1.0 - f) if wall else 0.0
+
+
 @numba.njit(parallel=True, cache=True)
 def _faces_kernel(out, starts, spacing, floor_z, cy, cx, u, radius, s, shift_floor, shift_wall, c_floor, c_wall,
                   floor, wall, beyond):
@@ -188,18 +198,12 @@ def _faces_kernel(out, starts, spacing, floor_z, cy, cx, u, radius, s, shift_flo
             for i in range(nx):
                 wx = (starts[2] + i + 0.5) * spacing[2] - cx
                 t = wz * u[0] + wy * u[1] + wx * u[2]
-                if not t > -beyond:
+                a, b, c = wz - t * u[0], wy - t * u[1], wx - t * u[2]
+                d = math.sqrt(max(a * a + b * b + c * c, 0.0))
+                if not (t > -beyond and (d < radius + beyond or not wall)):
                     out[k, j, i] = -1.0
                     continue
-                f = _step((t - shift_floor) * s) if floor else 0.0
-                w = 0.0
-                if wall:
-                    a, b, c = wz - t * u[0], wy - t * u[1], wx - t * u[2]
-                    d = math.sqrt(max(a * a + b * b + c * c, 0.0))
-                    if not d < radius + beyond:
-                        out[k, j, i] = -1.0
-                        continue
-                    w = _step((radius + shift_wall - d) * s) * (1.0 - f)
+                f, w = _face_pair(t, d, radius, s, shift_floor, shift_wall, floor, wall)
                 out[k, j, i] = c_floor * f + c_wall * w
 
 

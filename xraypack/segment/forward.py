@@ -250,11 +250,11 @@ def _basis(idx: np.ndarray, shape) -> np.ndarray:
     return slab_basis(*((q / max(n - 1, 1)) * 2.0 - 1.0 for q, n in zip((k, j, i), shape)))
 
 
-def _grey(raw: np.ndarray, idx: np.ndarray, background: tuple | None) -> np.ndarray:
-    """Grey values at flat indices `idx`, less ``scale * image`` of a `background` ``(image, scale)``."""
+def _grey(raw: np.ndarray, idx: np.ndarray, background: np.ndarray | None) -> np.ndarray:
+    """Grey values at flat indices `idx`, less a `background` image's."""
     g = raw.reshape(-1)[idx].astype(np.float64)
     if background is not None:
-        g -= background[1] * background[0].reshape(-1)[idx].astype(np.float64)
+        g -= background.reshape(-1)[idx].astype(np.float64)
     return g
 
 
@@ -434,7 +434,7 @@ def _across(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def register_rods(raw: np.ndarray, model: np.ndarray, grown: np.ndarray, coef: np.ndarray, center: np.ndarray,
                   axis: np.ndarray, length: np.ndarray, *, spacing: Sequence[float], where: np.ndarray,
                   clear: np.ndarray | None, floor: float, noise: float, fixed: np.ndarray | None = None,
-                  background: tuple | None = None) -> tuple[np.ndarray, np.ndarray]:
+                  background: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Each rod moved across its axis so that the blurred `model` fits its own voxels best.
 
     One Gauss-Newton step per rod: the residual of its middle section's
@@ -467,8 +467,8 @@ def register_rods(raw: np.ndarray, model: np.ndarray, grown: np.ndarray, coef: n
         noise width: voxels predicted within :data:`CLIP_NOISE` widths of it are left out.
     fixed : (n,) bool ndarray, optional
         Rods left where they are.
-    background : (image, scale), optional
-        Taken from the grey values first (``scale * image``: the container's blurred image).
+    background : (nz, ny, nx) ndarray, optional
+        Taken from the grey values first (the container's blurred image in grey values above the air).
 
     Returns
     -------
@@ -520,7 +520,7 @@ def register_rods(raw: np.ndarray, model: np.ndarray, grown: np.ndarray, coef: n
 def forward_fit(raw: np.ndarray, labels: np.ndarray, center: np.ndarray, axis: np.ndarray, length: np.ndarray,
                 diameter: np.ndarray, *, spacing: Sequence[float], mask: np.ndarray | None, capsule: bool,
                 start: float, width: int, rounds: int = 1, fixed: np.ndarray | None = None,
-                background: tuple | None = None) -> dict:
+                background: np.ndarray | None = None) -> dict:
     """Register the found rods' centres to the grey values and fit the PSF width to them (the module's steps 1-3).
 
     Parameters
@@ -545,9 +545,9 @@ def forward_fit(raw: np.ndarray, labels: np.ndarray, center: np.ndarray, axis: n
         Registration rounds.
     fixed : (n,) bool ndarray, optional
         Rods not moved (bent ones: the model's rods are straight).
-    background : (image, scale), optional
+    background : (nz, ny, nx) ndarray, optional
         Grey values that are not the rods' (the container's blurred image
-        times its contrast), taken out of `raw` where it is read.
+        in grey values above the air), taken out of `raw` where it is read.
 
     Returns
     -------

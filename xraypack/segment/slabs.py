@@ -408,7 +408,7 @@ class Slab:
         fwd = forward_fit(self.raw, labels, geo.center, geo.axis, geo.length, geo.diameter,
                           spacing=vs, mask=self._mask, capsule=capsule, start=p.blur, width=p.growth,
                           fixed=None if geo.bend is None else geo.bend > 0,
-                          background=None if wall is None else (wall, 1.0))
+                          background=wall)
         geo.center = fwd.pop("center")
         drawn = fwd.pop("drawn", None)
         sigma = fwd["sigma"]
@@ -495,7 +495,7 @@ class Slab:
         fwd["image"] = None   # drawn again if this fit fails: one slab-sized rod image in it
         again = forward_fit(self.raw, labels, fc, geo.axis, fl, fd, spacing=vs, mask=self._mask, capsule=capsule,
                             start=sigma, width=p.growth, fixed=None if geo.bend is None else geo.bend > 0,
-                            background=None if wall is None else (wall, 1.0))
+                            background=wall)
         again.pop("drawn", None)
         if not math.isfinite(again["sigma"]):
             fwd["image"] = rods_image(*drawn, shape=self.raw.shape, spacing=vs, capsule=capsule)
